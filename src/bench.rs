@@ -1,0 +1,262 @@
+//! `avmfss bench sim`: the cost of a time step, with an ablation over the
+//! effects so that the price of each one (and the absence of a price for an
+//! absent one) is measured, not asserted.
+
+use std::fmt;
+use std::time::Instant;
+
+use crate::sim::forces::{elastic_forces, ForceScratch};
+use crate::sim::t1::any_short_edge;
+use crate::sim::{initial_mesh, Dynamics, JobStreams, SimError, Simulation};
+
+/// Repeats per measurement; the median is reported (the machines are shared).
+const REPEATS: usize = 5;
+/// Steps of dynamics before timing starts, so T1s and shapes are typical.
+const WARMUP_STEPS: u64 = 500;
+
+/// The effects a benchmark switches on, by name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EffectSelection {
+    pub propulsion: bool,
+    pub rotation: bool,
+    pub thermal: bool,
+    pub tension: bool,
+    pub t1: bool,
+}
+
+impl EffectSelection {
+    pub const NAMES: &'static str = "propulsion, rotation, thermal, tension, t1 (or all, none)";
+
+    /// Parses a comma-separated list such as `propulsion,rotation,t1`.
+    pub fn parse(list: &str) -> Result<Self, String> {
+        let mut e = EffectSelection {
+            propulsion: false,
+            rotation: false,
+            thermal: false,
+            tension: false,
+            t1: false,
+        };
+        for name in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+            match name {
+                "propulsion" => e.propulsion = true,
+                "rotation" => e.rotation = true,
+                "thermal" => e.thermal = true,
+                "tension" => e.tension = true,
+                "t1" => e.t1 = true,
+                "all" => {
+                    e = EffectSelection {
+                        propulsion: true,
+                        rotation: true,
+                        thermal: true,
+                        tension: true,
+                        t1: true,
+                    }
+                }
+                "none" => {}
+                other => return Err(format!("unknown effect '{other}'; use {}", Self::NAMES)),
+            }
+        }
+        if e.rotation && !e.propulsion {
+            return Err("effect 'rotation' turns polarities, so it needs 'propulsion' too".into());
+        }
+        Ok(e)
+    }
+}
+
+/// What to benchmark.
+#[derive(Clone, Debug)]
+pub struct BenchConfig {
+    pub n_cells: usize,
+    pub steps: u64,
+    pub p0: f64,
+    pub seed: u64,
+    /// The dynamics with every selected effect at its strength.
+    pub dynamics: Dynamics,
+    pub effects: EffectSelection,
+}
+
+/// One line of the report: a configuration and its median cost.
+#[derive(Clone, Debug)]
+pub struct Timing {
+    pub label: String,
+    pub ns_per_vertex_step: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct BenchReport {
+    pub config: BenchConfig,
+    pub full: Timing,
+    /// The full step with one effect removed, per selected effect.
+    pub ablation: Vec<Timing>,
+    /// Parts of the step timed alone on the same state.
+    pub parts: Vec<Timing>,
+    pub t1_count: u64,
+}
+
+impl BenchConfig {
+    /// The dynamics with the named effect switched off.
+    fn without(&self, effect: &str) -> Dynamics {
+        let mut d = self.dynamics;
+        match effect {
+            "propulsion" => {
+                d.v0 = 0.0;
+                d.rotational_diffusion = 0.0
+            }
+            "rotation" => d.rotational_diffusion = 0.0,
+            "thermal" => d.temperature = 0.0,
+            "tension" => d.elasticity.line_tension = 0.0,
+            "t1" => d.t1.threshold = 0.0,
+            _ => unreachable!("effect names come from EffectSelection"),
+        }
+        d
+    }
+}
+
+pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
+    let mut streams = JobStreams::from_seed(config.seed);
+    let mesh = initial_mesh(config.n_cells, config.p0, &mut streams)?;
+    let mut warm = Simulation::new(mesh, config.dynamics, streams.noise)?;
+    warm.run_steps(WARMUP_STEPS)?;
+    // Each repeat runs its share of the steps; costs are per vertex and step.
+    let per_repeat = config.steps.div_ceil(REPEATS as u64).max(1);
+    let vertex_steps_per_repeat = (warm.mesh.vertex_count() as u64 * per_repeat) as f64;
+    let per_vertex_step = |seconds: f64| seconds * 1e9 / vertex_steps_per_repeat;
+
+    let time_steps = |dynamics: Dynamics| -> Result<(f64, u64), SimError> {
+        let mut sim = warm.clone();
+        sim.set_dynamics(dynamics)?;
+        let t1_before = sim.t1_count;
+        let seconds = median_seconds(|| sim.run_steps(per_repeat))?;
+        Ok((seconds, sim.t1_count - t1_before))
+    };
+
+    let (full_seconds, t1_count) = time_steps(config.dynamics)?;
+    let full = Timing {
+        label: "full step".into(),
+        ns_per_vertex_step: per_vertex_step(full_seconds),
+    };
+    let e = config.effects;
+    let mut ablation = Vec::new();
+    for (on, name) in [
+        (e.propulsion, "propulsion"),
+        (e.rotation, "rotation"),
+        (e.thermal, "thermal"),
+        (e.tension, "tension"),
+        (e.t1, "t1"),
+    ] {
+        if on {
+            let (seconds, _) = time_steps(config.without(name))?;
+            ablation.push(Timing {
+                label: format!("without {name}"),
+                ns_per_vertex_step: per_vertex_step(seconds),
+            });
+        }
+    }
+
+    // Parts alone, each called once per step on the warmed-up state.
+    let mut parts = Vec::new();
+    let mut forces = vec![[0.0; 2]; warm.mesh.vertex_count()];
+    let mut scratch = ForceScratch::default();
+    let targets = config.dynamics.elasticity.effective_target_perimeters(&warm.mesh);
+    let kernel = median_seconds(|| {
+        for _ in 0..per_repeat {
+            elastic_forces(&warm.mesh, &config.dynamics.elasticity, &targets, &mut forces, &mut scratch);
+        }
+        Ok::<_, SimError>(())
+    })?;
+    parts.push(Timing {
+        label: "elastic force kernel".into(),
+        ns_per_vertex_step: per_vertex_step(kernel),
+    });
+    let threshold = config.dynamics.t1.threshold.max(0.01);
+    let mut short = false;
+    let check = median_seconds(|| {
+        for _ in 0..per_repeat {
+            short ^= any_short_edge(&warm.mesh, threshold);
+        }
+        Ok::<_, SimError>(())
+    })?;
+    std::hint::black_box(short);
+    parts.push(Timing {
+        label: "short-edge (T1) search".into(),
+        ns_per_vertex_step: per_vertex_step(check),
+    });
+    let invariants = median_seconds(|| warm.mesh.check_invariants(0.0, 0).map(|_| ()))?;
+    parts.push(Timing {
+        label: format!(
+            "invariant check (every {} steps)",
+            crate::sim::dynamics::CHECK_INTERVAL
+        ),
+        ns_per_vertex_step: invariants * 1e9
+            / (warm.mesh.vertex_count() as f64 * crate::sim::dynamics::CHECK_INTERVAL as f64),
+    });
+
+    Ok(BenchReport {
+        config: config.clone(),
+        full,
+        ablation,
+        parts,
+        t1_count,
+    })
+}
+
+/// The median over [`REPEATS`] runs of `f`, in seconds.
+fn median_seconds<E>(mut f: impl FnMut() -> Result<(), E>) -> Result<f64, E> {
+    let mut times = Vec::with_capacity(REPEATS);
+    for _ in 0..REPEATS {
+        let start = Instant::now();
+        f()?;
+        times.push(start.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(times[REPEATS / 2])
+}
+
+impl fmt::Display for BenchReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let c = &self.config;
+        let d = &c.dynamics;
+        writeln!(
+            f,
+            "bench sim: N = {} cells, {} vertices, p0 = {}, v0 = {}, D_r = {}, T = {}, line tension = {}, {:?}, dt = {}",
+            c.n_cells,
+            2 * c.n_cells,
+            c.p0,
+            d.v0,
+            d.rotational_diffusion,
+            d.temperature,
+            d.elasticity.line_tension,
+            d.integrator,
+            d.dt
+        )?;
+        writeln!(
+            f,
+            "{} steps after {} warm-up steps, median of {} repeats, one thread",
+            c.steps, WARMUP_STEPS, REPEATS
+        )?;
+        writeln!(f, "{:<40} {:>14} {:>14}", "", "ns/vertex/step", "share")?;
+        let full = self.full.ns_per_vertex_step;
+        writeln!(f, "{:<40} {:>14.2} {:>14}", self.full.label, full, "")?;
+        for t in &self.ablation {
+            writeln!(
+                f,
+                "{:<40} {:>14.2} {:>13.1}%",
+                t.label,
+                t.ns_per_vertex_step,
+                100.0 * (full - t.ns_per_vertex_step) / full
+            )?;
+        }
+        writeln!(f, "parts alone:")?;
+        for t in &self.parts {
+            writeln!(
+                f,
+                "  {:<38} {:>14.2} {:>13.1}%",
+                t.label,
+                t.ns_per_vertex_step,
+                100.0 * t.ns_per_vertex_step / full
+            )?;
+        }
+        writeln!(f, "T1 transitions in the timed full-step run: {}", self.t1_count)?;
+        write!(f, "ns_per_vertex_step: {full:.3}")
+    }
+}

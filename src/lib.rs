@@ -1,0 +1,8 @@
+//! avmfss: finite-size-scaling campaigns of the active vertex model.
+//!
+//! `sim` holds the simulator (pure computation); `meshfile` the JSON form
+//! of a mesh used by the command line; `bench` the step benchmark.
+
+pub mod bench;
+pub mod meshfile;
+pub mod sim;

@@ -1,0 +1,373 @@
+//! Overdamped dynamics of the active vertex model: the time step for each
+//! integrator, monomorphised over the effects a job asks for.
+//!
+//!     dr_j/dt = F_j + (v0/3) sum_{l in cells(j)} n_l  [+ sqrt(2T) xi_j]
+//!     d theta_i = sqrt(2 D_r) dW_i
+//!
+//! State (mesh, polarities, random stream, clock) is kept apart from scratch
+//! buffers, which can be dropped and rebuilt at any step.
+
+use super::error::{Invariant, SimError};
+use super::forces::{elastic_forces, Elasticity, ForceScratch};
+use super::geometry::Vec2;
+use super::mesh::Mesh;
+use super::rng::RandomStream;
+use super::t1::{any_short_edge, apply_t1s, T1Rule, T1Scratch};
+
+/// The integrators a job can choose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Integrator {
+    /// Euler–Maruyama: first order, the field's reference.
+    #[default]
+    Euler,
+    /// Heun: predictor with the polarities frozen, trapezoidal corrector.
+    Heun,
+}
+
+/// Everything that sets the dynamics of one trajectory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Dynamics {
+    pub elasticity: Elasticity,
+    /// `v0`: self-propulsion speed (0: no polarities at all).
+    pub v0: f64,
+    /// `D_r`: rotational diffusion constant of the polarities (default 1).
+    pub rotational_diffusion: f64,
+    /// `T`: translational noise temperature (0: no noise drawn).
+    pub temperature: f64,
+    /// The time step (default 0.01).
+    pub dt: f64,
+    pub integrator: Integrator,
+    pub t1: T1Rule,
+}
+
+impl Default for Dynamics {
+    fn default() -> Self {
+        Dynamics {
+            elasticity: Elasticity::default(),
+            v0: 0.0,
+            rotational_diffusion: 1.0,
+            temperature: 0.0,
+            dt: 0.01,
+            integrator: Integrator::Euler,
+            t1: T1Rule::with_threshold(0.01),
+        }
+    }
+}
+
+impl Dynamics {
+    /// Rejects settings no run can use, with a message that says what to change.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let finite_nonneg = |name: &'static str, x: f64| {
+            if x.is_finite() && x >= 0.0 {
+                Ok(())
+            } else {
+                Err(SimError::parameter(name, format!("must be a finite number >= 0, got {x}")))
+            }
+        };
+        finite_nonneg("lambda_a", self.elasticity.lambda_a)?;
+        finite_nonneg("lambda_p", self.elasticity.lambda_p)?;
+        finite_nonneg("v0", self.v0)?;
+        finite_nonneg("dr", self.rotational_diffusion)?;
+        finite_nonneg("temperature", self.temperature)?;
+        finite_nonneg("t1_threshold", self.t1.threshold)?;
+        if !self.elasticity.line_tension.is_finite() {
+            return Err(SimError::parameter("line_tension", "must be a finite number"));
+        }
+        if self.elasticity.line_tension != 0.0 && self.elasticity.lambda_p == 0.0 {
+            return Err(SimError::parameter(
+                "line_tension",
+                "needs lambda_p > 0 (the tension acts through the perimeter term)",
+            ));
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 1.0) {
+            return Err(SimError::parameter(
+                "dt",
+                format!("must be in (0, 1], got {}; 0.01 is the reference", self.dt),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The effects present in this job; absent ones are not in the step at all.
+    pub fn effects(&self) -> Effects {
+        let propulsion = self.v0 > 0.0;
+        Effects {
+            propulsion,
+            rotation: propulsion && self.rotational_diffusion > 0.0,
+            thermal: self.temperature > 0.0,
+            line_tension: self.elasticity.line_tension != 0.0,
+            t1: self.t1.threshold > 0.0,
+        }
+    }
+}
+
+/// Which terms a step contains.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Effects {
+    pub propulsion: bool,
+    pub rotation: bool,
+    pub thermal: bool,
+    /// Folded into the target perimeters: costs nothing per step.
+    pub line_tension: bool,
+    pub t1: bool,
+}
+
+/// Steps between two full invariant checks: a check costs about one force
+/// evaluation, so this keeps it under 1% of the run.
+pub const CHECK_INTERVAL: u64 = 200;
+
+/// One trajectory: the state and its scratch.
+#[derive(Clone)]
+pub struct Simulation {
+    pub mesh: Mesh,
+    /// Unit polarity vectors `n_i = (cos theta_i, sin theta_i)`, one per cell
+    /// (empty without propulsion).
+    pub polarity: Vec<Vec2>,
+    pub dynamics: Dynamics,
+    pub noise: RandomStream,
+    pub time: f64,
+    pub steps: u64,
+    pub t1_count: u64,
+    /// Largest relative error of the area sum seen at the checks.
+    pub area_sum_rel_error_max: f64,
+    scratch: StepScratch,
+}
+
+/// Uniformly random unit polarities.
+fn random_polarities(n_cells: usize, noise: &mut RandomStream) -> Vec<Vec2> {
+    (0..n_cells)
+        .map(|_| {
+            let (s, c) = libm::sincos(2.0 * std::f64::consts::PI * noise.uniform());
+            [c, s]
+        })
+        .collect()
+}
+
+/// Buffers that each step overwrites.
+#[derive(Clone, Default)]
+struct StepScratch {
+    target_perimeter: Vec<f64>,
+    forces: Vec<Vec2>,
+    /// Heun: the positions at the start of the step and the first-stage drift.
+    start: Vec<Vec2>,
+    drift: Vec<Vec2>,
+    /// Thermal displacements of this step (Heun uses them in both stages).
+    kicks: Vec<Vec2>,
+    kernel: ForceScratch,
+    t1: T1Scratch,
+}
+
+impl Simulation {
+    /// Starts a trajectory on `mesh`; polarities are drawn from `noise` when
+    /// the job has propulsion.
+    pub fn new(mesh: Mesh, dynamics: Dynamics, mut noise: RandomStream) -> Result<Self, SimError> {
+        dynamics.validate()?;
+        let polarity = if dynamics.effects().propulsion {
+            random_polarities(mesh.cell_count(), &mut noise)
+        } else {
+            Vec::new()
+        };
+        let scratch = StepScratch {
+            target_perimeter: dynamics.elasticity.effective_target_perimeters(&mesh),
+            ..StepScratch::default()
+        };
+        Ok(Simulation {
+            mesh,
+            polarity,
+            dynamics,
+            noise,
+            time: 0.0,
+            steps: 0,
+            t1_count: 0,
+            area_sum_rel_error_max: 0.0,
+            scratch,
+        })
+    }
+
+    /// Switches to other dynamics from the current state (used by the
+    /// benchmark's ablation and by staged runs); polarities are drawn if the
+    /// new dynamics needs them and the old one had none.
+    pub fn set_dynamics(&mut self, dynamics: Dynamics) -> Result<(), SimError> {
+        dynamics.validate()?;
+        if dynamics.effects().propulsion && self.polarity.is_empty() {
+            self.polarity = random_polarities(self.mesh.cell_count(), &mut self.noise);
+        }
+        self.scratch.target_perimeter = dynamics.elasticity.effective_target_perimeters(&self.mesh);
+        self.dynamics = dynamics;
+        Ok(())
+    }
+
+    /// Runs for `duration` time units (rounded to whole steps), checking the
+    /// invariants every [`CHECK_INTERVAL`] steps and at the end.
+    pub fn advance(&mut self, duration: f64) -> Result<(), SimError> {
+        let steps = (duration / self.dynamics.dt).round() as u64;
+        self.run_steps(steps)
+    }
+
+    /// Runs `steps` steps with invariant checks.
+    pub fn run_steps(&mut self, steps: u64) -> Result<(), SimError> {
+        let mut left = steps;
+        while left > 0 {
+            let chunk = left.min(CHECK_INTERVAL - self.steps % CHECK_INTERVAL);
+            self.run_unchecked(chunk)?;
+            left -= chunk;
+            if self.steps % CHECK_INTERVAL == 0 || left == 0 {
+                self.check()?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks all invariants now.
+    pub fn check(&mut self) -> Result<(), SimError> {
+        let rel = self.mesh.check_invariants(self.time, self.steps)?;
+        if let Some(c) = self
+            .polarity
+            .iter()
+            .position(|n| !(n[0].is_finite() && n[1].is_finite()))
+        {
+            return Err(SimError::Invariant {
+                invariant: Invariant::Finite,
+                time: self.time,
+                step: self.steps,
+                cell: Some(c),
+                detail: "its polarity is not finite".into(),
+            });
+        }
+        self.area_sum_rel_error_max = self.area_sum_rel_error_max.max(rel);
+        Ok(())
+    }
+
+    /// Runs `steps` steps with no invariant check; dispatches once to the
+    /// step compiled for this job's effects and integrator.
+    fn run_unchecked(&mut self, steps: u64) -> Result<(), SimError> {
+        let e = self.dynamics.effects();
+        let heun = self.dynamics.integrator == Integrator::Heun;
+        match (e.propulsion, e.rotation, e.thermal, heun) {
+            (false, _, false, false) => self.steps_with::<false, false, false, false>(steps),
+            (false, _, true, false) => self.steps_with::<false, false, true, false>(steps),
+            (true, false, false, false) => self.steps_with::<true, false, false, false>(steps),
+            (true, false, true, false) => self.steps_with::<true, false, true, false>(steps),
+            (true, true, false, false) => self.steps_with::<true, true, false, false>(steps),
+            (true, true, true, false) => self.steps_with::<true, true, true, false>(steps),
+            (false, _, false, true) => self.steps_with::<false, false, false, true>(steps),
+            (false, _, true, true) => self.steps_with::<false, false, true, true>(steps),
+            (true, false, false, true) => self.steps_with::<true, false, false, true>(steps),
+            (true, false, true, true) => self.steps_with::<true, false, true, true>(steps),
+            (true, true, false, true) => self.steps_with::<true, true, false, true>(steps),
+            (true, true, true, true) => self.steps_with::<true, true, true, true>(steps),
+        }
+    }
+
+    fn steps_with<const PROP: bool, const ROT: bool, const THERMAL: bool, const HEUN: bool>(
+        &mut self,
+        steps: u64,
+    ) -> Result<(), SimError> {
+        let n_vertices = self.mesh.vertex_count();
+        let s = &mut self.scratch;
+        s.forces.resize(n_vertices, [0.0; 2]);
+        if HEUN {
+            s.start.resize(n_vertices, [0.0; 2]);
+            s.drift.resize(n_vertices, [0.0; 2]);
+        }
+        if THERMAL {
+            s.kicks.resize(n_vertices, [0.0; 2]);
+        }
+        let dt = self.dynamics.dt;
+        let active_scale = self.dynamics.v0 / 3.0;
+        let kick_scale = (2.0 * self.dynamics.temperature * dt).sqrt();
+        let turn_scale = (2.0 * self.dynamics.rotational_diffusion * dt).sqrt();
+        let t1_on = self.dynamics.t1.threshold > 0.0;
+        for _ in 0..steps {
+            if t1_on && any_short_edge(&self.mesh, self.dynamics.t1.threshold) {
+                let outcome =
+                    apply_t1s(&mut self.mesh, &self.dynamics.t1, &mut s.t1, self.time, self.steps)?;
+                self.t1_count += outcome.performed;
+            }
+            if THERMAL {
+                for k in s.kicks.iter_mut() {
+                    *k = [kick_scale * self.noise.normal(), kick_scale * self.noise.normal()];
+                }
+            }
+            elastic_forces(
+                &self.mesh,
+                &self.dynamics.elasticity,
+                &s.target_perimeter,
+                &mut s.forces,
+                &mut s.kernel,
+            );
+            if PROP {
+                // The active force enters both Heun stages alike (polarities
+                // frozen over the step), so it is added to the first-stage force.
+                for (f, cells) in s.forces.iter_mut().zip(&self.mesh.vertex_cells) {
+                    let [n0, n1, n2] = cells.map(|c| self.polarity[c as usize]);
+                    f[0] += active_scale * (n0[0] + n1[0] + n2[0]);
+                    f[1] += active_scale * (n0[1] + n1[1] + n2[1]);
+                }
+            }
+            let torus = self.mesh.torus;
+            if HEUN {
+                // Predictor: an Euler step; the drift (elastic + active) is kept.
+                s.start.copy_from_slice(&self.mesh.positions);
+                s.drift.copy_from_slice(&s.forces);
+                for (v, p) in self.mesh.positions.iter_mut().enumerate() {
+                    let f = s.forces[v];
+                    let mut q = [p[0] + dt * f[0], p[1] + dt * f[1]];
+                    if THERMAL {
+                        q[0] += s.kicks[v][0];
+                        q[1] += s.kicks[v][1];
+                    }
+                    *p = torus.wrap_point(q);
+                }
+                elastic_forces(
+                    &self.mesh,
+                    &self.dynamics.elasticity,
+                    &s.target_perimeter,
+                    &mut s.forces,
+                    &mut s.kernel,
+                );
+                // Corrector: r + dt (F(r) + F(r~))/2 + dt f_active + kick. With
+                // drift = F(r) + f_active that is r + dt ((drift + F(r~))/2 + f_active/2).
+                for (v, p) in self.mesh.positions.iter_mut().enumerate() {
+                    let r = s.start[v];
+                    let d = s.drift[v];
+                    let f = s.forces[v];
+                    let mut vx = 0.5 * (d[0] + f[0]);
+                    let mut vy = 0.5 * (d[1] + f[1]);
+                    if PROP {
+                        let [n0, n1, n2] = self.mesh.vertex_cells[v].map(|c| self.polarity[c as usize]);
+                        vx += 0.5 * active_scale * (n0[0] + n1[0] + n2[0]);
+                        vy += 0.5 * active_scale * (n0[1] + n1[1] + n2[1]);
+                    }
+                    let mut q = [r[0] + dt * vx, r[1] + dt * vy];
+                    if THERMAL {
+                        q[0] += s.kicks[v][0];
+                        q[1] += s.kicks[v][1];
+                    }
+                    *p = torus.wrap_point(q);
+                }
+            } else {
+                for (v, p) in self.mesh.positions.iter_mut().enumerate() {
+                    let f = s.forces[v];
+                    let mut q = [p[0] + dt * f[0], p[1] + dt * f[1]];
+                    if THERMAL {
+                        q[0] += s.kicks[v][0];
+                        q[1] += s.kicks[v][1];
+                    }
+                    *p = torus.wrap_point(q);
+                }
+            }
+            if ROT {
+                // Exact for additive noise: rotate each polarity by its angle increment.
+                for n in self.polarity.iter_mut() {
+                    let (sin, cos) = libm::sincos(turn_scale * self.noise.normal());
+                    *n = [cos * n[0] - sin * n[1], sin * n[0] + cos * n[1]];
+                }
+            }
+            self.steps += 1;
+            // Counting steps, not summing dt, keeps the clock free of round-off drift.
+            self.time = self.steps as f64 * dt;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,72 @@
+//! The active vertex model on a periodic torus (physics.md §1).
+//!
+//! Values in, values out: no I/O, no async, no global state. A run is fully
+//! determined by its [`Dynamics`], its cell count, `p0` and its seed.
+
+pub mod dynamics;
+pub mod error;
+pub mod forces;
+pub mod geometry;
+pub mod mesh;
+pub mod rng;
+pub mod t1;
+pub mod voronoi;
+
+pub use dynamics::{Dynamics, Effects, Integrator, Simulation};
+pub use error::{Invariant, SimError};
+pub use forces::Elasticity;
+pub use mesh::{CellType, Mesh};
+pub use rng::JobStreams;
+pub use t1::T1Rule;
+
+/// The smallest system the simulator accepts: below it, cells meet their own
+/// periodic images and the tessellation is not a proper tiling.
+pub const MIN_CELLS: usize = 16;
+
+/// The version of the physics code. It is part of every job's identity, so
+/// a change to what a trajectory computes must bump it.
+pub const SIM_VERSION: &str = concat!("avm-", env!("CARGO_PKG_VERSION"), "-1");
+
+/// The box side `L = sqrt(N * mean(a0))`; the 50:50 mixture has mean a0 = 1.
+pub fn box_side(n_cells: usize) -> f64 {
+    (n_cells as f64).sqrt()
+}
+
+/// Checks the cell count of a job: even (for the 50:50 mixture) and at least
+/// [`MIN_CELLS`].
+pub fn validate_cell_count(n_cells: usize) -> Result<(), SimError> {
+    if n_cells < MIN_CELLS {
+        return Err(SimError::parameter(
+            "N",
+            format!("must be at least {MIN_CELLS}, got {n_cells}"),
+        ));
+    }
+    if n_cells % 2 != 0 {
+        return Err(SimError::parameter(
+            "N",
+            format!("must be even for the 50:50 mixture, got {n_cells}; use {}", n_cells + 1),
+        ));
+    }
+    Ok(())
+}
+
+/// Checks the shape parameter `p0`.
+pub fn validate_shape_index(p0: f64) -> Result<(), SimError> {
+    if p0.is_finite() && p0 > 0.0 {
+        Ok(())
+    } else {
+        Err(SimError::parameter("p0", format!("must be a finite number > 0, got {p0}")))
+    }
+}
+
+/// The initial mesh of a job: the periodic Voronoi tessellation of `n_cells`
+/// random points with the binary mixture, both drawn from `streams.structure`.
+pub fn initial_mesh(n_cells: usize, p0: f64, streams: &mut JobStreams) -> Result<Mesh, SimError> {
+    validate_cell_count(n_cells)?;
+    validate_shape_index(p0)?;
+    let side = box_side(n_cells);
+    let points = voronoi::random_points(n_cells, side, voronoi::MIN_SPACING, &mut streams.structure)?;
+    let (vertices, cells) = voronoi::periodic_voronoi(&points, side)?;
+    let types = mesh::binary_mixture(n_cells, &mut streams.structure);
+    Mesh::new(side, vertices, cells, types, p0)
+}

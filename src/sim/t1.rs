@@ -1,0 +1,226 @@
+//! T1 transitions (physics.md §1): a short edge is rotated by 90 degrees
+//! about its midpoint and the four cells around it are reconnected.
+//!
+//! Names used below, for an edge from vertex `a` to vertex `b`:
+//! `c1` is the cell in which `b` follows `a` counter-clockwise (it lies to the
+//! left of a->b), `c2` the other cell holding the edge, `c3` the third cell
+//! of `a`, `c4` the third cell of `b`. After the transition `a` belongs to
+//! `c1, c3, c4` and `b` to `c2, c3, c4`: `c1` and `c2` lose the edge, `c3` and
+//! `c4` share the new one.
+
+use super::error::{Invariant, SimError};
+use super::geometry::Vec2;
+use super::mesh::Mesh;
+
+/// Passes per call beyond which a cascade of T1s is taken as broken dynamics.
+const MAX_PASSES: usize = 1000;
+
+/// When and how edges flip.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct T1Rule {
+    /// `l_T1`: edges shorter than this flip (default 0.01; 0 disables T1s).
+    pub threshold: f64,
+    /// The length of the new edge, `1.5 l_T1` by physics.md.
+    pub new_length: f64,
+}
+
+impl T1Rule {
+    pub fn with_threshold(threshold: f64) -> Self {
+        T1Rule {
+            threshold,
+            new_length: 1.5 * threshold,
+        }
+    }
+}
+
+/// What one call of [`apply_t1s`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct T1Outcome {
+    /// Transitions carried out.
+    pub performed: u64,
+    /// Short edges left alone because a cell that would lose an edge has 3.
+    pub refused: u64,
+}
+
+/// Scratch of the T1 search, kept between steps.
+#[derive(Clone, Debug, Default)]
+pub struct T1Scratch {
+    candidates: Vec<(u32, u32, u32)>,
+    touched: Vec<bool>,
+}
+
+/// True if any edge is shorter than the threshold: the cheap check that
+/// runs every step (squared lengths only).
+pub fn any_short_edge(mesh: &Mesh, threshold: f64) -> bool {
+    let t2 = threshold * threshold;
+    mesh.cells.iter().any(|vs| {
+        let m = vs.len();
+        (0..m).any(|k| {
+            let a = vs[k];
+            let b = vs[if k + 1 == m { 0 } else { k + 1 }];
+            a < b && {
+                let d = mesh.torus.delta(mesh.positions[a as usize], mesh.positions[b as usize]);
+                d[0] * d[0] + d[1] * d[1] < t2
+            }
+        })
+    })
+}
+
+/// Flips short edges, one transition per cell per pass, in passes until a
+/// pass flips none. `time` and `step` label an error.
+pub fn apply_t1s(
+    mesh: &mut Mesh,
+    rule: &T1Rule,
+    scratch: &mut T1Scratch,
+    time: f64,
+    step: u64,
+) -> Result<T1Outcome, SimError> {
+    let mut outcome = T1Outcome::default();
+    let t2 = rule.threshold * rule.threshold;
+    for _ in 0..MAX_PASSES {
+        collect_short_edges(mesh, t2, &mut scratch.candidates);
+        scratch.touched.clear();
+        scratch.touched.resize(mesh.cell_count(), false);
+        let mut flipped = 0;
+        let mut refused = 0;
+        for &(a, b, c1) in &scratch.candidates {
+            match flip(mesh, a, b, c1, rule.new_length, &mut scratch.touched) {
+                Flip::Done => flipped += 1,
+                Flip::Refused => refused += 1,
+                Flip::Deferred => {}
+            }
+        }
+        outcome.performed += flipped;
+        if flipped == 0 {
+            outcome.refused = refused;
+            return Ok(outcome);
+        }
+    }
+    Err(SimError::Invariant {
+        invariant: Invariant::T1Settles,
+        time,
+        step,
+        cell: None,
+        detail: format!("short edges remain after {MAX_PASSES} passes of T1 transitions"),
+    })
+}
+
+fn collect_short_edges(mesh: &Mesh, t2: f64, out: &mut Vec<(u32, u32, u32)>) {
+    out.clear();
+    for (c, vs) in mesh.cells.iter().enumerate() {
+        let m = vs.len();
+        for k in 0..m {
+            let a = vs[k];
+            let b = vs[if k + 1 == m { 0 } else { k + 1 }];
+            // Each edge is a->b in one cell and b->a in the other: take it once.
+            if a < b {
+                let d = mesh.torus.delta(mesh.positions[a as usize], mesh.positions[b as usize]);
+                if d[0] * d[0] + d[1] * d[1] < t2 {
+                    out.push((a, b, c as u32));
+                }
+            }
+        }
+    }
+}
+
+enum Flip {
+    Done,
+    /// A cell that would lose the edge has only three sides.
+    Refused,
+    /// One of the four cells already took part in a T1 this pass.
+    Deferred,
+}
+
+fn other_cell(of: [u32; 3], not_a: u32, not_b: u32) -> Option<u32> {
+    of.into_iter().find(|&c| c != not_a && c != not_b)
+}
+
+fn flip(mesh: &mut Mesh, a: u32, b: u32, c1: u32, new_length: f64, touched: &mut [bool]) -> Flip {
+    let (ai, bi) = (a as usize, b as usize);
+    let Some(c2) = mesh.vertex_cells[ai]
+        .into_iter()
+        .find(|&c| c != c1 && mesh.vertex_cells[bi].contains(&c))
+    else {
+        return Flip::Refused;
+    };
+    let (Some(c3), Some(c4)) = (
+        other_cell(mesh.vertex_cells[ai], c1, c2),
+        other_cell(mesh.vertex_cells[bi], c1, c2),
+    ) else {
+        return Flip::Refused;
+    };
+    let four = [c1, c2, c3, c4].map(|c| c as usize);
+    if four.iter().any(|&c| touched[c]) {
+        return Flip::Deferred;
+    }
+    // On a small torus the same cell can sit at both ends; a flip would then
+    // give a cell an edge with itself.
+    if c3 == c4 || mesh.cells[four[0]].len() <= 3 || mesh.cells[four[1]].len() <= 3 {
+        return Flip::Refused;
+    }
+
+    // Geometry: the new edge is perpendicular to a->b through its midpoint,
+    // with `a` on the side of c1 (the left of a->b).
+    let torus = mesh.torus;
+    let pa = mesh.positions[ai];
+    let e = torus.delta(pa, mesh.positions[bi]);
+    let mid = [pa[0] + 0.5 * e[0], pa[1] + 0.5 * e[1]];
+    let len = (e[0] * e[0] + e[1] * e[1]).sqrt();
+    let left: Vec2 = if len > 0.0 {
+        [-e[1] / len, e[0] / len]
+    } else {
+        // A zero-length edge has no direction: point towards c1's centroid.
+        let mut local = Vec::new();
+        let (_, _, centroid) = mesh.cell_geometry(four[0], &mut local);
+        let d = torus.delta(torus.wrap_point(mid), centroid);
+        let dl = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        [d[0] / dl, d[1] / dl]
+    };
+    let h = 0.5 * new_length;
+    mesh.positions[ai] = torus.wrap_point([mid[0] + h * left[0], mid[1] + h * left[1]]);
+    mesh.positions[bi] = torus.wrap_point([mid[0] - h * left[0], mid[1] - h * left[1]]);
+
+    // Topology.
+    remove_vertex(&mut mesh.cells[four[0]], b);
+    remove_vertex(&mut mesh.cells[four[1]], a);
+    // In c3, `a`'s neighbour that also lies in c2 now meets `b` instead.
+    insert_beside(mesh, four[2], a, b, four[1]);
+    // In c4, `b`'s neighbour that also lies in c1 now meets `a` instead.
+    insert_beside(mesh, four[3], b, a, four[0]);
+    replace_cell(&mut mesh.vertex_cells[ai], c2, c4);
+    replace_cell(&mut mesh.vertex_cells[bi], c1, c3);
+
+    for c in four {
+        touched[c] = true;
+    }
+    Flip::Done
+}
+
+fn remove_vertex(cell: &mut Vec<u32>, v: u32) {
+    if let Some(k) = cell.iter().position(|&x| x == v) {
+        cell.remove(k);
+    }
+}
+
+fn replace_cell(cells: &mut [u32; 3], old: u32, new: u32) {
+    for c in cells.iter_mut() {
+        if *c == old {
+            *c = new;
+        }
+    }
+}
+
+/// In `cell`, puts `new` between `at` and whichever neighbour of `at` in
+/// that cell also belongs to `shared_with`.
+fn insert_beside(mesh: &mut Mesh, cell: usize, at: u32, new: u32, shared_with: usize) {
+    let vs = &mesh.cells[cell];
+    let m = vs.len();
+    let k = vs.iter().position(|&x| x == at).expect("vertex listed in its cell");
+    let next = vs[(k + 1) % m];
+    let position = if mesh.cells[shared_with].contains(&next) {
+        k + 1
+    } else {
+        k
+    };
+    mesh.cells[cell].insert(position, new);
+}
