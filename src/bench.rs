@@ -6,7 +6,6 @@ use std::fmt;
 use std::time::Instant;
 
 use crate::sim::forces::{elastic_forces, ForceScratch};
-use crate::sim::t1::any_short_edge;
 use crate::sim::{initial_mesh, Dynamics, JobStreams, SimError, Simulation};
 
 /// Repeats per measurement; the median is reported (the machines are shared).
@@ -80,6 +79,9 @@ pub struct BenchConfig {
 pub struct Timing {
     pub label: String,
     pub ns_per_vertex_step: f64,
+    /// T1s in the timed steps (changing an effect changes the dynamics, and
+    /// a step with a T1 computes the forces twice), when steps were run.
+    pub t1_count: Option<u64>,
 }
 
 #[derive(Clone, Debug)]
@@ -90,7 +92,6 @@ pub struct BenchReport {
     pub ablation: Vec<Timing>,
     /// Parts of the step timed alone on the same state.
     pub parts: Vec<Timing>,
-    pub t1_count: u64,
 }
 
 impl BenchConfig {
@@ -134,6 +135,7 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
     let full = Timing {
         label: "full step".into(),
         ns_per_vertex_step: per_vertex_step(full_seconds),
+        t1_count: Some(t1_count),
     };
     let e = config.effects;
     let mut ablation = Vec::new();
@@ -145,10 +147,11 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
         (e.t1, "t1"),
     ] {
         if on {
-            let (seconds, _) = time_steps(config.without(name))?;
+            let (seconds, t1s) = time_steps(config.without(name))?;
             ablation.push(Timing {
                 label: format!("without {name}"),
                 ns_per_vertex_step: per_vertex_step(seconds),
+                t1_count: Some(t1s),
             });
         }
     }
@@ -157,29 +160,26 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
     let mut parts = Vec::new();
     let mut forces = vec![[0.0; 2]; warm.mesh.vertex_count()];
     let mut scratch = ForceScratch::default();
-    let targets = config.dynamics.elasticity.effective_target_perimeters(&warm.mesh);
+    let targets = config
+        .dynamics
+        .elasticity
+        .effective_target_perimeters(&warm.mesh);
     let kernel = median_seconds(|| {
         for _ in 0..per_repeat {
-            elastic_forces(&warm.mesh, &config.dynamics.elasticity, &targets, &mut forces, &mut scratch);
+            elastic_forces(
+                &warm.mesh,
+                &config.dynamics.elasticity,
+                &targets,
+                &mut forces,
+                &mut scratch,
+            );
         }
         Ok::<_, SimError>(())
     })?;
     parts.push(Timing {
         label: "elastic force kernel".into(),
         ns_per_vertex_step: per_vertex_step(kernel),
-    });
-    let threshold = config.dynamics.t1.threshold.max(0.01);
-    let mut short = false;
-    let check = median_seconds(|| {
-        for _ in 0..per_repeat {
-            short ^= any_short_edge(&warm.mesh, threshold);
-        }
-        Ok::<_, SimError>(())
-    })?;
-    std::hint::black_box(short);
-    parts.push(Timing {
-        label: "short-edge (T1) search".into(),
-        ns_per_vertex_step: per_vertex_step(check),
+        t1_count: None,
     });
     let invariants = median_seconds(|| warm.mesh.check_invariants(0.0, 0).map(|_| ()))?;
     parts.push(Timing {
@@ -189,6 +189,7 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
         ),
         ns_per_vertex_step: invariants * 1e9
             / (warm.mesh.vertex_count() as f64 * crate::sim::dynamics::CHECK_INTERVAL as f64),
+        t1_count: None,
     });
 
     Ok(BenchReport {
@@ -196,7 +197,6 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
         full,
         ablation,
         parts,
-        t1_count,
     })
 }
 
@@ -234,29 +234,41 @@ impl fmt::Display for BenchReport {
             "{} steps after {} warm-up steps, median of {} repeats, one thread",
             c.steps, WARMUP_STEPS, REPEATS
         )?;
-        writeln!(f, "{:<40} {:>14} {:>14}", "", "ns/vertex/step", "share")?;
+        writeln!(
+            f,
+            "{:<40} {:>14} {:>8} {:>8}",
+            "", "ns/vertex/step", "share", "T1s"
+        )?;
         let full = self.full.ns_per_vertex_step;
-        writeln!(f, "{:<40} {:>14.2} {:>14}", self.full.label, full, "")?;
+        let t1s = |t: &Timing| t.t1_count.map(|k| k.to_string()).unwrap_or_default();
+        writeln!(
+            f,
+            "{:<40} {:>14.2} {:>8} {:>8}",
+            self.full.label,
+            full,
+            "",
+            t1s(&self.full)
+        )?;
         for t in &self.ablation {
             writeln!(
                 f,
-                "{:<40} {:>14.2} {:>13.1}%",
+                "{:<40} {:>14.2} {:>7.1}% {:>8}",
                 t.label,
                 t.ns_per_vertex_step,
-                100.0 * (full - t.ns_per_vertex_step) / full
+                100.0 * (full - t.ns_per_vertex_step) / full,
+                t1s(t)
             )?;
         }
         writeln!(f, "parts alone:")?;
         for t in &self.parts {
             writeln!(
                 f,
-                "  {:<38} {:>14.2} {:>13.1}%",
+                "  {:<38} {:>14.2} {:>7.1}%",
                 t.label,
                 t.ns_per_vertex_step,
                 100.0 * t.ns_per_vertex_step / full
             )?;
         }
-        writeln!(f, "T1 transitions in the timed full-step run: {}", self.t1_count)?;
         write!(f, "ns_per_vertex_step: {full:.3}")
     }
 }

@@ -12,7 +12,11 @@ use avmfss::sim::forces::{elastic_forces, energy, ForceScratch};
 use avmfss::sim::{initial_mesh, Dynamics, Integrator, JobStreams, Simulation, T1Rule};
 
 #[derive(Parser)]
-#[command(name = "avmfss", version, about = "Finite-size-scaling campaigns of the active vertex model")]
+#[command(
+    name = "avmfss",
+    version,
+    about = "Finite-size-scaling campaigns of the active vertex model"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -22,6 +26,7 @@ struct Cli {
 enum Command {
     /// Build an initial mesh (periodic Voronoi of random points), optionally
     /// relax it with dynamics, and write it as JSON.
+    #[command(allow_negative_numbers = true)]
     Mesh {
         /// Number of cells (even, at least 16).
         #[arg(long = "n")]
@@ -55,6 +60,7 @@ enum Command {
 #[derive(Subcommand)]
 enum BenchCommand {
     /// Time the simulation step, with an ablation over the effects.
+    #[command(allow_negative_numbers = true)]
     Sim {
         #[arg(long = "n")]
         n: usize,
@@ -104,7 +110,10 @@ fn main() -> ExitCode {
         Err(e) if e.use_stderr() => {
             // One line that says what to change, not a page of usage.
             let text = e.render().to_string();
-            let line = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("invalid arguments");
+            let line = text
+                .lines()
+                .find(|l| !l.trim().is_empty())
+                .unwrap_or("invalid arguments");
             eprintln!("{line} (see 'avmfss --help')");
             return ExitCode::from(2);
         }
@@ -132,7 +141,10 @@ fn run(cli: Cli) -> Result<()> {
             relax,
             out,
         } => {
-            anyhow::ensure!(relax.is_finite() && relax >= 0.0, "--relax: must be >= 0, got {relax}");
+            anyhow::ensure!(
+                relax.is_finite() && relax >= 0.0,
+                "--relax: must be >= 0, got {relax}"
+            );
             let mut streams = JobStreams::from_seed(seed);
             let mesh = initial_mesh(n, p0, &mut streams)?;
             let dynamics = Dynamics {
@@ -146,9 +158,10 @@ fn run(cli: Cli) -> Result<()> {
             std::fs::write(&out, json).with_context(|| format!("writing {}", out.display()))?;
         }
         Command::Forces { mesh } => {
-            let text = std::fs::read_to_string(&mesh).with_context(|| format!("reading {}", mesh.display()))?;
-            let file: MeshFile =
-                serde_json::from_str(&text).with_context(|| format!("parsing {}", mesh.display()))?;
+            let text = std::fs::read_to_string(&mesh)
+                .with_context(|| format!("reading {}", mesh.display()))?;
+            let file: MeshFile = serde_json::from_str(&text)
+                .with_context(|| format!("parsing {}", mesh.display()))?;
             let (mesh, elasticity) = file.into_mesh()?;
             let mut forces = vec![[0.0; 2]; mesh.vertex_count()];
             elastic_forces(
@@ -177,7 +190,11 @@ fn run(cli: Cli) -> Result<()> {
                 },
         } => {
             anyhow::ensure!(steps > 0, "--steps: must be at least 1");
-            let default_effects = if v0 > 0.0 { "propulsion,rotation,t1" } else { "t1" };
+            let default_effects = if v0 > 0.0 {
+                "propulsion,rotation,t1"
+            } else {
+                "t1"
+            };
             let effects = EffectSelection::parse(effects.as_deref().unwrap_or(default_effects))
                 .map_err(|e| anyhow::anyhow!("--effects: {e}"))?;
             anyhow::ensure!(

@@ -1,9 +1,11 @@
 //! The JSON form of a mesh, as written by `avmfss mesh` and read by
 //! `avmfss forces`:
 //!
-//!     {"box": L, "vertices": [[x,y],...], "cells": [[i,j,k,...],...],
-//!      "cell_type": ["alpha"|"beta",...], "a0": [...], "p0": [...],
-//!      "lambda_a": x, "lambda_p": x}
+//! ```text
+//! {"box": L, "vertices": [[x,y],...], "cells": [[i,j,k,...],...],
+//!  "cell_type": ["alpha"|"beta",...], "a0": [...], "p0": [...],
+//!  "lambda_a": x, "lambda_p": x}
+//! ```
 //!
 //! Cells list their vertices counter-clockwise.
 
@@ -46,7 +48,14 @@ impl MeshFile {
             lambda_p: self.lambda_p,
             line_tension: 0.0,
         };
-        let mesh = Mesh::with_targets(self.side, self.vertices, self.cells, self.cell_type, self.a0, self.p0)?;
+        let mesh = Mesh::with_targets(
+            self.side,
+            self.vertices,
+            self.cells,
+            self.cell_type,
+            self.a0,
+            self.p0,
+        )?;
         Ok((mesh, elasticity))
     }
 }

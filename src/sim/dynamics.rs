@@ -1,18 +1,20 @@
 //! Overdamped dynamics of the active vertex model: the time step for each
 //! integrator, monomorphised over the effects a job asks for.
 //!
-//!     dr_j/dt = F_j + (v0/3) sum_{l in cells(j)} n_l  [+ sqrt(2T) xi_j]
-//!     d theta_i = sqrt(2 D_r) dW_i
+//! ```text
+//! dr_j/dt = F_j + (v0/3) sum_{l in cells(j)} n_l  [+ sqrt(2T) xi_j]
+//! d theta_i = sqrt(2 D_r) dW_i
+//! ```
 //!
 //! State (mesh, polarities, random stream, clock) is kept apart from scratch
 //! buffers, which can be dropped and rebuilt at any step.
 
 use super::error::{Invariant, SimError};
-use super::forces::{elastic_forces, Elasticity, ForceScratch};
+use super::forces::{elastic_forces, elastic_forces_finding_short_edges, Elasticity, ForceScratch};
 use super::geometry::Vec2;
 use super::mesh::Mesh;
 use super::rng::RandomStream;
-use super::t1::{any_short_edge, apply_t1s, T1Rule, T1Scratch};
+use super::t1::{apply_t1s_to_found, T1Rule, T1Scratch};
 
 /// The integrators a job can choose.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -61,7 +63,10 @@ impl Dynamics {
             if x.is_finite() && x >= 0.0 {
                 Ok(())
             } else {
-                Err(SimError::parameter(name, format!("must be a finite number >= 0, got {x}")))
+                Err(SimError::parameter(
+                    name,
+                    format!("must be a finite number >= 0, got {x}"),
+                ))
             }
         };
         finite_nonneg("lambda_a", self.elasticity.lambda_a)?;
@@ -71,7 +76,10 @@ impl Dynamics {
         finite_nonneg("temperature", self.temperature)?;
         finite_nonneg("t1_threshold", self.t1.threshold)?;
         if !self.elasticity.line_tension.is_finite() {
-            return Err(SimError::parameter("line_tension", "must be a finite number"));
+            return Err(SimError::parameter(
+                "line_tension",
+                "must be a finite number",
+            ));
         }
         if self.elasticity.line_tension != 0.0 && self.elasticity.lambda_p == 0.0 {
             return Err(SimError::parameter(
@@ -211,7 +219,7 @@ impl Simulation {
             let chunk = left.min(CHECK_INTERVAL - self.steps % CHECK_INTERVAL);
             self.run_unchecked(chunk)?;
             left -= chunk;
-            if self.steps % CHECK_INTERVAL == 0 || left == 0 {
+            if self.steps.is_multiple_of(CHECK_INTERVAL) || left == 0 {
                 self.check()?;
             }
         }
@@ -277,25 +285,47 @@ impl Simulation {
         let active_scale = self.dynamics.v0 / 3.0;
         let kick_scale = (2.0 * self.dynamics.temperature * dt).sqrt();
         let turn_scale = (2.0 * self.dynamics.rotational_diffusion * dt).sqrt();
-        let t1_on = self.dynamics.t1.threshold > 0.0;
+        let t1_threshold = self.dynamics.t1.threshold;
         for _ in 0..steps {
-            if t1_on && any_short_edge(&self.mesh, self.dynamics.t1.threshold) {
-                let outcome =
-                    apply_t1s(&mut self.mesh, &self.dynamics.t1, &mut s.t1, self.time, self.steps)?;
-                self.t1_count += outcome.performed;
-            }
-            if THERMAL {
-                for k in s.kicks.iter_mut() {
-                    *k = [kick_scale * self.noise.normal(), kick_scale * self.noise.normal()];
-                }
-            }
-            elastic_forces(
+            // The kernel also finds the short edges; in the rare step that
+            // has a T1, the forces are computed again on the new topology.
+            // The result is as if T1s were applied first, then forces taken.
+            elastic_forces_finding_short_edges(
                 &self.mesh,
                 &self.dynamics.elasticity,
                 &s.target_perimeter,
                 &mut s.forces,
                 &mut s.kernel,
+                t1_threshold,
+                s.t1.short_edges(),
             );
+            if s.t1.found_any() {
+                let outcome = apply_t1s_to_found(
+                    &mut self.mesh,
+                    &self.dynamics.t1,
+                    &mut s.t1,
+                    self.time,
+                    self.steps,
+                )?;
+                self.t1_count += outcome.performed;
+                if outcome.performed > 0 {
+                    elastic_forces(
+                        &self.mesh,
+                        &self.dynamics.elasticity,
+                        &s.target_perimeter,
+                        &mut s.forces,
+                        &mut s.kernel,
+                    );
+                }
+            }
+            if THERMAL {
+                for k in s.kicks.iter_mut() {
+                    *k = [
+                        kick_scale * self.noise.normal(),
+                        kick_scale * self.noise.normal(),
+                    ];
+                }
+            }
             if PROP {
                 // The active force enters both Heun stages alike (polarities
                 // frozen over the step), so it is added to the first-stage force.
@@ -335,7 +365,8 @@ impl Simulation {
                     let mut vx = 0.5 * (d[0] + f[0]);
                     let mut vy = 0.5 * (d[1] + f[1]);
                     if PROP {
-                        let [n0, n1, n2] = self.mesh.vertex_cells[v].map(|c| self.polarity[c as usize]);
+                        let [n0, n1, n2] =
+                            self.mesh.vertex_cells[v].map(|c| self.polarity[c as usize]);
                         vx += 0.5 * active_scale * (n0[0] + n1[0] + n2[0]);
                         vy += 0.5 * active_scale * (n0[1] + n1[1] + n2[1]);
                     }

@@ -1,6 +1,8 @@
 //! Energy and analytic elastic forces (physics.md §1).
 //!
-//!     H = sum_i [ lambda_A (a_i - a0_i)^2 + lambda_P (p_i - p0_i)^2 ] + Lambda * sum_edges l_e
+//! ```text
+//! H = sum_i [ lambda_A (a_i - a0_i)^2 + lambda_P (p_i - p0_i)^2 ] + Lambda * sum_edges l_e
+//! ```
 //!
 //! The line tension `Lambda` (zero unless a job asks for it) is the same as
 //! `Lambda / 2` times each cell's perimeter, since every edge borders two
@@ -67,12 +69,14 @@ pub fn energy(mesh: &Mesh, elasticity: &Elasticity, local: &mut Vec<Vec2>) -> f6
 /// For cell `i` with counter-clockwise vertices `r_k` and unit edge vectors
 /// `e_k = (r_{k+1} - r_k) / |r_{k+1} - r_k|`:
 ///
-///     dA/dr_k = 1/2 (y_{k+1} - y_{k-1}, x_{k-1} - x_{k+1})
-///     dP/dr_k = e_{k-1} - e_k
+/// ```text
+/// dA/dr_k = 1/2 (y_{k+1} - y_{k-1}, x_{k-1} - x_{k+1})
+/// dP/dr_k = e_{k-1} - e_k
+/// ```
 ///
 /// `target_perimeter` is the effective one from
-/// [`Elasticity::effective_target_perimeters`]. `local` and `unit_edges` are
-/// scratch buffers, reused across calls.
+/// [`Elasticity::effective_target_perimeters`]. `scratch` is reused across
+/// calls.
 pub fn elastic_forces(
     mesh: &Mesh,
     elasticity: &Elasticity,
@@ -80,47 +84,90 @@ pub fn elastic_forces(
     forces: &mut [Vec2],
     scratch: &mut ForceScratch,
 ) {
+    elastic_forces_finding_short_edges(
+        mesh,
+        elasticity,
+        target_perimeter,
+        forces,
+        scratch,
+        0.0,
+        &mut Vec::new(),
+    );
+}
+
+/// [`elastic_forces`], and on the way every edge shorter than `threshold`
+/// pushed to `short_edges` as `(a, b, cell)` with `b` after `a` in `cell` and
+/// `a < b` (each edge once). The kernel measures every edge anyway, so the
+/// T1 search costs one comparison per edge here instead of a pass of its own.
+pub fn elastic_forces_finding_short_edges(
+    mesh: &Mesh,
+    elasticity: &Elasticity,
+    target_perimeter: &[f64],
+    forces: &mut [Vec2],
+    scratch: &mut ForceScratch,
+    threshold: f64,
+    short_edges: &mut Vec<(u32, u32, u32)>,
+) {
+    short_edges.clear();
     forces.fill([0.0, 0.0]);
     let two_la = 2.0 * elasticity.lambda_a;
     let two_lp = 2.0 * elasticity.lambda_p;
-    let ForceScratch { local, unit_edges } = scratch;
+    let torus = mesh.torus;
+    let edges = &mut scratch.edges;
     for (c, vs) in mesh.cells.iter().enumerate() {
-        mesh.local_polygon(c, local);
         let m = vs.len();
-        unit_edges.clear();
+        // Pass 1: edge vectors d_k = r_{k+1} - r_k (minimum image), their
+        // unit vectors, and the area (shoelace on the chained positions) and
+        // perimeter.
+        edges.clear();
         let mut twice_area = 0.0;
         let mut perimeter = 0.0;
+        let mut at = [0.0, 0.0];
+        let mut from = mesh.positions[vs[0] as usize];
         for k in 0..m {
-            let p = local[k];
-            let q = local[if k + 1 == m { 0 } else { k + 1 }];
-            twice_area += p[0] * q[1] - q[0] * p[1];
-            let (ex, ey) = (q[0] - p[0], q[1] - p[1]);
-            let len = (ex * ex + ey * ey).sqrt();
+            let next = vs[if k + 1 == m { 0 } else { k + 1 }];
+            let to = mesh.positions[next as usize];
+            let d = torus.delta(from, to);
+            twice_area += at[0] * d[1] - at[1] * d[0];
+            at = [at[0] + d[0], at[1] + d[1]];
+            let len = (d[0] * d[0] + d[1] * d[1]).sqrt();
             perimeter += len;
+            if len < threshold && vs[k] < next {
+                short_edges.push((vs[k], next, c as u32));
+            }
             let inv = 1.0 / len;
-            unit_edges.push([ex * inv, ey * inv]);
+            edges.push(Edge {
+                d,
+                unit: [d[0] * inv, d[1] * inv],
+            });
+            from = to;
         }
-        let coef_a = two_la * (0.5 * twice_area - mesh.target_area[c]);
+        // Pass 2: with r_{k+1} - r_{k-1} = d_{k-1} + d_k,
+        //   dA/dr_k = 1/2 ((d_{k-1} + d_k).y, -(d_{k-1} + d_k).x),
+        //   dP/dr_k = u_{k-1} - u_k.
+        let half_coef_a = 0.5 * two_la * (0.5 * twice_area - mesh.target_area[c]);
         let coef_p = two_lp * (perimeter - target_perimeter[c]);
-        // The 1/2 of dA/dr_k, folded into the coefficient.
-        let half_coef_a = 0.5 * coef_a;
-        for k in 0..m {
-            let prev = if k == 0 { m - 1 } else { k - 1 };
-            let next = if k + 1 == m { 0 } else { k + 1 };
-            let (rp, rn) = (local[prev], local[next]);
-            let (ep, ek) = (unit_edges[prev], unit_edges[k]);
-            let fx = half_coef_a * (rn[1] - rp[1]) + coef_p * (ep[0] - ek[0]);
-            let fy = half_coef_a * (rp[0] - rn[0]) + coef_p * (ep[1] - ek[1]);
+        let mut previous = edges[m - 1];
+        for (k, edge) in edges.iter().enumerate() {
+            let sx = previous.d[0] + edge.d[0];
+            let sy = previous.d[1] + edge.d[1];
             let f = &mut forces[vs[k] as usize];
-            f[0] -= fx;
-            f[1] -= fy;
+            f[0] -= half_coef_a * sy + coef_p * (previous.unit[0] - edge.unit[0]);
+            f[1] -= -half_coef_a * sx + coef_p * (previous.unit[1] - edge.unit[1]);
+            previous = *edge;
         }
     }
 }
 
-/// Scratch space of the force kernel: one cell's polygon and unit edges.
+/// One edge of the cell being processed: its vector and unit vector.
+#[derive(Clone, Copy, Debug, Default)]
+struct Edge {
+    d: Vec2,
+    unit: Vec2,
+}
+
+/// Scratch space of the force kernel: the edges of one cell.
 #[derive(Clone, Debug, Default)]
 pub struct ForceScratch {
-    local: Vec<Vec2>,
-    unit_edges: Vec<Vec2>,
+    edges: Vec<Edge>,
 }

@@ -77,7 +77,14 @@ impl Mesh {
     ) -> Result<Mesh, SimError> {
         let target_area: Vec<f64> = cell_type.iter().map(|t| t.target_area()).collect();
         let target_perimeter = target_area.iter().map(|a| shape_index * a.sqrt()).collect();
-        Mesh::with_targets(side, positions, cells, cell_type, target_area, target_perimeter)
+        Mesh::with_targets(
+            side,
+            positions,
+            cells,
+            cell_type,
+            target_area,
+            target_perimeter,
+        )
     }
 
     /// Like [`Mesh::new`] with explicit per-cell targets (as read from a file).
@@ -90,7 +97,9 @@ impl Mesh {
         target_perimeter: Vec<f64>,
     ) -> Result<Mesh, SimError> {
         if !(side.is_finite() && side > 0.0) {
-            return Err(SimError::InvalidMesh(format!("box side {side} must be positive")));
+            return Err(SimError::InvalidMesh(format!(
+                "box side {side} must be positive"
+            )));
         }
         let n = cells.len();
         if cell_type.len() != n || target_area.len() != n || target_perimeter.len() != n {
@@ -133,17 +142,25 @@ impl Mesh {
         self.positions.len()
     }
 
-    /// The polygon of `cell` unwrapped around its first vertex, which sits at
-    /// the origin of `local`; returns that vertex's wrapped position.
+    /// The polygon of `cell` unwrapped edge by edge from its first vertex,
+    /// which sits at the origin of `local`; returns that vertex's wrapped
+    /// position. Chaining minimum images along the edges (each shorter than
+    /// half the box) stays right for cells of any size, where unwrapping every
+    /// vertex against the first would fail once a cell spans half the box.
     #[inline]
     pub fn local_polygon(&self, cell: usize, local: &mut Vec<Vec2>) -> Vec2 {
         let vs = &self.cells[cell];
         let origin = self.positions[vs[0] as usize];
         local.clear();
-        local.extend(
-            vs.iter()
-                .map(|&v| self.torus.delta(origin, self.positions[v as usize])),
-        );
+        local.push([0.0, 0.0]);
+        let (mut previous, mut at) = (origin, [0.0, 0.0]);
+        for &v in &vs[1..] {
+            let p = self.positions[v as usize];
+            let d = self.torus.delta(previous, p);
+            at = [at[0] + d[0], at[1] + d[1]];
+            local.push(at);
+            previous = p;
+        }
         origin
     }
 
@@ -157,6 +174,8 @@ impl Mesh {
 
     /// Checks every invariant of physics.md §1; returns the relative error of
     /// the area sum. `time` and `step` go into the error for the report.
+    // The negated comparisons are deliberate: a NaN must fail them.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub fn check_invariants(&self, time: f64, step: u64) -> Result<f64, SimError> {
         let broken = |invariant, cell, detail: String| SimError::Invariant {
             invariant,
@@ -241,7 +260,9 @@ fn vertex_cells_of(cells: &[Vec<u32>], vertex_count: usize) -> Result<Vec<[u32; 
         for &v in vs {
             let v = v as usize;
             if v >= vertex_count {
-                return Err(format!("cell {c} names vertex {v}, but there are {vertex_count}"));
+                return Err(format!(
+                    "cell {c} names vertex {v}, but there are {vertex_count}"
+                ));
             }
             if counts[v] >= 3 {
                 return Err(format!("vertex {v} belongs to more than 3 cells"));

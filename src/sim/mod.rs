@@ -41,10 +41,13 @@ pub fn validate_cell_count(n_cells: usize) -> Result<(), SimError> {
             format!("must be at least {MIN_CELLS}, got {n_cells}"),
         ));
     }
-    if n_cells % 2 != 0 {
+    if !n_cells.is_multiple_of(2) {
         return Err(SimError::parameter(
             "N",
-            format!("must be even for the 50:50 mixture, got {n_cells}; use {}", n_cells + 1),
+            format!(
+                "must be even for the 50:50 mixture, got {n_cells}; use {}",
+                n_cells + 1
+            ),
         ));
     }
     Ok(())
@@ -55,7 +58,10 @@ pub fn validate_shape_index(p0: f64) -> Result<(), SimError> {
     if p0.is_finite() && p0 > 0.0 {
         Ok(())
     } else {
-        Err(SimError::parameter("p0", format!("must be a finite number > 0, got {p0}")))
+        Err(SimError::parameter(
+            "p0",
+            format!("must be a finite number > 0, got {p0}"),
+        ))
     }
 }
 
@@ -65,7 +71,8 @@ pub fn initial_mesh(n_cells: usize, p0: f64, streams: &mut JobStreams) -> Result
     validate_cell_count(n_cells)?;
     validate_shape_index(p0)?;
     let side = box_side(n_cells);
-    let points = voronoi::random_points(n_cells, side, voronoi::MIN_SPACING, &mut streams.structure)?;
+    let points =
+        voronoi::random_points(n_cells, side, voronoi::MIN_SPACING, &mut streams.structure)?;
     let (vertices, cells) = voronoi::periodic_voronoi(&points, side)?;
     let types = mesh::binary_mixture(n_cells, &mut streams.structure);
     Mesh::new(side, vertices, cells, types, p0)

@@ -1,10 +1,11 @@
 //! Random numbers that are bitwise reproducible on every machine.
 //!
-//! The generator is Xoshiro256++ from `rand`'s family. Gaussian draws use
-//! Marsaglia's polar method with `libm`'s logarithm (a pure-Rust
-//! implementation), not the platform's libm, so that the same seed gives the
-//! same bits on any operating system.
+//! The generator is Xoshiro256++ from `rand`'s family. Gaussian draws are
+//! `rand_distr`'s ziggurat, built without its `std_math` feature so that its
+//! rare `exp`/`ln` calls go to `libm` (pure Rust) rather than the platform's
+//! math library: the same seed gives the same bits on any operating system.
 
+use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::rand_core::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -12,16 +13,11 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 #[derive(Clone, Debug)]
 pub struct RandomStream {
     rng: Xoshiro256PlusPlus,
-    /// The polar method yields Gaussians in pairs; the second waits here.
-    spare_normal: Option<f64>,
 }
 
 impl RandomStream {
     fn from_rng(rng: Xoshiro256PlusPlus) -> Self {
-        RandomStream {
-            rng,
-            spare_normal: None,
-        }
+        RandomStream { rng }
     }
 
     /// Uniform in `[0, 1)` with 53 random bits.
@@ -38,19 +34,7 @@ impl RandomStream {
     /// A standard normal variate.
     #[inline]
     pub fn normal(&mut self) -> f64 {
-        if let Some(z) = self.spare_normal.take() {
-            return z;
-        }
-        loop {
-            let u = 2.0 * self.uniform() - 1.0;
-            let v = 2.0 * self.uniform() - 1.0;
-            let s = u * u + v * v;
-            if s > 0.0 && s < 1.0 {
-                let factor = (-2.0 * libm::log(s) / s).sqrt();
-                self.spare_normal = Some(v * factor);
-                return u * factor;
-            }
-        }
+        StandardNormal.sample(&mut self.rng)
     }
 }
 

@@ -45,25 +45,21 @@ pub struct T1Outcome {
 /// Scratch of the T1 search, kept between steps.
 #[derive(Clone, Debug, Default)]
 pub struct T1Scratch {
+    /// Short edges `(a, b, cell with b after a)`, `a < b`.
     candidates: Vec<(u32, u32, u32)>,
     touched: Vec<bool>,
 }
 
-/// True if any edge is shorter than the threshold: the cheap check that
-/// runs every step (squared lengths only).
-pub fn any_short_edge(mesh: &Mesh, threshold: f64) -> bool {
-    let t2 = threshold * threshold;
-    mesh.cells.iter().any(|vs| {
-        let m = vs.len();
-        (0..m).any(|k| {
-            let a = vs[k];
-            let b = vs[if k + 1 == m { 0 } else { k + 1 }];
-            a < b && {
-                let d = mesh.torus.delta(mesh.positions[a as usize], mesh.positions[b as usize]);
-                d[0] * d[0] + d[1] * d[1] < t2
-            }
-        })
-    })
+impl T1Scratch {
+    /// Where a search (the force kernel's) leaves the short edges it finds.
+    pub fn short_edges(&mut self) -> &mut Vec<(u32, u32, u32)> {
+        &mut self.candidates
+    }
+
+    /// True if the last search found a short edge.
+    pub fn found_any(&self) -> bool {
+        !self.candidates.is_empty()
+    }
 }
 
 /// Flips short edges, one transition per cell per pass, in passes until a
@@ -75,10 +71,29 @@ pub fn apply_t1s(
     time: f64,
     step: u64,
 ) -> Result<T1Outcome, SimError> {
+    collect_short_edges(
+        mesh,
+        rule.threshold * rule.threshold,
+        &mut scratch.candidates,
+    );
+    apply_t1s_to_found(mesh, rule, scratch, time, step)
+}
+
+/// [`apply_t1s`] when the short edges of the current mesh are already in
+/// [`T1Scratch::short_edges`] (as the force kernel leaves them).
+pub fn apply_t1s_to_found(
+    mesh: &mut Mesh,
+    rule: &T1Rule,
+    scratch: &mut T1Scratch,
+    time: f64,
+    step: u64,
+) -> Result<T1Outcome, SimError> {
     let mut outcome = T1Outcome::default();
     let t2 = rule.threshold * rule.threshold;
-    for _ in 0..MAX_PASSES {
-        collect_short_edges(mesh, t2, &mut scratch.candidates);
+    for pass in 0..MAX_PASSES {
+        if pass > 0 {
+            collect_short_edges(mesh, t2, &mut scratch.candidates);
+        }
         scratch.touched.clear();
         scratch.touched.resize(mesh.cell_count(), false);
         let mut flipped = 0;
@@ -114,7 +129,9 @@ fn collect_short_edges(mesh: &Mesh, t2: f64, out: &mut Vec<(u32, u32, u32)>) {
             let b = vs[if k + 1 == m { 0 } else { k + 1 }];
             // Each edge is a->b in one cell and b->a in the other: take it once.
             if a < b {
-                let d = mesh.torus.delta(mesh.positions[a as usize], mesh.positions[b as usize]);
+                let d = mesh
+                    .torus
+                    .delta(mesh.positions[a as usize], mesh.positions[b as usize]);
                 if d[0] * d[0] + d[1] * d[1] < t2 {
                     out.push((a, b, c as u32));
                 }
@@ -160,21 +177,30 @@ fn flip(mesh: &mut Mesh, a: u32, b: u32, c1: u32, new_length: f64, touched: &mut
     }
 
     // Geometry: the new edge is perpendicular to a->b through its midpoint,
-    // with `a` on the side of c1 (the left of a->b).
+    // with `a` on the side of c1. In a calm mesh that is the left of a->b;
+    // but a fast pair of vertices can pass through each other within one
+    // step, reversing the edge, so the side is taken from where c1 and c2
+    // actually are (their centroids), which puts a tangled edge right again.
     let torus = mesh.torus;
     let pa = mesh.positions[ai];
     let e = torus.delta(pa, mesh.positions[bi]);
     let mid = [pa[0] + 0.5 * e[0], pa[1] + 0.5 * e[1]];
+    let mut local = Vec::new();
+    let (_, _, centroid_1) = mesh.cell_geometry(four[0], &mut local);
+    let (_, _, centroid_2) = mesh.cell_geometry(four[1], &mut local);
+    let towards_c1 = torus.delta(centroid_2, centroid_1);
     let len = (e[0] * e[0] + e[1] * e[1]).sqrt();
     let left: Vec2 = if len > 0.0 {
-        [-e[1] / len, e[0] / len]
+        let perpendicular = [-e[1] / len, e[0] / len];
+        if perpendicular[0] * towards_c1[0] + perpendicular[1] * towards_c1[1] >= 0.0 {
+            perpendicular
+        } else {
+            [-perpendicular[0], -perpendicular[1]]
+        }
     } else {
-        // A zero-length edge has no direction: point towards c1's centroid.
-        let mut local = Vec::new();
-        let (_, _, centroid) = mesh.cell_geometry(four[0], &mut local);
-        let d = torus.delta(torus.wrap_point(mid), centroid);
-        let dl = (d[0] * d[0] + d[1] * d[1]).sqrt();
-        [d[0] / dl, d[1] / dl]
+        // A zero-length edge has no direction of its own.
+        let d = (towards_c1[0] * towards_c1[0] + towards_c1[1] * towards_c1[1]).sqrt();
+        [towards_c1[0] / d, towards_c1[1] / d]
     };
     let h = 0.5 * new_length;
     mesh.positions[ai] = torus.wrap_point([mid[0] + h * left[0], mid[1] + h * left[1]]);
@@ -215,7 +241,10 @@ fn replace_cell(cells: &mut [u32; 3], old: u32, new: u32) {
 fn insert_beside(mesh: &mut Mesh, cell: usize, at: u32, new: u32, shared_with: usize) {
     let vs = &mesh.cells[cell];
     let m = vs.len();
-    let k = vs.iter().position(|&x| x == at).expect("vertex listed in its cell");
+    let k = vs
+        .iter()
+        .position(|&x| x == at)
+        .expect("vertex listed in its cell");
     let next = vs[(k + 1) % m];
     let position = if mesh.cells[shared_with].contains(&next) {
         k + 1

@@ -101,7 +101,10 @@ impl SpacingGrid {
 /// The periodic Voronoi tessellation of `points` in the box of side `side`:
 /// vertex positions (wrapped) and each cell's vertices counter-clockwise,
 /// cell `i` being the cell of point `i`.
-pub fn periodic_voronoi(points: &[Vec2], side: f64) -> Result<(Vec<Vec2>, Vec<Vec<u32>>), SimError> {
+pub fn periodic_voronoi(
+    points: &[Vec2],
+    side: f64,
+) -> Result<(Vec<Vec2>, Vec<Vec<u32>>), SimError> {
     let n = points.len();
     let torus = Torus::new(side);
     // Image `s` (0..9) of point `i` has index `s * n + i`; image 4 is central.
@@ -211,7 +214,9 @@ fn triangle_key(
     let mut named = corners.map(|e| (e % n, shifts[e / n].0, shifts[e / n].1));
     named.sort();
     if named[0].0 == named[1].0 || named[1].0 == named[2].0 {
-        return Err("a Delaunay triangle joins a point to its own image: the box is too small".into());
+        return Err(
+            "a Delaunay triangle joins a point to its own image: the box is too small".into(),
+        );
     }
     let (_, bx, by) = named[0];
     Ok(named.map(|(o, sx, sy)| (o, sx - bx, sy - by)))
@@ -223,5 +228,8 @@ fn circumcentre(a: Vec2, b: Vec2, c: Vec2) -> Vec2 {
     let b2 = bx * bx + by * by;
     let c2 = cx * cx + cy * cy;
     let d = 2.0 * (bx * cy - by * cx);
-    [a[0] + (cy * b2 - by * c2) / d, a[1] + (bx * c2 - cx * b2) / d]
+    [
+        a[0] + (cy * b2 - by * c2) / d,
+        a[1] + (bx * c2 - cx * b2) / d,
+    ]
 }

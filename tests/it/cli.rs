@@ -1,0 +1,186 @@
+//! The command line, run as a user runs it.
+
+use std::process::Command;
+
+use avmfss::meshfile::MeshFile;
+
+use crate::helpers::{finite_difference_forces, max_relative_difference};
+
+fn avmfss(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+#[test]
+fn mesh_then_forces_gives_the_gradient_of_the_energy() {
+    let dir = tempdir();
+    let path = dir.join("mesh.json");
+    let out = avmfss(&[
+        "mesh",
+        "--n",
+        "36",
+        "--seed",
+        "4",
+        "--p0",
+        "3.9",
+        "--relax",
+        "2",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let text = std::fs::read_to_string(&path).unwrap();
+    let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(value["box"].as_f64().unwrap(), 6.0);
+    assert_eq!(value["cells"].as_array().unwrap().len(), 36);
+    assert_eq!(value["vertices"].as_array().unwrap().len(), 72);
+    let types = value["cell_type"].as_array().unwrap();
+    assert_eq!(types.iter().filter(|t| *t == "alpha").count(), 18);
+    let a0: Vec<f64> = value["a0"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let p0: Vec<f64> = value["p0"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    for (a, p) in a0.iter().zip(&p0) {
+        assert!((p - 3.9 * a.sqrt()).abs() < 1e-12);
+    }
+
+    let out = avmfss(&["forces", "--mesh", path.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let forces: Vec<[f64; 2]> = serde_json::from_value(printed["forces"].clone()).unwrap();
+    let file: MeshFile = serde_json::from_str(&text).unwrap();
+    let (mesh, elasticity) = file.into_mesh().unwrap();
+    let numeric = finite_difference_forces(&mesh, &elasticity, 1e-6);
+    assert!(max_relative_difference(&forces, &numeric) < 1e-6);
+    assert!(printed["energy"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn invalid_arguments_exit_nonzero_with_one_line() {
+    let dir = tempdir();
+    let out_path = dir.join("x.json");
+    let out_arg = out_path.to_str().unwrap();
+    for (args, needle) in [
+        (
+            vec!["mesh", "--n", "63", "--seed", "1", "--out", out_arg],
+            "even",
+        ),
+        (
+            vec!["mesh", "--n", "8", "--seed", "1", "--out", out_arg],
+            "at least 16",
+        ),
+        (
+            vec![
+                "mesh", "--n", "64", "--seed", "1", "--p0", "-1", "--out", out_arg,
+            ],
+            "p0",
+        ),
+        (
+            vec!["mesh", "--n", "64", "--seed", "one", "--out", out_arg],
+            "--seed",
+        ),
+        (
+            vec!["bench", "sim", "--n", "64", "--steps", "10", "--dt", "-0.1"],
+            "dt",
+        ),
+        (
+            vec![
+                "bench",
+                "sim",
+                "--n",
+                "64",
+                "--steps",
+                "10",
+                "--effects",
+                "magic",
+            ],
+            "unknown effect",
+        ),
+    ] {
+        let out = avmfss(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} should fail");
+        assert_eq!(stderr.trim().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+    assert!(
+        !out_path.exists(),
+        "a failed command must not write its output"
+    );
+}
+
+#[test]
+fn forces_rejects_a_file_that_is_not_a_tiling() {
+    let dir = tempdir();
+    let path = dir.join("bad.json");
+    std::fs::write(
+        &path,
+        r#"{"box": 4.0, "vertices": [[0,0],[1,0],[0,1]], "cells": [[0,1,2]], "cell_type": ["alpha"], "a0": [0.8], "p0": [3.0], "lambda_a": 1, "lambda_p": 1}"#,
+    )
+    .unwrap();
+    let out = avmfss(&["forces", "--mesh", path.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("invalid mesh"));
+}
+
+#[test]
+fn bench_sim_ends_with_the_figure_of_merit() {
+    let out = avmfss(&[
+        "bench",
+        "sim",
+        "--n",
+        "64",
+        "--steps",
+        "200",
+        "--effects",
+        "all",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let last = stdout.trim().lines().last().unwrap();
+    let value: f64 = last
+        .strip_prefix("ns_per_vertex_step: ")
+        .expect(last)
+        .parse()
+        .unwrap();
+    assert!(value > 0.0 && value.is_finite());
+    for effect in ["propulsion", "rotation", "thermal", "tension", "t1"] {
+        assert!(stdout.contains(&format!("without {effect}")), "{stdout}");
+    }
+}
+
+/// A fresh folder under the system temp dir, unique to this test process.
+fn tempdir() -> std::path::PathBuf {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static COUNTER: AtomicUsize = AtomicUsize::new(0);
+    let dir = std::env::temp_dir().join(format!(
+        "avmfss-test-{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}

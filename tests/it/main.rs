@@ -1,0 +1,8 @@
+//! The integration tests: one binary, a module per area.
+
+mod cli;
+mod helpers;
+mod sim_forces;
+mod sim_hard_cases;
+mod sim_laws;
+mod sim_t1;

@@ -1,0 +1,129 @@
+//! The hard-case suite: each case is named, each must keep every invariant
+//! or (for the unstable time step) fail with an error that says what broke.
+
+use avmfss::sim::voronoi::periodic_voronoi;
+use avmfss::sim::{
+    box_side, initial_mesh, mesh::binary_mixture, Dynamics, Invariant, JobStreams, Mesh, SimError,
+    Simulation,
+};
+
+fn run_case(name: &str, n: usize, p0: f64, v0: f64, duration: f64) -> Simulation {
+    let mut streams = JobStreams::from_seed(n as u64 + (p0 * 100.0) as u64);
+    let mesh = initial_mesh(n, p0, &mut streams).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let dynamics = Dynamics {
+        v0,
+        ..Dynamics::default()
+    };
+    let mut sim = Simulation::new(mesh, dynamics, streams.noise).unwrap();
+    sim.advance(duration)
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    sim
+}
+
+#[test]
+fn hard_cases_grid_of_shape_activity_and_size() {
+    for p0 in [3.5, 3.9, 4.2] {
+        for v0 in [0.02, 1.0] {
+            for (n, duration) in [(16, 200.0), (2500, 3.0)] {
+                let name = format!("p0={p0} v0={v0} N={n}");
+                let sim = run_case(&name, n, p0, v0, duration);
+                assert!(
+                    sim.area_sum_rel_error_max < 1e-9,
+                    "{name}: area sum error {}",
+                    sim.area_sum_rel_error_max
+                );
+                assert_eq!(sim.steps, (duration / 0.01).round() as u64, "{name}");
+            }
+        }
+    }
+}
+
+#[test]
+fn hard_case_nearly_degenerate_square_lattice() {
+    // A square lattice is cocircular everywhere: each Voronoi vertex would
+    // have degree 4. A 1e-7 jitter splits them into pairs 1e-7 apart; the
+    // first steps must flip those edges and carry on.
+    let n = 64;
+    let side = box_side(n);
+    let mut streams = JobStreams::from_seed(99);
+    let points: Vec<[f64; 2]> = (0..n)
+        .map(|i| {
+            let (x, y) = ((i % 8) as f64 + 0.5, (i / 8) as f64 + 0.5);
+            [
+                x + 1e-7 * (streams.structure.uniform() - 0.5),
+                y + 1e-7 * (streams.structure.uniform() - 0.5),
+            ]
+        })
+        .collect();
+    let (vertices, cells) =
+        periodic_voronoi(&points, side).expect("tessellation of a jittered lattice");
+    let types = binary_mixture(n, &mut streams.structure);
+    let mesh = Mesh::new(side, vertices, cells, types, 3.8).expect("a valid tiling");
+    let shortest = mesh
+        .cells
+        .iter()
+        .flat_map(|vs| (0..vs.len()).map(move |k| (vs[k], vs[(k + 1) % vs.len()])))
+        .map(|(a, b)| {
+            let d = mesh
+                .torus
+                .delta(mesh.positions[a as usize], mesh.positions[b as usize]);
+            d[0].hypot(d[1])
+        })
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        shortest < 1e-5,
+        "the lattice should give near-zero edges, shortest {shortest}"
+    );
+    let dynamics = Dynamics {
+        v0: 0.1,
+        ..Dynamics::default()
+    };
+    let mut sim = Simulation::new(mesh, dynamics, streams.noise).unwrap();
+    sim.advance(20.0).expect("the degenerate start relaxes");
+    assert!(
+        sim.t1_count >= 32,
+        "tiny edges must flip: {} T1s",
+        sim.t1_count
+    );
+}
+
+#[test]
+fn hard_case_a_million_steps_at_n64() {
+    let mut streams = JobStreams::from_seed(64);
+    let mesh = initial_mesh(64, 3.9, &mut streams).unwrap();
+    let dynamics = Dynamics {
+        v0: 0.5,
+        ..Dynamics::default()
+    };
+    let mut sim = Simulation::new(mesh, dynamics, streams.noise).unwrap();
+    sim.run_steps(1_000_000)
+        .expect("a long run keeps every invariant");
+    assert_eq!(sim.steps, 1_000_000);
+    assert!((sim.time - 10_000.0).abs() < 1e-9);
+    assert!(sim.t1_count > 1000, "{} T1s", sim.t1_count);
+    assert!(sim.area_sum_rel_error_max < 1e-9);
+}
+
+#[test]
+fn hard_case_unstable_time_step_is_an_error_not_a_crash() {
+    let mut streams = JobStreams::from_seed(5);
+    let mesh = initial_mesh(100, 3.78, &mut streams).unwrap();
+    let dynamics = Dynamics {
+        v0: 0.1,
+        dt: 0.5,
+        ..Dynamics::default()
+    };
+    let mut sim = Simulation::new(mesh, dynamics, streams.noise).unwrap();
+    let err = sim.advance(1000.0).expect_err("dt = 0.5 is unstable");
+    match &err {
+        SimError::Invariant {
+            time, invariant, ..
+        } => {
+            assert!(*time > 0.0 && *time <= 1000.0);
+            assert_ne!(*invariant, Invariant::T1Settles, "{err}");
+        }
+        other => panic!("expected an invariant error, got {other}"),
+    }
+    let text = err.to_string();
+    assert!(text.contains("broken at t = "), "{text}");
+}
