@@ -5,7 +5,9 @@
 use std::fmt;
 use std::time::Instant;
 
+use crate::job::JobSpec;
 use crate::sim::forces::{elastic_forces, ForceScratch};
+use crate::sim::observe::Sampler;
 use crate::sim::{initial_mesh, Dynamics, JobStreams, SimError, Simulation};
 
 /// Repeats per measurement; the median is reported (the machines are shared).
@@ -88,7 +90,8 @@ pub struct Timing {
 pub struct BenchReport {
     pub config: BenchConfig,
     pub full: Timing,
-    /// The full step with one effect removed, per selected effect.
+    /// The full step with one effect removed, per selected effect, and
+    /// with a job's default sampling added.
     pub ablation: Vec<Timing>,
     /// Parts of the step timed alone on the same state.
     pub parts: Vec<Timing>,
@@ -155,6 +158,31 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
             });
         }
     }
+
+    // The full step with the default sampling of a job (Fs, MSD and shape
+    // index every dt_sample): what observing adds to the step.
+    let plan =
+        JobSpec::new(config.n_cells, config.dynamics.v0, config.p0, config.seed).sampling_plan();
+    let sampled = {
+        let mut sim = warm.clone();
+        let mut sampler = Sampler::new(plan.clone(), &sim.mesh);
+        let samples_per_repeat = per_repeat.div_ceil(plan.steps_per_sample).max(1);
+        let seconds = median_seconds(|| {
+            for _ in 0..samples_per_repeat {
+                sim.run_steps(plan.steps_per_sample)?;
+                sampler.sample(&sim.mesh);
+            }
+            Ok::<_, SimError>(())
+        })?;
+        seconds * 1e9
+            / (warm.mesh.vertex_count() as f64
+                * (samples_per_repeat * plan.steps_per_sample) as f64)
+    };
+    ablation.push(Timing {
+        label: format!("with sampling every {} steps", plan.steps_per_sample),
+        ns_per_vertex_step: sampled,
+        t1_count: None,
+    });
 
     // Parts alone, each called once per step on the warmed-up state.
     let mut parts = Vec::new();
@@ -270,5 +298,60 @@ impl fmt::Display for BenchReport {
             )?;
         }
         write!(f, "ns_per_vertex_step: {full:.3}")
+    }
+}
+
+/// `avmfss bench jobs`: independent jobs one after another on one thread,
+/// then on a rayon pool with one thread per core; the speed-up, and whether
+/// the results agree bit for bit (they must: a job is single-threaded).
+#[derive(Clone, Debug)]
+pub struct ParallelReport {
+    pub jobs: usize,
+    pub threads: usize,
+    pub sequential_seconds: f64,
+    pub parallel_seconds: f64,
+    pub identical: bool,
+}
+
+pub fn bench_jobs(specs: &[JobSpec]) -> Result<ParallelReport, crate::job::JobError> {
+    use rayon::prelude::*;
+    let strip = |mut r: crate::job::JobResult| {
+        r.wall_seconds = 0.0;
+        r
+    };
+    let start = Instant::now();
+    let sequential: Vec<_> = specs
+        .iter()
+        .map(|s| crate::job::run_job(s).map(strip))
+        .collect::<Result<_, _>>()?;
+    let sequential_seconds = start.elapsed().as_secs_f64();
+    let start = Instant::now();
+    let parallel: Vec<_> = specs
+        .par_iter()
+        .map(|s| crate::job::run_job(s).map(strip))
+        .collect::<Result<_, _>>()?;
+    let parallel_seconds = start.elapsed().as_secs_f64();
+    Ok(ParallelReport {
+        jobs: specs.len(),
+        threads: rayon::current_num_threads(),
+        sequential_seconds,
+        parallel_seconds,
+        identical: sequential == parallel,
+    })
+}
+
+impl fmt::Display for ParallelReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "{} jobs: {:.2} s on 1 thread, {:.2} s on {} threads",
+            self.jobs, self.sequential_seconds, self.parallel_seconds, self.threads
+        )?;
+        writeln!(f, "results identical: {}", self.identical)?;
+        write!(
+            f,
+            "speedup: {:.2}",
+            self.sequential_seconds / self.parallel_seconds
+        )
     }
 }

@@ -4,5 +4,6 @@
 //! of a mesh used by the command line; `bench` the step benchmark.
 
 pub mod bench;
+pub mod job;
 pub mod meshfile;
 pub mod sim;

@@ -17,7 +17,8 @@ use super::rng::RandomStream;
 use super::t1::{apply_t1s_to_found, T1Rule, T1Scratch};
 
 /// The integrators a job can choose.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Integrator {
     /// Euler–Maruyama: first order, the field's reference.
     #[default]
@@ -209,17 +210,22 @@ impl Simulation {
     /// invariants every [`CHECK_INTERVAL`] steps and at the end.
     pub fn advance(&mut self, duration: f64) -> Result<(), SimError> {
         let steps = (duration / self.dynamics.dt).round() as u64;
-        self.run_steps(steps)
+        self.run_steps(steps)?;
+        self.check()
     }
 
-    /// Runs `steps` steps with invariant checks.
+    /// Runs `steps` steps, checking the invariants whenever the step count
+    /// passes a multiple of [`CHECK_INTERVAL`] (not at the end: a caller
+    /// that runs many short stretches, such as the sampler, would otherwise
+    /// pay a check for each; [`Simulation::advance`] and the job runner check
+    /// at the end).
     pub fn run_steps(&mut self, steps: u64) -> Result<(), SimError> {
         let mut left = steps;
         while left > 0 {
             let chunk = left.min(CHECK_INTERVAL - self.steps % CHECK_INTERVAL);
             self.run_unchecked(chunk)?;
             left -= chunk;
-            if self.steps.is_multiple_of(CHECK_INTERVAL) || left == 0 {
+            if self.steps.is_multiple_of(CHECK_INTERVAL) {
                 self.check()?;
             }
         }

@@ -8,6 +8,7 @@ pub mod error;
 pub mod forces;
 pub mod geometry;
 pub mod mesh;
+pub mod observe;
 pub mod rng;
 pub mod t1;
 pub mod voronoi;

@@ -2,6 +2,8 @@
 
 mod cli;
 mod helpers;
+mod job_spec;
+mod observables;
 mod sim_forces;
 mod sim_hard_cases;
 mod sim_laws;

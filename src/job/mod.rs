@@ -1,0 +1,8 @@
+//! The job: one `(N, v0, p0, seed)` trajectory with its settings. One schema,
+//! used by `avmfss simulate`, the campaign expansion and the service.
+
+mod run;
+mod spec;
+
+pub use run::{run_job, JobError};
+pub use spec::{FieldError, JobResult, JobSpec, Observable};

@@ -1,0 +1,95 @@
+//! Running a job: the initial mesh, the equilibration, the sampled run.
+
+use std::time::Instant;
+
+use crate::sim::observe::Sampler;
+use crate::sim::{initial_mesh, JobStreams, SimError, Simulation, SIM_VERSION};
+
+use super::spec::{FieldError, JobResult, JobSpec};
+
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    /// The spec cannot be run; the message names the field.
+    #[error("invalid job: {0}")]
+    Spec(FieldError),
+    /// The run went bad; it wrote no result.
+    #[error("simulation failed: {0}")]
+    Sim(SimError),
+}
+
+// Written out rather than `#[from]`, which would also make the inner error
+// the `source` and print its message twice in an error chain.
+impl From<FieldError> for JobError {
+    fn from(e: FieldError) -> Self {
+        JobError::Spec(e)
+    }
+}
+
+impl From<SimError> for JobError {
+    fn from(e: SimError) -> Self {
+        JobError::Sim(e)
+    }
+}
+
+/// Runs one job to its result. Deterministic: the same spec gives the same
+/// result, bit for bit, but for `wall_seconds`.
+pub fn run_job(spec: &JobSpec) -> Result<JobResult, JobError> {
+    spec.validate()?;
+    let started = Instant::now();
+    let mut streams = JobStreams::from_seed(spec.seed);
+    let mesh = initial_mesh(spec.n, spec.p0, &mut streams)?;
+    let mut sim = Simulation::new(mesh, spec.dynamics(), streams.noise)?;
+    sim.advance(spec.t_equil)?;
+    let t1_equil = sim.t1_count;
+
+    let plan = spec.sampling_plan();
+    let samples = (spec.t_run / spec.dt).round() as u64 / plan.steps_per_sample;
+    let steps_per_sample = plan.steps_per_sample;
+    let lags: Vec<f64> = plan
+        .lags
+        .iter()
+        .map(|&l| l as f64 * spec.dt_sample)
+        .collect();
+    let sampling = plan.fs || plan.msd || plan.shape;
+    let mut sampler = Sampler::new(plan.clone(), &sim.mesh);
+    if sampling {
+        for _ in 0..samples {
+            sim.run_steps(steps_per_sample)?;
+            sampler.sample(&sim.mesh);
+        }
+    }
+    // Whatever is left after the last whole sample (or all of it when
+    // nothing is sampled) still runs, so every job covers its t_run.
+    let run_steps = (spec.t_run / spec.dt).round() as u64;
+    let done = if sampling {
+        samples * steps_per_sample
+    } else {
+        0
+    };
+    sim.run_steps(run_steps - done)?;
+    sim.check()?;
+
+    let observations = sampler.finish();
+    let tracked = plan.fs || plan.msd;
+    let keep = |wanted: bool, v: Vec<f64>| if wanted { v } else { Vec::new() };
+    Ok(JobResult {
+        spec: spec.clone(),
+        sim_version: SIM_VERSION.to_string(),
+        n_alpha: spec.n / 2,
+        lags: if tracked { lags } else { Vec::new() },
+        n: if tracked {
+            observations.sums.n
+        } else {
+            Vec::new()
+        },
+        sum_fs: keep(plan.fs, observations.sums.sum_fs.clone()),
+        sum_fs2: keep(plan.fs, observations.sums.sum_fs2),
+        sum_msd: keep(plan.msd, observations.sums.sum_msd),
+        t1_count: sim.t1_count - t1_equil,
+        t1_count_equil: t1_equil,
+        steps: sim.steps,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        mean_shape_index: plan.shape.then_some(observations.mean_shape_index),
+        area_sum_rel_error_max: sim.area_sum_rel_error_max,
+    })
+}

@@ -1,0 +1,87 @@
+//! The job schema: defaults, unknown fields, validation messages.
+
+use avmfss::job::{JobSpec, Observable};
+use avmfss::sim::Integrator;
+
+fn parse(value: serde_json::Value) -> Result<JobSpec, String> {
+    serde_json::from_value::<JobSpec>(value).map_err(|e| e.to_string())
+}
+
+#[test]
+fn defaults_are_filled_in() {
+    let spec = parse(serde_json::json!({"N": 100, "v0": 0.1, "p0": 3.78, "seed": 7})).unwrap();
+    assert_eq!(spec.dt, 0.01);
+    assert_eq!(spec.integrator, Integrator::Euler);
+    assert_eq!(spec.k, 4.5);
+    assert_eq!(spec.lags_per_decade, 10);
+    assert_eq!(spec.t1_threshold, 0.01);
+    assert_eq!(
+        spec.observables,
+        vec![Observable::Fs, Observable::Msd, Observable::ShapeIndex]
+    );
+    spec.validate().unwrap();
+    // The echo names every field.
+    let echo = serde_json::to_value(&spec).unwrap();
+    for field in [
+        "N",
+        "v0",
+        "p0",
+        "seed",
+        "dt",
+        "integrator",
+        "t_equil",
+        "t_run",
+        "lambda_a",
+        "lambda_p",
+        "dr",
+        "t1_threshold",
+        "temperature",
+        "k",
+        "displacement",
+        "lags_per_decade",
+        "dt_sample",
+        "t_lag_max",
+        "origin_interval",
+    ] {
+        assert!(echo.get(field).is_some(), "{field} missing from the echo");
+    }
+}
+
+#[test]
+fn unknown_fields_are_named() {
+    let err =
+        parse(serde_json::json!({"N": 100, "v0": 0.1, "p0": 3.78, "seed": 7, "tmperature": 1}))
+            .unwrap_err();
+    assert!(err.contains("tmperature"), "{err}");
+}
+
+#[test]
+fn bad_values_name_their_field() {
+    let base = serde_json::json!({"N": 100, "v0": 0.1, "p0": 3.78, "seed": 7});
+    for (field, value, needle) in [
+        ("N", serde_json::json!(101), "even"),
+        ("N", serde_json::json!(10), "at least 16"),
+        ("p0", serde_json::json!(0.0), "> 0"),
+        ("v0", serde_json::json!(-0.1), ">= 0"),
+        ("dt", serde_json::json!(0.0), "(0, 1]"),
+        ("dt", serde_json::json!(2.0), "(0, 1]"),
+        ("t_run", serde_json::json!(0.0), "> 0"),
+        ("dt_sample", serde_json::json!(0.015), "multiple of dt"),
+        (
+            "origin_interval",
+            serde_json::json!(0.25),
+            "multiple of dt_sample",
+        ),
+        ("t_lag_max", serde_json::json!(5000.0), "t_run"),
+        ("k", serde_json::json!(-1.0), "wave number"),
+        ("lags_per_decade", serde_json::json!(0), "between 1 and 100"),
+        ("temperature", serde_json::json!(-1.0), ">= 0"),
+    ] {
+        let mut v = base.clone();
+        v[field] = value;
+        let spec = parse(v).unwrap();
+        let err = spec.validate().expect_err(field);
+        assert_eq!(err.field, field, "{err}");
+        assert!(err.message.contains(needle), "{field}: {err}");
+    }
+}

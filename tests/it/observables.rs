@@ -1,0 +1,292 @@
+//! Observables of a trajectory: the estimator, lag 0, unwrapping, merging.
+
+use avmfss::job::{run_job, JobSpec};
+use avmfss::sim::geometry::Vec2;
+use avmfss::sim::observe::{Displacement, LagSums, Sampler, SamplingPlan};
+use avmfss::sim::{CellType, Mesh};
+
+use crate::helpers::simulation;
+
+fn plan(lags: Vec<u64>, samples_per_origin: u64) -> SamplingPlan {
+    SamplingPlan {
+        steps_per_sample: 10,
+        samples_per_origin,
+        lags,
+        wave_number: 4.5,
+        displacement: Displacement::Plain,
+        fs: true,
+        msd: true,
+        shape: true,
+    }
+}
+
+fn centroids(mesh: &Mesh) -> Vec<Vec2> {
+    let mut local = Vec::new();
+    (0..mesh.cell_count())
+        .map(|c| mesh.cell_geometry(c, &mut local).2)
+        .collect()
+}
+
+/// The test's own tracking: unwrapped centroids by minimum-image increments.
+struct Track {
+    last: Vec<Vec2>,
+    unwrapped: Vec<Vec2>,
+}
+
+impl Track {
+    fn new(mesh: &Mesh) -> Self {
+        let c = centroids(mesh);
+        Track {
+            unwrapped: c.clone(),
+            last: c,
+        }
+    }
+    fn update(&mut self, mesh: &Mesh) {
+        for (i, c) in centroids(mesh).into_iter().enumerate() {
+            let d = mesh.torus.delta(self.last[i], c);
+            self.unwrapped[i][0] += d[0];
+            self.unwrapped[i][1] += d[1];
+            self.last[i] = c;
+        }
+    }
+}
+
+fn minus_mean(p: &[Vec2]) -> Vec<Vec2> {
+    let n = p.len() as f64;
+    let (mx, my) = p
+        .iter()
+        .fold((0.0, 0.0), |(x, y), q| (x + q[0] / n, y + q[1] / n));
+    p.iter().map(|q| [q[0] - mx, q[1] - my]).collect()
+}
+
+#[test]
+fn j0_estimator_equals_the_average_over_360_directions() {
+    let mut sim = simulation(100, 3.9, 1.0, 8, 5.0);
+    let mut sampler = Sampler::new(plan(vec![0, 30], 1000), &sim.mesh);
+    let mut track = Track::new(&sim.mesh);
+    let start = minus_mean(&track.unwrapped);
+    for _ in 0..30 {
+        sim.run_steps(10).unwrap();
+        sampler.sample(&sim.mesh);
+        track.update(&sim.mesh);
+    }
+    let end = minus_mean(&track.unwrapped);
+    let obs = sampler.finish();
+    assert_eq!(obs.sums.n, vec![1, 1]);
+    let k = 4.5;
+    let alpha: Vec<usize> = (0..100)
+        .filter(|&c| sim.mesh.cell_type[c] == CellType::Alpha)
+        .collect();
+    let mut direct = 0.0;
+    let mut largest = 0.0_f64;
+    for &c in &alpha {
+        let d = [end[c][0] - start[c][0], end[c][1] - start[c][1]];
+        largest = largest.max(d[0].hypot(d[1]));
+        let mut sum = 0.0;
+        for j in 0..360 {
+            let phi = (j as f64).to_radians();
+            sum += (k * (d[0] * phi.cos() + d[1] * phi.sin())).cos();
+        }
+        direct += sum / 360.0;
+    }
+    direct /= alpha.len() as f64;
+    assert!(
+        largest * k > 1.0,
+        "displacements too small to test the estimator: {largest}"
+    );
+    assert!(
+        (obs.sums.sum_fs[1] - direct).abs() < 1e-6,
+        "J0: {} vs directions: {direct}",
+        obs.sums.sum_fs[1]
+    );
+}
+
+#[test]
+fn lag_zero_is_exact_and_activity_relaxes_fs() {
+    let spec: JobSpec = serde_json::from_value(serde_json::json!({
+        "N": 64, "v0": 1.0, "p0": 3.9, "seed": 2, "t_equil": 10.0, "t_run": 60.0,
+        "t_lag_max": 30.0, "origin_interval": 5.0
+    }))
+    .unwrap();
+    let r = run_job(&spec).unwrap();
+    assert_eq!(r.lags[0], 0.0);
+    assert_eq!(r.sum_fs[0], r.n[0] as f64, "Fs = 1 at lag 0");
+    assert_eq!(r.sum_msd[0], 0.0, "MSD = 0 at lag 0");
+    let fs: Vec<f64> = r
+        .sum_fs
+        .iter()
+        .zip(&r.n)
+        .map(|(s, &n)| s / n as f64)
+        .collect();
+    let msd: Vec<f64> = r
+        .sum_msd
+        .iter()
+        .zip(&r.n)
+        .map(|(s, &n)| s / n as f64)
+        .collect();
+    assert!(
+        *fs.last().unwrap() < 0.3,
+        "Fs should decay at high activity: {fs:?}"
+    );
+    assert!(msd.last().unwrap() > &1.0, "MSD should grow: {msd:?}");
+    // Monotone on the log grid, up to the noise of a small system.
+    assert!(fs.windows(2).all(|w| w[1] < w[0] + 0.05), "{fs:?}");
+    assert!(msd.windows(2).all(|w| w[1] > w[0] * 0.9), "{msd:?}");
+    let shape = r.mean_shape_index.unwrap();
+    assert!(shape > 3.72 && shape < 4.5, "shape index {shape}");
+}
+
+#[test]
+fn drift_across_the_box_changes_nothing_after_centre_of_mass_removal() {
+    // Two copies of one trajectory; one is shifted by 0.37 L in x and
+    // 0.21 L in y after every step, so each cell crosses the box edges
+    // dozens of times. Unwrapping and the centre-of-mass removal must make
+    // the two measurements the same.
+    let mut still = simulation(64, 3.8, 0.3, 4, 2.0);
+    let mut moved = still.clone();
+    let side = still.mesh.torus.side();
+    let mut a = Sampler::new(plan(vec![0, 1, 5, 20, 60], 5), &still.mesh);
+    let mut b = Sampler::new(plan(vec![0, 1, 5, 20, 60], 5), &moved.mesh);
+    for _ in 0..120 {
+        still.run_steps(10).unwrap();
+        moved.run_steps(10).unwrap();
+        let torus = moved.mesh.torus;
+        for p in moved.mesh.positions.iter_mut() {
+            *p = torus.wrap_point([p[0] + 0.37 * side, p[1] + 0.21 * side]);
+        }
+        a.sample(&still.mesh);
+        b.sample(&moved.mesh);
+    }
+    let (a, b) = (a.finish().sums, b.finish().sums);
+    assert_eq!(a.n, b.n);
+    for l in 0..a.n.len() {
+        assert!(
+            (a.sum_msd[l] - b.sum_msd[l]).abs() <= 1e-9 * (1.0 + a.sum_msd[l]),
+            "lag {l}: {a:?} {b:?}"
+        );
+        assert!((a.sum_fs[l] - b.sum_fs[l]).abs() <= 1e-9 * a.n[l] as f64);
+    }
+    assert!(a.sum_msd[4] > 0.0);
+}
+
+#[test]
+fn a_uniform_drift_alone_gives_zero_msd() {
+    let mut sim = simulation(36, 3.8, 0.0, 6, 1.0);
+    let side = sim.mesh.torus.side();
+    let mut sampler = Sampler::new(plan(vec![0, 3, 10, 40], 2), &sim.mesh);
+    for _ in 0..50 {
+        let torus = sim.mesh.torus;
+        for p in sim.mesh.positions.iter_mut() {
+            *p = torus.wrap_point([p[0] + 0.45 * side, p[1] - 0.3 * side]);
+        }
+        sampler.sample(&sim.mesh);
+    }
+    let sums = sampler.finish().sums;
+    assert!(sums.n[3] > 0);
+    for l in 0..sums.n.len() {
+        assert!(
+            sums.sum_msd[l].abs() < 1e-20 * (1.0 + side * side),
+            "lag {l}: MSD {}",
+            sums.sum_msd[l]
+        );
+        assert!((sums.sum_fs[l] - sums.n[l] as f64).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn cage_relative_displacements_remove_a_collective_translation() {
+    // In plain mode a drift of part of the system shows up as MSD; relative
+    // to the cage the displacement of a cell moving with its neighbours is 0.
+    let mut sim = simulation(64, 3.8, 0.0, 12, 1.0);
+    let mut p = plan(vec![0, 10], 100);
+    p.displacement = Displacement::CageRelative;
+    let mut cage = Sampler::new(p.clone(), &sim.mesh);
+    p.displacement = Displacement::Plain;
+    let mut plain = Sampler::new(p, &sim.mesh);
+    // A shear flow along x, smooth in y: neighbours move alike.
+    let side = sim.mesh.torus.side();
+    for _ in 0..10 {
+        let torus = sim.mesh.torus;
+        for q in sim.mesh.positions.iter_mut() {
+            let shift = 0.01 * (2.0 * std::f64::consts::PI * q[1] / side).sin();
+            *q = torus.wrap_point([q[0] + shift, q[1]]);
+        }
+        cage.sample(&sim.mesh);
+        plain.sample(&sim.mesh);
+    }
+    let (cage, plain) = (cage.finish().sums, plain.finish().sums);
+    assert!(
+        plain.sum_msd[1] > 1e-3,
+        "the shear should move cells: {}",
+        plain.sum_msd[1]
+    );
+    assert!(
+        cage.sum_msd[1] < 0.05 * plain.sum_msd[1],
+        "cage {} vs plain {}",
+        cage.sum_msd[1],
+        plain.sum_msd[1]
+    );
+}
+
+fn sums(r: &avmfss::job::JobResult) -> LagSums {
+    LagSums {
+        n: r.n.clone(),
+        sum_fs: r.sum_fs.clone(),
+        sum_fs2: r.sum_fs2.clone(),
+        sum_msd: r.sum_msd.clone(),
+    }
+}
+
+#[test]
+fn results_of_two_seeds_merge_by_addition_in_either_order() {
+    let spec = |seed| -> JobSpec {
+        serde_json::from_value(serde_json::json!({
+            "N": 64, "v0": 0.5, "p0": 3.85, "seed": seed, "t_equil": 5.0, "t_run": 20.0,
+            "t_lag_max": 10.0, "origin_interval": 2.0
+        }))
+        .unwrap()
+    };
+    let (a, b) = (run_job(&spec(1)).unwrap(), run_job(&spec(2)).unwrap());
+    assert_eq!(a.lags, b.lags);
+    let mut ab = sums(&a);
+    ab.add(&sums(&b));
+    let mut ba = sums(&b);
+    ba.add(&sums(&a));
+    assert_eq!(ab, ba, "addition of two jobs is order independent");
+    for l in 0..ab.n.len() {
+        assert_eq!(ab.n[l], a.n[l] + b.n[l]);
+        assert_eq!(ab.sum_fs2[l], a.sum_fs2[l] + b.sum_fs2[l]);
+    }
+    assert_ne!(a.sum_fs, b.sum_fs, "different seeds must differ");
+}
+
+#[test]
+fn job_results_are_bitwise_deterministic_but_for_wall_time() {
+    let spec: JobSpec = serde_json::from_value(serde_json::json!({
+        "N": 64, "v0": 0.4, "p0": 3.8, "seed": 3, "t_equil": 5.0, "t_run": 20.0,
+        "t_lag_max": 10.0, "origin_interval": 1.0, "displacement": "cage_relative",
+        "integrator": "heun", "temperature": 0.001
+    }))
+    .unwrap();
+    let text = |mut r: avmfss::job::JobResult| {
+        assert!(r.wall_seconds > 0.0);
+        r.wall_seconds = 0.0;
+        serde_json::to_string(&r).unwrap()
+    };
+    let first = text(run_job(&spec).unwrap());
+    let second = text(run_job(&spec).unwrap());
+    assert_eq!(first, second);
+}
+
+#[test]
+fn a_job_that_asks_for_nothing_measures_nothing() {
+    let spec: JobSpec = serde_json::from_value(serde_json::json!({
+        "N": 64, "v0": 0.4, "p0": 3.8, "seed": 3, "t_equil": 5.0, "t_run": 20.0,
+        "t_lag_max": 10.0, "observables": []
+    }))
+    .unwrap();
+    let r = run_job(&spec).unwrap();
+    assert!(r.lags.is_empty() && r.n.is_empty() && r.sum_fs.is_empty() && r.sum_msd.is_empty());
+    assert_eq!(r.mean_shape_index, None);
+    assert_eq!(r.steps, 2500, "the run still covers t_equil + t_run");
+}
