@@ -172,6 +172,91 @@ fn bench_sim_ends_with_the_figure_of_merit() {
     }
 }
 
+#[test]
+fn simulate_from_flags_and_from_a_file_agree() {
+    let dir = tempdir();
+    let job = dir.join("job.json");
+    std::fs::write(
+        &job,
+        r#"{"N": 36, "v0": 0.3, "p0": 3.8, "seed": 5, "t_equil": 2, "t_run": 10, "t_lag_max": 5}"#,
+    )
+    .unwrap();
+    let from_file = avmfss(&["simulate", "--job", job.to_str().unwrap()]);
+    let from_flags = avmfss(&[
+        "simulate",
+        "--n",
+        "36",
+        "--v0",
+        "0.3",
+        "--p0",
+        "3.8",
+        "--seed",
+        "5",
+        "--t-equil",
+        "2",
+        "--t-run",
+        "10",
+        "--t-lag-max",
+        "5",
+    ]);
+    assert!(from_file.status.success() && from_flags.status.success());
+    let strip = |out: &std::process::Output| {
+        let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["wall_seconds"] = serde_json::json!(0);
+        v
+    };
+    let (a, b) = (strip(&from_file), strip(&from_flags));
+    assert_eq!(a, b);
+    assert_eq!(a["spec"]["dt"], 0.01);
+    assert_eq!(a["steps"], 1200);
+}
+
+#[test]
+fn a_failed_simulation_prints_nothing_on_stdout() {
+    let out = avmfss(&[
+        "simulate",
+        "--n",
+        "64",
+        "--v0",
+        "0.1",
+        "--p0",
+        "3.78",
+        "--seed",
+        "1",
+        "--dt",
+        "0.5",
+        "--dt-sample",
+        "0.5",
+        "--t-run",
+        "500",
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        out.stdout.is_empty(),
+        "stdout: {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("simulation failed: invariant"), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+
+    let out = avmfss(&[
+        "simulate",
+        "--n",
+        "64",
+        "--v0",
+        "0.1",
+        "--p0",
+        "3.78",
+        "--seed",
+        "1",
+        "--dt-sample",
+        "0.015",
+    ]);
+    assert!(!out.status.success() && out.stdout.is_empty());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("dt_sample"));
+}
+
 /// A fresh folder under the system temp dir, unique to this test process.
 fn tempdir() -> std::path::PathBuf {
     use std::sync::atomic::{AtomicUsize, Ordering};
