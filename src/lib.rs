@@ -3,7 +3,12 @@
 //! `sim` holds the simulator (pure computation); `meshfile` the JSON form
 //! of a mesh used by the command line; `bench` the step benchmark.
 
+pub mod api;
 pub mod bench;
+pub mod campaign;
 pub mod job;
 pub mod meshfile;
+pub mod queue;
+pub mod server;
 pub mod sim;
+pub mod store;

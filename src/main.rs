@@ -7,8 +7,11 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 
 use avmfss::bench::{bench_jobs, bench_sim, BenchConfig, EffectSelection};
+use avmfss::campaign::Limits;
 use avmfss::job::{run_job, JobSpec};
 use avmfss::meshfile::MeshFile;
+use avmfss::queue::QueueConfig;
+use avmfss::server::{serve, signal, ServeConfig};
 use avmfss::sim::forces::{elastic_forces, energy, ForceScratch};
 use avmfss::sim::{initial_mesh, Dynamics, Integrator, JobStreams, Simulation, T1Rule};
 
@@ -54,11 +57,37 @@ enum Command {
         #[arg(long)]
         mesh: PathBuf,
     },
+    /// Run the HTTP service with a local worker pool.
+    Serve(ServeArgs),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
         what: BenchCommand,
     },
+}
+
+#[derive(clap::Args)]
+struct ServeArgs {
+    /// The SQLite database file (created if missing).
+    #[arg(long, default_value = "avmfss.db")]
+    db: PathBuf,
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    addr: String,
+    /// Local workers [default: the number of cores]; 0 for remote workers only.
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Lease length in seconds; a worker silent this long loses its job.
+    #[arg(long, default_value_t = 60.0)]
+    lease_secs: f64,
+    /// Attempts before a job is marked failed.
+    #[arg(long, default_value_t = 3)]
+    max_attempts: i64,
+    /// Most jobs one campaign may expand to.
+    #[arg(long, default_value_t = 100_000)]
+    max_jobs: usize,
+    /// Require 'Authorization: Bearer TOKEN' on every change.
+    #[arg(long, env = "AVMFSS_TOKEN", hide_env_values = true)]
+    token: Option<String>,
 }
 
 /// A job from a file, or from flags named like the spec's fields.
@@ -256,6 +285,34 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Serve(args) => {
+            anyhow::ensure!(
+                args.lease_secs.is_finite() && args.lease_secs >= 0.5,
+                "--lease-secs: must be at least 0.5, got {}",
+                args.lease_secs
+            );
+            anyhow::ensure!(args.max_attempts >= 1, "--max-attempts: must be at least 1");
+            init_logging();
+            let config = ServeConfig {
+                db: args.db,
+                addr: args.addr,
+                workers: args.workers.unwrap_or_else(|| {
+                    std::thread::available_parallelism()
+                        .map(|n| n.get())
+                        .unwrap_or(1)
+                }),
+                queue: QueueConfig {
+                    lease_secs: args.lease_secs,
+                    max_attempts: args.max_attempts,
+                    ..QueueConfig::default()
+                },
+                token: args.token.filter(|t| !t.is_empty()),
+                limits: Limits {
+                    max_jobs: args.max_jobs,
+                },
+            };
+            tokio::runtime::Runtime::new()?.block_on(serve(config, signal()))?;
+        }
         Command::Mesh {
             n,
             seed,
@@ -372,4 +429,15 @@ fn run(cli: Cli) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Logs to stderr; `RUST_LOG` overrides the default level (info).
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
 }

@@ -3,7 +3,10 @@
 mod cli;
 mod helpers;
 mod job_spec;
+mod leases;
 mod observables;
+mod server;
+mod service;
 mod sim_forces;
 mod sim_hard_cases;
 mod sim_laws;

@@ -1,0 +1,285 @@
+//! Campaign routes.
+
+use std::collections::BTreeMap;
+
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, PathRejection, QueryRejection};
+use axum::extract::{Path, Query, State};
+use axum::http::StatusCode;
+use axum::Json;
+use serde::{Deserialize, Serialize};
+
+use crate::campaign::{expand, parse_json, CampaignSpec, Seeds};
+use crate::job::FieldError;
+use crate::store::{CampaignRow, JobCounts, JobRow};
+
+use super::{ApiError, AppState};
+
+/// A campaign as the API shows it.
+#[derive(Serialize)]
+pub struct CampaignView {
+    pub id: i64,
+    pub name: String,
+    pub description: String,
+    /// `running` while jobs are queued or running, then `done`; `cancelled`.
+    pub state: &'static str,
+    pub jobs: JobCounts,
+    pub job_count: i64,
+    pub created_at: f64,
+    /// Mean wall time of the finished jobs, seconds.
+    pub mean_job_seconds: Option<f64>,
+    /// Workers running this campaign's jobs now.
+    pub active_workers: i64,
+    /// Remaining jobs times the mean job time over the active workers.
+    pub eta_seconds: Option<f64>,
+    pub spec: CampaignSpec,
+}
+
+impl From<CampaignRow> for CampaignView {
+    fn from(row: CampaignRow) -> Self {
+        let remaining = row.jobs.queued + row.jobs.running;
+        let state = if row.cancelled {
+            "cancelled"
+        } else if remaining > 0 {
+            "running"
+        } else {
+            "done"
+        };
+        let eta_seconds = row.mean_job_seconds.map(|mean| {
+            if remaining == 0 {
+                0.0
+            } else {
+                remaining as f64 * mean / row.active_workers.max(1) as f64
+            }
+        });
+        CampaignView {
+            id: row.id,
+            name: row.name,
+            description: row.spec.description.clone(),
+            state,
+            job_count: row.jobs.total(),
+            jobs: row.jobs,
+            created_at: row.created_at,
+            mean_job_seconds: row.mean_job_seconds,
+            active_workers: row.active_workers,
+            eta_seconds,
+            spec: row.spec,
+        }
+    }
+}
+
+fn body(body: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
+    body.map_err(|rejection| {
+        let status = rejection.status();
+        let message = if status == StatusCode::PAYLOAD_TOO_LARGE {
+            format!("the body is larger than {} bytes", super::BODY_LIMIT)
+        } else {
+            rejection.body_text()
+        };
+        ApiError::field(status, "body", message)
+    })
+}
+
+fn campaign_id(path: Result<Path<i64>, PathRejection>) -> Result<i64, ApiError> {
+    path.map(|Path(id)| id).map_err(|_| {
+        ApiError::field(
+            StatusCode::BAD_REQUEST,
+            "id",
+            "a campaign id is a whole number",
+        )
+    })
+}
+
+/// 400 for a body that is not JSON, 422 for JSON of the wrong shape.
+fn bad_json(e: FieldError) -> ApiError {
+    let status = if e.field == "body" {
+        StatusCode::BAD_REQUEST
+    } else {
+        StatusCode::UNPROCESSABLE_ENTITY
+    };
+    ApiError::field(status, &e.field, e.to_string())
+}
+
+pub async fn create(
+    State(state): State<AppState>,
+    raw: Result<Bytes, BytesRejection>,
+) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+    let raw = body(raw)?;
+    let spec = parse_json(&raw).map_err(bad_json)?;
+    let jobs = expand(&spec, &state.limits)?;
+    let (id, created) = state.store.create_campaign(&spec, &jobs).await?;
+    state.wake.notify_waiters();
+    let status = if created {
+        StatusCode::CREATED
+    } else {
+        StatusCode::OK
+    };
+    tracing::info!(id, name = %spec.name, jobs = jobs.len(), created, "campaign submitted");
+    Ok((
+        status,
+        Json(serde_json::json!({"id": id, "job_count": jobs.len()})),
+    ))
+}
+
+pub async fn list(State(state): State<AppState>) -> Result<Json<Vec<CampaignView>>, ApiError> {
+    let rows = state.store.campaigns().await?;
+    Ok(Json(rows.into_iter().map(CampaignView::from).collect()))
+}
+
+pub async fn show(
+    State(state): State<AppState>,
+    id: Result<Path<i64>, PathRejection>,
+) -> Result<Json<CampaignView>, ApiError> {
+    let id = campaign_id(id)?;
+    Ok(Json(state.store.campaign(id).await?.into()))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JobsQuery {
+    state: Option<String>,
+}
+
+pub async fn jobs(
+    State(state): State<AppState>,
+    id: Result<Path<i64>, PathRejection>,
+    query: Result<Query<JobsQuery>, QueryRejection>,
+) -> Result<Json<Vec<JobRow>>, ApiError> {
+    let id = campaign_id(id)?;
+    let Query(query) =
+        query.map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
+    if let Some(s) = &query.state {
+        if !["queued", "running", "done", "failed"].contains(&s.as_str()) {
+            return Err(ApiError::field(
+                StatusCode::BAD_REQUEST,
+                "state",
+                format!("unknown state '{s}'; use queued, running, done or failed"),
+            ));
+        }
+    }
+    Ok(Json(
+        state
+            .store
+            .campaign_jobs(id, query.state.as_deref())
+            .await?,
+    ))
+}
+
+pub async fn cancel(
+    State(state): State<AppState>,
+    id: Result<Path<i64>, PathRejection>,
+) -> Result<Json<CampaignView>, ApiError> {
+    let id = campaign_id(id)?;
+    state.store.cancel_campaign(id).await?;
+    tracing::info!(id, "campaign cancelled");
+    Ok(Json(state.store.campaign(id).await?.into()))
+}
+
+/// More of a campaign: values added to the grid lists, more seeds, and run
+/// lengths for new `v0` values.
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Extension {
+    #[serde(default)]
+    grid: GridExtension,
+    /// `t_run` entries for new `v0` values, when the campaign keys `t_run` by `v0`.
+    #[serde(default)]
+    t_run: BTreeMap<String, f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct GridExtension {
+    #[serde(default)]
+    p0: Vec<f64>,
+    #[serde(default)]
+    v0: Vec<f64>,
+    #[serde(default, rename = "N")]
+    n: Vec<usize>,
+    /// A count raises the seeds to `0..count`; a list adds those seeds.
+    seeds: Option<Seeds>,
+}
+
+impl Extension {
+    fn apply(self, mut spec: CampaignSpec) -> Result<CampaignSpec, FieldError> {
+        let grid = &mut spec.grid;
+        for x in self.grid.p0 {
+            if !grid.p0.contains(&x) {
+                grid.p0.push(x);
+            }
+        }
+        for x in self.grid.v0 {
+            if !grid.v0.contains(&x) {
+                grid.v0.push(x);
+            }
+        }
+        for x in self.grid.n {
+            if !grid.n.contains(&x) {
+                grid.n.push(x);
+            }
+        }
+        if let Some(seeds) = self.grid.seeds {
+            let mut list = grid.seeds.list();
+            let new = match seeds {
+                Seeds::Count(k) => {
+                    if (k as usize) < list.len() {
+                        return Err(FieldError::new(
+                            "grid.seeds",
+                            format!(
+                                "the campaign has {} seeds already; a count only raises it",
+                                list.len()
+                            ),
+                        ));
+                    }
+                    (0..k).collect()
+                }
+                Seeds::List(v) => v,
+            };
+            for s in new {
+                if !list.contains(&s) {
+                    list.push(s);
+                }
+            }
+            grid.seeds = Seeds::List(list);
+        }
+        if !self.t_run.is_empty() {
+            match &mut spec.run.t_run {
+                crate::campaign::RunLength::PerV0(table) => table.extend(self.t_run),
+                crate::campaign::RunLength::Fixed(_) => {
+                    return Err(FieldError::new(
+                        "t_run",
+                        "this campaign has one t_run for every v0; a table cannot be added",
+                    ))
+                }
+            }
+        }
+        Ok(spec)
+    }
+}
+
+pub async fn extend(
+    State(state): State<AppState>,
+    id: Result<Path<i64>, PathRejection>,
+    raw: Result<Bytes, BytesRejection>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let id = campaign_id(id)?;
+    let raw = body(raw)?;
+    let mut de = serde_json::Deserializer::from_slice(&raw);
+    let extension: Extension = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let field = if e.inner().is_syntax() || e.inner().is_eof() {
+            "body".to_string()
+        } else {
+            e.path().to_string()
+        };
+        bad_json(FieldError::new(&field, e.inner().to_string()))
+    })?;
+    let current = state.store.campaign(id).await?;
+    let spec = extension.apply(current.spec)?;
+    let jobs = expand(&spec, &state.limits)?;
+    let added = state.store.extend_campaign(id, &spec, &jobs).await?;
+    state.wake.notify_waiters();
+    tracing::info!(id, added, "campaign extended");
+    Ok(Json(
+        serde_json::json!({"id": id, "job_count": jobs.len(), "added": added}),
+    ))
+}

@@ -1,0 +1,67 @@
+//! The API's error type: JSON `{"error": "...", "field": "..."}` with a 4xx
+//! for anything the client can fix; internal errors are logged with their
+//! chain and answered without internals.
+
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+
+use crate::job::FieldError;
+use crate::store::StoreError;
+
+#[derive(Debug)]
+pub struct ApiError {
+    pub status: StatusCode,
+    pub error: String,
+    pub field: Option<String>,
+}
+
+impl ApiError {
+    pub fn new(status: StatusCode, error: impl Into<String>) -> Self {
+        ApiError {
+            status,
+            error: error.into(),
+            field: None,
+        }
+    }
+
+    pub fn field(status: StatusCode, field: &str, error: impl Into<String>) -> Self {
+        ApiError {
+            status,
+            error: error.into(),
+            field: Some(field.to_string()),
+        }
+    }
+}
+
+impl From<FieldError> for ApiError {
+    fn from(e: FieldError) -> Self {
+        ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, &e.field, e.to_string())
+    }
+}
+
+impl From<StoreError> for ApiError {
+    fn from(e: StoreError) -> Self {
+        match e {
+            StoreError::NotFound(_) => ApiError::new(StatusCode::NOT_FOUND, e.to_string()),
+            StoreError::Conflict(message) => ApiError::field(StatusCode::CONFLICT, "name", message),
+            StoreError::Db(inner) => {
+                tracing::error!("database error: {inner:?}");
+                ApiError::new(
+                    StatusCode::INTERNAL_SERVER_ERROR,
+                    "internal error (logged on the server)",
+                )
+            }
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let mut body = serde_json::json!({"error": self.error});
+        if let Some(field) = self.field {
+            body["field"] = serde_json::json!(field);
+        }
+        (self.status, Json(body)).into_response()
+    }
+}

@@ -1,0 +1,88 @@
+//! The REST API (axum). `app(state)` builds the router, so tests can drive
+//! it; `crate::server` binds it to a port.
+
+mod campaigns;
+mod error;
+mod openapi;
+
+use std::sync::Arc;
+
+use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::http::{header, Method, StatusCode};
+use axum::middleware::{self, Next};
+use axum::response::Response;
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use tokio::sync::{broadcast, Notify};
+
+use crate::campaign::Limits;
+use crate::queue::Event;
+use crate::store::Store;
+
+pub use error::ApiError;
+
+/// Largest request body accepted (a campaign spec is a few kB).
+pub const BODY_LIMIT: usize = 1 << 20;
+
+/// What every handler can reach.
+#[derive(Clone)]
+pub struct AppState {
+    pub store: Store,
+    pub limits: Limits,
+    /// When set, mutating routes need `Authorization: Bearer <token>`.
+    pub token: Option<Arc<str>>,
+    pub events: broadcast::Sender<Event>,
+    pub wake: Arc<Notify>,
+}
+
+pub fn app(state: AppState) -> Router {
+    Router::new()
+        .route(
+            "/healthz",
+            get(|| async { Json(serde_json::json!({"status": "ok"})) }),
+        )
+        .route("/api/openapi.json", get(openapi::document))
+        .route(
+            "/api/campaigns",
+            get(campaigns::list).post(campaigns::create),
+        )
+        .route("/api/campaigns/{id}", get(campaigns::show))
+        .route("/api/campaigns/{id}/jobs", get(campaigns::jobs))
+        .route("/api/campaigns/{id}/cancel", post(campaigns::cancel))
+        .route("/api/campaigns/{id}/extend", post(campaigns::extend))
+        .fallback(|| async {
+            ApiError::new(
+                StatusCode::NOT_FOUND,
+                "no such route; see /api/openapi.json",
+            )
+        })
+        .layer(middleware::from_fn_with_state(state.clone(), require_token))
+        .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        .with_state(state)
+}
+
+/// Read-only requests are open; anything else needs the token if one is set.
+async fn require_token(
+    State(state): State<AppState>,
+    request: Request,
+    next: Next,
+) -> Result<Response, ApiError> {
+    let reads = [Method::GET, Method::HEAD, Method::OPTIONS];
+    if let Some(token) = &state.token {
+        if !reads.contains(request.method()) {
+            let given = request
+                .headers()
+                .get(header::AUTHORIZATION)
+                .and_then(|v| v.to_str().ok())
+                .and_then(|v| v.strip_prefix("Bearer "));
+            if given != Some(token) {
+                return Err(ApiError::field(
+                    StatusCode::UNAUTHORIZED,
+                    "authorization",
+                    "this server needs 'Authorization: Bearer <token>' for changes",
+                ));
+            }
+        }
+    }
+    Ok(next.run(request).await)
+}

@@ -1,0 +1,10 @@
+//! Campaigns: the spec (TOML or JSON), its validation, and its expansion
+//! into jobs, each named by a hash of its canonical parameters.
+
+mod expand;
+mod spec;
+
+pub use expand::{canonical_hash, expand, job_hash, ExpandedJob};
+pub use spec::{
+    parse_json, parse_toml, CampaignSpec, Grid, Limits, Model, Observe, Run, RunLength, Seeds,
+};

@@ -1,0 +1,186 @@
+//! The campaign spec: the same structure in TOML (files in `campaigns/`) and
+//! JSON (over REST). Every field but `name` and `[grid]` has a default.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::job::FieldError;
+use crate::sim::observe::Displacement;
+use crate::sim::Integrator;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CampaignSpec {
+    /// A name, unique among campaigns.
+    pub name: String,
+    /// What the campaign measures, for people.
+    #[serde(default)]
+    pub description: String,
+    pub grid: Grid,
+    #[serde(default)]
+    pub model: Model,
+    #[serde(default)]
+    pub run: Run,
+    #[serde(default)]
+    pub observe: Observe,
+}
+
+/// Every combination of `p0`, `v0` and `N`, each with every seed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Grid {
+    pub p0: Vec<f64>,
+    pub v0: Vec<f64>,
+    #[serde(rename = "N")]
+    pub n: Vec<usize>,
+    pub seeds: Seeds,
+}
+
+/// `seeds = 8` means seeds 0..8; a list names them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Seeds {
+    Count(u64),
+    List(Vec<u64>),
+}
+
+impl Seeds {
+    pub fn list(&self) -> Vec<u64> {
+        match self {
+            Seeds::Count(k) => (0..*k).collect(),
+            Seeds::List(v) => v.clone(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Model {
+    pub lambda_a: f64,
+    pub lambda_p: f64,
+    pub dr: f64,
+    pub t1_threshold: f64,
+    pub temperature: f64,
+    pub line_tension: f64,
+}
+
+impl Default for Model {
+    fn default() -> Self {
+        Model {
+            lambda_a: 1.0,
+            lambda_p: 1.0,
+            dr: 1.0,
+            t1_threshold: 0.01,
+            temperature: 0.0,
+            line_tension: 0.0,
+        }
+    }
+}
+
+/// The run length: one value, or a table keyed by `v0` (tau spans decades
+/// across `v0`). TOML keys are strings: `t_run = { "0.1" = 20000, "0.5" = 2000 }`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum RunLength {
+    Fixed(f64),
+    PerV0(BTreeMap<String, f64>),
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Run {
+    pub dt: f64,
+    pub integrator: Integrator,
+    pub t_equil: f64,
+    pub t_run: RunLength,
+}
+
+impl Default for Run {
+    fn default() -> Self {
+        Run {
+            dt: 0.01,
+            integrator: Integrator::Euler,
+            t_equil: 100.0,
+            t_run: RunLength::Fixed(1000.0),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Observe {
+    pub k: f64,
+    pub displacement: Displacement,
+    pub lags_per_decade: u32,
+    pub dt_sample: f64,
+    pub t_lag_max: f64,
+    pub origin_interval: f64,
+}
+
+impl Default for Observe {
+    fn default() -> Self {
+        Observe {
+            k: 4.5,
+            displacement: Displacement::Plain,
+            lags_per_decade: 10,
+            dt_sample: 0.1,
+            t_lag_max: 100.0,
+            origin_interval: 10.0,
+        }
+    }
+}
+
+/// Limits a server puts on what it accepts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limits {
+    /// Most jobs one campaign may expand to.
+    pub max_jobs: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits { max_jobs: 100_000 }
+    }
+}
+
+/// Parses a JSON campaign; an error names the field by its path.
+/// Text that is not JSON at all is an error of the field `body`.
+pub fn parse_json(text: &[u8]) -> Result<CampaignSpec, FieldError> {
+    let mut de = serde_json::Deserializer::from_slice(text);
+    let spec = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        if e.inner().is_syntax() || e.inner().is_eof() {
+            FieldError::new("body", format!("not valid JSON: {}", e.inner()))
+        } else {
+            path_error(e)
+        }
+    })?;
+    de.end()
+        .map_err(|e| FieldError::new("body", format!("trailing characters after the JSON: {e}")))?;
+    Ok(spec)
+}
+
+/// Parses a TOML campaign; an error names the field by its path.
+pub fn parse_toml(text: &str) -> Result<CampaignSpec, FieldError> {
+    let value: toml::Value =
+        toml::from_str(text).map_err(|e| FieldError::new("toml", e.message().to_string()))?;
+    // Through a JSON value, so that both formats share one typed parser.
+    let json = serde_json::to_value(value).map_err(|e| FieldError::new("toml", e.to_string()))?;
+    serde_path_to_error::deserialize(json).map_err(path_error)
+}
+
+fn path_error<E: std::fmt::Display>(e: serde_path_to_error::Error<E>) -> FieldError {
+    let path = e.path().to_string();
+    let message = e.inner().to_string();
+    // serde reports a missing field at its parent; name the field itself.
+    let missing = message
+        .strip_prefix("missing field `")
+        .and_then(|rest| rest.split('`').next());
+    let field = match (path.as_str(), missing) {
+        (".", Some(name)) => name.to_string(),
+        (_, Some(name)) => format!("{path}.{name}"),
+        (".", None) => "body".to_string(),
+        _ => path,
+    };
+    FieldError::new(&field, message)
+}

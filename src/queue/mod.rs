@@ -1,0 +1,231 @@
+//! The local worker pool and the reaper.
+//!
+//! Each worker is a small async task that claims a job, hands the
+//! simulation to a rayon thread (never the async runtime), heart-beats the
+//! lease while it runs, and stores the result or the failure. On shutdown a
+//! worker gives its running job back to the queue.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::sync::{broadcast, watch, Notify};
+use tokio::task::JoinHandle;
+
+use crate::job::{run_job, JobResult, JobSpec};
+use crate::store::{FinishedJob, Store};
+
+/// What the service tells its live views.
+#[derive(Clone, Debug, serde::Serialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum Event {
+    /// A job's result was accepted.
+    JobDone(FinishedJob),
+    /// An attempt failed (the job may be queued again).
+    JobFailed { hash: String, error: String },
+}
+
+/// Settings shared by the local pool, the reaper and remote workers.
+#[derive(Clone, Copy, Debug)]
+pub struct QueueConfig {
+    /// Length of a lease; heartbeats renew it every third of it.
+    pub lease_secs: f64,
+    /// Attempts before a job is `failed` for good.
+    pub max_attempts: i64,
+    /// How often an idle worker looks for work when not woken.
+    pub poll: Duration,
+}
+
+impl Default for QueueConfig {
+    fn default() -> Self {
+        QueueConfig {
+            lease_secs: 60.0,
+            max_attempts: 3,
+            poll: Duration::from_millis(500),
+        }
+    }
+}
+
+/// The handles of everything the queue runs in the background.
+pub struct Queue {
+    pub store: Store,
+    pub config: QueueConfig,
+    pub events: broadcast::Sender<Event>,
+    /// Woken when jobs are queued, so idle workers need not wait a poll.
+    pub wake: Arc<Notify>,
+}
+
+impl Queue {
+    /// Starts `workers` local workers on a rayon pool of as many threads,
+    /// and the reaper. They stop when `shutdown` turns true.
+    pub fn start(&self, workers: usize, shutdown: watch::Receiver<bool>) -> Vec<JoinHandle<()>> {
+        let mut handles = vec![tokio::spawn(reaper(
+            self.store.clone(),
+            self.config,
+            self.wake.clone(),
+            shutdown.clone(),
+        ))];
+        if workers == 0 {
+            return handles;
+        }
+        let threads = Arc::new(
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(workers)
+                .thread_name(|i| format!("avmfss-sim-{i}"))
+                .build()
+                .expect("a rayon pool"),
+        );
+        let process = uuid::Uuid::new_v4().simple().to_string();
+        for i in 0..workers {
+            let worker = LocalWorker {
+                owner: format!("local-{}-{i}", &process[..8]),
+                store: self.store.clone(),
+                config: self.config,
+                events: self.events.clone(),
+                wake: self.wake.clone(),
+                threads: threads.clone(),
+            };
+            handles.push(tokio::spawn(worker.run(shutdown.clone())));
+        }
+        handles
+    }
+}
+
+struct LocalWorker {
+    owner: String,
+    store: Store,
+    config: QueueConfig,
+    events: broadcast::Sender<Event>,
+    wake: Arc<Notify>,
+    threads: Arc<rayon::ThreadPool>,
+}
+
+impl LocalWorker {
+    async fn run(self, mut shutdown: watch::Receiver<bool>) {
+        while !*shutdown.borrow() {
+            match self.store.claim(&self.owner, self.config.lease_secs).await {
+                Ok(Some(job)) => {
+                    if let Err(e) = self.work(job, &mut shutdown).await {
+                        tracing::error!(owner = %self.owner, "worker store error: {e}");
+                        tokio::time::sleep(self.config.poll).await;
+                    }
+                }
+                Ok(None) => {
+                    tokio::select! {
+                        _ = self.wake.notified() => {}
+                        _ = tokio::time::sleep(self.config.poll) => {}
+                        _ = shutdown.changed() => {}
+                    }
+                }
+                Err(e) => {
+                    tracing::error!(owner = %self.owner, "claim failed: {e}");
+                    tokio::time::sleep(self.config.poll).await;
+                }
+            }
+        }
+    }
+
+    async fn work(
+        &self,
+        job: crate::store::Claimed,
+        shutdown: &mut watch::Receiver<bool>,
+    ) -> Result<(), crate::store::StoreError> {
+        let spec: JobSpec = match serde_json::from_str(&job.spec) {
+            Ok(s) => s,
+            Err(e) => {
+                let error = format!("stored job spec unreadable: {e}");
+                self.store.fail(&job.hash, &job.token, &error, 1).await?;
+                return Ok(());
+            }
+        };
+        let (tx, mut rx) = tokio::sync::oneshot::channel();
+        self.threads.spawn(move || {
+            let outcome = std::panic::catch_unwind(|| run_job(&spec));
+            let _ = tx.send(outcome);
+        });
+        let mut heartbeat =
+            tokio::time::interval(Duration::from_secs_f64(self.config.lease_secs / 3.0));
+        heartbeat.tick().await;
+        let outcome = loop {
+            tokio::select! {
+                outcome = &mut rx => break outcome,
+                _ = heartbeat.tick() => {
+                    if !self.store.heartbeat(&job.hash, &job.token, self.config.lease_secs).await? {
+                        tracing::warn!(job = %job.hash, "lease lost; the result will be refused");
+                    }
+                }
+                _ = shutdown.changed() => {
+                    // The simulation cannot be stopped mid-step; the job goes
+                    // back to the queue and the thread dies with the process.
+                    self.store.release(&job.hash, &job.token).await?;
+                    tracing::info!(job = %job.hash, "returned to the queue on shutdown");
+                    return Ok(());
+                }
+            }
+        };
+        match outcome {
+            Ok(Ok(Ok(result))) => self.deliver(&job, &result).await,
+            Ok(Ok(Err(error))) => self.failed(&job, &error.to_string()).await,
+            Ok(Err(_panic)) => self.failed(&job, "the simulation panicked").await,
+            Err(_dropped) => self.failed(&job, "the simulation thread vanished").await,
+        }
+    }
+
+    async fn deliver(
+        &self,
+        job: &crate::store::Claimed,
+        result: &JobResult,
+    ) -> Result<(), crate::store::StoreError> {
+        let text = serde_json::to_string(result).expect("results serialise");
+        match self
+            .store
+            .complete(&job.hash, &job.token, &text, result.wall_seconds)
+            .await?
+        {
+            Some(finished) => {
+                let _ = self.events.send(Event::JobDone(finished));
+            }
+            None => tracing::warn!(job = %job.hash, "result refused: the lease had moved on"),
+        }
+        Ok(())
+    }
+
+    async fn failed(
+        &self,
+        job: &crate::store::Claimed,
+        error: &str,
+    ) -> Result<(), crate::store::StoreError> {
+        tracing::warn!(job = %job.hash, attempt = job.attempts, "job failed: {error}");
+        self.store
+            .fail(&job.hash, &job.token, error, self.config.max_attempts)
+            .await?;
+        let _ = self.events.send(Event::JobFailed {
+            hash: job.hash.clone(),
+            error: error.to_string(),
+        });
+        Ok(())
+    }
+}
+
+/// Returns jobs with expired leases to the queue, every quarter lease.
+async fn reaper(
+    store: Store,
+    config: QueueConfig,
+    wake: Arc<Notify>,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let period = Duration::from_secs_f64((config.lease_secs / 4.0).clamp(0.2, 15.0));
+    while !*shutdown.borrow() {
+        match store.reap(config.max_attempts).await {
+            Ok(0) => {}
+            Ok(k) => {
+                tracing::info!("reaped {k} job(s) with expired leases");
+                wake.notify_waiters();
+            }
+            Err(e) => tracing::error!("reaper: {e}"),
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(period) => {}
+            _ = shutdown.changed() => {}
+        }
+    }
+}

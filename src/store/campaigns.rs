@@ -1,0 +1,274 @@
+//! Campaigns and the jobs they hold.
+
+use sqlx::Row;
+
+use crate::campaign::{canonical_hash, CampaignSpec, ExpandedJob};
+
+use super::{now, Store};
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("{0}")]
+    Conflict(String),
+    #[error("no campaign with id {0}")]
+    NotFound(i64),
+    #[error("database: {0}")]
+    Db(#[from] sqlx::Error),
+}
+
+/// Jobs of a campaign by state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct JobCounts {
+    pub queued: i64,
+    pub running: i64,
+    pub done: i64,
+    pub failed: i64,
+}
+
+impl JobCounts {
+    pub fn total(&self) -> i64 {
+        self.queued + self.running + self.done + self.failed
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct CampaignRow {
+    pub id: i64,
+    pub name: String,
+    pub spec: CampaignSpec,
+    pub cancelled: bool,
+    pub created_at: f64,
+    pub jobs: JobCounts,
+    /// Mean wall time of the campaign's finished jobs.
+    pub mean_job_seconds: Option<f64>,
+    /// Distinct lease owners running the campaign's jobs now.
+    pub active_workers: i64,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct JobRow {
+    pub hash: String,
+    pub p0: f64,
+    pub v0: f64,
+    #[serde(rename = "N")]
+    pub n: i64,
+    pub seed: i64,
+    pub state: String,
+    pub attempts: i64,
+    pub error: Option<String>,
+    pub wall_seconds: Option<f64>,
+}
+
+/// The salt of campaign spec hashes (they need no simulator version).
+const CAMPAIGN_SALT: &str = "campaign";
+
+impl Store {
+    /// Creates the campaign and queues its jobs, reusing any job already
+    /// known by its hash. The same spec under the same name returns the
+    /// existing campaign (`created = false`); another spec under a taken name
+    /// is a conflict.
+    pub async fn create_campaign(
+        &self,
+        spec: &CampaignSpec,
+        jobs: &[ExpandedJob],
+    ) -> Result<(i64, bool), StoreError> {
+        let hash = canonical_hash(CAMPAIGN_SALT, spec);
+        let mut tx = self.writer.begin().await?;
+        if let Some(row) = sqlx::query("SELECT id, spec_hash FROM campaigns WHERE name = ?")
+            .bind(&spec.name)
+            .fetch_optional(&mut *tx)
+            .await?
+        {
+            let id: i64 = row.get("id");
+            let existing: String = row.get("spec_hash");
+            return if existing == hash {
+                Ok((id, false))
+            } else {
+                Err(StoreError::Conflict(format!(
+                    "a campaign named '{}' exists (id {id}) with a different spec; choose another name, or POST /api/campaigns/{id}/extend",
+                    spec.name
+                )))
+            };
+        }
+        let id: i64 = sqlx::query("INSERT INTO campaigns (name, spec, spec_hash, created_at) VALUES (?, ?, ?, ?) RETURNING id")
+            .bind(&spec.name)
+            .bind(serde_json::to_string(spec).expect("spec serialises"))
+            .bind(&hash)
+            .bind(now())
+            .fetch_one(&mut *tx)
+            .await?
+            .get("id");
+        insert_jobs(&mut tx, id, jobs).await?;
+        tx.commit().await?;
+        Ok((id, true))
+    }
+
+    /// Replaces the campaign's spec by a larger one and queues the jobs it
+    /// adds; returns how many jobs were new to the campaign.
+    pub async fn extend_campaign(
+        &self,
+        id: i64,
+        spec: &CampaignSpec,
+        jobs: &[ExpandedJob],
+    ) -> Result<u64, StoreError> {
+        let mut tx = self.writer.begin().await?;
+        let updated = sqlx::query("UPDATE campaigns SET spec = ?, spec_hash = ? WHERE id = ?")
+            .bind(serde_json::to_string(spec).expect("spec serialises"))
+            .bind(canonical_hash(CAMPAIGN_SALT, spec))
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        if updated.rows_affected() == 0 {
+            return Err(StoreError::NotFound(id));
+        }
+        let added = insert_jobs(&mut tx, id, jobs).await?;
+        tx.commit().await?;
+        Ok(added)
+    }
+
+    /// Stops the campaign's queued jobs (those no active campaign shares).
+    pub async fn cancel_campaign(&self, id: i64) -> Result<(), StoreError> {
+        let done = sqlx::query("UPDATE campaigns SET cancelled = 1 WHERE id = ?")
+            .bind(id)
+            .execute(&self.writer)
+            .await?;
+        if done.rows_affected() == 0 {
+            return Err(StoreError::NotFound(id));
+        }
+        Ok(())
+    }
+
+    pub async fn campaigns(&self) -> Result<Vec<CampaignRow>, StoreError> {
+        let ids: Vec<i64> = sqlx::query("SELECT id FROM campaigns ORDER BY id")
+            .fetch_all(&self.reader)
+            .await?
+            .iter()
+            .map(|r| r.get("id"))
+            .collect();
+        let mut out = Vec::with_capacity(ids.len());
+        for id in ids {
+            out.push(self.campaign(id).await?);
+        }
+        Ok(out)
+    }
+
+    pub async fn campaign(&self, id: i64) -> Result<CampaignRow, StoreError> {
+        let row =
+            sqlx::query("SELECT id, name, spec, cancelled, created_at FROM campaigns WHERE id = ?")
+                .bind(id)
+                .fetch_optional(&self.reader)
+                .await?
+                .ok_or(StoreError::NotFound(id))?;
+        let spec: String = row.get("spec");
+        let stats = sqlx::query(
+            "SELECT
+                COALESCE(SUM(j.state = 'queued'), 0) AS queued,
+                COALESCE(SUM(j.state = 'running'), 0) AS running,
+                COALESCE(SUM(j.state = 'done'), 0) AS done,
+                COALESCE(SUM(j.state = 'failed'), 0) AS failed,
+                AVG(j.wall_seconds) AS mean_seconds,
+                COUNT(DISTINCT CASE WHEN j.state = 'running' THEN j.lease_owner END) AS workers
+             FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
+             WHERE cj.campaign_id = ?",
+        )
+        .bind(id)
+        .fetch_one(&self.reader)
+        .await?;
+        Ok(CampaignRow {
+            id,
+            name: row.get("name"),
+            spec: serde_json::from_str(&spec)
+                .map_err(|e| StoreError::Conflict(format!("stored spec unreadable: {e}")))?,
+            cancelled: row.get::<i64, _>("cancelled") != 0,
+            created_at: row.get("created_at"),
+            jobs: JobCounts {
+                queued: stats.get("queued"),
+                running: stats.get("running"),
+                done: stats.get("done"),
+                failed: stats.get("failed"),
+            },
+            mean_job_seconds: stats.get("mean_seconds"),
+            active_workers: stats.get("workers"),
+        })
+    }
+
+    /// The campaign's jobs, optionally only those in one state.
+    pub async fn campaign_jobs(
+        &self,
+        id: i64,
+        state: Option<&str>,
+    ) -> Result<Vec<JobRow>, StoreError> {
+        self.campaign(id).await?;
+        let rows = sqlx::query(
+            "SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.state, j.attempts, j.error, j.wall_seconds
+             FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
+             WHERE cj.campaign_id = ? AND (? IS NULL OR j.state = ?)
+             ORDER BY j.p0, j.v0, j.n, j.seed",
+        )
+        .bind(id)
+        .bind(state)
+        .bind(state)
+        .fetch_all(&self.reader)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| JobRow {
+                hash: r.get("hash"),
+                p0: r.get("p0"),
+                v0: r.get("v0"),
+                n: r.get("n"),
+                seed: r.get("seed"),
+                state: r.get("state"),
+                attempts: r.get("attempts"),
+                error: r.get("error"),
+                wall_seconds: r.get("wall_seconds"),
+            })
+            .collect())
+    }
+
+    /// The stored results (JSON text) of the campaign's finished jobs.
+    pub async fn campaign_results(&self, id: i64) -> Result<Vec<String>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT r.result FROM campaign_jobs cj JOIN results r ON r.job_hash = cj.job_hash
+             WHERE cj.campaign_id = ? ORDER BY r.job_hash",
+        )
+        .bind(id)
+        .fetch_all(&self.reader)
+        .await?;
+        Ok(rows.iter().map(|r| r.get("result")).collect())
+    }
+}
+
+/// Inserts jobs not yet known and links all of them to the campaign;
+/// returns how many links were new.
+async fn insert_jobs(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    campaign: i64,
+    jobs: &[ExpandedJob],
+) -> Result<u64, sqlx::Error> {
+    let created = now();
+    let mut linked = 0;
+    for job in jobs {
+        sqlx::query(
+            "INSERT OR IGNORE INTO jobs (hash, spec, p0, v0, n, seed, created_at) VALUES (?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(&job.hash)
+        .bind(serde_json::to_string(&job.spec).expect("job spec serialises"))
+        .bind(job.spec.p0)
+        .bind(job.spec.v0)
+        .bind(job.spec.n as i64)
+        .bind(job.spec.seed as i64)
+        .bind(created)
+        .execute(&mut **tx)
+        .await?;
+        linked += sqlx::query(
+            "INSERT OR IGNORE INTO campaign_jobs (campaign_id, job_hash) VALUES (?, ?)",
+        )
+        .bind(campaign)
+        .bind(&job.hash)
+        .execute(&mut **tx)
+        .await?
+        .rows_affected();
+    }
+    Ok(linked)
+}

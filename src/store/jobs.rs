@@ -1,0 +1,192 @@
+//! The job queue: claims under a lease, heartbeats, results, failures, and
+//! the reaper that returns lost jobs.
+//!
+//! A lease is (owner, token, expiry). Every call that changes a running job
+//! names its token and only acts if the token is still the job's: a worker
+//! whose lease expired and was handed to another cannot write anything, and
+//! a result is accepted once (the `results` row and the `done` state are
+//! written in one transaction, guarded by `state = 'running'`).
+
+use sqlx::Row;
+
+use super::{now, Store, StoreError};
+
+/// A job handed to a worker.
+#[derive(Clone, Debug)]
+pub struct Claimed {
+    pub hash: String,
+    /// The job spec, JSON.
+    pub spec: String,
+    pub token: String,
+    /// Attempts including this one.
+    pub attempts: i64,
+}
+
+/// A job whose result was just accepted, for the live views.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct FinishedJob {
+    pub hash: String,
+    pub p0: f64,
+    pub v0: f64,
+    #[serde(rename = "N")]
+    pub n: i64,
+    pub campaigns: Vec<i64>,
+}
+
+impl Store {
+    /// Claims the oldest queued job of an active campaign for `owner`.
+    pub async fn claim(&self, owner: &str, lease_secs: f64) -> Result<Option<Claimed>, StoreError> {
+        let token = uuid::Uuid::new_v4().to_string();
+        let row = sqlx::query(
+            "UPDATE jobs SET state = 'running', attempts = attempts + 1,
+                 lease_owner = ?, lease_token = ?, lease_expires = ?
+             WHERE hash = (
+                 SELECT j.hash FROM jobs j
+                 WHERE j.state = 'queued' AND EXISTS (
+                     SELECT 1 FROM campaign_jobs cj JOIN campaigns c ON c.id = cj.campaign_id
+                     WHERE cj.job_hash = j.hash AND c.cancelled = 0)
+                 ORDER BY j.rowid LIMIT 1)
+             RETURNING hash, spec, attempts",
+        )
+        .bind(owner)
+        .bind(&token)
+        .bind(now() + lease_secs)
+        .fetch_optional(&self.writer)
+        .await?;
+        Ok(row.map(|r| Claimed {
+            hash: r.get("hash"),
+            spec: r.get("spec"),
+            token,
+            attempts: r.get("attempts"),
+        }))
+    }
+
+    /// Extends a lease; false if the lease is no longer this token's.
+    pub async fn heartbeat(
+        &self,
+        hash: &str,
+        token: &str,
+        lease_secs: f64,
+    ) -> Result<bool, StoreError> {
+        let done = sqlx::query(
+            "UPDATE jobs SET lease_expires = ? WHERE hash = ? AND lease_token = ? AND state = 'running'",
+        )
+        .bind(now() + lease_secs)
+        .bind(hash)
+        .bind(token)
+        .execute(&self.writer)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Stores a result if the token still holds the lease; returns the job
+    /// (for the live views) when accepted, `None` for a stale or duplicate
+    /// result, which changes nothing.
+    pub async fn complete(
+        &self,
+        hash: &str,
+        token: &str,
+        result_json: &str,
+        wall_seconds: f64,
+    ) -> Result<Option<FinishedJob>, StoreError> {
+        let mut tx = self.writer.begin().await?;
+        let row = sqlx::query(
+            "UPDATE jobs SET state = 'done', lease_owner = NULL, lease_token = NULL, lease_expires = NULL,
+                 error = NULL, wall_seconds = ?, finished_at = ?
+             WHERE hash = ? AND lease_token = ? AND state = 'running'
+             RETURNING p0, v0, n",
+        )
+        .bind(wall_seconds)
+        .bind(now())
+        .bind(hash)
+        .bind(token)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let Some(row) = row else {
+            return Ok(None);
+        };
+        sqlx::query("INSERT INTO results (job_hash, result, accepted_at) VALUES (?, ?, ?)")
+            .bind(hash)
+            .bind(result_json)
+            .bind(now())
+            .execute(&mut *tx)
+            .await?;
+        let campaigns = sqlx::query("SELECT campaign_id FROM campaign_jobs WHERE job_hash = ?")
+            .bind(hash)
+            .fetch_all(&mut *tx)
+            .await?
+            .iter()
+            .map(|r| r.get("campaign_id"))
+            .collect();
+        tx.commit().await?;
+        Ok(Some(FinishedJob {
+            hash: hash.to_string(),
+            p0: row.get("p0"),
+            v0: row.get("v0"),
+            n: row.get("n"),
+            campaigns,
+        }))
+    }
+
+    /// Records a failed attempt: back to the queue, or `failed` with the
+    /// error kept once `max_attempts` are used. False for a stale token.
+    pub async fn fail(
+        &self,
+        hash: &str,
+        token: &str,
+        error: &str,
+        max_attempts: i64,
+    ) -> Result<bool, StoreError> {
+        let done = sqlx::query(
+            "UPDATE jobs SET state = CASE WHEN attempts >= ? THEN 'failed' ELSE 'queued' END,
+                 error = ?, lease_owner = NULL, lease_token = NULL, lease_expires = NULL,
+                 finished_at = CASE WHEN attempts >= ? THEN ? ELSE NULL END
+             WHERE hash = ? AND lease_token = ? AND state = 'running'",
+        )
+        .bind(max_attempts)
+        .bind(error)
+        .bind(max_attempts)
+        .bind(now())
+        .bind(hash)
+        .bind(token)
+        .execute(&self.writer)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Gives a job back unfinished (a worker shutting down): it is queued
+    /// again and the attempt is not counted.
+    pub async fn release(&self, hash: &str, token: &str) -> Result<bool, StoreError> {
+        let done = sqlx::query(
+            "UPDATE jobs SET state = 'queued', attempts = attempts - 1,
+                 lease_owner = NULL, lease_token = NULL, lease_expires = NULL
+             WHERE hash = ? AND lease_token = ? AND state = 'running'",
+        )
+        .bind(hash)
+        .bind(token)
+        .execute(&self.writer)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Returns jobs whose lease expired to the queue (or fails them once
+    /// `max_attempts` are used); returns how many it touched.
+    pub async fn reap(&self, max_attempts: i64) -> Result<u64, StoreError> {
+        let t = now();
+        let done = sqlx::query(
+            "UPDATE jobs SET state = CASE WHEN attempts >= ? THEN 'failed' ELSE 'queued' END,
+                 error = CASE WHEN attempts >= ? THEN 'lease expired: the worker was lost on the last attempt' ELSE error END,
+                 finished_at = CASE WHEN attempts >= ? THEN ? ELSE NULL END,
+                 lease_owner = NULL, lease_token = NULL, lease_expires = NULL
+             WHERE state = 'running' AND lease_expires < ?",
+        )
+        .bind(max_attempts)
+        .bind(max_attempts)
+        .bind(max_attempts)
+        .bind(t)
+        .bind(t)
+        .execute(&self.writer)
+        .await?;
+        Ok(done.rows_affected())
+    }
+}

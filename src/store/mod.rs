@@ -1,0 +1,62 @@
+//! The SQLite store: the only module that speaks SQL.
+//!
+//! One file (`./avmfss.db` by default) in WAL mode. Writes go through a pool
+//! of exactly one connection, so they are serialised in the process and
+//! "database is locked" cannot drop one; reads use a pool of their own.
+//! `synchronous = FULL` on the writer makes every committed claim and result
+//! durable before it is acknowledged: a kill -9 of the server loses nothing
+//! that was answered.
+
+mod campaigns;
+mod jobs;
+
+use std::path::Path;
+use std::str::FromStr;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
+};
+
+pub use campaigns::{CampaignRow, JobCounts, JobRow, StoreError};
+pub use jobs::{Claimed, FinishedJob};
+
+/// How long a connection waits for a lock held by another process.
+const BUSY_TIMEOUT: Duration = Duration::from_secs(30);
+
+#[derive(Clone)]
+pub struct Store {
+    writer: SqlitePool,
+    reader: SqlitePool,
+}
+
+/// Seconds since the Unix epoch, the store's clock.
+pub fn now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+impl Store {
+    /// Opens (creating if needed) the database file and applies the
+    /// embedded migrations.
+    pub async fn open(path: &Path) -> Result<Store, sqlx::Error> {
+        let base = SqliteConnectOptions::from_str("sqlite://")?
+            .filename(path)
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .busy_timeout(BUSY_TIMEOUT)
+            .foreign_keys(true);
+        let writer = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(base.clone().synchronous(SqliteSynchronous::Full))
+            .await?;
+        sqlx::migrate!("./migrations").run(&writer).await?;
+        let reader = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(base.read_only(true))
+            .await?;
+        Ok(Store { writer, reader })
+    }
+}

@@ -1,0 +1,109 @@
+//! Leases on the real SQLite store: expiry, stale tokens, exactly-once results.
+
+use avmfss::campaign::{expand, parse_json, Limits};
+use avmfss::store::Store;
+
+use crate::server::{block_on, scratch_dir};
+
+#[test]
+fn an_abandoned_lease_is_reclaimed_and_a_stale_result_is_refused() {
+    let dir = scratch_dir("lease");
+    block_on(async {
+        let store = Store::open(&dir.join("a.db")).await.unwrap();
+        let spec = parse_json(
+            br#"{"name": "l", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}}"#,
+        )
+        .unwrap();
+        let jobs = expand(&spec, &Limits::default()).unwrap();
+        store.create_campaign(&spec, &jobs).await.unwrap();
+
+        let first = store
+            .claim("worker-a", 0.3)
+            .await
+            .unwrap()
+            .expect("a job to claim");
+        assert!(
+            store.claim("worker-b", 0.3).await.unwrap().is_none(),
+            "one job, claimed once"
+        );
+        assert!(store
+            .heartbeat(&first.hash, &first.token, 0.3)
+            .await
+            .unwrap());
+        // worker-a goes silent; its lease runs out and the reaper re-queues.
+        assert_eq!(store.reap(3).await.unwrap(), 0, "not expired yet");
+        tokio::time::sleep(std::time::Duration::from_millis(400)).await;
+        assert_eq!(store.reap(3).await.unwrap(), 1);
+        assert!(
+            !store
+                .heartbeat(&first.hash, &first.token, 0.3)
+                .await
+                .unwrap(),
+            "the old lease is gone"
+        );
+
+        let second = store
+            .claim("worker-b", 30.0)
+            .await
+            .unwrap()
+            .expect("reclaimed");
+        assert_eq!(second.hash, first.hash);
+        assert_eq!(second.attempts, 2);
+        assert_ne!(second.token, first.token);
+        // The late result of the first worker is refused...
+        assert!(store
+            .complete(&first.hash, &first.token, "{}", 1.0)
+            .await
+            .unwrap()
+            .is_none());
+        // ...the current one accepted, once.
+        assert!(store
+            .complete(&second.hash, &second.token, "{}", 1.0)
+            .await
+            .unwrap()
+            .is_some());
+        assert!(store
+            .complete(&second.hash, &second.token, "{}", 1.0)
+            .await
+            .unwrap()
+            .is_none());
+        assert!(!store
+            .fail(&second.hash, &second.token, "late failure", 3)
+            .await
+            .unwrap());
+        let jobs = store.campaign_jobs(1, None).await.unwrap();
+        assert_eq!((jobs[0].state.as_str(), jobs[0].attempts), ("done", 2));
+        assert_eq!(store.campaign_results(1).await.unwrap().len(), 1);
+    });
+}
+
+#[test]
+fn failures_are_retried_then_kept_with_their_message() {
+    let dir = scratch_dir("failures");
+    block_on(async {
+        let store = Store::open(&dir.join("a.db")).await.unwrap();
+        let spec = parse_json(
+            br#"{"name": "f", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}}"#,
+        )
+        .unwrap();
+        store
+            .create_campaign(&spec, &expand(&spec, &Limits::default()).unwrap())
+            .await
+            .unwrap();
+        for attempt in 1..=2 {
+            let job = store.claim("w", 10.0).await.unwrap().expect("queued again");
+            assert_eq!(job.attempts, attempt);
+            assert!(store
+                .fail(&job.hash, &job.token, &format!("boom {attempt}"), 2)
+                .await
+                .unwrap());
+        }
+        assert!(
+            store.claim("w", 10.0).await.unwrap().is_none(),
+            "a failed job is not retried past the limit"
+        );
+        let failed = store.campaign_jobs(1, Some("failed")).await.unwrap();
+        assert_eq!(failed.len(), 1);
+        assert_eq!(failed[0].error.as_deref(), Some("boom 2"));
+    });
+}

@@ -1,0 +1,408 @@
+//! The service end to end: a real server process, a real SQLite file, HTTP.
+
+use std::time::Duration;
+
+use avmfss::job::{run_job, JobResult, JobSpec};
+use avmfss::store::Store;
+
+use crate::server::{block_on, scratch_dir, Server};
+
+fn small_campaign(name: &str, seeds: u64) -> String {
+    serde_json::json!({
+        "name": name,
+        "description": "a small test campaign",
+        "grid": {"p0": [3.8], "v0": [0.3, 0.6], "N": [36], "seeds": seeds},
+        "run": {"t_equil": 2, "t_run": 10},
+        "observe": {"t_lag_max": 5, "origin_interval": 1}
+    })
+    .to_string()
+}
+
+fn stored_results(db: &std::path::Path, id: i64) -> Vec<JobResult> {
+    block_on(async {
+        let store = Store::open(db).await.unwrap();
+        store
+            .campaign_results(id)
+            .await
+            .unwrap()
+            .iter()
+            .map(|text| serde_json::from_str(text).unwrap())
+            .collect()
+    })
+}
+
+fn strip_wall(mut r: JobResult) -> JobResult {
+    r.wall_seconds = 0.0;
+    r
+}
+
+#[test]
+fn a_campaign_runs_to_completion_and_its_results_are_stored() {
+    let dir = scratch_dir("complete");
+    let db = dir.join("a.db");
+    let server = Server::start(&db, &["--workers", "2"]);
+    let (status, body) = server.post("/api/campaigns", &small_campaign("complete", 3));
+    assert_eq!(status, 201, "{body}");
+    assert_eq!(body["job_count"], 6);
+    let id = body["id"].as_i64().unwrap();
+    let c = server.wait_done(id, Duration::from_secs(60));
+    assert_eq!(c["jobs"]["done"], 6);
+    assert_eq!(c["jobs"]["failed"], 0);
+    assert_eq!(c["eta_seconds"], 0.0);
+    let (_, list) = server.get("/api/campaigns");
+    assert_eq!(list.as_array().unwrap().len(), 1);
+    let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs?state=done"));
+    assert_eq!(jobs.as_array().unwrap().len(), 6);
+    assert!(jobs.as_array().unwrap().iter().all(|j| j["attempts"] == 1));
+
+    // The stored results are what the simulator computes for those specs.
+    let results = stored_results(&db, id);
+    assert_eq!(results.len(), 6);
+    for stored in results {
+        let direct = run_job(&stored.spec).unwrap();
+        assert_eq!(strip_wall(stored), strip_wall(direct));
+    }
+}
+
+#[test]
+fn resubmission_dedup_extension_and_cancel() {
+    let dir = scratch_dir("lifecycle");
+    let db = dir.join("a.db");
+    let server = Server::start(&db, &["--workers", "2"]);
+    let (status, first) = server.post("/api/campaigns", &small_campaign("one", 2));
+    assert_eq!(status, 201);
+    let id = first["id"].as_i64().unwrap();
+    // The same spec again: the same campaign, 200.
+    let (status, again) = server.post("/api/campaigns", &small_campaign("one", 2));
+    assert_eq!((status, again["id"].as_i64()), (200, Some(id)));
+    // Another spec under that name: a conflict naming the way out.
+    let (status, conflict) = server.post("/api/campaigns", &small_campaign("one", 3));
+    assert_eq!(status, 409, "{conflict}");
+    assert!(conflict["error"].as_str().unwrap().contains("extend"));
+    server.wait_done(id, Duration::from_secs(60));
+
+    // A second campaign sharing two of its jobs reuses them.
+    let (status, second) = server.post("/api/campaigns", &small_campaign("two", 3));
+    assert_eq!(status, 201);
+    let id2 = second["id"].as_i64().unwrap();
+    server.wait_done(id2, Duration::from_secs(60));
+    let (_, jobs) = server.get(&format!("/api/campaigns/{id2}/jobs"));
+    let jobs = jobs.as_array().unwrap();
+    assert_eq!(jobs.len(), 6);
+    assert!(
+        jobs.iter().all(|j| j["attempts"] == 1),
+        "shared jobs must not run again: {jobs:?}"
+    );
+
+    // Extending campaign one to 3 seeds adds 2 jobs, both already computed
+    // by campaign two: nothing runs again.
+    let (status, ext) = server.post(
+        &format!("/api/campaigns/{id}/extend"),
+        r#"{"grid": {"seeds": 3}}"#,
+    );
+    assert_eq!(status, 200, "{ext}");
+    assert_eq!(
+        (ext["job_count"].as_i64(), ext["added"].as_i64()),
+        (Some(6), Some(2))
+    );
+    let c = server.wait_done(id, Duration::from_secs(60));
+    assert_eq!(c["jobs"]["done"], 6);
+    // Extending with a new v0 queues only the new jobs.
+    let (status, ext) = server.post(
+        &format!("/api/campaigns/{id}/extend"),
+        r#"{"grid": {"v0": [0.9]}}"#,
+    );
+    assert_eq!(status, 200, "{ext}");
+    assert_eq!(ext["added"], 3);
+    server.wait_done(id, Duration::from_secs(60));
+    let total_results = block_on(async {
+        let store = Store::open(&db).await.unwrap();
+        let mut all = store.campaign_results(id).await.unwrap();
+        all.extend(store.campaign_results(id2).await.unwrap());
+        all.sort();
+        all.dedup();
+        all.len()
+    });
+    assert_eq!(total_results, 9, "9 distinct jobs, each computed once");
+    server.kill();
+
+    // Cancel: with no workers, a cancelled campaign's jobs are never claimed.
+    let server = Server::start(&db, &["--workers", "0"]);
+    let (status, third) = server.post("/api/campaigns", &small_campaign("three", 6));
+    assert_eq!(status, 201);
+    let id3 = third["id"].as_i64().unwrap();
+    let (status, cancelled) = server.post(&format!("/api/campaigns/{id3}/cancel"), "");
+    assert_eq!(status, 200);
+    assert_eq!(cancelled["state"], "cancelled");
+    // Its 6 new jobs (seeds 3..5 at three v0... here: those not shared) stay queued.
+    let queued = cancelled["jobs"]["queued"].as_i64().unwrap();
+    assert!(queued > 0);
+    block_on(async {
+        let store = Store::open(&db).await.unwrap();
+        assert!(
+            store.claim("test", 10.0).await.unwrap().is_none(),
+            "a cancelled campaign's job was claimed"
+        );
+    });
+}
+
+#[test]
+fn bad_input_gets_a_4xx_that_names_the_field_and_the_server_keeps_answering() {
+    let dir = scratch_dir("badinput");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0", "--max-jobs", "50"]);
+    let ok =
+        serde_json::json!({"name": "x", "grid": {"p0": [3.8], "v0": [0.1], "N": [64], "seeds": 2}});
+    let with = |path: &[&str], value: serde_json::Value| {
+        let mut v = ok.clone();
+        let mut at = &mut v;
+        for p in &path[..path.len() - 1] {
+            at = &mut at[*p];
+        }
+        at[path[path.len() - 1]] = value;
+        v.to_string()
+    };
+    let big = "x".repeat(2 << 20);
+    let cases: Vec<(String, u16, &str, &str)> = vec![
+        ("{\"name\": ".into(), 400, "body", "EOF"),
+        ("not json".into(), 400, "body", "expected"),
+        (
+            with(&["grid", "N"], serde_json::json!([63])),
+            422,
+            "grid.N[0]",
+            "even",
+        ),
+        (
+            with(&["grid", "N"], serde_json::json!([8])),
+            422,
+            "grid.N[0]",
+            "at least 16",
+        ),
+        (
+            with(&["grid", "v0"], serde_json::json!([-0.5])),
+            422,
+            "grid.v0[0]",
+            ">= 0",
+        ),
+        (
+            with(&["grid", "p0"], serde_json::json!([0.0])),
+            422,
+            "grid.p0[0]",
+            "> 0",
+        ),
+        (
+            with(&["grid", "p0"], serde_json::json!([])),
+            422,
+            "grid.p0",
+            "at least one",
+        ),
+        (
+            with(&["grid", "v0"], serde_json::json!(["fast"])),
+            422,
+            "grid.v0[0]",
+            "expected f64",
+        ),
+        (
+            with(&["grid", "seeds"], serde_json::json!(1000)),
+            422,
+            "grid",
+            "limit of 50",
+        ),
+        (
+            with(&["run"], serde_json::json!({"dt": 5.0})),
+            422,
+            "run.dt",
+            "(0, 1]",
+        ),
+        (
+            with(&["run"], serde_json::json!({"dt": -0.01})),
+            422,
+            "run.dt",
+            "(0, 1]",
+        ),
+        (
+            with(&["run"], serde_json::json!({"t_run": {"0.2": 100}})),
+            422,
+            "run.t_run.0.2",
+            "not one of",
+        ),
+        (
+            with(&["observe"], serde_json::json!({"k": -1})),
+            422,
+            "observe.k",
+            "wave number",
+        ),
+        (
+            with(&["model"], serde_json::json!({"lamda_a": 1})),
+            422,
+            "model.lamda_a",
+            "unknown field",
+        ),
+        (
+            with(&["colour"], serde_json::json!("red")),
+            422,
+            "colour",
+            "unknown field",
+        ),
+        (
+            serde_json::json!({"grid": {"p0": [3.8], "v0": [0.1], "N": [64], "seeds": 1}})
+                .to_string(),
+            422,
+            "name",
+            "missing field `name`",
+        ),
+        (
+            serde_json::json!({"name": "y", "grid": {"p0": [3.8], "v0": [0.1], "N": [64]}})
+                .to_string(),
+            422,
+            "grid.seeds",
+            "missing field",
+        ),
+        (big, 413, "body", "larger than"),
+    ];
+    for (body, status, field, needle) in cases {
+        let (got, answer) = server.post("/api/campaigns", &body);
+        let shown = &body[..body.len().min(120)];
+        assert_eq!(got, status, "{shown}: {answer}");
+        assert_eq!(answer["field"], field, "{shown}: {answer}");
+        assert!(
+            answer["error"].as_str().unwrap().contains(needle),
+            "{shown}: {answer}"
+        );
+    }
+    let (status, _) = server.get("/api/campaigns/abc");
+    assert_eq!(status, 400);
+    let (status, answer) = server.get("/api/campaigns/99");
+    assert_eq!(status, 404, "{answer}");
+    let (status, answer) = server.get("/api/campaigns/1/jobs?state=sleeping");
+    assert!(status == 400 || status == 404, "{answer}");
+    // Nothing was queued, and the server still answers.
+    let (status, list) = server.get("/api/campaigns");
+    assert_eq!(status, 200);
+    assert_eq!(list.as_array().unwrap().len(), 0);
+    let (status, _) = server.get("/healthz");
+    assert_eq!(status, 200);
+}
+
+#[test]
+fn a_token_guards_every_change_but_not_the_reads() {
+    let dir = scratch_dir("token");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0", "--token", "s3cret"]);
+    let (status, answer) = server.post("/api/campaigns", &small_campaign("t", 1));
+    assert_eq!(status, 401, "{answer}");
+    let (status, _) = server.post_with("/api/campaigns", &small_campaign("t", 1), Some("wrong"));
+    assert_eq!(status, 401);
+    let (status, body) =
+        server.post_with("/api/campaigns", &small_campaign("t", 1), Some("s3cret"));
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    let (status, _) = server.post(&format!("/api/campaigns/{id}/cancel"), "");
+    assert_eq!(status, 401);
+    assert_eq!(server.get("/api/campaigns").0, 200);
+    assert_eq!(server.get(&format!("/api/campaigns/{id}")).0, 200);
+}
+
+#[test]
+fn the_openapi_document_lists_every_route() {
+    let dir = scratch_dir("openapi");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0"]);
+    let (status, doc) = server.get("/api/openapi.json");
+    assert_eq!(status, 200);
+    assert_eq!(doc["openapi"], "3.1.0");
+    for (path, method) in [
+        ("/healthz", "get"),
+        ("/api/campaigns", "get"),
+        ("/api/campaigns", "post"),
+        ("/api/campaigns/{id}", "get"),
+        ("/api/campaigns/{id}/jobs", "get"),
+        ("/api/campaigns/{id}/cancel", "post"),
+        ("/api/campaigns/{id}/extend", "post"),
+    ] {
+        assert!(
+            doc["paths"][path][method].is_object(),
+            "{method} {path} missing"
+        );
+    }
+}
+
+/// Jobs that take a noticeable time, so a kill lands mid-campaign.
+fn slow_campaign(name: &str) -> String {
+    serde_json::json!({
+        "name": name,
+        "grid": {"p0": [3.85], "v0": [0.4], "N": [196], "seeds": 10},
+        "run": {"t_equil": 10, "t_run": 150},
+        "observe": {"t_lag_max": 50, "origin_interval": 5}
+    })
+    .to_string()
+}
+
+#[test]
+fn a_killed_server_loses_no_job_and_counts_none_twice() {
+    let dir = scratch_dir("crash");
+    let db = dir.join("a.db");
+    let server = Server::start(&db, &["--workers", "2", "--lease-secs", "1"]);
+    let (status, body) = server.post("/api/campaigns", &slow_campaign("crash"));
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    // Kill -9 while jobs are running and some are done.
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let (_, c) = server.get(&format!("/api/campaigns/{id}"));
+        if c["jobs"]["done"].as_i64().unwrap() >= 2 && c["jobs"]["running"].as_i64().unwrap() >= 1 {
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "{c}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    server.kill();
+    // Restart on the same file: the lost leases expire, the jobs rerun.
+    let server = Server::start(&db, &["--workers", "2", "--lease-secs", "1"]);
+    let c = server.wait_done(id, Duration::from_secs(120));
+    assert_eq!(c["jobs"]["done"], 10, "{c}");
+    let results = stored_results(&db, id);
+    assert_eq!(results.len(), 10, "one result per job");
+    let mut seeds: Vec<u64> = results.iter().map(|r| r.spec.seed).collect();
+    seeds.sort();
+    assert_eq!(seeds, (0..10).collect::<Vec<_>>());
+    // The same numbers as an uninterrupted run (deterministic simulations).
+    let some: Vec<&JobResult> = results.iter().take(3).collect();
+    for stored in some {
+        let spec: JobSpec = stored.spec.clone();
+        assert_eq!(
+            strip_wall(stored.clone()),
+            strip_wall(run_job(&spec).unwrap())
+        );
+    }
+}
+
+#[test]
+fn sigterm_returns_running_jobs_to_the_queue() {
+    let dir = scratch_dir("sigterm");
+    let db = dir.join("a.db");
+    let server = Server::start(&db, &["--workers", "1", "--lease-secs", "30"]);
+    let (_, body) = server.post("/api/campaigns", &slow_campaign("term"));
+    let id = body["id"].as_i64().unwrap();
+    loop {
+        let (_, c) = server.get(&format!("/api/campaigns/{id}"));
+        if c["jobs"]["running"] == 1 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let status = server.terminate();
+    assert!(status.success(), "exit status {status}");
+    let jobs = block_on(async {
+        let store = Store::open(&db).await.unwrap();
+        store.campaign_jobs(id, None).await.unwrap()
+    });
+    assert!(
+        jobs.iter()
+            .all(|j| j.state == "queued" || j.state == "done"),
+        "{jobs:?}"
+    );
+    assert!(
+        jobs.iter()
+            .filter(|j| j.state == "queued")
+            .all(|j| j.attempts == 0),
+        "a job given back on shutdown must not count as an attempt: {jobs:?}"
+    );
+}
