@@ -1,5 +1,6 @@
 //! The integration tests: one binary, a module per area.
 
+mod campaign_spec;
 mod cli;
 mod helpers;
 mod job_spec;

@@ -1,0 +1,81 @@
+//! Campaign files: TOML and JSON alike, run lengths per v0, job identities.
+
+use avmfss::campaign::{expand, job_hash, parse_json, parse_toml, Limits};
+use avmfss::job::JobSpec;
+
+const TOML: &str = r#"
+name = "fss"
+description = "chi4 against N"
+
+[grid]
+p0 = [3.78]
+v0 = [0.2, 0.5]
+N = [64, 100]
+seeds = [3, 4]
+
+[run]
+dt = 0.01
+t_equil = 10
+t_run = { "0.2" = 400, "0.5" = 200 }
+
+[observe]
+t_lag_max = 100
+"#;
+
+#[test]
+fn toml_and_json_give_the_same_campaign() {
+    let from_toml = parse_toml(TOML).unwrap();
+    let json = serde_json::json!({
+        "name": "fss", "description": "chi4 against N",
+        "grid": {"p0": [3.78], "v0": [0.2, 0.5], "N": [64, 100], "seeds": [3, 4]},
+        "run": {"dt": 0.01, "t_equil": 10, "t_run": {"0.2": 400, "0.5": 200}},
+        "observe": {"t_lag_max": 100}
+    });
+    let from_json = parse_json(json.to_string().as_bytes()).unwrap();
+    assert_eq!(from_toml, from_json);
+    let jobs = expand(&from_toml, &Limits::default()).unwrap();
+    assert_eq!(jobs.len(), 8);
+    for job in &jobs {
+        let expected = if job.spec.v0 == 0.2 { 400.0 } else { 200.0 };
+        assert_eq!(job.spec.t_run, expected, "t_run follows the table");
+        assert_eq!(job.spec.t_equil, 10.0);
+    }
+    let mut hashes: Vec<&str> = jobs.iter().map(|j| j.hash.as_str()).collect();
+    hashes.sort();
+    hashes.dedup();
+    assert_eq!(hashes.len(), 8, "every job has its own identity");
+}
+
+#[test]
+fn a_toml_error_names_the_field() {
+    let bad = TOML.replace("N = [64, 100]", "N = [64, 101]");
+    let spec = parse_toml(&bad).unwrap();
+    let err = expand(&spec, &Limits::default()).unwrap_err();
+    assert_eq!(err.field, "grid.N[1]");
+    let bad = TOML.replace("t_equil = 10", "t_equil = \"long\"");
+    let err = parse_toml(&bad).unwrap_err();
+    assert_eq!(err.field, "run.t_equil", "{err}");
+    let missing = TOML.replace("\"0.5\" = 200", "");
+    let err = expand(&parse_toml(&missing).unwrap(), &Limits::default()).unwrap_err();
+    assert_eq!(err.field, "run.t_run");
+    assert!(err.message.contains("0.5"), "{err}");
+}
+
+#[test]
+fn job_identity_ignores_number_spelling_but_not_values() {
+    let a: JobSpec =
+        serde_json::from_str(r#"{"N": 64, "v0": 1, "p0": 4, "seed": 2, "dt": 0.01}"#).unwrap();
+    let b: JobSpec = serde_json::from_str(r#"{"N": 64, "v0": 1.0, "p0": 4.0, "seed": 2}"#).unwrap();
+    assert_eq!(job_hash(&a), job_hash(&b));
+    let mut c = b.clone();
+    c.seed = 3;
+    assert_ne!(job_hash(&b), job_hash(&c));
+    let mut d = b.clone();
+    d.dt = 0.005;
+    assert_ne!(job_hash(&b), job_hash(&d));
+    let mut e = b.clone();
+    e.v0 = -0.0;
+    let mut f = b;
+    f.v0 = 0.0;
+    assert_eq!(job_hash(&e), job_hash(&f), "-0 and 0 are one value");
+}
