@@ -1,5 +1,6 @@
 //! The integration tests: one binary, a module per area.
 
+mod analysis;
 mod campaign_spec;
 mod cli;
 mod helpers;

@@ -1,0 +1,118 @@
+//! The beta regime of mode-coupling theory around the plateau of Fs:
+//!
+//! ```text
+//! early:  Fs = f + A t^(-a)
+//! late:   Fs = f - B t^(b)
+//! Gamma(1-a)^2 / Gamma(1-2a) = lambda = Gamma(1+b)^2 / Gamma(1+2b)
+//! gamma_MCT = 1/(2a) + 1/(2b)
+//! ```
+//!
+//! The plateau is looked for where `|dFs/d ln t|` is smallest between
+//! Fs = 0.95 and Fs = 0.3, and counts as a plateau only if the slope there is
+//! under a third of the steepest slope of that range. Each side is then a
+//! straight line in log-log (`ln |Fs - f|` against `ln t`) through the points
+//! between 0.02 and 0.25 from the plateau (closer in, the crossover of the
+//! two power laws bends both lines), and `f` itself is the value (within 0.05 of
+//! Fs at the flattest point) that makes both sides straightest.
+
+use serde::Serialize;
+use statrs::function::gamma::gamma;
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BetaRegime {
+    pub plateau: f64,
+    pub t_plateau: f64,
+    pub a: f64,
+    pub b: f64,
+    /// `Gamma(1-a)^2 / Gamma(1-2a)` (needs a < 1/2).
+    pub lambda_from_a: Option<f64>,
+    /// `Gamma(1+b)^2 / Gamma(1+2b)`.
+    pub lambda_from_b: f64,
+    /// `1/(2a) + 1/(2b)`, to compare with the fitted gamma of tau.
+    pub gamma_mct: f64,
+}
+
+/// Least squares `y = intercept + slope x`.
+fn line_fit(x: &[f64], y: &[f64]) -> (f64, f64) {
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let sxx: f64 = x.iter().map(|a| (a - mx).powi(2)).sum();
+    let slope = sxy / sxx;
+    (my - slope * mx, slope)
+}
+
+/// The beta-regime exponents, or `None` where the data show no plateau or
+/// too few points on either side of it.
+pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
+    let idx: Vec<usize> = (0..t.len())
+        .filter(|&i| t[i] > 0.0 && fs[i].is_finite() && fs[i] < 0.95 && fs[i] > 0.3)
+        .collect();
+    if idx.len() < 7 {
+        return None;
+    }
+    let ln_t: Vec<f64> = idx.iter().map(|&i| t[i].ln()).collect();
+    let f: Vec<f64> = idx.iter().map(|&i| fs[i]).collect();
+    let slopes: Vec<f64> = (1..idx.len() - 1)
+        .map(|k| ((f[k + 1] - f[k - 1]) / (ln_t[k + 1] - ln_t[k - 1])).abs())
+        .collect();
+    let (k_min, &s_min) = slopes
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    let s_max = slopes.iter().copied().fold(0.0, f64::max);
+    if s_min > s_max / 3.0 {
+        return None;
+    }
+    let k_p = k_min + 1;
+    // The two log-log lines for a plateau value `f`: (a, b, mean squared
+    // residual), if each side has three points.
+    let sides = |f_plateau: f64| -> Option<(f64, f64, f64)> {
+        let line = |ks: &mut dyn Iterator<Item = usize>, above: bool| -> Option<(f64, f64)> {
+            let (mut xs, mut ys) = (Vec::new(), Vec::new());
+            for k in ks {
+                let d = if above {
+                    f[k] - f_plateau
+                } else {
+                    f_plateau - f[k]
+                };
+                if d > 0.02 && d < 0.25 {
+                    xs.push(ln_t[k]);
+                    ys.push(d.ln());
+                }
+            }
+            if xs.len() < 3 {
+                return None;
+            }
+            let (intercept, s) = line_fit(&xs, &ys);
+            let ss = xs
+                .iter()
+                .zip(&ys)
+                .map(|(x, y)| (y - intercept - s * x).powi(2))
+                .sum::<f64>();
+            Some((s, ss / xs.len() as f64))
+        };
+        let (early, r_early) = line(&mut (0..k_p), true)?;
+        let (late, r_late) = line(&mut (k_p + 1..idx.len()), false)?;
+        Some((-early, late, r_early + r_late))
+    };
+    let mut best: Option<(f64, f64, f64, f64)> = None;
+    for g in 0..=100 {
+        let candidate = f[k_p] - 0.05 + 0.1 * g as f64 / 100.0;
+        if let Some((a, b, r)) = sides(candidate) {
+            if a > 0.0 && b > 0.0 && best.is_none_or(|x| r < x.3) {
+                best = Some((candidate, a, b, r));
+            }
+        }
+    }
+    let (plateau, a, b, _) = best?;
+    Some(BetaRegime {
+        plateau,
+        t_plateau: ln_t[k_p].exp(),
+        a,
+        b,
+        lambda_from_a: (a < 0.5).then(|| gamma(1.0 - a).powi(2) / gamma(1.0 - 2.0 * a)),
+        lambda_from_b: gamma(1.0 + b).powi(2) / gamma(1.0 + 2.0 * b),
+        gamma_mct: 1.0 / (2.0 * a) + 1.0 / (2.0 * b),
+    })
+}

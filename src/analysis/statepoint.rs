@@ -1,0 +1,291 @@
+//! One state point `(p0, v0, N)`: the seeds' sums pooled, and what follows.
+//!
+//! ```text
+//! Fs(t)   = sum(sum_fs) / sum(n)
+//! chi4(t) = N_alpha (sum(sum_fs2) / sum(n) - Fs(t)^2)
+//! MSD(t)  = sum(sum_msd) / sum(n)
+//! ```
+//!
+//! Errors come from a bootstrap over seeds: jobs are the independent units
+//! (the origins inside one job are correlated).
+
+use serde::Serialize;
+
+use super::bootstrap::{generator, resample, std_dev, RESAMPLES};
+use crate::sim::observe::LagSums;
+
+/// The value of Fs that defines tau.
+pub const TAU_LEVEL: f64 = 0.3;
+
+/// One seed's contribution.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SeedSample {
+    pub seed: u64,
+    pub sums: LagSums,
+    pub shape_index: Option<f64>,
+}
+
+/// Everything measured at one state point, from all its seeds so far.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StatePointData {
+    pub p0: f64,
+    pub v0: f64,
+    pub n: usize,
+    pub n_alpha: usize,
+    /// The rotational diffusion constant (for `D_0 = v0^2 / (2 D_r)`).
+    pub dr: f64,
+    /// Lags in time units; the first is 0.
+    pub lags: Vec<f64>,
+    pub seeds: Vec<SeedSample>,
+}
+
+/// The pooled curves with bootstrap errors, one entry per lag.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Curves {
+    pub t: Vec<f64>,
+    pub fs: Vec<f64>,
+    pub fs_err: Vec<Option<f64>>,
+    pub chi4: Vec<f64>,
+    pub chi4_err: Vec<Option<f64>>,
+    pub msd: Vec<f64>,
+    pub msd_err: Vec<Option<f64>>,
+}
+
+/// The published numbers of one state point.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    pub p0: f64,
+    pub v0: f64,
+    #[serde(rename = "N")]
+    pub n: usize,
+    pub seeds: usize,
+    pub tau: Option<f64>,
+    pub tau_err: Option<f64>,
+    /// Fs never fell to 0.3: `tau` is the longest lag, a lower bound.
+    pub tau_is_lower_bound: bool,
+    pub chi4_peak: Option<f64>,
+    pub chi4_peak_err: Option<f64>,
+    pub t_peak: Option<f64>,
+    /// The maximum is at the longest lag: the peak was not reached.
+    pub chi4_peak_at_edge: bool,
+    pub d_s: Option<f64>,
+    pub d_eff: Option<f64>,
+    pub d_eff_err: Option<f64>,
+    pub shape_index: Option<f64>,
+    pub shape_index_err: Option<f64>,
+}
+
+/// Fs, chi4, MSD of pooled sums.
+pub fn pooled_curves(sums: &LagSums, n_alpha: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let len = sums.n.len();
+    let (mut fs, mut chi4, mut msd) = (
+        Vec::with_capacity(len),
+        Vec::with_capacity(len),
+        Vec::with_capacity(len),
+    );
+    for l in 0..len {
+        let n = sums.n[l] as f64;
+        if n == 0.0 {
+            fs.push(f64::NAN);
+            chi4.push(f64::NAN);
+            msd.push(f64::NAN);
+            continue;
+        }
+        let f = sums.sum_fs[l] / n;
+        fs.push(f);
+        chi4.push(n_alpha as f64 * (sums.sum_fs2[l] / n - f * f));
+        msd.push(sums.sum_msd[l] / n);
+    }
+    (fs, chi4, msd)
+}
+
+/// The lag where `fs` first falls to `level`, interpolated linearly in
+/// `log t` (linearly in `t` from lag 0); `(tau, is_lower_bound)`. When it
+/// never falls that far, the longest lag with data is a lower bound.
+pub fn relaxation_time(t: &[f64], fs: &[f64], level: f64) -> Option<(f64, bool)> {
+    let valid: Vec<usize> = (0..t.len()).filter(|&i| fs[i].is_finite()).collect();
+    for w in valid.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        if fs[a] > level && fs[b] <= level {
+            let frac = (fs[a] - level) / (fs[a] - fs[b]);
+            let tau = if t[a] > 0.0 {
+                (t[a].ln() + frac * (t[b].ln() - t[a].ln())).exp()
+            } else {
+                t[a] + frac * (t[b] - t[a])
+            };
+            return Some((tau, false));
+        }
+    }
+    let last = *valid.last()?;
+    if fs[last] <= level {
+        // Already below at the first lag with data.
+        return Some((t[last], false));
+    }
+    Some((t[last], true))
+}
+
+/// The maximum of `chi4` over lags `t > 0`, refined by a parabola in
+/// `log t` through the top three lags: `(chi4_peak, t_peak, at_edge)`.
+pub fn chi4_peak(t: &[f64], chi4: &[f64]) -> Option<(f64, f64, bool)> {
+    let candidates: Vec<usize> = (0..t.len())
+        .filter(|&i| t[i] > 0.0 && chi4[i].is_finite())
+        .collect();
+    let &best = candidates
+        .iter()
+        .max_by(|&&a, &&b| chi4[a].total_cmp(&chi4[b]))?;
+    let pos = candidates.iter().position(|&i| i == best)?;
+    if pos == 0 || pos + 1 == candidates.len() {
+        return Some((chi4[best], t[best], pos + 1 == candidates.len()));
+    }
+    let (i0, i1, i2) = (candidates[pos - 1], best, candidates[pos + 1]);
+    let (x0, x1, x2) = (t[i0].ln(), t[i1].ln(), t[i2].ln());
+    let (y0, y1, y2) = (chi4[i0], chi4[i1], chi4[i2]);
+    // The parabola through three points, in Lagrange form.
+    let d0 = (x0 - x1) * (x0 - x2);
+    let d1 = (x1 - x0) * (x1 - x2);
+    let d2 = (x2 - x0) * (x2 - x1);
+    let a = y0 / d0 + y1 / d1 + y2 / d2;
+    let b = -(y0 * (x1 + x2) / d0 + y1 * (x0 + x2) / d1 + y2 * (x0 + x1) / d2);
+    let c = y0 * x1 * x2 / d0 + y1 * x0 * x2 / d1 + y2 * x0 * x1 / d2;
+    if a >= 0.0 {
+        return Some((chi4[best], t[best], false));
+    }
+    let xv = (-b / (2.0 * a)).clamp(x0, x2);
+    Some((a * xv * xv + b * xv + c, xv.exp(), false))
+}
+
+/// `D_s`: a quarter of the least-squares slope of MSD against t over the
+/// last decade of lags, if MSD is diffusive there (local log-log slope
+/// between 0.8 and 1.2); otherwise `None`.
+pub fn self_diffusion(t: &[f64], msd: &[f64]) -> Option<f64> {
+    let t_last = t
+        .iter()
+        .copied()
+        .filter(|x| x.is_finite())
+        .fold(0.0, f64::max);
+    let idx: Vec<usize> = (0..t.len())
+        .filter(|&i| t[i] >= t_last / 10.0 && t[i] > 0.0 && msd[i].is_finite() && msd[i] > 0.0)
+        .collect();
+    if idx.len() < 3 {
+        return None;
+    }
+    let (first, last) = (idx[0], *idx.last()?);
+    let log_slope = (msd[last].ln() - msd[first].ln()) / (t[last].ln() - t[first].ln());
+    if !(0.8..=1.2).contains(&log_slope) {
+        return None;
+    }
+    let n = idx.len() as f64;
+    let mt = idx.iter().map(|&i| t[i]).sum::<f64>() / n;
+    let mm = idx.iter().map(|&i| msd[i]).sum::<f64>() / n;
+    let sxy: f64 = idx.iter().map(|&i| (t[i] - mt) * (msd[i] - mm)).sum();
+    let sxx: f64 = idx.iter().map(|&i| (t[i] - mt).powi(2)).sum();
+    Some(sxy / sxx / 4.0)
+}
+
+/// The estimates of one set of pooled sums.
+struct Estimates {
+    tau: Option<(f64, bool)>,
+    peak: Option<(f64, f64, bool)>,
+    d_s: Option<f64>,
+    shape: Option<f64>,
+}
+
+impl StatePointData {
+    fn pooled(&self, picks: &[usize]) -> LagSums {
+        let mut sums = LagSums::zeros(self.lags.len());
+        for &i in picks {
+            sums.add(&self.seeds[i].sums);
+        }
+        sums
+    }
+
+    fn estimate(&self, picks: &[usize]) -> (Estimates, (Vec<f64>, Vec<f64>, Vec<f64>)) {
+        let curves = pooled_curves(&self.pooled(picks), self.n_alpha);
+        let shapes: Vec<f64> = picks
+            .iter()
+            .filter_map(|&i| self.seeds[i].shape_index)
+            .collect();
+        let estimates = Estimates {
+            tau: relaxation_time(&self.lags, &curves.0, TAU_LEVEL),
+            peak: chi4_peak(&self.lags, &curves.1),
+            d_s: self_diffusion(&self.lags, &curves.2),
+            shape: (!shapes.is_empty()).then(|| shapes.iter().sum::<f64>() / shapes.len() as f64),
+        };
+        (estimates, curves)
+    }
+
+    fn d0(&self) -> Option<f64> {
+        (self.v0 > 0.0 && self.dr > 0.0).then(|| self.v0 * self.v0 / (2.0 * self.dr))
+    }
+
+    fn label(&self) -> String {
+        format!("{}:{}:{}", self.p0, self.v0, self.n)
+    }
+
+    /// The summary and the curves, with bootstrap errors over seeds.
+    pub fn analyse(&self) -> (Summary, Curves) {
+        let all: Vec<usize> = (0..self.seeds.len()).collect();
+        let (central, (fs, chi4, msd)) = self.estimate(&all);
+        let d0 = self.d0();
+        let mut rng = generator(&self.label());
+        let (mut taus, mut peaks, mut deffs, mut shapes) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let lags = self.lags.len();
+        let mut per_lag: Vec<[Vec<f64>; 3]> = (0..lags)
+            .map(|_| [Vec::new(), Vec::new(), Vec::new()])
+            .collect();
+        if self.seeds.len() >= 2 {
+            for _ in 0..RESAMPLES {
+                let picks = resample(&mut rng, self.seeds.len());
+                let (e, (f, c, m)) = self.estimate(&picks);
+                taus.push(e.tau.map_or(f64::NAN, |t| t.0));
+                peaks.push(e.peak.map_or(f64::NAN, |p| p.0));
+                deffs.push(match (e.d_s, d0) {
+                    (Some(d), Some(d0)) => d / d0,
+                    _ => f64::NAN,
+                });
+                shapes.push(e.shape.unwrap_or(f64::NAN));
+                for l in 0..lags {
+                    per_lag[l][0].push(f[l]);
+                    per_lag[l][1].push(c[l]);
+                    per_lag[l][2].push(m[l]);
+                }
+            }
+        }
+        let err = |v: &[f64]| {
+            if self.seeds.len() >= 2 {
+                std_dev(v)
+            } else {
+                None
+            }
+        };
+        let summary = Summary {
+            p0: self.p0,
+            v0: self.v0,
+            n: self.n,
+            seeds: self.seeds.len(),
+            tau: central.tau.map(|t| t.0),
+            tau_err: err(&taus),
+            tau_is_lower_bound: central.tau.is_some_and(|t| t.1),
+            chi4_peak: central.peak.map(|p| p.0),
+            chi4_peak_err: err(&peaks),
+            t_peak: central.peak.map(|p| p.1),
+            chi4_peak_at_edge: central.peak.is_some_and(|p| p.2),
+            d_s: central.d_s,
+            d_eff: central.d_s.zip(d0).map(|(d, d0)| d / d0),
+            d_eff_err: err(&deffs),
+            shape_index: central.shape,
+            shape_index_err: err(&shapes),
+        };
+        let curves = Curves {
+            t: self.lags.clone(),
+            fs,
+            fs_err: per_lag.iter().map(|p| err(&p[0])).collect(),
+            chi4,
+            chi4_err: per_lag.iter().map(|p| err(&p[1])).collect(),
+            msd,
+            msd_err: per_lag.iter().map(|p| err(&p[2])).collect(),
+        };
+        (summary, curves)
+    }
+}
