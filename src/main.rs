@@ -57,12 +57,35 @@ enum Command {
         #[arg(long)]
         mesh: PathBuf,
     },
+    /// Collapses and power-law fits of a CSV table.
+    Analyze {
+        #[command(subcommand)]
+        what: AnalyzeCommand,
+    },
     /// Run the HTTP service with a local worker pool.
     Serve(ServeArgs),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
         what: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum AnalyzeCommand {
+    /// Finite-size-scaling collapse per p0 of rows p0,v0,N,value,error.
+    Collapse {
+        #[arg(long)]
+        input: PathBuf,
+        #[arg(long, value_parser = ["chi4_peak", "tau"], default_value = "chi4_peak")]
+        quantity: String,
+    },
+    /// Power law A (v0^2 - vc^2)^p per p0 of rows p0,v0[,N],value,error.
+    Fit {
+        #[arg(long)]
+        input: PathBuf,
+        #[arg(long, value_parser = ["tau", "chi4_peak", "xi_d", "d_eff"], default_value = "tau")]
+        quantity: String,
     },
 }
 
@@ -285,6 +308,17 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Analyze { what } => {
+            let out = match what {
+                AnalyzeCommand::Collapse { input, quantity } => {
+                    avmfss::offline::collapses(&input, &quantity)?
+                }
+                AnalyzeCommand::Fit { input, quantity } => {
+                    avmfss::offline::fits(&input, &quantity)?
+                }
+            };
+            println!("{}", serde_json::to_string_pretty(&out)?);
+        }
         Command::Serve(args) => {
             anyhow::ensure!(
                 args.lease_secs.is_finite() && args.lease_secs >= 0.5,

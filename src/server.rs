@@ -10,6 +10,7 @@ use tokio::sync::{broadcast, watch, Notify};
 
 use crate::api::{app, AppState};
 use crate::campaign::Limits;
+use crate::live::Analyses;
 use crate::queue::{Queue, QueueConfig};
 use crate::store::Store;
 
@@ -47,7 +48,10 @@ pub async fn serve(
     let background = queue.start(config.workers, stopped.clone());
     tracing::info!(workers = config.workers, db = %config.db.display(), "queue started");
 
+    let analyses = Analyses::new(store.clone(), events.clone());
+    let listener_task = analyses.spawn_listener();
     let state = AppState {
+        analyses,
         store,
         limits: config.limits,
         token: config.token.map(Arc::from),
@@ -66,6 +70,7 @@ pub async fn serve(
     for handle in background {
         let _ = tokio::time::timeout(Duration::from_secs(10), handle).await;
     }
+    listener_task.abort();
     tracing::info!("stopped");
     Ok(())
 }

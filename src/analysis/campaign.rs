@@ -194,6 +194,26 @@ impl CampaignAnalysis {
         key
     }
 
+    /// Adds several results, refreshing each touched state point and p0
+    /// once; returns the touched state points.
+    pub fn add_many(&mut self, samples: Vec<JobSample>) -> Vec<Key> {
+        let mut keys: Vec<Key> = samples.iter().map(|s| s.key).collect();
+        keys.sort();
+        keys.dedup();
+        for s in samples {
+            self.insert(s);
+        }
+        for key in &keys {
+            self.refresh_state_point(key);
+        }
+        let mut p0s: Vec<Num> = keys.iter().map(|k| k.p0).collect();
+        p0s.dedup();
+        for p0 in p0s {
+            self.refresh_p0(p0);
+        }
+        keys
+    }
+
     fn insert(&mut self, sample: JobSample) {
         let data = self
             .data

@@ -201,22 +201,41 @@ impl CostFunction for Quality<'_> {
     fn cost(&self, p: &Self::Param) -> Result<f64, Error> {
         let (s, terms, points) = self.evaluate(p);
         // S averages over the points that have neighbours on other curves.
-        // Curves pushed apart would leave almost nothing to compare and a
-        // meaninglessly small S, so the overlap must cover a quarter of the
-        // points; below that every missing comparison costs. (A penalty for
-        // every point without neighbours would bias the lengths towards full
-        // overlap.)
+        // Curves pushed apart leave little to compare and a meaninglessly
+        // small S, so the points without neighbours cost a little, and below
+        // a quarter of the points compared a lot. (A large price for every
+        // point without neighbours would bias the lengths to full overlap.)
         let needed = (points / 4).max(3);
         let penalty = if terms < needed {
             10.0 * (needed - terms) as f64
         } else {
             0.0
         };
-        Ok(s + penalty)
+        Ok(s + FIT_OVERLAP_PREFERENCE * (points - terms) as f64 / points as f64 + penalty)
     }
 }
 
-fn minimise(problem: Quality<'_>, start: &[f64]) -> (Vec<f64>, f64) {
+/// Weight of the fraction of points without neighbours in the fit.
+const FIT_OVERLAP_PREFERENCE: f64 = 1.0;
+
+/// How hard Nelder–Mead works: the fit itself, and each bootstrap refit
+/// (which starts at the optimum and only has to follow the noise).
+#[derive(Clone, Copy)]
+struct Effort {
+    rounds: usize,
+    max_iters: u64,
+}
+
+const FIT: Effort = Effort {
+    rounds: 3,
+    max_iters: 3000,
+};
+const REFIT: Effort = Effort {
+    rounds: 1,
+    max_iters: 400,
+};
+
+fn minimise(problem: Quality<'_>, start: &[f64], effort: Effort) -> (Vec<f64>, f64) {
     if start.is_empty() {
         let cost = problem.cost(&Vec::new()).unwrap_or(f64::INFINITY);
         return (Vec::new(), cost);
@@ -225,8 +244,12 @@ fn minimise(problem: Quality<'_>, start: &[f64]) -> (Vec<f64>, f64) {
     let mut best_cost = f64::INFINITY;
     // Restarting from the optimum with a fresh simplex escapes the collapse
     // of the simplex that Nelder–Mead suffers in many dimensions.
-    for round in 0..3 {
-        let step = if round == 0 { 0.3 } else { 0.05 };
+    for round in 0..effort.rounds {
+        let step = if round == 0 && effort.rounds > 1 {
+            0.3
+        } else {
+            0.05
+        };
         let mut simplex = vec![best.clone()];
         for k in 0..best.len() {
             let mut p = best.clone();
@@ -243,7 +266,7 @@ fn minimise(problem: Quality<'_>, start: &[f64]) -> (Vec<f64>, f64) {
             ref_ln_plateau: problem.ref_ln_plateau,
         };
         match Executor::new(problem_round, solver)
-            .configure(|s| s.max_iters(4000))
+            .configure(|s| s.max_iters(effort.max_iters))
             .run()
         {
             Ok(result) => {
@@ -291,18 +314,69 @@ fn curves_of(points: &[Point]) -> Result<Vec<Curve>, CollapseError> {
     Ok(curves)
 }
 
-/// The starting point: xi = 1, plateaus at each curve's largest value.
-fn start(curves: &[Curve], reference: usize) -> Vec<f64> {
-    let mut ln_xi = Vec::new();
-    let mut ln_plateau = Vec::new();
-    for (i, c) in curves.iter().enumerate() {
-        if i != reference {
-            ln_xi.push(0.0);
-            ln_plateau.push(c.ln_q.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+/// The starting point: curves placed one by one, from the reference towards
+/// the smallest v0, each by a grid search over its `(ln xi, ln Q_inf)`
+/// against the curves already placed (its neighbours in v0 carry the shape
+/// of the master curve where the reference may show only its plateau).
+/// Nelder–Mead from a blind start stops in the local minima that S has
+/// wherever points enter or leave the brackets of other curves; from here it
+/// only refines.
+fn start(curves: &[Curve], reference: usize, ref_ln_plateau: f64) -> Vec<f64> {
+    let m = curves.len();
+    let mut ln_xi = vec![0.0; m];
+    let mut ln_plateau = vec![ref_ln_plateau; m];
+    let mut placed: Vec<Curve> = vec![shifted(&curves[reference], 0.0, ref_ln_plateau)];
+    for i in (0..m).filter(|&i| i != reference).rev() {
+        let c = &curves[i];
+        let top = c.ln_q.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let mut best = (0.0, top, f64::INFINITY);
+        for gx in 0..=60 {
+            let lx = -3.0 + 6.0 * gx as f64 / 60.0;
+            for gp in 0..=25 {
+                let lp = top - 1.0 + 2.5 * gp as f64 / 25.0;
+                let mut trial = placed.clone();
+                trial.push(shifted(c, lx, lp));
+                // The placed curves are already scaled: all parameters zero.
+                let problem = Quality {
+                    curves: &trial,
+                    reference: 0,
+                    ref_ln_plateau: 0.0,
+                };
+                let zeros = vec![0.0; 2 * (trial.len() - 1)];
+                // Where only plateaus overlap, S cannot tell shifts apart;
+                // for the start, prefer the placement that compares the most.
+                let (s, terms, points) = problem.evaluate(&zeros);
+                let cost = s + OVERLAP_PREFERENCE * (points - terms) as f64 / points as f64;
+                if cost < best.2 {
+                    best = (lx, lp, cost);
+                }
+            }
         }
+        ln_xi[i] = best.0;
+        ln_plateau[i] = best.1;
+        placed.push(shifted(c, best.0, best.1));
     }
-    ln_xi.extend(ln_plateau);
-    ln_xi
+    let mut p: Vec<f64> = (0..m)
+        .filter(|&i| i != reference)
+        .map(|i| ln_xi[i])
+        .collect();
+    p.extend((0..m).filter(|&i| i != reference).map(|i| ln_plateau[i]));
+    p
+}
+
+/// Weight of the fraction of points without neighbours in the start search.
+const OVERLAP_PREFERENCE: f64 = 10.0;
+
+/// A curve in scaled coordinates: `ln N - 2 ln xi` and `ln Q - ln Q_inf`.
+fn shifted(c: &Curve, ln_xi: f64, ln_plateau: f64) -> Curve {
+    let mut s = c.clone();
+    for x in s.ln_n.iter_mut() {
+        *x -= 2.0 * ln_xi;
+    }
+    for y in s.ln_q.iter_mut() {
+        *y -= ln_plateau;
+    }
+    s
 }
 
 /// Collapses the points of one `p0`. `label` seeds the bootstrap.
@@ -315,7 +389,7 @@ pub fn collapse(points: &[Point], label: &str) -> Result<Collapse, CollapseError
         reference,
         ref_ln_plateau,
     };
-    let (best, _) = minimise(problem, &start(&curves, reference));
+    let (best, _) = minimise(problem, &start(&curves, reference, ref_ln_plateau), FIT);
     let quality_of = Quality {
         curves: &curves,
         reference,
@@ -346,7 +420,7 @@ pub fn collapse(points: &[Point], label: &str) -> Result<Collapse, CollapseError
             reference,
             ref_ln_plateau: ref_plateau,
         };
-        let (p, _) = minimise(problem, &best);
+        let (p, _) = minimise(problem, &best, REFIT);
         let unpack = Quality {
             curves: &redrawn,
             reference,

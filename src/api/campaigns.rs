@@ -80,7 +80,7 @@ fn body(body: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
     })
 }
 
-fn campaign_id(path: Result<Path<i64>, PathRejection>) -> Result<i64, ApiError> {
+pub(super) fn campaign_id(path: Result<Path<i64>, PathRejection>) -> Result<i64, ApiError> {
     path.map(|Path(id)| id).map_err(|_| {
         ApiError::field(
             StatusCode::BAD_REQUEST,

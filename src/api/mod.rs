@@ -4,6 +4,7 @@
 mod campaigns;
 mod error;
 mod openapi;
+mod tables;
 
 use std::sync::Arc;
 
@@ -16,6 +17,7 @@ use axum::{Json, Router};
 use tokio::sync::{broadcast, Notify};
 
 use crate::campaign::Limits;
+use crate::live::Analyses;
 use crate::queue::Event;
 use crate::store::Store;
 
@@ -33,6 +35,7 @@ pub struct AppState {
     pub token: Option<Arc<str>>,
     pub events: broadcast::Sender<Event>,
     pub wake: Arc<Notify>,
+    pub analyses: Analyses,
 }
 
 pub fn app(state: AppState) -> Router {
@@ -50,6 +53,11 @@ pub fn app(state: AppState) -> Router {
         .route("/api/campaigns/{id}/jobs", get(campaigns::jobs))
         .route("/api/campaigns/{id}/cancel", post(campaigns::cancel))
         .route("/api/campaigns/{id}/extend", post(campaigns::extend))
+        .route("/api/campaigns/{id}/statepoints", get(tables::statepoints))
+        .route("/api/campaigns/{id}/curves", get(tables::curves))
+        .route("/api/campaigns/{id}/lengths", get(tables::lengths))
+        .route("/api/campaigns/{id}/fits", get(tables::fits))
+        .route("/api/campaigns/{id}/mct", get(tables::mct))
         .fallback(|| async {
             ApiError::new(
                 StatusCode::NOT_FOUND,

@@ -22,6 +22,14 @@ pub enum Event {
     JobDone(FinishedJob),
     /// An attempt failed (the job may be queued again).
     JobFailed { hash: String, error: String },
+    /// A state point's analysis (and its p0's collapses and fits) changed.
+    StatePoint {
+        campaign: i64,
+        p0: f64,
+        v0: f64,
+        #[serde(rename = "N")]
+        n: usize,
+    },
 }
 
 /// Settings shared by the local pool, the reaper and remote workers.

@@ -226,6 +226,15 @@ impl Store {
             .collect())
     }
 
+    /// The stored result (JSON text) of one job.
+    pub async fn result(&self, hash: &str) -> Result<Option<String>, StoreError> {
+        Ok(sqlx::query("SELECT result FROM results WHERE job_hash = ?")
+            .bind(hash)
+            .fetch_optional(&self.reader)
+            .await?
+            .map(|r| r.get("result")))
+    }
+
     /// The stored results (JSON text) of the campaign's finished jobs.
     pub async fn campaign_results(&self, id: i64) -> Result<Vec<String>, StoreError> {
         let rows = sqlx::query(

@@ -13,3 +13,4 @@ mod sim_forces;
 mod sim_hard_cases;
 mod sim_laws;
 mod sim_t1;
+mod tables;

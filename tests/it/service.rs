@@ -161,7 +161,6 @@ fn bad_input_gets_a_4xx_that_names_the_field_and_the_server_keeps_answering() {
         at[path[path.len() - 1]] = value;
         v.to_string()
     };
-    let big = "x".repeat(2 << 20);
     let cases: Vec<(String, u16, &str, &str)> = vec![
         ("{\"name\": ".into(), 400, "body", "EOF"),
         ("not json".into(), 400, "body", "expected"),
@@ -257,7 +256,6 @@ fn bad_input_gets_a_4xx_that_names_the_field_and_the_server_keeps_answering() {
             "grid.seeds",
             "missing field",
         ),
-        (big, 413, "body", "larger than"),
     ];
     for (body, status, field, needle) in cases {
         let (got, answer) = server.post("/api/campaigns", &body);
@@ -267,6 +265,33 @@ fn bad_input_gets_a_4xx_that_names_the_field_and_the_server_keeps_answering() {
         assert!(
             answer["error"].as_str().unwrap().contains(needle),
             "{shown}: {answer}"
+        );
+    }
+    // An oversized body: the server reads up to its limit, then answers 413.
+    // (A raw socket that stops writing just past the limit, so the client
+    // does not race the server's answer with the rest of a large body.)
+    {
+        use std::io::{Read, Write};
+        let address = server.base.trim_start_matches("http://");
+        let mut socket = std::net::TcpStream::connect(address).unwrap();
+        socket
+            .set_read_timeout(Some(Duration::from_secs(20)))
+            .unwrap();
+        let sent = avmfss::api::BODY_LIMIT + 4096;
+        write!(
+            socket,
+            "POST /api/campaigns HTTP/1.1\r\nHost: {address}\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n",
+            4 * avmfss::api::BODY_LIMIT
+        )
+        .unwrap();
+        let _ = socket.write_all(&vec![b' '; sent]);
+        let mut answer = vec![0u8; 4096];
+        let got = socket.read(&mut answer).unwrap_or(0);
+        let answer = String::from_utf8_lossy(&answer[..got]);
+        assert!(answer.starts_with("HTTP/1.1 413"), "{answer}");
+        assert!(
+            answer.contains("\"field\":\"body\"") && answer.contains("larger than"),
+            "{answer}"
         );
     }
     let (status, _) = server.get("/api/campaigns/abc");

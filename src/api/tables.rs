@@ -1,0 +1,237 @@
+//! The analysis tables: JSON by default, CSV with `?format=csv`.
+
+use axum::extract::rejection::{PathRejection, QueryRejection};
+use axum::extract::{Path, Query, State};
+use axum::http::{header, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde::{Deserialize, Serialize};
+
+use crate::analysis::campaign::{FitRow, Key};
+
+use super::campaigns::campaign_id;
+use super::{ApiError, AppState};
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Format {
+    format: Option<String>,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Kind {
+    Json,
+    Csv,
+}
+
+fn kind(format: &Option<String>) -> Result<Kind, ApiError> {
+    match format.as_deref() {
+        None | Some("json") => Ok(Kind::Json),
+        Some("csv") => Ok(Kind::Csv),
+        Some(other) => Err(ApiError::field(
+            StatusCode::BAD_REQUEST,
+            "format",
+            format!("unknown format '{other}'; use json or csv"),
+        )),
+    }
+}
+
+fn query<T>(q: Result<Query<T>, QueryRejection>) -> Result<T, ApiError> {
+    q.map(|Query(q)| q)
+        .map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))
+}
+
+/// Rows as JSON or as CSV with a header line.
+fn table<T: Serialize>(rows: &[T], kind: Kind) -> Result<Response, ApiError> {
+    if kind == Kind::Json {
+        return Ok(Json(rows).into_response());
+    }
+    let mut writer = csv::Writer::from_writer(Vec::new());
+    for row in rows {
+        writer.serialize(row).map_err(|e| {
+            tracing::error!("csv: {e}");
+            ApiError::new(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                "internal error (logged on the server)",
+            )
+        })?;
+    }
+    let bytes = writer.into_inner().map_err(|e| {
+        tracing::error!("csv: {e}");
+        ApiError::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "internal error (logged on the server)",
+        )
+    })?;
+    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], bytes).into_response())
+}
+
+pub async fn statepoints(
+    State(state): State<AppState>,
+    id: Result<Path<i64>, PathRejection>,
+    q: Result<Query<Format>, QueryRejection>,
+) -> Result<Response, ApiError> {
+    let id = campaign_id(id)?;
+    let kind = kind(&query(q)?.format)?;
+    let shared = state.analyses.get(id).await?;
+    let rows = shared.lock().expect("analysis lock").statepoints();
+    table(&rows, kind)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CurveQuery {
+    p0: Option<f64>,
+    v0: Option<f64>,
+    #[serde(rename = "N")]
+    n: Option<usize>,
+    format: Option<String>,
+}
+
+#[derive(Serialize)]
+struct CurveRow {
+    t: f64,
+    fs: f64,
+    fs_err: Option<f64>,
+    chi4: f64,
+    chi4_err: Option<f64>,
+    msd: f64,
+    msd_err: Option<f64>,
+}
+
+pub async fn curves(
+    State(state): State<AppState>,
+    id: Result<Path<i64>, PathRejection>,
+    q: Result<Query<CurveQuery>, QueryRejection>,
+) -> Result<Response, ApiError> {
+    let id = campaign_id(id)?;
+    let q = query(q)?;
+    let kind = kind(&q.format)?;
+    let missing = |name: &str| {
+        ApiError::field(
+            StatusCode::BAD_REQUEST,
+            name,
+            format!("give the state point: ?p0=..&v0=..&N=.. ({name} is missing)"),
+        )
+    };
+    let key = Key::new(
+        q.p0.ok_or_else(|| missing("p0"))?,
+        q.v0.ok_or_else(|| missing("v0"))?,
+        q.n.ok_or_else(|| missing("N"))?,
+    );
+    let shared = state.analyses.get(id).await?;
+    let analysis = shared.lock().expect("analysis lock");
+    let Some(c) = analysis.curves(&key) else {
+        return Err(ApiError::new(
+            StatusCode::NOT_FOUND,
+            format!(
+                "no finished job at p0 = {}, v0 = {}, N = {} yet",
+                key.p0.0, key.v0.0, key.n
+            ),
+        ));
+    };
+    if kind == Kind::Json {
+        return Ok(Json(c).into_response());
+    }
+    let rows: Vec<CurveRow> = (0..c.t.len())
+        .map(|i| CurveRow {
+            t: c.t[i],
+            fs: c.fs[i],
+            fs_err: c.fs_err[i],
+            chi4: c.chi4[i],
+            chi4_err: c.chi4_err[i],
+            msd: c.msd[i],
+            msd_err: c.msd_err[i],
+        })
+        .collect();
+    table(&rows, kind)
+}
+
+pub async fn lengths(
+    State(state): State<AppState>,
+    id: Result<Path<i64>, PathRejection>,
+    q: Result<Query<Format>, QueryRejection>,
+) -> Result<Response, ApiError> {
+    let id = campaign_id(id)?;
+    let kind = kind(&query(q)?.format)?;
+    let shared = state.analyses.get(id).await?;
+    let rows = shared.lock().expect("analysis lock").lengths();
+    table(&rows, kind)
+}
+
+/// A fit row for CSV: the points as a count.
+#[derive(Serialize)]
+struct FitCsvRow<'a> {
+    p0: f64,
+    quantity: &'a str,
+    exponent_name: &'a str,
+    exponent: Option<f64>,
+    exponent_err: Option<f64>,
+    vc: Option<f64>,
+    vc_err: Option<f64>,
+    amplitude: Option<f64>,
+    amplitude_err: Option<f64>,
+    chi2: Option<f64>,
+    v_g: Option<f64>,
+    source: &'a str,
+    points: usize,
+    note: Option<&'a str>,
+}
+
+impl<'a> From<&'a FitRow> for FitCsvRow<'a> {
+    fn from(r: &'a FitRow) -> Self {
+        FitCsvRow {
+            p0: r.p0,
+            quantity: r.quantity,
+            exponent_name: r.exponent_name,
+            exponent: r.exponent,
+            exponent_err: r.exponent_err,
+            vc: r.vc,
+            vc_err: r.vc_err,
+            amplitude: r.amplitude,
+            amplitude_err: r.amplitude_err,
+            chi2: r.chi2,
+            v_g: r.v_g,
+            source: r.source,
+            points: r.points.len(),
+            note: r.note.as_deref(),
+        }
+    }
+}
+
+pub async fn fits(
+    State(state): State<AppState>,
+    id: Result<Path<i64>, PathRejection>,
+    q: Result<Query<Format>, QueryRejection>,
+) -> Result<Response, ApiError> {
+    let id = campaign_id(id)?;
+    let kind = kind(&query(q)?.format)?;
+    let shared = state.analyses.get(id).await?;
+    let rows = shared.lock().expect("analysis lock").fits();
+    if kind == Kind::Json {
+        return Ok(Json(rows).into_response());
+    }
+    let csv_rows: Vec<FitCsvRow> = rows.iter().map(FitCsvRow::from).collect();
+    table(&csv_rows, kind)
+}
+
+/// `z` and the beta regime per p0.
+pub async fn mct(
+    State(state): State<AppState>,
+    id: Result<Path<i64>, PathRejection>,
+) -> Result<Response, ApiError> {
+    let id = campaign_id(id)?;
+    let shared = state.analyses.get(id).await?;
+    let analysis = shared.lock().expect("analysis lock");
+    let rows: Vec<serde_json::Value> = analysis
+        .p0_analyses()
+        .map(|a| {
+            serde_json::json!({
+                "p0": a.p0,
+                "z": a.z,
+                "beta": a.beta.iter().map(|(v0, b)| serde_json::json!({"v0": v0, "beta": b})).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    Ok(Json(rows).into_response())
+}

@@ -1,0 +1,226 @@
+//! The analysis tables over REST and the offline `analyze` command.
+
+use std::process::Command;
+use std::time::Duration;
+
+use avmfss::analysis::bootstrap::{generator, normal};
+use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
+use avmfss::job::JobResult;
+use avmfss::store::Store;
+
+use crate::server::{block_on, scratch_dir, Server};
+
+#[test]
+fn tables_follow_the_results_and_equal_a_recomputation() {
+    let dir = scratch_dir("tables");
+    let db = dir.join("a.db");
+    let server = Server::start(&db, &["--workers", "2"]);
+    let spec = serde_json::json!({
+        "name": "tables",
+        "grid": {"p0": [3.85], "v0": [0.5, 0.8], "N": [16, 36], "seeds": 3},
+        "run": {"t_equil": 2, "t_run": 30},
+        "observe": {"t_lag_max": 15, "origin_interval": 1}
+    });
+    let (status, body) = server.post("/api/campaigns", &spec.to_string());
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    // Ask before anything is done: the analysis is built, then kept live.
+    let (status, _) = server.get(&format!("/api/campaigns/{id}/statepoints"));
+    assert_eq!(status, 200);
+    server.wait_done(id, Duration::from_secs(60));
+    // The live refresh runs after the result is stored; give it a moment.
+    let mut rows = serde_json::Value::Null;
+    for _ in 0..100 {
+        rows = server.get(&format!("/api/campaigns/{id}/statepoints")).1;
+        if rows
+            .as_array()
+            .is_some_and(|r| r.len() == 4 && r.iter().all(|x| x["seeds"] == 3))
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let rows = rows.as_array().unwrap().clone();
+    assert_eq!(rows.len(), 4, "{rows:?}");
+    for r in &rows {
+        for field in [
+            "p0",
+            "v0",
+            "N",
+            "seeds",
+            "tau",
+            "tau_err",
+            "tau_is_lower_bound",
+            "chi4_peak",
+            "chi4_peak_err",
+            "t_peak",
+            "d_eff",
+            "d_eff_err",
+            "shape_index",
+        ] {
+            assert!(r.get(field).is_some(), "{field} missing in {r}");
+        }
+        assert_eq!(r["seeds"], 3);
+        assert!(r["chi4_peak"].as_f64().unwrap() > 0.0);
+    }
+    // The live tables equal an analysis of the stored results from scratch.
+    let results: Vec<JobResult> = block_on(async {
+        let store = Store::open(&db).await.unwrap();
+        store
+            .campaign_results(id)
+            .await
+            .unwrap()
+            .iter()
+            .map(|t| serde_json::from_str(t).unwrap())
+            .collect()
+    });
+    let scratch = CampaignAnalysis::from_samples(results.iter().map(JobSample::from));
+    let expected = serde_json::to_value(scratch.statepoints()).unwrap();
+    assert_eq!(serde_json::Value::Array(rows), expected);
+
+    let (status, curves) = server.get(&format!("/api/campaigns/{id}/curves?p0=3.85&v0=0.8&N=36"));
+    assert_eq!(status, 200, "{curves}");
+    assert_eq!(curves["t"][0], 0.0);
+    assert_eq!(curves["fs"][0], 1.0);
+    assert_eq!(
+        curves["t"].as_array().unwrap().len(),
+        curves["chi4"].as_array().unwrap().len()
+    );
+    let (status, _) = server.get(&format!("/api/campaigns/{id}/curves?p0=3.85&v0=0.8"));
+    assert_eq!(status, 400);
+    let (status, _) = server.get(&format!("/api/campaigns/{id}/curves?p0=3.85&v0=0.8&N=64"));
+    assert_eq!(status, 404);
+
+    let (_, lengths) = server.get(&format!("/api/campaigns/{id}/lengths"));
+    let lengths = lengths.as_array().unwrap();
+    assert_eq!(lengths.len(), 2, "one row per (p0, v0): {lengths:?}");
+    let (_, fits) = server.get(&format!("/api/campaigns/{id}/fits"));
+    let fits = fits.as_array().unwrap();
+    assert_eq!(fits.len(), 4);
+    let tau_fit = fits.iter().find(|f| f["quantity"] == "tau").unwrap();
+    assert!(
+        tau_fit["note"].as_str().unwrap().contains("not enough"),
+        "two v0 cannot fit three parameters: {tau_fit}"
+    );
+
+    // CSV: a header with the documented columns, one line per row.
+    let agent: ureq::Agent = ureq::Agent::config_builder()
+        .http_status_as_error(false)
+        .build()
+        .into();
+    let csv = agent
+        .get(format!(
+            "{}/api/campaigns/{id}/statepoints?format=csv",
+            server.base
+        ))
+        .call()
+        .unwrap()
+        .body_mut()
+        .read_to_string()
+        .unwrap();
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap();
+    assert!(
+        header.starts_with(
+            "p0,v0,N,seeds,tau,tau_err,tau_is_lower_bound,chi4_peak,chi4_peak_err,t_peak"
+        ),
+        "{header}"
+    );
+    assert_eq!(lines.count(), 4);
+    let (status, answer) = server.get(&format!("/api/campaigns/{id}/statepoints?format=xml"));
+    assert_eq!(status, 400, "{answer}");
+}
+
+#[test]
+fn analyze_collapse_and_fit_read_csv_tables() {
+    let dir = scratch_dir("offline");
+    let mut rng = generator("offline");
+    let mut csv = String::from("p0,v0,N,value,error\n");
+    for p0 in [3.75, 3.8] {
+        for (v0, xi, plateau) in [(0.3, 6.0, 20.0), (0.4, 4.0, 10.0), (0.6, 2.0, 5.0)] {
+            for n in [64, 100, 144, 256, 400, 576, 1024, 1600, 2500] {
+                let u = n as f64 / (xi * xi);
+                let value = plateau * u / (1.0 + u);
+                csv += &format!(
+                    "{p0},{v0},{n},{},{}\n",
+                    value * (1.0 + 0.01 * normal(&mut rng)),
+                    0.01 * value
+                );
+            }
+        }
+    }
+    let path = dir.join("chi4.csv");
+    std::fs::write(&path, &csv).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        .args(["analyze", "collapse", "--input", path.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let collapses = v["collapses"].as_array().unwrap();
+    assert_eq!(collapses.len(), 2, "one collapse per p0");
+    for c in collapses {
+        assert_eq!(c["reference_v0"], 0.6);
+        let points = c["points"].as_array().unwrap();
+        assert_eq!(points.len(), 3);
+        let xi = points[0]["xi"].as_f64().unwrap();
+        let err = points[0]["xi_err"].as_f64().unwrap();
+        assert!(
+            (xi - 3.0).abs() < 3.0 * err + 0.15,
+            "xi(0.3)/xi(0.6) should be 3 within its error: {xi} ± {err}"
+        );
+        assert!(err < 1.0, "an error bar that says nothing: {err}");
+        for key in ["v0", "xi", "xi_err", "plateau", "plateau_err"] {
+            assert!(points[0].get(key).is_some(), "{key}");
+        }
+        assert!(c["quality"].as_f64().unwrap().is_finite());
+    }
+
+    // Power law rows from tau = 2 (v0^2 - 0.04)^-2.5.
+    let mut csv = String::from("p0,v0,value,error\n");
+    for v0 in [0.25f64, 0.3, 0.35, 0.4, 0.5, 0.7] {
+        let tau = 2.0 * (v0 * v0 - 0.04).powf(-2.5);
+        csv += &format!(
+            "3.8,{v0},{},{}\n",
+            tau * (1.0 + 0.01 * normal(&mut rng)),
+            0.01 * tau
+        );
+    }
+    let path = dir.join("tau.csv");
+    std::fs::write(&path, &csv).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        .args([
+            "analyze",
+            "fit",
+            "--input",
+            path.to_str().unwrap(),
+            "--quantity",
+            "tau",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let f = &v["fits"][0];
+    assert_eq!(f["exponent_name"], "gamma");
+    assert!((f["exponent"].as_f64().unwrap() - 2.5).abs() < 0.3, "{f}");
+    assert!((f["vc"].as_f64().unwrap() - 0.2).abs() < 0.03, "{f}");
+
+    // A table without the columns says which is missing.
+    let bad = dir.join("bad.csv");
+    std::fs::write(&bad, "p0,v0,value\n3.8,0.3,1\n").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        .args(["analyze", "collapse", "--input", bad.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no column 'N'"));
+}
