@@ -39,6 +39,7 @@ pub async fn serve(
     tracing::info!("listening on http://{addr}");
 
     let (stop, stopped) = watch::channel(false);
+    let shutdown_flag = stopped.clone();
     let queue = Queue {
         store: store.clone(),
         config: config.queue,
@@ -51,6 +52,7 @@ pub async fn serve(
     let analyses = Analyses::new(store.clone(), events.clone());
     let listener_task = analyses.spawn_listener();
     let state = AppState {
+        shutdown: shutdown_flag,
         analyses,
         store,
         limits: config.limits,

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::campaign::{expand, parse_json, CampaignSpec, Seeds};
 use crate::job::FieldError;
+use crate::queue::Event;
 use crate::store::{CampaignRow, JobCounts, JobRow};
 
 use super::{ApiError, AppState};
@@ -109,6 +110,7 @@ pub async fn create(
     let jobs = expand(&spec, &state.limits)?;
     let (id, created) = state.store.create_campaign(&spec, &jobs).await?;
     state.wake.notify_waiters();
+    let _ = state.events.send(Event::Campaign { id });
     let status = if created {
         StatusCode::CREATED
     } else {
@@ -171,6 +173,7 @@ pub async fn cancel(
 ) -> Result<Json<CampaignView>, ApiError> {
     let id = campaign_id(id)?;
     state.store.cancel_campaign(id).await?;
+    let _ = state.events.send(Event::Campaign { id });
     tracing::info!(id, "campaign cancelled");
     Ok(Json(state.store.campaign(id).await?.into()))
 }
@@ -278,6 +281,7 @@ pub async fn extend(
     let jobs = expand(&spec, &state.limits)?;
     let added = state.store.extend_campaign(id, &spec, &jobs).await?;
     state.wake.notify_waiters();
+    let _ = state.events.send(Event::Campaign { id });
     tracing::info!(id, added, "campaign extended");
     Ok(Json(
         serde_json::json!({"id": id, "job_count": jobs.len(), "added": added}),

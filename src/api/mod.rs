@@ -3,6 +3,7 @@
 
 mod campaigns;
 mod error;
+mod events;
 mod openapi;
 mod tables;
 
@@ -14,7 +15,7 @@ use axum::middleware::{self, Next};
 use axum::response::Response;
 use axum::routing::{get, post};
 use axum::{Json, Router};
-use tokio::sync::{broadcast, Notify};
+use tokio::sync::{broadcast, watch, Notify};
 
 use crate::campaign::Limits;
 use crate::live::Analyses;
@@ -36,10 +37,14 @@ pub struct AppState {
     pub events: broadcast::Sender<Event>,
     pub wake: Arc<Notify>,
     pub analyses: Analyses,
+    /// Turns true when the server shuts down (ends the event streams).
+    pub shutdown: watch::Receiver<bool>,
 }
 
 pub fn app(state: AppState) -> Router {
     Router::new()
+        .merge(crate::dashboard::routes())
+        .route("/api/events", get(events::stream))
         .route(
             "/healthz",
             get(|| async { Json(serde_json::json!({"status": "ok"})) }),

@@ -22,6 +22,8 @@ pub enum Event {
     JobDone(FinishedJob),
     /// An attempt failed (the job may be queued again).
     JobFailed { hash: String, error: String },
+    /// A campaign was submitted, extended or cancelled.
+    Campaign { id: i64 },
     /// A state point's analysis (and its p0's collapses and fits) changed.
     StatePoint {
         campaign: i64,
@@ -30,6 +32,18 @@ pub enum Event {
         #[serde(rename = "N")]
         n: usize,
     },
+}
+
+impl Event {
+    /// The SSE event name (the same as the JSON `type`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Event::JobDone(_) => "job_done",
+            Event::JobFailed { .. } => "job_failed",
+            Event::Campaign { .. } => "campaign",
+            Event::StatePoint { .. } => "state_point",
+        }
+    }
 }
 
 /// Settings shared by the local pool, the reaper and remote workers.

@@ -1,6 +1,7 @@
 //! The integration tests: one binary, a module per area.
 
 mod analysis;
+mod browser;
 mod campaign_spec;
 mod cli;
 mod helpers;

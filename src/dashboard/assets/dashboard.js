@@ -1,0 +1,148 @@
+// The avmfss dashboard: loads the page's data, then follows the server-sent
+// events of /api/events and refreshes what an event changes.
+"use strict";
+
+const page = document.body.dataset.page;
+const campaignId = document.body.dataset.campaign;
+
+function text(value, digits = 3) {
+  if (value === null || value === undefined) return "–";
+  if (typeof value === "number") return Number.isInteger(value) ? String(value) : value.toPrecision(digits);
+  return String(value);
+}
+
+function withError(value, error) {
+  if (value === null || value === undefined) return "–";
+  return error === null || error === undefined ? text(value) : `${text(value)} ± ${text(error, 2)}`;
+}
+
+function seconds(s) {
+  if (s === null || s === undefined) return "–";
+  if (s < 90) return `${Math.round(s)} s`;
+  if (s < 5400) return `${Math.round(s / 60)} min`;
+  return `${(s / 3600).toFixed(1)} h`;
+}
+
+function rows(tbody, items, cells) {
+  tbody.replaceChildren(...items.map((item) => {
+    const tr = document.createElement("tr");
+    for (const c of cells(item)) {
+      const td = document.createElement("td");
+      td.textContent = c;
+      tr.append(td);
+    }
+    return tr;
+  }));
+}
+
+function bar(element, jobs) {
+  const total = jobs.queued + jobs.running + jobs.done + jobs.failed || 1;
+  for (const state of ["done", "running", "failed"]) {
+    element.querySelector(`.${state}`).style.width = `${(100 * jobs[state]) / total}%`;
+  }
+}
+
+async function json(url) {
+  const response = await fetch(url, { cache: "no-store" });
+  if (!response.ok) throw new Error(`${url}: ${response.status}`);
+  return response.json();
+}
+
+async function refreshIndex() {
+  const campaigns = await json("/api/campaigns");
+  document.getElementById("empty").hidden = campaigns.length > 0;
+  const tbody = document.querySelector("#campaigns tbody");
+  tbody.replaceChildren(...campaigns.map((c) => {
+    const tr = document.createElement("tr");
+    tr.dataset.state = c.state;
+    const link = `<a href="/campaigns/${c.id}">${c.name.replace(/</g, "&lt;")}</a>`;
+    const rate = c.mean_job_seconds ? `${(3600 * Math.max(1, c.active_workers) / c.mean_job_seconds).toFixed(1)} jobs/h` : "–";
+    tr.innerHTML = `<td>${c.id}</td><td>${link}</td><td>${c.state}</td><td><div class="bar"><span class="done"></span><span class="running"></span><span class="failed"></span></div></td>` +
+      `<td>${c.jobs.done} / ${c.jobs.running} / ${c.jobs.queued} / ${c.jobs.failed}</td><td>${rate}</td><td>${seconds(c.eta_seconds)}</td>`;
+    bar(tr.querySelector(".bar"), c.jobs);
+    return tr;
+  }));
+}
+
+async function refreshProgress() {
+  const c = await json(`/api/campaigns/${campaignId}`);
+  const state = document.getElementById("state");
+  state.textContent = c.state;
+  state.dataset.state = c.state;
+  document.getElementById("counts").textContent =
+    `${c.jobs.done} done, ${c.jobs.running} running, ${c.jobs.queued} queued, ${c.jobs.failed} failed of ${c.job_count}`;
+  document.getElementById("eta").textContent = seconds(c.eta_seconds);
+  bar(document.getElementById("progress"), c.jobs);
+  const failed = await json(`/api/campaigns/${campaignId}/jobs?state=failed`);
+  rows(document.querySelector("#failed tbody"), failed, (j) => [j.p0, j.v0, j.N, j.seed, j.attempts, j.error || ""]);
+}
+
+let version = 0;
+async function refreshAnalysis() {
+  version += 1;
+  const mine = version;
+  const [points, fits] = await Promise.all([
+    json(`/api/campaigns/${campaignId}/statepoints`),
+    json(`/api/campaigns/${campaignId}/fits`),
+  ]);
+  rows(document.querySelector("#statepoints tbody"), points, (s) => [
+    s.p0, s.v0, s.N, s.seeds,
+    (s.tau_is_lower_bound ? "> " : "") + withError(s.tau, s.tau_err),
+    withError(s.chi4_peak, s.chi4_peak_err), text(s.t_peak), withError(s.d_eff, s.d_eff_err), text(s.shape_index, 4),
+  ]);
+  rows(document.querySelector("#fits tbody"), fits, (f) => [
+    f.p0, f.quantity, f.exponent === null ? "–" : `${f.exponent_name} = ${withError(f.exponent, f.exponent_err)}`,
+    withError(f.vc, f.vc_err), withError(f.amplitude, f.amplitude_err), text(f.v_g), f.note || "",
+  ]);
+  for (const figure of document.querySelectorAll("figure.plot")) {
+    const response = await fetch(`/campaigns/${campaignId}/plots/${figure.dataset.name}.svg`, { cache: "no-store" });
+    if (response.ok && mine === version) figure.querySelector(".svg").innerHTML = await response.text();
+  }
+}
+
+// Several events can arrive at once; refresh once for each burst.
+function debounce(fn, ms) {
+  let timer = null;
+  return () => {
+    clearTimeout(timer);
+    timer = setTimeout(() => fn().catch(console.error), ms);
+  };
+}
+
+function follow(handlers) {
+  const events = new EventSource("/api/events");
+  for (const [name, handler] of Object.entries(handlers)) {
+    events.addEventListener(name, handler);
+  }
+}
+
+if (page === "index") {
+  refreshIndex().catch(console.error);
+  const again = debounce(refreshIndex, 200);
+  follow({ job_done: again, job_failed: again, campaign: again });
+} else if (page === "campaign") {
+  refreshProgress().catch(console.error);
+  refreshAnalysis().catch(console.error);
+  const progress = debounce(refreshProgress, 150);
+  const analysis = debounce(refreshAnalysis, 300);
+  const mine = (handler) => (event) => {
+    const data = JSON.parse(event.data);
+    if (!data.campaigns || data.campaigns.includes(Number(campaignId))) handler();
+  };
+  follow({
+    job_done: mine(progress),
+    job_failed: progress,
+    state_point: (event) => { if (JSON.parse(event.data).campaign === Number(campaignId)) { analysis(); progress(); } },
+    campaign: progress,
+  });
+  const token = document.getElementById("token");
+  token.value = localStorage.getItem("avmfss-token") || "";
+  document.getElementById("cancel").addEventListener("click", async () => {
+    localStorage.setItem("avmfss-token", token.value);
+    const headers = token.value ? { Authorization: `Bearer ${token.value}` } : {};
+    const response = await fetch(`/api/campaigns/${campaignId}/cancel`, { method: "POST", headers });
+    const body = await response.json();
+    document.getElementById("action-result").textContent = response.ok ? "cancelled" : body.error;
+    progress();
+  });
+}

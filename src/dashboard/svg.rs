@@ -1,0 +1,334 @@
+//! Plots as SVG, written directly.
+//!
+//! `plotters` lays out text with a font backend (a font file or the system's
+//! fonts), which a server without fonts does not have; an SVG `<text>` is
+//! laid out by the browser, so the few plot types the dashboard needs are
+//! written here: linear or log axes with labelled ticks, points with error
+//! bars, polylines, a legend.
+
+use std::fmt::Write;
+
+const WIDTH: f64 = 640.0;
+const HEIGHT: f64 = 420.0;
+const LEFT: f64 = 78.0;
+const RIGHT: f64 = 150.0;
+const TOP: f64 = 36.0;
+const BOTTOM: f64 = 56.0;
+
+/// Okabe–Ito (colour-blind safe) first, then darker and lighter shades.
+const COLOURS: [&str; 12] = [
+    "#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#8C564B",
+    "#7F7F7F", "#BCBD22", "#17BECF", "#9467BD",
+];
+
+#[derive(Clone, Debug, Default)]
+pub struct Series {
+    pub label: String,
+    /// `(x, y, error of y)`.
+    pub points: Vec<(f64, f64, Option<f64>)>,
+    /// Join the points with a line.
+    pub connect: bool,
+    /// A fitted curve: a line without markers.
+    pub fit_line: bool,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct Plot {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub x_log: bool,
+    pub y_log: bool,
+    pub series: Vec<Series>,
+}
+
+struct Axis {
+    log: bool,
+    lo: f64,
+    hi: f64,
+    from: f64,
+    to: f64,
+}
+
+impl Axis {
+    fn new(values: &[f64], log: bool, from: f64, to: f64) -> Axis {
+        let usable: Vec<f64> = values
+            .iter()
+            .copied()
+            .filter(|v| v.is_finite() && (!log || *v > 0.0))
+            .map(|v| if log { v.log10() } else { v })
+            .collect();
+        let (mut lo, mut hi) = usable
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        if !lo.is_finite() {
+            (lo, hi) = (0.0, 1.0);
+        }
+        if hi - lo < 1e-12 {
+            let pad = if lo.abs() > 0.0 { 0.1 * lo.abs() } else { 0.5 };
+            lo -= pad;
+            hi += pad;
+        }
+        let pad = 0.05 * (hi - lo);
+        Axis {
+            log,
+            lo: lo - pad,
+            hi: hi + pad,
+            from,
+            to,
+        }
+    }
+
+    fn map(&self, v: f64) -> Option<f64> {
+        if !v.is_finite() || (self.log && v <= 0.0) {
+            return None;
+        }
+        let u = if self.log { v.log10() } else { v };
+        Some(self.from + (u - self.lo) / (self.hi - self.lo) * (self.to - self.from))
+    }
+
+    /// Tick values and their labels.
+    fn ticks(&self) -> Vec<(f64, String)> {
+        if self.log {
+            // Decades; with fewer than two in range, 2 and 5 times them; with
+            // fewer still, every mantissa.
+            let (a, b) = (self.lo.floor() as i32, self.hi.ceil() as i32);
+            let within = |v: f64| v.log10() >= self.lo && v.log10() <= self.hi;
+            for mantissas in [
+                &[1.0][..],
+                &[1.0, 2.0, 5.0],
+                &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0],
+            ] {
+                let ticks: Vec<(f64, String)> = (a..=b)
+                    .flat_map(|e| mantissas.iter().map(move |&m| (m, e)))
+                    .filter(|&(m, e)| within(m * 10f64.powi(e)))
+                    .map(|(m, e)| (m * 10f64.powi(e), format_log_tick(m, e)))
+                    .collect();
+                if ticks.len() >= 2 || mantissas.len() == 9 {
+                    let step = ticks.len().div_ceil(8).max(1);
+                    return ticks.into_iter().step_by(step).collect();
+                }
+            }
+        }
+        let span = self.hi - self.lo;
+        let raw = span / 6.0;
+        let magnitude = 10f64.powf(raw.log10().floor());
+        let step = [1.0, 2.0, 5.0, 10.0]
+            .iter()
+            .map(|m| m * magnitude)
+            .find(|s| *s >= raw)
+            .unwrap_or(10.0 * magnitude);
+        let mut v = (self.lo / step).ceil() * step;
+        let mut out = Vec::new();
+        while v <= self.hi + 1e-9 * step {
+            out.push((v, format_number(v, step)));
+            v += step;
+        }
+        out
+    }
+}
+
+/// `m x 10^e` as a label; powers of ten far from 1 as `10^e`, written
+/// with a superscript when rendered.
+fn format_log_tick(m: f64, e: i32) -> String {
+    if (-2..=3).contains(&e) {
+        let v = m * 10f64.powi(e);
+        let decimals = (-e).max(0) as usize;
+        return format!("{v:.decimals$}");
+    }
+    if m == 1.0 {
+        format!("10^{e}")
+    } else {
+        format!("{m}x10^{e}")
+    }
+}
+
+/// A tick label as SVG text content, with `10^e` as a superscript.
+fn tick_text(label: &str) -> String {
+    match label.split_once("10^") {
+        Some((head, exponent)) => format!(
+            r#"{}10<tspan dy="-5" font-size="9">{}</tspan>"#,
+            escape(head),
+            escape(exponent)
+        ),
+        None => escape(label),
+    }
+}
+
+fn format_number(v: f64, step: f64) -> String {
+    let v = if v.abs() < step * 1e-9 { 0.0 } else { v };
+    let decimals = (-step.log10().floor()).max(0.0) as usize;
+    format!("{v:.decimals$}")
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+impl Plot {
+    /// The number of data points that will be drawn (markers, not fit lines).
+    pub fn point_count(&self) -> usize {
+        self.series
+            .iter()
+            .filter(|s| !s.fit_line)
+            .map(|s| s.points.len())
+            .sum()
+    }
+
+    pub fn render(&self) -> String {
+        let xs: Vec<f64> = self
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.0))
+            .collect();
+        let ys: Vec<f64> = self
+            .series
+            .iter()
+            .flat_map(|s| {
+                s.points.iter().flat_map(|&(_, y, e)| {
+                    let e = e.unwrap_or(0.0);
+                    [y, y - e, y + e]
+                })
+            })
+            .filter(|y| !self.y_log || *y > 0.0)
+            .collect();
+        let x = Axis::new(&xs, self.x_log, LEFT, WIDTH - RIGHT);
+        let y = Axis::new(&ys, self.y_log, HEIGHT - BOTTOM, TOP);
+        let mut svg = String::new();
+        let _ = write!(
+            svg,
+            r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {WIDTH} {HEIGHT}" width="{WIDTH}" height="{HEIGHT}" font-family="sans-serif" font-size="12" role="img" aria-label="{title}">"##,
+            title = escape(&self.title)
+        );
+        let _ = write!(
+            svg,
+            r##"<rect width="{WIDTH}" height="{HEIGHT}" fill="#fff"/>"##
+        );
+        let _ = write!(
+            svg,
+            r##"<text x="{}" y="20" font-size="14" font-weight="bold">{}</text>"##,
+            LEFT,
+            escape(&self.title)
+        );
+        // Frame, ticks, grid.
+        let (x0, x1, y0, y1) = (LEFT, WIDTH - RIGHT, HEIGHT - BOTTOM, TOP);
+        let _ = write!(
+            svg,
+            r##"<rect x="{x0}" y="{y1}" width="{}" height="{}" fill="none" stroke="#333"/>"##,
+            x1 - x0,
+            y0 - y1
+        );
+        for (v, label) in x.ticks() {
+            if let Some(px) = x.map(v) {
+                let _ = write!(
+                    svg,
+                    r##"<line x1="{px:.1}" y1="{y1}" x2="{px:.1}" y2="{y0}" stroke="#ddd"/><text x="{px:.1}" y="{}" text-anchor="middle">{}</text>"##,
+                    y0 + 16.0,
+                    tick_text(&label)
+                );
+            }
+        }
+        for (v, label) in y.ticks() {
+            if let Some(py) = y.map(v) {
+                let _ = write!(
+                    svg,
+                    r##"<line x1="{x0}" y1="{py:.1}" x2="{x1}" y2="{py:.1}" stroke="#ddd"/><text x="{}" y="{:.1}" text-anchor="end">{}</text>"##,
+                    x0 - 6.0,
+                    py + 4.0,
+                    tick_text(&label)
+                );
+            }
+        }
+        let _ = write!(
+            svg,
+            r##"<text x="{:.1}" y="{}" text-anchor="middle">{}</text>"##,
+            (x0 + x1) / 2.0,
+            HEIGHT - 14.0,
+            escape(&self.x_label)
+        );
+        let _ = write!(
+            svg,
+            r##"<text transform="translate(18 {:.1}) rotate(-90)" text-anchor="middle">{}</text>"##,
+            (y0 + y1) / 2.0,
+            escape(&self.y_label)
+        );
+        if self.series.iter().all(|s| s.points.is_empty()) {
+            let _ = write!(
+                svg,
+                r##"<text x="{:.1}" y="{:.1}" text-anchor="middle" fill="#888">no data yet</text>"##,
+                (x0 + x1) / 2.0,
+                (y0 + y1) / 2.0
+            );
+        }
+        // Data.
+        for (k, s) in self.series.iter().enumerate() {
+            let colour = COLOURS[k % COLOURS.len()];
+            let mapped: Vec<(f64, f64, Option<f64>, f64)> = s
+                .points
+                .iter()
+                .filter_map(|&(px, py, e)| Some((x.map(px)?, y.map(py)?, e, py)))
+                .collect();
+            if s.connect || s.fit_line {
+                let path: Vec<String> = mapped
+                    .iter()
+                    .map(|p| format!("{:.1},{:.1}", p.0, p.1))
+                    .collect();
+                let dash = if s.fit_line {
+                    r#" stroke-dasharray="6 4""#
+                } else {
+                    ""
+                };
+                let _ = write!(
+                    svg,
+                    r##"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.5"{dash}/>"##,
+                    path.join(" ")
+                );
+            }
+            if !s.fit_line {
+                for &(px, py, e, raw) in &mapped {
+                    if let Some(e) = e.filter(|e| *e > 0.0) {
+                        let lo = y.map(raw - e).unwrap_or(y0);
+                        let hi = y.map(raw + e).unwrap_or(y1);
+                        let _ = write!(
+                            svg,
+                            r##"<line x1="{px:.1}" y1="{lo:.1}" x2="{px:.1}" y2="{hi:.1}" stroke="{colour}"/>"##
+                        );
+                    }
+                    let _ = write!(
+                        svg,
+                        r##"<circle class="point" cx="{px:.1}" cy="{py:.1}" r="3" fill="{colour}"/>"##
+                    );
+                }
+            }
+            // Legend.
+            let ly = TOP + 8.0 + 18.0 * k as f64;
+            let lx = WIDTH - RIGHT + 12.0;
+            if s.fit_line {
+                let _ = write!(
+                    svg,
+                    r##"<line x1="{lx}" y1="{ly}" x2="{}" y2="{ly}" stroke="{colour}" stroke-dasharray="6 4"/>"##,
+                    lx + 16.0
+                );
+            } else {
+                let _ = write!(
+                    svg,
+                    r##"<circle cx="{}" cy="{ly}" r="4" fill="{colour}"/>"##,
+                    lx + 8.0
+                );
+            }
+            let _ = write!(
+                svg,
+                r##"<text x="{}" y="{}">{}</text>"##,
+                lx + 22.0,
+                ly + 4.0,
+                escape(&s.label)
+            );
+        }
+        svg.push_str("</svg>");
+        svg
+    }
+}

@@ -1,0 +1,57 @@
+// End-to-end test of the dashboard in Debian's chromium (headless):
+// submit a campaign, open its page while it runs, wait until the page itself
+// (its DOM, updated by the live events) says the campaign is done, and check
+// that every plot holds data points. Writes a screenshot.
+//
+// usage: node dashboard.mjs BASE_URL SCREENSHOT.png USER_DATA_DIR
+import { chromium } from "playwright-core";
+
+const [base, screenshot, userDataDir] = process.argv.slice(2);
+const spec = {
+  name: "browser-e2e",
+  description: "the dashboard end-to-end test",
+  grid: { p0: [3.85], v0: [0.4, 0.6, 0.9], N: [16, 36, 64], seeds: 2 },
+  run: { t_equil: 5, t_run: 400 },
+  observe: { t_lag_max: 100, origin_interval: 2 },
+};
+const submitted = await fetch(`${base}/api/campaigns`, { method: "POST", body: JSON.stringify(spec) });
+if (submitted.status !== 201) throw new Error(`submit: ${submitted.status} ${await submitted.text()}`);
+const { id } = await submitted.json();
+
+const context = await chromium.launchPersistentContext(userDataDir, {
+  executablePath: "/usr/bin/chromium",
+  headless: true,
+  args: ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--no-first-run"],
+  viewport: { width: 1400, height: 1000 },
+});
+try {
+  const page = await context.newPage();
+  const errors = [];
+  page.on("pageerror", (e) => errors.push(String(e)));
+  await page.goto(`${base}/campaigns/${id}`);
+  await page.waitForFunction(() => document.getElementById("state").dataset.state !== "");
+  const initial = await page.getAttribute("#state", "data-state");
+  if (initial === "done") throw new Error("the campaign finished before the page loaded: the test would not see live updates");
+  // No reload from here on: only the server-sent events can change the page.
+  await page.waitForSelector('#state[data-state="done"]', { timeout: 180000 });
+  const counts = await page.textContent("#counts");
+  if (!counts.startsWith("18 done")) throw new Error(`the page shows ${counts}`);
+  // The last refresh of the analysis follows the last result.
+  const figures = ["fs", "chi4", "tau", "chi4_peak", "collapse_d", "collapse_s"];
+  await page.waitForFunction(
+    (names) => names.every((n) => document.querySelectorAll(`figure[data-name="${n}"] svg circle.point`).length > 0),
+    figures,
+    { timeout: 60000 },
+  );
+  const points = {};
+  for (const name of [...figures, "lengths"]) {
+    points[name] = await page.locator(`figure[data-name="${name}"] svg circle.point`).count();
+  }
+  const rows = await page.locator("#statepoints tbody tr").count();
+  if (rows !== 9) throw new Error(`state point table has ${rows} rows, not 9`);
+  if (errors.length) throw new Error(`page errors: ${errors.join("; ")}`);
+  await page.screenshot({ path: screenshot, fullPage: true });
+  console.log(JSON.stringify({ campaign: id, initial, counts, points, rows }));
+} finally {
+  await context.close();
+}
