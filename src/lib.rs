@@ -13,6 +13,8 @@ pub mod live;
 pub mod meshfile;
 pub mod offline;
 pub mod queue;
+pub mod report;
+pub mod runner;
 pub mod server;
 pub mod sim;
 pub mod store;

@@ -57,6 +57,22 @@ enum Command {
         #[arg(long)]
         mesh: PathBuf,
     },
+    /// Run a campaign file to completion on this machine, with the dashboard.
+    Run {
+        /// The campaign (TOML), e.g. campaigns/demo.toml.
+        campaign: PathBuf,
+        #[arg(long, default_value = "avmfss.db")]
+        db: PathBuf,
+        /// Where tables and figures go [default: out/<campaign name>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Local workers [default: the number of cores].
+        #[arg(long)]
+        workers: Option<usize>,
+        /// The dashboard's address (a free port if it is taken).
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        addr: String,
+    },
     /// Collapses and power-law fits of a CSV table.
     Analyze {
         #[command(subcommand)]
@@ -308,6 +324,33 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Run {
+            campaign,
+            db,
+            out,
+            workers,
+            addr,
+        } => {
+            init_logging("warn");
+            let config = avmfss::runner::RunConfig {
+                campaign,
+                db,
+                out,
+                workers: workers.unwrap_or_else(cores),
+                addr,
+            };
+            match tokio::runtime::Runtime::new()?.block_on(avmfss::runner::run(config))? {
+                avmfss::runner::Outcome::Finished { out, files } => {
+                    println!(
+                        "wrote {} files to {}: {}",
+                        files.len(),
+                        out.display(),
+                        files.join(", ")
+                    );
+                }
+                avmfss::runner::Outcome::Interrupted => std::process::exit(130),
+            }
+        }
         Command::Analyze { what } => {
             let out = match what {
                 AnalyzeCommand::Collapse { input, quantity } => {
@@ -326,7 +369,7 @@ fn run(cli: Cli) -> Result<()> {
                 args.lease_secs
             );
             anyhow::ensure!(args.max_attempts >= 1, "--max-attempts: must be at least 1");
-            init_logging();
+            init_logging("info");
             let config = ServeConfig {
                 db: args.db,
                 addr: args.addr,
@@ -465,10 +508,16 @@ fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
-/// Logs to stderr; `RUST_LOG` overrides the default level (info).
-fn init_logging() {
+fn cores() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+/// Logs to stderr; `RUST_LOG` overrides the default level.
+fn init_logging(default: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

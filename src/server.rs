@@ -1,12 +1,14 @@
 //! `avmfss serve`: the store, the queue and the API on one port.
 
-use std::future::Future;
+use std::future::{Future, IntoFuture};
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
 use tokio::net::TcpListener;
 use tokio::sync::{broadcast, watch, Notify};
+use tokio::task::JoinHandle;
 
 use crate::api::{app, AppState};
 use crate::campaign::Limits;
@@ -25,21 +27,36 @@ pub struct ServeConfig {
     pub limits: Limits,
 }
 
-/// Runs the service until `shutdown` resolves; then stops taking jobs,
-/// returns the running ones to the queue and closes the server.
-pub async fn serve(
-    config: ServeConfig,
-    shutdown: impl Future<Output = ()> + Send + 'static,
-) -> anyhow::Result<()> {
+/// A started service: the HTTP server, the queue and the live analysis.
+pub struct Running {
+    /// Where the server listens (the real port when 0 was asked for).
+    pub addr: SocketAddr,
+    pub state: AppState,
+    stop: watch::Sender<bool>,
+    server: JoinHandle<std::io::Result<()>>,
+    background: Vec<JoinHandle<()>>,
+    listener_task: JoinHandle<()>,
+}
+
+/// Opens the store, binds the address (falling back to a free port when
+/// `fallback_port` is set and the address is taken) and starts everything.
+pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<Running> {
     let store = Store::open(&config.db).await?;
     let (events, _) = broadcast::channel(1024);
     let wake = Arc::new(Notify::new());
-    let listener = TcpListener::bind(&config.addr).await?;
+    let listener = match TcpListener::bind(&config.addr).await {
+        Ok(l) => l,
+        Err(e) if fallback_port => {
+            let host = config.addr.rsplit_once(':').map_or("127.0.0.1", |(h, _)| h);
+            tracing::warn!("{} is taken ({e}); using a free port", config.addr);
+            TcpListener::bind((host, 0)).await?
+        }
+        Err(e) => return Err(anyhow::anyhow!("binding {}: {e}", config.addr)),
+    };
     let addr = listener.local_addr()?;
     tracing::info!("listening on http://{addr}");
 
     let (stop, stopped) = watch::channel(false);
-    let shutdown_flag = stopped.clone();
     let queue = Queue {
         store: store.clone(),
         config: config.queue,
@@ -52,7 +69,7 @@ pub async fn serve(
     let analyses = Analyses::new(store.clone(), events.clone());
     let listener_task = analyses.spawn_listener();
     let state = AppState {
-        shutdown: shutdown_flag,
+        shutdown: stopped.clone(),
         analyses,
         store,
         limits: config.limits,
@@ -61,20 +78,47 @@ pub async fn serve(
         wake,
     };
     let mut closing = stopped;
-    axum::serve(listener, app(state))
-        .with_graceful_shutdown(async move {
-            shutdown.await;
-            tracing::info!("shutting down: returning running jobs to the queue");
-            let _ = stop.send(true);
-        })
-        .await?;
-    let _ = closing.changed().await;
-    for handle in background {
-        let _ = tokio::time::timeout(Duration::from_secs(10), handle).await;
+    let server = tokio::spawn(
+        axum::serve(listener, app(state.clone()))
+            .with_graceful_shutdown(async move {
+                let _ = closing.changed().await;
+            })
+            .into_future(),
+    );
+    Ok(Running {
+        addr,
+        state,
+        stop,
+        server,
+        background,
+        listener_task,
+    })
+}
+
+impl Running {
+    /// Stops taking jobs, returns the running ones to the queue, closes the
+    /// event streams and the server.
+    pub async fn stop(self) -> anyhow::Result<()> {
+        tracing::info!("shutting down: returning running jobs to the queue");
+        let _ = self.stop.send(true);
+        for handle in self.background {
+            let _ = tokio::time::timeout(Duration::from_secs(10), handle).await;
+        }
+        match tokio::time::timeout(Duration::from_secs(10), self.server).await {
+            Ok(joined) => joined??,
+            Err(_) => tracing::warn!("connections still open after 10 s; closing anyway"),
+        }
+        self.listener_task.abort();
+        tracing::info!("stopped");
+        Ok(())
     }
-    listener_task.abort();
-    tracing::info!("stopped");
-    Ok(())
+}
+
+/// Runs the service until `shutdown` resolves.
+pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    let running = start(config, false).await?;
+    shutdown.await;
+    running.stop().await
 }
 
 /// Resolves on SIGINT or SIGTERM.

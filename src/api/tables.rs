@@ -7,7 +7,8 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::{Deserialize, Serialize};
 
-use crate::analysis::campaign::{FitRow, Key};
+use crate::analysis::campaign::Key;
+use crate::report::{to_csv, FitCsvRow};
 
 use super::campaigns::campaign_id;
 use super::{ApiError, AppState};
@@ -46,17 +47,7 @@ fn table<T: Serialize>(rows: &[T], kind: Kind) -> Result<Response, ApiError> {
     if kind == Kind::Json {
         return Ok(Json(rows).into_response());
     }
-    let mut writer = csv::Writer::from_writer(Vec::new());
-    for row in rows {
-        writer.serialize(row).map_err(|e| {
-            tracing::error!("csv: {e}");
-            ApiError::new(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                "internal error (logged on the server)",
-            )
-        })?;
-    }
-    let bytes = writer.into_inner().map_err(|e| {
+    let bytes = to_csv(rows).map_err(|e| {
         tracing::error!("csv: {e}");
         ApiError::new(
             StatusCode::INTERNAL_SERVER_ERROR,
@@ -157,46 +148,6 @@ pub async fn lengths(
     let shared = state.analyses.get(id).await?;
     let rows = shared.lock().expect("analysis lock").lengths();
     table(&rows, kind)
-}
-
-/// A fit row for CSV: the points as a count.
-#[derive(Serialize)]
-struct FitCsvRow<'a> {
-    p0: f64,
-    quantity: &'a str,
-    exponent_name: &'a str,
-    exponent: Option<f64>,
-    exponent_err: Option<f64>,
-    vc: Option<f64>,
-    vc_err: Option<f64>,
-    amplitude: Option<f64>,
-    amplitude_err: Option<f64>,
-    chi2: Option<f64>,
-    v_g: Option<f64>,
-    source: &'a str,
-    points: usize,
-    note: Option<&'a str>,
-}
-
-impl<'a> From<&'a FitRow> for FitCsvRow<'a> {
-    fn from(r: &'a FitRow) -> Self {
-        FitCsvRow {
-            p0: r.p0,
-            quantity: r.quantity,
-            exponent_name: r.exponent_name,
-            exponent: r.exponent,
-            exponent_err: r.exponent_err,
-            vc: r.vc,
-            vc_err: r.vc_err,
-            amplitude: r.amplitude,
-            amplitude_err: r.amplitude_err,
-            chi2: r.chi2,
-            v_g: r.v_g,
-            source: r.source,
-            points: r.points.len(),
-            note: r.note.as_deref(),
-        }
-    }
 }
 
 pub async fn fits(

@@ -42,6 +42,9 @@ impl Store {
     /// Opens (creating if needed) the database file and applies the
     /// embedded migrations.
     pub async fn open(path: &Path) -> Result<Store, sqlx::Error> {
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent)?;
+        }
         let base = SqliteConnectOptions::from_str("sqlite://")?
             .filename(path)
             .create_if_missing(true)

@@ -8,6 +8,7 @@ mod helpers;
 mod job_spec;
 mod leases;
 mod observables;
+mod run;
 mod server;
 mod service;
 mod sim_forces;

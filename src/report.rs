@@ -1,0 +1,89 @@
+//! The tables and figures of a campaign as files: CSV and JSON tables, SVG
+//! figures. Shared by the REST tables and `avmfss run`.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::analysis::campaign::{CampaignAnalysis, FitRow};
+use crate::dashboard::plots::{figure, FIGURES};
+
+/// Rows as CSV with a header line.
+pub fn to_csv<T: Serialize>(rows: &[T]) -> Result<Vec<u8>, csv::Error> {
+    let mut writer = csv::Writer::from_writer(Vec::new());
+    for row in rows {
+        writer.serialize(row)?;
+    }
+    writer.into_inner().map_err(|e| e.into_error().into())
+}
+
+/// A fit row for CSV: the points as a count.
+#[derive(Serialize)]
+pub struct FitCsvRow<'a> {
+    pub p0: f64,
+    pub quantity: &'a str,
+    pub exponent_name: &'a str,
+    pub exponent: Option<f64>,
+    pub exponent_err: Option<f64>,
+    pub vc: Option<f64>,
+    pub vc_err: Option<f64>,
+    pub amplitude: Option<f64>,
+    pub amplitude_err: Option<f64>,
+    pub chi2: Option<f64>,
+    pub v_g: Option<f64>,
+    pub source: &'a str,
+    pub points: usize,
+    pub note: Option<&'a str>,
+}
+
+impl<'a> From<&'a FitRow> for FitCsvRow<'a> {
+    fn from(r: &'a FitRow) -> Self {
+        FitCsvRow {
+            p0: r.p0,
+            quantity: r.quantity,
+            exponent_name: r.exponent_name,
+            exponent: r.exponent,
+            exponent_err: r.exponent_err,
+            vc: r.vc,
+            vc_err: r.vc_err,
+            amplitude: r.amplitude,
+            amplitude_err: r.amplitude_err,
+            chi2: r.chi2,
+            v_g: r.v_g,
+            source: r.source,
+            points: r.points.len(),
+            note: r.note.as_deref(),
+        }
+    }
+}
+
+/// Writes `statepoints`, `lengths` and `fits` (CSV and JSON) and every
+/// figure (SVG) into `dir`; returns the file names.
+pub fn write_all(dir: &Path, analysis: &CampaignAnalysis) -> anyhow::Result<Vec<String>> {
+    std::fs::create_dir_all(dir)?;
+    let mut written = Vec::new();
+    let mut put = |name: String, bytes: Vec<u8>| -> anyhow::Result<()> {
+        std::fs::write(dir.join(&name), bytes)?;
+        written.push(name);
+        Ok(())
+    };
+    let statepoints = analysis.statepoints();
+    put("statepoints.csv".into(), to_csv(&statepoints)?)?;
+    put(
+        "statepoints.json".into(),
+        serde_json::to_vec_pretty(&statepoints)?,
+    )?;
+    let lengths = analysis.lengths();
+    put("lengths.csv".into(), to_csv(&lengths)?)?;
+    put("lengths.json".into(), serde_json::to_vec_pretty(&lengths)?)?;
+    let fits = analysis.fits();
+    let fit_rows: Vec<FitCsvRow> = fits.iter().map(FitCsvRow::from).collect();
+    put("fits.csv".into(), to_csv(&fit_rows)?)?;
+    put("fits.json".into(), serde_json::to_vec_pretty(&fits)?)?;
+    for (name, _) in FIGURES {
+        if let Some(plot) = figure(analysis, name) {
+            put(format!("{name}.svg"), plot.render().into_bytes())?;
+        }
+    }
+    Ok(written)
+}

@@ -1,0 +1,178 @@
+//! `avmfss run CAMPAIGN.toml`: a campaign to completion on the local pool,
+//! with the dashboard served meanwhile, and its tables and figures written
+//! at the end. Interrupted and run again on the same database, it resumes:
+//! finished jobs stay finished.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::analysis::campaign::{CampaignAnalysis, JobSample};
+use crate::analysis::statepoint::Summary;
+use crate::campaign::{expand, parse_toml, Limits};
+use crate::job::JobResult;
+use crate::queue::QueueConfig;
+use crate::server::{signal, start, ServeConfig};
+use crate::store::StoreError;
+
+#[derive(Clone, Debug)]
+pub struct RunConfig {
+    pub campaign: PathBuf,
+    pub db: PathBuf,
+    /// Where the tables and figures go (default `out/<campaign name>`).
+    pub out: Option<PathBuf>,
+    pub workers: usize,
+    /// The dashboard's address (a free port if it is taken).
+    pub addr: String,
+}
+
+/// How a run ended.
+pub enum Outcome {
+    Finished { out: PathBuf, files: Vec<String> },
+    Interrupted,
+}
+
+pub async fn run(config: RunConfig) -> Result<Outcome> {
+    let text = std::fs::read_to_string(&config.campaign)
+        .with_context(|| format!("reading {}", config.campaign.display()))?;
+    let spec =
+        parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
+    let jobs = expand(&spec, &Limits::default())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
+    let running = start(
+        ServeConfig {
+            db: config.db.clone(),
+            addr: config.addr.clone(),
+            workers: config.workers,
+            queue: QueueConfig::default(),
+            token: None,
+            limits: Limits::default(),
+        },
+        true,
+    )
+    .await?;
+    let store = running.state.store.clone();
+    let id = match store.create_campaign(&spec, &jobs).await {
+        Ok((id, created)) => {
+            if !created {
+                println!(
+                    "resuming campaign '{}' (id {id}) from {}",
+                    spec.name,
+                    config.db.display()
+                );
+            }
+            id
+        }
+        // The file changed since the last run: the file is the truth, and
+        // only the jobs it adds are queued.
+        Err(StoreError::Conflict(_)) => {
+            let existing = store
+                .campaigns()
+                .await?
+                .into_iter()
+                .find(|c| c.name == spec.name)
+                .context("the campaign vanished")?;
+            let added = store.extend_campaign(existing.id, &spec, &jobs).await?;
+            println!(
+                "campaign '{}' (id {}) changed since the last run: {added} new jobs",
+                spec.name, existing.id
+            );
+            existing.id
+        }
+        Err(e) => return Err(e.into()),
+    };
+    running.state.wake.notify_waiters();
+    println!("dashboard: http://{}/campaigns/{id}", running.addr);
+
+    let bar = ProgressBar::new(jobs.len() as u64).with_style(
+        ProgressStyle::with_template(
+            "{bar:40.cyan/blue} {pos}/{len} jobs · {per_sec} · ETA {eta} · {msg}",
+        )
+        .expect("a valid template"),
+    );
+    let interrupted = {
+        let stop = signal();
+        tokio::pin!(stop);
+        loop {
+            let c = store.campaign(id).await?;
+            bar.set_length(c.jobs.total() as u64);
+            bar.set_position((c.jobs.done + c.jobs.failed) as u64);
+            bar.set_message(format!(
+                "{} running, {} failed",
+                c.jobs.running, c.jobs.failed
+            ));
+            if c.jobs.queued + c.jobs.running == 0 {
+                break false;
+            }
+            tokio::select! {
+                _ = &mut stop => break true,
+                _ = tokio::time::sleep(Duration::from_millis(300)) => {}
+            }
+        }
+    };
+    bar.finish();
+    if interrupted {
+        running.stop().await?;
+        println!(
+            "interrupted: running jobs are back in the queue; run the same command again to resume"
+        );
+        return Ok(Outcome::Interrupted);
+    }
+
+    let texts = store.campaign_results(id).await?;
+    let analysis = tokio::task::spawn_blocking(move || {
+        let samples: Vec<JobSample> = texts
+            .iter()
+            .filter_map(|t| serde_json::from_str::<JobResult>(t).ok())
+            .map(|r| JobSample::from(&r))
+            .collect();
+        CampaignAnalysis::from_samples(samples)
+    })
+    .await?;
+    let out = config
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(&spec.name));
+    let files = crate::report::write_all(&out, &analysis)?;
+    print_summary(&analysis.statepoints());
+    let failed = store.campaign(id).await?.jobs.failed;
+    running.stop().await?;
+    if failed > 0 {
+        bail!("{failed} job(s) failed; see GET /api/campaigns/{id}/jobs?state=failed (tables written to {})", out.display());
+    }
+    Ok(Outcome::Finished { out, files })
+}
+
+fn cell(value: Option<f64>, error: Option<f64>) -> String {
+    match (value, error) {
+        (Some(v), Some(e)) => format!("{v:.4} ± {e:.2e}"),
+        (Some(v), None) => format!("{v:.4}"),
+        _ => "–".into(),
+    }
+}
+
+fn print_summary(rows: &[Summary]) {
+    println!(
+        "{:>6} {:>6} {:>6} {:>5}  {:>22}  {:>22}  {:>22}",
+        "p0", "v0", "N", "seeds", "tau", "chi4_peak", "D_eff"
+    );
+    for s in rows {
+        let tau = if s.tau_is_lower_bound {
+            format!("> {}", cell(s.tau, None))
+        } else {
+            cell(s.tau, s.tau_err)
+        };
+        println!(
+            "{:>6} {:>6} {:>6} {:>5}  {:>22}  {:>22}  {:>22}",
+            s.p0,
+            s.v0,
+            s.n,
+            s.seeds,
+            tau,
+            cell(s.chi4_peak, s.chi4_peak_err),
+            cell(s.d_eff, s.d_eff_err)
+        );
+    }
+}

@@ -1,0 +1,202 @@
+//! `avmfss run`: a campaign file to tables and figures; interrupted, it resumes.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use avmfss::store::Store;
+
+use crate::server::{block_on, scratch_dir};
+
+const TINY: &str = r#"
+name = "tiny"
+[grid]
+p0 = [3.85]
+v0 = [0.4, 0.7]
+N = [16, 36]
+seeds = 2
+[run]
+t_equil = 2
+t_run = 30
+[observe]
+t_lag_max = 15
+origin_interval = 1
+"#;
+
+const SLOW: &str = r#"
+name = "slow"
+[grid]
+p0 = [3.85]
+v0 = [0.4]
+N = [196]
+seeds = 8
+[run]
+t_equil = 5
+t_run = 400
+[observe]
+t_lag_max = 50
+origin_interval = 5
+"#;
+
+fn avmfss_run(dir: &std::path::Path, file: &str, out: &std::path::Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_avmfss"));
+    c.args([
+        "run",
+        dir.join(file).to_str().unwrap(),
+        "--db",
+        dir.join("a.db").to_str().unwrap(),
+    ])
+    .args([
+        "--out",
+        out.to_str().unwrap(),
+        "--addr",
+        "127.0.0.1:0",
+        "--workers",
+        "2",
+    ]);
+    c
+}
+
+#[test]
+fn run_writes_tables_and_figures() {
+    let dir = scratch_dir("run");
+    std::fs::write(dir.join("tiny.toml"), TINY).unwrap();
+    let out = dir.join("out");
+    let result = avmfss_run(&dir, "tiny.toml", &out).output().unwrap();
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    assert!(
+        result.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    assert!(stdout.contains("dashboard: http://127.0.0.1:"), "{stdout}");
+    for file in [
+        "statepoints.csv",
+        "statepoints.json",
+        "lengths.csv",
+        "lengths.json",
+        "fits.csv",
+        "fits.json",
+        "fs.svg",
+        "chi4.svg",
+        "tau.svg",
+        "chi4_peak.svg",
+        "collapse_d.svg",
+        "collapse_s.svg",
+    ] {
+        assert!(out.join(file).exists(), "{file} missing");
+    }
+    let csv = std::fs::read_to_string(out.join("statepoints.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for column in [
+        "p0",
+        "v0",
+        "N",
+        "seeds",
+        "tau",
+        "tau_err",
+        "tau_is_lower_bound",
+        "chi4_peak",
+        "chi4_peak_err",
+        "t_peak",
+        "d_eff",
+        "d_eff_err",
+        "shape_index",
+    ] {
+        assert!(
+            header.contains(&column),
+            "statepoints.csv lacks {column}: {header:?}"
+        );
+    }
+    assert_eq!(lines.count(), 4);
+    let lengths = std::fs::read_to_string(out.join("lengths.csv")).unwrap();
+    assert!(
+        lengths.starts_with("p0,v0,xi_d,xi_d_err,chi4_inf"),
+        "{lengths}"
+    );
+    let fits = std::fs::read_to_string(out.join("fits.csv")).unwrap();
+    assert!(
+        fits.starts_with("p0,quantity,exponent_name,exponent"),
+        "{fits}"
+    );
+    let svg = std::fs::read_to_string(out.join("fs.svg")).unwrap();
+    assert!(
+        svg.matches("class=\"point\"").count() > 10,
+        "the Fs figure holds its points"
+    );
+    // The summary on the terminal names every state point.
+    assert_eq!(
+        stdout
+            .lines()
+            .filter(|l| l.trim_start().starts_with("3.85"))
+            .count(),
+        4,
+        "{stdout}"
+    );
+}
+
+#[test]
+fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
+    let dir = scratch_dir("resume");
+    std::fs::write(dir.join("slow.toml"), SLOW).unwrap();
+    let out = dir.join("out");
+    let db = dir.join("a.db");
+    let mut child = avmfss_run(&dir, "slow.toml", &out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(90);
+    let done_before: Vec<String> = loop {
+        std::thread::sleep(Duration::from_millis(100));
+        let jobs = block_on(async {
+            match Store::open(&db).await {
+                Ok(store) => store
+                    .campaign_jobs(1, Some("done"))
+                    .await
+                    .unwrap_or_default(),
+                Err(_) => Vec::new(),
+            }
+        });
+        if jobs.len() >= 2 {
+            break jobs.into_iter().map(|j| j.hash).collect();
+        }
+        assert!(Instant::now() < deadline, "no job finished");
+    };
+    Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "an interrupted run says so");
+    assert!(
+        !out.join("statepoints.csv").exists(),
+        "no tables from an unfinished run"
+    );
+
+    let again = avmfss_run(&dir, "slow.toml", &out).output().unwrap();
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    assert!(String::from_utf8_lossy(&again.stdout).contains("resuming"));
+    let jobs = block_on(async {
+        Store::open(&db)
+            .await
+            .unwrap()
+            .campaign_jobs(1, None)
+            .await
+            .unwrap()
+    });
+    assert_eq!(jobs.len(), 8);
+    assert!(jobs.iter().all(|j| j.state == "done"));
+    for hash in &done_before {
+        let job = jobs.iter().find(|j| &j.hash == hash).unwrap();
+        assert_eq!(
+            job.attempts, 1,
+            "a job finished before the interrupt ran again"
+        );
+    }
+    assert!(out.join("statepoints.csv").exists());
+}
