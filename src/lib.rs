@@ -13,6 +13,7 @@ pub mod live;
 pub mod meshfile;
 pub mod offline;
 pub mod queue;
+pub mod remote;
 pub mod report;
 pub mod runner;
 pub mod server;

@@ -73,6 +73,37 @@ enum Command {
         #[arg(long, default_value = "127.0.0.1:8080")]
         addr: String,
     },
+    /// A pilot worker: leases jobs from a server over HTTP and runs them.
+    Worker {
+        /// The server, e.g. http://head-node:8080.
+        #[arg(long)]
+        server: String,
+        #[arg(long, env = "AVMFSS_TOKEN", hide_env_values = true)]
+        token: Option<String>,
+        /// Jobs run at once [default: the number of cores].
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Exit after this many seconds without work.
+        #[arg(long, default_value_t = 60.0)]
+        max_idle: f64,
+        /// Take no job that might not finish within this many seconds.
+        #[arg(long, default_value_t = 1e9)]
+        max_time: f64,
+        /// Where undeliverable results wait to be sent again.
+        #[arg(long, default_value = "avmfss-spool")]
+        spool: PathBuf,
+        /// A unique name [default: host, process id and Slurm job].
+        #[arg(long)]
+        name: Option<String>,
+        /// Seconds to retry delivering a result before spooling it.
+        #[arg(long, default_value_t = 300.0)]
+        retry_for: f64,
+    },
+    /// Pilot workers through Slurm.
+    Slurm {
+        #[command(subcommand)]
+        what: SlurmCommand,
+    },
     /// Collapses and power-law fits of a CSV table.
     Analyze {
         #[command(subcommand)]
@@ -84,6 +115,38 @@ enum Command {
     Bench {
         #[command(subcommand)]
         what: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum SlurmCommand {
+    /// Write an sbatch script (a job array of pilots) and submit it.
+    Submit {
+        #[arg(long)]
+        server: String,
+        /// Pilots (array tasks).
+        #[arg(long)]
+        workers: usize,
+        #[arg(long)]
+        partition: Option<String>,
+        /// The time limit of each pilot.
+        #[arg(long, default_value = "01:00:00")]
+        time: String,
+        #[arg(long, default_value_t = 1)]
+        cpus_per_task: usize,
+        /// Where the script, the pilots' logs and spools go.
+        #[arg(long)]
+        workdir: Option<PathBuf>,
+        #[arg(long, env = "AVMFSS_TOKEN", hide_env_values = true)]
+        token: Option<String>,
+        /// Print the script instead of submitting it.
+        #[arg(long)]
+        dry_run: bool,
+    },
+    /// The pilots' Slurm states beside the workers the service knows.
+    Status {
+        #[arg(long)]
+        server: String,
     },
 }
 
@@ -350,6 +413,96 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 avmfss::runner::Outcome::Interrupted => std::process::exit(130),
             }
+        }
+        Command::Worker {
+            server,
+            token,
+            threads,
+            max_idle,
+            max_time,
+            spool,
+            name,
+            retry_for,
+        } => {
+            anyhow::ensure!(
+                max_idle.is_finite() && max_idle >= 0.0,
+                "--max-idle: must be >= 0"
+            );
+            anyhow::ensure!(
+                max_time.is_finite() && max_time > 0.0,
+                "--max-time: must be > 0"
+            );
+            init_logging("info");
+            let config = avmfss::remote::worker::WorkerConfig {
+                server,
+                token: token.filter(|t| !t.is_empty()),
+                threads: threads.unwrap_or_else(cores),
+                max_idle: std::time::Duration::from_secs_f64(max_idle),
+                max_time: std::time::Duration::from_secs_f64(max_time),
+                name: name.unwrap_or_else(avmfss::remote::worker::default_name),
+                spool,
+                retry_for: std::time::Duration::from_secs_f64(retry_for.max(0.0)),
+            };
+            let summary = avmfss::remote::worker::run_worker(config)?;
+            println!(
+                "worker done: {} jobs delivered, {} failed, {} results spooled, {} re-sent",
+                summary.jobs_done,
+                summary.jobs_failed,
+                summary.results_spooled,
+                summary.results_resent
+            );
+        }
+        Command::Slurm {
+            what:
+                SlurmCommand::Submit {
+                    server,
+                    workers,
+                    partition,
+                    time,
+                    cpus_per_task,
+                    workdir,
+                    token,
+                    dry_run,
+                },
+        } => {
+            use avmfss::remote::slurm;
+            let workdir = workdir.unwrap_or_else(slurm::default_workdir);
+            std::fs::create_dir_all(&workdir)?;
+            let config = slurm::SubmitConfig {
+                server,
+                workers,
+                partition,
+                time,
+                cpus_per_task,
+                binary: std::env::current_exe()?.canonicalize()?,
+                workdir: workdir.canonicalize()?,
+            };
+            if dry_run {
+                print!("{}", slurm::script(&config)?);
+            } else {
+                let (id, path) = slurm::submit(&config, token.as_deref())?;
+                println!(
+                    "submitted Slurm job {id}: {workers} pilots ({})",
+                    path.display()
+                );
+            }
+        }
+        Command::Slurm {
+            what: SlurmCommand::Status { server },
+        } => {
+            use avmfss::remote::slurm;
+            let pilots = slurm::squeue()?;
+            let agent: ureq::Agent = ureq::Agent::config_builder()
+                .timeout_global(Some(std::time::Duration::from_secs(30)))
+                .build()
+                .into();
+            let workers: serde_json::Value = agent
+                .get(format!("{}/api/workers", server.trim_end_matches('/')))
+                .call()
+                .context("asking the server for its workers")?
+                .body_mut()
+                .read_json()?;
+            print!("{}", slurm::status_table(&pilots, &workers));
         }
         Command::Analyze { what } => {
             let out = match what {

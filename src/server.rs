@@ -69,6 +69,8 @@ pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<R
     let analyses = Analyses::new(store.clone(), events.clone());
     let listener_task = analyses.spawn_listener();
     let state = AppState {
+        lease_secs: config.queue.lease_secs,
+        max_attempts: config.queue.max_attempts,
         shutdown: stopped.clone(),
         analyses,
         store,

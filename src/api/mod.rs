@@ -6,6 +6,7 @@ mod error;
 mod events;
 mod openapi;
 mod tables;
+pub mod workers;
 
 use std::sync::Arc;
 
@@ -37,6 +38,9 @@ pub struct AppState {
     pub events: broadcast::Sender<Event>,
     pub wake: Arc<Notify>,
     pub analyses: Analyses,
+    /// Lease length and attempts, the same for remote workers as for the pool.
+    pub lease_secs: f64,
+    pub max_attempts: i64,
     /// Turns true when the server shuts down (ends the event streams).
     pub shutdown: watch::Receiver<bool>,
 }
@@ -63,6 +67,11 @@ pub fn app(state: AppState) -> Router {
         .route("/api/campaigns/{id}/lengths", get(tables::lengths))
         .route("/api/campaigns/{id}/fits", get(tables::fits))
         .route("/api/campaigns/{id}/mct", get(tables::mct))
+        .route("/api/workers", get(workers::list))
+        .route("/api/workers/lease", post(workers::lease))
+        .route("/api/workers/heartbeat", post(workers::heartbeat))
+        .route("/api/workers/result", post(workers::result))
+        .route("/api/workers/fail", post(workers::fail))
         .fallback(|| async {
             ApiError::new(
                 StatusCode::NOT_FOUND,

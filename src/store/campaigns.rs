@@ -57,6 +57,8 @@ pub struct JobRow {
     pub attempts: i64,
     pub error: Option<String>,
     pub wall_seconds: Option<f64>,
+    /// The worker that delivered the result.
+    pub done_by: Option<String>,
 }
 
 /// The salt of campaign spec hashes (they need no simulator version).
@@ -200,7 +202,7 @@ impl Store {
     ) -> Result<Vec<JobRow>, StoreError> {
         self.campaign(id).await?;
         let rows = sqlx::query(
-            "SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.state, j.attempts, j.error, j.wall_seconds
+            "SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.state, j.attempts, j.error, j.wall_seconds, j.done_by
              FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
              WHERE cj.campaign_id = ? AND (? IS NULL OR j.state = ?)
              ORDER BY j.p0, j.v0, j.n, j.seed",
@@ -222,6 +224,7 @@ impl Store {
                 attempts: r.get("attempts"),
                 error: r.get("error"),
                 wall_seconds: r.get("wall_seconds"),
+                done_by: r.get("done_by"),
             })
             .collect())
     }

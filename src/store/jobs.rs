@@ -33,7 +33,35 @@ pub struct FinishedJob {
     pub campaigns: Vec<i64>,
 }
 
+/// A worker that holds a lease now.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ActiveWorker {
+    pub owner: String,
+    pub running: i64,
+    /// Seconds until its earliest lease runs out.
+    pub lease_left_seconds: f64,
+}
+
 impl Store {
+    /// Lease owners with running jobs.
+    pub async fn active_workers(&self) -> Result<Vec<ActiveWorker>, StoreError> {
+        let t = now();
+        let rows = sqlx::query(
+            "SELECT lease_owner, COUNT(*) AS running, MIN(lease_expires) AS expires
+             FROM jobs WHERE state = 'running' GROUP BY lease_owner ORDER BY lease_owner",
+        )
+        .fetch_all(&self.reader)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| ActiveWorker {
+                owner: r.get("lease_owner"),
+                running: r.get("running"),
+                lease_left_seconds: r.get::<f64, _>("expires") - t,
+            })
+            .collect())
+    }
+
     /// Claims the oldest queued job of an active campaign for `owner`.
     pub async fn claim(&self, owner: &str, lease_secs: f64) -> Result<Option<Claimed>, StoreError> {
         let token = uuid::Uuid::new_v4().to_string();
@@ -91,7 +119,8 @@ impl Store {
     ) -> Result<Option<FinishedJob>, StoreError> {
         let mut tx = self.writer.begin().await?;
         let row = sqlx::query(
-            "UPDATE jobs SET state = 'done', lease_owner = NULL, lease_token = NULL, lease_expires = NULL,
+            "UPDATE jobs SET state = 'done', done_by = lease_owner,
+                 lease_owner = NULL, lease_token = NULL, lease_expires = NULL,
                  error = NULL, wall_seconds = ?, finished_at = ?
              WHERE hash = ? AND lease_token = ? AND state = 'running'
              RETURNING p0, v0, n",

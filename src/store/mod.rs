@@ -19,7 +19,7 @@ use sqlx::sqlite::{
 };
 
 pub use campaigns::{CampaignRow, JobCounts, JobRow, StoreError};
-pub use jobs::{Claimed, FinishedJob};
+pub use jobs::{ActiveWorker, Claimed, FinishedJob};
 
 /// How long a connection waits for a lock held by another process.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(30);

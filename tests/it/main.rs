@@ -16,3 +16,4 @@ mod sim_hard_cases;
 mod sim_laws;
 mod sim_t1;
 mod tables;
+mod workers;

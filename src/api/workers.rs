@@ -1,0 +1,202 @@
+//! Routes for remote (pilot) workers: lease, heartbeat, result, fail. The
+//! same lease rules as the local pool: a result counts only with the current
+//! token, and only once.
+
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::campaign::job_hash;
+use crate::job::JobResult;
+use crate::queue::Event;
+
+use super::{ApiError, AppState};
+
+fn parse<T: DeserializeOwned>(raw: Result<Bytes, BytesRejection>) -> Result<T, ApiError> {
+    let raw = raw.map_err(|r| ApiError::field(r.status(), "body", r.body_text()))?;
+    let mut de = serde_json::Deserializer::from_slice(&raw);
+    serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        let field = if path == "." {
+            "body".to_string()
+        } else {
+            path
+        };
+        ApiError::field(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            &field,
+            e.inner().to_string(),
+        )
+    })
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LeaseRequest {
+    /// A name for the worker, unique across workers (e.g. host and Slurm job).
+    worker: String,
+}
+
+/// A job handed out: the spec to run and the lease that covers it.
+#[derive(Serialize, Deserialize, Debug, Clone)]
+pub struct Lease {
+    pub hash: String,
+    pub spec: serde_json::Value,
+    pub token: String,
+    pub attempts: i64,
+    /// Heartbeat at least every third of this.
+    pub lease_secs: f64,
+}
+
+pub async fn lease(
+    State(state): State<AppState>,
+    raw: Result<Bytes, BytesRejection>,
+) -> Result<Response, ApiError> {
+    let request: LeaseRequest = parse(raw)?;
+    if request.worker.trim().is_empty() || request.worker.len() > 200 {
+        return Err(ApiError::field(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "worker",
+            "a name of 1 to 200 characters",
+        ));
+    }
+    let owner = format!("remote:{}", request.worker);
+    match state.store.claim(&owner, state.lease_secs).await? {
+        None => Ok(StatusCode::NO_CONTENT.into_response()),
+        Some(claimed) => {
+            let spec = serde_json::from_str(&claimed.spec).map_err(|e| {
+                tracing::error!("stored spec unreadable: {e}");
+                ApiError::new(
+                    StatusCode::INTERNAL_SERVER_ERROR,
+                    "internal error (logged on the server)",
+                )
+            })?;
+            tracing::info!(worker = %owner, job = %claimed.hash, "leased to a remote worker");
+            Ok(Json(Lease {
+                hash: claimed.hash,
+                spec,
+                token: claimed.token,
+                attempts: claimed.attempts,
+                lease_secs: state.lease_secs,
+            })
+            .into_response())
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Heartbeat {
+    hash: String,
+    token: String,
+}
+
+fn lease_lost() -> ApiError {
+    ApiError::field(
+        StatusCode::CONFLICT,
+        "token",
+        "the lease is no longer yours (it expired and the job went back to the queue, or the job is finished)",
+    )
+}
+
+pub async fn heartbeat(
+    State(state): State<AppState>,
+    raw: Result<Bytes, BytesRejection>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let beat: Heartbeat = parse(raw)?;
+    if state
+        .store
+        .heartbeat(&beat.hash, &beat.token, state.lease_secs)
+        .await?
+    {
+        Ok(Json(
+            serde_json::json!({"ok": true, "lease_secs": state.lease_secs}),
+        ))
+    } else {
+        Err(lease_lost())
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Delivery {
+    hash: String,
+    token: String,
+    result: JobResult,
+}
+
+pub async fn result(
+    State(state): State<AppState>,
+    raw: Result<Bytes, BytesRejection>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let delivery: Delivery = parse(raw)?;
+    if job_hash(&delivery.result.spec) != delivery.hash {
+        return Err(ApiError::field(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "result.spec",
+            "the result is not of the leased job (its spec hashes differently, or another simulator version made it)",
+        ));
+    }
+    let text = serde_json::to_string(&delivery.result).expect("results serialise");
+    match state
+        .store
+        .complete(
+            &delivery.hash,
+            &delivery.token,
+            &text,
+            delivery.result.wall_seconds,
+        )
+        .await?
+    {
+        Some(finished) => {
+            let _ = state.events.send(Event::JobDone(finished));
+            Ok(Json(serde_json::json!({"accepted": true})))
+        }
+        None => Err(lease_lost()),
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Failure {
+    hash: String,
+    token: String,
+    error: String,
+}
+
+pub async fn fail(
+    State(state): State<AppState>,
+    raw: Result<Bytes, BytesRejection>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let failure: Failure = parse(raw)?;
+    if state
+        .store
+        .fail(
+            &failure.hash,
+            &failure.token,
+            &failure.error,
+            state.max_attempts,
+        )
+        .await?
+    {
+        let _ = state.events.send(Event::JobFailed {
+            hash: failure.hash,
+            error: failure.error,
+        });
+        Ok(Json(serde_json::json!({"recorded": true})))
+    } else {
+        Err(lease_lost())
+    }
+}
+
+/// The workers holding leases now.
+pub async fn list(
+    State(state): State<AppState>,
+) -> Result<Json<Vec<crate::store::ActiveWorker>>, ApiError> {
+    Ok(Json(state.store.active_workers().await?))
+}

@@ -1,0 +1,362 @@
+//! `avmfss worker`: a pilot process that leases jobs over HTTP, runs them on
+//! its own threads, heart-beats while they run and delivers the results.
+//!
+//! It never dies mid-job at the end of an allocation: it takes a new job only
+//! while the time left exceeds 1.5 times the longest job it has run (or a
+//! tenth of `max_time` before the first one). Network errors are retried
+//! with exponential backoff; a result that still cannot be delivered is
+//! written to the spool folder and sent again later, so none is lost.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use serde_json::json;
+
+use crate::api::workers::Lease;
+use crate::job::{run_job, JobSpec};
+
+#[derive(Clone, Debug)]
+pub struct WorkerConfig {
+    /// The server's base URL, e.g. http://head-node:8080.
+    pub server: String,
+    pub token: Option<String>,
+    pub threads: usize,
+    /// Exit after this long without work.
+    pub max_idle: Duration,
+    /// Take no job that might not finish within this (from start).
+    pub max_time: Duration,
+    /// A unique name (defaults to host, process and Slurm job).
+    pub name: String,
+    /// Where undeliverable results wait.
+    pub spool: PathBuf,
+    /// How long to retry a delivery before spooling the result.
+    pub retry_for: Duration,
+}
+
+/// What a pilot did, for its log and its exit.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct WorkerSummary {
+    pub jobs_done: u64,
+    pub jobs_failed: u64,
+    pub results_spooled: u64,
+    pub results_resent: u64,
+}
+
+/// A default name: host, process, and the Slurm array task when there is one.
+pub fn default_name() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "host".into());
+    let slurm = match (
+        std::env::var("SLURM_ARRAY_JOB_ID"),
+        std::env::var("SLURM_ARRAY_TASK_ID"),
+    ) {
+        (Ok(job), Ok(task)) => format!("-slurm{job}_{task}"),
+        _ => std::env::var("SLURM_JOB_ID")
+            .map(|j| format!("-slurm{j}"))
+            .unwrap_or_default(),
+    };
+    format!("{host}-{}{slurm}", std::process::id())
+}
+
+struct Client {
+    agent: ureq::Agent,
+    base: String,
+    token: Option<String>,
+}
+
+/// The answer to a call that reached the server.
+enum Answer {
+    Ok(serde_json::Value),
+    NoContent,
+    /// The server refused (4xx): retrying will not help.
+    Refused(u16, String),
+}
+
+impl Client {
+    fn new(config: &WorkerConfig) -> Client {
+        let agent: ureq::Agent = ureq::Agent::config_builder()
+            .http_status_as_error(false)
+            .timeout_global(Some(Duration::from_secs(30)))
+            .build()
+            .into();
+        Client {
+            agent,
+            base: config.server.trim_end_matches('/').to_string(),
+            token: config.token.clone(),
+        }
+    }
+
+    /// One POST; `Err` for network errors and 5xx (worth retrying).
+    fn post_once(&self, path: &str, body: &serde_json::Value) -> Result<Answer> {
+        let mut request = self.agent.post(format!("{}{path}", self.base));
+        if let Some(t) = &self.token {
+            request = request.header("authorization", format!("Bearer {t}"));
+        }
+        let mut response = request.send_json(body)?;
+        let status = response.status().as_u16();
+        let text = response.body_mut().read_to_string().unwrap_or_default();
+        match status {
+            204 => Ok(Answer::NoContent),
+            200..=299 => Ok(Answer::Ok(
+                serde_json::from_str(&text).unwrap_or(serde_json::Value::Null),
+            )),
+            400..=499 => Ok(Answer::Refused(status, text)),
+            _ => anyhow::bail!("server answered {status}: {text}"),
+        }
+    }
+
+    /// POST with exponential backoff (0.5 s doubling to 30 s) for `patience`.
+    fn post(&self, path: &str, body: &serde_json::Value, patience: Duration) -> Result<Answer> {
+        let start = Instant::now();
+        let mut wait = Duration::from_millis(500);
+        loop {
+            match self.post_once(path, body) {
+                Ok(answer) => return Ok(answer),
+                Err(e) if start.elapsed() + wait < patience => {
+                    tracing::warn!("{path}: {e:#}; retrying in {wait:?}");
+                    std::thread::sleep(wait);
+                    wait = (wait * 2).min(Duration::from_secs(30));
+                }
+                Err(e) => return Err(e),
+            }
+        }
+    }
+}
+
+struct Shared {
+    config: WorkerConfig,
+    client: Client,
+    started: Instant,
+    /// Longest job run so far, for the end-of-allocation rule.
+    longest: Mutex<Duration>,
+    /// When any thread last had work.
+    last_work: Mutex<Instant>,
+    summary: Mutex<WorkerSummary>,
+    stop: AtomicBool,
+}
+
+impl Shared {
+    fn may_start_a_job(&self) -> bool {
+        let left = self.config.max_time.saturating_sub(self.started.elapsed());
+        let longest = *self.longest.lock().expect("lock");
+        let needed = if longest.is_zero() {
+            self.config.max_time / 10
+        } else {
+            longest.mul_f64(1.5)
+        };
+        left > needed
+    }
+}
+
+/// Runs the pilot until it is idle for `max_idle` or out of time.
+pub fn run_worker(config: WorkerConfig) -> Result<WorkerSummary> {
+    std::fs::create_dir_all(&config.spool)
+        .with_context(|| format!("creating {}", config.spool.display()))?;
+    let shared = Arc::new(Shared {
+        client: Client::new(&config),
+        config,
+        started: Instant::now(),
+        longest: Mutex::new(Duration::ZERO),
+        last_work: Mutex::new(Instant::now()),
+        summary: Mutex::new(WorkerSummary::default()),
+        stop: AtomicBool::new(false),
+    });
+    resend_spooled(&shared);
+    let threads: Vec<_> = (0..shared.config.threads.max(1))
+        .map(|i| {
+            let shared = shared.clone();
+            std::thread::Builder::new()
+                .name(format!("avmfss-pilot-{i}"))
+                .spawn(move || work_loop(&shared, i))
+                .expect("a thread")
+        })
+        .collect();
+    for t in threads {
+        let _ = t.join();
+    }
+    resend_spooled(&shared);
+    let summary = *shared.summary.lock().expect("lock");
+    Ok(summary)
+}
+
+fn work_loop(shared: &Shared, thread: usize) {
+    let name = format!("{}-t{thread}", shared.config.name);
+    let mut poll = Duration::from_millis(200);
+    while !shared.stop.load(Ordering::Relaxed) {
+        if !shared.may_start_a_job() {
+            tracing::info!(worker = %name, "too little time left for another job; stopping");
+            return;
+        }
+        // An unreachable server counts as idleness: give up after max_idle.
+        let patience = shared.config.max_idle.max(Duration::from_secs(1));
+        let answer = shared
+            .client
+            .post("/api/workers/lease", &json!({"worker": name}), patience);
+        match answer {
+            Ok(Answer::Ok(value)) => {
+                poll = Duration::from_millis(200);
+                *shared.last_work.lock().expect("lock") = Instant::now();
+                match serde_json::from_value::<Lease>(value) {
+                    Ok(lease) => run_one(shared, lease),
+                    Err(e) => tracing::error!("unreadable lease: {e}"),
+                }
+                *shared.last_work.lock().expect("lock") = Instant::now();
+            }
+            Ok(Answer::NoContent) => {
+                if shared.last_work.lock().expect("lock").elapsed() >= shared.config.max_idle {
+                    tracing::info!(worker = %name, "idle for {:?}; stopping", shared.config.max_idle);
+                    return;
+                }
+                std::thread::sleep(poll);
+                poll = (poll * 2).min(Duration::from_secs(5));
+            }
+            Ok(Answer::Refused(status, text)) => {
+                tracing::error!("the server refuses this worker ({status}): {text}");
+                shared.stop.store(true, Ordering::Relaxed);
+                return;
+            }
+            Err(e) => {
+                tracing::error!("the server is unreachable: {e:#}");
+                if shared.last_work.lock().expect("lock").elapsed() >= shared.config.max_idle {
+                    return;
+                }
+            }
+        }
+    }
+}
+
+/// Runs one leased job with a heartbeat thread beside it.
+fn run_one(shared: &Shared, lease: Lease) {
+    let spec: JobSpec = match serde_json::from_value(lease.spec.clone()) {
+        Ok(s) => s,
+        Err(e) => {
+            report_failure(
+                shared,
+                &lease,
+                &format!("job spec unreadable by this worker: {e}"),
+            );
+            return;
+        }
+    };
+    let done = Arc::new(AtomicBool::new(false));
+    let beat = {
+        let done = done.clone();
+        let client = Client::new(&shared.config);
+        let (hash, token) = (lease.hash.clone(), lease.token.clone());
+        let every = Duration::from_secs_f64((lease.lease_secs / 3.0).max(0.2));
+        std::thread::spawn(move || {
+            let mut last = Instant::now();
+            while !done.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(50));
+                if last.elapsed() >= every {
+                    last = Instant::now();
+                    match client.post_once(
+                        "/api/workers/heartbeat",
+                        &json!({"hash": hash, "token": token}),
+                    ) {
+                        Ok(Answer::Refused(..)) => {
+                            tracing::warn!(job = %hash, "lease lost; the result will be refused");
+                            return;
+                        }
+                        Ok(_) => {}
+                        Err(e) => tracing::warn!(job = %hash, "heartbeat failed: {e:#}"),
+                    }
+                }
+            }
+        })
+    };
+    let started = Instant::now();
+    let outcome = std::panic::catch_unwind(|| run_job(&spec));
+    done.store(true, Ordering::Relaxed);
+    let _ = beat.join();
+    {
+        let mut longest = shared.longest.lock().expect("lock");
+        *longest = (*longest).max(started.elapsed());
+    }
+    match outcome {
+        Ok(Ok(result)) => {
+            let body = json!({"hash": lease.hash, "token": lease.token, "result": result});
+            deliver(shared, &lease.hash, &body);
+        }
+        Ok(Err(e)) => report_failure(shared, &lease, &e.to_string()),
+        Err(_) => report_failure(shared, &lease, "the simulation panicked"),
+    }
+}
+
+fn deliver(shared: &Shared, hash: &str, body: &serde_json::Value) {
+    match shared
+        .client
+        .post("/api/workers/result", body, shared.config.retry_for)
+    {
+        Ok(Answer::Ok(_)) => shared.summary.lock().expect("lock").jobs_done += 1,
+        Ok(Answer::Refused(status, text)) => {
+            tracing::warn!(job = %hash, "result refused ({status}): {text}")
+        }
+        Ok(Answer::NoContent) => {}
+        Err(e) => {
+            // Keep it; it is sent again at the next start or the end.
+            let path = shared.config.spool.join(format!("{hash}.json"));
+            match std::fs::write(&path, serde_json::to_vec(body).expect("json")) {
+                Ok(()) => {
+                    tracing::warn!(job = %hash, "server unreachable ({e:#}); result kept in {}", path.display());
+                    shared.summary.lock().expect("lock").results_spooled += 1;
+                }
+                Err(io) => {
+                    tracing::error!(job = %hash, "result lost: cannot write {}: {io}", path.display())
+                }
+            }
+        }
+    }
+}
+
+fn report_failure(shared: &Shared, lease: &Lease, error: &str) {
+    tracing::warn!(job = %lease.hash, "job failed: {error}");
+    shared.summary.lock().expect("lock").jobs_failed += 1;
+    let body = json!({"hash": lease.hash, "token": lease.token, "error": error});
+    if let Err(e) = shared
+        .client
+        .post("/api/workers/fail", &body, Duration::from_secs(60))
+    {
+        // The lease will expire and the job be queued again: nothing is lost.
+        tracing::warn!(job = %lease.hash, "could not report the failure: {e:#}");
+    }
+}
+
+/// Sends the spooled results; a refused one (its lease moved on) is dropped,
+/// one that still cannot be sent stays.
+fn resend_spooled(shared: &Shared) {
+    let Ok(entries) = std::fs::read_dir(&shared.config.spool) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        if path.extension().is_none_or(|e| e != "json") {
+            continue;
+        }
+        let Ok(body) = std::fs::read(&path)
+            .map_err(anyhow::Error::from)
+            .and_then(|b| Ok(serde_json::from_slice::<serde_json::Value>(&b)?))
+        else {
+            continue;
+        };
+        match shared
+            .client
+            .post("/api/workers/result", &body, Duration::from_secs(30))
+        {
+            Ok(Answer::Ok(_)) => {
+                let _ = std::fs::remove_file(&path);
+                let mut s = shared.summary.lock().expect("lock");
+                s.results_resent += 1;
+                s.jobs_done += 1;
+            }
+            Ok(Answer::Refused(..)) => {
+                let _ = std::fs::remove_file(&path);
+            }
+            _ => {}
+        }
+    }
+}

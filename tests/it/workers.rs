@@ -1,0 +1,205 @@
+//! Remote pilot workers over HTTP: exactly once, SIGKILL, stale results, spool.
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use avmfss::store::Store;
+
+use crate::server::{block_on, scratch_dir, Server};
+
+fn worker(server: &Server, name: &str, spool: &std::path::Path, extra: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        .args([
+            "worker",
+            "--server",
+            &server.base,
+            "--threads",
+            "1",
+            "--max-idle",
+            "3",
+            "--name",
+            name,
+        ])
+        .args(["--spool", spool.to_str().unwrap()])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+fn campaign(name: &str, seeds: u64, t_run: u64) -> String {
+    serde_json::json!({
+        "name": name, "grid": {"p0": [3.85], "v0": [0.4], "N": [100], "seeds": seeds},
+        "run": {"t_equil": 2, "t_run": t_run}, "observe": {"t_lag_max": 50, "origin_interval": 5}
+    })
+    .to_string()
+}
+
+fn wait_until(what: &str, within: Duration, mut f: impl FnMut() -> bool) {
+    let deadline = Instant::now() + within;
+    while !f() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(30));
+    }
+}
+
+#[test]
+fn two_workers_and_the_local_pool_do_every_job_once_even_when_one_is_killed() {
+    let dir = scratch_dir("workers");
+    let db = dir.join("a.db");
+    let server = Server::start(&db, &["--workers", "1", "--lease-secs", "1.5"]);
+    let (status, body) = server.post("/api/campaigns", &campaign("pilots", 12, 400));
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    let mut a = worker(&server, "a", &dir.join("spool-a"), &[]);
+    let b = worker(&server, "b", &dir.join("spool-b"), &[]);
+    // Kill worker a while it holds a lease.
+    wait_until("worker a to run a job", Duration::from_secs(60), || {
+        let (_, w) = server.get("/api/workers");
+        w.as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w["owner"] == "remote:a-t0")
+    });
+    a.kill().unwrap();
+    a.wait().unwrap();
+    let c = server.wait_done(id, Duration::from_secs(120));
+    assert_eq!(c["jobs"]["done"], 12, "{c}");
+    let out = b.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let jobs = block_on(async {
+        Store::open(&db)
+            .await
+            .unwrap()
+            .campaign_jobs(id, None)
+            .await
+            .unwrap()
+    });
+    let results = block_on(async {
+        Store::open(&db)
+            .await
+            .unwrap()
+            .campaign_results(id)
+            .await
+            .unwrap()
+    });
+    assert_eq!(results.len(), 12, "one result per job");
+    let by = |prefix: &str| {
+        jobs.iter()
+            .filter(|j| j.done_by.as_deref().is_some_and(|d| d.starts_with(prefix)))
+            .count()
+    };
+    assert!(by("remote:b") >= 1, "worker b delivered: {jobs:?}");
+    assert!(by("local-") >= 1, "the local pool delivered: {jobs:?}");
+    assert_eq!(by("remote:a"), 0, "the killed worker delivered nothing");
+    assert!(
+        jobs.iter().any(|j| j.attempts == 2),
+        "the killed worker's job ran again: {jobs:?}"
+    );
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout)
+            .matches("jobs delivered")
+            .count(),
+        1
+    );
+}
+
+#[test]
+fn stale_or_foreign_results_are_refused() {
+    let dir = scratch_dir("stale");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0", "--lease-secs", "30"]);
+    assert_eq!(
+        server.post("/api/campaigns", &campaign("stale", 1, 60)).0,
+        201
+    );
+    let (status, lease) = server.post("/api/workers/lease", r#"{"worker": "manual"}"#);
+    assert_eq!(status, 200, "{lease}");
+    let (status, none) = server.post("/api/workers/lease", r#"{"worker": "other"}"#);
+    assert_eq!(status, 204, "one job, leased once: {none}");
+    let spec: avmfss::job::JobSpec = serde_json::from_value(lease["spec"].clone()).unwrap();
+    let result = avmfss::job::run_job(&spec).unwrap();
+    let mut foreign = result.clone();
+    foreign.spec.seed += 1;
+    let send = |token: &str, r: &avmfss::job::JobResult| {
+        server.post(
+            "/api/workers/result",
+            &serde_json::json!({"hash": lease["hash"], "token": token, "result": r}).to_string(),
+        )
+    };
+    assert_eq!(
+        send(lease["token"].as_str().unwrap(), &foreign).0,
+        422,
+        "a result of another job"
+    );
+    assert_eq!(send("not-the-token", &result).0, 409, "a stale token");
+    let (status, ok) = send(lease["token"].as_str().unwrap(), &result);
+    assert_eq!((status, ok["accepted"].as_bool()), (200, Some(true)));
+    assert_eq!(
+        send(lease["token"].as_str().unwrap(), &result).0,
+        409,
+        "the same result twice"
+    );
+    let (status, beat) = server.post(
+        "/api/workers/heartbeat",
+        &serde_json::json!({"hash": lease["hash"], "token": lease["token"]}).to_string(),
+    );
+    assert_eq!(status, 409, "{beat}");
+}
+
+#[test]
+fn a_result_that_cannot_be_delivered_is_spooled_and_sent_later() {
+    let dir = scratch_dir("spool");
+    let db = dir.join("a.db");
+    let spool = dir.join("spool");
+    let server = Server::start(&db, &["--workers", "0", "--lease-secs", "60"]);
+    let (_, body) = server.post("/api/campaigns", &campaign("spool", 1, 1500));
+    let id = body["id"].as_i64().unwrap();
+    let mut pilot = worker(&server, "p", &spool, &["--retry-for", "1"]);
+    wait_until(
+        "the pilot to lease the job",
+        Duration::from_secs(30),
+        || {
+            let (_, w) = server.get("/api/workers");
+            !w.as_array().unwrap().is_empty()
+        },
+    );
+    // The server dies while the pilot simulates.
+    server.kill();
+    let out = pilot.wait().unwrap();
+    assert!(out.success());
+    let spooled: Vec<_> = std::fs::read_dir(&spool).unwrap().flatten().collect();
+    assert_eq!(spooled.len(), 1, "the result waits in the spool");
+
+    // The server is back within the lease: the next pilot start re-sends it.
+    let server = Server::start(&db, &["--workers", "0", "--lease-secs", "60"]);
+    let again = worker(&server, "q", &spool, &[])
+        .wait_with_output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&again.stdout).contains("1 re-sent"),
+        "{}",
+        String::from_utf8_lossy(&again.stdout)
+    );
+    let c = server.wait_done(id, Duration::from_secs(10));
+    assert_eq!(c["jobs"]["done"], 1);
+    assert_eq!(
+        std::fs::read_dir(&spool).unwrap().count(),
+        0,
+        "the spool is emptied"
+    );
+    let jobs = block_on(async {
+        Store::open(&db)
+            .await
+            .unwrap()
+            .campaign_jobs(id, None)
+            .await
+            .unwrap()
+    });
+    assert_eq!(
+        jobs[0].done_by.as_deref(),
+        Some("remote:p-t0"),
+        "delivered under the original lease"
+    );
+    assert_eq!(jobs[0].attempts, 1);
+}
