@@ -19,3 +19,4 @@ pub mod runner;
 pub mod server;
 pub mod sim;
 pub mod store;
+pub mod study;
