@@ -88,17 +88,30 @@ pub struct Study {
     pub reference: String,
 }
 
-fn spec(config: &StudyConfig, seed: u64, integrator: Integrator, dt: f64) -> JobSpec {
+/// The job of one seed at one (integrator, dt).
+pub fn spec(config: &StudyConfig, seed: u64, integrator: Integrator, dt: f64) -> JobSpec {
     let mut s = JobSpec::new(config.n, config.v0, config.p0, seed);
     s.integrator = integrator;
     s.dt = dt;
     s.t_equil = 20.0;
     s.t_run = config.t_run;
     s.t_lag_max = (config.t_run / 2.0).min(100.0);
-    s.origin_interval = 5.0;
-    // Samples and origins on the coarsest step's grid, so every dt samples
-    // the same times.
-    s.dt_sample = config.dts.iter().copied().fold(0.1, f64::max);
+    // Samples and origins on a grid that every step of the ladder divides,
+    // so every dt samples the same times: a multiple of the coarsest step,
+    // near 0.1.
+    let coarsest = config.dts.iter().copied().fold(0.0, f64::max);
+    let mut sample = coarsest * (0.1 / coarsest).ceil().max(1.0);
+    let divides = |t: f64| {
+        config
+            .dts
+            .iter()
+            .all(|dt| ((t / dt) - (t / dt).round()).abs() < 1e-9 * (t / dt))
+    };
+    while !divides(sample) {
+        sample += coarsest;
+    }
+    s.dt_sample = sample;
+    s.origin_interval = sample * (5.0 / sample).round().max(1.0);
     s
 }
 
@@ -140,24 +153,39 @@ pub fn accuracy_study(config: &StudyConfig) -> Study {
     let reference = runs
         .iter()
         .find(|((i, dt), _)| *i == Integrator::Heun && *dt == smallest)
-        .map(|(_, r)| r.iter().filter_map(|x| x.as_ref().ok().cloned()).collect::<Vec<_>>())
+        .map(|(_, r)| {
+            r.iter()
+                .filter_map(|x| x.as_ref().ok().cloned())
+                .collect::<Vec<_>>()
+        })
         .unwrap_or_default();
     let reference_pooled = pooled(&reference);
     let mut rows = Vec::new();
     for ((integrator, dt), results) in &runs {
-        let ok: Vec<JobResult> = results.iter().filter_map(|r| r.as_ref().ok().cloned()).collect();
+        let ok: Vec<JobResult> = results
+            .iter()
+            .filter_map(|r| r.as_ref().ok().cloned())
+            .collect();
         let unstable = results.len() - ok.len();
         let name = match integrator {
             Integrator::Euler => "euler",
             Integrator::Heun => "heun",
         };
         let time = config.t_run + 20.0;
-        let seconds = ok.iter().map(|r| r.wall_seconds).sum::<f64>() / ok.len().max(1) as f64 / time;
-        let t1 = ok.iter().map(|r| (r.t1_count + r.t1_count_equil) as f64).sum::<f64>() / ok.len().max(1) as f64 / time;
+        let seconds =
+            ok.iter().map(|r| r.wall_seconds).sum::<f64>() / ok.len().max(1) as f64 / time;
+        let t1 = ok
+            .iter()
+            .map(|r| (r.t1_count + r.t1_count_equil) as f64)
+            .sum::<f64>()
+            / ok.len().max(1) as f64
+            / time;
         let nan = f64::NAN;
         let (mut row_tau, mut row_chi) = ((nan, nan, nan, nan), (nan, nan, nan, nan));
         let (mut fs_diff, mut fs_sigma) = (nan, nan);
-        if let (Some((s, fs, fs_err)), Some((r, rfs, rfs_err))) = (pooled(&ok), reference_pooled.as_ref()) {
+        if let (Some((s, fs, fs_err)), Some((r, rfs, rfs_err))) =
+            (pooled(&ok), reference_pooled.as_ref())
+        {
             let compare = |v: Option<f64>, e: Option<f64>, rv: Option<f64>, re: Option<f64>| {
                 let (v, rv) = (v.unwrap_or(nan), rv.unwrap_or(nan));
                 let (e, re) = (e.unwrap_or(0.0), re.unwrap_or(0.0));
@@ -178,7 +206,9 @@ pub fn accuracy_study(config: &StudyConfig) -> Study {
             let re = rfs_err.get(at).copied().flatten().unwrap_or(0.0);
             fs_sigma = (e * e + re * re).sqrt();
         }
-        let within = row_tau.2 <= 2.0 * row_tau.3 && row_chi.2 <= 2.0 * row_chi.3 && fs_diff <= 2.0 * fs_sigma;
+        let within = row_tau.2 <= 2.0 * row_tau.3
+            && row_chi.2 <= 2.0 * row_chi.3
+            && fs_diff <= 2.0 * fs_sigma;
         rows.push(AccuracyRow {
             integrator: name,
             dt: *dt,
@@ -208,7 +238,9 @@ pub fn accuracy_study(config: &StudyConfig) -> Study {
         .or_else(|| runs.iter().find(|((i, _), _)| *i == Integrator::Euler))
         .map(|(_, r)| r.iter().filter_map(|x| x.as_ref().ok().cloned()).collect())
         .unwrap_or_default();
-    let job_hours = euler_default.iter().map(|r| r.wall_seconds).sum::<f64>() / euler_default.len().max(1) as f64 / 3600.0;
+    let job_hours = euler_default.iter().map(|r| r.wall_seconds).sum::<f64>()
+        / euler_default.len().max(1) as f64
+        / 3600.0;
     let mut seeds_rows = Vec::new();
     let mut k = 2;
     while k <= euler_default.len() {
@@ -255,7 +287,11 @@ pub fn cost_plot(rows: &[AccuracyRow]) -> crate::dashboard::svg::Plot {
                     .iter()
                     .filter(|r| r.integrator == integrator && r.stable)
                     .map(|r| {
-                        let (d, s) = if pick == 0 { (r.tau_diff, r.tau_sigma) } else { (r.chi4_peak_diff, r.chi4_peak_sigma) };
+                        let (d, s) = if pick == 0 {
+                            (r.tau_diff, r.tau_sigma)
+                        } else {
+                            (r.chi4_peak_diff, r.chi4_peak_sigma)
+                        };
                         (r.seconds_per_time_unit, d, Some(s))
                     })
                     .filter(|p| p.1 > 0.0)

@@ -1,5 +1,6 @@
 //! The integration tests: one binary, a module per area.
 
+mod accuracy;
 mod analysis;
 mod browser;
 mod campaign_spec;
