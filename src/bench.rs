@@ -159,11 +159,22 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
         }
     }
 
-    // The full step with the default sampling of a job (Fs, MSD and shape
-    // index every dt_sample): what observing adds to the step.
-    let plan =
+    // The full step with a job's default sampling (every dt_sample): all
+    // observables, then each alone, so what each costs is measured.
+    let all =
         JobSpec::new(config.n_cells, config.dynamics.v0, config.p0, config.seed).sampling_plan();
-    let sampled = {
+    let only = |fs: bool, msd: bool, shape: bool| crate::sim::observe::SamplingPlan {
+        fs,
+        msd,
+        shape,
+        ..all.clone()
+    };
+    for (label, plan) in [
+        ("Fs, MSD, shape index", all.clone()),
+        ("Fs only", only(true, false, false)),
+        ("MSD only", only(false, true, false)),
+        ("shape index only", only(false, false, true)),
+    ] {
         let mut sim = warm.clone();
         let mut sampler = Sampler::new(plan.clone(), &sim.mesh);
         let samples_per_repeat = per_repeat.div_ceil(plan.steps_per_sample).max(1);
@@ -174,15 +185,17 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
             }
             Ok::<_, SimError>(())
         })?;
-        seconds * 1e9
-            / (warm.mesh.vertex_count() as f64
-                * (samples_per_repeat * plan.steps_per_sample) as f64)
-    };
-    ablation.push(Timing {
-        label: format!("with sampling every {} steps", plan.steps_per_sample),
-        ns_per_vertex_step: sampled,
-        t1_count: None,
-    });
+        ablation.push(Timing {
+            label: format!(
+                "with sampling ({label}) every {} steps",
+                plan.steps_per_sample
+            ),
+            ns_per_vertex_step: seconds * 1e9
+                / (warm.mesh.vertex_count() as f64
+                    * (samples_per_repeat * plan.steps_per_sample) as f64),
+            t1_count: None,
+        });
+    }
 
     // Parts alone, each called once per step on the warmed-up state.
     let mut parts = Vec::new();
@@ -264,14 +277,14 @@ impl fmt::Display for BenchReport {
         )?;
         writeln!(
             f,
-            "{:<40} {:>14} {:>8} {:>8}",
+            "{:<52} {:>14} {:>8} {:>8}",
             "", "ns/vertex/step", "share", "T1s"
         )?;
         let full = self.full.ns_per_vertex_step;
         let t1s = |t: &Timing| t.t1_count.map(|k| k.to_string()).unwrap_or_default();
         writeln!(
             f,
-            "{:<40} {:>14.2} {:>8} {:>8}",
+            "{:<52} {:>14.2} {:>8} {:>8}",
             self.full.label,
             full,
             "",
@@ -280,7 +293,7 @@ impl fmt::Display for BenchReport {
         for t in &self.ablation {
             writeln!(
                 f,
-                "{:<40} {:>14.2} {:>7.1}% {:>8}",
+                "{:<52} {:>14.2} {:>7.1}% {:>8}",
                 t.label,
                 t.ns_per_vertex_step,
                 100.0 * (full - t.ns_per_vertex_step) / full,
@@ -291,7 +304,7 @@ impl fmt::Display for BenchReport {
         for t in &self.parts {
             writeln!(
                 f,
-                "  {:<38} {:>14.2} {:>7.1}%",
+                "  {:<50} {:>14.2} {:>7.1}%",
                 t.label,
                 t.ns_per_vertex_step,
                 100.0 * t.ns_per_vertex_step / full

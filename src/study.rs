@@ -131,6 +131,9 @@ fn pooled(results: &[JobResult]) -> Option<(Summary, Vec<f64>, Vec<Option<f64>>)
     Some((summary, curves.fs, curves.fs_err))
 }
 
+/// The results of every seed at one (integrator, dt).
+type LadderRun = ((Integrator, f64), Vec<Result<JobResult, String>>);
+
 /// Runs the study (on all cores; each job on one).
 pub fn accuracy_study(config: &StudyConfig) -> Study {
     let mut ladder: Vec<(Integrator, f64)> = Vec::new();
@@ -139,7 +142,7 @@ pub fn accuracy_study(config: &StudyConfig) -> Study {
             ladder.push((integrator, dt));
         }
     }
-    let runs: Vec<((Integrator, f64), Vec<Result<JobResult, String>>)> = ladder
+    let runs: Vec<LadderRun> = ladder
         .par_iter()
         .map(|&(integrator, dt)| {
             let results = (0..config.seeds)

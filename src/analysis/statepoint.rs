@@ -76,7 +76,7 @@ pub struct Summary {
 }
 
 /// Fs, chi4, MSD of pooled sums.
-pub fn pooled_curves(sums: &LagSums, n_alpha: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+pub fn pooled_curves(sums: &LagSums, n_alpha: usize) -> PooledCurves {
     let len = sums.n.len();
     let (mut fs, mut chi4, mut msd) = (
         Vec::with_capacity(len),
@@ -182,6 +182,9 @@ pub fn self_diffusion(t: &[f64], msd: &[f64]) -> Option<f64> {
     Some(sxy / sxx / 4.0)
 }
 
+/// Fs, chi4 and MSD per lag.
+type PooledCurves = (Vec<f64>, Vec<f64>, Vec<f64>);
+
 /// The estimates of one set of pooled sums.
 struct Estimates {
     tau: Option<(f64, bool)>,
@@ -199,7 +202,7 @@ impl StatePointData {
         sums
     }
 
-    fn estimate(&self, picks: &[usize]) -> (Estimates, (Vec<f64>, Vec<f64>, Vec<f64>)) {
+    fn estimate(&self, picks: &[usize]) -> (Estimates, PooledCurves) {
         let curves = pooled_curves(&self.pooled(picks), self.n_alpha);
         let shapes: Vec<f64> = picks
             .iter()

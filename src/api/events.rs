@@ -18,28 +18,23 @@ pub async fn stream(
     let events = stream::unfold(
         (receiver, shutdown),
         |(mut receiver, mut shutdown)| async move {
-            loop {
-                if *shutdown.borrow() {
-                    return None;
-                }
-                tokio::select! {
-                    received = receiver.recv() => match received {
-                        Ok(event) => {
-                            let data = serde_json::to_string(&event).expect("events serialise");
-                            let sse = SseEvent::default().event(event.name()).data(data);
-                            return Some((Ok(sse), (receiver, shutdown)));
-                        }
-                        // A slow client missed some: tell it to reload.
-                        Err(RecvError::Lagged(missed)) => {
-                            let sse = SseEvent::default().event("lagged").data(missed.to_string());
-                            return Some((Ok(sse), (receiver, shutdown)));
-                        }
-                        Err(RecvError::Closed) => return None,
-                    },
-                    // The server is stopping: end the stream so it can.
-                    _ = shutdown.changed() => return None,
-                }
+            if *shutdown.borrow() {
+                return None;
             }
+            let sse = tokio::select! {
+                received = receiver.recv() => match received {
+                    Ok(event) => {
+                        let data = serde_json::to_string(&event).expect("events serialise");
+                        SseEvent::default().event(event.name()).data(data)
+                    }
+                    // A slow client missed some: tell it to reload.
+                    Err(RecvError::Lagged(missed)) => SseEvent::default().event("lagged").data(missed.to_string()),
+                    Err(RecvError::Closed) => return None,
+                },
+                // The server is stopping: end the stream so it can.
+                _ = shutdown.changed() => return None,
+            };
+            Some((Ok(sse), (receiver, shutdown)))
         },
     );
     Sse::new(events).keep_alive(KeepAlive::default())
