@@ -7,7 +7,7 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::{Deserialize, Serialize};
 
-use crate::analysis::campaign::Key;
+use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::report::{to_csv, FitCsvRow};
 
 use super::campaigns::campaign_id;
@@ -57,15 +57,26 @@ fn table<T: Serialize>(rows: &[T], kind: Kind) -> Result<Response, ApiError> {
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], bytes).into_response())
 }
 
+/// The rows `pick` takes from the campaign's analysis, and the format asked for.
+async fn analysis_rows<T>(
+    state: &AppState,
+    id: Result<Path<i64>, PathRejection>,
+    q: Result<Query<Format>, QueryRejection>,
+    pick: impl FnOnce(&CampaignAnalysis) -> Vec<T>,
+) -> Result<(Vec<T>, Kind), ApiError> {
+    let id = campaign_id(id)?;
+    let kind = kind(&query(q)?.format)?;
+    let shared = state.analyses.get(id).await?;
+    let rows = pick(&shared.lock().expect("analysis lock"));
+    Ok((rows, kind))
+}
+
 pub async fn statepoints(
     State(state): State<AppState>,
     id: Result<Path<i64>, PathRejection>,
     q: Result<Query<Format>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let id = campaign_id(id)?;
-    let kind = kind(&query(q)?.format)?;
-    let shared = state.analyses.get(id).await?;
-    let rows = shared.lock().expect("analysis lock").statepoints();
+    let (rows, kind) = analysis_rows(&state, id, q, CampaignAnalysis::statepoints).await?;
     table(&rows, kind)
 }
 
@@ -143,10 +154,7 @@ pub async fn lengths(
     id: Result<Path<i64>, PathRejection>,
     q: Result<Query<Format>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let id = campaign_id(id)?;
-    let kind = kind(&query(q)?.format)?;
-    let shared = state.analyses.get(id).await?;
-    let rows = shared.lock().expect("analysis lock").lengths();
+    let (rows, kind) = analysis_rows(&state, id, q, CampaignAnalysis::lengths).await?;
     table(&rows, kind)
 }
 
@@ -155,10 +163,7 @@ pub async fn fits(
     id: Result<Path<i64>, PathRejection>,
     q: Result<Query<Format>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let id = campaign_id(id)?;
-    let kind = kind(&query(q)?.format)?;
-    let shared = state.analyses.get(id).await?;
-    let rows = shared.lock().expect("analysis lock").fits();
+    let (rows, kind) = analysis_rows(&state, id, q, CampaignAnalysis::fits).await?;
     if kind == Kind::Json {
         return Ok(Json(rows).into_response());
     }

@@ -36,12 +36,16 @@ try {
   await page.waitForSelector('#state[data-state="done"]', { timeout: 180000 });
   const counts = await page.textContent("#counts");
   if (!counts.startsWith("18 done")) throw new Error(`the page shows ${counts}`);
-  // The last refresh of the analysis follows the last result.
+  // The analysis of the last results follows them (its own live event):
+  // wait for the table to hold all nine state points, and every plot points.
   const figures = ["fs", "chi4", "tau", "chi4_peak", "collapse_d", "collapse_s"];
   await page.waitForFunction(
-    (names) => names.every((n) => document.querySelectorAll(`figure[data-name="${n}"] svg circle.point`).length > 0),
+    (names) =>
+      document.querySelectorAll("#statepoints tbody tr").length === 9 &&
+      Array.from(document.querySelectorAll("#statepoints tbody tr")).every((tr) => tr.children[3].textContent === "2") &&
+      names.every((n) => document.querySelectorAll(`figure[data-name="${n}"] svg circle.point`).length > 0),
     figures,
-    { timeout: 60000 },
+    { timeout: 90000 },
   );
   const points = {};
   for (const name of [...figures, "lengths"]) {

@@ -30,7 +30,7 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
     server.wait_done(id, Duration::from_secs(60));
     // The live refresh runs after the result is stored; give it a moment.
     let mut rows = serde_json::Value::Null;
-    for _ in 0..100 {
+    for _ in 0..300 {
         rows = server.get(&format!("/api/campaigns/{id}/statepoints")).1;
         if rows
             .as_array()
