@@ -328,12 +328,23 @@ fn start(curves: &[Curve], reference: usize, ref_ln_plateau: f64) -> Vec<f64> {
     let mut placed: Vec<Curve> = vec![shifted(&curves[reference], 0.0, ref_ln_plateau)];
     for i in (0..m).filter(|&i| i != reference).rev() {
         let c = &curves[i];
+        // The plateau is where the curve heads as N grows: at or above the
+        // largest value for a quantity growing with N (chi4), at or below the
+        // smallest for one falling with N (tau of small systems).
         let top = c.ln_q.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let bottom = c.ln_q.iter().copied().fold(f64::INFINITY, f64::min);
+        let growing = c.ln_q.last() >= c.ln_q.first();
+        let (low, span) = if growing {
+            (top - 1.0, 2.5)
+        } else {
+            (bottom - 1.5, 2.5)
+        };
+        let steps = 25;
         let mut best = (0.0, top, f64::INFINITY);
         for gx in 0..=60 {
             let lx = -3.0 + 6.0 * gx as f64 / 60.0;
-            for gp in 0..=25 {
-                let lp = top - 1.0 + 2.5 * gp as f64 / 25.0;
+            for gp in 0..=steps {
+                let lp = low + span * gp as f64 / steps as f64;
                 let mut trial = placed.clone();
                 trial.push(shifted(c, lx, lp));
                 // The placed curves are already scaled: all parameters zero.
