@@ -11,7 +11,7 @@
 
 use super::error::{Invariant, SimError};
 use super::forces::{elastic_forces, elastic_forces_finding_short_edges, Elasticity, ForceScratch};
-use super::geometry::Vec2;
+use super::geometry::{Torus, Vec2};
 use super::mesh::Mesh;
 use super::rng::RandomStream;
 use super::t1::{apply_t1s_to_found, T1Rule, T1Scratch};
@@ -140,6 +140,26 @@ pub struct Simulation {
     /// Largest relative error of the area sum seen at the checks.
     pub area_sum_rel_error_max: f64,
     scratch: StepScratch,
+}
+
+/// `r <- r + dt F (+ kick)`, wrapped: the Euler step, and Heun's predictor.
+#[inline(always)]
+fn euler_move<const THERMAL: bool>(
+    positions: &mut [Vec2],
+    forces: &[Vec2],
+    kicks: &[Vec2],
+    dt: f64,
+    torus: &Torus,
+) {
+    for (v, p) in positions.iter_mut().enumerate() {
+        let f = forces[v];
+        let mut q = [p[0] + dt * f[0], p[1] + dt * f[1]];
+        if THERMAL {
+            q[0] += kicks[v][0];
+            q[1] += kicks[v][1];
+        }
+        *p = torus.wrap_point(q);
+    }
 }
 
 /// Uniformly random unit polarities.
@@ -346,15 +366,7 @@ impl Simulation {
                 // Predictor: an Euler step; the drift (elastic + active) is kept.
                 s.start.copy_from_slice(&self.mesh.positions);
                 s.drift.copy_from_slice(&s.forces);
-                for (v, p) in self.mesh.positions.iter_mut().enumerate() {
-                    let f = s.forces[v];
-                    let mut q = [p[0] + dt * f[0], p[1] + dt * f[1]];
-                    if THERMAL {
-                        q[0] += s.kicks[v][0];
-                        q[1] += s.kicks[v][1];
-                    }
-                    *p = torus.wrap_point(q);
-                }
+                euler_move::<THERMAL>(&mut self.mesh.positions, &s.forces, &s.kicks, dt, &torus);
                 elastic_forces(
                     &self.mesh,
                     &self.dynamics.elasticity,
@@ -384,15 +396,7 @@ impl Simulation {
                     *p = torus.wrap_point(q);
                 }
             } else {
-                for (v, p) in self.mesh.positions.iter_mut().enumerate() {
-                    let f = s.forces[v];
-                    let mut q = [p[0] + dt * f[0], p[1] + dt * f[1]];
-                    if THERMAL {
-                        q[0] += s.kicks[v][0];
-                        q[1] += s.kicks[v][1];
-                    }
-                    *p = torus.wrap_point(q);
-                }
+                euler_move::<THERMAL>(&mut self.mesh.positions, &s.forces, &s.kicks, dt, &torus);
             }
             if ROT {
                 // Exact for additive noise: rotate each polarity by its angle increment.
