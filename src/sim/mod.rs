@@ -24,6 +24,10 @@ pub use t1::T1Rule;
 /// periodic images and the tessellation is not a proper tiling.
 pub const MIN_CELLS: usize = 16;
 
+/// The largest system a job may ask for: a mesh of a million cells takes
+/// about half a gigabyte with its scratch, a job's share of a node.
+pub const MAX_CELLS: usize = 1_000_000;
+
 /// The version of the physics code. It is part of every job's identity, so
 /// a change to what a trajectory computes must bump it.
 pub const SIM_VERSION: &str = concat!("avm-", env!("CARGO_PKG_VERSION"), "-1");
@@ -33,13 +37,19 @@ pub fn box_side(n_cells: usize) -> f64 {
     (n_cells as f64).sqrt()
 }
 
-/// Checks the cell count of a job: even (for the 50:50 mixture) and at least
-/// [`MIN_CELLS`].
+/// Checks the cell count of a job: even (for the 50:50 mixture), at least
+/// [`MIN_CELLS`] and at most [`MAX_CELLS`].
 pub fn validate_cell_count(n_cells: usize) -> Result<(), SimError> {
     if n_cells < MIN_CELLS {
         return Err(SimError::parameter(
             "N",
             format!("must be at least {MIN_CELLS}, got {n_cells}"),
+        ));
+    }
+    if n_cells > MAX_CELLS {
+        return Err(SimError::parameter(
+            "N",
+            format!("must be at most {MAX_CELLS}, got {n_cells}"),
         ));
     }
     if !n_cells.is_multiple_of(2) {

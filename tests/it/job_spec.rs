@@ -61,6 +61,7 @@ fn bad_values_name_their_field() {
     for (field, value, needle) in [
         ("N", serde_json::json!(101), "even"),
         ("N", serde_json::json!(10), "at least 16"),
+        ("N", serde_json::json!(4_000_000), "at most"),
         ("p0", serde_json::json!(0.0), "> 0"),
         ("v0", serde_json::json!(-0.1), ">= 0"),
         ("dt", serde_json::json!(0.0), "(0, 1]"),
