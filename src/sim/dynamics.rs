@@ -162,6 +162,19 @@ fn euler_move<const THERMAL: bool>(
     }
 }
 
+impl StepScratch {
+    /// The elastic forces of `mesh` into `forces` (no T1 search).
+    fn elastic(&mut self, mesh: &Mesh, elasticity: &Elasticity) {
+        elastic_forces(
+            mesh,
+            elasticity,
+            &self.target_perimeter,
+            &mut self.forces,
+            &mut self.kernel,
+        );
+    }
+}
+
 /// Uniformly random unit polarities.
 fn random_polarities(n_cells: usize, noise: &mut RandomStream) -> Vec<Vec2> {
     (0..n_cells)
@@ -335,13 +348,7 @@ impl Simulation {
                 )?;
                 self.t1_count += outcome.performed;
                 if outcome.performed > 0 {
-                    elastic_forces(
-                        &self.mesh,
-                        &self.dynamics.elasticity,
-                        &s.target_perimeter,
-                        &mut s.forces,
-                        &mut s.kernel,
-                    );
+                    s.elastic(&self.mesh, &self.dynamics.elasticity);
                 }
             }
             if THERMAL {
@@ -367,13 +374,7 @@ impl Simulation {
                 s.start.copy_from_slice(&self.mesh.positions);
                 s.drift.copy_from_slice(&s.forces);
                 euler_move::<THERMAL>(&mut self.mesh.positions, &s.forces, &s.kicks, dt, &torus);
-                elastic_forces(
-                    &self.mesh,
-                    &self.dynamics.elasticity,
-                    &s.target_perimeter,
-                    &mut s.forces,
-                    &mut s.kernel,
-                );
+                s.elastic(&self.mesh, &self.dynamics.elasticity);
                 // Corrector: r + dt (F(r) + F(r~))/2 + dt f_active + kick. With
                 // drift = F(r) + f_active that is r + dt ((drift + F(r~))/2 + f_active/2).
                 for (v, p) in self.mesh.positions.iter_mut().enumerate() {

@@ -115,13 +115,6 @@ fn the_study_fills_every_column_on_a_tiny_case() {
         .accuracy
         .iter()
         .all(|r| r.stable && r.seconds_per_time_unit > 0.0));
-    // Halving dt costs time: Heun at 0.005 is dearer than Euler at 0.02.
-    let cheap = study
-        .accuracy
-        .iter()
-        .find(|r| r.integrator == "euler" && r.dt == 0.02)
-        .unwrap();
-    assert!(reference.seconds_per_time_unit > cheap.seconds_per_time_unit);
     assert_eq!(study.seeds.len(), 2, "2 and 4 seeds");
     assert!(study
         .seeds

@@ -62,3 +62,20 @@ pub fn max_relative_difference(a: &[Vec2], b: &[Vec2]) -> f64 {
         .fold(0.0_f64, f64::max);
     diff / scale
 }
+
+/// The documented columns of the state-point table (README, GET .../statepoints).
+pub const STATEPOINT_COLUMNS: [&str; 13] = [
+    "p0",
+    "v0",
+    "N",
+    "seeds",
+    "tau",
+    "tau_err",
+    "tau_is_lower_bound",
+    "chi4_peak",
+    "chi4_peak_err",
+    "t_peak",
+    "d_eff",
+    "d_eff_err",
+    "shape_index",
+];

@@ -88,21 +88,7 @@ fn run_writes_tables_and_figures() {
     let csv = std::fs::read_to_string(out.join("statepoints.csv")).unwrap();
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    for column in [
-        "p0",
-        "v0",
-        "N",
-        "seeds",
-        "tau",
-        "tau_err",
-        "tau_is_lower_bound",
-        "chi4_peak",
-        "chi4_peak_err",
-        "t_peak",
-        "d_eff",
-        "d_eff_err",
-        "shape_index",
-    ] {
+    for column in crate::helpers::STATEPOINT_COLUMNS {
         assert!(
             header.contains(&column),
             "statepoints.csv lacks {column}: {header:?}"

@@ -43,21 +43,7 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
     let rows = rows.as_array().unwrap().clone();
     assert_eq!(rows.len(), 4, "{rows:?}");
     for r in &rows {
-        for field in [
-            "p0",
-            "v0",
-            "N",
-            "seeds",
-            "tau",
-            "tau_err",
-            "tau_is_lower_bound",
-            "chi4_peak",
-            "chi4_peak_err",
-            "t_peak",
-            "d_eff",
-            "d_eff_err",
-            "shape_index",
-        ] {
+        for field in crate::helpers::STATEPOINT_COLUMNS {
             assert!(r.get(field).is_some(), "{field} missing in {r}");
         }
         assert_eq!(r["seeds"], 3);
