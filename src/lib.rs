@@ -7,6 +7,7 @@ pub mod analysis;
 pub mod api;
 pub mod bench;
 pub mod campaign;
+pub mod collapse_study;
 pub mod dashboard;
 pub mod job;
 pub mod live;

@@ -50,12 +50,13 @@ impl Analyses {
         if let Some(a) = self.cache.lock().expect("cache lock").get(&campaign) {
             return Ok(a.clone());
         }
-        self.store.campaign(campaign).await?;
+        let settings = self.store.campaign(campaign).await?.spec.analysis;
         let texts = self.store.campaign_results(campaign).await?;
-        let built =
-            tokio::task::spawn_blocking(move || CampaignAnalysis::from_samples(samples(&texts)))
-                .await
-                .expect("the analysis does not panic");
+        let built = tokio::task::spawn_blocking(move || {
+            CampaignAnalysis::from_samples(settings, samples(&texts))
+        })
+        .await
+        .expect("the analysis does not panic");
         let mut cache = self.cache.lock().expect("cache lock");
         // Another request may have built it meanwhile; keep the first.
         Ok(cache

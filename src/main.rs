@@ -125,6 +125,9 @@ enum Command {
 
 #[derive(Subcommand)]
 enum StudyCommand {
+    /// The collapse estimator on synthetic data of known answer: bias,
+    /// spread and coverage of its error bars.
+    Collapse(avmfss::collapse_study::CollapseStudyArgs),
     /// Euler and Heun over a ladder of dt, and error bars against seeds.
     Accuracy {
         #[arg(long = "n", default_value_t = 100)]
@@ -533,6 +536,9 @@ fn run(cli: Cli) -> Result<()> {
             print!("{}", slurm::status_table(&pilots, &workers));
         }
         Command::Study {
+            what: StudyCommand::Collapse(args),
+        } => avmfss::collapse_study::run(&args)?,
+        Command::Study {
             what:
                 StudyCommand::Accuracy {
                     n,
@@ -625,15 +631,21 @@ fn run(cli: Cli) -> Result<()> {
             );
         }
         Command::Analyze { what } => {
+            let quantity = |name: &str| {
+                avmfss::analysis::p0::Quantity::parse(name).expect("clap checked the name")
+            };
             let out = match what {
-                AnalyzeCommand::Collapse { input, quantity } => {
-                    avmfss::offline::collapses(&input, &quantity)?
+                AnalyzeCommand::Collapse { input, quantity: q } => {
+                    avmfss::offline::collapses(&input, quantity(&q))?
                 }
-                AnalyzeCommand::Fit { input, quantity } => {
-                    avmfss::offline::fits(&input, &quantity)?
+                AnalyzeCommand::Fit { input, quantity: q } => {
+                    avmfss::offline::fits(&input, quantity(&q))?
                 }
             };
-            println!("{}", serde_json::to_string_pretty(&out)?);
+            for w in &out.warnings {
+                eprintln!("flag: {w}");
+            }
+            println!("{}", serde_json::to_string_pretty(&out.json)?);
         }
         Command::Serve(args) => {
             anyhow::ensure!(

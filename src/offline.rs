@@ -1,6 +1,7 @@
 //! `avmfss analyze`: collapses and power-law fits of a CSV table, without a
 //! server. Rows are `p0,v0,N,value,error` (with that header; `N` may be left
-//! out for `fit`, which then takes each (p0, v0) row as it is).
+//! out for `fit`, which then takes each (p0, v0) row as it is). A row whose
+//! error is not positive (one seed) is left out, and said so.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -9,7 +10,8 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::campaign::Num;
-use crate::analysis::collapse::{collapse, Length, Point};
+use crate::analysis::collapse::{collapse, Collapse, Point};
+use crate::analysis::p0::{Dropped, Quantity};
 use crate::analysis::powerlaw::{fit, FitPoint};
 
 #[derive(Debug, Deserialize)]
@@ -46,18 +48,45 @@ fn read_rows(path: &Path, need_n: bool) -> Result<Vec<Row>> {
     Ok(rows)
 }
 
+/// What `analyze` prints: the JSON document, and the flags of its rows as
+/// warnings for a person.
+pub struct Analysis {
+    pub json: serde_json::Value,
+    pub warnings: Vec<String>,
+}
+
+/// Splits rows into points with an error and the ones left out.
+fn with_errors(rows: Vec<Row>) -> (Vec<Row>, Vec<Dropped>) {
+    let (mut kept, mut dropped) = (Vec::new(), Vec::new());
+    for r in rows {
+        if r.error > 0.0 && r.error.is_finite() {
+            kept.push(r);
+        } else {
+            dropped.push(Dropped {
+                v0: r.v0,
+                n: r.n,
+                reason: format!(
+                    "p0 = {}: no error bar (error = {}), left out",
+                    r.p0, r.error
+                ),
+            });
+        }
+    }
+    (kept, dropped)
+}
+
 #[derive(Serialize)]
 pub struct CollapseOut {
     pub p0: f64,
     pub quantity: String,
-    pub reference_v0: f64,
-    pub quality: f64,
-    pub points: Vec<Length>,
+    #[serde(flatten)]
+    pub collapse: Collapse,
 }
 
 /// One collapse per p0 of the table.
-pub fn collapses(path: &Path, quantity: &str) -> Result<serde_json::Value> {
-    let rows = read_rows(path, true)?;
+pub fn collapses(path: &Path, quantity: Quantity) -> Result<Analysis> {
+    let (rows, dropped) = with_errors(read_rows(path, true)?);
+    let mut warnings: Vec<String> = dropped.iter().map(|d| d.to_string()).collect();
     let mut by_p0: BTreeMap<Num, Vec<Point>> = BTreeMap::new();
     for r in rows {
         by_p0.entry(Num(r.p0)).or_default().push(Point {
@@ -69,37 +98,38 @@ pub fn collapses(path: &Path, quantity: &str) -> Result<serde_json::Value> {
     }
     let mut out = Vec::new();
     for (p0, points) in by_p0 {
-        let c = collapse(&points, &format!("collapse:{}:{quantity}", p0.0))
-            .with_context(|| format!("p0 = {}", p0.0))?;
+        let c = collapse(
+            &points,
+            None,
+            &format!("collapse:{}:{}", p0.0, quantity.name()),
+        )
+        .with_context(|| format!("p0 = {}", p0.0))?;
+        for f in c.flags.iter() {
+            warnings.push(format!("p0 = {}: {f}", p0.0));
+        }
+        for l in &c.points {
+            for f in l.flags.iter() {
+                warnings.push(format!("p0 = {}, v0 = {}: {f}", p0.0, l.v0));
+            }
+        }
         out.push(CollapseOut {
             p0: p0.0,
-            quantity: quantity.to_string(),
-            reference_v0: c.reference_v0,
-            quality: c.quality,
-            points: c.points,
+            quantity: quantity.name().to_string(),
+            collapse: c,
         });
     }
-    Ok(serde_json::json!({ "collapses": out }))
-}
-
-/// The name and sign of the exponent of each quantity (physics.md §4).
-pub fn exponent_of(quantity: &str) -> Option<(&'static str, f64)> {
-    match quantity {
-        "tau" => Some(("gamma", -1.0)),
-        "chi4_peak" => Some(("delta", -1.0)),
-        "xi_d" => Some(("nu", -1.0)),
-        "d_eff" => Some(("gamma_prime", 1.0)),
-        _ => None,
-    }
+    Ok(Analysis {
+        json: serde_json::json!({ "collapses": out, "dropped": dropped }),
+        warnings,
+    })
 }
 
 /// One power-law fit per p0 of the table; with an `N` column, the rows of
 /// the largest N of each (p0, v0).
-pub fn fits(path: &Path, quantity: &str) -> Result<serde_json::Value> {
-    let (name, sign) = exponent_of(quantity).with_context(|| {
-        format!("--quantity: '{quantity}' is not one of tau, chi4_peak, xi_d, d_eff")
-    })?;
-    let rows = read_rows(path, false)?;
+pub fn fits(path: &Path, quantity: Quantity) -> Result<Analysis> {
+    let (name, sign) = quantity.exponent();
+    let (rows, dropped) = with_errors(read_rows(path, false)?);
+    let mut warnings: Vec<String> = dropped.iter().map(|d| d.to_string()).collect();
     let mut chosen: BTreeMap<(Num, Num), Row> = BTreeMap::new();
     for r in rows {
         let key = (Num(r.p0), Num(r.v0));
@@ -120,20 +150,29 @@ pub fn fits(path: &Path, quantity: &str) -> Result<serde_json::Value> {
     }
     let mut out = Vec::new();
     for (p0, points) in by_p0 {
-        let entry = match fit(&points, &format!("fit:{}:{quantity}", p0.0)) {
-            Ok(f) => serde_json::json!({
-                "p0": p0.0, "quantity": quantity, "exponent_name": name,
-                "exponent": sign * f.exponent, "exponent_err": f.exponent_err,
-                "vc": f.vc, "vc_err": f.vc_err, "amplitude": f.amplitude, "amplitude_err": f.amplitude_err,
-                "chi2": f.chi2,
-                "v_g": if quantity == "tau" { f.v0_where(1e3) } else { None },
-                "points": f.points,
-            }),
+        let entry = match fit(&points, &format!("fit:{}:{}", p0.0, quantity.name())) {
+            Ok(f) => {
+                for flag in f.flags.iter() {
+                    warnings.push(format!("p0 = {}: {flag}", p0.0));
+                }
+                serde_json::json!({
+                    "p0": p0.0, "quantity": quantity, "exponent_name": name,
+                    "exponent": sign * f.exponent, "exponent_err": f.exponent_err,
+                    "vc": f.vc, "vc_err": f.vc_err, "amplitude": f.amplitude, "amplitude_err": f.amplitude_err,
+                    "chi2": f.chi2, "dof": f.dof, "chi2_dof": f.chi2_dof, "error_scale": f.error_scale,
+                    "v_g": if quantity == Quantity::Tau { f.v0_where(1e3) } else { None },
+                    "points": f.points, "flags": f.flags,
+                })
+            }
             Err(e) => {
+                warnings.push(format!("p0 = {}: {e}", p0.0));
                 serde_json::json!({"p0": p0.0, "quantity": quantity, "note": e.to_string(), "points": points})
             }
         };
         out.push(entry);
     }
-    Ok(serde_json::json!({ "fits": out }))
+    Ok(Analysis {
+        json: serde_json::json!({ "fits": out, "dropped": dropped }),
+        warnings,
+    })
 }

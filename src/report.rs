@@ -5,7 +5,8 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::analysis::campaign::{CampaignAnalysis, FitRow};
+use crate::analysis::campaign::CampaignAnalysis;
+use crate::analysis::p0::FitRow;
 use crate::dashboard::plots::{figure, FIGURES};
 
 /// Rows as CSV with a header line.
@@ -17,7 +18,7 @@ pub fn to_csv<T: Serialize>(rows: &[T]) -> Result<Vec<u8>, csv::Error> {
     writer.into_inner().map_err(|e| e.into_error().into())
 }
 
-/// A fit row for CSV: the points as a count.
+/// A fit row for CSV: the points as a count, what was dropped as text.
 #[derive(Serialize)]
 pub struct FitCsvRow<'a> {
     pub p0: f64,
@@ -30,9 +31,15 @@ pub struct FitCsvRow<'a> {
     pub amplitude: Option<f64>,
     pub amplitude_err: Option<f64>,
     pub chi2: Option<f64>,
+    pub dof: Option<usize>,
+    pub chi2_dof: Option<f64>,
+    pub error_scale: Option<f64>,
     pub v_g: Option<f64>,
     pub source: &'a str,
+    pub window: &'a str,
     pub points: usize,
+    pub dropped: String,
+    pub flags: String,
     pub note: Option<&'a str>,
 }
 
@@ -40,7 +47,7 @@ impl<'a> From<&'a FitRow> for FitCsvRow<'a> {
     fn from(r: &'a FitRow) -> Self {
         FitCsvRow {
             p0: r.p0,
-            quantity: r.quantity,
+            quantity: r.quantity.name(),
             exponent_name: r.exponent_name,
             exponent: r.exponent,
             exponent_err: r.exponent_err,
@@ -49,9 +56,20 @@ impl<'a> From<&'a FitRow> for FitCsvRow<'a> {
             amplitude: r.amplitude,
             amplitude_err: r.amplitude_err,
             chi2: r.chi2,
+            dof: r.dof,
+            chi2_dof: r.chi2_dof,
+            error_scale: r.error_scale,
             v_g: r.v_g,
-            source: r.source,
+            source: &r.source,
+            window: &r.window,
             points: r.points.len(),
+            dropped: r
+                .dropped
+                .iter()
+                .map(|d| d.to_string())
+                .collect::<Vec<_>>()
+                .join("; "),
+            flags: r.flags.to_string(),
             note: r.note.as_deref(),
         }
     }

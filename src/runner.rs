@@ -122,13 +122,14 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
     }
 
     let texts = store.campaign_results(id).await?;
+    let settings = spec.analysis.clone();
     let analysis = tokio::task::spawn_blocking(move || {
         let samples: Vec<JobSample> = texts
             .iter()
             .filter_map(|t| serde_json::from_str::<JobResult>(t).ok())
             .map(|r| JobSample::from(&r))
             .collect();
-        CampaignAnalysis::from_samples(samples)
+        CampaignAnalysis::from_samples(settings, samples)
     })
     .await?;
     let out = config

@@ -127,7 +127,7 @@ fn pooled(results: &[JobResult]) -> Option<(Summary, Vec<f64>, Vec<Option<f64>>)
         lags: first.lags.clone(),
         seeds: samples.into_iter().map(|s| s.seed).collect(),
     };
-    let (summary, curves) = data.analyse();
+    let (summary, curves, _) = data.analyse();
     Some((summary, curves.fs, curves.fs_err))
 }
 

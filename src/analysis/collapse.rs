@@ -4,32 +4,71 @@
 //! Q(N, v0) / Q_inf(v0) = f(N / xi(v0)^2)
 //! ```
 //!
-//! for one `p0`, with one master curve `f` for all `v0`. The unknowns per
-//! `v0` are `xi` and the plateau `Q_inf`. Two constants are not fixed by a
-//! collapse, so both are pinned at the **reference v0, the largest v0 of the
-//! p0** (the most fluid state, with the shortest length): `xi_ref = 1`, so
-//! every `xi` is in units of the reference's, and `Q_inf(ref)` is the
-//! reference's value at its largest `N`, where its curve has reached the
-//! plateau.
+//! for one `p0`, with one master curve `f` for all `v0`.
 //!
-//! The quality is Houdayer and Hartmann's `S` (Phys. Rev. B 70, 014418,
-//! 2004), in log-log coordinates `x = ln(N / xi^2)`, `y = ln(Q / Q_inf)`:
-//! each point against a weighted straight-line fit through the points of the
-//! other curves that bracket it, weighted by both errors. It is minimised with
-//! Nelder–Mead (`argmin`); errors come from a parametric bootstrap on the
-//! points' errors, which for the service are themselves bootstrap errors over
-//! seeds.
+//! **The estimator** is a joint weighted least-squares fit of every point to
+//! one smooth master curve,
+//!
+//! ```text
+//! ln Q(N, v0) = ln Q_inf(v0) + ln f(N / xi(v0)^2),
+//! f(u) = (1 + (u0 / u)^beta)^(-alpha / beta),
+//! ```
+//!
+//! in the weights of the errors of `ln Q`. `f` rises as `u^alpha` (alpha >
+//! 0, like chi4) or falls as `u^alpha` (alpha < 0, like tau of small
+//! systems) below the crossover `u0`, and tends to 1 above it, so `Q_inf`
+//! is the N -> infinity limit itself; `beta` sets how sharp the crossover
+//! is. The unknowns are `ln xi` and `ln Q_inf` per curve and
+//! `(alpha, ln beta, ln u0)`; the cost is smooth in all of them, so
+//! Levenberg–Marquardt ([`super::lm`]) converges, and it is started from
+//! several points (one read off each curve's local slope at its largest N,
+//! others with evenly spaced lengths), keeping the lowest cost.
+//!
+//! `xi` is fixed only up to one overall constant: it is pinned at the
+//! **reference v0** (the largest v0 of the p0 unless the caller names
+//! another, so that `xi_d` and `xi_s` share it), where `xi = 1`.
+//!
+//! **The check** is Houdayer and Hartmann's `S` (Phys. Rev. B 70, 014418,
+//! 2004) at the answer, in `x = ln(N / xi^2)`, `y = ln(Q / Q_inf)`: each
+//! point against a weighted straight line through the points of the other
+//! curves that bracket it. It is model-free, so a master curve that the
+//! family describes badly shows there, and it is reported with the number
+//! of points it compared. It is not minimised: it jumps wherever a point
+//! changes brackets.
+//!
+//! **Errors** come from refits of resampled data, each from the normal start
+//! (never from the optimum): the caller's resamples (the service resamples
+//! seeds) or, in [`collapse`], a parametric bootstrap about the fitted
+//! curve. When `chi2 / dof > 1` they are scaled by `sqrt(chi2 / dof)`, and
+//! the collapse says so.
 
-use argmin::core::{CostFunction, Error, Executor};
-use argmin::solver::neldermead::NelderMead;
 use serde::Serialize;
+use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use super::bootstrap::{generator, normal, std_dev};
+use super::flags::Flags;
+use super::lm::{minimise, Residuals};
+use nalgebra::DMatrix;
 
-/// Resamples of the collapse bootstrap (each one a Nelder–Mead run).
-pub const COLLAPSE_RESAMPLES: usize = 40;
+/// Resamples of the parametric collapse bootstrap.
+pub const COLLAPSE_RESAMPLES: usize = 100;
 
-/// One measured point.
+/// Below this fraction of points compared by `S`, the curves barely overlap.
+pub const MIN_OVERLAP: f64 = 0.3;
+
+/// Above this `S`, the curves do not fall on one master curve.
+pub const MAX_QUALITY: f64 = 3.0;
+
+/// An error scale from this on is flagged (below, it is only reported in
+/// `error_scale`: half of all good fits have chi2/dof > 1).
+pub const NOTABLE_SCALE: f64 = 1.5;
+
+/// A curve whose largest N is further than this from its plateau (as a
+/// factor) has its plateau extrapolated by the master curve.
+const PLATEAU_REACHED: f64 = 1.25;
+
+/// One measured point. `error` is its 1-sigma error; it must be positive:
+/// a point without an error (one seed) is left out by the caller.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Point {
     pub v0: f64,
@@ -37,6 +76,30 @@ pub struct Point {
     pub n: usize,
     pub value: f64,
     pub error: f64,
+}
+
+/// The master curve `f(u) = (1 + (u0 / u)^beta)^(-alpha / beta)`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct MasterCurve {
+    pub alpha: f64,
+    pub beta: f64,
+    pub u0: f64,
+}
+
+/// `ln(1 + e^t)` without overflow.
+fn softplus(t: f64) -> f64 {
+    if t > 0.0 {
+        t + (-t).exp().ln_1p()
+    } else {
+        t.exp().ln_1p()
+    }
+}
+
+impl MasterCurve {
+    /// `ln f` at `ln u`.
+    pub fn ln_f(&self, ln_u: f64) -> f64 {
+        -(self.alpha / self.beta) * softplus(-self.beta * (ln_u - self.u0.ln()))
+    }
 }
 
 /// The fitted length and plateau of one `v0`.
@@ -47,6 +110,7 @@ pub struct Length {
     pub xi_err: Option<f64>,
     pub plateau: f64,
     pub plateau_err: Option<f64>,
+    pub flags: Flags,
 }
 
 /// A point on the master curve after scaling.
@@ -65,10 +129,23 @@ pub struct Scaled {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Collapse {
     pub reference_v0: f64,
-    /// `S` at the optimum (about 1 for a collapse within the errors).
+    pub master: MasterCurve,
+    /// The weighted sum of squared residuals about the master curve.
+    pub chi2: f64,
+    pub dof: usize,
+    /// Houdayer–Hartmann `S` at the answer (about 1 within the errors).
     pub quality: f64,
+    /// Points that `S` compared with another curve.
+    pub compared: usize,
+    /// `compared` over all points.
+    pub overlap: f64,
+    /// The resampled refits the errors come from.
+    pub resamples: usize,
+    /// Errors were multiplied by `sqrt(chi2 / dof)` (> 1).
+    pub error_scale: f64,
     pub points: Vec<Length>,
     pub scaled: Vec<Scaled>,
+    pub flags: Flags,
 }
 
 /// Why a collapse was not attempted.
@@ -76,66 +153,367 @@ pub struct Collapse {
 pub enum CollapseError {
     #[error("a collapse needs at least two v0 values with at least two N each; have {0}")]
     TooFewCurves(usize),
-    #[error("values must be positive and finite (v0 = {v0}, N = {n})")]
+    #[error("{have} points for {need} parameters: a collapse of {curves} curves needs at least {need_points} points")]
+    TooFewPoints {
+        have: usize,
+        need: usize,
+        curves: usize,
+        need_points: usize,
+    },
+    #[error("values and errors must be positive and finite (v0 = {v0}, N = {n})")]
     BadValue { v0: f64, n: usize },
+    #[error("the reference v0 = {0} has fewer than two N")]
+    NoReference(f64),
 }
 
-/// One `v0`'s points, sorted by N.
+/// One `v0`'s points, sorted by N, in logs.
 #[derive(Clone, Debug)]
 struct Curve {
     v0: f64,
-    ln_n: Vec<f64>,
-    ln_q: Vec<f64>,
-    /// Relative errors: the errors of `ln Q`.
-    d_ln_q: Vec<f64>,
     n: Vec<usize>,
+    /// `ln N`
+    x: Vec<f64>,
+    /// `ln Q`
+    y: Vec<f64>,
+    /// The errors of `ln Q` (relative errors of `Q`).
+    s: Vec<f64>,
 }
 
-/// The cost: S for the parameters `[ln xi_i (i != ref)..., ln Qinf_i (i != ref)...]`.
-struct Quality<'a> {
-    curves: &'a [Curve],
+/// The free parameters: `ln xi` of every curve but the reference, `ln Q_inf`
+/// of every curve, then `alpha`, `ln beta`, `ln u0`.
+#[derive(Clone, Copy)]
+struct Layout {
+    curves: usize,
     reference: usize,
-    ref_ln_plateau: f64,
 }
 
-impl Quality<'_> {
-    fn unpack(&self, p: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let m = self.curves.len();
-        let mut ln_xi = vec![0.0; m];
-        let mut ln_plateau = vec![self.ref_ln_plateau; m];
-        let mut k = 0;
-        for i in 0..m {
-            if i != self.reference {
-                ln_xi[i] = p[k];
-                ln_plateau[i] = p[m - 1 + k];
-                k += 1;
+impl Layout {
+    fn len(&self) -> usize {
+        2 * self.curves + 2
+    }
+    fn xi_index(&self, i: usize) -> Option<usize> {
+        match i.cmp(&self.reference) {
+            std::cmp::Ordering::Less => Some(i),
+            std::cmp::Ordering::Equal => None,
+            std::cmp::Ordering::Greater => Some(i - 1),
+        }
+    }
+    fn ln_xi(&self, p: &[f64], i: usize) -> f64 {
+        self.xi_index(i).map_or(0.0, |k| p[k])
+    }
+    fn plateau_index(&self, i: usize) -> usize {
+        self.curves - 1 + i
+    }
+    fn alpha(&self) -> usize {
+        2 * self.curves - 1
+    }
+    fn ln_beta(&self) -> usize {
+        2 * self.curves
+    }
+    fn ln_u0(&self) -> usize {
+        2 * self.curves + 1
+    }
+    fn master(&self, p: &[f64]) -> MasterCurve {
+        MasterCurve {
+            alpha: p[self.alpha()],
+            beta: p[self.ln_beta()].exp(),
+            u0: p[self.ln_u0()].exp(),
+        }
+    }
+}
+
+struct Problem<'a> {
+    curves: &'a [Curve],
+    layout: Layout,
+    points: usize,
+}
+
+impl Residuals for Problem<'_> {
+    fn len(&self) -> usize {
+        self.points
+    }
+
+    fn eval(&self, p: &[f64], r: &mut [f64], mut jacobian: Option<&mut DMatrix<f64>>) {
+        let l = self.layout;
+        let alpha = p[l.alpha()];
+        let beta = p[l.ln_beta()].exp();
+        let ln_u0 = p[l.ln_u0()];
+        if let Some(j) = jacobian.as_deref_mut() {
+            j.fill(0.0);
+        }
+        let mut row = 0;
+        for (i, c) in self.curves.iter().enumerate() {
+            let ln_xi = l.ln_xi(p, i);
+            let b = p[l.plateau_index(i)];
+            for k in 0..c.x.len() {
+                let z = c.x[k] - 2.0 * ln_xi - ln_u0;
+                let t = -beta * z;
+                let sp = softplus(t);
+                let model = b - (alpha / beta) * sp;
+                r[row] = (model - c.y[k]) / c.s[k];
+                if let Some(j) = jacobian.as_deref_mut() {
+                    let inv = 1.0 / c.s[k];
+                    // d softplus(t) / dt, the logistic function.
+                    let sigma = 1.0 / (1.0 + (-t).exp());
+                    let d_dz = alpha * sigma;
+                    if let Some(ix) = l.xi_index(i) {
+                        j[(row, ix)] = -2.0 * d_dz * inv;
+                    }
+                    j[(row, l.plateau_index(i))] = inv;
+                    j[(row, l.alpha())] = -sp / beta * inv;
+                    j[(row, l.ln_beta())] = ((alpha / beta) * sp + alpha * sigma * z) * inv;
+                    j[(row, l.ln_u0())] = -d_dz * inv;
+                }
+                row += 1;
             }
         }
-        (ln_xi, ln_plateau)
-    }
-
-    fn scaled(&self, p: &[f64]) -> Vec<Vec<(f64, f64, f64)>> {
-        let (ln_xi, ln_plateau) = self.unpack(p);
-        self.curves
-            .iter()
-            .enumerate()
-            .map(|(i, c)| {
-                (0..c.ln_n.len())
-                    .map(|j| {
-                        (
-                            c.ln_n[j] - 2.0 * ln_xi[i],
-                            c.ln_q[j] - ln_plateau[i],
-                            c.d_ln_q[j],
-                        )
-                    })
-                    .collect()
-            })
-            .collect()
     }
 }
 
-/// Houdayer–Hartmann `S` of scaled curves, each sorted by x; with the number
-/// of points that had neighbours on other curves.
+/// One fit: the lengths and plateaus (in logs) of each curve, by `v0`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Estimate {
+    pub reference_v0: f64,
+    pub v0: Vec<f64>,
+    pub ln_xi: Vec<f64>,
+    pub ln_plateau: Vec<f64>,
+    /// Whether each `ln xi` ended on its bound (the data do not fix it).
+    pub xi_on_bound: Vec<bool>,
+    pub master: MasterCurve,
+    pub chi2: f64,
+    pub dof: usize,
+}
+
+impl Estimate {
+    /// `(xi, plateau)` of the curve of `v0`, if it was fitted.
+    pub fn at(&self, v0: f64) -> Option<(f64, f64)> {
+        let i = self.v0.iter().position(|&v| v == v0)?;
+        Some((self.ln_xi[i].exp(), self.ln_plateau[i].exp()))
+    }
+}
+
+/// The curves of the points (v0 ascending), and the v0 left out for having
+/// a single N.
+fn curves_of(points: &[Point]) -> Result<(Vec<Curve>, Vec<f64>), CollapseError> {
+    let mut v0s: Vec<f64> = points.iter().map(|p| p.v0).collect();
+    v0s.sort_by(f64::total_cmp);
+    v0s.dedup();
+    let mut curves = Vec::new();
+    let mut single = Vec::new();
+    for v0 in v0s {
+        let mut pts: Vec<&Point> = points.iter().filter(|p| p.v0 == v0).collect();
+        pts.sort_by_key(|p| p.n);
+        for p in &pts {
+            let ok = p.value > 0.0
+                && p.value.is_finite()
+                && p.error > 0.0
+                && p.error.is_finite()
+                && p.n > 0;
+            if !ok {
+                return Err(CollapseError::BadValue { v0, n: p.n });
+            }
+        }
+        if pts.len() < 2 {
+            single.push(v0);
+            continue;
+        }
+        curves.push(Curve {
+            v0,
+            n: pts.iter().map(|p| p.n).collect(),
+            x: pts.iter().map(|p| (p.n as f64).ln()).collect(),
+            y: pts.iter().map(|p| p.value.ln()).collect(),
+            s: pts.iter().map(|p| p.error / p.value).collect(),
+        });
+    }
+    if curves.len() < 2 {
+        return Err(CollapseError::TooFewCurves(curves.len()));
+    }
+    Ok((curves, single))
+}
+
+/// The box the parameters stay in, wide enough never to bind on data that
+/// fix them.
+fn bounds(curves: &[Curve], layout: Layout) -> (Vec<f64>, Vec<f64>) {
+    let xs = curves.iter().flat_map(|c| c.x.iter().copied());
+    let (x_lo, x_hi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+        (a.min(x), b.max(x))
+    });
+    let ys = curves.iter().flat_map(|c| c.y.iter().copied());
+    let (y_lo, y_hi) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+        (a.min(y), b.max(y))
+    });
+    let xi_range = 0.5 * (x_hi - x_lo) + 2.0;
+    let mut lower = vec![0.0; layout.len()];
+    let mut upper = vec![0.0; layout.len()];
+    for i in 0..layout.curves {
+        if let Some(k) = layout.xi_index(i) {
+            lower[k] = -xi_range;
+            upper[k] = xi_range;
+        }
+        let k = layout.plateau_index(i);
+        lower[k] = y_lo - 10.0;
+        upper[k] = y_hi + 10.0;
+    }
+    lower[layout.alpha()] = -20.0;
+    upper[layout.alpha()] = 20.0;
+    lower[layout.ln_beta()] = 0.25f64.ln();
+    upper[layout.ln_beta()] = 20f64.ln();
+    lower[layout.ln_u0()] = x_lo - 2.0 * xi_range - 3.0;
+    upper[layout.ln_u0()] = x_hi + 2.0 * xi_range + 3.0;
+    (lower, upper)
+}
+
+/// The starting points: one read off the curves' local slopes, and a few
+/// with evenly spaced lengths.
+fn starts(curves: &[Curve], layout: Layout) -> Vec<Vec<f64>> {
+    let rising = curves
+        .iter()
+        .map(|c| c.y[c.y.len() - 1] - c.y[0])
+        .sum::<f64>()
+        >= 0.0;
+    let sign = if rising { 1.0 } else { -1.0 };
+    let steepest = curves
+        .iter()
+        .flat_map(|c| {
+            (1..c.x.len()).map(move |k| sign * (c.y[k] - c.y[k - 1]) / (c.x[k] - c.x[k - 1]))
+        })
+        .fold(0.0, f64::max);
+    let alpha = sign * (1.2 * steepest).max(0.2);
+    let master = MasterCurve {
+        alpha,
+        beta: 1.0,
+        u0: 1.0,
+    };
+    let r = layout.reference;
+
+    // From the slopes: for beta = 1 the local slope of ln f is
+    // alpha / (1 + u / u0), which places each curve's largest N on the
+    // master curve.
+    let z_of = |c: &Curve| {
+        let k = c.x.len() - 1;
+        let slope = (c.y[k] - c.y[k - 1]) / (c.x[k] - c.x[k - 1]);
+        let ratio = slope / alpha;
+        if ratio <= 0.05 {
+            3.0
+        } else if ratio >= 0.95 {
+            -3.0
+        } else {
+            (1.0 / ratio - 1.0).ln()
+        }
+    };
+    let z: Vec<f64> = curves.iter().map(z_of).collect();
+    let last = |c: &Curve| c.x[c.x.len() - 1];
+    let ln_u0 = last(&curves[r]) - z[r];
+    let mut from_slopes = vec![0.0; layout.len()];
+    for (i, c) in curves.iter().enumerate() {
+        if let Some(k) = layout.xi_index(i) {
+            from_slopes[k] = 0.5 * (last(c) - ln_u0 - z[i]);
+        }
+        from_slopes[layout.plateau_index(i)] = c.y[c.y.len() - 1] - master.ln_f(z[i]);
+    }
+    from_slopes[layout.alpha()] = alpha;
+    from_slopes[layout.ln_beta()] = 0.0;
+    from_slopes[layout.ln_u0()] = ln_u0;
+
+    let mut all = vec![from_slopes];
+    // Evenly spaced: the curves' lengths grow by a fixed factor per step
+    // away from the reference, their plateaus at their extreme values.
+    for spacing in [0.0, 0.3, 0.7] {
+        let mut p = vec![0.0; layout.len()];
+        for (i, c) in curves.iter().enumerate() {
+            if let Some(k) = layout.xi_index(i) {
+                p[k] = spacing * (r as f64 - i as f64);
+            }
+            let extreme = if rising {
+                c.y.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            } else {
+                c.y.iter().copied().fold(f64::INFINITY, f64::min)
+            };
+            p[layout.plateau_index(i)] = extreme;
+        }
+        p[layout.alpha()] = alpha;
+        p[layout.ln_beta()] = 0.0;
+        // The reference's largest N one unit of ln u past the crossover.
+        p[layout.ln_u0()] = last(&curves[r]) - 1.0;
+        all.push(p);
+    }
+    all
+}
+
+fn fit_curves(curves: &[Curve], reference: usize) -> Estimate {
+    let layout = Layout {
+        curves: curves.len(),
+        reference,
+    };
+    let points = curves.iter().map(|c| c.x.len()).sum();
+    let problem = Problem {
+        curves,
+        layout,
+        points,
+    };
+    let (lower, upper) = bounds(curves, layout);
+    let best = starts(curves, layout)
+        .iter()
+        .map(|s| minimise(&problem, s, &lower, &upper))
+        .min_by(|a, b| a.chi2.total_cmp(&b.chi2))
+        .expect("at least one start");
+    let p = &best.params;
+    let ln_xi: Vec<f64> = (0..curves.len()).map(|i| layout.ln_xi(p, i)).collect();
+    let xi_on_bound = (0..curves.len())
+        .map(|i| {
+            layout
+                .xi_index(i)
+                .is_some_and(|k| (p[k] - lower[k]).abs() < 1e-6 || (p[k] - upper[k]).abs() < 1e-6)
+        })
+        .collect();
+    Estimate {
+        reference_v0: curves[reference].v0,
+        v0: curves.iter().map(|c| c.v0).collect(),
+        ln_xi,
+        ln_plateau: (0..curves.len())
+            .map(|i| p[layout.plateau_index(i)])
+            .collect(),
+        xi_on_bound,
+        master: layout.master(p),
+        chi2: best.chi2,
+        dof: points - layout.len(),
+    }
+}
+
+fn prepare(
+    points: &[Point],
+    reference_v0: Option<f64>,
+) -> Result<(Vec<Curve>, Vec<f64>, usize), CollapseError> {
+    let (curves, single) = curves_of(points)?;
+    let reference = match reference_v0 {
+        None => curves.len() - 1,
+        Some(v0) => curves
+            .iter()
+            .position(|c| c.v0 == v0)
+            .ok_or(CollapseError::NoReference(v0))?,
+    };
+    let have: usize = curves.iter().map(|c| c.x.len()).sum();
+    let need = 2 * curves.len() + 2;
+    if have <= need {
+        return Err(CollapseError::TooFewPoints {
+            have,
+            need,
+            curves: curves.len(),
+            need_points: need + 1,
+        });
+    }
+    Ok((curves, single, reference))
+}
+
+/// The least-squares collapse of `points` (one p0), pinned at
+/// `reference_v0` (default: the largest v0). No errors: see [`summarise`].
+pub fn estimate(points: &[Point], reference_v0: Option<f64>) -> Result<Estimate, CollapseError> {
+    let (curves, _, reference) = prepare(points, reference_v0)?;
+    Ok(fit_curves(&curves, reference))
+}
+
+/// Houdayer–Hartmann `S` of scaled curves `(x, y, dy)`, each sorted by x;
+/// with the number of points that had neighbours on other curves.
 fn houdayer_hartmann(curves: &[Vec<(f64, f64, f64)>]) -> (f64, usize) {
     let mut total = 0.0;
     let mut terms = 0;
@@ -182,299 +560,264 @@ fn houdayer_hartmann(curves: &[Vec<(f64, f64, f64)>]) -> (f64, usize) {
     }
 }
 
-impl Quality<'_> {
-    /// `S`, the number of points compared, and the number of points.
-    fn evaluate(&self, p: &[f64]) -> (f64, usize, usize) {
-        let mut scaled = self.scaled(p);
-        for c in scaled.iter_mut() {
-            c.sort_by(|a, b| a.0.total_cmp(&b.0));
-        }
-        let (s, terms) = houdayer_hartmann(&scaled);
-        (s, terms, scaled.iter().map(|c| c.len()).sum())
+/// The collapse at `central`, with errors from the spread of `replicas`
+/// (refits of resampled data, each from the normal start), and its flags.
+pub fn summarise(
+    points: &[Point],
+    central: &Estimate,
+    replicas: &[Estimate],
+) -> Result<Collapse, CollapseError> {
+    let (curves, single, _) = prepare(points, Some(central.reference_v0))?;
+    let mut flags = Flags::default();
+    for v0 in &single {
+        flags.push(format!("v0 = {v0}: a single N, left out"));
     }
-}
-
-impl CostFunction for Quality<'_> {
-    type Param = Vec<f64>;
-    type Output = f64;
-
-    fn cost(&self, p: &Self::Param) -> Result<f64, Error> {
-        let (s, terms, points) = self.evaluate(p);
-        // S averages over the points that have neighbours on other curves.
-        // Curves pushed apart leave little to compare and a meaninglessly
-        // small S, so the points without neighbours cost a little, and below
-        // a quarter of the points compared a lot. (A large price for every
-        // point without neighbours would bias the lengths to full overlap.)
-        let needed = (points / 4).max(3);
-        let penalty = if terms < needed {
-            10.0 * (needed - terms) as f64
-        } else {
-            0.0
-        };
-        Ok(s + FIT_OVERLAP_PREFERENCE * (points - terms) as f64 / points as f64 + penalty)
-    }
-}
-
-/// Weight of the fraction of points without neighbours in the fit.
-const FIT_OVERLAP_PREFERENCE: f64 = 1.0;
-
-/// How hard Nelder–Mead works: the fit itself, and each bootstrap refit
-/// (which starts at the optimum and only has to follow the noise).
-#[derive(Clone, Copy)]
-struct Effort {
-    rounds: usize,
-    max_iters: u64,
-}
-
-const FIT: Effort = Effort {
-    rounds: 3,
-    max_iters: 3000,
-};
-const REFIT: Effort = Effort {
-    rounds: 1,
-    max_iters: 400,
-};
-
-fn minimise(problem: Quality<'_>, start: &[f64], effort: Effort) -> (Vec<f64>, f64) {
-    if start.is_empty() {
-        let cost = problem.cost(&Vec::new()).unwrap_or(f64::INFINITY);
-        return (Vec::new(), cost);
-    }
-    let mut best = start.to_vec();
-    let mut best_cost = f64::INFINITY;
-    // Restarting from the optimum with a fresh simplex escapes the collapse
-    // of the simplex that Nelder–Mead suffers in many dimensions.
-    for round in 0..effort.rounds {
-        let step = if round == 0 && effort.rounds > 1 {
-            0.3
-        } else {
-            0.05
-        };
-        let mut simplex = vec![best.clone()];
-        for k in 0..best.len() {
-            let mut p = best.clone();
-            p[k] += step;
-            simplex.push(p);
-        }
-        let solver = match NelderMead::new(simplex).with_sd_tolerance(1e-10) {
-            Ok(s) => s,
-            Err(_) => break,
-        };
-        let problem_round = Quality {
-            curves: problem.curves,
-            reference: problem.reference,
-            ref_ln_plateau: problem.ref_ln_plateau,
-        };
-        match Executor::new(problem_round, solver)
-            .configure(|s| s.max_iters(effort.max_iters))
-            .run()
-        {
-            Ok(result) => {
-                if let Some(p) = result.state.best_param.clone() {
-                    if result.state.best_cost <= best_cost {
-                        best_cost = result.state.best_cost;
-                        best = p;
-                    }
-                }
-            }
-            Err(_) => break,
-        }
-    }
-    (best, best_cost)
-}
-
-fn curves_of(points: &[Point]) -> Result<Vec<Curve>, CollapseError> {
-    let mut v0s: Vec<f64> = points.iter().map(|p| p.v0).collect();
-    v0s.sort_by(f64::total_cmp);
-    v0s.dedup();
-    let mut curves = Vec::new();
-    for v0 in v0s {
-        let mut pts: Vec<&Point> = points.iter().filter(|p| p.v0 == v0).collect();
-        pts.sort_by_key(|p| p.n);
-        for p in &pts {
-            if !(p.value > 0.0 && p.value.is_finite() && p.error.is_finite() && p.error >= 0.0) {
-                return Err(CollapseError::BadValue { v0, n: p.n });
-            }
-        }
-        if pts.len() < 2 {
-            continue;
-        }
-        curves.push(Curve {
-            v0,
-            ln_n: pts.iter().map(|p| (p.n as f64).ln()).collect(),
-            ln_q: pts.iter().map(|p| p.value.ln()).collect(),
-            // A zero error would give a point infinite weight; floor at 0.1%.
-            d_ln_q: pts.iter().map(|p| (p.error / p.value).max(1e-3)).collect(),
-            n: pts.iter().map(|p| p.n).collect(),
-        });
-    }
-    if curves.len() < 2 {
-        return Err(CollapseError::TooFewCurves(curves.len()));
-    }
-    Ok(curves)
-}
-
-/// The starting point: curves placed one by one, from the reference towards
-/// the smallest v0, each by a grid search over its `(ln xi, ln Q_inf)`
-/// against the curves already placed (its neighbours in v0 carry the shape
-/// of the master curve where the reference may show only its plateau).
-/// Nelder–Mead from a blind start stops in the local minima that S has
-/// wherever points enter or leave the brackets of other curves; from here it
-/// only refines.
-fn start(curves: &[Curve], reference: usize, ref_ln_plateau: f64) -> Vec<f64> {
-    let m = curves.len();
-    let mut ln_xi = vec![0.0; m];
-    let mut ln_plateau = vec![ref_ln_plateau; m];
-    let mut placed: Vec<Curve> = vec![shifted(&curves[reference], 0.0, ref_ln_plateau)];
-    for i in (0..m).filter(|&i| i != reference).rev() {
-        let c = &curves[i];
-        // The plateau is where the curve heads as N grows: at or above the
-        // largest value for a quantity growing with N (chi4), at or below the
-        // smallest for one falling with N (tau of small systems).
-        let top = c.ln_q.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let bottom = c.ln_q.iter().copied().fold(f64::INFINITY, f64::min);
-        let growing = c.ln_q.last() >= c.ln_q.first();
-        let (low, span) = if growing {
-            (top - 1.0, 2.5)
-        } else {
-            (bottom - 1.5, 2.5)
-        };
-        let steps = 25;
-        let mut best = (0.0, top, f64::INFINITY);
-        for gx in 0..=60 {
-            let lx = -3.0 + 6.0 * gx as f64 / 60.0;
-            for gp in 0..=steps {
-                let lp = low + span * gp as f64 / steps as f64;
-                let mut trial = placed.clone();
-                trial.push(shifted(c, lx, lp));
-                // The placed curves are already scaled: all parameters zero.
-                let problem = Quality {
-                    curves: &trial,
-                    reference: 0,
-                    ref_ln_plateau: 0.0,
-                };
-                let zeros = vec![0.0; 2 * (trial.len() - 1)];
-                // Where only plateaus overlap, S cannot tell shifts apart;
-                // for the start, prefer the placement that compares the most.
-                let (s, terms, points) = problem.evaluate(&zeros);
-                let cost = s + OVERLAP_PREFERENCE * (points - terms) as f64 / points as f64;
-                if cost < best.2 {
-                    best = (lx, lp, cost);
-                }
-            }
-        }
-        ln_xi[i] = best.0;
-        ln_plateau[i] = best.1;
-        placed.push(shifted(c, best.0, best.1));
-    }
-    let mut p: Vec<f64> = (0..m)
-        .filter(|&i| i != reference)
-        .map(|i| ln_xi[i])
-        .collect();
-    p.extend((0..m).filter(|&i| i != reference).map(|i| ln_plateau[i]));
-    p
-}
-
-/// Weight of the fraction of points without neighbours in the start search.
-const OVERLAP_PREFERENCE: f64 = 10.0;
-
-/// A curve in scaled coordinates: `ln N - 2 ln xi` and `ln Q - ln Q_inf`.
-fn shifted(c: &Curve, ln_xi: f64, ln_plateau: f64) -> Curve {
-    let mut s = c.clone();
-    for x in s.ln_n.iter_mut() {
-        *x -= 2.0 * ln_xi;
-    }
-    for y in s.ln_q.iter_mut() {
-        *y -= ln_plateau;
-    }
-    s
-}
-
-/// Collapses the points of one `p0`. `label` seeds the bootstrap.
-pub fn collapse(points: &[Point], label: &str) -> Result<Collapse, CollapseError> {
-    let curves = curves_of(points)?;
-    let reference = curves.len() - 1;
-    let ref_ln_plateau = *curves[reference].ln_q.last().expect("two points");
-    let problem = Quality {
-        curves: &curves,
-        reference,
-        ref_ln_plateau,
+    let mut model_misses = false;
+    let error_scale = if central.dof > 0 {
+        (central.chi2 / central.dof as f64).sqrt().max(1.0)
+    } else {
+        1.0
     };
-    let (best, _) = minimise(problem, &start(&curves, reference, ref_ln_plateau), FIT);
-    let quality_of = Quality {
-        curves: &curves,
-        reference,
-        ref_ln_plateau,
-    };
-    let (ln_xi, ln_plateau) = quality_of.unpack(&best);
-    let (quality, _, _) = quality_of.evaluate(&best);
-
-    // Parametric bootstrap: redraw every point within its error.
-    let mut rng = generator(label);
-    let m = curves.len();
-    let mut xi_samples: Vec<Vec<f64>> = vec![Vec::new(); m];
-    let mut plateau_samples: Vec<Vec<f64>> = vec![Vec::new(); m];
-    for _ in 0..COLLAPSE_RESAMPLES {
-        let redrawn: Vec<Curve> = curves
-            .iter()
-            .map(|c| {
-                let mut c = c.clone();
-                for j in 0..c.ln_q.len() {
-                    c.ln_q[j] += c.d_ln_q[j] * normal(&mut rng);
-                }
-                c
-            })
-            .collect();
-        let ref_plateau = *redrawn[reference].ln_q.last().expect("two points");
-        let problem = Quality {
-            curves: &redrawn,
-            reference,
-            ref_ln_plateau: ref_plateau,
-        };
-        let (p, _) = minimise(problem, &best, REFIT);
-        let unpack = Quality {
-            curves: &redrawn,
-            reference,
-            ref_ln_plateau: ref_plateau,
-        };
-        let (x, q) = unpack.unpack(&p);
-        for i in 0..m {
-            xi_samples[i].push(x[i].exp());
-            plateau_samples[i].push(q[i].exp());
+    if central.dof > 0 {
+        let p = 1.0 - ChiSquared::new(central.dof as f64).map_or(0.0, |d| d.cdf(central.chi2));
+        model_misses = p < 1e-3;
+        if model_misses {
+            flags.push(format!(
+                "the master curve misses the points: chi2/dof = {:.1} for {} dof",
+                central.chi2 / central.dof as f64,
+                central.dof
+            ));
         }
     }
+    if error_scale >= NOTABLE_SCALE {
+        flags.push(format!(
+            "errors scaled by sqrt(chi2/dof) = {error_scale:.2}"
+        ));
+    }
 
+    let mut scaled_curves = Vec::new();
     let mut scaled = Vec::new();
+    let mut lengths = Vec::new();
     for (i, c) in curves.iter().enumerate() {
-        for j in 0..c.n.len() {
+        let (ln_xi, ln_plateau) = (central.ln_xi[i], central.ln_plateau[i]);
+        let mut curve: Vec<(f64, f64, f64)> = (0..c.x.len())
+            .map(|k| (c.x[k] - 2.0 * ln_xi, c.y[k] - ln_plateau, c.s[k]))
+            .collect();
+        for (k, &(x, y, s)) in curve.iter().enumerate() {
             scaled.push(Scaled {
                 v0: c.v0,
-                n: c.n[j],
-                x: (c.ln_n[j] - 2.0 * ln_xi[i]).exp(),
-                y: (c.ln_q[j] - ln_plateau[i]).exp(),
-                y_err: (c.ln_q[j] - ln_plateau[i]).exp() * c.d_ln_q[j],
+                n: c.n[k],
+                x: x.exp(),
+                y: y.exp(),
+                y_err: y.exp() * s,
             });
         }
-    }
-    let points = curves
-        .iter()
-        .enumerate()
-        .map(|(i, c)| Length {
+        curve.sort_by(|a, b| a.0.total_cmp(&b.0));
+        scaled_curves.push(curve);
+
+        let xis: Vec<f64> = replicas
+            .iter()
+            .filter_map(|r| r.at(c.v0))
+            .map(|x| x.0)
+            .collect();
+        let plateaus: Vec<f64> = replicas
+            .iter()
+            .filter_map(|r| r.at(c.v0))
+            .map(|x| x.1)
+            .collect();
+        let mut length_flags = Flags::default();
+        let reach = central.master.ln_f(c.x[c.x.len() - 1] - 2.0 * ln_xi).exp();
+        if reach.max(1.0 / reach) > PLATEAU_REACHED {
+            length_flags.push(format!(
+                "plateau extrapolated: the largest N is at {reach:.2} of it"
+            ));
+        }
+        if central.xi_on_bound[i] {
+            length_flags.push("xi on the bound of its search: the data do not fix it");
+        }
+        let is_reference = c.v0 == central.reference_v0;
+        lengths.push(Length {
             v0: c.v0,
-            xi: ln_xi[i].exp(),
-            xi_err: if i == reference {
+            xi: ln_xi.exp(),
+            xi_err: if is_reference {
                 Some(0.0)
             } else {
-                std_dev(&xi_samples[i])
+                std_dev(&xis).map(|e| e * error_scale)
             },
-            plateau: ln_plateau[i].exp(),
-            plateau_err: std_dev(&plateau_samples[i]),
+            plateau: ln_plateau.exp(),
+            plateau_err: std_dev(&plateaus).map(|e| e * error_scale),
+            flags: length_flags,
+        });
+    }
+    let (quality, compared) = houdayer_hartmann(&scaled_curves);
+    let total = scaled.len();
+    let overlap = compared as f64 / total as f64;
+    if overlap < MIN_OVERLAP {
+        flags.push(format!(
+            "little overlap: {compared} of {total} points lie within another curve's range"
+        ));
+    }
+    if compared > 0 && quality > MAX_QUALITY {
+        // S compares each point with a straight line through two points of
+        // another curve: on sparse sizes a strongly curved master curve
+        // alone lifts it. Say which of the two it is.
+        if model_misses {
+            flags.push(format!(
+                "S = {quality:.1}: the curves do not fall on one master curve"
+            ));
+        } else {
+            flags.push(format!(
+                "S = {quality:.1} while the master curve fits: the sizes are too sparse for S's straight-line comparison"
+            ));
+        }
+    }
+    Ok(Collapse {
+        reference_v0: central.reference_v0,
+        master: central.master,
+        chi2: central.chi2,
+        dof: central.dof,
+        quality,
+        compared,
+        overlap,
+        resamples: replicas.len(),
+        error_scale,
+        points: lengths,
+        scaled,
+        flags,
+    })
+}
+
+/// The collapse of `points` pinned at `reference_v0`, with errors from
+/// refits of resampled data: `replica(r, k)` is the value of `points[k]` in
+/// resample `r` (NaN or non-positive: missing there). Each resample keeps
+/// the data's relative errors as weights and is refitted from the normal
+/// start. Returns the refits too (`None` where one failed), for numbers
+/// derived from several collapses at once.
+pub fn with_replicas(
+    points: &[Point],
+    reference_v0: Option<f64>,
+    resamples: usize,
+    replica: impl Fn(usize, usize) -> f64,
+) -> (Result<Collapse, CollapseError>, Vec<Option<Estimate>>) {
+    let central = match estimate(points, reference_v0) {
+        Ok(c) => c,
+        Err(e) => return (Err(e), Vec::new()),
+    };
+    let refits: Vec<Option<Estimate>> = (0..resamples)
+        .map(|r| {
+            let resampled: Vec<Point> = points
+                .iter()
+                .enumerate()
+                .filter_map(|(k, p)| {
+                    let value = replica(r, k);
+                    (value > 0.0 && value.is_finite()).then(|| Point {
+                        value,
+                        error: p.error / p.value * value,
+                        ..*p
+                    })
+                })
+                .collect();
+            estimate(&resampled, Some(central.reference_v0)).ok()
         })
         .collect();
-    Ok(Collapse {
-        reference_v0: curves[reference].v0,
-        quality,
+    let fitted: Vec<Estimate> = refits.iter().flatten().cloned().collect();
+    (summarise(points, &central, &fitted), refits)
+}
+
+/// Collapses the points of one `p0` with errors from a parametric bootstrap:
+/// data redrawn about the fitted curve within their errors, each refitted
+/// from the normal start. `label` seeds the bootstrap.
+pub fn collapse(
+    points: &[Point],
+    reference_v0: Option<f64>,
+    label: &str,
+) -> Result<Collapse, CollapseError> {
+    let central = estimate(points, reference_v0)?;
+    let fitted: Vec<f64> = points
+        .iter()
+        .map(|p| {
+            central.at(p.v0).map_or(f64::NAN, |(xi, plateau)| {
+                plateau * central.master.ln_f((p.n as f64).ln() - 2.0 * xi.ln()).exp()
+            })
+        })
+        .collect();
+    let mut rng = generator(label);
+    let draws: Vec<Vec<f64>> = (0..COLLAPSE_RESAMPLES)
+        .map(|_| {
+            points
+                .iter()
+                .zip(&fitted)
+                .map(|(p, f)| f * (p.error / p.value * normal(&mut rng)).exp())
+                .collect()
+        })
+        .collect();
+    with_replicas(
         points,
-        scaled,
-    })
+        Some(central.reference_v0),
+        COLLAPSE_RESAMPLES,
+        |r, k| draws[r][k],
+    )
+    .0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_jacobian_matches_finite_differences() {
+        let curves = vec![
+            Curve {
+                v0: 0.3,
+                n: vec![36, 100, 400],
+                x: vec![36f64.ln(), 100f64.ln(), 400f64.ln()],
+                y: vec![0.5, 1.1, 1.4],
+                s: vec![0.02, 0.03, 0.05],
+            },
+            Curve {
+                v0: 0.5,
+                n: vec![36, 144],
+                x: vec![36f64.ln(), 144f64.ln()],
+                y: vec![0.9, 1.0],
+                s: vec![0.02, 0.04],
+            },
+        ];
+        let layout = Layout {
+            curves: 2,
+            reference: 1,
+        };
+        let problem = Problem {
+            curves: &curves,
+            layout,
+            points: 5,
+        };
+        let p = vec![0.7, 1.3, 1.1, 0.9, 0.2, 2.5];
+        let mut r = vec![0.0; 5];
+        let mut j = DMatrix::zeros(5, 6);
+        problem.eval(&p, &mut r, Some(&mut j));
+        for k in 0..6 {
+            let h = 1e-6;
+            let (mut up, mut down) = (p.clone(), p.clone());
+            up[k] += h;
+            down[k] -= h;
+            let (mut ru, mut rd) = (vec![0.0; 5], vec![0.0; 5]);
+            problem.eval(&up, &mut ru, None);
+            problem.eval(&down, &mut rd, None);
+            for row in 0..5 {
+                let fd = (ru[row] - rd[row]) / (2.0 * h);
+                assert!(
+                    (fd - j[(row, k)]).abs() < 1e-5 * (1.0 + fd.abs()),
+                    "d r{row} / d p{k}: {} vs {fd}",
+                    j[(row, k)]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn softplus_is_stable_at_both_ends() {
+        assert_eq!(softplus(-800.0), 0.0);
+        assert_eq!(softplus(800.0), 800.0);
+        assert!((softplus(0.0) - 2f64.ln()).abs() < 1e-15);
+    }
 }

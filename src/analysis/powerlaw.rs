@@ -8,16 +8,28 @@
 //! `+gamma'` for D_eff. The fit is in log space, `ln Q = ln A + p ln(v0^2 - vc^2)`,
 //! weighted by the relative errors: for a given `vc^2` it is a weighted
 //! straight line (closed form), and `vc^2` is profiled over `[0, min v0^2)`
-//! (a grid, then golden-section refinement). Errors come from a parametric
-//! bootstrap on the points' errors.
+//! (a grid, then golden-section refinement).
+//!
+//! Errors come from refits of resampled data (the service's seed
+//! resamples, or in [`fit`] a parametric bootstrap about the fitted line),
+//! scaled by `sqrt(chi2 / dof)` when that exceeds 1; a fit whose `chi2`
+//! says the power law does not describe its points, or whose `vc` sits on a
+//! bound, is flagged.
 
 use serde::Serialize;
+use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use super::bootstrap::{generator, normal, std_dev};
+use super::flags::Flags;
 
-/// Resamples of the power-law bootstrap.
+/// Resamples of the parametric power-law bootstrap.
 pub const FIT_RESAMPLES: usize = 200;
 
+/// Below this p-value of `chi2`, the power law does not describe the points.
+pub const MIN_P_VALUE: f64 = 0.01;
+
+/// One point: `error` is the 1-sigma error of `value`, positive (a point
+/// without an error is left out by the caller).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct FitPoint {
     pub v0: f64,
@@ -36,19 +48,29 @@ pub struct PowerLaw {
     pub amplitude_err: Option<f64>,
     /// Weighted sum of squared residuals in log space.
     pub chi2: f64,
+    /// Points less the three parameters.
+    pub dof: usize,
+    /// `chi2 / dof` (none without degrees of freedom).
+    pub chi2_dof: Option<f64>,
+    /// The errors were multiplied by this, `sqrt(chi2 / dof)`, when above 1.
+    pub error_scale: f64,
+    /// The resampled refits the errors come from.
+    pub resamples: usize,
     pub points: Vec<FitPoint>,
+    pub flags: Flags,
 }
 
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum FitError {
     #[error("{have} points for {need} parameters: not enough to fit")]
     TooFewPoints { have: usize, need: usize },
-    #[error("values must be positive and finite to be fitted in log space")]
+    #[error("values and errors must be positive and finite to be fitted in log space")]
     BadValue,
 }
 
-/// `(ln A, p, chi2)` of the weighted line through `(u, y)` with weights `w`.
-fn weighted_line(u: &[f64], y: &[f64], w: &[f64]) -> (f64, f64, f64) {
+/// `(intercept, slope, chi2)` of the weighted straight line through `(u, y)`
+/// with weights `w`.
+pub fn weighted_line(u: &[f64], y: &[f64], w: &[f64]) -> (f64, f64, f64) {
     let k: f64 = w.iter().sum();
     let ku: f64 = w.iter().zip(u).map(|(w, u)| w * u).sum();
     let ky: f64 = w.iter().zip(y).map(|(w, y)| w * y).sum();
@@ -66,8 +88,25 @@ fn weighted_line(u: &[f64], y: &[f64], w: &[f64]) -> (f64, f64, f64) {
     (intercept, slope, chi2)
 }
 
+/// One fit without errors.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    pub vc2: f64,
+    pub ln_amplitude: f64,
+    pub exponent: f64,
+    pub chi2: f64,
+    /// `vc^2` ended at 0 or at the top of its range.
+    pub vc_on_bound: Option<VcBound>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VcBound {
+    Zero,
+    SmallestV0,
+}
+
 /// The best `(vc^2, ln A, p, chi2)` for log values `ly` with weights `w`.
-fn profile(v2: &[f64], ly: &[f64], w: &[f64]) -> (f64, f64, f64, f64) {
+fn profile(v2: &[f64], ly: &[f64], w: &[f64]) -> Estimate {
     let upper = v2.iter().copied().fold(f64::INFINITY, f64::min);
     let at = |vc2: f64| {
         let u: Vec<f64> = v2.iter().map(|x| (x - vc2).ln()).collect();
@@ -84,7 +123,7 @@ fn profile(v2: &[f64], ly: &[f64], w: &[f64]) -> (f64, f64, f64, f64) {
             best = (vc2, chi2);
         }
     }
-    // Golden-section search in the grid cell around the best node.
+    // Golden-section search in the grid cells around the best node.
     let h = top / grid as f64;
     let (mut a, mut b) = ((best.0 - h).max(0.0), (best.0 + h).min(top));
     let phi = 0.5 * (5f64.sqrt() - 1.0);
@@ -97,63 +136,129 @@ fn profile(v2: &[f64], ly: &[f64], w: &[f64]) -> (f64, f64, f64, f64) {
             a = c;
         }
     }
-    let vc2 = 0.5 * (a + b);
-    let (ln_a, p, chi2) = at(vc2);
-    if chi2 <= best.1 {
-        (vc2, ln_a, p, chi2)
+    let refined = 0.5 * (a + b);
+    let vc2 = if at(refined).2 <= best.1 {
+        refined
     } else {
-        let (ln_a, p, chi2) = at(best.0);
-        (best.0, ln_a, p, chi2)
+        best.0
+    };
+    let (ln_a, p, chi2) = at(vc2);
+    let vc_on_bound = if vc2 <= h * 1e-3 {
+        Some(VcBound::Zero)
+    } else if vc2 >= top - h * 1e-3 {
+        Some(VcBound::SmallestV0)
+    } else {
+        None
+    };
+    Estimate {
+        vc2,
+        ln_amplitude: ln_a,
+        exponent: p,
+        chi2,
+        vc_on_bound,
     }
 }
 
-/// Fits `Q = A (v0^2 - vc^2)^p`; `label` seeds the bootstrap.
-pub fn fit(points: &[FitPoint], label: &str) -> Result<PowerLaw, FitError> {
+fn check(points: &[FitPoint]) -> Result<(), FitError> {
     if points.len() < 3 {
         return Err(FitError::TooFewPoints {
             have: points.len(),
             need: 3,
         });
     }
-    if points
-        .iter()
-        .any(|p| !(p.value > 0.0 && p.value.is_finite() && p.v0 > 0.0 && p.error.is_finite()))
-    {
+    let ok = |p: &FitPoint| {
+        p.value > 0.0 && p.value.is_finite() && p.v0 > 0.0 && p.error > 0.0 && p.error.is_finite()
+    };
+    if !points.iter().all(ok) {
         return Err(FitError::BadValue);
     }
+    Ok(())
+}
+
+/// The weighted fit of `Q = A (v0^2 - vc^2)^p`, without errors.
+pub fn estimate(points: &[FitPoint]) -> Result<Estimate, FitError> {
+    check(points)?;
     let v2: Vec<f64> = points.iter().map(|p| p.v0 * p.v0).collect();
     let ly: Vec<f64> = points.iter().map(|p| p.value.ln()).collect();
-    // Weights from relative errors, floored at 0.1% so no point dominates.
-    let sigma: Vec<f64> = points
-        .iter()
-        .map(|p| (p.error / p.value).max(1e-3))
-        .collect();
-    let w: Vec<f64> = sigma.iter().map(|s| 1.0 / (s * s)).collect();
-    let (vc2, ln_a, p, chi2) = profile(&v2, &ly, &w);
+    let w: Vec<f64> = points.iter().map(|p| (p.value / p.error).powi(2)).collect();
+    Ok(profile(&v2, &ly, &w))
+}
 
-    let mut rng = generator(label);
-    let (mut vcs, mut ps, mut amps) = (Vec::new(), Vec::new(), Vec::new());
-    for _ in 0..FIT_RESAMPLES {
-        let redrawn: Vec<f64> = ly
-            .iter()
-            .zip(&sigma)
-            .map(|(y, s)| y + s * normal(&mut rng))
-            .collect();
-        let (b_vc2, b_ln_a, b_p, _) = profile(&v2, &redrawn, &w);
-        vcs.push(b_vc2.sqrt());
-        ps.push(b_p);
-        amps.push(b_ln_a.exp());
+/// The fit at `central` with errors from the spread of `replicas` (refits
+/// of resampled data), scaled and flagged as the module says.
+pub fn summarise(points: &[FitPoint], central: &Estimate, replicas: &[Estimate]) -> PowerLaw {
+    let dof = points.len().saturating_sub(3);
+    let chi2_dof = (dof > 0).then(|| central.chi2 / dof as f64);
+    let error_scale = chi2_dof.map_or(1.0, |c| c.sqrt().max(1.0));
+    let mut flags = Flags::default();
+    match central.vc_on_bound {
+        Some(VcBound::Zero) => flags.push("vc^2 on its bound 0"),
+        Some(VcBound::SmallestV0) => flags.push("vc on its bound: the smallest v0"),
+        None => {}
     }
-    Ok(PowerLaw {
-        vc: vc2.sqrt(),
-        vc_err: std_dev(&vcs),
-        exponent: p,
-        exponent_err: std_dev(&ps),
-        amplitude: ln_a.exp(),
-        amplitude_err: std_dev(&amps),
-        chi2,
+    if dof == 0 {
+        flags.push("no degrees of freedom: the points cannot test the power law");
+    } else {
+        let p = 1.0 - ChiSquared::new(dof as f64).map_or(0.0, |d| d.cdf(central.chi2));
+        if p < MIN_P_VALUE {
+            flags.push(format!(
+                "the power law does not describe the points: chi2/dof = {:.1} (p = {p:.1e})",
+                central.chi2 / dof as f64
+            ));
+        }
+    }
+    if error_scale >= super::collapse::NOTABLE_SCALE {
+        flags.push(format!(
+            "errors scaled by sqrt(chi2/dof) = {error_scale:.2}"
+        ));
+    }
+    let spread = |f: &dyn Fn(&Estimate) -> f64| {
+        let values: Vec<f64> = replicas.iter().map(f).collect();
+        std_dev(&values).map(|e| e * error_scale)
+    };
+    PowerLaw {
+        vc: central.vc2.sqrt(),
+        vc_err: spread(&|e| e.vc2.sqrt()),
+        exponent: central.exponent,
+        exponent_err: spread(&|e| e.exponent),
+        amplitude: central.ln_amplitude.exp(),
+        amplitude_err: spread(&|e| e.ln_amplitude.exp()),
+        chi2: central.chi2,
+        dof,
+        chi2_dof,
+        error_scale,
+        resamples: replicas.len(),
         points: points.to_vec(),
-    })
+        flags,
+    }
+}
+
+/// Fits `Q = A (v0^2 - vc^2)^p` with errors from a parametric bootstrap
+/// about the fitted curve; `label` seeds the bootstrap.
+pub fn fit(points: &[FitPoint], label: &str) -> Result<PowerLaw, FitError> {
+    let central = estimate(points)?;
+    let mut rng = generator(label);
+    let replicas: Vec<Estimate> = (0..FIT_RESAMPLES)
+        .filter_map(|_| {
+            let redrawn: Vec<FitPoint> = points
+                .iter()
+                .map(|p| {
+                    let fitted =
+                        central.ln_amplitude + central.exponent * (p.v0 * p.v0 - central.vc2).ln();
+                    let relative = p.error / p.value;
+                    let value = (fitted + relative * normal(&mut rng)).exp();
+                    // The same relative error: the weights stay those of the data.
+                    FitPoint {
+                        value,
+                        error: relative * value,
+                        ..*p
+                    }
+                })
+                .collect();
+            estimate(&redrawn).ok()
+        })
+        .collect();
+    Ok(summarise(points, &central, &replicas))
 }
 
 impl PowerLaw {
@@ -167,43 +272,4 @@ impl PowerLaw {
         let v2 = self.vc * self.vc + x;
         (v2 > 0.0 && v2.is_finite()).then(|| v2.sqrt())
     }
-}
-
-/// `z` from `xi ~ tau^(1/z)`: the slope of `ln xi` against `ln tau`,
-/// weighted by the errors of `ln xi`; `(z, z_err)`.
-pub fn dynamic_exponent(
-    tau: &[f64],
-    xi: &[f64],
-    xi_err: &[f64],
-    label: &str,
-) -> Result<(f64, Option<f64>), FitError> {
-    if tau.len() < 2 {
-        return Err(FitError::TooFewPoints {
-            have: tau.len(),
-            need: 2,
-        });
-    }
-    if tau.iter().chain(xi).any(|x| !(*x > 0.0 && x.is_finite())) {
-        return Err(FitError::BadValue);
-    }
-    let u: Vec<f64> = tau.iter().map(|t| t.ln()).collect();
-    let y: Vec<f64> = xi.iter().map(|x| x.ln()).collect();
-    let sigma: Vec<f64> = xi
-        .iter()
-        .zip(xi_err)
-        .map(|(x, e)| (e / x).max(1e-3))
-        .collect();
-    let w: Vec<f64> = sigma.iter().map(|s| 1.0 / (s * s)).collect();
-    let (_, slope, _) = weighted_line(&u, &y, &w);
-    let mut rng = generator(label);
-    let mut zs = Vec::new();
-    for _ in 0..FIT_RESAMPLES {
-        let redrawn: Vec<f64> = y
-            .iter()
-            .zip(&sigma)
-            .map(|(y, s)| y + s * normal(&mut rng))
-            .collect();
-        zs.push(1.0 / weighted_line(&u, &redrawn, &w).1);
-    }
-    Ok((1.0 / slope, std_dev(&zs)))
 }

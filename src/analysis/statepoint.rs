@@ -12,6 +12,7 @@
 use serde::Serialize;
 
 use super::bootstrap::{generator, resample, std_dev, RESAMPLES};
+use super::flags::Flags;
 use crate::sim::observe::LagSums;
 
 /// The value of Fs that defines tau.
@@ -73,6 +74,20 @@ pub struct Summary {
     pub d_eff_err: Option<f64>,
     pub shape_index: Option<f64>,
     pub shape_index_err: Option<f64>,
+    /// Why a number of this row should not be read as clean, or is left
+    /// out of the collapses and fits.
+    pub flags: Flags,
+}
+
+/// The bootstrap replicas over seeds of the numbers that the collapses and
+/// fits use, one entry per resample (NaN where a resample has none); empty
+/// with fewer than two seeds. Resample `r` of every state point is used
+/// together, so the collapses and fits are refitted per resample.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Replicas {
+    pub tau: Vec<f64>,
+    pub chi4_peak: Vec<f64>,
+    pub d_eff: Vec<f64>,
 }
 
 /// Fs, chi4, MSD of pooled sums.
@@ -225,14 +240,16 @@ impl StatePointData {
         format!("{}:{}:{}", self.p0, self.v0, self.n)
     }
 
-    /// The summary and the curves, with bootstrap errors over seeds.
-    pub fn analyse(&self) -> (Summary, Curves) {
+    /// The summary, the curves and the replicas, with bootstrap errors over
+    /// seeds.
+    pub fn analyse(&self) -> (Summary, Curves, Replicas) {
         let all: Vec<usize> = (0..self.seeds.len()).collect();
         let (central, (fs, chi4, msd)) = self.estimate(&all);
         let d0 = self.d0();
         let mut rng = generator(&self.label());
         let (mut taus, mut peaks, mut deffs, mut shapes) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut rep_tau, mut rep_peak) = (Vec::new(), Vec::new());
         let lags = self.lags.len();
         let mut per_lag: Vec<[Vec<f64>; 3]> = (0..lags)
             .map(|_| [Vec::new(), Vec::new(), Vec::new()])
@@ -243,6 +260,10 @@ impl StatePointData {
                 let (e, (f, c, m)) = self.estimate(&picks);
                 taus.push(e.tau.map_or(f64::NAN, |t| t.0));
                 peaks.push(e.peak.map_or(f64::NAN, |p| p.0));
+                // A resample whose tau is a bound or whose peak is at the
+                // edge has no value for the collapses, as such a central one.
+                rep_tau.push(e.tau.filter(|t| !t.1).map_or(f64::NAN, |t| t.0));
+                rep_peak.push(e.peak.filter(|p| !p.2).map_or(f64::NAN, |p| p.0));
                 deffs.push(match (e.d_s, d0) {
                     (Some(d), Some(d0)) => d / d0,
                     _ => f64::NAN,
@@ -262,6 +283,18 @@ impl StatePointData {
                 None
             }
         };
+        let mut flags = Flags::default();
+        if self.seeds.len() < 2 {
+            flags.push("one seed: no error bar, left out of the collapses and fits");
+        }
+        if central.tau.is_some_and(|t| t.1) {
+            flags.push(
+                "tau is a lower bound: Fs never fell to 0.3, left out of the tau collapse and fits",
+            );
+        }
+        if central.peak.is_some_and(|p| p.2) {
+            flags.push("chi4 peaks at the longest lag: not reached, left out of the chi4 collapse and fits");
+        }
         let summary = Summary {
             p0: self.p0,
             v0: self.v0,
@@ -279,6 +312,7 @@ impl StatePointData {
             d_eff_err: err(&deffs),
             shape_index: central.shape,
             shape_index_err: err(&shapes),
+            flags,
         };
         let curves = Curves {
             t: self.lags.clone(),
@@ -289,6 +323,11 @@ impl StatePointData {
             msd,
             msd_err: per_lag.iter().map(|p| err(&p[2])).collect(),
         };
-        (summary, curves)
+        let replicas = Replicas {
+            tau: rep_tau,
+            chi4_peak: rep_peak,
+            d_eff: deffs,
+        };
+        (summary, curves, replicas)
     }
 }

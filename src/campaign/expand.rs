@@ -169,6 +169,34 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
             }
         }
     }
+    let a = &spec.analysis;
+    if let Some(t) = a.fit_tau_min {
+        if !(t > 0.0 && t.is_finite()) {
+            return Err(FieldError::new(
+                "analysis.fit_tau_min",
+                format!("must be a positive time, got {t}; leave it out to fit every tau"),
+            ));
+        }
+    }
+    if let Some(v) = a.fit_v0_max {
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(FieldError::new(
+                "analysis.fit_v0_max",
+                format!("must be a positive v0, got {v}; leave it out to fit every v0"),
+            ));
+        }
+    }
+    if let Some(n) = a.fit_n {
+        if !grid.n.contains(&n) {
+            return Err(FieldError::new(
+                "analysis.fit_n",
+                format!(
+                    "{n} is not one of the grid's N {:?}; pick one, or leave it out for the largest N measured at every v0",
+                    grid.n
+                ),
+            ));
+        }
+    }
     let count = grid.p0.len() * grid.v0.len() * grid.n.len() * seeds.len();
     if count > limits.max_jobs {
         return Err(FieldError::new(

@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use crate::analysis::p0::AnalysisSettings;
 use crate::job::FieldError;
 use crate::sim::observe::Displacement;
 use crate::sim::Integrator;
@@ -24,6 +25,9 @@ pub struct CampaignSpec {
     pub run: Run,
     #[serde(default)]
     pub observe: Observe,
+    /// Where the power laws are fitted; not part of any job's identity.
+    #[serde(default)]
+    pub analysis: AnalysisSettings,
 }
 
 /// Every combination of `p0`, `v0` and `N`, each with every seed.

@@ -1,6 +1,7 @@
 //! The figures of a campaign, from its analysis.
 
 use crate::analysis::campaign::CampaignAnalysis;
+use crate::analysis::p0::Quantity;
 
 use super::svg::{Plot, Series};
 
@@ -88,7 +89,7 @@ pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Plot> {
                     fit_line: false,
                 });
             }
-            for f in a.fits().iter().filter(|f| f.quantity == "tau") {
+            for f in a.fits().iter().filter(|f| f.quantity == Quantity::Tau) {
                 let (Some(vc), Some(amp), Some(gamma)) = (f.vc, f.amplitude, f.exponent) else {
                     continue;
                 };

@@ -3,8 +3,6 @@
 use avmfss::analysis::beta::beta_regime;
 use avmfss::analysis::bootstrap::{generator, normal};
 use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
-use avmfss::analysis::collapse::{collapse, Point};
-use avmfss::analysis::powerlaw::{fit, FitPoint};
 use avmfss::analysis::statepoint::{chi4_peak, pooled_curves, relaxation_time};
 use avmfss::job::{run_job, JobSpec};
 use avmfss::sim::observe::LagSums;
@@ -90,111 +88,6 @@ fn chi4_estimator_matches_the_variance_of_per_sample_values() {
     }
 }
 
-/// chi4_peak(N, v0) = P(v0) f(N / xi(v0)^2), f(u) = u / (1 + u), 2% noise.
-fn synthetic_collapse(noise: f64) -> (Vec<Point>, Vec<(f64, f64, f64)>) {
-    let truth = vec![(0.3, 6.0, 20.0), (0.4, 4.0, 10.0), (0.6, 2.0, 5.0)];
-    let sizes = [64, 100, 144, 256, 400, 576, 1024, 1600, 2500];
-    let mut rng = generator("synthetic-collapse");
-    let mut points = Vec::new();
-    for &(v0, xi, plateau) in &truth {
-        for &n in &sizes {
-            let u = n as f64 / (xi * xi);
-            let value = plateau * u / (1.0 + u);
-            points.push(Point {
-                v0,
-                n,
-                value: value * (1.0 + noise * normal(&mut rng)),
-                error: noise * value,
-            });
-        }
-    }
-    (points, truth)
-}
-
-#[test]
-fn the_collapse_recovers_lengths_and_plateaus_within_their_errors() {
-    let (points, truth) = synthetic_collapse(0.02);
-    let c = collapse(&points, "test").unwrap();
-    assert_eq!(c.reference_v0, 0.6);
-    let (_, xi_ref, p_ref) = truth[2];
-    // The reference plateau is pinned at its largest-N value: P f(2500/4).
-    let pin = 2500.0 / (xi_ref * xi_ref);
-    let pin = pin / (1.0 + pin);
-    for (length, &(v0, xi, plateau)) in c.points.iter().zip(&truth) {
-        assert_eq!(length.v0, v0);
-        let ratio = xi / xi_ref;
-        let err = length.xi_err.unwrap();
-        assert!(
-            (length.xi - ratio).abs() <= 3.0 * err + 0.02 * ratio,
-            "v0 {v0}: xi {} ± {err} vs {ratio}",
-            length.xi
-        );
-        let expected = plateau * pin * (p_ref / p_ref);
-        let perr = length.plateau_err.unwrap();
-        assert!(
-            (length.plateau - expected).abs() <= 3.0 * perr + 0.02 * expected,
-            "v0 {v0}: plateau {} ± {perr} vs {expected}",
-            length.plateau
-        );
-    }
-    assert!(
-        c.quality < 3.0,
-        "a good collapse has S of order 1: {}",
-        c.quality
-    );
-    // Wrong lengths must collapse worse: scramble the data's v0 labels.
-    let mut scrambled = points.clone();
-    for p in scrambled.iter_mut() {
-        if p.v0 == 0.3 && p.n > 500 {
-            p.value *= 3.0;
-        }
-    }
-    let bad = collapse(&scrambled, "test").unwrap();
-    assert!(
-        bad.quality > 2.0 * c.quality,
-        "a broken master curve must show in S: {} vs {}",
-        bad.quality,
-        c.quality
-    );
-}
-
-#[test]
-fn the_power_law_fit_recovers_vc_gamma_and_the_amplitude() {
-    let (a, vc, gamma) = (2.0, 0.2, 2.5);
-    let mut rng = generator("synthetic-fit");
-    let points: Vec<FitPoint> = [0.25, 0.3, 0.35, 0.4, 0.5, 0.6, 0.8]
-        .iter()
-        .map(|&v0: &f64| {
-            let value = a * (v0 * v0 - vc * vc).powf(-gamma);
-            FitPoint {
-                v0,
-                value: value * (1.0 + 0.02 * normal(&mut rng)),
-                error: 0.02 * value,
-            }
-        })
-        .collect();
-    let f = fit(&points, "test").unwrap();
-    let within = |got: f64, err: Option<f64>, want: f64, name: &str| {
-        let err = err.unwrap();
-        assert!(
-            (got - want).abs() <= 3.0 * err,
-            "{name}: {got} ± {err} vs {want}"
-        );
-        assert!(
-            err < 0.5 * want.abs(),
-            "{name}: error {err} too large to mean anything"
-        );
-    };
-    within(f.vc, f.vc_err, vc, "vc");
-    within(-f.exponent, f.exponent_err, gamma, "gamma");
-    within(f.amplitude, f.amplitude_err, a, "A");
-    let v_g = f.v0_where(1e3).unwrap();
-    let exact = (vc * vc + (a / 1e3f64).powf(1.0 / gamma)).sqrt();
-    assert!((v_g - exact).abs() < 0.05 * exact, "v_g {v_g} vs {exact}");
-    // Fewer points than parameters: said, not fitted.
-    assert!(fit(&points[..2], "test").is_err());
-}
-
 #[test]
 fn beta_regime_exponents_of_a_synthetic_two_step_curve() {
     // The critical decay of MCT: Fs = f + c t^-a - c' t^b, with the two
@@ -234,9 +127,9 @@ fn incremental_refresh_equals_a_recomputation_from_scratch() {
             }
         }
     }
-    let scratch = CampaignAnalysis::from_samples(samples.clone());
+    let scratch = CampaignAnalysis::from_samples(Default::default(), samples.clone());
     // Arrival order scrambled, as results come from many workers.
-    let mut incremental = CampaignAnalysis::new();
+    let mut incremental = CampaignAnalysis::new(Default::default());
     let mut order: Vec<usize> = (0..samples.len()).collect();
     order.reverse();
     order.rotate_left(5);

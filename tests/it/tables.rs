@@ -60,7 +60,8 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
             .map(|t| serde_json::from_str(t).unwrap())
             .collect()
     });
-    let scratch = CampaignAnalysis::from_samples(results.iter().map(JobSample::from));
+    let scratch =
+        CampaignAnalysis::from_samples(Default::default(), results.iter().map(JobSample::from));
     let expected = serde_json::to_value(scratch.statepoints()).unwrap();
     assert_eq!(serde_json::Value::Array(rows), expected);
 
@@ -82,11 +83,25 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
     assert_eq!(lengths.len(), 2, "one row per (p0, v0): {lengths:?}");
     let (_, fits) = server.get(&format!("/api/campaigns/{id}/fits"));
     let fits = fits.as_array().unwrap();
-    assert_eq!(fits.len(), 4);
-    let tau_fit = fits.iter().find(|f| f["quantity"] == "tau").unwrap();
+    assert_eq!(
+        fits.len(),
+        6,
+        "tau and chi4_peak two ways, xi_d, d_eff: {fits:?}"
+    );
+    let tau_fit = fits
+        .iter()
+        .find(|f| f["quantity"] == "tau" && f["source"] == "N = 36")
+        .unwrap();
     assert!(
         tau_fit["note"].as_str().unwrap().contains("not enough"),
         "two v0 cannot fit three parameters: {tau_fit}"
+    );
+    // Two curves of two sizes cannot fix a master curve: the lengths say why.
+    assert!(
+        lengths
+            .iter()
+            .all(|l| l["flags"].as_str().unwrap().contains("no chi4 collapse")),
+        "{lengths:?}"
     );
 
     // CSV: a header with the documented columns, one line per row.
@@ -135,6 +150,8 @@ fn analyze_collapse_and_fit_read_csv_tables() {
             }
         }
     }
+    // A one-seed row (no error): left out, and said so.
+    csv += "3.8,0.4,3600,9.5,0\n";
     let path = dir.join("chi4.csv");
     std::fs::write(&path, &csv).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_avmfss"))
@@ -146,7 +163,13 @@ fn analyze_collapse_and_fit_read_csv_tables() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("v0 = 0.4, N = 3600: p0 = 3.8: no error bar"),
+        "{stderr}"
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["dropped"].as_array().unwrap().len(), 1);
     let collapses = v["collapses"].as_array().unwrap();
     assert_eq!(collapses.len(), 2, "one collapse per p0");
     for c in collapses {

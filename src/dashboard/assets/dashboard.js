@@ -81,19 +81,35 @@ let version = 0;
 async function refreshAnalysis() {
   version += 1;
   const mine = version;
-  const [points, fits] = await Promise.all([
+  const [points, lengths, fits] = await Promise.all([
     json(`/api/campaigns/${campaignId}/statepoints`),
+    json(`/api/campaigns/${campaignId}/lengths`),
     json(`/api/campaigns/${campaignId}/fits`),
   ]);
   rows(document.querySelector("#statepoints tbody"), points, (s) => [
     s.p0, s.v0, s.N, s.seeds,
     (s.tau_is_lower_bound ? "> " : "") + withError(s.tau, s.tau_err),
     withError(s.chi4_peak, s.chi4_peak_err), text(s.t_peak), withError(s.d_eff, s.d_eff_err), text(s.shape_index, 4),
+    s.flags,
+  ]);
+  rows(document.querySelector("#lengths tbody"), lengths, (l) => [
+    l.p0, l.v0, withError(l.xi_d, l.xi_d_err), withError(l.chi4_inf, l.chi4_inf_err),
+    withError(l.xi_s, l.xi_s_err), withError(l.tau_inf, l.tau_inf_err), withError(l.xi_ratio, l.xi_ratio_err),
+    `${text(l.collapse_quality, 2)}, ${text(l.collapse_quality_s, 2)}`, l.flags,
   ]);
   rows(document.querySelector("#fits tbody"), fits, (f) => [
-    f.p0, f.quantity, f.exponent === null ? "–" : `${f.exponent_name} = ${withError(f.exponent, f.exponent_err)}`,
-    withError(f.vc, f.vc_err), withError(f.amplitude, f.amplitude_err), text(f.v_g), f.note || "",
+    f.p0, f.quantity, f.source + (f.window ? ` (${f.window})` : ""),
+    f.exponent === null ? "–" : `${f.exponent_name} = ${withError(f.exponent, f.exponent_err)}`,
+    withError(f.vc, f.vc_err), withError(f.amplitude, f.amplitude_err), text(f.chi2_dof, 2), text(f.v_g),
+    f.dropped.map((d) => `v0 = ${d.v0}${d.N === null ? "" : `, N = ${d.N}`}: ${d.reason}`).join("; "),
+    [f.note, f.flags].filter((x) => x).join("; "),
   ]);
+  for (const table of ["statepoints", "lengths", "fits"]) {
+    for (const tr of document.querySelectorAll(`#${table} tbody tr`)) {
+      const flags = tr.lastElementChild;
+      if (flags.textContent) flags.classList.add("flag");
+    }
+  }
   for (const figure of document.querySelectorAll("figure.plot")) {
     const response = await fetch(`/campaigns/${campaignId}/plots/${figure.dataset.name}.svg`, { cache: "no-store" });
     if (response.ok && mine === version) figure.querySelector(".svg").innerHTML = await response.text();

@@ -1,0 +1,146 @@
+//! Levenberg–Marquardt for small, box-bounded weighted least squares.
+//!
+//! The problems here (a collapse: about a dozen parameters, a few dozen
+//! points) are small, so the normal equations are formed and solved by
+//! Cholesky (`nalgebra`) at every step. Bounds are kept by clamping the
+//! step, which is enough for bounds that only stop a parameter that the data
+//! do not constrain from running away (the caller flags a parameter that
+//! ends on its bound).
+
+use nalgebra::{DMatrix, DVector};
+
+/// A least-squares problem: residuals already divided by their errors.
+pub trait Residuals {
+    /// The number of residuals.
+    fn len(&self) -> usize;
+    /// Fills `r` (length [`len`](Self::len)) and, when given, the Jacobian
+    /// `dr/dp` (`len` rows, one column per parameter).
+    fn eval(&self, p: &[f64], r: &mut [f64], jacobian: Option<&mut DMatrix<f64>>);
+}
+
+/// The answer of a minimisation.
+#[derive(Clone, Debug)]
+pub struct Minimum {
+    pub params: Vec<f64>,
+    /// The sum of squared residuals at `params`.
+    pub chi2: f64,
+}
+
+/// Iterations before giving up on convergence (the last point is returned).
+const MAX_ITERATIONS: usize = 300;
+
+fn chi2(r: &[f64]) -> f64 {
+    r.iter().map(|x| x * x).sum()
+}
+
+/// Minimises the sum of squared residuals from `start` within
+/// `[lower, upper]` (element-wise).
+pub fn minimise<P: Residuals>(problem: &P, start: &[f64], lower: &[f64], upper: &[f64]) -> Minimum {
+    let k = start.len();
+    let m = problem.len();
+    let clamp = |p: &mut [f64]| {
+        for i in 0..k {
+            p[i] = p[i].clamp(lower[i], upper[i]);
+        }
+    };
+    let mut p = start.to_vec();
+    clamp(&mut p);
+    let mut r = vec![0.0; m];
+    let mut jac = DMatrix::zeros(m, k);
+    problem.eval(&p, &mut r, Some(&mut jac));
+    let mut cost = chi2(&r);
+    if !cost.is_finite() {
+        return Minimum {
+            params: p,
+            chi2: f64::INFINITY,
+        };
+    }
+    let mut lambda = 1e-3;
+    let mut trial = vec![0.0; k];
+    let mut r_trial = vec![0.0; m];
+    for _ in 0..MAX_ITERATIONS {
+        let jt = jac.transpose();
+        let normal = &jt * &jac;
+        let gradient = &jt * DVector::from_column_slice(&r);
+        let mut improved = false;
+        // Raise the damping until a step lowers the cost.
+        while lambda < 1e12 {
+            let mut damped = normal.clone();
+            for i in 0..k {
+                // Marquardt's scaling, floored so a column of zeros (a
+                // parameter without influence) still gets a finite step.
+                damped[(i, i)] += lambda * normal[(i, i)].max(1e-12);
+            }
+            let Some(cholesky) = damped.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let step = cholesky.solve(&(-&gradient));
+            for i in 0..k {
+                trial[i] = p[i] + step[i];
+            }
+            clamp(&mut trial);
+            problem.eval(&trial, &mut r_trial, None);
+            let c = chi2(&r_trial);
+            if c.is_finite() && c < cost {
+                let moved = (0..k).any(|i| (trial[i] - p[i]).abs() > 1e-12 * (1.0 + p[i].abs()));
+                let relative = (cost - c) / cost.max(1e-300);
+                p.copy_from_slice(&trial);
+                cost = c;
+                lambda = (lambda / 3.0).max(1e-12);
+                improved = moved && relative > 1e-12 && cost > 1e-28;
+                break;
+            }
+            lambda *= 4.0;
+        }
+        if !improved {
+            break;
+        }
+        problem.eval(&p, &mut r, Some(&mut jac));
+    }
+    Minimum {
+        params: p,
+        chi2: cost,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// y = a exp(-b x) through exact data.
+    struct Decay {
+        x: Vec<f64>,
+        y: Vec<f64>,
+    }
+
+    impl Residuals for Decay {
+        fn len(&self) -> usize {
+            self.x.len()
+        }
+        fn eval(&self, p: &[f64], r: &mut [f64], jacobian: Option<&mut DMatrix<f64>>) {
+            for (i, (&x, &y)) in self.x.iter().zip(&self.y).enumerate() {
+                r[i] = p[0] * (-p[1] * x).exp() - y;
+            }
+            if let Some(j) = jacobian {
+                for (i, &x) in self.x.iter().enumerate() {
+                    j[(i, 0)] = (-p[1] * x).exp();
+                    j[(i, 1)] = -p[0] * x * (-p[1] * x).exp();
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn recovers_exact_parameters_and_respects_bounds() {
+        let x: Vec<f64> = (0..10).map(|i| i as f64 * 0.3).collect();
+        let y = x.iter().map(|x| 2.5 * (-0.7 * x).exp()).collect();
+        let problem = Decay { x, y };
+        let m = minimise(&problem, &[1.0, 0.1], &[0.0, 0.0], &[10.0, 10.0]);
+        assert!((m.params[0] - 2.5).abs() < 1e-8, "{:?}", m.params);
+        assert!((m.params[1] - 0.7).abs() < 1e-8, "{:?}", m.params);
+        // With b held below its true value, the fit ends on the bound.
+        let m = minimise(&problem, &[1.0, 0.1], &[0.0, 0.0], &[10.0, 0.5]);
+        assert_eq!(m.params[1], 0.5);
+    }
+}

@@ -1,0 +1,254 @@
+//! The collapse and power-law estimators validated as a referee would: exact
+//! on noise-free data, honest coverage over many noisy data sets, flags on
+//! data that do not collapse.
+
+use avmfss::analysis::bootstrap::{generator, normal};
+use avmfss::analysis::collapse::{collapse, Point};
+use avmfss::analysis::powerlaw::{fit, FitPoint};
+use avmfss::analysis::synthetic::{generate, study, Design, Shape};
+
+#[test]
+fn noise_free_data_on_six_sizes_give_the_lengths_and_plateaus_to_one_percent() {
+    for shape in [Shape::Saturating, Shape::Sharp, Shape::Falling] {
+        let mut design = Design::standard(shape, 0.02, 6, 0);
+        // Exact values with stated 2 % errors.
+        design.noise = 0.0;
+        let mut rng = generator("exact");
+        let mut data = generate(&design, &mut rng);
+        for p in data.points.iter_mut() {
+            p.error = 0.02 * p.value;
+        }
+        let c = collapse(&data.points, None, "exact").unwrap();
+        assert_eq!(c.reference_v0, 0.8);
+        let ratios = design.xi_ratios();
+        for (i, l) in c.points.iter().enumerate() {
+            assert!(
+                (l.xi / ratios[i] - 1.0).abs() < 0.01,
+                "{shape:?} v0 {}: xi {} vs {}",
+                l.v0,
+                l.xi,
+                ratios[i]
+            );
+            assert!(
+                (l.plateau / design.plateau[i] - 1.0).abs() < 0.01,
+                "{shape:?} v0 {}: plateau {} vs {}",
+                l.v0,
+                l.plateau,
+                design.plateau[i]
+            );
+        }
+        assert!(
+            c.chi2 < 1e-6,
+            "{shape:?}: exact data fit exactly, chi2 {}",
+            c.chi2
+        );
+        assert!(
+            !c.flags.has("the master curve misses") && !c.flags.has("little overlap"),
+            "{shape:?}: {}",
+            c.flags
+        );
+        assert!(
+            !c.flags.iter().any(|f| f.contains("do not fall")),
+            "{}",
+            c.flags
+        );
+    }
+}
+
+fn assert_honest(name: &str, row: &avmfss::analysis::synthetic::StudyRow) {
+    assert_eq!(row.fitted, row.sets, "{name}: every set fitted");
+    for (what, c) in [("xi", &row.xi), ("plateau", &row.plateau)] {
+        assert!(
+            c.worst_bias_in_errors < 0.5,
+            "{name} {what}: bias {:.2} errors: {row:?}",
+            c.worst_bias_in_errors
+        );
+        assert!(
+            (0.55..=0.80).contains(&c.cover_1sigma),
+            "{name} {what}: 1-sigma coverage {:.2}: {row:?}",
+            c.cover_1sigma
+        );
+        assert!(
+            c.cover_2sigma >= 0.90,
+            "{name} {what}: 2-sigma coverage {:.2}: {row:?}",
+            c.cover_2sigma
+        );
+    }
+}
+
+#[test]
+fn over_fifty_noisy_data_sets_the_reported_intervals_cover_the_truth() {
+    let row = study(
+        &Design::standard(Shape::Saturating, 0.02, 6, 0),
+        50,
+        "cover",
+    );
+    assert_honest("saturating, 6 sizes, 2 %", &row);
+    let row = study(
+        &Design::standard(Shape::Falling, 0.02, 6, 0),
+        50,
+        "cover-falling",
+    );
+    assert_honest("falling, 6 sizes, 2 %", &row);
+}
+
+#[test]
+fn with_errors_from_a_bootstrap_over_eight_seeds_the_intervals_still_cover() {
+    let row = study(
+        &Design::standard(Shape::Saturating, 0.02, 6, 8),
+        50,
+        "seeds",
+    );
+    assert_honest("saturating, 6 sizes, 8 seeds", &row);
+}
+
+#[test]
+fn curves_without_a_common_master_curve_are_flagged() {
+    // Half the curves rise as u/(1+u), the other half as u^2/(1+u^2)
+    // with a different plateau shape: no single f describes them.
+    let design = Design::standard(Shape::Saturating, 0.02, 8, 0);
+    let other = Design::standard(Shape::Sharp, 0.02, 8, 0);
+    let mut rng = generator("mixed");
+    let a = generate(&design, &mut rng);
+    let b = generate(&other, &mut rng);
+    let points: Vec<Point> = a
+        .points
+        .iter()
+        .zip(&b.points)
+        .map(|(pa, pb)| if pa.v0 < 0.55 { *pa } else { *pb })
+        .collect();
+    let c = collapse(&points, None, "mixed").unwrap();
+    assert!(
+        c.flags.has("the master curve misses")
+            || c.flags
+                .iter()
+                .any(|f| f.contains("do not fall on one master curve")),
+        "a broken collapse must be flagged: S {} chi2 {} dof {} flags '{}'",
+        c.quality,
+        c.chi2,
+        c.dof,
+        c.flags
+    );
+    // The same data with one shape are not.
+    let clean = collapse(&a.points, None, "clean").unwrap();
+    assert!(
+        !clean.flags.has("the master curve misses")
+            && !clean.flags.iter().any(|f| f.contains("do not fall")),
+        "{}",
+        clean.flags
+    );
+}
+
+#[test]
+fn curves_that_barely_overlap_are_flagged() {
+    let design = Design::barely_overlapping(0.02);
+    let mut rng = generator("apart");
+    let data = generate(&design, &mut rng);
+    let c = collapse(&data.points, None, "apart").unwrap();
+    assert!(
+        c.flags.has("little overlap"),
+        "overlap {}: '{}'",
+        c.overlap,
+        c.flags
+    );
+}
+
+#[test]
+fn the_power_law_fit_recovers_vc_gamma_and_a_with_honest_coverage() {
+    let (a, vc, gamma) = (2.0, 0.2, 2.5);
+    let v0s = [0.25, 0.3, 0.35, 0.4, 0.5, 0.6, 0.8];
+    let exact = |v0: f64| a * (v0 * v0 - vc * vc).powf(-gamma);
+    // Noise-free: exact.
+    let points: Vec<FitPoint> = v0s
+        .iter()
+        .map(|&v0| FitPoint {
+            v0,
+            value: exact(v0),
+            error: 0.02 * exact(v0),
+        })
+        .collect();
+    let f = fit(&points, "exact").unwrap();
+    assert!((f.vc - vc).abs() < 1e-3 * vc, "vc {}", f.vc);
+    assert!(
+        (-f.exponent - gamma).abs() < 1e-3 * gamma,
+        "gamma {}",
+        -f.exponent
+    );
+    assert!((f.amplitude - a).abs() < 1e-3 * a, "A {}", f.amplitude);
+    let v_g = f.v0_where(1e3).unwrap();
+    let expected = (vc * vc + (a / 1e3f64).powf(1.0 / gamma)).sqrt();
+    assert!(
+        (v_g - expected).abs() < 1e-3 * expected,
+        "v_g {v_g} vs {expected}"
+    );
+    assert!(f.flags.is_empty(), "{}", f.flags);
+
+    // Noisy: coverage over 100 data sets.
+    let mut rng = generator("fit-coverage");
+    let sets = 100;
+    let mut inside = [[0usize; 2]; 3];
+    let mut bias = [0.0f64; 3];
+    let mut reported = [0.0f64; 3];
+    for set in 0..sets {
+        let points: Vec<FitPoint> = v0s
+            .iter()
+            .map(|&v0| FitPoint {
+                v0,
+                value: exact(v0) * (1.0 + 0.02 * normal(&mut rng)),
+                error: 0.02 * exact(v0),
+            })
+            .collect();
+        let f = fit(&points, &format!("set{set}")).unwrap();
+        let got = [
+            (f.vc, f.vc_err.unwrap(), vc),
+            (-f.exponent, f.exponent_err.unwrap(), gamma),
+            (f.amplitude, f.amplitude_err.unwrap(), a),
+        ];
+        for (k, &(value, err, truth)) in got.iter().enumerate() {
+            inside[k][0] += ((value - truth).abs() <= err) as usize;
+            inside[k][1] += ((value - truth).abs() <= 2.0 * err) as usize;
+            bias[k] += value - truth;
+            reported[k] += err;
+        }
+    }
+    for (k, name) in ["vc", "gamma", "A"].iter().enumerate() {
+        let one = inside[k][0] as f64 / sets as f64;
+        let two = inside[k][1] as f64 / sets as f64;
+        let mean_bias = bias[k] / sets as f64;
+        let mean_err = reported[k] / sets as f64;
+        assert!(
+            (0.55..=0.85).contains(&one) && two >= 0.9,
+            "{name}: 1-sigma {one:.2}, 2-sigma {two:.2}"
+        );
+        assert!(
+            mean_bias.abs() < 0.5 * mean_err,
+            "{name}: bias {mean_bias} vs error {mean_err}"
+        );
+    }
+    // Fewer points than parameters: said, not fitted.
+    assert!(fit(&points[..2], "test").is_err());
+}
+
+#[test]
+fn a_power_law_that_does_not_describe_its_points_is_flagged_and_its_errors_scaled() {
+    // An exponential in v0^2 is no power law over a wide range.
+    let points: Vec<FitPoint> = [0.2, 0.25, 0.3, 0.35, 0.4, 0.5, 0.6, 0.8, 1.0]
+        .iter()
+        .map(|&v0: &f64| {
+            let value = (3.0 / (v0 * v0)).exp();
+            FitPoint {
+                v0,
+                value,
+                error: 0.01 * value,
+            }
+        })
+        .collect();
+    let f = fit(&points, "not-a-power-law").unwrap();
+    assert!(
+        f.flags.has("the power law does not describe"),
+        "{}",
+        f.flags
+    );
+    assert!(f.error_scale > 1.0);
+    assert!(f.flags.has("errors scaled"), "{}", f.flags);
+}

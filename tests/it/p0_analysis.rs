@@ -1,0 +1,257 @@
+//! The analysis across the state points of one p0: the seed bootstrap with
+//! a full refit, the points it leaves out, the fit window, the two fit
+//! conventions.
+
+use avmfss::analysis::bootstrap::{generator, normal};
+use avmfss::analysis::p0::{analyse_p0, AnalysisSettings, FitRow, Quantity, StatePoint};
+use avmfss::analysis::statepoint::{Curves, Replicas, SeedSample, StatePointData, Summary};
+use avmfss::sim::observe::LagSums;
+
+/// A state point whose tau and chi4 peak are given, with `seeds` seeds and
+/// bootstrap replicas drawn within `rel` relative errors.
+fn state_point(
+    p0: f64,
+    v0: f64,
+    n: usize,
+    tau: f64,
+    chi4: f64,
+    seeds: usize,
+    rel: f64,
+    rng: &mut rand_xoshiro::Xoshiro256PlusPlus,
+) -> (Summary, Curves, Replicas) {
+    let noisy = |x: f64, rng: &mut _| x * (1.0 + rel * normal(rng));
+    let (tau_m, chi4_m) = (noisy(tau, rng), noisy(chi4, rng));
+    let has_errors = seeds >= 2;
+    let replicas = if has_errors {
+        Replicas {
+            tau: (0..200).map(|_| noisy(tau_m, rng)).collect(),
+            chi4_peak: (0..200).map(|_| noisy(chi4_m, rng)).collect(),
+            d_eff: vec![f64::NAN; 200],
+        }
+    } else {
+        Replicas::default()
+    };
+    let summary = Summary {
+        p0,
+        v0,
+        n,
+        seeds,
+        tau: Some(tau_m),
+        tau_err: has_errors.then_some(rel * tau_m),
+        tau_is_lower_bound: false,
+        chi4_peak: Some(chi4_m),
+        chi4_peak_err: has_errors.then_some(rel * chi4_m),
+        t_peak: Some(tau_m),
+        chi4_peak_at_edge: false,
+        d_s: None,
+        d_eff: None,
+        d_eff_err: None,
+        shape_index: None,
+        shape_index_err: None,
+        flags: Default::default(),
+    };
+    let curves = Curves {
+        t: vec![0.0, 1.0],
+        fs: vec![1.0, 0.5],
+        fs_err: vec![None, None],
+        chi4: vec![0.0, 1.0],
+        chi4_err: vec![None, None],
+        msd: vec![0.0, 1.0],
+        msd_err: vec![None, None],
+    };
+    (summary, curves, replicas)
+}
+
+/// tau_inf = A (v0^2 - vc^2)^-gamma, xi_d = 2 (v0^2 - vc^2)^-0.5, chi4 on
+/// the master curve u / (1 + u) with plateau 3 xi^2, tau(N) on (1 + 1/u)^0.5
+/// with xi_s = 1.5 xi_d.
+const VC: f64 = 0.2;
+const GAMMA: f64 = 1.5;
+const AMP: f64 = 2.0;
+
+fn campaign(one_seed_at: Option<(f64, usize)>) -> Vec<(Summary, Curves, Replicas)> {
+    let mut rng = generator("p0-campaign");
+    let mut out = Vec::new();
+    for &v0 in &[0.3, 0.35, 0.4, 0.5, 0.6, 0.8] {
+        let x = v0 * v0 - VC * VC;
+        let xi = 2.0 * x.powf(-0.5);
+        let tau_inf = AMP * x.powf(-GAMMA);
+        for &n in &[36usize, 64, 144, 256, 576, 1296] {
+            let ud = n as f64 / (xi * xi);
+            let us = n as f64 / (2.25 * xi * xi);
+            let chi4 = 3.0 * xi * xi * ud / (1.0 + ud);
+            let tau = tau_inf * (1.0 + 1.0 / us).sqrt();
+            let seeds = if one_seed_at == Some((v0, n)) { 1 } else { 8 };
+            out.push(state_point(3.8, v0, n, tau, chi4, seeds, 0.02, &mut rng));
+        }
+    }
+    out
+}
+
+fn analyse(
+    data: &[(Summary, Curves, Replicas)],
+    settings: &AnalysisSettings,
+) -> avmfss::analysis::p0::P0Analysis {
+    let sps: Vec<StatePoint> = data
+        .iter()
+        .map(|(summary, curves, replicas)| StatePoint {
+            summary,
+            curves,
+            replicas,
+        })
+        .collect();
+    analyse_p0(3.8, settings, &sps)
+}
+
+fn row<'a>(fits: &'a [FitRow], q: Quantity, source: &str) -> &'a FitRow {
+    fits.iter()
+        .find(|f| f.quantity == q && f.source.starts_with(source))
+        .unwrap_or_else(|| panic!("no {q:?} fit from {source}: {fits:?}"))
+}
+
+#[test]
+fn the_seed_bootstrap_refits_give_lengths_ratio_and_exponents_with_errors() {
+    let data = campaign(None);
+    let a = analyse(&data, &AnalysisSettings::default());
+    let d = a.chi4_collapse.as_ref().expect("chi4 collapse");
+    assert_eq!(d.reference_v0, 0.8);
+    assert!(d.resamples >= 90, "refits: {}", d.resamples);
+    let xi_ref = 2.0 * (0.64f64 - VC * VC).powf(-0.5);
+    for l in &a.lengths {
+        let truth = 2.0 * (l.v0 * l.v0 - VC * VC).powf(-0.5) / xi_ref;
+        let (xi, err) = (l.xi_d.unwrap(), l.xi_d_err.unwrap());
+        assert!(
+            (xi - truth).abs() <= 4.0 * err + 1e-9,
+            "v0 {}: xi_d {xi} ± {err} vs {truth}",
+            l.v0
+        );
+        // Both lengths pinned at the same v0: the ratio is 1.5 with an error.
+        let (ratio, ratio_err) = (l.xi_ratio.unwrap(), l.xi_ratio_err.unwrap());
+        assert_eq!(l.reference_v0, Some(0.8));
+        if l.v0 != 0.8 {
+            assert!(ratio_err > 0.0, "v0 {}: ratio error", l.v0);
+        }
+        assert!(
+            (ratio - 1.0).abs() <= 4.0 * ratio_err + 1e-9,
+            "v0 {}: xi_s/xi_d {ratio} ± {ratio_err} (both in units of the reference)",
+            l.v0
+        );
+    }
+    // gamma on the plateaus (N -> infinity), with its error from the refits.
+    let tau_fit = row(&a.fits, Quantity::Tau, "collapse plateau");
+    let (gamma, err) = (tau_fit.exponent.unwrap(), tau_fit.exponent_err.unwrap());
+    assert!(err > 0.0 && err < 0.5, "gamma error {err}");
+    assert!((gamma - GAMMA).abs() <= 4.0 * err, "gamma {gamma} ± {err}");
+    // The fixed-N convention is there too, at the largest N of every v0.
+    let fixed = row(&a.fits, Quantity::Tau, "N = 1296");
+    assert!(fixed.exponent.is_some(), "{fixed:?}");
+    let nu = row(&a.fits, Quantity::XiD, "chi4 collapse");
+    let (nu_v, nu_err) = (nu.exponent.unwrap(), nu.exponent_err.unwrap());
+    assert!((nu_v - 0.5).abs() <= 4.0 * nu_err, "nu {nu_v} ± {nu_err}");
+    // xi_d ~ tau^(1/z): xi ~ x^-0.5, tau ~ x^-1.5, so z = 3.
+    let (z, z_err) = (a.z.z.unwrap(), a.z.z_err.unwrap());
+    assert!((z - 3.0).abs() <= 4.0 * z_err, "z {z} ± {z_err}");
+}
+
+#[test]
+fn a_one_seed_state_point_is_left_out_with_its_reason() {
+    let data = campaign(Some((0.4, 1296)));
+    let a = analyse(&data, &AnalysisSettings::default());
+    let fixed = row(&a.fits, Quantity::Tau, "N = 1296");
+    let dropped = fixed
+        .dropped
+        .iter()
+        .find(|d| d.v0 == 0.4)
+        .unwrap_or_else(|| panic!("v0 = 0.4 must be dropped: {fixed:?}"));
+    assert!(dropped.reason.contains("one seed"), "{dropped:?}");
+    assert!(fixed.points.iter().all(|p| p.v0 != 0.4));
+    assert!(fixed.flags.has("1 point(s) left out"), "{}", fixed.flags);
+    // The collapse goes on without it; its error bars stay finite and sane.
+    let d = a.chi4_collapse.as_ref().unwrap();
+    assert_eq!(d.points.len(), 6);
+    assert_eq!(
+        d.scaled.iter().filter(|s| s.v0 == 0.4).count(),
+        5,
+        "the one-seed point is not in the collapse"
+    );
+    // And a state point's own row says so.
+    let lags = vec![0.0, 0.1, 1.0, 10.0];
+    let mut sums = LagSums::zeros(4);
+    for (l, &t) in lags.iter().enumerate() {
+        let f: f64 = (-t / 2.0f64).exp();
+        sums.n[l] = 10;
+        sums.sum_fs[l] = 10.0 * f;
+        sums.sum_fs2[l] = 10.0 * f * f + 0.01;
+        sums.sum_msd[l] = 10.0 * t;
+    }
+    let one = StatePointData {
+        p0: 3.8,
+        v0: 0.4,
+        n: 100,
+        n_alpha: 50,
+        dr: 1.0,
+        lags,
+        seeds: vec![SeedSample {
+            seed: 0,
+            sums,
+            shape_index: None,
+        }],
+    };
+    let (summary, _, replicas) = one.analyse();
+    assert!(summary.tau_err.is_none());
+    assert!(summary.flags.has("one seed"), "{}", summary.flags);
+    assert!(replicas.tau.is_empty());
+}
+
+#[test]
+fn the_fit_window_keeps_the_power_law_where_it_applies_and_lists_what_it_dropped() {
+    // Far from vc (v0 = 1.2, 1.5) tau stops following the power law.
+    let mut data = campaign(None);
+    let mut rng = generator("fluid");
+    for &v0 in &[1.2, 1.5] {
+        for &n in &[36usize, 64, 144, 256, 576, 1296] {
+            let tau = 0.5 + 0.1 / v0;
+            let chi4 = 2.0 + 0.001 * n as f64;
+            data.push(state_point(3.8, v0, n, tau, chi4, 8, 0.02, &mut rng));
+        }
+    }
+    let all = analyse(&data, &AnalysisSettings::default());
+    let wide = row(&all.fits, Quantity::Tau, "N = 1296");
+    assert!(
+        wide.flags.has("the power law does not describe"),
+        "fitting deep in the fluid must be flagged: {wide:?}"
+    );
+    let settings = AnalysisSettings {
+        fit_v0_max: Some(0.9),
+        ..AnalysisSettings::default()
+    };
+    let windowed = analyse(&data, &settings);
+    let fit = row(&windowed.fits, Quantity::Tau, "N = 1296");
+    assert_eq!(fit.window, "v0 <= 0.9");
+    assert_eq!(fit.points.len(), 6);
+    assert_eq!(fit.dropped.len(), 2, "{:?}", fit.dropped);
+    assert!(fit.dropped.iter().all(|d| d.reason.contains("fit_v0_max")));
+    assert!(
+        !fit.flags.has("the power law does not describe"),
+        "{}",
+        fit.flags
+    );
+    let vc = fit.vc.unwrap();
+    let vc_err = fit.vc_err.unwrap();
+    assert!(vc_err > 0.0 && (vc - VC).abs() < 0.1, "vc {vc} ± {vc_err}");
+    // A window on tau drops the fast state points by their tau.
+    let by_tau = AnalysisSettings {
+        fit_tau_min: Some(5.0),
+        ..AnalysisSettings::default()
+    };
+    let windowed = analyse(&data, &by_tau);
+    let fit = row(&windowed.fits, Quantity::Tau, "N = 1296");
+    assert!(
+        fit.dropped
+            .iter()
+            .any(|d| d.reason.contains("fit_tau_min = 5")),
+        "{:?}",
+        fit.dropped
+    );
+    assert!(fit.points.iter().all(|p| p.v0 < 1.0));
+}
