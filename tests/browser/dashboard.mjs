@@ -53,9 +53,17 @@ try {
   }
   const rows = await page.locator("#statepoints tbody tr").count();
   if (rows !== 9) throw new Error(`state point table has ${rows} rows, not 9`);
+  // The lengths table has a row per v0 with its flags cell; the fits table
+  // shows each fit's source and flags.
+  const lengthRows = await page.locator("#lengths tbody tr").count();
+  if (lengthRows !== 3) throw new Error(`lengths table has ${lengthRows} rows, not 3`);
+  const fitSources = await page.locator("#fits tbody tr td:nth-child(3)").allTextContents();
+  if (!fitSources.some((s) => s.startsWith("collapse plateau")) || !fitSources.some((s) => s.startsWith("N = ")))
+    throw new Error(`fits table lacks the two conventions: ${fitSources.join(" | ")}`);
+  const flagged = await page.locator("td.flag").allTextContents();
   if (errors.length) throw new Error(`page errors: ${errors.join("; ")}`);
   await page.screenshot({ path: screenshot, fullPage: true });
-  console.log(JSON.stringify({ campaign: id, initial, counts, points, rows }));
+  console.log(JSON.stringify({ campaign: id, initial, counts, points, rows, lengthRows, flagged }));
 } finally {
   await context.close();
 }
