@@ -42,7 +42,22 @@ fn read_rows(path: &Path, need_n: bool) -> Result<Vec<Row>> {
     }
     let mut rows = Vec::new();
     for (i, record) in reader.deserialize().enumerate() {
-        let row: Row = record.with_context(|| format!("{}: row {}", path.display(), i + 2))?;
+        let line = i + 2;
+        let row: Row = record.with_context(|| format!("{}: row {line}", path.display()))?;
+        if need_n && row.n.is_none() {
+            bail!(
+                "{}: row {line}: N is empty; give every row its N",
+                path.display()
+            );
+        }
+        if !(row.v0 > 0.0 && row.v0.is_finite() && row.p0.is_finite()) {
+            bail!(
+                "{}: row {line}: v0 must be a positive number and p0 finite, got v0 = {}, p0 = {}",
+                path.display(),
+                row.v0,
+                row.p0
+            );
+        }
         rows.push(row);
     }
     Ok(rows)
@@ -118,6 +133,12 @@ pub fn collapses(path: &Path, quantity: Quantity) -> Result<Analysis> {
             collapse: c,
         });
     }
+    if out.is_empty() {
+        bail!(
+            "{}: no rows with a positive error to collapse",
+            path.display()
+        );
+    }
     Ok(Analysis {
         json: serde_json::json!({ "collapses": out, "dropped": dropped }),
         warnings,
@@ -170,6 +191,9 @@ pub fn fits(path: &Path, quantity: Quantity) -> Result<Analysis> {
             }
         };
         out.push(entry);
+    }
+    if out.is_empty() {
+        bail!("{}: no rows with a positive error to fit", path.display());
     }
     Ok(Analysis {
         json: serde_json::json!({ "fits": out, "dropped": dropped }),

@@ -282,6 +282,10 @@ pub struct Estimate {
     pub master: MasterCurve,
     pub chi2: f64,
     pub dof: usize,
+    /// Too few points for the full master curve: `beta` held at 1.
+    pub beta_fixed: bool,
+    /// The reference curve does not change over N beyond its errors.
+    pub reference_flat: bool,
 }
 
 impl Estimate {
@@ -440,7 +444,7 @@ fn starts(curves: &[Curve], layout: Layout) -> Vec<Vec<f64>> {
     all
 }
 
-fn fit_curves(curves: &[Curve], reference: usize) -> Estimate {
+fn fit_curves(curves: &[Curve], reference: usize, fixed_beta: bool) -> Estimate {
     let layout = Layout {
         curves: curves.len(),
         reference,
@@ -451,7 +455,11 @@ fn fit_curves(curves: &[Curve], reference: usize) -> Estimate {
         layout,
         points,
     };
-    let (lower, upper) = bounds(curves, layout);
+    let (mut lower, mut upper) = bounds(curves, layout);
+    if fixed_beta {
+        lower[layout.ln_beta()] = 0.0;
+        upper[layout.ln_beta()] = 0.0;
+    }
     let best = starts(curves, layout)
         .iter()
         .map(|s| minimise(&problem, s, &lower, &upper))
@@ -476,40 +484,75 @@ fn fit_curves(curves: &[Curve], reference: usize) -> Estimate {
         xi_on_bound,
         master: layout.master(p),
         chi2: best.chi2,
-        dof: points - layout.len(),
+        dof: points - layout.len() + fixed_beta as usize,
+        beta_fixed: fixed_beta,
+        reference_flat: is_flat(&curves[reference]),
     }
+}
+
+/// A curve that does not change over its sizes by more than three of its
+/// errors: it pins no length (it sits on its plateau).
+fn is_flat(c: &Curve) -> bool {
+    let (lo, hi) =
+        c.y.iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+                (a.min(*y), b.max(*y))
+            });
+    let s = c.s.iter().copied().fold(0.0, f64::max);
+    hi - lo < 3.0 * s
+}
+
+/// The v0 whose curves can pin the lengths: at least two N, and a change
+/// over N beyond three errors. Ascending.
+pub fn informative_v0s(points: &[Point]) -> Vec<f64> {
+    curves_of(points)
+        .map(|(curves, _)| {
+            curves
+                .iter()
+                .filter(|c| !is_flat(c))
+                .map(|c| c.v0)
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 fn prepare(
     points: &[Point],
     reference_v0: Option<f64>,
-) -> Result<(Vec<Curve>, Vec<f64>, usize), CollapseError> {
+) -> Result<(Vec<Curve>, Vec<f64>, usize, bool), CollapseError> {
     let (curves, single) = curves_of(points)?;
+    // By default the largest v0 that changes with N: the most fluid curves
+    // sit on their plateau and would pin nothing.
     let reference = match reference_v0 {
-        None => curves.len() - 1,
+        None => curves
+            .iter()
+            .rposition(|c| !is_flat(c))
+            .unwrap_or(curves.len() - 1),
         Some(v0) => curves
             .iter()
             .position(|c| c.v0 == v0)
             .ok_or(CollapseError::NoReference(v0))?,
     };
     let have: usize = curves.iter().map(|c| c.x.len()).sum();
-    let need = 2 * curves.len() + 2;
-    if have <= need {
+    let full = 2 * curves.len() + 2;
+    // One point short of the full master curve: its sharpness is fixed.
+    let fixed_beta = have <= full;
+    if have <= full - 1 {
         return Err(CollapseError::TooFewPoints {
             have,
-            need,
+            need: full - 1,
             curves: curves.len(),
-            need_points: need + 1,
+            need_points: full,
         });
     }
-    Ok((curves, single, reference))
+    Ok((curves, single, reference, fixed_beta))
 }
 
 /// The least-squares collapse of `points` (one p0), pinned at
 /// `reference_v0` (default: the largest v0). No errors: see [`summarise`].
 pub fn estimate(points: &[Point], reference_v0: Option<f64>) -> Result<Estimate, CollapseError> {
-    let (curves, _, reference) = prepare(points, reference_v0)?;
-    Ok(fit_curves(&curves, reference))
+    let (curves, _, reference, fixed_beta) = prepare(points, reference_v0)?;
+    Ok(fit_curves(&curves, reference, fixed_beta))
 }
 
 /// Houdayer–Hartmann `S` of scaled curves `(x, y, dy)`, each sorted by x;
@@ -567,8 +610,17 @@ pub fn summarise(
     central: &Estimate,
     replicas: &[Estimate],
 ) -> Result<Collapse, CollapseError> {
-    let (curves, single, _) = prepare(points, Some(central.reference_v0))?;
+    let (curves, single, _, _) = prepare(points, Some(central.reference_v0))?;
     let mut flags = Flags::default();
+    if central.beta_fixed {
+        flags.push("beta held at 1: one point short of the full master curve");
+    }
+    if central.reference_flat {
+        flags.push(format!(
+            "the reference v0 = {} is flat within its errors: every xi is poorly fixed",
+            central.reference_v0
+        ));
+    }
     for v0 in &single {
         flags.push(format!("v0 = {v0}: a single N, left out"));
     }

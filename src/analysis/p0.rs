@@ -756,9 +756,20 @@ pub fn analyse_p0(p0: f64, settings: &AnalysisSettings, sps: &[StatePoint]) -> P
     let (tau_used, _) = collapse_points(sps, Quantity::Tau);
     // Both collapses pinned at the same v0 when they can be, so that
     // xi_s / xi_d means something: the largest v0 that both can use.
-    let reference = curve_v0s(&chi4_used)
-        .intersection(&curve_v0s(&tau_used))
+    // Of those, prefer curves that change with N: a flat one pins nothing.
+    let informative = |used: &[(usize, Point)]| -> BTreeSet<Num> {
+        let points: Vec<Point> = used.iter().map(|(_, p)| *p).collect();
+        collapse::informative_v0s(&points)
+            .into_iter()
+            .map(Num)
+            .collect()
+    };
+    let reference = informative(&chi4_used)
+        .intersection(&informative(&tau_used))
         .last()
+        .or(curve_v0s(&chi4_used)
+            .intersection(&curve_v0s(&tau_used))
+            .last())
         .map(|v| v.0);
     let d = run_collapse(sps, &chi4_used, Quantity::Chi4Peak, reference, resamples);
     let s = run_collapse(sps, &tau_used, Quantity::Tau, reference, resamples);
