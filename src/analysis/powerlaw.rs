@@ -66,6 +66,8 @@ pub enum FitError {
     TooFewPoints { have: usize, need: usize },
     #[error("values and errors must be positive and finite to be fitted in log space")]
     BadValue,
+    #[error("{0} distinct v0: a power law in v0 needs at least three")]
+    TooFewV0(usize),
 }
 
 /// `(intercept, slope, chi2)` of the weighted straight line through `(u, y)`
@@ -171,6 +173,12 @@ fn check(points: &[FitPoint]) -> Result<(), FitError> {
     };
     if !points.iter().all(ok) {
         return Err(FitError::BadValue);
+    }
+    let mut v0s: Vec<f64> = points.iter().map(|p| p.v0).collect();
+    v0s.sort_by(f64::total_cmp);
+    v0s.dedup();
+    if v0s.len() < 3 {
+        return Err(FitError::TooFewV0(v0s.len()));
     }
     Ok(())
 }
