@@ -161,6 +161,20 @@ pub fn fits(path: &Path, quantity: Quantity) -> Result<Analysis> {
             }
         }
     }
+    let mut sizes: BTreeMap<Num, Vec<usize>> = BTreeMap::new();
+    for ((p0, _), r) in &chosen {
+        if let Some(n) = r.n {
+            sizes.entry(*p0).or_default().push(n);
+        }
+    }
+    for (p0, ns) in &sizes {
+        if ns.iter().any(|n| *n != ns[0]) {
+            warnings.push(format!(
+                "p0 = {}: the largest N differs between v0 ({ns:?}): the fit mixes system sizes",
+                p0.0
+            ));
+        }
+    }
     let mut by_p0: BTreeMap<Num, Vec<FitPoint>> = BTreeMap::new();
     for ((p0, _), r) in chosen {
         by_p0.entry(p0).or_default().push(FitPoint {

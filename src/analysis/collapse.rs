@@ -284,6 +284,8 @@ pub struct Estimate {
     pub dof: usize,
     /// Too few points for the full master curve: `beta` held at 1.
     pub beta_fixed: bool,
+    /// The master-curve parameters that ended on a bound of their range.
+    pub master_on_bound: Vec<&'static str>,
     /// The reference curve does not change over N beyond its errors.
     pub reference_flat: bool,
 }
@@ -474,7 +476,18 @@ fn fit_curves(curves: &[Curve], reference: usize, fixed_beta: bool) -> Estimate 
                 .is_some_and(|k| (p[k] - lower[k]).abs() < 1e-6 || (p[k] - upper[k]).abs() < 1e-6)
         })
         .collect();
+    let on_bound = |k: usize| (p[k] - lower[k]).abs() < 1e-6 || (p[k] - upper[k]).abs() < 1e-6;
+    let master_on_bound = [
+        (layout.alpha(), "alpha"),
+        (layout.ln_beta(), "beta"),
+        (layout.ln_u0(), "u0"),
+    ]
+    .iter()
+    .filter(|(k, _)| !(fixed_beta && *k == layout.ln_beta()) && on_bound(*k))
+    .map(|(_, name)| *name)
+    .collect();
     Estimate {
+        master_on_bound,
         reference_v0: curves[reference].v0,
         v0: curves.iter().map(|c| c.v0).collect(),
         ln_xi,
@@ -614,6 +627,12 @@ pub fn summarise(
     let mut flags = Flags::default();
     if central.beta_fixed {
         flags.push("beta held at 1: one point short of the full master curve");
+    }
+    if !central.master_on_bound.is_empty() {
+        flags.push(format!(
+            "master curve {} on the bound of its range: the data do not fix its shape",
+            central.master_on_bound.join(", ")
+        ));
     }
     if central.reference_flat {
         flags.push(format!(

@@ -459,6 +459,12 @@ fn fit_row(p0: f64, quantity: Quantity, settings: &AnalysisSettings, series: Ser
         .then(|| f.v0_where(1e3))
         .flatten();
     row.flags = f.flags;
+    let largest = row.points.iter().map(|p| p.value).fold(0.0, f64::max);
+    if row.v_g.is_some() && largest < 1e3 {
+        row.flags.push(format!(
+            "v_g extrapolated: the largest tau fitted is {largest:.3e} < 10^3"
+        ));
+    }
     if !row.dropped.is_empty() {
         row.flags.push(format!(
             "{} point(s) left out (see dropped)",
