@@ -25,8 +25,9 @@
 //! others with evenly spaced lengths), keeping the lowest cost.
 //!
 //! `xi` is fixed only up to one overall constant: it is pinned at the
-//! **reference v0** (the largest v0 of the p0 unless the caller names
-//! another, so that `xi_d` and `xi_s` share it), where `xi = 1`.
+//! **reference v0**, where `xi = 1`: the largest v0 whose curve changes over
+//! N beyond three errors (a curve flat on its plateau pins nothing), unless
+//! the caller names another so that `xi_d` and `xi_s` share it.
 //!
 //! **The check** is Houdayer and Hartmann's `S` (Phys. Rev. B 70, 014418,
 //! 2004) at the answer, in `x = ln(N / xi^2)`, `y = ln(Q / Q_inf)`: each
