@@ -22,10 +22,6 @@ impl Flags {
         self.0.iter().map(String::as_str)
     }
 
-    pub fn extend(&mut self, other: &Flags) {
-        self.0.extend(other.0.iter().cloned());
-    }
-
     /// Whether any reason starts with `prefix`.
     pub fn has(&self, prefix: &str) -> bool {
         self.0.iter().any(|r| r.starts_with(prefix))

@@ -258,14 +258,15 @@ impl CollapseRun {
     }
 }
 
-/// The state points a collapse of `q` uses, and those it leaves out.
-fn collapse_points(sps: &[StatePoint], q: Quantity) -> (Vec<(usize, Point)>, Vec<Dropped>) {
-    let mut used = Vec::new();
-    let mut dropped = Vec::new();
-    for (k, sp) in sps.iter().enumerate() {
-        let s = sp.summary;
-        match measured(s, q) {
-            Ok((value, error)) => used.push((
+/// The state points a collapse of `q` uses (the others say why in their
+/// own flags).
+fn collapse_points(sps: &[StatePoint], q: Quantity) -> Vec<(usize, Point)> {
+    sps.iter()
+        .enumerate()
+        .filter_map(|(k, sp)| {
+            let s = sp.summary;
+            let (value, error) = measured(s, q).ok()?;
+            Some((
                 k,
                 Point {
                     v0: s.v0,
@@ -273,15 +274,9 @@ fn collapse_points(sps: &[StatePoint], q: Quantity) -> (Vec<(usize, Point)>, Vec
                     value,
                     error,
                 },
-            )),
-            Err(reason) => dropped.push(Dropped {
-                v0: s.v0,
-                n: Some(s.n),
-                reason,
-            }),
-        }
-    }
-    (used, dropped)
+            ))
+        })
+        .collect()
 }
 
 /// The v0 with at least two usable N.
@@ -758,8 +753,8 @@ pub fn analyse_p0(p0: f64, settings: &AnalysisSettings, sps: &[StatePoint]) -> P
         .unwrap_or(0)
         .min(COLLAPSE_RESAMPLES);
 
-    let (chi4_used, _) = collapse_points(sps, Quantity::Chi4Peak);
-    let (tau_used, _) = collapse_points(sps, Quantity::Tau);
+    let chi4_used = collapse_points(sps, Quantity::Chi4Peak);
+    let tau_used = collapse_points(sps, Quantity::Tau);
     // Both collapses pinned at the same v0 when they can be, so that
     // xi_s / xi_d means something: the largest v0 that both can use.
     // Of those, prefer curves that change with N: a flat one pins nothing.
