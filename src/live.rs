@@ -1,31 +1,78 @@
-//! Live analysis: each campaign's `CampaignAnalysis`, built from the store
-//! the first time it is needed and then refreshed one accepted result at a
-//! time, off the async runtime. Each refresh is announced as an event.
+//! Live analysis: one refresher task per campaign owns its
+//! `CampaignAnalysis` and publishes an immutable snapshot after each
+//! refresh. Readers clone an `Arc` out of a `watch` channel and never wait
+//! on an analysis in progress.
+//!
+//! A refresher wakes on a poke (a result accepted, a job failed, events
+//! missed), reads from the store what it has not folded in yet (results by
+//! their position in the `results` table, so none is folded twice or
+//! missed), and folds it on a blocking thread. A panic there is caught by
+//! the blocking task: it is logged and shown as the campaign's
+//! `analysis_error`, the last good snapshot stays served, and the next poke
+//! rebuilds the analysis from the store.
 
 use std::collections::HashMap;
+use std::fmt;
 use std::sync::{Arc, Mutex};
 
-use tokio::sync::broadcast;
+use tokio::sync::{broadcast, watch, Notify};
 
-use crate::analysis::campaign::{CampaignAnalysis, JobSample};
+use crate::analysis::campaign::{CampaignAnalysis, FailedSeed, JobSample, Key};
 use crate::job::JobResult;
 use crate::queue::Event;
-use crate::store::{FinishedJob, Store, StoreError};
+use crate::store::{FailedJob, Store, StoreError, StoredResult};
 
-/// One campaign's analysis, shared by readers and the refresher.
-pub type Shared = Arc<Mutex<CampaignAnalysis>>;
+/// What the tables are served from.
+#[derive(Debug, Default)]
+pub struct Snapshot {
+    /// The last analysis that completed.
+    pub analysis: Arc<CampaignAnalysis>,
+    /// Results folded into `analysis`.
+    pub results: usize,
+    /// Why the latest refresh failed, when it did (the tables are then
+    /// those of the refresh before).
+    pub error: Option<String>,
+}
+
+/// Called on every batch of samples before it is folded in, on the blocking
+/// thread that folds it. Tests inject panics with it.
+#[derive(Clone)]
+pub struct AnalysisHook(pub Arc<dyn Fn(&[JobSample]) + Send + Sync>);
+
+impl fmt::Debug for AnalysisHook {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("AnalysisHook")
+    }
+}
+
+struct Refresher {
+    snapshot: watch::Receiver<Option<Arc<Snapshot>>>,
+    poke: Arc<Notify>,
+}
 
 #[derive(Clone)]
 pub struct Analyses {
     store: Store,
-    cache: Arc<Mutex<HashMap<i64, Shared>>>,
+    /// Held only to look up or insert a campaign's refresher.
+    refreshers: Arc<Mutex<HashMap<i64, Refresher>>>,
+    hook: Option<AnalysisHook>,
+    stop: watch::Receiver<bool>,
     events: broadcast::Sender<Event>,
 }
 
-fn samples(texts: &[String]) -> Vec<JobSample> {
-    texts
+/// The message of a panic payload.
+fn panic_message(payload: Box<dyn std::any::Any + Send>) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".into())
+}
+
+fn samples(stored: &[StoredResult]) -> Vec<JobSample> {
+    stored
         .iter()
-        .filter_map(|t| match serde_json::from_str::<JobResult>(t) {
+        .filter_map(|r| match serde_json::from_str::<JobResult>(&r.json) {
             Ok(r) => Some(JobSample::from(&r)),
             Err(e) => {
                 tracing::error!("a stored result does not parse: {e}");
@@ -35,111 +82,228 @@ fn samples(texts: &[String]) -> Vec<JobSample> {
         .collect()
 }
 
+fn failed_seeds(failed: Vec<FailedJob>) -> Vec<FailedSeed> {
+    failed
+        .into_iter()
+        .map(|f| FailedSeed {
+            key: Key::new(f.p0, f.v0, f.n),
+            seed: f.seed,
+            error: f.error,
+        })
+        .collect()
+}
+
+/// One campaign's analysis as its refresher holds it.
+struct Folded {
+    analysis: CampaignAnalysis,
+    /// Position of the last result folded in.
+    position: i64,
+    results: usize,
+}
+
 impl Analyses {
-    pub fn new(store: Store, events: broadcast::Sender<Event>) -> Self {
+    pub fn new(
+        store: Store,
+        events: broadcast::Sender<Event>,
+        hook: Option<AnalysisHook>,
+        stop: watch::Receiver<bool>,
+    ) -> Self {
         Analyses {
             store,
-            cache: Arc::new(Mutex::new(HashMap::new())),
+            refreshers: Arc::new(Mutex::new(HashMap::new())),
+            hook,
+            stop,
             events,
         }
     }
 
-    /// The campaign's analysis, built from every stored result if this is
-    /// the first request for it.
-    pub async fn get(&self, campaign: i64) -> Result<Shared, StoreError> {
-        if let Some(a) = self.cache.lock().expect("cache lock").get(&campaign) {
-            return Ok(a.clone());
-        }
-        let settings = self.store.campaign(campaign).await?.spec.analysis;
-        let texts = self.store.campaign_results(campaign).await?;
-        let built = tokio::task::spawn_blocking(move || {
-            CampaignAnalysis::from_samples(settings, samples(&texts))
-        })
-        .await
-        .expect("the analysis does not panic");
-        let mut cache = self.cache.lock().expect("cache lock");
-        // Another request may have built it meanwhile; keep the first.
-        Ok(cache
-            .entry(campaign)
-            .or_insert_with(|| Arc::new(Mutex::new(built)))
-            .clone())
+    /// The refresher of `campaign`, started if this is the first ask.
+    fn refresher(
+        &self,
+        campaign: i64,
+    ) -> (watch::Receiver<Option<Arc<Snapshot>>>, Arc<Notify>) {
+        let mut map = self.refreshers.lock().expect("refresher map");
+        let r = map.entry(campaign).or_insert_with(|| {
+            let (publish, snapshot) = watch::channel(None);
+            let poke = Arc::new(Notify::new());
+            tokio::spawn(self.clone().refresh_loop(campaign, publish, poke.clone()));
+            Refresher { snapshot, poke }
+        });
+        (r.snapshot.clone(), r.poke.clone())
     }
 
-    /// Folds accepted results into the analyses of their campaigns: each
-    /// touched state point and p0 is refreshed once per batch.
-    async fn on_jobs_done(&self, finished: Vec<FinishedJob>) -> Result<(), StoreError> {
-        let mut by_campaign: HashMap<i64, Vec<String>> = HashMap::new();
-        for job in &finished {
-            let Some(text) = self.store.result(&job.hash).await? else {
-                continue;
-            };
-            for &campaign in &job.campaigns {
-                by_campaign.entry(campaign).or_default().push(text.clone());
-            }
-        }
-        for (campaign, texts) in by_campaign {
-            let cached = self
-                .cache
-                .lock()
-                .expect("cache lock")
-                .get(&campaign)
-                .cloned();
-            let keys = match cached {
-                Some(shared) => tokio::task::spawn_blocking(move || {
-                    shared
-                        .lock()
-                        .expect("analysis lock")
-                        .add_many(samples(&texts))
-                })
-                .await
-                .expect("the analysis does not panic"),
-                // Not built yet: building reads every result, these too.
-                None => {
-                    let shared = self.get(campaign).await?;
-                    let analysis = shared.lock().expect("analysis lock");
-                    samples(&texts)
-                        .iter()
-                        .map(|s| s.key)
-                        .filter(|k| analysis.curves(k).is_some())
-                        .collect()
-                }
-            };
-            for key in keys {
-                let _ = self.events.send(Event::StatePoint {
-                    campaign,
-                    p0: key.p0.0,
-                    v0: key.v0.0,
-                    n: key.n,
-                });
-            }
+    /// The campaign's latest snapshot, waiting only for its first build.
+    pub async fn snapshot(&self, campaign: i64) -> Result<Arc<Snapshot>, StoreError> {
+        self.store.campaign_exists(campaign).await?;
+        let (mut rx, _) = self.refresher(campaign);
+        let built = rx
+            .wait_for(|s| s.is_some())
+            .await
+            .map(|s| s.clone().expect("built"));
+        // The refresher only ends when the server stops.
+        Ok(built.unwrap_or_default())
+    }
+
+    /// The latest snapshot if one was built, without starting anything.
+    pub fn peek(&self, campaign: i64) -> Option<Arc<Snapshot>> {
+        let map = self.refreshers.lock().expect("refresher map");
+        map.get(&campaign).and_then(|r| r.snapshot.borrow().clone())
+    }
+
+    /// Starts the refreshers of the stored campaigns, so their first
+    /// requests find their tables built.
+    pub async fn start_all(&self) -> Result<(), StoreError> {
+        for id in self.store.campaign_ids().await? {
+            self.refresher(id);
         }
         Ok(())
     }
 
-    /// Follows the queue's events until the channel closes.
-    pub fn spawn_listener(&self) -> tokio::task::JoinHandle<()> {
+    fn poke(&self, campaign: i64) {
+        self.refresher(campaign).1.notify_one();
+    }
+
+    fn poke_all(&self) {
+        let map = self.refreshers.lock().expect("refresher map");
+        for r in map.values() {
+            r.poke.notify_one();
+        }
+    }
+
+    async fn refresh_loop(
+        self,
+        campaign: i64,
+        publish: watch::Sender<Option<Arc<Snapshot>>>,
+        poke: Arc<Notify>,
+    ) {
+        let mut stop = self.stop.clone();
+        let mut folded: Option<Folded> = None;
+        loop {
+            match self.refresh(campaign, folded.take()).await {
+                Ok((next, touched)) => {
+                    if touched.is_some() || publish.borrow().is_none() {
+                        publish.send_replace(Some(Arc::new(Snapshot {
+                            analysis: Arc::new(next.analysis.clone()),
+                            results: next.results,
+                            error: None,
+                        })));
+                    }
+                    for key in touched.unwrap_or_default() {
+                        let _ = self.events.send(Event::StatePoint {
+                            campaign,
+                            p0: key.p0.0,
+                            v0: key.v0.0,
+                            n: key.n,
+                        });
+                    }
+                    folded = Some(next);
+                }
+                Err(error) => {
+                    tracing::error!(campaign, "live analysis failed: {error}");
+                    let last = publish.borrow().clone().unwrap_or_default();
+                    publish.send_replace(Some(Arc::new(Snapshot {
+                        analysis: last.analysis.clone(),
+                        results: last.results,
+                        error: Some(error),
+                    })));
+                }
+            }
+            tokio::select! {
+                _ = poke.notified() => {}
+                _ = stop.changed() => return,
+            }
+        }
+    }
+
+    /// Folds in what the store has that `folded` lacks (everything when it
+    /// is `None`); returns the new state and, when anything changed, the
+    /// state points whose numbers did.
+    async fn refresh(
+        &self,
+        campaign: i64,
+        folded: Option<Folded>,
+    ) -> Result<(Folded, Option<Vec<Key>>), String> {
+        let store_error = |e: StoreError| format!("reading the store: {e}");
+        let position = folded.as_ref().map_or(0, |f| f.position);
+        let new = self
+            .store
+            .campaign_results_after(campaign, position)
+            .await
+            .map_err(store_error)?;
+        let failed = self
+            .store
+            .campaign_failures(campaign)
+            .await
+            .map_err(store_error)?;
+        let mut folded = match folded {
+            Some(f) => f,
+            None => {
+                let settings = self
+                    .store
+                    .campaign(campaign)
+                    .await
+                    .map_err(store_error)?
+                    .spec
+                    .analysis;
+                Folded {
+                    analysis: CampaignAnalysis::new(settings),
+                    position: 0,
+                    results: 0,
+                }
+            }
+        };
+        let failed = failed_seeds(failed);
+        if new.is_empty() && folded.analysis.failures_are(&failed) {
+            return Ok((folded, None));
+        }
+        let hook = self.hook.clone();
+        let count = new.len();
+        let last = new.last().map(|r| r.position);
+        let worked = tokio::task::spawn_blocking(move || {
+            let batch = samples(&new);
+            if let Some(hook) = hook {
+                (hook.0)(&batch);
+            }
+            let touched = folded.analysis.add_many(batch);
+            folded.analysis.set_failures(failed);
+            (folded, touched)
+        })
+        .await;
+        match worked {
+            Ok((mut folded, touched)) => {
+                folded.position = last.unwrap_or(folded.position);
+                folded.results += count;
+                Ok((folded, Some(touched)))
+            }
+            // The analysis it held may be half-updated: the next poke
+            // rebuilds from the store.
+            Err(e) if e.is_panic() => Err(format!(
+                "the analysis panicked: {}; the tables are those of the last good refresh, and the next result tries again",
+                panic_message(e.into_panic())
+            )),
+            Err(e) => Err(format!("the analysis task was cancelled: {e}")),
+        }
+    }
+
+    /// Follows the queue's events until the channel closes, poking the
+    /// refreshers of the campaigns they touch.
+    pub fn spawn_listener(&self, events: &broadcast::Sender<Event>) -> tokio::task::JoinHandle<()> {
         let me = self.clone();
-        let mut events = self.events.subscribe();
+        let mut events = events.subscribe();
         tokio::spawn(async move {
             loop {
                 match events.recv().await {
-                    Ok(Event::JobDone(first)) => {
-                        // Take every result already waiting, to refresh once.
-                        let mut batch = vec![first];
-                        while let Ok(event) = events.try_recv() {
-                            if let Event::JobDone(more) = event {
-                                batch.push(more);
-                            }
-                        }
-                        if let Err(e) = me.on_jobs_done(batch).await {
-                            tracing::error!("live analysis: {e}");
+                    Ok(Event::JobDone(job)) => {
+                        for &campaign in &job.campaigns {
+                            me.poke(campaign);
                         }
                     }
+                    // A failure may be final: the state-point table lists it.
+                    Ok(Event::JobFailed { .. }) => me.poke_all(),
                     Ok(_) => {}
                     Err(broadcast::error::RecvError::Lagged(missed)) => {
-                        // Some results were not folded in: rebuild from the store.
-                        tracing::warn!("live analysis missed {missed} events; rebuilding");
-                        me.cache.lock().expect("cache lock").clear();
+                        tracing::warn!("live analysis missed {missed} events; refreshing all");
+                        me.poke_all();
                     }
                     Err(broadcast::error::RecvError::Closed) => return,
                 }

@@ -221,6 +221,9 @@ struct ServeArgs {
     /// Require 'Authorization: Bearer TOKEN' on every change.
     #[arg(long, env = "AVMFSS_TOKEN", hide_env_values = true)]
     token: Option<String>,
+    /// Most open event streams (GET /api/events); more are answered 503.
+    #[arg(long, default_value_t = 64)]
+    max_event_streams: usize,
 }
 
 /// A job from a file, or from flags named like the spec's fields.
@@ -672,6 +675,8 @@ fn run(cli: Cli) -> Result<()> {
                 limits: Limits {
                     max_jobs: args.max_jobs,
                 },
+                max_event_streams: args.max_event_streams,
+                analysis_hook: None,
             };
             tokio::runtime::Runtime::new()?.block_on(serve(config, signal()))?;
         }

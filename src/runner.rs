@@ -9,11 +9,8 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::analysis::campaign::{CampaignAnalysis, JobSample};
 use crate::analysis::statepoint::Summary;
 use crate::campaign::{expand, parse_toml, Limits};
-use crate::job::JobResult;
-use crate::queue::QueueConfig;
 use crate::server::{signal, start, ServeConfig};
 use crate::store::StoreError;
 
@@ -42,14 +39,7 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
     let jobs = expand(&spec, &Limits::default())
         .map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
     let running = start(
-        ServeConfig {
-            db: config.db.clone(),
-            addr: config.addr.clone(),
-            workers: config.workers,
-            queue: QueueConfig::default(),
-            token: None,
-            limits: Limits::default(),
-        },
+        ServeConfig::new(config.db.clone(), config.addr.clone(), config.workers),
         true,
     )
     .await?;
@@ -121,17 +111,18 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         return Ok(Outcome::Interrupted);
     }
 
-    let texts = store.campaign_results(id).await?;
-    let settings = spec.analysis.clone();
-    let analysis = tokio::task::spawn_blocking(move || {
-        let samples: Vec<JobSample> = texts
-            .iter()
-            .filter_map(|t| serde_json::from_str::<JobResult>(t).ok())
-            .map(|r| JobSample::from(&r))
-            .collect();
-        CampaignAnalysis::from_samples(settings, samples)
-    })
-    .await?;
+    // The live analysis has folded in every result by now; take its tables.
+    let analysis = loop {
+        let snapshot = running.state.analyses.snapshot(id).await?;
+        let c = store.campaign(id).await?;
+        if snapshot.results as i64 >= c.jobs.done {
+            if let Some(error) = &snapshot.error {
+                bail!("the analysis failed: {error}");
+            }
+            break snapshot.analysis.clone();
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
     let out = config
         .out
         .clone()

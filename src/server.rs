@@ -12,7 +12,7 @@ use tokio::task::JoinHandle;
 
 use crate::api::{app, AppState};
 use crate::campaign::Limits;
-use crate::live::Analyses;
+use crate::live::{AnalysisHook, Analyses};
 use crate::queue::{Queue, QueueConfig};
 use crate::store::Store;
 
@@ -25,6 +25,52 @@ pub struct ServeConfig {
     pub queue: QueueConfig,
     pub token: Option<String>,
     pub limits: Limits,
+    /// Most open `/api/events` streams; one more is answered 503.
+    pub max_event_streams: usize,
+    /// Runs before each fold of the live analysis (tests inject faults).
+    pub analysis_hook: Option<AnalysisHook>,
+}
+
+impl ServeConfig {
+    /// The defaults of `avmfss serve` for a database and an address.
+    pub fn new(db: PathBuf, addr: String, workers: usize) -> Self {
+        ServeConfig {
+            db,
+            addr,
+            workers,
+            queue: QueueConfig::default(),
+            token: None,
+            limits: Limits::default(),
+            max_event_streams: 64,
+            analysis_hook: None,
+        }
+    }
+}
+
+/// Holds an exclusive lock on `<db>.lock` for as long as the server runs:
+/// one server per database, so the local leases of any other instance in
+/// the file are those of a dead one. The kernel drops the lock with the
+/// process, even on SIGKILL.
+fn lock_database(db: &std::path::Path) -> anyhow::Result<std::fs::File> {
+    let mut name = db.as_os_str().to_owned();
+    name.push(".lock");
+    let path = PathBuf::from(name);
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| anyhow::anyhow!("opening {}: {e}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(anyhow::anyhow!(
+            "another avmfss server (or run) is using {}; stop it, or choose another --db",
+            db.display()
+        )),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(anyhow::anyhow!("locking {}: {e}", path.display()))
+        }
+    }
 }
 
 /// A started service: the HTTP server, the queue and the live analysis.
@@ -36,12 +82,22 @@ pub struct Running {
     server: JoinHandle<std::io::Result<()>>,
     background: Vec<JoinHandle<()>>,
     listener_task: JoinHandle<()>,
+    _lock: std::fs::File,
 }
 
 /// Opens the store, binds the address (falling back to a free port when
 /// `fallback_port` is set and the address is taken) and starts everything.
 pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<Running> {
     let store = Store::open(&config.db).await?;
+    let lock = lock_database(&config.db)?;
+    let instance = uuid::Uuid::new_v4().simple().to_string()[..12].to_string();
+    let recovered = store.start_instance(&instance).await?;
+    if recovered > 0 {
+        tracing::info!(
+            instance,
+            "returned {recovered} job(s) of an earlier instance's local workers to the queue"
+        );
+    }
     let (events, _) = broadcast::channel(1024);
     let wake = Arc::new(Notify::new());
     let listener = match TcpListener::bind(&config.addr).await {
@@ -62,13 +118,21 @@ pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<R
         config: config.queue,
         events: events.clone(),
         wake: wake.clone(),
+        instance: instance.clone(),
     };
     let background = queue.start(config.workers, stopped.clone());
-    tracing::info!(workers = config.workers, db = %config.db.display(), "queue started");
+    tracing::info!(workers = config.workers, db = %config.db.display(), instance, "queue started");
 
-    let analyses = Analyses::new(store.clone(), events.clone());
-    let listener_task = analyses.spawn_listener();
+    let analyses = Analyses::new(
+        store.clone(),
+        events.clone(),
+        config.analysis_hook.clone(),
+        stopped.clone(),
+    );
+    let listener_task = analyses.spawn_listener(&events);
+    analyses.start_all().await?;
     let state = AppState {
+        event_streams: Arc::new(tokio::sync::Semaphore::new(config.max_event_streams)),
         lease_secs: config.queue.lease_secs,
         max_attempts: config.queue.max_attempts,
         shutdown: stopped.clone(),
@@ -94,6 +158,7 @@ pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<R
         server,
         background,
         listener_task,
+        _lock: lock,
     })
 }
 

@@ -94,9 +94,22 @@ struct StatePointResult {
     replicas: Replicas,
 }
 
+/// A seed of a state point that failed for good, and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FailedSeed {
+    pub key: Key,
+    pub seed: u64,
+    pub error: String,
+}
+
+/// The longest failure reason a state point's flag quotes.
+const REASON_CHARS: usize = 160;
+
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct CampaignAnalysis {
     settings: AnalysisSettings,
+    /// Failed seeds per state point, for the state-point table.
+    failed: BTreeMap<Key, Vec<FailedSeed>>,
     data: BTreeMap<Key, StatePointData>,
     results: BTreeMap<Key, StatePointResult>,
     per_p0: BTreeMap<Num, P0Analysis>,
@@ -215,9 +228,56 @@ impl CampaignAnalysis {
         self.per_p0.insert(p0, analysis);
     }
 
-    /// One row per state point, in (p0, v0, N) order.
+    /// Replaces the list of failed seeds (they only annotate the
+    /// state-point table; the analysis is of the results there are).
+    pub fn set_failures(&mut self, failed: impl IntoIterator<Item = FailedSeed>) {
+        self.failed.clear();
+        for f in failed {
+            self.failed.entry(f.key).or_default().push(f);
+        }
+    }
+
+    /// Whether `failed` (in store order) is the list set last.
+    pub fn failures_are(&self, failed: &[FailedSeed]) -> bool {
+        self.failed.values().flatten().eq(failed.iter())
+    }
+
+    /// One row per state point, in (p0, v0, N) order; a state point whose
+    /// every seed failed has a row of its own, without numbers.
     pub fn statepoints(&self) -> Vec<Summary> {
-        self.results.values().map(|r| r.summary.clone()).collect()
+        let mut rows: BTreeMap<Key, Summary> = self
+            .results
+            .iter()
+            .map(|(k, r)| (*k, r.summary.clone()))
+            .collect();
+        for (key, failed) in &self.failed {
+            let row = rows.entry(*key).or_insert_with(|| Summary {
+                p0: key.p0.0,
+                v0: key.v0.0,
+                n: key.n,
+                ..Summary::default()
+            });
+            row.seeds_failed = failed.len();
+            let mut reasons: Vec<String> = Vec::new();
+            for f in failed {
+                let reason: String = f.error.chars().take(REASON_CHARS).collect();
+                if !reasons.contains(&reason) {
+                    reasons.push(reason);
+                }
+            }
+            let seeds: Vec<String> = failed.iter().map(|f| f.seed.to_string()).collect();
+            let why = format!("seed {} ({})", seeds.join(", "), reasons.join(" / "));
+            row.flags.push(if row.seeds == 0 {
+                format!("every seed failed: {why}")
+            } else {
+                format!(
+                    "{} of {} seeds failed: {why}; the averages are over the survivors",
+                    failed.len(),
+                    failed.len() + row.seeds
+                )
+            });
+        }
+        rows.into_values().collect()
     }
 
     pub fn curves(&self, key: &Key) -> Option<&Curves> {

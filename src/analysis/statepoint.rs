@@ -53,13 +53,17 @@ pub struct Curves {
 }
 
 /// The published numbers of one state point.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Summary {
     pub p0: f64,
     pub v0: f64,
     #[serde(rename = "N")]
     pub n: usize,
+    /// Seeds whose results are in the averages.
     pub seeds: usize,
+    /// Seeds that failed for good (a crushed cell, say): the averages are
+    /// over the survivors only.
+    pub seeds_failed: usize,
     pub tau: Option<f64>,
     pub tau_err: Option<f64>,
     /// Fs never fell to 0.3: `tau` is the longest lag, a lower bound.
@@ -300,6 +304,7 @@ impl StatePointData {
             v0: self.v0,
             n: self.n,
             seeds: self.seeds.len(),
+            seeds_failed: 0,
             tau: central.tau.map(|t| t.0),
             tau_err: err(&taus),
             tau_is_lower_bound: central.tau.is_some_and(|t| t.1),

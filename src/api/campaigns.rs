@@ -1,6 +1,6 @@
 //! Campaign routes.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, PathRejection, QueryRejection};
@@ -9,12 +9,13 @@ use axum::http::StatusCode;
 use axum::Json;
 use serde::{Deserialize, Serialize};
 
-use crate::campaign::{expand, parse_json, CampaignSpec, Seeds};
+use crate::campaign::{check_job_count, expand, grid_key, parse_json, CampaignSpec, Limits, Seeds};
 use crate::job::FieldError;
+use crate::live::Analyses;
 use crate::queue::Event;
 use crate::store::{CampaignRow, JobCounts, JobRow};
 
-use super::{ApiError, AppState};
+use super::{blocking, ApiError, AppState};
 
 /// A campaign as the API shows it.
 #[derive(Serialize)]
@@ -33,7 +34,24 @@ pub struct CampaignView {
     pub active_workers: i64,
     /// Remaining jobs times the mean job time over the active workers.
     pub eta_seconds: Option<f64>,
+    /// Delivered results refused by their checks (see the jobs' `bad_result`).
+    pub bad_results: i64,
+    /// Results in the tables now (null before the first analysis).
+    pub results_analysed: Option<usize>,
+    /// Why the latest refresh of the tables failed; they are then those of
+    /// the refresh before.
+    pub analysis_error: Option<String>,
     pub spec: CampaignSpec,
+}
+
+impl CampaignView {
+    fn new(row: CampaignRow, analyses: &Analyses) -> Self {
+        let snapshot = analyses.peek(row.id);
+        let mut view = CampaignView::from(row);
+        view.results_analysed = snapshot.as_ref().map(|s| s.results);
+        view.analysis_error = snapshot.and_then(|s| s.error.clone());
+        view
+    }
 }
 
 impl From<CampaignRow> for CampaignView {
@@ -64,6 +82,9 @@ impl From<CampaignRow> for CampaignView {
             mean_job_seconds: row.mean_job_seconds,
             active_workers: row.active_workers,
             eta_seconds,
+            bad_results: row.bad_results,
+            results_analysed: None,
+            analysis_error: None,
             spec: row.spec,
         }
     }
@@ -106,8 +127,15 @@ pub async fn create(
     raw: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
     let raw = body(raw)?;
-    let spec = parse_json(&raw).map_err(bad_json)?;
-    let jobs = expand(&spec, &state.limits)?;
+    let limits = state.limits;
+    // Parsing, checking, expanding and hashing cost up to a second for a
+    // campaign at the job limit: never on the runtime's threads.
+    let (spec, jobs) = blocking(move || -> Result<_, ApiError> {
+        let spec = parse_json(&raw).map_err(bad_json)?;
+        let jobs = expand(&spec, &limits)?;
+        Ok((spec, jobs))
+    })
+    .await??;
     let (id, created) = state.store.create_campaign(&spec, &jobs).await?;
     state.wake.notify_waiters();
     let _ = state.events.send(Event::Campaign { id });
@@ -125,7 +153,11 @@ pub async fn create(
 
 pub async fn list(State(state): State<AppState>) -> Result<Json<Vec<CampaignView>>, ApiError> {
     let rows = state.store.campaigns().await?;
-    Ok(Json(rows.into_iter().map(CampaignView::from).collect()))
+    Ok(Json(
+        rows.into_iter()
+            .map(|r| CampaignView::new(r, &state.analyses))
+            .collect(),
+    ))
 }
 
 pub async fn show(
@@ -133,7 +165,10 @@ pub async fn show(
     id: Result<Path<i64>, PathRejection>,
 ) -> Result<Json<CampaignView>, ApiError> {
     let id = campaign_id(id)?;
-    Ok(Json(state.store.campaign(id).await?.into()))
+    Ok(Json(CampaignView::new(
+        state.store.campaign(id).await?,
+        &state.analyses,
+    )))
 }
 
 #[derive(Deserialize)]
@@ -175,7 +210,10 @@ pub async fn cancel(
     state.store.cancel_campaign(id).await?;
     let _ = state.events.send(Event::Campaign { id });
     tracing::info!(id, "campaign cancelled");
-    Ok(Json(state.store.campaign(id).await?.into()))
+    Ok(Json(CampaignView::new(
+        state.store.campaign(id).await?,
+        &state.analyses,
+    )))
 }
 
 /// More of a campaign: values added to the grid lists, more seeds, and run
@@ -203,29 +241,33 @@ struct GridExtension {
     seeds: Option<Seeds>,
 }
 
+/// Appends the values of `new` not in `list` yet, in order.
+fn append_new<T: Copy, K: std::hash::Hash + Eq>(list: &mut Vec<T>, new: Vec<T>, key: impl Fn(T) -> K) {
+    let mut seen: HashSet<K> = list.iter().map(|&x| key(x)).collect();
+    for x in new {
+        if seen.insert(key(x)) {
+            list.push(x);
+        }
+    }
+}
+
 impl Extension {
-    fn apply(self, mut spec: CampaignSpec) -> Result<CampaignSpec, FieldError> {
+    fn apply(self, mut spec: CampaignSpec, limits: &Limits) -> Result<CampaignSpec, FieldError> {
         let grid = &mut spec.grid;
-        for x in self.grid.p0 {
-            if !grid.p0.contains(&x) {
-                grid.p0.push(x);
-            }
-        }
-        for x in self.grid.v0 {
-            if !grid.v0.contains(&x) {
-                grid.v0.push(x);
-            }
-        }
-        for x in self.grid.n {
-            if !grid.n.contains(&x) {
-                grid.n.push(x);
-            }
-        }
+        append_new(&mut grid.p0, self.grid.p0, grid_key);
+        append_new(&mut grid.v0, self.grid.v0, grid_key);
+        append_new(&mut grid.n, self.grid.n, |n| n);
         if let Some(seeds) = self.grid.seeds {
+            // A count is checked against the limit before it is listed.
+            if let Seeds::Count(k) = seeds {
+                let mut probe = grid.clone();
+                probe.seeds = Seeds::Count(k.max(grid.seeds.count()));
+                check_job_count(&probe, limits)?;
+            }
             let mut list = grid.seeds.list();
             let new = match seeds {
                 Seeds::Count(k) => {
-                    if (k as usize) < list.len() {
+                    if k < list.len() as u64 {
                         return Err(FieldError::new(
                             "grid.seeds",
                             format!(
@@ -238,11 +280,7 @@ impl Extension {
                 }
                 Seeds::List(v) => v,
             };
-            for s in new {
-                if !list.contains(&s) {
-                    list.push(s);
-                }
-            }
+            append_new(&mut list, new, |s| s);
             grid.seeds = Seeds::List(list);
         }
         if !self.t_run.is_empty() {
@@ -277,8 +315,13 @@ pub async fn extend(
         bad_json(FieldError::new(&field, e.inner().to_string()))
     })?;
     let current = state.store.campaign(id).await?;
-    let spec = extension.apply(current.spec)?;
-    let jobs = expand(&spec, &state.limits)?;
+    let limits = state.limits;
+    let (spec, jobs) = blocking(move || -> Result<_, ApiError> {
+        let spec = extension.apply(current.spec, &limits)?;
+        let jobs = expand(&spec, &limits)?;
+        Ok((spec, jobs))
+    })
+    .await??;
     let added = state.store.extend_campaign(id, &spec, &jobs).await?;
     state.wake.notify_waiters();
     let _ = state.events.send(Event::Campaign { id });

@@ -25,6 +25,14 @@ impl ApiError {
         }
     }
 
+    /// A 500 that shows nothing of the server's internals (they are logged).
+    pub fn internal() -> Self {
+        ApiError::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "internal error (logged on the server)",
+        )
+    }
+
     pub fn field(status: StatusCode, field: &str, error: impl Into<String>) -> Self {
         ApiError {
             status,
@@ -47,10 +55,7 @@ impl From<StoreError> for ApiError {
             StoreError::Conflict(message) => ApiError::field(StatusCode::CONFLICT, "name", message),
             StoreError::Db(inner) => {
                 tracing::error!("database error: {inner:?}");
-                ApiError::new(
-                    StatusCode::INTERNAL_SERVER_ERROR,
-                    "internal error (logged on the server)",
-                )
+                ApiError::internal()
             }
         }
     }

@@ -8,16 +8,25 @@ use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use futures_util::stream::{self, Stream};
 use tokio::sync::broadcast::error::RecvError;
 
-use super::AppState;
+use axum::http::StatusCode;
+
+use super::{ApiError, AppState};
 
 pub async fn stream(
     State(state): State<AppState>,
-) -> Sse<impl Stream<Item = Result<SseEvent, Infallible>>> {
+) -> Result<Sse<impl Stream<Item = Result<SseEvent, Infallible>>>, ApiError> {
+    // Each open stream holds a permit until the client goes away.
+    let permit = state.event_streams.clone().try_acquire_owned().map_err(|_| {
+        ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "too many open event streams on this server; close one (or raise --max-event-streams) and try again",
+        )
+    })?;
     let receiver = state.events.subscribe();
     let shutdown = state.shutdown.clone();
     let events = stream::unfold(
-        (receiver, shutdown),
-        |(mut receiver, mut shutdown)| async move {
+        (receiver, shutdown, permit),
+        |(mut receiver, mut shutdown, permit)| async move {
             if *shutdown.borrow() {
                 return None;
             }
@@ -34,8 +43,8 @@ pub async fn stream(
                 // The server is stopping: end the stream so it can.
                 _ = shutdown.changed() => return None,
             };
-            Some((Ok(sse), (receiver, shutdown)))
+            Some((Ok(sse), (receiver, shutdown, permit)))
         },
     );
-    Sse::new(events).keep_alive(KeepAlive::default())
+    Ok(Sse::new(events).keep_alive(KeepAlive::default()))
 }

@@ -16,7 +16,9 @@ use axum::middleware::{self, Next};
 use axum::response::Response;
 use axum::routing::{get, post};
 use axum::{Json, Router};
-use tokio::sync::{broadcast, watch, Notify};
+use tokio::sync::{broadcast, watch, Notify, Semaphore};
+use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::trace::TraceLayer;
 
 use crate::campaign::Limits;
 use crate::live::Analyses;
@@ -43,6 +45,8 @@ pub struct AppState {
     pub max_attempts: i64,
     /// Turns true when the server shuts down (ends the event streams).
     pub shutdown: watch::Receiver<bool>,
+    /// One permit per open event stream.
+    pub event_streams: Arc<Semaphore>,
 }
 
 pub fn app(state: AppState) -> Router {
@@ -80,7 +84,42 @@ pub fn app(state: AppState) -> Router {
         })
         .layer(middleware::from_fn_with_state(state.clone(), require_token))
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        // A panicking handler is answered 500 (and logged) instead of
+        // dropping the connection; every request is traced at debug level.
+        .layer(CatchPanicLayer::custom(panicked))
+        .layer(TraceLayer::new_for_http())
         .with_state(state)
+}
+
+fn panicked(payload: Box<dyn std::any::Any + Send + 'static>) -> Response {
+    let message = payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_default();
+    tracing::error!("a request handler panicked: {message}");
+    axum::response::IntoResponse::into_response(ApiError::internal())
+}
+
+/// Equal strings, in a time that depends on their lengths only, so the
+/// token cannot be guessed a byte at a time from response times.
+fn same_secret(given: &[u8], expected: &[u8]) -> bool {
+    let mut differ = given.len() ^ expected.len();
+    for (i, &b) in expected.iter().enumerate() {
+        differ |= usize::from(given.get(i).copied().unwrap_or(!b) ^ b);
+    }
+    differ == 0
+}
+
+/// Runs CPU-heavy request work on a blocking thread, so the runtime keeps
+/// answering; a panic there is logged and answered 500.
+pub(crate) async fn blocking<T: Send + 'static>(
+    work: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, ApiError> {
+    tokio::task::spawn_blocking(work).await.map_err(|e| {
+        tracing::error!("request work failed: {e}");
+        ApiError::internal()
+    })
 }
 
 /// Read-only requests are open; anything else needs the token if one is set.
@@ -97,7 +136,7 @@ async fn require_token(
                 .get(header::AUTHORIZATION)
                 .and_then(|v| v.to_str().ok())
                 .and_then(|v| v.strip_prefix("Bearer "));
-            if given != Some(token) {
+            if !given.is_some_and(|g| same_secret(g.as_bytes(), token.as_bytes())) {
                 return Err(ApiError::field(
                     StatusCode::UNAUTHORIZED,
                     "authorization",

@@ -49,10 +49,7 @@ fn table<T: Serialize>(rows: &[T], kind: Kind) -> Result<Response, ApiError> {
     }
     let bytes = to_csv(rows).map_err(|e| {
         tracing::error!("csv: {e}");
-        ApiError::new(
-            StatusCode::INTERNAL_SERVER_ERROR,
-            "internal error (logged on the server)",
-        )
+        ApiError::internal()
     })?;
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], bytes).into_response())
 }
@@ -66,8 +63,8 @@ async fn analysis_rows<T>(
 ) -> Result<(Vec<T>, Kind), ApiError> {
     let id = campaign_id(id)?;
     let kind = kind(&query(q)?.format)?;
-    let shared = state.analyses.get(id).await?;
-    let rows = pick(&shared.lock().expect("analysis lock"));
+    let snapshot = state.analyses.snapshot(id).await?;
+    let rows = pick(&snapshot.analysis);
     Ok((rows, kind))
 }
 
@@ -121,9 +118,8 @@ pub async fn curves(
         q.v0.ok_or_else(|| missing("v0"))?,
         q.n.ok_or_else(|| missing("N"))?,
     );
-    let shared = state.analyses.get(id).await?;
-    let analysis = shared.lock().expect("analysis lock");
-    let Some(c) = analysis.curves(&key) else {
+    let snapshot = state.analyses.snapshot(id).await?;
+    let Some(c) = snapshot.analysis.curves(&key) else {
         return Err(ApiError::new(
             StatusCode::NOT_FOUND,
             format!(
@@ -177,9 +173,9 @@ pub async fn mct(
     id: Result<Path<i64>, PathRejection>,
 ) -> Result<Response, ApiError> {
     let id = campaign_id(id)?;
-    let shared = state.analyses.get(id).await?;
-    let analysis = shared.lock().expect("analysis lock");
-    let rows: Vec<serde_json::Value> = analysis
+    let snapshot = state.analyses.snapshot(id).await?;
+    let rows: Vec<serde_json::Value> = snapshot
+        .analysis
         .p0_analyses()
         .map(|a| {
             serde_json::json!({

@@ -11,11 +11,10 @@ use axum::Json;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::campaign::job_hash;
 use crate::job::JobResult;
 use crate::queue::Event;
 
-use super::{ApiError, AppState};
+use super::{blocking, ApiError, AppState};
 
 fn parse<T: DeserializeOwned>(raw: Result<Bytes, BytesRejection>) -> Result<T, ApiError> {
     let raw = raw.map_err(|r| ApiError::field(r.status(), "body", r.body_text()))?;
@@ -71,10 +70,7 @@ pub async fn lease(
         Some(claimed) => {
             let spec = serde_json::from_str(&claimed.spec).map_err(|e| {
                 tracing::error!("stored spec unreadable: {e}");
-                ApiError::new(
-                    StatusCode::INTERNAL_SERVER_ERROR,
-                    "internal error (logged on the server)",
-                )
+                ApiError::internal()
             })?;
             tracing::info!(worker = %owner, job = %claimed.hash, "leased to a remote worker");
             Ok(Json(Lease {
@@ -127,6 +123,8 @@ pub async fn heartbeat(
 pub struct Delivery {
     hash: String,
     token: String,
+    /// The pilot's name, recorded when its lease has moved on.
+    worker: Option<String>,
     result: JobResult,
 }
 
@@ -134,20 +132,36 @@ pub async fn result(
     State(state): State<AppState>,
     raw: Result<Bytes, BytesRejection>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
-    let delivery: Delivery = parse(raw)?;
-    if job_hash(&delivery.result.spec) != delivery.hash {
+    // A result is up to a few MB of numbers: parse and check it off the runtime.
+    let (delivery, checked) = blocking(move || {
+        parse::<Delivery>(raw).map(|d| {
+            let checked = d.result.check(&d.hash);
+            (d, checked)
+        })
+    })
+    .await??;
+    if let Err(e) = checked {
+        let field = format!("result.{}", e.field);
+        tracing::warn!(job = %delivery.hash, "result refused: {field}: {}", e.message);
+        // Counted on the job; the lease stays, a good result may follow.
+        state
+            .store
+            .record_bad_result(&delivery.hash, &format!("{field}: {}", e.message))
+            .await?;
         return Err(ApiError::field(
             StatusCode::UNPROCESSABLE_ENTITY,
-            "result.spec",
-            "the result is not of the leased job (its spec hashes differently, or another simulator version made it)",
+            &field,
+            e.message,
         ));
     }
     let text = serde_json::to_string(&delivery.result).expect("results serialise");
+    let by = format!("remote:{}", delivery.worker.as_deref().unwrap_or("unnamed"));
     match state
         .store
         .complete(
             &delivery.hash,
             &delivery.token,
+            &by,
             &text,
             delivery.result.wall_seconds,
         )
@@ -157,7 +171,11 @@ pub async fn result(
             let _ = state.events.send(Event::JobDone(finished));
             Ok(Json(serde_json::json!({"accepted": true})))
         }
-        None => Err(lease_lost()),
+        None => Err(ApiError::field(
+            StatusCode::CONFLICT,
+            "hash",
+            "the job is done already (another copy of its result was accepted first)",
+        )),
     }
 }
 

@@ -1,17 +1,21 @@
 //! Validation of a campaign and its expansion into jobs.
 
+use std::collections::HashSet;
+
 use sha2::{Digest, Sha256};
 
 use crate::job::{FieldError, JobSpec, Observable};
 use crate::sim::SIM_VERSION;
 
-use super::spec::{CampaignSpec, Limits, RunLength};
+use super::spec::{CampaignSpec, Grid, Limits, RunLength};
 
 /// One job of a campaign with its identity.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ExpandedJob {
     pub hash: String,
     pub spec: JobSpec,
+    /// The canonical JSON the hash was taken of; what the store keeps.
+    pub json: String,
 }
 
 /// The identity of a job: SHA-256 of the simulator version and the job's
@@ -22,16 +26,21 @@ pub fn job_hash(spec: &JobSpec) -> String {
 
 /// SHA-256 (hex) of `salt` and the canonical JSON of `value`.
 pub fn canonical_hash<T: serde::Serialize>(salt: &str, value: &T) -> String {
+    hash_text(salt, &canonical_json(value))
+}
+
+/// JSON with sorted keys and normalised numbers: equal values, equal text.
+fn canonical_json<T: serde::Serialize>(value: &T) -> String {
     let mut value = serde_json::to_value(value).expect("specs serialise");
     normalise_numbers(&mut value);
+    serde_json::to_string(&value).expect("a value serialises")
+}
+
+fn hash_text(salt: &str, text: &str) -> String {
     let mut hasher = Sha256::new();
     hasher.update(salt.as_bytes());
     hasher.update([0u8]);
-    hasher.update(
-        serde_json::to_string(&value)
-            .expect("a value serialises")
-            .as_bytes(),
-    );
+    hasher.update(text.as_bytes());
     hasher
         .finalize()
         .iter()
@@ -76,7 +85,14 @@ fn require_list<T>(field: &str, list: &[T]) -> Result<(), FieldError> {
     }
 }
 
+/// The key under which two floats count as the same grid value (`-0.0` is `0.0`).
+pub fn grid_key(x: f64) -> u64 {
+    (x + 0.0).to_bits()
+}
+
+/// Finite and each listed once; a hash set keeps this linear in the list.
 fn no_duplicates(field: &str, values: &[f64]) -> Result<(), FieldError> {
+    let mut seen = HashSet::with_capacity(values.len());
     for (i, x) in values.iter().enumerate() {
         if !x.is_finite() {
             return Err(FieldError::new(
@@ -84,7 +100,7 @@ fn no_duplicates(field: &str, values: &[f64]) -> Result<(), FieldError> {
                 format!("must be a finite number, got {x}"),
             ));
         }
-        if values[..i].contains(x) {
+        if !seen.insert(grid_key(*x)) {
             return Err(FieldError::new(
                 &format!("{field}[{i}]"),
                 format!("{x} is listed twice"),
@@ -92,6 +108,38 @@ fn no_duplicates(field: &str, values: &[f64]) -> Result<(), FieldError> {
         }
     }
     Ok(())
+}
+
+/// The first value listed twice, by position.
+fn first_repeat<T: std::hash::Hash + Eq + Copy>(values: &[T]) -> Option<(usize, T)> {
+    let mut seen = HashSet::with_capacity(values.len());
+    values
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !seen.insert(**v))
+        .map(|(i, v)| (i, *v))
+}
+
+/// Refuses a grid of more than `limits.max_jobs` jobs before any job exists.
+pub fn check_job_count(grid: &Grid, limits: &Limits) -> Result<usize, FieldError> {
+    let count = [
+        grid.p0.len() as u128,
+        grid.v0.len() as u128,
+        grid.n.len() as u128,
+        grid.seeds.count() as u128,
+    ]
+    .iter()
+    .fold(1u128, |a, &b| a.saturating_mul(b));
+    if count > limits.max_jobs as u128 {
+        return Err(FieldError::new(
+            "grid",
+            format!(
+                "expands to {count} jobs, more than this server's limit of {}; split the campaign, or use fewer seeds or grid values",
+                limits.max_jobs
+            ),
+        ));
+    }
+    Ok(count as usize)
 }
 
 /// The run length of the jobs at `v0`.
@@ -124,13 +172,13 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
     require_list("grid.N", &grid.n)?;
     no_duplicates("grid.p0", &grid.p0)?;
     no_duplicates("grid.v0", &grid.v0)?;
+    if let Some((i, n)) = first_repeat(&grid.n) {
+        return Err(FieldError::new(
+            &format!("grid.N[{i}]"),
+            format!("{n} is listed twice"),
+        ));
+    }
     for (i, &n) in grid.n.iter().enumerate() {
-        if grid.n[..i].contains(&n) {
-            return Err(FieldError::new(
-                &format!("grid.N[{i}]"),
-                format!("{n} is listed twice"),
-            ));
-        }
         crate::sim::validate_cell_count(n)
             .map_err(|e| FieldError::new(&format!("grid.N[{i}]"), strip(e)))?;
     }
@@ -146,20 +194,22 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
             ));
         }
     }
+    if grid.seeds.count() == 0 {
+        return Err(FieldError::new("grid.seeds", "must list at least one value"));
+    }
+    // Before anything the size of the grid is built.
+    let count = check_job_count(grid, limits)?;
     let seeds = grid.seeds.list();
-    require_list("grid.seeds", &seeds)?;
-    for (i, s) in seeds.iter().enumerate() {
-        if seeds[..i].contains(s) {
-            return Err(FieldError::new(
-                &format!("grid.seeds[{i}]"),
-                format!("seed {s} is listed twice"),
-            ));
-        }
+    if let Some((i, s)) = first_repeat(&seeds) {
+        return Err(FieldError::new(
+            &format!("grid.seeds[{i}]"),
+            format!("seed {s} is listed twice"),
+        ));
     }
     if let RunLength::PerV0(table) = &spec.run.t_run {
         for key in table.keys() {
             match key.trim().parse::<f64>() {
-                Ok(v) if grid.v0.contains(&v) => {}
+                Ok(v) if grid.v0.iter().any(|&x| grid_key(x) == grid_key(v)) => {}
                 _ => {
                     return Err(FieldError::new(
                         &format!("run.t_run.{key}"),
@@ -197,56 +247,53 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
             ));
         }
     }
-    let count = grid.p0.len() * grid.v0.len() * grid.n.len() * seeds.len();
-    if count > limits.max_jobs {
-        return Err(FieldError::new(
-            "grid",
-            format!(
-                "expands to {count} jobs, more than this server's limit of {}; split the campaign",
-                limits.max_jobs
-            ),
-        ));
-    }
     let mut jobs = Vec::with_capacity(count);
     for &p0 in &grid.p0 {
         for &v0 in &grid.v0 {
             let t_run = t_run_at(spec, v0)?;
             for &n in &grid.n {
+                let template = JobSpec {
+                    n,
+                    v0,
+                    p0,
+                    seed: 0,
+                    dt: spec.run.dt,
+                    integrator: spec.run.integrator,
+                    t_equil: spec.run.t_equil,
+                    t_run,
+                    lambda_a: spec.model.lambda_a,
+                    lambda_p: spec.model.lambda_p,
+                    dr: spec.model.dr,
+                    t1_threshold: spec.model.t1_threshold,
+                    temperature: spec.model.temperature,
+                    line_tension: spec.model.line_tension,
+                    k: spec.observe.k,
+                    displacement: spec.observe.displacement,
+                    lags_per_decade: spec.observe.lags_per_decade,
+                    dt_sample: spec.observe.dt_sample,
+                    t_lag_max: spec.observe.t_lag_max,
+                    origin_interval: spec.observe.origin_interval,
+                    observables: vec![Observable::Fs, Observable::Msd, Observable::ShapeIndex],
+                };
+                // The seed takes no part in validity: one check per state point.
+                template.validate().map_err(|e| {
+                    let message = if e.field == "t_run" || e.field == "t_lag_max" {
+                        format!("{} (at v0 = {v0})", e.message)
+                    } else {
+                        e.message
+                    };
+                    FieldError::new(&campaign_field(&e.field), message)
+                })?;
                 for &seed in &seeds {
                     let job = JobSpec {
-                        n,
-                        v0,
-                        p0,
                         seed,
-                        dt: spec.run.dt,
-                        integrator: spec.run.integrator,
-                        t_equil: spec.run.t_equil,
-                        t_run,
-                        lambda_a: spec.model.lambda_a,
-                        lambda_p: spec.model.lambda_p,
-                        dr: spec.model.dr,
-                        t1_threshold: spec.model.t1_threshold,
-                        temperature: spec.model.temperature,
-                        line_tension: spec.model.line_tension,
-                        k: spec.observe.k,
-                        displacement: spec.observe.displacement,
-                        lags_per_decade: spec.observe.lags_per_decade,
-                        dt_sample: spec.observe.dt_sample,
-                        t_lag_max: spec.observe.t_lag_max,
-                        origin_interval: spec.observe.origin_interval,
-                        observables: vec![Observable::Fs, Observable::Msd, Observable::ShapeIndex],
+                        ..template.clone()
                     };
-                    job.validate().map_err(|e| {
-                        let message = if e.field == "t_run" || e.field == "t_lag_max" {
-                            format!("{} (at v0 = {v0})", e.message)
-                        } else {
-                            e.message
-                        };
-                        FieldError::new(&campaign_field(&e.field), message)
-                    })?;
+                    let json = canonical_json(&job);
                     jobs.push(ExpandedJob {
-                        hash: job_hash(&job),
+                        hash: hash_text(SIM_VERSION, &json),
                         spec: job,
+                        json,
                     });
                 }
             }

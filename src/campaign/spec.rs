@@ -50,6 +50,14 @@ pub enum Seeds {
 }
 
 impl Seeds {
+    /// How many seeds, without listing them.
+    pub fn count(&self) -> u64 {
+        match self {
+            Seeds::Count(k) => *k,
+            Seeds::List(v) => v.len() as u64,
+        }
+    }
+
     pub fn list(&self) -> Vec<u64> {
         match self {
             Seeds::Count(k) => (0..*k).collect(),

@@ -78,11 +78,8 @@ async fn figure(
         )
     })?;
     let name = file.strip_suffix(".svg").unwrap_or(&file).to_string();
-    let shared = state.analyses.get(id).await?;
-    let plot = {
-        let analysis = shared.lock().expect("analysis lock");
-        plots::figure(&analysis, &name)
-    };
+    let snapshot = state.analyses.snapshot(id).await?;
+    let plot = plots::figure(&snapshot.analysis, &name);
     let Some(plot) = plot else {
         let names: Vec<&str> = plots::FIGURES.iter().map(|f| f.0).collect();
         return Err(ApiError::field(

@@ -1,6 +1,7 @@
 //! The job: one `(N, v0, p0, seed)` trajectory with its settings. One schema,
 //! used by `avmfss simulate`, the campaign expansion and the service.
 
+mod check;
 mod run;
 mod spec;
 

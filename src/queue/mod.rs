@@ -74,6 +74,8 @@ pub struct Queue {
     pub events: broadcast::Sender<Event>,
     /// Woken when jobs are queued, so idle workers need not wait a poll.
     pub wake: Arc<Notify>,
+    /// This server instance: the local workers' lease owners carry it.
+    pub instance: String,
 }
 
 impl Queue {
@@ -96,10 +98,9 @@ impl Queue {
                 .build()
                 .expect("a rayon pool"),
         );
-        let process = uuid::Uuid::new_v4().simple().to_string();
         for i in 0..workers {
             let worker = LocalWorker {
-                owner: format!("local-{}-{i}", &process[..8]),
+                owner: format!("local-{}-{i}", self.instance),
                 store: self.store.clone(),
                 config: self.config,
                 events: self.events.clone(),
@@ -171,8 +172,14 @@ impl LocalWorker {
             tokio::select! {
                 outcome = &mut rx => break outcome,
                 _ = heartbeat.tick() => {
-                    if !self.store.heartbeat(&job.hash, &job.token, self.config.lease_secs).await? {
-                        tracing::warn!(job = %job.hash, "lease lost; the result will be refused");
+                    // A failed beat (a busy or briefly broken database) is
+                    // tried again at the next tick; even a lost lease does
+                    // not stop the run, since its result is still accepted
+                    // while the job is not done.
+                    match self.store.heartbeat(&job.hash, &job.token, self.config.lease_secs).await {
+                        Ok(true) => {}
+                        Ok(false) => tracing::warn!(job = %job.hash, "lease lost; finishing the run anyway"),
+                        Err(e) => tracing::warn!(job = %job.hash, "heartbeat failed ({e}); trying again"),
                     }
                 }
                 _ = shutdown.changed() => {
@@ -197,16 +204,24 @@ impl LocalWorker {
         job: &crate::store::Claimed,
         result: &JobResult,
     ) -> Result<(), crate::store::StoreError> {
+        // The pool's results pass the same checks as a pilot's.
+        if let Err(e) = result.check(&job.hash) {
+            let reason = format!("result.{}: {}", e.field, e.message);
+            self.store.record_bad_result(&job.hash, &reason).await?;
+            return self
+                .failed(job, &format!("the result failed its checks: {reason}"))
+                .await;
+        }
         let text = serde_json::to_string(result).expect("results serialise");
         match self
             .store
-            .complete(&job.hash, &job.token, &text, result.wall_seconds)
+            .complete(&job.hash, &job.token, &self.owner, &text, result.wall_seconds)
             .await?
         {
             Some(finished) => {
                 let _ = self.events.send(Event::JobDone(finished));
             }
-            None => tracing::warn!(job = %job.hash, "result refused: the lease had moved on"),
+            None => tracing::info!(job = %job.hash, "result not needed: another copy was accepted first"),
         }
         Ok(())
     }

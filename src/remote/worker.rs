@@ -4,8 +4,10 @@
 //! It never dies mid-job at the end of an allocation: it takes a new job only
 //! while the time left exceeds 1.5 times the longest job it has run (or a
 //! tenth of `max_time` before the first one). Network errors are retried
-//! with exponential backoff; a result that still cannot be delivered is
-//! written to the spool folder and sent again later, so none is lost.
+//! with exponential backoff, with the lease still heart-beaten; a result that
+//! still cannot be delivered is written to the spool folder and sent again
+//! before the next lease and at the end, so none is lost: the server accepts
+//! a late result while the job is not done.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -187,6 +189,10 @@ fn work_loop(shared: &Shared, thread: usize) {
     let name = format!("{}-t{thread}", shared.config.name);
     let mut poll = Duration::from_millis(200);
     while !shared.stop.load(Ordering::Relaxed) {
+        // Results spooled during an outage go first once the server is back.
+        if thread == 0 {
+            resend_spooled(shared);
+        }
         if !shared.may_start_a_job() {
             tracing::info!(worker = %name, "too little time left for another job; stopping");
             return;
@@ -259,7 +265,10 @@ fn run_one(shared: &Shared, lease: Lease) {
                         &json!({"hash": hash, "token": token}),
                     ) {
                         Ok(Answer::Refused(..)) => {
-                            tracing::warn!(job = %hash, "lease lost; the result will be refused");
+                            // Finished by another copy, or the lease moved
+                            // on: the result is still sent (a late result
+                            // counts while the job is not done).
+                            tracing::warn!(job = %hash, "lease lost; finishing the job anyway");
                             return;
                         }
                         Ok(_) => {}
@@ -271,20 +280,27 @@ fn run_one(shared: &Shared, lease: Lease) {
     };
     let started = Instant::now();
     let outcome = std::panic::catch_unwind(|| run_job(&spec));
-    done.store(true, Ordering::Relaxed);
-    let _ = beat.join();
     {
         let mut longest = shared.longest.lock().expect("lock");
         *longest = (*longest).max(started.elapsed());
     }
+    // The heartbeat goes on while the result is delivered: a server that
+    // comes back within the lease finds it still held.
     match outcome {
         Ok(Ok(result)) => {
-            let body = json!({"hash": lease.hash, "token": lease.token, "result": result});
+            let body = json!({
+                "hash": lease.hash,
+                "token": lease.token,
+                "worker": shared.config.name,
+                "result": result,
+            });
             deliver(shared, &lease.hash, &body);
         }
         Ok(Err(e)) => report_failure(shared, &lease, &e.to_string()),
         Err(_) => report_failure(shared, &lease, "the simulation panicked"),
     }
+    done.store(true, Ordering::Relaxed);
+    let _ = beat.join();
 }
 
 fn deliver(shared: &Shared, hash: &str, body: &serde_json::Value) {
@@ -294,6 +310,7 @@ fn deliver(shared: &Shared, hash: &str, body: &serde_json::Value) {
     {
         Ok(Answer::Ok(_)) => shared.summary.lock().expect("lock").jobs_done += 1,
         Ok(Answer::Refused(status, text)) => {
+            // 409: another copy was accepted first; 422: the checks failed.
             tracing::warn!(job = %hash, "result refused ({status}): {text}")
         }
         Ok(Answer::NoContent) => {}

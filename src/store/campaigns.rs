@@ -1,6 +1,6 @@
 //! Campaigns and the jobs they hold.
 
-use sqlx::Row;
+use sqlx::{QueryBuilder, Row, Sqlite};
 
 use crate::campaign::{canonical_hash, CampaignSpec, ExpandedJob};
 
@@ -43,6 +43,8 @@ pub struct CampaignRow {
     pub mean_job_seconds: Option<f64>,
     /// Distinct lease owners running the campaign's jobs now.
     pub active_workers: i64,
+    /// Delivered results refused by their checks, over all its jobs.
+    pub bad_results: i64,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -59,6 +61,26 @@ pub struct JobRow {
     pub wall_seconds: Option<f64>,
     /// The worker that delivered the result.
     pub done_by: Option<String>,
+    /// Delivered results that failed their checks, and the last reason.
+    pub bad_results: i64,
+    pub bad_result: Option<String>,
+}
+
+/// A job that failed for good: its state point, seed and error.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FailedJob {
+    pub p0: f64,
+    pub v0: f64,
+    pub n: usize,
+    pub seed: u64,
+    pub error: String,
+}
+
+/// A stored result and its position in the order of acceptance.
+#[derive(Clone, Debug)]
+pub struct StoredResult {
+    pub position: i64,
+    pub json: String,
 }
 
 /// The salt of campaign spec hashes (they need no simulator version).
@@ -140,13 +162,27 @@ impl Store {
         Ok(())
     }
 
-    pub async fn campaigns(&self) -> Result<Vec<CampaignRow>, StoreError> {
-        let ids: Vec<i64> = sqlx::query("SELECT id FROM campaigns ORDER BY id")
+    pub async fn campaign_ids(&self) -> Result<Vec<i64>, StoreError> {
+        Ok(sqlx::query("SELECT id FROM campaigns ORDER BY id")
             .fetch_all(&self.reader)
             .await?
             .iter()
             .map(|r| r.get("id"))
-            .collect();
+            .collect())
+    }
+
+    /// `NotFound` unless the campaign exists.
+    pub async fn campaign_exists(&self, id: i64) -> Result<(), StoreError> {
+        sqlx::query("SELECT 1 FROM campaigns WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.reader)
+            .await?
+            .map(|_| ())
+            .ok_or(StoreError::NotFound(id))
+    }
+
+    pub async fn campaigns(&self) -> Result<Vec<CampaignRow>, StoreError> {
+        let ids = self.campaign_ids().await?;
         let mut out = Vec::with_capacity(ids.len());
         for id in ids {
             out.push(self.campaign(id).await?);
@@ -169,7 +205,8 @@ impl Store {
                 COALESCE(SUM(j.state = 'done'), 0) AS done,
                 COALESCE(SUM(j.state = 'failed'), 0) AS failed,
                 AVG(j.wall_seconds) AS mean_seconds,
-                COUNT(DISTINCT CASE WHEN j.state = 'running' THEN j.lease_owner END) AS workers
+                COUNT(DISTINCT CASE WHEN j.state = 'running' THEN j.lease_owner END) AS workers,
+                COALESCE(SUM(j.bad_results), 0) AS bad_results
              FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
              WHERE cj.campaign_id = ?",
         )
@@ -191,6 +228,7 @@ impl Store {
             },
             mean_job_seconds: stats.get("mean_seconds"),
             active_workers: stats.get("workers"),
+            bad_results: stats.get("bad_results"),
         })
     }
 
@@ -202,7 +240,8 @@ impl Store {
     ) -> Result<Vec<JobRow>, StoreError> {
         self.campaign(id).await?;
         let rows = sqlx::query(
-            "SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.state, j.attempts, j.error, j.wall_seconds, j.done_by
+            "SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.state, j.attempts, j.error, j.wall_seconds, j.done_by,
+                    j.bad_results, j.bad_result
              FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
              WHERE cj.campaign_id = ? AND (? IS NULL OR j.state = ?)
              ORDER BY j.p0, j.v0, j.n, j.seed",
@@ -225,6 +264,8 @@ impl Store {
                 error: r.get("error"),
                 wall_seconds: r.get("wall_seconds"),
                 done_by: r.get("done_by"),
+                bad_results: r.get("bad_results"),
+                bad_result: r.get("bad_result"),
             })
             .collect())
     }
@@ -240,16 +281,68 @@ impl Store {
 
     /// The stored results (JSON text) of the campaign's finished jobs.
     pub async fn campaign_results(&self, id: i64) -> Result<Vec<String>, StoreError> {
+        Ok(self
+            .campaign_results_after(id, 0)
+            .await?
+            .into_iter()
+            .map(|r| r.json)
+            .collect())
+    }
+
+    /// The campaign's results accepted after `position` (0: all), in the
+    /// order they were accepted.
+    pub async fn campaign_results_after(
+        &self,
+        id: i64,
+        position: i64,
+    ) -> Result<Vec<StoredResult>, StoreError> {
         let rows = sqlx::query(
-            "SELECT r.result FROM campaign_jobs cj JOIN results r ON r.job_hash = cj.job_hash
-             WHERE cj.campaign_id = ? ORDER BY r.job_hash",
+            "SELECT r.rowid AS position, r.result FROM campaign_jobs cj
+             JOIN results r ON r.job_hash = cj.job_hash
+             WHERE cj.campaign_id = ? AND r.rowid > ? ORDER BY r.rowid",
+        )
+        .bind(id)
+        .bind(position)
+        .fetch_all(&self.reader)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| StoredResult {
+                position: r.get("position"),
+                json: r.get("result"),
+            })
+            .collect())
+    }
+
+    /// The campaign's jobs that failed for good.
+    pub async fn campaign_failures(&self, id: i64) -> Result<Vec<FailedJob>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT j.p0, j.v0, j.n, j.seed, j.error FROM campaign_jobs cj
+             JOIN jobs j ON j.hash = cj.job_hash
+             WHERE cj.campaign_id = ? AND j.state = 'failed'
+             ORDER BY j.p0, j.v0, j.n, j.seed",
         )
         .bind(id)
         .fetch_all(&self.reader)
         .await?;
-        Ok(rows.iter().map(|r| r.get("result")).collect())
+        Ok(rows
+            .iter()
+            .map(|r| FailedJob {
+                p0: r.get("p0"),
+                v0: r.get("v0"),
+                n: r.get::<i64, _>("n") as usize,
+                seed: r.get::<i64, _>("seed") as u64,
+                error: r
+                    .get::<Option<String>, _>("error")
+                    .unwrap_or_else(|| "no reason recorded".into()),
+            })
+            .collect())
     }
 }
+
+/// Rows per multi-row INSERT: 7 parameters each stays far below SQLite's
+/// limit of 32766, and 100 000 jobs take 100 statements instead of 200 000.
+const INSERT_BATCH: usize = 1000;
 
 /// Inserts jobs not yet known and links all of them to the campaign;
 /// returns how many links were new.
@@ -260,27 +353,26 @@ async fn insert_jobs(
 ) -> Result<u64, sqlx::Error> {
     let created = now();
     let mut linked = 0;
-    for job in jobs {
-        sqlx::query(
-            "INSERT OR IGNORE INTO jobs (hash, spec, p0, v0, n, seed, created_at) VALUES (?, ?, ?, ?, ?, ?, ?)",
-        )
-        .bind(&job.hash)
-        .bind(serde_json::to_string(&job.spec).expect("job spec serialises"))
-        .bind(job.spec.p0)
-        .bind(job.spec.v0)
-        .bind(job.spec.n as i64)
-        .bind(job.spec.seed as i64)
-        .bind(created)
-        .execute(&mut **tx)
-        .await?;
-        linked += sqlx::query(
-            "INSERT OR IGNORE INTO campaign_jobs (campaign_id, job_hash) VALUES (?, ?)",
-        )
-        .bind(campaign)
-        .bind(&job.hash)
-        .execute(&mut **tx)
-        .await?
-        .rows_affected();
+    for batch in jobs.chunks(INSERT_BATCH) {
+        let mut insert = QueryBuilder::<Sqlite>::new(
+            "INSERT OR IGNORE INTO jobs (hash, spec, p0, v0, n, seed, created_at) ",
+        );
+        insert.push_values(batch, |mut row, job| {
+            row.push_bind(job.hash.as_str())
+                .push_bind(job.json.as_str())
+                .push_bind(job.spec.p0)
+                .push_bind(job.spec.v0)
+                .push_bind(job.spec.n as i64)
+                .push_bind(job.spec.seed as i64)
+                .push_bind(created);
+        });
+        insert.build().execute(&mut **tx).await?;
+        let mut link =
+            QueryBuilder::<Sqlite>::new("INSERT OR IGNORE INTO campaign_jobs (campaign_id, job_hash) ");
+        link.push_values(batch, |mut row, job| {
+            row.push_bind(campaign).push_bind(job.hash.as_str());
+        });
+        linked += link.build().execute(&mut **tx).await?.rows_affected();
     }
     Ok(linked)
 }

@@ -107,28 +107,35 @@ impl Store {
         Ok(done.rows_affected() == 1)
     }
 
-    /// Stores a result if the token still holds the lease; returns the job
-    /// (for the live views) when accepted, `None` for a stale or duplicate
-    /// result, which changes nothing.
+    /// Stores the result of a job that is not done yet and returns the job
+    /// (for the live views); `None` when it is done already, which changes
+    /// nothing. The token need not hold the lease any more: a job's result
+    /// is deterministic, so a late copy (a pilot that was cut off for longer
+    /// than its lease) is as good as the one a second worker would deliver,
+    /// and whichever arrives first counts, once. The caller has checked that
+    /// the result is of this job.
     pub async fn complete(
         &self,
         hash: &str,
         token: &str,
+        delivered_by: &str,
         result_json: &str,
         wall_seconds: f64,
     ) -> Result<Option<FinishedJob>, StoreError> {
         let mut tx = self.writer.begin().await?;
         let row = sqlx::query(
-            "UPDATE jobs SET state = 'done', done_by = lease_owner,
+            "UPDATE jobs SET state = 'done',
+                 done_by = CASE WHEN lease_token = ? THEN lease_owner ELSE ? END,
                  lease_owner = NULL, lease_token = NULL, lease_expires = NULL,
                  error = NULL, wall_seconds = ?, finished_at = ?
-             WHERE hash = ? AND lease_token = ? AND state = 'running'
+             WHERE hash = ? AND state != 'done'
              RETURNING p0, v0, n",
         )
+        .bind(token)
+        .bind(format!("{delivered_by} (late)"))
         .bind(wall_seconds)
         .bind(now())
         .bind(hash)
-        .bind(token)
         .fetch_optional(&mut *tx)
         .await?;
         let Some(row) = row else {
@@ -155,6 +162,48 @@ impl Store {
             n: row.get("n"),
             campaigns,
         }))
+    }
+
+    /// Counts a delivered result that failed its checks, with the reason.
+    /// The lease is left as it is: the worker may still deliver a good one.
+    /// False when no such job exists.
+    pub async fn record_bad_result(&self, hash: &str, reason: &str) -> Result<bool, StoreError> {
+        let done = sqlx::query(
+            "UPDATE jobs SET bad_results = bad_results + 1, bad_result = ? WHERE hash = ?",
+        )
+        .bind(reason)
+        .bind(hash)
+        .execute(&self.writer)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Registers a new server instance and returns to the queue every job
+    /// leased by the local workers of earlier instances (their owners start
+    /// with `local-`), without counting the attempt. Call only while holding
+    /// the database's serve lock: no other instance's local workers are
+    /// alive then. Remote pilots' leases keep their expiry.
+    pub async fn start_instance(&self, instance: &str) -> Result<u64, StoreError> {
+        let mut tx = self.writer.begin().await?;
+        let recovered = sqlx::query(
+            "UPDATE jobs SET state = 'queued', attempts = MAX(attempts - 1, 0),
+                 lease_owner = NULL, lease_token = NULL, lease_expires = NULL
+             WHERE state = 'running' AND lease_owner LIKE 'local-%'",
+        )
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        sqlx::query(
+            "INSERT INTO server_instances (id, pid, started_at, recovered) VALUES (?, ?, ?, ?)",
+        )
+        .bind(instance)
+        .bind(std::process::id() as i64)
+        .bind(now())
+        .bind(recovered as i64)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(recovered)
     }
 
     /// Records a failed attempt: back to the queue, or `failed` with the

@@ -64,11 +64,12 @@ pub fn max_relative_difference(a: &[Vec2], b: &[Vec2]) -> f64 {
 }
 
 /// The documented columns of the state-point table (README, GET .../statepoints).
-pub const STATEPOINT_COLUMNS: [&str; 13] = [
+pub const STATEPOINT_COLUMNS: [&str; 14] = [
     "p0",
     "v0",
     "N",
     "seeds",
+    "seeds_failed",
     "tau",
     "tau_err",
     "tau_is_lower_bound",

@@ -1,4 +1,4 @@
-//! Leases on the real SQLite store: expiry, stale tokens, exactly-once results.
+//! Leases on the real SQLite store: expiry, late results, exactly-once results.
 
 use avmfss::campaign::{expand, parse_json, Limits};
 use avmfss::store::Store;
@@ -6,7 +6,7 @@ use avmfss::store::Store;
 use crate::server::{block_on, scratch_dir};
 
 #[test]
-fn an_abandoned_lease_is_reclaimed_and_a_stale_result_is_refused() {
+fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
     let dir = scratch_dir("lease");
     block_on(async {
         let store = Store::open(&dir.join("a.db")).await.unwrap();
@@ -50,20 +50,16 @@ fn an_abandoned_lease_is_reclaimed_and_a_stale_result_is_refused() {
         assert_eq!(second.hash, first.hash);
         assert_eq!(second.attempts, 2);
         assert_ne!(second.token, first.token);
-        // The late result of the first worker is refused...
-        assert!(store
-            .complete(&first.hash, &first.token, "{}", 1.0)
+        // The late result of the first worker still counts (the job is not
+        // done, and a job's result is deterministic)...
+        let late = store
+            .complete(&first.hash, &first.token, "worker-a", "{}", 1.0)
             .await
-            .unwrap()
-            .is_none());
-        // ...the current one accepted, once.
+            .unwrap();
+        assert!(late.is_some(), "a late result of a job not done is accepted");
+        // ...and the second copy, though it holds the lease, is not stored again.
         assert!(store
-            .complete(&second.hash, &second.token, "{}", 1.0)
-            .await
-            .unwrap()
-            .is_some());
-        assert!(store
-            .complete(&second.hash, &second.token, "{}", 1.0)
+            .complete(&second.hash, &second.token, "worker-b", "{}", 1.0)
             .await
             .unwrap()
             .is_none());
@@ -73,6 +69,7 @@ fn an_abandoned_lease_is_reclaimed_and_a_stale_result_is_refused() {
             .unwrap());
         let jobs = store.campaign_jobs(1, None).await.unwrap();
         assert_eq!((jobs[0].state.as_str(), jobs[0].attempts), ("done", 2));
+        assert_eq!(jobs[0].done_by.as_deref(), Some("worker-a (late)"));
         assert_eq!(store.campaign_results(1).await.unwrap().len(), 1);
     });
 }

@@ -32,6 +32,7 @@ fn state_point(
         Replicas::default()
     };
     let summary = Summary {
+        seeds_failed: 0,
         p0,
         v0,
         n,

@@ -123,7 +123,7 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
     let header = lines.next().unwrap();
     assert!(
         header.starts_with(
-            "p0,v0,N,seeds,tau,tau_err,tau_is_lower_bound,chi4_peak,chi4_peak_err,t_peak"
+            "p0,v0,N,seeds,seeds_failed,tau,tau_err,tau_is_lower_bound,chi4_peak,chi4_peak_err,t_peak"
         ),
         "{header}"
     );

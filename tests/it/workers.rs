@@ -106,7 +106,7 @@ fn two_workers_and_the_local_pool_do_every_job_once_even_when_one_is_killed() {
 }
 
 #[test]
-fn stale_or_foreign_results_are_refused() {
+fn foreign_or_repeated_results_are_refused() {
     let dir = scratch_dir("stale");
     let server = Server::start(&dir.join("a.db"), &["--workers", "0", "--lease-secs", "30"]);
     assert_eq!(
@@ -132,8 +132,9 @@ fn stale_or_foreign_results_are_refused() {
         422,
         "a result of another job"
     );
-    assert_eq!(send("not-the-token", &result).0, 409, "a stale token");
-    let (status, ok) = send(lease["token"].as_str().unwrap(), &result);
+    // A result of the right job is accepted whatever the token (a late
+    // copy counts while the job is not done), and only once.
+    let (status, ok) = send("not-the-token", &result);
     assert_eq!((status, ok["accepted"].as_bool()), (200, Some(true)));
     assert_eq!(
         send(lease["token"].as_str().unwrap(), &result).0,

@@ -1,0 +1,185 @@
+//! The checks a result passes before the store accepts it, from the local
+//! pool and from pilots alike. A result of an older or buggy worker that is
+//! short of an entry, or carries a NaN, would otherwise poison every table
+//! built from it; each check names the field that is wrong.
+
+use crate::campaign::job_hash;
+use crate::sim::SIM_VERSION;
+
+use super::{FieldError, JobResult, Observable};
+
+/// The smallest shape index of any polygon is the circle's, `2 sqrt(pi)`.
+const MIN_SHAPE_INDEX: f64 = 3.544_907_701_811_032;
+
+/// Rounding room for sums of many terms of order 1.
+const SLACK: f64 = 1e-9;
+
+/// The smallest value of the Bessel function `J0`, the lower bound of `Fs~`.
+const J0_MIN: f64 = -0.402_759_395_702_553;
+
+fn bad(field: &str, message: impl Into<String>) -> FieldError {
+    FieldError::new(field, message)
+}
+
+fn finite_non_negative(field: &str, x: f64) -> Result<(), FieldError> {
+    if x.is_finite() && x >= 0.0 {
+        Ok(())
+    } else {
+        Err(bad(field, format!("must be finite and >= 0, got {x}")))
+    }
+}
+
+impl JobResult {
+    /// Checks that this is a whole, finite, self-consistent result of the
+    /// job with identity `hash`; the first problem found is returned.
+    pub fn check(&self, hash: &str) -> Result<(), FieldError> {
+        if self.sim_version != SIM_VERSION {
+            return Err(bad(
+                "sim_version",
+                format!(
+                    "made by simulator '{}', this server runs '{SIM_VERSION}'; update the worker",
+                    self.sim_version
+                ),
+            ));
+        }
+        if job_hash(&self.spec) != hash {
+            return Err(bad(
+                "spec",
+                "the result is not of this job (its spec hashes differently)",
+            ));
+        }
+        let spec = &self.spec;
+        spec.validate()
+            .map_err(|e| bad(&format!("spec.{}", e.field), e.message))?;
+        if self.n_alpha != spec.n / 2 {
+            return Err(bad(
+                "n_alpha",
+                format!("must be N / 2 = {}, got {}", spec.n / 2, self.n_alpha),
+            ));
+        }
+        let steps = (spec.t_equil / spec.dt).round() as u64 + (spec.t_run / spec.dt).round() as u64;
+        if self.steps != steps {
+            return Err(bad(
+                "steps",
+                format!("the spec makes {steps} steps, the result says {}", self.steps),
+            ));
+        }
+        finite_non_negative("wall_seconds", self.wall_seconds)?;
+        finite_non_negative("area_sum_rel_error_max", self.area_sum_rel_error_max)?;
+        let wants = |o: Observable| spec.observables.contains(&o);
+        match (wants(Observable::ShapeIndex), self.mean_shape_index) {
+            (true, Some(p)) if p.is_finite() && p >= MIN_SHAPE_INDEX * (1.0 - SLACK) => {}
+            (true, Some(p)) => {
+                return Err(bad(
+                    "mean_shape_index",
+                    format!("must be finite and at least 2 sqrt(pi), got {p}"),
+                ))
+            }
+            (true, None) => return Err(bad("mean_shape_index", "asked for but missing")),
+            (false, Some(_)) => return Err(bad("mean_shape_index", "present but not asked for")),
+            (false, None) => {}
+        }
+        self.check_lags(wants(Observable::Fs), wants(Observable::Msd))
+    }
+
+    fn check_lags(&self, fs: bool, msd: bool) -> Result<(), FieldError> {
+        let spec = &self.spec;
+        let expected: Vec<f64> = if fs || msd {
+            spec.sampling_plan()
+                .lags
+                .iter()
+                .map(|&l| l as f64 * spec.dt_sample)
+                .collect()
+        } else {
+            Vec::new()
+        };
+        if self.lags.len() != expected.len() {
+            return Err(bad(
+                "lags",
+                format!(
+                    "the spec has {} lags, the result {}",
+                    expected.len(),
+                    self.lags.len()
+                ),
+            ));
+        }
+        for (i, (&got, &want)) in self.lags.iter().zip(&expected).enumerate() {
+            if (got - want).abs() > SLACK * want.max(1.0) {
+                return Err(bad(
+                    &format!("lags[{i}]"),
+                    format!("the spec's lag {i} is {want}, the result has {got}"),
+                ));
+            }
+        }
+        let len = self.lags.len();
+        let arrays: [(&str, usize, bool); 4] = [
+            ("n", self.n.len(), fs || msd),
+            ("sum_fs", self.sum_fs.len(), fs),
+            ("sum_fs2", self.sum_fs2.len(), fs),
+            ("sum_msd", self.sum_msd.len(), msd),
+        ];
+        for (field, got, wanted) in arrays {
+            let want = if wanted { len } else { 0 };
+            if got != want {
+                return Err(bad(
+                    field,
+                    format!("must have {want} entries (one per lag), has {got}"),
+                ));
+            }
+        }
+        for i in 0..self.n.len() {
+            let n = self.n[i];
+            if i == 0 && n == 0 {
+                return Err(bad("n[0]", "no origin was compared at lag 0"));
+            }
+            if i > 0 && n > self.n[i - 1] {
+                return Err(bad(
+                    &format!("n[{i}]"),
+                    format!(
+                        "origins compared cannot grow with the lag: {} at lag {}, {n} at lag {i}",
+                        self.n[i - 1],
+                        i - 1
+                    ),
+                ));
+            }
+            let count = n as f64;
+            let room = SLACK * count.max(1.0);
+            if fs {
+                let (s, s2) = (self.sum_fs[i], self.sum_fs2[i]);
+                if !(s.is_finite() && s >= J0_MIN * count - room && s <= count + room) {
+                    return Err(bad(
+                        &format!("sum_fs[{i}]"),
+                        format!("must lie in [{J0_MIN} n, n] for n = {n} origins, got {s}"),
+                    ));
+                }
+                if !(s2.is_finite() && s2 >= -room && s2 <= count + room) {
+                    return Err(bad(
+                        &format!("sum_fs2[{i}]"),
+                        format!("must lie in [0, n] for n = {n} origins, got {s2}"),
+                    ));
+                }
+                // Cauchy–Schwarz: (sum Fs)^2 <= n sum Fs^2.
+                if s * s > count * s2 * (1.0 + 1e-9) + room {
+                    return Err(bad(
+                        &format!("sum_fs2[{i}]"),
+                        format!("{s2} is below sum_fs^2 / n = {}", s * s / count),
+                    ));
+                }
+            }
+            if msd {
+                finite_non_negative(&format!("sum_msd[{i}]"), self.sum_msd[i])?;
+            }
+        }
+        if fs {
+            // At lag 0 nothing has moved: every Fs~ is 1.
+            let (n0, s0) = (self.n[0] as f64, self.sum_fs[0]);
+            if (s0 - n0).abs() > SLACK * n0 {
+                return Err(bad(
+                    "sum_fs[0]",
+                    format!("Fs is 1 at lag 0, so the sum must be n = {n0}, got {s0}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
