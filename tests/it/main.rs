@@ -6,6 +6,7 @@ mod browser;
 mod campaign_spec;
 mod cli;
 mod estimators;
+mod hardening;
 mod helpers;
 mod job_spec;
 mod leases;

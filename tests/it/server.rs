@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 
 pub struct Server {
-    pub child: Child,
+    /// The server process; `None` for a client of a server started otherwise.
+    pub child: Option<Child>,
     pub base: String,
     agent: ureq::Agent,
 }
@@ -25,14 +26,13 @@ pub fn scratch_dir(name: &str) -> PathBuf {
 impl Server {
     /// Starts the server on `db` and waits for its `listening on` line.
     pub fn start(db: &Path, args: &[&str]) -> Server {
+        Server::start_at(db, "127.0.0.1:0", args)
+    }
+
+    /// The same at a given address (a restart on the port pilots know).
+    pub fn start_at(db: &Path, addr: &str, args: &[&str]) -> Server {
         let mut child = Command::new(env!("CARGO_BIN_EXE_avmfss"))
-            .args([
-                "serve",
-                "--addr",
-                "127.0.0.1:0",
-                "--db",
-                db.to_str().unwrap(),
-            ])
+            .args(["serve", "--addr", addr, "--db", db.to_str().unwrap()])
             .args(args)
             .env("RUST_LOG", "info")
             .stderr(Stdio::piped())
@@ -52,12 +52,23 @@ impl Server {
         let base = rx
             .recv_timeout(Duration::from_secs(30))
             .expect("the server logs its address");
+        let mut server = Server::client(&base);
+        server.child = Some(child);
+        server
+    }
+
+    /// The same requests against a server at `base`.
+    pub fn client(base: &str) -> Server {
         let agent: ureq::Agent = ureq::Agent::config_builder()
             .http_status_as_error(false)
             .timeout_global(Some(Duration::from_secs(30)))
             .build()
             .into();
-        Server { child, base, agent }
+        Server {
+            child: None,
+            base: base.to_string(),
+            agent,
+        }
     }
 
     pub fn get(&self, path: &str) -> (u16, Value) {
@@ -111,22 +122,27 @@ impl Server {
 
     /// Kills with SIGKILL and reaps the process.
     pub fn kill(mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
     }
 
     /// Sends SIGTERM and waits for the exit.
     pub fn terminate(mut self) -> std::process::ExitStatus {
-        let pid = self.child.id().to_string();
+        let mut child = self.child.take().expect("a server process");
+        let pid = child.id().to_string();
         Command::new("kill").args(["-TERM", &pid]).status().unwrap();
-        self.child.wait().unwrap()
+        child.wait().unwrap()
     }
 }
 
 impl Drop for Server {
     fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        if let Some(child) = &mut self.child {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
     }
 }
 

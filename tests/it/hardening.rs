@@ -1,0 +1,438 @@
+//! The service against hostile and broken clients: requests that would take
+//! it down, results that would poison its tables, a panic in the analysis,
+//! a killed server, a pilot cut off for longer than its lease.
+
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::{Duration, Instant};
+
+use avmfss::job::{run_job, JobResult, JobSpec};
+use avmfss::live::AnalysisHook;
+use avmfss::server::{start, ServeConfig};
+use avmfss::store::Store;
+use serde_json::{json, Value};
+
+use crate::server::{block_on, scratch_dir, Server};
+
+fn tiny_campaign(name: &str, seeds: Value) -> String {
+    json!({
+        "name": name,
+        "grid": {"p0": [3.8], "v0": [0.5], "N": [16], "seeds": seeds},
+        "run": {"t_equil": 1, "t_run": 10},
+        "observe": {"t_lag_max": 5, "origin_interval": 1}
+    })
+    .to_string()
+}
+
+fn wait_until(what: &str, within: Duration, mut f: impl FnMut() -> bool) {
+    let deadline = Instant::now() + within;
+    while !f() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(30));
+    }
+}
+
+/// Polls `/healthz` until told to stop; returns (answers, failures, slowest).
+fn watch_health(base: String, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<(u32, u32, Duration)> {
+    std::thread::spawn(move || {
+        let agent: ureq::Agent = ureq::Agent::config_builder()
+            .timeout_global(Some(Duration::from_secs(5)))
+            .build()
+            .into();
+        let (mut ok, mut failed, mut slowest) = (0, 0, Duration::ZERO);
+        while !stop.load(Ordering::Relaxed) {
+            let t = Instant::now();
+            match agent.get(format!("{base}/healthz")).call() {
+                Ok(_) => ok += 1,
+                Err(_) => failed += 1,
+            }
+            slowest = slowest.max(t.elapsed());
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        (ok, failed, slowest)
+    })
+}
+
+#[test]
+fn bomb_campaigns_are_refused_at_once_and_the_largest_allowed_one_is_accepted() {
+    let dir = scratch_dir("bombs");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0"]);
+    let stop = Arc::new(AtomicBool::new(false));
+    let health = watch_health(server.base.clone(), stop.clone());
+
+    // A count far above the limit: refused before any seed is listed.
+    for seeds in [json!(1_000_000u64), json!(u64::MAX)] {
+        let (status, body) = server.post("/api/campaigns", &tiny_campaign("bomb", seeds));
+        assert_eq!(status, 422, "{body}");
+        assert_eq!(body["field"], "grid");
+        let error = body["error"].as_str().unwrap();
+        assert!(error.contains("limit of 100000") && error.contains("split"), "{error}");
+    }
+    // A list at the limit with one seed repeated at its end: found, by position.
+    let mut list: Vec<u64> = (0..100_000).collect();
+    list[99_999] = 5;
+    let (status, body) = server.post("/api/campaigns", &tiny_campaign("dup", json!(list)));
+    assert_eq!(status, 422, "{body}");
+    assert_eq!(body["field"], "grid.seeds[99999]");
+    // Extending by a huge count is refused the same way.
+    let (status, small) = server.post("/api/campaigns", &tiny_campaign("small", json!(2)));
+    assert_eq!(status, 201, "{small}");
+    let (status, body) = server.post(
+        &format!("/api/campaigns/{}/extend", small["id"]),
+        r#"{"grid": {"seeds": 100000000000}}"#,
+    );
+    assert_eq!((status, body["field"].as_str()), (422, Some("grid")), "{body}");
+
+    // 100 000 seeds, exactly the limit: accepted, stored, counted.
+    let list: Vec<u64> = (0..100_000).collect();
+    let t = Instant::now();
+    let (status, body) = server.post("/api/campaigns", &tiny_campaign("limit", json!(list)));
+    let took = t.elapsed();
+    assert_eq!(status, 201, "{body}");
+    assert_eq!(body["job_count"], 100_000);
+    let (_, c) = server.get(&format!("/api/campaigns/{}", body["id"]));
+    assert_eq!(c["jobs"]["queued"], 100_000);
+
+    stop.store(true, Ordering::Relaxed);
+    let (ok, failed, slowest) = health.join().unwrap();
+    eprintln!("100 000 jobs accepted in {took:?}; /healthz answered {ok} times, slowest {slowest:?}");
+    assert_eq!(failed, 0, "/healthz must answer throughout");
+    assert!(ok > 0);
+    // The server is alive and still takes campaigns.
+    let (status, _) = server.post("/api/campaigns", &tiny_campaign("after", json!(1)));
+    assert_eq!(status, 201);
+}
+
+/// Leases the one queued job as `worker` and runs it.
+fn lease_and_run(server: &Server, worker: &str) -> (Value, JobResult) {
+    let (status, lease) = server.post("/api/workers/lease", &json!({"worker": worker}).to_string());
+    assert_eq!(status, 200, "{lease}");
+    let spec: JobSpec = serde_json::from_value(lease["spec"].clone()).unwrap();
+    (lease, run_job(&spec).unwrap())
+}
+
+fn deliver(server: &Server, lease: &Value, result: &Value) -> (u16, Value) {
+    server.post(
+        "/api/workers/result",
+        &json!({"hash": lease["hash"], "token": lease["token"], "result": result}).to_string(),
+    )
+}
+
+#[test]
+fn malformed_results_are_refused_by_field_and_the_tables_still_refresh() {
+    let dir = scratch_dir("malformed");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0", "--lease-secs", "30"]);
+    let (status, body) = server.post("/api/campaigns", &tiny_campaign("bad", json!(2)));
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    let (lease, good) = lease_and_run(&server, "buggy");
+    let good = serde_json::to_value(&good).unwrap();
+
+    let mutate = |f: &dyn Fn(&mut Value)| {
+        let mut r = good.clone();
+        f(&mut r);
+        r
+    };
+    let cases: Vec<(&str, Value)> = vec![
+        ("result.sum_fs", mutate(&|r| {
+            let a = r["sum_fs"].as_array_mut().unwrap();
+            a.truncate(a.len() - 3);
+        })),
+        ("result.n[3]", mutate(&|r| r["n"][3] = json!(r["n"][2].as_u64().unwrap() + 1))),
+        ("result.sum_fs[0]", mutate(&|r| r["sum_fs"][0] = json!(0.5))),
+        ("result.sum_fs2[2]", mutate(&|r| r["sum_fs2"][2] = json!(-1.0))),
+        ("result.sum_msd[4]", mutate(&|r| r["sum_msd"][4] = json!(-0.1))),
+        ("result.lags", mutate(&|r| {
+            r["lags"].as_array_mut().unwrap().pop();
+        })),
+        ("result.steps", mutate(&|r| r["steps"] = json!(3))),
+        ("result.sim_version", mutate(&|r| r["sim_version"] = json!("avm-0.0.0-0"))),
+    ];
+    for (field, bad) in &cases {
+        let (status, answer) = deliver(&server, &lease, bad);
+        assert_eq!(status, 422, "{field}: {answer}");
+        assert_eq!(answer["field"], *field, "{answer}");
+    }
+    // A NaN cannot travel as JSON; a null where a number belongs is a 422 too.
+    let (status, answer) = deliver(&server, &lease, &mutate(&|r| r["sum_msd"][1] = Value::Null));
+    assert_eq!(status, 422, "{answer}");
+
+    // Nothing was stored, every refusal was counted, the lease is still ours.
+    let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs?state=running"));
+    let job = &jobs[0];
+    assert_eq!(job["bad_results"], cases.len(), "{job}");
+    assert!(job["bad_result"].as_str().unwrap().contains("sim_version"), "{job}");
+    let (_, c) = server.get(&format!("/api/campaigns/{id}"));
+    assert_eq!(c["bad_results"], cases.len());
+    let (status, _) = server.post(
+        "/api/workers/heartbeat",
+        &json!({"hash": lease["hash"], "token": lease["token"]}).to_string(),
+    );
+    assert_eq!(status, 200, "a bad result does not cost the lease");
+
+    // The good result is accepted, and the tables follow the next results.
+    assert_eq!(deliver(&server, &lease, &good).0, 200);
+    let (lease2, second) = lease_and_run(&server, "buggy");
+    assert_eq!(deliver(&server, &lease2, &serde_json::to_value(&second).unwrap()).0, 200);
+    wait_until("the tables to hold both seeds", Duration::from_secs(20), || {
+        let (status, rows) = server.get(&format!("/api/campaigns/{id}/statepoints"));
+        status == 200 && rows[0]["seeds"] == 2
+    });
+}
+
+/// A server in this process (for what only a library caller can set, like
+/// the analysis hook), on its own runtime thread.
+struct InProcess {
+    base: String,
+    stop: Option<mpsc::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl InProcess {
+    fn start(config: ServeConfig) -> InProcess {
+        let (addr_tx, addr_rx) = mpsc::channel();
+        let (stop_tx, stop_rx) = mpsc::channel::<()>();
+        let thread = std::thread::spawn(move || {
+            let runtime = tokio::runtime::Runtime::new().unwrap();
+            runtime.block_on(async move {
+                let running = start(config, false).await.unwrap();
+                addr_tx.send(running.addr).unwrap();
+                let _ = tokio::task::spawn_blocking(move || stop_rx.recv()).await;
+                running.stop().await.unwrap();
+            });
+        });
+        let addr = addr_rx.recv_timeout(Duration::from_secs(30)).unwrap();
+        InProcess {
+            base: format!("http://{addr}"),
+            stop: Some(stop_tx),
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for InProcess {
+    fn drop(&mut self) {
+        drop(self.stop.take());
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+#[test]
+fn a_panic_in_the_analysis_is_shown_and_the_last_tables_stay_served() {
+    let dir = scratch_dir("panic");
+    // Armed, the hook panics on the first batch that holds seed 1.
+    let armed = Arc::new(AtomicBool::new(true));
+    let trigger = armed.clone();
+    let hook = AnalysisHook(Arc::new(move |batch| {
+        if batch.iter().any(|s| s.seed.seed == 1) && trigger.swap(false, Ordering::SeqCst) {
+            panic!("injected fault");
+        }
+    }));
+    let mut config = ServeConfig::new(dir.join("a.db"), "127.0.0.1:0".into(), 0);
+    config.analysis_hook = Some(hook);
+    let server = InProcess::start(config);
+    let client = Server::client(&server.base);
+
+    let (status, body) = client.post("/api/campaigns", &tiny_campaign("panic", json!(3)));
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    let seeds_in_table = |client: &Server| {
+        let (status, rows) = client.get(&format!("/api/campaigns/{id}/statepoints"));
+        assert_eq!(status, 200, "the tables are served throughout: {rows}");
+        rows[0]["seeds"].as_u64().unwrap_or(0)
+    };
+    let (lease, r) = lease_and_run(&client, "p");
+    assert_eq!(deliver(&client, &lease, &serde_json::to_value(&r).unwrap()).0, 200);
+    wait_until("seed 0 in the tables", Duration::from_secs(20), || seeds_in_table(&client) == 1);
+
+    // Seed 1 makes the analysis panic: the error is shown on the campaign,
+    // the tables stay those of the last good refresh.
+    let (lease, r) = lease_and_run(&client, "p");
+    assert_eq!(deliver(&client, &lease, &serde_json::to_value(&r).unwrap()).0, 200);
+    wait_until("the error on the campaign", Duration::from_secs(20), || {
+        let (_, c) = client.get(&format!("/api/campaigns/{id}"));
+        c["analysis_error"].as_str().is_some_and(|e| e.contains("injected fault"))
+    });
+    assert!(!armed.load(Ordering::SeqCst));
+    assert_eq!(seeds_in_table(&client), 1);
+    assert_eq!(client.get("/healthz").0, 200);
+
+    // The next result tries again: everything is folded in, the error goes.
+    let (lease, r) = lease_and_run(&client, "p");
+    assert_eq!(deliver(&client, &lease, &serde_json::to_value(&r).unwrap()).0, 200);
+    wait_until("all three seeds", Duration::from_secs(20), || seeds_in_table(&client) == 3);
+    let (_, c) = client.get(&format!("/api/campaigns/{id}"));
+    assert!(c["analysis_error"].is_null(), "{c}");
+    assert_eq!(c["results_analysed"], 3);
+}
+
+#[test]
+fn a_restarted_server_requeues_its_dead_workers_jobs_at_once() {
+    let dir = scratch_dir("restart");
+    let db = dir.join("a.db");
+    let campaign = json!({
+        "name": "restart",
+        "grid": {"p0": [3.85], "v0": [0.4], "N": [144], "seeds": 6},
+        "run": {"t_equil": 5, "t_run": 120},
+        "observe": {"t_lag_max": 40, "origin_interval": 5}
+    })
+    .to_string();
+    // Leases of 10 minutes: without recovery, nothing resumes in this test.
+    let args = ["--workers", "2", "--lease-secs", "600"];
+    let server = Server::start(&db, &args);
+    let (status, body) = server.post("/api/campaigns", &campaign);
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    wait_until("jobs done and running", Duration::from_secs(60), || {
+        let (_, c) = server.get(&format!("/api/campaigns/{id}"));
+        c["jobs"]["done"].as_i64().unwrap() >= 1 && c["jobs"]["running"].as_i64().unwrap() >= 1
+    });
+    let (_, before) = server.get("/api/workers");
+    let old_owners: Vec<String> = before
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w["owner"].as_str().unwrap().to_string())
+        .collect();
+    assert!(!old_owners.is_empty());
+    server.kill();
+
+    let server = Server::start(&db, &args);
+    // At once, none of the dead instance's leases is held any more.
+    let (_, after) = server.get("/api/workers");
+    for w in after.as_array().unwrap() {
+        assert!(!old_owners.contains(&w["owner"].as_str().unwrap().to_string()), "{after}");
+    }
+    let c = server.wait_done(id, Duration::from_secs(120));
+    assert_eq!(c["jobs"]["done"], 6, "{c}");
+    let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs"));
+    for j in jobs.as_array().unwrap() {
+        assert_eq!(j["attempts"], 1, "a recovered job is not counted twice: {j}");
+    }
+    // One result per job, and the tables are those of an uninterrupted run:
+    // the same as an analysis of the stored results, which equal the
+    // simulator's own for their specs.
+    let results: Vec<JobResult> = block_on(async {
+        let store = Store::open(&db).await.unwrap();
+        store
+            .campaign_results(id)
+            .await
+            .unwrap()
+            .iter()
+            .map(|t| serde_json::from_str(t).unwrap())
+            .collect()
+    });
+    assert_eq!(results.len(), 6);
+    let strip = |mut r: JobResult| {
+        r.wall_seconds = 0.0;
+        r
+    };
+    assert_eq!(
+        strip(results[0].clone()),
+        strip(run_job(&results[0].spec).unwrap())
+    );
+    let expected = avmfss::analysis::campaign::CampaignAnalysis::from_samples(
+        Default::default(),
+        results.iter().map(avmfss::analysis::campaign::JobSample::from),
+    );
+    let expected = serde_json::to_value(expected.statepoints()).unwrap();
+    wait_until("the tables to match", Duration::from_secs(20), || {
+        server.get(&format!("/api/campaigns/{id}/statepoints")).1 == expected
+    });
+}
+
+#[test]
+fn a_pilot_cut_off_for_three_leases_delivers_its_result_once() {
+    let dir = scratch_dir("outage");
+    let db = dir.join("a.db");
+    let spool = dir.join("spool");
+    let args = ["--workers", "0", "--lease-secs", "1"];
+    let server = Server::start(&db, &args);
+    let campaign = json!({
+        "name": "outage", "grid": {"p0": [3.85], "v0": [0.4], "N": [100], "seeds": 1},
+        "run": {"t_equil": 2, "t_run": 2500}, "observe": {"t_lag_max": 50, "origin_interval": 5}
+    });
+    let (_, body) = server.post("/api/campaigns", &campaign.to_string());
+    let id = body["id"].as_i64().unwrap();
+    let addr = server.base.trim_start_matches("http://").to_string();
+    let pilot = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        .args(["worker", "--server", &server.base, "--threads", "1", "--name", "p"])
+        .args(["--max-idle", "4", "--retry-for", "1"])
+        .args(["--spool", spool.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_until("the pilot to lease the job", Duration::from_secs(30), || {
+        let (_, w) = server.get("/api/workers");
+        !w.as_array().unwrap().is_empty()
+    });
+    // Down for more than three lease lengths while the pilot simulates.
+    server.kill();
+    std::thread::sleep(Duration::from_millis(3500));
+    let server = Server::start_at(&db, &addr, &args);
+    let out = pilot.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    let c = server.wait_done(id, Duration::from_secs(30));
+    assert_eq!(c["jobs"]["done"], 1);
+    let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs"));
+    let job = &jobs[0];
+    assert_eq!(job["attempts"], 1, "the job ran once: {job}");
+    assert_eq!(job["done_by"], "remote:p (late)", "{job}");
+    assert!(stdout.contains("1 jobs delivered"), "{stdout}");
+    assert_eq!(std::fs::read_dir(&spool).unwrap().count(), 0, "the spool is emptied");
+    let results = block_on(async { Store::open(&db).await.unwrap().campaign_results(id).await.unwrap() });
+    assert_eq!(results.len(), 1);
+}
+
+#[test]
+fn event_streams_beyond_the_limit_get_a_503() {
+    let dir = scratch_dir("sse");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0", "--max-event-streams", "2"]);
+    let open = |_: usize| {
+        let agent: ureq::Agent = ureq::Agent::config_builder()
+            .http_status_as_error(false)
+            .build()
+            .into();
+        agent.get(format!("{}/api/events", server.base)).call().unwrap()
+    };
+    let first = open(0);
+    let second = open(1);
+    assert_eq!((first.status().as_u16(), second.status().as_u16()), (200, 200));
+    let mut third = open(2);
+    assert_eq!(third.status().as_u16(), 503);
+    let body = third.body_mut().read_to_string().unwrap();
+    assert!(body.contains("--max-event-streams"), "{body}");
+    // A closed stream gives its place back.
+    drop(first);
+    wait_until("a free stream", Duration::from_secs(20), || open(3).status().as_u16() == 200);
+    drop(second);
+}
+
+#[test]
+fn every_pilot_route_and_every_change_needs_the_token() {
+    let dir = scratch_dir("token-routes");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0", "--token", "s3cret"]);
+    let routes = [
+        "/api/campaigns",
+        "/api/campaigns/1/extend",
+        "/api/campaigns/1/cancel",
+        "/api/workers/lease",
+        "/api/workers/heartbeat",
+        "/api/workers/result",
+        "/api/workers/fail",
+    ];
+    for route in routes {
+        for token in [None, Some("s3cre"), Some("s3cret!"), Some("S3CRET")] {
+            let (status, body) = server.post_with(route, "{}", token);
+            assert_eq!(status, 401, "{route} with {token:?}: {body}");
+            assert_eq!(body["field"], "authorization");
+        }
+        let (status, _) = server.post_with(route, "{}", Some("s3cret"));
+        assert_ne!(status, 401, "{route} with the token");
+    }
+}
