@@ -12,3 +12,13 @@ CREATE TABLE server_instances (
     -- Jobs of earlier instances returned to the queue at this start.
     recovered  INTEGER NOT NULL DEFAULT 0
 );
+
+-- The spec of a state point once, with seed 0: the jobs of a campaign
+-- differ only in their seed, so a job names its template and its seed
+-- instead of holding a spec of its own (100 000 jobs: 2 MB, not 80).
+-- Jobs of earlier versions keep their own spec and no template.
+CREATE TABLE job_templates (
+    id   INTEGER PRIMARY KEY,
+    spec TEXT NOT NULL UNIQUE
+);
+ALTER TABLE jobs ADD COLUMN template_id INTEGER REFERENCES job_templates (id);

@@ -128,6 +128,7 @@ pub async fn create(
 ) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
     let raw = body(raw)?;
     let limits = state.limits;
+    let started = std::time::Instant::now();
     // Parsing, checking, expanding and hashing cost up to a second for a
     // campaign at the job limit: never on the runtime's threads.
     let (spec, jobs) = blocking(move || -> Result<_, ApiError> {
@@ -136,7 +137,13 @@ pub async fn create(
         Ok((spec, jobs))
     })
     .await??;
+    let expanded = started.elapsed();
     let (id, created) = state.store.create_campaign(&spec, &jobs).await?;
+    tracing::info!(
+        expand_ms = expanded.as_millis() as u64,
+        store_ms = (started.elapsed() - expanded).as_millis() as u64,
+        "campaign stored"
+    );
     state.wake.notify_waiters();
     let _ = state.events.send(Event::Campaign { id });
     let status = if created {

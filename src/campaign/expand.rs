@@ -1,6 +1,7 @@
 //! Validation of a campaign and its expansion into jobs.
 
 use std::collections::HashSet;
+use std::sync::Arc;
 
 use sha2::{Digest, Sha256};
 
@@ -14,8 +15,16 @@ use super::spec::{CampaignSpec, Grid, Limits, RunLength};
 pub struct ExpandedJob {
     pub hash: String,
     pub spec: JobSpec,
-    /// The canonical JSON the hash was taken of; what the store keeps.
-    pub json: String,
+    /// The canonical JSON of the job's spec with seed 0, shared by the jobs
+    /// of its state point; the store keeps it once.
+    pub template: Arc<str>,
+}
+
+/// The spec of a job from its state point's template and its seed.
+pub fn spec_from_template(template: &str, seed: u64) -> Result<JobSpec, serde_json::Error> {
+    let mut value: serde_json::Value = serde_json::from_str(template)?;
+    value["seed"] = serde_json::json!(seed);
+    serde_json::from_value(value)
 }
 
 /// The identity of a job: SHA-256 of the simulator version and the job's
@@ -31,9 +40,13 @@ pub fn canonical_hash<T: serde::Serialize>(salt: &str, value: &T) -> String {
 
 /// JSON with sorted keys and normalised numbers: equal values, equal text.
 fn canonical_json<T: serde::Serialize>(value: &T) -> String {
+    serde_json::to_string(&canonical_value(value)).expect("a value serialises")
+}
+
+fn canonical_value<T: serde::Serialize>(value: &T) -> serde_json::Value {
     let mut value = serde_json::to_value(value).expect("specs serialise");
     normalise_numbers(&mut value);
-    serde_json::to_string(&value).expect("a value serialises")
+    value
 }
 
 fn hash_text(salt: &str, text: &str) -> String {
@@ -284,16 +297,22 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
                     };
                     FieldError::new(&campaign_field(&e.field), message)
                 })?;
+                // Only the seed differs between the jobs of a state point:
+                // the canonical form is built once and the seed set in it.
+                let mut canonical = canonical_value(&template);
+                let shared: Arc<str> = Arc::from(canonical.to_string());
                 for &seed in &seeds {
                     let job = JobSpec {
                         seed,
                         ..template.clone()
                     };
-                    let json = canonical_json(&job);
+                    canonical["seed"] = serde_json::json!(seed);
+                    let json = serde_json::to_string(&canonical).expect("a value serialises");
+                    debug_assert_eq!(json, canonical_json(&job));
                     jobs.push(ExpandedJob {
                         hash: hash_text(SIM_VERSION, &json),
                         spec: job,
-                        json,
+                        template: shared.clone(),
                     });
                 }
             }

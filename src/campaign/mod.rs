@@ -4,7 +4,9 @@
 mod expand;
 mod spec;
 
-pub use expand::{canonical_hash, check_job_count, expand, grid_key, job_hash, ExpandedJob};
+pub use expand::{
+    canonical_hash, check_job_count, expand, grid_key, job_hash, spec_from_template, ExpandedJob,
+};
 pub use spec::{
     parse_json, parse_toml, CampaignSpec, Grid, Limits, Model, Observe, Run, RunLength, Seeds,
 };

@@ -1,5 +1,7 @@
 //! Campaigns and the jobs they hold.
 
+use std::collections::HashMap;
+
 use sqlx::{QueryBuilder, Row, Sqlite};
 
 use crate::campaign::{canonical_hash, CampaignSpec, ExpandedJob};
@@ -340,7 +342,7 @@ impl Store {
     }
 }
 
-/// Rows per multi-row INSERT: 7 parameters each stays far below SQLite's
+/// Rows per multi-row INSERT: 8 parameters each stays far below SQLite's
 /// limit of 32766, and 100 000 jobs take 100 statements instead of 200 000.
 const INSERT_BATCH: usize = 1000;
 
@@ -352,17 +354,36 @@ async fn insert_jobs(
     jobs: &[ExpandedJob],
 ) -> Result<u64, sqlx::Error> {
     let created = now();
+    // One template per state point; jobs name theirs by id.
+    let mut templates: HashMap<&str, i64> = HashMap::new();
+    for job in jobs {
+        if templates.contains_key(&*job.template) {
+            continue;
+        }
+        sqlx::query("INSERT OR IGNORE INTO job_templates (spec) VALUES (?)")
+            .bind(&*job.template)
+            .execute(&mut **tx)
+            .await?;
+        let id: i64 = sqlx::query("SELECT id FROM job_templates WHERE spec = ?")
+            .bind(&*job.template)
+            .fetch_one(&mut **tx)
+            .await?
+            .get("id");
+        templates.insert(&job.template, id);
+    }
     let mut linked = 0;
     for batch in jobs.chunks(INSERT_BATCH) {
         let mut insert = QueryBuilder::<Sqlite>::new(
-            "INSERT OR IGNORE INTO jobs (hash, spec, p0, v0, n, seed, created_at) ",
+            "INSERT OR IGNORE INTO jobs (hash, spec, template_id, p0, v0, n, seed, created_at) ",
         );
         insert.push_values(batch, |mut row, job| {
             row.push_bind(job.hash.as_str())
-                .push_bind(job.json.as_str())
+                .push_bind("")
+                .push_bind(templates[&*job.template])
                 .push_bind(job.spec.p0)
                 .push_bind(job.spec.v0)
                 .push_bind(job.spec.n as i64)
+                // Bit for bit: read back with `as u64`.
                 .push_bind(job.spec.seed as i64)
                 .push_bind(created);
         });

@@ -9,6 +9,8 @@
 
 use sqlx::Row;
 
+use crate::campaign::spec_from_template;
+
 use super::{now, Store, StoreError};
 
 /// A job handed to a worker.
@@ -74,18 +76,36 @@ impl Store {
                      SELECT 1 FROM campaign_jobs cj JOIN campaigns c ON c.id = cj.campaign_id
                      WHERE cj.job_hash = j.hash AND c.cancelled = 0)
                  ORDER BY j.rowid LIMIT 1)
-             RETURNING hash, spec, attempts",
+             RETURNING hash, spec, template_id, seed, attempts",
         )
         .bind(owner)
         .bind(&token)
         .bind(now() + lease_secs)
         .fetch_optional(&self.writer)
         .await?;
-        Ok(row.map(|r| Claimed {
-            hash: r.get("hash"),
-            spec: r.get("spec"),
+        let Some(row) = row else {
+            return Ok(None);
+        };
+        let spec = match row.get::<Option<i64>, _>("template_id") {
+            // Jobs stored before templates hold their own spec.
+            None => row.get("spec"),
+            Some(template) => {
+                let text: String = sqlx::query("SELECT spec FROM job_templates WHERE id = ?")
+                    .bind(template)
+                    .fetch_one(&self.reader)
+                    .await?
+                    .get("spec");
+                let seed = row.get::<i64, _>("seed") as u64;
+                let spec = spec_from_template(&text, seed)
+                    .map_err(|e| StoreError::Conflict(format!("stored job template unreadable: {e}")))?;
+                serde_json::to_string(&spec).expect("specs serialise")
+            }
+        };
+        Ok(Some(Claimed {
+            hash: row.get("hash"),
+            spec,
             token,
-            attempts: r.get("attempts"),
+            attempts: row.get("attempts"),
         }))
     }
 

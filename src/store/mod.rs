@@ -53,7 +53,13 @@ impl Store {
             .foreign_keys(true);
         let writer = SqlitePoolOptions::new()
             .max_connections(1)
-            .connect_with(base.clone().synchronous(SqliteSynchronous::Full))
+            .connect_with(
+                base.clone()
+                    .synchronous(SqliteSynchronous::Full)
+                    // 64 MiB of page cache: a campaign of 100 000 jobs is
+                    // inserted without spilling pages mid-transaction.
+                    .pragma("cache_size", "-65536"),
+            )
             .await?;
         sqlx::migrate!("./migrations").run(&writer).await?;
         let reader = SqlitePoolOptions::new()
