@@ -6,6 +6,7 @@
 pub mod analysis;
 pub mod api;
 pub mod bench;
+pub mod bench_api;
 pub mod campaign;
 pub mod collapse_study;
 pub mod dashboard;

@@ -333,6 +333,9 @@ impl SimulateArgs {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Read latency of the campaign and its tables while every core
+    /// simulates and the campaign's analysis refreshes.
+    Api(avmfss::bench_api::ApiBenchArgs),
     /// Independent jobs on one thread, then on all cores (rayon).
     Jobs {
         #[arg(long = "n", default_value_t = 256)]
@@ -725,6 +728,12 @@ fn run(cli: Cli) -> Result<()> {
             );
             let e = energy(&mesh, &elasticity, &mut Vec::new());
             println!("{}", serde_json::json!({"energy": e, "forces": forces}));
+        }
+        Command::Bench {
+            what: BenchCommand::Api(args),
+        } => {
+            init_logging("warn");
+            println!("{}", avmfss::bench_api::run(&args)?);
         }
         Command::Bench {
             what:
