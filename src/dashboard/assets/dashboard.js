@@ -72,6 +72,13 @@ async function refreshProgress() {
   document.getElementById("counts").textContent =
     `${c.jobs.done} done, ${c.jobs.running} running, ${c.jobs.queued} queued, ${c.jobs.failed} failed of ${c.job_count}`;
   document.getElementById("eta").textContent = seconds(c.eta_seconds);
+  // A failed refresh of the tables, and results refused by their checks.
+  const problems = [];
+  if (c.analysis_error) problems.push(`The tables are not up to date: ${c.analysis_error}`);
+  if (c.bad_results > 0) problems.push(`${c.bad_results} delivered result(s) failed their checks and were refused (see the jobs' bad_result).`);
+  const alert = document.getElementById("analysis-error");
+  alert.textContent = problems.join(" ");
+  alert.hidden = problems.length === 0;
   bar(document.getElementById("progress"), c.jobs);
   const failed = await json(`/api/campaigns/${campaignId}/jobs?state=failed`);
   rows(document.querySelector("#failed tbody"), failed, (j) => [j.p0, j.v0, j.N, j.seed, j.attempts, j.error || ""]);
@@ -87,7 +94,7 @@ async function refreshAnalysis() {
     json(`/api/campaigns/${campaignId}/fits`),
   ]);
   rows(document.querySelector("#statepoints tbody"), points, (s) => [
-    s.p0, s.v0, s.N, s.seeds,
+    s.p0, s.v0, s.N, s.seeds_failed ? `${s.seeds} (+${s.seeds_failed} failed)` : s.seeds,
     (s.tau_is_lower_bound ? "> " : "") + withError(s.tau, s.tau_err),
     withError(s.chi4_peak, s.chi4_peak_err), text(s.t_peak), withError(s.d_eff, s.d_eff_err), text(s.shape_index, 4),
     s.flags,
