@@ -436,3 +436,49 @@ fn every_pilot_route_and_every_change_needs_the_token() {
         assert_ne!(status, 401, "{route} with the token");
     }
 }
+
+#[test]
+fn failed_seeds_are_counted_and_flagged_in_the_state_point_table() {
+    let dir = scratch_dir("failed-seeds");
+    let server = Server::start(
+        &dir.join("a.db"),
+        &["--workers", "0", "--max-attempts", "1"],
+    );
+    let spec = json!({
+        "name": "failing",
+        "grid": {"p0": [3.8], "v0": [0.5, 0.6], "N": [16], "seeds": 2},
+        "run": {"t_equil": 1, "t_run": 10},
+        "observe": {"t_lag_max": 5, "origin_interval": 1}
+    });
+    let (status, body) = server.post("/api/campaigns", &spec.to_string());
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    // Jobs are leased in grid order: v0 = 0.5 seeds 0 and 1, then v0 = 0.6.
+    let (lease, r) = lease_and_run(&server, "p");
+    assert_eq!(deliver(&server, &lease, &serde_json::to_value(&r).unwrap()).0, 200);
+    for _ in 0..3 {
+        let (status, lease) = server.post("/api/workers/lease", r#"{"worker": "p"}"#);
+        assert_eq!(status, 200);
+        let (status, _) = server.post(
+            "/api/workers/fail",
+            &json!({"hash": lease["hash"], "token": lease["token"], "error": "a cell was crushed"})
+                .to_string(),
+        );
+        assert_eq!(status, 200);
+    }
+    let mut rows = Value::Null;
+    wait_until("both state points in the table", Duration::from_secs(20), || {
+        rows = server.get(&format!("/api/campaigns/{id}/statepoints")).1;
+        rows.as_array().is_some_and(|r| r.len() == 2 && r[1]["seeds_failed"] == 2)
+    });
+    let (some, all) = (&rows[0], &rows[1]);
+    assert_eq!((some["seeds"].as_u64(), some["seeds_failed"].as_u64()), (Some(1), Some(1)));
+    let flags = some["flags"].as_str().unwrap();
+    assert!(
+        flags.contains("1 of 2 seeds failed: seed 1 (a cell was crushed)")
+            && flags.contains("over the survivors"),
+        "{flags}"
+    );
+    assert_eq!((all["seeds"].as_u64(), all["tau"].as_f64()), (Some(0), None));
+    assert!(all["flags"].as_str().unwrap().starts_with("every seed failed: seed 0, 1"), "{all}");
+}
