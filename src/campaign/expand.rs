@@ -54,11 +54,13 @@ fn hash_text(salt: &str, text: &str) -> String {
     hasher.update(salt.as_bytes());
     hasher.update([0u8]);
     hasher.update(text.as_bytes());
-    hasher
-        .finalize()
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    const HEX: &[u8; 16] = b"0123456789abcdef";
+    let mut hex = String::with_capacity(64);
+    for b in hasher.finalize() {
+        hex.push(HEX[usize::from(b >> 4)] as char);
+        hex.push(HEX[usize::from(b & 15)] as char);
+    }
+    hex
 }
 
 /// Floats as floats (`-0.0` as `0.0`); integers stay integers.

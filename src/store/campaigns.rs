@@ -344,7 +344,7 @@ impl Store {
 
 /// Rows per multi-row INSERT: 8 parameters each stays far below SQLite's
 /// limit of 32766, and 100 000 jobs take 100 statements instead of 200 000.
-const INSERT_BATCH: usize = 1000;
+const INSERT_BATCH: usize = 4000;
 
 /// Inserts jobs not yet known and links all of them to the campaign;
 /// returns how many links were new.
