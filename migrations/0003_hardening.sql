@@ -22,3 +22,10 @@ CREATE TABLE job_templates (
     spec TEXT NOT NULL UNIQUE
 );
 ALTER TABLE jobs ADD COLUMN template_id INTEGER REFERENCES job_templates (id);
+
+-- Every lease token handed out: a late result (its lease expired and moved
+-- on) is accepted only with a token once issued for that job.
+CREATE TABLE job_leases (
+    token    TEXT PRIMARY KEY,
+    job_hash TEXT NOT NULL REFERENCES jobs (hash)
+);

@@ -13,6 +13,7 @@
 
 use std::collections::HashMap;
 use std::fmt;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 use tokio::sync::{broadcast, watch, Notify};
@@ -48,6 +49,9 @@ impl fmt::Debug for AnalysisHook {
 struct Refresher {
     snapshot: watch::Receiver<Option<Arc<Snapshot>>>,
     poke: Arc<Notify>,
+    /// Set when the campaign's jobs changed (an extension may link results
+    /// accepted long ago): the next refresh starts from the store.
+    rebuild: Arc<AtomicBool>,
 }
 
 #[derive(Clone)]
@@ -69,14 +73,25 @@ fn panic_message(payload: Box<dyn std::any::Any + Send>) -> String {
         .unwrap_or_else(|| "a panic without a message".into())
 }
 
+/// The samples of stored results; one that does not parse or is not whole
+/// and consistent (stored by an older version) is left out and logged.
 fn samples(stored: &[StoredResult]) -> Vec<JobSample> {
     stored
         .iter()
-        .filter_map(|r| match serde_json::from_str::<JobResult>(&r.json) {
-            Ok(r) => Some(JobSample::from(&r)),
-            Err(e) => {
-                tracing::error!("a stored result does not parse: {e}");
-                None
+        .filter_map(|r| {
+            let result = match serde_json::from_str::<JobResult>(&r.json) {
+                Ok(result) => result,
+                Err(e) => {
+                    tracing::error!(job = %r.hash, "a stored result does not parse: {e}; left out");
+                    return None;
+                }
+            };
+            match result.check_contents() {
+                Ok(()) => Some(JobSample::from(&result)),
+                Err(e) => {
+                    tracing::error!(job = %r.hash, "a stored result fails its checks ({e}); left out");
+                    None
+                }
             }
         })
         .collect()
@@ -121,21 +136,35 @@ impl Analyses {
     fn refresher(
         &self,
         campaign: i64,
-    ) -> (watch::Receiver<Option<Arc<Snapshot>>>, Arc<Notify>) {
+    ) -> (
+        watch::Receiver<Option<Arc<Snapshot>>>,
+        Arc<Notify>,
+        Arc<AtomicBool>,
+    ) {
         let mut map = self.refreshers.lock().expect("refresher map");
         let r = map.entry(campaign).or_insert_with(|| {
             let (publish, snapshot) = watch::channel(None);
             let poke = Arc::new(Notify::new());
-            tokio::spawn(self.clone().refresh_loop(campaign, publish, poke.clone()));
-            Refresher { snapshot, poke }
+            let rebuild = Arc::new(AtomicBool::new(false));
+            tokio::spawn(self.clone().refresh_loop(
+                campaign,
+                publish,
+                poke.clone(),
+                rebuild.clone(),
+            ));
+            Refresher {
+                snapshot,
+                poke,
+                rebuild,
+            }
         });
-        (r.snapshot.clone(), r.poke.clone())
+        (r.snapshot.clone(), r.poke.clone(), r.rebuild.clone())
     }
 
     /// The campaign's latest snapshot, waiting only for its first build.
     pub async fn snapshot(&self, campaign: i64) -> Result<Arc<Snapshot>, StoreError> {
         self.store.campaign_exists(campaign).await?;
-        let (mut rx, _) = self.refresher(campaign);
+        let (mut rx, _, _) = self.refresher(campaign);
         let built = rx
             .wait_for(|s| s.is_some())
             .await
@@ -163,9 +192,24 @@ impl Analyses {
         self.refresher(campaign).1.notify_one();
     }
 
+    /// Makes the campaign's next refresh start from the store.
+    fn rebuild(&self, campaign: i64) {
+        let (_, poke, rebuild) = self.refresher(campaign);
+        rebuild.store(true, Ordering::SeqCst);
+        poke.notify_one();
+    }
+
     fn poke_all(&self) {
         let map = self.refreshers.lock().expect("refresher map");
         for r in map.values() {
+            r.poke.notify_one();
+        }
+    }
+
+    fn rebuild_all(&self) {
+        let map = self.refreshers.lock().expect("refresher map");
+        for r in map.values() {
+            r.rebuild.store(true, Ordering::SeqCst);
             r.poke.notify_one();
         }
     }
@@ -175,20 +219,33 @@ impl Analyses {
         campaign: i64,
         publish: watch::Sender<Option<Arc<Snapshot>>>,
         poke: Arc<Notify>,
+        rebuild: Arc<AtomicBool>,
     ) {
         let mut stop = self.stop.clone();
         let mut folded: Option<Folded> = None;
         loop {
+            if rebuild.swap(false, Ordering::SeqCst) {
+                folded = None;
+            }
             match self.refresh(campaign, folded.take()).await {
-                Ok((next, touched)) => {
-                    if touched.is_some() || publish.borrow().is_none() {
-                        publish.send_replace(Some(Arc::new(Snapshot {
-                            analysis: Arc::new(next.analysis.clone()),
-                            results: next.results,
-                            error: None,
-                        })));
-                    }
-                    for key in touched.unwrap_or_default() {
+                Ok((next, published)) => {
+                    let touched = match published {
+                        Some((analysis, touched)) => {
+                            publish.send_replace(Some(Arc::new(Snapshot {
+                                analysis,
+                                results: next.results,
+                                error: None,
+                            })));
+                            touched
+                        }
+                        None => {
+                            if publish.borrow().is_none() {
+                                publish.send_replace(Some(Arc::new(Snapshot::default())));
+                            }
+                            Vec::new()
+                        }
+                    };
+                    for key in touched {
                         let _ = self.events.send(Event::StatePoint {
                             campaign,
                             p0: key.p0.0,
@@ -217,12 +274,12 @@ impl Analyses {
 
     /// Folds in what the store has that `folded` lacks (everything when it
     /// is `None`); returns the new state and, when anything changed, the
-    /// state points whose numbers did.
+    /// copy to publish and the state points whose numbers changed.
     async fn refresh(
         &self,
         campaign: i64,
         folded: Option<Folded>,
-    ) -> Result<(Folded, Option<Vec<Key>>), String> {
+    ) -> Result<(Folded, Option<(Arc<CampaignAnalysis>, Vec<Key>)>), String> {
         let store_error = |e: StoreError| format!("reading the store: {e}");
         let position = folded.as_ref().map_or(0, |f| f.position);
         let new = self
@@ -266,14 +323,16 @@ impl Analyses {
             }
             let touched = folded.analysis.add_many(batch);
             folded.analysis.set_failures(failed);
-            (folded, touched)
+            // The published copy is made here too, off the runtime.
+            let published = Arc::new(folded.analysis.clone());
+            (folded, published, touched)
         })
         .await;
         match worked {
-            Ok((mut folded, touched)) => {
+            Ok((mut folded, published, touched)) => {
                 folded.position = last.unwrap_or(folded.position);
                 folded.results += count;
-                Ok((folded, Some(touched)))
+                Ok((folded, Some((published, touched))))
             }
             // The analysis it held may be half-updated: the next poke
             // rebuilds from the store.
@@ -300,10 +359,12 @@ impl Analyses {
                     }
                     // A failure may be final: the state-point table lists it.
                     Ok(Event::JobFailed { .. }) => me.poke_all(),
+                    // Extended: its jobs may include results accepted long ago.
+                    Ok(Event::Campaign { id }) => me.rebuild(id),
                     Ok(_) => {}
                     Err(broadcast::error::RecvError::Lagged(missed)) => {
-                        tracing::warn!("live analysis missed {missed} events; refreshing all");
-                        me.poke_all();
+                        tracing::warn!("live analysis missed {missed} events; rebuilding all");
+                        me.rebuild_all();
                     }
                     Err(broadcast::error::RecvError::Closed) => return,
                 }

@@ -74,6 +74,12 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         Err(e) => return Err(e.into()),
     };
     running.state.wake.notify_waiters();
+    // The live analysis starts this campaign over (an edited file may link
+    // results accepted earlier).
+    let _ = running
+        .state
+        .events
+        .send(crate::queue::Event::Campaign { id });
     println!("dashboard: http://{}/campaigns/{id}", running.addr);
 
     let bar = ProgressBar::new(jobs.len() as u64).with_style(
@@ -114,11 +120,12 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
     // The live analysis has folded in every result by now; take its tables.
     let analysis = loop {
         let snapshot = running.state.analyses.snapshot(id).await?;
+        if let Some(error) = &snapshot.error {
+            running.stop().await?;
+            bail!("the analysis failed, no tables written: {error}");
+        }
         let c = store.campaign(id).await?;
         if snapshot.results as i64 >= c.jobs.done {
-            if let Some(error) = &snapshot.error {
-                bail!("the analysis failed: {error}");
-            }
             break snapshot.analysis.clone();
         }
         tokio::time::sleep(Duration::from_millis(50)).await;

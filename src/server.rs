@@ -88,8 +88,12 @@ pub struct Running {
 /// Opens the store, binds the address (falling back to a free port when
 /// `fallback_port` is set and the address is taken) and starts everything.
 pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<Running> {
-    let store = Store::open(&config.db).await?;
+    // The lock first: a second server must not even migrate a live database.
+    if let Some(parent) = config.db.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
+    }
     let lock = lock_database(&config.db)?;
+    let store = Store::open(&config.db).await?;
     let instance = uuid::Uuid::new_v4().simple().to_string()[..12].to_string();
     let recovered = store.start_instance(&instance).await?;
     if recovered > 0 {

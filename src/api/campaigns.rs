@@ -9,7 +9,9 @@ use axum::http::StatusCode;
 use axum::Json;
 use serde::{Deserialize, Serialize};
 
-use crate::campaign::{check_job_count, expand, grid_key, parse_json, CampaignSpec, Limits, Seeds};
+use crate::campaign::{
+    check_job_count, expand, grid_key, parse_json, run_lengths, CampaignSpec, Limits, Seeds,
+};
 use crate::job::FieldError;
 use crate::live::Analyses;
 use crate::queue::Event;
@@ -292,7 +294,28 @@ impl Extension {
         }
         if !self.t_run.is_empty() {
             match &mut spec.run.t_run {
-                crate::campaign::RunLength::PerV0(table) => table.extend(self.t_run),
+                crate::campaign::RunLength::PerV0(table) => {
+                    // A v0 keeps its run length: another would be new jobs
+                    // at the same state points, mixed into its averages.
+                    let known = run_lengths(table)?;
+                    // Its keys are numbers, each v0 once.
+                    run_lengths(&self.t_run)?;
+                    for (key, t) in self.t_run {
+                        let v0 = grid_key(key.trim().parse::<f64>().expect("checked"));
+                        match known.get(&v0) {
+                            Some(&old) if old != t => {
+                                return Err(FieldError::new(
+                                    &format!("t_run.{key}"),
+                                    format!("this v0 runs for {old} already; a campaign keeps one run length per v0 (start a new campaign for another)"),
+                                ))
+                            }
+                            Some(_) => {}
+                            None => {
+                                table.insert(key, t);
+                            }
+                        }
+                    }
+                }
                 crate::campaign::RunLength::Fixed(_) => {
                     return Err(FieldError::new(
                         "t_run",

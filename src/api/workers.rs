@@ -155,7 +155,10 @@ pub async fn result(
         ));
     }
     let text = serde_json::to_string(&delivery.result).expect("results serialise");
-    let by = format!("remote:{}", delivery.worker.as_deref().unwrap_or("unnamed"));
+    let by = format!(
+        "remote:{}",
+        clip(delivery.worker.as_deref().unwrap_or("unnamed"), 200)
+    );
     match state
         .store
         .complete(
@@ -171,11 +174,20 @@ pub async fn result(
             let _ = state.events.send(Event::JobDone(finished));
             Ok(Json(serde_json::json!({"accepted": true})))
         }
-        None => Err(ApiError::field(
-            StatusCode::CONFLICT,
-            "hash",
-            "the job is done already (another copy of its result was accepted first)",
-        )),
+        None => Err(
+            match state.store.job_state(&delivery.hash).await?.as_deref() {
+                Some("done") => ApiError::field(
+                    StatusCode::CONFLICT,
+                    "hash",
+                    "the job is done already (another copy of its result was accepted first)",
+                ),
+                _ => ApiError::field(
+                    StatusCode::CONFLICT,
+                    "token",
+                    "this token was never issued for this job; lease it first",
+                ),
+            },
+        ),
     }
 }
 
@@ -187,11 +199,18 @@ pub struct Failure {
     error: String,
 }
 
+/// At most `chars` characters of a client's text, for what the store keeps
+/// and the event streams carry.
+fn clip(text: &str, chars: usize) -> String {
+    text.chars().take(chars).collect()
+}
+
 pub async fn fail(
     State(state): State<AppState>,
     raw: Result<Bytes, BytesRejection>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
-    let failure: Failure = parse(raw)?;
+    let mut failure: Failure = parse(raw)?;
+    failure.error = clip(&failure.error, 2000);
     if state
         .store
         .fail(

@@ -1,6 +1,6 @@
 //! Validation of a campaign and its expansion into jobs.
 
-use std::collections::HashSet;
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::Arc;
 
 use sha2::{Digest, Sha256};
@@ -157,20 +157,41 @@ pub fn check_job_count(grid: &Grid, limits: &Limits) -> Result<usize, FieldError
     Ok(count as usize)
 }
 
+/// The run lengths of a `t_run` table by grid key of their v0; a key that
+/// is not a number, or names a v0 twice (`"0.5"` and `"0.50"`), is refused.
+pub fn run_lengths(table: &BTreeMap<String, f64>) -> Result<HashMap<u64, f64>, FieldError> {
+    let mut out = HashMap::with_capacity(table.len());
+    for (key, &t) in table {
+        let v0 = key.trim().parse::<f64>().map_err(|_| {
+            FieldError::new(
+                &format!("run.t_run.{key}"),
+                format!("'{key}' is not a number; key the table by v0 values"),
+            )
+        })?;
+        if out.insert(grid_key(v0), t).is_some() {
+            return Err(FieldError::new(
+                &format!("run.t_run.{key}"),
+                format!("v0 = {v0} has two entries; keep one"),
+            ));
+        }
+    }
+    Ok(out)
+}
+
 /// The run length of the jobs at `v0`.
-fn t_run_at(spec: &CampaignSpec, v0: f64) -> Result<f64, FieldError> {
+fn t_run_at(
+    spec: &CampaignSpec,
+    table: &HashMap<u64, f64>,
+    v0: f64,
+) -> Result<f64, FieldError> {
     match &spec.run.t_run {
         RunLength::Fixed(t) => Ok(*t),
-        RunLength::PerV0(table) => table
-            .iter()
-            .find(|(key, _)| key.trim().parse::<f64>().ok() == Some(v0))
-            .map(|(_, &t)| t)
-            .ok_or_else(|| {
-                FieldError::new(
-                    "run.t_run",
-                    format!("the table has no entry for v0 = {v0}; add \"{v0}\" = <time>"),
-                )
-            }),
+        RunLength::PerV0(_) => table.get(&grid_key(v0)).copied().ok_or_else(|| {
+            FieldError::new(
+                "run.t_run",
+                format!("the table has no entry for v0 = {v0}; add \"{v0}\" = <time>"),
+            )
+        }),
     }
 }
 
@@ -221,19 +242,23 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
             format!("seed {s} is listed twice"),
         ));
     }
-    if let RunLength::PerV0(table) = &spec.run.t_run {
-        for key in table.keys() {
-            match key.trim().parse::<f64>() {
-                Ok(v) if grid.v0.iter().any(|&x| grid_key(x) == grid_key(v)) => {}
-                _ => {
+    let run_lengths = match &spec.run.t_run {
+        RunLength::PerV0(table) => {
+            let lengths = run_lengths(table)?;
+            let v0s: HashSet<u64> = grid.v0.iter().map(|&v| grid_key(v)).collect();
+            for key in table.keys() {
+                let v0 = key.trim().parse::<f64>().expect("checked by run_lengths");
+                if !v0s.contains(&grid_key(v0)) {
                     return Err(FieldError::new(
                         &format!("run.t_run.{key}"),
-                        format!("'{key}' is not one of the grid's v0 values {:?}", grid.v0),
-                    ))
+                        format!("'{key}' is not one of the grid's v0 values"),
+                    ));
                 }
             }
+            lengths
         }
-    }
+        RunLength::Fixed(_) => HashMap::new(),
+    };
     let a = &spec.analysis;
     if let Some(t) = a.fit_tau_min {
         if !(t > 0.0 && t.is_finite()) {
@@ -265,7 +290,7 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
     let mut jobs = Vec::with_capacity(count);
     for &p0 in &grid.p0 {
         for &v0 in &grid.v0 {
-            let t_run = t_run_at(spec, v0)?;
+            let t_run = t_run_at(spec, &run_lengths, v0)?;
             for &n in &grid.n {
                 let template = JobSpec {
                     n,

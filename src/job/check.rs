@@ -48,6 +48,13 @@ impl JobResult {
                 "the result is not of this job (its spec hashes differently)",
             ));
         }
+        self.check_contents()
+    }
+
+    /// The checks of [`JobResult::check`] but its identity: a whole, finite,
+    /// self-consistent result of its own spec. Stored results (perhaps of
+    /// an earlier simulator version) are read with this.
+    pub fn check_contents(&self) -> Result<(), FieldError> {
         let spec = &self.spec;
         spec.validate()
             .map_err(|e| bad(&format!("spec.{}", e.field), e.message))?;
@@ -111,6 +118,20 @@ impl JobResult {
                 ));
             }
         }
+        // The origins compared at each lag follow from the spec alone: an
+        // origin opens every `samples_per_origin` samples of the `S` taken
+        // after the first, and lag `l` compares those at most `S - l` in.
+        let plan = spec.sampling_plan();
+        let samples = (spec.t_run / spec.dt).round() as u64 / plan.steps_per_sample;
+        let counts: Vec<u64> = plan
+            .lags
+            .iter()
+            .map(|&l| {
+                samples
+                    .checked_sub(l)
+                    .map_or(0, |room| room / plan.samples_per_origin + 1)
+            })
+            .collect();
         let len = self.lags.len();
         let arrays: [(&str, usize, bool); 4] = [
             ("n", self.n.len(), fs || msd),
@@ -129,16 +150,12 @@ impl JobResult {
         }
         for i in 0..self.n.len() {
             let n = self.n[i];
-            if i == 0 && n == 0 {
-                return Err(bad("n[0]", "no origin was compared at lag 0"));
-            }
-            if i > 0 && n > self.n[i - 1] {
+            if n != counts[i] {
                 return Err(bad(
                     &format!("n[{i}]"),
                     format!(
-                        "origins compared cannot grow with the lag: {} at lag {}, {n} at lag {i}",
-                        self.n[i - 1],
-                        i - 1
+                        "the spec compares {} origins at lag {i}, the result says {n}",
+                        counts[i]
                     ),
                 ));
             }

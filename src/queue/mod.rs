@@ -213,11 +213,27 @@ impl LocalWorker {
                 .await;
         }
         let text = serde_json::to_string(result).expect("results serialise");
-        match self
-            .store
-            .complete(&job.hash, &job.token, &self.owner, &text, result.wall_seconds)
-            .await?
-        {
+        // A finished result is worth retrying for: a database error (a full
+        // disk, a lock held too long) is tried again with backoff, up to a
+        // lease length, before the job is left to the reaper.
+        let mut wait = Duration::from_millis(100);
+        let started = std::time::Instant::now();
+        let stored = loop {
+            match self
+                .store
+                .complete(&job.hash, &job.token, &self.owner, &text, result.wall_seconds)
+                .await
+            {
+                Ok(stored) => break stored,
+                Err(e) if started.elapsed().as_secs_f64() < self.config.lease_secs => {
+                    tracing::warn!(job = %job.hash, "storing the result failed ({e}); retrying in {wait:?}");
+                    tokio::time::sleep(wait).await;
+                    wait = (wait * 2).min(Duration::from_secs(5));
+                }
+                Err(e) => return Err(e),
+            }
+        };
+        match stored {
             Some(finished) => {
                 let _ = self.events.send(Event::JobDone(finished));
             }

@@ -309,23 +309,51 @@ fn deliver(shared: &Shared, hash: &str, body: &serde_json::Value) {
         .post("/api/workers/result", body, shared.config.retry_for)
     {
         Ok(Answer::Ok(_)) => shared.summary.lock().expect("lock").jobs_done += 1,
-        Ok(Answer::Refused(status, text)) => {
+        Ok(Answer::Refused(status, text)) if final_refusal(status, &text) => {
             // 409: another copy was accepted first; 422: the checks failed.
             tracing::warn!(job = %hash, "result refused ({status}): {text}")
         }
+        Ok(Answer::Refused(status, text)) => {
+            // A refusal that is not about the result (a changed token, a
+            // proxy): keep it for later.
+            tracing::warn!(job = %hash, "result not taken ({status}): {text}; spooling it");
+            spool(shared, hash, body);
+        }
         Ok(Answer::NoContent) => {}
         Err(e) => {
-            // Keep it; it is sent again at the next start or the end.
-            let path = shared.config.spool.join(format!("{hash}.json"));
-            match std::fs::write(&path, serde_json::to_vec(body).expect("json")) {
-                Ok(()) => {
-                    tracing::warn!(job = %hash, "server unreachable ({e:#}); result kept in {}", path.display());
-                    shared.summary.lock().expect("lock").results_spooled += 1;
-                }
-                Err(io) => {
-                    tracing::error!(job = %hash, "result lost: cannot write {}: {io}", path.display())
-                }
-            }
+            tracing::warn!(job = %hash, "server unreachable ({e:#}); spooling the result");
+            spool(shared, hash, body);
+        }
+    }
+}
+
+/// Whether a 4xx answer to a result settles it: 409 (the job is done, or
+/// the token was never the job's) or 422 from the result's checks. Anything
+/// else (401 after a token change, a proxy's 404 or 413) may pass later.
+fn final_refusal(status: u16, text: &str) -> bool {
+    let field = serde_json::from_str::<serde_json::Value>(text)
+        .ok()
+        .and_then(|v| v["field"].as_str().map(str::to_string))
+        .unwrap_or_default();
+    status == 409 || (status == 422 && field.starts_with("result"))
+}
+
+/// Keeps a result to send again before the next lease, at the end, or at
+/// the next start.
+fn spool(shared: &Shared, hash: &str, body: &serde_json::Value) {
+    let path = shared.config.spool.join(format!("{hash}.json"));
+    // Written whole under a temporary name, then renamed: a reader never
+    // sees half a file.
+    let partial = shared.config.spool.join(format!("{hash}.json.partial"));
+    let written = std::fs::write(&partial, serde_json::to_vec(body).expect("json"))
+        .and_then(|()| std::fs::rename(&partial, &path));
+    match written {
+        Ok(()) => {
+            tracing::warn!(job = %hash, "result kept in {}", path.display());
+            shared.summary.lock().expect("lock").results_spooled += 1;
+        }
+        Err(io) => {
+            tracing::error!(job = %hash, "result lost: cannot write {}: {io}", path.display())
         }
     }
 }
@@ -370,7 +398,7 @@ fn resend_spooled(shared: &Shared) {
                 s.results_resent += 1;
                 s.jobs_done += 1;
             }
-            Ok(Answer::Refused(..)) => {
+            Ok(Answer::Refused(status, text)) if final_refusal(status, &text) => {
                 let _ = std::fs::remove_file(&path);
             }
             _ => {}

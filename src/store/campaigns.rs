@@ -1,6 +1,6 @@
 //! Campaigns and the jobs they hold.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 use sqlx::{QueryBuilder, Row, Sqlite};
 
@@ -82,6 +82,7 @@ pub struct FailedJob {
 #[derive(Clone, Debug)]
 pub struct StoredResult {
     pub position: i64,
+    pub hash: String,
     pub json: String,
 }
 
@@ -299,7 +300,7 @@ impl Store {
         position: i64,
     ) -> Result<Vec<StoredResult>, StoreError> {
         let rows = sqlx::query(
-            "SELECT r.rowid AS position, r.result FROM campaign_jobs cj
+            "SELECT r.rowid AS position, r.job_hash, r.result FROM campaign_jobs cj
              JOIN results r ON r.job_hash = cj.job_hash
              WHERE cj.campaign_id = ? AND r.rowid > ? ORDER BY r.rowid",
         )
@@ -311,6 +312,7 @@ impl Store {
             .iter()
             .map(|r| StoredResult {
                 position: r.get("position"),
+                hash: r.get("job_hash"),
                 json: r.get("result"),
             })
             .collect())
@@ -355,21 +357,29 @@ async fn insert_jobs(
 ) -> Result<u64, sqlx::Error> {
     let created = now();
     // One template per state point; jobs name theirs by id.
-    let mut templates: HashMap<&str, i64> = HashMap::new();
+    let mut distinct: Vec<&str> = Vec::new();
+    let mut seen: HashSet<&str> = HashSet::new();
     for job in jobs {
-        if templates.contains_key(&*job.template) {
-            continue;
+        if seen.insert(&job.template) {
+            distinct.push(&job.template);
         }
-        sqlx::query("INSERT OR IGNORE INTO job_templates (spec) VALUES (?)")
-            .bind(&*job.template)
-            .execute(&mut **tx)
-            .await?;
-        let id: i64 = sqlx::query("SELECT id FROM job_templates WHERE spec = ?")
-            .bind(&*job.template)
-            .fetch_one(&mut **tx)
-            .await?
-            .get("id");
-        templates.insert(&job.template, id);
+    }
+    let mut templates: HashMap<&str, i64> = HashMap::with_capacity(distinct.len());
+    for batch in distinct.chunks(INSERT_BATCH) {
+        let mut insert = QueryBuilder::<Sqlite>::new("INSERT OR IGNORE INTO job_templates (spec) ");
+        insert.push_values(batch, |mut row, t| {
+            row.push_bind(*t);
+        });
+        insert.build().execute(&mut **tx).await?;
+        let mut select = QueryBuilder::<Sqlite>::new("SELECT id, spec FROM job_templates WHERE spec IN ");
+        select.push_tuples(batch, |mut row, t| {
+            row.push_bind(*t);
+        });
+        for row in select.build().fetch_all(&mut **tx).await? {
+            let spec: String = row.get("spec");
+            let key = *seen.get(spec.as_str()).expect("a template asked for");
+            templates.insert(key, row.get("id"));
+        }
     }
     let mut linked = 0;
     for batch in jobs.chunks(INSERT_BATCH) {

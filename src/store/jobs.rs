@@ -67,6 +67,7 @@ impl Store {
     /// Claims the oldest queued job of an active campaign for `owner`.
     pub async fn claim(&self, owner: &str, lease_secs: f64) -> Result<Option<Claimed>, StoreError> {
         let token = uuid::Uuid::new_v4().to_string();
+        let mut tx = self.writer.begin().await?;
         let row = sqlx::query(
             "UPDATE jobs SET state = 'running', attempts = attempts + 1,
                  lease_owner = ?, lease_token = ?, lease_expires = ?
@@ -81,11 +82,18 @@ impl Store {
         .bind(owner)
         .bind(&token)
         .bind(now() + lease_secs)
-        .fetch_optional(&self.writer)
+        .fetch_optional(&mut *tx)
         .await?;
         let Some(row) = row else {
             return Ok(None);
         };
+        let hash: String = row.get("hash");
+        sqlx::query("INSERT INTO job_leases (token, job_hash) VALUES (?, ?)")
+            .bind(&token)
+            .bind(&hash)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
         let spec = match row.get::<Option<i64>, _>("template_id") {
             // Jobs stored before templates hold their own spec.
             None => row.get("spec"),
@@ -102,7 +110,7 @@ impl Store {
             }
         };
         Ok(Some(Claimed {
-            hash: row.get("hash"),
+            hash,
             spec,
             token,
             attempts: row.get("attempts"),
@@ -128,12 +136,12 @@ impl Store {
     }
 
     /// Stores the result of a job that is not done yet and returns the job
-    /// (for the live views); `None` when it is done already, which changes
-    /// nothing. The token need not hold the lease any more: a job's result
-    /// is deterministic, so a late copy (a pilot that was cut off for longer
-    /// than its lease) is as good as the one a second worker would deliver,
-    /// and whichever arrives first counts, once. The caller has checked that
-    /// the result is of this job.
+    /// (for the live views); `None` when it is done already or the token was
+    /// never issued for it, which changes nothing. The token need not hold
+    /// the lease any more: a job's result is deterministic, so a late copy
+    /// (a pilot that was cut off for longer than its lease) is as good as
+    /// the one a second worker would deliver, and whichever arrives first
+    /// counts, once. The caller has checked that the result is of this job.
     pub async fn complete(
         &self,
         hash: &str,
@@ -148,7 +156,8 @@ impl Store {
                  done_by = CASE WHEN lease_token = ? THEN lease_owner ELSE ? END,
                  lease_owner = NULL, lease_token = NULL, lease_expires = NULL,
                  error = NULL, wall_seconds = ?, finished_at = ?
-             WHERE hash = ? AND state != 'done'
+             WHERE hash = ? AND state != 'done' AND (lease_token = ? OR EXISTS (
+                 SELECT 1 FROM job_leases l WHERE l.token = ? AND l.job_hash = jobs.hash))
              RETURNING p0, v0, n",
         )
         .bind(token)
@@ -156,6 +165,8 @@ impl Store {
         .bind(wall_seconds)
         .bind(now())
         .bind(hash)
+        .bind(token)
+        .bind(token)
         .fetch_optional(&mut *tx)
         .await?;
         let Some(row) = row else {
@@ -182,6 +193,15 @@ impl Store {
             n: row.get("n"),
             campaigns,
         }))
+    }
+
+    /// The job's state (`queued`, `running`, `done`, `failed`), if it exists.
+    pub async fn job_state(&self, hash: &str) -> Result<Option<String>, StoreError> {
+        Ok(sqlx::query("SELECT state FROM jobs WHERE hash = ?")
+            .bind(hash)
+            .fetch_optional(&self.reader)
+            .await?
+            .map(|r| r.get("state")))
     }
 
     /// Counts a delivered result that failed its checks, with the reason.

@@ -482,3 +482,52 @@ fn failed_seeds_are_counted_and_flagged_in_the_state_point_table() {
     assert_eq!((all["seeds"].as_u64(), all["tau"].as_f64()), (Some(0), None));
     assert!(all["flags"].as_str().unwrap().starts_with("every seed failed: seed 0, 1"), "{all}");
 }
+
+#[test]
+fn an_extension_that_links_finished_jobs_shows_them_and_keeps_run_lengths() {
+    let dir = scratch_dir("extend-linked");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "2"]);
+    let grid = |name: &str, seeds: u64| {
+        json!({
+            "name": name,
+            "grid": {"p0": [3.8], "v0": [0.5], "N": [16], "seeds": seeds},
+            "run": {"t_equil": 1, "t_run": {"0.5": 10}},
+            "observe": {"t_lag_max": 5, "origin_interval": 1}
+        })
+        .to_string()
+    };
+    let (_, a) = server.post("/api/campaigns", &grid("a", 3));
+    server.wait_done(a["id"].as_i64().unwrap(), Duration::from_secs(60));
+    // B shares A's seed 0; its tables are built with that one.
+    let (_, b) = server.post("/api/campaigns", &grid("b", 1));
+    let b = b["id"].as_i64().unwrap();
+    server.wait_done(b, Duration::from_secs(60));
+    wait_until("b's first table", Duration::from_secs(20), || {
+        server.get(&format!("/api/campaigns/{b}/statepoints")).1[0]["seeds"] == 1
+    });
+    // Extended to A's seeds: no job runs, yet the tables must show them.
+    let (status, ext) = server.post(
+        &format!("/api/campaigns/{b}/extend"),
+        r#"{"grid": {"seeds": 3}}"#,
+    );
+    assert_eq!(status, 200, "{ext}");
+    wait_until("the linked results in b's table", Duration::from_secs(20), || {
+        server.get(&format!("/api/campaigns/{b}/statepoints")).1[0]["seeds"] == 3
+    });
+    // A v0 keeps its run length; a new v0 may bring its own.
+    let (status, refused) = server.post(
+        &format!("/api/campaigns/{b}/extend"),
+        r#"{"t_run": {"0.50": 20}}"#,
+    );
+    assert_eq!((status, refused["field"].as_str()), (422, Some("t_run.0.50")), "{refused}");
+    let (status, twice) = server.post(
+        &format!("/api/campaigns/{b}/extend"),
+        r#"{"grid": {"v0": [0.6]}, "t_run": {"0.6": 10, "0.60": 20}}"#,
+    );
+    assert_eq!(status, 422, "{twice}");
+    let (status, ok) = server.post(
+        &format!("/api/campaigns/{b}/extend"),
+        r#"{"grid": {"v0": [0.6]}, "t_run": {"0.6": 10}}"#,
+    );
+    assert_eq!((status, ok["added"].as_u64()), (200, Some(3)), "{ok}");
+}

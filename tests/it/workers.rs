@@ -132,9 +132,11 @@ fn foreign_or_repeated_results_are_refused() {
         422,
         "a result of another job"
     );
-    // A result of the right job is accepted whatever the token (a late
-    // copy counts while the job is not done), and only once.
-    let (status, ok) = send("not-the-token", &result);
+    let (status, refused) = send("not-the-token", &result);
+    assert_eq!((status, refused["field"].as_str()), (409, Some("token")), "a token never issued");
+    // With a token issued for the job it is accepted (a late copy counts
+    // while the job is not done), and only once.
+    let (status, ok) = send(lease["token"].as_str().unwrap(), &result);
     assert_eq!((status, ok["accepted"].as_bool()), (200, Some(true)));
     assert_eq!(
         send(lease["token"].as_str().unwrap(), &result).0,
