@@ -5,6 +5,9 @@ ALTER TABLE jobs ADD COLUMN bad_result TEXT;
 
 -- Each start of a server on this database; its local workers' lease owners
 -- carry the id, so the leases a killed instance held can be told apart.
+-- How often a server died while its local worker ran the job: a job that
+-- takes the process down fails after as many recoveries as attempts.
+ALTER TABLE jobs ADD COLUMN recoveries INTEGER NOT NULL DEFAULT 0;
 CREATE TABLE server_instances (
     id         TEXT PRIMARY KEY,
     pid        INTEGER NOT NULL,

@@ -23,6 +23,9 @@ use crate::job::JobResult;
 use crate::queue::Event;
 use crate::store::{FailedJob, Store, StoreError, StoredResult};
 
+/// How long a request waits for a campaign's first analysis before a 503.
+const FIRST_BUILD_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
+
 /// What the tables are served from.
 #[derive(Debug, Default)]
 pub struct Snapshot {
@@ -161,13 +164,18 @@ impl Analyses {
         (r.snapshot.clone(), r.poke.clone(), r.rebuild.clone())
     }
 
-    /// The campaign's latest snapshot, waiting only for its first build.
+    /// The campaign's latest snapshot, waiting only for its first build,
+    /// and for that at most `FIRST_BUILD_WAIT`.
     pub async fn snapshot(&self, campaign: i64) -> Result<Arc<Snapshot>, StoreError> {
         self.store.campaign_exists(campaign).await?;
         let (mut rx, _, _) = self.refresher(campaign);
-        let built = rx
-            .wait_for(|s| s.is_some())
+        let built = tokio::time::timeout(FIRST_BUILD_WAIT, rx.wait_for(|s| s.is_some()))
             .await
+            .map_err(|_| {
+                StoreError::NotReady(format!(
+                    "the tables of campaign {campaign} are being built; ask again in a few seconds"
+                ))
+            })?
             .map(|s| s.clone().expect("built"));
         // The refresher only ends when the server stops.
         Ok(built.unwrap_or_default())

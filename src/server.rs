@@ -95,7 +95,9 @@ pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<R
     let lock = lock_database(&config.db)?;
     let store = Store::open(&config.db).await?;
     let instance = uuid::Uuid::new_v4().simple().to_string()[..12].to_string();
-    let recovered = store.start_instance(&instance).await?;
+    let recovered = store
+        .start_instance(&instance, config.queue.max_attempts)
+        .await?;
     if recovered > 0 {
         tracing::info!(
             instance,

@@ -113,6 +113,13 @@ pub async fn heartbeat(
         Ok(Json(
             serde_json::json!({"ok": true, "lease_secs": state.lease_secs}),
         ))
+    } else if state.store.job_state(&beat.hash).await?.as_deref() == Some("done") {
+        // Another copy was accepted: the worker may stop its run.
+        Err(ApiError::field(
+            StatusCode::GONE,
+            "hash",
+            "the job is done (another copy of its result was accepted); stop running it",
+        ))
     } else {
         Err(lease_lost())
     }

@@ -5,5 +5,5 @@ mod check;
 mod run;
 mod spec;
 
-pub use run::{run_job, JobError};
+pub use run::{run_job, run_job_until, JobError};
 pub use spec::{FieldError, JobResult, JobSpec, Observable};

@@ -1,5 +1,6 @@
 //! Running a job: the initial mesh, the equilibration, the sampled run.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use crate::sim::observe::Sampler;
@@ -15,6 +16,27 @@ pub enum JobError {
     /// The run went bad; it wrote no result.
     #[error("simulation failed: {0}")]
     Sim(SimError),
+    /// Stopped on request (another copy of the job was accepted first).
+    #[error("stopped: the job was finished elsewhere")]
+    Cancelled,
+}
+
+/// Steps between two looks at the stop flag outside the sampled loop; a
+/// multiple of the invariant-check interval, so the chunks change nothing.
+const STOP_CHECK_STEPS: u64 = 10_000;
+
+/// `steps` steps in chunks, stopping early when `stop` is set.
+fn run_steps_until(sim: &mut Simulation, steps: u64, stop: &AtomicBool) -> Result<(), JobError> {
+    let mut left = steps;
+    while left > 0 {
+        if stop.load(Ordering::Relaxed) {
+            return Err(JobError::Cancelled);
+        }
+        let chunk = left.min(STOP_CHECK_STEPS);
+        sim.run_steps(chunk)?;
+        left -= chunk;
+    }
+    Ok(())
 }
 
 // Written out rather than `#[from]`, which would also make the inner error
@@ -34,12 +56,20 @@ impl From<SimError> for JobError {
 /// Runs one job to its result. Deterministic: the same spec gives the same
 /// result, bit for bit, but for `wall_seconds`.
 pub fn run_job(spec: &JobSpec) -> Result<JobResult, JobError> {
+    run_job_until(spec, &AtomicBool::new(false))
+}
+
+/// [`run_job`] that gives up with [`JobError::Cancelled`] soon after `stop`
+/// turns true (it is read every sample and every 10 000 other steps); the
+/// result, when there is one, is the same.
+pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, JobError> {
     spec.validate()?;
     let started = Instant::now();
     let mut streams = JobStreams::from_seed(spec.seed);
     let mesh = initial_mesh(spec.n, spec.p0, &mut streams)?;
     let mut sim = Simulation::new(mesh, spec.dynamics(), streams.noise)?;
-    sim.advance(spec.t_equil)?;
+    run_steps_until(&mut sim, (spec.t_equil / spec.dt).round() as u64, stop)?;
+    sim.check()?;
     let t1_equil = sim.t1_count;
 
     let plan = spec.sampling_plan();
@@ -54,6 +84,9 @@ pub fn run_job(spec: &JobSpec) -> Result<JobResult, JobError> {
     let mut sampler = Sampler::new(plan.clone(), &sim.mesh);
     if sampling {
         for _ in 0..samples {
+            if stop.load(Ordering::Relaxed) {
+                return Err(JobError::Cancelled);
+            }
             sim.run_steps(steps_per_sample)?;
             sampler.sample(&sim.mesh);
         }
@@ -66,7 +99,7 @@ pub fn run_job(spec: &JobSpec) -> Result<JobResult, JobError> {
     } else {
         0
     };
-    sim.run_steps(run_steps - done)?;
+    run_steps_until(&mut sim, run_steps - done, stop)?;
     sim.check()?;
 
     let observations = sampler.finish();

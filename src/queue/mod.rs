@@ -5,13 +5,14 @@
 //! lease while it runs, and stores the result or the failure. On shutdown a
 //! worker gives its running job back to the queue.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 use tokio::sync::{broadcast, watch, Notify};
 use tokio::task::JoinHandle;
 
-use crate::job::{run_job, JobResult, JobSpec};
+use crate::job::{run_job_until, JobError, JobResult, JobSpec};
 use crate::store::{FinishedJob, Store};
 
 /// What the service tells its live views.
@@ -161,8 +162,11 @@ impl LocalWorker {
             }
         };
         let (tx, mut rx) = tokio::sync::oneshot::channel();
+        // Set when another copy of the job was accepted: the run stops.
+        let stop = Arc::new(AtomicBool::new(false));
+        let stop_run = stop.clone();
         self.threads.spawn(move || {
-            let outcome = std::panic::catch_unwind(|| run_job(&spec));
+            let outcome = std::panic::catch_unwind(|| run_job_until(&spec, &stop_run));
             let _ = tx.send(outcome);
         });
         let mut heartbeat =
@@ -178,7 +182,13 @@ impl LocalWorker {
                     // while the job is not done.
                     match self.store.heartbeat(&job.hash, &job.token, self.config.lease_secs).await {
                         Ok(true) => {}
-                        Ok(false) => tracing::warn!(job = %job.hash, "lease lost; finishing the run anyway"),
+                        Ok(false) => match self.store.job_state(&job.hash).await {
+                            Ok(Some(state)) if state == "done" => {
+                                tracing::info!(job = %job.hash, "finished elsewhere; stopping the run");
+                                stop.store(true, Ordering::Relaxed);
+                            }
+                            _ => tracing::warn!(job = %job.hash, "lease lost; finishing the run anyway"),
+                        },
                         Err(e) => tracing::warn!(job = %job.hash, "heartbeat failed ({e}); trying again"),
                     }
                 }
@@ -193,6 +203,7 @@ impl LocalWorker {
         };
         match outcome {
             Ok(Ok(Ok(result))) => self.deliver(&job, &result).await,
+            Ok(Ok(Err(JobError::Cancelled))) => Ok(()),
             Ok(Ok(Err(error))) => self.failed(&job, &error.to_string()).await,
             Ok(Err(_panic)) => self.failed(&job, "the simulation panicked").await,
             Err(_dropped) => self.failed(&job, "the simulation thread vanished").await,

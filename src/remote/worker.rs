@@ -18,7 +18,7 @@ use anyhow::{Context, Result};
 use serde_json::json;
 
 use crate::api::workers::Lease;
-use crate::job::{run_job, JobSpec};
+use crate::job::{run_job_until, JobError, JobSpec};
 
 #[derive(Clone, Debug)]
 pub struct WorkerConfig {
@@ -249,8 +249,11 @@ fn run_one(shared: &Shared, lease: Lease) {
         }
     };
     let done = Arc::new(AtomicBool::new(false));
+    // Set by the heartbeat when the server says the job is done elsewhere.
+    let stop = Arc::new(AtomicBool::new(false));
     let beat = {
         let done = done.clone();
+        let stop = stop.clone();
         let client = Client::new(&shared.config);
         let (hash, token) = (lease.hash.clone(), lease.token.clone());
         let every = Duration::from_secs_f64((lease.lease_secs / 3.0).max(0.2));
@@ -264,6 +267,11 @@ fn run_one(shared: &Shared, lease: Lease) {
                         "/api/workers/heartbeat",
                         &json!({"hash": hash, "token": token}),
                     ) {
+                        Ok(Answer::Refused(410, _)) => {
+                            tracing::info!(job = %hash, "finished elsewhere; stopping the run");
+                            stop.store(true, Ordering::Relaxed);
+                            return;
+                        }
                         Ok(Answer::Refused(..)) => {
                             // Finished by another copy, or the lease moved
                             // on: the result is still sent (a late result
@@ -279,7 +287,7 @@ fn run_one(shared: &Shared, lease: Lease) {
         })
     };
     let started = Instant::now();
-    let outcome = std::panic::catch_unwind(|| run_job(&spec));
+    let outcome = std::panic::catch_unwind(|| run_job_until(&spec, &stop));
     {
         let mut longest = shared.longest.lock().expect("lock");
         *longest = (*longest).max(started.elapsed());
@@ -296,6 +304,7 @@ fn run_one(shared: &Shared, lease: Lease) {
             });
             deliver(shared, &lease.hash, &body);
         }
+        Ok(Err(JobError::Cancelled)) => {}
         Ok(Err(e)) => report_failure(shared, &lease, &e.to_string()),
         Err(_) => report_failure(shared, &lease, "the simulation panicked"),
     }

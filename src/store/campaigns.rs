@@ -14,6 +14,9 @@ pub enum StoreError {
     Conflict(String),
     #[error("no campaign with id {0}")]
     NotFound(i64),
+    /// Not available yet; worth asking again shortly.
+    #[error("{0}")]
+    NotReady(String),
     #[error("database: {0}")]
     Db(#[from] sqlx::Error),
 }
@@ -300,12 +303,15 @@ impl Store {
         position: i64,
     ) -> Result<Vec<StoredResult>, StoreError> {
         let rows = sqlx::query(
-            "SELECT r.rowid AS position, r.job_hash, r.result FROM campaign_jobs cj
-             JOIN results r ON r.job_hash = cj.job_hash
-             WHERE cj.campaign_id = ? AND r.rowid > ? ORDER BY r.rowid",
+            // A range of the results by rowid, then a key lookup each: a
+            // refresh costs the new results, not the campaign's size.
+            "SELECT r.rowid AS position, r.job_hash, r.result FROM results r
+             WHERE r.rowid > ? AND EXISTS (
+                 SELECT 1 FROM campaign_jobs cj WHERE cj.campaign_id = ? AND cj.job_hash = r.job_hash)
+             ORDER BY r.rowid",
         )
-        .bind(id)
         .bind(position)
+        .bind(id)
         .fetch_all(&self.reader)
         .await?;
         Ok(rows
@@ -321,9 +327,10 @@ impl Store {
     /// The campaign's jobs that failed for good.
     pub async fn campaign_failures(&self, id: i64) -> Result<Vec<FailedJob>, StoreError> {
         let rows = sqlx::query(
-            "SELECT j.p0, j.v0, j.n, j.seed, j.error FROM campaign_jobs cj
-             JOIN jobs j ON j.hash = cj.job_hash
-             WHERE cj.campaign_id = ? AND j.state = 'failed'
+            // Through the index on the state: failed jobs are few.
+            "SELECT j.p0, j.v0, j.n, j.seed, j.error FROM jobs j
+             WHERE j.state = 'failed' AND EXISTS (
+                 SELECT 1 FROM campaign_jobs cj WHERE cj.campaign_id = ? AND cj.job_hash = j.hash)
              ORDER BY j.p0, j.v0, j.n, j.seed",
         )
         .bind(id)

@@ -220,16 +220,32 @@ impl Store {
 
     /// Registers a new server instance and returns to the queue every job
     /// leased by the local workers of earlier instances (their owners start
-    /// with `local-`), without counting the attempt. Call only while holding
-    /// the database's serve lock: no other instance's local workers are
-    /// alive then. Remote pilots' leases keep their expiry.
-    pub async fn start_instance(&self, instance: &str) -> Result<u64, StoreError> {
+    /// with `local-`), without counting the attempt; a job that was running
+    /// at `max_attempts` such deaths of the server is `failed` instead (it
+    /// may be what kills it). Call only while holding the database's serve
+    /// lock: no other instance's local workers are alive then. Remote
+    /// pilots' leases keep their expiry.
+    pub async fn start_instance(
+        &self,
+        instance: &str,
+        max_attempts: i64,
+    ) -> Result<u64, StoreError> {
         let mut tx = self.writer.begin().await?;
         let recovered = sqlx::query(
-            "UPDATE jobs SET state = 'queued', attempts = MAX(attempts - 1, 0),
+            "UPDATE jobs SET recoveries = recoveries + 1,
+                 state = CASE WHEN recoveries + 1 >= ? THEN 'failed' ELSE 'queued' END,
+                 error = CASE WHEN recoveries + 1 >= ?
+                     THEN 'the server died while running this job ' || (recoveries + 1) || ' times; it may be what kills it'
+                     ELSE error END,
+                 finished_at = CASE WHEN recoveries + 1 >= ? THEN ? ELSE finished_at END,
+                 attempts = MAX(attempts - 1, 0),
                  lease_owner = NULL, lease_token = NULL, lease_expires = NULL
              WHERE state = 'running' AND lease_owner LIKE 'local-%'",
         )
+        .bind(max_attempts)
+        .bind(max_attempts)
+        .bind(max_attempts)
+        .bind(now())
         .execute(&mut *tx)
         .await?
         .rows_affected();

@@ -104,3 +104,39 @@ fn failures_are_retried_then_kept_with_their_message() {
         assert_eq!(failed[0].error.as_deref(), Some("boom 2"));
     });
 }
+
+#[test]
+fn a_restart_returns_dead_local_leases_and_fails_a_job_that_keeps_killing_the_server() {
+    let dir = scratch_dir("recover");
+    block_on(async {
+        let store = Store::open(&dir.join("a.db")).await.unwrap();
+        let spec = parse_json(
+            br#"{"name": "r", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 2}}"#,
+        )
+        .unwrap();
+        let jobs = expand(&spec, &Limits::default()).unwrap();
+        store.create_campaign(&spec, &jobs).await.unwrap();
+        let local = store.claim("local-old-0", 600.0).await.unwrap().unwrap();
+        let remote = store.claim("remote:pilot", 600.0).await.unwrap().unwrap();
+        // A new instance: the local lease comes back at once, not counted;
+        // the pilot's keeps its expiry.
+        assert_eq!(store.start_instance("new1", 2).await.unwrap(), 1);
+        let state = |rows: &[avmfss::store::JobRow], hash: &str| {
+            let j = rows.iter().find(|j| j.hash == hash).unwrap();
+            (j.state.clone(), j.attempts)
+        };
+        let rows = store.campaign_jobs(1, None).await.unwrap();
+        assert_eq!(state(&rows, &local.hash), ("queued".into(), 0));
+        assert_eq!(state(&rows, &remote.hash), ("running".into(), 1));
+        // The same job running when the server dies a second time: failed,
+        // with the reason.
+        let again = store.claim("local-new1-0", 600.0).await.unwrap().unwrap();
+        assert_eq!(again.hash, local.hash);
+        assert_eq!(store.start_instance("new2", 2).await.unwrap(), 1);
+        let rows = store.campaign_jobs(1, None).await.unwrap();
+        let job = rows.iter().find(|j| j.hash == local.hash).unwrap();
+        assert_eq!(job.state, "failed");
+        assert!(job.error.as_deref().unwrap().contains("died while running this job 2 times"), "{job:?}");
+        assert_eq!(state(&rows, &remote.hash), ("running".into(), 1));
+    });
+}

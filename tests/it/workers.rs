@@ -147,7 +147,7 @@ fn foreign_or_repeated_results_are_refused() {
         "/api/workers/heartbeat",
         &serde_json::json!({"hash": lease["hash"], "token": lease["token"]}).to_string(),
     );
-    assert_eq!(status, 409, "{beat}");
+    assert_eq!((status, beat["field"].as_str()), (410, Some("hash")), "a done job: {beat}");
 }
 
 #[test]
