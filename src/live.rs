@@ -13,7 +13,7 @@
 
 use std::collections::HashMap;
 use std::fmt;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use tokio::sync::{broadcast, watch, Notify};
@@ -36,6 +36,9 @@ pub struct Snapshot {
     /// Why the latest refresh failed, when it did (the tables are then
     /// those of the refresh before).
     pub error: Option<String>,
+    /// The number of the full build this analysis grew from (see
+    /// [`Analyses::rebuild`]).
+    pub build: u64,
 }
 
 /// Called on every batch of samples before it is folded in, on the blocking
@@ -65,7 +68,13 @@ pub struct Analyses {
     hook: Option<AnalysisHook>,
     stop: watch::Receiver<bool>,
     events: broadcast::Sender<Event>,
+    /// Full builds started, over all campaigns.
+    builds: Arc<AtomicU64>,
 }
+
+/// Most `state_point` events one refresh sends: a full build of a large
+/// campaign would otherwise flood the event channel.
+const MAX_STATE_POINT_EVENTS: usize = 100;
 
 /// The message of a panic payload.
 fn panic_message(payload: Box<dyn std::any::Any + Send>) -> String {
@@ -114,6 +123,8 @@ fn failed_seeds(failed: Vec<FailedJob>) -> Vec<FailedSeed> {
 /// One campaign's analysis as its refresher holds it.
 struct Folded {
     analysis: CampaignAnalysis,
+    /// Its full build's number.
+    build: u64,
     /// Position of the last result folded in.
     position: i64,
     results: usize,
@@ -132,6 +143,7 @@ impl Analyses {
             hook,
             stop,
             events,
+            builds: Arc::new(AtomicU64::new(0)),
         }
     }
 
@@ -200,11 +212,15 @@ impl Analyses {
         self.refresher(campaign).1.notify_one();
     }
 
-    /// Makes the campaign's next refresh start from the store.
-    fn rebuild(&self, campaign: i64) {
+    /// Makes the campaign's next refresh start from the store (its jobs
+    /// changed: an extension may link results accepted long ago). Returns
+    /// the build number a snapshot has once that rebuild is in it.
+    pub fn rebuild(&self, campaign: i64) -> u64 {
         let (_, poke, rebuild) = self.refresher(campaign);
+        let ticket = self.builds.load(Ordering::SeqCst) + 1;
         rebuild.store(true, Ordering::SeqCst);
         poke.notify_one();
+        ticket
     }
 
     fn poke_all(&self) {
@@ -214,13 +230,7 @@ impl Analyses {
         }
     }
 
-    fn rebuild_all(&self) {
-        let map = self.refreshers.lock().expect("refresher map");
-        for r in map.values() {
-            r.rebuild.store(true, Ordering::SeqCst);
-            r.poke.notify_one();
-        }
-    }
+
 
     async fn refresh_loop(
         self,
@@ -243,17 +253,21 @@ impl Analyses {
                                 analysis,
                                 results: next.results,
                                 error: None,
+                                build: next.build,
                             })));
                             touched
                         }
                         None => {
                             if publish.borrow().is_none() {
-                                publish.send_replace(Some(Arc::new(Snapshot::default())));
+                                publish.send_replace(Some(Arc::new(Snapshot {
+                                    build: next.build,
+                                    ..Snapshot::default()
+                                })));
                             }
                             Vec::new()
                         }
                     };
-                    for key in touched {
+                    for key in touched.into_iter().take(MAX_STATE_POINT_EVENTS) {
                         let _ = self.events.send(Event::StatePoint {
                             campaign,
                             p0: key.p0.0,
@@ -270,6 +284,7 @@ impl Analyses {
                         analysis: last.analysis.clone(),
                         results: last.results,
                         error: Some(error),
+                        build: last.build,
                     })));
                 }
             }
@@ -312,6 +327,7 @@ impl Analyses {
                     .analysis;
                 Folded {
                     analysis: CampaignAnalysis::new(settings),
+                    build: self.builds.fetch_add(1, Ordering::SeqCst) + 1,
                     position: 0,
                     results: 0,
                 }
@@ -367,12 +383,11 @@ impl Analyses {
                     }
                     // A failure may be final: the state-point table lists it.
                     Ok(Event::JobFailed { .. }) => me.poke_all(),
-                    // Extended: its jobs may include results accepted long ago.
-                    Ok(Event::Campaign { id }) => me.rebuild(id),
                     Ok(_) => {}
+                    // Reading by position misses nothing: a poke is enough.
                     Err(broadcast::error::RecvError::Lagged(missed)) => {
-                        tracing::warn!("live analysis missed {missed} events; rebuilding all");
-                        me.rebuild_all();
+                        tracing::warn!("live analysis missed {missed} events; refreshing all");
+                        me.poke_all();
                     }
                     Err(broadcast::error::RecvError::Closed) => return,
                 }

@@ -75,11 +75,9 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
     };
     running.state.wake.notify_waiters();
     // The live analysis starts this campaign over (an edited file may link
-    // results accepted earlier).
-    let _ = running
-        .state
-        .events
-        .send(crate::queue::Event::Campaign { id });
+    // results accepted earlier, or change the [analysis] settings); the
+    // tables written at the end come from that build or a later one.
+    let build = running.state.analyses.rebuild(id);
     println!("dashboard: http://{}/campaigns/{id}", running.addr);
 
     let bar = ProgressBar::new(jobs.len() as u64).with_style(
@@ -119,13 +117,18 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
 
     // The live analysis has folded in every result by now; take its tables.
     let analysis = loop {
-        let snapshot = running.state.analyses.snapshot(id).await?;
+        let snapshot = match running.state.analyses.snapshot(id).await {
+            Ok(s) => s,
+            // A large campaign's first build takes a while.
+            Err(StoreError::NotReady(_)) => continue,
+            Err(e) => return Err(e.into()),
+        };
         if let Some(error) = &snapshot.error {
             running.stop().await?;
             bail!("the analysis failed, no tables written: {error}");
         }
         let c = store.campaign(id).await?;
-        if snapshot.results as i64 >= c.jobs.done {
+        if snapshot.build >= build && snapshot.results as i64 >= c.jobs.done {
             break snapshot.analysis.clone();
         }
         tokio::time::sleep(Duration::from_millis(50)).await;

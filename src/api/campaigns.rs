@@ -298,8 +298,11 @@ impl Extension {
                     // A v0 keeps its run length: another would be new jobs
                     // at the same state points, mixed into its averages.
                     let known = run_lengths(table)?;
-                    // Its keys are numbers, each v0 once.
-                    run_lengths(&self.t_run)?;
+                    // Its keys are numbers, each v0 once (named as in the body).
+                    run_lengths(&self.t_run).map_err(|e| {
+                        let field = e.field.strip_prefix("run.").unwrap_or(&e.field).to_string();
+                        FieldError::new(&field, e.message)
+                    })?;
                     for (key, t) in self.t_run {
                         let v0 = grid_key(key.trim().parse::<f64>().expect("checked"));
                         match known.get(&v0) {
@@ -354,6 +357,8 @@ pub async fn extend(
     .await??;
     let added = state.store.extend_campaign(id, &spec, &jobs).await?;
     state.wake.notify_waiters();
+    // Its jobs may include results accepted long ago, for another campaign.
+    state.analyses.rebuild(id);
     let _ = state.events.send(Event::Campaign { id });
     tracing::info!(id, added, "campaign extended");
     Ok(Json(

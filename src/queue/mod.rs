@@ -193,8 +193,9 @@ impl LocalWorker {
                     }
                 }
                 _ = shutdown.changed() => {
-                    // The simulation cannot be stopped mid-step; the job goes
-                    // back to the queue and the thread dies with the process.
+                    // The job goes back to the queue; the run stops at its
+                    // next look at the flag.
+                    stop.store(true, Ordering::Relaxed);
                     self.store.release(&job.hash, &job.token).await?;
                     tracing::info!(job = %job.hash, "returned to the queue on shutdown");
                     return Ok(());

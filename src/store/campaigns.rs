@@ -302,18 +302,24 @@ impl Store {
         id: i64,
         position: i64,
     ) -> Result<Vec<StoredResult>, StoreError> {
-        let rows = sqlx::query(
-            // A range of the results by rowid, then a key lookup each: a
-            // refresh costs the new results, not the campaign's size.
+        // From the start: the campaign's links, then a result each. After
+        // a position: the results since, then a link lookup each, so a
+        // refresh costs the new results rather than the campaign's size.
+        let sql = if position == 0 {
+            "SELECT r.rowid AS position, r.job_hash, r.result FROM campaign_jobs cj
+             JOIN results r ON r.job_hash = cj.job_hash
+             WHERE cj.campaign_id = ?1 AND r.rowid > ?2 ORDER BY r.rowid"
+        } else {
             "SELECT r.rowid AS position, r.job_hash, r.result FROM results r
-             WHERE r.rowid > ? AND EXISTS (
-                 SELECT 1 FROM campaign_jobs cj WHERE cj.campaign_id = ? AND cj.job_hash = r.job_hash)
-             ORDER BY r.rowid",
-        )
-        .bind(position)
-        .bind(id)
-        .fetch_all(&self.reader)
-        .await?;
+             WHERE r.rowid > ?2 AND EXISTS (
+                 SELECT 1 FROM campaign_jobs cj WHERE cj.campaign_id = ?1 AND cj.job_hash = r.job_hash)
+             ORDER BY r.rowid"
+        };
+        let rows = sqlx::query(sql)
+            .bind(id)
+            .bind(position)
+            .fetch_all(&self.reader)
+            .await?;
         Ok(rows
             .iter()
             .map(|r| StoredResult {
@@ -351,9 +357,10 @@ impl Store {
     }
 }
 
-/// Rows per multi-row INSERT: 8 parameters each stays far below SQLite's
-/// limit of 32766, and 100 000 jobs take 100 statements instead of 200 000.
-const INSERT_BATCH: usize = 4000;
+/// Rows per multi-row INSERT: at 8 parameters each, 16 000 parameters,
+/// half SQLite's limit of 32 766; 100 000 jobs take 50 statements per table
+/// instead of 100 000.
+const INSERT_BATCH: usize = 2000;
 
 /// Inserts jobs not yet known and links all of them to the campaign;
 /// returns how many links were new.

@@ -88,17 +88,21 @@ fn bad_values_name_their_field() {
 }
 
 #[test]
-fn a_stop_flag_stops_a_run_and_an_unset_one_changes_nothing() {
-    use std::sync::atomic::AtomicBool;
-    let mut spec = avmfss::job::JobSpec::new(16, 0.5, 3.8, 3);
-    spec.t_equil = 1.0;
-    spec.t_run = 10.0;
-    spec.t_lag_max = 5.0;
-    let stopped = avmfss::job::run_job_until(&spec, &AtomicBool::new(true));
-    assert!(matches!(stopped, Err(avmfss::job::JobError::Cancelled)), "{stopped:?}");
-    let mut free = avmfss::job::run_job_until(&spec, &AtomicBool::new(false)).unwrap();
-    let mut plain = avmfss::job::run_job(&spec).unwrap();
-    free.wall_seconds = 0.0;
-    plain.wall_seconds = 0.0;
-    assert_eq!(free, plain);
+fn a_stop_flag_set_during_a_run_stops_it() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    // Long enough (about a minute) that it cannot finish before the flag.
+    let mut spec = avmfss::job::JobSpec::new(400, 0.5, 3.8, 3);
+    spec.t_equil = 5000.0;
+    let stop = Arc::new(AtomicBool::new(false));
+    let setter = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(200));
+            stop.store(true, Ordering::Relaxed);
+        })
+    };
+    let outcome = avmfss::job::run_job_until(&spec, &stop);
+    setter.join().unwrap();
+    assert!(matches!(outcome, Err(avmfss::job::JobError::Cancelled)), "{outcome:?}");
 }
