@@ -22,7 +22,9 @@ CREATE TABLE server_instances (
 -- Jobs of earlier versions keep their own spec and no template.
 CREATE TABLE job_templates (
     id   INTEGER PRIMARY KEY,
-    spec TEXT NOT NULL UNIQUE
+    -- SHA-256 of `spec`: a short key to find a template by.
+    hash TEXT NOT NULL UNIQUE,
+    spec TEXT NOT NULL
 );
 ALTER TABLE jobs ADD COLUMN template_id INTEGER REFERENCES job_templates (id);
 

@@ -49,7 +49,8 @@ fn canonical_value<T: serde::Serialize>(value: &T) -> serde_json::Value {
     value
 }
 
-fn hash_text(salt: &str, text: &str) -> String {
+/// SHA-256 (hex) of `salt` and `text`.
+pub fn hash_text(salt: &str, text: &str) -> String {
     let mut hasher = Sha256::new();
     hasher.update(salt.as_bytes());
     hasher.update([0u8]);

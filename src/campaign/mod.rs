@@ -5,7 +5,8 @@ mod expand;
 mod spec;
 
 pub use expand::{
-    canonical_hash, check_job_count, expand, grid_key, job_hash, run_lengths, spec_from_template,
+    canonical_hash, check_job_count, expand, grid_key, hash_text, job_hash, run_lengths,
+    spec_from_template,
     ExpandedJob,
 };
 pub use spec::{

@@ -4,7 +4,7 @@ use std::collections::{HashMap, HashSet};
 
 use sqlx::{QueryBuilder, Row, Sqlite};
 
-use crate::campaign::{canonical_hash, CampaignSpec, ExpandedJob};
+use crate::campaign::{canonical_hash, hash_text, CampaignSpec, ExpandedJob};
 
 use super::{now, Store};
 
@@ -91,6 +91,9 @@ pub struct StoredResult {
 
 /// The salt of campaign spec hashes (they need no simulator version).
 const CAMPAIGN_SALT: &str = "campaign";
+
+/// The salt of job template hashes (a key in the store, not an identity).
+const TEMPLATE_SALT: &str = "template";
 
 impl Store {
     /// Creates the campaign and queues its jobs, reusing any job already
@@ -370,29 +373,36 @@ async fn insert_jobs(
     jobs: &[ExpandedJob],
 ) -> Result<u64, sqlx::Error> {
     let created = now();
-    // One template per state point; jobs name theirs by id.
-    let mut distinct: Vec<&str> = Vec::new();
+    // One template per state point; jobs name theirs by id. Templates are
+    // found by their hash, a short key, not by their text.
+    let mut distinct: Vec<(&str, String)> = Vec::new();
     let mut seen: HashSet<&str> = HashSet::new();
     for job in jobs {
         if seen.insert(&job.template) {
-            distinct.push(&job.template);
+            distinct.push((&job.template, hash_text(TEMPLATE_SALT, &job.template)));
         }
+    }
+    let mut by_hash: HashMap<&str, &str> = HashMap::with_capacity(distinct.len());
+    for (text, hash) in &distinct {
+        by_hash.insert(hash.as_str(), text);
     }
     let mut templates: HashMap<&str, i64> = HashMap::with_capacity(distinct.len());
     for batch in distinct.chunks(INSERT_BATCH) {
-        let mut insert = QueryBuilder::<Sqlite>::new("INSERT OR IGNORE INTO job_templates (spec) ");
-        insert.push_values(batch, |mut row, t| {
-            row.push_bind(*t);
+        let mut insert =
+            QueryBuilder::<Sqlite>::new("INSERT OR IGNORE INTO job_templates (hash, spec) ");
+        insert.push_values(batch, |mut row, (text, hash)| {
+            row.push_bind(hash.as_str()).push_bind(*text);
         });
         insert.build().execute(&mut **tx).await?;
-        let mut select = QueryBuilder::<Sqlite>::new("SELECT id, spec FROM job_templates WHERE spec IN ");
-        select.push_tuples(batch, |mut row, t| {
-            row.push_bind(*t);
+        let mut select =
+            QueryBuilder::<Sqlite>::new("SELECT id, hash FROM job_templates WHERE hash IN ");
+        select.push_tuples(batch, |mut row, (_, hash)| {
+            row.push_bind(hash.as_str());
         });
         for row in select.build().fetch_all(&mut **tx).await? {
-            let spec: String = row.get("spec");
-            let key = *seen.get(spec.as_str()).expect("a template asked for");
-            templates.insert(key, row.get("id"));
+            let hash: String = row.get("hash");
+            let text = *by_hash.get(hash.as_str()).expect("a template asked for");
+            templates.insert(text, row.get("id"));
         }
     }
     let mut linked = 0;
