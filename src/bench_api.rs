@@ -97,7 +97,11 @@ fn get_json(agent: &ureq::Agent, url: &str) -> Result<serde_json::Value> {
     Ok(agent.get(url).call()?.body_mut().read_json()?)
 }
 
-fn post_json(agent: &ureq::Agent, url: &str, body: &serde_json::Value) -> Result<serde_json::Value> {
+fn post_json(
+    agent: &ureq::Agent,
+    url: &str,
+    body: &serde_json::Value,
+) -> Result<serde_json::Value> {
     let mut response = agent.post(url).send_json(body)?;
     let status = response.status();
     let answer: serde_json::Value = response.body_mut().read_json()?;
@@ -127,7 +131,8 @@ pub fn run(args: &ApiBenchArgs) -> Result<ApiBenchReport> {
             .map(|n| n.get())
             .unwrap_or(1)
     });
-    let dir: PathBuf = std::env::temp_dir().join(format!("avmfss-bench-api-{}", std::process::id()));
+    let dir: PathBuf =
+        std::env::temp_dir().join(format!("avmfss-bench-api-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let runtime = tokio::runtime::Runtime::new()?;
@@ -208,7 +213,11 @@ fn measure(args: &ApiBenchArgs, workers: usize, base: &str) -> Result<ApiBenchRe
     let all: Vec<(usize, Duration)> = timings.into_iter().flatten().collect();
     let mut report = Vec::new();
     for (r, route) in routes.iter().enumerate() {
-        let mut ts: Vec<Duration> = all.iter().filter(|(k, _)| *k == r).map(|(_, t)| *t).collect();
+        let mut ts: Vec<Duration> = all
+            .iter()
+            .filter(|(k, _)| *k == r)
+            .map(|(_, t)| *t)
+            .collect();
         if ts.is_empty() {
             continue;
         }

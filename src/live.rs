@@ -230,8 +230,6 @@ impl Analyses {
         }
     }
 
-
-
     async fn refresh_loop(
         self,
         campaign: i64,

@@ -12,7 +12,7 @@ use tokio::task::JoinHandle;
 
 use crate::api::{app, AppState};
 use crate::campaign::Limits;
-use crate::live::{AnalysisHook, Analyses};
+use crate::live::{Analyses, AnalysisHook};
 use crate::queue::{Queue, QueueConfig};
 use crate::store::Store;
 

@@ -251,7 +251,11 @@ struct GridExtension {
 }
 
 /// Appends the values of `new` not in `list` yet, in order.
-fn append_new<T: Copy, K: std::hash::Hash + Eq>(list: &mut Vec<T>, new: Vec<T>, key: impl Fn(T) -> K) {
+fn append_new<T: Copy, K: std::hash::Hash + Eq>(
+    list: &mut Vec<T>,
+    new: Vec<T>,
+    key: impl Fn(T) -> K,
+) {
     let mut seen: HashSet<K> = list.iter().map(|&x| key(x)).collect();
     for x in new {
         if seen.insert(key(x)) {

@@ -52,7 +52,9 @@ impl From<StoreError> for ApiError {
     fn from(e: StoreError) -> Self {
         match e {
             StoreError::NotFound(_) => ApiError::new(StatusCode::NOT_FOUND, e.to_string()),
-            StoreError::NotReady(_) => ApiError::new(StatusCode::SERVICE_UNAVAILABLE, e.to_string()),
+            StoreError::NotReady(_) => {
+                ApiError::new(StatusCode::SERVICE_UNAVAILABLE, e.to_string())
+            }
             StoreError::Conflict(message) => ApiError::field(StatusCode::CONFLICT, "name", message),
             StoreError::Db(inner) => {
                 tracing::error!("database error: {inner:?}");

@@ -180,11 +180,7 @@ pub fn run_lengths(table: &BTreeMap<String, f64>) -> Result<HashMap<u64, f64>, F
 }
 
 /// The run length of the jobs at `v0`.
-fn t_run_at(
-    spec: &CampaignSpec,
-    table: &HashMap<u64, f64>,
-    v0: f64,
-) -> Result<f64, FieldError> {
+fn t_run_at(spec: &CampaignSpec, table: &HashMap<u64, f64>, v0: f64) -> Result<f64, FieldError> {
     match &spec.run.t_run {
         RunLength::Fixed(t) => Ok(*t),
         RunLength::PerV0(_) => table.get(&grid_key(v0)).copied().ok_or_else(|| {
@@ -232,7 +228,10 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
         }
     }
     if grid.seeds.count() == 0 {
-        return Err(FieldError::new("grid.seeds", "must list at least one value"));
+        return Err(FieldError::new(
+            "grid.seeds",
+            "must list at least one value",
+        ));
     }
     // Before anything the size of the grid is built.
     let count = check_job_count(grid, limits)?;

@@ -6,8 +6,7 @@ mod spec;
 
 pub use expand::{
     canonical_hash, check_job_count, expand, grid_key, hash_text, job_hash, run_lengths,
-    spec_from_template,
-    ExpandedJob,
+    spec_from_template, ExpandedJob,
 };
 pub use spec::{
     parse_json, parse_toml, CampaignSpec, Grid, Limits, Model, Observe, Run, RunLength, Seeds,

@@ -68,7 +68,10 @@ impl JobResult {
         if self.steps != steps {
             return Err(bad(
                 "steps",
-                format!("the spec makes {steps} steps, the result says {}", self.steps),
+                format!(
+                    "the spec makes {steps} steps, the result says {}",
+                    self.steps
+                ),
             ));
         }
         finite_non_negative("wall_seconds", self.wall_seconds)?;

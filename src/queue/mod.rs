@@ -233,7 +233,13 @@ impl LocalWorker {
         let stored = loop {
             match self
                 .store
-                .complete(&job.hash, &job.token, &self.owner, &text, result.wall_seconds)
+                .complete(
+                    &job.hash,
+                    &job.token,
+                    &self.owner,
+                    &text,
+                    result.wall_seconds,
+                )
                 .await
             {
                 Ok(stored) => break stored,
@@ -249,7 +255,9 @@ impl LocalWorker {
             Some(finished) => {
                 let _ = self.events.send(Event::JobDone(finished));
             }
-            None => tracing::info!(job = %job.hash, "result not needed: another copy was accepted first"),
+            None => {
+                tracing::info!(job = %job.hash, "result not needed: another copy was accepted first")
+            }
         }
         Ok(())
     }

@@ -422,8 +422,9 @@ async fn insert_jobs(
                 .push_bind(created);
         });
         insert.build().execute(&mut **tx).await?;
-        let mut link =
-            QueryBuilder::<Sqlite>::new("INSERT OR IGNORE INTO campaign_jobs (campaign_id, job_hash) ");
+        let mut link = QueryBuilder::<Sqlite>::new(
+            "INSERT OR IGNORE INTO campaign_jobs (campaign_id, job_hash) ",
+        );
         link.push_values(batch, |mut row, job| {
             row.push_bind(campaign).push_bind(job.hash.as_str());
         });

@@ -104,8 +104,9 @@ impl Store {
                     .await?
                     .get("spec");
                 let seed = row.get::<i64, _>("seed") as u64;
-                let spec = spec_from_template(&text, seed)
-                    .map_err(|e| StoreError::Conflict(format!("stored job template unreadable: {e}")))?;
+                let spec = spec_from_template(&text, seed).map_err(|e| {
+                    StoreError::Conflict(format!("stored job template unreadable: {e}"))
+                })?;
                 serde_json::to_string(&spec).expect("specs serialise")
             }
         };

@@ -34,7 +34,10 @@ fn wait_until(what: &str, within: Duration, mut f: impl FnMut() -> bool) {
 }
 
 /// Polls `/healthz` until told to stop; returns (answers, failures, slowest).
-fn watch_health(base: String, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<(u32, u32, Duration)> {
+fn watch_health(
+    base: String,
+    stop: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<(u32, u32, Duration)> {
     std::thread::spawn(move || {
         let agent: ureq::Agent = ureq::Agent::config_builder()
             .timeout_global(Some(Duration::from_secs(5)))
@@ -67,7 +70,10 @@ fn bomb_campaigns_are_refused_at_once_and_the_largest_allowed_one_is_accepted() 
         assert_eq!(status, 422, "{body}");
         assert_eq!(body["field"], "grid");
         let error = body["error"].as_str().unwrap();
-        assert!(error.contains("limit of 100000") && error.contains("split"), "{error}");
+        assert!(
+            error.contains("limit of 100000") && error.contains("split"),
+            "{error}"
+        );
     }
     // A list at the limit with one seed repeated at its end: found, by position.
     let mut list: Vec<u64> = (0..100_000).collect();
@@ -82,7 +88,11 @@ fn bomb_campaigns_are_refused_at_once_and_the_largest_allowed_one_is_accepted() 
         &format!("/api/campaigns/{}/extend", small["id"]),
         r#"{"grid": {"seeds": 100000000000}}"#,
     );
-    assert_eq!((status, body["field"].as_str()), (422, Some("grid")), "{body}");
+    assert_eq!(
+        (status, body["field"].as_str()),
+        (422, Some("grid")),
+        "{body}"
+    );
 
     // 100 000 seeds, exactly the limit: accepted, stored, counted.
     let list: Vec<u64> = (0..100_000).collect();
@@ -96,7 +106,9 @@ fn bomb_campaigns_are_refused_at_once_and_the_largest_allowed_one_is_accepted() 
 
     stop.store(true, Ordering::Relaxed);
     let (ok, failed, slowest) = health.join().unwrap();
-    eprintln!("100 000 jobs accepted in {took:?}; /healthz answered {ok} times, slowest {slowest:?}");
+    eprintln!(
+        "100 000 jobs accepted in {took:?}; /healthz answered {ok} times, slowest {slowest:?}"
+    );
     assert_eq!(failed, 0, "/healthz must answer throughout");
     assert!(ok > 0);
     // The server is alive and still takes campaigns.
@@ -135,19 +147,37 @@ fn malformed_results_are_refused_by_field_and_the_tables_still_refresh() {
         r
     };
     let cases: Vec<(&str, Value)> = vec![
-        ("result.sum_fs", mutate(&|r| {
-            let a = r["sum_fs"].as_array_mut().unwrap();
-            a.truncate(a.len() - 3);
-        })),
-        ("result.n[3]", mutate(&|r| r["n"][3] = json!(r["n"][2].as_u64().unwrap() + 1))),
+        (
+            "result.sum_fs",
+            mutate(&|r| {
+                let a = r["sum_fs"].as_array_mut().unwrap();
+                a.truncate(a.len() - 3);
+            }),
+        ),
+        (
+            "result.n[3]",
+            mutate(&|r| r["n"][3] = json!(r["n"][2].as_u64().unwrap() + 1)),
+        ),
         ("result.sum_fs[0]", mutate(&|r| r["sum_fs"][0] = json!(0.5))),
-        ("result.sum_fs2[2]", mutate(&|r| r["sum_fs2"][2] = json!(-1.0))),
-        ("result.sum_msd[4]", mutate(&|r| r["sum_msd"][4] = json!(-0.1))),
-        ("result.lags", mutate(&|r| {
-            r["lags"].as_array_mut().unwrap().pop();
-        })),
+        (
+            "result.sum_fs2[2]",
+            mutate(&|r| r["sum_fs2"][2] = json!(-1.0)),
+        ),
+        (
+            "result.sum_msd[4]",
+            mutate(&|r| r["sum_msd"][4] = json!(-0.1)),
+        ),
+        (
+            "result.lags",
+            mutate(&|r| {
+                r["lags"].as_array_mut().unwrap().pop();
+            }),
+        ),
         ("result.steps", mutate(&|r| r["steps"] = json!(3))),
-        ("result.sim_version", mutate(&|r| r["sim_version"] = json!("avm-0.0.0-0"))),
+        (
+            "result.sim_version",
+            mutate(&|r| r["sim_version"] = json!("avm-0.0.0-0")),
+        ),
     ];
     for (field, bad) in &cases {
         let (status, answer) = deliver(&server, &lease, bad);
@@ -162,7 +192,10 @@ fn malformed_results_are_refused_by_field_and_the_tables_still_refresh() {
     let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs?state=running"));
     let job = &jobs[0];
     assert_eq!(job["bad_results"], cases.len(), "{job}");
-    assert!(job["bad_result"].as_str().unwrap().contains("sim_version"), "{job}");
+    assert!(
+        job["bad_result"].as_str().unwrap().contains("sim_version"),
+        "{job}"
+    );
     let (_, c) = server.get(&format!("/api/campaigns/{id}"));
     assert_eq!(c["bad_results"], cases.len());
     let (status, _) = server.post(
@@ -174,11 +207,18 @@ fn malformed_results_are_refused_by_field_and_the_tables_still_refresh() {
     // The good result is accepted, and the tables follow the next results.
     assert_eq!(deliver(&server, &lease, &good).0, 200);
     let (lease2, second) = lease_and_run(&server, "buggy");
-    assert_eq!(deliver(&server, &lease2, &serde_json::to_value(&second).unwrap()).0, 200);
-    wait_until("the tables to hold both seeds", Duration::from_secs(20), || {
-        let (status, rows) = server.get(&format!("/api/campaigns/{id}/statepoints"));
-        status == 200 && rows[0]["seeds"] == 2
-    });
+    assert_eq!(
+        deliver(&server, &lease2, &serde_json::to_value(&second).unwrap()).0,
+        200
+    );
+    wait_until(
+        "the tables to hold both seeds",
+        Duration::from_secs(20),
+        || {
+            let (status, rows) = server.get(&format!("/api/campaigns/{id}/statepoints"));
+            status == 200 && rows[0]["seeds"] == 2
+        },
+    );
 }
 
 /// A server in this process (for what only a library caller can set, like
@@ -245,16 +285,26 @@ fn a_panic_in_the_analysis_is_shown_and_the_last_tables_stay_served() {
         rows[0]["seeds"].as_u64().unwrap_or(0)
     };
     let (lease, r) = lease_and_run(&client, "p");
-    assert_eq!(deliver(&client, &lease, &serde_json::to_value(&r).unwrap()).0, 200);
-    wait_until("seed 0 in the tables", Duration::from_secs(20), || seeds_in_table(&client) == 1);
+    assert_eq!(
+        deliver(&client, &lease, &serde_json::to_value(&r).unwrap()).0,
+        200
+    );
+    wait_until("seed 0 in the tables", Duration::from_secs(20), || {
+        seeds_in_table(&client) == 1
+    });
 
     // Seed 1 makes the analysis panic: the error is shown on the campaign,
     // the tables stay those of the last good refresh.
     let (lease, r) = lease_and_run(&client, "p");
-    assert_eq!(deliver(&client, &lease, &serde_json::to_value(&r).unwrap()).0, 200);
+    assert_eq!(
+        deliver(&client, &lease, &serde_json::to_value(&r).unwrap()).0,
+        200
+    );
     wait_until("the error on the campaign", Duration::from_secs(20), || {
         let (_, c) = client.get(&format!("/api/campaigns/{id}"));
-        c["analysis_error"].as_str().is_some_and(|e| e.contains("injected fault"))
+        c["analysis_error"]
+            .as_str()
+            .is_some_and(|e| e.contains("injected fault"))
     });
     assert!(!armed.load(Ordering::SeqCst));
     assert_eq!(seeds_in_table(&client), 1);
@@ -262,8 +312,13 @@ fn a_panic_in_the_analysis_is_shown_and_the_last_tables_stay_served() {
 
     // The next result tries again: everything is folded in, the error goes.
     let (lease, r) = lease_and_run(&client, "p");
-    assert_eq!(deliver(&client, &lease, &serde_json::to_value(&r).unwrap()).0, 200);
-    wait_until("all three seeds", Duration::from_secs(20), || seeds_in_table(&client) == 3);
+    assert_eq!(
+        deliver(&client, &lease, &serde_json::to_value(&r).unwrap()).0,
+        200
+    );
+    wait_until("all three seeds", Duration::from_secs(20), || {
+        seeds_in_table(&client) == 3
+    });
     let (_, c) = client.get(&format!("/api/campaigns/{id}"));
     assert!(c["analysis_error"].is_null(), "{c}");
     assert_eq!(c["results_analysed"], 3);
@@ -304,13 +359,19 @@ fn a_restarted_server_requeues_its_dead_workers_jobs_at_once() {
     // At once, none of the dead instance's leases is held any more.
     let (_, after) = server.get("/api/workers");
     for w in after.as_array().unwrap() {
-        assert!(!old_owners.contains(&w["owner"].as_str().unwrap().to_string()), "{after}");
+        assert!(
+            !old_owners.contains(&w["owner"].as_str().unwrap().to_string()),
+            "{after}"
+        );
     }
     let c = server.wait_done(id, Duration::from_secs(120));
     assert_eq!(c["jobs"]["done"], 6, "{c}");
     let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs"));
     for j in jobs.as_array().unwrap() {
-        assert_eq!(j["attempts"], 1, "a recovered job is not counted twice: {j}");
+        assert_eq!(
+            j["attempts"], 1,
+            "a recovered job is not counted twice: {j}"
+        );
     }
     // One result per job, and the tables are those of an uninterrupted run:
     // the same as an analysis of the stored results, which equal the
@@ -336,7 +397,9 @@ fn a_restarted_server_requeues_its_dead_workers_jobs_at_once() {
     );
     let expected = avmfss::analysis::campaign::CampaignAnalysis::from_samples(
         Default::default(),
-        results.iter().map(avmfss::analysis::campaign::JobSample::from),
+        results
+            .iter()
+            .map(avmfss::analysis::campaign::JobSample::from),
     );
     let expected = serde_json::to_value(expected.statepoints()).unwrap();
     wait_until("the tables to match", Duration::from_secs(20), || {
@@ -359,17 +422,29 @@ fn a_pilot_cut_off_for_three_leases_delivers_its_result_once() {
     let id = body["id"].as_i64().unwrap();
     let addr = server.base.trim_start_matches("http://").to_string();
     let pilot = Command::new(env!("CARGO_BIN_EXE_avmfss"))
-        .args(["worker", "--server", &server.base, "--threads", "1", "--name", "p"])
+        .args([
+            "worker",
+            "--server",
+            &server.base,
+            "--threads",
+            "1",
+            "--name",
+            "p",
+        ])
         .args(["--max-idle", "4", "--retry-for", "1"])
         .args(["--spool", spool.to_str().unwrap()])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    wait_until("the pilot to lease the job", Duration::from_secs(30), || {
-        let (_, w) = server.get("/api/workers");
-        !w.as_array().unwrap().is_empty()
-    });
+    wait_until(
+        "the pilot to lease the job",
+        Duration::from_secs(30),
+        || {
+            let (_, w) = server.get("/api/workers");
+            !w.as_array().unwrap().is_empty()
+        },
+    );
     // Down for more than three lease lengths while the pilot simulates.
     server.kill();
     std::thread::sleep(Duration::from_millis(3500));
@@ -384,32 +459,54 @@ fn a_pilot_cut_off_for_three_leases_delivers_its_result_once() {
     assert_eq!(job["attempts"], 1, "the job ran once: {job}");
     assert_eq!(job["done_by"], "remote:p (late)", "{job}");
     assert!(stdout.contains("1 jobs delivered"), "{stdout}");
-    assert_eq!(std::fs::read_dir(&spool).unwrap().count(), 0, "the spool is emptied");
-    let results = block_on(async { Store::open(&db).await.unwrap().campaign_results(id).await.unwrap() });
+    assert_eq!(
+        std::fs::read_dir(&spool).unwrap().count(),
+        0,
+        "the spool is emptied"
+    );
+    let results = block_on(async {
+        Store::open(&db)
+            .await
+            .unwrap()
+            .campaign_results(id)
+            .await
+            .unwrap()
+    });
     assert_eq!(results.len(), 1);
 }
 
 #[test]
 fn event_streams_beyond_the_limit_get_a_503() {
     let dir = scratch_dir("sse");
-    let server = Server::start(&dir.join("a.db"), &["--workers", "0", "--max-event-streams", "2"]);
+    let server = Server::start(
+        &dir.join("a.db"),
+        &["--workers", "0", "--max-event-streams", "2"],
+    );
     let open = |_: usize| {
         let agent: ureq::Agent = ureq::Agent::config_builder()
             .http_status_as_error(false)
             .build()
             .into();
-        agent.get(format!("{}/api/events", server.base)).call().unwrap()
+        agent
+            .get(format!("{}/api/events", server.base))
+            .call()
+            .unwrap()
     };
     let first = open(0);
     let second = open(1);
-    assert_eq!((first.status().as_u16(), second.status().as_u16()), (200, 200));
+    assert_eq!(
+        (first.status().as_u16(), second.status().as_u16()),
+        (200, 200)
+    );
     let mut third = open(2);
     assert_eq!(third.status().as_u16(), 503);
     let body = third.body_mut().read_to_string().unwrap();
     assert!(body.contains("--max-event-streams"), "{body}");
     // A closed stream gives its place back.
     drop(first);
-    wait_until("a free stream", Duration::from_secs(20), || open(3).status().as_u16() == 200);
+    wait_until("a free stream", Duration::from_secs(20), || {
+        open(3).status().as_u16() == 200
+    });
     drop(second);
 }
 
@@ -455,7 +552,10 @@ fn failed_seeds_are_counted_and_flagged_in_the_state_point_table() {
     let id = body["id"].as_i64().unwrap();
     // Jobs are leased in grid order: v0 = 0.5 seeds 0 and 1, then v0 = 0.6.
     let (lease, r) = lease_and_run(&server, "p");
-    assert_eq!(deliver(&server, &lease, &serde_json::to_value(&r).unwrap()).0, 200);
+    assert_eq!(
+        deliver(&server, &lease, &serde_json::to_value(&r).unwrap()).0,
+        200
+    );
     for _ in 0..3 {
         let (status, lease) = server.post("/api/workers/lease", r#"{"worker": "p"}"#);
         assert_eq!(status, 200);
@@ -467,20 +567,37 @@ fn failed_seeds_are_counted_and_flagged_in_the_state_point_table() {
         assert_eq!(status, 200);
     }
     let mut rows = Value::Null;
-    wait_until("both state points in the table", Duration::from_secs(20), || {
-        rows = server.get(&format!("/api/campaigns/{id}/statepoints")).1;
-        rows.as_array().is_some_and(|r| r.len() == 2 && r[1]["seeds_failed"] == 2)
-    });
+    wait_until(
+        "both state points in the table",
+        Duration::from_secs(20),
+        || {
+            rows = server.get(&format!("/api/campaigns/{id}/statepoints")).1;
+            rows.as_array()
+                .is_some_and(|r| r.len() == 2 && r[1]["seeds_failed"] == 2)
+        },
+    );
     let (some, all) = (&rows[0], &rows[1]);
-    assert_eq!((some["seeds"].as_u64(), some["seeds_failed"].as_u64()), (Some(1), Some(1)));
+    assert_eq!(
+        (some["seeds"].as_u64(), some["seeds_failed"].as_u64()),
+        (Some(1), Some(1))
+    );
     let flags = some["flags"].as_str().unwrap();
     assert!(
         flags.contains("1 of 2 seeds failed: seed 1 (a cell was crushed)")
             && flags.contains("over the survivors"),
         "{flags}"
     );
-    assert_eq!((all["seeds"].as_u64(), all["tau"].as_f64()), (Some(0), None));
-    assert!(all["flags"].as_str().unwrap().starts_with("every seed failed: seed 0, 1"), "{all}");
+    assert_eq!(
+        (all["seeds"].as_u64(), all["tau"].as_f64()),
+        (Some(0), None)
+    );
+    assert!(
+        all["flags"]
+            .as_str()
+            .unwrap()
+            .starts_with("every seed failed: seed 0, 1"),
+        "{all}"
+    );
 }
 
 #[test]
@@ -511,15 +628,21 @@ fn an_extension_that_links_finished_jobs_shows_them_and_keeps_run_lengths() {
         r#"{"grid": {"seeds": 3}}"#,
     );
     assert_eq!(status, 200, "{ext}");
-    wait_until("the linked results in b's table", Duration::from_secs(20), || {
-        server.get(&format!("/api/campaigns/{b}/statepoints")).1[0]["seeds"] == 3
-    });
+    wait_until(
+        "the linked results in b's table",
+        Duration::from_secs(20),
+        || server.get(&format!("/api/campaigns/{b}/statepoints")).1[0]["seeds"] == 3,
+    );
     // A v0 keeps its run length; a new v0 may bring its own.
     let (status, refused) = server.post(
         &format!("/api/campaigns/{b}/extend"),
         r#"{"t_run": {"0.50": 20}}"#,
     );
-    assert_eq!((status, refused["field"].as_str()), (422, Some("t_run.0.50")), "{refused}");
+    assert_eq!(
+        (status, refused["field"].as_str()),
+        (422, Some("t_run.0.50")),
+        "{refused}"
+    );
     let (status, twice) = server.post(
         &format!("/api/campaigns/{b}/extend"),
         r#"{"grid": {"v0": [0.6]}, "t_run": {"0.6": 10, "0.60": 20}}"#,

@@ -104,5 +104,8 @@ fn a_stop_flag_set_during_a_run_stops_it() {
     };
     let outcome = avmfss::job::run_job_until(&spec, &stop);
     setter.join().unwrap();
-    assert!(matches!(outcome, Err(avmfss::job::JobError::Cancelled)), "{outcome:?}");
+    assert!(
+        matches!(outcome, Err(avmfss::job::JobError::Cancelled)),
+        "{outcome:?}"
+    );
 }

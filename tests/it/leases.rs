@@ -56,7 +56,10 @@ fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
             .complete(&first.hash, &first.token, "worker-a", "{}", 1.0)
             .await
             .unwrap();
-        assert!(late.is_some(), "a late result of a job not done is accepted");
+        assert!(
+            late.is_some(),
+            "a late result of a job not done is accepted"
+        );
         // ...and the second copy, though it holds the lease, is not stored again.
         assert!(store
             .complete(&second.hash, &second.token, "worker-b", "{}", 1.0)
@@ -136,7 +139,13 @@ fn a_restart_returns_dead_local_leases_and_fails_a_job_that_keeps_killing_the_se
         let rows = store.campaign_jobs(1, None).await.unwrap();
         let job = rows.iter().find(|j| j.hash == local.hash).unwrap();
         assert_eq!(job.state, "failed");
-        assert!(job.error.as_deref().unwrap().contains("died while running this job 2 times"), "{job:?}");
+        assert!(
+            job.error
+                .as_deref()
+                .unwrap()
+                .contains("died while running this job 2 times"),
+            "{job:?}"
+        );
         assert_eq!(state(&rows, &remote.hash), ("running".into(), 1));
     });
 }

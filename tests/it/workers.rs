@@ -133,7 +133,11 @@ fn foreign_or_repeated_results_are_refused() {
         "a result of another job"
     );
     let (status, refused) = send("not-the-token", &result);
-    assert_eq!((status, refused["field"].as_str()), (409, Some("token")), "a token never issued");
+    assert_eq!(
+        (status, refused["field"].as_str()),
+        (409, Some("token")),
+        "a token never issued"
+    );
     // With a token issued for the job it is accepted (a late copy counts
     // while the job is not done), and only once.
     let (status, ok) = send(lease["token"].as_str().unwrap(), &result);
@@ -147,7 +151,11 @@ fn foreign_or_repeated_results_are_refused() {
         "/api/workers/heartbeat",
         &serde_json::json!({"hash": lease["hash"], "token": lease["token"]}).to_string(),
     );
-    assert_eq!((status, beat["field"].as_str()), (410, Some("hash")), "a done job: {beat}");
+    assert_eq!(
+        (status, beat["field"].as_str()),
+        (410, Some("hash")),
+        "a done job: {beat}"
+    );
 }
 
 #[test]
