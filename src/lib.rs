@@ -3,6 +3,8 @@
 //! `sim` holds the simulator (pure computation); `meshfile` the JSON form
 //! of a mesh used by the command line; `bench` the step benchmark.
 
+#![forbid(unsafe_code)]
+
 pub mod analysis;
 pub mod api;
 pub mod bench;

@@ -44,7 +44,9 @@ pub struct Snapshot {
 /// Called on every batch of samples before it is folded in, on the blocking
 /// thread that folds it. Tests inject panics with it.
 #[derive(Clone)]
-pub struct AnalysisHook(pub Arc<dyn Fn(&[JobSample]) + Send + Sync>);
+pub struct AnalysisHook(pub Arc<HookFn>);
+
+pub type HookFn = dyn Fn(&[JobSample]) + Send + Sync;
 
 impl fmt::Debug for AnalysisHook {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {

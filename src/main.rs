@@ -1,4 +1,5 @@
 //! The `avmfss` command line: argument parsing and wiring only.
+#![forbid(unsafe_code)]
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -189,6 +189,7 @@ struct Layout {
 }
 
 impl Layout {
+    /// The number of parameters.
     fn len(&self) -> usize {
         2 * self.curves + 2
     }
@@ -230,7 +231,7 @@ struct Problem<'a> {
 }
 
 impl Residuals for Problem<'_> {
-    fn len(&self) -> usize {
+    fn residual_count(&self) -> usize {
         self.points
     }
 
@@ -551,7 +552,7 @@ fn prepare(
     let full = 2 * curves.len() + 2;
     // One point short of the full master curve: its sharpness is fixed.
     let fixed_beta = have <= full;
-    if have <= full - 1 {
+    if have < full {
         return Err(CollapseError::TooFewPoints {
             have,
             need: full - 1,

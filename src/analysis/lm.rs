@@ -12,9 +12,10 @@ use nalgebra::{DMatrix, DVector};
 /// A least-squares problem: residuals already divided by their errors.
 pub trait Residuals {
     /// The number of residuals.
-    fn len(&self) -> usize;
-    /// Fills `r` (length [`len`](Self::len)) and, when given, the Jacobian
-    /// `dr/dp` (`len` rows, one column per parameter).
+    fn residual_count(&self) -> usize;
+    /// Fills `r` (length [`residual_count`](Self::residual_count)) and, when
+    /// given, the Jacobian `dr/dp` (one row per residual, one column per
+    /// parameter).
     fn eval(&self, p: &[f64], r: &mut [f64], jacobian: Option<&mut DMatrix<f64>>);
 }
 
@@ -37,7 +38,7 @@ fn chi2(r: &[f64]) -> f64 {
 /// `[lower, upper]` (element-wise).
 pub fn minimise<P: Residuals>(problem: &P, start: &[f64], lower: &[f64], upper: &[f64]) -> Minimum {
     let k = start.len();
-    let m = problem.len();
+    let m = problem.residual_count();
     let clamp = |p: &mut [f64]| {
         for i in 0..k {
             p[i] = p[i].clamp(lower[i], upper[i]);
@@ -115,7 +116,7 @@ mod tests {
     }
 
     impl Residuals for Decay {
-        fn len(&self) -> usize {
+        fn residual_count(&self) -> usize {
             self.x.len()
         }
         fn eval(&self, p: &[f64], r: &mut [f64], jacobian: Option<&mut DMatrix<f64>>) {

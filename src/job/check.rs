@@ -151,15 +151,11 @@ impl JobResult {
                 ));
             }
         }
-        for i in 0..self.n.len() {
-            let n = self.n[i];
-            if n != counts[i] {
+        for (i, (&n, &want)) in self.n.iter().zip(&counts).enumerate() {
+            if n != want {
                 return Err(bad(
                     &format!("n[{i}]"),
-                    format!(
-                        "the spec compares {} origins at lag {i}, the result says {n}",
-                        counts[i]
-                    ),
+                    format!("the spec compares {want} origins at lag {i}, the result says {n}"),
                 ));
             }
             let count = n as f64;

@@ -35,15 +35,15 @@ pub fn finite_difference_forces(mesh: &Mesh, elasticity: &Elasticity, h: f64) ->
     let mut probe = mesh.clone();
     let mut local = Vec::new();
     let mut out = vec![[0.0; 2]; mesh.vertex_count()];
-    for v in 0..mesh.vertex_count() {
-        for axis in 0..2 {
+    for (v, force) in out.iter_mut().enumerate() {
+        for (axis, component) in force.iter_mut().enumerate() {
             let x = mesh.positions[v][axis];
             probe.positions[v][axis] = x + h;
             let up = energy(&probe, elasticity, &mut local);
             probe.positions[v][axis] = x - h;
             let down = energy(&probe, elasticity, &mut local);
             probe.positions[v][axis] = x;
-            out[v][axis] = -(up - down) / (2.0 * h);
+            *component = -(up - down) / (2.0 * h);
         }
     }
     out

@@ -9,6 +9,7 @@ use avmfss::sim::observe::LagSums;
 
 /// A state point whose tau and chi4 peak are given, with `seeds` seeds and
 /// bootstrap replicas drawn within `rel` relative errors.
+#[allow(clippy::too_many_arguments)]
 fn state_point(
     p0: f64,
     v0: f64,
