@@ -16,6 +16,7 @@ pub mod job;
 pub mod live;
 pub mod meshfile;
 pub mod offline;
+pub mod protocol;
 pub mod queue;
 pub mod remote;
 pub mod report;

@@ -2,21 +2,21 @@
 
 use std::collections::{BTreeMap, HashSet};
 
-use axum::body::Bytes;
-use axum::extract::rejection::{BytesRejection, PathRejection, QueryRejection};
-use axum::extract::{Path, Query, State};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Query, State};
 use axum::http::StatusCode;
 use axum::Json;
 use serde::{Deserialize, Serialize};
 
 use crate::campaign::{
-    check_job_count, expand, grid_key, parse_json, run_lengths, CampaignSpec, Limits, Seeds,
+    check_job_count, expand, grid_key, run_lengths, CampaignSpec, Limits, Seeds,
 };
 use crate::job::FieldError;
 use crate::live::Analyses;
 use crate::queue::Event;
 use crate::store::{CampaignRow, JobCounts, JobRow};
 
+use super::extract::{decode, CampaignId, JsonBody, RawBody};
 use super::{blocking, ApiError, AppState};
 
 /// A campaign as the API shows it.
@@ -92,49 +92,16 @@ impl From<CampaignRow> for CampaignView {
     }
 }
 
-fn body(body: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
-    body.map_err(|rejection| {
-        let status = rejection.status();
-        let message = if status == StatusCode::PAYLOAD_TOO_LARGE {
-            format!("the body is larger than {} bytes", super::BODY_LIMIT)
-        } else {
-            rejection.body_text()
-        };
-        ApiError::field(status, "body", message)
-    })
-}
-
-pub(super) fn campaign_id(path: Result<Path<i64>, PathRejection>) -> Result<i64, ApiError> {
-    path.map(|Path(id)| id).map_err(|_| {
-        ApiError::field(
-            StatusCode::BAD_REQUEST,
-            "id",
-            "a campaign id is a whole number",
-        )
-    })
-}
-
-/// 400 for a body that is not JSON, 422 for JSON of the wrong shape.
-fn bad_json(e: FieldError) -> ApiError {
-    let status = if e.field == "body" {
-        StatusCode::BAD_REQUEST
-    } else {
-        StatusCode::UNPROCESSABLE_ENTITY
-    };
-    ApiError::field(status, &e.field, e.to_string())
-}
-
 pub async fn create(
     State(state): State<AppState>,
-    raw: Result<Bytes, BytesRejection>,
+    RawBody(raw): RawBody,
 ) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
-    let raw = body(raw)?;
     let limits = state.limits;
     let started = std::time::Instant::now();
     // Parsing, checking, expanding and hashing cost up to a second for a
     // campaign at the job limit: never on the runtime's threads.
     let (spec, jobs) = blocking(move || -> Result<_, ApiError> {
-        let spec = parse_json(&raw).map_err(bad_json)?;
+        let spec = decode(&raw)?;
         let jobs = expand(&spec, &limits)?;
         Ok((spec, jobs))
     })
@@ -171,9 +138,8 @@ pub async fn list(State(state): State<AppState>) -> Result<Json<Vec<CampaignView
 
 pub async fn show(
     State(state): State<AppState>,
-    id: Result<Path<i64>, PathRejection>,
+    CampaignId(id): CampaignId,
 ) -> Result<Json<CampaignView>, ApiError> {
-    let id = campaign_id(id)?;
     Ok(Json(CampaignView::new(
         state.store.campaign(id).await?,
         &state.analyses,
@@ -188,10 +154,9 @@ pub struct JobsQuery {
 
 pub async fn jobs(
     State(state): State<AppState>,
-    id: Result<Path<i64>, PathRejection>,
+    CampaignId(id): CampaignId,
     query: Result<Query<JobsQuery>, QueryRejection>,
 ) -> Result<Json<Vec<JobRow>>, ApiError> {
-    let id = campaign_id(id)?;
     let Query(query) =
         query.map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
     if let Some(s) = &query.state {
@@ -213,9 +178,8 @@ pub async fn jobs(
 
 pub async fn cancel(
     State(state): State<AppState>,
-    id: Result<Path<i64>, PathRejection>,
+    CampaignId(id): CampaignId,
 ) -> Result<Json<CampaignView>, ApiError> {
-    let id = campaign_id(id)?;
     state.store.cancel_campaign(id).await?;
     let _ = state.events.send(Event::Campaign { id });
     tracing::info!(id, "campaign cancelled");
@@ -337,20 +301,9 @@ impl Extension {
 
 pub async fn extend(
     State(state): State<AppState>,
-    id: Result<Path<i64>, PathRejection>,
-    raw: Result<Bytes, BytesRejection>,
+    CampaignId(id): CampaignId,
+    JsonBody(extension): JsonBody<Extension>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
-    let id = campaign_id(id)?;
-    let raw = body(raw)?;
-    let mut de = serde_json::Deserializer::from_slice(&raw);
-    let extension: Extension = serde_path_to_error::deserialize(&mut de).map_err(|e| {
-        let field = if e.inner().is_syntax() || e.inner().is_eof() {
-            "body".to_string()
-        } else {
-            e.path().to_string()
-        };
-        bad_json(FieldError::new(&field, e.inner().to_string()))
-    })?;
     let current = state.store.campaign(id).await?;
     let limits = state.limits;
     let (spec, jobs) = blocking(move || -> Result<_, ApiError> {

@@ -4,6 +4,7 @@
 mod campaigns;
 mod error;
 mod events;
+pub mod extract;
 mod openapi;
 mod tables;
 pub mod workers;

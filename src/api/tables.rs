@@ -1,7 +1,7 @@
 //! The analysis tables: JSON by default, CSV with `?format=csv`.
 
-use axum::extract::rejection::{PathRejection, QueryRejection};
-use axum::extract::{Path, Query, State};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Query, State};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::report::{to_csv, FitCsvRow};
 
-use super::campaigns::campaign_id;
+use super::extract::CampaignId;
 use super::{ApiError, AppState};
 
 #[derive(Deserialize, Default)]
@@ -57,11 +57,10 @@ fn table<T: Serialize>(rows: &[T], kind: Kind) -> Result<Response, ApiError> {
 /// The rows `pick` takes from the campaign's analysis, and the format asked for.
 async fn analysis_rows<T>(
     state: &AppState,
-    id: Result<Path<i64>, PathRejection>,
+    id: i64,
     q: Result<Query<Format>, QueryRejection>,
     pick: impl FnOnce(&CampaignAnalysis) -> Vec<T>,
 ) -> Result<(Vec<T>, Kind), ApiError> {
-    let id = campaign_id(id)?;
     let kind = kind(&query(q)?.format)?;
     let snapshot = state.analyses.snapshot(id).await?;
     let rows = pick(&snapshot.analysis);
@@ -70,7 +69,7 @@ async fn analysis_rows<T>(
 
 pub async fn statepoints(
     State(state): State<AppState>,
-    id: Result<Path<i64>, PathRejection>,
+    CampaignId(id): CampaignId,
     q: Result<Query<Format>, QueryRejection>,
 ) -> Result<Response, ApiError> {
     let (rows, kind) = analysis_rows(&state, id, q, CampaignAnalysis::statepoints).await?;
@@ -100,10 +99,9 @@ struct CurveRow {
 
 pub async fn curves(
     State(state): State<AppState>,
-    id: Result<Path<i64>, PathRejection>,
+    CampaignId(id): CampaignId,
     q: Result<Query<CurveQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let id = campaign_id(id)?;
     let q = query(q)?;
     let kind = kind(&q.format)?;
     let missing = |name: &str| {
@@ -147,7 +145,7 @@ pub async fn curves(
 
 pub async fn lengths(
     State(state): State<AppState>,
-    id: Result<Path<i64>, PathRejection>,
+    CampaignId(id): CampaignId,
     q: Result<Query<Format>, QueryRejection>,
 ) -> Result<Response, ApiError> {
     let (rows, kind) = analysis_rows(&state, id, q, CampaignAnalysis::lengths).await?;
@@ -156,7 +154,7 @@ pub async fn lengths(
 
 pub async fn fits(
     State(state): State<AppState>,
-    id: Result<Path<i64>, PathRejection>,
+    CampaignId(id): CampaignId,
     q: Result<Query<Format>, QueryRejection>,
 ) -> Result<Response, ApiError> {
     let (rows, kind) = analysis_rows(&state, id, q, CampaignAnalysis::fits).await?;
@@ -170,9 +168,8 @@ pub async fn fits(
 /// `z` and the beta regime per p0.
 pub async fn mct(
     State(state): State<AppState>,
-    id: Result<Path<i64>, PathRejection>,
+    CampaignId(id): CampaignId,
 ) -> Result<Response, ApiError> {
-    let id = campaign_id(id)?;
     let snapshot = state.analyses.snapshot(id).await?;
     let rows: Vec<serde_json::Value> = snapshot
         .analysis

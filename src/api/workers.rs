@@ -1,62 +1,22 @@
-//! Routes for remote (pilot) workers: lease, heartbeat, result, fail. The
-//! same lease rules as the local pool: a result counts only with the current
-//! token, and only once.
+//! Routes for remote (pilot) workers: lease, heartbeat, result, fail, with
+//! the wire types of `crate::protocol`. The same lease rules as the local
+//! pool: a result counts once, with a token issued for its job.
 
-use axum::body::Bytes;
-use axum::extract::rejection::BytesRejection;
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
-use serde::de::DeserializeOwned;
-use serde::{Deserialize, Serialize};
 
-use crate::job::JobResult;
+use crate::protocol::{Delivery, Failure, Heartbeat, Lease, LeaseRequest};
 use crate::queue::Event;
 
+use super::extract::{decode, JsonBody, RawBody};
 use super::{blocking, ApiError, AppState};
-
-fn parse<T: DeserializeOwned>(raw: Result<Bytes, BytesRejection>) -> Result<T, ApiError> {
-    let raw = raw.map_err(|r| ApiError::field(r.status(), "body", r.body_text()))?;
-    let mut de = serde_json::Deserializer::from_slice(&raw);
-    serde_path_to_error::deserialize(&mut de).map_err(|e| {
-        let path = e.path().to_string();
-        let field = if path == "." {
-            "body".to_string()
-        } else {
-            path
-        };
-        ApiError::field(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            &field,
-            e.inner().to_string(),
-        )
-    })
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LeaseRequest {
-    /// A name for the worker, unique across workers (e.g. host and Slurm job).
-    worker: String,
-}
-
-/// A job handed out: the spec to run and the lease that covers it.
-#[derive(Serialize, Deserialize, Debug, Clone)]
-pub struct Lease {
-    pub hash: String,
-    pub spec: serde_json::Value,
-    pub token: String,
-    pub attempts: i64,
-    /// Heartbeat at least every third of this.
-    pub lease_secs: f64,
-}
 
 pub async fn lease(
     State(state): State<AppState>,
-    raw: Result<Bytes, BytesRejection>,
+    JsonBody(request): JsonBody<LeaseRequest>,
 ) -> Result<Response, ApiError> {
-    let request: LeaseRequest = parse(raw)?;
     if request.worker.trim().is_empty() || request.worker.len() > 200 {
         return Err(ApiError::field(
             StatusCode::UNPROCESSABLE_ENTITY,
@@ -85,13 +45,6 @@ pub async fn lease(
     }
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Heartbeat {
-    hash: String,
-    token: String,
-}
-
 fn lease_lost() -> ApiError {
     ApiError::field(
         StatusCode::CONFLICT,
@@ -102,9 +55,8 @@ fn lease_lost() -> ApiError {
 
 pub async fn heartbeat(
     State(state): State<AppState>,
-    raw: Result<Bytes, BytesRejection>,
+    JsonBody(beat): JsonBody<Heartbeat>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
-    let beat: Heartbeat = parse(raw)?;
     if state
         .store
         .heartbeat(&beat.hash, &beat.token, state.lease_secs)
@@ -125,23 +77,13 @@ pub async fn heartbeat(
     }
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Delivery {
-    hash: String,
-    token: String,
-    /// The pilot's name, recorded when its lease has moved on.
-    worker: Option<String>,
-    result: JobResult,
-}
-
 pub async fn result(
     State(state): State<AppState>,
-    raw: Result<Bytes, BytesRejection>,
+    RawBody(raw): RawBody,
 ) -> Result<Json<serde_json::Value>, ApiError> {
-    // A result is up to a few MB of numbers: parse and check it off the runtime.
+    // A result is up to a MB of numbers: decode and check it off the runtime.
     let (delivery, checked) = blocking(move || {
-        parse::<Delivery>(raw).map(|d| {
+        decode::<Delivery>(&raw).map(|d| {
             let checked = d.result.check(&d.hash);
             (d, checked)
         })
@@ -198,14 +140,6 @@ pub async fn result(
     }
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Failure {
-    hash: String,
-    token: String,
-    error: String,
-}
-
 /// At most `chars` characters of a client's text, for what the store keeps
 /// and the event streams carry.
 fn clip(text: &str, chars: usize) -> String {
@@ -214,9 +148,8 @@ fn clip(text: &str, chars: usize) -> String {
 
 pub async fn fail(
     State(state): State<AppState>,
-    raw: Result<Bytes, BytesRejection>,
+    JsonBody(mut failure): JsonBody<Failure>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
-    let mut failure: Failure = parse(raw)?;
     failure.error = clip(&failure.error, 2000);
     if state
         .store

@@ -9,5 +9,6 @@ pub use expand::{
     spec_from_template, ExpandedJob,
 };
 pub use spec::{
-    parse_json, parse_toml, CampaignSpec, Grid, Limits, Model, Observe, Run, RunLength, Seeds,
+    parse_json, parse_json_as, parse_toml, CampaignSpec, Grid, Limits, Model, Observe, Run,
+    RunLength, Seeds,
 };

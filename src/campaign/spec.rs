@@ -159,8 +159,15 @@ impl Default for Limits {
 /// Parses a JSON campaign; an error names the field by its path.
 /// Text that is not JSON at all is an error of the field `body`.
 pub fn parse_json(text: &[u8]) -> Result<CampaignSpec, FieldError> {
+    parse_json_as(text)
+}
+
+/// Parses JSON into any type under the same rules: an error names the
+/// field by its path, text that is not JSON (or has trailing characters)
+/// is an error of the field `body`.
+pub fn parse_json_as<T: serde::de::DeserializeOwned>(text: &[u8]) -> Result<T, FieldError> {
     let mut de = serde_json::Deserializer::from_slice(text);
-    let spec = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+    let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         if e.inner().is_syntax() || e.inner().is_eof() {
             FieldError::new("body", format!("not valid JSON: {}", e.inner()))
         } else {
@@ -169,7 +176,7 @@ pub fn parse_json(text: &[u8]) -> Result<CampaignSpec, FieldError> {
     })?;
     de.end()
         .map_err(|e| FieldError::new("body", format!("trailing characters after the JSON: {e}")))?;
-    Ok(spec)
+    Ok(value)
 }
 
 /// Parses a TOML campaign; an error names the field by its path.

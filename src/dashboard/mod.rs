@@ -12,6 +12,7 @@ use axum::response::{Html, IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
 
+use crate::api::extract::CampaignId;
 use crate::api::{ApiError, AppState};
 
 const INDEX: &str = include_str!("assets/index.html");
@@ -41,15 +42,8 @@ pub fn routes() -> Router<AppState> {
 
 async fn campaign_page(
     State(state): State<AppState>,
-    id: Result<Path<i64>, PathRejection>,
+    CampaignId(id): CampaignId,
 ) -> Result<Html<String>, ApiError> {
-    let Path(id) = id.map_err(|_| {
-        ApiError::field(
-            StatusCode::BAD_REQUEST,
-            "id",
-            "a campaign id is a whole number",
-        )
-    })?;
     let campaign = state.store.campaign(id).await?;
     let figures: String = plots::FIGURES
         .iter()

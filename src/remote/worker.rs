@@ -15,10 +15,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use serde_json::json;
 
-use crate::api::workers::Lease;
 use crate::job::{run_job_until, JobError, JobSpec};
+use crate::protocol::{Delivery, Failure, Heartbeat, Lease, LeaseRequest};
 
 #[derive(Clone, Debug)]
 pub struct WorkerConfig {
@@ -62,6 +61,11 @@ pub fn default_name() -> String {
             .unwrap_or_default(),
     };
     format!("{host}-{}{slurm}", std::process::id())
+}
+
+/// A request body of the pilot protocol as JSON (kept as such in the spool).
+fn wire<T: serde::Serialize>(body: &T) -> serde_json::Value {
+    serde_json::to_value(body).expect("protocol types serialise")
 }
 
 struct Client {
@@ -199,9 +203,13 @@ fn work_loop(shared: &Shared, thread: usize) {
         }
         // An unreachable server counts as idleness: give up after max_idle.
         let patience = shared.config.max_idle.max(Duration::from_secs(1));
-        let answer = shared
-            .client
-            .post("/api/workers/lease", &json!({"worker": name}), patience);
+        let answer = shared.client.post(
+            "/api/workers/lease",
+            &wire(&LeaseRequest {
+                worker: name.clone(),
+            }),
+            patience,
+        );
         match answer {
             Ok(Answer::Ok(value)) => {
                 poll = Duration::from_millis(200);
@@ -265,7 +273,10 @@ fn run_one(shared: &Shared, lease: Lease) {
                     last = Instant::now();
                     match client.post_once(
                         "/api/workers/heartbeat",
-                        &json!({"hash": hash, "token": token}),
+                        &wire(&Heartbeat {
+                            hash: hash.clone(),
+                            token: token.clone(),
+                        }),
                     ) {
                         Ok(Answer::Refused(410, _)) => {
                             tracing::info!(job = %hash, "finished elsewhere; stopping the run");
@@ -296,11 +307,11 @@ fn run_one(shared: &Shared, lease: Lease) {
     // comes back within the lease finds it still held.
     match outcome {
         Ok(Ok(result)) => {
-            let body = json!({
-                "hash": lease.hash,
-                "token": lease.token,
-                "worker": shared.config.name,
-                "result": result,
+            let body = wire(&Delivery {
+                hash: lease.hash.clone(),
+                token: lease.token.clone(),
+                worker: Some(shared.config.name.clone()),
+                result,
             });
             deliver(shared, &lease.hash, &body);
         }
@@ -370,7 +381,11 @@ fn spool(shared: &Shared, hash: &str, body: &serde_json::Value) {
 fn report_failure(shared: &Shared, lease: &Lease, error: &str) {
     tracing::warn!(job = %lease.hash, "job failed: {error}");
     shared.summary.lock().expect("lock").jobs_failed += 1;
-    let body = json!({"hash": lease.hash, "token": lease.token, "error": error});
+    let body = wire(&Failure {
+        hash: lease.hash.clone(),
+        token: lease.token.clone(),
+        error: error.to_string(),
+    });
     if let Err(e) = shared
         .client
         .post("/api/workers/fail", &body, Duration::from_secs(60))

@@ -8,6 +8,7 @@ mod cli;
 mod estimators;
 mod hardening;
 mod helpers;
+mod http_policy;
 mod job_spec;
 mod leases;
 mod observables;

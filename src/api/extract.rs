@@ -1,0 +1,85 @@
+//! The request extractors every route shares, so that one policy holds
+//! everywhere: a body over the limit is a 413 that says the limit, a body
+//! that is not JSON (or has anything after the JSON) a 400 on `body`, JSON
+//! of the wrong shape a 422 naming the field by its path; a campaign id that
+//! is not a whole number a 400 on `id`.
+
+use axum::body::Bytes;
+use axum::extract::{FromRequest, FromRequestParts, Path, Request};
+use axum::http::request::Parts;
+use axum::http::StatusCode;
+use serde::de::DeserializeOwned;
+
+use crate::campaign::parse_json_as;
+use crate::job::FieldError;
+
+use super::{ApiError, BODY_LIMIT};
+
+/// The raw body, within the body limit; for bodies decoded off the runtime.
+pub struct RawBody(pub Bytes);
+
+impl<S: Send + Sync> FromRequest<S> for RawBody {
+    type Rejection = ApiError;
+
+    async fn from_request(request: Request, state: &S) -> Result<Self, ApiError> {
+        Bytes::from_request(request, state)
+            .await
+            .map(RawBody)
+            .map_err(|rejection| {
+                let status = rejection.status();
+                let message = if status == StatusCode::PAYLOAD_TOO_LARGE {
+                    format!("the body is larger than {BODY_LIMIT} bytes")
+                } else {
+                    rejection.body_text()
+                };
+                ApiError::field(status, "body", message)
+            })
+    }
+}
+
+/// A JSON body of type `T`.
+pub struct JsonBody<T>(pub T);
+
+impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for JsonBody<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(request: Request, state: &S) -> Result<Self, ApiError> {
+        let RawBody(raw) = RawBody::from_request(request, state).await?;
+        decode(&raw).map(JsonBody)
+    }
+}
+
+/// Decodes a JSON body under the policy above.
+pub fn decode<T: DeserializeOwned>(raw: &[u8]) -> Result<T, ApiError> {
+    parse_json_as(raw).map_err(bad_json)
+}
+
+/// 400 for a body that is not JSON, 422 for JSON of the wrong shape.
+pub fn bad_json(e: FieldError) -> ApiError {
+    let status = if e.field == "body" {
+        StatusCode::BAD_REQUEST
+    } else {
+        StatusCode::UNPROCESSABLE_ENTITY
+    };
+    ApiError::field(status, &e.field, e.to_string())
+}
+
+/// The `{id}` of a campaign route.
+pub struct CampaignId(pub i64);
+
+impl<S: Send + Sync> FromRequestParts<S> for CampaignId {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, ApiError> {
+        Path::<i64>::from_request_parts(parts, state)
+            .await
+            .map(|Path(id)| CampaignId(id))
+            .map_err(|_| {
+                ApiError::field(
+                    StatusCode::BAD_REQUEST,
+                    "id",
+                    "a campaign id is a whole number",
+                )
+            })
+    }
+}

@@ -1,0 +1,54 @@
+//! The wire types of the pilot routes (`/api/workers/...`): the server
+//! decodes them, the pilot (`remote::worker`) encodes them, so the two
+//! cannot drift apart. Unknown fields are refused.
+
+use serde::{Deserialize, Serialize};
+
+use crate::job::JobResult;
+
+/// `POST /api/workers/lease`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LeaseRequest {
+    /// A name for the worker, unique across workers (e.g. host and Slurm job).
+    pub worker: String,
+}
+
+/// The answer to a lease: the spec to run and the lease that covers it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Lease {
+    pub hash: String,
+    pub spec: serde_json::Value,
+    pub token: String,
+    pub attempts: i64,
+    /// Heartbeat at least every third of this.
+    pub lease_secs: f64,
+}
+
+/// `POST /api/workers/heartbeat`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Heartbeat {
+    pub hash: String,
+    pub token: String,
+}
+
+/// `POST /api/workers/result`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Delivery {
+    pub hash: String,
+    pub token: String,
+    /// The pilot's name, recorded when its lease has moved on.
+    pub worker: Option<String>,
+    pub result: JobResult,
+}
+
+/// `POST /api/workers/fail`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Failure {
+    pub hash: String,
+    pub token: String,
+    pub error: String,
+}
