@@ -751,7 +751,6 @@ fn run(cli: Cli) -> Result<()> {
                     let mut spec = JobSpec::new(n, v0, p0, seed);
                     spec.t_equil = 10.0;
                     spec.t_run = t_run;
-                    spec.t_lag_max = t_run.min(spec.t_lag_max);
                     spec
                 })
                 .collect();

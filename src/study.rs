@@ -95,7 +95,7 @@ pub fn spec(config: &StudyConfig, seed: u64, integrator: Integrator, dt: f64) ->
     s.dt = dt;
     s.t_equil = 20.0;
     s.t_run = config.t_run;
-    s.t_lag_max = (config.t_run / 2.0).min(100.0);
+    s.t_lag_max = Some((config.t_run / 2.0).min(100.0));
     // Samples and origins on a grid that every step of the ladder divides,
     // so every dt samples the same times: a multiple of the coarsest step,
     // near 0.1.

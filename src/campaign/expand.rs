@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use sha2::{Digest, Sha256};
 
-use crate::job::{FieldError, JobSpec, Observable};
+use crate::job::{default_t_lag_max, FieldError, JobSpec, Observable};
 use crate::sim::SIM_VERSION;
 
 use super::spec::{CampaignSpec, Grid, Limits, RunLength};
@@ -311,7 +311,12 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
                     displacement: spec.observe.displacement,
                     lags_per_decade: spec.observe.lags_per_decade,
                     dt_sample: spec.observe.dt_sample,
-                    t_lag_max: spec.observe.t_lag_max,
+                    // Resolved here, so the job's identity names its value.
+                    t_lag_max: Some(
+                        spec.observe
+                            .t_lag_max
+                            .unwrap_or_else(|| default_t_lag_max(t_run)),
+                    ),
                     origin_interval: spec.observe.origin_interval,
                     observables: vec![Observable::Fs, Observable::Msd, Observable::ShapeIndex],
                 };

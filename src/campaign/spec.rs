@@ -126,7 +126,9 @@ pub struct Observe {
     pub displacement: Displacement,
     pub lags_per_decade: u32,
     pub dt_sample: f64,
-    pub t_lag_max: f64,
+    /// Default: `min(100, t_run)` of each job.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub t_lag_max: Option<f64>,
     pub origin_interval: f64,
 }
 
@@ -137,7 +139,7 @@ impl Default for Observe {
             displacement: Displacement::Plain,
             lags_per_decade: 10,
             dt_sample: 0.1,
-            t_lag_max: 100.0,
+            t_lag_max: None,
             origin_interval: 10.0,
         }
     }

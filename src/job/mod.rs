@@ -6,4 +6,4 @@ mod run;
 mod spec;
 
 pub use run::{run_job, run_job_until, JobError};
-pub use spec::{FieldError, JobResult, JobSpec, Observable};
+pub use spec::{default_t_lag_max, FieldError, JobResult, JobSpec, Observable};

@@ -106,7 +106,7 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
     let tracked = plan.fs || plan.msd;
     let keep = |wanted: bool, v: Vec<f64>| if wanted { v } else { Vec::new() };
     Ok(JobResult {
-        spec: spec.clone(),
+        spec: spec.resolved(),
         sim_version: SIM_VERSION.to_string(),
         n_alpha: spec.n / 2,
         lags: if tracked { lags } else { Vec::new() },

@@ -75,9 +75,10 @@ pub struct JobSpec {
     /// Time between samples, a multiple of `dt` (default 0.1).
     #[serde(default = "default::dt_sample")]
     pub dt_sample: f64,
-    /// The longest lag (default 100), at most `t_run`.
-    #[serde(default = "default::t_lag_max")]
-    pub t_lag_max: f64,
+    /// The longest lag, at most `t_run` (default `min(100, t_run)`: it follows
+    /// a short run). `None` until resolved; see [`JobSpec::lag_max`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub t_lag_max: Option<f64>,
     /// Time between two time origins, a multiple of `dt_sample` (default 10).
     #[serde(default = "default::origin_interval")]
     pub origin_interval: f64,
@@ -113,8 +114,12 @@ mod default {
     pub fn dt_sample() -> f64 {
         0.1
     }
-    pub fn t_lag_max() -> f64 {
-        100.0
+    /// The longest lag unless the run is shorter.
+    const T_LAG_MAX: f64 = 100.0;
+
+    /// The default longest lag of a run of length `t_run`.
+    pub fn t_lag_max(t_run: f64) -> f64 {
+        T_LAG_MAX.min(t_run)
     }
     pub fn origin_interval() -> f64 {
         10.0
@@ -122,6 +127,11 @@ mod default {
     pub fn observables() -> Vec<Observable> {
         vec![Observable::Fs, Observable::Msd, Observable::ShapeIndex]
     }
+}
+
+/// The default longest lag of a run of length `t_run`: `min(100, t_run)`.
+pub fn default_t_lag_max(t_run: f64) -> f64 {
+    default::t_lag_max(t_run)
 }
 
 /// A field that is wrong and what to do about it.
@@ -166,6 +176,21 @@ impl JobSpec {
             .expect("the defaults form a valid spec")
     }
 
+    /// The longest lag: the value given, else `min(100, t_run)`.
+    pub fn lag_max(&self) -> f64 {
+        self.t_lag_max
+            .unwrap_or_else(|| default_t_lag_max(self.t_run))
+    }
+
+    /// The spec with every default filled in (what a result echoes and a
+    /// job's identity is taken of).
+    pub fn resolved(&self) -> JobSpec {
+        JobSpec {
+            t_lag_max: Some(self.lag_max()),
+            ..self.clone()
+        }
+    }
+
     /// The dynamics of this job.
     pub fn dynamics(&self) -> Dynamics {
         Dynamics {
@@ -202,7 +227,7 @@ impl JobSpec {
         time("t_equil", self.t_equil, true)?;
         time("t_run", self.t_run, false)?;
         time("dt_sample", self.dt_sample, false)?;
-        time("t_lag_max", self.t_lag_max, false)?;
+        time("t_lag_max", self.lag_max(), false)?;
         time("origin_interval", self.origin_interval, false)?;
         if !(self.k.is_finite() && self.k > 0.0) {
             return Err(FieldError::new(
@@ -246,21 +271,22 @@ impl JobSpec {
                 ),
             ));
         }
-        if self.t_lag_max < self.dt_sample || self.t_lag_max > self.t_run {
+        let lag_max = self.lag_max();
+        if lag_max < self.dt_sample || lag_max > self.t_run {
             return Err(FieldError::new(
                 "t_lag_max",
                 format!(
-                    "must lie between dt_sample = {} and t_run = {}, got {}",
-                    self.dt_sample, self.t_run, self.t_lag_max
+                    "must lie between dt_sample = {} and t_run = {}, got {lag_max}; lower it, or leave it out for min(100, t_run)",
+                    self.dt_sample, self.t_run
                 ),
             ));
         }
-        if self.t_lag_max / self.origin_interval > MAX_OPEN_ORIGINS {
+        if lag_max / self.origin_interval > MAX_OPEN_ORIGINS {
             return Err(FieldError::new(
                 "origin_interval",
                 format!(
                     "t_lag_max / origin_interval = {:.0} open origins is more than {MAX_OPEN_ORIGINS}; raise origin_interval",
-                    self.t_lag_max / self.origin_interval
+                    lag_max / self.origin_interval
                 ),
             ));
         }
@@ -270,7 +296,7 @@ impl JobSpec {
     /// The sampling plan; call after [`JobSpec::validate`].
     pub fn sampling_plan(&self) -> SamplingPlan {
         let steps_per_sample = whole(self.dt_sample / self.dt).unwrap_or(1);
-        let last_lag = (self.t_lag_max / self.dt_sample).floor() as u64;
+        let last_lag = (self.lag_max() / self.dt_sample).floor() as u64;
         SamplingPlan {
             steps_per_sample,
             samples_per_origin: whole(self.origin_interval / self.dt_sample).unwrap_or(1),

@@ -79,3 +79,25 @@ fn job_identity_ignores_number_spelling_but_not_values() {
     f.v0 = 0.0;
     assert_eq!(job_hash(&e), job_hash(&f), "-0 and 0 are one value");
 }
+
+#[test]
+fn a_campaign_with_only_short_runs_needs_no_t_lag_max() {
+    let spec = parse_json(
+        br#"{"name": "short", "grid": {"p0": [3.8], "v0": [0.2, 0.5], "N": [16], "seeds": 1},
+             "run": {"t_run": {"0.2": 20, "0.5": 400}}}"#,
+    )
+    .unwrap();
+    let jobs = expand(&spec, &Limits::default()).unwrap();
+    let lag_max: Vec<(f64, Option<f64>)> =
+        jobs.iter().map(|j| (j.spec.v0, j.spec.t_lag_max)).collect();
+    assert_eq!(lag_max, vec![(0.2, Some(20.0)), (0.5, Some(100.0))]);
+    // Given explicitly and longer than a run: refused, naming the field.
+    let wrong = parse_json(
+        br#"{"name": "w", "grid": {"p0": [3.8], "v0": [0.2], "N": [16], "seeds": 1},
+             "run": {"t_run": 20}, "observe": {"t_lag_max": 50}}"#,
+    )
+    .unwrap();
+    let e = expand(&wrong, &Limits::default()).unwrap_err();
+    assert_eq!(e.field, "observe.t_lag_max");
+    assert!(e.message.contains("at v0 = 0.2"), "{e}");
+}

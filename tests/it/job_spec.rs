@@ -20,8 +20,8 @@ fn defaults_are_filled_in() {
         vec![Observable::Fs, Observable::Msd, Observable::ShapeIndex]
     );
     spec.validate().unwrap();
-    // The echo names every field.
-    let echo = serde_json::to_value(&spec).unwrap();
+    // The echo (a result's spec: every default filled in) names every field.
+    let echo = serde_json::to_value(spec.resolved()).unwrap();
     for field in [
         "N",
         "v0",
@@ -107,5 +107,96 @@ fn a_stop_flag_set_during_a_run_stops_it() {
     assert!(
         matches!(outcome, Err(avmfss::job::JobError::Cancelled)),
         "{outcome:?}"
+    );
+}
+
+#[test]
+fn the_longest_lag_follows_a_short_run_unless_given() {
+    let short =
+        parse(serde_json::json!({"N": 16, "v0": 0.1, "p0": 3.8, "seed": 1, "t_run": 20})).unwrap();
+    short.validate().expect("t_run alone is enough");
+    assert_eq!(short.lag_max(), 20.0);
+    let long = parse(serde_json::json!({"N": 16, "v0": 0.1, "p0": 3.8, "seed": 1})).unwrap();
+    assert_eq!(long.lag_max(), 100.0);
+    // An explicit value that contradicts t_run is refused, with the way out.
+    let wrong = parse(
+        serde_json::json!({"N": 16, "v0": 0.1, "p0": 3.8, "seed": 1, "t_run": 20, "t_lag_max": 50}),
+    )
+    .unwrap();
+    let e = wrong.validate().unwrap_err();
+    assert_eq!(e.field, "t_lag_max");
+    assert!(e.message.contains("leave it out"), "{e}");
+    // A result echoes the value used.
+    let mut run = short.clone();
+    run.t_equil = 1.0;
+    let result = avmfss::job::run_job(&run).unwrap();
+    assert_eq!(result.spec.t_lag_max, Some(20.0));
+    assert_eq!(*result.lags.last().unwrap(), 20.0);
+}
+
+/// The README's table of job fields, as (field, default) pairs.
+fn readme_defaults() -> Vec<(String, String)> {
+    let readme = include_str!("../../README.md");
+    let table = readme
+        .split("| field | default | meaning |")
+        .nth(1)
+        .expect("the job table in the README");
+    table
+        .lines()
+        .skip(2)
+        .take_while(|l| l.starts_with('|'))
+        .map(|l| {
+            let cells: Vec<&str> = l.split('|').map(str::trim).collect();
+            (cells[1].to_string(), cells[2].to_string())
+        })
+        .collect()
+}
+
+#[test]
+fn the_readme_table_of_defaults_is_the_code_s() {
+    let spec = JobSpec::new(16, 0.1, 3.8, 1);
+    let echo = serde_json::to_value(spec.resolved()).unwrap();
+    let fields = echo.as_object().unwrap();
+    let rows = readme_defaults();
+    let mut seen = std::collections::BTreeSet::new();
+    for (names, default) in &rows {
+        let names: Vec<String> = names
+            .split(',')
+            .map(|n| n.trim().trim_matches('`').to_string())
+            .collect();
+        // `lambda_a`, `lambda_p` | 1, 1: one default per name.
+        let defaults: Vec<&str> = if names.len() > 1 {
+            default.split(',').map(str::trim).collect()
+        } else {
+            vec![default.as_str()]
+        };
+        for (i, name) in names.iter().enumerate() {
+            seen.insert(name.clone());
+            let value = &fields[name.as_str()];
+            let given = defaults
+                .get(i)
+                .or(defaults.first())
+                .unwrap()
+                .trim_matches('`');
+            match given {
+                "required" => assert!(["N", "v0", "p0", "seed"].contains(&name.as_str()), "{name}"),
+                // Documented as depending on t_run; checked in the test above.
+                "min(100, t_run)" => assert_eq!(name, "t_lag_max"),
+                _ => {
+                    let documented: serde_json::Value =
+                        serde_json::from_str(given).unwrap_or_else(|_| panic!("{name}: {given}"));
+                    let same = match (documented.as_f64(), value.as_f64()) {
+                        (Some(a), Some(b)) => a == b,
+                        _ => documented == *value,
+                    };
+                    assert!(same, "README says {name} = {given}, the code has {value}");
+                }
+            }
+        }
+    }
+    let missing: Vec<&String> = fields.keys().filter(|k| !seen.contains(*k)).collect();
+    assert!(
+        missing.is_empty(),
+        "fields the README's table lacks: {missing:?}"
     );
 }
