@@ -1,7 +1,8 @@
 //! avmfss: finite-size-scaling campaigns of the active vertex model.
 //!
 //! `sim` holds the simulator (pure computation); `meshfile` the JSON form
-//! of a mesh used by the command line; `bench` the step benchmark.
+//! of a mesh used by the command line; `bench` the step benchmark; `cli`
+//! the subcommands that `src/main.rs` dispatches to.
 
 #![forbid(unsafe_code)]
 
@@ -10,6 +11,7 @@ pub mod api;
 pub mod bench;
 pub mod bench_api;
 pub mod campaign;
+pub mod cli;
 pub mod collapse_study;
 pub mod dashboard;
 pub mod job;

@@ -1,0 +1,75 @@
+//! `avmfss mesh` and `avmfss forces`: writing a mesh file, and the energy
+//! and elastic forces of one.
+
+use std::path::PathBuf;
+
+use anyhow::{ensure, Context, Result};
+
+use crate::meshfile::MeshFile;
+use crate::sim::forces::{elastic_forces, energy, ForceScratch};
+use crate::sim::{initial_mesh, Dynamics, JobStreams, Simulation};
+
+#[derive(clap::Args)]
+pub struct MeshArgs {
+    /// Number of cells (even, at least 16).
+    #[arg(long = "n")]
+    n: usize,
+    #[arg(long)]
+    seed: u64,
+    /// Shape parameter p0.
+    #[arg(long, default_value_t = 3.78)]
+    p0: f64,
+    /// Self-propulsion speed used while relaxing.
+    #[arg(long, default_value_t = 0.0)]
+    v0: f64,
+    /// Time units of dynamics before the mesh is written.
+    #[arg(long, default_value_t = 0.0)]
+    relax: f64,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+pub struct ForcesArgs {
+    #[arg(long)]
+    mesh: PathBuf,
+}
+
+pub fn mesh(args: &MeshArgs) -> Result<()> {
+    let relax = args.relax;
+    ensure!(
+        relax.is_finite() && relax >= 0.0,
+        "--relax: must be >= 0, got {relax}"
+    );
+    let mut streams = JobStreams::from_seed(args.seed);
+    let mesh = initial_mesh(args.n, args.p0, &mut streams)?;
+    let dynamics = Dynamics {
+        v0: args.v0,
+        ..Dynamics::default()
+    };
+    let mut sim = Simulation::new(mesh, dynamics, streams.noise)?;
+    sim.advance(relax)?;
+    let file = MeshFile::from_mesh(&sim.mesh, &dynamics.elasticity);
+    let json = serde_json::to_string(&file)?;
+    std::fs::write(&args.out, json).with_context(|| format!("writing {}", args.out.display()))
+}
+
+pub fn forces(args: &ForcesArgs) -> Result<()> {
+    let path = &args.mesh;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let file: MeshFile =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let (mesh, elasticity) = file.into_mesh()?;
+    let mut forces = vec![[0.0; 2]; mesh.vertex_count()];
+    elastic_forces(
+        &mesh,
+        &elasticity,
+        &mesh.target_perimeter,
+        &mut forces,
+        &mut ForceScratch::default(),
+    );
+    let e = energy(&mesh, &elasticity, &mut Vec::new());
+    println!("{}", serde_json::json!({"energy": e, "forces": forces}));
+    Ok(())
+}

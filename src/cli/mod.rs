@@ -1,0 +1,51 @@
+//! The command line's subcommands: each module holds a group's clap
+//! arguments and the function that runs it, so that `src/main.rs` only
+//! parses and dispatches.
+
+pub mod analyze;
+pub mod bench;
+pub mod mesh;
+pub mod run;
+pub mod serve;
+pub mod simulate;
+pub mod slurm;
+pub mod study;
+pub mod worker;
+
+use clap::ValueEnum;
+
+use crate::sim::Integrator;
+
+/// `--integrator`: a clap value for [`Integrator`], which stays free of clap.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum IntegratorArg {
+    Euler,
+    Heun,
+}
+
+impl From<IntegratorArg> for Integrator {
+    fn from(a: IntegratorArg) -> Self {
+        match a {
+            IntegratorArg::Euler => Integrator::Euler,
+            IntegratorArg::Heun => Integrator::Heun,
+        }
+    }
+}
+
+/// The default of `--workers` and `--threads`.
+pub fn cores() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+/// Logs to stderr; `RUST_LOG` overrides the default level.
+pub fn init_logging(default: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
+}

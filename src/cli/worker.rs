@@ -1,0 +1,64 @@
+//! `avmfss worker`: a pilot that leases jobs from a server over HTTP.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{ensure, Result};
+
+use super::{cores, init_logging};
+use crate::remote::worker::{default_name, run_worker, WorkerConfig};
+
+#[derive(clap::Args)]
+pub struct WorkerArgs {
+    /// The server, e.g. http://head-node:8080.
+    #[arg(long)]
+    server: String,
+    #[arg(long, env = "AVMFSS_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// Jobs run at once [default: the number of cores].
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Exit after this many seconds without work.
+    #[arg(long, default_value_t = 60.0)]
+    max_idle: f64,
+    /// Take no job that might not finish within this many seconds.
+    #[arg(long, default_value_t = 1e9)]
+    max_time: f64,
+    /// Where undeliverable results wait to be sent again.
+    #[arg(long, default_value = "avmfss-spool")]
+    spool: PathBuf,
+    /// A unique name [default: host, process id and Slurm job].
+    #[arg(long)]
+    name: Option<String>,
+    /// Seconds to retry delivering a result before spooling it.
+    #[arg(long, default_value_t = 300.0)]
+    retry_for: f64,
+}
+
+pub fn run(args: WorkerArgs) -> Result<()> {
+    ensure!(
+        args.max_idle.is_finite() && args.max_idle >= 0.0,
+        "--max-idle: must be >= 0"
+    );
+    ensure!(
+        args.max_time.is_finite() && args.max_time > 0.0,
+        "--max-time: must be > 0"
+    );
+    init_logging("info");
+    let config = WorkerConfig {
+        server: args.server,
+        token: args.token.filter(|t| !t.is_empty()),
+        threads: args.threads.unwrap_or_else(cores),
+        max_idle: Duration::from_secs_f64(args.max_idle),
+        max_time: Duration::from_secs_f64(args.max_time),
+        name: args.name.unwrap_or_else(default_name),
+        spool: args.spool,
+        retry_for: Duration::from_secs_f64(args.retry_for.max(0.0)),
+    };
+    let summary = run_worker(config)?;
+    println!(
+        "worker done: {} jobs delivered, {} failed, {} results spooled, {} re-sent",
+        summary.jobs_done, summary.jobs_failed, summary.results_spooled, summary.results_resent
+    );
+    Ok(())
+}
