@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::analysis::campaign::Num;
 use crate::analysis::collapse::{collapse, Collapse, Point};
-use crate::analysis::p0::{Dropped, Quantity};
+use crate::analysis::p0::{largest_n_per_v0, Dropped, Quantity};
 use crate::analysis::powerlaw::{fit, FitPoint};
 
 #[derive(Debug, Deserialize)]
@@ -151,37 +151,32 @@ pub fn fits(path: &Path, quantity: Quantity) -> Result<Analysis> {
     let (name, sign) = quantity.exponent();
     let (rows, dropped) = with_errors(read_rows(path, false)?);
     let mut warnings: Vec<String> = dropped.iter().map(|d| d.to_string()).collect();
-    let mut chosen: BTreeMap<(Num, Num), Row> = BTreeMap::new();
+    let mut rows_by_p0: BTreeMap<Num, Vec<Row>> = BTreeMap::new();
     for r in rows {
-        let key = (Num(r.p0), Num(r.v0));
-        match chosen.get(&key) {
-            Some(old) if old.n >= r.n => {}
-            _ => {
-                chosen.insert(key, r);
-            }
-        }
+        rows_by_p0.entry(Num(r.p0)).or_default().push(r);
     }
-    let mut sizes: BTreeMap<Num, Vec<usize>> = BTreeMap::new();
-    for ((p0, _), r) in &chosen {
-        if let Some(n) = r.n {
-            sizes.entry(*p0).or_default().push(n);
-        }
-    }
-    for (p0, ns) in &sizes {
+    let mut by_p0: BTreeMap<Num, Vec<FitPoint>> = BTreeMap::new();
+    for (p0, rows) in &rows_by_p0 {
+        // The same rule as the live fits; a table without N has one row per v0.
+        let chosen = largest_n_per_v0(rows.iter().map(|r| (r.v0, r.n.unwrap_or(0), r)));
+        let ns: Vec<usize> = chosen.values().filter_map(|(_, r)| r.n).collect();
         if ns.iter().any(|n| *n != ns[0]) {
             warnings.push(format!(
                 "p0 = {}: the largest N differs between v0 ({ns:?}): the fit mixes system sizes",
                 p0.0
             ));
         }
-    }
-    let mut by_p0: BTreeMap<Num, Vec<FitPoint>> = BTreeMap::new();
-    for ((p0, _), r) in chosen {
-        by_p0.entry(p0).or_default().push(FitPoint {
-            v0: r.v0,
-            value: r.value,
-            error: r.error,
-        });
+        by_p0.insert(
+            *p0,
+            chosen
+                .values()
+                .map(|(_, r)| FitPoint {
+                    v0: r.v0,
+                    value: r.value,
+                    error: r.error,
+                })
+                .collect(),
+        );
     }
     let mut out = Vec::new();
     for (p0, points) in by_p0 {
