@@ -14,6 +14,7 @@ pub mod campaign;
 pub mod cli;
 pub mod collapse_study;
 pub mod dashboard;
+pub mod events;
 pub mod job;
 pub mod live;
 pub mod meshfile;

@@ -19,8 +19,8 @@ use std::sync::{Arc, Mutex};
 use tokio::sync::{broadcast, watch, Notify};
 
 use crate::analysis::campaign::{CampaignAnalysis, FailedSeed, JobSample, Key};
+use crate::events::Event;
 use crate::job::JobResult;
-use crate::queue::Event;
 use crate::store::{FailedJob, Store, StoreError, StoredResult};
 
 /// How long a request waits for a campaign's first analysis before a 503.

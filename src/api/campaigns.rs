@@ -11,9 +11,9 @@ use serde::{Deserialize, Serialize};
 use crate::campaign::{
     check_job_count, expand, grid_key, run_lengths, CampaignSpec, Limits, Seeds,
 };
+use crate::events::Event;
 use crate::job::FieldError;
 use crate::live::Analyses;
-use crate::queue::Event;
 use crate::store::{CampaignRow, JobCounts, JobRow};
 
 use super::extract::{decode, CampaignId, JsonBody, RawBody};

@@ -22,8 +22,8 @@ use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::trace::TraceLayer;
 
 use crate::campaign::Limits;
+use crate::events::Event;
 use crate::live::Analyses;
-use crate::queue::Event;
 use crate::store::Store;
 
 pub use error::ApiError;

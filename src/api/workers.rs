@@ -7,8 +7,8 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 
+use crate::events::Event;
 use crate::protocol::{Delivery, Failure, Heartbeat, Lease, LeaseRequest};
-use crate::queue::Event;
 
 use super::extract::{decode, JsonBody, RawBody};
 use super::{blocking, ApiError, AppState};
