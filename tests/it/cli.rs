@@ -15,7 +15,7 @@ fn avmfss(args: &[&str]) -> std::process::Output {
 
 #[test]
 fn mesh_then_forces_gives_the_gradient_of_the_energy() {
-    let dir = tempdir();
+    let dir = crate::server::scratch_dir("cli");
     let path = dir.join("mesh.json");
     let out = avmfss(&[
         "mesh",
@@ -76,7 +76,7 @@ fn mesh_then_forces_gives_the_gradient_of_the_energy() {
 
 #[test]
 fn invalid_arguments_exit_nonzero_with_one_line() {
-    let dir = tempdir();
+    let dir = crate::server::scratch_dir("cli");
     let out_path = dir.join("x.json");
     let out_arg = out_path.to_str().unwrap();
     for (args, needle) in [
@@ -130,7 +130,7 @@ fn invalid_arguments_exit_nonzero_with_one_line() {
 
 #[test]
 fn forces_rejects_a_file_that_is_not_a_tiling() {
-    let dir = tempdir();
+    let dir = crate::server::scratch_dir("cli");
     let path = dir.join("bad.json");
     std::fs::write(
         &path,
@@ -174,7 +174,7 @@ fn bench_sim_ends_with_the_figure_of_merit() {
 
 #[test]
 fn simulate_from_flags_and_from_a_file_agree() {
-    let dir = tempdir();
+    let dir = crate::server::scratch_dir("cli");
     let job = dir.join("job.json");
     std::fs::write(
         &job,
@@ -255,17 +255,4 @@ fn a_failed_simulation_prints_nothing_on_stdout() {
     ]);
     assert!(!out.status.success() && out.stdout.is_empty());
     assert!(String::from_utf8_lossy(&out.stderr).contains("dt_sample"));
-}
-
-/// A fresh folder under the system temp dir, unique to this test process.
-fn tempdir() -> std::path::PathBuf {
-    use std::sync::atomic::{AtomicUsize, Ordering};
-    static COUNTER: AtomicUsize = AtomicUsize::new(0);
-    let dir = std::env::temp_dir().join(format!(
-        "avmfss-test-{}-{}",
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }

@@ -1,7 +1,7 @@
 //! A real `avmfss serve` process on a free port, for the service tests.
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -15,12 +15,24 @@ pub struct Server {
     agent: ureq::Agent,
 }
 
-/// A fresh folder for one test's files.
-pub fn scratch_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("avmfss-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh folder for one test's files, removed when the test ends (keep
+/// it declared before any server using it, so the server is dropped first).
+pub struct Scratch(tempfile::TempDir);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        self.0.path()
+    }
+}
+
+pub fn scratch_dir(name: &str) -> Scratch {
+    Scratch(
+        tempfile::Builder::new()
+            .prefix(&format!("avmfss-{name}-"))
+            .tempdir()
+            .expect("a scratch folder"),
+    )
 }
 
 impl Server {
