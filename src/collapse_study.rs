@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use anyhow::{ensure, Result};
 
 use crate::analysis::synthetic::{study, Design, Shape, StudyRow};
-use crate::dashboard::svg::{Plot, Series};
+use crate::figures::svg::{Plot, Series};
 
 #[derive(Clone, Debug, clap::Args)]
 pub struct CollapseStudyArgs {

@@ -15,6 +15,7 @@ pub mod cli;
 pub mod collapse_study;
 pub mod dashboard;
 pub mod events;
+pub mod figures;
 pub mod job;
 pub mod live;
 pub mod meshfile;

@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use crate::analysis::campaign::CampaignAnalysis;
 use crate::analysis::p0::FitRow;
-use crate::dashboard::plots::{figure, FIGURES};
+use crate::figures::{figure, FIGURES};
 
 /// Rows as CSV with a header line.
 pub fn to_csv<T: Serialize>(rows: &[T]) -> Result<Vec<u8>, csv::Error> {

@@ -272,8 +272,8 @@ pub fn accuracy_study(config: &StudyConfig) -> Study {
 }
 
 /// The error of tau and chi4_peak against the cost, one series per integrator.
-pub fn cost_plot(rows: &[AccuracyRow]) -> crate::dashboard::svg::Plot {
-    use crate::dashboard::svg::{Plot, Series};
+pub fn cost_plot(rows: &[AccuracyRow]) -> crate::figures::svg::Plot {
+    use crate::figures::svg::{Plot, Series};
     let mut plot = Plot {
         title: "What accuracy costs".into(),
         x_label: "wall seconds per time unit (one core)".into(),

@@ -1,9 +1,7 @@
 //! The browser dashboard: pages, their script and style (compiled into the
-//! binary, so nothing is fetched from the internet), and the SVG figures.
-//! Pages update from the server-sent events of `/api/events`.
-
-pub mod plots;
-pub mod svg;
+//! binary, so nothing is fetched from the internet), and the campaign's
+//! figures (drawn by `crate::figures`). Pages update from the server-sent
+//! events of `/api/events`.
 
 use axum::extract::rejection::PathRejection;
 use axum::extract::{Path, State};
@@ -14,6 +12,7 @@ use axum::Router;
 
 use crate::api::extract::CampaignId;
 use crate::api::{ApiError, AppState};
+use crate::figures::{self, FIGURES};
 
 const INDEX: &str = include_str!("assets/index.html");
 const CAMPAIGN: &str = include_str!("assets/campaign.html");
@@ -45,7 +44,7 @@ async fn campaign_page(
     CampaignId(id): CampaignId,
 ) -> Result<Html<String>, ApiError> {
     let campaign = state.store.campaign(id).await?;
-    let figures: String = plots::FIGURES
+    let figures: String = FIGURES
         .iter()
         .map(|(name, what)| {
             format!(r#"<figure class="plot" data-name="{name}"><div class="svg"></div><figcaption>{what} · <a href="/campaigns/{id}/plots/{name}.svg" download>SVG</a></figcaption></figure>"#)
@@ -73,9 +72,9 @@ async fn figure(
     })?;
     let name = file.strip_suffix(".svg").unwrap_or(&file).to_string();
     let snapshot = state.analyses.snapshot(id).await?;
-    let plot = plots::figure(&snapshot.analysis, &name);
+    let plot = figures::figure(&snapshot.analysis, &name);
     let Some(plot) = plot else {
-        let names: Vec<&str> = plots::FIGURES.iter().map(|f| f.0).collect();
+        let names: Vec<&str> = FIGURES.iter().map(|f| f.0).collect();
         return Err(ApiError::field(
             StatusCode::NOT_FOUND,
             "name",
