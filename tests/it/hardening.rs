@@ -13,7 +13,7 @@ use avmfss::server::{start, ServeConfig};
 use avmfss::store::Store;
 use serde_json::{json, Value};
 
-use crate::server::{block_on, scratch_dir, Server};
+use crate::server::{block_on, scratch_dir, stored_results, strip_wall, wait_until, Server};
 
 fn tiny_campaign(name: &str, seeds: Value) -> String {
     json!({
@@ -23,14 +23,6 @@ fn tiny_campaign(name: &str, seeds: Value) -> String {
         "observe": {"t_lag_max": 5, "origin_interval": 1}
     })
     .to_string()
-}
-
-fn wait_until(what: &str, within: Duration, mut f: impl FnMut() -> bool) {
-    let deadline = Instant::now() + within;
-    while !f() {
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(30));
-    }
 }
 
 /// Polls `/healthz` until told to stop; returns (answers, failures, slowest).
@@ -376,24 +368,11 @@ fn a_restarted_server_requeues_its_dead_workers_jobs_at_once() {
     // One result per job, and the tables are those of an uninterrupted run:
     // the same as an analysis of the stored results, which equal the
     // simulator's own for their specs.
-    let results: Vec<JobResult> = block_on(async {
-        let store = Store::open(&db).await.unwrap();
-        store
-            .campaign_results(id)
-            .await
-            .unwrap()
-            .iter()
-            .map(|t| serde_json::from_str(t).unwrap())
-            .collect()
-    });
+    let results = stored_results(&db, id);
     assert_eq!(results.len(), 6);
-    let strip = |mut r: JobResult| {
-        r.wall_seconds = 0.0;
-        r
-    };
     assert_eq!(
-        strip(results[0].clone()),
-        strip(run_job(&results[0].spec).unwrap())
+        strip_wall(results[0].clone()),
+        strip_wall(run_job(&results[0].spec).unwrap())
     );
     let expected = avmfss::analysis::campaign::CampaignAnalysis::from_samples(
         Default::default(),

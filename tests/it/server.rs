@@ -166,3 +166,32 @@ pub fn block_on<F: std::future::Future>(f: F) -> F::Output {
         .unwrap()
         .block_on(f)
 }
+
+/// Polls `f` until it holds, failing the test after `within`.
+pub fn wait_until(what: &str, within: Duration, mut f: impl FnMut() -> bool) {
+    let deadline = Instant::now() + within;
+    while !f() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(30));
+    }
+}
+
+/// The stored results of a campaign, read from the SQLite file.
+pub fn stored_results(db: &Path, id: i64) -> Vec<avmfss::job::JobResult> {
+    block_on(async {
+        let store = avmfss::store::Store::open(db).await.unwrap();
+        store
+            .campaign_results(id)
+            .await
+            .unwrap()
+            .iter()
+            .map(|text| serde_json::from_str(text).unwrap())
+            .collect()
+    })
+}
+
+/// A result without its wall time, the one field two runs differ in.
+pub fn strip_wall(mut r: avmfss::job::JobResult) -> avmfss::job::JobResult {
+    r.wall_seconds = 0.0;
+    r
+}

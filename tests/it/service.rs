@@ -5,7 +5,7 @@ use std::time::Duration;
 use avmfss::job::{run_job, JobResult, JobSpec};
 use avmfss::store::Store;
 
-use crate::server::{block_on, scratch_dir, Server};
+use crate::server::{block_on, scratch_dir, stored_results, strip_wall, Server};
 
 fn small_campaign(name: &str, seeds: u64) -> String {
     serde_json::json!({
@@ -16,24 +16,6 @@ fn small_campaign(name: &str, seeds: u64) -> String {
         "observe": {"t_lag_max": 5, "origin_interval": 1}
     })
     .to_string()
-}
-
-fn stored_results(db: &std::path::Path, id: i64) -> Vec<JobResult> {
-    block_on(async {
-        let store = Store::open(db).await.unwrap();
-        store
-            .campaign_results(id)
-            .await
-            .unwrap()
-            .iter()
-            .map(|text| serde_json::from_str(text).unwrap())
-            .collect()
-    })
-}
-
-fn strip_wall(mut r: JobResult) -> JobResult {
-    r.wall_seconds = 0.0;
-    r
 }
 
 #[test]

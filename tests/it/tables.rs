@@ -5,10 +5,8 @@ use std::time::Duration;
 
 use avmfss::analysis::bootstrap::{generator, normal};
 use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
-use avmfss::job::JobResult;
-use avmfss::store::Store;
 
-use crate::server::{block_on, scratch_dir, Server};
+use crate::server::{scratch_dir, stored_results, Server};
 
 #[test]
 fn tables_follow_the_results_and_equal_a_recomputation() {
@@ -50,16 +48,7 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
         assert!(r["chi4_peak"].as_f64().unwrap() > 0.0);
     }
     // The live tables equal an analysis of the stored results from scratch.
-    let results: Vec<JobResult> = block_on(async {
-        let store = Store::open(&db).await.unwrap();
-        store
-            .campaign_results(id)
-            .await
-            .unwrap()
-            .iter()
-            .map(|t| serde_json::from_str(t).unwrap())
-            .collect()
-    });
+    let results = stored_results(&db, id);
     let scratch =
         CampaignAnalysis::from_samples(Default::default(), results.iter().map(JobSample::from));
     let expected = serde_json::to_value(scratch.statepoints()).unwrap();

@@ -1,11 +1,11 @@
 //! Remote pilot workers over HTTP: exactly once, SIGKILL, stale results, spool.
 
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use avmfss::store::Store;
 
-use crate::server::{block_on, scratch_dir, Server};
+use crate::server::{block_on, scratch_dir, wait_until, Server};
 
 fn worker(server: &Server, name: &str, spool: &std::path::Path, extra: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_avmfss"))
@@ -34,14 +34,6 @@ fn campaign(name: &str, seeds: u64, t_run: u64) -> String {
         "run": {"t_equil": 2, "t_run": t_run}, "observe": {"t_lag_max": 50, "origin_interval": 5}
     })
     .to_string()
-}
-
-fn wait_until(what: &str, within: Duration, mut f: impl FnMut() -> bool) {
-    let deadline = Instant::now() + within;
-    while !f() {
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(30));
-    }
 }
 
 #[test]
