@@ -79,7 +79,7 @@ pub struct Analyses {
 const MAX_STATE_POINT_EVENTS: usize = 100;
 
 /// The message of a panic payload.
-fn panic_message(payload: Box<dyn std::any::Any + Send>) -> String {
+pub(crate) fn panic_message(payload: Box<dyn std::any::Any + Send>) -> String {
     payload
         .downcast_ref::<&str>()
         .map(|s| s.to_string())

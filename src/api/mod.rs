@@ -93,11 +93,7 @@ pub fn app(state: AppState) -> Router {
 }
 
 fn panicked(payload: Box<dyn std::any::Any + Send + 'static>) -> Response {
-    let message = payload
-        .downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| payload.downcast_ref::<String>().cloned())
-        .unwrap_or_default();
+    let message = crate::live::panic_message(payload);
     tracing::error!("a request handler panicked: {message}");
     axum::response::IntoResponse::into_response(ApiError::internal())
 }
