@@ -13,7 +13,6 @@ pub mod bench_api;
 pub mod campaign;
 pub mod cli;
 pub mod collapse_study;
-pub mod dashboard;
 pub mod events;
 pub mod figures;
 pub mod job;

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::job::JobResult;
 
 /// `POST /api/workers/lease`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LeaseRequest {
     /// A name for the worker, unique across workers (e.g. host and Slurm job).
@@ -15,7 +15,7 @@ pub struct LeaseRequest {
 }
 
 /// The answer to a lease: the spec to run and the lease that covers it.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Lease {
     pub hash: String,
     pub spec: serde_json::Value,
@@ -26,7 +26,7 @@ pub struct Lease {
 }
 
 /// `POST /api/workers/heartbeat`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Heartbeat {
     pub hash: String,
@@ -34,7 +34,7 @@ pub struct Heartbeat {
 }
 
 /// `POST /api/workers/result`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Delivery {
     pub hash: String,
@@ -45,7 +45,7 @@ pub struct Delivery {
 }
 
 /// `POST /api/workers/fail`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Failure {
     pub hash: String,

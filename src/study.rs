@@ -91,11 +91,11 @@ pub struct Study {
 /// The job of one seed at one (integrator, dt).
 pub fn spec(config: &StudyConfig, seed: u64, integrator: Integrator, dt: f64) -> JobSpec {
     let mut s = JobSpec::new(config.n, config.v0, config.p0, seed);
-    s.integrator = integrator;
-    s.dt = dt;
-    s.t_equil = 20.0;
-    s.t_run = config.t_run;
-    s.t_lag_max = Some((config.t_run / 2.0).min(100.0));
+    s.run.integrator = integrator;
+    s.run.dt = dt;
+    s.run.t_equil = 20.0;
+    s.run.t_run = config.t_run;
+    s.observe.t_lag_max = Some((config.t_run / 2.0).min(100.0));
     // Samples and origins on a grid that every step of the ladder divides,
     // so every dt samples the same times: a multiple of the coarsest step,
     // near 0.1.
@@ -110,8 +110,8 @@ pub fn spec(config: &StudyConfig, seed: u64, integrator: Integrator, dt: f64) ->
     while !divides(sample) {
         sample += coarsest;
     }
-    s.dt_sample = sample;
-    s.origin_interval = sample * (5.0 / sample).round().max(1.0);
+    s.observe.dt_sample = sample;
+    s.observe.origin_interval = sample * (5.0 / sample).round().max(1.0);
     s
 }
 
@@ -123,7 +123,7 @@ fn pooled(results: &[JobResult]) -> Option<(Summary, Vec<f64>, Vec<Option<f64>>)
         v0: first.spec.v0,
         n: first.spec.n,
         n_alpha: first.n_alpha,
-        dr: first.spec.dr,
+        dr: first.spec.model.dr,
         lags: first.lags.clone(),
         seeds: samples.into_iter().map(|s| s.seed).collect(),
     };

@@ -18,6 +18,8 @@
 use serde::Serialize;
 use statrs::function::gamma::gamma;
 
+use super::linefit::line;
+
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct BetaRegime {
     pub plateau: f64,
@@ -30,16 +32,6 @@ pub struct BetaRegime {
     pub lambda_from_b: f64,
     /// `1/(2a) + 1/(2b)`, to compare with the fitted gamma of tau.
     pub gamma_mct: f64,
-}
-
-/// Least squares `y = intercept + slope x`.
-fn line_fit(x: &[f64], y: &[f64]) -> (f64, f64) {
-    let n = x.len() as f64;
-    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
-    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
-    let sxx: f64 = x.iter().map(|a| (a - mx).powi(2)).sum();
-    let slope = sxy / sxx;
-    (my - slope * mx, slope)
 }
 
 /// The beta-regime exponents, or `None` where the data show no plateau or
@@ -84,7 +76,8 @@ pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
             if xs.len() < 3 {
                 return None;
             }
-            let (intercept, s) = line_fit(&xs, &ys);
+            let fit = line(&xs, &ys);
+            let (intercept, s) = (fit.intercept, fit.slope);
             let ss = xs
                 .iter()
                 .zip(&ys)

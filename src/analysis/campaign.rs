@@ -69,7 +69,7 @@ impl From<&JobResult> for JobSample {
         JobSample {
             key: Key::new(r.spec.p0, r.spec.v0, r.spec.n),
             n_alpha: r.n_alpha,
-            dr: r.spec.dr,
+            dr: r.spec.model.dr,
             lags: r.lags.clone(),
             seed: SeedSample {
                 seed: r.spec.seed,

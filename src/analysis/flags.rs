@@ -34,6 +34,15 @@ impl std::fmt::Display for Flags {
     }
 }
 
+/// Described as what it serialises to: one string.
+impl utoipa::PartialSchema for Flags {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        String::schema()
+    }
+}
+
+impl utoipa::ToSchema for Flags {}
+
 impl Serialize for Flags {
     fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         serializer.serialize_str(&self.to_string())

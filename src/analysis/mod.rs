@@ -11,14 +11,15 @@
 //! - [`campaign`]: all of it for a campaign, refreshed one result at a time.
 //! - [`synthetic`]: synthetic tables of known answer, and the study of the
 //!   collapse estimator's bias and coverage on them.
-//! - [`lm`], [`flags`], [`bootstrap`]: Levenberg–Marquardt, the reasons
-//!   attached to numbers, seeded resampling.
+//! - [`linefit`], [`lm`], [`flags`], [`bootstrap`]: the straight-line fit,
+//!   Levenberg–Marquardt, the reasons attached to numbers, seeded resampling.
 
 pub mod beta;
 pub mod bootstrap;
 pub mod campaign;
 pub mod collapse;
 pub mod flags;
+pub mod linefit;
 pub mod lm;
 pub mod p0;
 pub mod powerlaw;

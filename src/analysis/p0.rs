@@ -24,11 +24,12 @@ use super::bootstrap::std_dev;
 use super::campaign::Num;
 use super::collapse::{self, Collapse, Estimate, Point, COLLAPSE_RESAMPLES};
 use super::flags::Flags;
-use super::powerlaw::{self, weighted_line, FitPoint};
+use super::linefit::weighted_line;
+use super::powerlaw::{self, FitPoint};
 use super::statepoint::{Curves, Replicas, Summary};
 
 /// The `[analysis]` section of a campaign: where the power laws are fitted.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct AnalysisSettings {
     /// Fit the power laws only where tau is at least this (mode-coupling
@@ -56,7 +57,7 @@ impl AnalysisSettings {
 }
 
 /// What a fit or table row is about.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Quantity {
     Tau,
@@ -99,7 +100,7 @@ impl Quantity {
 }
 
 /// A point left out of a fit or collapse.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Dropped {
     pub v0: f64,
     #[serde(rename = "N")]
@@ -117,7 +118,7 @@ impl std::fmt::Display for Dropped {
 }
 
 /// A length row: per `(p0, v0)`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct LengthRow {
     pub p0: f64,
     pub v0: f64,
@@ -142,7 +143,7 @@ pub struct LengthRow {
 }
 
 /// One power-law fit, or why there is none.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct FitRow {
     pub p0: f64,
     pub quantity: Quantity,
@@ -620,7 +621,7 @@ fn dynamic_exponent(p0: f64, d: &CollapseRun, s: &CollapseRun) -> DynamicExponen
     let slope = |pairs: &[(f64, f64)]| {
         let u: Vec<f64> = pairs.iter().map(|p| p.0.ln()).collect();
         let y: Vec<f64> = pairs.iter().map(|p| p.1.ln()).collect();
-        weighted_line(&u, &y, &weights).1
+        weighted_line(&u, &y, &weights).slope
     };
     let central: Vec<(f64, f64)> = used
         .iter()

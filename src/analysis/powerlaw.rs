@@ -21,6 +21,7 @@ use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use super::bootstrap::{generator, normal, std_dev};
 use super::flags::Flags;
+use super::linefit::{weighted_line, Line};
 
 /// Resamples of the parametric power-law bootstrap.
 pub const FIT_RESAMPLES: usize = 200;
@@ -30,7 +31,7 @@ pub const MIN_P_VALUE: f64 = 0.01;
 
 /// One point: `error` is the 1-sigma error of `value`, positive (a point
 /// without an error is left out by the caller).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct FitPoint {
     pub v0: f64,
     pub value: f64,
@@ -70,26 +71,6 @@ pub enum FitError {
     TooFewV0(usize),
 }
 
-/// `(intercept, slope, chi2)` of the weighted straight line through `(u, y)`
-/// with weights `w`.
-pub fn weighted_line(u: &[f64], y: &[f64], w: &[f64]) -> (f64, f64, f64) {
-    let k: f64 = w.iter().sum();
-    let ku: f64 = w.iter().zip(u).map(|(w, u)| w * u).sum();
-    let ky: f64 = w.iter().zip(y).map(|(w, y)| w * y).sum();
-    let kuu: f64 = w.iter().zip(u).map(|(w, u)| w * u * u).sum();
-    let kuy: f64 = w.iter().zip(u).zip(y).map(|((w, u), y)| w * u * y).sum();
-    let delta = k * kuu - ku * ku;
-    let slope = (k * kuy - ku * ky) / delta;
-    let intercept = (ky - slope * ku) / k;
-    let chi2 = w
-        .iter()
-        .zip(u)
-        .zip(y)
-        .map(|((w, u), y)| w * (y - intercept - slope * u).powi(2))
-        .sum();
-    (intercept, slope, chi2)
-}
-
 /// One fit without errors.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Estimate {
@@ -120,7 +101,7 @@ fn profile(v2: &[f64], ly: &[f64], w: &[f64]) -> Estimate {
     let mut best = (0.0, f64::INFINITY);
     for g in 0..=grid {
         let vc2 = top * g as f64 / grid as f64;
-        let chi2 = at(vc2).2;
+        let chi2 = at(vc2).chi2;
         if chi2 < best.1 {
             best = (vc2, chi2);
         }
@@ -132,19 +113,23 @@ fn profile(v2: &[f64], ly: &[f64], w: &[f64]) -> Estimate {
     for _ in 0..60 {
         let c = b - phi * (b - a);
         let d = a + phi * (b - a);
-        if at(c).2 < at(d).2 {
+        if at(c).chi2 < at(d).chi2 {
             b = d;
         } else {
             a = c;
         }
     }
     let refined = 0.5 * (a + b);
-    let vc2 = if at(refined).2 <= best.1 {
+    let vc2 = if at(refined).chi2 <= best.1 {
         refined
     } else {
         best.0
     };
-    let (ln_a, p, chi2) = at(vc2);
+    let Line {
+        intercept: ln_a,
+        slope: p,
+        chi2,
+    } = at(vc2);
     let vc_on_bound = if vc2 <= h * 1e-3 {
         Some(VcBound::Zero)
     } else if vc2 >= top - h * 1e-3 {

@@ -13,6 +13,7 @@ use serde::Serialize;
 
 use super::bootstrap::{generator, resample, std_dev, RESAMPLES};
 use super::flags::Flags;
+use super::linefit::line;
 use crate::sim::observe::LagSums;
 
 /// The value of Fs that defines tau.
@@ -41,7 +42,7 @@ pub struct StatePointData {
 }
 
 /// The pooled curves with bootstrap errors, one entry per lag.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Curves {
     pub t: Vec<f64>,
     pub fs: Vec<f64>,
@@ -53,7 +54,7 @@ pub struct Curves {
 }
 
 /// The published numbers of one state point.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Summary {
     pub p0: f64,
     pub v0: f64,
@@ -193,12 +194,9 @@ pub fn self_diffusion(t: &[f64], msd: &[f64]) -> Option<f64> {
     if !(0.8..=1.2).contains(&log_slope) {
         return None;
     }
-    let n = idx.len() as f64;
-    let mt = idx.iter().map(|&i| t[i]).sum::<f64>() / n;
-    let mm = idx.iter().map(|&i| msd[i]).sum::<f64>() / n;
-    let sxy: f64 = idx.iter().map(|&i| (t[i] - mt) * (msd[i] - mm)).sum();
-    let sxx: f64 = idx.iter().map(|&i| (t[i] - mt).powi(2)).sum();
-    Some(sxy / sxx / 4.0)
+    let ts: Vec<f64> = idx.iter().map(|&i| t[i]).collect();
+    let ms: Vec<f64> = idx.iter().map(|&i| msd[i]).collect();
+    Some(line(&ts, &ms).slope / 4.0)
 }
 
 /// Fs, chi4 and MSD per lag.

@@ -20,7 +20,7 @@ use super::extract::{decode, CampaignId, JsonBody, RawBody};
 use super::{blocking, ApiError, AppState};
 
 /// A campaign as the API shows it.
-#[derive(Serialize)]
+#[derive(Serialize, utoipa::ToSchema)]
 pub struct CampaignView {
     pub id: i64,
     pub name: String,
@@ -191,7 +191,7 @@ pub async fn cancel(
 
 /// More of a campaign: values added to the grid lists, more seeds, and run
 /// lengths for new `v0` values.
-#[derive(Deserialize, Default)]
+#[derive(Deserialize, Default, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Extension {
     #[serde(default)]
@@ -201,7 +201,7 @@ pub struct Extension {
     t_run: BTreeMap<String, f64>,
 }
 
-#[derive(Deserialize, Default)]
+#[derive(Deserialize, Default, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct GridExtension {
     #[serde(default)]

@@ -2,6 +2,7 @@
 //! it; `crate::server` binds it to a port.
 
 mod campaigns;
+mod dashboard;
 mod error;
 mod events;
 pub mod extract;
@@ -52,7 +53,7 @@ pub struct AppState {
 
 pub fn app(state: AppState) -> Router {
     Router::new()
-        .merge(crate::dashboard::routes())
+        .merge(dashboard::routes())
         .route("/api/events", get(events::stream))
         .route(
             "/healthz",

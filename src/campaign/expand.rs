@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use sha2::{Digest, Sha256};
 
-use crate::job::{default_t_lag_max, FieldError, JobSpec, Observable};
+use crate::job::{default_t_lag_max, FieldError, JobSpec, Observable, Observe, Run};
 use crate::sim::SIM_VERSION;
 
 use super::spec::{CampaignSpec, Grid, Limits, RunLength};
@@ -297,28 +297,23 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
                     v0,
                     p0,
                     seed: 0,
-                    dt: spec.run.dt,
-                    integrator: spec.run.integrator,
-                    t_equil: spec.run.t_equil,
-                    t_run,
-                    lambda_a: spec.model.lambda_a,
-                    lambda_p: spec.model.lambda_p,
-                    dr: spec.model.dr,
-                    t1_threshold: spec.model.t1_threshold,
-                    temperature: spec.model.temperature,
-                    line_tension: spec.model.line_tension,
-                    k: spec.observe.k,
-                    displacement: spec.observe.displacement,
-                    lags_per_decade: spec.observe.lags_per_decade,
-                    dt_sample: spec.observe.dt_sample,
-                    // Resolved here, so the job's identity names its value.
-                    t_lag_max: Some(
-                        spec.observe
-                            .t_lag_max
-                            .unwrap_or_else(|| default_t_lag_max(t_run)),
-                    ),
-                    origin_interval: spec.observe.origin_interval,
-                    observables: vec![Observable::Fs, Observable::Msd, Observable::ShapeIndex],
+                    model: spec.model.clone(),
+                    run: Run {
+                        dt: spec.run.dt,
+                        integrator: spec.run.integrator,
+                        t_equil: spec.run.t_equil,
+                        t_run,
+                    },
+                    observe: Observe {
+                        // Resolved here, so the job's identity names its value.
+                        t_lag_max: Some(
+                            spec.observe
+                                .t_lag_max
+                                .unwrap_or_else(|| default_t_lag_max(t_run)),
+                        ),
+                        ..spec.observe.clone()
+                    },
+                    observables: Observable::ALL.to_vec(),
                 };
                 // The seed takes no part in validity: one check per state point.
                 template.validate().map_err(|e| {

@@ -6,11 +6,10 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::p0::AnalysisSettings;
+pub use crate::job::{Model, Observe, Run};
 use crate::job::FieldError;
-use crate::sim::observe::Displacement;
-use crate::sim::Integrator;
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CampaignSpec {
     /// A name, unique among campaigns.
@@ -22,7 +21,7 @@ pub struct CampaignSpec {
     #[serde(default)]
     pub model: Model,
     #[serde(default)]
-    pub run: Run,
+    pub run: Run<RunLength>,
     #[serde(default)]
     pub observe: Observe,
     /// Where the power laws are fitted; not part of any job's identity.
@@ -31,7 +30,7 @@ pub struct CampaignSpec {
 }
 
 /// Every combination of `p0`, `v0` and `N`, each with every seed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Grid {
     pub p0: Vec<f64>,
@@ -42,7 +41,7 @@ pub struct Grid {
 }
 
 /// `seeds = 8` means seeds 0..8; a list names them.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(untagged)]
 pub enum Seeds {
     Count(u64),
@@ -66,86 +65,20 @@ impl Seeds {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Model {
-    pub lambda_a: f64,
-    pub lambda_p: f64,
-    pub dr: f64,
-    pub t1_threshold: f64,
-    pub temperature: f64,
-    pub line_tension: f64,
-}
-
-impl Default for Model {
-    fn default() -> Self {
-        Model {
-            lambda_a: 1.0,
-            lambda_p: 1.0,
-            dr: 1.0,
-            t1_threshold: 0.01,
-            temperature: 0.0,
-            line_tension: 0.0,
-        }
-    }
-}
-
-/// The run length: one value, or a table keyed by `v0` (tau spans decades
-/// across `v0`). TOML keys are strings: `t_run = { "0.1" = 20000, "0.5" = 2000 }`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// `t_run = 1000` for every `v0`, or a table `{"0.5" = 200, ...}` by `v0`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(untagged)]
 pub enum RunLength {
     Fixed(f64),
     PerV0(BTreeMap<String, f64>),
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Run {
-    pub dt: f64,
-    pub integrator: Integrator,
-    pub t_equil: f64,
-    pub t_run: RunLength,
-}
-
-impl Default for Run {
-    fn default() -> Self {
-        Run {
-            dt: 0.01,
-            integrator: Integrator::Euler,
-            t_equil: 100.0,
-            t_run: RunLength::Fixed(1000.0),
-        }
+impl From<f64> for RunLength {
+    fn from(t: f64) -> Self {
+        RunLength::Fixed(t)
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Observe {
-    pub k: f64,
-    pub displacement: Displacement,
-    pub lags_per_decade: u32,
-    pub dt_sample: f64,
-    /// Default: `min(100, t_run)` of each job.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub t_lag_max: Option<f64>,
-    pub origin_interval: f64,
-}
-
-impl Default for Observe {
-    fn default() -> Self {
-        Observe {
-            k: 4.5,
-            displacement: Displacement::Plain,
-            lags_per_decade: 10,
-            dt_sample: 0.1,
-            t_lag_max: None,
-            origin_interval: 10.0,
-        }
-    }
-}
-
-/// Limits a server puts on what it accepts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
     /// Most jobs one campaign may expand to.

@@ -81,8 +81,8 @@ fn jobs(args: &JobsArgs) -> Result<()> {
     let specs: Vec<JobSpec> = (0..args.jobs as u64)
         .map(|seed| {
             let mut spec = JobSpec::new(args.n, args.v0, args.p0, seed);
-            spec.t_equil = 10.0;
-            spec.t_run = args.t_run;
+            spec.run.t_equil = 10.0;
+            spec.run.t_run = args.t_run;
             spec
         })
         .collect();

@@ -64,7 +64,7 @@ impl JobResult {
                 format!("must be N / 2 = {}, got {}", spec.n / 2, self.n_alpha),
             ));
         }
-        let steps = (spec.t_equil / spec.dt).round() as u64 + (spec.t_run / spec.dt).round() as u64;
+        let steps = (spec.run.t_equil / spec.run.dt).round() as u64 + (spec.run.t_run / spec.run.dt).round() as u64;
         if self.steps != steps {
             return Err(bad(
                 "steps",
@@ -98,7 +98,7 @@ impl JobResult {
             spec.sampling_plan()
                 .lags
                 .iter()
-                .map(|&l| l as f64 * spec.dt_sample)
+                .map(|&l| l as f64 * spec.observe.dt_sample)
                 .collect()
         } else {
             Vec::new()
@@ -125,7 +125,7 @@ impl JobResult {
         // origin opens every `samples_per_origin` samples of the `S` taken
         // after the first, and lag `l` compares those at most `S - l` in.
         let plan = spec.sampling_plan();
-        let samples = (spec.t_run / spec.dt).round() as u64 / plan.steps_per_sample;
+        let samples = (spec.run.t_run / spec.run.dt).round() as u64 / plan.steps_per_sample;
         let counts: Vec<u64> = plan
             .lags
             .iter()

@@ -3,7 +3,9 @@
 
 mod check;
 mod run;
+pub mod sections;
 mod spec;
 
 pub use run::{run_job, run_job_until, JobError};
-pub use spec::{default_t_lag_max, FieldError, JobResult, JobSpec, Observable};
+pub use sections::{default_t_lag_max, Model, Observe, Run};
+pub use spec::{FieldError, JobResult, JobSpec, Observable};

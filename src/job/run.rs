@@ -68,17 +68,17 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
     let mut streams = JobStreams::from_seed(spec.seed);
     let mesh = initial_mesh(spec.n, spec.p0, &mut streams)?;
     let mut sim = Simulation::new(mesh, spec.dynamics(), streams.noise)?;
-    run_steps_until(&mut sim, (spec.t_equil / spec.dt).round() as u64, stop)?;
+    run_steps_until(&mut sim, (spec.run.t_equil / spec.run.dt).round() as u64, stop)?;
     sim.check()?;
     let t1_equil = sim.t1_count;
 
     let plan = spec.sampling_plan();
-    let samples = (spec.t_run / spec.dt).round() as u64 / plan.steps_per_sample;
+    let samples = (spec.run.t_run / spec.run.dt).round() as u64 / plan.steps_per_sample;
     let steps_per_sample = plan.steps_per_sample;
     let lags: Vec<f64> = plan
         .lags
         .iter()
-        .map(|&l| l as f64 * spec.dt_sample)
+        .map(|&l| l as f64 * spec.observe.dt_sample)
         .collect();
     let sampling = plan.fs || plan.msd || plan.shape;
     let mut sampler = Sampler::new(plan.clone(), &sim.mesh);
@@ -93,7 +93,7 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
     }
     // Whatever is left after the last whole sample (or all of it when
     // nothing is sampled) still runs, so every job covers its t_run.
-    let run_steps = (spec.t_run / spec.dt).round() as u64;
+    let run_steps = (spec.run.t_run / spec.run.dt).round() as u64;
     let done = if sampling {
         samples * steps_per_sample
     } else {

@@ -2,13 +2,14 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::sim::observe::{log_spaced_lags, Displacement, SamplingPlan};
+use super::sections::{default_t_lag_max, Model, Observe, Run};
+use crate::sim::observe::{log_spaced_lags, SamplingPlan};
 use crate::sim::{
-    validate_cell_count, validate_shape_index, Dynamics, Elasticity, Integrator, SimError, T1Rule,
+    validate_cell_count, validate_shape_index, Dynamics, Elasticity, SimError, T1Rule,
 };
 
 /// The observables a job can ask for.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Observable {
     /// The self-intermediate scattering function of the alpha cells (and chi4).
@@ -19,10 +20,15 @@ pub enum Observable {
     ShapeIndex,
 }
 
+impl Observable {
+    pub const ALL: [Observable; 3] = [Observable::Fs, Observable::Msd, Observable::ShapeIndex];
+}
+
 /// One job. Every field but `N`, `v0`, `p0` and `seed` has a default; unknown
-/// fields are refused. Times are in units of `1 / (lambda_A mu a0)`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// fields are refused. Times are in units of `1 / (lambda_A mu a0)`. The
+/// fields of the [`Model`], [`Run`] and [`Observe`] sections sit flat beside
+/// the state point, with the defaults a campaign has.
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct JobSpec {
     /// Number of cells (even, at least 16).
     #[serde(rename = "N")]
@@ -33,105 +39,86 @@ pub struct JobSpec {
     pub p0: f64,
     /// Seed of the initial points, cell types, polarities and noise.
     pub seed: u64,
-    /// Time step (default 0.01).
-    #[serde(default = "default::dt")]
-    pub dt: f64,
-    /// `euler` (default) or `heun`.
-    #[serde(default)]
-    pub integrator: Integrator,
-    /// Time of dynamics before measuring (default 100), not measured.
-    #[serde(default = "default::t_equil")]
-    pub t_equil: f64,
-    /// Time of measured dynamics (default 1000).
-    #[serde(default = "default::t_run")]
-    pub t_run: f64,
-    /// Area modulus (default 1).
-    #[serde(default = "default::one")]
-    pub lambda_a: f64,
-    /// Perimeter modulus (default 1).
-    #[serde(default = "default::one")]
-    pub lambda_p: f64,
-    /// Rotational diffusion constant `D_r` (default 1).
-    #[serde(default = "default::one")]
-    pub dr: f64,
-    /// T1 threshold `l_T1` (default 0.01).
-    #[serde(default = "default::t1_threshold")]
-    pub t1_threshold: f64,
-    /// Translational noise temperature (default 0: none).
-    #[serde(default)]
-    pub temperature: f64,
-    /// Tension of every edge (default 0: none).
-    #[serde(default)]
-    pub line_tension: f64,
-    /// Wave number of Fs (default 4.5).
-    #[serde(default = "default::k")]
-    pub k: f64,
-    /// `plain` (default) or `cage_relative`.
-    #[serde(default)]
-    pub displacement: Displacement,
-    /// Lags per decade (default 10).
-    #[serde(default = "default::lags_per_decade")]
-    pub lags_per_decade: u32,
-    /// Time between samples, a multiple of `dt` (default 0.1).
-    #[serde(default = "default::dt_sample")]
-    pub dt_sample: f64,
-    /// The longest lag, at most `t_run` (default `min(100, t_run)`: it follows
-    /// a short run). `None` until resolved; see [`JobSpec::lag_max`].
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub t_lag_max: Option<f64>,
-    /// Time between two time origins, a multiple of `dt_sample` (default 10).
-    #[serde(default = "default::origin_interval")]
-    pub origin_interval: f64,
+    #[serde(flatten)]
+    pub model: Model,
+    #[serde(flatten)]
+    pub run: Run<f64>,
+    #[serde(flatten)]
+    pub observe: Observe,
     /// What to measure (default all: `fs`, `msd`, `shape_index`); an empty
     /// list samples nothing and costs nothing.
-    #[serde(default = "default::observables")]
     pub observables: Vec<Observable>,
 }
 
-mod default {
-    use super::Observable;
-    pub fn dt() -> f64 {
-        0.01
-    }
-    pub fn t_equil() -> f64 {
-        100.0
-    }
-    pub fn t_run() -> f64 {
-        1000.0
-    }
-    pub fn one() -> f64 {
-        1.0
-    }
-    pub fn t1_threshold() -> f64 {
-        0.01
-    }
-    pub fn k() -> f64 {
-        4.5
-    }
-    pub fn lags_per_decade() -> u32 {
-        10
-    }
-    pub fn dt_sample() -> f64 {
-        0.1
-    }
-    /// The longest lag unless the run is shorter.
-    const T_LAG_MAX: f64 = 100.0;
-
-    /// The default longest lag of a run of length `t_run`.
-    pub fn t_lag_max(t_run: f64) -> f64 {
-        T_LAG_MAX.min(t_run)
-    }
-    pub fn origin_interval() -> f64 {
-        10.0
-    }
-    pub fn observables() -> Vec<Observable> {
-        vec![Observable::Fs, Observable::Msd, Observable::ShapeIndex]
-    }
+/// The fields of a job outside its sections.
+#[derive(Deserialize)]
+struct StatePoint {
+    #[serde(rename = "N")]
+    n: usize,
+    v0: f64,
+    p0: f64,
+    seed: u64,
+    #[serde(default = "all_observables")]
+    observables: Vec<Observable>,
 }
 
-/// The default longest lag of a run of length `t_run`: `min(100, t_run)`.
-pub fn default_t_lag_max(t_run: f64) -> f64 {
-    default::t_lag_max(t_run)
+impl StatePoint {
+    const FIELDS: &[&str] = &["N", "v0", "p0", "seed", "observables"];
+}
+
+fn all_observables() -> Vec<Observable> {
+    Observable::ALL.to_vec()
+}
+
+/// Flattened sections cannot refuse unknown fields (serde's `flatten` and
+/// `deny_unknown_fields` do not mix), and their errors would not name the
+/// field: so the object is split by hand, each part parsed on its own.
+impl<'de> Deserialize<'de> for JobSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let object = serde_json::Map::<String, serde_json::Value>::deserialize(deserializer)?;
+        let lists = [
+            StatePoint::FIELDS,
+            Model::FIELDS,
+            Run::<f64>::FIELDS,
+            Observe::FIELDS,
+        ];
+        let mut parts: [serde_json::Map<String, serde_json::Value>; 4] = Default::default();
+        for (key, value) in object {
+            let Some(i) = lists.iter().position(|l| l.contains(&key.as_str())) else {
+                let known: Vec<&str> = lists.concat();
+                return Err(D::Error::custom(format!(
+                    "unknown field `{key}`, expected one of `{}`",
+                    known.join("`, `")
+                )));
+            };
+            parts[i].insert(key, value);
+        }
+        fn part<T: serde::de::DeserializeOwned, E: Error>(
+            map: serde_json::Map<String, serde_json::Value>,
+        ) -> Result<T, E> {
+            serde_path_to_error::deserialize(serde_json::Value::Object(map)).map_err(|e| {
+                let path = e.path().to_string();
+                if path == "." {
+                    E::custom(e.into_inner())
+                } else {
+                    E::custom(format!("{path}: {}", e.into_inner()))
+                }
+            })
+        }
+        let [point, model, run, observe] = parts;
+        let point: StatePoint = part(point)?;
+        Ok(JobSpec {
+            n: point.n,
+            v0: point.v0,
+            p0: point.p0,
+            seed: point.seed,
+            model: part(model)?,
+            run: part(run)?,
+            observe: part(observe)?,
+            observables: point.observables,
+        })
+    }
 }
 
 /// A field that is wrong and what to do about it.
@@ -178,33 +165,32 @@ impl JobSpec {
 
     /// The longest lag: the value given, else `min(100, t_run)`.
     pub fn lag_max(&self) -> f64 {
-        self.t_lag_max
-            .unwrap_or_else(|| default_t_lag_max(self.t_run))
+        self.observe.t_lag_max
+            .unwrap_or_else(|| default_t_lag_max(self.run.t_run))
     }
 
     /// The spec with every default filled in (what a result echoes and a
     /// job's identity is taken of).
     pub fn resolved(&self) -> JobSpec {
-        JobSpec {
-            t_lag_max: Some(self.lag_max()),
-            ..self.clone()
-        }
+        let mut spec = self.clone();
+        spec.observe.t_lag_max = Some(self.lag_max());
+        spec
     }
 
     /// The dynamics of this job.
     pub fn dynamics(&self) -> Dynamics {
         Dynamics {
             elasticity: Elasticity {
-                lambda_a: self.lambda_a,
-                lambda_p: self.lambda_p,
-                line_tension: self.line_tension,
+                lambda_a: self.model.lambda_a,
+                lambda_p: self.model.lambda_p,
+                line_tension: self.model.line_tension,
             },
             v0: self.v0,
-            rotational_diffusion: self.dr,
-            temperature: self.temperature,
-            dt: self.dt,
-            integrator: self.integrator,
-            t1: T1Rule::with_threshold(self.t1_threshold),
+            rotational_diffusion: self.model.dr,
+            temperature: self.model.temperature,
+            dt: self.run.dt,
+            integrator: self.run.integrator,
+            t1: T1Rule::with_threshold(self.model.t1_threshold),
         }
     }
 
@@ -224,69 +210,69 @@ impl JobSpec {
                 ))
             }
         };
-        time("t_equil", self.t_equil, true)?;
-        time("t_run", self.t_run, false)?;
-        time("dt_sample", self.dt_sample, false)?;
+        time("t_equil", self.run.t_equil, true)?;
+        time("t_run", self.run.t_run, false)?;
+        time("dt_sample", self.observe.dt_sample, false)?;
         time("t_lag_max", self.lag_max(), false)?;
-        time("origin_interval", self.origin_interval, false)?;
-        if !(self.k.is_finite() && self.k > 0.0) {
+        time("origin_interval", self.observe.origin_interval, false)?;
+        if !(self.observe.k.is_finite() && self.observe.k > 0.0) {
             return Err(FieldError::new(
                 "k",
-                format!("must be a finite wave number > 0, got {}", self.k),
+                format!("must be a finite wave number > 0, got {}", self.observe.k),
             ));
         }
-        if !(1..=100).contains(&self.lags_per_decade) {
+        if !(1..=100).contains(&self.observe.lags_per_decade) {
             return Err(FieldError::new(
                 "lags_per_decade",
-                format!("must be between 1 and 100, got {}", self.lags_per_decade),
+                format!("must be between 1 and 100, got {}", self.observe.lags_per_decade),
             ));
         }
-        if whole(self.t_run / self.dt).is_none() {
+        if whole(self.run.t_run / self.run.dt).is_none() {
             return Err(FieldError::new(
                 "t_run",
-                format!("must be a whole number of steps dt = {}", self.dt),
+                format!("must be a whole number of steps dt = {}", self.run.dt),
             ));
         }
-        if whole(self.t_equil / self.dt).is_none() && self.t_equil != 0.0 {
+        if whole(self.run.t_equil / self.run.dt).is_none() && self.run.t_equil != 0.0 {
             return Err(FieldError::new(
                 "t_equil",
-                format!("must be a whole number of steps dt = {}", self.dt),
+                format!("must be a whole number of steps dt = {}", self.run.dt),
             ));
         }
-        if whole(self.dt_sample / self.dt).is_none() {
+        if whole(self.observe.dt_sample / self.run.dt).is_none() {
             return Err(FieldError::new(
                 "dt_sample",
                 format!(
                     "must be a whole multiple of dt = {}, got {}",
-                    self.dt, self.dt_sample
+                    self.run.dt, self.observe.dt_sample
                 ),
             ));
         }
-        if whole(self.origin_interval / self.dt_sample).is_none() {
+        if whole(self.observe.origin_interval / self.observe.dt_sample).is_none() {
             return Err(FieldError::new(
                 "origin_interval",
                 format!(
                     "must be a whole multiple of dt_sample = {}, got {}",
-                    self.dt_sample, self.origin_interval
+                    self.observe.dt_sample, self.observe.origin_interval
                 ),
             ));
         }
         let lag_max = self.lag_max();
-        if lag_max < self.dt_sample || lag_max > self.t_run {
+        if lag_max < self.observe.dt_sample || lag_max > self.run.t_run {
             return Err(FieldError::new(
                 "t_lag_max",
                 format!(
                     "must lie between dt_sample = {} and t_run = {}, got {lag_max}; lower it, or leave it out for min(100, t_run)",
-                    self.dt_sample, self.t_run
+                    self.observe.dt_sample, self.run.t_run
                 ),
             ));
         }
-        if lag_max / self.origin_interval > MAX_OPEN_ORIGINS {
+        if lag_max / self.observe.origin_interval > MAX_OPEN_ORIGINS {
             return Err(FieldError::new(
                 "origin_interval",
                 format!(
                     "t_lag_max / origin_interval = {:.0} open origins is more than {MAX_OPEN_ORIGINS}; raise origin_interval",
-                    lag_max / self.origin_interval
+                    lag_max / self.observe.origin_interval
                 ),
             ));
         }
@@ -295,14 +281,14 @@ impl JobSpec {
 
     /// The sampling plan; call after [`JobSpec::validate`].
     pub fn sampling_plan(&self) -> SamplingPlan {
-        let steps_per_sample = whole(self.dt_sample / self.dt).unwrap_or(1);
-        let last_lag = (self.lag_max() / self.dt_sample).floor() as u64;
+        let steps_per_sample = whole(self.observe.dt_sample / self.run.dt).unwrap_or(1);
+        let last_lag = (self.lag_max() / self.observe.dt_sample).floor() as u64;
         SamplingPlan {
             steps_per_sample,
-            samples_per_origin: whole(self.origin_interval / self.dt_sample).unwrap_or(1),
-            lags: log_spaced_lags(last_lag, self.lags_per_decade),
-            wave_number: self.k,
-            displacement: self.displacement,
+            samples_per_origin: whole(self.observe.origin_interval / self.observe.dt_sample).unwrap_or(1),
+            lags: log_spaced_lags(last_lag, self.observe.lags_per_decade),
+            wave_number: self.observe.k,
+            displacement: self.observe.displacement,
             fs: self.observables.contains(&Observable::Fs),
             msd: self.observables.contains(&Observable::Msd),
             shape: self.observables.contains(&Observable::ShapeIndex),
@@ -311,7 +297,7 @@ impl JobSpec {
 }
 
 /// What one job produced: mergeable sums per lag and the run's counters.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct JobResult {
     /// The spec with every default filled in.
     pub spec: JobSpec,

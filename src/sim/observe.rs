@@ -27,7 +27,7 @@ use super::geometry::Vec2;
 use super::mesh::{CellType, Mesh};
 
 /// How a displacement is measured.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Displacement {
     /// Relative to the mean displacement of all cells.

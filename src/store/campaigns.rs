@@ -22,7 +22,7 @@ pub enum StoreError {
 }
 
 /// Jobs of a campaign by state.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
 pub struct JobCounts {
     pub queued: i64,
     pub running: i64,
@@ -52,7 +52,7 @@ pub struct CampaignRow {
     pub bad_results: i64,
 }
 
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, serde::Serialize, utoipa::ToSchema)]
 pub struct JobRow {
     pub hash: String,
     pub p0: f64,

@@ -36,7 +36,7 @@ pub struct FinishedJob {
 }
 
 /// A worker that holds a lease now.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, serde::Serialize, utoipa::ToSchema)]
 pub struct ActiveWorker {
     pub owner: String,
     pub running: i64,

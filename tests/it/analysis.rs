@@ -118,10 +118,10 @@ fn incremental_refresh_equals_a_recomputation_from_scratch() {
             for n in [16, 36] {
                 for seed in 0..3 {
                     let mut spec = JobSpec::new(n, v0, p0, seed);
-                    spec.t_equil = 2.0;
-                    spec.t_run = 20.0;
-                    spec.t_lag_max = Some(10.0);
-                    spec.origin_interval = 1.0;
+                    spec.run.t_equil = 2.0;
+                    spec.run.t_run = 20.0;
+                    spec.observe.t_lag_max = Some(10.0);
+                    spec.observe.origin_interval = 1.0;
                     samples.push(JobSample::from(&run_job(&spec).unwrap()));
                 }
             }

@@ -37,8 +37,8 @@ fn toml_and_json_give_the_same_campaign() {
     assert_eq!(jobs.len(), 8);
     for job in &jobs {
         let expected = if job.spec.v0 == 0.2 { 400.0 } else { 200.0 };
-        assert_eq!(job.spec.t_run, expected, "t_run follows the table");
-        assert_eq!(job.spec.t_equil, 10.0);
+        assert_eq!(job.spec.run.t_run, expected, "t_run follows the table");
+        assert_eq!(job.spec.run.t_equil, 10.0);
     }
     let mut hashes: Vec<&str> = jobs.iter().map(|j| j.hash.as_str()).collect();
     hashes.sort();
@@ -71,7 +71,7 @@ fn job_identity_ignores_number_spelling_but_not_values() {
     c.seed = 3;
     assert_ne!(job_hash(&b), job_hash(&c));
     let mut d = b.clone();
-    d.dt = 0.005;
+    d.run.dt = 0.005;
     assert_ne!(job_hash(&b), job_hash(&d));
     let mut e = b.clone();
     e.v0 = -0.0;
@@ -89,7 +89,7 @@ fn a_campaign_with_only_short_runs_needs_no_t_lag_max() {
     .unwrap();
     let jobs = expand(&spec, &Limits::default()).unwrap();
     let lag_max: Vec<(f64, Option<f64>)> =
-        jobs.iter().map(|j| (j.spec.v0, j.spec.t_lag_max)).collect();
+        jobs.iter().map(|j| (j.spec.v0, j.spec.observe.t_lag_max)).collect();
     assert_eq!(lag_max, vec![(0.2, Some(20.0)), (0.5, Some(100.0))]);
     // Given explicitly and longer than a run: refused, naming the field.
     let wrong = parse_json(

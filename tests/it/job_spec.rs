@@ -10,11 +10,11 @@ fn parse(value: serde_json::Value) -> Result<JobSpec, String> {
 #[test]
 fn defaults_are_filled_in() {
     let spec = parse(serde_json::json!({"N": 100, "v0": 0.1, "p0": 3.78, "seed": 7})).unwrap();
-    assert_eq!(spec.dt, 0.01);
-    assert_eq!(spec.integrator, Integrator::Euler);
-    assert_eq!(spec.k, 4.5);
-    assert_eq!(spec.lags_per_decade, 10);
-    assert_eq!(spec.t1_threshold, 0.01);
+    assert_eq!(spec.run.dt, 0.01);
+    assert_eq!(spec.run.integrator, Integrator::Euler);
+    assert_eq!(spec.observe.k, 4.5);
+    assert_eq!(spec.observe.lags_per_decade, 10);
+    assert_eq!(spec.model.t1_threshold, 0.01);
     assert_eq!(
         spec.observables,
         vec![Observable::Fs, Observable::Msd, Observable::ShapeIndex]
@@ -93,7 +93,7 @@ fn a_stop_flag_set_during_a_run_stops_it() {
     use std::sync::Arc;
     // Long enough (about a minute) that it cannot finish before the flag.
     let mut spec = avmfss::job::JobSpec::new(400, 0.5, 3.8, 3);
-    spec.t_equil = 5000.0;
+    spec.run.t_equil = 5000.0;
     let stop = Arc::new(AtomicBool::new(false));
     let setter = {
         let stop = stop.clone();
@@ -128,9 +128,9 @@ fn the_longest_lag_follows_a_short_run_unless_given() {
     assert!(e.message.contains("leave it out"), "{e}");
     // A result echoes the value used.
     let mut run = short.clone();
-    run.t_equil = 1.0;
+    run.run.t_equil = 1.0;
     let result = avmfss::job::run_job(&run).unwrap();
-    assert_eq!(result.spec.t_lag_max, Some(20.0));
+    assert_eq!(result.spec.observe.t_lag_max, Some(20.0));
     assert_eq!(*result.lags.last().unwrap(), 20.0);
 }
 

@@ -10,8 +10,8 @@ use axum::response::{Html, IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
 
-use crate::api::extract::CampaignId;
-use crate::api::{ApiError, AppState};
+use super::extract::CampaignId;
+use super::{ApiError, AppState};
 use crate::figures::{self, FIGURES};
 
 const INDEX: &str = include_str!("assets/index.html");

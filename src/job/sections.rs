@@ -1,0 +1,178 @@
+//! The sections a job and a campaign share: `model`, `run` and `observe`.
+//! A campaign holds them as TOML tables (`[model]`, ...); a job holds the
+//! same fields flat. Their defaults are written here once.
+
+use serde::{Deserialize, Serialize};
+
+use crate::sim::observe::Displacement;
+use crate::sim::Integrator;
+
+/// The cells' mechanics and noise.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Model {
+    /// Area modulus (default 1).
+    pub lambda_a: f64,
+    /// Perimeter modulus (default 1).
+    pub lambda_p: f64,
+    /// Rotational diffusion constant `D_r` (default 1).
+    pub dr: f64,
+    /// T1 threshold `l_T1` (default 0.01).
+    pub t1_threshold: f64,
+    /// Translational noise temperature (default 0: none).
+    pub temperature: f64,
+    /// Tension of every edge (default 0: none).
+    pub line_tension: f64,
+}
+
+impl Model {
+    pub const FIELDS: &[&str] = &[
+        "lambda_a",
+        "lambda_p",
+        "dr",
+        "t1_threshold",
+        "temperature",
+        "line_tension",
+    ];
+}
+
+impl Default for Model {
+    fn default() -> Self {
+        Model {
+            lambda_a: 1.0,
+            lambda_p: 1.0,
+            dr: 1.0,
+            t1_threshold: 0.01,
+            temperature: 0.0,
+            line_tension: 0.0,
+        }
+    }
+}
+
+/// How long and how finely to integrate. `L` is the run length: one number
+/// for a job, one number or a table by `v0` for a campaign.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Run<L> {
+    // The schema's defaults are written out: utoipa's `Self::default()`
+    // cannot name `L`.
+    /// Time step (default 0.01).
+    #[schema(default = 0.01)]
+    pub dt: f64,
+    /// `euler` (default) or `heun`.
+    #[schema(default = "euler")]
+    pub integrator: Integrator,
+    /// Time of dynamics before measuring (default 100), not measured.
+    #[schema(default = 100.0)]
+    pub t_equil: f64,
+    /// Time of measured dynamics (default 1000).
+    #[schema(default = 1000.0)]
+    pub t_run: L,
+}
+
+impl<L> Run<L> {
+    pub const FIELDS: &[&str] = &["dt", "integrator", "t_equil", "t_run"];
+}
+
+/// The default run length, in either form.
+pub const T_RUN: f64 = 1000.0;
+
+impl<L: From<f64>> Default for Run<L> {
+    fn default() -> Self {
+        Run {
+            dt: 0.01,
+            integrator: Integrator::Euler,
+            t_equil: 100.0,
+            t_run: L::from(T_RUN),
+        }
+    }
+}
+
+/// What is sampled, and how often.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Observe {
+    /// Wave number of Fs (default 4.5).
+    pub k: f64,
+    /// `plain` (default) or `cage_relative`.
+    pub displacement: Displacement,
+    /// Lags per decade (default 10).
+    pub lags_per_decade: u32,
+    /// Time between samples, a multiple of `dt` (default 0.1).
+    pub dt_sample: f64,
+    /// The longest lag, at most `t_run` (default `min(100, t_run)`: it
+    /// follows a short run). `None` until resolved.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub t_lag_max: Option<f64>,
+    /// Time between two time origins, a multiple of `dt_sample` (default 10).
+    pub origin_interval: f64,
+}
+
+impl Observe {
+    pub const FIELDS: &[&str] = &[
+        "k",
+        "displacement",
+        "lags_per_decade",
+        "dt_sample",
+        "t_lag_max",
+        "origin_interval",
+    ];
+}
+
+impl Default for Observe {
+    fn default() -> Self {
+        Observe {
+            k: 4.5,
+            displacement: Displacement::Plain,
+            lags_per_decade: 10,
+            dt_sample: 0.1,
+            t_lag_max: None,
+            origin_interval: 10.0,
+        }
+    }
+}
+
+/// The longest lag unless the run is shorter.
+const T_LAG_MAX: f64 = 100.0;
+
+/// The default longest lag of a run of length `t_run`: `min(100, t_run)`.
+pub fn default_t_lag_max(t_run: f64) -> f64 {
+    T_LAG_MAX.min(t_run)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The key lists are what the sections serialise to (with every
+    /// optional field set), so the job parser's unknown-field check and
+    /// the sections cannot drift apart.
+    #[test]
+    fn field_lists_match_the_serialised_sections() {
+        let keys = |v: serde_json::Value| -> Vec<String> {
+            let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+            k.sort();
+            k
+        };
+        let sorted = |f: &[&str]| -> Vec<String> {
+            let mut k: Vec<String> = f.iter().map(|s| s.to_string()).collect();
+            k.sort();
+            k
+        };
+        let model = serde_json::to_value(Model::default()).unwrap();
+        assert_eq!(keys(model), sorted(Model::FIELDS));
+        let run = serde_json::to_value(Run::<f64>::default()).unwrap();
+        assert_eq!(keys(run), sorted(Run::<f64>::FIELDS));
+        let observe = Observe {
+            t_lag_max: Some(1.0),
+            ..Observe::default()
+        };
+        assert_eq!(keys(serde_json::to_value(observe).unwrap()), sorted(Observe::FIELDS));
+    }
+
+    #[test]
+    fn the_default_longest_lag_follows_a_short_run() {
+        assert_eq!(default_t_lag_max(1000.0), 100.0);
+        assert_eq!(default_t_lag_max(20.0), 20.0);
+    }
+}
