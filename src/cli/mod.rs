@@ -17,7 +17,8 @@ use clap::ValueEnum;
 use crate::sim::Integrator;
 
 /// `--integrator`: a clap value for [`Integrator`], which stays free of clap.
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone, Copy, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum IntegratorArg {
     Euler,
     Heun,
