@@ -52,3 +52,22 @@ pub struct Failure {
     pub token: String,
     pub error: String,
 }
+
+/// The answer to a heartbeat that renewed the lease.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Renewed {
+    pub ok: bool,
+    pub lease_secs: f64,
+}
+
+/// The answer to a result that was stored.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Accepted {
+    pub accepted: bool,
+}
+
+/// The answer to a failure that was recorded.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Recorded {
+    pub recorded: bool,
+}

@@ -16,6 +16,7 @@ use crate::job::FieldError;
 use crate::live::Analyses;
 use crate::store::{CampaignRow, JobCounts, JobRow};
 
+use super::error::ErrorBody;
 use super::extract::{decode, CampaignId, JsonBody, RawBody};
 use super::{blocking, ApiError, AppState};
 
@@ -92,10 +93,37 @@ impl From<CampaignRow> for CampaignView {
     }
 }
 
+/// A stored campaign and its number of jobs.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct Submitted {
+    pub id: i64,
+    pub job_count: usize,
+}
+
+/// A campaign after an extension: its jobs in all, and those just queued.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct Extended {
+    pub id: i64,
+    pub job_count: usize,
+    pub added: u64,
+}
+
+/// Submits a campaign; the same spec again returns the campaign stored.
+#[utoipa::path(post, path = "/api/campaigns", tag = "campaigns",
+    request_body = CampaignSpec, security(("bearer" = [])),
+    responses(
+        (status = 201, description = "stored, its jobs queued", body = Submitted),
+        (status = 200, description = "this spec was submitted before", body = Submitted),
+        (status = 400, description = "the body is not JSON", body = ErrorBody),
+        (status = 401, description = "the token is missing or wrong", body = ErrorBody),
+        (status = 409, description = "the name is taken by another spec", body = ErrorBody),
+        (status = 413, description = "the body is larger than the limit", body = ErrorBody),
+        (status = 422, description = "a field is wrong (`field` names it)", body = ErrorBody),
+    ))]
 pub async fn create(
     State(state): State<AppState>,
     RawBody(raw): RawBody,
-) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+) -> Result<(StatusCode, Json<Submitted>), ApiError> {
     let limits = state.limits;
     let started = std::time::Instant::now();
     // Parsing, checking, expanding and hashing cost up to a second for a
@@ -123,10 +151,16 @@ pub async fn create(
     tracing::info!(id, name = %spec.name, jobs = jobs.len(), created, "campaign submitted");
     Ok((
         status,
-        Json(serde_json::json!({"id": id, "job_count": jobs.len()})),
+        Json(Submitted {
+            id,
+            job_count: jobs.len(),
+        }),
     ))
 }
 
+/// Every campaign with its progress.
+#[utoipa::path(get, path = "/api/campaigns", tag = "campaigns",
+    responses((status = 200, description = "the campaigns, oldest first", body = Vec<CampaignView>)))]
 pub async fn list(State(state): State<AppState>) -> Result<Json<Vec<CampaignView>>, ApiError> {
     let rows = state.store.campaigns().await?;
     Ok(Json(
@@ -136,6 +170,13 @@ pub async fn list(State(state): State<AppState>) -> Result<Json<Vec<CampaignView
     ))
 }
 
+/// One campaign with its progress, its spec and the state of its tables.
+#[utoipa::path(get, path = "/api/campaigns/{id}", tag = "campaigns", params(("id" = i64, Path, description = "the campaign's id")),
+    responses(
+        (status = 200, description = "the campaign", body = CampaignView),
+        (status = 400, description = "the id is not a whole number", body = ErrorBody),
+        (status = 404, description = "no such campaign", body = ErrorBody),
+    ))]
 pub async fn show(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
@@ -152,6 +193,15 @@ pub struct JobsQuery {
     state: Option<String>,
 }
 
+/// The campaign's jobs with their parameters, attempts and errors.
+#[utoipa::path(get, path = "/api/campaigns/{id}/jobs", tag = "campaigns",
+    params(("id" = i64, Path, description = "the campaign's id"),
+        ("state" = Option<String>, Query, description = "only jobs in this state: queued, running, done or failed")),
+    responses(
+        (status = 200, description = "the jobs", body = Vec<JobRow>),
+        (status = 400, description = "an unknown state or query field", body = ErrorBody),
+        (status = 404, description = "no such campaign", body = ErrorBody),
+    ))]
 pub async fn jobs(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
@@ -176,6 +226,13 @@ pub async fn jobs(
     ))
 }
 
+/// Stops the campaign's queued jobs; running ones finish.
+#[utoipa::path(post, path = "/api/campaigns/{id}/cancel", tag = "campaigns", params(("id" = i64, Path, description = "the campaign's id")),
+    security(("bearer" = [])),
+    responses(
+        (status = 200, description = "the campaign, cancelled", body = CampaignView),
+        (status = 404, description = "no such campaign", body = ErrorBody),
+    ))]
 pub async fn cancel(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
@@ -299,11 +356,20 @@ impl Extension {
     }
 }
 
+/// Adds grid values, seeds or run lengths; only the new jobs are queued.
+#[utoipa::path(post, path = "/api/campaigns/{id}/extend", tag = "campaigns", params(("id" = i64, Path, description = "the campaign's id")),
+    request_body = Extension, security(("bearer" = [])),
+    responses(
+        (status = 200, description = "the campaign's jobs now, and those added", body = Extended),
+        (status = 400, description = "the body is not JSON", body = ErrorBody),
+        (status = 404, description = "no such campaign", body = ErrorBody),
+        (status = 422, description = "a field is wrong (`field` names it)", body = ErrorBody),
+    ))]
 pub async fn extend(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
     JsonBody(extension): JsonBody<Extension>,
-) -> Result<Json<serde_json::Value>, ApiError> {
+) -> Result<Json<Extended>, ApiError> {
     let current = state.store.campaign(id).await?;
     let limits = state.limits;
     let (spec, jobs) = blocking(move || -> Result<_, ApiError> {
@@ -318,7 +384,9 @@ pub async fn extend(
     state.analyses.rebuild(id);
     let _ = state.events.send(Event::Campaign { id });
     tracing::info!(id, added, "campaign extended");
-    Ok(Json(
-        serde_json::json!({"id": id, "job_count": jobs.len(), "added": added}),
-    ))
+    Ok(Json(Extended {
+        id,
+        job_count: jobs.len(),
+        added,
+    }))
 }

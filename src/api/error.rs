@@ -64,12 +64,22 @@ impl From<StoreError> for ApiError {
     }
 }
 
+/// What every error answer carries.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub struct ErrorBody {
+    /// What went wrong and how to fix it.
+    pub error: String,
+    /// The field at fault, by its path (`grid.seeds[3]`, `result.sum_fs`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let mut body = serde_json::json!({"error": self.error});
-        if let Some(field) = self.field {
-            body["field"] = serde_json::json!(field);
-        }
+        let body = ErrorBody {
+            error: self.error,
+            field: self.field,
+        };
         (self.status, Json(body)).into_response()
     }
 }

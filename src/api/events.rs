@@ -12,6 +12,14 @@ use axum::http::StatusCode;
 
 use super::{ApiError, AppState};
 
+/// The service's events, as server-sent events: `job_done`, `job_failed`,
+/// `campaign` and `state_point`, each with a JSON payload (and `lagged`,
+/// with the number of events missed, when the client fell behind).
+#[utoipa::path(get, path = "/api/events", tag = "events",
+    responses(
+        (status = 200, description = "an endless stream of events", content_type = "text/event-stream", body = String),
+        (status = 503, description = "too many open event streams", body = super::error::ErrorBody),
+    ))]
 pub async fn stream(
     State(state): State<AppState>,
 ) -> Result<Sse<impl Stream<Item = Result<SseEvent, Infallible>>>, ApiError> {

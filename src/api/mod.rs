@@ -6,7 +6,7 @@ mod dashboard;
 mod error;
 mod events;
 pub mod extract;
-mod openapi;
+pub mod openapi;
 mod tables;
 pub mod workers;
 
@@ -16,11 +16,13 @@ use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::{header, Method, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::Response;
-use axum::routing::{get, post};
 use axum::{Json, Router};
 use tokio::sync::{broadcast, watch, Notify, Semaphore};
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::trace::TraceLayer;
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use crate::campaign::Limits;
 use crate::events::Event;
@@ -51,37 +53,46 @@ pub struct AppState {
     pub event_streams: Arc<Semaphore>,
 }
 
-pub fn app(state: AppState) -> Router {
-    Router::new()
+/// Every route, each registered with its OpenAPI description (a route
+/// added outside this list would be missing from the document; a test
+/// compares the router's paths with the document's).
+pub fn routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::with_openapi(openapi::Head::openapi())
         .merge(dashboard::routes())
-        .route("/api/events", get(events::stream))
-        .route(
-            "/healthz",
-            get(|| async { Json(serde_json::json!({"status": "ok"})) }),
-        )
-        .route("/api/openapi.json", get(openapi::document))
-        .route(
-            "/api/campaigns",
-            get(campaigns::list).post(campaigns::create),
-        )
-        .route("/api/campaigns/{id}", get(campaigns::show))
-        .route("/api/campaigns/{id}/jobs", get(campaigns::jobs))
-        .route("/api/campaigns/{id}/cancel", post(campaigns::cancel))
-        .route("/api/campaigns/{id}/extend", post(campaigns::extend))
-        .route("/api/campaigns/{id}/statepoints", get(tables::statepoints))
-        .route("/api/campaigns/{id}/curves", get(tables::curves))
-        .route("/api/campaigns/{id}/lengths", get(tables::lengths))
-        .route("/api/campaigns/{id}/fits", get(tables::fits))
-        .route("/api/campaigns/{id}/mct", get(tables::mct))
-        .route("/api/workers", get(workers::list))
-        .route("/api/workers/lease", post(workers::lease))
-        .route("/api/workers/heartbeat", post(workers::heartbeat))
-        .route("/api/workers/result", post(workers::result))
-        .route("/api/workers/fail", post(workers::fail))
+        .routes(routes!(healthz))
+        .routes(routes!(openapi::document))
+        .routes(routes!(openapi::page))
+        .routes(routes!(events::stream))
+        .routes(routes!(campaigns::list, campaigns::create))
+        .routes(routes!(campaigns::show))
+        .routes(routes!(campaigns::jobs))
+        .routes(routes!(campaigns::cancel))
+        .routes(routes!(campaigns::extend))
+        .routes(routes!(tables::statepoints))
+        .routes(routes!(tables::curves))
+        .routes(routes!(tables::lengths))
+        .routes(routes!(tables::fits))
+        .routes(routes!(tables::mct))
+        .routes(routes!(workers::list))
+        .routes(routes!(workers::lease))
+        .routes(routes!(workers::heartbeat))
+        .routes(routes!(workers::result))
+        .routes(routes!(workers::fail))
+}
+
+/// The routes as an axum router, before layers and state (what the tests
+/// read the route table from).
+pub fn router() -> Router<AppState> {
+    routes().split_for_parts().0
+}
+
+/// The router with its layers and state.
+pub fn app(state: AppState) -> Router {
+    router()
         .fallback(|| async {
             ApiError::new(
                 StatusCode::NOT_FOUND,
-                "no such route; see /api/openapi.json",
+                "no such route; see /api/docs or /api/openapi.json",
             )
         })
         .layer(middleware::from_fn_with_state(state.clone(), require_token))
@@ -91,6 +102,19 @@ pub fn app(state: AppState) -> Router {
         .layer(CatchPanicLayer::custom(panicked))
         .layer(TraceLayer::new_for_http())
         .with_state(state)
+}
+
+#[derive(serde::Serialize, utoipa::ToSchema)]
+struct Health {
+    /// Always `ok`: the server answers.
+    status: &'static str,
+}
+
+/// Liveness: answers while the server runs.
+#[utoipa::path(get, path = "/healthz", tag = "service",
+    responses((status = 200, description = "the server answers", body = Health)))]
+async fn healthz() -> Json<Health> {
+    Json(Health { status: "ok" })
 }
 
 fn panicked(payload: Box<dyn std::any::Any + Send + 'static>) -> Response {

@@ -8,8 +8,11 @@ use axum::Json;
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::campaign::{CampaignAnalysis, Key};
+use crate::analysis::p0::{FitRow, LengthRow};
+use crate::analysis::statepoint::{Curves, Summary};
 use crate::report::{to_csv, FitCsvRow};
 
+use super::error::ErrorBody;
 use super::extract::CampaignId;
 use super::{ApiError, AppState};
 
@@ -67,6 +70,15 @@ async fn analysis_rows<T>(
     Ok((rows, kind))
 }
 
+/// Per state point: tau, the chi4 peak, D_eff, the shape index, with errors and flags.
+#[utoipa::path(get, path = "/api/campaigns/{id}/statepoints", tag = "tables",
+    params(("id" = i64, Path, description = "the campaign's id"), ("format" = Option<String>, Query, description = "json (default) or csv")),
+    responses(
+        (status = 200, description = "one row per (p0, v0, N) (CSV with a header line under ?format=csv)", body = Vec<Summary>),
+        (status = 400, description = "an unknown format or query field", body = ErrorBody),
+        (status = 404, description = "no such campaign", body = ErrorBody),
+        (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
+    ))]
 pub async fn statepoints(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
@@ -97,6 +109,18 @@ struct CurveRow {
     msd_err: Option<f64>,
 }
 
+/// Fs, chi4 and the MSD against the lag at one state point.
+#[utoipa::path(get, path = "/api/campaigns/{id}/curves", tag = "tables",
+    params(("id" = i64, Path, description = "the campaign's id"), ("format" = Option<String>, Query, description = "json (default) or csv"),
+        ("p0" = f64, Query, description = "the state point's p0"),
+        ("v0" = f64, Query, description = "the state point's v0"),
+        ("N" = usize, Query, description = "the state point's N")),
+    responses(
+        (status = 200, description = "the pooled curves with bootstrap errors (rows t, fs, fs_err, ... under ?format=csv)", body = Curves),
+        (status = 400, description = "a state-point field is missing, or an unknown query field", body = ErrorBody),
+        (status = 404, description = "no such campaign, or no finished job at that state point", body = ErrorBody),
+        (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
+    ))]
 pub async fn curves(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
@@ -143,6 +167,15 @@ pub async fn curves(
     table(&rows, kind)
 }
 
+/// Per (p0, v0): xi_d and xi_s from the collapses, with errors and flags.
+#[utoipa::path(get, path = "/api/campaigns/{id}/lengths", tag = "tables",
+    params(("id" = i64, Path, description = "the campaign's id"), ("format" = Option<String>, Query, description = "json (default) or csv")),
+    responses(
+        (status = 200, description = "one row per (p0, v0) (CSV with a header line under ?format=csv)", body = Vec<LengthRow>),
+        (status = 400, description = "an unknown format or query field", body = ErrorBody),
+        (status = 404, description = "no such campaign", body = ErrorBody),
+        (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
+    ))]
 pub async fn lengths(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
@@ -152,6 +185,15 @@ pub async fn lengths(
     table(&rows, kind)
 }
 
+/// The power-law fits per p0 and quantity: exponent, vc, amplitude, chi2, points used and dropped.
+#[utoipa::path(get, path = "/api/campaigns/{id}/fits", tag = "tables",
+    params(("id" = i64, Path, description = "the campaign's id"), ("format" = Option<String>, Query, description = "json (default) or csv")),
+    responses(
+        (status = 200, description = "one row per (p0, quantity) (CSV with a header line under ?format=csv)", body = Vec<FitRow>),
+        (status = 400, description = "an unknown format or query field", body = ErrorBody),
+        (status = 404, description = "no such campaign", body = ErrorBody),
+        (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
+    ))]
 pub async fn fits(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
@@ -166,6 +208,12 @@ pub async fn fits(
 }
 
 /// `z` and the beta regime per p0.
+#[utoipa::path(get, path = "/api/campaigns/{id}/mct", tag = "tables", params(("id" = i64, Path, description = "the campaign's id")),
+    responses(
+        (status = 200, description = "per p0: `z`, and the beta-regime exponents per v0", body = Vec<serde_json::Value>),
+        (status = 404, description = "no such campaign", body = ErrorBody),
+        (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
+    ))]
 pub async fn mct(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,

@@ -8,11 +8,23 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 
 use crate::events::Event;
-use crate::protocol::{Delivery, Failure, Heartbeat, Lease, LeaseRequest};
+use crate::protocol::{
+    Accepted, Delivery, Failure, Heartbeat, Lease, LeaseRequest, Recorded, Renewed,
+};
 
+use super::error::ErrorBody;
 use super::extract::{decode, JsonBody, RawBody};
 use super::{blocking, ApiError, AppState};
 
+/// Claims the next queued job under a lease.
+#[utoipa::path(post, path = "/api/workers/lease", tag = "workers",
+    request_body = LeaseRequest, security(("bearer" = [])),
+    responses(
+        (status = 200, description = "a job and the lease that covers it", body = Lease),
+        (status = 204, description = "nothing queued; ask again later"),
+        (status = 400, description = "the body is not JSON", body = ErrorBody),
+        (status = 422, description = "a field is wrong (`field` names it)", body = ErrorBody),
+    ))]
 pub async fn lease(
     State(state): State<AppState>,
     JsonBody(request): JsonBody<LeaseRequest>,
@@ -53,18 +65,29 @@ fn lease_lost() -> ApiError {
     )
 }
 
+/// Renews a lease; a worker sends one at least every third of `lease_secs`.
+#[utoipa::path(post, path = "/api/workers/heartbeat", tag = "workers",
+    request_body = Heartbeat, security(("bearer" = [])),
+    responses(
+        (status = 200, description = "the lease runs another `lease_secs`", body = Renewed),
+        (status = 409, description = "the lease is no longer this worker's", body = ErrorBody),
+        (status = 410, description = "the job is done elsewhere: stop running it", body = ErrorBody),
+        (status = 400, description = "the body is not JSON", body = ErrorBody),
+        (status = 422, description = "a field is wrong", body = ErrorBody),
+    ))]
 pub async fn heartbeat(
     State(state): State<AppState>,
     JsonBody(beat): JsonBody<Heartbeat>,
-) -> Result<Json<serde_json::Value>, ApiError> {
+) -> Result<Json<Renewed>, ApiError> {
     if state
         .store
         .heartbeat(&beat.hash, &beat.token, state.lease_secs)
         .await?
     {
-        Ok(Json(
-            serde_json::json!({"ok": true, "lease_secs": state.lease_secs}),
-        ))
+        Ok(Json(Renewed {
+            ok: true,
+            lease_secs: state.lease_secs,
+        }))
     } else if state.store.job_state(&beat.hash).await?.as_deref() == Some("done") {
         // Another copy was accepted: the worker may stop its run.
         Err(ApiError::field(
@@ -77,10 +100,20 @@ pub async fn heartbeat(
     }
 }
 
+/// Delivers a job's result; it is checked before it is stored.
+#[utoipa::path(post, path = "/api/workers/result", tag = "workers",
+    request_body = Delivery, security(("bearer" = [])),
+    responses(
+        (status = 200, description = "stored (once: a second copy is a 409)", body = Accepted),
+        (status = 409, description = "`hash`: done already; `token`: never issued for this job", body = ErrorBody),
+        (status = 422, description = "the result failed a check; `field` is `result.<field>`", body = ErrorBody),
+        (status = 400, description = "the body is not JSON", body = ErrorBody),
+        (status = 413, description = "the body is larger than the limit", body = ErrorBody),
+    ))]
 pub async fn result(
     State(state): State<AppState>,
     RawBody(raw): RawBody,
-) -> Result<Json<serde_json::Value>, ApiError> {
+) -> Result<Json<Accepted>, ApiError> {
     // A result is up to a MB of numbers: decode and check it off the runtime.
     let (delivery, checked) = blocking(move || {
         decode::<Delivery>(&raw).map(|d| {
@@ -121,7 +154,7 @@ pub async fn result(
     {
         Some(finished) => {
             let _ = state.events.send(Event::JobDone(finished));
-            Ok(Json(serde_json::json!({"accepted": true})))
+            Ok(Json(Accepted { accepted: true }))
         }
         None => Err(
             match state.store.job_state(&delivery.hash).await?.as_deref() {
@@ -146,10 +179,19 @@ fn clip(text: &str, chars: usize) -> String {
     text.chars().take(chars).collect()
 }
 
+/// Reports a run that failed; the job is retried up to the attempt limit.
+#[utoipa::path(post, path = "/api/workers/fail", tag = "workers",
+    request_body = Failure, security(("bearer" = [])),
+    responses(
+        (status = 200, description = "recorded", body = Recorded),
+        (status = 409, description = "the lease is no longer this worker's", body = ErrorBody),
+        (status = 400, description = "the body is not JSON", body = ErrorBody),
+        (status = 422, description = "a field is wrong", body = ErrorBody),
+    ))]
 pub async fn fail(
     State(state): State<AppState>,
     JsonBody(mut failure): JsonBody<Failure>,
-) -> Result<Json<serde_json::Value>, ApiError> {
+) -> Result<Json<Recorded>, ApiError> {
     failure.error = clip(&failure.error, 2000);
     if state
         .store
@@ -165,13 +207,15 @@ pub async fn fail(
             hash: failure.hash,
             error: failure.error,
         });
-        Ok(Json(serde_json::json!({"recorded": true})))
+        Ok(Json(Recorded { recorded: true }))
     } else {
         Err(lease_lost())
     }
 }
 
 /// The workers holding leases now.
+#[utoipa::path(get, path = "/api/workers", tag = "workers",
+    responses((status = 200, description = "lease owners with running jobs", body = Vec<crate::store::ActiveWorker>)))]
 pub async fn list(
     State(state): State<AppState>,
 ) -> Result<Json<Vec<crate::store::ActiveWorker>>, ApiError> {

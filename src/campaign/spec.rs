@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::p0::AnalysisSettings;
-pub use crate::job::{Model, Observe, Run};
 use crate::job::FieldError;
+pub use crate::job::{Model, Observe, Run};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]

@@ -64,7 +64,8 @@ impl JobResult {
                 format!("must be N / 2 = {}, got {}", spec.n / 2, self.n_alpha),
             ));
         }
-        let steps = (spec.run.t_equil / spec.run.dt).round() as u64 + (spec.run.t_run / spec.run.dt).round() as u64;
+        let steps = (spec.run.t_equil / spec.run.dt).round() as u64
+            + (spec.run.t_run / spec.run.dt).round() as u64;
         if self.steps != steps {
             return Err(bad(
                 "steps",

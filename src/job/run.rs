@@ -68,7 +68,11 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
     let mut streams = JobStreams::from_seed(spec.seed);
     let mesh = initial_mesh(spec.n, spec.p0, &mut streams)?;
     let mut sim = Simulation::new(mesh, spec.dynamics(), streams.noise)?;
-    run_steps_until(&mut sim, (spec.run.t_equil / spec.run.dt).round() as u64, stop)?;
+    run_steps_until(
+        &mut sim,
+        (spec.run.t_equil / spec.run.dt).round() as u64,
+        stop,
+    )?;
     sim.check()?;
     let t1_equil = sim.t1_count;
 

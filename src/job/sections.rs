@@ -49,8 +49,9 @@ impl Default for Model {
     }
 }
 
-/// How long and how finely to integrate. `L` is the run length: one number
-/// for a job, one number or a table by `v0` for a campaign.
+/// How long and how finely to integrate. `t_run` is the time of measured
+/// dynamics (default 1000): one number for a job, one number or a table by
+/// `v0` for a campaign.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Run<L> {
@@ -167,7 +168,10 @@ mod tests {
             t_lag_max: Some(1.0),
             ..Observe::default()
         };
-        assert_eq!(keys(serde_json::to_value(observe).unwrap()), sorted(Observe::FIELDS));
+        assert_eq!(
+            keys(serde_json::to_value(observe).unwrap()),
+            sorted(Observe::FIELDS)
+        );
     }
 
     #[test]

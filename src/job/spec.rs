@@ -47,6 +47,8 @@ pub struct JobSpec {
     pub observe: Observe,
     /// What to measure (default all: `fs`, `msd`, `shape_index`); an empty
     /// list samples nothing and costs nothing.
+    #[serde(default = "all_observables")]
+    #[schema(default = all_observables)]
     pub observables: Vec<Observable>,
 }
 
@@ -165,7 +167,8 @@ impl JobSpec {
 
     /// The longest lag: the value given, else `min(100, t_run)`.
     pub fn lag_max(&self) -> f64 {
-        self.observe.t_lag_max
+        self.observe
+            .t_lag_max
             .unwrap_or_else(|| default_t_lag_max(self.run.t_run))
     }
 
@@ -224,7 +227,10 @@ impl JobSpec {
         if !(1..=100).contains(&self.observe.lags_per_decade) {
             return Err(FieldError::new(
                 "lags_per_decade",
-                format!("must be between 1 and 100, got {}", self.observe.lags_per_decade),
+                format!(
+                    "must be between 1 and 100, got {}",
+                    self.observe.lags_per_decade
+                ),
             ));
         }
         if whole(self.run.t_run / self.run.dt).is_none() {
@@ -285,7 +291,8 @@ impl JobSpec {
         let last_lag = (self.lag_max() / self.observe.dt_sample).floor() as u64;
         SamplingPlan {
             steps_per_sample,
-            samples_per_origin: whole(self.observe.origin_interval / self.observe.dt_sample).unwrap_or(1),
+            samples_per_origin: whole(self.observe.origin_interval / self.observe.dt_sample)
+                .unwrap_or(1),
             lags: log_spaced_lags(last_lag, self.observe.lags_per_decade),
             wave_number: self.observe.k,
             displacement: self.observe.displacement,

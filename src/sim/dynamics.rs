@@ -17,7 +17,17 @@ use super::rng::RandomStream;
 use super::t1::{apply_t1s_to_found, T1Rule, T1Scratch};
 
 /// The integrators a job can choose.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    utoipa::ToSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Integrator {
     /// Euler–Maruyama: first order, the field's reference.

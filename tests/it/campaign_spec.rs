@@ -88,8 +88,10 @@ fn a_campaign_with_only_short_runs_needs_no_t_lag_max() {
     )
     .unwrap();
     let jobs = expand(&spec, &Limits::default()).unwrap();
-    let lag_max: Vec<(f64, Option<f64>)> =
-        jobs.iter().map(|j| (j.spec.v0, j.spec.observe.t_lag_max)).collect();
+    let lag_max: Vec<(f64, Option<f64>)> = jobs
+        .iter()
+        .map(|j| (j.spec.v0, j.spec.observe.t_lag_max))
+        .collect();
     assert_eq!(lag_max, vec![(0.2, Some(20.0)), (0.5, Some(100.0))]);
     // Given explicitly and longer than a run: refused, naming the field.
     let wrong = parse_json(

@@ -47,6 +47,23 @@ fn every_body_route_answers_bad_json_the_same_way() {
             Some(r#"{"hash": "h", "token": "t", "error": "e"}"#),
         ),
     ];
+    // The table above is every route the document says takes a body.
+    let (_, doc) = server.get("/api/openapi.json");
+    let mut with_body: Vec<String> = Vec::new();
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for op in item.as_object().unwrap().values() {
+            if op.get("requestBody").is_some() {
+                with_body.push(path.replace("{id}", "1"));
+            }
+        }
+    }
+    let mut tested: Vec<String> = routes.iter().map(|r| r.0.to_string()).collect();
+    with_body.sort();
+    tested.sort();
+    assert_eq!(
+        with_body, tested,
+        "routes with a body, in the document and here"
+    );
     let big = format!("{{\"pad\": \"{}\"}}", "x".repeat(1 << 20));
     for (route, wrong, field, right) in routes {
         let (status, body) = server.post(route, "this is not json");
@@ -82,21 +99,29 @@ fn every_body_route_answers_bad_json_the_same_way() {
             "{route}: {body}"
         );
     }
-    for route in [
-        "/api/campaigns/x",
-        "/api/campaigns/x/jobs",
-        "/api/campaigns/x/statepoints",
-        "/api/campaigns/x/lengths",
-        "/api/campaigns/x/fits",
-        "/api/campaigns/x/mct",
-        "/api/campaigns/1.5/curves?p0=1&v0=1&N=16",
-        "/campaigns/x",
-    ] {
-        let (status, body) = server.get(route);
-        assert_eq!(
-            (status, body["field"].as_str()),
-            (400, Some("id")),
-            "{route}: {body}"
-        );
+    // Every route of the document that names a campaign, by every method.
+    let mut id_routes = 0;
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        if !path.contains("{id}") {
+            continue;
+        }
+        let mut route = path.replace("{id}", "x").replace("{name}", "tau");
+        if path.ends_with("/curves") {
+            route = path.replace("{id}", "1.5") + "?p0=1&v0=1&N=16";
+        }
+        for method in item.as_object().unwrap().keys() {
+            let (status, body) = match method.as_str() {
+                "get" => server.get(&route),
+                "post" => server.post(&route, "{}"),
+                other => panic!("{other} {path}: a method this test does not send"),
+            };
+            assert_eq!(
+                (status, body["field"].as_str()),
+                (400, Some("id")),
+                "{method} {route}: {body}"
+            );
+            id_routes += 1;
+        }
     }
+    assert!(id_routes >= 10, "only {id_routes} routes name a campaign");
 }

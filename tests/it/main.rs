@@ -12,6 +12,7 @@ mod http_policy;
 mod job_spec;
 mod leases;
 mod observables;
+mod openapi;
 mod p0_analysis;
 mod run;
 mod server;

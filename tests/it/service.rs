@@ -308,29 +308,6 @@ fn a_token_guards_every_change_but_not_the_reads() {
     assert_eq!(server.get(&format!("/api/campaigns/{id}")).0, 200);
 }
 
-#[test]
-fn the_openapi_document_lists_every_route() {
-    let dir = scratch_dir("openapi");
-    let server = Server::start(&dir.join("a.db"), &["--workers", "0"]);
-    let (status, doc) = server.get("/api/openapi.json");
-    assert_eq!(status, 200);
-    assert_eq!(doc["openapi"], "3.1.0");
-    for (path, method) in [
-        ("/healthz", "get"),
-        ("/api/campaigns", "get"),
-        ("/api/campaigns", "post"),
-        ("/api/campaigns/{id}", "get"),
-        ("/api/campaigns/{id}/jobs", "get"),
-        ("/api/campaigns/{id}/cancel", "post"),
-        ("/api/campaigns/{id}/extend", "post"),
-    ] {
-        assert!(
-            doc["paths"][path][method].is_object(),
-            "{method} {path} missing"
-        );
-    }
-}
-
 /// Jobs that take a noticeable time, so a kill lands mid-campaign.
 fn slow_campaign(name: &str) -> String {
     serde_json::json!({

@@ -7,8 +7,8 @@ use axum::extract::rejection::PathRejection;
 use axum::extract::{Path, State};
 use axum::http::{header, StatusCode};
 use axum::response::{Html, IntoResponse, Response};
-use axum::routing::get;
-use axum::Router;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use super::extract::CampaignId;
 use super::{ApiError, AppState};
@@ -19,26 +19,62 @@ const CAMPAIGN: &str = include_str!("assets/campaign.html");
 const SCRIPT: &str = include_str!("assets/dashboard.js");
 const STYLE: &str = include_str!("assets/dashboard.css");
 
-pub fn routes() -> Router<AppState> {
-    Router::new()
-        .route("/", get(|| async { Html(INDEX) }))
-        .route("/campaigns/{id}", get(campaign_page))
-        .route("/campaigns/{id}/plots/{name}", get(figure))
-        .route(
-            "/static/dashboard.js",
-            get(|| async {
-                (
-                    [(header::CONTENT_TYPE, "text/javascript; charset=utf-8")],
-                    SCRIPT,
-                )
-            }),
-        )
-        .route(
-            "/static/dashboard.css",
-            get(|| async { ([(header::CONTENT_TYPE, "text/css; charset=utf-8")], STYLE) }),
-        )
+const FAVICON: &str = include_str!("assets/favicon.svg");
+
+pub fn routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(index))
+        .routes(routes!(campaign_page))
+        .routes(routes!(figure))
+        .routes(routes!(script))
+        .routes(routes!(style))
+        .routes(routes!(favicon))
 }
 
+/// The list of campaigns.
+#[utoipa::path(get, path = "/", tag = "dashboard",
+    responses((status = 200, description = "an HTML page", content_type = "text/html")))]
+async fn index() -> Html<&'static str> {
+    Html(INDEX)
+}
+
+/// The pages' script.
+#[utoipa::path(get, path = "/static/dashboard.js", tag = "dashboard",
+    responses((status = 200, description = "JavaScript", content_type = "text/javascript")))]
+async fn script() -> impl IntoResponse {
+    (
+        [(header::CONTENT_TYPE, "text/javascript; charset=utf-8")],
+        SCRIPT,
+    )
+}
+
+/// The pages' style.
+#[utoipa::path(get, path = "/static/dashboard.css", tag = "dashboard",
+    responses((status = 200, description = "CSS", content_type = "text/css")))]
+async fn style() -> impl IntoResponse {
+    ([(header::CONTENT_TYPE, "text/css; charset=utf-8")], STYLE)
+}
+
+/// The tab icon (SVG, which browsers take from `/favicon.ico` too).
+#[utoipa::path(get, path = "/favicon.ico", tag = "dashboard",
+    responses((status = 200, description = "an SVG icon", content_type = "image/svg+xml")))]
+async fn favicon() -> impl IntoResponse {
+    (
+        [
+            (header::CONTENT_TYPE, "image/svg+xml"),
+            (header::CACHE_CONTROL, "max-age=86400"),
+        ],
+        FAVICON,
+    )
+}
+
+/// One campaign: progress, tables and figures, updated live.
+#[utoipa::path(get, path = "/campaigns/{id}", tag = "dashboard",
+    params(("id" = i64, Path, description = "the campaign's id")),
+    responses(
+        (status = 200, description = "an HTML page", content_type = "text/html"),
+        (status = 404, description = "no such campaign", body = super::error::ErrorBody),
+    ))]
 async fn campaign_page(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
@@ -59,6 +95,15 @@ async fn campaign_page(
     ))
 }
 
+/// One of the campaign's figures, drawn from its published tables.
+#[utoipa::path(get, path = "/campaigns/{id}/plots/{name}", tag = "dashboard",
+    params(("id" = i64, Path, description = "the campaign's id"),
+        ("name" = String, Path, description = "the figure's name, with or without `.svg`")),
+    responses(
+        (status = 200, description = "the figure", content_type = "image/svg+xml"),
+        (status = 404, description = "no such campaign or figure (the answer lists the figures)", body = super::error::ErrorBody),
+        (status = 503, description = "the first analysis is still being built; ask again", body = super::error::ErrorBody),
+    ))]
 async fn figure(
     State(state): State<AppState>,
     path: Result<Path<(i64, String)>, PathRejection>,

@@ -1,0 +1,130 @@
+//! The OpenAPI document against the router: every route the server answers
+//! is in the document, with its methods, and nothing else is.
+
+use std::collections::BTreeSet;
+
+use crate::server::{scratch_dir, Server};
+
+/// The paths of the router's table, read from its `Debug` form (axum
+/// prints the table; nothing else in it is a quoted string starting `/`).
+fn router_paths() -> BTreeSet<String> {
+    let debug = format!("{:?}", avmfss::api::router());
+    let mut paths = BTreeSet::new();
+    for piece in debug.split('"').skip(1).step_by(2) {
+        // axum's own catch-all behind the fallback is not a route.
+        if piece.starts_with('/') && !piece.contains("__private__axum") {
+            paths.insert(piece.to_string());
+        }
+    }
+    paths
+}
+
+/// A concrete request path for a templated one.
+fn concrete(path: &str) -> String {
+    path.replace("{id}", "1").replace("{name}", "tau")
+}
+
+#[test]
+fn the_document_lists_every_route_of_the_router_with_its_methods() {
+    let paths = router_paths();
+    // The parse sees the table at all: the routes every user knows are in it.
+    for known in ["/healthz", "/api/campaigns", "/api/workers/result", "/"] {
+        assert!(paths.contains(known), "{known} not read from {paths:?}");
+    }
+    let dir = scratch_dir("openapi");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0"]);
+    let (status, doc) = server.get("/api/openapi.json");
+    assert_eq!(status, 200);
+    assert_eq!(doc["openapi"], "3.1.0");
+    let documented: BTreeSet<String> = doc["paths"].as_object().unwrap().keys().cloned().collect();
+    assert_eq!(paths, documented, "router paths against document paths");
+    let agent: ureq::Agent = ureq::Agent::config_builder()
+        .http_status_as_error(false)
+        .build()
+        .into();
+    for path in &paths {
+        // A method no route takes: axum answers 405 and lists the methods
+        // the route has, from the router itself.
+        let response = agent
+            .put(format!("{}{}", server.base, concrete(path)))
+            .send("")
+            .expect("PUT answered");
+        assert_eq!(response.status().as_u16(), 405, "PUT {path}");
+        let allow = response
+            .headers()
+            .get("allow")
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or_default()
+            .to_lowercase();
+        let answered: BTreeSet<String> = allow
+            .split(',')
+            .map(|m| m.trim().to_string())
+            .filter(|m| !m.is_empty() && m != "head")
+            .collect();
+        let listed: BTreeSet<String> = doc["paths"][path]
+            .as_object()
+            .unwrap()
+            .keys()
+            .cloned()
+            .collect();
+        assert_eq!(answered, listed, "methods of {path}");
+    }
+    // The readable page lists every route, and the icon is there.
+    let mut page = agent
+        .get(format!("{}/api/docs", server.base))
+        .call()
+        .unwrap();
+    assert_eq!(page.status().as_u16(), 200);
+    let html = page.body_mut().read_to_string().unwrap();
+    for path in &paths {
+        assert!(
+            html.contains(&format!("<code>{path}</code>")),
+            "{path} missing from /api/docs"
+        );
+    }
+    for schema in doc["components"]["schemas"].as_object().unwrap().keys() {
+        assert!(
+            html.contains(&format!("id=\"schema-{schema}\"")),
+            "{schema} missing from /api/docs"
+        );
+    }
+    let icon = agent
+        .get(format!("{}/favicon.ico", server.base))
+        .call()
+        .unwrap();
+    assert_eq!(icon.status().as_u16(), 200);
+    assert_eq!(icon.headers()["content-type"], "image/svg+xml");
+}
+
+#[test]
+fn the_documented_defaults_are_the_codes() {
+    // The document's defaults are derived from the code, except the run
+    // section's, which are written out (see job::sections): check those.
+    // (t_run's is in the section's description: a generic field's own
+    // attributes are lost by the derive).
+    let doc = &*avmfss::api::openapi::DOCUMENT;
+    let job = &doc["components"]["schemas"]["JobSpec"];
+    let fields = &job["properties"];
+    let mut code = serde_json::to_value(avmfss::job::JobSpec::new(16, 0.1, 3.8, 0)).unwrap();
+    code["t_run"] = serde_json::Value::Null;
+    let mut checked = 0;
+    for (field, value) in code.as_object().unwrap() {
+        if value.is_null() || ["N", "v0", "p0", "seed"].contains(&field.as_str()) {
+            continue;
+        }
+        assert_eq!(&fields[field]["default"], value, "default of {field}");
+        checked += 1;
+    }
+    assert!(checked >= 15, "{checked} defaults checked");
+    // One flat object, as the parser reads it: the state point required,
+    // nothing unknown allowed.
+    assert_eq!(job["additionalProperties"], false);
+    let mut required: Vec<&str> = job["required"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    required.sort();
+    assert_eq!(required, ["N", "p0", "seed", "v0"]);
+}
