@@ -28,6 +28,9 @@ try {
   const page = await context.newPage();
   const errors = [];
   page.on("pageerror", (e) => errors.push(String(e)));
+  // Nothing the pages load may fail (the tab icon included).
+  page.on("response", (r) => { if (r.status() >= 400) errors.push(`${r.status()} ${r.url()}`); });
+  page.on("console", (m) => { if (m.type() === "error") errors.push(`console: ${m.text()}`); });
   await page.goto(`${base}/campaigns/${id}`);
   await page.waitForFunction(() => document.getElementById("state").dataset.state !== "");
   const initial = await page.getAttribute("#state", "data-state");
@@ -61,9 +64,13 @@ try {
   if (!fitSources.some((s) => s.startsWith("collapse plateau")) || !fitSources.some((s) => s.startsWith("N = ")))
     throw new Error(`fits table lacks the two conventions: ${fitSources.join(" | ")}`);
   const flagged = await page.locator("td.flag").allTextContents();
-  if (errors.length) throw new Error(`page errors: ${errors.join("; ")}`);
   await page.screenshot({ path: screenshot, fullPage: true });
-  console.log(JSON.stringify({ campaign: id, initial, counts, points, rows, lengthRows, flagged }));
+  // The API's page renders its routes from the generated document.
+  await page.goto(`${base}/api/docs`);
+  const docRoutes = await page.locator("h3 code").count();
+  if (docRoutes < 20) throw new Error(`/api/docs lists ${docRoutes} routes`);
+  if (errors.length) throw new Error(`page errors: ${errors.join("; ")}`);
+  console.log(JSON.stringify({ campaign: id, initial, counts, points, rows, lengthRows, flagged, docRoutes }));
 } finally {
   await context.close();
 }
