@@ -44,26 +44,20 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
     )
     .await?;
     let store = running.state.store.clone();
-    let id = match store.create_campaign(&spec, &jobs).await {
-        Ok((id, created)) => {
-            if !created {
-                println!(
-                    "resuming campaign '{}' (id {id}) from {}",
-                    spec.name,
-                    config.db.display()
-                );
-            }
-            id
+    let id = match store.campaign_by_name(&spec.name).await? {
+        None => store.create_campaign(&spec, &jobs).await?.0,
+        Some(existing) if existing.spec == spec => {
+            println!(
+                "resuming campaign '{}' (id {}) from {}",
+                spec.name,
+                existing.id,
+                config.db.display()
+            );
+            existing.id
         }
         // The file changed since the last run: the file is the truth, and
         // only the jobs it adds are queued.
-        Err(StoreError::Conflict(_)) => {
-            let existing = store
-                .campaigns()
-                .await?
-                .into_iter()
-                .find(|c| c.name == spec.name)
-                .context("the campaign vanished")?;
+        Some(existing) => {
             let added = store.extend_campaign(existing.id, &spec, &jobs).await?;
             println!(
                 "campaign '{}' (id {}) changed since the last run: {added} new jobs",
@@ -71,7 +65,6 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
             );
             existing.id
         }
-        Err(e) => return Err(e.into()),
     };
     running.state.wake.notify_waiters();
     // The live analysis starts this campaign over (an edited file may link

@@ -56,6 +56,10 @@ impl From<StoreError> for ApiError {
                 ApiError::new(StatusCode::SERVICE_UNAVAILABLE, e.to_string())
             }
             StoreError::Conflict(message) => ApiError::field(StatusCode::CONFLICT, "name", message),
+            StoreError::Corrupt(what) => {
+                tracing::error!("the store holds unreadable data: {what}");
+                ApiError::internal()
+            }
             StoreError::Db(inner) => {
                 tracing::error!("database error: {inner:?}");
                 ApiError::internal()

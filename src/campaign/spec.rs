@@ -138,3 +138,46 @@ fn path_error<E: std::fmt::Display>(e: serde_path_to_error::Error<E>) -> FieldEr
     };
     FieldError::new(&field, message)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field_of(json: &str) -> String {
+        parse_json(json.as_bytes()).unwrap_err().field
+    }
+
+    #[test]
+    fn path_errors_name_the_field_itself() {
+        // A missing field is reported by serde at its parent: named in full.
+        assert_eq!(
+            field_of(r#"{"grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}}"#),
+            "name"
+        );
+        assert_eq!(
+            field_of(r#"{"name": "a", "grid": {"p0": [3.8], "v0": [0.1], "N": [16]}}"#),
+            "grid.seeds"
+        );
+        // A wrong value by its path, into lists.
+        assert_eq!(
+            field_of(
+                r#"{"name": "a", "grid": {"p0": [3.8, "x"], "v0": [0.1], "N": [16], "seeds": 1}}"#
+            ),
+            "grid.p0[1]"
+        );
+        assert_eq!(
+            field_of(
+                r#"{"name": "a", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}, "run": {"dt": "x"}}"#
+            ),
+            "run.dt"
+        );
+        // Not JSON, or JSON with more after it: the body.
+        assert_eq!(field_of("{"), "body");
+        assert_eq!(
+            field_of(
+                r#"{"name": "a", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}} 1"#
+            ),
+            "body"
+        );
+    }
+}

@@ -332,3 +332,60 @@ impl Plot {
         svg
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn linear_ticks_are_round_steps_covering_the_data() {
+        let axis = Axis::new(&[0.0, 0.93], false, 0.0, 100.0);
+        let ticks = axis.ticks();
+        let values: Vec<f64> = ticks.iter().map(|t| t.0).collect();
+        // A step of 0.1 or 0.2 over [0, 0.93] padded by 5%.
+        assert!(values.len() >= 4 && values.len() <= 11, "{values:?}");
+        assert!(values
+            .windows(2)
+            .all(|w| (w[1] - w[0] - (values[1] - values[0])).abs() < 1e-12));
+        assert!(values[0] >= axis.lo && *values.last().unwrap() <= axis.hi + 1e-9);
+        assert_eq!(ticks[0].1, "0.0");
+        // Each tick maps inside the drawing range.
+        for (v, _) in &ticks {
+            let x = axis.map(*v).unwrap();
+            assert!((0.0..=100.0).contains(&x), "{v} -> {x}");
+        }
+    }
+
+    #[test]
+    fn log_ticks_are_decades_or_their_multiples() {
+        let wide = Axis::new(&[1e-2, 1e3], true, 0.0, 100.0).ticks();
+        let labels: Vec<&str> = wide.iter().map(|t| t.1.as_str()).collect();
+        assert_eq!(labels, ["0.01", "0.1", "1", "10", "100", "1000"]);
+        // Less than one decade: 2 and 5 times the decades come in.
+        let narrow = Axis::new(&[1.5, 8.0], true, 0.0, 100.0).ticks();
+        let values: Vec<f64> = narrow.iter().map(|t| t.0).collect();
+        assert_eq!(values, [2.0, 5.0]);
+        // Far from 1, labels are powers; a non-positive value is not drawn.
+        assert_eq!(format_log_tick(1.0, 6), "10^6");
+        assert_eq!(format_log_tick(2.0, -5), "2x10^-5");
+        assert_eq!(Axis::new(&[1.0, 10.0], true, 0.0, 1.0).map(0.0), None);
+    }
+
+    #[test]
+    fn one_value_or_none_still_gives_an_axis() {
+        let one = Axis::new(&[3.0], false, 0.0, 1.0);
+        assert!(one.lo < 3.0 && one.hi > 3.0);
+        let none = Axis::new(&[f64::NAN], false, 0.0, 1.0);
+        assert!(none.lo < 0.0 && none.hi > 1.0);
+        assert!(!none.ticks().is_empty());
+    }
+
+    #[test]
+    fn tick_text_writes_exponents_as_superscripts_and_escapes() {
+        assert_eq!(
+            tick_text("10^-3"),
+            r#"10<tspan dy="-5" font-size="9">-3</tspan>"#
+        );
+        assert_eq!(tick_text("a<b"), "a&lt;b");
+    }
+}

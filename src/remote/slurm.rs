@@ -191,3 +191,26 @@ pub fn status_table(pilots: &[SlurmPilot], workers: &serde_json::Value) -> Strin
 pub fn default_workdir() -> PathBuf {
     Path::new("avmfss-pilots").to_path_buf()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn slurm_time_limits_in_every_form() {
+        assert_eq!(time_limit_seconds("30").unwrap(), 1800);
+        assert_eq!(time_limit_seconds("05:30").unwrap(), 330);
+        assert_eq!(time_limit_seconds("02:00:10").unwrap(), 7210);
+        assert_eq!(time_limit_seconds("1-00:00:00").unwrap(), 86_400);
+        assert_eq!(time_limit_seconds("2-01:00:00").unwrap(), 2 * 86_400 + 3600);
+        for bad in ["", "1:2:3:4", "ab", "x-01:00:00", "-5"] {
+            assert!(time_limit_seconds(bad).is_err(), "'{bad}' accepted");
+        }
+    }
+
+    #[test]
+    fn quoting_survives_single_quotes() {
+        assert_eq!(quote("a b"), "'a b'");
+        assert_eq!(quote("it's"), r"'it'\''s'");
+    }
+}

@@ -2,11 +2,11 @@
 
 use std::collections::{HashMap, HashSet};
 
-use sqlx::{QueryBuilder, Row, Sqlite};
+use sqlx::{FromRow, QueryBuilder, Row, Sqlite};
 
 use crate::campaign::{canonical_hash, hash_text, CampaignSpec, ExpandedJob};
 
-use super::{now, Store};
+use super::Store;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -17,12 +17,18 @@ pub enum StoreError {
     /// Not available yet; worth asking again shortly.
     #[error("{0}")]
     NotReady(String),
+    /// The store holds something it cannot read back (a spec or template
+    /// written by another version, or damaged): a server-side fault.
+    #[error("unreadable stored data: {0}")]
+    Corrupt(String),
     #[error("database: {0}")]
     Db(#[from] sqlx::Error),
 }
 
 /// Jobs of a campaign by state.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, sqlx::FromRow, utoipa::ToSchema,
+)]
 pub struct JobCounts {
     pub queued: i64,
     pub running: i64,
@@ -52,7 +58,7 @@ pub struct CampaignRow {
     pub bad_results: i64,
 }
 
-#[derive(Clone, Debug, serde::Serialize, utoipa::ToSchema)]
+#[derive(Clone, Debug, serde::Serialize, sqlx::FromRow, utoipa::ToSchema)]
 pub struct JobRow {
     pub hash: String,
     pub p0: f64,
@@ -82,10 +88,12 @@ pub struct FailedJob {
 }
 
 /// A stored result and its position in the order of acceptance.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, sqlx::FromRow)]
 pub struct StoredResult {
     pub position: i64,
+    #[sqlx(rename = "job_hash")]
     pub hash: String,
+    #[sqlx(rename = "result")]
     pub json: String,
 }
 
@@ -127,11 +135,11 @@ impl Store {
             .bind(&spec.name)
             .bind(serde_json::to_string(spec).expect("spec serialises"))
             .bind(&hash)
-            .bind(now())
+            .bind(self.now())
             .fetch_one(&mut *tx)
             .await?
             .get("id");
-        insert_jobs(&mut tx, id, jobs).await?;
+        insert_jobs(&mut tx, id, jobs, self.now()).await?;
         tx.commit().await?;
         Ok((id, true))
     }
@@ -154,7 +162,7 @@ impl Store {
         if updated.rows_affected() == 0 {
             return Err(StoreError::NotFound(id));
         }
-        let added = insert_jobs(&mut tx, id, jobs).await?;
+        let added = insert_jobs(&mut tx, id, jobs, self.now()).await?;
         tx.commit().await?;
         Ok(added)
     }
@@ -188,6 +196,18 @@ impl Store {
             .await?
             .map(|_| ())
             .ok_or(StoreError::NotFound(id))
+    }
+
+    /// The campaign of this name, if there is one.
+    pub async fn campaign_by_name(&self, name: &str) -> Result<Option<CampaignRow>, StoreError> {
+        let id: Option<i64> = sqlx::query_scalar("SELECT id FROM campaigns WHERE name = ?")
+            .bind(name)
+            .fetch_optional(&self.reader)
+            .await?;
+        match id {
+            Some(id) => Ok(Some(self.campaign(id).await?)),
+            None => Ok(None),
+        }
     }
 
     pub async fn campaigns(&self) -> Result<Vec<CampaignRow>, StoreError> {
@@ -226,15 +246,10 @@ impl Store {
             id,
             name: row.get("name"),
             spec: serde_json::from_str(&spec)
-                .map_err(|e| StoreError::Conflict(format!("stored spec unreadable: {e}")))?,
+                .map_err(|e| StoreError::Corrupt(format!("the spec of campaign {id}: {e}")))?,
             cancelled: row.get::<i64, _>("cancelled") != 0,
             created_at: row.get("created_at"),
-            jobs: JobCounts {
-                queued: stats.get("queued"),
-                running: stats.get("running"),
-                done: stats.get("done"),
-                failed: stats.get("failed"),
-            },
+            jobs: JobCounts::from_row(&stats)?,
             mean_job_seconds: stats.get("mean_seconds"),
             active_workers: stats.get("workers"),
             bad_results: stats.get("bad_results"),
@@ -248,7 +263,7 @@ impl Store {
         state: Option<&str>,
     ) -> Result<Vec<JobRow>, StoreError> {
         self.campaign(id).await?;
-        let rows = sqlx::query(
+        Ok(sqlx::query_as::<_, JobRow>(
             "SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.state, j.attempts, j.error, j.wall_seconds, j.done_by,
                     j.bad_results, j.bad_result
              FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
@@ -259,24 +274,7 @@ impl Store {
         .bind(state)
         .bind(state)
         .fetch_all(&self.reader)
-        .await?;
-        Ok(rows
-            .iter()
-            .map(|r| JobRow {
-                hash: r.get("hash"),
-                p0: r.get("p0"),
-                v0: r.get("v0"),
-                n: r.get("n"),
-                seed: r.get("seed"),
-                state: r.get("state"),
-                attempts: r.get("attempts"),
-                error: r.get("error"),
-                wall_seconds: r.get("wall_seconds"),
-                done_by: r.get("done_by"),
-                bad_results: r.get("bad_results"),
-                bad_result: r.get("bad_result"),
-            })
-            .collect())
+        .await?)
     }
 
     /// The stored result (JSON text) of one job.
@@ -318,19 +316,11 @@ impl Store {
                  SELECT 1 FROM campaign_jobs cj WHERE cj.campaign_id = ?1 AND cj.job_hash = r.job_hash)
              ORDER BY r.rowid"
         };
-        let rows = sqlx::query(sql)
+        Ok(sqlx::query_as::<_, StoredResult>(sql)
             .bind(id)
             .bind(position)
             .fetch_all(&self.reader)
-            .await?;
-        Ok(rows
-            .iter()
-            .map(|r| StoredResult {
-                position: r.get("position"),
-                hash: r.get("job_hash"),
-                json: r.get("result"),
-            })
-            .collect())
+            .await?)
     }
 
     /// The campaign's jobs that failed for good.
@@ -371,8 +361,8 @@ async fn insert_jobs(
     tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
     campaign: i64,
     jobs: &[ExpandedJob],
+    created: f64,
 ) -> Result<u64, sqlx::Error> {
-    let created = now();
     // One template per state point; jobs name theirs by id. Templates are
     // found by their hash, a short key, not by their text.
     let mut distinct: Vec<(&str, String)> = Vec::new();

@@ -11,7 +11,7 @@ use sqlx::Row;
 
 use crate::campaign::spec_from_template;
 
-use super::{now, Store, StoreError};
+use super::{Store, StoreError};
 
 /// A job handed to a worker.
 #[derive(Clone, Debug)]
@@ -47,7 +47,7 @@ pub struct ActiveWorker {
 impl Store {
     /// Lease owners with running jobs.
     pub async fn active_workers(&self) -> Result<Vec<ActiveWorker>, StoreError> {
-        let t = now();
+        let t = self.now();
         let rows = sqlx::query(
             "SELECT lease_owner, COUNT(*) AS running, MIN(lease_expires) AS expires
              FROM jobs WHERE state = 'running' GROUP BY lease_owner ORDER BY lease_owner",
@@ -81,7 +81,7 @@ impl Store {
         )
         .bind(owner)
         .bind(&token)
-        .bind(now() + lease_secs)
+        .bind(self.now() + lease_secs)
         .fetch_optional(&mut *tx)
         .await?;
         let Some(row) = row else {
@@ -104,9 +104,8 @@ impl Store {
                     .await?
                     .get("spec");
                 let seed = row.get::<i64, _>("seed") as u64;
-                let spec = spec_from_template(&text, seed).map_err(|e| {
-                    StoreError::Conflict(format!("stored job template unreadable: {e}"))
-                })?;
+                let spec = spec_from_template(&text, seed)
+                    .map_err(|e| StoreError::Corrupt(format!("the template of job {hash}: {e}")))?;
                 serde_json::to_string(&spec).expect("specs serialise")
             }
         };
@@ -128,7 +127,7 @@ impl Store {
         let done = sqlx::query(
             "UPDATE jobs SET lease_expires = ? WHERE hash = ? AND lease_token = ? AND state = 'running'",
         )
-        .bind(now() + lease_secs)
+        .bind(self.now() + lease_secs)
         .bind(hash)
         .bind(token)
         .execute(&self.writer)
@@ -164,7 +163,7 @@ impl Store {
         .bind(token)
         .bind(format!("{delivered_by} (late)"))
         .bind(wall_seconds)
-        .bind(now())
+        .bind(self.now())
         .bind(hash)
         .bind(token)
         .bind(token)
@@ -176,7 +175,7 @@ impl Store {
         sqlx::query("INSERT INTO results (job_hash, result, accepted_at) VALUES (?, ?, ?)")
             .bind(hash)
             .bind(result_json)
-            .bind(now())
+            .bind(self.now())
             .execute(&mut *tx)
             .await?;
         let campaigns = sqlx::query("SELECT campaign_id FROM campaign_jobs WHERE job_hash = ?")
@@ -246,7 +245,7 @@ impl Store {
         .bind(max_attempts)
         .bind(max_attempts)
         .bind(max_attempts)
-        .bind(now())
+        .bind(self.now())
         .execute(&mut *tx)
         .await?
         .rows_affected();
@@ -255,7 +254,7 @@ impl Store {
         )
         .bind(instance)
         .bind(std::process::id() as i64)
-        .bind(now())
+        .bind(self.now())
         .bind(recovered as i64)
         .execute(&mut *tx)
         .await?;
@@ -281,7 +280,7 @@ impl Store {
         .bind(max_attempts)
         .bind(error)
         .bind(max_attempts)
-        .bind(now())
+        .bind(self.now())
         .bind(hash)
         .bind(token)
         .execute(&self.writer)
@@ -307,7 +306,7 @@ impl Store {
     /// Returns jobs whose lease expired to the queue (or fails them once
     /// `max_attempts` are used); returns how many it touched.
     pub async fn reap(&self, max_attempts: i64) -> Result<u64, StoreError> {
-        let t = now();
+        let t = self.now();
         let done = sqlx::query(
             "UPDATE jobs SET state = CASE WHEN attempts >= ? THEN 'failed' ELSE 'queued' END,
                  error = CASE WHEN attempts >= ? THEN 'lease expired: the worker was lost on the last attempt' ELSE error END,

@@ -12,6 +12,7 @@ mod jobs;
 
 use std::path::Path;
 use std::str::FromStr;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use sqlx::sqlite::{
@@ -28,20 +29,46 @@ const BUSY_TIMEOUT: Duration = Duration::from_secs(30);
 pub struct Store {
     writer: SqlitePool,
     reader: SqlitePool,
+    clock: Clock,
 }
 
-/// Seconds since the Unix epoch, the store's clock.
-pub fn now() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
+/// The store's clock (seconds since the Unix epoch): the system's, or one
+/// that a test moves by hand, so lease expiry is tested without sleeping.
+#[derive(Clone, Default)]
+pub struct Clock(Option<Arc<Mutex<f64>>>);
+
+impl Clock {
+    /// A clock that stands at `start` until moved.
+    pub fn manual(start: f64) -> Clock {
+        Clock(Some(Arc::new(Mutex::new(start))))
+    }
+
+    pub fn now(&self) -> f64 {
+        match &self.0 {
+            None => SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map(|d| d.as_secs_f64())
+                .unwrap_or(0.0),
+            Some(t) => *t.lock().expect("the clock's lock"),
+        }
+    }
+
+    /// Moves a manual clock on; a system clock cannot be moved.
+    pub fn advance(&self, seconds: f64) {
+        let t = self.0.as_ref().expect("only a manual clock is moved");
+        *t.lock().expect("the clock's lock") += seconds;
+    }
 }
 
 impl Store {
     /// Opens (creating if needed) the database file and applies the
     /// embedded migrations.
     pub async fn open(path: &Path) -> Result<Store, sqlx::Error> {
+        Store::open_with_clock(path, Clock::default()).await
+    }
+
+    /// The same with a given clock.
+    pub async fn open_with_clock(path: &Path, clock: Clock) -> Result<Store, sqlx::Error> {
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent)?;
         }
@@ -66,6 +93,15 @@ impl Store {
             .max_connections(4)
             .connect_with(base.read_only(true))
             .await?;
-        Ok(Store { writer, reader })
+        Ok(Store {
+            writer,
+            reader,
+            clock,
+        })
+    }
+
+    /// The store's time now.
+    fn now(&self) -> f64 {
+        self.clock.now()
     }
 }

@@ -1,7 +1,7 @@
 //! Leases on the real SQLite store: expiry, late results, exactly-once results.
 
 use avmfss::campaign::{expand, parse_json, Limits};
-use avmfss::store::Store;
+use avmfss::store::{Clock, Store};
 
 use crate::server::{block_on, scratch_dir};
 
@@ -9,7 +9,11 @@ use crate::server::{block_on, scratch_dir};
 fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
     let dir = scratch_dir("lease");
     block_on(async {
-        let store = Store::open(&dir.join("a.db")).await.unwrap();
+        // The store's clock is moved by hand: expiry without sleeping.
+        let clock = Clock::manual(1.0e9);
+        let store = Store::open_with_clock(&dir.join("a.db"), clock.clone())
+            .await
+            .unwrap();
         let spec = parse_json(
             br#"{"name": "l", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}}"#,
         )
@@ -31,8 +35,9 @@ fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
             .await
             .unwrap());
         // worker-a goes silent; its lease runs out and the reaper re-queues.
+        clock.advance(0.29);
         assert_eq!(store.reap(3).await.unwrap(), 0, "not expired yet");
-        tokio::time::sleep(std::time::Duration::from_millis(400)).await;
+        clock.advance(0.02);
         assert_eq!(store.reap(3).await.unwrap(), 1);
         assert!(
             !store

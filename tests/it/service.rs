@@ -5,7 +5,7 @@ use std::time::Duration;
 use avmfss::job::{run_job, JobResult, JobSpec};
 use avmfss::store::Store;
 
-use crate::server::{block_on, scratch_dir, stored_results, strip_wall, Server};
+use crate::server::{block_on, scratch_dir, stored_results, strip_wall, wait_until, Server};
 
 fn small_campaign(name: &str, seeds: u64) -> String {
     serde_json::json!({
@@ -365,13 +365,9 @@ fn sigterm_returns_running_jobs_to_the_queue() {
     let server = Server::start(&db, &["--workers", "1", "--lease-secs", "30"]);
     let (_, body) = server.post("/api/campaigns", &slow_campaign("term"));
     let id = body["id"].as_i64().unwrap();
-    loop {
-        let (_, c) = server.get(&format!("/api/campaigns/{id}"));
-        if c["jobs"]["running"] == 1 {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_until("a job to run", Duration::from_secs(60), || {
+        server.get(&format!("/api/campaigns/{id}")).1["jobs"]["running"] == 1
+    });
     let status = server.terminate();
     assert!(status.success(), "exit status {status}");
     let jobs = block_on(async {
