@@ -31,6 +31,13 @@ pub fn normal(rng: &mut Xoshiro256PlusPlus) -> f64 {
     rand_distr::StandardNormal.sample(rng)
 }
 
+/// A data point redrawn about its fitted value for a parametric bootstrap:
+/// log-normally with the point's relative error, as the fits weigh it
+/// (they work in logs), so a redrawn value stays positive.
+pub fn redraw(rng: &mut Xoshiro256PlusPlus, fitted: f64, relative_error: f64) -> f64 {
+    fitted * (relative_error * normal(rng)).exp()
+}
+
 /// The sample standard deviation of the finite values, or `None` with
 /// fewer than two.
 pub fn std_dev(values: &[f64]) -> Option<f64> {

@@ -46,7 +46,7 @@
 use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
-use super::bootstrap::{generator, normal, std_dev};
+use super::bootstrap::{generator, redraw, std_dev};
 use super::flags::Flags;
 use super::lm::{minimise, Residuals};
 use nalgebra::DMatrix;
@@ -820,7 +820,7 @@ pub fn collapse(
             points
                 .iter()
                 .zip(&fitted)
-                .map(|(p, f)| f * (p.error / p.value * normal(&mut rng)).exp())
+                .map(|(p, &f)| redraw(&mut rng, f, p.error / p.value))
                 .collect()
         })
         .collect();

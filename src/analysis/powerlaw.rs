@@ -19,7 +19,7 @@
 use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
-use super::bootstrap::{generator, normal, std_dev};
+use super::bootstrap::{generator, redraw, std_dev};
 use super::flags::Flags;
 use super::linefit::{weighted_line, Line};
 
@@ -236,10 +236,11 @@ pub fn fit(points: &[FitPoint], label: &str) -> Result<PowerLaw, FitError> {
             let redrawn: Vec<FitPoint> = points
                 .iter()
                 .map(|p| {
-                    let fitted =
-                        central.ln_amplitude + central.exponent * (p.v0 * p.v0 - central.vc2).ln();
+                    let fitted = (central.ln_amplitude
+                        + central.exponent * (p.v0 * p.v0 - central.vc2).ln())
+                    .exp();
                     let relative = p.error / p.value;
-                    let value = (fitted + relative * normal(&mut rng)).exp();
+                    let value = redraw(&mut rng, fitted, relative);
                     // The same relative error: the weights stay those of the data.
                     FitPoint {
                         value,
