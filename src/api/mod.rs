@@ -1,5 +1,5 @@
 //! The REST API (axum). `app(state)` builds the router, so tests can drive
-//! it; `crate::server` binds it to a port.
+//! it; the server binds it to a port.
 
 mod campaigns;
 mod dashboard;

@@ -3,9 +3,8 @@
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::Arc;
 
-use sha2::{Digest, Sha256};
-
-use crate::job::{default_t_lag_max, FieldError, JobSpec, Observable, Observe, Run};
+use crate::job::identity::{canonical_json, canonical_value, hash_text};
+use crate::job::{default_t_lag_max, FieldError, JobSpec, Model, Observable, Observe, Run};
 use crate::sim::SIM_VERSION;
 
 use super::spec::{CampaignSpec, Grid, Limits, RunLength};
@@ -20,77 +19,21 @@ pub struct ExpandedJob {
     pub template: Arc<str>,
 }
 
-/// The spec of a job from its state point's template and its seed.
-pub fn spec_from_template(template: &str, seed: u64) -> Result<JobSpec, serde_json::Error> {
-    let mut value: serde_json::Value = serde_json::from_str(template)?;
-    value["seed"] = serde_json::json!(seed);
-    serde_json::from_value(value)
-}
-
-/// The identity of a job: SHA-256 of the simulator version and the job's
-/// canonical JSON (numbers normalised, so `1` and `1.0` hash alike).
-pub fn job_hash(spec: &JobSpec) -> String {
-    canonical_hash(SIM_VERSION, spec)
-}
-
-/// SHA-256 (hex) of `salt` and the canonical JSON of `value`.
-pub fn canonical_hash<T: serde::Serialize>(salt: &str, value: &T) -> String {
-    hash_text(salt, &canonical_json(value))
-}
-
-/// JSON with sorted keys and normalised numbers: equal values, equal text.
-fn canonical_json<T: serde::Serialize>(value: &T) -> String {
-    serde_json::to_string(&canonical_value(value)).expect("a value serialises")
-}
-
-fn canonical_value<T: serde::Serialize>(value: &T) -> serde_json::Value {
-    let mut value = serde_json::to_value(value).expect("specs serialise");
-    normalise_numbers(&mut value);
-    value
-}
-
-/// SHA-256 (hex) of `salt` and `text`.
-pub fn hash_text(salt: &str, text: &str) -> String {
-    let mut hasher = Sha256::new();
-    hasher.update(salt.as_bytes());
-    hasher.update([0u8]);
-    hasher.update(text.as_bytes());
-    const HEX: &[u8; 16] = b"0123456789abcdef";
-    let mut hex = String::with_capacity(64);
-    for b in hasher.finalize() {
-        hex.push(HEX[usize::from(b >> 4)] as char);
-        hex.push(HEX[usize::from(b & 15)] as char);
-    }
-    hex
-}
-
-/// Floats as floats (`-0.0` as `0.0`); integers stay integers.
-fn normalise_numbers(value: &mut serde_json::Value) {
-    match value {
-        serde_json::Value::Number(n) if n.is_f64() => {
-            let x = n.as_f64().expect("f64") + 0.0;
-            *value = serde_json::json!(x);
-        }
-        serde_json::Value::Array(items) => items.iter_mut().for_each(normalise_numbers),
-        serde_json::Value::Object(map) => map.values_mut().for_each(normalise_numbers),
-        _ => {}
-    }
-}
-
-/// Where a job field lives in a campaign.
+/// Where a job field lives in a campaign: the grid, or the section whose
+/// field list names it.
 fn campaign_field(job_field: &str) -> String {
-    match job_field {
-        "N" | "v0" | "p0" | "seed" => format!("grid.{job_field}"),
-        "dt" | "integrator" | "t_equil" | "t_run" => format!("run.{job_field}"),
-        "lambda_a" | "lambda_p" | "dr" | "t1_threshold" | "temperature" | "line_tension" => {
-            format!("model.{job_field}")
-        }
-        "k" | "displacement" | "lags_per_decade" | "dt_sample" | "t_lag_max"
-        | "origin_interval" => {
-            format!("observe.{job_field}")
-        }
-        other => other.to_string(),
-    }
+    let section = if ["N", "v0", "p0", "seed"].contains(&job_field) {
+        "grid"
+    } else if Run::<f64>::FIELDS.contains(&job_field) {
+        "run"
+    } else if Model::FIELDS.contains(&job_field) {
+        "model"
+    } else if Observe::FIELDS.contains(&job_field) {
+        "observe"
+    } else {
+        return job_field.to_string();
+    };
+    format!("{section}.{job_field}")
 }
 
 fn require_list<T>(field: &str, list: &[T]) -> Result<(), FieldError> {

@@ -4,10 +4,7 @@
 mod expand;
 mod spec;
 
-pub use expand::{
-    canonical_hash, check_job_count, expand, grid_key, hash_text, job_hash, run_lengths,
-    spec_from_template, ExpandedJob,
-};
+pub use expand::{check_job_count, expand, grid_key, run_lengths, ExpandedJob};
 pub use spec::{
     parse_json, parse_json_as, parse_toml, CampaignSpec, Grid, Limits, Model, Observe, Run,
     RunLength, Seeds,

@@ -3,7 +3,7 @@
 //! short of an entry, or carries a NaN, would otherwise poison every table
 //! built from it; each check names the field that is wrong.
 
-use crate::campaign::job_hash;
+use super::identity::job_hash;
 use crate::sim::SIM_VERSION;
 
 use super::{FieldError, JobResult, Observable};

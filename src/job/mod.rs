@@ -2,6 +2,7 @@
 //! used by `avmfss simulate`, the campaign expansion and the service.
 
 mod check;
+pub mod identity;
 mod run;
 pub mod sections;
 mod spec;

@@ -4,7 +4,8 @@ use std::collections::{HashMap, HashSet};
 
 use sqlx::{FromRow, QueryBuilder, Row, Sqlite};
 
-use crate::campaign::{canonical_hash, hash_text, CampaignSpec, ExpandedJob};
+use crate::campaign::{CampaignSpec, ExpandedJob};
+use crate::job::identity::{canonical_hash, hash_text};
 
 use super::Store;
 

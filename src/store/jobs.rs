@@ -9,7 +9,7 @@
 
 use sqlx::Row;
 
-use crate::campaign::spec_from_template;
+use crate::job::identity::spec_from_template;
 
 use super::{Store, StoreError};
 

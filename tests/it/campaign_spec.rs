@@ -1,6 +1,7 @@
 //! Campaign files: TOML and JSON alike, run lengths per v0, job identities.
 
-use avmfss::campaign::{expand, job_hash, parse_json, parse_toml, Limits};
+use avmfss::campaign::{expand, parse_json, parse_toml, Limits};
+use avmfss::job::identity::job_hash;
 use avmfss::job::JobSpec;
 
 const TOML: &str = r#"

@@ -10,6 +10,7 @@ mod hardening;
 mod helpers;
 mod http_policy;
 mod job_spec;
+mod layers;
 mod leases;
 mod observables;
 mod openapi;
