@@ -98,7 +98,8 @@ pub fn write_all(dir: &Path, analysis: &CampaignAnalysis) -> anyhow::Result<Vec<
     let fit_rows: Vec<FitCsvRow> = fits.iter().map(FitCsvRow::from).collect();
     put("fits.csv".into(), to_csv(&fit_rows)?)?;
     put("fits.json".into(), serde_json::to_vec_pretty(&fits)?)?;
-    for (name, _) in FIGURES {
+    for f in FIGURES {
+        let name = f.name;
         if let Some(plot) = figure(analysis, name) {
             put(format!("{name}.svg"), plot.render().into_bytes())?;
         }

@@ -281,6 +281,7 @@ pub fn cost_plot(rows: &[AccuracyRow]) -> crate::figures::svg::Plot {
         x_log: true,
         y_log: true,
         series: Vec::new(),
+        missing: String::new(),
     };
     for integrator in ["euler", "heun"] {
         for (what, pick) in [("tau", 0), ("chi4 peak", 1)] {

@@ -1,209 +1,690 @@
-//! The figures of a campaign, from its analysis.
+//! The figures of a campaign, from its analysis (physics.md §3–4). Each
+//! has a stable name and a caption, and draws something with one state
+//! point or none: a figure without data says what it is missing.
 
-use crate::analysis::campaign::CampaignAnalysis;
+use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::analysis::p0::Quantity;
+use crate::analysis::statepoint::{Curves, Summary};
 
+use super::data::{self, Points};
 use super::svg::{Plot, Series};
 
-/// Every figure: (name, what it shows).
-pub const FIGURES: [(&str, &str); 7] = [
-    ("fs", "Fs(t) per v0 and N"),
-    ("chi4", "chi4(t) per v0 and N"),
-    ("tau", "tau against v0^2 with the fitted power law"),
-    ("chi4_peak", "chi4 peak against N"),
-    (
-        "collapse_d",
-        "collapse of chi4_peak: the dynamic length xi_d",
-    ),
-    ("collapse_s", "collapse of tau: the static length xi_s"),
-    ("lengths", "xi_d and xi_s against v0^2"),
+/// One figure: its name (in URLs and file names), its caption, and how it
+/// is drawn.
+pub struct Figure {
+    pub name: &'static str,
+    pub caption: &'static str,
+    draw: fn(&CampaignAnalysis) -> Plot,
+}
+
+/// Every figure, in the order of the study.
+pub const FIGURES: &[Figure] = &[
+    Figure { name: "fs", caption: "Fs(k, t) for every v0 at the largest N measured at every v0 (per p0)", draw: fs },
+    Figure { name: "msd", caption: "mean squared displacement against t at the same N, with the ballistic (t^2) and diffusive (t) slopes drawn faintly", draw: msd },
+    Figure { name: "chi4", caption: "chi4(t) for every v0 at the largest complete N", draw: chi4 },
+    Figure { name: "chi4_n", caption: "chi4(t) for every N at the slowest v0 measured at several N: the finite-size effect", draw: chi4_n },
+    Figure { name: "chi4_p0", caption: "chi4(t) at one v0 (the slowest every p0 has) for every p0, at the largest N", draw: chi4_p0 },
+    Figure { name: "tau", caption: "tau against v0^2 for every p0 and N, with each fitted power law A (v0^2 - vc^2)^-gamma", draw: tau },
+    Figure { name: "master", caption: "the master plot: tau against v0^2 - vc^2 on log axes for every p0 (the fits' points and sources), slope -gamma", draw: master },
+    Figure { name: "vc", caption: "the critical speed vc of the tau fits against p0, with errors", draw: vc },
+    Figure { name: "d_eff", caption: "D_eff against v0^2 - vc^2 with its power law (gamma'), beside 1/tau: where they part, Stokes-Einstein breaks down", draw: d_eff },
+    Figure { name: "angell", caption: "the Angell plot: tau against v_g^2 / v0^2 (v_g: the fitted tau is 10^3) at the largest complete N, with the Arrhenius line from the fastest tau to 10^3", draw: angell },
+    Figure { name: "t_peak", caption: "the time of the chi4 peak against tau, with the fitted t_peak = c tau", draw: t_peak },
+    Figure { name: "chi4_power", caption: "chi4 peak against v0^2 - vc^2 with its power law (delta), the fits' points and sources", draw: chi4_power },
+    Figure { name: "chi4_peak", caption: "chi4 peak against N per v0", draw: chi4_peak },
+    Figure { name: "collapse_d", caption: "collapse of the chi4 peak: chi4_peak / chi4_inf against N / xi_d^2", draw: collapse_d },
+    Figure { name: "xi_d_power", caption: "xi_d against v0^2 - vc^2 (vc of the tau fit) with its power law: slope -nu", draw: xi_d_power },
+    Figure { name: "xi_tau", caption: "xi_d against tau_inf (both from the collapses) on log axes: slope 1/z", draw: xi_tau },
+    Figure { name: "tau_n", caption: "tau against N per v0", draw: tau_n },
+    Figure { name: "collapse_s", caption: "collapse of tau: tau / tau_inf against N / xi_s^2", draw: collapse_s },
+    Figure { name: "tau_chi4", caption: "tau / tau_inf against chi4_peak / chi4_inf, state point by state point", draw: tau_chi4 },
+    Figure { name: "lengths", caption: "xi_d and xi_s against v0^2 (both 1 at the reference v0)", draw: lengths },
+    Figure { name: "xi_s_xi_d", caption: "xi_s against xi_d with the line through the origin of slope <xi_s / xi_d>", draw: xi_s_xi_d },
+    Figure { name: "beta", caption: "Fs around its plateau at the slowest state point (largest N), the plateau f and its time marked; a, b and the Gamma-function check in the legend", draw: beta },
 ];
 
-fn several_p0(a: &CampaignAnalysis) -> bool {
-    a.p0_analyses().count() > 1
+/// The figure called `name`, or `None` for an unknown name.
+pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Plot> {
+    let f = FIGURES.iter().find(|f| f.name == name)?;
+    let mut plot = (f.draw)(a);
+    if plot.missing.is_empty() {
+        plot.missing = "no finished job yet".into();
+    }
+    Some(plot)
 }
 
 fn prefix(a: &CampaignAnalysis, p0: f64) -> String {
-    if several_p0(a) {
+    if a.p0_analyses().count() > 1 {
         format!("p0={p0} ")
     } else {
         String::new()
     }
 }
 
-/// The figure called `name`, or `None` for an unknown name.
-pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Plot> {
-    let rows = a.statepoints();
-    let mut plot = Plot::default();
-    match name {
-        "fs" | "chi4" => {
-            let is_fs = name == "fs";
-            plot.title = if is_fs {
-                "Self-intermediate scattering function".into()
-            } else {
-                "Four-point susceptibility".into()
-            };
-            plot.x_label = "lag t (1 / (lambda_A mu a0))".into();
-            plot.y_label = if is_fs {
-                "Fs(k = 4.5, t)".into()
-            } else {
-                "chi4(t)".into()
-            };
-            plot.x_log = true;
-            for s in &rows {
-                let key = crate::analysis::campaign::Key::new(s.p0, s.v0, s.n);
-                let Some(c) = a.curves(&key) else { continue };
-                let (values, errors) = if is_fs {
-                    (&c.fs, &c.fs_err)
-                } else {
-                    (&c.chi4, &c.chi4_err)
-                };
-                plot.series.push(Series {
-                    label: format!("{}v0={} N={}", prefix(a, s.p0), s.v0, s.n),
-                    points: (0..c.t.len())
-                        .filter(|&i| c.t[i] > 0.0 && values[i].is_finite())
-                        .map(|i| (c.t[i], values[i], errors[i]))
-                        .collect(),
-                    connect: true,
-                    fit_line: false,
-                });
-            }
-        }
-        "tau" => {
-            plot.title = "Relaxation time (Fs = 0.3)".into();
-            plot.x_label = "v0^2".into();
-            plot.y_label = "tau".into();
-            plot.y_log = true;
-            let mut sizes: Vec<(f64, usize)> = rows.iter().map(|s| (s.p0, s.n)).collect();
-            sizes.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
-            sizes.dedup();
-            for (p0, n) in sizes {
-                plot.series.push(Series {
-                    label: format!("{}N={n}", prefix(a, p0)),
-                    points: rows
-                        .iter()
-                        .filter(|s| s.p0 == p0 && s.n == n && !s.tau_is_lower_bound)
-                        .filter_map(|s| Some((s.v0 * s.v0, s.tau?, s.tau_err)))
-                        .collect(),
-                    connect: false,
-                    fit_line: false,
-                });
-            }
-            for f in a.fits().iter().filter(|f| f.quantity == Quantity::Tau) {
-                let (Some(vc), Some(amp), Some(gamma)) = (f.vc, f.amplitude, f.exponent) else {
-                    continue;
-                };
-                let hi = f.points.iter().map(|p| p.v0 * p.v0).fold(0.0, f64::max);
-                let lo = f
-                    .points
-                    .iter()
-                    .map(|p| p.v0 * p.v0)
-                    .fold(f64::INFINITY, f64::min);
-                let points = (0..=60)
-                    .map(|i| lo + (hi - lo) * i as f64 / 60.0)
-                    .filter(|&v2| v2 > vc * vc)
-                    .map(|v2| (v2, amp * (v2 - vc * vc).powf(-gamma), None))
-                    .collect();
-                plot.series.push(Series {
-                    label: format!("{}fit gamma={gamma:.2}", prefix(a, f.p0)),
-                    points,
-                    connect: true,
-                    fit_line: true,
-                });
-            }
-        }
-        "chi4_peak" => {
-            plot.title = "Peak of chi4 against system size".into();
-            plot.x_label = "N (cells)".into();
-            plot.y_label = "chi4 peak".into();
-            plot.x_log = true;
-            plot.y_log = true;
-            let mut states: Vec<(f64, f64)> = rows.iter().map(|s| (s.p0, s.v0)).collect();
-            states.dedup();
-            for (p0, v0) in states {
-                plot.series.push(Series {
-                    label: format!("{}v0={v0}", prefix(a, p0)),
-                    points: rows
-                        .iter()
-                        .filter(|s| s.p0 == p0 && s.v0 == v0 && !s.chi4_peak_at_edge)
-                        .filter_map(|s| Some((s.n as f64, s.chi4_peak?, s.chi4_peak_err)))
-                        .collect(),
-                    connect: true,
-                    fit_line: false,
-                });
-            }
-        }
-        "collapse_d" | "collapse_s" => {
-            let dynamic = name == "collapse_d";
-            plot.title = if dynamic {
-                "Collapse of chi4 peak: N / xi_d^2".into()
-            } else {
-                "Collapse of tau: N / xi_s^2".into()
-            };
-            plot.x_label = if dynamic {
-                "N / xi_d^2".into()
-            } else {
-                "N / xi_s^2".into()
-            };
-            plot.y_label = if dynamic {
-                "chi4_peak / chi4_inf".into()
-            } else {
-                "tau / tau_inf".into()
-            };
-            plot.x_log = true;
-            plot.y_log = true;
-            for p in a.p0_analyses() {
-                let c = if dynamic {
-                    &p.chi4_collapse
-                } else {
-                    &p.tau_collapse
-                };
-                let Ok(c) = c else { continue };
-                let mut v0s: Vec<f64> = c.scaled.iter().map(|s| s.v0).collect();
-                v0s.dedup();
-                for v0 in v0s {
-                    plot.series.push(Series {
-                        label: format!("{}v0={v0}", prefix(a, p.p0)),
-                        points: c
-                            .scaled
-                            .iter()
-                            .filter(|s| s.v0 == v0)
-                            .map(|s| (s.x, s.y, Some(s.y_err)))
-                            .collect(),
-                        connect: false,
-                        fit_line: false,
-                    });
-                }
-            }
-        }
-        "lengths" => {
-            plot.title = "Length scales from the collapses".into();
-            plot.x_label = "v0^2".into();
-            plot.y_label = "xi / xi(reference v0)".into();
-            plot.y_log = true;
-            for p0 in a.p0_analyses().map(|p| p.p0) {
-                let lengths: Vec<_> = a.lengths().into_iter().filter(|l| l.p0 == p0).collect();
-                plot.series.push(Series {
-                    label: format!("{}xi_d", prefix(a, p0)),
-                    points: lengths
-                        .iter()
-                        .filter_map(|l| Some((l.v0 * l.v0, l.xi_d?, l.xi_d_err)))
-                        .collect(),
-                    connect: true,
-                    fit_line: false,
-                });
-                plot.series.push(Series {
-                    label: format!("{}xi_s", prefix(a, p0)),
-                    points: lengths
-                        .iter()
-                        .filter_map(|l| Some((l.v0 * l.v0, l.xi_s?, l.xi_s_err)))
-                        .collect(),
-                    connect: true,
-                    fit_line: false,
-                });
-            }
-        }
-        _ => return None,
+fn points(label: String, points: Points) -> Series {
+    Series {
+        label,
+        points,
+        connect: false,
+        fit_line: false,
     }
-    Some(plot)
+}
+
+fn curve(label: String, points: Points) -> Series {
+    Series {
+        connect: true,
+        ..self::points(label, points)
+    }
+}
+
+fn line(label: String, points: Points) -> Series {
+    Series {
+        fit_line: true,
+        ..self::points(label, points)
+    }
+}
+
+fn plot(title: &str, x: &str, y: &str, x_log: bool, y_log: bool, missing: &str) -> Plot {
+    Plot {
+        title: title.into(),
+        x_label: x.into(),
+        y_label: y.into(),
+        x_log,
+        y_log,
+        missing: missing.into(),
+        ..Plot::default()
+    }
+}
+
+/// Which curve of a state point to draw: values and errors per lag.
+type LagPick = fn(&Curves) -> (&[f64], &[Option<f64>]);
+
+/// Which number of a state point to draw, with its error.
+type ValuePick = fn(&Summary) -> Option<(f64, Option<f64>)>;
+
+/// One curve of a state point against the lag.
+fn lag_curve(c: &Curves, values: &[f64], errors: &[Option<f64>]) -> Points {
+    (0..c.t.len())
+        .filter(|&i| c.t[i] > 0.0 && values[i].is_finite())
+        .map(|i| (c.t[i], values[i], errors[i]))
+        .collect()
+}
+
+fn curves_at<'a>(a: &'a CampaignAnalysis, s: &Summary) -> Option<&'a Curves> {
+    a.curves(&Key::new(s.p0, s.v0, s.n))
+}
+
+/// Fs, chi4 or the MSD for every v0 at the largest complete N of each p0.
+fn per_v0(a: &CampaignAnalysis, plot: &mut Plot, pick: LagPick) {
+    let rows = a.statepoints();
+    for p0 in data::p0s(&rows) {
+        let Some(n) = data::largest_complete_n(&rows, p0) else {
+            continue;
+        };
+        for s in rows.iter().filter(|s| s.p0 == p0 && s.n == n) {
+            let Some(c) = curves_at(a, s) else { continue };
+            let (values, errors) = pick(c);
+            plot.series.push(curve(
+                format!("{}v0={} N={n}", prefix(a, p0), s.v0),
+                lag_curve(c, values, errors),
+            ));
+        }
+    }
+}
+
+fn fs(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Self-intermediate scattering function",
+        "lag t",
+        "Fs(k = 4.5, t)",
+        true,
+        false,
+        "",
+    );
+    per_v0(a, &mut p, |c| (&c.fs, &c.fs_err));
+    p
+}
+
+fn msd(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot("Mean squared displacement", "lag t", "MSD", true, true, "");
+    per_v0(a, &mut p, |c| (&c.msd, &c.msd_err));
+    // Guides through the first drawn point: t^2 and t.
+    let first = p
+        .series
+        .iter()
+        .flat_map(|s| s.points.first().copied())
+        .find(|q| q.1 > 0.0);
+    let last_t = p
+        .series
+        .iter()
+        .flat_map(|s| s.points.last().map(|q| q.0))
+        .fold(0.0, f64::max);
+    if let Some((t0, m0, _)) = first {
+        for (label, slope) in [("ballistic t^2", 2.0), ("diffusive t", 1.0)] {
+            p.series.push(line(
+                label.into(),
+                vec![
+                    (t0, m0, None),
+                    (last_t, m0 * (last_t / t0).powf(slope), None),
+                ],
+            ));
+        }
+    }
+    p
+}
+
+fn chi4(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Four-point susceptibility",
+        "lag t",
+        "chi4(t)",
+        true,
+        false,
+        "",
+    );
+    per_v0(a, &mut p, |c| (&c.chi4, &c.chi4_err));
+    p
+}
+
+fn chi4_n(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "chi4(t) against system size",
+        "lag t",
+        "chi4(t)",
+        true,
+        false,
+        "needs one v0 measured at two N or more",
+    );
+    let rows = a.statepoints();
+    for p0 in data::p0s(&rows) {
+        let mut v0s: Vec<f64> = rows.iter().filter(|s| s.p0 == p0).map(|s| s.v0).collect();
+        v0s.sort_by(f64::total_cmp);
+        v0s.dedup();
+        let several = |v0: f64| rows.iter().filter(|s| s.p0 == p0 && s.v0 == v0).count() > 1;
+        let Some(v0) = v0s.into_iter().find(|&v| several(v)) else {
+            continue;
+        };
+        for s in rows.iter().filter(|s| s.p0 == p0 && s.v0 == v0) {
+            let Some(c) = curves_at(a, s) else { continue };
+            p.series.push(curve(
+                format!("{}v0={v0} N={}", prefix(a, p0), s.n),
+                lag_curve(c, &c.chi4, &c.chi4_err),
+            ));
+        }
+    }
+    p
+}
+
+fn chi4_p0(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "chi4(t) across p0",
+        "lag t",
+        "chi4(t)",
+        true,
+        false,
+        "needs a v0 that every p0 has",
+    );
+    let rows = a.statepoints();
+    let p0s = data::p0s(&rows);
+    let mut v0s: Vec<f64> = rows.iter().map(|s| s.v0).collect();
+    v0s.sort_by(f64::total_cmp);
+    v0s.dedup();
+    let shared = v0s.into_iter().find(|&v0| {
+        p0s.iter()
+            .all(|&p0| rows.iter().any(|s| s.p0 == p0 && s.v0 == v0))
+    });
+    let Some(v0) = shared else { return p };
+    for p0 in p0s {
+        let Some(n) = data::largest_complete_n(&rows, p0) else {
+            continue;
+        };
+        let Some(s) = rows.iter().find(|s| s.p0 == p0 && s.v0 == v0 && s.n == n) else {
+            continue;
+        };
+        let Some(c) = curves_at(a, s) else { continue };
+        p.series.push(curve(
+            format!("p0={p0} v0={v0} N={n}"),
+            lag_curve(c, &c.chi4, &c.chi4_err),
+        ));
+    }
+    p
+}
+
+fn tau(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot("Relaxation time (Fs = 0.3)", "v0^2", "tau", false, true, "");
+    let rows = a.statepoints();
+    let mut sizes: Vec<(f64, usize)> = rows.iter().map(|s| (s.p0, s.n)).collect();
+    sizes.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+    sizes.dedup();
+    for (p0, n) in sizes {
+        p.series.push(points(
+            format!("{}N={n}", prefix(a, p0)),
+            rows.iter()
+                .filter(|s| s.p0 == p0 && s.n == n && !s.tau_is_lower_bound)
+                .filter_map(|s| Some((s.v0 * s.v0, s.tau?, s.tau_err)))
+                .collect(),
+        ));
+    }
+    for f in data::fits_of(&a.fits(), Quantity::Tau) {
+        if let Some(gamma) = f.exponent {
+            p.series.push(line(
+                format!("{}fit gamma={gamma:.2}", prefix(a, f.p0)),
+                data::power_law_line(f, false),
+            ));
+        }
+    }
+    p
+}
+
+/// A quantity's fit points against `v0^2 - vc^2` and its fitted law, per p0.
+fn against_distance(a: &CampaignAnalysis, p: &mut Plot, quantity: Quantity) {
+    let (name, _) = quantity.exponent();
+    for f in data::fits_of(&a.fits(), quantity) {
+        let Some(exponent) = f.exponent else { continue };
+        let pre = prefix(a, f.p0);
+        p.series.push(points(
+            format!("{pre}{} ({})", quantity.name(), f.source),
+            data::distance_points(f),
+        ));
+        p.series.push(line(
+            format!("{pre}{name}={exponent:.2}"),
+            data::power_law_line(f, true),
+        ));
+    }
+}
+
+fn master(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Master plot of tau",
+        "v0^2 - vc^2",
+        "tau",
+        true,
+        true,
+        "needs a power-law fit of tau (three v0 or more with errors)",
+    );
+    against_distance(a, &mut p, Quantity::Tau);
+    p
+}
+
+fn vc(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Critical speed against p0",
+        "p0",
+        "vc",
+        false,
+        false,
+        "needs a power-law fit of tau",
+    );
+    let fits = a.fits();
+    p.series.push(curve(
+        "vc (tau fit)".into(),
+        data::fits_of(&fits, Quantity::Tau)
+            .filter_map(|f| Some((f.p0, f.vc?, f.vc_err)))
+            .collect(),
+    ));
+    p
+}
+
+fn d_eff(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "D_eff and 1/tau against the distance to vc",
+        "v0^2 - vc^2",
+        "D_eff, 1/tau",
+        true,
+        true,
+        "needs power-law fits of D_eff and tau",
+    );
+    against_distance(a, &mut p, Quantity::DEff);
+    for f in data::fits_of(&a.fits(), Quantity::Tau) {
+        let inverse: Points = data::distance_points(f)
+            .into_iter()
+            .map(|(x, t, e)| (x, 1.0 / t, e.map(|e| e / (t * t))))
+            .collect();
+        p.series
+            .push(points(format!("{}1/tau", prefix(a, f.p0)), inverse));
+    }
+    p
+}
+
+fn angell(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Angell plot",
+        "v_g^2 / v0^2",
+        "tau",
+        false,
+        true,
+        "needs a tau fit that reaches 10^3 (v_g)",
+    );
+    let rows = a.statepoints();
+    let mut fastest = f64::INFINITY;
+    for f in data::fits_of(&a.fits(), Quantity::Tau) {
+        let (Some(v_g), Some(n)) = (f.v_g, data::largest_complete_n(&rows, f.p0)) else {
+            continue;
+        };
+        let pts = data::angell_points(&rows, f.p0, n, v_g);
+        fastest = pts.iter().map(|q| q.1).fold(fastest, f64::min);
+        p.series.push(points(
+            format!("{}N={n} v_g={v_g:.3}", prefix(a, f.p0)),
+            pts,
+        ));
+    }
+    if fastest.is_finite() {
+        p.series
+            .push(line("Arrhenius".into(), data::arrhenius_line(fastest)));
+    }
+    p
+}
+
+fn t_peak(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Time of the chi4 peak against tau",
+        "tau",
+        "t_peak",
+        true,
+        true,
+        "needs tau and a chi4 peak inside the lags",
+    );
+    let rows = a.statepoints();
+    let (pts, c) = data::t_peak_against_tau(&rows);
+    let (lo, hi) = pts.iter().fold((f64::INFINITY, 0.0f64), |(l, h), q| {
+        (l.min(q.0), h.max(q.0))
+    });
+    p.series.push(points("state points".into(), pts));
+    if let Some(c) = c {
+        p.series.push(line(
+            format!("t_peak = {c:.2} tau"),
+            vec![(lo, c * lo, None), (hi, c * hi, None)],
+        ));
+    }
+    p
+}
+
+fn chi4_power(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "chi4 peak against the distance to vc",
+        "v0^2 - vc^2",
+        "chi4 peak",
+        true,
+        true,
+        "needs a power-law fit of the chi4 peak",
+    );
+    against_distance(a, &mut p, Quantity::Chi4Peak);
+    p
+}
+
+/// A quantity against N, one curve per (p0, v0).
+fn against_n(a: &CampaignAnalysis, p: &mut Plot, pick: ValuePick) {
+    let rows = a.statepoints();
+    let mut states: Vec<(f64, f64)> = rows.iter().map(|s| (s.p0, s.v0)).collect();
+    states.dedup();
+    for (p0, v0) in states {
+        p.series.push(curve(
+            format!("{}v0={v0}", prefix(a, p0)),
+            rows.iter()
+                .filter(|s| s.p0 == p0 && s.v0 == v0)
+                .filter_map(|s| pick(s).map(|(y, e)| (s.n as f64, y, e)))
+                .collect(),
+        ));
+    }
+}
+
+fn chi4_peak(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Peak of chi4 against system size",
+        "N (cells)",
+        "chi4 peak",
+        true,
+        true,
+        "",
+    );
+    against_n(a, &mut p, |s| {
+        (!s.chi4_peak_at_edge)
+            .then_some(())
+            .and(s.chi4_peak.map(|v| (v, s.chi4_peak_err)))
+    });
+    p
+}
+
+fn tau_n(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "tau against system size",
+        "N (cells)",
+        "tau",
+        true,
+        true,
+        "",
+    );
+    against_n(a, &mut p, |s| {
+        (!s.tau_is_lower_bound)
+            .then_some(())
+            .and(s.tau.map(|v| (v, s.tau_err)))
+    });
+    p
+}
+
+fn collapse(a: &CampaignAnalysis, dynamic: bool) -> Plot {
+    let mut p = if dynamic {
+        plot(
+            "Collapse of chi4 peak: N / xi_d^2",
+            "N / xi_d^2",
+            "chi4_peak / chi4_inf",
+            true,
+            true,
+            "needs a collapse: two v0 or more, each at two N or more, with errors",
+        )
+    } else {
+        plot(
+            "Collapse of tau: N / xi_s^2",
+            "N / xi_s^2",
+            "tau / tau_inf",
+            true,
+            true,
+            "needs a collapse: two v0 or more, each at two N or more, with errors",
+        )
+    };
+    for pa in a.p0_analyses() {
+        let c = if dynamic {
+            &pa.chi4_collapse
+        } else {
+            &pa.tau_collapse
+        };
+        let Ok(c) = c else { continue };
+        let mut v0s: Vec<f64> = c.scaled.iter().map(|s| s.v0).collect();
+        v0s.dedup();
+        for v0 in v0s {
+            p.series.push(points(
+                format!("{}v0={v0}", prefix(a, pa.p0)),
+                c.scaled
+                    .iter()
+                    .filter(|s| s.v0 == v0)
+                    .map(|s| (s.x, s.y, Some(s.y_err)))
+                    .collect(),
+            ));
+        }
+    }
+    p
+}
+
+fn collapse_d(a: &CampaignAnalysis) -> Plot {
+    collapse(a, true)
+}
+
+fn collapse_s(a: &CampaignAnalysis) -> Plot {
+    collapse(a, false)
+}
+
+fn xi_d_power(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Dynamic length against the distance to vc",
+        "v0^2 - vc^2",
+        "xi_d",
+        true,
+        true,
+        "needs a power-law fit of xi_d (three lengths or more)",
+    );
+    against_distance(a, &mut p, Quantity::XiD);
+    p
+}
+
+fn xi_tau(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Dynamic length against relaxation time",
+        "tau_inf",
+        "xi_d",
+        true,
+        true,
+        "needs lengths and tau_inf from the collapses",
+    );
+    for pa in a.p0_analyses() {
+        let pts: Points = pa
+            .lengths
+            .iter()
+            .filter_map(|l| Some((l.tau_inf?, l.xi_d?, l.xi_d_err)))
+            .collect();
+        let label = match pa.z.z {
+            Some(z) => format!("{}z={z:.2}", prefix(a, pa.p0)),
+            None => format!("{}xi_d", prefix(a, pa.p0)),
+        };
+        p.series.push(points(label, pts));
+    }
+    p
+}
+
+fn tau_chi4(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Static against dynamic finite-size effect",
+        "chi4_peak / chi4_inf",
+        "tau / tau_inf",
+        true,
+        true,
+        "needs both collapses",
+    );
+    let rows = a.statepoints();
+    for pa in a.p0_analyses() {
+        let pts: Points = pa
+            .lengths
+            .iter()
+            .flat_map(|l| {
+                rows.iter()
+                    .filter(move |s| s.p0 == pa.p0 && s.v0 == l.v0)
+                    .filter_map(move |s| {
+                        Some((s.chi4_peak? / l.chi4_inf?, s.tau? / l.tau_inf?, None))
+                    })
+            })
+            .collect();
+        p.series
+            .push(points(format!("{}state points", prefix(a, pa.p0)), pts));
+    }
+    p
+}
+
+fn lengths(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Length scales from the collapses",
+        "v0^2",
+        "xi / xi(reference v0)",
+        false,
+        true,
+        "needs both collapses",
+    );
+    for pa in a.p0_analyses() {
+        let pre = prefix(a, pa.p0);
+        p.series.push(curve(
+            format!("{pre}xi_d"),
+            pa.lengths
+                .iter()
+                .filter_map(|l| Some((l.v0 * l.v0, l.xi_d?, l.xi_d_err)))
+                .collect(),
+        ));
+        p.series.push(curve(
+            format!("{pre}xi_s"),
+            pa.lengths
+                .iter()
+                .filter_map(|l| Some((l.v0 * l.v0, l.xi_s?, l.xi_s_err)))
+                .collect(),
+        ));
+    }
+    p
+}
+
+fn xi_s_xi_d(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Static against dynamic length",
+        "xi_d",
+        "xi_s",
+        false,
+        false,
+        "needs both collapses",
+    );
+    for pa in a.p0_analyses() {
+        let pts: Points = pa
+            .lengths
+            .iter()
+            .filter_map(|l| Some((l.xi_d?, l.xi_s?, l.xi_s_err)))
+            .collect();
+        let ratios: Vec<f64> = pa.lengths.iter().filter_map(|l| l.xi_ratio).collect();
+        let top = pts.iter().map(|q| q.0).fold(0.0, f64::max);
+        p.series
+            .push(points(format!("{}lengths", prefix(a, pa.p0)), pts));
+        if !ratios.is_empty() && top > 0.0 {
+            let r = ratios.iter().sum::<f64>() / ratios.len() as f64;
+            p.series.push(line(
+                format!("{}xi_s = {r:.2} xi_d", prefix(a, pa.p0)),
+                vec![(0.0, 0.0, None), (top, r * top, None)],
+            ));
+        }
+    }
+    p
+}
+
+fn beta(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "The beta regime",
+        "lag t",
+        "Fs(k, t)",
+        true,
+        false,
+        "needs a plateau in Fs with points on both sides",
+    );
+    let rows = a.statepoints();
+    for pa in a.p0_analyses() {
+        // The slowest v0 with a beta regime, at its largest N.
+        let Some((v0, Some(b))) = pa
+            .beta
+            .iter()
+            .find(|(_, b)| b.is_some())
+            .map(|(v, b)| (*v, b.clone()))
+        else {
+            continue;
+        };
+        let Some(s) = rows
+            .iter()
+            .filter(|s| s.p0 == pa.p0 && s.v0 == v0)
+            .max_by_key(|s| s.n)
+        else {
+            continue;
+        };
+        let Some(c) = curves_at(a, s) else { continue };
+        let pre = prefix(a, pa.p0);
+        let lambda = match b.lambda_from_a {
+            Some(la) => format!(" lambda {la:.2}/{:.2}", b.lambda_from_b),
+            None => String::new(),
+        };
+        p.series.push(curve(
+            format!("{pre}v0={v0} N={} a={:.2} b={:.2}{lambda}", s.n, b.a, b.b),
+            lag_curve(c, &c.fs, &c.fs_err),
+        ));
+        let (t_lo, t_hi) = (
+            c.t.iter()
+                .copied()
+                .find(|t| *t > 0.0)
+                .unwrap_or(b.t_plateau),
+            c.t.last().copied().unwrap_or(b.t_plateau),
+        );
+        p.series.push(line(
+            format!("{pre}plateau f={:.3}", b.plateau),
+            vec![(t_lo, b.plateau, None), (t_hi, b.plateau, None)],
+        ));
+    }
+    p
 }

@@ -40,6 +40,8 @@ pub struct Plot {
     pub x_log: bool,
     pub y_log: bool,
     pub series: Vec<Series>,
+    /// Shown in place of the data when no point is drawn: what is missing.
+    pub missing: String,
 }
 
 struct Axis {
@@ -256,12 +258,18 @@ impl Plot {
             (y0 + y1) / 2.0,
             escape(&self.y_label)
         );
-        if self.series.iter().all(|s| s.points.is_empty()) {
+        if self.point_count() == 0 {
+            let missing = if self.missing.is_empty() {
+                "no data yet"
+            } else {
+                &self.missing
+            };
             let _ = write!(
                 svg,
-                r##"<text x="{:.1}" y="{:.1}" text-anchor="middle" fill="#888">no data yet</text>"##,
+                r##"<text class="missing" x="{:.1}" y="{:.1}" text-anchor="middle" fill="#888">{}</text>"##,
                 (x0 + x1) / 2.0,
-                (y0 + y1) / 2.0
+                (y0 + y1) / 2.0,
+                escape(missing)
             );
         }
         // Data.

@@ -50,6 +50,17 @@ try {
     figures,
     { timeout: 90000 },
   );
+  // Every figure of the page is drawn: data, or the message that says what it lacks.
+  const drawn = await page.evaluate(() =>
+    Array.from(document.querySelectorAll("figure.plot")).map((f) => ({
+      name: f.dataset.name,
+      points: f.querySelectorAll("svg circle.point").length,
+      missing: f.querySelector("svg text.missing")?.textContent ?? null,
+    })),
+  );
+  if (drawn.length < 20) throw new Error(`the page has ${drawn.length} figures`);
+  const blank = drawn.filter((f) => f.points === 0 && !f.missing);
+  if (blank.length) throw new Error(`figures neither drawn nor explained: ${blank.map((f) => f.name).join(", ")}`);
   const points = {};
   for (const name of [...figures, "lengths"]) {
     points[name] = await page.locator(`figure[data-name="${name}"] svg circle.point`).count();
@@ -70,7 +81,7 @@ try {
   const docRoutes = await page.locator("h3 code").count();
   if (docRoutes < 20) throw new Error(`/api/docs lists ${docRoutes} routes`);
   if (errors.length) throw new Error(`page errors: ${errors.join("; ")}`);
-  console.log(JSON.stringify({ campaign: id, initial, counts, points, rows, lengthRows, flagged, docRoutes }));
+  console.log(JSON.stringify({ campaign: id, initial, counts, points, rows, lengthRows, flagged, docRoutes, drawn }));
 } finally {
   await context.close();
 }

@@ -6,6 +6,7 @@ mod browser;
 mod campaign_spec;
 mod cli;
 mod estimators;
+mod figures;
 mod hardening;
 mod helpers;
 mod http_policy;

@@ -26,6 +26,7 @@ pub fn routes() -> OpenApiRouter<AppState> {
         .routes(routes!(index))
         .routes(routes!(campaign_page))
         .routes(routes!(figure))
+        .routes(routes!(api_figure))
         .routes(routes!(script))
         .routes(routes!(style))
         .routes(routes!(favicon))
@@ -82,7 +83,8 @@ async fn campaign_page(
     let campaign = state.store.campaign(id).await?;
     let figures: String = FIGURES
         .iter()
-        .map(|(name, what)| {
+        .map(|f| {
+            let (name, what) = (f.name, f.caption);
             format!(r#"<figure class="plot" data-name="{name}"><div class="svg"></div><figcaption>{what} · <a href="/campaigns/{id}/plots/{name}.svg" download>SVG</a></figcaption></figure>"#)
         })
         .collect();
@@ -108,6 +110,30 @@ async fn figure(
     State(state): State<AppState>,
     path: Result<Path<(i64, String)>, PathRejection>,
 ) -> Result<Response, ApiError> {
+    draw(state, path).await
+}
+
+/// One of the campaign's figures as SVG (the names are those of the
+/// dashboard: `fs`, `master`, `angell`, ...), drawn from its published tables.
+#[utoipa::path(get, path = "/api/campaigns/{id}/figures/{name}", tag = "tables",
+    params(("id" = i64, Path, description = "the campaign's id"),
+        ("name" = String, Path, description = "the figure's name, with or without `.svg`")),
+    responses(
+        (status = 200, description = "the figure", content_type = "image/svg+xml"),
+        (status = 404, description = "no such campaign or figure (the answer lists the figures)", body = super::error::ErrorBody),
+        (status = 503, description = "the first analysis is still being built; ask again", body = super::error::ErrorBody),
+    ))]
+pub async fn api_figure(
+    State(state): State<AppState>,
+    path: Result<Path<(i64, String)>, PathRejection>,
+) -> Result<Response, ApiError> {
+    draw(state, path).await
+}
+
+async fn draw(
+    state: AppState,
+    path: Result<Path<(i64, String)>, PathRejection>,
+) -> Result<Response, ApiError> {
     let Path((id, file)) = path.map_err(|_| {
         ApiError::field(
             StatusCode::BAD_REQUEST,
@@ -119,7 +145,7 @@ async fn figure(
     let snapshot = state.analyses.snapshot(id).await?;
     let plot = figures::figure(&snapshot.analysis, &name);
     let Some(plot) = plot else {
-        let names: Vec<&str> = FIGURES.iter().map(|f| f.0).collect();
+        let names: Vec<&str> = FIGURES.iter().map(|f| f.name).collect();
         return Err(ApiError::field(
             StatusCode::NOT_FOUND,
             "name",
