@@ -18,6 +18,9 @@ pub struct LeaseRequest {
 #[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Lease {
     pub hash: String,
+    /// The job spec; kept as JSON here, so that a pilot that cannot read
+    /// it can still fail the job by its hash and token.
+    #[schema(value_type = crate::job::JobSpec)]
     pub spec: serde_json::Value,
     pub token: String,
     pub attempts: i64,

@@ -9,11 +9,13 @@
 
 use std::cmp::Ordering;
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use super::p0::{analyse_p0, AnalysisSettings, FitRow, LengthRow, P0Analysis, StatePoint};
 use super::statepoint::{Curves, Replicas, SeedSample, StatePointData, Summary};
 use crate::job::JobResult;
 use crate::sim::observe::LagSums;
+use crate::sim::snapshot::Snapshot;
 
 /// A number used as a key (ordered by `total_cmp`).
 #[derive(Clone, Copy, Debug)]
@@ -62,6 +64,8 @@ pub struct JobSample {
     pub dr: f64,
     pub lags: Vec<f64>,
     pub seed: SeedSample,
+    /// The monolayer at the end of the run, if the job kept it.
+    pub snapshot: Option<Arc<Snapshot>>,
 }
 
 impl From<&JobResult> for JobSample {
@@ -81,6 +85,7 @@ impl From<&JobResult> for JobSample {
                 },
                 shape_index: r.mean_shape_index,
             },
+            snapshot: r.snapshot.clone().map(Arc::new),
         }
     }
 }
@@ -113,6 +118,9 @@ pub struct CampaignAnalysis {
     data: BTreeMap<Key, StatePointData>,
     results: BTreeMap<Key, StatePointResult>,
     per_p0: BTreeMap<Num, P0Analysis>,
+    /// One snapshot per state point: the lowest seed's, so the picture does
+    /// not depend on the order results arrive in.
+    snapshots: BTreeMap<Key, (u64, Arc<Snapshot>)>,
 }
 
 impl CampaignAnalysis {
@@ -176,6 +184,16 @@ impl CampaignAnalysis {
     }
 
     fn insert(&mut self, sample: JobSample) {
+        if let Some(snapshot) = &sample.snapshot {
+            let seed = sample.seed.seed;
+            let kept = self
+                .snapshots
+                .entry(sample.key)
+                .or_insert((seed, snapshot.clone()));
+            if seed <= kept.0 {
+                *kept = (seed, snapshot.clone());
+            }
+        }
         let data = self
             .data
             .entry(sample.key)
@@ -195,6 +213,11 @@ impl CampaignAnalysis {
             Ok(at) => data.seeds[at] = sample.seed,
             Err(at) => data.seeds.insert(at, sample.seed),
         }
+    }
+
+    /// The kept snapshot of each state point that has one, in key order.
+    pub fn snapshots(&self) -> impl Iterator<Item = (&Key, &Snapshot)> {
+        self.snapshots.iter().map(|(k, (_, s))| (k, s.as_ref()))
     }
 
     fn refresh_state_point(&mut self, key: &Key) {

@@ -188,6 +188,9 @@ pub struct DynamicExponent {
 #[derive(Clone, Debug, PartialEq)]
 pub struct P0Analysis {
     pub p0: f64,
+    /// The N of the fixed-size fits: `[analysis] fit_n`, else the largest N
+    /// measured at every v0 (the figures at one N use it too).
+    pub fixed_n: Option<usize>,
     pub chi4_collapse: Result<Collapse, String>,
     pub tau_collapse: Result<Collapse, String>,
     pub lengths: Vec<LengthRow>,
@@ -812,6 +815,7 @@ pub fn analyse_p0(p0: f64, settings: &AnalysisSettings, sps: &[StatePoint]) -> P
         .collect();
     P0Analysis {
         p0,
+        fixed_n: n,
         lengths: length_rows(p0, &v0s, &d, &s),
         z: dynamic_exponent(p0, &d, &s),
         chi4_collapse: d.result,

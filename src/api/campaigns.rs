@@ -159,7 +159,7 @@ pub async fn create(
 }
 
 /// Every campaign with its progress.
-#[utoipa::path(get, path = "/api/campaigns", tag = "campaigns",
+#[utoipa::path(get, path = "/api/campaigns", tag = "campaigns", operation_id = "list_campaigns",
     responses((status = 200, description = "the campaigns, oldest first", body = Vec<CampaignView>)))]
 pub async fn list(State(state): State<AppState>) -> Result<Json<Vec<CampaignView>>, ApiError> {
     let rows = state.store.campaigns().await?;

@@ -10,7 +10,7 @@ use axum::http::request::Parts;
 use axum::http::StatusCode;
 use serde::de::DeserializeOwned;
 
-use crate::campaign::parse_json_as;
+use crate::campaign::{check_json_syntax, parse_json_as};
 use crate::job::FieldError;
 
 use super::{ApiError, BODY_LIMIT};
@@ -49,19 +49,13 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for JsonBody<T> {
     }
 }
 
-/// Decodes a JSON body under the policy above.
+/// Decodes a JSON body under the policy above: 400 for a body that is not
+/// JSON (checked first, whatever its shape), 422 for JSON of the wrong
+/// shape (a body that is not an object at all is 422 on `body`).
 pub fn decode<T: DeserializeOwned>(raw: &[u8]) -> Result<T, ApiError> {
-    parse_json_as(raw).map_err(bad_json)
-}
-
-/// 400 for a body that is not JSON, 422 for JSON of the wrong shape.
-pub fn bad_json(e: FieldError) -> ApiError {
-    let status = if e.field == "body" {
-        StatusCode::BAD_REQUEST
-    } else {
-        StatusCode::UNPROCESSABLE_ENTITY
-    };
-    ApiError::field(status, &e.field, e.to_string())
+    let answer = |status, e: FieldError| ApiError::field(status, &e.field, e.to_string());
+    check_json_syntax(raw).map_err(|e| answer(StatusCode::BAD_REQUEST, e))?;
+    parse_json_as(raw).map_err(|e| answer(StatusCode::UNPROCESSABLE_ENTITY, e))
 }
 
 /// The `{id}` of a campaign route.

@@ -214,7 +214,7 @@ pub async fn fail(
 }
 
 /// The workers holding leases now.
-#[utoipa::path(get, path = "/api/workers", tag = "workers",
+#[utoipa::path(get, path = "/api/workers", tag = "workers", operation_id = "list_workers",
     responses((status = 200, description = "lease owners with running jobs", body = Vec<crate::store::ActiveWorker>)))]
 pub async fn list(
     State(state): State<AppState>,

@@ -4,7 +4,7 @@ use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::Arc;
 
 use crate::job::identity::{canonical_json, canonical_value, hash_text};
-use crate::job::{default_t_lag_max, FieldError, JobSpec, Model, Observable, Observe, Run};
+use crate::job::{FieldError, JobSpec, Model, Observable, Observe, Run};
 use crate::sim::SIM_VERSION;
 
 use super::spec::{CampaignSpec, Grid, Limits, RunLength};
@@ -22,7 +22,10 @@ pub struct ExpandedJob {
 /// Where a job field lives in a campaign: the grid, or the section whose
 /// field list names it.
 fn campaign_field(job_field: &str) -> String {
-    let section = if ["N", "v0", "p0", "seed"].contains(&job_field) {
+    // The grid names its lists: `seeds` holds the seeds.
+    let section = if job_field == "seed" {
+        return "grid.seeds".to_string();
+    } else if ["N", "v0", "p0"].contains(&job_field) {
         "grid"
     } else if Run::<f64>::FIELDS.contains(&job_field) {
         "run"
@@ -247,15 +250,7 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
                         t_equil: spec.run.t_equil,
                         t_run,
                     },
-                    observe: Observe {
-                        // Resolved here, so the job's identity names its value.
-                        t_lag_max: Some(
-                            spec.observe
-                                .t_lag_max
-                                .unwrap_or_else(|| default_t_lag_max(t_run)),
-                        ),
-                        ..spec.observe.clone()
-                    },
+                    observe: spec.observe.clone(),
                     observables: Observable::ALL.to_vec(),
                 };
                 // The seed takes no part in validity: one check per state point.
@@ -267,6 +262,9 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
                     };
                     FieldError::new(&campaign_field(&e.field), message)
                 })?;
+                // Resolved after the check (which tells a default from a value
+                // given), so the job's identity names the values used.
+                let template = template.resolved();
                 // Only the seed differs between the jobs of a state point:
                 // the canonical form is built once and the seed set in it.
                 let mut canonical = canonical_value(&template);

@@ -97,21 +97,29 @@ pub fn parse_json(text: &[u8]) -> Result<CampaignSpec, FieldError> {
     parse_json_as(text)
 }
 
-/// Parses JSON into any type under the same rules: an error names the
-/// field by its path, text that is not JSON (or has trailing characters)
-/// is an error of the field `body`.
-pub fn parse_json_as<T: serde::de::DeserializeOwned>(text: &[u8]) -> Result<T, FieldError> {
+/// Whether `text` is one JSON value and nothing more; an error is of the
+/// field `body`.
+pub fn check_json_syntax(text: &[u8]) -> Result<(), FieldError> {
     let mut de = serde_json::Deserializer::from_slice(text);
-    let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
-        if e.inner().is_syntax() || e.inner().is_eof() {
-            FieldError::new("body", format!("not valid JSON: {}", e.inner()))
-        } else {
-            path_error(e)
-        }
-    })?;
+    serde::de::IgnoredAny::deserialize(&mut de)
+        .map_err(|e| FieldError::new("body", format!("not valid JSON: {e}")))?;
     de.end()
-        .map_err(|e| FieldError::new("body", format!("trailing characters after the JSON: {e}")))?;
-    Ok(value)
+        .map_err(|e| FieldError::new("body", format!("trailing characters after the JSON: {e}")))
+}
+
+/// Parses a JSON object into any type under the same rules: text that is
+/// not JSON (or has trailing characters) is an error of the field `body`,
+/// checked before the shape; so is JSON that is not an object; a wrong
+/// shape names the field by its path.
+pub fn parse_json_as<T: serde::de::DeserializeOwned>(text: &[u8]) -> Result<T, FieldError> {
+    check_json_syntax(text)?;
+    // Every body and spec is an object; serde would also read a struct
+    // from an array of its fields in order, which no one means.
+    if text.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
+        return Err(FieldError::new("body", "must be a JSON object ({...})"));
+    }
+    let mut de = serde_json::Deserializer::from_slice(text);
+    serde_path_to_error::deserialize(&mut de).map_err(path_error)
 }
 
 /// Parses a TOML campaign; an error names the field by its path.
@@ -126,15 +134,21 @@ pub fn parse_toml(text: &str) -> Result<CampaignSpec, FieldError> {
 fn path_error<E: std::fmt::Display>(e: serde_path_to_error::Error<E>) -> FieldError {
     let path = e.path().to_string();
     let message = e.inner().to_string();
-    // serde reports a missing field at its parent; name the field itself.
-    let missing = message
-        .strip_prefix("missing field `")
-        .and_then(|rest| rest.split('`').next());
-    let field = match (path.as_str(), missing) {
-        (".", Some(name)) => name.to_string(),
-        (_, Some(name)) => format!("{path}.{name}"),
-        (".", None) => "body".to_string(),
-        _ => path,
+    // serde reports a missing or repeated field at its parent; name the
+    // field itself. A job spec's own parser puts its field first.
+    let named = ["missing field `", "duplicate field `"]
+        .iter()
+        .find_map(|p| message.strip_prefix(p))
+        .and_then(|rest| rest.split('`').next())
+        .map(|name| (name.to_string(), message.clone()))
+        .or_else(|| {
+            crate::job::JobSpec::split_error(&message).map(|(f, m)| (f.to_string(), m.to_string()))
+        });
+    let (field, message) = match (path.as_str(), named) {
+        (".", Some((name, message))) => (name, message),
+        (".", None) => ("body".to_string(), message),
+        (_, Some((name, message))) => (format!("{path}.{name}"), message),
+        _ => (path, message),
     };
     FieldError::new(&field, message)
 }

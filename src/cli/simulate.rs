@@ -5,61 +5,84 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 
 use super::IntegratorArg;
+use crate::campaign::parse_json_as;
 use crate::job::{run_job, JobSpec};
 
-/// A job from a file, or from flags named like the spec's fields. The flags
-/// serialise to the spec's JSON (an absent flag is left out, so the spec's
-/// default applies): flags and files go through one parser.
+/// A job from a file, or from flags named like the spec's fields (not
+/// both). The flags serialise to the spec's JSON: flags and files go
+/// through one parser.
 #[derive(clap::Args, serde::Serialize)]
+#[command(group = clap::ArgGroup::new("flags").multiple(true))]
 pub struct SimulateArgs {
     /// A job spec (JSON); the other flags are then not allowed.
-    #[arg(long, conflicts_with_all = ["n", "v0", "p0", "seed"])]
+    #[arg(long, conflicts_with = "flags")]
     #[serde(skip)]
     job: Option<PathBuf>,
-    #[arg(long = "n", required_unless_present = "job")]
+    #[arg(long = "n", group = "flags", required_unless_present = "job")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     #[serde(rename = "N")]
     n: Option<usize>,
-    #[arg(long, required_unless_present = "job")]
+    #[arg(long, group = "flags", required_unless_present = "job")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     v0: Option<f64>,
-    #[arg(long, required_unless_present = "job")]
+    #[arg(long, group = "flags", required_unless_present = "job")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     p0: Option<f64>,
-    #[arg(long, required_unless_present = "job")]
+    #[arg(long, group = "flags", required_unless_present = "job")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     seed: Option<u64>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     dt: Option<f64>,
-    #[arg(long, value_enum)]
+    #[arg(long, group = "flags", value_enum)]
+    #[serde(skip_serializing_if = "Option::is_none")]
     integrator: Option<IntegratorArg>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     t_equil: Option<f64>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     t_run: Option<f64>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     lambda_a: Option<f64>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     lambda_p: Option<f64>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     dr: Option<f64>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     t1_threshold: Option<f64>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     temperature: Option<f64>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     line_tension: Option<f64>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     k: Option<f64>,
     /// plain or cage_relative
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     displacement: Option<String>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     lags_per_decade: Option<u32>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     dt_sample: Option<f64>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     t_lag_max: Option<f64>,
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     origin_interval: Option<f64>,
     /// Comma-separated: fs, msd, shape_index (empty: none)
-    #[arg(long)]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     #[serde(serialize_with = "names")]
     observables: Option<String>,
 }
@@ -77,24 +100,22 @@ fn names<S: serde::Serializer>(list: &Option<String>, s: S) -> Result<S::Ok, S::
 }
 
 impl SimulateArgs {
-    /// The spec as JSON.
-    fn spec_json(&self) -> Result<serde_json::Value> {
+    /// The spec from the file (parsed as the service parses one: a repeated
+    /// or unknown field is refused by name) or from the flags.
+    fn spec(&self) -> Result<JobSpec> {
         if let Some(path) = &self.job {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            return serde_json::from_str(&text)
-                .with_context(|| format!("parsing {}", path.display()));
+            let text =
+                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+            return parse_json_as(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()));
         }
-        let mut value = serde_json::to_value(self)?;
-        if let Some(map) = value.as_object_mut() {
-            map.retain(|_, v| !v.is_null());
-        }
-        Ok(value)
+        // A flag left out is left out of the spec (its default applies); a
+        // NaN given as a flag stays, as null, for the parser to refuse.
+        serde_json::from_value(serde_json::to_value(self)?).context("job spec")
     }
 }
 
 pub fn run(args: &SimulateArgs) -> Result<()> {
-    let spec: JobSpec = serde_json::from_value(args.spec_json()?).context("job spec")?;
+    let spec = args.spec()?;
     let result = run_job(&spec)?;
     println!("{}", serde_json::to_string(&result)?);
     Ok(())

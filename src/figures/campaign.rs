@@ -7,50 +7,138 @@ use crate::analysis::p0::Quantity;
 use crate::analysis::statepoint::{Curves, Summary};
 
 use super::data::{self, Points};
+use super::monolayer::{self, Colour, Panel};
 use super::svg::{Plot, Series};
+use crate::sim::snapshot::Snapshot;
 
 /// One figure: its name (in URLs and file names), its caption, and how it
 /// is drawn.
 pub struct Figure {
     pub name: &'static str,
     pub caption: &'static str,
-    draw: fn(&CampaignAnalysis) -> Plot,
+    draw: Draw,
+}
+
+/// How a figure is drawn: a plot of the tables, or the monolayer.
+enum Draw {
+    Plot(fn(&CampaignAnalysis) -> Plot),
+    Cells(Colour),
+}
+
+/// A drawn figure.
+pub enum Drawing {
+    Plot(Plot),
+    Cells { svg: String, cells: usize },
+}
+
+impl Drawing {
+    pub fn render(&self) -> String {
+        match self {
+            Drawing::Plot(p) => p.render(),
+            Drawing::Cells { svg, .. } => svg.clone(),
+        }
+    }
+
+    /// Data points drawn (cells, for the monolayer).
+    pub fn point_count(&self) -> usize {
+        match self {
+            Drawing::Plot(p) => p.point_count(),
+            Drawing::Cells { cells, .. } => *cells,
+        }
+    }
 }
 
 /// Every figure, in the order of the study.
 pub const FIGURES: &[Figure] = &[
-    Figure { name: "fs", caption: "Fs(k, t) for every v0 at the largest N measured at every v0 (per p0)", draw: fs },
-    Figure { name: "msd", caption: "mean squared displacement against t at the same N, with the ballistic (t^2) and diffusive (t) slopes drawn faintly", draw: msd },
-    Figure { name: "chi4", caption: "chi4(t) for every v0 at the largest complete N", draw: chi4 },
-    Figure { name: "chi4_n", caption: "chi4(t) for every N at the slowest v0 measured at several N: the finite-size effect", draw: chi4_n },
-    Figure { name: "chi4_p0", caption: "chi4(t) at one v0 (the slowest every p0 has) for every p0, at the largest N", draw: chi4_p0 },
-    Figure { name: "tau", caption: "tau against v0^2 for every p0 and N, with each fitted power law A (v0^2 - vc^2)^-gamma", draw: tau },
-    Figure { name: "master", caption: "the master plot: tau against v0^2 - vc^2 on log axes for every p0 (the fits' points and sources), slope -gamma", draw: master },
-    Figure { name: "vc", caption: "the critical speed vc of the tau fits against p0, with errors", draw: vc },
-    Figure { name: "d_eff", caption: "D_eff against v0^2 - vc^2 with its power law (gamma'), beside 1/tau: where they part, Stokes-Einstein breaks down", draw: d_eff },
-    Figure { name: "angell", caption: "the Angell plot: tau against v_g^2 / v0^2 (v_g: the fitted tau is 10^3) at the largest complete N, with the Arrhenius line from the fastest tau to 10^3", draw: angell },
-    Figure { name: "t_peak", caption: "the time of the chi4 peak against tau, with the fitted t_peak = c tau", draw: t_peak },
-    Figure { name: "chi4_power", caption: "chi4 peak against v0^2 - vc^2 with its power law (delta), the fits' points and sources", draw: chi4_power },
-    Figure { name: "chi4_peak", caption: "chi4 peak against N per v0", draw: chi4_peak },
-    Figure { name: "collapse_d", caption: "collapse of the chi4 peak: chi4_peak / chi4_inf against N / xi_d^2", draw: collapse_d },
-    Figure { name: "xi_d_power", caption: "xi_d against v0^2 - vc^2 (vc of the tau fit) with its power law: slope -nu", draw: xi_d_power },
-    Figure { name: "xi_tau", caption: "xi_d against tau_inf (both from the collapses) on log axes: slope 1/z", draw: xi_tau },
-    Figure { name: "tau_n", caption: "tau against N per v0", draw: tau_n },
-    Figure { name: "collapse_s", caption: "collapse of tau: tau / tau_inf against N / xi_s^2", draw: collapse_s },
-    Figure { name: "tau_chi4", caption: "tau / tau_inf against chi4_peak / chi4_inf, state point by state point", draw: tau_chi4 },
-    Figure { name: "lengths", caption: "xi_d and xi_s against v0^2 (both 1 at the reference v0)", draw: lengths },
-    Figure { name: "xi_s_xi_d", caption: "xi_s against xi_d with the line through the origin of slope <xi_s / xi_d>", draw: xi_s_xi_d },
-    Figure { name: "beta", caption: "Fs around its plateau at the slowest state point (largest N), the plateau f and its time marked; a, b and the Gamma-function check in the legend", draw: beta },
+    Figure { name: "fs", caption: "Fs(k, t) for every v0 at one N per p0 (that of the fixed-size fits: [analysis] fit_n, else the largest N measured at every v0)", draw: Draw::Plot(fs) },
+    Figure { name: "msd", caption: "mean squared displacement against t at the same N, with the ballistic (t^2) and diffusive (t) slopes drawn faintly", draw: Draw::Plot(msd) },
+    Figure { name: "chi4", caption: "chi4(t) for every v0 at the N of the fixed-size fits", draw: Draw::Plot(chi4) },
+    Figure { name: "chi4_n", caption: "chi4(t) for every N at the slowest v0 measured at several N: the finite-size effect", draw: Draw::Plot(chi4_n) },
+    Figure { name: "chi4_p0", caption: "chi4(t) at one v0 (the slowest every p0 has) for every p0, at the N of each p0's fixed-size fits", draw: Draw::Plot(chi4_p0) },
+    Figure { name: "tau", caption: "tau against v0^2 for every p0 and N, with each fitted power law A (v0^2 - vc^2)^-gamma", draw: Draw::Plot(tau) },
+    Figure { name: "master", caption: "the master plot: tau against v0^2 - vc^2 on log axes for every p0 (the fits' points and sources), slope -gamma", draw: Draw::Plot(master) },
+    Figure { name: "vc", caption: "the critical speed vc of the tau fits against p0, with errors", draw: Draw::Plot(vc) },
+    Figure { name: "d_eff", caption: "D_eff against v0^2 - vc^2 with its power law (gamma'), beside 1/tau: where they part, Stokes-Einstein breaks down", draw: Draw::Plot(d_eff) },
+    Figure { name: "angell", caption: "the Angell plot: tau against v_g^2 / v0^2 (v_g: the fitted tau is 10^3) at the N of the fixed-size fits, with the Arrhenius line from the fastest tau to 10^3", draw: Draw::Plot(angell) },
+    Figure { name: "t_peak", caption: "the time of the chi4 peak against tau, with the fitted t_peak = c tau", draw: Draw::Plot(t_peak) },
+    Figure { name: "chi4_power", caption: "chi4 peak against v0^2 - vc^2 with its power law (delta), the fits' points and sources", draw: Draw::Plot(chi4_power) },
+    Figure { name: "chi4_peak", caption: "chi4 peak against N per v0", draw: Draw::Plot(chi4_peak) },
+    Figure { name: "collapse_d", caption: "collapse of the chi4 peak: chi4_peak / chi4_inf against N / xi_d^2", draw: Draw::Plot(collapse_d) },
+    Figure { name: "xi_d_power", caption: "xi_d against v0^2 - vc^2 (vc of the tau fit) with its power law: slope -nu", draw: Draw::Plot(xi_d_power) },
+    Figure { name: "xi_tau", caption: "xi_d against tau_inf (both from the collapses) on log axes: slope 1/z", draw: Draw::Plot(xi_tau) },
+    Figure { name: "tau_n", caption: "tau against N per v0", draw: Draw::Plot(tau_n) },
+    Figure { name: "collapse_s", caption: "collapse of tau: tau / tau_inf against N / xi_s^2", draw: Draw::Plot(collapse_s) },
+    Figure { name: "tau_chi4", caption: "tau / tau_inf against chi4_peak / chi4_inf, state point by state point", draw: Draw::Plot(tau_chi4) },
+    Figure { name: "lengths", caption: "xi_d and xi_s against v0^2 (both 1 at the reference v0)", draw: Draw::Plot(lengths) },
+    Figure { name: "xi_s_xi_d", caption: "xi_s against xi_d with the line through the origin of slope <xi_s / xi_d>", draw: Draw::Plot(xi_s_xi_d) },
+    Figure { name: "beta", caption: "Fs around its plateau at the slowest state point (largest N), the plateau f and its time marked; a, b and the Gamma-function check in the legend", draw: Draw::Plot(beta) },
+    Figure { name: "monolayer", caption: "the monolayer at the end of the run, at the slowest state point of each N (largest tau), each cell coloured by its displacement over the snapshot's lag less the mean: the mobile regions whose size is xi_d", draw: Draw::Cells(Colour::Displacement) },
+    Figure { name: "monolayer_shape", caption: "the same monolayers coloured by each cell's shape index p / sqrt(a)", draw: Draw::Cells(Colour::ShapeIndex) },
 ];
 
 /// The figure called `name`, or `None` for an unknown name.
-pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Plot> {
+pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Drawing> {
     let f = FIGURES.iter().find(|f| f.name == name)?;
-    let mut plot = (f.draw)(a);
-    if plot.missing.is_empty() {
-        plot.missing = "no finished job yet".into();
+    Some(match f.draw {
+        Draw::Plot(draw) => {
+            let mut plot = draw(a);
+            if plot.missing.is_empty() {
+                plot.missing = "no finished job yet".into();
+            }
+            Drawing::Plot(plot)
+        }
+        Draw::Cells(colour) => {
+            let panels = slowest_snapshots(a);
+            let cells = panels.iter().map(|p| p.snapshot.cells.len()).sum();
+            let title = match colour {
+                Colour::Displacement => "The monolayer: displacements",
+                Colour::ShapeIndex => "The monolayer: shape index",
+            };
+            let svg = monolayer::render(
+                title,
+                &panels,
+                colour,
+                "no snapshot: set observe.snapshot = true in the campaign",
+            );
+            Drawing::Cells { svg, cells }
+        }
+    })
+}
+
+/// Per N, the snapshot of the slowest state point (the largest tau; the
+/// smallest v0 where tau is unknown).
+fn slowest_snapshots(a: &CampaignAnalysis) -> Vec<Panel<'_>> {
+    let rows = a.statepoints();
+    let tau_of = |k: &Key| {
+        rows.iter()
+            .find(|s| s.p0 == k.p0.0 && s.v0 == k.v0.0 && s.n == k.n)
+            .and_then(|s| s.tau)
+    };
+    let mut best: std::collections::BTreeMap<usize, (&Key, &Snapshot)> = Default::default();
+    for (key, snapshot) in a.snapshots() {
+        let slower = |other: &Key| match (tau_of(key), tau_of(other)) {
+            (Some(t), Some(u)) => t > u,
+            _ => key.v0.0 < other.v0.0,
+        };
+        let e = best.entry(key.n).or_insert((key, snapshot));
+        if slower(e.0) {
+            *e = (key, snapshot);
+        }
     }
-    Some(plot)
+    best.into_values()
+        .map(|(k, s)| Panel {
+            label: format!("p0={} v0={} N={} lag={}", k.p0.0, k.v0.0, k.n, s.lag),
+            snapshot: s,
+        })
+        .collect()
+}
+
+/// The N the fixed-size fits of `p0` use, else the largest N of the p0.
+fn one_n(a: &CampaignAnalysis, rows: &[Summary], p0: f64) -> Option<usize> {
+    a.p0_analyses()
+        .find(|pa| pa.p0 == p0)
+        .and_then(|pa| pa.fixed_n)
+        .or_else(|| rows.iter().filter(|s| s.p0 == p0).map(|s| s.n).max())
 }
 
 fn prefix(a: &CampaignAnalysis, p0: f64) -> String {
@@ -118,7 +206,7 @@ fn curves_at<'a>(a: &'a CampaignAnalysis, s: &Summary) -> Option<&'a Curves> {
 fn per_v0(a: &CampaignAnalysis, plot: &mut Plot, pick: LagPick) {
     let rows = a.statepoints();
     for p0 in data::p0s(&rows) {
-        let Some(n) = data::largest_complete_n(&rows, p0) else {
+        let Some(n) = one_n(a, &rows, p0) else {
             continue;
         };
         for s in rows.iter().filter(|s| s.p0 == p0 && s.n == n) {
@@ -136,7 +224,7 @@ fn fs(a: &CampaignAnalysis) -> Plot {
     let mut p = plot(
         "Self-intermediate scattering function",
         "lag t",
-        "Fs(k = 4.5, t)",
+        "Fs(k, t)",
         true,
         false,
         "",
@@ -235,7 +323,7 @@ fn chi4_p0(a: &CampaignAnalysis) -> Plot {
     });
     let Some(v0) = shared else { return p };
     for p0 in p0s {
-        let Some(n) = data::largest_complete_n(&rows, p0) else {
+        let Some(n) = one_n(a, &rows, p0) else {
             continue;
         };
         let Some(s) = rows.iter().find(|s| s.p0 == p0 && s.v0 == v0 && s.n == n) else {
@@ -358,7 +446,7 @@ fn angell(a: &CampaignAnalysis) -> Plot {
     let rows = a.statepoints();
     let mut fastest = f64::INFINITY;
     for f in data::fits_of(&a.fits(), Quantity::Tau) {
-        let (Some(v_g), Some(n)) = (f.v_g, data::largest_complete_n(&rows, f.p0)) else {
+        let (Some(v_g), Some(n)) = (f.v_g, one_n(a, &rows, f.p0)) else {
             continue;
         };
         let pts = data::angell_points(&rows, f.p0, n, v_g);

@@ -72,8 +72,9 @@ pub fn arrhenius_line(tau_0: f64) -> Points {
         .collect()
 }
 
-/// `t_peak` against `tau` and the slope `c` of `t_peak = c tau` (least
-/// squares through the origin, weighted by `tau`'s errors where all have one).
+/// `t_peak` against `tau` and the slope `c` of `t_peak = c tau`: least
+/// squares through the origin (a line with an intercept would not be the
+/// proportionality the figure tests), unweighted, as t_peak has no error.
 pub fn t_peak_against_tau(rows: &[Summary]) -> (Points, Option<f64>) {
     let points: Points = rows
         .iter()
@@ -112,25 +113,6 @@ pub fn log_log_slope(points: &Points) -> Option<f64> {
 /// The fits of one quantity, per p0.
 pub fn fits_of(fits: &[FitRow], quantity: Quantity) -> impl Iterator<Item = &FitRow> {
     fits.iter().filter(move |f| f.quantity == quantity)
-}
-
-/// The largest N measured at every v0 of `p0`, else the largest N of all.
-pub fn largest_complete_n(rows: &[Summary], p0: f64) -> Option<usize> {
-    let of_p0: Vec<&Summary> = rows.iter().filter(|s| s.p0 == p0).collect();
-    let mut v0s: Vec<f64> = of_p0.iter().map(|s| s.v0).collect();
-    v0s.sort_by(f64::total_cmp);
-    v0s.dedup();
-    let mut ns: Vec<usize> = of_p0.iter().map(|s| s.n).collect();
-    ns.sort_unstable();
-    ns.dedup();
-    ns.iter()
-        .rev()
-        .copied()
-        .find(|&n| {
-            v0s.iter()
-                .all(|&v0| of_p0.iter().any(|s| s.v0 == v0 && s.n == n))
-        })
-        .or(ns.last().copied())
 }
 
 /// The p0s of the rows, in order.

@@ -6,6 +6,7 @@
 
 mod campaign;
 pub mod data;
+pub mod monolayer;
 pub mod svg;
 
-pub use campaign::{figure, Figure, FIGURES};
+pub use campaign::{figure, Drawing, Figure, FIGURES};

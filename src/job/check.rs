@@ -90,7 +90,55 @@ impl JobResult {
             (false, Some(_)) => return Err(bad("mean_shape_index", "present but not asked for")),
             (false, None) => {}
         }
+        self.check_snapshot()?;
         self.check_lags(wants(Observable::Fs), wants(Observable::Msd))
+    }
+
+    /// A snapshot iff asked for: one cell per cell, finite polygons of three
+    /// vertices or more, shape indices at least that of a circle,
+    /// displacements finite and non-negative.
+    fn check_snapshot(&self) -> Result<(), FieldError> {
+        let spec = &self.spec;
+        let snapshot = match (&self.snapshot, spec.observe.snapshot) {
+            (None, false) => return Ok(()),
+            (None, true) => return Err(bad("snapshot", "asked for but missing")),
+            (Some(_), false) => return Err(bad("snapshot", "present but not asked for")),
+            (Some(s), true) => s,
+        };
+        if snapshot.cells.len() != spec.n {
+            return Err(bad(
+                "snapshot.cells",
+                format!(
+                    "must hold N = {} cells, holds {}",
+                    spec.n,
+                    snapshot.cells.len()
+                ),
+            ));
+        }
+        let side = (spec.n as f64).sqrt();
+        if (snapshot.box_length - side).abs() > 1e-9 * side {
+            return Err(bad(
+                "snapshot.box_length",
+                format!("must be sqrt(N) = {side}"),
+            ));
+        }
+        if !(snapshot.lag > 0.0 && snapshot.lag <= spec.run.t_run * (1.0 + SLACK)) {
+            return Err(bad("snapshot.lag", "must lie in (0, t_run]"));
+        }
+        for (c, cell) in snapshot.cells.iter().enumerate() {
+            let ok = cell.polygon.len() >= 3
+                && cell.polygon.iter().flatten().all(|x| x.is_finite())
+                && cell.shape_index.is_finite()
+                && cell.shape_index >= MIN_SHAPE_INDEX * (1.0 - SLACK)
+                && cell.displacement.is_some_and(|d| d.is_finite() && d >= 0.0);
+            if !ok {
+                return Err(bad(
+                    &format!("snapshot.cells[{c}]"),
+                    "needs a finite polygon of 3 vertices or more, a shape index of at least 2 sqrt(pi) and a finite displacement",
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn check_lags(&self, fs: bool, msd: bool) -> Result<(), FieldError> {

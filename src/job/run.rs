@@ -4,6 +4,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use crate::sim::observe::Sampler;
+use crate::sim::snapshot::{snapshot, DisplacementTracker};
 use crate::sim::{initial_mesh, JobStreams, SimError, Simulation, SIM_VERSION};
 
 use super::spec::{FieldError, JobResult, JobSpec};
@@ -86,19 +87,40 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
         .collect();
     let sampling = plan.fs || plan.msd || plan.shape;
     let mut sampler = Sampler::new(plan.clone(), &sim.mesh);
-    if sampling {
-        for _ in 0..samples {
+    // The snapshot follows the cells through its last `tracked` samples.
+    let tracked = spec.observe.snapshot.then(|| {
+        ((spec.snapshot_lag() / spec.observe.dt_sample).round() as u64).clamp(1, samples.max(1))
+    });
+    let looping = sampling || tracked.is_some();
+    let mut tracker = None;
+    if looping {
+        for i in 0..samples {
             if stop.load(Ordering::Relaxed) {
                 return Err(JobError::Cancelled);
             }
+            if tracked == Some(samples - i) {
+                tracker = Some(DisplacementTracker::start(&sim.mesh));
+            }
             sim.run_steps(steps_per_sample)?;
-            sampler.sample(&sim.mesh);
+            if sampling {
+                sampler.sample(&sim.mesh);
+            }
+            if let Some(t) = &mut tracker {
+                t.observe(&sim.mesh);
+            }
         }
     }
+    let snapshot = tracked.map(|k| {
+        snapshot(
+            &sim.mesh,
+            tracker.as_ref(),
+            k.min(samples) as f64 * spec.observe.dt_sample,
+        )
+    });
     // Whatever is left after the last whole sample (or all of it when
     // nothing is sampled) still runs, so every job covers its t_run.
     let run_steps = (spec.run.t_run / spec.run.dt).round() as u64;
-    let done = if sampling {
+    let done = if looping {
         samples * steps_per_sample
     } else {
         0
@@ -128,5 +150,6 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
         wall_seconds: started.elapsed().as_secs_f64(),
         mean_shape_index: plan.shape.then_some(observations.mean_shape_index),
         area_sum_rel_error_max: sim.area_sum_rel_error_max,
+        snapshot,
     })
 }

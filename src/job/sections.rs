@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::sim::observe::Displacement;
-use crate::sim::Integrator;
+use crate::sim::{Dynamics, Integrator};
 
 /// The cells' mechanics and noise.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -36,15 +36,18 @@ impl Model {
     ];
 }
 
+/// The simulator's defaults, so that a job, a campaign and the commands
+/// that build a simulation directly (`mesh`, `bench`) agree.
 impl Default for Model {
     fn default() -> Self {
+        let d = Dynamics::default();
         Model {
-            lambda_a: 1.0,
-            lambda_p: 1.0,
-            dr: 1.0,
-            t1_threshold: 0.01,
-            temperature: 0.0,
-            line_tension: 0.0,
+            lambda_a: d.elasticity.lambda_a,
+            lambda_p: d.elasticity.lambda_p,
+            dr: d.rotational_diffusion,
+            t1_threshold: d.t1.threshold,
+            temperature: d.temperature,
+            line_tension: d.elasticity.line_tension,
         }
     }
 }
@@ -80,9 +83,10 @@ pub const T_RUN: f64 = 1000.0;
 
 impl<L: From<f64>> Default for Run<L> {
     fn default() -> Self {
+        let d = Dynamics::default();
         Run {
-            dt: 0.01,
-            integrator: Integrator::Euler,
+            dt: d.dt,
+            integrator: d.integrator,
             t_equil: 100.0,
             t_run: L::from(T_RUN),
         }
@@ -102,11 +106,20 @@ pub struct Observe {
     /// Time between samples, a multiple of `dt` (default 0.1).
     pub dt_sample: f64,
     /// The longest lag, at most `t_run` (default `min(100, t_run)`: it
-    /// follows a short run). `None` until resolved.
+    /// follows a short run).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub t_lag_max: Option<f64>,
     /// Time between two time origins, a multiple of `dt_sample` (default 10).
     pub origin_interval: f64,
+    /// Also keep the monolayer at the end of the run: the polygons, each
+    /// cell's shape index, and its displacement over `snapshot_lag`
+    /// (default false: costs nothing).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub snapshot: bool,
+    /// The lag of the snapshot's displacements, at most `t_run` (default:
+    /// the job's `t_lag_max`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub snapshot_lag: Option<f64>,
 }
 
 impl Observe {
@@ -117,6 +130,8 @@ impl Observe {
         "dt_sample",
         "t_lag_max",
         "origin_interval",
+        "snapshot",
+        "snapshot_lag",
     ];
 }
 
@@ -129,6 +144,8 @@ impl Default for Observe {
             dt_sample: 0.1,
             t_lag_max: None,
             origin_interval: 10.0,
+            snapshot: false,
+            snapshot_lag: None,
         }
     }
 }
@@ -166,6 +183,8 @@ mod tests {
         assert_eq!(keys(run), sorted(Run::<f64>::FIELDS));
         let observe = Observe {
             t_lag_max: Some(1.0),
+            snapshot: true,
+            snapshot_lag: Some(1.0),
             ..Observe::default()
         };
         assert_eq!(

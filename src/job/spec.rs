@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use super::sections::{default_t_lag_max, Model, Observe, Run};
 use crate::sim::observe::{log_spaced_lags, SamplingPlan};
+use crate::sim::snapshot::Snapshot;
 use crate::sim::{
     validate_cell_count, validate_shape_index, Dynamics, Elasticity, SimError, T1Rule,
 };
@@ -25,9 +26,9 @@ impl Observable {
 }
 
 /// One job. Every field but `N`, `v0`, `p0` and `seed` has a default; unknown
-/// fields are refused. Times are in units of `1 / (lambda_A mu a0)`. The
-/// fields of the [`Model`], [`Run`] and [`Observe`] sections sit flat beside
-/// the state point, with the defaults a campaign has.
+/// or repeated fields are refused. Times are in units of
+/// `1 / (lambda_A mu a0)`. The fields of the model, run and observe sections
+/// sit flat beside the state point, with the defaults a campaign has.
 #[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct JobSpec {
     /// Number of cells (even, at least 16).
@@ -72,25 +73,78 @@ fn all_observables() -> Vec<Observable> {
     Observable::ALL.to_vec()
 }
 
-/// Flattened sections cannot refuse unknown fields (serde's `flatten` and
-/// `deny_unknown_fields` do not mix), and their errors would not name the
-/// field: so the object is split by hand, each part parsed on its own.
-impl<'de> Deserialize<'de> for JobSpec {
+/// The object's entries in order, a key given twice refused (a map would
+/// keep the last and hide the mistake).
+struct Entries(Vec<(String, serde_json::Value)>);
+
+impl<'de> Deserialize<'de> for Entries {
     fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        use serde::de::Error;
-        let object = serde_json::Map::<String, serde_json::Value>::deserialize(deserializer)?;
-        let lists = [
+        struct Visitor;
+        impl<'de> serde::de::Visitor<'de> for Visitor {
+            type Value = Entries;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a job spec (an object)")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> Result<Entries, A::Error> {
+                let mut entries: Vec<(String, serde_json::Value)> = Vec::new();
+                while let Some(key) = map.next_key::<String>()? {
+                    if entries.iter().any(|(k, _)| *k == key) {
+                        return Err(serde::de::Error::custom(format!(
+                            "{key}: duplicate field `{key}`"
+                        )));
+                    }
+                    let value = map.next_value()?;
+                    entries.push((key, value));
+                }
+                Ok(Entries(entries))
+            }
+        }
+        deserializer.deserialize_map(Visitor)
+    }
+}
+
+impl JobSpec {
+    /// The sections' field lists and the state point's, in that order.
+    fn field_lists() -> [&'static [&'static str]; 4] {
+        [
             StatePoint::FIELDS,
             Model::FIELDS,
             Run::<f64>::FIELDS,
             Observe::FIELDS,
-        ];
+        ]
+    }
+
+    /// Splits an error of this parser, `"dt: invalid type ..."`, into the
+    /// field's path within the spec and the message, so that a caller that
+    /// tracks paths (the spec inside a result, say) names the field in full.
+    pub fn split_error(message: &str) -> Option<(&str, &str)> {
+        let (head, rest) = message.split_once(": ")?;
+        let name = head.split(['[', '.']).next()?;
+        Self::field_lists()
+            .iter()
+            .any(|l| l.contains(&name))
+            .then_some((head, rest))
+    }
+}
+
+/// Flattened sections cannot refuse unknown fields (serde's `flatten` and
+/// `deny_unknown_fields` do not mix), and their errors would not name the
+/// field: so the object is split by hand, each part parsed on its own, and
+/// an error says its field first (see [`JobSpec::split_error`]).
+impl<'de> Deserialize<'de> for JobSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let Entries(entries) = Entries::deserialize(deserializer)?;
+        let lists = JobSpec::field_lists();
         let mut parts: [serde_json::Map<String, serde_json::Value>; 4] = Default::default();
-        for (key, value) in object {
+        for (key, value) in entries {
             let Some(i) = lists.iter().position(|l| l.contains(&key.as_str())) else {
                 let known: Vec<&str> = lists.concat();
                 return Err(D::Error::custom(format!(
-                    "unknown field `{key}`, expected one of `{}`",
+                    "{key}: unknown field `{key}`, expected one of `{}`",
                     known.join("`, `")
                 )));
             };
@@ -101,10 +155,16 @@ impl<'de> Deserialize<'de> for JobSpec {
         ) -> Result<T, E> {
             serde_path_to_error::deserialize(serde_json::Value::Object(map)).map_err(|e| {
                 let path = e.path().to_string();
-                if path == "." {
-                    E::custom(e.into_inner())
-                } else {
-                    E::custom(format!("{path}: {}", e.into_inner()))
+                let message = e.into_inner().to_string();
+                // A missing field is reported at its parent; name it.
+                let missing = message
+                    .strip_prefix("missing field `")
+                    .and_then(|rest| rest.split('`').next())
+                    .map(str::to_string);
+                match (path.as_str(), missing) {
+                    (".", Some(name)) => E::custom(format!("{name}: {message}")),
+                    (".", None) => E::custom(message),
+                    _ => E::custom(format!("{path}: {message}")),
                 }
             })
         }
@@ -172,11 +232,21 @@ impl JobSpec {
             .unwrap_or_else(|| default_t_lag_max(self.run.t_run))
     }
 
+    /// The lag of the snapshot's displacements: the value given, else the
+    /// longest lag.
+    pub fn snapshot_lag(&self) -> f64 {
+        self.observe.snapshot_lag.unwrap_or_else(|| self.lag_max())
+    }
+
     /// The spec with every default filled in (what a result echoes and a
-    /// job's identity is taken of).
+    /// job's identity is taken of). The snapshot's lag only when a snapshot
+    /// is asked for, so jobs without one keep their identity.
     pub fn resolved(&self) -> JobSpec {
         let mut spec = self.clone();
         spec.observe.t_lag_max = Some(self.lag_max());
+        if spec.observe.snapshot {
+            spec.observe.snapshot_lag = Some(self.snapshot_lag());
+        }
         spec
     }
 
@@ -264,14 +334,46 @@ impl JobSpec {
             ));
         }
         let lag_max = self.lag_max();
-        if lag_max < self.observe.dt_sample || lag_max > self.run.t_run {
-            return Err(FieldError::new(
-                "t_lag_max",
-                format!(
-                    "must lie between dt_sample = {} and t_run = {}, got {lag_max}; lower it, or leave it out for min(100, t_run)",
-                    self.observe.dt_sample, self.run.t_run
-                ),
-            ));
+        let (dt_sample, t_run) = (self.observe.dt_sample, self.run.t_run);
+        match self.observe.t_lag_max {
+            // The default follows t_run: only a run shorter than one sample
+            // can make it wrong, and then the fault is t_run's.
+            None if lag_max < dt_sample => {
+                return Err(FieldError::new(
+                    "t_run",
+                    format!("must be at least one sample, dt_sample = {dt_sample}, got {t_run}"),
+                ))
+            }
+            Some(l) if l < dt_sample => {
+                return Err(FieldError::new(
+                    "t_lag_max",
+                    format!("must be at least dt_sample = {dt_sample}, got {l}; raise it, or leave it out for min(100, t_run)"),
+                ))
+            }
+            Some(l) if l > t_run => {
+                return Err(FieldError::new(
+                    "t_lag_max",
+                    format!("must be at most t_run = {t_run}, got {l}; lower it, or leave it out for min(100, t_run)"),
+                ))
+            }
+            _ => {}
+        }
+        if let Some(lag) = self.observe.snapshot_lag {
+            if !self.observe.snapshot {
+                return Err(FieldError::new(
+                    "snapshot_lag",
+                    "is the lag of a snapshot; set snapshot = true as well, or leave it out",
+                ));
+            }
+            if !(lag.is_finite() && lag >= self.observe.dt_sample && lag <= self.run.t_run) {
+                return Err(FieldError::new(
+                    "snapshot_lag",
+                    format!(
+                        "must lie between dt_sample = {} and t_run = {}, got {lag}",
+                        self.observe.dt_sample, self.run.t_run
+                    ),
+                ));
+            }
         }
         if lag_max / self.observe.origin_interval > MAX_OPEN_ORIGINS {
             return Err(FieldError::new(
@@ -304,7 +406,9 @@ impl JobSpec {
 }
 
 /// What one job produced: mergeable sums per lag and the run's counters.
+/// Unknown fields are refused, as in every wire type.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct JobResult {
     /// The spec with every default filled in.
     pub spec: JobSpec,
@@ -336,4 +440,7 @@ pub struct JobResult {
     pub mean_shape_index: Option<f64>,
     /// Largest relative error of the area sum seen at the invariant checks.
     pub area_sum_rel_error_max: f64,
+    /// The monolayer at the end, when the spec asks for it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub snapshot: Option<Snapshot>,
 }

@@ -10,6 +10,7 @@ pub mod geometry;
 pub mod mesh;
 pub mod observe;
 pub mod rng;
+pub mod snapshot;
 pub mod t1;
 pub mod voronoi;
 

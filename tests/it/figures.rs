@@ -123,22 +123,6 @@ fn t_peak_is_proportional_to_tau_with_the_slope_recovered() {
 }
 
 #[test]
-fn the_largest_complete_n_is_measured_at_every_v0() {
-    let rows = vec![
-        summary(0.3, 100, 1.0),
-        summary(0.4, 100, 1.0),
-        summary(0.3, 400, 1.0),
-        summary(0.4, 256, 1.0),
-        summary(0.4, 400, 1.0),
-        summary(0.5, 100, 1.0),
-    ];
-    assert_eq!(data::largest_complete_n(&rows, 3.8), Some(100));
-    assert_eq!(data::largest_complete_n(&rows[..2], 3.8), Some(100));
-    assert_eq!(data::largest_complete_n(&rows[2..5], 3.8), Some(400));
-    assert_eq!(data::largest_complete_n(&rows, 4.0), None);
-}
-
-#[test]
 fn every_figure_draws_with_no_state_point_and_with_one() {
     let empty = CampaignAnalysis::new(AnalysisSettings::default());
     // Fluid enough that Fs falls below 0.3 within the run (tau is measured).

@@ -47,6 +47,26 @@ fn every_body_route_answers_bad_json_the_same_way() {
             Some(r#"{"hash": "h", "token": "t", "error": "e"}"#),
         ),
     ];
+    // A field inside the job spec of a result is named in full.
+    let (status, body) = server.post(
+        "/api/workers/result",
+        r#"{"hash": "h", "token": "t", "result": {"spec": {"N": 16, "v0": 0.1, "p0": 3.8, "seed": 1, "dt": "a"}}}"#,
+    );
+    assert_eq!(
+        (status, body["field"].as_str()),
+        (422, Some("result.spec.dt")),
+        "{body}"
+    );
+    // A name given twice is refused, naming it.
+    let (status, body) = server.post(
+        "/api/campaigns",
+        r#"{"name": "d", "name": "e", "grid": {"p0": [3.8], "v0": [0.5], "N": [16], "seeds": 1}}"#,
+    );
+    assert_eq!(
+        (status, body["field"].as_str()),
+        (422, Some("name")),
+        "{body}"
+    );
     // The table above is every route the document says takes a body.
     let (_, doc) = server.get("/api/openapi.json");
     let mut with_body: Vec<String> = Vec::new();
@@ -66,6 +86,16 @@ fn every_body_route_answers_bad_json_the_same_way() {
     );
     let big = format!("{{\"pad\": \"{}\"}}", "x".repeat(1 << 20));
     for (route, wrong, field, right) in routes {
+        // Not JSON is a 400 before any shape is looked at; JSON that is not
+        // an object is a wrong shape, a 422.
+        let (status, body) = server.post(route, "{} x");
+        assert_eq!(
+            (status, body["field"].as_str()),
+            (400, Some("body")),
+            "{route}: {body}"
+        );
+        let (status, body) = server.post(route, "[]");
+        assert_eq!(status, 422, "{route} array: {body}");
         let (status, body) = server.post(route, "this is not json");
         assert_eq!(
             (status, body["field"].as_str()),

@@ -48,6 +48,44 @@ fn defaults_are_filled_in() {
 }
 
 #[test]
+fn a_field_given_twice_is_refused_by_name() {
+    let text = br#"{"N": 100, "v0": 0.1, "p0": 3.8, "seed": 1, "seed": 7}"#;
+    let e = avmfss::campaign::parse_json_as::<JobSpec>(text).unwrap_err();
+    assert_eq!(e.field, "seed", "{e}");
+    assert!(e.message.contains("duplicate"), "{e}");
+    // Inside a section too, and a wrong type by its field.
+    let text = br#"{"N": 100, "v0": 0.1, "p0": 3.8, "seed": 1, "dt": 0.01, "dt": 0.02}"#;
+    assert_eq!(
+        avmfss::campaign::parse_json_as::<JobSpec>(text)
+            .unwrap_err()
+            .field,
+        "dt"
+    );
+    let text = br#"{"N": 100, "v0": 0.1, "p0": 3.8, "seed": 1, "observables": ["fs", 3]}"#;
+    assert_eq!(
+        avmfss::campaign::parse_json_as::<JobSpec>(text)
+            .unwrap_err()
+            .field,
+        "observables[1]"
+    );
+}
+
+#[test]
+fn a_run_shorter_than_a_sample_blames_t_run_not_the_default_lag() {
+    let e = parse(serde_json::json!({"N": 16, "v0": 0.1, "p0": 3.8, "seed": 1, "t_run": 0.05}))
+        .unwrap()
+        .validate()
+        .unwrap_err();
+    assert_eq!(e.field, "t_run", "{e}");
+    let e = parse(serde_json::json!({"N": 16, "v0": 0.1, "p0": 3.8, "seed": 1, "t_lag_max": 0.01}))
+        .unwrap()
+        .validate()
+        .unwrap_err();
+    assert_eq!(e.field, "t_lag_max");
+    assert!(e.message.contains("raise it"), "{e}");
+}
+
+#[test]
 fn unknown_fields_are_named() {
     let err =
         parse(serde_json::json!({"N": 100, "v0": 0.1, "p0": 3.78, "seed": 7, "tmperature": 1}))

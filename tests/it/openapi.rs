@@ -69,6 +69,18 @@ fn the_document_lists_every_route_of_the_router_with_its_methods() {
             .collect();
         assert_eq!(answered, listed, "methods of {path}");
     }
+    // Operation ids are unique (OpenAPI requires it; clients are generated from them).
+    let mut ids: Vec<String> = doc["paths"]
+        .as_object()
+        .unwrap()
+        .values()
+        .flat_map(|item| item.as_object().unwrap().values())
+        .map(|op| op["operationId"].as_str().unwrap().to_string())
+        .collect();
+    let count = ids.len();
+    ids.sort();
+    ids.dedup();
+    assert_eq!(ids.len(), count, "operation ids repeat: {ids:?}");
     // The readable page lists every route, and the icon is there.
     let mut page = agent
         .get(format!("{}/api/docs", server.base))

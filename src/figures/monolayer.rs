@@ -1,0 +1,214 @@
+//! The monolayer as SVG: each cell a polygon, coloured by its displacement
+//! over the snapshot's lag (the mobile regions of dynamic heterogeneity) or
+//! by its shape index; one panel per snapshot, periodic images drawn where
+//! a cell crosses the edge of the box.
+
+use std::fmt::Write;
+
+use crate::sim::snapshot::Snapshot;
+
+/// What the colour of a cell shows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Colour {
+    Displacement,
+    ShapeIndex,
+}
+
+impl Colour {
+    fn value(self, cell: &crate::sim::snapshot::SnapshotCell) -> Option<f64> {
+        match self {
+            Colour::Displacement => cell.displacement,
+            Colour::ShapeIndex => Some(cell.shape_index),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Colour::Displacement => "displacement over the lag",
+            Colour::ShapeIndex => "shape index p / sqrt(a)",
+        }
+    }
+}
+
+/// One panel: a snapshot and what it is of.
+pub struct Panel<'a> {
+    pub label: String,
+    pub snapshot: &'a Snapshot,
+}
+
+const SIDE: f64 = 300.0;
+const GAP: f64 = 20.0;
+const TOP: f64 = 40.0;
+const BOTTOM: f64 = 60.0;
+
+/// Viridis at five stops, interpolated linearly.
+fn colour_of(t: f64) -> String {
+    const STOPS: [(f64, f64, f64); 5] = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let x = t * (STOPS.len() - 1) as f64;
+    let i = (x.floor() as usize).min(STOPS.len() - 2);
+    let f = x - i as f64;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    let mix = |p: f64, q: f64| (p + f * (q - p)).round() as u8;
+    format!(
+        "#{:02x}{:02x}{:02x}",
+        mix(a.0, b.0),
+        mix(a.1, b.1),
+        mix(a.2, b.2)
+    )
+}
+
+/// The colour range of a panel's values: from the smallest to the 98th
+/// percentile, so one fast cell does not wash out the rest.
+fn range(values: &[f64]) -> (f64, f64) {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return (0.0, 1.0);
+    }
+    v.sort_by(f64::total_cmp);
+    let lo = v[0];
+    let hi = v[((v.len() - 1) as f64 * 0.98).round() as usize];
+    if hi > lo {
+        (lo, hi)
+    } else {
+        (lo, lo + 1.0)
+    }
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// The SVG of the panels; with none, a frame that says what is `missing`.
+pub fn render(title: &str, panels: &[Panel], colour: Colour, missing: &str) -> String {
+    let columns = panels.len().clamp(1, 3);
+    let rows = panels.len().div_ceil(3).max(1);
+    let width = GAP + columns as f64 * (SIDE + GAP);
+    let height = TOP + rows as f64 * (SIDE + GAP + 18.0) + BOTTOM;
+    let mut svg = String::new();
+    let _ = write!(
+        svg,
+        r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {width} {height}" width="{width}" height="{height}" font-family="sans-serif" font-size="12" role="img" aria-label="{t}"><rect width="{width}" height="{height}" fill="#fff"/><text x="{GAP}" y="22" font-size="14" font-weight="bold">{t}</text>"##,
+        t = escape(title)
+    );
+    if panels.is_empty() {
+        let _ = write!(
+            svg,
+            r##"<rect x="{GAP}" y="{TOP}" width="{SIDE}" height="{SIDE}" fill="none" stroke="#333"/><text class="missing" x="{:.1}" y="{:.1}" text-anchor="middle" fill="#888">{}</text></svg>"##,
+            GAP + SIDE / 2.0,
+            TOP + SIDE / 2.0,
+            escape(missing)
+        );
+        return svg;
+    }
+    for (k, panel) in panels.iter().enumerate() {
+        let (col, row) = ((k % 3) as f64, (k / 3) as f64);
+        let x0 = GAP + col * (SIDE + GAP);
+        let y0 = TOP + row * (SIDE + GAP + 18.0);
+        let s = panel.snapshot;
+        let scale = SIDE / s.box_length;
+        let values: Vec<f64> = s
+            .cells
+            .iter()
+            .map(|c| colour.value(c).unwrap_or(f64::NAN))
+            .collect();
+        let (lo, hi) = range(&values);
+        let _ = write!(
+            svg,
+            r##"<clipPath id="box{k}"><rect x="{x0}" y="{y0}" width="{SIDE}" height="{SIDE}"/></clipPath><g clip-path="url(#box{k})" stroke="#333" stroke-width="0.4">"##
+        );
+        let l = s.box_length;
+        for (cell, value) in s.cells.iter().zip(&values) {
+            let fill = colour_of((value - lo) / (hi - lo));
+            let (min_x, max_x, min_y, max_y) = cell.polygon.iter().fold(
+                (
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                ),
+                |(a, b, c, d), p| (a.min(p[0]), b.max(p[0]), c.min(p[1]), d.max(p[1])),
+            );
+            // The periodic images that reach into the box.
+            for sx in [-l, 0.0, l] {
+                for sy in [-l, 0.0, l] {
+                    if max_x + sx < 0.0 || min_x + sx > l || max_y + sy < 0.0 || min_y + sy > l {
+                        continue;
+                    }
+                    let points: Vec<String> = cell
+                        .polygon
+                        .iter()
+                        // y grows upwards in the box, downwards in SVG.
+                        .map(|p| {
+                            format!(
+                                "{:.1},{:.1}",
+                                x0 + (p[0] + sx) * scale,
+                                y0 + SIDE - (p[1] + sy) * scale
+                            )
+                        })
+                        .collect();
+                    let _ = write!(
+                        svg,
+                        r##"<polygon class="cell" points="{}" fill="{fill}"/>"##,
+                        points.join(" ")
+                    );
+                }
+            }
+        }
+        let _ = write!(
+            svg,
+            r##"</g><rect x="{x0}" y="{y0}" width="{SIDE}" height="{SIDE}" fill="none" stroke="#333"/><text x="{x0}" y="{:.1}">{}</text>"##,
+            y0 + SIDE + 14.0,
+            escape(&panel.label)
+        );
+    }
+    // The colour bar: low to high over the panels' own ranges.
+    let bar_y = height - BOTTOM + 16.0;
+    for i in 0..50 {
+        let _ = write!(
+            svg,
+            r##"<rect x="{:.1}" y="{bar_y}" width="4.2" height="10" fill="{}"/>"##,
+            GAP + 4.0 * i as f64,
+            colour_of(i as f64 / 49.0)
+        );
+    }
+    let _ = write!(
+        svg,
+        r##"<text x="{GAP}" y="{:.1}">{}: low to high (each panel from its lowest to its 98th percentile)</text></svg>"##,
+        bar_y + 26.0,
+        colour.name()
+    );
+    svg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_colour_scale_runs_from_dark_to_light_and_clamps() {
+        assert_eq!(colour_of(0.0), "#440154");
+        assert_eq!(colour_of(1.0), "#fde725");
+        assert_eq!(colour_of(-3.0), colour_of(0.0));
+        assert_eq!(colour_of(f64::NAN), colour_of(0.0));
+        // The range ignores the top 2% and never collapses to a point.
+        let mut v: Vec<f64> = (0..100).map(f64::from).collect();
+        v.push(1e9);
+        let (lo, hi) = range(&v);
+        assert_eq!(lo, 0.0);
+        assert!(hi < 100.0);
+        assert_eq!(range(&[2.0, 2.0]), (2.0, 3.0));
+    }
+}

@@ -1,0 +1,110 @@
+//! The monolayer itself: the final tessellation, each cell's shape index,
+//! and each cell's displacement over a lag (relative to the mean), the
+//! picture of dynamic heterogeneity whose size is xi_d.
+
+use serde::{Deserialize, Serialize};
+
+use super::geometry::{polygon_area_perimeter_centroid, Vec2};
+use super::mesh::Mesh;
+
+/// One cell of a snapshot.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct SnapshotCell {
+    /// The polygon's vertices, counter-clockwise, unwrapped from the first
+    /// (which lies in the box; the others may lie past its edge).
+    pub polygon: Vec<[f64; 2]>,
+    /// `p / sqrt(a)`.
+    pub shape_index: f64,
+    /// Length of the centroid's displacement over the lag, less the mean
+    /// displacement of all cells; `None` when no lag was tracked.
+    pub displacement: Option<f64>,
+}
+
+/// The monolayer at the end of a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Snapshot {
+    /// The side of the periodic box.
+    pub box_length: f64,
+    /// The lag of the displacements (time units).
+    pub lag: f64,
+    pub cells: Vec<SnapshotCell>,
+}
+
+/// Follows every cell's centroid through the last `lag` of a run, by
+/// minimum-image steps between samples (a cell moves far less than half the
+/// box between two samples), so the displacement is unwrapped.
+#[derive(Clone, Debug)]
+pub struct DisplacementTracker {
+    last: Vec<Vec2>,
+    moved: Vec<Vec2>,
+    local: Vec<Vec2>,
+}
+
+fn centroids(mesh: &Mesh, local: &mut Vec<Vec2>) -> Vec<Vec2> {
+    (0..mesh.cell_count())
+        .map(|c| mesh.cell_geometry(c, local).2)
+        .collect()
+}
+
+impl DisplacementTracker {
+    /// Starts at the mesh as it is.
+    pub fn start(mesh: &Mesh) -> Self {
+        let mut local = Vec::new();
+        let last = centroids(mesh, &mut local);
+        DisplacementTracker {
+            moved: vec![[0.0, 0.0]; last.len()],
+            last,
+            local,
+        }
+    }
+
+    /// Adds the motion since the last look.
+    pub fn observe(&mut self, mesh: &Mesh) {
+        for c in 0..mesh.cell_count() {
+            let now = mesh.cell_geometry(c, &mut self.local).2;
+            let d = mesh.torus.delta(self.last[c], now);
+            self.moved[c] = [self.moved[c][0] + d[0], self.moved[c][1] + d[1]];
+            self.last[c] = now;
+        }
+    }
+
+    /// Each cell's displacement length, less the mean displacement.
+    pub fn displacements(&self) -> Vec<f64> {
+        let n = self.moved.len().max(1) as f64;
+        let mean = self
+            .moved
+            .iter()
+            .fold([0.0, 0.0], |m, d| [m[0] + d[0], m[1] + d[1]]);
+        let mean = [mean[0] / n, mean[1] / n];
+        self.moved
+            .iter()
+            .map(|d| ((d[0] - mean[0]).powi(2) + (d[1] - mean[1]).powi(2)).sqrt())
+            .collect()
+    }
+}
+
+/// The snapshot of `mesh`, with the displacements of `tracker` (if any)
+/// over `lag`.
+pub fn snapshot(mesh: &Mesh, tracker: Option<&DisplacementTracker>, lag: f64) -> Snapshot {
+    let displacements = tracker.map(DisplacementTracker::displacements);
+    let mut local = Vec::new();
+    let cells = (0..mesh.cell_count())
+        .map(|c| {
+            let origin = mesh.local_polygon(c, &mut local);
+            let (area, perimeter, _) = polygon_area_perimeter_centroid(&local);
+            SnapshotCell {
+                polygon: local
+                    .iter()
+                    .map(|p| [origin[0] + p[0], origin[1] + p[1]])
+                    .collect(),
+                shape_index: perimeter / area.sqrt(),
+                displacement: displacements.as_ref().map(|d| d[c]),
+            }
+        })
+        .collect();
+    Snapshot {
+        box_length: mesh.torus.side(),
+        lag,
+        cells,
+    }
+}
