@@ -5,8 +5,10 @@ use std::path::PathBuf;
 
 use anyhow::{ensure, Context, Result};
 
+use crate::figures::monolayer::{self, Colour, Panel};
 use crate::meshfile::MeshFile;
 use crate::sim::forces::{elastic_forces, energy, ForceScratch};
+use crate::sim::snapshot::snapshot;
 use crate::sim::{initial_mesh, Dynamics, JobStreams, Simulation};
 
 #[derive(clap::Args)]
@@ -25,8 +27,13 @@ pub struct MeshArgs {
     /// Time units of dynamics before the mesh is written.
     #[arg(long, default_value_t = 0.0)]
     relax: f64,
+    /// The mesh file (JSON) to write.
+    #[arg(long, required_unless_present = "svg")]
+    out: Option<PathBuf>,
+    /// Also (or only) draw the mesh as SVG, each cell coloured by its shape
+    /// index.
     #[arg(long)]
-    out: PathBuf,
+    svg: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -49,9 +56,24 @@ pub fn mesh(args: &MeshArgs) -> Result<()> {
     };
     let mut sim = Simulation::new(mesh, dynamics, streams.noise)?;
     sim.advance(relax)?;
-    let file = MeshFile::from_mesh(&sim.mesh, &dynamics.elasticity);
-    let json = serde_json::to_string(&file)?;
-    std::fs::write(&args.out, json).with_context(|| format!("writing {}", args.out.display()))
+    if let Some(out) = &args.out {
+        let file = MeshFile::from_mesh(&sim.mesh, &dynamics.elasticity);
+        let json = serde_json::to_string(&file)?;
+        std::fs::write(out, json).with_context(|| format!("writing {}", out.display()))?;
+    }
+    if let Some(path) = &args.svg {
+        let cells = snapshot(&sim.mesh, None, 0.0);
+        let panel = Panel {
+            label: format!(
+                "N={} p0={} seed={} after t={}",
+                args.n, args.p0, args.seed, relax
+            ),
+            snapshot: &cells,
+        };
+        let svg = monolayer::render("The mesh: shape index", &[panel], Colour::ShapeIndex, "");
+        std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
 }
 
 pub fn forces(args: &ForcesArgs) -> Result<()> {

@@ -186,7 +186,7 @@ pub fn render(title: &str, panels: &[Panel], colour: Colour, missing: &str) -> S
     }
     let _ = write!(
         svg,
-        r##"<text x="{GAP}" y="{:.1}">{}: low to high (each panel from its lowest to its 98th percentile)</text></svg>"##,
+        r##"<text x="{GAP}" y="{:.1}">{}, low to high</text><title>each panel's colours run from its lowest value to its 98th percentile</title></svg>"##,
         bar_y + 26.0,
         colour.name()
     );

@@ -12,7 +12,7 @@ const spec = {
   description: "the dashboard end-to-end test",
   grid: { p0: [3.85], v0: [0.4, 0.6, 0.9], N: [16, 36, 64], seeds: 2 },
   run: { t_equil: 5, t_run: 400 },
-  observe: { t_lag_max: 100, origin_interval: 2 },
+  observe: { t_lag_max: 100, origin_interval: 2, snapshot: true, snapshot_lag: 20 },
 };
 const submitted = await fetch(`${base}/api/campaigns`, { method: "POST", body: JSON.stringify(spec) });
 if (submitted.status !== 201) throw new Error(`submit: ${submitted.status} ${await submitted.text()}`);
@@ -54,11 +54,14 @@ try {
   const drawn = await page.evaluate(() =>
     Array.from(document.querySelectorAll("figure.plot")).map((f) => ({
       name: f.dataset.name,
-      points: f.querySelectorAll("svg circle.point").length,
+      points: f.querySelectorAll("svg circle.point").length + f.querySelectorAll("svg polygon.cell").length,
       missing: f.querySelector("svg text.missing")?.textContent ?? null,
     })),
   );
   if (drawn.length < 20) throw new Error(`the page has ${drawn.length} figures`);
+  // The monolayer: one panel per N, each cell a polygon (16 + 36 + 64 cells at least).
+  const cells = await page.locator('figure[data-name="monolayer"] svg polygon.cell').count();
+  if (cells < 116) throw new Error(`the monolayer shows ${cells} cells`);
   const blank = drawn.filter((f) => f.points === 0 && !f.missing);
   if (blank.length) throw new Error(`figures neither drawn nor explained: ${blank.map((f) => f.name).join(", ")}`);
   const points = {};
@@ -81,7 +84,7 @@ try {
   const docRoutes = await page.locator("h3 code").count();
   if (docRoutes < 20) throw new Error(`/api/docs lists ${docRoutes} routes`);
   if (errors.length) throw new Error(`page errors: ${errors.join("; ")}`);
-  console.log(JSON.stringify({ campaign: id, initial, counts, points, rows, lengthRows, flagged, docRoutes, drawn }));
+  console.log(JSON.stringify({ campaign: id, initial, counts, points, rows, lengthRows, flagged, docRoutes, drawn, cells }));
 } finally {
   await context.close();
 }

@@ -210,7 +210,9 @@ fn the_readme_table_of_defaults_is_the_code_s() {
         };
         for (i, name) in names.iter().enumerate() {
             seen.insert(name.clone());
-            let value = &fields[name.as_str()];
+            // Fields left out of the echo at their default (the snapshot's)
+            // read as null.
+            let value = fields.get(name.as_str()).unwrap_or(&serde_json::Value::Null);
             let given = defaults
                 .get(i)
                 .or(defaults.first())
@@ -220,6 +222,16 @@ fn the_readme_table_of_defaults_is_the_code_s() {
                 "required" => assert!(["N", "v0", "p0", "seed"].contains(&name.as_str()), "{name}"),
                 // Documented as depending on t_run; checked in the test above.
                 "min(100, t_run)" => assert_eq!(name, "t_lag_max"),
+                "t_lag_max" => {
+                    assert_eq!(name, "snapshot_lag");
+                    let mut s = spec.clone();
+                    s.observe.snapshot = true;
+                    assert_eq!(s.snapshot_lag(), s.lag_max());
+                }
+                "false" if value.is_null() => {
+                    assert_eq!(name, "snapshot");
+                    assert!(!spec.observe.snapshot);
+                }
                 _ => {
                     let documented: serde_json::Value =
                         serde_json::from_str(given).unwrap_or_else(|_| panic!("{name}: {given}"));

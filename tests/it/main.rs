@@ -23,5 +23,6 @@ mod sim_forces;
 mod sim_hard_cases;
 mod sim_laws;
 mod sim_t1;
+mod snapshot;
 mod tables;
 mod workers;

@@ -1,0 +1,131 @@
+//! The snapshot observable: the monolayer at the end of a run, costing
+//! nothing (and changing nothing) when it is not asked for.
+
+use avmfss::campaign::{expand, parse_json, Limits};
+use avmfss::job::identity::job_hash;
+use avmfss::job::{run_job, JobSpec};
+
+fn spec(snapshot: bool) -> JobSpec {
+    let mut spec = JobSpec::new(64, 0.6, 3.85, 5);
+    spec.run.t_equil = 2.0;
+    spec.run.t_run = 30.0;
+    spec.observe.snapshot = snapshot;
+    spec
+}
+
+#[test]
+fn a_snapshot_tiles_the_box_and_leaves_the_trajectory_alone() {
+    let plain = run_job(&spec(false)).unwrap();
+    assert!(plain.snapshot.is_none());
+    let with = run_job(&spec(true)).unwrap();
+    // The same trajectory: every sum and counter equal, bit for bit.
+    assert_eq!(with.sum_fs, plain.sum_fs);
+    assert_eq!(with.sum_msd, plain.sum_msd);
+    assert_eq!((with.t1_count, with.steps), (plain.t1_count, plain.steps));
+    let s = with.snapshot.as_ref().expect("asked for");
+    assert_eq!(s.cells.len(), 64);
+    assert!((s.box_length - 8.0).abs() < 1e-12);
+    // The default lag is t_lag_max (here min(100, t_run) = 30).
+    assert!((s.lag - 30.0).abs() < 1e-9, "{}", s.lag);
+    assert_eq!(with.spec.observe.snapshot_lag, Some(30.0));
+    // The polygons tile the box: their areas sum to L^2 (a confluent sheet).
+    let area: f64 = s
+        .cells
+        .iter()
+        .map(|c| {
+            let p = &c.polygon;
+            (0..p.len())
+                .map(|k| {
+                    let (a, b) = (p[k], p[(k + 1) % p.len()]);
+                    a[0] * b[1] - a[1] * b[0]
+                })
+                .sum::<f64>()
+                / 2.0
+        })
+        .sum();
+    assert!((area - 64.0).abs() < 1e-9, "{area}");
+    // Displacements relative to the mean: non-negative, and cells did move.
+    let d: Vec<f64> = s.cells.iter().map(|c| c.displacement.unwrap()).collect();
+    assert!(d.iter().all(|x| x.is_finite() && *x >= 0.0));
+    assert!(d.iter().sum::<f64>() / 64.0 > 0.05, "{d:?}");
+    assert!(s
+        .cells
+        .iter()
+        .all(|c| c.shape_index >= 2.0 * std::f64::consts::PI.sqrt()));
+    with.check(&job_hash(&with.spec)).unwrap();
+}
+
+#[test]
+fn a_short_lag_moves_cells_less_than_a_long_one() {
+    let mut short = spec(true);
+    short.observe.snapshot_lag = Some(1.0);
+    let short = run_job(&short).unwrap();
+    let long = run_job(&spec(true)).unwrap();
+    let mean = |r: &avmfss::job::JobResult| {
+        let s = r.snapshot.as_ref().unwrap();
+        assert!(s.cells.iter().all(|c| c.displacement.is_some()));
+        s.cells
+            .iter()
+            .map(|c| c.displacement.unwrap().powi(2))
+            .sum::<f64>()
+            / s.cells.len() as f64
+    };
+    // At this activity the motion is diffusive beyond t ~ 1: the squared
+    // displacement grows with the lag.
+    assert!(
+        mean(&long) > 3.0 * mean(&short),
+        "{} {}",
+        mean(&long),
+        mean(&short)
+    );
+    assert!((short.snapshot.as_ref().unwrap().lag - 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn a_result_must_hold_the_snapshot_its_spec_asks_for() {
+    let mut result = run_job(&spec(true)).unwrap();
+    let hash = job_hash(&result.spec);
+    let mut missing = result.clone();
+    missing.snapshot = None;
+    assert_eq!(missing.check(&hash).unwrap_err().field, "snapshot");
+    result.snapshot.as_mut().unwrap().cells.pop();
+    assert_eq!(result.check(&hash).unwrap_err().field, "snapshot.cells");
+    let mut plain = run_job(&spec(false)).unwrap();
+    plain.snapshot = snapshot_of(&spec(true));
+    assert_eq!(
+        plain.check(&job_hash(&plain.spec)).unwrap_err().field,
+        "snapshot"
+    );
+}
+
+fn snapshot_of(spec: &JobSpec) -> Option<avmfss::sim::snapshot::Snapshot> {
+    run_job(spec).unwrap().snapshot
+}
+
+#[test]
+fn snapshot_lag_needs_a_snapshot_and_a_lag_within_the_run() {
+    let mut s = spec(false);
+    s.observe.snapshot_lag = Some(5.0);
+    assert_eq!(s.validate().unwrap_err().field, "snapshot_lag");
+    let mut s = spec(true);
+    s.observe.snapshot_lag = Some(31.0);
+    assert_eq!(s.validate().unwrap_err().field, "snapshot_lag");
+    // A campaign asks for it in [observe]; jobs without it keep their identity.
+    let with = parse_json(
+        br#"{"name": "s", "grid": {"p0": [3.8], "v0": [0.5], "N": [16], "seeds": 1},
+             "observe": {"snapshot": true}}"#,
+    )
+    .unwrap();
+    let without =
+        parse_json(br#"{"name": "s", "grid": {"p0": [3.8], "v0": [0.5], "N": [16], "seeds": 1}}"#)
+            .unwrap();
+    let (a, b) = (
+        expand(&with, &Limits::default()).unwrap(),
+        expand(&without, &Limits::default()).unwrap(),
+    );
+    assert!(a[0].spec.observe.snapshot);
+    assert_eq!(a[0].spec.observe.snapshot_lag, Some(100.0));
+    assert_ne!(a[0].hash, b[0].hash);
+    let text = serde_json::to_string(&b[0].spec).unwrap();
+    assert!(!text.contains("snapshot"), "{text}");
+}
