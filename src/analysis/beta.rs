@@ -24,8 +24,12 @@ use super::linefit::line;
 pub struct BetaRegime {
     pub plateau: f64,
     pub t_plateau: f64,
+    /// Before the plateau `Fs = f + A t^-a`: `a` and `A`.
     pub a: f64,
+    pub early_amplitude: f64,
+    /// After it `Fs = f - B t^b`: `b` and `B`.
     pub b: f64,
+    pub late_amplitude: f64,
     /// `Gamma(1-a)^2 / Gamma(1-2a)` (needs a < 1/2).
     pub lambda_from_a: Option<f64>,
     /// `Gamma(1+b)^2 / Gamma(1+2b)`.
@@ -57,10 +61,10 @@ pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
         return None;
     }
     let k_p = k_min + 1;
-    // The two log-log lines for a plateau value `f`: (a, b, mean squared
-    // residual), if each side has three points.
-    let sides = |f_plateau: f64| -> Option<(f64, f64, f64)> {
-        let line = |ks: &mut dyn Iterator<Item = usize>, above: bool| -> Option<(f64, f64)> {
+    // The two log-log lines for a plateau value `f`: (a, A, b, B, mean
+    // squared residual), if each side has three points.
+    let sides = |f_plateau: f64| -> Option<(f64, f64, f64, f64, f64)> {
+        let side = |ks: &mut dyn Iterator<Item = usize>, above: bool| -> Option<(f64, f64, f64)> {
             let (mut xs, mut ys) = (Vec::new(), Vec::new());
             for k in ks {
                 let d = if above {
@@ -77,33 +81,29 @@ pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
                 return None;
             }
             let fit = line(&xs, &ys);
-            let (intercept, s) = (fit.intercept, fit.slope);
-            let ss = xs
-                .iter()
-                .zip(&ys)
-                .map(|(x, y)| (y - intercept - s * x).powi(2))
-                .sum::<f64>();
-            Some((s, ss / xs.len() as f64))
+            Some((fit.slope, fit.intercept.exp(), fit.chi2 / xs.len() as f64))
         };
-        let (early, r_early) = line(&mut (0..k_p), true)?;
-        let (late, r_late) = line(&mut (k_p + 1..idx.len()), false)?;
-        Some((-early, late, r_early + r_late))
+        let (early, big_a, r_early) = side(&mut (0..k_p), true)?;
+        let (late, big_b, r_late) = side(&mut (k_p + 1..idx.len()), false)?;
+        Some((-early, big_a, late, big_b, r_early + r_late))
     };
-    let mut best: Option<(f64, f64, f64, f64)> = None;
+    let mut best: Option<(f64, (f64, f64, f64, f64, f64))> = None;
     for g in 0..=100 {
         let candidate = f[k_p] - 0.05 + 0.1 * g as f64 / 100.0;
-        if let Some((a, b, r)) = sides(candidate) {
-            if a > 0.0 && b > 0.0 && best.is_none_or(|x| r < x.3) {
-                best = Some((candidate, a, b, r));
+        if let Some(fit) = sides(candidate) {
+            if fit.0 > 0.0 && fit.2 > 0.0 && best.is_none_or(|x| fit.4 < x.1 .4) {
+                best = Some((candidate, fit));
             }
         }
     }
-    let (plateau, a, b, _) = best?;
+    let (plateau, (a, early_amplitude, b, late_amplitude, _)) = best?;
     Some(BetaRegime {
         plateau,
         t_plateau: ln_t[k_p].exp(),
         a,
+        early_amplitude,
         b,
+        late_amplitude,
         lambda_from_a: (a < 0.5).then(|| gamma(1.0 - a).powi(2) / gamma(1.0 - 2.0 * a)),
         lambda_from_b: gamma(1.0 + b).powi(2) / gamma(1.0 + 2.0 * b),
         gamma_mct: 1.0 / (2.0 * a) + 1.0 / (2.0 * b),

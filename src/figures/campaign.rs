@@ -71,7 +71,7 @@ pub const FIGURES: &[Figure] = &[
     Figure { name: "tau_chi4", caption: "tau / tau_inf against chi4_peak / chi4_inf, state point by state point", draw: Draw::Plot(tau_chi4) },
     Figure { name: "lengths", caption: "xi_d and xi_s against v0^2 (both 1 at the reference v0)", draw: Draw::Plot(lengths) },
     Figure { name: "xi_s_xi_d", caption: "xi_s against xi_d with the line through the origin of slope <xi_s / xi_d>", draw: Draw::Plot(xi_s_xi_d) },
-    Figure { name: "beta", caption: "Fs around its plateau at the slowest state point (largest N), the plateau f and its time marked; a, b and the Gamma-function check in the legend", draw: Draw::Plot(beta) },
+    Figure { name: "beta", caption: "Fs around its plateau at the slowest state point (largest N), with the plateau f, the early law f + A t^-a and the late law f - B t^b drawn; a, b and the Gamma-function check (lambda from a against lambda from b) in the legend", draw: Draw::Plot(beta) },
     Figure { name: "monolayer", caption: "the monolayer at the end of the run, at the slowest state point of each N (largest tau), each cell coloured by its displacement over the snapshot's lag less the mean: the mobile regions whose size is xi_d", draw: Draw::Cells(Colour::Displacement) },
     Figure { name: "monolayer_shape", caption: "the same monolayers coloured by each cell's shape index p / sqrt(a)", draw: Draw::Cells(Colour::ShapeIndex) },
 ];
@@ -773,6 +773,27 @@ fn beta(a: &CampaignAnalysis) -> Plot {
             format!("{pre}plateau f={:.3}", b.plateau),
             vec![(t_lo, b.plateau, None), (t_hi, b.plateau, None)],
         ));
+        // The two laws, each over the decade on its side of the plateau.
+        let tp = b.t_plateau;
+        let early = |t: f64| b.plateau + b.early_amplitude * t.powf(-b.a);
+        let late = |t: f64| b.plateau - b.late_amplitude * t.powf(b.b);
+        p.series.push(line(
+            format!("{pre}f + A t^-a"),
+            law_points(tp / 10.0, tp, &early),
+        ));
+        p.series.push(line(
+            format!("{pre}f - B t^b"),
+            law_points(tp, tp * 10.0, &late),
+        ));
     }
     p
+}
+
+/// A law sampled evenly in log t over `[from, to]`, where it lies in (0, 1).
+fn law_points(from: f64, to: f64, law: &dyn Fn(f64) -> f64) -> Points {
+    (0..=30)
+        .map(|i| from * (to / from).powf(i as f64 / 30.0))
+        .map(|t| (t, law(t), None))
+        .filter(|q| q.1 > 0.0 && q.1 < 1.0)
+        .collect()
 }

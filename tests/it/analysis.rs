@@ -105,6 +105,21 @@ fn beta_regime_exponents_of_a_synthetic_two_step_curve() {
     assert!((beta.b - b).abs() < 0.15 * b, "b {}", beta.b);
     assert!((beta.plateau - f).abs() < 0.03, "plateau {}", beta.plateau);
     assert!(beta.lambda_from_a.is_some());
+    // The fitted laws, with their amplitudes, follow the curve where each
+    // term is 0.05 away from the plateau.
+    let exact = |t: f64| f + c * t.powf(-a) - c_late * t.powf(b);
+    let t_early = (c / 0.05).powf(1.0 / a);
+    let early = beta.plateau + beta.early_amplitude * t_early.powf(-beta.a);
+    assert!(
+        (early - exact(t_early)).abs() < 0.01,
+        "early {early} at {t_early}"
+    );
+    let t_late = (0.05 / c_late).powf(1.0 / b);
+    let late = beta.plateau - beta.late_amplitude * t_late.powf(beta.b);
+    assert!(
+        (late - exact(t_late)).abs() < 0.01,
+        "late {late} at {t_late}"
+    );
     // A single exponential has no plateau.
     let simple: Vec<f64> = t.iter().map(|t| (-t / 5.0).exp()).collect();
     assert!(beta_regime(&t, &simple).is_none());

@@ -212,7 +212,9 @@ fn the_readme_table_of_defaults_is_the_code_s() {
             seen.insert(name.clone());
             // Fields left out of the echo at their default (the snapshot's)
             // read as null.
-            let value = fields.get(name.as_str()).unwrap_or(&serde_json::Value::Null);
+            let value = fields
+                .get(name.as_str())
+                .unwrap_or(&serde_json::Value::Null);
             let given = defaults
                 .get(i)
                 .or(defaults.first())
