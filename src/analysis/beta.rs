@@ -38,6 +38,9 @@ pub struct BetaRegime {
     pub gamma_mct: f64,
 }
 
+/// Both sides of a plateau: `(a, A, b, B, mean squared residual)`.
+type Sides = (f64, f64, f64, f64, f64);
+
 /// The beta-regime exponents, or `None` where the data show no plateau or
 /// too few points on either side of it.
 pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
@@ -63,7 +66,7 @@ pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
     let k_p = k_min + 1;
     // The two log-log lines for a plateau value `f`: (a, A, b, B, mean
     // squared residual), if each side has three points.
-    let sides = |f_plateau: f64| -> Option<(f64, f64, f64, f64, f64)> {
+    let sides = |f_plateau: f64| -> Option<Sides> {
         let side = |ks: &mut dyn Iterator<Item = usize>, above: bool| -> Option<(f64, f64, f64)> {
             let (mut xs, mut ys) = (Vec::new(), Vec::new());
             for k in ks {
@@ -87,7 +90,7 @@ pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
         let (late, big_b, r_late) = side(&mut (k_p + 1..idx.len()), false)?;
         Some((-early, big_a, late, big_b, r_early + r_late))
     };
-    let mut best: Option<(f64, (f64, f64, f64, f64, f64))> = None;
+    let mut best: Option<(f64, Sides)> = None;
     for g in 0..=100 {
         let candidate = f[k_p] - 0.05 + 0.1 * g as f64 / 100.0;
         if let Some(fit) = sides(candidate) {
