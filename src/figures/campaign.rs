@@ -404,12 +404,31 @@ fn vc(a: &CampaignAnalysis) -> Plot {
         "needs a power-law fit of tau",
     );
     let fits = a.fits();
-    p.series.push(curve(
-        "vc (tau fit)".into(),
-        data::fits_of(&fits, Quantity::Tau)
-            .filter_map(|f| Some((f.p0, f.vc?, f.vc_err)))
-            .collect(),
-    ));
+    // One curve per source of tau (the collapse plateau, a fixed N), as the
+    // fits table keeps them apart. A fixed N is named "N = ...".
+    let mut sources: Vec<&str> = data::fits_of(&fits, Quantity::Tau)
+        .map(|f| {
+            if f.source.starts_with("N = ") {
+                "fixed N"
+            } else {
+                f.source.as_str()
+            }
+        })
+        .collect();
+    sources.sort_unstable();
+    sources.dedup();
+    for source in sources {
+        let of_source = |f: &&crate::analysis::p0::FitRow| {
+            (source == "fixed N" && f.source.starts_with("N = ")) || f.source == source
+        };
+        p.series.push(curve(
+            format!("vc (tau, {source})"),
+            data::fits_of(&fits, Quantity::Tau)
+                .filter(of_source)
+                .filter_map(|f| Some((f.p0, f.vc?, f.vc_err)))
+                .collect(),
+        ));
+    }
     p
 }
 
