@@ -75,8 +75,9 @@ impl<'a> From<&'a FitRow> for FitCsvRow<'a> {
     }
 }
 
-/// Writes `statepoints`, `lengths` and `fits` (CSV and JSON) and every
-/// figure (SVG) into `dir`; returns the file names.
+/// Writes `statepoints`, `lengths` and `fits` (CSV and JSON), `mct.json`
+/// (z and the beta regime per p0) and every figure (SVG) into `dir`;
+/// returns the file names.
 pub fn write_all(dir: &Path, analysis: &CampaignAnalysis) -> anyhow::Result<Vec<String>> {
     std::fs::create_dir_all(dir)?;
     let mut written = Vec::new();
@@ -98,6 +99,10 @@ pub fn write_all(dir: &Path, analysis: &CampaignAnalysis) -> anyhow::Result<Vec<
     let fit_rows: Vec<FitCsvRow> = fits.iter().map(FitCsvRow::from).collect();
     put("fits.csv".into(), to_csv(&fit_rows)?)?;
     put("fits.json".into(), serde_json::to_vec_pretty(&fits)?)?;
+    put(
+        "mct.json".into(),
+        serde_json::to_vec_pretty(&analysis.mct())?,
+    )?;
     for f in FIGURES {
         let name = f.name;
         if let Some(plot) = figure(analysis, name) {

@@ -280,8 +280,7 @@ pub fn cost_plot(rows: &[AccuracyRow]) -> crate::figures::svg::Plot {
         y_label: "|difference| from the reference".into(),
         x_log: true,
         y_log: true,
-        series: Vec::new(),
-        missing: String::new(),
+        ..Plot::default()
     };
     for integrator in ["euler", "heun"] {
         for (what, pick) in [("tau", 0), ("chi4 peak", 1)] {

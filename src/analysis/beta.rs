@@ -94,7 +94,10 @@ pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
     for g in 0..=100 {
         let candidate = f[k_p] - 0.05 + 0.1 * g as f64 / 100.0;
         if let Some(fit) = sides(candidate) {
-            if fit.0 > 0.0 && fit.2 > 0.0 && best.is_none_or(|x| fit.4 < x.1 .4) {
+            // Mode-coupling theory's range: 0 < a < 1/2 and 0 < b <= 1 (a
+            // "plateau" outside it is a bend of some other curve).
+            let in_range = fit.0 > 0.0 && fit.0 < 0.5 && fit.2 > 0.0 && fit.2 <= 1.0;
+            if in_range && best.is_none_or(|x| fit.4 < x.1 .4) {
                 best = Some((candidate, fit));
             }
         }

@@ -11,7 +11,10 @@ use std::cmp::Ordering;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use super::p0::{analyse_p0, AnalysisSettings, FitRow, LengthRow, P0Analysis, StatePoint};
+use super::beta::BetaRegime;
+use super::p0::{
+    analyse_p0, AnalysisSettings, DynamicExponent, FitRow, LengthRow, P0Analysis, StatePoint,
+};
 use super::statepoint::{Curves, Replicas, SeedSample, StatePointData, Summary};
 use crate::job::JobResult;
 use crate::sim::observe::LagSums;
@@ -54,6 +57,21 @@ impl Key {
             n,
         }
     }
+}
+
+/// `z` and the beta regime of one p0.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct MctRow {
+    pub p0: f64,
+    pub z: DynamicExponent,
+    pub beta: Vec<BetaAt>,
+}
+
+/// The beta regime at one v0 (its largest N), if Fs shows one.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct BetaAt {
+    pub v0: f64,
+    pub beta: Option<BetaRegime>,
 }
 
 /// What the analysis needs of one job result.
@@ -316,6 +334,25 @@ impl CampaignAnalysis {
         self.per_p0
             .values()
             .flat_map(|a| a.lengths.clone())
+            .collect()
+    }
+
+    /// Per p0: `z` and the beta regime of each v0 (the `mct` table).
+    pub fn mct(&self) -> Vec<MctRow> {
+        self.per_p0
+            .values()
+            .map(|a| MctRow {
+                p0: a.p0,
+                z: a.z.clone(),
+                beta: a
+                    .beta
+                    .iter()
+                    .map(|(v0, beta)| BetaAt {
+                        v0: *v0,
+                        beta: beta.clone(),
+                    })
+                    .collect(),
+            })
             .collect()
     }
 

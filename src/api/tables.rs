@@ -219,16 +219,6 @@ pub async fn mct(
     CampaignId(id): CampaignId,
 ) -> Result<Response, ApiError> {
     let snapshot = state.analyses.snapshot(id).await?;
-    let rows: Vec<serde_json::Value> = snapshot
-        .analysis
-        .p0_analyses()
-        .map(|a| {
-            serde_json::json!({
-                "p0": a.p0,
-                "z": a.z,
-                "beta": a.beta.iter().map(|(v0, b)| serde_json::json!({"v0": v0, "beta": b})).collect::<Vec<_>>(),
-            })
-        })
-        .collect();
+    let rows = snapshot.analysis.mct();
     Ok(Json(rows).into_response())
 }

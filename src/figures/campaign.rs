@@ -56,21 +56,21 @@ pub const FIGURES: &[Figure] = &[
     Figure { name: "chi4_n", caption: "chi4(t) for every N at the slowest v0 measured at several N: the finite-size effect", draw: Draw::Plot(chi4_n) },
     Figure { name: "chi4_p0", caption: "chi4(t) at one v0 (the slowest every p0 has) for every p0, at the N of each p0's fixed-size fits", draw: Draw::Plot(chi4_p0) },
     Figure { name: "tau", caption: "tau against v0^2 for every p0 and N, with each fitted power law A (v0^2 - vc^2)^-gamma", draw: Draw::Plot(tau) },
-    Figure { name: "master", caption: "the master plot: tau against v0^2 - vc^2 on log axes for every p0 (the fits' points and sources), slope -gamma", draw: Draw::Plot(master) },
+    Figure { name: "master", caption: "the master plot: tau against v0^2 - vc^2 on log axes for every p0 and source (collapse plateau, fixed N), each with its own vc: slope -gamma", draw: Draw::Plot(master) },
     Figure { name: "vc", caption: "the critical speed vc of the tau fits against p0, with errors", draw: Draw::Plot(vc) },
-    Figure { name: "d_eff", caption: "D_eff against v0^2 - vc^2 with its power law (gamma'), beside 1/tau: where they part, Stokes-Einstein breaks down", draw: Draw::Plot(d_eff) },
-    Figure { name: "angell", caption: "the Angell plot: tau against v_g^2 / v0^2 (v_g: the fitted tau is 10^3) at the N of the fixed-size fits, with the Arrhenius line from the fastest tau to 10^3", draw: Draw::Plot(angell) },
+    Figure { name: "d_eff", caption: "D_eff against v0^2 - vc^2 with its power law (gamma'), beside 1/tau at the same N, both against vc of that N's tau fit: where they part, Stokes-Einstein breaks down", draw: Draw::Plot(d_eff) },
+    Figure { name: "angell", caption: "the Angell plot: tau against v_g^2 / v0^2 (v_g: the fitted tau is 10^3) at the N of the fixed-size fits, with the Arrhenius line (straight in log tau) through the fastest point and tau = 10^3 at v_g; v_g marked when extrapolated beyond the largest tau fitted", draw: Draw::Plot(angell) },
     Figure { name: "t_peak", caption: "the time of the chi4 peak against tau, with the fitted t_peak = c tau", draw: Draw::Plot(t_peak) },
-    Figure { name: "chi4_power", caption: "chi4 peak against v0^2 - vc^2 with its power law (delta), the fits' points and sources", draw: Draw::Plot(chi4_power) },
+    Figure { name: "chi4_power", caption: "chi4 peak against v0^2 - vc^2 (vc of the tau fit from the same source, so one v0 sits at one x in every figure) with its power law (delta, fitted with its own vc)", draw: Draw::Plot(chi4_power) },
     Figure { name: "chi4_peak", caption: "chi4 peak against N per v0", draw: Draw::Plot(chi4_peak) },
     Figure { name: "collapse_d", caption: "collapse of the chi4 peak: chi4_peak / chi4_inf against N / xi_d^2", draw: Draw::Plot(collapse_d) },
-    Figure { name: "xi_d_power", caption: "xi_d against v0^2 - vc^2 (vc of the tau fit) with its power law: slope -nu", draw: Draw::Plot(xi_d_power) },
+    Figure { name: "xi_d_power", caption: "xi_d against v0^2 - vc^2 (vc of the collapse-plateau tau fit) with its power law (nu, fitted with its own vc)", draw: Draw::Plot(xi_d_power) },
     Figure { name: "xi_tau", caption: "xi_d against tau_inf (both from the collapses) on log axes: slope 1/z", draw: Draw::Plot(xi_tau) },
     Figure { name: "tau_n", caption: "tau against N per v0", draw: Draw::Plot(tau_n) },
     Figure { name: "collapse_s", caption: "collapse of tau: tau / tau_inf against N / xi_s^2", draw: Draw::Plot(collapse_s) },
     Figure { name: "tau_chi4", caption: "tau / tau_inf against chi4_peak / chi4_inf, state point by state point", draw: Draw::Plot(tau_chi4) },
     Figure { name: "lengths", caption: "xi_d and xi_s against v0^2 (both 1 at the reference v0)", draw: Draw::Plot(lengths) },
-    Figure { name: "xi_s_xi_d", caption: "xi_s against xi_d with the line through the origin of slope <xi_s / xi_d>", draw: Draw::Plot(xi_s_xi_d) },
+    Figure { name: "xi_s_xi_d", caption: "xi_s against xi_d with the line through the origin fitted to the points (weighted by xi_s's errors)", draw: Draw::Plot(xi_s_xi_d) },
     Figure { name: "beta", caption: "Fs around its plateau at the slowest state point (largest N), with the plateau f, the early law f + A t^-a and the late law f - B t^b drawn; a, b and the Gamma-function check (lambda from a against lambda from b) in the legend", draw: Draw::Plot(beta) },
     Figure { name: "monolayer", caption: "the monolayer at the end of the run, at the slowest state point of each N (largest tau), each cell coloured by its displacement over the snapshot's lag less the mean: the mobile regions whose size is xi_d", draw: Draw::Cells(Colour::Displacement) },
     Figure { name: "monolayer_shape", caption: "the same monolayers coloured by each cell's shape index p / sqrt(a)", draw: Draw::Cells(Colour::ShapeIndex) },
@@ -82,6 +82,7 @@ pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Drawing> {
     Some(match f.draw {
         Draw::Plot(draw) => {
             let mut plot = draw(a);
+            plot.caption = f.caption.to_string();
             if plot.missing.is_empty() {
                 plot.missing = "no finished job yet".into();
             }
@@ -357,7 +358,7 @@ fn tau(a: &CampaignAnalysis) -> Plot {
         if let Some(gamma) = f.exponent {
             p.series.push(line(
                 format!("{}fit gamma={gamma:.2}", prefix(a, f.p0)),
-                data::power_law_line(f, false),
+                data::power_law_line(f, None),
             ));
         }
     }
@@ -365,18 +366,24 @@ fn tau(a: &CampaignAnalysis) -> Plot {
 }
 
 /// A quantity's fit points against `v0^2 - vc^2` and its fitted law, per p0.
+/// A quantity's fit points against `v0^2 - vc^2` (vc of the matching tau
+/// fit, [`data::axis_vc`]) and its fitted law, per p0 and source.
 fn against_distance(a: &CampaignAnalysis, p: &mut Plot, quantity: Quantity) {
     let (name, _) = quantity.exponent();
-    for f in data::fits_of(&a.fits(), quantity) {
-        let Some(exponent) = f.exponent else { continue };
+    let fits = a.fits();
+    for f in data::fits_of(&fits, quantity) {
+        let (Some(exponent), Some(vc)) = (f.exponent, data::axis_vc(&fits, f.p0, &f.source)) else {
+            continue;
+        };
         let pre = prefix(a, f.p0);
+        let flagged = if f.flags.is_empty() { "" } else { " (flagged)" };
         p.series.push(points(
             format!("{pre}{} ({})", quantity.name(), f.source),
-            data::distance_points(f),
+            data::distance_points(f, vc),
         ));
         p.series.push(line(
-            format!("{pre}{name}={exponent:.2}"),
-            data::power_law_line(f, true),
+            format!("{pre}{name}={exponent:.2}{flagged}"),
+            data::power_law_line(f, Some(vc)),
         ));
     }
 }
@@ -442,13 +449,20 @@ fn d_eff(a: &CampaignAnalysis) -> Plot {
         "needs power-law fits of D_eff and tau",
     );
     against_distance(a, &mut p, Quantity::DEff);
-    for f in data::fits_of(&a.fits(), Quantity::Tau) {
-        let inverse: Points = data::distance_points(f)
+    // 1/tau at the same N as D_eff (the fixed-size fits), on the same axis.
+    let fits = a.fits();
+    for f in data::fits_of(&fits, Quantity::Tau).filter(|f| f.source.starts_with("N = ")) {
+        let Some(vc) = data::axis_vc(&fits, f.p0, &f.source) else {
+            continue;
+        };
+        let inverse: Points = data::distance_points(f, vc)
             .into_iter()
             .map(|(x, t, e)| (x, 1.0 / t, e.map(|e| e / (t * t))))
             .collect();
-        p.series
-            .push(points(format!("{}1/tau", prefix(a, f.p0)), inverse));
+        p.series.push(points(
+            format!("{}1/tau ({})", prefix(a, f.p0), f.source),
+            inverse,
+        ));
     }
     p
 }
@@ -460,24 +474,34 @@ fn angell(a: &CampaignAnalysis) -> Plot {
         "tau",
         false,
         true,
-        "needs a tau fit that reaches 10^3 (v_g)",
+        "needs a power-law fit of tau at one N (its v_g, where the fitted tau is 10^3)",
     );
     let rows = a.statepoints();
-    let mut fastest = f64::INFINITY;
-    for f in data::fits_of(&a.fits(), Quantity::Tau) {
+    // The fixed-size fit: its v_g and the measured tau are at the same N.
+    let mut fastest: Option<(f64, f64)> = None;
+    for f in data::fits_of(&a.fits(), Quantity::Tau).filter(|f| f.source.starts_with("N = ")) {
         let (Some(v_g), Some(n)) = (f.v_g, one_n(a, &rows, f.p0)) else {
             continue;
         };
         let pts = data::angell_points(&rows, f.p0, n, v_g);
-        fastest = pts.iter().map(|q| q.1).fold(fastest, f64::min);
+        for q in &pts {
+            if fastest.is_none_or(|(_, t)| q.1 < t) {
+                fastest = Some((q.0, q.1));
+            }
+        }
+        let extrapolated = if f.flags.to_string().contains("v_g extrapolated") {
+            " (extrapolated)"
+        } else {
+            ""
+        };
         p.series.push(points(
-            format!("{}N={n} v_g={v_g:.3}", prefix(a, f.p0)),
+            format!("{}N={n} v_g={v_g:.3}{extrapolated}", prefix(a, f.p0)),
             pts,
         ));
     }
-    if fastest.is_finite() {
+    if let Some((x, tau)) = fastest.filter(|f| f.0 < 1.0) {
         p.series
-            .push(line("Arrhenius".into(), data::arrhenius_line(fastest)));
+            .push(line("Arrhenius".into(), data::arrhenius_line(x, tau)));
     }
     p
 }
@@ -729,12 +753,13 @@ fn xi_s_xi_d(a: &CampaignAnalysis) -> Plot {
             .iter()
             .filter_map(|l| Some((l.xi_d?, l.xi_s?, l.xi_s_err)))
             .collect();
-        let ratios: Vec<f64> = pa.lengths.iter().filter_map(|l| l.xi_ratio).collect();
+        // Weighted by xi_s's errors; the reference v0 (both lengths 1 by
+        // construction, error 0) carries no information and is left out.
+        let slope = data::slope_through_origin(&pts);
         let top = pts.iter().map(|q| q.0).fold(0.0, f64::max);
         p.series
             .push(points(format!("{}lengths", prefix(a, pa.p0)), pts));
-        if !ratios.is_empty() && top > 0.0 {
-            let r = ratios.iter().sum::<f64>() / ratios.len() as f64;
+        if let Some(r) = slope.filter(|_| top > 0.0) {
             p.series.push(line(
                 format!("{}xi_s = {r:.2} xi_d", prefix(a, pa.p0)),
                 vec![(0.0, 0.0, None), (top, r * top, None)],
@@ -798,11 +823,11 @@ fn beta(a: &CampaignAnalysis) -> Plot {
         let late = |t: f64| b.plateau - b.late_amplitude * t.powf(b.b);
         p.series.push(line(
             format!("{pre}f + A t^-a"),
-            law_points(tp / 10.0, tp, &early),
+            law_points((tp / 10.0).max(t_lo), tp, &early),
         ));
         p.series.push(line(
             format!("{pre}f - B t^b"),
-            law_points(tp, tp * 10.0, &late),
+            law_points(tp, (tp * 10.0).min(t_hi), &late),
         ));
     }
     p

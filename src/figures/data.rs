@@ -16,11 +16,9 @@ pub fn power_law(fit: &FitRow) -> Option<(f64, f64, f64)> {
 }
 
 /// The points of a power-law fit against the distance to the transition,
-/// `v0^2 - vc^2` (where the law is a straight line on log axes).
-pub fn distance_points(fit: &FitRow) -> Points {
-    let Some((vc, _, _)) = power_law(fit) else {
-        return Vec::new();
-    };
+/// `v0^2 - vc^2`, with `vc` that of the axis (one vc per figure: tau's, see
+/// [`axis_vc`]); with the fit's own vc the law is a straight line on log axes.
+pub fn distance_points(fit: &FitRow, vc: f64) -> Points {
     fit.points
         .iter()
         .map(|p| (p.v0 * p.v0 - vc * vc, p.value, Some(p.error)))
@@ -29,8 +27,8 @@ pub fn distance_points(fit: &FitRow) -> Points {
 }
 
 /// The fitted law drawn over the fit's points: against `v0^2` or, with
-/// `distance`, against `v0^2 - vc^2`.
-pub fn power_law_line(fit: &FitRow, distance: bool) -> Points {
+/// `axis = Some(vc)`, against `v0^2 - vc^2` for that axis' vc.
+pub fn power_law_line(fit: &FitRow, axis: Option<f64>) -> Points {
     let Some((vc, amplitude, p)) = power_law(fit) else {
         return Vec::new();
     };
@@ -46,10 +44,41 @@ pub fn power_law_line(fit: &FitRow, distance: bool) -> Points {
     (0..=40)
         .map(|i| lo * (hi / lo).powf(i as f64 / 40.0))
         .map(|d| {
-            let x = if distance { d } else { d + vc * vc };
+            let v2 = d + vc * vc;
+            let x = axis.map_or(v2, |a| v2 - a * a);
             (x, amplitude * d.powf(p), None)
         })
+        .filter(|q| axis.is_none() || q.0 > 0.0)
         .collect()
+}
+
+/// The vc of a figure's distance axis for a fit of `p0` from `source`: that
+/// of the tau fit from the same source, else of the tau fit from the
+/// collapse plateau, else of any tau fit of the p0. One vc per p0 and
+/// source, so that tau, chi4, xi_d and D_eff of one v0 sit at one x.
+pub fn axis_vc(fits: &[FitRow], p0: f64, source: &str) -> Option<f64> {
+    let taus: Vec<&FitRow> = fits_of(fits, Quantity::Tau)
+        .filter(|f| f.p0 == p0 && f.vc.is_some())
+        .collect();
+    taus.iter()
+        .find(|f| f.source == source)
+        .or_else(|| taus.iter().find(|f| f.source == "collapse plateau"))
+        .or(taus.first())
+        .and_then(|f| f.vc)
+}
+
+/// The slope of `y = r x` through the origin, weighted by the errors of `y`
+/// (points without an error, or with a zero one, are left out).
+pub fn slope_through_origin(points: &Points) -> Option<f64> {
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for &(x, y, e) in points {
+        if let Some(e) = e.filter(|e| *e > 0.0) {
+            let w = 1.0 / (e * e);
+            sxy += w * x * y;
+            sxx += w * x * x;
+        }
+    }
+    (sxx > 0.0).then(|| sxy / sxx)
 }
 
 /// The Angell plot's points: `tau` against `v_g^2 / v0^2`, where `v_g` is
@@ -61,13 +90,15 @@ pub fn angell_points(rows: &[Summary], p0: f64, n: usize, v_g: f64) -> Points {
         .collect()
 }
 
-/// The Arrhenius reference of the Angell plot: a straight line in `log tau`
-/// from `(0, tau_0)` to `(1, 10^3)`.
-pub fn arrhenius_line(tau_0: f64) -> Points {
+/// The Arrhenius reference of the Angell plot: the straight line in
+/// `log tau` through the fastest point `(x_f, tau_f)` and `(1, 10^3)`, drawn
+/// from `x = 0`.
+pub fn arrhenius_line(x_f: f64, tau_f: f64) -> Points {
+    let slope = (1e3f64.ln() - tau_f.ln()) / (1.0 - x_f);
     (0..=20)
         .map(|i| {
             let x = i as f64 / 20.0;
-            (x, tau_0.powf(1.0 - x) * 1e3f64.powf(x), None)
+            (x, (tau_f.ln() + slope * (x - x_f)).exp(), None)
         })
         .collect()
 }

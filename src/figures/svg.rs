@@ -8,10 +8,11 @@
 
 use std::fmt::Write;
 
-const WIDTH: f64 = 640.0;
+const WIDTH: f64 = 800.0;
 const HEIGHT: f64 = 420.0;
 const LEFT: f64 = 78.0;
-const RIGHT: f64 = 150.0;
+/// The legend's column: room for labels of about 40 characters.
+const RIGHT: f64 = 290.0;
 const TOP: f64 = 36.0;
 const BOTTOM: f64 = 56.0;
 
@@ -42,6 +43,8 @@ pub struct Plot {
     pub series: Vec<Series>,
     /// Shown in place of the data when no point is drawn: what is missing.
     pub missing: String,
+    /// What the figure shows, kept in the SVG (`<desc>`) for files and the API.
+    pub caption: String,
 }
 
 struct Axis {
@@ -182,6 +185,8 @@ impl Plot {
     }
 
     pub fn render(&self) -> String {
+        // Tall enough for one legend row per series.
+        let height = HEIGHT.max(TOP + 18.0 * self.series.len() as f64 + 24.0);
         let xs: Vec<f64> = self
             .series
             .iter()
@@ -199,17 +204,20 @@ impl Plot {
             .filter(|y| !self.y_log || *y > 0.0)
             .collect();
         let x = Axis::new(&xs, self.x_log, LEFT, WIDTH - RIGHT);
-        let y = Axis::new(&ys, self.y_log, HEIGHT - BOTTOM, TOP);
+        let y = Axis::new(&ys, self.y_log, height - BOTTOM, TOP);
         let mut svg = String::new();
         let _ = write!(
             svg,
-            r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {WIDTH} {HEIGHT}" width="{WIDTH}" height="{HEIGHT}" font-family="sans-serif" font-size="12" role="img" aria-label="{title}">"##,
+            r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {WIDTH} {height}" width="{WIDTH}" height="{height}" font-family="sans-serif" font-size="12" role="img" aria-label="{title}">"##,
             title = escape(&self.title)
         );
         let _ = write!(
             svg,
-            r##"<rect width="{WIDTH}" height="{HEIGHT}" fill="#fff"/>"##
+            r##"<rect width="{WIDTH}" height="{height}" fill="#fff"/>"##
         );
+        if !self.caption.is_empty() {
+            let _ = write!(svg, "<desc>{}</desc>", escape(&self.caption));
+        }
         let _ = write!(
             svg,
             r##"<text x="{}" y="20" font-size="14" font-weight="bold">{}</text>"##,
@@ -217,7 +225,7 @@ impl Plot {
             escape(&self.title)
         );
         // Frame, ticks, grid.
-        let (x0, x1, y0, y1) = (LEFT, WIDTH - RIGHT, HEIGHT - BOTTOM, TOP);
+        let (x0, x1, y0, y1) = (LEFT, WIDTH - RIGHT, height - BOTTOM, TOP);
         let _ = write!(
             svg,
             r##"<rect x="{x0}" y="{y1}" width="{}" height="{}" fill="none" stroke="#333"/>"##,
@@ -249,7 +257,7 @@ impl Plot {
             svg,
             r##"<text x="{:.1}" y="{}" text-anchor="middle">{}</text>"##,
             (x0 + x1) / 2.0,
-            HEIGHT - 14.0,
+            height - 14.0,
             escape(&self.x_label)
         );
         let _ = write!(

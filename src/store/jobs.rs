@@ -36,7 +36,7 @@ pub struct FinishedJob {
 }
 
 /// A worker that holds a lease now.
-#[derive(Clone, Debug, serde::Serialize, utoipa::ToSchema)]
+#[derive(Clone, Debug, serde::Serialize, sqlx::FromRow, utoipa::ToSchema)]
 pub struct ActiveWorker {
     pub owner: String,
     pub running: i64,
@@ -47,21 +47,14 @@ pub struct ActiveWorker {
 impl Store {
     /// Lease owners with running jobs.
     pub async fn active_workers(&self) -> Result<Vec<ActiveWorker>, StoreError> {
-        let t = self.now();
-        let rows = sqlx::query(
-            "SELECT lease_owner, COUNT(*) AS running, MIN(lease_expires) AS expires
+        Ok(sqlx::query_as::<_, ActiveWorker>(
+            "SELECT COALESCE(lease_owner, '') AS owner, COUNT(*) AS running,
+                    COALESCE(MIN(lease_expires) - ?, 0.0) AS lease_left_seconds
              FROM jobs WHERE state = 'running' GROUP BY lease_owner ORDER BY lease_owner",
         )
+        .bind(self.now())
         .fetch_all(&self.reader)
-        .await?;
-        Ok(rows
-            .iter()
-            .map(|r| ActiveWorker {
-                owner: r.get("lease_owner"),
-                running: r.get("running"),
-                lease_left_seconds: r.get::<f64, _>("expires") - t,
-            })
-            .collect())
+        .await?)
     }
 
     /// Claims the oldest queued job of an active campaign for `owner`.

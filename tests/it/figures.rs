@@ -56,23 +56,34 @@ fn the_master_plot_slope_is_the_fitted_exponent_for_every_quantity() {
         (Quantity::DEff, 1.2, 1.2),
     ] {
         let fit = exact_fit(quantity, 0.25, 3.0, exponent);
-        let points = data::distance_points(&fit);
+        let points = data::distance_points(&fit, 0.25);
         assert_eq!(points.len(), 5);
         let measured = data::log_log_slope(&points).unwrap();
         assert!((measured - slope).abs() < 1e-9, "{quantity:?}: {measured}");
         // The drawn law passes through every point (against v0^2 - vc^2,
         // and against v0^2 it is the same curve shifted).
-        let line = data::log_log_slope(&data::power_law_line(&fit, true)).unwrap();
+        let line = data::log_log_slope(&data::power_law_line(&fit, Some(0.25))).unwrap();
         assert!((line - slope).abs() < 1e-9, "{quantity:?} line: {line}");
-        let shifted = data::power_law_line(&fit, false);
-        for ((x, y, _), (d, y2, _)) in shifted.iter().zip(data::power_law_line(&fit, true)) {
+        let shifted = data::power_law_line(&fit, None);
+        for ((x, y, _), (d, y2, _)) in shifted.iter().zip(data::power_law_line(&fit, Some(0.25))) {
             assert!((x - 0.0625 - d).abs() < 1e-12 && (y - y2).abs() < 1e-12 * y.abs());
         }
     }
-    // No fit, no points: the figure says what is missing instead.
-    let mut none = exact_fit(Quantity::Tau, 0.25, 3.0, 1.7);
-    none.vc = None;
-    assert!(data::distance_points(&none).is_empty());
+    // Another quantity's fit on tau's axis: its points sit at tau's
+    // distance (one v0, one x), its own law still passes through them.
+    let tau = exact_fit(Quantity::Tau, 0.25, 3.0, 1.7);
+    let mut chi4 = exact_fit(Quantity::Chi4Peak, 0.2, 1.0, 0.5);
+    chi4.source = tau.source.clone();
+    let fits = vec![tau, chi4.clone()];
+    let vc = data::axis_vc(&fits, 3.8, &chi4.source).unwrap();
+    assert_eq!(vc, 0.25);
+    let pts = data::distance_points(&chi4, vc);
+    assert!((pts[0].0 - (0.09 - 0.0625)).abs() < 1e-12);
+    let law = data::power_law_line(&chi4, Some(vc));
+    let at = |x: f64| 1.0 * (x + 0.0625 - 0.04f64).powf(-0.5);
+    for (x, y, _) in &law {
+        assert!((y - at(*x)).abs() < 1e-9 * y, "{x} {y}");
+    }
 }
 
 fn summary(v0: f64, n: usize, tau: f64) -> Summary {
@@ -99,12 +110,31 @@ fn the_angell_axis_puts_v_g_at_one_and_the_arrhenius_line_ends_at_a_thousand() {
     let xs: Vec<f64> = points.iter().map(|p| p.0).collect();
     assert!((xs[2] - 1.0).abs() < 1e-12, "{xs:?}");
     assert!((xs[0] - 0.36).abs() < 1e-12, "{xs:?}");
-    let line = data::arrhenius_line(10.0);
-    assert_eq!((line[0].0, line[0].1), (0.0, 10.0));
+    // Through the fastest point (x = 0.36, tau = 10) and (1, 10^3),
+    // straight in log tau.
+    let line = data::arrhenius_line(0.36, 10.0);
     let end = line.last().unwrap();
     assert!((end.0 - 1.0).abs() < 1e-12 && (end.1 - 1e3).abs() < 1e-9);
-    // Straight in log tau: the midpoint is the geometric mean.
-    assert!((line[10].1 - (10.0f64 * 1e3).sqrt()).abs() < 1e-9);
+    let slope = (1e3f64.ln() - 10f64.ln()) / 0.64;
+    for (x, y, _) in &line {
+        assert!((y.ln() - (10f64.ln() + slope * (x - 0.36))).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn the_line_through_the_origin_is_weighted_by_the_errors() {
+    // Three points on y = 2x with small errors and an outlier with a large
+    // one: the slope stays near 2; without errors a point is left out.
+    let pts = vec![
+        (1.0, 2.0, Some(0.01)),
+        (2.0, 4.0, Some(0.01)),
+        (3.0, 6.0, Some(0.01)),
+        (1.0, 10.0, Some(100.0)),
+        (5.0, 50.0, None),
+    ];
+    let r = data::slope_through_origin(&pts).unwrap();
+    assert!((r - 2.0).abs() < 1e-6, "{r}");
+    assert_eq!(data::slope_through_origin(&vec![(1.0, 1.0, None)]), None);
 }
 
 #[test]
