@@ -10,7 +10,7 @@ use axum::http::request::Parts;
 use axum::http::StatusCode;
 use serde::de::DeserializeOwned;
 
-use crate::campaign::{check_json_syntax, parse_json_as};
+use crate::campaign::{check_json_syntax, parse_json_object};
 use crate::job::FieldError;
 
 use super::{ApiError, BODY_LIMIT};
@@ -55,7 +55,7 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for JsonBody<T> {
 pub fn decode<T: DeserializeOwned>(raw: &[u8]) -> Result<T, ApiError> {
     let answer = |status, e: FieldError| ApiError::field(status, &e.field, e.to_string());
     check_json_syntax(raw).map_err(|e| answer(StatusCode::BAD_REQUEST, e))?;
-    parse_json_as(raw).map_err(|e| answer(StatusCode::UNPROCESSABLE_ENTITY, e))
+    parse_json_object(raw).map_err(|e| answer(StatusCode::UNPROCESSABLE_ENTITY, e))
 }
 
 /// The `{id}` of a campaign route.

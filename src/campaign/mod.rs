@@ -6,6 +6,6 @@ mod spec;
 
 pub use expand::{check_job_count, expand, grid_key, run_lengths, ExpandedJob};
 pub use spec::{
-    check_json_syntax, parse_json, parse_json_as, parse_toml, CampaignSpec, Grid, Limits, Model,
-    Observe, Run, RunLength, Seeds,
+    check_json_syntax, parse_json, parse_json_as, parse_json_object, parse_toml, CampaignSpec,
+    Grid, Limits, Model, Observe, Run, RunLength, Seeds,
 };

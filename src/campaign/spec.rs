@@ -113,6 +113,12 @@ pub fn check_json_syntax(text: &[u8]) -> Result<(), FieldError> {
 /// shape names the field by its path.
 pub fn parse_json_as<T: serde::de::DeserializeOwned>(text: &[u8]) -> Result<T, FieldError> {
     check_json_syntax(text)?;
+    parse_json_object(text)
+}
+
+/// [`parse_json_as`] for text already known to be JSON
+/// ([`check_json_syntax`]): the object check and the typed parse.
+pub fn parse_json_object<T: serde::de::DeserializeOwned>(text: &[u8]) -> Result<T, FieldError> {
     // Every body and spec is an object; serde would also read a struct
     // from an array of its fields in order, which no one means.
     if text.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {

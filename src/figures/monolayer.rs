@@ -5,6 +5,7 @@
 
 use std::fmt::Write;
 
+use super::svg::escape;
 use crate::sim::snapshot::Snapshot;
 
 /// What the colour of a cell shows.
@@ -83,12 +84,6 @@ fn range(values: &[f64]) -> (f64, f64) {
     } else {
         (lo, lo + 1.0)
     }
-}
-
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
 }
 
 /// The SVG of the panels; with none, a frame that says what is `missing`.

@@ -168,7 +168,8 @@ fn format_number(v: f64, step: f64) -> String {
     format!("{v:.decimals$}")
 }
 
-fn escape(s: &str) -> String {
+/// Text as SVG/XML character data.
+pub(super) fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
