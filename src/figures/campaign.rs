@@ -835,8 +835,7 @@ fn beta(a: &CampaignAnalysis) -> Plot {
 
 /// A law sampled evenly in log t over `[from, to]`, where it lies in (0, 1).
 fn law_points(from: f64, to: f64, law: &dyn Fn(f64) -> f64) -> Points {
-    (0..=30)
-        .map(|i| from * (to / from).powf(i as f64 / 30.0))
+    data::log_space(from, to, 30)
         .map(|t| (t, law(t), None))
         .filter(|q| q.1 > 0.0 && q.1 < 1.0)
         .collect()

@@ -41,8 +41,7 @@ pub fn power_law_line(fit: &FitRow, axis: Option<f64>) -> Points {
         return Vec::new();
     }
     // Evenly in log: the line is straight on the log axes it is drawn on.
-    (0..=40)
-        .map(|i| lo * (hi / lo).powf(i as f64 / 40.0))
+    log_space(lo, hi, 40)
         .map(|d| {
             let v2 = d + vc * vc;
             let x = axis.map_or(v2, |a| v2 - a * a);
@@ -70,15 +69,25 @@ pub fn axis_vc(fits: &[FitRow], p0: f64, source: &str) -> Option<f64> {
 /// The slope of `y = r x` through the origin, weighted by the errors of `y`
 /// (points without an error, or with a zero one, are left out).
 pub fn slope_through_origin(points: &Points) -> Option<f64> {
-    let (mut sxy, mut sxx) = (0.0, 0.0);
-    for &(x, y, e) in points {
-        if let Some(e) = e.filter(|e| *e > 0.0) {
-            let w = 1.0 / (e * e);
-            sxy += w * x * y;
-            sxx += w * x * x;
-        }
-    }
+    through_origin(
+        points
+            .iter()
+            .filter_map(|&(x, y, e)| e.filter(|e| *e > 0.0).map(|e| (x, y, 1.0 / (e * e)))),
+    )
+}
+
+/// Weighted least squares of `y = r x` over `(x, y, weight)`.
+fn through_origin(points: impl Iterator<Item = (f64, f64, f64)>) -> Option<f64> {
+    let (sxy, sxx) = points.fold((0.0, 0.0), |(sxy, sxx), (x, y, w)| {
+        (sxy + w * x * y, sxx + w * x * x)
+    });
     (sxx > 0.0).then(|| sxy / sxx)
+}
+
+/// `n + 1` values from `from` to `to`, evenly spaced in log: a curve drawn
+/// through them is smooth on log axes.
+pub fn log_space(from: f64, to: f64, n: usize) -> impl Iterator<Item = f64> {
+    (0..=n).map(move |i| from * (to / from).powf(i as f64 / n as f64))
 }
 
 /// The Angell plot's points: `tau` against `v_g^2 / v0^2`, where `v_g` is
@@ -115,9 +124,9 @@ pub fn t_peak_against_tau(rows: &[Summary]) -> (Points, Option<f64>) {
     if points.len() < 2 {
         return (points, None);
     }
-    let sxy: f64 = points.iter().map(|p| p.0 * p.1).sum();
-    let sxx: f64 = points.iter().map(|p| p.0 * p.0).sum();
-    (points, Some(sxy / sxx))
+    let pairs = points.iter().map(|p| (p.0, p.1, 1.0));
+    let c = through_origin(pairs);
+    (points, c)
 }
 
 /// The slope of `ln y` against `ln x` over points, weighted by their
