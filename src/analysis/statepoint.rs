@@ -15,9 +15,7 @@ use super::bootstrap::{generator, resample, std_dev, RESAMPLES};
 use super::flags::Flags;
 use super::linefit::line;
 use crate::sim::observe::LagSums;
-
-/// The value of Fs that defines tau.
-pub const TAU_LEVEL: f64 = 0.3;
+pub use crate::sim::observe::TAU_LEVEL;
 
 /// One seed's contribution.
 #[derive(Clone, Debug, PartialEq)]

@@ -15,24 +15,32 @@ use crate::job::FieldError;
 
 use super::{ApiError, BODY_LIMIT};
 
-/// The raw body, within the body limit; for bodies decoded off the runtime.
-pub struct RawBody(pub Bytes);
+/// The raw body, within `LIMIT` bytes; for bodies decoded off the runtime.
+pub struct RawBody<const LIMIT: usize = BODY_LIMIT>(pub Bytes);
 
-impl<S: Send + Sync> FromRequest<S> for RawBody {
+impl<S: Send + Sync, const LIMIT: usize> FromRequest<S> for RawBody<LIMIT> {
     type Rejection = ApiError;
 
-    async fn from_request(request: Request, state: &S) -> Result<Self, ApiError> {
-        Bytes::from_request(request, state)
+    async fn from_request(request: Request, _state: &S) -> Result<Self, ApiError> {
+        axum::body::to_bytes(request.into_body(), LIMIT)
             .await
             .map(RawBody)
-            .map_err(|rejection| {
-                let status = rejection.status();
-                let message = if status == StatusCode::PAYLOAD_TOO_LARGE {
-                    format!("the body is larger than {BODY_LIMIT} bytes")
+            .map_err(|e| {
+                let too_large = std::error::Error::source(&e)
+                    .is_some_and(|inner| inner.is::<http_body_util::LengthLimitError>());
+                if too_large {
+                    ApiError::field(
+                        StatusCode::PAYLOAD_TOO_LARGE,
+                        "body",
+                        format!("the body is larger than {LIMIT} bytes"),
+                    )
                 } else {
-                    rejection.body_text()
-                };
-                ApiError::field(status, "body", message)
+                    ApiError::field(
+                        StatusCode::BAD_REQUEST,
+                        "body",
+                        format!("the body could not be read: {e}"),
+                    )
+                }
             })
     }
 }
@@ -44,7 +52,7 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for JsonBody<T> {
     type Rejection = ApiError;
 
     async fn from_request(request: Request, state: &S) -> Result<Self, ApiError> {
-        let RawBody(raw) = RawBody::from_request(request, state).await?;
+        let RawBody(raw) = RawBody::<BODY_LIMIT>::from_request(request, state).await?;
         decode(&raw).map(JsonBody)
     }
 }

@@ -12,7 +12,7 @@ pub mod workers;
 
 use std::sync::Arc;
 
-use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::extract::{Request, State};
 use axum::http::{header, Method, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::Response;
@@ -33,6 +33,10 @@ pub use error::ApiError;
 
 /// Largest request body accepted (a campaign spec is a few kB).
 pub const BODY_LIMIT: usize = 1 << 20;
+
+/// Largest result a pilot may deliver: a result is a few kB of sums, but a
+/// snapshot adds about 320 bytes a cell (`job::MAX_SNAPSHOT_CELLS` fits).
+pub const RESULT_BODY_LIMIT: usize = 64 << 20;
 
 /// What every handler can reach.
 #[derive(Clone)]
@@ -96,7 +100,6 @@ pub fn app(state: AppState) -> Router {
             )
         })
         .layer(middleware::from_fn_with_state(state.clone(), require_token))
-        .layer(DefaultBodyLimit::max(BODY_LIMIT))
         // A panicking handler is answered 500 (and logged) instead of
         // dropping the connection; every request is traced at debug level.
         .layer(CatchPanicLayer::custom(panicked))

@@ -14,6 +14,7 @@ use crate::protocol::{
 
 use super::error::ErrorBody;
 use super::extract::{decode, JsonBody, RawBody};
+use super::RESULT_BODY_LIMIT;
 use super::{blocking, ApiError, AppState};
 
 /// Claims the next queued job under a lease.
@@ -112,9 +113,10 @@ pub async fn heartbeat(
     ))]
 pub async fn result(
     State(state): State<AppState>,
-    RawBody(raw): RawBody,
+    RawBody(raw): RawBody<RESULT_BODY_LIMIT>,
 ) -> Result<Json<Accepted>, ApiError> {
-    // A result is up to a MB of numbers: decode and check it off the runtime.
+    // A result with a snapshot is megabytes: decode and check it off the
+    // runtime.
     let (delivery, checked) = blocking(move || {
         decode::<Delivery>(&raw).map(|d| {
             let checked = d.result.check(&d.hash);

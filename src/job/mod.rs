@@ -9,4 +9,4 @@ mod spec;
 
 pub use run::{run_job, run_job_until, JobError};
 pub use sections::{default_t_lag_max, Model, Observe, Run};
-pub use spec::{FieldError, JobResult, JobSpec, Observable};
+pub use spec::{FieldError, JobResult, JobSpec, Observable, MAX_SNAPSHOT_CELLS};

@@ -1,9 +1,10 @@
 //! Running a job: the initial mesh, the equilibration, the sampled run.
 
+use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use crate::sim::observe::Sampler;
+use crate::sim::observe::{LagSums, Sampler, TAU_LEVEL};
 use crate::sim::snapshot::{snapshot, DisplacementTracker};
 use crate::sim::{initial_mesh, JobStreams, SimError, Simulation, SIM_VERSION};
 
@@ -54,6 +55,19 @@ impl From<SimError> for JobError {
     }
 }
 
+/// The job's own tau, in samples: the first lag where its Fs has fallen to
+/// the level that defines tau (`None` when Fs is not measured or does not
+/// fall that far).
+fn own_tau(lags: &[u64], sums: &LagSums, measured: bool) -> Option<u64> {
+    if !measured {
+        return None;
+    }
+    lags.iter()
+        .zip(sums.n.iter().zip(&sums.sum_fs))
+        .find(|&(&lag, (&n, &sum))| lag > 0 && n > 0 && sum / n as f64 <= TAU_LEVEL)
+        .map(|(&lag, _)| lag)
+}
+
 /// Runs one job to its result. Deterministic: the same spec gives the same
 /// result, bit for bit, but for `wall_seconds`.
 pub fn run_job(spec: &JobSpec) -> Result<JobResult, JobError> {
@@ -87,19 +101,41 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
         .collect();
     let sampling = plan.fs || plan.msd || plan.shape;
     let mut sampler = Sampler::new(plan.clone(), &sim.mesh);
-    // The snapshot follows the cells through its last `tracked` samples.
-    let tracked = spec.observe.snapshot.then(|| {
-        ((spec.snapshot_lag() / spec.observe.dt_sample).round() as u64).clamp(1, samples.max(1))
-    });
-    let looping = sampling || tracked.is_some();
-    let mut tracker = None;
+    // The snapshot's candidate lags, in samples: the one asked for, or every
+    // lag of Fs (the job's own tau is chosen among them once Fs is known).
+    let candidates: BTreeSet<u64> = match (spec.observe.snapshot, spec.observe.snapshot_lag) {
+        (false, _) => BTreeSet::new(),
+        (true, Some(lag)) => BTreeSet::from([
+            ((lag / spec.observe.dt_sample).round() as u64).clamp(1, samples.max(1))
+        ]),
+        (true, None) => {
+            let lags: BTreeSet<u64> = plan
+                .lags
+                .iter()
+                .copied()
+                .filter(|&k| k > 0 && k <= samples)
+                .collect();
+            if lags.is_empty() {
+                BTreeSet::from([samples.max(1)])
+            } else {
+                lags
+            }
+        }
+    };
+    let longest = candidates.last().copied();
+    let looping = sampling || longest.is_some();
+    let mut tracker: Option<DisplacementTracker> = None;
     if looping {
         for i in 0..samples {
             if stop.load(Ordering::Relaxed) {
                 return Err(JobError::Cancelled);
             }
-            if tracked == Some(samples - i) {
+            let left = samples - i;
+            if longest == Some(left) {
                 tracker = Some(DisplacementTracker::start(&sim.mesh));
+            }
+            if let Some(t) = tracker.as_mut().filter(|_| candidates.contains(&left)) {
+                t.mark(left);
             }
             sim.run_steps(steps_per_sample)?;
             if sampling {
@@ -110,11 +146,19 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
             }
         }
     }
-    let snapshot = tracked.map(|k| {
+    let observations = sampler.finish();
+    let snapshot = longest.map(|longest| {
+        let lag = match spec.observe.snapshot_lag {
+            Some(_) => longest,
+            None => own_tau(&plan.lags, &observations.sums, plan.fs)
+                .filter(|k| candidates.contains(k))
+                .unwrap_or(longest),
+        };
+        let displacements = tracker.as_ref().and_then(|t| t.displacements_since(lag));
         snapshot(
             &sim.mesh,
-            tracker.as_ref(),
-            k.min(samples) as f64 * spec.observe.dt_sample,
+            displacements.as_deref(),
+            lag as f64 * spec.observe.dt_sample,
         )
     });
     // Whatever is left after the last whole sample (or all of it when
@@ -128,7 +172,6 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
     run_steps_until(&mut sim, run_steps - done, stop)?;
     sim.check()?;
 
-    let observations = sampler.finish();
     let tracked = plan.fs || plan.msd;
     let keep = |wanted: bool, v: Vec<f64>| if wanted { v } else { Vec::new() };
     Ok(JobResult {

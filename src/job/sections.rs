@@ -117,7 +117,9 @@ pub struct Observe {
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub snapshot: bool,
     /// The lag of the snapshot's displacements, at most `t_run` (default:
-    /// the job's `t_lag_max`).
+    /// the job's own tau, the first lag where its Fs falls to 0.3, where
+    /// the mobile regions stand out; `t_lag_max` when Fs does not fall
+    /// that far or is not measured).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub snapshot_lag: Option<f64>,
 }

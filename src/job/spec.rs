@@ -218,6 +218,10 @@ fn whole(ratio: f64) -> Option<u64> {
     ((ratio - r).abs() <= 1e-9 * r.max(1.0) && r >= 1.0).then_some(r as u64)
 }
 
+/// Largest N that may ask for a snapshot: about 32 MB of JSON, which the
+/// service's limit on result bodies admits.
+pub const MAX_SNAPSHOT_CELLS: usize = 100_000;
+
 impl JobSpec {
     /// A spec with the given state point and every default.
     pub fn new(n: usize, v0: f64, p0: f64, seed: u64) -> Self {
@@ -232,21 +236,13 @@ impl JobSpec {
             .unwrap_or_else(|| default_t_lag_max(self.run.t_run))
     }
 
-    /// The lag of the snapshot's displacements: the value given, else the
-    /// longest lag.
-    pub fn snapshot_lag(&self) -> f64 {
-        self.observe.snapshot_lag.unwrap_or_else(|| self.lag_max())
-    }
-
     /// The spec with every default filled in (what a result echoes and a
-    /// job's identity is taken of). The snapshot's lag only when a snapshot
-    /// is asked for, so jobs without one keep their identity.
+    /// job's identity is taken of). A snapshot's lag left out stays out: it
+    /// is the job's own tau, known only once it has run (the snapshot says
+    /// which lag it took).
     pub fn resolved(&self) -> JobSpec {
         let mut spec = self.clone();
         spec.observe.t_lag_max = Some(self.lag_max());
-        if spec.observe.snapshot {
-            spec.observe.snapshot_lag = Some(self.snapshot_lag());
-        }
         spec
     }
 
@@ -270,6 +266,15 @@ impl JobSpec {
     /// Checks every field; the first problem found is returned.
     pub fn validate(&self) -> Result<(), FieldError> {
         validate_cell_count(self.n)?;
+        if self.observe.snapshot && self.n > MAX_SNAPSHOT_CELLS {
+            return Err(FieldError::new(
+                "snapshot",
+                format!(
+                    "a snapshot is about 320 bytes a cell, and a pilot's result must fit the service's limit on result bodies: at most N = {MAX_SNAPSHOT_CELLS}, got {}; leave it out at this N",
+                    self.n
+                ),
+            ));
+        }
         validate_shape_index(self.p0)?;
         self.dynamics().validate()?;
         let time = |name: &str, x: f64, allow_zero: bool| -> Result<(), FieldError> {

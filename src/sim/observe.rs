@@ -38,6 +38,10 @@ pub enum Displacement {
     CageRelative,
 }
 
+/// The value of Fs that defines tau (the analysis's tau, and a snapshot's
+/// default lag).
+pub const TAU_LEVEL: f64 = 0.3;
+
 /// What to sample and when, in whole steps and samples.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SamplingPlan {

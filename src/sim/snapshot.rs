@@ -30,13 +30,16 @@ pub struct Snapshot {
     pub cells: Vec<SnapshotCell>,
 }
 
-/// Follows every cell's centroid through the last `lag` of a run, by
-/// minimum-image steps between samples (a cell moves far less than half the
-/// box between two samples), so the displacement is unwrapped.
+/// Follows every cell's centroid through the end of a run by minimum-image
+/// steps between samples (a cell moves far less than half the box between
+/// two samples), so its motion is unwrapped. A mark keeps the motion so far
+/// under a key; displacements are taken since a mark, so one pass serves
+/// every candidate lag.
 #[derive(Clone, Debug)]
 pub struct DisplacementTracker {
     last: Vec<Vec2>,
     moved: Vec<Vec2>,
+    marks: Vec<(u64, Vec<Vec2>)>,
     local: Vec<Vec2>,
 }
 
@@ -54,6 +57,7 @@ impl DisplacementTracker {
         DisplacementTracker {
             moved: vec![[0.0, 0.0]; last.len()],
             last,
+            marks: Vec::new(),
             local,
         }
     }
@@ -68,25 +72,38 @@ impl DisplacementTracker {
         }
     }
 
-    /// Each cell's displacement length, less the mean displacement.
-    pub fn displacements(&self) -> Vec<f64> {
-        let n = self.moved.len().max(1) as f64;
-        let mean = self
+    /// Keeps the motion so far under `key`.
+    pub fn mark(&mut self, key: u64) {
+        self.marks.push((key, self.moved.clone()));
+    }
+
+    /// Each cell's displacement length since the mark `key`, less the mean
+    /// displacement; `None` without such a mark.
+    pub fn displacements_since(&self, key: u64) -> Option<Vec<f64>> {
+        let (_, then) = self.marks.iter().find(|(k, _)| *k == key)?;
+        let moved: Vec<Vec2> = self
             .moved
             .iter()
-            .fold([0.0, 0.0], |m, d| [m[0] + d[0], m[1] + d[1]]);
-        let mean = [mean[0] / n, mean[1] / n];
-        self.moved
+            .zip(then)
+            .map(|(now, then)| [now[0] - then[0], now[1] - then[1]])
+            .collect();
+        let n = moved.len().max(1) as f64;
+        let sum = moved
             .iter()
-            .map(|d| ((d[0] - mean[0]).powi(2) + (d[1] - mean[1]).powi(2)).sqrt())
-            .collect()
+            .fold([0.0, 0.0], |m, d| [m[0] + d[0], m[1] + d[1]]);
+        let mean = [sum[0] / n, sum[1] / n];
+        Some(
+            moved
+                .iter()
+                .map(|d| ((d[0] - mean[0]).powi(2) + (d[1] - mean[1]).powi(2)).sqrt())
+                .collect(),
+        )
     }
 }
 
-/// The snapshot of `mesh`, with the displacements of `tracker` (if any)
-/// over `lag`.
-pub fn snapshot(mesh: &Mesh, tracker: Option<&DisplacementTracker>, lag: f64) -> Snapshot {
-    let displacements = tracker.map(DisplacementTracker::displacements);
+/// The snapshot of `mesh`, with each cell's displacement (if any) over
+/// `lag`.
+pub fn snapshot(mesh: &Mesh, displacements: Option<&[f64]>, lag: f64) -> Snapshot {
     let mut local = Vec::new();
     let cells = (0..mesh.cell_count())
         .map(|c| {
@@ -98,7 +115,7 @@ pub fn snapshot(mesh: &Mesh, tracker: Option<&DisplacementTracker>, lag: f64) ->
                     .map(|p| [origin[0] + p[0], origin[1] + p[1]])
                     .collect(),
                 shape_index: perimeter / area.sqrt(),
-                displacement: displacements.as_ref().map(|d| d[c]),
+                displacement: displacements.map(|d| d[c]),
             }
         })
         .collect();

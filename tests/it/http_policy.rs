@@ -84,7 +84,8 @@ fn every_body_route_answers_bad_json_the_same_way() {
         with_body, tested,
         "routes with a body, in the document and here"
     );
-    let big = format!("{{\"pad\": \"{}\"}}", "x".repeat(1 << 20));
+    // One byte over each route's limit: results carry snapshots.
+    let over = |limit: usize| format!("{{\"pad\": \"{}\"}}", "x".repeat(limit));
     for (route, wrong, field, right) in routes {
         // Not JSON is a 400 before any shape is looked at; JSON that is not
         // an object is a wrong shape, a 422.
@@ -122,10 +123,15 @@ fn every_body_route_answers_bad_json_the_same_way() {
         );
         let (status, body) = server.post(route, r#"{"surprise": 1}"#);
         assert_eq!(status, 422, "{route} unknown field: {body}");
-        let (status, body) = server.post(route, &big);
+        let limit = if route == "/api/workers/result" {
+            avmfss::api::RESULT_BODY_LIMIT
+        } else {
+            avmfss::api::BODY_LIMIT
+        };
+        let (status, body) = server.post(route, &over(limit));
         assert_eq!(status, 413, "{route} too large: {body}");
         assert!(
-            body["error"].as_str().unwrap().contains("1048576"),
+            body["error"].as_str().unwrap().contains(&limit.to_string()),
             "{route}: {body}"
         );
     }

@@ -224,11 +224,12 @@ fn the_readme_table_of_defaults_is_the_code_s() {
                 "required" => assert!(["N", "v0", "p0", "seed"].contains(&name.as_str()), "{name}"),
                 // Documented as depending on t_run; checked in the test above.
                 "min(100, t_run)" => assert_eq!(name, "t_lag_max"),
-                "t_lag_max" => {
+                // Known once the job has run; tests/it/snapshot.rs checks it.
+                "the job's tau" => {
                     assert_eq!(name, "snapshot_lag");
                     let mut s = spec.clone();
                     s.observe.snapshot = true;
-                    assert_eq!(s.snapshot_lag(), s.lag_max());
+                    assert_eq!(s.resolved().observe.snapshot_lag, None);
                 }
                 "false" if value.is_null() => {
                     assert_eq!(name, "snapshot");

@@ -25,9 +25,20 @@ fn a_snapshot_tiles_the_box_and_leaves_the_trajectory_alone() {
     let s = with.snapshot.as_ref().expect("asked for");
     assert_eq!(s.cells.len(), 64);
     assert!((s.box_length - 8.0).abs() < 1e-12);
-    // The default lag is t_lag_max (here min(100, t_run) = 30).
-    assert!((s.lag - 30.0).abs() < 1e-9, "{}", s.lag);
-    assert_eq!(with.spec.observe.snapshot_lag, Some(30.0));
+    // The default lag is the job's own tau: the first lag where its Fs has
+    // fallen to 0.3 (this fluid state point gets there well inside t_run).
+    let fs = |j: usize| with.sum_fs[j] / with.n[j] as f64;
+    let first = (1..with.lags.len())
+        .find(|&j| fs(j) <= 0.3)
+        .expect("Fs decays");
+    assert!(with.lags[first] < 30.0);
+    assert!(
+        (s.lag - with.lags[first]).abs() < 1e-9,
+        "{} {:?}",
+        s.lag,
+        with.lags
+    );
+    assert_eq!(with.spec.observe.snapshot_lag, None);
     // The polygons tile the box: their areas sum to L^2 (a confluent sheet).
     let area: f64 = s
         .cells
@@ -60,7 +71,9 @@ fn a_short_lag_moves_cells_less_than_a_long_one() {
     let mut short = spec(true);
     short.observe.snapshot_lag = Some(1.0);
     let short = run_job(&short).unwrap();
-    let long = run_job(&spec(true)).unwrap();
+    let mut long = spec(true);
+    long.observe.snapshot_lag = Some(30.0);
+    let long = run_job(&long).unwrap();
     let mean = |r: &avmfss::job::JobResult| {
         let s = r.snapshot.as_ref().unwrap();
         assert!(s.cells.iter().all(|c| c.displacement.is_some()));
@@ -79,6 +92,38 @@ fn a_short_lag_moves_cells_less_than_a_long_one() {
         mean(&short)
     );
     assert!((short.snapshot.as_ref().unwrap().lag - 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn the_default_lag_is_the_job_s_tau_or_t_lag_max_when_fs_stays_high() {
+    // Asked for explicitly, the lag the default chose gives the same
+    // snapshot: one pass keeps every candidate lag.
+    let default = run_job(&spec(true)).unwrap();
+    let chosen = default.snapshot.as_ref().unwrap();
+    let mut explicit = spec(true);
+    explicit.observe.snapshot_lag = Some(chosen.lag);
+    let explicit = run_job(&explicit).unwrap();
+    let explicit = explicit.snapshot.as_ref().unwrap();
+    assert_eq!(explicit.lag, chosen.lag);
+    // Equal but for rounding: there the motion is summed from the lag on,
+    // here from t_lag_max on less the motion up to the lag.
+    for (a, b) in explicit.cells.iter().zip(&chosen.cells) {
+        assert_eq!(a.polygon, b.polygon);
+        let (a, b) = (a.displacement.unwrap(), b.displacement.unwrap());
+        assert!((a - b).abs() < 1e-12, "{a} {b}");
+    }
+    // A solid that barely moves: Fs stays near 1, the lag is t_lag_max.
+    let mut solid = spec(true);
+    solid.v0 = 0.01;
+    solid.p0 = 3.5;
+    let solid = run_job(&solid).unwrap();
+    assert!(solid.sum_fs.last().unwrap() / *solid.n.last().unwrap() as f64 > 0.9);
+    assert!((solid.snapshot.as_ref().unwrap().lag - 30.0).abs() < 1e-9);
+    // Without Fs measured, the default is t_lag_max too.
+    let mut blind = spec(true);
+    blind.observables = vec![avmfss::job::Observable::Msd];
+    let blind = run_job(&blind).unwrap();
+    assert!((blind.snapshot.as_ref().unwrap().lag - 30.0).abs() < 1e-9);
 }
 
 #[test]
@@ -124,8 +169,26 @@ fn snapshot_lag_needs_a_snapshot_and_a_lag_within_the_run() {
         expand(&without, &Limits::default()).unwrap(),
     );
     assert!(a[0].spec.observe.snapshot);
-    assert_eq!(a[0].spec.observe.snapshot_lag, Some(100.0));
+    assert_eq!(a[0].spec.observe.snapshot_lag, None);
     assert_ne!(a[0].hash, b[0].hash);
     let text = serde_json::to_string(&b[0].spec).unwrap();
     assert!(!text.contains("snapshot"), "{text}");
+}
+
+#[test]
+fn the_largest_snapshot_allowed_fits_a_pilot_s_result_body() {
+    let result = run_job(&spec(true)).unwrap();
+    let bytes = serde_json::to_vec(&result.snapshot).unwrap().len();
+    let per_cell = bytes as f64 / 64.0;
+    // Larger meshes have longer coordinates at most by a digit or two.
+    let largest = avmfss::job::MAX_SNAPSHOT_CELLS as f64 * per_cell * 1.25;
+    assert!(
+        largest < avmfss::api::RESULT_BODY_LIMIT as f64,
+        "{per_cell} bytes a cell"
+    );
+    let mut over = spec(true);
+    over.n = avmfss::job::MAX_SNAPSHOT_CELLS + 2;
+    assert_eq!(over.validate().unwrap_err().field, "snapshot");
+    over.observe.snapshot = false;
+    over.validate().unwrap();
 }
