@@ -9,7 +9,6 @@ use crate::analysis::statepoint::{Curves, Summary};
 use super::data::{self, Points};
 use super::monolayer::{self, Colour, Panel};
 use super::svg::{Plot, Series};
-use crate::sim::snapshot::Snapshot;
 
 /// One figure: its name (in URLs and file names), its caption, and how it
 /// is drawn.
@@ -63,7 +62,7 @@ pub const FIGURES: &[Figure] = &[
     Figure { name: "t_peak", caption: "the time of the chi4 peak against tau, with the fitted t_peak = c tau", draw: Draw::Plot(t_peak) },
     Figure { name: "chi4_power", caption: "chi4 peak against v0^2 - vc^2 (vc of the tau fit from the same source, so one v0 sits at one x in every figure) with its power law (delta, fitted with its own vc)", draw: Draw::Plot(chi4_power) },
     Figure { name: "chi4_peak", caption: "chi4 peak against N per v0", draw: Draw::Plot(chi4_peak) },
-    Figure { name: "collapse_d", caption: "collapse of the chi4 peak: chi4_peak / chi4_inf against N / xi_d^2", draw: Draw::Plot(collapse_d) },
+    Figure { name: "collapse_d", caption: "collapse of the chi4 peak: chi4_peak / chi4_inf against N / xi_d^2; inset: xi_d against v0^2 - vc^2 with its power law (slope nu; also drawn alone as xi_d_power)", draw: Draw::Plot(collapse_d) },
     Figure { name: "xi_d_power", caption: "xi_d against v0^2 - vc^2 (vc of the collapse-plateau tau fit) with its power law (nu, fitted with its own vc)", draw: Draw::Plot(xi_d_power) },
     Figure { name: "xi_tau", caption: "xi_d against tau_inf (both from the collapses) on log axes: slope 1/z", draw: Draw::Plot(xi_tau) },
     Figure { name: "tau_n", caption: "tau against N per v0", draw: Draw::Plot(tau_n) },
@@ -106,27 +105,10 @@ pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Drawing> {
     })
 }
 
-/// Per N, the snapshot of the slowest state point (the largest tau; the
-/// smallest v0 where tau is unknown).
+/// Per N, the snapshot of the slowest state point.
 fn slowest_snapshots(a: &CampaignAnalysis) -> Vec<Panel<'_>> {
-    let rows = a.statepoints();
-    let tau_of = |k: &Key| {
-        rows.iter()
-            .find(|s| s.p0 == k.p0.0 && s.v0 == k.v0.0 && s.n == k.n)
-            .and_then(|s| s.tau)
-    };
-    let mut best: std::collections::BTreeMap<usize, (&Key, &Snapshot)> = Default::default();
-    for (key, snapshot) in a.snapshots() {
-        let slower = |other: &Key| match (tau_of(key), tau_of(other)) {
-            (Some(t), Some(u)) => t > u,
-            _ => key.v0.0 < other.v0.0,
-        };
-        let e = best.entry(key.n).or_insert((key, snapshot));
-        if slower(e.0) {
-            *e = (key, snapshot);
-        }
-    }
-    best.into_values()
+    data::slowest_per_n(a.snapshots(), &a.statepoints())
+        .into_iter()
         .map(|(k, s)| Panel {
             label: format!("p0={} v0={} N={} lag={}", k.p0.0, k.v0.0, k.n, s.lag),
             snapshot: s,
@@ -286,11 +268,7 @@ fn chi4_n(a: &CampaignAnalysis) -> Plot {
     );
     let rows = a.statepoints();
     for p0 in data::p0s(&rows) {
-        let mut v0s: Vec<f64> = rows.iter().filter(|s| s.p0 == p0).map(|s| s.v0).collect();
-        v0s.sort_by(f64::total_cmp);
-        v0s.dedup();
-        let several = |v0: f64| rows.iter().filter(|s| s.p0 == p0 && s.v0 == v0).count() > 1;
-        let Some(v0) = v0s.into_iter().find(|&v| several(v)) else {
+        let Some(v0) = data::v0_at_several_n(&rows, p0) else {
             continue;
         };
         for s in rows.iter().filter(|s| s.p0 == p0 && s.v0 == v0) {
@@ -314,16 +292,10 @@ fn chi4_p0(a: &CampaignAnalysis) -> Plot {
         "needs a v0 that every p0 has",
     );
     let rows = a.statepoints();
-    let p0s = data::p0s(&rows);
-    let mut v0s: Vec<f64> = rows.iter().map(|s| s.v0).collect();
-    v0s.sort_by(f64::total_cmp);
-    v0s.dedup();
-    let shared = v0s.into_iter().find(|&v0| {
-        p0s.iter()
-            .all(|&p0| rows.iter().any(|s| s.p0 == p0 && s.v0 == v0))
-    });
-    let Some(v0) = shared else { return p };
-    for p0 in p0s {
+    let Some(v0) = data::v0_shared_by_every_p0(&rows) else {
+        return p;
+    };
+    for p0 in data::p0s(&rows) {
         let Some(n) = one_n(a, &rows, p0) else {
             continue;
         };
@@ -410,31 +382,8 @@ fn vc(a: &CampaignAnalysis) -> Plot {
         false,
         "needs a power-law fit of tau",
     );
-    let fits = a.fits();
-    // One curve per source of tau (the collapse plateau, a fixed N), as the
-    // fits table keeps them apart. A fixed N is named "N = ...".
-    let mut sources: Vec<&str> = data::fits_of(&fits, Quantity::Tau)
-        .map(|f| {
-            if f.source.starts_with("N = ") {
-                "fixed N"
-            } else {
-                f.source.as_str()
-            }
-        })
-        .collect();
-    sources.sort_unstable();
-    sources.dedup();
-    for source in sources {
-        let of_source = |f: &&crate::analysis::p0::FitRow| {
-            (source == "fixed N" && f.source.starts_with("N = ")) || f.source == source
-        };
-        p.series.push(curve(
-            format!("vc (tau, {source})"),
-            data::fits_of(&fits, Quantity::Tau)
-                .filter(of_source)
-                .filter_map(|f| Some((f.p0, f.vc?, f.vc_err)))
-                .collect(),
-        ));
+    for (source, points) in data::vc_by_source(&a.fits()) {
+        p.series.push(curve(format!("vc (tau, {source})"), points));
     }
     p
 }
@@ -636,8 +585,16 @@ fn collapse(a: &CampaignAnalysis, dynamic: bool) -> Plot {
     p
 }
 
+/// The dynamic collapse, with the power law of xi_d (slope nu) as its
+/// inset, as the study draws it.
 fn collapse_d(a: &CampaignAnalysis) -> Plot {
-    collapse(a, true)
+    let mut inset = xi_d_power(a);
+    inset.title = "xi_d against v0^2 - vc^2".into();
+    inset.missing = "no power law of xi_d yet".into();
+    Plot {
+        inset: Some(Box::new(inset)),
+        ..collapse(a, true)
+    }
 }
 
 fn collapse_s(a: &CampaignAnalysis) -> Plot {
@@ -692,17 +649,7 @@ fn tau_chi4(a: &CampaignAnalysis) -> Plot {
     );
     let rows = a.statepoints();
     for pa in a.p0_analyses() {
-        let pts: Points = pa
-            .lengths
-            .iter()
-            .flat_map(|l| {
-                rows.iter()
-                    .filter(move |s| s.p0 == pa.p0 && s.v0 == l.v0)
-                    .filter_map(move |s| {
-                        Some((s.chi4_peak? / l.chi4_inf?, s.tau? / l.tau_inf?, None))
-                    })
-            })
-            .collect();
+        let pts = data::finite_size_ratios(&rows, &pa.lengths, pa.p0);
         p.series
             .push(points(format!("{}state points", prefix(a, pa.p0)), pts));
     }
@@ -781,12 +728,7 @@ fn beta(a: &CampaignAnalysis) -> Plot {
     let rows = a.statepoints();
     for pa in a.p0_analyses() {
         // The slowest v0 with a beta regime, at its largest N.
-        let Some((v0, Some(b))) = pa
-            .beta
-            .iter()
-            .find(|(_, b)| b.is_some())
-            .map(|(v, b)| (*v, b.clone()))
-        else {
+        let Some((v0, b)) = data::slowest_beta(&pa.beta) else {
             continue;
         };
         let Some(s) = rows

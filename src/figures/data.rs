@@ -1,8 +1,10 @@
 //! The numbers behind the figures, from the tables alone: pure functions
 //! tested on synthetic rows of known answer (`tests/it/figures.rs`).
 
+use crate::analysis::beta::BetaRegime;
+use crate::analysis::campaign::Key;
 use crate::analysis::linefit::weighted_line;
-use crate::analysis::p0::{FitRow, Quantity};
+use crate::analysis::p0::{FitRow, LengthRow, Quantity};
 use crate::analysis::statepoint::Summary;
 
 /// `(x, y, error of y)`, as the renderer takes them.
@@ -161,4 +163,101 @@ pub fn p0s(rows: &[Summary]) -> Vec<f64> {
     p0s.sort_by(f64::total_cmp);
     p0s.dedup();
     p0s
+}
+
+/// Per N (in order), the item of the slowest state point among `items`:
+/// the largest tau, or the smallest v0 where a tau is unknown.
+pub fn slowest_per_n<'a, T>(
+    items: impl IntoIterator<Item = (&'a Key, T)>,
+    rows: &[Summary],
+) -> Vec<(&'a Key, T)> {
+    let tau_of = |k: &Key| {
+        rows.iter()
+            .find(|s| s.p0 == k.p0.0 && s.v0 == k.v0.0 && s.n == k.n)
+            .and_then(|s| s.tau)
+    };
+    let slower = |a: &Key, b: &Key| match (tau_of(a), tau_of(b)) {
+        (Some(t), Some(u)) => t > u,
+        _ => a.v0.0 < b.v0.0,
+    };
+    let mut best: std::collections::BTreeMap<usize, (&'a Key, T)> = Default::default();
+    for (key, item) in items {
+        match best.get(&key.n) {
+            Some((held, _)) if !slower(key, held) => {}
+            _ => {
+                best.insert(key.n, (key, item));
+            }
+        }
+    }
+    best.into_values().collect()
+}
+
+/// The smallest v0 of `p0` measured at two N or more (the one `chi4(t)`
+/// against N is drawn at).
+pub fn v0_at_several_n(rows: &[Summary], p0: f64) -> Option<f64> {
+    let mut v0s: Vec<f64> = rows.iter().filter(|s| s.p0 == p0).map(|s| s.v0).collect();
+    v0s.sort_by(f64::total_cmp);
+    v0s.dedup();
+    let several = |v0: f64| rows.iter().filter(|s| s.p0 == p0 && s.v0 == v0).count() > 1;
+    v0s.into_iter().find(|&v| several(v))
+}
+
+/// The smallest v0 that every p0 of the rows has (the one `chi4(t)` across
+/// p0 is drawn at).
+pub fn v0_shared_by_every_p0(rows: &[Summary]) -> Option<f64> {
+    let p0s = p0s(rows);
+    let mut v0s: Vec<f64> = rows.iter().map(|s| s.v0).collect();
+    v0s.sort_by(f64::total_cmp);
+    v0s.dedup();
+    v0s.into_iter().find(|&v0| {
+        p0s.iter()
+            .all(|&p0| rows.iter().any(|s| s.p0 == p0 && s.v0 == v0))
+    })
+}
+
+/// The finite-size effects of `p0`'s state points against each other:
+/// `(chi4_peak / chi4_inf, tau / tau_inf)`, each over its own collapse's
+/// infinite-size value at that v0.
+pub fn finite_size_ratios(rows: &[Summary], lengths: &[LengthRow], p0: f64) -> Points {
+    lengths
+        .iter()
+        .filter(|l| l.p0 == p0)
+        .flat_map(|l| {
+            rows.iter()
+                .filter(move |s| s.p0 == p0 && s.v0 == l.v0)
+                .filter_map(move |s| Some((s.chi4_peak? / l.chi4_inf?, s.tau? / l.tau_inf?, None)))
+        })
+        .collect()
+}
+
+/// The beta regime drawn: that of the slowest (smallest) v0 that has one,
+/// from `(v0, regime)` pairs in any order.
+pub fn slowest_beta(beta: &[(f64, Option<BetaRegime>)]) -> Option<(f64, &BetaRegime)> {
+    beta.iter()
+        .filter_map(|(v0, b)| Some((*v0, b.as_ref()?)))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+}
+
+/// vc against p0, one curve per source of the tau fits (`collapse plateau`,
+/// and every `N = ...` together as `fixed N`), sources in order.
+pub fn vc_by_source(fits: &[FitRow]) -> Vec<(String, Points)> {
+    let source_of = |f: &FitRow| {
+        if f.source.starts_with("N = ") {
+            "fixed N".to_string()
+        } else {
+            f.source.clone()
+        }
+    };
+    let mut curves: std::collections::BTreeMap<String, Points> = Default::default();
+    for f in fits_of(fits, Quantity::Tau) {
+        let Some(vc) = f.vc else { continue };
+        curves
+            .entry(source_of(f))
+            .or_default()
+            .push((f.p0, vc, f.vc_err));
+    }
+    for points in curves.values_mut() {
+        points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    curves.into_iter().collect()
 }

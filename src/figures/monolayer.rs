@@ -69,7 +69,7 @@ fn colour_of(t: f64) -> String {
     )
 }
 
-/// The colour range of a panel's values: from the smallest to the 98th
+/// The colour range of the values: from the smallest to the 98th
 /// percentile, so one fast cell does not wash out the rest.
 fn range(values: &[f64]) -> (f64, f64) {
     let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
@@ -108,24 +108,31 @@ pub fn render(title: &str, panels: &[Panel], colour: Colour, missing: &str) -> S
         );
         return svg;
     }
-    for (k, panel) in panels.iter().enumerate() {
+    // One scale for every panel, so that a colour means one value
+    // throughout and the panels can be compared.
+    let values: Vec<Vec<f64>> = panels
+        .iter()
+        .map(|p| {
+            p.snapshot
+                .cells
+                .iter()
+                .map(|c| colour.value(c).unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
+    let (lo, hi) = range(&values.concat());
+    for (k, (panel, values)) in panels.iter().zip(&values).enumerate() {
         let (col, row) = ((k % 3) as f64, (k / 3) as f64);
         let x0 = GAP + col * (SIDE + GAP);
         let y0 = TOP + row * (SIDE + GAP + 18.0);
         let s = panel.snapshot;
         let scale = SIDE / s.box_length;
-        let values: Vec<f64> = s
-            .cells
-            .iter()
-            .map(|c| colour.value(c).unwrap_or(f64::NAN))
-            .collect();
-        let (lo, hi) = range(&values);
         let _ = write!(
             svg,
             r##"<clipPath id="box{k}"><rect x="{x0}" y="{y0}" width="{SIDE}" height="{SIDE}"/></clipPath><g clip-path="url(#box{k})" stroke="#333" stroke-width="0.4">"##
         );
         let l = s.box_length;
-        for (cell, value) in s.cells.iter().zip(&values) {
+        for (cell, value) in s.cells.iter().zip(values) {
             let fill = colour_of((value - lo) / (hi - lo));
             let (min_x, max_x, min_y, max_y) = cell.polygon.iter().fold(
                 (
@@ -169,23 +176,46 @@ pub fn render(title: &str, panels: &[Panel], colour: Colour, missing: &str) -> S
             escape(&panel.label)
         );
     }
-    // The colour bar: low to high over the panels' own ranges.
+    // The colour bar, with the values at its ends and middle.
     let bar_y = height - BOTTOM + 16.0;
-    for i in 0..50 {
+    const STEPS: usize = 50;
+    const STEP_WIDTH: f64 = 4.0;
+    for i in 0..STEPS {
         let _ = write!(
             svg,
             r##"<rect x="{:.1}" y="{bar_y}" width="4.2" height="10" fill="{}"/>"##,
-            GAP + 4.0 * i as f64,
-            colour_of(i as f64 / 49.0)
+            GAP + STEP_WIDTH * i as f64,
+            colour_of(i as f64 / (STEPS - 1) as f64)
+        );
+    }
+    let bar_width = STEP_WIDTH * STEPS as f64;
+    for (f, anchor) in [(0.0, "start"), (0.5, "middle"), (1.0, "end")] {
+        let _ = write!(
+            svg,
+            r##"<text class="tick" x="{:.1}" y="{:.1}" text-anchor="{anchor}">{}</text>"##,
+            GAP + f * bar_width,
+            bar_y + 24.0,
+            tick(lo + f * (hi - lo))
         );
     }
     let _ = write!(
         svg,
-        r##"<text x="{GAP}" y="{:.1}">{}, low to high</text><title>each panel's colours run from its lowest value to its 98th percentile</title></svg>"##,
-        bar_y + 26.0,
+        r##"<text x="{:.1}" y="{:.1}">{} (one scale for every panel; the top 2% shown at the top colour)</text></svg>"##,
+        GAP + bar_width + 12.0,
+        bar_y + 9.0,
         colour.name()
     );
     svg
+}
+
+/// A colour-bar value: to three decimals, in exponent form outside
+/// [0.01, 10^4).
+fn tick(x: f64) -> String {
+    if x != 0.0 && (x.abs() >= 1e4 || x.abs() < 1e-2) {
+        format!("{x:.2e}")
+    } else {
+        format!("{}", (x * 1e3).round() / 1e3)
+    }
 }
 
 #[cfg(test)]
@@ -205,5 +235,51 @@ mod tests {
         assert_eq!(lo, 0.0);
         assert!(hi < 100.0);
         assert_eq!(range(&[2.0, 2.0]), (2.0, 3.0));
+    }
+
+    fn square(displacement: f64) -> Snapshot {
+        let cell = crate::sim::snapshot::SnapshotCell {
+            polygon: vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
+            shape_index: 4.0,
+            displacement: Some(displacement),
+        };
+        Snapshot {
+            box_length: 2.0,
+            lag: 1.0,
+            cells: vec![cell],
+        }
+    }
+
+    #[test]
+    fn every_panel_shares_one_scale_and_the_bar_says_its_values() {
+        let (slow, fast) = (square(0.5), square(2.5));
+        let panel = |snapshot| Panel {
+            label: String::new(),
+            snapshot,
+        };
+        let svg = render("t", &[panel(&slow), panel(&fast)], Colour::Displacement, "");
+        // The slow panel's cell at the bottom of the shared scale, the fast
+        // one's at the top: a panel scaled on its own would make both dark.
+        let fills: Vec<&str> = svg
+            .split(r#"<polygon class="cell""#)
+            .skip(1)
+            .map(|p| {
+                p.split("fill=\"")
+                    .nth(1)
+                    .unwrap()
+                    .split('"')
+                    .next()
+                    .unwrap()
+            })
+            .collect();
+        // Each cell's square and its three images across the box's edges.
+        assert_eq!(fills.len(), 8, "{svg}");
+        assert!(fills[..4].iter().all(|f| *f == "#440154"), "{fills:?}");
+        assert!(fills[4..].iter().all(|f| *f == "#fde725"), "{fills:?}");
+        for value in ["0.5", "1.5", "2.5"] {
+            assert!(svg.contains(&format!(">{value}</text>")), "{value}: {svg}");
+        }
+        assert_eq!(tick(0.001234), "1.23e-3");
+        assert_eq!(tick(12.3456), "12.346");
     }
 }

@@ -8,13 +8,45 @@
 
 use std::fmt::Write;
 
-const WIDTH: f64 = 800.0;
-const HEIGHT: f64 = 420.0;
-const LEFT: f64 = 78.0;
-/// The legend's column: room for labels of about 40 characters.
-const RIGHT: f64 = 290.0;
-const TOP: f64 = 36.0;
-const BOTTOM: f64 = 56.0;
+/// A plot's canvas: its size, its margins, and where its legend goes.
+#[derive(Clone, Copy)]
+struct Frame {
+    width: f64,
+    /// The least height; a long legend makes it taller.
+    height: f64,
+    left: f64,
+    right: f64,
+    top: f64,
+    bottom: f64,
+    /// The legend in the right-hand column (else below the plot).
+    legend_right: bool,
+}
+
+/// A figure: the right-hand column holds a legend of labels of about 40
+/// characters, and below it the inset, if any.
+const MAIN: Frame = Frame {
+    width: 800.0,
+    height: 420.0,
+    left: 78.0,
+    right: 290.0,
+    top: 36.0,
+    bottom: 56.0,
+    legend_right: true,
+};
+
+/// An inset, drawn in the figure's right-hand column below its legend.
+const INSET: Frame = Frame {
+    width: 280.0,
+    height: 230.0,
+    left: 62.0,
+    right: 12.0,
+    top: 30.0,
+    bottom: 46.0,
+    legend_right: false,
+};
+
+/// Height of one legend row.
+const ROW: f64 = 18.0;
 
 /// Okabe–Ito (colour-blind safe) first, then darker and lighter shades.
 const COLOURS: [&str; 12] = [
@@ -45,6 +77,8 @@ pub struct Plot {
     pub missing: String,
     /// What the figure shows, kept in the SVG (`<desc>`) for files and the API.
     pub caption: String,
+    /// A smaller plot drawn beside this one (below the legend).
+    pub inset: Option<Box<Plot>>,
 }
 
 struct Axis {
@@ -186,8 +220,28 @@ impl Plot {
     }
 
     pub fn render(&self) -> String {
-        // Tall enough for one legend row per series.
-        let height = HEIGHT.max(TOP + 18.0 * self.series.len() as f64 + 24.0);
+        self.draw(MAIN, None)
+    }
+
+    /// The height of the canvas: the frame's, or more for the legend (and
+    /// the inset beside it).
+    fn height(&self, f: Frame) -> f64 {
+        let rows = ROW * self.series.len() as f64;
+        if f.legend_right {
+            let inset = self.inset.as_ref().map_or(0.0, |i| i.height(INSET) + 8.0);
+            f.height.max(f.top + rows + 24.0 + inset)
+        } else {
+            f.height + rows
+        }
+    }
+
+    /// The SVG of the plot on frame `f`; placed at `at` inside another
+    /// plot's SVG when it is an inset.
+    fn draw(&self, f: Frame, at: Option<(f64, f64)>) -> String {
+        let width = f.width;
+        let height = self.height(f);
+        // The plot's own area: above a legend below it, if any.
+        let plot_height = if f.legend_right { height } else { f.height };
         let xs: Vec<f64> = self
             .series
             .iter()
@@ -204,29 +258,38 @@ impl Plot {
             })
             .filter(|y| !self.y_log || *y > 0.0)
             .collect();
-        let x = Axis::new(&xs, self.x_log, LEFT, WIDTH - RIGHT);
-        let y = Axis::new(&ys, self.y_log, height - BOTTOM, TOP);
+        let x = Axis::new(&xs, self.x_log, f.left, width - f.right);
+        let y = Axis::new(&ys, self.y_log, plot_height - f.bottom, f.top);
         let mut svg = String::new();
+        let title = escape(&self.title);
+        match at {
+            None => {
+                let _ = write!(
+                    svg,
+                    r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {width} {height}" width="{width}" height="{height}" font-family="sans-serif" font-size="12" role="img" aria-label="{title}">"##
+                );
+            }
+            Some((ax, ay)) => {
+                let _ = write!(
+                    svg,
+                    r##"<svg class="inset" x="{ax:.1}" y="{ay:.1}" width="{width}" height="{height}" viewBox="0 0 {width} {height}" aria-label="{title}">"##
+                );
+            }
+        }
         let _ = write!(
             svg,
-            r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {WIDTH} {height}" width="{WIDTH}" height="{height}" font-family="sans-serif" font-size="12" role="img" aria-label="{title}">"##,
-            title = escape(&self.title)
-        );
-        let _ = write!(
-            svg,
-            r##"<rect width="{WIDTH}" height="{height}" fill="#fff"/>"##
+            r##"<rect width="{width}" height="{height}" fill="#fff"/>"##
         );
         if !self.caption.is_empty() {
             let _ = write!(svg, "<desc>{}</desc>", escape(&self.caption));
         }
         let _ = write!(
             svg,
-            r##"<text x="{}" y="20" font-size="14" font-weight="bold">{}</text>"##,
-            LEFT,
-            escape(&self.title)
+            r##"<text x="{}" y="20" font-size="14" font-weight="bold">{title}</text>"##,
+            f.left
         );
         // Frame, ticks, grid.
-        let (x0, x1, y0, y1) = (LEFT, WIDTH - RIGHT, height - BOTTOM, TOP);
+        let (x0, x1, y0, y1) = (f.left, width - f.right, plot_height - f.bottom, f.top);
         let _ = write!(
             svg,
             r##"<rect x="{x0}" y="{y1}" width="{}" height="{}" fill="none" stroke="#333"/>"##,
@@ -258,7 +321,7 @@ impl Plot {
             svg,
             r##"<text x="{:.1}" y="{}" text-anchor="middle">{}</text>"##,
             (x0 + x1) / 2.0,
-            height - 14.0,
+            plot_height - 14.0,
             escape(&self.x_label)
         );
         let _ = write!(
@@ -322,8 +385,11 @@ impl Plot {
                 }
             }
             // Legend.
-            let ly = TOP + 8.0 + 18.0 * k as f64;
-            let lx = WIDTH - RIGHT + 12.0;
+            let (lx, ly) = if f.legend_right {
+                (width - f.right + 12.0, f.top + 8.0 + ROW * k as f64)
+            } else {
+                (f.left, plot_height + ROW * k as f64)
+            };
             if s.fit_line {
                 let _ = write!(
                     svg,
@@ -344,6 +410,13 @@ impl Plot {
                 ly + 4.0,
                 escape(&s.label)
             );
+        }
+        if let Some(inset) = &self.inset {
+            let at = (
+                width - f.right + 6.0,
+                f.top + ROW * self.series.len() as f64 + 16.0,
+            );
+            svg.push_str(&inset.draw(INSET, Some(at)));
         }
         svg.push_str("</svg>");
         svg

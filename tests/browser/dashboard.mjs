@@ -3,16 +3,18 @@
 // (its DOM, updated by the live events) says the campaign is done, and check
 // that every plot holds data points. Writes a screenshot.
 //
-// usage: node dashboard.mjs BASE_URL SCREENSHOT.png USER_DATA_DIR
+// usage: node dashboard.mjs BASE_URL SCREENSHOT.png USER_DATA_DIR FIGURE,NAMES,...
 import { chromium } from "playwright-core";
 
-const [base, screenshot, userDataDir] = process.argv.slice(2);
+const [base, screenshot, userDataDir, figureNames] = process.argv.slice(2);
+const expected = figureNames.split(",");
 const spec = {
   name: "browser-e2e",
   description: "the dashboard end-to-end test",
   grid: { p0: [3.85], v0: [0.4, 0.6, 0.9], N: [16, 36, 64], seeds: 2 },
   run: { t_equil: 5, t_run: 400 },
-  observe: { t_lag_max: 100, origin_interval: 2, snapshot: true, snapshot_lag: 20 },
+  // The snapshot's lag left out: each job takes its own tau.
+  observe: { t_lag_max: 100, origin_interval: 2, snapshot: true },
 };
 const submitted = await fetch(`${base}/api/campaigns`, { method: "POST", body: JSON.stringify(spec) });
 if (submitted.status !== 201) throw new Error(`submit: ${submitted.status} ${await submitted.text()}`);
@@ -58,7 +60,12 @@ try {
       missing: f.querySelector("svg text.missing")?.textContent ?? null,
     })),
   );
-  if (drawn.length < 20) throw new Error(`the page has ${drawn.length} figures`);
+  // Every figure of the registry, by name, once.
+  const onPage = drawn.map((f) => f.name);
+  const absent = expected.filter((n) => !onPage.includes(n));
+  if (absent.length || onPage.length !== expected.length) {
+    throw new Error(`the page has figures ${onPage.join(", ")}; expected ${expected.join(", ")}`);
+  }
   // The monolayer: one panel per N, each cell a polygon (16 + 36 + 64 cells at least).
   const cells = await page.locator('figure[data-name="monolayer"] svg polygon.cell').count();
   if (cells < 116) throw new Error(`the monolayer shows ${cells} cells`);

@@ -45,6 +45,11 @@ fn the_dashboard_shows_a_campaign_finish_live_with_plotted_data() {
             &server.base,
             screenshot.to_str().unwrap(),
             dir.join("chromium-profile").to_str().unwrap(),
+            &avmfss::figures::FIGURES
+                .iter()
+                .map(|f| f.name)
+                .collect::<Vec<_>>()
+                .join(","),
         ])
         .output()
         .expect("node runs");

@@ -1,9 +1,10 @@
 //! The figures: the numbers behind each come out exactly on synthetic rows
 //! of known answer, and every figure draws with no state point or one.
 
-use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
+use avmfss::analysis::beta::BetaRegime;
+use avmfss::analysis::campaign::{CampaignAnalysis, JobSample, Key};
 use avmfss::analysis::flags::Flags;
-use avmfss::analysis::p0::{AnalysisSettings, FitRow, Quantity};
+use avmfss::analysis::p0::{AnalysisSettings, FitRow, LengthRow, Quantity};
 use avmfss::analysis::powerlaw::FitPoint;
 use avmfss::analysis::statepoint::Summary;
 use avmfss::figures::data;
@@ -195,4 +196,157 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
         );
     }
     assert!(figure(&one, "no_such").is_none());
+}
+
+#[test]
+fn the_monolayer_shows_the_slowest_state_point_of_each_n() {
+    // Two N; at N = 64 the slower of two known taus wins, at N = 100 a
+    // state point without tau loses to the smaller v0.
+    let rows = vec![
+        summary(0.3, 64, 50.0),
+        summary(0.5, 64, 500.0),
+        summary(0.4, 100, 80.0),
+        Summary {
+            tau: None,
+            ..summary(0.2, 100, 0.0)
+        },
+    ];
+    let keys: Vec<Key> = [(0.3, 64), (0.5, 64), (0.4, 100), (0.2, 100)]
+        .iter()
+        .map(|&(v0, n)| Key::new(3.8, v0, n))
+        .collect();
+    let chosen = data::slowest_per_n(keys.iter().enumerate().map(|(i, k)| (k, i)), &rows);
+    let picked: Vec<(usize, usize)> = chosen.iter().map(|(k, i)| (k.n, *i)).collect();
+    assert_eq!(picked, vec![(64, 1), (100, 3)]);
+    // Whatever the order the snapshots come in.
+    let reversed = data::slowest_per_n(keys.iter().enumerate().rev().map(|(i, k)| (k, i)), &rows);
+    let again: Vec<(usize, usize)> = reversed.iter().map(|(k, i)| (k.n, *i)).collect();
+    assert_eq!(again, picked);
+}
+
+#[test]
+fn chi4_against_n_and_across_p0_use_the_v0_they_can_compare() {
+    let at = |p0: f64, v0: f64, n: usize| Summary {
+        p0,
+        ..summary(v0, n, 10.0)
+    };
+    let rows = vec![
+        at(3.8, 0.2, 64),
+        at(3.8, 0.3, 64),
+        at(3.8, 0.3, 100),
+        at(3.8, 0.5, 64),
+        at(3.8, 0.5, 100),
+        at(3.9, 0.3, 64),
+        at(3.9, 0.5, 64),
+    ];
+    // 0.2 is at one N only: 0.3 is the smallest v0 at two N.
+    assert_eq!(data::v0_at_several_n(&rows, 3.8), Some(0.3));
+    assert_eq!(data::v0_at_several_n(&rows, 3.9), None);
+    // 0.2 is missing at p0 = 3.9: 0.3 is the smallest v0 both have.
+    assert_eq!(data::v0_shared_by_every_p0(&rows), Some(0.3));
+    assert_eq!(data::v0_shared_by_every_p0(&rows[..2]), Some(0.2));
+    assert_eq!(
+        data::v0_shared_by_every_p0(&[at(3.8, 0.2, 64), at(3.9, 0.3, 64)]),
+        None
+    );
+}
+
+fn length(v0: f64, chi4_inf: Option<f64>, tau_inf: Option<f64>) -> LengthRow {
+    LengthRow {
+        p0: 3.8,
+        v0,
+        xi_d: None,
+        xi_d_err: None,
+        chi4_inf,
+        chi4_inf_err: None,
+        xi_s: None,
+        xi_s_err: None,
+        tau_inf,
+        tau_inf_err: None,
+        xi_ratio: None,
+        xi_ratio_err: None,
+        reference_v0: None,
+        collapse_quality: None,
+        collapse_quality_s: None,
+        flags: Default::default(),
+    }
+}
+
+#[test]
+fn the_finite_size_ratios_divide_by_their_own_v0_s_infinite_values() {
+    let rows = vec![
+        Summary {
+            chi4_peak: Some(4.0),
+            ..summary(0.3, 64, 30.0)
+        },
+        Summary {
+            chi4_peak: Some(6.0),
+            ..summary(0.3, 100, 40.0)
+        },
+        Summary {
+            chi4_peak: Some(2.0),
+            ..summary(0.5, 64, 5.0)
+        },
+    ];
+    let lengths = vec![
+        length(0.3, Some(8.0), Some(50.0)),
+        length(0.5, Some(4.0), None),
+    ];
+    let points = data::finite_size_ratios(&rows, &lengths, 3.8);
+    // 0.5 has no tau_inf: no point.
+    assert_eq!(points, vec![(0.5, 0.6, None), (0.75, 0.8, None)]);
+    assert!(data::finite_size_ratios(&rows, &lengths, 3.9).is_empty());
+}
+
+fn regime(plateau: f64) -> BetaRegime {
+    BetaRegime {
+        plateau,
+        t_plateau: 10.0,
+        a: 0.3,
+        early_amplitude: 0.1,
+        b: 0.5,
+        late_amplitude: 0.1,
+        lambda_from_a: None,
+        lambda_from_b: 0.7,
+        gamma_mct: 2.0,
+    }
+}
+
+#[test]
+fn the_beta_figure_draws_the_slowest_v0_that_has_a_regime() {
+    let beta = vec![
+        (0.5, Some(regime(0.5))),
+        (0.2, None),
+        (0.3, Some(regime(0.3))),
+        (0.4, Some(regime(0.4))),
+    ];
+    let (v0, b) = data::slowest_beta(&beta).unwrap();
+    assert_eq!((v0, b.plateau), (0.3, 0.3));
+    assert!(data::slowest_beta(&[(0.2, None)]).is_none());
+}
+
+#[test]
+fn vc_has_one_curve_per_source_with_every_fixed_n_together() {
+    let with = |p0: f64, source: &str, vc: f64| FitRow {
+        p0,
+        source: source.into(),
+        ..exact_fit(Quantity::Tau, vc, 1.0, 1.0)
+    };
+    let fits = vec![
+        with(3.85, "collapse plateau", 0.15),
+        with(3.8, "collapse plateau", 0.17),
+        with(3.8, "N = 256", 0.18),
+        with(3.85, "N = 400", 0.16),
+        FitRow {
+            vc: None,
+            ..with(3.9, "N = 400", 0.0)
+        },
+        exact_fit(Quantity::Chi4Peak, 0.1, 1.0, 1.0),
+    ];
+    let curves = data::vc_by_source(&fits);
+    let names: Vec<&str> = curves.iter().map(|c| c.0.as_str()).collect();
+    assert_eq!(names, ["collapse plateau", "fixed N"]);
+    let xy = |i: usize| -> Vec<(f64, f64)> { curves[i].1.iter().map(|p| (p.0, p.1)).collect() };
+    assert_eq!(xy(0), [(3.8, 0.17), (3.85, 0.15)]);
+    assert_eq!(xy(1), [(3.8, 0.18), (3.85, 0.16)]);
 }
