@@ -19,6 +19,7 @@ pub mod job;
 pub mod live;
 pub mod meshfile;
 pub mod offline;
+pub mod plan;
 pub mod protocol;
 pub mod queue;
 pub mod remote;

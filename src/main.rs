@@ -33,6 +33,8 @@ enum Command {
     Forces(cli::mesh::ForcesArgs),
     /// Run a campaign file to completion on this machine, with the dashboard.
     Run(cli::run::RunArgs),
+    /// A campaign's predicted core-hours and wall time, before it runs.
+    Plan(cli::plan::PlanArgs),
     /// A pilot worker: leases jobs from a server over HTTP and runs them.
     Worker(cli::worker::WorkerArgs),
     /// Pilot workers through Slurm.
@@ -92,6 +94,7 @@ fn run(command: Command) -> Result<()> {
         Command::Simulate(args) => cli::simulate::run(&args),
         Command::Forces(args) => cli::mesh::forces(&args),
         Command::Run(args) => cli::run::run(args),
+        Command::Plan(args) => cli::plan::run(args),
         Command::Worker(args) => cli::worker::run(args),
         Command::Slurm { what } => cli::slurm::run(what),
         Command::Study { what } => cli::study::run(what),

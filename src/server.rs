@@ -148,7 +148,13 @@ pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<R
         token: config.token.map(Arc::from),
         events,
         wake,
+        cost_model: Default::default(),
     };
+    // Measured now, so the first plan or campaign view need not wait.
+    let calibrating = state.clone();
+    tokio::spawn(async move {
+        let _ = calibrating.cost_model().await;
+    });
     let mut closing = stopped;
     let server = tokio::spawn(
         axum::serve(listener, app(state.clone()))

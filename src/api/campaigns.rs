@@ -14,6 +14,7 @@ use crate::campaign::{
 use crate::events::Event;
 use crate::job::FieldError;
 use crate::live::Analyses;
+use crate::plan::{plan_campaign, Correction, CostModel, Plan, Work};
 use crate::store::{CampaignRow, JobCounts, JobRow};
 
 use super::error::ErrorBody;
@@ -44,6 +45,9 @@ pub struct CampaignView {
     /// Why the latest refresh of the tables failed; they are then those of
     /// the refresh before.
     pub analysis_error: Option<String>,
+    /// Predicted core-hours against measured, once the cost model is
+    /// measured (null before).
+    pub cost: Option<Correction>,
     pub spec: CampaignSpec,
 }
 
@@ -88,9 +92,48 @@ impl From<CampaignRow> for CampaignView {
             bad_results: row.bad_results,
             results_analysed: None,
             analysis_error: None,
+            cost: None,
             spec: row.spec,
         }
     }
+}
+
+/// The campaign's cost, predicted per job by the cost model and measured
+/// for the jobs done; `None` until the model is measured.
+async fn cost_of(state: &AppState, id: i64) -> Result<Option<Correction>, ApiError> {
+    let Some(model) = state.cost_model.get() else {
+        return Ok(None);
+    };
+    let points = state.store.campaign_costs(id).await?;
+    Ok(Some(correction(&points, model)))
+}
+
+/// Measured against predicted over a campaign's state points.
+pub fn correction(points: &[crate::store::StatePointCost], model: &CostModel) -> Correction {
+    Correction::new(points.iter().flat_map(|p| {
+        let job = model.seconds(Work::of(&p.spec));
+        let mean = if p.done > 0 {
+            p.wall_seconds / p.done as f64
+        } else {
+            0.0
+        };
+        (0..p.jobs).map(move |k| (job, (k < p.done).then_some(mean)))
+    }))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CreateQuery {
+    #[serde(default)]
+    dry_run: bool,
+}
+
+/// What a submission answers: the campaign stored, or a dry run's plan.
+#[derive(Serialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum CreateAnswer {
+    Submitted(Submitted),
+    Plan(Plan),
 }
 
 /// A stored campaign and its number of jobs.
@@ -109,12 +152,15 @@ pub struct Extended {
 }
 
 /// Submits a campaign; the same spec again returns the campaign stored.
+/// With `dry_run=true`, answers its plan (the predicted cost of its grid on
+/// this machine) and stores and queues nothing.
 #[utoipa::path(post, path = "/api/campaigns", tag = "campaigns",
     request_body = CampaignSpec, security(("bearer" = [])),
+    params(("dry_run" = Option<bool>, Query, description = "true: answer the plan, queue nothing")),
     responses(
         (status = 201, description = "stored, its jobs queued", body = Submitted),
-        (status = 200, description = "this spec was submitted before", body = Submitted),
-        (status = 400, description = "the body is not JSON", body = ErrorBody),
+        (status = 200, description = "this spec was submitted before (`Submitted`), or the dry run's plan (`Plan`)", body = CreateAnswer),
+        (status = 400, description = "the body is not JSON, or the query is wrong", body = ErrorBody),
         (status = 401, description = "the token is missing or wrong", body = ErrorBody),
         (status = 409, description = "the name is taken by another spec", body = ErrorBody),
         (status = 413, description = "the body is larger than the limit", body = ErrorBody),
@@ -122,9 +168,21 @@ pub struct Extended {
     ))]
 pub async fn create(
     State(state): State<AppState>,
+    query: Result<Query<CreateQuery>, QueryRejection>,
     RawBody(raw): RawBody,
-) -> Result<(StatusCode, Json<Submitted>), ApiError> {
+) -> Result<(StatusCode, Json<CreateAnswer>), ApiError> {
+    let Query(query) =
+        query.map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
     let limits = state.limits;
+    if query.dry_run {
+        let spec: CampaignSpec = blocking(move || decode(&raw)).await??;
+        let model = state.cost_model().await?.clone();
+        let plan = blocking(move || -> Result<Plan, ApiError> {
+            Ok(plan_campaign(&spec, &limits, &model, 1)?)
+        })
+        .await??;
+        return Ok((StatusCode::OK, Json(CreateAnswer::Plan(plan))));
+    }
     let started = std::time::Instant::now();
     // Parsing, checking, expanding and hashing cost up to a second for a
     // campaign at the job limit: never on the runtime's threads.
@@ -151,10 +209,10 @@ pub async fn create(
     tracing::info!(id, name = %spec.name, jobs = jobs.len(), created, "campaign submitted");
     Ok((
         status,
-        Json(Submitted {
+        Json(CreateAnswer::Submitted(Submitted {
             id,
             job_count: jobs.len(),
-        }),
+        })),
     ))
 }
 
@@ -163,11 +221,13 @@ pub async fn create(
     responses((status = 200, description = "the campaigns, oldest first", body = Vec<CampaignView>)))]
 pub async fn list(State(state): State<AppState>) -> Result<Json<Vec<CampaignView>>, ApiError> {
     let rows = state.store.campaigns().await?;
-    Ok(Json(
-        rows.into_iter()
-            .map(|r| CampaignView::new(r, &state.analyses))
-            .collect(),
-    ))
+    let mut views = Vec::with_capacity(rows.len());
+    for row in rows {
+        let mut view = CampaignView::new(row, &state.analyses);
+        view.cost = cost_of(&state, view.id).await?;
+        views.push(view);
+    }
+    Ok(Json(views))
 }
 
 /// One campaign with its progress, its spec and the state of its tables.
@@ -181,10 +241,9 @@ pub async fn show(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
 ) -> Result<Json<CampaignView>, ApiError> {
-    Ok(Json(CampaignView::new(
-        state.store.campaign(id).await?,
-        &state.analyses,
-    )))
+    let mut view = CampaignView::new(state.store.campaign(id).await?, &state.analyses);
+    view.cost = cost_of(&state, id).await?;
+    Ok(Json(view))
 }
 
 #[derive(Deserialize)]
@@ -240,10 +299,9 @@ pub async fn cancel(
     state.store.cancel_campaign(id).await?;
     let _ = state.events.send(Event::Campaign { id });
     tracing::info!(id, "campaign cancelled");
-    Ok(Json(CampaignView::new(
-        state.store.campaign(id).await?,
-        &state.analyses,
-    )))
+    let mut view = CampaignView::new(state.store.campaign(id).await?, &state.analyses);
+    view.cost = cost_of(&state, id).await?;
+    Ok(Json(view))
 }
 
 /// More of a campaign: values added to the grid lists, more seeds, and run

@@ -55,6 +55,31 @@ pub struct AppState {
     pub shutdown: watch::Receiver<bool>,
     /// One permit per open event stream.
     pub event_streams: Arc<Semaphore>,
+    /// This machine's cost model, measured (or read from its cache) once.
+    pub cost_model: Arc<tokio::sync::OnceCell<crate::plan::CostModel>>,
+}
+
+impl AppState {
+    /// The cost model, calibrated on first use (a few seconds, off the
+    /// runtime) or read from its cache.
+    pub async fn cost_model(&self) -> Result<&crate::plan::CostModel, ApiError> {
+        self.cost_model
+            .get_or_try_init(|| async {
+                tokio::task::spawn_blocking(|| {
+                    crate::plan::cached_model(&crate::plan::default_cache_path())
+                })
+                .await
+                .map_err(|e| anyhow::anyhow!("calibration panicked: {e}"))?
+            })
+            .await
+            .map_err(|e: anyhow::Error| {
+                tracing::error!("cost model: {e:#}");
+                ApiError::new(
+                    StatusCode::INTERNAL_SERVER_ERROR,
+                    "the cost model could not be measured",
+                )
+            })
+    }
 }
 
 /// Every route, each registered with its OpenAPI description (a route

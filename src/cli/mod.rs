@@ -5,6 +5,7 @@
 pub mod analyze;
 pub mod bench;
 pub mod mesh;
+pub mod plan;
 pub mod run;
 pub mod serve;
 pub mod simulate;

@@ -88,6 +88,16 @@ pub struct FailedJob {
     pub error: String,
 }
 
+/// One state point of a campaign, for its cost: the spec (seed 0), the
+/// number of jobs, of those done, and their measured wall seconds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StatePointCost {
+    pub spec: crate::job::JobSpec,
+    pub jobs: usize,
+    pub done: usize,
+    pub wall_seconds: f64,
+}
+
 /// A stored result and its position in the order of acceptance.
 #[derive(Clone, Debug, sqlx::FromRow)]
 pub struct StoredResult {
@@ -276,6 +286,38 @@ impl Store {
         .bind(state)
         .fetch_all(&self.reader)
         .await?)
+    }
+
+    /// Per state point of the campaign (a spec template, or a job of an
+    /// older version without one), what its cost is made of.
+    pub async fn campaign_costs(&self, id: i64) -> Result<Vec<StatePointCost>, StoreError> {
+        self.campaign(id).await?;
+        let rows = sqlx::query(
+            "SELECT COALESCE(t.spec, j.spec) AS spec, COUNT(*) AS jobs,
+                    SUM(j.state = 'done') AS done,
+                    TOTAL(CASE WHEN j.state = 'done' THEN j.wall_seconds END) AS wall
+             FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
+             LEFT JOIN job_templates t ON t.id = j.template_id
+             WHERE cj.campaign_id = ?
+             GROUP BY COALESCE(CAST(j.template_id AS TEXT), j.hash)",
+        )
+        .bind(id)
+        .fetch_all(&self.reader)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let text: String = r.get("spec");
+                let spec = serde_json::from_str(&text).map_err(|e| {
+                    StoreError::Corrupt(format!("a stored job spec of campaign {id}: {e}"))
+                })?;
+                Ok(StatePointCost {
+                    spec,
+                    jobs: r.get::<i64, _>("jobs") as usize,
+                    done: r.get::<i64, _>("done") as usize,
+                    wall_seconds: r.get("wall"),
+                })
+            })
+            .collect()
     }
 
     /// The stored result (JSON text) of one job.

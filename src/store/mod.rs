@@ -19,7 +19,9 @@ use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
 };
 
-pub use campaigns::{CampaignRow, FailedJob, JobCounts, JobRow, StoreError, StoredResult};
+pub use campaigns::{
+    CampaignRow, FailedJob, JobCounts, JobRow, StatePointCost, StoreError, StoredResult,
+};
 pub use jobs::{ActiveWorker, Claimed, FinishedJob};
 
 /// How long a connection waits for a lock held by another process.

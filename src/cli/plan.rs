@@ -1,0 +1,81 @@
+//! `avmfss plan`: a campaign's predicted cost before anything runs.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+
+use crate::campaign::{parse_toml, Limits};
+use crate::plan::{cached_model, calibrate, default_cache_path, plan_campaign, Plan};
+
+#[derive(clap::Args)]
+pub struct PlanArgs {
+    /// The campaign (TOML), e.g. campaigns/paper-small.toml.
+    campaign: PathBuf,
+    /// Cores on this machine to plan the wall time for [default: all].
+    #[arg(long, conflicts_with_all = ["slurm_nodes", "cpus_per_node"])]
+    workers: Option<usize>,
+    /// Slurm nodes the pilots run on (with --cpus-per-node).
+    #[arg(long, requires = "cpus_per_node")]
+    slurm_nodes: Option<usize>,
+    /// Cores per Slurm node (one pilot worker each).
+    #[arg(long, requires = "slurm_nodes")]
+    cpus_per_node: Option<usize>,
+    /// Measure the cost model again instead of reading its cache.
+    #[arg(long)]
+    recalibrate: bool,
+    /// Print the plan as JSON (what `POST /api/campaigns?dry_run=true` answers).
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: PlanArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&args.campaign)
+        .with_context(|| format!("reading {}", args.campaign.display()))?;
+    let spec = parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", args.campaign.display()))?;
+    let cores = match (args.workers, args.slurm_nodes, args.cpus_per_node) {
+        (Some(0), ..) => bail!("--workers must be at least 1"),
+        (Some(k), ..) => k,
+        (None, Some(m), Some(c)) if m > 0 && c > 0 => m * c,
+        (None, Some(_), Some(_)) => bail!("--slurm-nodes and --cpus-per-node must be at least 1"),
+        _ => super::cores(),
+    };
+    let model = if args.recalibrate {
+        calibrate()?
+    } else {
+        cached_model(&default_cache_path())?
+    };
+    let plan = plan_campaign(&spec, &Limits::default(), &model, cores)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.campaign.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&plan)?);
+    } else {
+        print(&spec.name, &plan);
+    }
+    Ok(())
+}
+
+fn print(name: &str, plan: &Plan) {
+    println!(
+        "{name}: cost model {:.1} ns a vertex-step, {:.1} ns a cell-sample, {:.2} ns a cell-lag",
+        plan.model.ns_per_vertex_step, plan.model.ns_per_cell_sample, plan.model.ns_per_cell_lag
+    );
+    println!(
+        "{:>6} {:>6} {:>6} {:>6} {:>14} {:>14}",
+        "p0", "v0", "N", "seeds", "core-s a job", "core-h"
+    );
+    for r in &plan.statepoints {
+        println!(
+            "{:>6} {:>6} {:>6} {:>6} {:>14.1} {:>14.4}",
+            r.p0,
+            r.v0,
+            r.n,
+            r.seeds,
+            r.job_core_seconds,
+            r.core_seconds / 3600.0
+        );
+    }
+    println!(
+        "total: {} jobs, {:.3} core-hours; on {} cores {:.3} hours of wall time (longest job {:.0} s)",
+        plan.jobs, plan.core_hours, plan.cores, plan.wall_hours, plan.longest_job_seconds
+    );
+}

@@ -1,0 +1,289 @@
+//! What a campaign will cost before it runs: core-seconds per job from a
+//! cost model of this machine (the step, the per-sample centroid pass and
+//! the per-lag sums, each per cell), per state point and in total, and the
+//! wall time on a number of cores. The model is calibrated by a few short
+//! jobs ([`calibrate`]); campaigns correct it from their measured
+//! `wall_seconds` ([`Correction`]).
+
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::campaign::{expand, CampaignSpec, Limits};
+use crate::job::{run_job, FieldError, JobError, JobSpec, Observable};
+use crate::sim::SIM_VERSION;
+
+/// The cost of a job's parts on one core, in nanoseconds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CostModel {
+    /// One time step of one vertex (two vertices a cell).
+    pub ns_per_vertex_step: f64,
+    /// One sample of one cell: its centroid and shape.
+    pub ns_per_cell_sample: f64,
+    /// One lag of one time origin of one cell: its Fs and MSD terms.
+    pub ns_per_cell_lag: f64,
+    /// The simulator the model was measured with.
+    pub sim_version: String,
+}
+
+/// What a job's cost is made of, in the units of [`CostModel`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Work {
+    pub vertex_steps: f64,
+    pub cell_samples: f64,
+    pub cell_lags: f64,
+}
+
+impl Work {
+    /// The work of one job of `spec`.
+    pub fn of(spec: &JobSpec) -> Work {
+        let plan = spec.sampling_plan();
+        let n = spec.n as f64;
+        let steps = ((spec.run.t_equil + spec.run.t_run) / spec.run.dt).round();
+        let sampled = plan.fs || plan.msd || plan.shape;
+        let samples = if sampled {
+            (spec.run.t_run / spec.observe.dt_sample).floor()
+        } else {
+            0.0
+        };
+        let tracked = spec.observables.contains(&Observable::Fs)
+            || spec.observables.contains(&Observable::Msd);
+        // Every time origin reaches every lag (but those past the run's end,
+        // a small share for t_lag_max << t_run).
+        let origins = (spec.run.t_run / spec.observe.origin_interval).floor();
+        let cell_lags = if tracked {
+            n * origins * plan.lags.len() as f64
+        } else {
+            0.0
+        };
+        Work {
+            vertex_steps: 2.0 * n * steps,
+            cell_samples: n * samples,
+            cell_lags,
+        }
+    }
+}
+
+impl CostModel {
+    /// Predicted core-seconds of `work`.
+    pub fn seconds(&self, work: Work) -> f64 {
+        1e-9 * (self.ns_per_vertex_step * work.vertex_steps
+            + self.ns_per_cell_sample * work.cell_samples
+            + self.ns_per_cell_lag * work.cell_lags)
+    }
+}
+
+/// The calibration's jobs: the same state point with no observables, with
+/// sparse origins, and with dense ones, so the three costs separate.
+fn calibration_specs() -> [JobSpec; 3] {
+    let base = || {
+        let mut s = JobSpec::new(256, 0.5, 3.8, 1);
+        s.run.t_equil = 0.0;
+        s.run.t_run = 300.0;
+        s.observe.t_lag_max = Some(20.0);
+        s
+    };
+    let mut bare = base();
+    bare.observables = Vec::new();
+    let mut sparse = base();
+    sparse.observe.origin_interval = 50.0;
+    let mut dense = base();
+    dense.observe.origin_interval = 0.1;
+    [bare, sparse, dense]
+}
+
+/// Measures the cost model on this machine: three short jobs (about a
+/// second each at N = 256), each the faster of two runs.
+pub fn calibrate() -> Result<CostModel, JobError> {
+    let [bare, sparse, dense] = calibration_specs();
+    let time = |spec: &JobSpec| -> Result<f64, JobError> {
+        let mut best = f64::INFINITY;
+        for _ in 0..2 {
+            let started = Instant::now();
+            run_job(spec)?;
+            best = best.min(started.elapsed().as_secs_f64());
+        }
+        Ok(best)
+    };
+    let (t_bare, t_sparse, t_dense) = (time(&bare)?, time(&sparse)?, time(&dense)?);
+    let (w_bare, w_sparse, w_dense) = (Work::of(&bare), Work::of(&sparse), Work::of(&dense));
+    let step = t_bare / w_bare.vertex_steps;
+    // The two sampled jobs step alike; what they add over the bare one is
+    // the samples (equal in both) and the lags (many more in the dense one).
+    let extra = |t: f64, w: Work| (t - step * w.vertex_steps).max(0.0);
+    let (e_sparse, e_dense) = (extra(t_sparse, w_sparse), extra(t_dense, w_dense));
+    let lag = ((e_dense - e_sparse) / (w_dense.cell_lags - w_sparse.cell_lags)).max(0.0);
+    let sample = ((e_sparse - lag * w_sparse.cell_lags) / w_sparse.cell_samples).max(0.0);
+    Ok(CostModel {
+        ns_per_vertex_step: 1e9 * step,
+        ns_per_cell_sample: 1e9 * sample,
+        ns_per_cell_lag: 1e9 * lag,
+        sim_version: SIM_VERSION.to_string(),
+    })
+}
+
+/// One state point of a plan.
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct PlanRow {
+    pub p0: f64,
+    pub v0: f64,
+    #[serde(rename = "N")]
+    pub n: usize,
+    pub seeds: usize,
+    /// Predicted core-seconds of one job.
+    pub job_core_seconds: f64,
+    /// Of all its jobs.
+    pub core_seconds: f64,
+}
+
+/// A campaign's predicted cost.
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Plan {
+    pub jobs: usize,
+    pub core_hours: f64,
+    /// The cores the wall time is for.
+    pub cores: usize,
+    /// On `cores` cores: the total over the cores, or the longest job if
+    /// that is longer (a job runs on one core).
+    pub wall_hours: f64,
+    /// The longest job, in core-seconds.
+    pub longest_job_seconds: f64,
+    pub model: CostModel,
+    pub statepoints: Vec<PlanRow>,
+}
+
+/// The plan of `jobs` (any list: a campaign's, or one round of seeds) on
+/// `cores` cores.
+pub fn plan_jobs(jobs: &[JobSpec], model: &CostModel, cores: usize) -> Plan {
+    let mut rows: Vec<PlanRow> = Vec::new();
+    for spec in jobs {
+        let seconds = model.seconds(Work::of(spec));
+        let same = |r: &&mut PlanRow| r.p0 == spec.p0 && r.v0 == spec.v0 && r.n == spec.n;
+        match rows.iter_mut().find(same) {
+            Some(row) => {
+                row.seeds += 1;
+                row.core_seconds += seconds;
+            }
+            None => rows.push(PlanRow {
+                p0: spec.p0,
+                v0: spec.v0,
+                n: spec.n,
+                seeds: 1,
+                job_core_seconds: seconds,
+                core_seconds: seconds,
+            }),
+        }
+    }
+    let total: f64 = rows.iter().map(|r| r.core_seconds).sum();
+    let longest = rows.iter().map(|r| r.job_core_seconds).fold(0.0, f64::max);
+    let cores = cores.max(1);
+    Plan {
+        jobs: jobs.len(),
+        core_hours: total / 3600.0,
+        cores,
+        wall_hours: (total / cores as f64).max(longest) / 3600.0,
+        longest_job_seconds: longest,
+        model: model.clone(),
+        statepoints: rows,
+    }
+}
+
+/// The plan of a campaign's grid (its first round, before any target adds
+/// seeds).
+pub fn plan_campaign(
+    spec: &CampaignSpec,
+    limits: &Limits,
+    model: &CostModel,
+    cores: usize,
+) -> Result<Plan, FieldError> {
+    let jobs: Vec<JobSpec> = expand(spec, limits)?.into_iter().map(|j| j.spec).collect();
+    Ok(plan_jobs(&jobs, model, cores))
+}
+
+/// Measured against predicted, over a campaign's finished jobs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Correction {
+    /// Predicted core-hours of all the campaign's jobs.
+    pub predicted_core_hours: f64,
+    /// Of the jobs done so far: predicted, and measured (`wall_seconds`).
+    pub done_predicted_core_hours: f64,
+    pub done_measured_core_hours: f64,
+    /// measured / predicted over the jobs done (1 before any is).
+    pub factor: f64,
+    /// The jobs not done yet, predicted and scaled by `factor`.
+    pub remaining_core_hours: f64,
+}
+
+impl Correction {
+    /// From `(predicted core-seconds, measured core-seconds if done)` per job.
+    pub fn new(jobs: impl IntoIterator<Item = (f64, Option<f64>)>) -> Correction {
+        let (mut all, mut done_p, mut done_m, mut left) = (0.0, 0.0, 0.0, 0.0);
+        for (predicted, measured) in jobs {
+            all += predicted;
+            match measured {
+                Some(m) => {
+                    done_p += predicted;
+                    done_m += m;
+                }
+                None => left += predicted,
+            }
+        }
+        let factor = if done_p > 0.0 { done_m / done_p } else { 1.0 };
+        Correction {
+            predicted_core_hours: all / 3600.0,
+            done_predicted_core_hours: done_p / 3600.0,
+            done_measured_core_hours: done_m / 3600.0,
+            factor,
+            remaining_core_hours: factor * left / 3600.0,
+        }
+    }
+}
+
+/// The cost model cached in `path`: its file when it was measured with this
+/// simulator on this host, else calibrated now and written there.
+pub fn cached_model(path: &std::path::Path) -> anyhow::Result<CostModel> {
+    use anyhow::Context;
+    #[derive(Serialize, Deserialize)]
+    struct Cached {
+        host: String,
+        model: CostModel,
+    }
+    let host = host_name();
+    if let Ok(text) = std::fs::read_to_string(path) {
+        if let Ok(c) = serde_json::from_str::<Cached>(&text) {
+            if c.host == host && c.model.sim_version == SIM_VERSION {
+                return Ok(c.model);
+            }
+        }
+    }
+    let model = calibrate()?;
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let cached = Cached { host, model };
+    std::fs::write(path, serde_json::to_string_pretty(&cached)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(cached.model)
+}
+
+/// Where the cost model is cached: `$AVMFSS_COST_MODEL`, else
+/// `$XDG_CACHE_HOME/avmfss/cost-model.json`, else under `~/.cache`.
+pub fn default_cache_path() -> std::path::PathBuf {
+    if let Some(p) = std::env::var_os("AVMFSS_COST_MODEL") {
+        return p.into();
+    }
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .map(std::path::PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| std::path::Path::new(&h).join(".cache")))
+        .unwrap_or_else(std::env::temp_dir);
+    base.join("avmfss").join("cost-model.json")
+}
+
+/// This machine's name (a cache from another node of a cluster is not
+/// this one's).
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .or_else(|_| std::env::var("HOSTNAME"))
+        .unwrap_or_default()
+}
