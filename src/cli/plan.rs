@@ -31,7 +31,8 @@ pub struct PlanArgs {
 pub fn run(args: PlanArgs) -> Result<()> {
     let text = std::fs::read_to_string(&args.campaign)
         .with_context(|| format!("reading {}", args.campaign.display()))?;
-    let spec = parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", args.campaign.display()))?;
+    let spec =
+        parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", args.campaign.display()))?;
     let cores = match (args.workers, args.slurm_nodes, args.cpus_per_node) {
         (Some(0), ..) => bail!("--workers must be at least 1"),
         (Some(k), ..) => k,

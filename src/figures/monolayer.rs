@@ -40,7 +40,8 @@ pub struct Panel<'a> {
 const SIDE: f64 = 300.0;
 const GAP: f64 = 20.0;
 const TOP: f64 = 40.0;
-const BOTTOM: f64 = 60.0;
+const BOTTOM: f64 = 76.0;
+const MIN_WIDTH: f64 = 560.0;
 
 /// Viridis at five stops, interpolated linearly.
 fn colour_of(t: f64) -> String {
@@ -90,7 +91,8 @@ fn range(values: &[f64]) -> (f64, f64) {
 pub fn render(title: &str, panels: &[Panel], colour: Colour, missing: &str) -> String {
     let columns = panels.len().clamp(1, 3);
     let rows = panels.len().div_ceil(3).max(1);
-    let width = GAP + columns as f64 * (SIDE + GAP);
+    // Wide enough for the colour bar's caption with one panel.
+    let width = (GAP + columns as f64 * (SIDE + GAP)).max(MIN_WIDTH);
     let height = TOP + rows as f64 * (SIDE + GAP + 18.0) + BOTTOM;
     let mut svg = String::new();
     let _ = write!(
@@ -200,10 +202,11 @@ pub fn render(title: &str, panels: &[Panel], colour: Colour, missing: &str) -> S
     }
     let _ = write!(
         svg,
-        r##"<text x="{:.1}" y="{:.1}">{} (one scale for every panel; the top 2% shown at the top colour)</text></svg>"##,
+        r##"<text x="{:.1}" y="{:.1}">{}</text><text x="{GAP}" y="{:.1}" fill="#555">one scale for every panel; the top 2% at the top colour</text></svg>"##,
         GAP + bar_width + 12.0,
         bar_y + 9.0,
-        colour.name()
+        colour.name(),
+        bar_y + 44.0
     );
     svg
 }

@@ -4,6 +4,7 @@
 //! built from it; each check names the field that is wrong.
 
 use super::identity::job_hash;
+use super::run::{lag_time, sample_count, snapshot_candidates, snapshot_lag};
 use crate::sim::SIM_VERSION;
 
 use super::{FieldError, JobResult, Observable};
@@ -91,7 +92,32 @@ impl JobResult {
             (false, None) => {}
         }
         self.check_snapshot()?;
-        self.check_lags(wants(Observable::Fs), wants(Observable::Msd))
+        self.check_lags(wants(Observable::Fs), wants(Observable::Msd))?;
+        self.check_snapshot_lag()
+    }
+
+    /// The snapshot's lag is the one its spec implies: the lag asked for,
+    /// or the job's own tau from the result's own sums (checked above), or
+    /// the longest lag.
+    fn check_snapshot_lag(&self) -> Result<(), FieldError> {
+        let Some(snapshot) = &self.snapshot else {
+            return Ok(());
+        };
+        let spec = &self.spec;
+        let candidates = snapshot_candidates(spec, sample_count(spec));
+        let expected = snapshot_lag(spec, &candidates, &self.n, &self.sum_fs)
+            .map(|k| lag_time(k, spec.observe.dt_sample));
+        match expected {
+            Some(lag) if (snapshot.lag - lag).abs() <= 1e-9 * lag.max(1.0) => Ok(()),
+            Some(lag) => Err(bad(
+                "snapshot.lag",
+                format!(
+                    "the spec and the result's Fs imply a lag of {lag}, the snapshot says {}",
+                    snapshot.lag
+                ),
+            )),
+            None => Err(bad("snapshot.lag", "the spec implies no snapshot lag")),
+        }
     }
 
     /// A snapshot iff asked for: one cell per cell, finite polygons of three

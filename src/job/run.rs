@@ -4,7 +4,7 @@ use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use crate::sim::observe::{LagSums, Sampler, TAU_LEVEL};
+use crate::sim::observe::{Sampler, TAU_LEVEL};
 use crate::sim::snapshot::{snapshot, DisplacementTracker};
 use crate::sim::{initial_mesh, JobStreams, SimError, Simulation, SIM_VERSION};
 
@@ -55,17 +55,69 @@ impl From<SimError> for JobError {
     }
 }
 
-/// The job's own tau, in samples: the first lag where its Fs has fallen to
-/// the level that defines tau (`None` when Fs is not measured or does not
-/// fall that far).
-fn own_tau(lags: &[u64], sums: &LagSums, measured: bool) -> Option<u64> {
-    if !measured {
-        return None;
+/// The snapshot's candidate lags, in samples, for a run of `samples`: the
+/// one asked for; else every lag of Fs (the job's own tau is chosen among
+/// them once Fs is known), or only the longest when Fs is not measured.
+pub(super) fn snapshot_candidates(spec: &JobSpec, samples: u64) -> BTreeSet<u64> {
+    if !spec.observe.snapshot {
+        return BTreeSet::new();
     }
-    lags.iter()
-        .zip(sums.n.iter().zip(&sums.sum_fs))
+    if let Some(lag) = spec.observe.snapshot_lag {
+        return BTreeSet::from([
+            ((lag / spec.observe.dt_sample).round() as u64).clamp(1, samples.max(1))
+        ]);
+    }
+    let plan = spec.sampling_plan();
+    let mut lags: BTreeSet<u64> = plan
+        .lags
+        .iter()
+        .copied()
+        .filter(|&k| k > 0 && k <= samples)
+        .collect();
+    if lags.is_empty() {
+        lags.insert(samples.max(1));
+    }
+    if !plan.fs {
+        // Known before the run: no marks but the longest lag's.
+        let longest = *lags.last().expect("not empty");
+        lags = BTreeSet::from([longest]);
+    }
+    lags
+}
+
+/// The lag the snapshot's displacements are over, in samples, among the
+/// `candidates`: the job's own tau, the first lag where its Fs has fallen
+/// to the level that defines tau, when it is a candidate; else the longest.
+/// `n` and `sum_fs` are the job's sums per lag.
+pub(super) fn snapshot_lag(
+    spec: &JobSpec,
+    candidates: &BTreeSet<u64>,
+    n: &[u64],
+    sum_fs: &[f64],
+) -> Option<u64> {
+    let longest = candidates.last().copied()?;
+    let plan = spec.sampling_plan();
+    if spec.observe.snapshot_lag.is_some() || !plan.fs {
+        return Some(longest);
+    }
+    let own = plan
+        .lags
+        .iter()
+        .zip(n.iter().zip(sum_fs))
         .find(|&(&lag, (&n, &sum))| lag > 0 && n > 0 && sum / n as f64 <= TAU_LEVEL)
-        .map(|(&lag, _)| lag)
+        .map(|(&lag, _)| lag);
+    Some(own.filter(|k| candidates.contains(k)).unwrap_or(longest))
+}
+
+/// A lag of `samples` in time units, without the rounding noise of the
+/// product (`63 x 0.1` is 6.3, not 6.300000000000001).
+pub(super) fn lag_time(samples: u64, dt_sample: f64) -> f64 {
+    (samples as f64 * dt_sample * 1e9).round() / 1e9
+}
+
+/// The number of whole samples in a run of `spec`.
+pub(super) fn sample_count(spec: &JobSpec) -> u64 {
+    (spec.run.t_run / spec.run.dt).round() as u64 / spec.sampling_plan().steps_per_sample
 }
 
 /// Runs one job to its result. Deterministic: the same spec gives the same
@@ -92,7 +144,7 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
     let t1_equil = sim.t1_count;
 
     let plan = spec.sampling_plan();
-    let samples = (spec.run.t_run / spec.run.dt).round() as u64 / plan.steps_per_sample;
+    let samples = sample_count(spec);
     let steps_per_sample = plan.steps_per_sample;
     let lags: Vec<f64> = plan
         .lags
@@ -101,27 +153,7 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
         .collect();
     let sampling = plan.fs || plan.msd || plan.shape;
     let mut sampler = Sampler::new(plan.clone(), &sim.mesh);
-    // The snapshot's candidate lags, in samples: the one asked for, or every
-    // lag of Fs (the job's own tau is chosen among them once Fs is known).
-    let candidates: BTreeSet<u64> = match (spec.observe.snapshot, spec.observe.snapshot_lag) {
-        (false, _) => BTreeSet::new(),
-        (true, Some(lag)) => BTreeSet::from([
-            ((lag / spec.observe.dt_sample).round() as u64).clamp(1, samples.max(1))
-        ]),
-        (true, None) => {
-            let lags: BTreeSet<u64> = plan
-                .lags
-                .iter()
-                .copied()
-                .filter(|&k| k > 0 && k <= samples)
-                .collect();
-            if lags.is_empty() {
-                BTreeSet::from([samples.max(1)])
-            } else {
-                lags
-            }
-        }
-    };
+    let candidates = snapshot_candidates(spec, samples);
     let longest = candidates.last().copied();
     let looping = sampling || longest.is_some();
     let mut tracker: Option<DisplacementTracker> = None;
@@ -147,18 +179,13 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
         }
     }
     let observations = sampler.finish();
-    let snapshot = longest.map(|longest| {
-        let lag = match spec.observe.snapshot_lag {
-            Some(_) => longest,
-            None => own_tau(&plan.lags, &observations.sums, plan.fs)
-                .filter(|k| candidates.contains(k))
-                .unwrap_or(longest),
-        };
+    let sums = &observations.sums;
+    let snapshot = snapshot_lag(spec, &candidates, &sums.n, &sums.sum_fs).map(|lag| {
         let displacements = tracker.as_ref().and_then(|t| t.displacements_since(lag));
         snapshot(
             &sim.mesh,
             displacements.as_deref(),
-            lag as f64 * spec.observe.dt_sample,
+            lag_time(lag, spec.observe.dt_sample),
         )
     });
     // Whatever is left after the last whole sample (or all of it when

@@ -270,7 +270,7 @@ impl JobSpec {
             return Err(FieldError::new(
                 "snapshot",
                 format!(
-                    "a snapshot is about 320 bytes a cell, and a pilot's result must fit the service's limit on result bodies: at most N = {MAX_SNAPSHOT_CELLS}, got {}; leave it out at this N",
+                    "at most N = {MAX_SNAPSHOT_CELLS} (a snapshot is about 320 bytes a cell, and a result a pilot delivers is at most 64 MiB), got {}; ask for snapshots in a campaign of its own with smaller N",
                     self.n
                 ),
             ));

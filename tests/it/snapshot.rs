@@ -133,6 +133,10 @@ fn a_result_must_hold_the_snapshot_its_spec_asks_for() {
     let mut missing = result.clone();
     missing.snapshot = None;
     assert_eq!(missing.check(&hash).unwrap_err().field, "snapshot");
+    // The lag must be the one the spec and the result's own Fs imply.
+    let mut moved = result.clone();
+    moved.snapshot.as_mut().unwrap().lag = 30.0;
+    assert_eq!(moved.check(&hash).unwrap_err().field, "snapshot.lag");
     result.snapshot.as_mut().unwrap().cells.pop();
     assert_eq!(result.check(&hash).unwrap_err().field, "snapshot.cells");
     let mut plain = run_job(&spec(false)).unwrap();
