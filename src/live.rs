@@ -21,7 +21,10 @@ use tokio::sync::{broadcast, watch, Notify};
 use crate::analysis::campaign::{CampaignAnalysis, FailedSeed, JobSample, Key};
 use crate::events::Event;
 use crate::job::JobResult;
-use crate::store::{FailedJob, Store, StoreError, StoredResult};
+use crate::campaign::jobs_for_seeds;
+use crate::plan::Work;
+use crate::store::{FailedJob, Store, StoreError, StoredResult, TargetDecision};
+use crate::targets::{decide, LengthError, Point, PointProgress, TargetState};
 
 /// How long a request waits for a campaign's first analysis before a 503.
 const FIRST_BUILD_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
@@ -39,6 +42,21 @@ pub struct Snapshot {
     /// The number of the full build this analysis grew from (see
     /// [`Analyses::rebuild`]).
     pub build: u64,
+    /// Where the campaign stands against its targets, after this analysis
+    /// (none without targets).
+    pub targets: Option<Arc<TargetView>>,
+}
+
+/// A campaign against its precision targets.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, utoipa::ToSchema)]
+pub struct TargetView {
+    pub state: TargetState,
+    /// Core-hours spent by the done jobs, and projected with those queued.
+    pub spent_core_hours: f64,
+    pub projected_core_hours: f64,
+    pub statepoints: Vec<PointProgress>,
+    /// Every decision so far, oldest first.
+    pub decisions: Vec<TargetDecision>,
 }
 
 /// Called on every batch of samples before it is folded in, on the blocking
@@ -72,6 +90,8 @@ pub struct Analyses {
     events: broadcast::Sender<Event>,
     /// Full builds started, over all campaigns.
     builds: Arc<AtomicU64>,
+    /// Wakes the workers when the targets queue jobs.
+    wake: Arc<Notify>,
 }
 
 /// Most `state_point` events one refresh sends: a full build of a large
@@ -138,6 +158,7 @@ impl Analyses {
         events: broadcast::Sender<Event>,
         hook: Option<AnalysisHook>,
         stop: watch::Receiver<bool>,
+        wake: Arc<Notify>,
     ) -> Self {
         Analyses {
             store,
@@ -146,6 +167,7 @@ impl Analyses {
             stop,
             events,
             builds: Arc::new(AtomicU64::new(0)),
+            wake,
         }
     }
 
@@ -249,11 +271,19 @@ impl Analyses {
                 Ok((next, published)) => {
                     let touched = match published {
                         Some((analysis, touched)) => {
+                            let targets = match self.apply_targets(campaign, &analysis).await {
+                                Ok(t) => t.map(Arc::new),
+                                Err(e) => {
+                                    tracing::error!(campaign, "targets: {e}");
+                                    None
+                                }
+                            };
                             publish.send_replace(Some(Arc::new(Snapshot {
                                 analysis,
                                 results: next.results,
                                 error: None,
                                 build: next.build,
+                                targets,
                             })));
                             touched
                         }
@@ -285,6 +315,7 @@ impl Analyses {
                         results: last.results,
                         error: Some(error),
                         build: last.build,
+                        targets: last.targets.clone(),
                     })));
                 }
             }
@@ -366,6 +397,112 @@ impl Analyses {
             )),
             Err(e) => Err(format!("the analysis task was cancelled: {e}")),
         }
+    }
+
+    /// Applies the campaign's targets to the analysis just built: queues the
+    /// seeds they decide on (and logs the decisions), and says where the
+    /// campaign stands. `None` for a campaign without targets.
+    async fn apply_targets(
+        &self,
+        campaign: i64,
+        analysis: &CampaignAnalysis,
+    ) -> Result<Option<TargetView>, StoreError> {
+        let spec = self.store.campaign(campaign).await?.spec;
+        if spec.target.is_none() {
+            return Ok(None);
+        }
+        let costs = self.store.campaign_costs(campaign).await?;
+        let rows = analysis.statepoints();
+        // A state point without a finished job costs what the finished ones
+        // cost per vertex-step.
+        let (wall, work) = costs.iter().fold((0.0, 0.0), |(w, v), c| {
+            (w + c.wall_seconds, v + c.done as f64 * Work::of(&c.spec).vertex_steps)
+        });
+        let per_vertex_step = if work > 0.0 { wall / work } else { 30e-9 };
+        let points: Vec<Point> = costs
+            .iter()
+            .map(|c| {
+                let s = &c.spec;
+                let row = rows.iter().find(|r| r.p0 == s.p0 && r.v0 == s.v0 && r.n == s.n);
+                let rel = |v: Option<f64>, e: Option<f64>| match (v, e) {
+                    (Some(v), Some(e)) if v > 0.0 => Some(e / v),
+                    _ => None,
+                };
+                Point {
+                    p0: s.p0,
+                    v0: s.v0,
+                    n: s.n,
+                    done: c.done,
+                    pending: c.jobs - c.done - c.failed,
+                    failed: c.failed,
+                    job_seconds: if c.done > 0 {
+                        c.wall_seconds / c.done as f64
+                    } else {
+                        per_vertex_step * Work::of(s).vertex_steps
+                    },
+                    tau_rel_err: row.and_then(|r| rel(r.tau, r.tau_err)),
+                    chi4_peak_rel_err: row.and_then(|r| rel(r.chi4_peak, r.chi4_peak_err)),
+                    tau_is_lower_bound: row.is_some_and(|r| r.tau_is_lower_bound),
+                }
+            })
+            .collect();
+        let lengths: Vec<LengthError> = analysis
+            .lengths()
+            .iter()
+            .map(|l| {
+                let rel = |v: Option<f64>, e: Option<f64>| match (v, e) {
+                    (Some(v), Some(e)) if v > 0.0 => Some(e / v),
+                    _ => None,
+                };
+                let (d, s) = (rel(l.xi_d, l.xi_d_err), rel(l.xi_s, l.xi_s_err));
+                LengthError {
+                    p0: l.p0,
+                    v0: l.v0,
+                    rel_err: match (d, s) {
+                        (Some(d), Some(s)) => Some(d.max(s)),
+                        (one, other) => one.or(other),
+                    },
+                }
+            })
+            .collect();
+        let outcome = decide(&spec.target, &points, &lengths);
+        if !outcome.decisions.is_empty() {
+            let mut jobs = Vec::new();
+            let mut logged = Vec::new();
+            let now = self.store.now();
+            for d in &outcome.decisions {
+                let Some(c) = costs
+                    .iter()
+                    .find(|c| c.spec.p0 == d.p0 && c.spec.v0 == d.v0 && c.spec.n == d.n)
+                else {
+                    continue;
+                };
+                // The next unused seed numbers of the state point.
+                let seeds: Vec<u64> = (1..=d.add as u64).map(|k| c.max_seed + k).collect();
+                jobs.extend(jobs_for_seeds(&c.template, &seeds).map_err(|e| {
+                    StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}"))
+                })?);
+                tracing::info!(campaign, p0 = d.p0, v0 = d.v0, n = d.n, added = d.add, "target: {}", d.reason);
+                logged.push(TargetDecision {
+                    at: now,
+                    p0: d.p0,
+                    v0: d.v0,
+                    n: d.n,
+                    seeds_added: d.add as i64,
+                    reason: d.reason.clone(),
+                });
+            }
+            self.store.add_target_seeds(campaign, &jobs, &logged).await?;
+            self.wake.notify_waiters();
+            let _ = self.events.send(Event::Campaign { id: campaign });
+        }
+        Ok(Some(TargetView {
+            state: outcome.state,
+            spent_core_hours: outcome.spent_core_hours,
+            projected_core_hours: outcome.projected_core_hours,
+            statepoints: outcome.points,
+            decisions: self.store.target_decisions(campaign).await?,
+        }))
     }
 
     /// Follows the queue's events until the channel closes, poking the

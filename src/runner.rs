@@ -90,7 +90,7 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
                 "{} running, {} failed",
                 c.jobs.running, c.jobs.failed
             ));
-            if c.jobs.queued + c.jobs.running == 0 {
+            if c.jobs.queued + c.jobs.running == 0 && targets_settled(&running.state, id, &c) {
                 break false;
             }
             tokio::select! {
@@ -138,6 +138,20 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         bail!("{failed} job(s) failed; see GET /api/campaigns/{id}/jobs?state=failed (tables written to {})", out.display());
     }
     Ok(Outcome::Finished { out, files })
+}
+
+/// Whether the campaign's targets add no more seeds: none are set, or the
+/// analysis of every result so far found them met or out of reach.
+fn targets_settled(state: &crate::api::AppState, id: i64, c: &crate::store::CampaignRow) -> bool {
+    if c.spec.target.is_none() {
+        return true;
+    }
+    state.analyses.peek(id).is_some_and(|s| {
+        s.results as i64 >= c.jobs.done
+            && s.targets
+                .as_ref()
+                .is_some_and(|t| t.state != crate::targets::TargetState::Working)
+    })
 }
 
 fn cell(value: Option<f64>, error: Option<f64>) -> String {

@@ -134,6 +134,7 @@ pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<R
         events.clone(),
         config.analysis_hook.clone(),
         stopped.clone(),
+        wake.clone(),
     );
     let listener_task = analyses.spawn_listener(&events);
     analyses.start_all().await?;

@@ -13,7 +13,8 @@ use crate::campaign::{
 };
 use crate::events::Event;
 use crate::job::FieldError;
-use crate::live::Analyses;
+use crate::live::{Analyses, TargetView};
+use crate::targets::TargetState;
 use crate::plan::{plan_campaign, Correction, CostModel, Plan, Work};
 use crate::store::{CampaignRow, JobCounts, JobRow};
 
@@ -48,6 +49,12 @@ pub struct CampaignView {
     /// Predicted core-hours against measured, once the cost model is
     /// measured (null before).
     pub cost: Option<Correction>,
+    /// `met`, `working`, `budget_spent` or `max_seeds`; null without
+    /// targets (or before the first analysis).
+    pub target_state: Option<TargetState>,
+    /// Each state point's error against its target, and every seed the
+    /// targets added.
+    pub target: Option<TargetView>,
     pub spec: CampaignSpec,
 }
 
@@ -56,7 +63,9 @@ impl CampaignView {
         let snapshot = analyses.peek(row.id);
         let mut view = CampaignView::from(row);
         view.results_analysed = snapshot.as_ref().map(|s| s.results);
-        view.analysis_error = snapshot.and_then(|s| s.error.clone());
+        view.analysis_error = snapshot.as_ref().and_then(|s| s.error.clone());
+        view.target = snapshot.and_then(|s| s.targets.as_deref().cloned());
+        view.target_state = view.target.as_ref().map(|t| t.state);
         view
     }
 }
@@ -93,6 +102,8 @@ impl From<CampaignRow> for CampaignView {
             results_analysed: None,
             analysis_error: None,
             cost: None,
+            target_state: None,
+            target: None,
             spec: row.spec,
         }
     }

@@ -233,6 +233,7 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
             ));
         }
     }
+    check_target(spec)?;
     let mut jobs = Vec::with_capacity(count);
     for &p0 in &grid.p0 {
         for &v0 in &grid.v0 {
@@ -287,6 +288,69 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
         }
     }
     Ok(jobs)
+}
+
+/// The targets are positive, and `max_seeds` leaves room for the grid's.
+fn check_target(spec: &CampaignSpec) -> Result<(), FieldError> {
+    let t = &spec.target;
+    for (name, value) in [
+        ("tau_rel_err", t.tau_rel_err),
+        ("chi4_peak_rel_err", t.chi4_peak_rel_err),
+        ("xi_rel_err", t.xi_rel_err),
+        ("budget_core_hours", t.budget_core_hours),
+    ] {
+        if let Some(x) = value {
+            if !(x.is_finite() && x > 0.0) {
+                return Err(FieldError::new(
+                    &format!("target.{name}"),
+                    format!("must be a positive number, got {x}; leave it out for no such target"),
+                ));
+            }
+        }
+    }
+    if t.is_none() {
+        if t.max_seeds.is_some() || t.budget_core_hours.is_some() {
+            return Err(FieldError::new(
+                "target",
+                "max_seeds and budget_core_hours bound the seeds a target adds; set tau_rel_err, chi4_peak_rel_err or xi_rel_err as well",
+            ));
+        }
+        return Ok(());
+    }
+    let seeds = spec.grid.seeds.count();
+    if t.max_seeds() < seeds.max(1) || t.max_seeds() > MAX_TARGET_SEEDS {
+        return Err(FieldError::new(
+            "target.max_seeds",
+            format!(
+                "must lie between the grid's seeds ({seeds}) and {MAX_TARGET_SEEDS}, got {}",
+                t.max_seeds()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Most seeds a target may give one state point.
+pub const MAX_TARGET_SEEDS: u64 = 10_000;
+
+/// The jobs of one state point for more `seeds`, from its stored template
+/// (the canonical JSON of its spec with seed 0), under the same identity
+/// rules as the grid's.
+pub fn jobs_for_seeds(template: &str, seeds: &[u64]) -> Result<Vec<ExpandedJob>, serde_json::Error> {
+    let shared: Arc<str> = Arc::from(template);
+    let mut canonical: serde_json::Value = serde_json::from_str(template)?;
+    seeds
+        .iter()
+        .map(|&seed| {
+            canonical["seed"] = serde_json::json!(seed);
+            let json = serde_json::to_string(&canonical)?;
+            Ok(ExpandedJob {
+                hash: hash_text(SIM_VERSION, &json),
+                spec: serde_json::from_str(&json)?,
+                template: shared.clone(),
+            })
+        })
+        .collect()
 }
 
 /// The message of a parameter error without its field name (the caller

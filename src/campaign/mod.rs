@@ -4,8 +4,10 @@
 mod expand;
 mod spec;
 
-pub use expand::{check_job_count, expand, grid_key, run_lengths, ExpandedJob};
+pub use expand::{
+    check_job_count, expand, grid_key, jobs_for_seeds, run_lengths, ExpandedJob, MAX_TARGET_SEEDS,
+};
 pub use spec::{
     check_json_syntax, parse_json, parse_json_as, parse_json_object, parse_toml, CampaignSpec,
-    Grid, Limits, Model, Observe, Run, RunLength, Seeds,
+    Grid, Limits, Model, Observe, Run, RunLength, Seeds, Target,
 };

@@ -27,6 +27,49 @@ pub struct CampaignSpec {
     /// Where the power laws are fitted; not part of any job's identity.
     #[serde(default)]
     pub analysis: AnalysisSettings,
+    /// Precision targets: seeds are added where the errors are above them
+    /// (none by default: the grid is run as given).
+    #[serde(default, skip_serializing_if = "Target::is_none")]
+    pub target: Target,
+}
+
+/// Precision targets, all optional. The grid's seeds are the first round;
+/// the service then adds seeds to the state points whose seed-bootstrap
+/// error is above its target, cheapest reduction first, until every target
+/// is met, `max_seeds` is reached or the budget is spent.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Target {
+    /// Relative error of tau, per state point.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tau_rel_err: Option<f64>,
+    /// Relative error of the chi4 peak, per state point.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub chi4_peak_rel_err: Option<f64>,
+    /// Relative error of xi_d and xi_s, per (p0, v0), from the collapse
+    /// bootstrap.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub xi_rel_err: Option<f64>,
+    /// Most seeds a state point may get (default 64).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_seeds: Option<u64>,
+    /// Most core-hours the whole campaign may spend (default: no limit).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub budget_core_hours: Option<f64>,
+}
+
+impl Target {
+    /// Seeds a state point may have when `max_seeds` is left out.
+    pub const DEFAULT_MAX_SEEDS: u64 = 64;
+
+    /// No target set: the campaign runs its grid and stops.
+    pub fn is_none(&self) -> bool {
+        self.tau_rel_err.is_none() && self.chi4_peak_rel_err.is_none() && self.xi_rel_err.is_none()
+    }
+
+    pub fn max_seeds(&self) -> u64 {
+        self.max_seeds.unwrap_or(Self::DEFAULT_MAX_SEEDS)
+    }
 }
 
 /// Every combination of `p0`, `v0` and `N`, each with every seed.

@@ -3,6 +3,7 @@
 use std::collections::{HashMap, HashSet};
 
 use sqlx::{FromRow, QueryBuilder, Row, Sqlite};
+use serde::Serialize;
 
 use crate::campaign::{CampaignSpec, ExpandedJob};
 use crate::job::identity::{canonical_hash, hash_text};
@@ -88,14 +89,32 @@ pub struct FailedJob {
     pub error: String,
 }
 
-/// One state point of a campaign, for its cost: the spec (seed 0), the
-/// number of jobs, of those done, and their measured wall seconds.
+/// One state point of a campaign, for its cost and its targets: the spec
+/// (as its template, seed 0), the number of jobs, of those done and failed,
+/// the done ones' measured wall seconds, and the largest seed.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StatePointCost {
     pub spec: crate::job::JobSpec,
+    /// The canonical JSON the spec was read from.
+    pub template: String,
     pub jobs: usize,
     pub done: usize,
+    pub failed: usize,
     pub wall_seconds: f64,
+    pub max_seed: u64,
+}
+
+/// A decision of a campaign's targets: seeds added to a state point.
+#[derive(Clone, Debug, PartialEq, Serialize, sqlx::FromRow, utoipa::ToSchema)]
+pub struct TargetDecision {
+    pub at: f64,
+    pub p0: f64,
+    pub v0: f64,
+    #[serde(rename = "N")]
+    #[sqlx(try_from = "i64")]
+    pub n: usize,
+    pub seeds_added: i64,
+    pub reason: String,
 }
 
 /// A stored result and its position in the order of acceptance.
@@ -294,8 +313,9 @@ impl Store {
         self.campaign(id).await?;
         let rows = sqlx::query(
             "SELECT COALESCE(t.spec, j.spec) AS spec, COUNT(*) AS jobs,
-                    SUM(j.state = 'done') AS done,
-                    TOTAL(CASE WHEN j.state = 'done' THEN j.wall_seconds END) AS wall
+                    SUM(j.state = 'done') AS done, SUM(j.state = 'failed') AS failed,
+                    TOTAL(CASE WHEN j.state = 'done' THEN j.wall_seconds END) AS wall,
+                    MAX(j.seed) AS max_seed
              FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
              LEFT JOIN job_templates t ON t.id = j.template_id
              WHERE cj.campaign_id = ?
@@ -312,12 +332,56 @@ impl Store {
                 })?;
                 Ok(StatePointCost {
                     spec,
+                    template: text,
                     jobs: r.get::<i64, _>("jobs") as usize,
                     done: r.get::<i64, _>("done") as usize,
+                    failed: r.get::<i64, _>("failed") as usize,
                     wall_seconds: r.get("wall"),
+                    // Seeds are stored bit-cast to i64.
+                    max_seed: r.get::<i64, _>("max_seed") as u64,
                 })
             })
             .collect()
+    }
+
+    /// Queues the jobs a campaign's targets decided on and records the
+    /// decisions, in one transaction; returns the jobs new to the campaign.
+    pub async fn add_target_seeds(
+        &self,
+        id: i64,
+        jobs: &[ExpandedJob],
+        decisions: &[TargetDecision],
+    ) -> Result<u64, StoreError> {
+        let mut tx = self.writer.begin().await?;
+        let added = insert_jobs(&mut tx, id, jobs, self.now()).await?;
+        for d in decisions {
+            sqlx::query(
+                "INSERT INTO target_decisions (campaign_id, at, p0, v0, n, seeds_added, reason)
+                 VALUES (?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(id)
+            .bind(d.at)
+            .bind(d.p0)
+            .bind(d.v0)
+            .bind(d.n as i64)
+            .bind(d.seeds_added)
+            .bind(&d.reason)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(added)
+    }
+
+    /// The decisions of the campaign's targets, oldest first.
+    pub async fn target_decisions(&self, id: i64) -> Result<Vec<TargetDecision>, StoreError> {
+        Ok(sqlx::query_as::<_, TargetDecision>(
+            "SELECT at, p0, v0, n, seeds_added, reason FROM target_decisions
+             WHERE campaign_id = ? ORDER BY id",
+        )
+        .bind(id)
+        .fetch_all(&self.reader)
+        .await?)
     }
 
     /// The stored result (JSON text) of one job.

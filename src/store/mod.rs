@@ -21,6 +21,7 @@ use sqlx::sqlite::{
 
 pub use campaigns::{
     CampaignRow, FailedJob, JobCounts, JobRow, StatePointCost, StoreError, StoredResult,
+    TargetDecision,
 };
 pub use jobs::{ActiveWorker, Claimed, FinishedJob};
 
@@ -103,7 +104,7 @@ impl Store {
     }
 
     /// The store's time now.
-    fn now(&self) -> f64 {
+    pub fn now(&self) -> f64 {
         self.clock.now()
     }
 }

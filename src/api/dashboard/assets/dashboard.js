@@ -80,6 +80,24 @@ async function refreshProgress() {
   alert.textContent = problems.join(" ");
   alert.hidden = problems.length === 0;
   bar(document.getElementById("progress"), c.jobs);
+  // Predicted against measured core-hours (the cost model, corrected by
+  // the jobs done so far).
+  if (c.cost) {
+    const k = c.cost;
+    document.getElementById("cost").textContent =
+      `predicted ${text(k.predicted_core_hours)} core-h; done jobs ${text(k.done_measured_core_hours)} measured against ${text(k.done_predicted_core_hours)} predicted (x${text(k.factor, 2)}); ${text(k.remaining_core_hours)} core-h left`;
+  }
+  const t = c.target;
+  document.getElementById("targets-section").hidden = !t;
+  if (t) {
+    document.getElementById("target-state").textContent = t.state;
+    document.getElementById("target-summary").textContent =
+      `${text(t.spent_core_hours)} core-h spent, ${text(t.projected_core_hours)} projected with the queued jobs`;
+    const added = (p) => t.decisions.filter((d) => d.p0 === p.p0 && d.v0 === p.v0 && d.N === p.N).reduce((a, d) => a + d.seeds_added, 0);
+    rows(document.querySelector("#targets tbody"), t.statepoints, (p) =>
+      [p.p0, p.v0, p.N, p.seeds, p.pending, p.error_over_target == null ? "unknown" : text(p.error_over_target, 2), p.worst || "", added(p)]);
+    rows(document.querySelector("#decisions tbody"), t.decisions, (d) => [d.p0, d.v0, d.N, d.seeds_added, d.reason]);
+  }
   const failed = await json(`/api/campaigns/${campaignId}/jobs?state=failed`);
   rows(document.querySelector("#failed tbody"), failed, (j) => [j.p0, j.v0, j.N, j.seed, j.attempts, j.error || ""]);
 }

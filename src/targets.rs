@@ -1,0 +1,250 @@
+//! Precision targets: which state points get more seeds, and how many,
+//! from their seed-bootstrap errors and what a job costs there. Pure; the
+//! live analysis applies the decisions (`live`).
+//!
+//! A relative error falls as `1/sqrt(seeds)`, so a state point at `r` times
+//! its target needs about `r^2` times its seeds. Each batch at most doubles
+//! a state point's seeds (so an error estimated from few seeds cannot send
+//! it far past its need), and batches go first where the error falls most
+//! per core-second.
+
+use serde::Serialize;
+
+use crate::campaign::Target;
+
+/// A state point as the targets see it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Point {
+    pub p0: f64,
+    pub v0: f64,
+    pub n: usize,
+    /// Jobs done, queued or running, and failed.
+    pub done: usize,
+    pub pending: usize,
+    pub failed: usize,
+    /// Core-seconds of one job here (measured, else predicted).
+    pub job_seconds: f64,
+    /// Relative seed-bootstrap errors, when known.
+    pub tau_rel_err: Option<f64>,
+    pub chi4_peak_rel_err: Option<f64>,
+    /// tau is a lower bound: more seeds do not make it a value.
+    pub tau_is_lower_bound: bool,
+}
+
+/// A length of the collapses, per (p0, v0): the larger relative error of
+/// xi_d and xi_s.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LengthError {
+    pub p0: f64,
+    pub v0: f64,
+    pub rel_err: Option<f64>,
+}
+
+/// Where the campaign stands against its targets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetState {
+    /// Every target is met.
+    Met,
+    /// Jobs are queued or running, or seeds were just added.
+    Working,
+    /// A target is not met and the budget leaves no room for more seeds.
+    BudgetSpent,
+    /// A target is not met where every state point has `max_seeds`.
+    MaxSeeds,
+}
+
+/// A state point against its targets.
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct PointProgress {
+    pub p0: f64,
+    pub v0: f64,
+    #[serde(rename = "N")]
+    pub n: usize,
+    pub seeds: usize,
+    pub pending: usize,
+    /// The largest error over its target (tau, chi4 peak, or the xi of its
+    /// v0 when this state point is the one that moves xi most); above 1 is
+    /// not met; null while unknown.
+    pub error_over_target: Option<f64>,
+    /// Which target that is.
+    pub worst: Option<String>,
+}
+
+/// Seeds to add to one state point.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decision {
+    pub p0: f64,
+    pub v0: f64,
+    pub n: usize,
+    pub add: usize,
+    pub reason: String,
+}
+
+/// What the targets decide now.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outcome {
+    pub state: TargetState,
+    pub decisions: Vec<Decision>,
+    pub points: Vec<PointProgress>,
+    /// Core-hours spent (done jobs) and those the queued jobs and these
+    /// decisions will cost.
+    pub spent_core_hours: f64,
+    pub projected_core_hours: f64,
+}
+
+/// The worst error over target of a state point, and its name; `None` as
+/// the ratio when an error asked for is unknown (too few seeds).
+fn worst(p: &Point, t: &Target) -> (Option<f64>, Option<String>) {
+    let mut ratio = Some(0.0f64);
+    let mut name = None;
+    let mut consider = |target: Option<f64>, err: Option<f64>, what: &str| {
+        let Some(target) = target else { return };
+        match err {
+            Some(e) => {
+                if ratio.is_some_and(|r| e / target > r) {
+                    ratio = Some(e / target);
+                    name = Some(what.to_string());
+                }
+            }
+            None => {
+                ratio = None;
+                name = Some(format!("{what} (unknown)"));
+            }
+        }
+    };
+    if !p.tau_is_lower_bound {
+        consider(t.tau_rel_err, p.tau_rel_err, "tau");
+    }
+    consider(t.chi4_peak_rel_err, p.chi4_peak_rel_err, "chi4_peak");
+    (ratio, name)
+}
+
+/// The decisions for `points` under `target`: seeds where an error is above
+/// its target, within `max_seeds` and the budget.
+pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Outcome {
+    let mut progress: Vec<PointProgress> = Vec::with_capacity(points.len());
+    let mut ratios: Vec<(Option<f64>, Option<String>)> =
+        points.iter().map(|p| worst(p, target)).collect();
+    // A length above its target: its v0's state point whose own error is
+    // largest (the one whose resampling moves the collapse most) carries it.
+    if let Some(xi_target) = target.xi_rel_err {
+        for l in lengths {
+            let over = l.rel_err.map(|e| e / xi_target);
+            let members: Vec<usize> = (0..points.len())
+                .filter(|&i| points[i].p0 == l.p0 && points[i].v0 == l.v0)
+                .collect();
+            let noisiest = members.iter().copied().max_by(|&a, &b| {
+                let e = |i: usize| points[i].chi4_peak_rel_err.or(points[i].tau_rel_err).unwrap_or(f64::INFINITY);
+                e(a).total_cmp(&e(b))
+            });
+            let Some(i) = noisiest else { continue };
+            match (over, ratios[i].0) {
+                (Some(x), Some(r)) if x > r => ratios[i] = (Some(x), Some("xi".into())),
+                (None, _) => ratios[i] = (None, Some("xi (unknown)".into())),
+                _ => {}
+            }
+        }
+    }
+    let max_seeds = target.max_seeds() as usize;
+    let spent: f64 = points.iter().map(|p| p.done as f64 * p.job_seconds).sum();
+    let queued: f64 = points.iter().map(|p| p.pending as f64 * p.job_seconds).sum();
+    let budget = target.budget_core_hours.map_or(f64::INFINITY, |h| h * 3600.0);
+    // Candidates: unmet, idle, below max_seeds.
+    struct Candidate {
+        index: usize,
+        add: usize,
+        priority: f64,
+        reason: String,
+    }
+    let mut candidates = Vec::new();
+    let mut unmet = false;
+    for (i, p) in points.iter().enumerate() {
+        let (ratio, name) = &ratios[i];
+        let met = ratio.is_some_and(|r| r <= 1.0);
+        progress.push(PointProgress {
+            p0: p.p0,
+            v0: p.v0,
+            n: p.n,
+            seeds: p.done,
+            pending: p.pending,
+            error_over_target: *ratio,
+            worst: name.clone(),
+        });
+        if met {
+            continue;
+        }
+        unmet = true;
+        let jobs = p.done + p.pending + p.failed;
+        if p.pending > 0 || jobs >= max_seeds {
+            continue;
+        }
+        let n = p.done.max(1);
+        let (add, after, why) = match ratio {
+            Some(r) => {
+                let need = (n as f64 * r * r).ceil() as usize;
+                let add = need.saturating_sub(n).clamp(1, n);
+                (add, r * (n as f64 / (n + add) as f64).sqrt(), format!("{} at {r:.2} x its target", name.as_deref().unwrap_or("error")))
+            }
+            // Too few seeds to know the error: double them.
+            None => (n, 1.0, format!("{}: too few seeds to estimate it", name.as_deref().unwrap_or("error"))),
+        };
+        let add = add.min(max_seeds - jobs);
+        let gain = ratio.map_or(1.0, |r| r - after.max(1.0));
+        let cost = add as f64 * p.job_seconds.max(1e-9);
+        candidates.push(Candidate {
+            index: i,
+            add,
+            priority: gain / cost,
+            reason: format!("{why}; {} -> {} seeds", p.done + p.pending, p.done + p.pending + add),
+        });
+    }
+    candidates.sort_by(|a, b| b.priority.total_cmp(&a.priority));
+    let mut left = budget - spent - queued;
+    let mut decisions = Vec::new();
+    let mut budget_blocked = false;
+    for c in candidates {
+        let p = &points[c.index];
+        let affordable = ((left / p.job_seconds.max(1e-9)).floor().max(0.0) as usize).min(c.add);
+        if affordable == 0 {
+            budget_blocked = true;
+            continue;
+        }
+        left -= affordable as f64 * p.job_seconds;
+        decisions.push(Decision {
+            p0: p.p0,
+            v0: p.v0,
+            n: p.n,
+            add: affordable,
+            reason: if affordable < c.add {
+                format!("{} (cut to {affordable} by the budget)", c.reason)
+            } else {
+                c.reason
+            },
+        });
+    }
+    let pending = points.iter().any(|p| p.pending > 0);
+    let state = if !unmet && !pending {
+        TargetState::Met
+    } else if !decisions.is_empty() || pending {
+        TargetState::Working
+    } else if budget_blocked {
+        TargetState::BudgetSpent
+    } else {
+        TargetState::MaxSeeds
+    };
+    let added: f64 = decisions
+        .iter()
+        .map(|d| {
+            let p = points.iter().find(|p| p.p0 == d.p0 && p.v0 == d.v0 && p.n == d.n);
+            d.add as f64 * p.map_or(0.0, |p| p.job_seconds)
+        })
+        .sum();
+    Outcome {
+        state,
+        decisions,
+        points: progress,
+        spent_core_hours: spent / 3600.0,
+        projected_core_hours: (spent + queued + added) / 3600.0,
+    }
+}
