@@ -19,9 +19,9 @@ use std::sync::{Arc, Mutex};
 use tokio::sync::{broadcast, watch, Notify};
 
 use crate::analysis::campaign::{CampaignAnalysis, FailedSeed, JobSample, Key};
+use crate::campaign::jobs_for_seeds;
 use crate::events::Event;
 use crate::job::JobResult;
-use crate::campaign::jobs_for_seeds;
 use crate::plan::Work;
 use crate::store::{FailedJob, Store, StoreError, StoredResult, TargetDecision};
 use crate::targets::{decide, LengthError, Point, PointProgress, TargetState};
@@ -416,14 +416,19 @@ impl Analyses {
         // A state point without a finished job costs what the finished ones
         // cost per vertex-step.
         let (wall, work) = costs.iter().fold((0.0, 0.0), |(w, v), c| {
-            (w + c.wall_seconds, v + c.done as f64 * Work::of(&c.spec).vertex_steps)
+            (
+                w + c.wall_seconds,
+                v + c.done as f64 * Work::of(&c.spec).vertex_steps,
+            )
         });
         let per_vertex_step = if work > 0.0 { wall / work } else { 30e-9 };
         let points: Vec<Point> = costs
             .iter()
             .map(|c| {
                 let s = &c.spec;
-                let row = rows.iter().find(|r| r.p0 == s.p0 && r.v0 == s.v0 && r.n == s.n);
+                let row = rows
+                    .iter()
+                    .find(|r| r.p0 == s.p0 && r.v0 == s.v0 && r.n == s.n);
                 let rel = |v: Option<f64>, e: Option<f64>| match (v, e) {
                     (Some(v), Some(e)) if v > 0.0 => Some(e / v),
                     _ => None,
@@ -482,7 +487,15 @@ impl Analyses {
                 jobs.extend(jobs_for_seeds(&c.template, &seeds).map_err(|e| {
                     StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}"))
                 })?);
-                tracing::info!(campaign, p0 = d.p0, v0 = d.v0, n = d.n, added = d.add, "target: {}", d.reason);
+                tracing::info!(
+                    campaign,
+                    p0 = d.p0,
+                    v0 = d.v0,
+                    n = d.n,
+                    added = d.add,
+                    "target: {}",
+                    d.reason
+                );
                 logged.push(TargetDecision {
                     at: now,
                     p0: d.p0,
@@ -492,7 +505,9 @@ impl Analyses {
                     reason: d.reason.clone(),
                 });
             }
-            self.store.add_target_seeds(campaign, &jobs, &logged).await?;
+            self.store
+                .add_target_seeds(campaign, &jobs, &logged)
+                .await?;
             self.wake.notify_waiters();
             let _ = self.events.send(Event::Campaign { id: campaign });
         }

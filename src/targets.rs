@@ -135,7 +135,12 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
                 .filter(|&i| points[i].p0 == l.p0 && points[i].v0 == l.v0)
                 .collect();
             let noisiest = members.iter().copied().max_by(|&a, &b| {
-                let e = |i: usize| points[i].chi4_peak_rel_err.or(points[i].tau_rel_err).unwrap_or(f64::INFINITY);
+                let e = |i: usize| {
+                    points[i]
+                        .chi4_peak_rel_err
+                        .or(points[i].tau_rel_err)
+                        .unwrap_or(f64::INFINITY)
+                };
                 e(a).total_cmp(&e(b))
             });
             let Some(i) = noisiest else { continue };
@@ -148,8 +153,13 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
     }
     let max_seeds = target.max_seeds() as usize;
     let spent: f64 = points.iter().map(|p| p.done as f64 * p.job_seconds).sum();
-    let queued: f64 = points.iter().map(|p| p.pending as f64 * p.job_seconds).sum();
-    let budget = target.budget_core_hours.map_or(f64::INFINITY, |h| h * 3600.0);
+    let queued: f64 = points
+        .iter()
+        .map(|p| p.pending as f64 * p.job_seconds)
+        .sum();
+    let budget = target
+        .budget_core_hours
+        .map_or(f64::INFINITY, |h| h * 3600.0);
     // Candidates: unmet, idle, below max_seeds.
     struct Candidate {
         index: usize,
@@ -184,10 +194,24 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
             Some(r) => {
                 let need = (n as f64 * r * r).ceil() as usize;
                 let add = need.saturating_sub(n).clamp(1, n);
-                (add, r * (n as f64 / (n + add) as f64).sqrt(), format!("{} at {r:.2} x its target", name.as_deref().unwrap_or("error")))
+                (
+                    add,
+                    r * (n as f64 / (n + add) as f64).sqrt(),
+                    format!(
+                        "{} at {r:.2} x its target",
+                        name.as_deref().unwrap_or("error")
+                    ),
+                )
             }
             // Too few seeds to know the error: double them.
-            None => (n, 1.0, format!("{}: too few seeds to estimate it", name.as_deref().unwrap_or("error"))),
+            None => (
+                n,
+                1.0,
+                format!(
+                    "{}: too few seeds to estimate it",
+                    name.as_deref().unwrap_or("error")
+                ),
+            ),
         };
         let add = add.min(max_seeds - jobs);
         let gain = ratio.map_or(1.0, |r| r - after.max(1.0));
@@ -196,7 +220,11 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
             index: i,
             add,
             priority: gain / cost,
-            reason: format!("{why}; {} -> {} seeds", p.done + p.pending, p.done + p.pending + add),
+            reason: format!(
+                "{why}; {} -> {} seeds",
+                p.done + p.pending,
+                p.done + p.pending + add
+            ),
         });
     }
     candidates.sort_by(|a, b| b.priority.total_cmp(&a.priority));
@@ -236,7 +264,9 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
     let added: f64 = decisions
         .iter()
         .map(|d| {
-            let p = points.iter().find(|p| p.p0 == d.p0 && p.v0 == d.v0 && p.n == d.n);
+            let p = points
+                .iter()
+                .find(|p| p.p0 == d.p0 && p.v0 == d.v0 && p.n == d.n);
             d.add as f64 * p.map_or(0.0, |p| p.job_seconds)
         })
         .sum();

@@ -14,9 +14,9 @@ use crate::campaign::{
 use crate::events::Event;
 use crate::job::FieldError;
 use crate::live::{Analyses, TargetView};
-use crate::targets::TargetState;
 use crate::plan::{plan_campaign, Correction, CostModel, Plan, Work};
 use crate::store::{CampaignRow, JobCounts, JobRow};
+use crate::targets::TargetState;
 
 use super::error::ErrorBody;
 use super::extract::{decode, CampaignId, JsonBody, RawBody};
@@ -28,7 +28,8 @@ pub struct CampaignView {
     pub id: i64,
     pub name: String,
     pub description: String,
-    /// `running` while jobs are queued or running, then `done`; `cancelled`.
+    /// `running` while jobs are queued or running (or its targets may add
+    /// seeds), then `done`; `cancelled`.
     pub state: &'static str,
     pub jobs: JobCounts,
     pub job_count: i64,
@@ -66,6 +67,10 @@ impl CampaignView {
         view.analysis_error = snapshot.as_ref().and_then(|s| s.error.clone());
         view.target = snapshot.and_then(|s| s.targets.as_deref().cloned());
         view.target_state = view.target.as_ref().map(|t| t.state);
+        // Seeds may follow the last job: done means the targets add none.
+        if view.state == "done" && view.target_state == Some(TargetState::Working) {
+            view.state = "running";
+        }
         view
     }
 }

@@ -336,7 +336,10 @@ pub const MAX_TARGET_SEEDS: u64 = 10_000;
 /// The jobs of one state point for more `seeds`, from its stored template
 /// (the canonical JSON of its spec with seed 0), under the same identity
 /// rules as the grid's.
-pub fn jobs_for_seeds(template: &str, seeds: &[u64]) -> Result<Vec<ExpandedJob>, serde_json::Error> {
+pub fn jobs_for_seeds(
+    template: &str,
+    seeds: &[u64],
+) -> Result<Vec<ExpandedJob>, serde_json::Error> {
     let shared: Arc<str> = Arc::from(template);
     let mut canonical: serde_json::Value = serde_json::from_str(template)?;
     seeds

@@ -2,8 +2,8 @@
 
 use std::collections::{HashMap, HashSet};
 
-use sqlx::{FromRow, QueryBuilder, Row, Sqlite};
 use serde::Serialize;
+use sqlx::{FromRow, QueryBuilder, Row, Sqlite};
 
 use crate::campaign::{CampaignSpec, ExpandedJob};
 use crate::job::identity::{canonical_hash, hash_text};

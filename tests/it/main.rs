@@ -25,4 +25,5 @@ mod sim_laws;
 mod sim_t1;
 mod snapshot;
 mod tables;
+mod targets;
 mod workers;

@@ -1,0 +1,264 @@
+//! Precision targets and cost plans: the allocation rule on synthetic
+//! state points of known error, and a real campaign that meets its targets
+//! and whose plan is checked against its measured cost.
+
+use std::time::Duration;
+
+use avmfss::campaign::Target;
+use avmfss::targets::{decide, LengthError, Point, TargetState};
+
+use crate::server::{scratch_dir, Server};
+
+fn point(v0: f64, n: usize, done: usize, tau_rel_err: Option<f64>, job_seconds: f64) -> Point {
+    Point {
+        p0: 3.8,
+        v0,
+        n,
+        done,
+        pending: 0,
+        failed: 0,
+        job_seconds,
+        tau_rel_err,
+        chi4_peak_rel_err: None,
+        tau_is_lower_bound: false,
+    }
+}
+
+fn tau_target(err: f64) -> Target {
+    Target {
+        tau_rel_err: Some(err),
+        ..Target::default()
+    }
+}
+
+#[test]
+fn seeds_go_where_the_error_is_and_at_most_double_a_state_point() {
+    let t = tau_target(0.02);
+    let points = vec![
+        // Met: nothing.
+        point(0.5, 100, 4, Some(0.015), 1.0),
+        // 1.2 x the target with 10 seeds: 10 x 1.44 = 14.4, so 5 more.
+        point(0.4, 100, 10, Some(0.024), 1.0),
+        // 3 x with 4 seeds would need 36: one batch doubles to 8.
+        point(0.3, 100, 4, Some(0.06), 1.0),
+        // One seed: no error yet; doubled.
+        point(0.2, 100, 1, None, 1.0),
+    ];
+    let o = decide(&t, &points, &[]);
+    let added: Vec<(f64, usize)> = o.decisions.iter().map(|d| (d.v0, d.add)).collect();
+    let of = |v0: f64| added.iter().find(|a| a.0 == v0).map(|a| a.1);
+    assert_eq!(of(0.5), None);
+    assert_eq!(of(0.4), Some(5));
+    assert_eq!(of(0.3), Some(4));
+    assert_eq!(of(0.2), Some(1));
+    assert_eq!(o.state, TargetState::Working);
+    // Every state point's progress is reported; the met one below 1.
+    let met = o.points.iter().find(|p| p.v0 == 0.5).unwrap();
+    assert!((met.error_over_target.unwrap() - 0.75).abs() < 1e-12);
+}
+
+#[test]
+fn every_target_met_is_met_and_pending_jobs_wait() {
+    let t = tau_target(0.05);
+    let o = decide(&t, &[point(0.5, 64, 8, Some(0.01), 1.0)], &[]);
+    assert_eq!((o.state, o.decisions.len()), (TargetState::Met, 0));
+    // Above target but with jobs queued: no decision until they are in.
+    let mut busy = point(0.5, 64, 8, Some(0.2), 1.0);
+    busy.pending = 8;
+    let o = decide(&t, &[busy], &[]);
+    assert_eq!((o.state, o.decisions.len()), (TargetState::Working, 0));
+}
+
+#[test]
+fn max_seeds_and_the_budget_bound_what_is_added() {
+    let mut t = tau_target(0.01);
+    t.max_seeds = Some(10);
+    // Needs far more, may get 2 more.
+    let o = decide(&t, &[point(0.5, 64, 8, Some(0.05), 1.0)], &[]);
+    assert_eq!(o.decisions[0].add, 2);
+    let o = decide(&t, &[point(0.5, 64, 10, Some(0.05), 1.0)], &[]);
+    assert_eq!((o.state, o.decisions.len()), (TargetState::MaxSeeds, 0));
+    // A budget of 100 core-seconds, 80 spent: 20 jobs of 1 s fit, shared
+    // cheapest reduction first: the cheap state point before the dear one.
+    let mut t = tau_target(0.01);
+    t.budget_core_hours = Some(100.0 / 3600.0);
+    let cheap = point(0.5, 16, 40, Some(0.02), 1.0);
+    let dear = point(0.4, 1024, 4, Some(0.02), 10.0);
+    let o = decide(&t, &[cheap, dear], &[]);
+    assert_eq!(o.decisions.len(), 1, "{:?}", o.decisions);
+    assert_eq!((o.decisions[0].v0, o.decisions[0].add), (0.5, 20));
+    assert!(o.decisions[0].reason.contains("budget"));
+    assert!((o.projected_core_hours * 3600.0 - 100.0).abs() < 1e-9);
+    // Nothing affordable left: the budget is spent.
+    t.max_seeds = Some(1000);
+    let spent = point(0.5, 16, 100, Some(0.02), 1.0);
+    let o = decide(&t, &[spent], &[]);
+    assert_eq!((o.state, o.decisions.len()), (TargetState::BudgetSpent, 0));
+}
+
+#[test]
+fn a_length_above_its_target_gives_seeds_to_its_noisiest_state_point() {
+    let t = Target {
+        xi_rel_err: Some(0.1),
+        ..Target::default()
+    };
+    let mut quiet = point(0.4, 400, 8, Some(0.01), 1.0);
+    quiet.chi4_peak_rel_err = Some(0.02);
+    let mut noisy = point(0.4, 64, 8, Some(0.01), 1.0);
+    noisy.chi4_peak_rel_err = Some(0.08);
+    let other = point(0.5, 64, 8, Some(0.01), 1.0);
+    let lengths = [
+        LengthError {
+            p0: 3.8,
+            v0: 0.4,
+            rel_err: Some(0.15),
+        },
+        LengthError {
+            p0: 3.8,
+            v0: 0.5,
+            rel_err: Some(0.05),
+        },
+    ];
+    let o = decide(&t, &[quiet, noisy, other], &lengths);
+    let targeted: Vec<usize> = o.decisions.iter().map(|d| d.n).collect();
+    assert_eq!(targeted, [64]);
+    // 1.5 x the target: 8 x 2.25 = 18, one batch doubles to 16.
+    assert_eq!(o.decisions[0].add, 8);
+    assert!(o.decisions[0].reason.starts_with("xi"));
+}
+
+/// A small campaign whose state points differ in noise: N = 16 is much
+/// noisier per seed than N = 64.
+const CAMPAIGN: &str = r#"{"name": "targets", "grid": {"p0": [3.8], "v0": [0.6, 1.0], "N": [16, 64], "seeds": 3},
+  "run": {"t_equil": 5, "t_run": 120}, "observe": {"t_lag_max": 60, "origin_interval": 2},
+  "target": {"tau_rel_err": 0.08, "max_seeds": 64}}"#;
+
+#[test]
+fn a_campaign_meets_its_targets_without_seeds_beyond_one_batch_of_need() {
+    let dir = scratch_dir("targets");
+    let server = Server::start(&dir.join("t.db"), &["--workers", "2"]);
+    // The dry run plans the grid and stores nothing.
+    let (status, plan) = server.post("/api/campaigns?dry_run=true", CAMPAIGN);
+    assert_eq!(status, 200, "{plan}");
+    assert_eq!(plan["jobs"], 12);
+    assert_eq!(plan["statepoints"].as_array().unwrap().len(), 4);
+    assert!(plan["core_hours"].as_f64().unwrap() > 0.0);
+    let (_, list) = server.get("/api/campaigns");
+    assert_eq!(list.as_array().unwrap().len(), 0, "{list}");
+    let (status, body) = server.post("/api/campaigns?dry_run=maybe", CAMPAIGN);
+    assert_eq!(
+        (status, body["field"].as_str()),
+        (400, Some("query")),
+        "{body}"
+    );
+
+    let (status, submitted) = server.post("/api/campaigns", CAMPAIGN);
+    assert_eq!(status, 201, "{submitted}");
+    let id = submitted["id"].as_i64().unwrap();
+    let c = server.wait_done(id, Duration::from_secs(240));
+    let target = &c["target"];
+    assert_eq!(c["target_state"], "met", "{target}");
+    for p in target["statepoints"].as_array().unwrap() {
+        let over = p["error_over_target"].as_f64().unwrap();
+        assert!(over <= 1.0, "{p}");
+    }
+    // Every decision was taken with the error above target, and the seeds
+    // of a state point never more than doubled in one batch: at most one
+    // batch beyond what its target needed.
+    let decisions = target["decisions"].as_array().unwrap();
+    assert!(!decisions.is_empty(), "the noisy state points needed seeds");
+    for d in decisions {
+        let reason = d["reason"].as_str().unwrap();
+        let (before, after) = reason
+            .rsplit_once("; ")
+            .and_then(|(_, s)| s.strip_suffix(" seeds"))
+            .and_then(|s| s.split_once(" -> "))
+            .map(|(a, b)| (a.parse::<u64>().unwrap(), b.parse::<u64>().unwrap()))
+            .unwrap_or_else(|| panic!("{reason}"));
+        assert!(after <= 2 * before, "{reason}");
+        assert!(
+            reason.contains("x its target") || reason.contains("too few seeds"),
+            "{reason}"
+        );
+    }
+    // The seeds added are new jobs of the campaign, with the next numbers.
+    let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs"));
+    let jobs = jobs.as_array().unwrap();
+    let added: i64 = decisions
+        .iter()
+        .map(|d| d["seeds_added"].as_i64().unwrap())
+        .sum();
+    assert_eq!(jobs.len() as i64, 12 + added);
+    let mut seeds: Vec<(String, u64)> = jobs
+        .iter()
+        .map(|j| {
+            (
+                format!("{} {}", j["v0"], j["N"]),
+                j["seed"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    seeds.sort();
+    for w in seeds.windows(2) {
+        if w[0].0 == w[1].0 {
+            assert_eq!(
+                w[1].1,
+                w[0].1 + 1,
+                "seeds of a state point run on: {seeds:?}"
+            );
+        }
+    }
+    // The cost model against what the jobs measured (the README quotes
+    // the factor; this only bounds it, as the machine may be busy).
+    let cost = &c["cost"];
+    let factor = cost["factor"].as_f64().unwrap();
+    assert!(factor > 0.2 && factor < 5.0, "{cost}");
+    assert!(cost["done_measured_core_hours"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn avmfss_plan_prices_a_campaign_file_and_caches_its_cost_model() {
+    let dir = scratch_dir("plan");
+    let cache = dir.join("cost-model.json");
+    let plan = |args: &[&str]| -> serde_json::Value {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_avmfss"))
+            .args(["plan", "campaigns/demo.toml", "--json"])
+            .args(args)
+            .env("AVMFSS_COST_MODEL", &cache)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let first = plan(&["--workers", "2"]);
+    assert!(cache.exists(), "the calibration is cached");
+    let second = plan(&["--slurm-nodes", "3", "--cpus-per-node", "4"]);
+    // The same model, read back; 60 jobs in 15 state points of 4 seeds.
+    assert_eq!(first["model"], second["model"]);
+    assert_eq!(first["jobs"], 60);
+    assert_eq!(first["statepoints"].as_array().unwrap().len(), 15);
+    assert_eq!(
+        (first["cores"].as_u64(), second["cores"].as_u64()),
+        (Some(2), Some(12))
+    );
+    let core_hours = first["core_hours"].as_f64().unwrap();
+    let wall = |p: &serde_json::Value| p["wall_hours"].as_f64().unwrap();
+    let longest = first["longest_job_seconds"].as_f64().unwrap() / 3600.0;
+    assert!((wall(&first) - (core_hours / 2.0).max(longest)).abs() < 1e-12);
+    assert!((wall(&second) - (core_hours / 12.0).max(longest)).abs() < 1e-12);
+    // A bigger N costs more per job: the model grows with the work.
+    let rows = first["statepoints"].as_array().unwrap();
+    let cost = |v0: f64, n: u64| {
+        rows.iter()
+            .find(|r| r["v0"].as_f64() == Some(v0) && r["N"].as_u64() == Some(n))
+            .unwrap()["job_core_seconds"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(cost(0.25, 256) > 3.0 * cost(0.25, 64));
+}
