@@ -8,6 +8,7 @@ use crate::sim::observe::{Sampler, TAU_LEVEL};
 use crate::sim::snapshot::{snapshot, DisplacementTracker};
 use crate::sim::{initial_mesh, JobStreams, SimError, Simulation, SIM_VERSION};
 
+use super::checkpoint::Checkpoint;
 use super::spec::{FieldError, JobResult, JobSpec};
 
 #[derive(Debug, thiserror::Error)]
@@ -130,21 +131,138 @@ pub fn run_job(spec: &JobSpec) -> Result<JobResult, JobError> {
 /// turns true (it is read every sample and every 10 000 other steps); the
 /// result, when there is one, is the same.
 pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, JobError> {
+    let never = AtomicBool::new(false);
+    let control = Control {
+        stop,
+        pause: &never,
+        resume: None,
+        keep_final: false,
+    };
+    match run_job_with(spec, control)? {
+        Finished::Done(result, _) => Ok(*result),
+        Finished::Paused(_) => unreachable!("no pause was asked for"),
+    }
+}
+
+/// How a run may be stopped, and where it starts.
+pub struct Control<'a> {
+    /// Give up (no result, no checkpoint).
+    pub stop: &'a AtomicBool,
+    /// Stop with a checkpoint at the next sample (or stretch of the
+    /// equilibration).
+    pub pause: &'a AtomicBool,
+    /// Continue from this checkpoint (of this job, or of a shorter run of it).
+    pub resume: Option<Checkpoint>,
+    /// Also hand back the checkpoint at the end of the sampled run, from
+    /// which a longer run of the job can continue.
+    pub keep_final: bool,
+}
+
+/// How a run ended.
+pub enum Finished {
+    /// The result, and the final checkpoint if one was asked for.
+    Done(Box<JobResult>, Option<Box<Checkpoint>>),
+    /// Paused on request; continue with [`Control::resume`].
+    Paused(Box<Checkpoint>),
+}
+
+/// Runs a job under `control`: from the start or from a checkpoint, to its
+/// result or to a pause. A run paused and continued any number of times
+/// gives the result of one run without pauses, bit for bit (but for
+/// `wall_seconds`), and so does a shorter run's final checkpoint continued
+/// to a longer `t_run`.
+pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, JobError> {
     spec.validate()?;
     let started = Instant::now();
-    let mut streams = JobStreams::from_seed(spec.seed);
-    let mesh = initial_mesh(spec.n, spec.p0, &mut streams)?;
-    let mut sim = Simulation::new(mesh, spec.dynamics(), streams.noise)?;
-    run_steps_until(
-        &mut sim,
-        (spec.run.t_equil / spec.run.dt).round() as u64,
-        stop,
-    )?;
-    sim.check()?;
-    let t1_equil = sim.t1_count;
-
+    let (stop, pause) = (control.stop, control.pause);
     let plan = spec.sampling_plan();
     let samples = sample_count(spec);
+    let candidates = snapshot_candidates(spec, samples);
+    let longest = candidates.last().copied();
+    let (mut sim, mut equil_steps, mut t1_equil, mut done_samples, sampler, mut tracker, spent) =
+        match control.resume {
+            None => {
+                let mut streams = JobStreams::from_seed(spec.seed);
+                let mesh = initial_mesh(spec.n, spec.p0, &mut streams)?;
+                let sim = Simulation::new(mesh, spec.dynamics(), streams.noise)?;
+                (sim, 0, 0, 0, None, None, 0.0)
+            }
+            Some(c) => {
+                c.continues(spec)?;
+                if c.samples > samples {
+                    return Err(JobError::Spec(FieldError::new(
+                        "t_run",
+                        "the checkpoint is past the end of this run",
+                    )));
+                }
+                // The snapshot's tracker follows the end of the run it was
+                // taken of; a longer run starts its own, later.
+                let tracker = if c.spec.run.t_run == spec.run.t_run {
+                    c.tracker
+                } else {
+                    if longest.is_some_and(|k| samples - k < c.samples) {
+                        return Err(JobError::Spec(FieldError::new(
+                            "snapshot_lag",
+                            "the longer run's snapshot window begins before the checkpoint; continue from an earlier one, or run the job anew",
+                        )));
+                    }
+                    None
+                };
+                let sim = Simulation::resume(c.sim, spec.dynamics())?;
+                (
+                    sim,
+                    c.equil_steps,
+                    c.t1_equil,
+                    c.samples,
+                    c.sampler,
+                    tracker,
+                    c.wall_seconds,
+                )
+            }
+        };
+    let checkpoint = |sim: &Simulation,
+                      equil_steps: u64,
+                      t1_equil: u64,
+                      samples: u64,
+                      sampler: Option<&Sampler>,
+                      tracker: Option<&DisplacementTracker>| {
+        Box::new(Checkpoint {
+            spec: spec.resolved(),
+            sim_version: SIM_VERSION.to_string(),
+            sim: sim.state(),
+            equil_steps,
+            t1_equil,
+            samples,
+            sampler: sampler.cloned(),
+            tracker: tracker.cloned(),
+            wall_seconds: spent + started.elapsed().as_secs_f64(),
+        })
+    };
+
+    let equil_total = (spec.run.t_equil / spec.run.dt).round() as u64;
+    if sampler.is_none() {
+        while equil_steps < equil_total {
+            if stop.load(Ordering::Relaxed) {
+                return Err(JobError::Cancelled);
+            }
+            if pause.load(Ordering::Relaxed) {
+                return Ok(Finished::Paused(checkpoint(
+                    &sim,
+                    equil_steps,
+                    0,
+                    0,
+                    None,
+                    None,
+                )));
+            }
+            let chunk = (equil_total - equil_steps).min(STOP_CHECK_STEPS);
+            sim.run_steps(chunk)?;
+            equil_steps += chunk;
+        }
+        sim.check()?;
+        t1_equil = sim.t1_count;
+    }
+
     let steps_per_sample = plan.steps_per_sample;
     let lags: Vec<f64> = plan
         .lags
@@ -152,32 +270,50 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
         .map(|&l| l as f64 * spec.observe.dt_sample)
         .collect();
     let sampling = plan.fs || plan.msd || plan.shape;
-    let mut sampler = Sampler::new(plan.clone(), &sim.mesh);
-    let candidates = snapshot_candidates(spec, samples);
-    let longest = candidates.last().copied();
-    let looping = sampling || longest.is_some();
-    let mut tracker: Option<DisplacementTracker> = None;
-    if looping {
-        for i in 0..samples {
-            if stop.load(Ordering::Relaxed) {
-                return Err(JobError::Cancelled);
-            }
-            let left = samples - i;
-            if longest == Some(left) {
-                tracker = Some(DisplacementTracker::start(&sim.mesh));
-            }
-            if let Some(t) = tracker.as_mut().filter(|_| candidates.contains(&left)) {
-                t.mark(left);
-            }
-            sim.run_steps(steps_per_sample)?;
-            if sampling {
-                sampler.sample(&sim.mesh);
-            }
-            if let Some(t) = &mut tracker {
-                t.observe(&sim.mesh);
-            }
+    let mut sampler = sampler.unwrap_or_else(|| Sampler::new(plan.clone(), &sim.mesh));
+    // Every run goes sample by sample, sampled or not: the stretches change
+    // nothing (invariants are checked by the step count), and a pause can
+    // come at any of them.
+    while done_samples < samples {
+        if stop.load(Ordering::Relaxed) {
+            return Err(JobError::Cancelled);
         }
+        if pause.load(Ordering::Relaxed) {
+            return Ok(Finished::Paused(checkpoint(
+                &sim,
+                equil_steps,
+                t1_equil,
+                done_samples,
+                Some(&sampler),
+                tracker.as_ref(),
+            )));
+        }
+        let left = samples - done_samples;
+        if longest == Some(left) {
+            tracker = Some(DisplacementTracker::start(&sim.mesh));
+        }
+        if let Some(t) = tracker.as_mut().filter(|_| candidates.contains(&left)) {
+            t.mark(left);
+        }
+        sim.run_steps(steps_per_sample)?;
+        if sampling {
+            sampler.sample(&sim.mesh);
+        }
+        if let Some(t) = &mut tracker {
+            t.observe(&sim.mesh);
+        }
+        done_samples += 1;
     }
+    let last = control.keep_final.then(|| {
+        checkpoint(
+            &sim,
+            equil_steps,
+            t1_equil,
+            samples,
+            Some(&sampler),
+            tracker.as_ref(),
+        )
+    });
     let observations = sampler.finish();
     let sums = &observations.sums;
     let snapshot = snapshot_lag(spec, &candidates, &sums.n, &sums.sum_fs).map(|lag| {
@@ -188,20 +324,15 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
             lag_time(lag, spec.observe.dt_sample),
         )
     });
-    // Whatever is left after the last whole sample (or all of it when
-    // nothing is sampled) still runs, so every job covers its t_run.
+    // Whatever is left after the last whole sample still runs, so every job
+    // covers its t_run.
     let run_steps = (spec.run.t_run / spec.run.dt).round() as u64;
-    let done = if looping {
-        samples * steps_per_sample
-    } else {
-        0
-    };
-    run_steps_until(&mut sim, run_steps - done, stop)?;
+    run_steps_until(&mut sim, run_steps - samples * steps_per_sample, stop)?;
     sim.check()?;
 
     let tracked = plan.fs || plan.msd;
     let keep = |wanted: bool, v: Vec<f64>| if wanted { v } else { Vec::new() };
-    Ok(JobResult {
+    let result = JobResult {
         spec: spec.resolved(),
         sim_version: SIM_VERSION.to_string(),
         n_alpha: spec.n / 2,
@@ -217,9 +348,10 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
         t1_count: sim.t1_count - t1_equil,
         t1_count_equil: t1_equil,
         steps: sim.steps,
-        wall_seconds: started.elapsed().as_secs_f64(),
+        wall_seconds: spent + started.elapsed().as_secs_f64(),
         mean_shape_index: plan.shape.then_some(observations.mean_shape_index),
         area_sum_rel_error_max: sim.area_sum_rel_error_max,
         snapshot,
-    })
+    };
+    Ok(Finished::Done(Box::new(result), last))
 }

@@ -209,7 +209,61 @@ struct StepScratch {
     t1: T1Scratch,
 }
 
+/// A trajectory's whole state but its dynamics (which the job's spec
+/// gives): what a checkpoint keeps. Every number round-trips exactly.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct SimState {
+    pub mesh: Mesh,
+    pub polarity: Vec<Vec2>,
+    pub noise: RandomStream,
+    pub time: f64,
+    pub steps: u64,
+    pub t1_count: u64,
+    pub area_sum_rel_error_max: f64,
+}
+
 impl Simulation {
+    /// The state to continue from ([`Simulation::resume`]).
+    pub fn state(&self) -> SimState {
+        SimState {
+            mesh: self.mesh.clone(),
+            polarity: self.polarity.clone(),
+            noise: self.noise.clone(),
+            time: self.time,
+            steps: self.steps,
+            t1_count: self.t1_count,
+            area_sum_rel_error_max: self.area_sum_rel_error_max,
+        }
+    }
+
+    /// Continues from `state` under `dynamics`: the steps that follow are
+    /// bitwise those the trajectory would have taken (the scratch space is
+    /// rebuilt; it carries nothing from one step to the next).
+    pub fn resume(state: SimState, dynamics: Dynamics) -> Result<Self, SimError> {
+        dynamics.validate()?;
+        if dynamics.effects().propulsion == state.polarity.is_empty() {
+            return Err(SimError::parameter(
+                "v0",
+                "the checkpoint's polarities do not match the dynamics' propulsion",
+            ));
+        }
+        let scratch = StepScratch {
+            target_perimeter: dynamics.elasticity.effective_target_perimeters(&state.mesh),
+            ..StepScratch::default()
+        };
+        Ok(Simulation {
+            mesh: state.mesh,
+            polarity: state.polarity,
+            dynamics,
+            noise: state.noise,
+            time: state.time,
+            steps: state.steps,
+            t1_count: state.t1_count,
+            area_sum_rel_error_max: state.area_sum_rel_error_max,
+            scratch,
+        })
+    }
+
     /// Starts a trajectory on `mesh`; polarities are drawn from `noise` when
     /// the job has propulsion.
     pub fn new(mesh: Mesh, dynamics: Dynamics, mut noise: RandomStream) -> Result<Self, SimError> {

@@ -9,7 +9,7 @@
 pub type Vec2 = [f64; 2];
 
 /// The square periodic box of side `side` (lengths in units of `sqrt(A0)`).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Torus {
     side: f64,
     half: f64,

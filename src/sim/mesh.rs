@@ -30,7 +30,7 @@ impl CellType {
 
 /// The state of the tiling. Vertices are wrapped into `[0, L)`; a cell's
 /// polygon is unwrapped relative to its first vertex when it is used.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Mesh {
     pub torus: Torus,
     /// Vertex positions, each in `[0, L)^2`.

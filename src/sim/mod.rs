@@ -14,7 +14,7 @@ pub mod snapshot;
 pub mod t1;
 pub mod voronoi;
 
-pub use dynamics::{Dynamics, Effects, Integrator, Simulation};
+pub use dynamics::{Dynamics, Effects, Integrator, SimState, Simulation};
 pub use error::{Invariant, SimError};
 pub use forces::Elasticity;
 pub use mesh::{CellType, Mesh};

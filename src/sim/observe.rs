@@ -43,7 +43,7 @@ pub enum Displacement {
 pub const TAU_LEVEL: f64 = 0.3;
 
 /// What to sample and when, in whole steps and samples.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SamplingPlan {
     /// Steps between two samples (`dt_sample / dt`).
     pub steps_per_sample: u64,
@@ -127,6 +127,7 @@ pub struct Observations {
 }
 
 /// One open time origin.
+#[derive(Clone, Debug, Serialize, Deserialize)]
 struct Origin {
     sample: u64,
     /// Centred unwrapped positions at the origin.
@@ -139,6 +140,8 @@ struct Origin {
 }
 
 /// Samples one trajectory.
+/// Its whole state serialises (a checkpoint keeps the open time origins).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Sampler {
     plan: SamplingPlan,
     alpha: Vec<bool>,
@@ -153,6 +156,7 @@ pub struct Sampler {
     sample: u64,
     shape_sum: f64,
     shape_samples: u64,
+    #[serde(skip)]
     local: Vec<Vec2>,
 }
 

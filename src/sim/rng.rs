@@ -9,8 +9,9 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::rand_core::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-/// One stream of uniform and Gaussian variates.
-#[derive(Clone, Debug)]
+/// One stream of uniform and Gaussian variates; its state serialises
+/// exactly (a checkpoint continues it where it stopped).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct RandomStream {
     rng: Xoshiro256PlusPlus,
 }

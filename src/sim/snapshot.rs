@@ -35,11 +35,12 @@ pub struct Snapshot {
 /// two samples), so its motion is unwrapped. A mark keeps the motion so far
 /// under a key; displacements are taken since a mark, so one pass serves
 /// every candidate lag.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct DisplacementTracker {
     last: Vec<Vec2>,
     moved: Vec<Vec2>,
     marks: Vec<(u64, Vec<Vec2>)>,
+    #[serde(skip)]
     local: Vec<Vec2>,
 }
 

@@ -4,6 +4,7 @@ mod accuracy;
 mod analysis;
 mod browser;
 mod campaign_spec;
+mod checkpoint;
 mod cli;
 mod estimators;
 mod figures;

@@ -1,0 +1,141 @@
+//! Checkpoints: a job paused and continued, or a shorter run continued to a
+//! longer one, gives the uninterrupted run's result bit for bit.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use avmfss::job::checkpoint::Checkpoint;
+use avmfss::job::{run_job, run_job_with, Control, Finished, JobResult, JobSpec};
+use avmfss::sim::Integrator;
+
+use crate::server::{scratch_dir, strip_wall};
+
+/// Every effect on: propulsion with rotational diffusion, thermal noise,
+/// line tension, T1s; every observable and a snapshot.
+fn spec(integrator: Integrator, t_run: f64) -> JobSpec {
+    let mut s = JobSpec::new(36, 0.8, 3.85, 11);
+    s.model.temperature = 0.01;
+    s.model.line_tension = 0.05;
+    s.run.integrator = integrator;
+    s.run.t_equil = 3.0;
+    s.run.t_run = t_run;
+    s.observe.t_lag_max = Some(8.0);
+    s.observe.origin_interval = 1.0;
+    s.observe.snapshot = true;
+    s.observe.snapshot_lag = Some(4.0);
+    s
+}
+
+fn run(spec: &JobSpec, resume: Option<Checkpoint>, keep_final: bool) -> Finished {
+    let no = AtomicBool::new(false);
+    run_job_with(
+        spec,
+        Control {
+            stop: &no,
+            pause: &no,
+            resume,
+            keep_final,
+        },
+    )
+    .unwrap()
+}
+
+fn done(f: Finished) -> (JobResult, Option<Box<Checkpoint>>) {
+    match f {
+        Finished::Done(r, c) => (*r, c),
+        Finished::Paused(_) => panic!("paused unasked"),
+    }
+}
+
+#[test]
+fn a_short_run_continued_from_its_checkpoint_is_the_long_run_bit_for_bit() {
+    let dir = scratch_dir("checkpoint");
+    for integrator in [Integrator::Euler, Integrator::Heun] {
+        let short = spec(integrator, 12.0);
+        let (_, last) = done(run(&short, None, true));
+        let last = last.expect("asked for");
+        // Through a file, as the service keeps them.
+        let path = dir.join(Checkpoint::file_name("job", 12.0));
+        last.write(&path).unwrap();
+        let read = Checkpoint::read(&path).unwrap();
+        let long = spec(integrator, 24.0);
+        let (continued, _) = done(run(&long, Some(read), false));
+        let fresh = run_job(&long).unwrap();
+        assert_eq!(strip_wall(continued), strip_wall(fresh), "{integrator:?}");
+    }
+}
+
+#[test]
+fn pauses_anywhere_change_nothing() {
+    let s = spec(Integrator::Heun, 30.0);
+    let fresh = run_job(&s).unwrap();
+    let pause = Arc::new(AtomicBool::new(false));
+    let stop = AtomicBool::new(false);
+    let mut resume = None;
+    let mut pauses = 0;
+    let result = loop {
+        // Pause a few milliseconds in, wherever the run then is.
+        let flag = pause.clone();
+        let timer = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(3));
+            flag.store(true, Ordering::SeqCst);
+        });
+        let outcome = run_job_with(
+            &s,
+            Control {
+                stop: &stop,
+                pause: &pause,
+                resume: resume.take(),
+                keep_final: false,
+            },
+        )
+        .unwrap();
+        timer.join().unwrap();
+        pause.store(false, Ordering::SeqCst);
+        match outcome {
+            Finished::Done(r, _) => break *r,
+            Finished::Paused(c) => {
+                pauses += 1;
+                // Round trip through JSON, as on disk.
+                let text = serde_json::to_string(&*c).unwrap();
+                resume = Some(serde_json::from_str(&text).unwrap());
+            }
+        }
+    };
+    assert!(pauses >= 1, "the run was never paused");
+    assert_eq!(strip_wall(result), strip_wall(fresh));
+}
+
+#[test]
+fn a_damaged_or_foreign_checkpoint_is_refused() {
+    let dir = scratch_dir("checkpoint-bad");
+    let s = spec(Integrator::Euler, 10.0);
+    let (_, last) = done(run(&s, None, true));
+    let last = last.unwrap();
+    let path = dir.join("c.ckpt");
+    last.write(&path).unwrap();
+    let mut bytes = std::fs::read(&path).unwrap();
+    let at = bytes.len() - 10;
+    bytes[at] = if bytes[at] == b'1' { b'2' } else { b'1' };
+    std::fs::write(&path, &bytes).unwrap();
+    let e = Checkpoint::read(&path).unwrap_err().to_string();
+    assert!(e.contains("checksum"), "{e}");
+    // Another seed, or a shorter run: not a continuation.
+    let mut other = s.clone();
+    other.seed = 12;
+    assert_eq!(last.continues(&other).unwrap_err().field, "checkpoint");
+    let mut shorter = s.clone();
+    shorter.run.t_run = 3.0;
+    assert_eq!(last.continues(&shorter).unwrap_err().field, "t_run");
+    // The default t_lag_max follows t_run: extending needs it given.
+    let mut defaulted = s.clone();
+    defaulted.observe.t_lag_max = None;
+    let (_, c) = done(run(&defaulted, None, true));
+    let mut longer = defaulted.clone();
+    longer.run.t_run = 12.0;
+    assert_eq!(
+        c.unwrap().continues(&longer).unwrap_err().field,
+        "checkpoint"
+    );
+}
