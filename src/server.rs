@@ -51,6 +51,14 @@ impl ServeConfig {
 /// one server per database, so the local leases of any other instance in
 /// the file are those of a dead one. The kernel drops the lock with the
 /// process, even on SIGKILL.
+/// Where the local workers keep the checkpoints of jobs stopped by a
+/// shutdown: a folder beside the database (`<db>.checkpoints/`).
+pub fn checkpoint_dir(db: &std::path::Path) -> std::path::PathBuf {
+    let mut name = db.as_os_str().to_os_string();
+    name.push(".checkpoints");
+    name.into()
+}
+
 fn lock_database(db: &std::path::Path) -> anyhow::Result<std::fs::File> {
     let mut name = db.as_os_str().to_owned();
     name.push(".lock");
@@ -125,6 +133,7 @@ pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<R
         events: events.clone(),
         wake: wake.clone(),
         instance: instance.clone(),
+        checkpoints: checkpoint_dir(&config.db),
     };
     let background = queue.start(config.workers, stopped.clone());
     tracing::info!(workers = config.workers, db = %config.db.display(), instance, "queue started");

@@ -3,8 +3,11 @@
 //! Each worker is a small async task that claims a job, hands the
 //! simulation to a rayon thread (never the async runtime), heart-beats the
 //! lease while it runs, and stores the result or the failure. On shutdown a
-//! worker gives its running job back to the queue.
+//! worker pauses its running job, writes its checkpoint beside the
+//! database and gives the job back to the queue; whoever claims it next
+//! continues from the checkpoint, so a restart loses no simulated time.
 
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -13,7 +16,8 @@ use tokio::sync::{broadcast, watch, Notify};
 use tokio::task::JoinHandle;
 
 use crate::events::Event;
-use crate::job::{run_job_until, JobError, JobResult, JobSpec};
+use crate::job::checkpoint::Checkpoint;
+use crate::job::{run_job_with, Control, Finished, JobError, JobResult, JobSpec};
 use crate::store::Store;
 
 /// Settings shared by the local pool, the reaper and remote workers.
@@ -46,6 +50,8 @@ pub struct Queue {
     pub wake: Arc<Notify>,
     /// This server instance: the local workers' lease owners carry it.
     pub instance: String,
+    /// Where paused jobs' checkpoints are kept.
+    pub checkpoints: PathBuf,
 }
 
 impl Queue {
@@ -76,6 +82,7 @@ impl Queue {
                 events: self.events.clone(),
                 wake: self.wake.clone(),
                 threads: threads.clone(),
+                checkpoints: self.checkpoints.clone(),
             };
             handles.push(tokio::spawn(worker.run(shutdown.clone())));
         }
@@ -90,6 +97,45 @@ struct LocalWorker {
     events: broadcast::Sender<Event>,
     wake: Arc<Notify>,
     threads: Arc<rayon::ThreadPool>,
+    checkpoints: PathBuf,
+}
+
+/// The latest checkpoint of job `hash` in `dir` that continues `spec`, if
+/// any (files that do not, or are damaged, are logged and passed over).
+fn latest_checkpoint(dir: &Path, hash: &str, spec: &JobSpec) -> Option<Checkpoint> {
+    let mut found: Vec<Checkpoint> = job_checkpoints(dir, hash)
+        .into_iter()
+        .filter_map(|path| match Checkpoint::read(&path) {
+            Ok(c) => match c.continues(spec) {
+                Ok(()) => Some(c),
+                Err(e) => {
+                    tracing::warn!(job = hash, "checkpoint {} passed over: {e}", path.display());
+                    None
+                }
+            },
+            Err(e) => {
+                tracing::warn!(job = hash, "checkpoint passed over: {e}");
+                None
+            }
+        })
+        .collect();
+    found.sort_by(|a, b| a.sim.steps.cmp(&b.sim.steps));
+    found.pop()
+}
+
+/// The checkpoint files of job `hash` in `dir`.
+fn job_checkpoints(dir: &Path, hash: &str) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(&format!("{hash}-")) && n.ends_with(".ckpt"))
+        })
+        .collect()
 }
 
 impl LocalWorker {
@@ -133,9 +179,26 @@ impl LocalWorker {
         let (tx, mut rx) = tokio::sync::oneshot::channel();
         // Set when another copy of the job was accepted: the run stops.
         let stop = Arc::new(AtomicBool::new(false));
-        let stop_run = stop.clone();
+        // Set on shutdown: the run stops with a checkpoint.
+        let pause = Arc::new(AtomicBool::new(false));
+        let (stop_run, pause_run) = (stop.clone(), pause.clone());
+        let (dir, hash) = (self.checkpoints.clone(), job.hash.clone());
         self.threads.spawn(move || {
-            let outcome = std::panic::catch_unwind(|| run_job_until(&spec, &stop_run));
+            let outcome = std::panic::catch_unwind(|| {
+                let resume = latest_checkpoint(&dir, &hash, &spec);
+                if let Some(c) = &resume {
+                    tracing::info!(job = %hash, t = c.sim.time, "continuing from its checkpoint");
+                }
+                run_job_with(
+                    &spec,
+                    Control {
+                        stop: &stop_run,
+                        pause: &pause_run,
+                        resume,
+                        keep_final: false,
+                    },
+                )
+            });
             let _ = tx.send(outcome);
         });
         let mut heartbeat =
@@ -162,9 +225,28 @@ impl LocalWorker {
                     }
                 }
                 _ = shutdown.changed() => {
-                    // The job goes back to the queue; the run stops at its
-                    // next look at the flag.
-                    stop.store(true, Ordering::Relaxed);
+                    // The run pauses at its next sample (milliseconds); its
+                    // checkpoint is kept and the job goes back to the queue.
+                    pause.store(true, Ordering::Relaxed);
+                    let paused = tokio::time::timeout(
+                        Duration::from_secs_f64(self.config.lease_secs),
+                        &mut rx,
+                    )
+                    .await;
+                    match paused {
+                        Ok(Ok(Ok(Ok(Finished::Paused(c))))) => {
+                            let path = self.checkpoints.join(Checkpoint::file_name(&job.hash, c.sim.time));
+                            match c.write(&path) {
+                                Ok(()) => tracing::info!(job = %job.hash, t = c.sim.time, "checkpoint written on shutdown"),
+                                Err(e) => tracing::error!(job = %job.hash, "checkpoint not written: {e}"),
+                            }
+                        }
+                        // It finished just now: the result counts.
+                        Ok(Ok(Ok(Ok(Finished::Done(result, _))))) => {
+                            return self.deliver(&job, &result).await;
+                        }
+                        _ => stop.store(true, Ordering::Relaxed),
+                    }
                     self.store.release(&job.hash, &job.token).await?;
                     tracing::info!(job = %job.hash, "returned to the queue on shutdown");
                     return Ok(());
@@ -172,7 +254,15 @@ impl LocalWorker {
             }
         };
         match outcome {
-            Ok(Ok(Ok(result))) => self.deliver(&job, &result).await,
+            Ok(Ok(Ok(Finished::Done(result, _)))) => {
+                let delivered = self.deliver(&job, &result).await;
+                // Its checkpoints are spent.
+                for path in job_checkpoints(&self.checkpoints, &job.hash) {
+                    let _ = std::fs::remove_file(path);
+                }
+                delivered
+            }
+            Ok(Ok(Ok(Finished::Paused(_)))) => Ok(()),
             Ok(Ok(Err(JobError::Cancelled))) => Ok(()),
             Ok(Ok(Err(error))) => self.failed(&job, &error.to_string()).await,
             Ok(Err(_panic)) => self.failed(&job, "the simulation panicked").await,

@@ -385,4 +385,36 @@ fn sigterm_returns_running_jobs_to_the_queue() {
             .all(|j| j.attempts == 0),
         "a job given back on shutdown must not count as an attempt: {jobs:?}"
     );
+    // The running job was paused with a checkpoint beside the database.
+    let dir_of_checkpoints = avmfss::server::checkpoint_dir(&db);
+    let files: Vec<std::path::PathBuf> = std::fs::read_dir(&dir_of_checkpoints)
+        .expect("a checkpoint folder")
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let checkpoint = avmfss::job::checkpoint::Checkpoint::read(&files[0]).unwrap();
+    assert!(checkpoint.sim.steps > 0);
+    let hash = avmfss::job::identity::job_hash(&checkpoint.spec);
+    assert!(files[0]
+        .file_name()
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .starts_with(&hash));
+    // A restart continues it: the result is the uninterrupted run's, and
+    // the spent checkpoint is removed.
+    let server = Server::start(&db, &["--workers", "2", "--lease-secs", "30"]);
+    server.wait_done(id, Duration::from_secs(120));
+    let results = stored_results(&db, id);
+    let continued = results
+        .iter()
+        .find(|r| avmfss::job::identity::job_hash(&r.spec) == hash)
+        .expect("the paused job finished");
+    assert_eq!(
+        strip_wall(continued.clone()),
+        strip_wall(run_job(&continued.spec).unwrap())
+    );
+    // Its wall time includes the part before the shutdown.
+    assert!(continued.wall_seconds >= checkpoint.wall_seconds);
+    assert_eq!(std::fs::read_dir(&dir_of_checkpoints).unwrap().count(), 0);
 }
