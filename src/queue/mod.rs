@@ -119,7 +119,7 @@ fn latest_checkpoint(dir: &Path, hash: &str, spec: &JobSpec) -> Option<Checkpoin
             }
         })
         .collect();
-    found.sort_by(|a, b| a.sim.steps.cmp(&b.sim.steps));
+    found.sort_by_key(|c| c.sim.steps);
     found.pop()
 }
 
