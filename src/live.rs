@@ -407,10 +407,12 @@ impl Analyses {
         campaign: i64,
         analysis: &CampaignAnalysis,
     ) -> Result<Option<TargetView>, StoreError> {
-        let spec = self.store.campaign(campaign).await?.spec;
-        if spec.target.is_none() {
+        let row = self.store.campaign(campaign).await?;
+        // A cancelled campaign gets no more seeds.
+        if row.spec.target.is_none() || row.cancelled {
             return Ok(None);
         }
+        let spec = row.spec;
         let costs = self.store.campaign_costs(campaign).await?;
         let rows = analysis.statepoints();
         // A state point without a finished job costs what the finished ones
@@ -463,6 +465,7 @@ impl Analyses {
                 LengthError {
                     p0: l.p0,
                     v0: l.v0,
+                    flagged: !l.flags.is_empty(),
                     rel_err: match (d, s) {
                         (Some(d), Some(s)) => Some(d.max(s)),
                         (one, other) => one.or(other),
@@ -483,7 +486,9 @@ impl Analyses {
                     continue;
                 };
                 // The next unused seed numbers of the state point.
-                let seeds: Vec<u64> = (1..=d.add as u64).map(|k| c.max_seed + k).collect();
+                let seeds: Vec<u64> = (1..=d.add as u64)
+                    .map_while(|k| c.max_seed.checked_add(k))
+                    .collect();
                 jobs.extend(jobs_for_seeds(&c.template, &seeds).map_err(|e| {
                     StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}"))
                 })?);

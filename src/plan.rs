@@ -150,6 +150,10 @@ pub struct Plan {
     pub longest_job_seconds: f64,
     pub model: CostModel,
     pub statepoints: Vec<PlanRow>,
+    /// With precision targets: the most the campaign may cost, every state
+    /// point at `max_seeds` (or the budget, if lower). The grid is the
+    /// first round; how far past it the targets go depends on the errors.
+    pub target_max_core_hours: Option<f64>,
 }
 
 /// The plan of `jobs` (any list: a campaign's, or one round of seeds) on
@@ -185,6 +189,7 @@ pub fn plan_jobs(jobs: &[JobSpec], model: &CostModel, cores: usize) -> Plan {
         longest_job_seconds: longest,
         model: model.clone(),
         statepoints: rows,
+        target_max_core_hours: None,
     }
 }
 
@@ -197,7 +202,19 @@ pub fn plan_campaign(
     cores: usize,
 ) -> Result<Plan, FieldError> {
     let jobs: Vec<JobSpec> = expand(spec, limits)?.into_iter().map(|j| j.spec).collect();
-    Ok(plan_jobs(&jobs, model, cores))
+    let mut plan = plan_jobs(&jobs, model, cores);
+    if spec.target.is_set() {
+        let seeds = spec.target.max_seeds() as f64;
+        let most: f64 = plan
+            .statepoints
+            .iter()
+            .map(|r| r.job_core_seconds * seeds)
+            .sum::<f64>()
+            / 3600.0;
+        plan.target_max_core_hours =
+            Some(spec.target.budget_core_hours.map_or(most, |b| b.min(most)));
+    }
+    Ok(plan)
 }
 
 /// Measured against predicted, over a campaign's finished jobs.

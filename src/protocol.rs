@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::job::checkpoint::Checkpoint;
 use crate::job::JobResult;
 
 /// `POST /api/workers/lease`.
@@ -26,6 +27,21 @@ pub struct Lease {
     pub attempts: i64,
     /// Heartbeat at least every third of this.
     pub lease_secs: f64,
+    /// Where an earlier run of the job paused: continue from it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub checkpoint: Option<Box<Checkpoint>>,
+}
+
+/// `POST /api/workers/checkpoint`: a paused job's checkpoint, handed back
+/// with its lease (at the end of a pilot's allocation).
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Paused {
+    pub hash: String,
+    pub token: String,
+    #[schema(value_type = Object)]
+    pub checkpoint: Box<Checkpoint>,
 }
 
 /// `POST /api/workers/heartbeat`.

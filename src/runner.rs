@@ -132,6 +132,22 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         .unwrap_or_else(|| PathBuf::from("out").join(&spec.name));
     let files = crate::report::write_all(&out, &analysis)?;
     print_summary(&analysis.statepoints());
+    if let Some(t) = running
+        .state
+        .analyses
+        .peek(id)
+        .and_then(|s| s.targets.clone())
+    {
+        println!(
+            "targets: {}; {} seed batches added; {:.4} core-hours spent",
+            serde_json::to_value(t.state)
+                .expect("a state serialises")
+                .as_str()
+                .unwrap_or(""),
+            t.decisions.len(),
+            t.spent_core_hours
+        );
+    }
     let failed = store.campaign(id).await?.jobs.failed;
     running.stop().await?;
     if failed > 0 {

@@ -159,6 +159,7 @@ pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<R
         events,
         wake,
         cost_model: Default::default(),
+        checkpoints: checkpoint_dir(&config.db),
     };
     // Measured now, so the first plan or campaign view need not wait.
     let calibrating = state.clone();

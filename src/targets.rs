@@ -38,7 +38,15 @@ pub struct LengthError {
     pub p0: f64,
     pub v0: f64,
     pub rel_err: Option<f64>,
+    /// The collapse flagged it (the data do not fix it): more seeds are
+    /// not what it lacks, so it draws none.
+    pub flagged: bool,
 }
+
+/// Fewest seeds whose bootstrap error is trusted: with two or three, the
+/// spread of a few values can be far below the true error, and a target
+/// would be declared met by chance.
+pub const MIN_SEEDS: usize = 4;
 
 /// Where the campaign stands against its targets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, utoipa::ToSchema)]
@@ -52,6 +60,9 @@ pub enum TargetState {
     BudgetSpent,
     /// A target is not met where every state point has `max_seeds`.
     MaxSeeds,
+    /// A target is not met where more seeds cannot help: a tau that is a
+    /// lower bound (the run is too short), or jobs that keep failing.
+    Blocked,
 }
 
 /// A state point against its targets.
@@ -93,39 +104,85 @@ pub struct Outcome {
     pub projected_core_hours: f64,
 }
 
-/// The worst error over target of a state point, and its name; `None` as
-/// the ratio when an error asked for is unknown (too few seeds).
-fn worst(p: &Point, t: &Target) -> (Option<f64>, Option<String>) {
-    let mut ratio = Some(0.0f64);
-    let mut name = None;
-    let mut consider = |target: Option<f64>, err: Option<f64>, what: &str| {
-        let Some(target) = target else { return };
-        match err {
-            Some(e) => {
-                if ratio.is_some_and(|r| e / target > r) {
-                    ratio = Some(e / target);
-                    name = Some(what.to_string());
+/// A state point against its targets.
+#[derive(Clone, Debug, PartialEq)]
+enum Standing {
+    /// No target applies to it.
+    Free,
+    /// The worst error over its target, and which.
+    Known(f64, String),
+    /// An error asked for is not known yet: too few seeds.
+    Unknown(String),
+    /// More seeds cannot meet it.
+    Blocked(String),
+}
+
+impl Standing {
+    fn met(&self) -> bool {
+        matches!(self, Standing::Free) || matches!(self, Standing::Known(r, _) if *r <= 1.0)
+    }
+
+    fn ratio(&self) -> Option<f64> {
+        match self {
+            Standing::Known(r, _) => Some(*r),
+            _ => None,
+        }
+    }
+
+    fn name(&self) -> Option<String> {
+        match self {
+            Standing::Free => None,
+            Standing::Known(_, n) | Standing::Unknown(n) | Standing::Blocked(n) => Some(n.clone()),
+        }
+    }
+
+    /// The worse of two.
+    fn or(self, other: Standing) -> Standing {
+        use Standing::*;
+        match (self, other) {
+            (Blocked(a), _) | (_, Blocked(a)) => Blocked(a),
+            (Unknown(a), _) | (_, Unknown(a)) => Unknown(a),
+            (Known(a, x), Known(b, y)) => {
+                if b > a {
+                    Known(b, y)
+                } else {
+                    Known(a, x)
                 }
             }
-            None => {
-                ratio = None;
-                name = Some(format!("{what} (unknown)"));
-            }
+            (Free, o) | (o, Free) => o,
         }
-    };
-    if !p.tau_is_lower_bound {
-        consider(t.tau_rel_err, p.tau_rel_err, "tau");
     }
-    consider(t.chi4_peak_rel_err, p.chi4_peak_rel_err, "chi4_peak");
-    (ratio, name)
+}
+
+/// Where a state point stands against its own targets (tau, chi4 peak).
+fn standing(p: &Point, t: &Target) -> Standing {
+    // Jobs that keep failing: seeds would only fail too.
+    if p.failed >= 2 && p.failed > p.done {
+        return Standing::Blocked(format!("{} of its jobs failed", p.failed));
+    }
+    let one = |target: Option<f64>, err: Option<f64>, what: &str| match target {
+        None => Standing::Free,
+        Some(_) if p.done < MIN_SEEDS => {
+            Standing::Unknown(format!("{what}: fewer than {MIN_SEEDS} seeds"))
+        }
+        Some(target) => match err {
+            Some(e) => Standing::Known(e / target, what.to_string()),
+            None => Standing::Unknown(format!("{what}: no error yet")),
+        },
+    };
+    let tau = if p.tau_is_lower_bound && t.tau_rel_err.is_some() {
+        Standing::Blocked("tau is a lower bound: run longer".into())
+    } else {
+        one(t.tau_rel_err, p.tau_rel_err, "tau")
+    };
+    tau.or(one(t.chi4_peak_rel_err, p.chi4_peak_rel_err, "chi4_peak"))
 }
 
 /// The decisions for `points` under `target`: seeds where an error is above
 /// its target, within `max_seeds` and the budget.
 pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Outcome {
     let mut progress: Vec<PointProgress> = Vec::with_capacity(points.len());
-    let mut ratios: Vec<(Option<f64>, Option<String>)> =
-        points.iter().map(|p| worst(p, target)).collect();
+    let mut standings: Vec<Standing> = points.iter().map(|p| standing(p, target)).collect();
     // A length above its target: its v0's state point whose own error is
     // largest (the one whose resampling moves the collapse most) carries it.
     if let Some(xi_target) = target.xi_rel_err {
@@ -144,15 +201,23 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
                 e(a).total_cmp(&e(b))
             });
             let Some(i) = noisiest else { continue };
-            match (over, ratios[i].0) {
-                (Some(x), Some(r)) if x > r => ratios[i] = (Some(x), Some("xi".into())),
-                (None, _) => ratios[i] = (None, Some("xi (unknown)".into())),
-                _ => {}
+            if l.flagged {
+                continue;
             }
+            let xi = match over {
+                Some(x) => Standing::Known(x, "xi".into()),
+                None => Standing::Unknown("xi: no error yet".into()),
+            };
+            standings[i] = std::mem::replace(&mut standings[i], Standing::Free).or(xi);
         }
     }
     let max_seeds = target.max_seeds() as usize;
-    let spent: f64 = points.iter().map(|p| p.done as f64 * p.job_seconds).sum();
+    // Failed jobs spent their time too (about a job's, at least until the
+    // failure).
+    let spent: f64 = points
+        .iter()
+        .map(|p| (p.done + p.failed) as f64 * p.job_seconds)
+        .sum();
     let queued: f64 = points
         .iter()
         .map(|p| p.pending as f64 * p.job_seconds)
@@ -169,22 +234,28 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
     }
     let mut candidates = Vec::new();
     let mut unmet = false;
+    let mut blocked = false;
     for (i, p) in points.iter().enumerate() {
-        let (ratio, name) = &ratios[i];
-        let met = ratio.is_some_and(|r| r <= 1.0);
+        let standing = &standings[i];
         progress.push(PointProgress {
             p0: p.p0,
             v0: p.v0,
             n: p.n,
             seeds: p.done,
             pending: p.pending,
-            error_over_target: *ratio,
-            worst: name.clone(),
+            error_over_target: standing.ratio(),
+            worst: standing.name(),
         });
-        if met {
+        if standing.met() {
             continue;
         }
         unmet = true;
+        if matches!(standing, Standing::Blocked(_)) {
+            blocked = true;
+            continue;
+        }
+        let ratio = standing.ratio();
+        let name = standing.name();
         let jobs = p.done + p.pending + p.failed;
         if p.pending > 0 || jobs >= max_seeds {
             continue;
@@ -203,14 +274,12 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
                     ),
                 )
             }
-            // Too few seeds to know the error: double them.
+            // Too few seeds to trust the error: double them, or go
+            // straight to the fewest trusted.
             None => (
-                n,
+                n.max(MIN_SEEDS.saturating_sub(p.done)),
                 1.0,
-                format!(
-                    "{}: too few seeds to estimate it",
-                    name.as_deref().unwrap_or("error")
-                ),
+                name.clone().unwrap_or_else(|| "error unknown".into()),
             ),
         };
         let add = add.min(max_seeds - jobs);
@@ -258,6 +327,8 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
         TargetState::Working
     } else if budget_blocked {
         TargetState::BudgetSpent
+    } else if blocked {
+        TargetState::Blocked
     } else {
         TargetState::MaxSeeds
     };

@@ -67,8 +67,10 @@ impl CampaignView {
         view.analysis_error = snapshot.as_ref().and_then(|s| s.error.clone());
         view.target = snapshot.and_then(|s| s.targets.as_deref().cloned());
         view.target_state = view.target.as_ref().map(|t| t.state);
-        // Seeds may follow the last job: done means the targets add none.
-        if view.state == "done" && view.target_state == Some(TargetState::Working) {
+        // Seeds may follow the last job: done means the targets add none
+        // (and have been looked at).
+        let undecided = view.spec.target.is_set() && view.target.is_none();
+        if view.state == "done" && (view.target_state == Some(TargetState::Working) || undecided) {
             view.state = "running";
         }
         view
@@ -209,7 +211,23 @@ pub async fn create(
     })
     .await??;
     let expanded = started.elapsed();
+    // A budget below what the grid itself costs cannot be kept.
+    if let Some(budget) = spec.target.budget_core_hours {
+        let model = state.cost_model().await?.clone();
+        let specs: Vec<_> = jobs.iter().map(|j| j.spec.clone()).collect();
+        let grid = blocking(move || crate::plan::plan_jobs(&specs, &model, 1).core_hours).await?;
+        if budget < grid {
+            return Err(ApiError::field(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "target.budget_core_hours",
+                format!("is {budget}, below the {grid:.4} core-hours the grid's first round is predicted to cost; raise it, or shrink the grid"),
+            ));
+        }
+    }
     let (id, created) = state.store.create_campaign(&spec, &jobs).await?;
+    // The tables (and the targets) are built now, not at the first result:
+    // a grid computed before may have every result already.
+    state.analyses.rebuild(id);
     tracing::info!(
         expand_ms = expanded.as_millis() as u64,
         store_ms = (started.elapsed() - expanded).as_millis() as u64,

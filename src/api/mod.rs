@@ -55,6 +55,8 @@ pub struct AppState {
     pub shutdown: watch::Receiver<bool>,
     /// One permit per open event stream.
     pub event_streams: Arc<Semaphore>,
+    /// Where paused jobs' checkpoints are kept (beside the database).
+    pub checkpoints: std::path::PathBuf,
     /// This machine's cost model, measured (or read from its cache) once.
     pub cost_model: Arc<tokio::sync::OnceCell<crate::plan::CostModel>>,
 }
@@ -107,6 +109,7 @@ pub fn routes() -> OpenApiRouter<AppState> {
         .routes(routes!(workers::heartbeat))
         .routes(routes!(workers::result))
         .routes(routes!(workers::fail))
+        .routes(routes!(workers::checkpoint))
 }
 
 /// The routes as an axum router, before layers and state (what the tests

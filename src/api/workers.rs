@@ -1,4 +1,5 @@
-//! Routes for remote (pilot) workers: lease, heartbeat, result, fail, with
+//! Routes for remote (pilot) workers: lease, heartbeat, result, fail and
+//! checkpoint, with
 //! the wire types of `crate::protocol`. The same lease rules as the local
 //! pool: a result counts once, with a token issued for its job.
 
@@ -8,8 +9,11 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 
 use crate::events::Event;
+use crate::job::checkpoint::Checkpoint;
+use crate::job::identity::job_hash;
+use crate::job::JobSpec;
 use crate::protocol::{
-    Accepted, Delivery, Failure, Heartbeat, Lease, LeaseRequest, Recorded, Renewed,
+    Accepted, Delivery, Failure, Heartbeat, Lease, LeaseRequest, Paused, Recorded, Renewed,
 };
 
 use super::error::ErrorBody;
@@ -41,17 +45,30 @@ pub async fn lease(
     match state.store.claim(&owner, state.lease_secs).await? {
         None => Ok(StatusCode::NO_CONTENT.into_response()),
         Some(claimed) => {
-            let spec = serde_json::from_str(&claimed.spec).map_err(|e| {
+            let spec: serde_json::Value = serde_json::from_str(&claimed.spec).map_err(|e| {
                 tracing::error!("stored spec unreadable: {e}");
                 ApiError::internal()
             })?;
-            tracing::info!(worker = %owner, job = %claimed.hash, "leased to a remote worker");
+            // Where an earlier run paused, if anywhere: the pilot goes on.
+            let (dir, hash, value) = (
+                state.checkpoints.clone(),
+                claimed.hash.clone(),
+                spec.clone(),
+            );
+            let checkpoint = blocking(move || {
+                serde_json::from_value::<JobSpec>(value)
+                    .ok()
+                    .and_then(|s| Checkpoint::latest(&dir, &hash, &s))
+            })
+            .await?;
+            tracing::info!(worker = %owner, job = %claimed.hash, resumes = checkpoint.is_some(), "leased to a remote worker");
             Ok(Json(Lease {
                 hash: claimed.hash,
                 spec,
                 token: claimed.token,
                 attempts: claimed.attempts,
                 lease_secs: state.lease_secs,
+                checkpoint: checkpoint.map(Box::new),
             })
             .into_response())
         }
@@ -156,6 +173,10 @@ pub async fn result(
     {
         Some(finished) => {
             let _ = state.events.send(Event::JobDone(finished));
+            // Its checkpoints, if it ever paused, are spent.
+            for path in Checkpoint::files_of(&state.checkpoints, &delivery.hash) {
+                let _ = std::fs::remove_file(path);
+            }
             Ok(Json(Accepted { accepted: true }))
         }
         None => Err(
@@ -209,6 +230,51 @@ pub async fn fail(
             hash: failure.hash,
             error: failure.error,
         });
+        Ok(Json(Recorded { recorded: true }))
+    } else {
+        Err(lease_lost())
+    }
+}
+
+/// Hands a paused job back with its checkpoint (a pilot at the end of its
+/// allocation): the checkpoint is kept beside the database, the job goes
+/// back to the queue without counting an attempt, and whoever leases it
+/// next continues from there.
+#[utoipa::path(post, path = "/api/workers/checkpoint", tag = "workers",
+    request_body = Paused, security(("bearer" = [])),
+    responses(
+        (status = 200, description = "kept; the job is queued again", body = Recorded),
+        (status = 409, description = "the lease is no longer this worker's", body = ErrorBody),
+        (status = 400, description = "the body is not JSON", body = ErrorBody),
+        (status = 413, description = "the body is larger than the limit", body = ErrorBody),
+        (status = 422, description = "`checkpoint`: not of this job", body = ErrorBody),
+    ))]
+pub async fn checkpoint(
+    State(state): State<AppState>,
+    RawBody(raw): RawBody<RESULT_BODY_LIMIT>,
+) -> Result<Json<Recorded>, ApiError> {
+    let paused: Paused = blocking(move || decode::<Paused>(&raw)).await??;
+    if job_hash(&paused.checkpoint.spec) != paused.hash {
+        return Err(ApiError::field(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "checkpoint",
+            "its spec is not the job's: a checkpoint is handed back with the lease of the job it is of",
+        ));
+    }
+    let path = state.checkpoints.join(Checkpoint::file_name(
+        &paused.hash,
+        paused.checkpoint.sim.time,
+    ));
+    let checkpoint = paused.checkpoint.clone();
+    blocking(move || checkpoint.write(&path))
+        .await?
+        .map_err(|e| {
+            tracing::error!("checkpoint not kept: {e}");
+            ApiError::internal()
+        })?;
+    if state.store.release(&paused.hash, &paused.token).await? {
+        state.wake.notify_waiters();
+        tracing::info!(job = %paused.hash, t = paused.checkpoint.sim.time, "a pilot handed back its job with a checkpoint");
         Ok(Json(Recorded { recorded: true }))
     } else {
         Err(lease_lost())

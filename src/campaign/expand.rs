@@ -317,6 +317,12 @@ fn check_target(spec: &CampaignSpec) -> Result<(), FieldError> {
         }
         return Ok(());
     }
+    if t.xi_rel_err.is_some() && (spec.grid.v0.len() < 2 || spec.grid.n.len() < 2) {
+        return Err(FieldError::new(
+            "target.xi_rel_err",
+            "the lengths come from collapses of two v0 or more, each at two N or more; the grid has fewer, so this target could never be measured",
+        ));
+    }
     let seeds = spec.grid.seeds.count();
     if t.max_seeds() < seeds.max(1) || t.max_seeds() > MAX_TARGET_SEEDS {
         return Err(FieldError::new(

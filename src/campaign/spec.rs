@@ -67,6 +67,11 @@ impl Target {
         self.tau_rel_err.is_none() && self.chi4_peak_rel_err.is_none() && self.xi_rel_err.is_none()
     }
 
+    /// Some target is set.
+    pub fn is_set(&self) -> bool {
+        !self.is_none()
+    }
+
     pub fn max_seeds(&self) -> u64 {
         self.max_seeds.unwrap_or(Self::DEFAULT_MAX_SEEDS)
     }

@@ -36,7 +36,9 @@ pub fn run(args: PlanArgs) -> Result<()> {
     let cores = match (args.workers, args.slurm_nodes, args.cpus_per_node) {
         (Some(0), ..) => bail!("--workers must be at least 1"),
         (Some(k), ..) => k,
-        (None, Some(m), Some(c)) if m > 0 && c > 0 => m * c,
+        (None, Some(m), Some(c)) if m > 0 && c > 0 => m
+            .checked_mul(c)
+            .ok_or_else(|| anyhow::anyhow!("--slurm-nodes x --cpus-per-node is too large"))?,
         (None, Some(_), Some(_)) => bail!("--slurm-nodes and --cpus-per-node must be at least 1"),
         _ => super::cores(),
     };
@@ -79,4 +81,9 @@ fn print(name: &str, plan: &Plan) {
         "total: {} jobs, {:.3} core-hours; on {} cores {:.3} hours of wall time (longest job {:.0} s)",
         plan.jobs, plan.core_hours, plan.cores, plan.wall_hours, plan.longest_job_seconds
     );
+    if let Some(most) = plan.target_max_core_hours {
+        println!(
+            "the grid is the targets' first round: at most {most:.3} core-hours in all (every state point at max_seeds, or the budget)"
+        );
+    }
 }

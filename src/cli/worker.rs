@@ -57,8 +57,8 @@ pub fn run(args: WorkerArgs) -> Result<()> {
     };
     let summary = run_worker(config)?;
     println!(
-        "worker done: {} jobs delivered, {} failed, {} results spooled, {} re-sent",
-        summary.jobs_done, summary.jobs_failed, summary.results_spooled, summary.results_resent
+        "worker done: {} jobs delivered, {} failed, {} paused and handed back, {} results spooled, {} re-sent",
+        summary.jobs_done, summary.jobs_failed, summary.jobs_paused, summary.results_spooled, summary.results_resent
     );
     Ok(())
 }

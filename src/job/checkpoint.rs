@@ -137,6 +137,48 @@ impl Checkpoint {
         serde_json::from_slice(payload).map_err(|e| format(e.to_string()))
     }
 
+    /// The latest checkpoint of job `hash` in `dir` that continues `spec`, if
+    /// any (files that do not, or are damaged, are logged and passed over).
+    pub fn latest(dir: &Path, hash: &str, spec: &JobSpec) -> Option<Checkpoint> {
+        let mut found: Vec<Checkpoint> = Checkpoint::files_of(dir, hash)
+            .into_iter()
+            .filter_map(|path| match Checkpoint::read(&path) {
+                Ok(c) => match c.continues(spec) {
+                    Ok(()) => Some(c),
+                    Err(e) => {
+                        tracing::warn!(
+                            job = hash,
+                            "checkpoint {} passed over: {e}",
+                            path.display()
+                        );
+                        None
+                    }
+                },
+                Err(e) => {
+                    tracing::warn!(job = hash, "checkpoint passed over: {e}");
+                    None
+                }
+            })
+            .collect();
+        found.sort_by_key(|c| c.sim.steps);
+        found.pop()
+    }
+
+    /// The checkpoint files of job `hash` in `dir`.
+    pub fn files_of(dir: &Path, hash: &str) -> Vec<PathBuf> {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return Vec::new();
+        };
+        entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with(&format!("{hash}-")) && n.ends_with(".ckpt"))
+            })
+            .collect()
+    }
+
     /// The file name of a checkpoint of job `hash` at simulated time `t`.
     pub fn file_name(hash: &str, t: f64) -> String {
         format!("{hash}-t{t:.3}.ckpt")

@@ -7,7 +7,7 @@
 //! database and gives the job back to the queue; whoever claims it next
 //! continues from the checkpoint, so a restart loses no simulated time.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -100,44 +100,6 @@ struct LocalWorker {
     checkpoints: PathBuf,
 }
 
-/// The latest checkpoint of job `hash` in `dir` that continues `spec`, if
-/// any (files that do not, or are damaged, are logged and passed over).
-fn latest_checkpoint(dir: &Path, hash: &str, spec: &JobSpec) -> Option<Checkpoint> {
-    let mut found: Vec<Checkpoint> = job_checkpoints(dir, hash)
-        .into_iter()
-        .filter_map(|path| match Checkpoint::read(&path) {
-            Ok(c) => match c.continues(spec) {
-                Ok(()) => Some(c),
-                Err(e) => {
-                    tracing::warn!(job = hash, "checkpoint {} passed over: {e}", path.display());
-                    None
-                }
-            },
-            Err(e) => {
-                tracing::warn!(job = hash, "checkpoint passed over: {e}");
-                None
-            }
-        })
-        .collect();
-    found.sort_by_key(|c| c.sim.steps);
-    found.pop()
-}
-
-/// The checkpoint files of job `hash` in `dir`.
-fn job_checkpoints(dir: &Path, hash: &str) -> Vec<PathBuf> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Vec::new();
-    };
-    entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with(&format!("{hash}-")) && n.ends_with(".ckpt"))
-        })
-        .collect()
-}
-
 impl LocalWorker {
     async fn run(self, mut shutdown: watch::Receiver<bool>) {
         while !*shutdown.borrow() {
@@ -185,7 +147,7 @@ impl LocalWorker {
         let (dir, hash) = (self.checkpoints.clone(), job.hash.clone());
         self.threads.spawn(move || {
             let outcome = std::panic::catch_unwind(|| {
-                let resume = latest_checkpoint(&dir, &hash, &spec);
+                let resume = Checkpoint::latest(&dir, &hash, &spec);
                 if let Some(c) = &resume {
                     tracing::info!(job = %hash, t = c.sim.time, "continuing from its checkpoint");
                 }
@@ -257,7 +219,7 @@ impl LocalWorker {
             Ok(Ok(Ok(Finished::Done(result, _)))) => {
                 let delivered = self.deliver(&job, &result).await;
                 // Its checkpoints are spent.
-                for path in job_checkpoints(&self.checkpoints, &job.hash) {
+                for path in Checkpoint::files_of(&self.checkpoints, &job.hash) {
                     let _ = std::fs::remove_file(path);
                 }
                 delivered

@@ -16,8 +16,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 
-use crate::job::{run_job_until, JobError, JobSpec};
-use crate::protocol::{Delivery, Failure, Heartbeat, Lease, LeaseRequest};
+use crate::job::{run_job_with, Control, Finished, JobError, JobSpec};
+use crate::protocol::{Delivery, Failure, Heartbeat, Lease, LeaseRequest, Paused};
 
 #[derive(Clone, Debug)]
 pub struct WorkerConfig {
@@ -41,6 +41,8 @@ pub struct WorkerConfig {
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub struct WorkerSummary {
     pub jobs_done: u64,
+    /// Jobs paused at the end of the allocation and handed back.
+    pub jobs_paused: u64,
     pub jobs_failed: u64,
     pub results_spooled: u64,
     pub results_resent: u64,
@@ -146,15 +148,21 @@ struct Shared {
 }
 
 impl Shared {
+    /// Time kept at the end of the allocation to pause the running jobs and
+    /// hand their checkpoints back.
+    fn pause_margin(&self) -> Duration {
+        (self.config.max_time / 20).clamp(Duration::from_secs(1), Duration::from_secs(60))
+    }
+
+    /// When the running jobs pause: the allocation's end less the margin.
+    fn pause_at(&self) -> Instant {
+        self.started + self.config.max_time.saturating_sub(self.pause_margin())
+    }
+
+    /// A job is started while there is time for some of it: one that does
+    /// not finish pauses with a checkpoint another pilot continues.
     fn may_start_a_job(&self) -> bool {
-        let left = self.config.max_time.saturating_sub(self.started.elapsed());
-        let longest = *self.longest.lock().expect("lock");
-        let needed = if longest.is_zero() {
-            self.config.max_time / 10
-        } else {
-            longest.mul_f64(1.5)
-        };
-        left > needed
+        Instant::now() + self.pause_margin() < self.pause_at()
     }
 }
 
@@ -259,9 +267,13 @@ fn run_one(shared: &Shared, lease: Lease) {
     let done = Arc::new(AtomicBool::new(false));
     // Set by the heartbeat when the server says the job is done elsewhere.
     let stop = Arc::new(AtomicBool::new(false));
+    // Set near the end of the allocation: the run pauses with a checkpoint.
+    let pause = Arc::new(AtomicBool::new(false));
+    let pause_at = shared.pause_at();
     let beat = {
         let done = done.clone();
         let stop = stop.clone();
+        let pause = pause.clone();
         let client = Client::new(&shared.config);
         let (hash, token) = (lease.hash.clone(), lease.token.clone());
         let every = Duration::from_secs_f64((lease.lease_secs / 3.0).max(0.2));
@@ -269,6 +281,9 @@ fn run_one(shared: &Shared, lease: Lease) {
             let mut last = Instant::now();
             while !done.load(Ordering::Relaxed) {
                 std::thread::sleep(Duration::from_millis(50));
+                if Instant::now() >= pause_at {
+                    pause.store(true, Ordering::Relaxed);
+                }
                 if last.elapsed() >= every {
                     last = Instant::now();
                     match client.post_once(
@@ -298,7 +313,21 @@ fn run_one(shared: &Shared, lease: Lease) {
         })
     };
     let started = Instant::now();
-    let outcome = std::panic::catch_unwind(|| run_job_until(&spec, &stop));
+    let resume = lease.checkpoint.clone().map(|c| *c);
+    if let Some(c) = &resume {
+        tracing::info!(job = %lease.hash, t = c.sim.time, "continuing from a checkpoint");
+    }
+    let outcome = std::panic::catch_unwind(|| {
+        run_job_with(
+            &spec,
+            Control {
+                stop: &stop,
+                pause: &pause,
+                resume,
+                keep_final: false,
+            },
+        )
+    });
     {
         let mut longest = shared.longest.lock().expect("lock");
         *longest = (*longest).max(started.elapsed());
@@ -306,14 +335,38 @@ fn run_one(shared: &Shared, lease: Lease) {
     // The heartbeat goes on while the result is delivered: a server that
     // comes back within the lease finds it still held.
     match outcome {
-        Ok(Ok(result)) => {
+        Ok(Ok(Finished::Done(result, _))) => {
             let body = wire(&Delivery {
                 hash: lease.hash.clone(),
                 token: lease.token.clone(),
                 worker: Some(shared.config.name.clone()),
-                result,
+                result: *result,
             });
             deliver(shared, &lease.hash, &body);
+        }
+        Ok(Ok(Finished::Paused(checkpoint))) => {
+            let t = checkpoint.sim.time;
+            let body = wire(&Paused {
+                hash: lease.hash.clone(),
+                token: lease.token.clone(),
+                checkpoint,
+            });
+            match shared
+                .client
+                .post("/api/workers/checkpoint", &body, shared.pause_margin())
+            {
+                Ok(Answer::Ok(_)) => {
+                    tracing::info!(job = %lease.hash, t, "allocation ending: job handed back with its checkpoint");
+                    shared.summary.lock().expect("lock").jobs_paused += 1;
+                }
+                // The lease expires and the job runs again from its last
+                // checkpoint: only the time since is lost.
+                Ok(Answer::Refused(status, text)) => {
+                    tracing::warn!(job = %lease.hash, "checkpoint not taken ({status}): {text}")
+                }
+                Ok(Answer::NoContent) => {}
+                Err(e) => tracing::warn!(job = %lease.hash, "checkpoint not handed back: {e:#}"),
+            }
         }
         Ok(Err(JobError::Cancelled)) => {}
         Ok(Err(e)) => report_failure(shared, &lease, &e.to_string()),

@@ -46,6 +46,12 @@ fn every_body_route_answers_bad_json_the_same_way() {
             "error",
             Some(r#"{"hash": "h", "token": "t", "error": "e"}"#),
         ),
+        (
+            "/api/workers/checkpoint",
+            r#"{"hash": "h", "token": "t", "checkpoint": 5}"#,
+            "checkpoint",
+            None,
+        ),
     ];
     // A field inside the job spec of a result is named in full.
     let (status, body) = server.post(
@@ -123,7 +129,7 @@ fn every_body_route_answers_bad_json_the_same_way() {
         );
         let (status, body) = server.post(route, r#"{"surprise": 1}"#);
         assert_eq!(status, 422, "{route} unknown field: {body}");
-        let limit = if route == "/api/workers/result" {
+        let limit = if route == "/api/workers/result" || route == "/api/workers/checkpoint" {
             avmfss::api::RESULT_BODY_LIMIT
         } else {
             avmfss::api::BODY_LIMIT

@@ -41,7 +41,7 @@ fn seeds_go_where_the_error_is_and_at_most_double_a_state_point() {
         point(0.4, 100, 10, Some(0.024), 1.0),
         // 3 x with 4 seeds would need 36: one batch doubles to 8.
         point(0.3, 100, 4, Some(0.06), 1.0),
-        // One seed: no error yet; doubled.
+        // One seed: no error yet; straight to the fewest trusted (4).
         point(0.2, 100, 1, None, 1.0),
     ];
     let o = decide(&t, &points, &[]);
@@ -50,7 +50,7 @@ fn seeds_go_where_the_error_is_and_at_most_double_a_state_point() {
     assert_eq!(of(0.5), None);
     assert_eq!(of(0.4), Some(5));
     assert_eq!(of(0.3), Some(4));
-    assert_eq!(of(0.2), Some(1));
+    assert_eq!(of(0.2), Some(3));
     assert_eq!(o.state, TargetState::Working);
     // Every state point's progress is reported; the met one below 1.
     let met = o.points.iter().find(|p| p.v0 == 0.5).unwrap();
@@ -67,6 +67,32 @@ fn every_target_met_is_met_and_pending_jobs_wait() {
     busy.pending = 8;
     let o = decide(&t, &[busy], &[]);
     assert_eq!((o.state, o.decisions.len()), (TargetState::Working, 0));
+}
+
+#[test]
+fn a_bootstrap_of_few_seeds_or_a_target_seeds_cannot_meet_is_never_met() {
+    let t = tau_target(0.05);
+    // Three seeds that happen to agree: not trusted, doubled.
+    let o = decide(&t, &[point(0.5, 64, 3, Some(0.001), 1.0)], &[]);
+    assert_eq!(o.state, TargetState::Working);
+    assert_eq!(o.decisions[0].add, 3);
+    assert!(o.points[0].error_over_target.is_none());
+    // A tau that is a lower bound: seeds do not make it a value.
+    let mut bound = point(0.5, 64, 8, Some(0.001), 1.0);
+    bound.tau_is_lower_bound = true;
+    let o = decide(&t, &[bound], &[]);
+    assert_eq!((o.state, o.decisions.len()), (TargetState::Blocked, 0));
+    assert!(o.points[0]
+        .worst
+        .as_deref()
+        .unwrap()
+        .contains("lower bound"));
+    // Jobs that keep failing get no more seeds, and their time counts.
+    let mut failing = point(0.5, 64, 0, None, 2.0);
+    failing.failed = 3;
+    let o = decide(&t, &[failing], &[]);
+    assert_eq!((o.state, o.decisions.len()), (TargetState::Blocked, 0));
+    assert!((o.spent_core_hours * 3600.0 - 6.0).abs() < 1e-9);
 }
 
 #[test]
@@ -112,19 +138,26 @@ fn a_length_above_its_target_gives_seeds_to_its_noisiest_state_point() {
             p0: 3.8,
             v0: 0.4,
             rel_err: Some(0.15),
+            flagged: false,
         },
         LengthError {
             p0: 3.8,
             v0: 0.5,
             rel_err: Some(0.05),
+            flagged: false,
         },
     ];
-    let o = decide(&t, &[quiet, noisy, other], &lengths);
+    let o = decide(&t, &[quiet.clone(), noisy.clone(), other.clone()], &lengths);
     let targeted: Vec<usize> = o.decisions.iter().map(|d| d.n).collect();
     assert_eq!(targeted, [64]);
     // 1.5 x the target: 8 x 2.25 = 18, one batch doubles to 16.
     assert_eq!(o.decisions[0].add, 8);
     assert!(o.decisions[0].reason.starts_with("xi"));
+    // A flagged collapse (the data do not fix the length) draws no seeds.
+    let mut flagged = lengths.clone();
+    flagged[0].flagged = true;
+    let o = decide(&t, &[quiet, noisy, other], &flagged);
+    assert!(o.decisions.is_empty(), "{:?}", o.decisions);
 }
 
 /// A small campaign whose state points differ in noise: N = 16 is much
@@ -152,6 +185,27 @@ fn a_campaign_meets_its_targets_without_seeds_beyond_one_batch_of_need() {
         "{body}"
     );
 
+    // A budget below the grid's own predicted cost, and a length target
+    // the grid could never measure, are refused.
+    let tiny = CAMPAIGN.replace(
+        r#""max_seeds": 64"#,
+        r#""max_seeds": 64, "budget_core_hours": 1e-9"#,
+    );
+    let (status, body) = server.post("/api/campaigns", &tiny);
+    assert_eq!(
+        (status, body["field"].as_str()),
+        (422, Some("target.budget_core_hours")),
+        "{body}"
+    );
+    let one_n = CAMPAIGN
+        .replace(r#""N": [16, 64]"#, r#""N": [16]"#)
+        .replace(r#""tau_rel_err": 0.08"#, r#""xi_rel_err": 0.1"#);
+    let (status, body) = server.post("/api/campaigns", &one_n);
+    assert_eq!(
+        (status, body["field"].as_str()),
+        (422, Some("target.xi_rel_err")),
+        "{body}"
+    );
     let (status, submitted) = server.post("/api/campaigns", CAMPAIGN);
     assert_eq!(status, 201, "{submitted}");
     let id = submitted["id"].as_i64().unwrap();
@@ -177,7 +231,7 @@ fn a_campaign_meets_its_targets_without_seeds_beyond_one_batch_of_need() {
             .unwrap_or_else(|| panic!("{reason}"));
         assert!(after <= 2 * before, "{reason}");
         assert!(
-            reason.contains("x its target") || reason.contains("too few seeds"),
+            reason.contains("x its target") || reason.contains("fewer than"),
             "{reason}"
         );
     }

@@ -206,3 +206,52 @@ fn a_result_that_cannot_be_delivered_is_spooled_and_sent_later() {
     );
     assert_eq!(jobs[0].attempts, 1);
 }
+
+#[test]
+fn a_pilot_at_the_end_of_its_allocation_hands_its_job_back_and_another_continues_it() {
+    let dir = scratch_dir("pilot-pause");
+    let db = dir.join("a.db");
+    let server = Server::start(&db, &["--workers", "0", "--lease-secs", "10"]);
+    // One job of several seconds; the first pilot has 3 s (it pauses 1 s
+    // before its end).
+    let (status, body) = server.post("/api/campaigns", &campaign("pause", 1, 4000));
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    let first = worker(&server, "short", &dir.join("spool-a"), &["--max-time", "3"]);
+    let out = first.wait_with_output().unwrap();
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains("0 jobs delivered") && said.contains("1 paused"),
+        "{said}"
+    );
+    let kept = avmfss::server::checkpoint_dir(&db);
+    let files: Vec<_> = std::fs::read_dir(&kept).unwrap().collect();
+    assert_eq!(files.len(), 1, "the checkpoint is kept beside the database");
+    let (_, c) = server.get(&format!("/api/campaigns/{id}"));
+    assert_eq!(c["jobs"]["queued"], 1, "handed back, queued again: {c}");
+    // A second pilot continues it to the end.
+    let second = worker(&server, "long", &dir.join("spool-b"), &[]);
+    server.wait_done(id, Duration::from_secs(120));
+    let out = second.wait_with_output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains("1 jobs delivered"));
+    let results = crate::server::stored_results(&db, id);
+    let jobs = block_on(async {
+        let store = Store::open(&db).await.unwrap();
+        store.campaign_jobs(id, None).await.unwrap()
+    });
+    assert_eq!(
+        jobs[0].attempts, 1,
+        "a hand-back is not an attempt: {jobs:?}"
+    );
+    let continued = &results[0];
+    assert_eq!(
+        crate::server::strip_wall(continued.clone()),
+        crate::server::strip_wall(avmfss::job::run_job(&continued.spec).unwrap()),
+        "the continued run is the uninterrupted one"
+    );
+    assert_eq!(
+        std::fs::read_dir(&kept).unwrap().count(),
+        0,
+        "spent checkpoints removed"
+    );
+}
