@@ -125,6 +125,7 @@ fn pooled(results: &[JobResult]) -> Option<(Summary, Vec<f64>, Vec<Option<f64>>)
         n_alpha: first.n_alpha,
         dr: first.spec.model.dr,
         lags: first.lags.clone(),
+        t_run: Some(first.spec.run.t_run),
         seeds: samples.into_iter().map(|s| s.seed).collect(),
     };
     let (summary, curves, _) = data.analyse();

@@ -81,6 +81,7 @@ pub struct JobSample {
     pub n_alpha: usize,
     pub dr: f64,
     pub lags: Vec<f64>,
+    pub t_run: Option<f64>,
     pub seed: SeedSample,
     /// The monolayer at the end of the run, if the job kept it.
     pub snapshot: Option<Arc<Snapshot>>,
@@ -93,6 +94,7 @@ impl From<&JobResult> for JobSample {
             n_alpha: r.n_alpha,
             dr: r.spec.model.dr,
             lags: r.lags.clone(),
+            t_run: Some(r.spec.run.t_run),
             seed: SeedSample {
                 seed: r.spec.seed,
                 sums: LagSums {
@@ -222,6 +224,7 @@ impl CampaignAnalysis {
                 n_alpha: sample.n_alpha,
                 dr: sample.dr,
                 lags: sample.lags.clone(),
+                t_run: sample.t_run,
                 seeds: Vec::new(),
             });
         match data

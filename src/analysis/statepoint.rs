@@ -36,8 +36,18 @@ pub struct StatePointData {
     pub dr: f64,
     /// Lags in time units; the first is 0.
     pub lags: Vec<f64>,
+    /// The run length of its jobs, when known (for the run-length flags).
+    pub t_run: Option<f64>,
     pub seeds: Vec<SeedSample>,
 }
+
+/// A run shorter than this many tau averages few independent
+/// relaxations: tau and chi4 carry a bias the seed bootstrap does not see.
+pub const MIN_RUN_OVER_TAU: f64 = 20.0;
+
+/// The longest lag should reach this many tau, so that chi4's peak and
+/// Fs's decay are inside the lags.
+pub const MIN_LAG_OVER_TAU: f64 = 3.0;
 
 /// The pooled curves with bootstrap errors, one entry per lag.
 #[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
@@ -294,6 +304,21 @@ impl StatePointData {
         }
         if central.peak.is_some_and(|p| p.2) {
             flags.push("chi4 peaks at the longest lag: not reached, left out of the chi4 collapse and fits");
+        }
+        // Run lengths that do not fit the state point (a lower-bound tau
+        // is flagged above already).
+        if let Some((tau, false)) = central.tau {
+            if self.t_run.is_some_and(|t| t < MIN_RUN_OVER_TAU * tau) {
+                flags.push("t_run < 20 tau: few independent relaxations in each run; run longer");
+            }
+            if self
+                .lags
+                .last()
+                .is_some_and(|&l| l < MIN_LAG_OVER_TAU * tau)
+            {
+                flags
+                    .push("t_lag_max < 3 tau: the lags end before Fs has decayed; raise t_lag_max");
+            }
         }
         let summary = Summary {
             p0: self.p0,
