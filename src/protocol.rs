@@ -42,6 +42,10 @@ pub struct Paused {
     pub token: String,
     #[schema(value_type = Object)]
     pub checkpoint: Box<Checkpoint>,
+    /// A periodic checkpoint: the run goes on and keeps its lease (renewed
+    /// by this call); false (the default) hands the job back.
+    #[serde(default)]
+    pub keep_lease: bool,
 }
 
 /// `POST /api/workers/heartbeat`.

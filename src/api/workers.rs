@@ -239,7 +239,8 @@ pub async fn fail(
 /// Hands a paused job back with its checkpoint (a pilot at the end of its
 /// allocation): the checkpoint is kept beside the database, the job goes
 /// back to the queue without counting an attempt, and whoever leases it
-/// next continues from there.
+/// next continues from there. With `keep_lease`, a periodic checkpoint of
+/// a run that goes on: kept, and the lease renewed.
 #[utoipa::path(post, path = "/api/workers/checkpoint", tag = "workers",
     request_body = Paused, security(("bearer" = [])),
     responses(
@@ -272,6 +273,17 @@ pub async fn checkpoint(
             tracing::error!("checkpoint not kept: {e}");
             ApiError::internal()
         })?;
+    if paused.keep_lease {
+        return if state
+            .store
+            .heartbeat(&paused.hash, &paused.token, state.lease_secs)
+            .await?
+        {
+            Ok(Json(Recorded { recorded: true }))
+        } else {
+            Err(lease_lost())
+        };
+    }
     if state.store.release(&paused.hash, &paused.token).await? {
         state.wake.notify_waiters();
         tracing::info!(job = %paused.hash, t = paused.checkpoint.sim.time, "a pilot handed back its job with a checkpoint");

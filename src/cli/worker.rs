@@ -21,9 +21,14 @@ pub struct WorkerArgs {
     /// Exit after this many seconds without work.
     #[arg(long, default_value_t = 60.0)]
     max_idle: f64,
-    /// Take no job that might not finish within this many seconds.
+    /// The allocation's length in seconds: running jobs pause before its
+    /// end and are handed back with their checkpoints.
     #[arg(long, default_value_t = 1e9)]
     max_time: f64,
+    /// Send each running job's checkpoint to the server this often, so a
+    /// pilot killed mid-job loses only the time since (0: never).
+    #[arg(long, default_value_t = 600.0)]
+    checkpoint_every: f64,
     /// Where undeliverable results wait to be sent again.
     #[arg(long, default_value = "avmfss-spool")]
     spool: PathBuf,
@@ -44,6 +49,10 @@ pub fn run(args: WorkerArgs) -> Result<()> {
         args.max_time.is_finite() && args.max_time > 0.0,
         "--max-time: must be > 0"
     );
+    ensure!(
+        args.checkpoint_every.is_finite() && args.checkpoint_every >= 0.0,
+        "--checkpoint-every: must be >= 0 (0: never)"
+    );
     init_logging("info");
     let config = WorkerConfig {
         server: args.server,
@@ -51,6 +60,8 @@ pub fn run(args: WorkerArgs) -> Result<()> {
         threads: args.threads.unwrap_or_else(cores),
         max_idle: Duration::from_secs_f64(args.max_idle),
         max_time: Duration::from_secs_f64(args.max_time),
+        checkpoint_every: (args.checkpoint_every > 0.0)
+            .then(|| Duration::from_secs_f64(args.checkpoint_every)),
         name: args.name.unwrap_or_else(default_name),
         spool: args.spool,
         retry_for: Duration::from_secs_f64(args.retry_for.max(0.0)),

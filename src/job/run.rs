@@ -135,6 +135,8 @@ pub fn run_job_until(spec: &JobSpec, stop: &AtomicBool) -> Result<JobResult, Job
     let control = Control {
         stop,
         pause: &never,
+        save_now: &never,
+        save: None,
         resume: None,
         keep_final: false,
     };
@@ -151,6 +153,11 @@ pub struct Control<'a> {
     /// Stop with a checkpoint at the next sample (or stretch of the
     /// equilibration).
     pub pause: &'a AtomicBool,
+    /// Hand a checkpoint to `save` at the next sample and go on (the flag is
+    /// cleared): periodic checkpoints, so a killed run loses only the time
+    /// since the last one.
+    pub save_now: &'a AtomicBool,
+    pub save: Option<&'a (dyn Fn(Box<Checkpoint>) + Sync)>,
     /// Continue from this checkpoint (of this job, or of a shorter run of it).
     pub resume: Option<Checkpoint>,
     /// Also hand back the checkpoint at the end of the sampled run, from
@@ -287,6 +294,18 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
                 Some(&sampler),
                 tracker.as_ref(),
             )));
+        }
+        if let Some(save) = control.save {
+            if control.save_now.swap(false, Ordering::Relaxed) {
+                save(checkpoint(
+                    &sim,
+                    equil_steps,
+                    t1_equil,
+                    done_samples,
+                    Some(&sampler),
+                    tracker.as_ref(),
+                ));
+            }
         }
         let left = samples - done_samples;
         if longest == Some(left) {

@@ -156,6 +156,8 @@ impl LocalWorker {
                     Control {
                         stop: &stop_run,
                         pause: &pause_run,
+                        save_now: &AtomicBool::new(false),
+                        save: None,
                         resume,
                         keep_final: false,
                     },

@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 
+use crate::job::checkpoint::Checkpoint;
 use crate::job::{run_job_with, Control, Finished, JobError, JobSpec};
 use crate::protocol::{Delivery, Failure, Heartbeat, Lease, LeaseRequest, Paused};
 
@@ -27,8 +28,10 @@ pub struct WorkerConfig {
     pub threads: usize,
     /// Exit after this long without work.
     pub max_idle: Duration,
-    /// Take no job that might not finish within this (from start).
+    /// The allocation's length (from start): jobs pause before its end.
     pub max_time: Duration,
+    /// How often a running job's checkpoint goes to the server.
+    pub checkpoint_every: Option<Duration>,
     /// A unique name (defaults to host, process and Slurm job).
     pub name: String,
     /// Where undeliverable results wait.
@@ -270,19 +273,28 @@ fn run_one(shared: &Shared, lease: Lease) {
     // Set near the end of the allocation: the run pauses with a checkpoint.
     let pause = Arc::new(AtomicBool::new(false));
     let pause_at = shared.pause_at();
+    // Set every `checkpoint_every`: the run hands a checkpoint over and goes on.
+    let save_now = Arc::new(AtomicBool::new(false));
+    let checkpoint_every = shared.config.checkpoint_every;
     let beat = {
         let done = done.clone();
         let stop = stop.clone();
         let pause = pause.clone();
+        let save_now = save_now.clone();
         let client = Client::new(&shared.config);
         let (hash, token) = (lease.hash.clone(), lease.token.clone());
         let every = Duration::from_secs_f64((lease.lease_secs / 3.0).max(0.2));
         std::thread::spawn(move || {
             let mut last = Instant::now();
+            let mut saved = Instant::now();
             while !done.load(Ordering::Relaxed) {
                 std::thread::sleep(Duration::from_millis(50));
                 if Instant::now() >= pause_at {
                     pause.store(true, Ordering::Relaxed);
+                }
+                if checkpoint_every.is_some_and(|every| saved.elapsed() >= every) {
+                    saved = Instant::now();
+                    save_now.store(true, Ordering::Relaxed);
                 }
                 if last.elapsed() >= every {
                     last = Instant::now();
@@ -317,17 +329,39 @@ fn run_one(shared: &Shared, lease: Lease) {
     if let Some(c) = &resume {
         tracing::info!(job = %lease.hash, t = c.sim.time, "continuing from a checkpoint");
     }
-    let outcome = std::panic::catch_unwind(|| {
+    // A periodic checkpoint goes to the server from the simulation's own
+    // thread (a pause of a request's length, every `checkpoint_every`).
+    let save = |checkpoint: Box<Checkpoint>| {
+        let body = wire(&Paused {
+            hash: lease.hash.clone(),
+            token: lease.token.clone(),
+            checkpoint,
+            keep_lease: true,
+        });
+        match shared.client.post_once("/api/workers/checkpoint", &body) {
+            Ok(Answer::Ok(_)) => tracing::info!(job = %lease.hash, "checkpoint sent"),
+            Ok(Answer::Refused(status, text)) => {
+                tracing::warn!(job = %lease.hash, "checkpoint refused ({status}): {text}")
+            }
+            Ok(Answer::NoContent) => {}
+            Err(e) => tracing::warn!(job = %lease.hash, "checkpoint not sent: {e:#}"),
+        }
+    };
+    // A panic fails the job; the HTTP client it may have been using holds
+    // no state a later call depends on.
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         run_job_with(
             &spec,
             Control {
                 stop: &stop,
                 pause: &pause,
+                save_now: &save_now,
+                save: Some(&save),
                 resume,
                 keep_final: false,
             },
         )
-    });
+    }));
     {
         let mut longest = shared.longest.lock().expect("lock");
         *longest = (*longest).max(started.elapsed());
@@ -350,6 +384,7 @@ fn run_one(shared: &Shared, lease: Lease) {
                 hash: lease.hash.clone(),
                 token: lease.token.clone(),
                 checkpoint,
+                keep_lease: false,
             });
             match shared
                 .client

@@ -34,6 +34,8 @@ fn run(spec: &JobSpec, resume: Option<Checkpoint>, keep_final: bool) -> Finished
         Control {
             stop: &no,
             pause: &no,
+            save_now: &no,
+            save: None,
             resume,
             keep_final,
         },
@@ -86,6 +88,8 @@ fn pauses_anywhere_change_nothing() {
             Control {
                 stop: &stop,
                 pause: &pause,
+                save_now: &stop,
+                save: None,
                 resume: resume.take(),
                 keep_final: false,
             },

@@ -255,3 +255,68 @@ fn a_pilot_at_the_end_of_its_allocation_hands_its_job_back_and_another_continues
         "spent checkpoints removed"
     );
 }
+
+#[test]
+fn a_pilot_killed_mid_job_loses_only_the_time_since_its_last_checkpoint() {
+    let dir = scratch_dir("pilot-kill");
+    let db = dir.join("a.db");
+    let server = Server::start(&db, &["--workers", "0", "--lease-secs", "2"]);
+    let (status, body) = server.post("/api/campaigns", &campaign("kill", 1, 4000));
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    let mut first = worker(
+        &server,
+        "a",
+        &dir.join("spool-a"),
+        &["--checkpoint-every", "0.5"],
+    );
+    // Kill it once a periodic checkpoint has reached the server.
+    let kept = avmfss::server::checkpoint_dir(&db);
+    wait_until("a periodic checkpoint", Duration::from_secs(60), || {
+        std::fs::read_dir(&kept).is_ok_and(|d| d.count() > 0)
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let newest = std::fs::read_dir(&kept)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .map(|p| avmfss::job::checkpoint::Checkpoint::read(&p).unwrap())
+        .max_by_key(|c| c.sim.steps)
+        .unwrap();
+    assert!(newest.sim.steps > 0);
+    // Once the lease expires, the next lease carries the newest checkpoint.
+    let mut leased = serde_json::Value::Null;
+    wait_until("the lease to expire", Duration::from_secs(30), || {
+        let (status, body) = server.post("/api/workers/lease", r#"{"worker": "probe"}"#);
+        leased = body;
+        status == 200
+    });
+    assert_eq!(
+        leased["checkpoint"]["sim"]["steps"].as_u64(),
+        Some(newest.sim.steps),
+        "the lease carries the newest checkpoint"
+    );
+    // That lease expires too; a second pilot continues from the checkpoint.
+    let second = worker(
+        &server,
+        "b",
+        &dir.join("spool-b"),
+        &["--checkpoint-every", "0"],
+    );
+    server.wait_done(id, Duration::from_secs(120));
+    drop(second);
+    let results = crate::server::stored_results(&db, id);
+    let result = &results[0];
+    // Its wall time counts the first pilot's part up to the checkpoint.
+    assert!(
+        result.wall_seconds >= newest.wall_seconds,
+        "{} {}",
+        result.wall_seconds,
+        newest.wall_seconds
+    );
+    assert_eq!(
+        crate::server::strip_wall(result.clone()),
+        crate::server::strip_wall(avmfss::job::run_job(&result.spec).unwrap())
+    );
+}
