@@ -424,6 +424,11 @@ impl Analyses {
             )
         });
         let per_vertex_step = if work > 0.0 { wall / work } else { 30e-9 };
+        // A value's relative error, when both are known.
+        let rel = |v: Option<f64>, e: Option<f64>| match (v, e) {
+            (Some(v), Some(e)) if v > 0.0 => Some(e / v),
+            _ => None,
+        };
         let points: Vec<Point> = costs
             .iter()
             .map(|c| {
@@ -431,10 +436,6 @@ impl Analyses {
                 let row = rows
                     .iter()
                     .find(|r| r.p0 == s.p0 && r.v0 == s.v0 && r.n == s.n);
-                let rel = |v: Option<f64>, e: Option<f64>| match (v, e) {
-                    (Some(v), Some(e)) if v > 0.0 => Some(e / v),
-                    _ => None,
-                };
                 Point {
                     p0: s.p0,
                     v0: s.v0,
@@ -457,10 +458,6 @@ impl Analyses {
             .lengths()
             .iter()
             .map(|l| {
-                let rel = |v: Option<f64>, e: Option<f64>| match (v, e) {
-                    (Some(v), Some(e)) if v > 0.0 => Some(e / v),
-                    _ => None,
-                };
                 let (d, s) = (rel(l.xi_d, l.xi_d_err), rel(l.xi_s, l.xi_s_err));
                 LengthError {
                     p0: l.p0,

@@ -285,26 +285,21 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         if stop.load(Ordering::Relaxed) {
             return Err(JobError::Cancelled);
         }
-        if pause.load(Ordering::Relaxed) {
-            return Ok(Finished::Paused(checkpoint(
+        // A pause, or a periodic save: the same checkpoint of this sample.
+        let pausing = pause.load(Ordering::Relaxed);
+        let saving = control.save.is_some() && control.save_now.swap(false, Ordering::Relaxed);
+        if pausing || saving {
+            let here = checkpoint(
                 &sim,
                 equil_steps,
                 t1_equil,
                 done_samples,
                 Some(&sampler),
                 tracker.as_ref(),
-            )));
-        }
-        if let Some(save) = control.save {
-            if control.save_now.swap(false, Ordering::Relaxed) {
-                save(checkpoint(
-                    &sim,
-                    equil_steps,
-                    t1_equil,
-                    done_samples,
-                    Some(&sampler),
-                    tracker.as_ref(),
-                ));
+            );
+            match control.save {
+                Some(save) if !pausing => save(here),
+                _ => return Ok(Finished::Paused(here)),
             }
         }
         let left = samples - done_samples;

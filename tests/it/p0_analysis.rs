@@ -177,29 +177,7 @@ fn a_one_seed_state_point_is_left_out_with_its_reason() {
         "the one-seed point is not in the collapse"
     );
     // And a state point's own row says so.
-    let lags = vec![0.0, 0.1, 1.0, 10.0];
-    let mut sums = LagSums::zeros(4);
-    for (l, &t) in lags.iter().enumerate() {
-        let f: f64 = (-t / 2.0f64).exp();
-        sums.n[l] = 10;
-        sums.sum_fs[l] = 10.0 * f;
-        sums.sum_fs2[l] = 10.0 * f * f + 0.01;
-        sums.sum_msd[l] = 10.0 * t;
-    }
-    let one = StatePointData {
-        p0: 3.8,
-        v0: 0.4,
-        n: 100,
-        n_alpha: 50,
-        dr: 1.0,
-        lags,
-        t_run: None,
-        seeds: vec![SeedSample {
-            seed: 0,
-            sums,
-            shape_index: None,
-        }],
-    };
+    let one = one_seed(vec![0.0, 0.1, 1.0, 10.0], 2.0, None);
     let (summary, _, replicas) = one.analyse();
     assert!(summary.tau_err.is_none());
     assert!(summary.flags.has("one seed"), "{}", summary.flags);
@@ -259,34 +237,38 @@ fn the_fit_window_keeps_the_power_law_where_it_applies_and_lists_what_it_dropped
     assert!(fit.points.iter().all(|p| p.v0 < 1.0));
 }
 
+/// One seed of a state point whose Fs is exp(-t / relaxation) at `lags`.
+fn one_seed(lags: Vec<f64>, relaxation: f64, t_run: Option<f64>) -> StatePointData {
+    let mut sums = LagSums::zeros(lags.len());
+    for (l, &t) in lags.iter().enumerate() {
+        let f: f64 = (-t / relaxation).exp();
+        sums.n[l] = 10;
+        sums.sum_fs[l] = 10.0 * f;
+        sums.sum_fs2[l] = 10.0 * f * f + 0.01;
+        sums.sum_msd[l] = 10.0 * t;
+    }
+    StatePointData {
+        p0: 3.8,
+        v0: 0.4,
+        n: 100,
+        n_alpha: 50,
+        dr: 1.0,
+        lags,
+        t_run,
+        seeds: vec![SeedSample {
+            seed: 0,
+            sums,
+            shape_index: None,
+        }],
+    }
+}
+
 #[test]
 fn runs_short_for_their_tau_are_flagged() {
     // Fs = exp(-t / 10): tau (Fs = 0.3) = 10 ln(1/0.3) = 12.04.
     let point = |lag_max: f64, t_run: f64| {
         let lags: Vec<f64> = (0..=20).map(|i| lag_max * i as f64 / 20.0).collect();
-        let mut sums = LagSums::zeros(lags.len());
-        for (l, &t) in lags.iter().enumerate() {
-            let f: f64 = (-t / 10.0f64).exp();
-            sums.n[l] = 10;
-            sums.sum_fs[l] = 10.0 * f;
-            sums.sum_fs2[l] = 10.0 * f * f + 0.01;
-            sums.sum_msd[l] = 10.0 * t;
-        }
-        let data = StatePointData {
-            p0: 3.8,
-            v0: 0.4,
-            n: 100,
-            n_alpha: 50,
-            dr: 1.0,
-            lags,
-            t_run: Some(t_run),
-            seeds: vec![SeedSample {
-                seed: 0,
-                sums,
-                shape_index: None,
-            }],
-        };
-        data.analyse().0
+        one_seed(lags, 10.0, Some(t_run)).analyse().0
     };
     let tau = 10.0 * (1.0f64 / 0.3).ln();
     // Long enough on both counts: 20 tau of run, 3 tau of lags.
