@@ -262,6 +262,21 @@ pub async fn checkpoint(
             "its spec is not the job's: a checkpoint is handed back with the lease of the job it is of",
         ));
     }
+    // Its state must resume: a broken one is refused now, not left to fail
+    // the next run.
+    let (sim, dynamics) = (
+        paused.checkpoint.sim.clone(),
+        paused.checkpoint.spec.dynamics(),
+    );
+    blocking(move || crate::sim::Simulation::resume(sim, dynamics).map(drop))
+        .await?
+        .map_err(|e| {
+            ApiError::field(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "checkpoint",
+                format!("its state cannot be continued: {e}"),
+            )
+        })?;
     let path = state.checkpoints.join(Checkpoint::file_name(
         &paused.hash,
         paused.checkpoint.sim.time,

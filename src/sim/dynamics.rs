@@ -239,8 +239,40 @@ impl Simulation {
     /// Continues from `state` under `dynamics`: the steps that follow are
     /// bitwise those the trajectory would have taken (the scratch space is
     /// rebuilt; it carries nothing from one step to the next).
-    pub fn resume(state: SimState, dynamics: Dynamics) -> Result<Self, SimError> {
+    ///
+    /// A state from outside (a file, a pilot) is checked whole first: its
+    /// arrays agree in length, every index is in range, and the mesh's
+    /// invariants hold; a bad one is an error, never a panic later.
+    pub fn resume(mut state: SimState, dynamics: Dynamics) -> Result<Self, SimError> {
         dynamics.validate()?;
+        let bad = |what: String| SimError::parameter("checkpoint", what);
+        let m = &state.mesh;
+        let (cells, vertices) = (m.cells.len(), m.positions.len());
+        let side = m.torus.side();
+        if !(side.is_finite() && side > 0.0) {
+            return Err(bad(format!("its box side is {side}")));
+        }
+        if m.vertex_cells.len() != vertices
+            || m.cell_type.len() != cells
+            || m.target_area.len() != cells
+            || m.target_perimeter.len() != cells
+            || !(state.polarity.is_empty() || state.polarity.len() == cells)
+        {
+            return Err(bad(
+                "its per-cell and per-vertex arrays differ in length".into()
+            ));
+        }
+        if m.cells.iter().flatten().any(|&v| v as usize >= vertices)
+            || m.vertex_cells
+                .iter()
+                .flatten()
+                .any(|&c| c as usize >= cells)
+        {
+            return Err(bad("it names a vertex or a cell that does not exist".into()));
+        }
+        // The half side is derived, not trusted.
+        state.mesh.torus = crate::sim::geometry::Torus::new(side);
+        state.mesh.check_invariants(state.time, state.steps)?;
         if dynamics.effects().propulsion == state.polarity.is_empty() {
             return Err(SimError::parameter(
                 "v0",

@@ -143,3 +143,29 @@ fn a_damaged_or_foreign_checkpoint_is_refused() {
         "checkpoint"
     );
 }
+
+#[test]
+fn a_checkpoint_whose_state_is_broken_is_an_error_not_a_panic() {
+    let s = spec(Integrator::Euler, 10.0);
+    let (_, last) = done(run(&s, None, true));
+    let good = last.unwrap().sim;
+    let resume = |state| avmfss::sim::Simulation::resume(state, s.dynamics());
+    assert!(resume(good.clone()).is_ok());
+    // A vertex that does not exist.
+    let mut out_of_range = good.clone();
+    out_of_range.mesh.cells[0][0] = u32::MAX;
+    let e = resume(out_of_range).err().unwrap().to_string();
+    assert!(e.contains("does not exist"), "{e}");
+    // Arrays of different lengths.
+    let mut short = good.clone();
+    short.mesh.target_area.pop();
+    assert!(resume(short).err().unwrap().to_string().contains("length"));
+    // A mesh whose invariants fail: a cell of two sides.
+    let mut degenerate = good.clone();
+    degenerate.mesh.cells[0].truncate(2);
+    assert!(resume(degenerate).is_err());
+    // Polarities that do not match propulsion.
+    let mut still = good;
+    still.polarity.clear();
+    assert!(resume(still).is_err());
+}
