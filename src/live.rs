@@ -19,12 +19,12 @@ use std::sync::{Arc, Mutex};
 use tokio::sync::{broadcast, watch, Notify};
 
 use crate::analysis::campaign::{CampaignAnalysis, FailedSeed, JobSample, Key};
-use crate::campaign::jobs_for_seeds;
+use crate::campaign::{extended_template, jobs_for_seeds};
 use crate::events::Event;
 use crate::job::JobResult;
 use crate::plan::Work;
-use crate::store::{FailedJob, Store, StoreError, StoredResult, TargetDecision};
-use crate::targets::{decide, LengthError, Point, PointProgress, TargetState};
+use crate::store::{FailedJob, StatePointCost, Store, StoreError, StoredResult, TargetDecision};
+use crate::targets::{decide, Action, Extent, LengthError, Point, PointProgress, TargetState};
 
 /// How long a request waits for a campaign's first analysis before a 503.
 const FIRST_BUILD_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
@@ -140,6 +140,51 @@ fn failed_seeds(failed: Vec<FailedJob>) -> Vec<FailedSeed> {
             error: f.error,
         })
         .collect()
+}
+
+/// A state point's runs as the store holds them: one template per run
+/// length (more than one once `auto_extend` lengthened them).
+struct RunLengths<'a> {
+    /// The longest: where new seeds and the next extension go.
+    current: &'a StatePointCost,
+    runs: u32,
+    /// Jobs queued or running, at any length.
+    pending: usize,
+    /// Wall time of the shorter runs' finished jobs.
+    earlier_seconds: f64,
+    max_seed: u64,
+}
+
+fn run_lengths(costs: &[StatePointCost]) -> Vec<RunLengths<'_>> {
+    let mut groups: Vec<RunLengths<'_>> = Vec::new();
+    for c in costs {
+        let pending = c.jobs - c.done - c.failed;
+        let s = &c.spec;
+        match groups.iter_mut().find(|g| {
+            let t = &g.current.spec;
+            (t.p0, t.v0, t.n) == (s.p0, s.v0, s.n)
+        }) {
+            Some(g) => {
+                g.runs += 1;
+                g.pending += pending;
+                g.max_seed = g.max_seed.max(c.max_seed);
+                if s.run.t_run > g.current.spec.run.t_run {
+                    g.earlier_seconds += g.current.wall_seconds;
+                    g.current = c;
+                } else {
+                    g.earlier_seconds += c.wall_seconds;
+                }
+            }
+            None => groups.push(RunLengths {
+                current: c,
+                runs: 1,
+                pending,
+                earlier_seconds: 0.0,
+                max_seed: c.max_seed,
+            }),
+        }
+    }
+    groups
 }
 
 /// One campaign's analysis as its refresher holds it.
@@ -429,9 +474,11 @@ impl Analyses {
             (Some(v), Some(e)) if v > 0.0 => Some(e / v),
             _ => None,
         };
-        let points: Vec<Point> = costs
+        let groups = run_lengths(&costs);
+        let points: Vec<Point> = groups
             .iter()
-            .map(|c| {
+            .map(|g| {
+                let c = g.current;
                 let s = &c.spec;
                 let row = rows
                     .iter()
@@ -441,7 +488,7 @@ impl Analyses {
                     v0: s.v0,
                     n: s.n,
                     done: c.done,
-                    pending: c.jobs - c.done - c.failed,
+                    pending: g.pending,
                     failed: c.failed,
                     job_seconds: if c.done > 0 {
                         c.wall_seconds / c.done as f64
@@ -451,6 +498,13 @@ impl Analyses {
                     tau_rel_err: row.and_then(|r| rel(r.tau, r.tau_err)),
                     chi4_peak_rel_err: row.and_then(|r| rel(r.chi4_peak, r.chi4_peak_err)),
                     tau_is_lower_bound: row.is_some_and(|r| r.tau_is_lower_bound),
+                    extent: Extent {
+                        t_run: s.run.t_run,
+                        t_lag_max: s.lag_max(),
+                        tau: row.and_then(|r| r.tau),
+                        extensions: g.runs - 1,
+                    },
+                    earlier_seconds: g.earlier_seconds,
                 }
             })
             .collect();
@@ -473,28 +527,53 @@ impl Analyses {
         let outcome = decide(&spec.target, &points, &lengths);
         if !outcome.decisions.is_empty() {
             let mut jobs = Vec::new();
+            let mut extends = Vec::new();
             let mut logged = Vec::new();
             let now = self.store.now();
+            let corrupt = |e: serde_json::Error| {
+                StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}"))
+            };
             for d in &outcome.decisions {
-                let Some(c) = costs
+                let Some(g) = groups
                     .iter()
-                    .find(|c| c.spec.p0 == d.p0 && c.spec.v0 == d.v0 && c.spec.n == d.n)
+                    .find(|g| g.current.spec.p0 == d.p0 && g.current.spec.v0 == d.v0 && g.current.spec.n == d.n)
                 else {
                     continue;
                 };
-                // The next unused seed numbers of the state point.
-                let seeds: Vec<u64> = (1..=d.add as u64)
-                    .map_while(|k| c.max_seed.checked_add(k))
-                    .collect();
-                jobs.extend(jobs_for_seeds(&c.template, &seeds).map_err(|e| {
-                    StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}"))
-                })?);
+                let c = g.current;
+                let count = match d.action {
+                    Action::Seeds(add) => {
+                        // The next unused seed numbers of the state point.
+                        let seeds: Vec<u64> = (1..=add as u64)
+                            .map_while(|k| g.max_seed.checked_add(k))
+                            .collect();
+                        jobs.extend(jobs_for_seeds(&c.template, &seeds).map_err(corrupt)?);
+                        seeds.len()
+                    }
+                    Action::Extend { t_run, t_lag_max } => {
+                        let template = match extended_template(&c.template, t_run, t_lag_max) {
+                            Ok(t) => t,
+                            Err(e) => {
+                                tracing::warn!(campaign, p0 = d.p0, v0 = d.v0, n = d.n, "cannot extend: {e}");
+                                continue;
+                            }
+                        };
+                        let done = self.store.done_jobs_of(campaign, &c.template).await?;
+                        let seeds: Vec<u64> = done.iter().map(|(_, seed)| *seed).collect();
+                        let longer = jobs_for_seeds(&template, &seeds).map_err(corrupt)?;
+                        for (job, (parent, _)) in longer.iter().zip(&done) {
+                            extends.push((job.hash.clone(), parent.clone()));
+                        }
+                        jobs.extend(longer);
+                        seeds.len()
+                    }
+                };
                 tracing::info!(
                     campaign,
                     p0 = d.p0,
                     v0 = d.v0,
                     n = d.n,
-                    added = d.add,
+                    jobs = count,
                     "target: {}",
                     d.reason
                 );
@@ -503,12 +582,12 @@ impl Analyses {
                     p0: d.p0,
                     v0: d.v0,
                     n: d.n,
-                    seeds_added: d.add as i64,
+                    seeds_added: count as i64,
                     reason: d.reason.clone(),
                 });
             }
             self.store
-                .add_target_seeds(campaign, &jobs, &logged)
+                .add_target_jobs(campaign, &jobs, &extends, &logged)
                 .await?;
             self.wake.notify_waiters();
             let _ = self.events.send(Event::Campaign { id: campaign });

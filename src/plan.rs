@@ -150,8 +150,9 @@ pub struct Plan {
     pub longest_job_seconds: f64,
     pub model: CostModel,
     pub statepoints: Vec<PlanRow>,
-    /// With precision targets: the most the campaign may cost, every state
-    /// point at `max_seeds` (or the budget, if lower). The grid is the
+    /// With targets: the most the campaign may cost, every state point at
+    /// `max_seeds` and, with `auto_extend`, every run extended to the
+    /// last from its equilibration (or the budget, if lower). The grid is the
     /// first round; how far past it the targets go depends on the errors.
     pub target_max_core_hours: Option<f64>,
 }
@@ -204,7 +205,11 @@ pub fn plan_campaign(
     let jobs: Vec<JobSpec> = expand(spec, limits)?.into_iter().map(|j| j.spec).collect();
     let mut plan = plan_jobs(&jobs, model, cores);
     if spec.target.is_set() {
-        let seeds = spec.target.max_seeds() as f64;
+        let seeds = if spec.target.has_precision() {
+            spec.target.max_seeds() as f64
+        } else {
+            spec.grid.seeds.count() as f64
+        } * spec.target.max_run_factor();
         let most: f64 = plan
             .statepoints
             .iter()

@@ -13,6 +13,7 @@ use crate::analysis::statepoint::Summary;
 use crate::campaign::{expand, parse_toml, Limits};
 use crate::server::{signal, start, ServeConfig};
 use crate::store::StoreError;
+use crate::targets::EXTENDED;
 
 #[derive(Clone, Debug)]
 pub struct RunConfig {
@@ -138,13 +139,19 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         .peek(id)
         .and_then(|s| s.targets.clone())
     {
+        let extended = t
+            .decisions
+            .iter()
+            .filter(|d| d.reason.contains(EXTENDED))
+            .count();
         println!(
-            "targets: {}; {} seed batches added; {:.4} core-hours spent",
+            "targets: {}; {} seed batches and {} extensions queued; {:.4} core-hours spent",
             serde_json::to_value(t.state)
                 .expect("a state serialises")
                 .as_str()
                 .unwrap_or(""),
-            t.decisions.len(),
+            t.decisions.len() - extended,
+            extended,
             t.spent_core_hours
         );
     }

@@ -7,9 +7,15 @@
 //! a state point's seeds (so an error estimated from few seeds cannot send
 //! it far past its need), and batches go first where the error falls most
 //! per core-second.
+//!
+//! With `auto_extend`, a state point whose runs are too short for its tau
+//! (a lower bound, `t_run < 20 tau`, `t_lag_max < 3 tau`) has its finished
+//! seeds continued to twice the run (and the lags, if they are short)
+//! instead: more seeds of a run too short do not remove its bias.
 
 use serde::Serialize;
 
+use crate::analysis::statepoint::{MIN_LAG_OVER_TAU, MIN_RUN_OVER_TAU};
 use crate::campaign::Target;
 
 /// A state point as the targets see it.
@@ -29,6 +35,61 @@ pub struct Point {
     pub chi4_peak_rel_err: Option<f64>,
     /// tau is a lower bound: more seeds do not make it a value.
     pub tau_is_lower_bound: bool,
+    /// How long its jobs run, against its tau.
+    pub extent: Extent,
+    /// Core-seconds of its earlier, shorter runs (since extended).
+    pub earlier_seconds: f64,
+}
+
+/// The run of a state point's jobs, for `auto_extend`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Extent {
+    pub t_run: f64,
+    pub t_lag_max: f64,
+    /// tau when measured (the bound when it is a lower bound).
+    pub tau: Option<f64>,
+    /// Times the runs were extended so far.
+    pub extensions: u32,
+}
+
+/// What the reason of an extension says (the decision log is text).
+pub const EXTENDED: &str = "runs extended from";
+
+/// Most extensions of one state point's runs.
+pub const MAX_EXTENSIONS: u32 = Target::MAX_EXTENSIONS;
+
+impl Extent {
+    /// The longer run of a state point whose run is too short for its tau,
+    /// and why: `(t_run, t_lag_max, reason)`.
+    fn longer(&self, lower_bound: bool) -> Option<(f64, f64, String)> {
+        let tau = self.tau?;
+        let lags_short = lower_bound || self.t_lag_max < MIN_LAG_OVER_TAU * tau;
+        let run_short = self.t_run < MIN_RUN_OVER_TAU * tau;
+        if !(lags_short || run_short) {
+            return None;
+        }
+        let t_run = 2.0 * self.t_run;
+        let t_lag_max = if lags_short {
+            (2.0 * self.t_lag_max).min(t_run)
+        } else {
+            self.t_lag_max
+        };
+        let why = if lower_bound {
+            "tau is a lower bound".to_string()
+        } else if lags_short {
+            format!("t_lag_max < {MIN_LAG_OVER_TAU} tau")
+        } else {
+            format!("t_run < {MIN_RUN_OVER_TAU} tau")
+        };
+        Some((
+            t_run,
+            t_lag_max,
+            format!(
+                "{why}: {EXTENDED} t_run = {} to {t_run}, t_lag_max = {} to {t_lag_max}",
+                self.t_run, self.t_lag_max
+            ),
+        ))
+    }
 }
 
 /// A length of the collapses, per (p0, v0): the larger relative error of
@@ -82,13 +143,22 @@ pub struct PointProgress {
     pub worst: Option<String>,
 }
 
-/// Seeds to add to one state point.
+/// What a state point gets.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Action {
+    /// This many more seeds.
+    Seeds(usize),
+    /// Every finished seed continued to a longer run.
+    Extend { t_run: f64, t_lag_max: f64 },
+}
+
+/// What one state point gets, and why.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Decision {
     pub p0: f64,
     pub v0: f64,
     pub n: usize,
-    pub add: usize,
+    pub action: Action,
     pub reason: String,
 }
 
@@ -170,7 +240,8 @@ fn standing(p: &Point, t: &Target) -> Standing {
             None => Standing::Unknown(format!("{what}: no error yet")),
         },
     };
-    let tau = if p.tau_is_lower_bound && t.tau_rel_err.is_some() {
+    let extensible = t.auto_extend && p.extent.extensions < MAX_EXTENSIONS;
+    let tau = if p.tau_is_lower_bound && t.tau_rel_err.is_some() && !extensible {
         Standing::Blocked("tau is a lower bound: run longer".into())
     } else {
         one(t.tau_rel_err, p.tau_rel_err, "tau")
@@ -216,7 +287,7 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
     // failure).
     let spent: f64 = points
         .iter()
-        .map(|p| (p.done + p.failed) as f64 * p.job_seconds)
+        .map(|p| (p.done + p.failed) as f64 * p.job_seconds + p.earlier_seconds)
         .sum();
     let queued: f64 = points
         .iter()
@@ -233,6 +304,7 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
         reason: String,
     }
     let mut candidates = Vec::new();
+    let mut extensions = Vec::new();
     let mut unmet = false;
     let mut blocked = false;
     for (i, p) in points.iter().enumerate() {
@@ -246,6 +318,33 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
             error_over_target: standing.ratio(),
             worst: standing.name(),
         });
+        // A run too short for its tau comes first: seeds of it would
+        // average the same bias.
+        let longer = target
+            .auto_extend
+            .then(|| p.extent.longer(p.tau_is_lower_bound))
+            .flatten();
+        if longer.is_some() && p.extent.extensions >= MAX_EXTENSIONS {
+            // Still too short at eight times the run: more of the same
+            // will not do; the flag on its row says what it lacks.
+            unmet = true;
+            blocked = true;
+            continue;
+        }
+        if p.pending == 0 && p.done > 0 {
+            if let Some((t_run, t_lag_max, reason)) = longer {
+                unmet = true;
+                // From the end of each run when the lags stay, else from
+                // the end of its equilibration.
+                let runs = if t_lag_max == p.extent.t_lag_max {
+                    t_run / p.extent.t_run - 1.0
+                } else {
+                    t_run / p.extent.t_run
+                };
+                extensions.push((i, t_run, t_lag_max, reason, p.done as f64 * runs * p.job_seconds));
+                continue;
+            }
+        }
         if standing.met() {
             continue;
         }
@@ -300,6 +399,24 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
     let mut left = budget - spent - queued;
     let mut decisions = Vec::new();
     let mut budget_blocked = false;
+    let mut added = 0.0;
+    // Extensions first, whole or not at all.
+    for (i, t_run, t_lag_max, reason, cost) in extensions {
+        if cost > left {
+            budget_blocked = true;
+            continue;
+        }
+        left -= cost;
+        added += cost;
+        let p = &points[i];
+        decisions.push(Decision {
+            p0: p.p0,
+            v0: p.v0,
+            n: p.n,
+            action: Action::Extend { t_run, t_lag_max },
+            reason: format!("{reason}; {} seeds", p.done),
+        });
+    }
     for c in candidates {
         let p = &points[c.index];
         let affordable = ((left / p.job_seconds.max(1e-9)).floor().max(0.0) as usize).min(c.add);
@@ -308,11 +425,12 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
             continue;
         }
         left -= affordable as f64 * p.job_seconds;
+        added += affordable as f64 * p.job_seconds;
         decisions.push(Decision {
             p0: p.p0,
             v0: p.v0,
             n: p.n,
-            add: affordable,
+            action: Action::Seeds(affordable),
             reason: if affordable < c.add {
                 format!("{} (cut to {affordable} by the budget)", c.reason)
             } else {
@@ -332,15 +450,6 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
     } else {
         TargetState::MaxSeeds
     };
-    let added: f64 = decisions
-        .iter()
-        .map(|d| {
-            let p = points
-                .iter()
-                .find(|p| p.p0 == d.p0 && p.v0 == d.v0 && p.n == d.n);
-            d.add as f64 * p.map_or(0.0, |p| p.job_seconds)
-        })
-        .sum();
     Outcome {
         state,
         decisions,

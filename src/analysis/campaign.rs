@@ -127,6 +127,69 @@ pub struct FailedSeed {
     pub error: String,
 }
 
+/// A state point's samples by run length: the campaign's own, and the
+/// longer runs `auto_extend` continued them to (ascending). A seed counts
+/// once, at its longest run; the state point is analysed at the length
+/// most seeds have (the longer on a tie), so it moves to the longer runs
+/// once half its seeds are in.
+#[derive(Clone, Debug, Default, PartialEq)]
+struct Runs(Vec<StatePointData>);
+
+impl Runs {
+    fn insert(&mut self, sample: JobSample) {
+        let seed = sample.seed.seed;
+        let longer = |d: &StatePointData| d.t_run > sample.t_run;
+        // A late result of a shorter run whose longer one is in.
+        if self.0.iter().any(|d| longer(d) && d.has(seed)) {
+            return;
+        }
+        for d in self.0.iter_mut().filter(|d| d.t_run < sample.t_run) {
+            d.seeds.retain(|s| s.seed != seed);
+        }
+        let at = match self
+            .0
+            .iter()
+            .position(|d| d.t_run == sample.t_run && d.lags == sample.lags)
+        {
+            Some(at) => at,
+            None => {
+                let at = self.0.partition_point(|d| d.t_run <= sample.t_run);
+                self.0.insert(
+                    at,
+                    StatePointData {
+                        p0: sample.key.p0.0,
+                        v0: sample.key.v0.0,
+                        n: sample.key.n,
+                        n_alpha: sample.n_alpha,
+                        dr: sample.dr,
+                        lags: sample.lags.clone(),
+                        t_run: sample.t_run,
+                        seeds: Vec::new(),
+                    },
+                );
+                at
+            }
+        };
+        let data = &mut self.0[at];
+        match data.seeds.binary_search_by_key(&seed, |s| s.seed) {
+            Ok(i) => data.seeds[i] = sample.seed,
+            Err(i) => data.seeds.insert(i, sample.seed),
+        }
+    }
+
+    /// The run length analysed, and how many seeds other lengths hold.
+    fn current(&self) -> Option<(&StatePointData, usize)> {
+        let data = self
+            .0
+            .iter()
+            .filter(|d| !d.seeds.is_empty())
+            // The last of equals: the longest.
+            .max_by_key(|d| d.seeds.len())?;
+        let all: usize = self.0.iter().map(|d| d.seeds.len()).sum();
+        Some((data, all - data.seeds.len()))
+    }
+}
+
 /// The longest failure reason a state point's flag quotes.
 const REASON_CHARS: usize = 160;
 
@@ -135,7 +198,7 @@ pub struct CampaignAnalysis {
     settings: AnalysisSettings,
     /// Failed seeds per state point, for the state-point table.
     failed: BTreeMap<Key, Vec<FailedSeed>>,
-    data: BTreeMap<Key, StatePointData>,
+    data: BTreeMap<Key, Runs>,
     results: BTreeMap<Key, StatePointResult>,
     per_p0: BTreeMap<Num, P0Analysis>,
     /// One snapshot per state point: the lowest seed's, so the picture does
@@ -214,26 +277,7 @@ impl CampaignAnalysis {
                 *kept = (seed, snapshot.clone());
             }
         }
-        let data = self
-            .data
-            .entry(sample.key)
-            .or_insert_with(|| StatePointData {
-                p0: sample.key.p0.0,
-                v0: sample.key.v0.0,
-                n: sample.key.n,
-                n_alpha: sample.n_alpha,
-                dr: sample.dr,
-                lags: sample.lags.clone(),
-                t_run: sample.t_run,
-                seeds: Vec::new(),
-            });
-        match data
-            .seeds
-            .binary_search_by_key(&sample.seed.seed, |s| s.seed)
-        {
-            Ok(at) => data.seeds[at] = sample.seed,
-            Err(at) => data.seeds.insert(at, sample.seed),
-        }
+        self.data.entry(sample.key).or_default().insert(sample);
     }
 
     /// The kept snapshot of each state point that has one, in key order.
@@ -242,9 +286,15 @@ impl CampaignAnalysis {
     }
 
     fn refresh_state_point(&mut self, key: &Key) {
-        if let Some(data) = self.data.get(key) {
+        if let Some((data, left_out)) = self.data.get(key).and_then(Runs::current) {
             if data.seeds.iter().all(|s| s.sums.n.len() == data.lags.len()) {
-                let (summary, curves, replicas) = data.analyse();
+                let (mut summary, curves, replicas) = data.analyse();
+                if left_out > 0 {
+                    summary.flags.push(format!(
+                        "{left_out} seeds of another run length left out (a run being extended); the row is of t_run = {}",
+                        data.t_run.map_or("?".to_string(), |t| t.to_string())
+                    ));
+                }
                 self.results.insert(
                     *key,
                     StatePointResult {

@@ -219,6 +219,11 @@ struct Estimates {
 }
 
 impl StatePointData {
+    /// Whether `seed` is among its seeds.
+    pub fn has(&self, seed: u64) -> bool {
+        self.seeds.binary_search_by_key(&seed, |s| s.seed).is_ok()
+    }
+
     fn pooled(&self, picks: &[usize]) -> LagSums {
         let mut sums = LagSums::zeros(self.lags.len());
         for &i in picks {

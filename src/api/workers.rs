@@ -50,15 +50,16 @@ pub async fn lease(
                 ApiError::internal()
             })?;
             // Where an earlier run paused, if anywhere: the pilot goes on.
-            let (dir, hash, value) = (
+            let (dir, hash, extends, value) = (
                 state.checkpoints.clone(),
                 claimed.hash.clone(),
+                claimed.extends.clone(),
                 spec.clone(),
             );
             let checkpoint = blocking(move || {
                 serde_json::from_value::<JobSpec>(value)
                     .ok()
-                    .and_then(|s| Checkpoint::latest(&dir, &hash, &s))
+                    .and_then(|s| Checkpoint::to_continue(&dir, &hash, extends.as_deref(), &s))
             })
             .await?;
             tracing::info!(worker = %owner, job = %claimed.hash, resumes = checkpoint.is_some(), "leased to a remote worker");

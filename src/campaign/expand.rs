@@ -3,7 +3,7 @@
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::Arc;
 
-use crate::job::identity::{canonical_json, canonical_value, hash_text};
+use crate::job::identity::{canonical_json, canonical_value, hash_text, spec_from_template};
 use crate::job::{FieldError, JobSpec, Model, Observable, Observe, Run};
 use crate::sim::SIM_VERSION;
 
@@ -308,11 +308,17 @@ fn check_target(spec: &CampaignSpec) -> Result<(), FieldError> {
             }
         }
     }
-    if t.is_none() {
-        if t.max_seeds.is_some() || t.budget_core_hours.is_some() {
+    if t.is_none() && t.budget_core_hours.is_some() {
+        return Err(FieldError::new(
+            "target",
+            "budget_core_hours bounds what the targets add; set tau_rel_err, chi4_peak_rel_err, xi_rel_err or auto_extend as well",
+        ));
+    }
+    if !t.has_precision() {
+        if t.max_seeds.is_some() {
             return Err(FieldError::new(
                 "target",
-                "max_seeds and budget_core_hours bound the seeds a target adds; set tau_rel_err, chi4_peak_rel_err or xi_rel_err as well",
+                "max_seeds bounds the seeds a target adds; set tau_rel_err, chi4_peak_rel_err or xi_rel_err as well",
             ));
         }
         return Ok(());
@@ -360,6 +366,17 @@ pub fn jobs_for_seeds(
             })
         })
         .collect()
+}
+
+/// The template of a state point's longer runs: `template` (a stored
+/// one) with `t_run` and `t_lag_max` set, checked as the grid's are.
+pub fn extended_template(template: &str, t_run: f64, t_lag_max: f64) -> Result<String, FieldError> {
+    let mut spec = spec_from_template(template, 0)
+        .map_err(|e| FieldError::new("template", format!("does not parse: {e}")))?;
+    spec.run.t_run = t_run;
+    spec.observe.t_lag_max = Some(t_lag_max);
+    spec.validate()?;
+    Ok(canonical_value(&spec.resolved()).to_string())
 }
 
 /// The message of a parameter error without its field name (the caller

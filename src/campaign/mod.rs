@@ -5,7 +5,8 @@ mod expand;
 mod spec;
 
 pub use expand::{
-    check_job_count, expand, grid_key, jobs_for_seeds, run_lengths, ExpandedJob, MAX_TARGET_SEEDS,
+    check_job_count, expand, extended_template, grid_key, jobs_for_seeds, run_lengths, ExpandedJob,
+    MAX_TARGET_SEEDS,
 };
 pub use spec::{
     check_json_syntax, parse_json, parse_json_as, parse_json_object, parse_toml, CampaignSpec,

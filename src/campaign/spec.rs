@@ -56,15 +56,41 @@ pub struct Target {
     /// Most core-hours the whole campaign may spend (default: no limit).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub budget_core_hours: Option<f64>,
+    /// Continue the runs of a state point flagged as too short (tau a
+    /// lower bound, `t_run < 20 tau`, `t_lag_max < 3 tau`) to twice their
+    /// `t_run` (and `t_lag_max`, when the lags are short), at most three
+    /// times, from the checkpoints its jobs keep (default false: finished
+    /// jobs keep none).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub auto_extend: bool,
 }
 
 impl Target {
     /// Seeds a state point may have when `max_seeds` is left out.
     pub const DEFAULT_MAX_SEEDS: u64 = 64;
 
+    /// Most times `auto_extend` doubles one state point's runs (to 8x).
+    pub const MAX_EXTENSIONS: u32 = 3;
+
+    /// The most core-seconds one job's seed may cost, in units of its
+    /// first run: with `auto_extend`, each doubled run may start again
+    /// from the equilibration (1 + 2 + 4 + 8).
+    pub fn max_run_factor(&self) -> f64 {
+        if self.auto_extend {
+            f64::from((1u32 << (Self::MAX_EXTENSIONS + 1)) - 1)
+        } else {
+            1.0
+        }
+    }
+
     /// No target set: the campaign runs its grid and stops.
     pub fn is_none(&self) -> bool {
-        self.tau_rel_err.is_none() && self.chi4_peak_rel_err.is_none() && self.xi_rel_err.is_none()
+        !self.has_precision() && !self.auto_extend
+    }
+
+    /// Some error target is set (seeds may be added).
+    pub fn has_precision(&self) -> bool {
+        self.tau_rel_err.is_some() || self.chi4_peak_rel_err.is_some() || self.xi_rel_err.is_some()
     }
 
     /// Some target is set.

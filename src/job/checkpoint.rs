@@ -68,7 +68,14 @@ impl Checkpoint {
                 ),
             ));
         }
-        if wanted.run.t_run < self.spec.run.t_run {
+        let mut same = self.spec.clone();
+        same.run.t_run = wanted.run.t_run;
+        // Taken before the sampled run began (in or at the end of the
+        // equilibration), it fixes nothing of what is measured: the run's
+        // length and the observables may change, `t_lag_max` included.
+        if self.sampler.is_none() {
+            same.observe = wanted.observe.clone();
+        } else if wanted.run.t_run < self.spec.run.t_run {
             return Err(FieldError::new(
                 "t_run",
                 format!(
@@ -77,13 +84,11 @@ impl Checkpoint {
                 ),
             ));
         }
-        let mut same = self.spec.clone();
-        same.run.t_run = wanted.run.t_run;
         if same != wanted {
             return Err(FieldError::new(
                 "checkpoint",
                 format!(
-                    "was taken of job {} and cannot continue this spec: only t_run may change (t_lag_max is resolved from t_run when left out; give it explicitly to extend a run)",
+                    "was taken of job {} and cannot continue this spec: only t_run may change (and, from the end of the equilibration, the observables; t_lag_max is resolved from t_run when left out: give it explicitly to extend a run)",
                     job_hash(&self.spec)
                 ),
             ));
@@ -145,8 +150,10 @@ impl Checkpoint {
             .filter_map(|path| match Checkpoint::read(&path) {
                 Ok(c) => match c.continues(spec) {
                     Ok(()) => Some(c),
+                    // Expected where a job keeps two (the end of a run does
+                    // not continue longer lags; its equilibration does).
                     Err(e) => {
-                        tracing::warn!(
+                        tracing::debug!(
                             job = hash,
                             "checkpoint {} passed over: {e}",
                             path.display()
@@ -182,6 +189,77 @@ impl Checkpoint {
     /// The file name of a checkpoint of job `hash` at simulated time `t`.
     pub fn file_name(hash: &str, t: f64) -> String {
         format!("{hash}-t{t:.3}.ckpt")
+    }
+
+    /// The checkpoint a job of `hash` continues from: its own latest (it
+    /// was paused), else the latest of the job it extends that continues
+    /// `spec` (the end of the shorter run, or of its equilibration).
+    pub fn to_continue(
+        dir: &Path,
+        hash: &str,
+        extends: Option<&str>,
+        spec: &JobSpec,
+    ) -> Option<Checkpoint> {
+        Checkpoint::latest(dir, hash, spec)
+            .or_else(|| extends.and_then(|parent| Checkpoint::latest(dir, parent, spec)))
+    }
+}
+
+/// The checkpoints a finished job keeps for a longer run of it: the end of
+/// its equilibration (a run with longer lags starts there) and its end (a
+/// longer run with the same lags goes on from there).
+#[derive(Debug)]
+pub struct Kept {
+    /// Absent when the run itself began from a later checkpoint.
+    pub equilibrated: Option<Box<Checkpoint>>,
+    pub last: Box<Checkpoint>,
+}
+
+impl Kept {
+    /// File names of the kept checkpoints of job `hash`; a finished job's
+    /// other checkpoints are spent.
+    pub fn file_names(hash: &str) -> [String; 2] {
+        [
+            format!("{hash}-equilibrated.ckpt"),
+            format!("{hash}-final.ckpt"),
+        ]
+    }
+
+    /// Writes them to `dir` under [`Kept::file_names`].
+    pub fn write(&self, dir: &Path, hash: &str) -> Result<(), CheckpointError> {
+        let [equilibrated, last] = Kept::file_names(hash);
+        if let Some(c) = &self.equilibrated {
+            c.write(&dir.join(equilibrated))?;
+        }
+        self.last.write(&dir.join(last))
+    }
+}
+
+/// Removes the spent checkpoints of a finished job: all of `hash`'s but,
+/// with `keep`, those [`Kept::write`] wrote, and all of the job it extends
+/// (its own kept ones now carry the longer run).
+pub fn remove_spent(dir: &Path, hash: &str, extends: Option<&str>, keep: bool) {
+    let kept = Kept::file_names(hash);
+    // A run continued from the end of a shorter one did not pass its
+    // equilibration: the shorter run's end of it is still the one a run
+    // with longer lags starts from.
+    if let (true, Some(parent)) = (keep, extends) {
+        let own = dir.join(&kept[0]);
+        if !own.exists() {
+            let _ = std::fs::rename(dir.join(&Kept::file_names(parent)[0]), own);
+        }
+    }
+    let spent = Checkpoint::files_of(dir, hash).into_iter().filter(|p| {
+        !(keep
+            && p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| kept.iter().any(|k| k == n)))
+    });
+    let parent = extends
+        .map(|h| Checkpoint::files_of(dir, h))
+        .unwrap_or_default();
+    for path in spent.chain(parent) {
+        let _ = std::fs::remove_file(path);
     }
 }
 

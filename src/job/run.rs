@@ -8,7 +8,7 @@ use crate::sim::observe::{Sampler, TAU_LEVEL};
 use crate::sim::snapshot::{snapshot, DisplacementTracker};
 use crate::sim::{initial_mesh, JobStreams, SimError, Simulation, SIM_VERSION};
 
-use super::checkpoint::Checkpoint;
+use super::checkpoint::{Checkpoint, Kept};
 use super::spec::{FieldError, JobResult, JobSpec};
 
 #[derive(Debug, thiserror::Error)]
@@ -160,15 +160,15 @@ pub struct Control<'a> {
     pub save: Option<&'a (dyn Fn(Box<Checkpoint>) + Sync)>,
     /// Continue from this checkpoint (of this job, or of a shorter run of it).
     pub resume: Option<Checkpoint>,
-    /// Also hand back the checkpoint at the end of the sampled run, from
-    /// which a longer run of the job can continue.
+    /// Also hand back the checkpoints a longer run of the job can continue
+    /// from ([`Kept`]).
     pub keep_final: bool,
 }
 
 /// How a run ended.
 pub enum Finished {
-    /// The result, and the final checkpoint if one was asked for.
-    Done(Box<JobResult>, Option<Box<Checkpoint>>),
+    /// The result, and the kept checkpoints if they were asked for.
+    Done(Box<JobResult>, Option<Kept>),
     /// Paused on request; continue with [`Control::resume`].
     Paused(Box<Checkpoint>),
 }
@@ -277,6 +277,8 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         .map(|&l| l as f64 * spec.observe.dt_sample)
         .collect();
     let sampling = plan.fs || plan.msd || plan.shape;
+    let equilibrated = (control.keep_final && sampler.is_none())
+        .then(|| checkpoint(&sim, equil_steps, t1_equil, 0, None, None));
     let mut sampler = sampler.unwrap_or_else(|| Sampler::new(plan.clone(), &sim.mesh));
     // Every run goes sample by sample, sampled or not: the stretches change
     // nothing (invariants are checked by the step count), and a pause can
@@ -318,15 +320,16 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         }
         done_samples += 1;
     }
-    let last = control.keep_final.then(|| {
-        checkpoint(
+    let kept = control.keep_final.then(|| Kept {
+        equilibrated,
+        last: checkpoint(
             &sim,
             equil_steps,
             t1_equil,
             samples,
             Some(&sampler),
             tracker.as_ref(),
-        )
+        ),
     });
     let observations = sampler.finish();
     let sums = &observations.sums;
@@ -367,5 +370,5 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         area_sum_rel_error_max: sim.area_sum_rel_error_max,
         snapshot,
     };
-    Ok(Finished::Done(Box::new(result), last))
+    Ok(Finished::Done(Box::new(result), kept))
 }

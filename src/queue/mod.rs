@@ -16,7 +16,7 @@ use tokio::sync::{broadcast, watch, Notify};
 use tokio::task::JoinHandle;
 
 use crate::events::Event;
-use crate::job::checkpoint::Checkpoint;
+use crate::job::checkpoint::{remove_spent, Checkpoint, Kept};
 use crate::job::{run_job_with, Control, Finished, JobError, JobResult, JobSpec};
 use crate::store::Store;
 
@@ -144,10 +144,15 @@ impl LocalWorker {
         // Set on shutdown: the run stops with a checkpoint.
         let pause = Arc::new(AtomicBool::new(false));
         let (stop_run, pause_run) = (stop.clone(), pause.clone());
-        let (dir, hash) = (self.checkpoints.clone(), job.hash.clone());
+        let (dir, hash, extends) = (
+            self.checkpoints.clone(),
+            job.hash.clone(),
+            job.extends.clone(),
+        );
+        let keep_final = job.keep_checkpoints;
         self.threads.spawn(move || {
             let outcome = std::panic::catch_unwind(|| {
-                let resume = Checkpoint::latest(&dir, &hash, &spec);
+                let resume = Checkpoint::to_continue(&dir, &hash, extends.as_deref(), &spec);
                 if let Some(c) = &resume {
                     tracing::info!(job = %hash, t = c.sim.time, "continuing from its checkpoint");
                 }
@@ -159,7 +164,7 @@ impl LocalWorker {
                         save_now: &AtomicBool::new(false),
                         save: None,
                         resume,
-                        keep_final: false,
+                        keep_final,
                     },
                 )
             });
@@ -206,8 +211,8 @@ impl LocalWorker {
                             }
                         }
                         // It finished just now: the result counts.
-                        Ok(Ok(Ok(Ok(Finished::Done(result, _))))) => {
-                            return self.deliver(&job, &result).await;
+                        Ok(Ok(Ok(Ok(Finished::Done(result, kept))))) => {
+                            return self.finish(&job, &result, kept).await;
                         }
                         _ => stop.store(true, Ordering::Relaxed),
                     }
@@ -218,20 +223,37 @@ impl LocalWorker {
             }
         };
         match outcome {
-            Ok(Ok(Ok(Finished::Done(result, _)))) => {
-                let delivered = self.deliver(&job, &result).await;
-                // Its checkpoints are spent.
-                for path in Checkpoint::files_of(&self.checkpoints, &job.hash) {
-                    let _ = std::fs::remove_file(path);
-                }
-                delivered
-            }
+            Ok(Ok(Ok(Finished::Done(result, kept)))) => self.finish(&job, &result, kept).await,
             Ok(Ok(Ok(Finished::Paused(_)))) => Ok(()),
             Ok(Ok(Err(JobError::Cancelled))) => Ok(()),
             Ok(Ok(Err(error))) => self.failed(&job, &error.to_string()).await,
             Ok(Err(_panic)) => self.failed(&job, "the simulation panicked").await,
             Err(_dropped) => self.failed(&job, "the simulation thread vanished").await,
         }
+    }
+
+    /// Delivers a result; the checkpoints a longer run would continue from
+    /// are kept if asked for, and the rest (its pauses', the shorter run's
+    /// it continued) are spent.
+    async fn finish(
+        &self,
+        job: &crate::store::Claimed,
+        result: &JobResult,
+        kept: Option<Kept>,
+    ) -> Result<(), crate::store::StoreError> {
+        let delivered = self.deliver(job, result).await;
+        if let Some(kept) = &kept {
+            if let Err(e) = kept.write(&self.checkpoints, &job.hash) {
+                tracing::error!(job = %job.hash, "kept checkpoints not written: {e}");
+            }
+        }
+        remove_spent(
+            &self.checkpoints,
+            &job.hash,
+            job.extends.as_deref(),
+            kept.is_some(),
+        );
+        delivered
     }
 
     async fn deliver(

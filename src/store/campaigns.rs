@@ -346,14 +346,24 @@ impl Store {
 
     /// Queues the jobs a campaign's targets decided on and records the
     /// decisions, in one transaction; returns the jobs new to the campaign.
-    pub async fn add_target_seeds(
+    /// `extends` names, for each longer run among `jobs`, the job it
+    /// continues.
+    pub async fn add_target_jobs(
         &self,
         id: i64,
         jobs: &[ExpandedJob],
+        extends: &[(String, String)],
         decisions: &[TargetDecision],
     ) -> Result<u64, StoreError> {
         let mut tx = self.writer.begin().await?;
         let added = insert_jobs(&mut tx, id, jobs, self.now()).await?;
+        for (job, parent) in extends {
+            sqlx::query("UPDATE jobs SET extends = ? WHERE hash = ? AND extends IS NULL")
+                .bind(parent)
+                .bind(job)
+                .execute(&mut *tx)
+                .await?;
+        }
         for d in decisions {
             sqlx::query(
                 "INSERT INTO target_decisions (campaign_id, at, p0, v0, n, seeds_added, reason)
@@ -371,6 +381,28 @@ impl Store {
         }
         tx.commit().await?;
         Ok(added)
+    }
+
+    /// The done jobs of one of the campaign's state points (by its
+    /// template's text): `(hash, seed)`.
+    pub async fn done_jobs_of(
+        &self,
+        id: i64,
+        template: &str,
+    ) -> Result<Vec<(String, u64)>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT j.hash, j.seed FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
+             JOIN job_templates t ON t.id = j.template_id
+             WHERE cj.campaign_id = ? AND t.hash = ? AND j.state = 'done' ORDER BY j.seed",
+        )
+        .bind(id)
+        .bind(hash_text(TEMPLATE_SALT, template))
+        .fetch_all(&self.reader)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| (r.get("hash"), r.get::<i64, _>("seed") as u64))
+            .collect())
     }
 
     /// The decisions of the campaign's targets, oldest first.

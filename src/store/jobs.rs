@@ -22,6 +22,11 @@ pub struct Claimed {
     pub token: String,
     /// Attempts including this one.
     pub attempts: i64,
+    /// The job this one continues (a longer run of it), if any.
+    pub extends: Option<String>,
+    /// A campaign of the job extends its runs: it keeps the checkpoints a
+    /// longer run continues from.
+    pub keep_checkpoints: bool,
 }
 
 /// A job whose result was just accepted, for the live views.
@@ -70,7 +75,10 @@ impl Store {
                      SELECT 1 FROM campaign_jobs cj JOIN campaigns c ON c.id = cj.campaign_id
                      WHERE cj.job_hash = j.hash AND c.cancelled = 0)
                  ORDER BY j.rowid LIMIT 1)
-             RETURNING hash, spec, template_id, seed, attempts",
+             RETURNING hash, spec, template_id, seed, attempts, extends,
+                 EXISTS (SELECT 1 FROM campaign_jobs cj JOIN campaigns c ON c.id = cj.campaign_id
+                         WHERE cj.job_hash = jobs.hash
+                           AND json_extract(c.spec, '$.target.auto_extend') = 1) AS keep",
         )
         .bind(owner)
         .bind(&token)
@@ -81,6 +89,8 @@ impl Store {
             return Ok(None);
         };
         let hash: String = row.get("hash");
+        let extends: Option<String> = row.get("extends");
+        let keep_checkpoints = row.get::<i64, _>("keep") != 0;
         sqlx::query("INSERT INTO job_leases (token, job_hash) VALUES (?, ?)")
             .bind(&token)
             .bind(&hash)
@@ -107,6 +117,8 @@ impl Store {
             spec,
             token,
             attempts: row.get("attempts"),
+            extends,
+            keep_checkpoints,
         }))
     }
 

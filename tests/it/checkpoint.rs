@@ -45,7 +45,7 @@ fn run(spec: &JobSpec, resume: Option<Checkpoint>, keep_final: bool) -> Finished
 
 fn done(f: Finished) -> (JobResult, Option<Box<Checkpoint>>) {
     match f {
-        Finished::Done(r, c) => (*r, c),
+        Finished::Done(r, kept) => (*r, kept.map(|k| k.last)),
         Finished::Paused(_) => panic!("paused unasked"),
     }
 }
@@ -168,4 +168,26 @@ fn a_checkpoint_whose_state_is_broken_is_an_error_not_a_panic() {
     let mut still = good;
     still.polarity.clear();
     assert!(resume(still).is_err());
+}
+
+#[test]
+fn a_run_with_longer_lags_continues_from_the_end_of_the_equilibration_bit_for_bit() {
+    let short = spec(Integrator::Euler, 12.0);
+    let kept = match run(&short, None, true) {
+        Finished::Done(_, kept) => kept.expect("asked for"),
+        Finished::Paused(_) => panic!("paused unasked"),
+    };
+    let equilibrated = *kept.equilibrated.expect("the run passed its equilibration");
+    assert_eq!((equilibrated.samples, equilibrated.sampler.is_none()), (0, true));
+    let mut long = spec(Integrator::Euler, 24.0);
+    long.observe.t_lag_max = Some(16.0);
+    // The end of the run cannot: its lags end at 8.
+    assert_eq!(kept.last.continues(&long).unwrap_err().field, "checkpoint");
+    // Nor can the end of the equilibration continue other dynamics.
+    let mut hotter = long.clone();
+    hotter.model.temperature = 0.02;
+    assert!(equilibrated.continues(&hotter).is_err());
+    let (continued, again) = done(run(&long, Some(equilibrated), true));
+    assert_eq!(strip_wall(continued), strip_wall(run_job(&long).unwrap()));
+    assert!(again.is_some());
 }

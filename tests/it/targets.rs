@@ -5,9 +5,11 @@
 use std::time::Duration;
 
 use avmfss::campaign::Target;
-use avmfss::targets::{decide, LengthError, Point, TargetState};
+use avmfss::targets::{decide, Action, Extent, LengthError, Point, TargetState};
 
-use crate::server::{scratch_dir, Server};
+use avmfss::job::run_job;
+
+use crate::server::{scratch_dir, stored_results, strip_wall, Server};
 
 fn point(v0: f64, n: usize, done: usize, tau_rel_err: Option<f64>, job_seconds: f64) -> Point {
     Point {
@@ -21,6 +23,21 @@ fn point(v0: f64, n: usize, done: usize, tau_rel_err: Option<f64>, job_seconds: 
         tau_rel_err,
         chi4_peak_rel_err: None,
         tau_is_lower_bound: false,
+        extent: Extent {
+            t_run: 1000.0,
+            t_lag_max: 100.0,
+            tau: None,
+            extensions: 0,
+        },
+        earlier_seconds: 0.0,
+    }
+}
+
+/// The seeds a decision adds (none for an extension).
+fn seeds(a: Action) -> usize {
+    match a {
+        Action::Seeds(k) => k,
+        Action::Extend { .. } => 0,
     }
 }
 
@@ -45,7 +62,7 @@ fn seeds_go_where_the_error_is_and_at_most_double_a_state_point() {
         point(0.2, 100, 1, None, 1.0),
     ];
     let o = decide(&t, &points, &[]);
-    let added: Vec<(f64, usize)> = o.decisions.iter().map(|d| (d.v0, d.add)).collect();
+    let added: Vec<(f64, usize)> = o.decisions.iter().map(|d| (d.v0, seeds(d.action))).collect();
     let of = |v0: f64| added.iter().find(|a| a.0 == v0).map(|a| a.1);
     assert_eq!(of(0.5), None);
     assert_eq!(of(0.4), Some(5));
@@ -75,7 +92,7 @@ fn a_bootstrap_of_few_seeds_or_a_target_seeds_cannot_meet_is_never_met() {
     // Three seeds that happen to agree: not trusted, doubled.
     let o = decide(&t, &[point(0.5, 64, 3, Some(0.001), 1.0)], &[]);
     assert_eq!(o.state, TargetState::Working);
-    assert_eq!(o.decisions[0].add, 3);
+    assert_eq!(seeds(o.decisions[0].action), 3);
     assert!(o.points[0].error_over_target.is_none());
     // A tau that is a lower bound: seeds do not make it a value.
     let mut bound = point(0.5, 64, 8, Some(0.001), 1.0);
@@ -101,7 +118,7 @@ fn max_seeds_and_the_budget_bound_what_is_added() {
     t.max_seeds = Some(10);
     // Needs far more, may get 2 more.
     let o = decide(&t, &[point(0.5, 64, 8, Some(0.05), 1.0)], &[]);
-    assert_eq!(o.decisions[0].add, 2);
+    assert_eq!(seeds(o.decisions[0].action), 2);
     let o = decide(&t, &[point(0.5, 64, 10, Some(0.05), 1.0)], &[]);
     assert_eq!((o.state, o.decisions.len()), (TargetState::MaxSeeds, 0));
     // A budget of 100 core-seconds, 80 spent: 20 jobs of 1 s fit, shared
@@ -112,7 +129,7 @@ fn max_seeds_and_the_budget_bound_what_is_added() {
     let dear = point(0.4, 1024, 4, Some(0.02), 10.0);
     let o = decide(&t, &[cheap, dear], &[]);
     assert_eq!(o.decisions.len(), 1, "{:?}", o.decisions);
-    assert_eq!((o.decisions[0].v0, o.decisions[0].add), (0.5, 20));
+    assert_eq!((o.decisions[0].v0, seeds(o.decisions[0].action)), (0.5, 20));
     assert!(o.decisions[0].reason.contains("budget"));
     assert!((o.projected_core_hours * 3600.0 - 100.0).abs() < 1e-9);
     // Nothing affordable left: the budget is spent.
@@ -151,7 +168,7 @@ fn a_length_above_its_target_gives_seeds_to_its_noisiest_state_point() {
     let targeted: Vec<usize> = o.decisions.iter().map(|d| d.n).collect();
     assert_eq!(targeted, [64]);
     // 1.5 x the target: 8 x 2.25 = 18, one batch doubles to 16.
-    assert_eq!(o.decisions[0].add, 8);
+    assert_eq!(seeds(o.decisions[0].action), 8);
     assert!(o.decisions[0].reason.starts_with("xi"));
     // A flagged collapse (the data do not fix the length) draws no seeds.
     let mut flagged = lengths.clone();
@@ -315,4 +332,133 @@ fn avmfss_plan_prices_a_campaign_file_and_caches_its_cost_model() {
             .unwrap()
     };
     assert!(cost(0.25, 256) > 3.0 * cost(0.25, 64));
+}
+
+#[test]
+fn auto_extend_lengthens_a_run_too_short_for_its_tau_instead_of_adding_seeds() {
+    let mut t = tau_target(0.02);
+    t.auto_extend = true;
+    // tau = 80: t_run = 1000 < 20 tau and t_lag_max = 100 < 3 tau; its
+    // error (2.5 x the target) does not get seeds first.
+    let mut short = point(0.5, 100, 8, Some(0.05), 10.0);
+    short.extent.tau = Some(80.0);
+    let o = decide(&t, std::slice::from_ref(&short), &[]);
+    assert_eq!(o.decisions.len(), 1, "{o:?}");
+    assert_eq!(
+        o.decisions[0].action,
+        Action::Extend {
+            t_run: 2000.0,
+            t_lag_max: 200.0
+        }
+    );
+    assert_eq!(o.state, TargetState::Working);
+    // Longer lags start from the end of the equilibration: two runs' cost
+    // per seed, on top of the eight spent.
+    assert!((o.projected_core_hours - (8.0 * 10.0 + 8.0 * 20.0) / 3600.0).abs() < 1e-12);
+    // Lags long enough, the run short: the lags stay.
+    let mut run_only = short.clone();
+    run_only.extent = Extent {
+        t_run: 500.0,
+        tau: Some(30.0),
+        ..short.extent
+    };
+    let o = decide(&t, &[run_only], &[]);
+    assert_eq!(
+        o.decisions[0].action,
+        Action::Extend {
+            t_run: 1000.0,
+            t_lag_max: 100.0
+        }
+    );
+    // Without auto_extend: seeds. Still too short after the last
+    // extension: blocked, with no seeds of a biased run.
+    let plain = tau_target(0.02);
+    assert!(matches!(
+        decide(&plain, std::slice::from_ref(&short), &[]).decisions[0].action,
+        Action::Seeds(_)
+    ));
+    let mut spent = short.clone();
+    spent.extent.extensions = avmfss::targets::MAX_EXTENSIONS;
+    let o = decide(&t, &[spent], &[]);
+    assert!(o.decisions.is_empty());
+    assert_eq!(o.state, TargetState::Blocked);
+    // A lower-bound tau that can still be extended is extended.
+    let mut bound = short.clone();
+    bound.tau_is_lower_bound = true;
+    assert!(matches!(
+        decide(&t, &[bound], &[]).decisions[0].action,
+        Action::Extend { .. }
+    ));
+    // A run pending waits; an extension the budget cannot pay is not cut.
+    let mut pending = short.clone();
+    pending.pending = 1;
+    assert!(decide(&t, &[pending], &[]).decisions.is_empty());
+    let mut poor = t.clone();
+    poor.budget_core_hours = Some(100.0 / 3600.0);
+    let o = decide(&poor, &[short], &[]);
+    assert!(o.decisions.is_empty());
+    assert_eq!(o.state, TargetState::BudgetSpent);
+}
+
+/// Runs far shorter than tau: the service continues them, from the kept
+/// checkpoints, until they fit or the extensions are used up.
+const SHORT_RUNS: &str = r#"{"name": "extend", "grid": {"p0": [3.8], "v0": [0.6, 1.5], "N": [16], "seeds": 4},
+  "run": {"t_equil": 2, "t_run": 3}, "observe": {"t_lag_max": 3, "origin_interval": 0.5},
+  "target": {"auto_extend": true}}"#;
+
+#[test]
+fn auto_extend_continues_short_runs_and_each_is_the_longer_run_bit_for_bit() {
+    let dir = scratch_dir("extend");
+    let db = dir.join("e.db");
+    let server = Server::start(&db, &["--workers", "2"]);
+    let (status, submitted) = server.post("/api/campaigns", SHORT_RUNS);
+    assert_eq!(status, 201, "{submitted}");
+    let id = submitted["id"].as_i64().unwrap();
+    let c = server.wait_done(id, Duration::from_secs(240));
+    let decisions = c["target"]["decisions"].as_array().unwrap().clone();
+    let mut reasons = String::new();
+    for d in &decisions {
+        let reason = d["reason"].as_str().unwrap();
+        assert!(reason.contains(avmfss::targets::EXTENDED), "{reason}");
+        assert_eq!(d["seeds_added"], 4, "{d}");
+        reasons.push_str(reason);
+    }
+    // Both ways of continuing were taken: from the end of a run (only
+    // t_run short) and from the end of the equilibration (short lags).
+    assert!(reasons.contains("t_run < 20 tau"), "{reasons}");
+    assert!(reasons.contains("tau is a lower bound"), "{reasons}");
+    let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs"));
+    assert_eq!(jobs.as_array().unwrap().len(), 4 * (2 + decisions.len()));
+    // Each state point is analysed at its longest run, over all four seeds.
+    let (_, rows) = server.get(&format!("/api/campaigns/{id}/statepoints"));
+    for row in rows.as_array().unwrap() {
+        assert_eq!(row["seeds"], 4, "{row}");
+        let flags = row["flags"].as_str().unwrap();
+        assert!(!flags.contains("another run length"), "{row}");
+    }
+    drop(server);
+    // Each stored run at its state point's longest, continued or not, is
+    // the run from the start.
+    let results = stored_results(&db, id);
+    let mut longest: Vec<(f64, f64)> = Vec::new();
+    for r in &results {
+        match longest.iter_mut().find(|l| l.0 == r.spec.v0) {
+            Some(l) => l.1 = l.1.max(r.spec.run.t_run),
+            None => longest.push((r.spec.v0, r.spec.run.t_run)),
+        }
+    }
+    for r in results {
+        if longest.contains(&(r.spec.v0, r.spec.run.t_run)) {
+            let fresh = run_job(&r.spec).unwrap();
+            assert_eq!(strip_wall(r), strip_wall(fresh));
+        }
+    }
+    // Only the longest runs keep checkpoints: each its end and the end of
+    // its equilibration.
+    let files: Vec<String> = std::fs::read_dir(avmfss::server::checkpoint_dir(&db))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert_eq!(files.len(), 16, "{files:?}");
+    assert_eq!(files.iter().filter(|f| f.ends_with("-final.ckpt")).count(), 8);
 }
