@@ -433,7 +433,8 @@ impl Simulation {
                 &mut s.kernel,
                 t1_threshold,
                 s.t1.short_edges(),
-            );
+            )
+            .map_err(|e| e.at(self.time, self.steps))?;
             if s.t1.found_any() {
                 let outcome = apply_t1s_to_found(
                     &mut self.mesh,
@@ -444,6 +445,7 @@ impl Simulation {
                 )?;
                 self.t1_count += outcome.performed;
                 if outcome.performed > 0 {
+                    s.kernel.topology_changed();
                     s.elastic(&self.mesh, &self.dynamics.elasticity);
                 }
             }

@@ -59,6 +59,14 @@ fn cell_text(cell: Option<usize>) -> String {
 }
 
 impl SimError {
+    /// The error with the time and step of the run it happened in.
+    pub fn at(mut self, t: f64, n: u64) -> Self {
+        if let SimError::Invariant { time, step, .. } = &mut self {
+            (*time, *step) = (t, n);
+        }
+        self
+    }
+
     pub fn parameter(name: &'static str, message: impl Into<String>) -> Self {
         SimError::Parameter {
             name,
