@@ -148,8 +148,11 @@ struct RunLengths<'a> {
     /// The longest: where new seeds and the next extension go.
     current: &'a StatePointCost,
     runs: u32,
-    /// Jobs queued or running, at any length.
+    /// Every length's template, the current one among them.
+    all: Vec<&'a StatePointCost>,
+    /// Jobs queued or running, and failed, at any length.
     pending: usize,
+    failed: usize,
     /// Wall time of the shorter runs' finished jobs.
     earlier_seconds: f64,
     max_seed: u64,
@@ -166,7 +169,9 @@ fn run_lengths(costs: &[StatePointCost]) -> Vec<RunLengths<'_>> {
         }) {
             Some(g) => {
                 g.runs += 1;
+                g.all.push(c);
                 g.pending += pending;
+                g.failed += c.failed;
                 g.max_seed = g.max_seed.max(c.max_seed);
                 if s.run.t_run > g.current.spec.run.t_run {
                     g.earlier_seconds += g.current.wall_seconds;
@@ -177,8 +182,10 @@ fn run_lengths(costs: &[StatePointCost]) -> Vec<RunLengths<'_>> {
             }
             None => groups.push(RunLengths {
                 current: c,
+                all: vec![c],
                 runs: 1,
                 pending,
+                failed: c.failed,
                 earlier_seconds: 0.0,
                 max_seed: c.max_seed,
             }),
@@ -489,7 +496,7 @@ impl Analyses {
                     n: s.n,
                     done: c.done,
                     pending: g.pending,
-                    failed: c.failed,
+                    failed: g.failed,
                     job_seconds: if c.done > 0 {
                         c.wall_seconds / c.done as f64
                     } else {
@@ -503,6 +510,7 @@ impl Analyses {
                         t_lag_max: s.lag_max(),
                         tau: row.and_then(|r| r.tau),
                         extensions: g.runs - 1,
+                        lag_cap: s.lag_max_allowed(),
                     },
                     earlier_seconds: g.earlier_seconds,
                 }
@@ -524,20 +532,50 @@ impl Analyses {
                 }
             })
             .collect();
-        let outcome = decide(&spec.target, &points, &lengths);
+        let mut outcome = decide(&spec.target, &points, &lengths);
+        let corrupt = |e: serde_json::Error| {
+            StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}"))
+        };
+        // Seeds added to the grid after a state point's runs were extended
+        // run at the grid's length: each is first continued to the
+        // current one, and the targets decide once they are in.
+        let (mut jobs, mut extends, mut logged) = (Vec::new(), Vec::new(), Vec::new());
+        for g in groups.iter().filter(|g| g.runs > 1) {
+            let behind = self.seeds_behind(campaign, g).await?;
+            if behind.is_empty() {
+                continue;
+            }
+            let seeds: Vec<u64> = behind.iter().map(|b| b.0).collect();
+            let longer = jobs_for_seeds(&g.current.template, &seeds).map_err(corrupt)?;
+            for (job, (_, parent)) in longer.iter().zip(&behind) {
+                extends.push((job.hash.clone(), parent.clone()));
+            }
+            jobs.extend(longer);
+            let s = &g.current.spec;
+            logged.push(TargetDecision {
+                at: self.store.now(),
+                p0: s.p0,
+                v0: s.v0,
+                n: s.n,
+                seeds_added: seeds.len() as i64,
+                reason: format!(
+                    "seeds of a shorter run continued to this state point's t_run = {}",
+                    s.run.t_run
+                ),
+            });
+        }
+        if !jobs.is_empty() {
+            outcome.decisions.clear();
+            outcome.state = TargetState::Working;
+        }
         if !outcome.decisions.is_empty() {
-            let mut jobs = Vec::new();
-            let mut extends = Vec::new();
-            let mut logged = Vec::new();
             let now = self.store.now();
-            let corrupt = |e: serde_json::Error| {
-                StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}"))
-            };
             for d in &outcome.decisions {
-                let Some(g) = groups
-                    .iter()
-                    .find(|g| g.current.spec.p0 == d.p0 && g.current.spec.v0 == d.v0 && g.current.spec.n == d.n)
-                else {
+                let Some(g) = groups.iter().find(|g| {
+                    g.current.spec.p0 == d.p0
+                        && g.current.spec.v0 == d.v0
+                        && g.current.spec.n == d.n
+                }) else {
                     continue;
                 };
                 let c = g.current;
@@ -554,14 +592,26 @@ impl Analyses {
                         let template = match extended_template(&c.template, t_run, t_lag_max) {
                             Ok(t) => t,
                             Err(e) => {
-                                tracing::warn!(campaign, p0 = d.p0, v0 = d.v0, n = d.n, "cannot extend: {e}");
+                                tracing::warn!(
+                                    campaign,
+                                    p0 = d.p0,
+                                    v0 = d.v0,
+                                    n = d.n,
+                                    "cannot extend: {e}"
+                                );
                                 continue;
                             }
                         };
-                        let done = self.store.done_jobs_of(campaign, &c.template).await?;
-                        let seeds: Vec<u64> = done.iter().map(|(_, seed)| *seed).collect();
+                        let done: Vec<(String, u64, String)> = self
+                            .store
+                            .jobs_of(campaign, &c.template)
+                            .await?
+                            .into_iter()
+                            .filter(|j| j.2 == "done")
+                            .collect();
+                        let seeds: Vec<u64> = done.iter().map(|j| j.1).collect();
                         let longer = jobs_for_seeds(&template, &seeds).map_err(corrupt)?;
-                        for (job, (parent, _)) in longer.iter().zip(&done) {
+                        for (job, (parent, _, _)) in longer.iter().zip(&done) {
                             extends.push((job.hash.clone(), parent.clone()));
                         }
                         jobs.extend(longer);
@@ -586,11 +636,17 @@ impl Analyses {
                     reason: d.reason.clone(),
                 });
             }
+        }
+        if !jobs.is_empty() {
             self.store
                 .add_target_jobs(campaign, &jobs, &extends, &logged)
                 .await?;
             self.wake.notify_waiters();
             let _ = self.events.send(Event::Campaign { id: campaign });
+        } else if outcome.state == TargetState::Working && points.iter().all(|p| p.pending == 0) {
+            // Every decision fell through (a longer run no job can have):
+            // nothing is working.
+            outcome.state = TargetState::Blocked;
         }
         Ok(Some(TargetView {
             state: outcome.state,
@@ -599,6 +655,48 @@ impl Analyses {
             statepoints: outcome.points,
             decisions: self.store.target_decisions(campaign).await?,
         }))
+    }
+
+    /// The seeds a state point's shorter runs hold, done, that its current
+    /// length has no job for, each with its longest done run's job.
+    async fn seeds_behind(
+        &self,
+        campaign: i64,
+        g: &RunLengths<'_>,
+    ) -> Result<Vec<(u64, String)>, StoreError> {
+        let have: std::collections::HashSet<u64> = self
+            .store
+            .jobs_of(campaign, &g.current.template)
+            .await?
+            .into_iter()
+            .map(|j| j.1)
+            .collect();
+        let mut best: std::collections::BTreeMap<u64, (f64, String)> = Default::default();
+        let mut busy = std::collections::HashSet::new();
+        for c in g.all.iter().filter(|c| !std::ptr::eq(**c, g.current)) {
+            for (hash, seed, state) in self.store.jobs_of(campaign, &c.template).await? {
+                if have.contains(&seed) {
+                    continue;
+                }
+                match state.as_str() {
+                    "done" => {
+                        let t = c.spec.run.t_run;
+                        if best.get(&seed).is_none_or(|b| b.0 < t) {
+                            best.insert(seed, (t, hash));
+                        }
+                    }
+                    "failed" => {}
+                    _ => {
+                        busy.insert(seed);
+                    }
+                }
+            }
+        }
+        Ok(best
+            .into_iter()
+            .filter(|(seed, _)| !busy.contains(seed))
+            .map(|(seed, (_, hash))| (seed, hash))
+            .collect())
     }
 
     /// Follows the queue's events until the channel closes, poking the

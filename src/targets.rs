@@ -50,6 +50,17 @@ pub struct Extent {
     pub tau: Option<f64>,
     /// Times the runs were extended so far.
     pub extensions: u32,
+    /// The longest `t_lag_max` a job here may have (its open time
+    /// origins are bounded).
+    pub lag_cap: f64,
+}
+
+/// Why a run too short for its tau is not extended.
+#[derive(Clone, Debug, PartialEq)]
+enum Longer {
+    Fits,
+    To(f64, f64, String),
+    Cannot(String),
 }
 
 /// What the reason of an extension says (the decision log is text).
@@ -60,20 +71,33 @@ pub const MAX_EXTENSIONS: u32 = Target::MAX_EXTENSIONS;
 
 impl Extent {
     /// The longer run of a state point whose run is too short for its tau,
-    /// and why: `(t_run, t_lag_max, reason)`.
-    fn longer(&self, lower_bound: bool) -> Option<(f64, f64, String)> {
-        let tau = self.tau?;
+    /// and why.
+    fn longer(&self, lower_bound: bool) -> Longer {
+        let Some(tau) = self.tau else {
+            return Longer::Fits;
+        };
         let lags_short = lower_bound || self.t_lag_max < MIN_LAG_OVER_TAU * tau;
         let run_short = self.t_run < MIN_RUN_OVER_TAU * tau;
         if !(lags_short || run_short) {
-            return None;
+            return Longer::Fits;
+        }
+        if self.extensions >= MAX_EXTENSIONS {
+            return Longer::Cannot(format!(
+                "runs too short for tau after {MAX_EXTENSIONS} extensions"
+            ));
         }
         let t_run = 2.0 * self.t_run;
         let t_lag_max = if lags_short {
-            (2.0 * self.t_lag_max).min(t_run)
+            (2.0 * self.t_lag_max).min(t_run).min(self.lag_cap)
         } else {
             self.t_lag_max
         };
+        if lags_short && t_lag_max <= self.t_lag_max {
+            return Longer::Cannot(format!(
+                "the lags are short and t_lag_max = {} is the most its origin_interval allows; raise origin_interval",
+                self.t_lag_max
+            ));
+        }
         let why = if lower_bound {
             "tau is a lower bound".to_string()
         } else if lags_short {
@@ -81,14 +105,14 @@ impl Extent {
         } else {
             format!("t_run < {MIN_RUN_OVER_TAU} tau")
         };
-        Some((
+        Longer::To(
             t_run,
             t_lag_max,
             format!(
                 "{why}: {EXTENDED} t_run = {} to {t_run}, t_lag_max = {} to {t_lag_max}",
                 self.t_run, self.t_lag_max
             ),
-        ))
+        )
     }
 }
 
@@ -320,19 +344,21 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
         });
         // A run too short for its tau comes first: seeds of it would
         // average the same bias.
-        let longer = target
-            .auto_extend
-            .then(|| p.extent.longer(p.tau_is_lower_bound))
-            .flatten();
-        if longer.is_some() && p.extent.extensions >= MAX_EXTENSIONS {
-            // Still too short at eight times the run: more of the same
-            // will not do; the flag on its row says what it lacks.
+        let longer = if target.auto_extend {
+            p.extent.longer(p.tau_is_lower_bound)
+        } else {
+            Longer::Fits
+        };
+        if let Longer::Cannot(why) = &longer {
+            // Still too short (at eight times the run, or with lags that
+            // cannot grow): more of the same will not do.
+            progress.last_mut().expect("pushed above").worst = Some(why.clone());
             unmet = true;
             blocked = true;
             continue;
         }
         if p.pending == 0 && p.done > 0 {
-            if let Some((t_run, t_lag_max, reason)) = longer {
+            if let Longer::To(t_run, t_lag_max, reason) = longer {
                 unmet = true;
                 // From the end of each run when the lags stay, else from
                 // the end of its equilibration.
@@ -341,7 +367,13 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
                 } else {
                     t_run / p.extent.t_run
                 };
-                extensions.push((i, t_run, t_lag_max, reason, p.done as f64 * runs * p.job_seconds));
+                extensions.push((
+                    i,
+                    t_run,
+                    t_lag_max,
+                    reason,
+                    p.done as f64 * runs * p.job_seconds,
+                ));
                 continue;
             }
         }

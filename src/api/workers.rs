@@ -9,7 +9,7 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 
 use crate::events::Event;
-use crate::job::checkpoint::Checkpoint;
+use crate::job::checkpoint::{remove_spent, Checkpoint};
 use crate::job::identity::job_hash;
 use crate::job::JobSpec;
 use crate::protocol::{
@@ -173,11 +173,15 @@ pub async fn result(
         .await?
     {
         Some(finished) => {
+            // Its checkpoints, if it ever paused, are spent, and so are
+            // those of the shorter run it continued.
+            remove_spent(
+                &state.checkpoints,
+                &delivery.hash,
+                finished.extends.as_deref(),
+                false,
+            );
             let _ = state.events.send(Event::JobDone(finished));
-            // Its checkpoints, if it ever paused, are spent.
-            for path in Checkpoint::files_of(&state.checkpoints, &delivery.hash) {
-                let _ = std::fs::remove_file(path);
-            }
             Ok(Json(Accepted { accepted: true }))
         }
         None => Err(

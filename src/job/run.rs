@@ -215,6 +215,14 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
                     }
                     None
                 };
+                // A pause of this job carries its time so far; the
+                // checkpoint of a shorter run (a job of its own, with its own
+                // wall time) does not, so the campaign counts each core-second once.
+                let spent = if c.spec == spec.resolved() {
+                    c.wall_seconds
+                } else {
+                    0.0
+                };
                 let sim = Simulation::resume(c.sim, spec.dynamics())?;
                 (
                     sim,
@@ -223,7 +231,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
                     c.samples,
                     c.sampler,
                     tracker,
-                    c.wall_seconds,
+                    spent,
                 )
             }
         };

@@ -229,6 +229,12 @@ impl JobSpec {
             .expect("the defaults form a valid spec")
     }
 
+    /// The longest `t_lag_max` its `origin_interval` allows (the open time
+    /// origins are bounded).
+    pub fn lag_max_allowed(&self) -> f64 {
+        MAX_OPEN_ORIGINS * self.observe.origin_interval
+    }
+
     /// The longest lag: the value given, else `min(100, t_run)`.
     pub fn lag_max(&self) -> f64 {
         self.observe

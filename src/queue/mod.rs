@@ -241,7 +241,12 @@ impl LocalWorker {
         result: &JobResult,
         kept: Option<Kept>,
     ) -> Result<(), crate::store::StoreError> {
-        let delivered = self.deliver(job, result).await;
+        // Only a result this delivery stored settles the checkpoints: one
+        // that failed its checks keeps none, and another copy's deliverer
+        // settles its own.
+        if !self.deliver(job, result).await? {
+            return Ok(());
+        }
         if let Some(kept) = &kept {
             if let Err(e) = kept.write(&self.checkpoints, &job.hash) {
                 tracing::error!(job = %job.hash, "kept checkpoints not written: {e}");
@@ -253,21 +258,22 @@ impl LocalWorker {
             job.extends.as_deref(),
             kept.is_some(),
         );
-        delivered
+        Ok(())
     }
 
+    /// Stores a result; true when this copy was the one stored.
     async fn deliver(
         &self,
         job: &crate::store::Claimed,
         result: &JobResult,
-    ) -> Result<(), crate::store::StoreError> {
+    ) -> Result<bool, crate::store::StoreError> {
         // The pool's results pass the same checks as a pilot's.
         if let Err(e) = result.check(&job.hash) {
             let reason = format!("result.{}: {}", e.field, e.message);
             self.store.record_bad_result(&job.hash, &reason).await?;
-            return self
-                .failed(job, &format!("the result failed its checks: {reason}"))
-                .await;
+            self.failed(job, &format!("the result failed its checks: {reason}"))
+                .await?;
+            return Ok(false);
         }
         let text = serde_json::to_string(result).expect("results serialise");
         // A finished result is worth retrying for: a database error (a full
@@ -299,12 +305,13 @@ impl LocalWorker {
         match stored {
             Some(finished) => {
                 let _ = self.events.send(Event::JobDone(finished));
+                Ok(true)
             }
             None => {
-                tracing::info!(job = %job.hash, "result not needed: another copy was accepted first")
+                tracing::info!(job = %job.hash, "result not needed: another copy was accepted first");
+                Ok(false)
             }
         }
-        Ok(())
     }
 
     async fn failed(

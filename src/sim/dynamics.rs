@@ -15,6 +15,7 @@ use super::geometry::{Torus, Vec2};
 use super::mesh::Mesh;
 use super::rng::RandomStream;
 use super::t1::{apply_t1s_to_found, T1Rule, T1Scratch};
+use super::turn::rotate_all;
 
 /// The integrators a job can choose.
 #[derive(
@@ -205,6 +206,8 @@ struct StepScratch {
     drift: Vec<Vec2>,
     /// Thermal displacements of this step (Heun uses them in both stages).
     kicks: Vec<Vec2>,
+    /// The polarities' rotation angles of this step.
+    turns: Vec<f64>,
     kernel: ForceScratch,
     t1: T1Scratch,
 }
@@ -498,11 +501,12 @@ impl Simulation {
                 euler_move::<THERMAL>(&mut self.mesh.positions, &s.forces, &s.kicks, dt, &torus);
             }
             if ROT {
-                // Exact for additive noise: rotate each polarity by its angle increment.
-                for n in self.polarity.iter_mut() {
-                    let (sin, cos) = libm::sincos(turn_scale * self.noise.normal());
-                    *n = [cos * n[0] - sin * n[1], sin * n[0] + cos * n[1]];
-                }
+                // Exact for additive noise: rotate each polarity by its
+                // angle increment, the angles drawn in one batch.
+                s.turns.clear();
+                s.turns
+                    .extend((0..self.polarity.len()).map(|_| turn_scale * self.noise.normal()));
+                rotate_all(&mut self.polarity, &s.turns);
             }
             self.steps += 1;
             // Counting steps, not summing dt, keeps the clock free of round-off drift.

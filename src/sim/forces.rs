@@ -147,7 +147,13 @@ pub fn elastic_forces_finding_short_edges(
         target_area: &mesh.target_area,
         target_perimeter,
     };
-    cell_pass(t, &scratch.edge, &coefs, &mut scratch.corner, 0..mesh.cell_count());
+    cell_pass(
+        t,
+        &scratch.edge,
+        &coefs,
+        &mut scratch.corner,
+        0..mesh.cell_count(),
+    );
     vertex_pass(t, &scratch.corner, forces, 0);
     Ok(())
 }
@@ -198,7 +204,9 @@ impl Topology {
                 to.push(vs[if k + 1 == vs.len() { 0 } else { k + 1 }]);
                 let slot = &mut filled[v as usize];
                 if *slot == 3 {
-                    return Err(broken(format!("vertex {v} is a corner of more than three cells")));
+                    return Err(broken(format!(
+                        "vertex {v} is a corner of more than three cells"
+                    )));
                 }
                 t.corners[v as usize][*slot as usize] = h;
                 *slot += 1;
@@ -206,21 +214,25 @@ impl Topology {
         }
         t.first.push(t.from.len() as u32);
         if let Some(v) = filled.iter().position(|&k| k != 3) {
-            return Err(broken(format!("vertex {v} is a corner of {} cells, not three", filled[v])));
+            return Err(broken(format!(
+                "vertex {v} is a corner of {} cells, not three",
+                filled[v]
+            )));
         }
         let halves = t.from.len();
         t.edge = vec![u32::MAX; halves];
         t.sign = vec![1.0; halves];
         // Edges in the order their a -> b half-edges come: the order in
         // which a loop over the cells meets them.
-        for c in 0..cells {
-            for h in t.first[c] as usize..t.first[c + 1] as usize {
-                let (a, b) = (t.from[h], to[h]);
-                if a < b {
-                    t.edge[h] = t.ends.len() as u32;
-                    t.ends.push([a, b]);
-                    t.edge_cell.push(c as u32);
-                }
+        let mut cell = 0;
+        for (h, (&a, &b)) in t.from.iter().zip(&to).enumerate() {
+            while t.first[cell + 1] as usize <= h {
+                cell += 1;
+            }
+            if a < b {
+                t.edge[h] = t.ends.len() as u32;
+                t.ends.push([a, b]);
+                t.edge_cell.push(cell as u32);
             }
         }
         for h in 0..halves {
@@ -236,10 +248,6 @@ impl Topology {
             }
         }
         Ok(t)
-    }
-
-    pub fn edge_count(&self) -> usize {
-        self.ends.len()
     }
 }
 
@@ -262,17 +270,21 @@ struct Coefficients<'a> {
 /// Pass 1, for the edges from `start` on (as many as `out` holds). Two
 /// edges at a time, so that their square roots and divisions pair into
 /// one SSE2 instruction each (`sqrtpd`, `divpd`).
-fn edge_pass(t: &Topology, positions: &[Vec2], torus: &Torus, out: &mut [EdgeGeometry], start: usize) {
+fn edge_pass(
+    t: &Topology,
+    positions: &[Vec2],
+    torus: &Torus,
+    out: &mut [EdgeGeometry],
+    start: usize,
+) {
     let ends = &t.ends[start..start + out.len()];
     let mut pairs = out.chunks_exact_mut(2);
     let mut ends2 = ends.chunks_exact(2);
     for (g, e) in (&mut pairs).zip(&mut ends2) {
         let d0 = torus.delta(positions[e[0][0] as usize], positions[e[0][1] as usize]);
         let d1 = torus.delta(positions[e[1][0] as usize], positions[e[1][1] as usize]);
-        let (len, inv) = lengths_and_inverses([
-            d0[0] * d0[0] + d0[1] * d0[1],
-            d1[0] * d1[0] + d1[1] * d1[1],
-        ]);
+        let (len, inv) =
+            lengths_and_inverses([d0[0] * d0[0] + d0[1] * d0[1], d1[0] * d1[0] + d1[1] * d1[1]]);
         g[0] = EdgeGeometry {
             d: d0,
             len: len[0],
@@ -372,10 +384,7 @@ fn cell_pass(
 fn vertex_pass(t: &Topology, corner: &[Vec2], forces: &mut [Vec2], start: usize) {
     for (f, hs) in forces.iter_mut().zip(&t.corners[start..]) {
         let [c1, c2, c3] = hs.map(|h| corner[h as usize]);
-        *f = [
-            0.0 - c1[0] - c2[0] - c3[0],
-            0.0 - c1[1] - c2[1] - c3[1],
-        ];
+        *f = [0.0 - c1[0] - c2[0] - c3[0], 0.0 - c1[1] - c2[1] - c3[1]];
     }
 }
 

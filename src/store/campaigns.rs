@@ -383,17 +383,17 @@ impl Store {
         Ok(added)
     }
 
-    /// The done jobs of one of the campaign's state points (by its
-    /// template's text): `(hash, seed)`.
-    pub async fn done_jobs_of(
+    /// The jobs of one of the campaign's state points (by its template's
+    /// text): `(hash, seed, state)`, by seed.
+    pub async fn jobs_of(
         &self,
         id: i64,
         template: &str,
-    ) -> Result<Vec<(String, u64)>, StoreError> {
+    ) -> Result<Vec<(String, u64, String)>, StoreError> {
         let rows = sqlx::query(
-            "SELECT j.hash, j.seed FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
+            "SELECT j.hash, j.seed, j.state FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
              JOIN job_templates t ON t.id = j.template_id
-             WHERE cj.campaign_id = ? AND t.hash = ? AND j.state = 'done' ORDER BY j.seed",
+             WHERE cj.campaign_id = ? AND t.hash = ? ORDER BY j.seed",
         )
         .bind(id)
         .bind(hash_text(TEMPLATE_SALT, template))
@@ -401,7 +401,13 @@ impl Store {
         .await?;
         Ok(rows
             .iter()
-            .map(|r| (r.get("hash"), r.get::<i64, _>("seed") as u64))
+            .map(|r| {
+                (
+                    r.get("hash"),
+                    r.get::<i64, _>("seed") as u64,
+                    r.get("state"),
+                )
+            })
             .collect())
     }
 

@@ -38,6 +38,9 @@ pub struct FinishedJob {
     #[serde(rename = "N")]
     pub n: i64,
     pub campaigns: Vec<i64>,
+    /// The job it continued, whose checkpoints are now spent.
+    #[serde(skip)]
+    pub extends: Option<String>,
 }
 
 /// A worker that holds a lease now.
@@ -163,7 +166,7 @@ impl Store {
                  error = NULL, wall_seconds = ?, finished_at = ?
              WHERE hash = ? AND state != 'done' AND (lease_token = ? OR EXISTS (
                  SELECT 1 FROM job_leases l WHERE l.token = ? AND l.job_hash = jobs.hash))
-             RETURNING p0, v0, n",
+             RETURNING p0, v0, n, extends",
         )
         .bind(token)
         .bind(format!("{delivered_by} (late)"))
@@ -197,6 +200,7 @@ impl Store {
             v0: row.get("v0"),
             n: row.get("n"),
             campaigns,
+            extends: row.get("extends"),
         }))
     }
 

@@ -178,7 +178,10 @@ fn a_run_with_longer_lags_continues_from_the_end_of_the_equilibration_bit_for_bi
         Finished::Paused(_) => panic!("paused unasked"),
     };
     let equilibrated = *kept.equilibrated.expect("the run passed its equilibration");
-    assert_eq!((equilibrated.samples, equilibrated.sampler.is_none()), (0, true));
+    assert_eq!(
+        (equilibrated.samples, equilibrated.sampler.is_none()),
+        (0, true)
+    );
     let mut long = spec(Integrator::Euler, 24.0);
     long.observe.t_lag_max = Some(16.0);
     // The end of the run cannot: its lags end at 8.

@@ -8,6 +8,7 @@ use avmfss::campaign::Target;
 use avmfss::targets::{decide, Action, Extent, LengthError, Point, TargetState};
 
 use avmfss::job::run_job;
+use serde_json::Value;
 
 use crate::server::{scratch_dir, stored_results, strip_wall, Server};
 
@@ -28,6 +29,7 @@ fn point(v0: f64, n: usize, done: usize, tau_rel_err: Option<f64>, job_seconds: 
             t_lag_max: 100.0,
             tau: None,
             extensions: 0,
+            lag_cap: 1e4,
         },
         earlier_seconds: 0.0,
     }
@@ -62,7 +64,11 @@ fn seeds_go_where_the_error_is_and_at_most_double_a_state_point() {
         point(0.2, 100, 1, None, 1.0),
     ];
     let o = decide(&t, &points, &[]);
-    let added: Vec<(f64, usize)> = o.decisions.iter().map(|d| (d.v0, seeds(d.action))).collect();
+    let added: Vec<(f64, usize)> = o
+        .decisions
+        .iter()
+        .map(|d| (d.v0, seeds(d.action)))
+        .collect();
     let of = |v0: f64| added.iter().find(|a| a.0 == v0).map(|a| a.1);
     assert_eq!(of(0.5), None);
     assert_eq!(of(0.4), Some(5));
@@ -389,6 +395,17 @@ fn auto_extend_lengthens_a_run_too_short_for_its_tau_instead_of_adding_seeds() {
         decide(&t, &[bound], &[]).decisions[0].action,
         Action::Extend { .. }
     ));
+    // Short lags that their origin_interval keeps from growing: blocked.
+    let mut capped = short.clone();
+    capped.extent.lag_cap = 100.0;
+    let o = decide(&t, &[capped], &[]);
+    assert!(o.decisions.is_empty());
+    assert_eq!(o.state, TargetState::Blocked);
+    assert!(o.points[0]
+        .worst
+        .as_deref()
+        .unwrap()
+        .contains("origin_interval"));
     // A run pending waits; an extension the budget cannot pay is not cut.
     let mut pending = short.clone();
     pending.pending = 1;
@@ -436,6 +453,42 @@ fn auto_extend_continues_short_runs_and_each_is_the_longer_run_bit_for_bit() {
         let flags = row["flags"].as_str().unwrap();
         assert!(!flags.contains("another run length"), "{row}");
     }
+    // Seeds added to the grid afterwards are continued to the state
+    // point's current length, not left at the grid's.
+    let (status, body) = server.post(
+        &format!("/api/campaigns/{id}/extend"),
+        r#"{"grid": {"seeds": 6}}"#,
+    );
+    assert!(status < 300, "{status} {body}");
+    let c = server.wait_done(id, Duration::from_secs(240));
+    let caught: Vec<&Value> = c["target"]["decisions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|d| {
+            d["reason"]
+                .as_str()
+                .unwrap()
+                .contains("seeds of a shorter run")
+        })
+        .collect();
+    // Two new seeds at each of two state points (in batches as they finish).
+    let caught: i64 = caught
+        .iter()
+        .map(|d| d["seeds_added"].as_i64().unwrap())
+        .sum();
+    assert_eq!(caught, 4, "{c}");
+    let (_, rows) = server.get(&format!("/api/campaigns/{id}/statepoints"));
+    for row in rows.as_array().unwrap() {
+        assert_eq!(row["seeds"], 6, "{row}");
+        assert!(
+            !row["flags"]
+                .as_str()
+                .unwrap()
+                .contains("another run length"),
+            "{row}"
+        );
+    }
     drop(server);
     // Each stored run at its state point's longest, continued or not, is
     // the run from the start.
@@ -459,6 +512,9 @@ fn auto_extend_continues_short_runs_and_each_is_the_longer_run_bit_for_bit() {
         .unwrap()
         .map(|e| e.unwrap().file_name().into_string().unwrap())
         .collect();
-    assert_eq!(files.len(), 16, "{files:?}");
-    assert_eq!(files.iter().filter(|f| f.ends_with("-final.ckpt")).count(), 8);
+    assert_eq!(files.len(), 24, "{files:?}");
+    assert_eq!(
+        files.iter().filter(|f| f.ends_with("-final.ckpt")).count(),
+        12
+    );
 }
