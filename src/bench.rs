@@ -6,7 +6,7 @@ use std::fmt;
 use std::time::Instant;
 
 use crate::job::JobSpec;
-use crate::sim::forces::{elastic_forces, ForceScratch};
+use crate::sim::forces::{elastic_forces, ForceScratch, Topology};
 use crate::sim::observe::Sampler;
 use crate::sim::{initial_mesh, Dynamics, JobStreams, SimError, Simulation};
 
@@ -201,6 +201,7 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
     let mut parts = Vec::new();
     let mut forces = vec![[0.0; 2]; warm.mesh.vertex_count()];
     let mut scratch = ForceScratch::default();
+    scratch.set_threads(config.dynamics.threads);
     let targets = config
         .dynamics
         .elasticity
@@ -220,6 +221,12 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
     parts.push(Timing {
         label: "elastic force kernel".into(),
         ns_per_vertex_step: per_vertex_step(kernel),
+        t1_count: None,
+    });
+    let rebuild = median_seconds(|| Topology::of(&warm.mesh).map(|_| ()))?;
+    parts.push(Timing {
+        label: "kernel's topology, rebuilt (once per step with T1s)".into(),
+        ns_per_vertex_step: rebuild * 1e9 / warm.mesh.vertex_count() as f64,
         t1_count: None,
     });
     let invariants = median_seconds(|| warm.mesh.check_invariants(0.0, 0).map(|_| ()))?;

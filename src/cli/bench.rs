@@ -63,6 +63,9 @@ pub struct SimArgs {
     line_tension: f64,
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Threads of the one trajectory (its passes split into chunks).
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
 }
 
 pub fn run(command: BenchCommand) -> Result<()> {
@@ -115,6 +118,7 @@ fn sim(args: &SimArgs) -> Result<()> {
         dt: args.dt,
         integrator: args.integrator.into(),
         t1: T1Rule::with_threshold(if effects.t1 { 0.01 } else { 0.0 }),
+        threads: args.threads,
         ..Dynamics::default()
     };
     dynamics.elasticity.line_tension = if effects.tension {

@@ -72,10 +72,20 @@ pub struct Run<L> {
     /// Time of measured dynamics (default 1000).
     #[schema(default = 1000.0)]
     pub t_run: L,
+    /// Threads one job may use (default 1): the step's passes split into
+    /// fixed chunks, the result bitwise the same for any value; worth it
+    /// from N of about 10^4. The worker pool lends them from its own.
+    #[schema(default = 1)]
+    #[serde(skip_serializing_if = "is_one")]
+    pub threads: u32,
+}
+
+fn is_one(k: &u32) -> bool {
+    *k == 1
 }
 
 impl<L> Run<L> {
-    pub const FIELDS: &[&str] = &["dt", "integrator", "t_equil", "t_run"];
+    pub const FIELDS: &[&str] = &["dt", "integrator", "t_equil", "t_run", "threads"];
 }
 
 /// The default run length, in either form.
@@ -89,6 +99,7 @@ impl<L: From<f64>> Default for Run<L> {
             integrator: d.integrator,
             t_equil: 100.0,
             t_run: L::from(T_RUN),
+            threads: 1,
         }
     }
 }
@@ -181,7 +192,12 @@ mod tests {
         };
         let model = serde_json::to_value(Model::default()).unwrap();
         assert_eq!(keys(model), sorted(Model::FIELDS));
-        let run = serde_json::to_value(Run::<f64>::default()).unwrap();
+        // `threads` is written only when it is not 1.
+        let run = serde_json::to_value(Run::<f64> {
+            threads: 2,
+            ..Run::default()
+        })
+        .unwrap();
         assert_eq!(keys(run), sorted(Run::<f64>::FIELDS));
         let observe = Observe {
             t_lag_max: Some(1.0),

@@ -266,6 +266,7 @@ impl JobSpec {
             dt: self.run.dt,
             integrator: self.run.integrator,
             t1: T1Rule::with_threshold(self.model.t1_threshold),
+            threads: self.run.threads as usize,
         }
     }
 

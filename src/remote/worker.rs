@@ -148,6 +148,9 @@ struct Shared {
     last_work: Mutex<Instant>,
     summary: Mutex<WorkerSummary>,
     stop: AtomicBool,
+    /// The pilot's `--threads`: its jobs run here, so a job of several
+    /// threads borrows those of the pilot that are idle, never more.
+    pool: rayon::ThreadPool,
 }
 
 impl Shared {
@@ -173,7 +176,13 @@ impl Shared {
 pub fn run_worker(config: WorkerConfig) -> Result<WorkerSummary> {
     std::fs::create_dir_all(&config.spool)
         .with_context(|| format!("creating {}", config.spool.display()))?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(config.threads.max(1))
+        .thread_name(|i| format!("avmfss-pilot-sim-{i}"))
+        .build()
+        .context("starting the pilot's threads")?;
     let shared = Arc::new(Shared {
+        pool,
         client: Client::new(&config),
         config,
         started: Instant::now(),
@@ -350,17 +359,19 @@ fn run_one(shared: &Shared, lease: Lease) {
     // A panic fails the job; the HTTP client it may have been using holds
     // no state a later call depends on.
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        run_job_with(
-            &spec,
-            Control {
-                stop: &stop,
-                pause: &pause,
-                save_now: &save_now,
-                save: Some(&save),
-                resume,
-                keep_final: false,
-            },
-        )
+        shared.pool.install(|| {
+            run_job_with(
+                &spec,
+                Control {
+                    stop: &stop,
+                    pause: &pause,
+                    save_now: &save_now,
+                    save: Some(&save),
+                    resume,
+                    keep_final: false,
+                },
+            )
+        })
     }));
     {
         let mut longest = shared.longest.lock().expect("lock");

@@ -10,7 +10,9 @@
 //! buffers, which can be dropped and rebuilt at any step.
 
 use super::error::{Invariant, SimError};
-use super::forces::{elastic_forces, elastic_forces_finding_short_edges, Elasticity, ForceScratch};
+use super::forces::{
+    elastic_forces, elastic_forces_finding_short_edges, for_chunks, Elasticity, ForceScratch,
+};
 use super::geometry::{Torus, Vec2};
 use super::mesh::Mesh;
 use super::rng::RandomStream;
@@ -52,6 +54,9 @@ pub struct Dynamics {
     pub dt: f64,
     pub integrator: Integrator,
     pub t1: T1Rule,
+    /// Chunks of the step's passes may run on this many threads of the
+    /// current rayon pool (1: none). Changes no bit of the trajectory.
+    pub threads: usize,
 }
 
 impl Default for Dynamics {
@@ -64,6 +69,7 @@ impl Default for Dynamics {
             dt: 0.01,
             integrator: Integrator::Euler,
             t1: T1Rule::with_threshold(0.01),
+            threads: 1,
         }
     }
 }
@@ -99,6 +105,12 @@ impl Dynamics {
                 "needs lambda_p > 0 (the tension acts through the perimeter term)",
             ));
         }
+        if !(1..=MAX_THREADS).contains(&self.threads) {
+            return Err(SimError::parameter(
+                "threads",
+                format!("must be 1 to {MAX_THREADS}, got {}", self.threads),
+            ));
+        }
         if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 1.0) {
             return Err(SimError::parameter(
                 "dt",
@@ -132,6 +144,9 @@ pub struct Effects {
     pub t1: bool,
 }
 
+/// Most threads one trajectory may use.
+pub const MAX_THREADS: usize = 64;
+
 /// Steps between two full invariant checks: a check costs about one force
 /// evaluation, so this keeps it under 1% of the run.
 pub const CHECK_INTERVAL: u64 = 200;
@@ -156,24 +171,37 @@ pub struct Simulation {
 /// `r <- r + dt F (+ kick)`, wrapped: the Euler step, and Heun's predictor.
 #[inline(always)]
 fn euler_move<const THERMAL: bool>(
+    threads: usize,
     positions: &mut [Vec2],
     forces: &[Vec2],
     kicks: &[Vec2],
     dt: f64,
     torus: &Torus,
 ) {
-    for (v, p) in positions.iter_mut().enumerate() {
-        let f = forces[v];
-        let mut q = [p[0] + dt * f[0], p[1] + dt * f[1]];
-        if THERMAL {
-            q[0] += kicks[v][0];
-            q[1] += kicks[v][1];
+    for_chunks(threads, positions, |start, chunk| {
+        for (k, p) in chunk.iter_mut().enumerate() {
+            let v = start + k;
+            let f = forces[v];
+            let mut q = [p[0] + dt * f[0], p[1] + dt * f[1]];
+            if THERMAL {
+                q[0] += kicks[v][0];
+                q[1] += kicks[v][1];
+            }
+            *p = torus.wrap_point(q);
         }
-        *p = torus.wrap_point(q);
-    }
+    });
 }
 
 impl StepScratch {
+    fn new(dynamics: &Dynamics, mesh: &Mesh) -> Self {
+        let mut s = StepScratch {
+            target_perimeter: dynamics.elasticity.effective_target_perimeters(mesh),
+            ..StepScratch::default()
+        };
+        s.kernel.set_threads(dynamics.threads);
+        s
+    }
+
     /// The elastic forces of `mesh` into `forces` (no T1 search).
     fn elastic(&mut self, mesh: &Mesh, elasticity: &Elasticity) {
         elastic_forces(
@@ -282,10 +310,7 @@ impl Simulation {
                 "the checkpoint's polarities do not match the dynamics' propulsion",
             ));
         }
-        let scratch = StepScratch {
-            target_perimeter: dynamics.elasticity.effective_target_perimeters(&state.mesh),
-            ..StepScratch::default()
-        };
+        let scratch = StepScratch::new(&dynamics, &state.mesh);
         Ok(Simulation {
             mesh: state.mesh,
             polarity: state.polarity,
@@ -308,10 +333,7 @@ impl Simulation {
         } else {
             Vec::new()
         };
-        let scratch = StepScratch {
-            target_perimeter: dynamics.elasticity.effective_target_perimeters(&mesh),
-            ..StepScratch::default()
-        };
+        let scratch = StepScratch::new(&dynamics, &mesh);
         Ok(Simulation {
             mesh,
             polarity,
@@ -334,6 +356,7 @@ impl Simulation {
             self.polarity = random_polarities(self.mesh.cell_count(), &mut self.noise);
         }
         self.scratch.target_perimeter = dynamics.elasticity.effective_target_perimeters(&self.mesh);
+        self.scratch.kernel.set_threads(dynamics.threads);
         self.dynamics = dynamics;
         Ok(())
     }
@@ -424,6 +447,7 @@ impl Simulation {
         let kick_scale = (2.0 * self.dynamics.temperature * dt).sqrt();
         let turn_scale = (2.0 * self.dynamics.rotational_diffusion * dt).sqrt();
         let t1_threshold = self.dynamics.t1.threshold;
+        let threads = self.dynamics.threads;
         for _ in 0..steps {
             // The kernel also finds the short edges; in the rare step that
             // has a T1, the forces are computed again on the new topology.
@@ -448,8 +472,15 @@ impl Simulation {
                 )?;
                 self.t1_count += outcome.performed;
                 if outcome.performed > 0 {
-                    s.kernel.topology_changed();
-                    s.elastic(&self.mesh, &self.dynamics.elasticity);
+                    s.kernel
+                        .cells_changed(
+                            &self.mesh,
+                            &self.dynamics.elasticity,
+                            &s.target_perimeter,
+                            &mut s.forces,
+                            s.t1.changed_cells(),
+                        )
+                        .map_err(|e| e.at(self.time, self.steps))?;
                 }
             }
             if THERMAL {
@@ -463,42 +494,63 @@ impl Simulation {
             if PROP {
                 // The active force enters both Heun stages alike (polarities
                 // frozen over the step), so it is added to the first-stage force.
-                for (f, cells) in s.forces.iter_mut().zip(&self.mesh.vertex_cells) {
-                    let [n0, n1, n2] = cells.map(|c| self.polarity[c as usize]);
-                    f[0] += active_scale * (n0[0] + n1[0] + n2[0]);
-                    f[1] += active_scale * (n0[1] + n1[1] + n2[1]);
-                }
+                let (cells, polarity) = (&self.mesh.vertex_cells, &self.polarity);
+                for_chunks(threads, &mut s.forces, |start, chunk| {
+                    for (f, cells) in chunk.iter_mut().zip(&cells[start..]) {
+                        let [n0, n1, n2] = cells.map(|c| polarity[c as usize]);
+                        f[0] += active_scale * (n0[0] + n1[0] + n2[0]);
+                        f[1] += active_scale * (n0[1] + n1[1] + n2[1]);
+                    }
+                });
             }
             let torus = self.mesh.torus;
             if HEUN {
                 // Predictor: an Euler step; the drift (elastic + active) is kept.
                 s.start.copy_from_slice(&self.mesh.positions);
                 s.drift.copy_from_slice(&s.forces);
-                euler_move::<THERMAL>(&mut self.mesh.positions, &s.forces, &s.kicks, dt, &torus);
+                euler_move::<THERMAL>(
+                    threads,
+                    &mut self.mesh.positions,
+                    &s.forces,
+                    &s.kicks,
+                    dt,
+                    &torus,
+                );
                 s.elastic(&self.mesh, &self.dynamics.elasticity);
                 // Corrector: r + dt (F(r) + F(r~))/2 + dt f_active + kick. With
                 // drift = F(r) + f_active that is r + dt ((drift + F(r~))/2 + f_active/2).
-                for (v, p) in self.mesh.positions.iter_mut().enumerate() {
-                    let r = s.start[v];
-                    let d = s.drift[v];
-                    let f = s.forces[v];
-                    let mut vx = 0.5 * (d[0] + f[0]);
-                    let mut vy = 0.5 * (d[1] + f[1]);
-                    if PROP {
-                        let [n0, n1, n2] =
-                            self.mesh.vertex_cells[v].map(|c| self.polarity[c as usize]);
-                        vx += 0.5 * active_scale * (n0[0] + n1[0] + n2[0]);
-                        vy += 0.5 * active_scale * (n0[1] + n1[1] + n2[1]);
+                let (cells, polarity) = (&self.mesh.vertex_cells, &self.polarity);
+                let (start, drift, forces, kicks) = (&s.start, &s.drift, &s.forces, &s.kicks);
+                for_chunks(threads, &mut self.mesh.positions, |first, chunk| {
+                    for (k, p) in chunk.iter_mut().enumerate() {
+                        let v = first + k;
+                        let r = start[v];
+                        let d = drift[v];
+                        let f = forces[v];
+                        let mut vx = 0.5 * (d[0] + f[0]);
+                        let mut vy = 0.5 * (d[1] + f[1]);
+                        if PROP {
+                            let [n0, n1, n2] = cells[v].map(|c| polarity[c as usize]);
+                            vx += 0.5 * active_scale * (n0[0] + n1[0] + n2[0]);
+                            vy += 0.5 * active_scale * (n0[1] + n1[1] + n2[1]);
+                        }
+                        let mut q = [r[0] + dt * vx, r[1] + dt * vy];
+                        if THERMAL {
+                            q[0] += kicks[v][0];
+                            q[1] += kicks[v][1];
+                        }
+                        *p = torus.wrap_point(q);
                     }
-                    let mut q = [r[0] + dt * vx, r[1] + dt * vy];
-                    if THERMAL {
-                        q[0] += s.kicks[v][0];
-                        q[1] += s.kicks[v][1];
-                    }
-                    *p = torus.wrap_point(q);
-                }
+                });
             } else {
-                euler_move::<THERMAL>(&mut self.mesh.positions, &s.forces, &s.kicks, dt, &torus);
+                euler_move::<THERMAL>(
+                    threads,
+                    &mut self.mesh.positions,
+                    &s.forces,
+                    &s.kicks,
+                    dt,
+                    &torus,
+                );
             }
             if ROT {
                 // Exact for additive noise: rotate each polarity by its
@@ -506,7 +558,10 @@ impl Simulation {
                 s.turns.clear();
                 s.turns
                     .extend((0..self.polarity.len()).map(|_| turn_scale * self.noise.normal()));
-                rotate_all(&mut self.polarity, &s.turns);
+                let turns = &s.turns;
+                for_chunks(threads, &mut self.polarity, |start, chunk| {
+                    rotate_all(chunk, &turns[start..])
+                });
             }
             self.steps += 1;
             // Counting steps, not summing dt, keeps the clock free of round-off drift.

@@ -12,6 +12,10 @@
 //! the kernel takes the effective targets, and a line tension costs nothing
 //! per step.
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use rayon::prelude::*;
+
 use super::error::{Invariant, SimError};
 use super::geometry::{Torus, Vec2};
 use super::mesh::Mesh;
@@ -78,7 +82,7 @@ pub fn energy(mesh: &Mesh, elasticity: &Elasticity, local: &mut Vec<Vec2>) -> f6
 /// `target_perimeter` is the effective one from
 /// [`Elasticity::effective_target_perimeters`]. `scratch` keeps the mesh's
 /// topology between calls: after changing the topology (a T1), call
-/// [`ForceScratch::topology_changed`].
+/// [`ForceScratch::cells_changed`].
 pub fn elastic_forces(
     mesh: &Mesh,
     elasticity: &Elasticity,
@@ -105,7 +109,7 @@ pub fn elastic_forces(
 /// instead of a pass of its own.
 ///
 /// The kernel runs in three passes over flat arrays (a CSR copy of the
-/// topology, rebuilt only when it changes): each edge's vector, length and
+/// topology, patched where T1s change it): each edge's vector, length and
 /// unit vector, once for the two cells it borders; each cell's area,
 /// perimeter and the force it puts on each of its corners (one entry per
 /// half-edge); each vertex's force, the sum of its three corners in cell
@@ -127,17 +131,28 @@ pub fn elastic_forces_finding_short_edges(
         scratch.topology = Some(Topology::of(mesh)?);
     }
     let t = scratch.topology.as_ref().expect("built above");
-    let edges = t.ends.len();
-    let halves = t.from.len();
-    scratch.edge.resize(edges, EdgeGeometry::default());
-    scratch.corner.resize(halves, [0.0; 2]);
+    scratch.edge.resize(t.ends.len(), EdgeGeometry::default());
+    scratch.corner.resize(t.from.len(), [0.0; 2]);
     let torus = mesh.torus;
-    edge_pass(t, &mesh.positions, &torus, &mut scratch.edge, 0);
-    if threshold > 0.0 {
-        for (e, g) in scratch.edge.iter().enumerate() {
-            if g.len < threshold {
-                let [a, b] = t.ends[e];
-                short_edges.push((a, b, t.edge_cell[e]));
+    let threads = scratch.threads;
+    let cells = mesh.cell_count();
+    // The shortest edge of each chunk: the list is built, in order, only
+    // in the rare step that has one below the threshold.
+    let shortest = AtomicU64::new(f64::INFINITY.to_bits());
+    for_chunks(threads, &mut scratch.edge, |start, out| {
+        let min = edge_pass(t, &mesh.positions, &torus, out, start);
+        // Lengths are >= 0, whose bits order as the numbers do.
+        shortest.fetch_min(min.to_bits(), Ordering::Relaxed);
+    });
+    if f64::from_bits(shortest.into_inner()) < threshold {
+        for c in 0..cells {
+            let lo = t.first[c] as usize;
+            let m = t.len[c] as usize;
+            for h in lo..lo + m {
+                if t.sign[h] > 0.0 && scratch.edge[t.edge[h] as usize].len < threshold {
+                    let b = t.from[if h + 1 == lo + m { lo } else { h + 1 }];
+                    short_edges.push((t.from[h], b, c as u32));
+                }
             }
         }
     }
@@ -147,107 +162,255 @@ pub fn elastic_forces_finding_short_edges(
         target_area: &mesh.target_area,
         target_perimeter,
     };
-    cell_pass(
-        t,
-        &scratch.edge,
-        &coefs,
-        &mut scratch.corner,
-        0..mesh.cell_count(),
-    );
-    vertex_pass(t, &scratch.corner, forces, 0);
+    let edges = &scratch.edge;
+    by_cells(t, threads, cells, &mut scratch.corner, |range, out| {
+        cell_pass(t, edges, &coefs, out, range)
+    });
+    let corner = &scratch.corner;
+    for_chunks(threads, forces, |start, out| {
+        vertex_pass(t, corner, out, start)
+    });
     Ok(())
 }
 
-/// The mesh's topology as flat arrays. Half-edges are numbered cell by
-/// cell: cell `c`'s are `first[c]..first[c + 1]`, half-edge `h` running
-/// from vertex `from[h]` to the next corner of its cell. Edge `e` joins
-/// `ends[e] = [a, b]` with `a < b`; it runs `a -> b` in cell
-/// `edge_cell[e]`, and half-edge `h` is `sign[h]` (+1 or -1) times it.
+/// `f(cells, slots)` over whole cells: split into `threads` chunks of
+/// cells (each with its stretch of `data`, one entry per slot) on the
+/// current rayon pool when `threads > 1`, else once over all.
+fn by_cells<T: Send>(
+    t: &Topology,
+    threads: usize,
+    cells: usize,
+    data: &mut [T],
+    f: impl Fn(std::ops::Range<usize>, &mut [T]) + Sync,
+) {
+    if threads <= 1 || cells < 2 * threads {
+        return f(0..cells, data);
+    }
+    let per = cells.div_ceil(threads);
+    let mut parts = Vec::with_capacity(threads);
+    let mut rest = data;
+    for lo in (0..cells).step_by(per) {
+        let range = lo..(lo + per).min(cells);
+        let (part, tail) = rest.split_at_mut(t.slots(&range).len());
+        parts.push((range, part));
+        rest = tail;
+    }
+    parts.into_par_iter().for_each(|(range, out)| f(range, out));
+}
+
+/// `f(start, chunk)` over `data`: split into `threads` chunks (of even
+/// length) on the current rayon pool when `threads > 1`, else once over
+/// the whole. Each item is computed on its own, so the split changes no
+/// bit; the pool running the job lends the threads.
+pub(crate) fn for_chunks<T: Send>(
+    threads: usize,
+    data: &mut [T],
+    f: impl Fn(usize, &mut [T]) + Sync,
+) {
+    if threads > 1 && data.len() >= 2 * threads {
+        let per = data.len().div_ceil(threads).next_multiple_of(2);
+        data.par_chunks_mut(per)
+            .enumerate()
+            .for_each(|(i, chunk)| f(i * per, chunk));
+    } else {
+        f(0, data);
+    }
+}
+
+/// The mesh's topology as flat arrays, in cell order. Cell `c`'s
+/// half-edges are the slots `first[c] .. first[c] + len[c]`, half-edge
+/// `h` running from vertex `from[h]` to the next corner of its cell; each
+/// cell has room for two corners more (`first[c + 1]` is the end of its
+/// room), so a T1 is patched in place and the arrays are rebuilt only when
+/// a cell outgrows its room. Edge `e` joins `ends[e] = [a, b]` (`a < b`);
+/// half-edge `h` is `sign[h]` (+1 or -1) times edge `edge[h]`.
 #[derive(Clone, Debug, Default)]
 pub struct Topology {
     first: Vec<u32>,
+    len: Vec<u32>,
     from: Vec<u32>,
+    cell_of: Vec<u32>,
     edge: Vec<u32>,
     sign: Vec<f64>,
     ends: Vec<[u32; 2]>,
-    edge_cell: Vec<u32>,
     /// Each vertex's three half-edges (those leaving it), ascending: in
     /// the order of their cells.
     corners: Vec<[u32; 3]>,
+    /// Per cell, whether the patch in progress changes it (all false
+    /// between patches).
+    patching: Vec<bool>,
+}
+
+/// Corners a cell may gain after a rebuild before the next one.
+const ROOM: usize = 2;
+
+fn broken(detail: String) -> SimError {
+    SimError::Invariant {
+        invariant: Invariant::VertexDegree,
+        time: 0.0,
+        step: 0,
+        cell: None,
+        detail,
+    }
 }
 
 impl Topology {
     /// The topology of `mesh`; an error if a vertex is not in exactly three
     /// cells or an edge has no twin (a broken mesh).
     pub fn of(mesh: &Mesh) -> Result<Topology, SimError> {
-        let broken = |detail: String| SimError::Invariant {
-            invariant: Invariant::VertexDegree,
-            time: 0.0,
-            step: 0,
-            cell: None,
-            detail,
-        };
         let cells = mesh.cell_count();
-        let vertices = mesh.vertex_count();
+        let slots: usize = mesh.cells.iter().map(|vs| vs.len() + ROOM).sum();
         let mut t = Topology {
             first: Vec::with_capacity(cells + 1),
-            corners: vec![[u32::MAX; 3]; vertices],
-            ..Topology::default()
+            len: Vec::with_capacity(cells),
+            from: vec![u32::MAX; slots],
+            cell_of: vec![0; slots],
+            edge: vec![u32::MAX; slots],
+            sign: vec![1.0; slots],
+            ends: Vec::with_capacity(slots / 2),
+            corners: vec![[u32::MAX; 3]; mesh.vertex_count()],
+            patching: vec![false; cells],
         };
-        let mut to = Vec::new();
-        let mut filled = vec![0u8; vertices];
-        for vs in &mesh.cells {
-            t.first.push(t.from.len() as u32);
-            for (k, &v) in vs.iter().enumerate() {
-                let h = t.from.len() as u32;
-                t.from.push(v);
-                to.push(vs[if k + 1 == vs.len() { 0 } else { k + 1 }]);
-                let slot = &mut filled[v as usize];
-                if *slot == 3 {
-                    return Err(broken(format!(
-                        "vertex {v} is a corner of more than three cells"
-                    )));
-                }
-                t.corners[v as usize][*slot as usize] = h;
-                *slot += 1;
-            }
+        let mut at = 0;
+        for (c, vs) in mesh.cells.iter().enumerate() {
+            t.first.push(at as u32);
+            t.len.push(vs.len() as u32);
+            t.from[at..at + vs.len()].copy_from_slice(vs);
+            t.cell_of[at..at + vs.len() + ROOM].fill(c as u32);
+            at += vs.len() + ROOM;
         }
-        t.first.push(t.from.len() as u32);
-        if let Some(v) = filled.iter().position(|&k| k != 3) {
-            return Err(broken(format!(
-                "vertex {v} is a corner of {} cells, not three",
-                filled[v]
-            )));
+        t.first.push(at as u32);
+        for v in 0..mesh.vertex_count() {
+            t.set_corners(mesh, v as u32)?;
         }
-        let halves = t.from.len();
-        t.edge = vec![u32::MAX; halves];
-        t.sign = vec![1.0; halves];
-        // Edges in the order their a -> b half-edges come: the order in
-        // which a loop over the cells meets them.
-        let mut cell = 0;
-        for (h, (&a, &b)) in t.from.iter().zip(&to).enumerate() {
-            while t.first[cell + 1] as usize <= h {
-                cell += 1;
-            }
-            if a < b {
-                t.edge[h] = t.ends.len() as u32;
-                t.ends.push([a, b]);
-                t.edge_cell.push(cell as u32);
-            }
-        }
-        for h in 0..halves {
-            let (a, b) = (t.from[h], to[h]);
-            if a > b {
-                let twin = t.corners[b as usize]
-                    .iter()
-                    .copied()
-                    .find(|&g| to[g as usize] == a)
-                    .ok_or_else(|| broken(format!("the edge {a}-{b} borders one cell only")))?;
-                t.edge[h] = t.edge[twin as usize];
-                t.sign[h] = -1.0;
-            }
+        // Edges numbered as a loop over the cells meets their a -> b
+        // half-edges.
+        let mut fresh = 0u32..;
+        for c in 0..cells {
+            t.pair_cell(mesh, c, &mut || fresh.next())?;
         }
         Ok(t)
+    }
+
+    /// The topology after T1s changed the vertex lists of `changed`
+    /// (their corners and edges patched; the edges they drop give their
+    /// numbers to those they gain), or rebuilt if a cell outgrew its room
+    /// (then true: every edge may have a new number).
+    pub fn patch(&mut self, mesh: &Mesh, changed: &[u32]) -> Result<bool, SimError> {
+        let mut cells: Vec<usize> = changed.iter().map(|&c| c as usize).collect();
+        cells.sort_unstable();
+        cells.dedup();
+        if cells
+            .iter()
+            .any(|&c| self.first[c] as usize + mesh.cells[c].len() > self.first[c + 1] as usize)
+        {
+            *self = Topology::of(mesh)?;
+            return Ok(true);
+        }
+        // The edges whose a -> b half-edge lies in a changed cell are
+        // renumbered; every other edge keeps its number and its slots.
+        let mut free = Vec::new();
+        for &c in &cells {
+            self.patching[c] = true;
+            let lo = self.first[c] as usize;
+            for h in lo..lo + self.len[c] as usize {
+                if self.sign[h] > 0.0 {
+                    free.push(self.edge[h]);
+                }
+            }
+            let vs = &mesh.cells[c];
+            self.len[c] = vs.len() as u32;
+            self.from[lo..lo + vs.len()].copy_from_slice(vs);
+        }
+        let mut result = Ok(());
+        for &c in &cells {
+            for &v in &mesh.cells[c] {
+                if let Err(e) = self.set_corners(mesh, v) {
+                    result = Err(e);
+                }
+            }
+        }
+        free.reverse();
+        for &c in &cells {
+            if result.is_ok() {
+                result = self.pair_cell(mesh, c, &mut || free.pop());
+            }
+        }
+        for &c in &cells {
+            self.patching[c] = false;
+        }
+        if result.is_ok() && !free.is_empty() {
+            result = Err(broken("a T1 changed the number of edges".into()));
+        }
+        result.map(|()| false)
+    }
+
+    /// Vertex `v`'s three slots, from its cells.
+    fn set_corners(&mut self, mesh: &Mesh, v: u32) -> Result<(), SimError> {
+        let mut cells = mesh.vertex_cells[v as usize];
+        cells.sort_unstable();
+        for (slot, c) in self.corners[v as usize].iter_mut().zip(cells) {
+            let c = c as usize;
+            let k = mesh.cells[c]
+                .iter()
+                .position(|&u| u == v)
+                .ok_or_else(|| broken(format!("vertex {v} names cell {c}, which lacks it")))?;
+            *slot = self.first[c] + k as u32;
+        }
+        Ok(())
+    }
+
+    /// Gives each edge of cell `c` whose a -> b half-edge is here a number
+    /// from `next`, and each half-edge of `c` its edge and sign; a b -> a
+    /// half-edge whose twin is in a cell being patched is left to that
+    /// cell.
+    fn pair_cell(
+        &mut self,
+        mesh: &Mesh,
+        c: usize,
+        next: &mut dyn FnMut() -> Option<u32>,
+    ) -> Result<(), SimError> {
+        let vs = &mesh.cells[c];
+        let lo = self.first[c] as usize;
+        for (k, &a) in vs.iter().enumerate() {
+            let b = vs[if k + 1 == vs.len() { 0 } else { k + 1 }];
+            let h = lo + k;
+            // The twin leaves `b` and arrives at `a`.
+            let twin = self.corners[b as usize]
+                .iter()
+                .map(|&g| g as usize)
+                .find(|&g| self.next_vertex(mesh, g) == a)
+                .ok_or_else(|| broken(format!("the edge {a}-{b} borders one cell only")))?;
+            if a < b {
+                let e = next().ok_or_else(|| broken("a T1 changed the number of edges".into()))?;
+                if e as usize == self.ends.len() {
+                    self.ends.push([a, b]);
+                } else {
+                    self.ends[e as usize] = [a, b];
+                }
+                self.edge[h] = e;
+                self.sign[h] = 1.0;
+                self.edge[twin] = e;
+                self.sign[twin] = -1.0;
+            } else if !self.patching[self.cell_of[twin] as usize] {
+                self.edge[h] = self.edge[twin];
+                self.sign[h] = -1.0;
+            }
+        }
+        Ok(())
+    }
+
+    /// The vertex half-edge `g` runs to.
+    fn next_vertex(&self, mesh: &Mesh, g: usize) -> u32 {
+        let c = self.cell_of[g] as usize;
+        let k = g - self.first[c] as usize;
+        let vs = &mesh.cells[c];
+        vs[if k + 1 == vs.len() { 0 } else { k + 1 }]
+    }
+
+    /// Slots of the cells `cells`: where their room begins and ends.
+    fn slots(&self, cells: &std::ops::Range<usize>) -> std::ops::Range<usize> {
+        self.first[cells.start] as usize..self.first[cells.end] as usize
     }
 }
 
@@ -267,45 +430,41 @@ struct Coefficients<'a> {
     target_perimeter: &'a [f64],
 }
 
-/// Pass 1, for the edges from `start` on (as many as `out` holds). Two
-/// edges at a time, so that their square roots and divisions pair into
-/// one SSE2 instruction each (`sqrtpd`, `divpd`).
+/// Pass 1, for the edges from `start` on (as many as `out` holds); returns
+/// the shortest length. Two edges at a time, so that their square roots
+/// and divisions pair into one SSE2 instruction each (`sqrtpd`, `divpd`).
 fn edge_pass(
     t: &Topology,
     positions: &[Vec2],
     torus: &Torus,
     out: &mut [EdgeGeometry],
     start: usize,
-) {
+) -> f64 {
+    let mut shortest = f64::INFINITY;
     let ends = &t.ends[start..start + out.len()];
+    let geometry = |d: Vec2, len: f64, inv: f64| EdgeGeometry {
+        d,
+        len,
+        unit: [d[0] * inv, d[1] * inv],
+    };
+    let delta = |[a, b]: [u32; 2]| torus.delta(positions[a as usize], positions[b as usize]);
     let mut pairs = out.chunks_exact_mut(2);
     let mut ends2 = ends.chunks_exact(2);
     for (g, e) in (&mut pairs).zip(&mut ends2) {
-        let d0 = torus.delta(positions[e[0][0] as usize], positions[e[0][1] as usize]);
-        let d1 = torus.delta(positions[e[1][0] as usize], positions[e[1][1] as usize]);
+        let (d0, d1) = (delta(e[0]), delta(e[1]));
         let (len, inv) =
             lengths_and_inverses([d0[0] * d0[0] + d0[1] * d0[1], d1[0] * d1[0] + d1[1] * d1[1]]);
-        g[0] = EdgeGeometry {
-            d: d0,
-            len: len[0],
-            unit: [d0[0] * inv[0], d0[1] * inv[0]],
-        };
-        g[1] = EdgeGeometry {
-            d: d1,
-            len: len[1],
-            unit: [d1[0] * inv[1], d1[1] * inv[1]],
-        };
+        shortest = shortest.min(len[0]).min(len[1]);
+        g[0] = geometry(d0, len[0], inv[0]);
+        g[1] = geometry(d1, len[1], inv[1]);
     }
-    for (g, &[a, b]) in pairs.into_remainder().iter_mut().zip(ends2.remainder()) {
-        let d = torus.delta(positions[a as usize], positions[b as usize]);
+    for (g, &e) in pairs.into_remainder().iter_mut().zip(ends2.remainder()) {
+        let d = delta(e);
         let len = (d[0] * d[0] + d[1] * d[1]).sqrt();
-        let inv = 1.0 / len;
-        *g = EdgeGeometry {
-            d,
-            len,
-            unit: [d[0] * inv, d[1] * inv],
-        };
+        shortest = shortest.min(len);
+        *g = geometry(d, len, 1.0 / len);
     }
+    shortest
 }
 
 /// `sqrt(x)` and `1 / sqrt(x)` of two numbers. IEEE 754 rounds both
@@ -352,7 +511,8 @@ fn cell_pass(
         )
     };
     for c in cells {
-        let (lo, hi) = (t.first[c] as usize, t.first[c + 1] as usize);
+        let lo = t.first[c] as usize;
+        let hi = lo + t.len[c] as usize;
         let mut twice_area = 0.0;
         let mut perimeter = 0.0;
         let mut at = [0.0, 0.0];
@@ -388,19 +548,79 @@ fn vertex_pass(t: &Topology, corner: &[Vec2], forces: &mut [Vec2], start: usize)
     }
 }
 
-/// Scratch space of the force kernel: the topology (kept until
-/// [`ForceScratch::topology_changed`]), each edge's geometry and each
+/// Scratch space of the force kernel: the topology (patched by
+/// [`ForceScratch::cells_changed`]), each edge's geometry and each
 /// corner's force.
 #[derive(Clone, Debug, Default)]
 pub struct ForceScratch {
     topology: Option<Topology>,
     edge: Vec<EdgeGeometry>,
     corner: Vec<Vec2>,
+    /// Threads the passes may use (0 or 1: none).
+    threads: usize,
 }
 
 impl ForceScratch {
-    /// The mesh's topology changed: the next call rebuilds its copy.
-    pub fn topology_changed(&mut self) {
-        self.topology = None;
+    /// The passes split over `threads` from now on (see [`for_chunks`]).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads;
+    }
+
+    /// T1s changed the vertex lists (and moved the vertices) of `changed`:
+    /// the copy of the topology is patched there, and `forces` (those of
+    /// the mesh before the T1s) made those of the mesh now. Only the
+    /// changed cells' edges, corners and vertices are computed again: no
+    /// other cell has a moved vertex or a renumbered edge, so every other
+    /// term is already the one a whole evaluation would give, bit for bit.
+    pub fn cells_changed(
+        &mut self,
+        mesh: &Mesh,
+        elasticity: &Elasticity,
+        target_perimeter: &[f64],
+        forces: &mut [Vec2],
+        changed: &[u32],
+    ) -> Result<(), SimError> {
+        let rebuilt = match &mut self.topology {
+            Some(t) => t.patch(mesh, changed)?,
+            None => true,
+        };
+        if rebuilt {
+            return elastic_forces_finding_short_edges(
+                mesh,
+                elasticity,
+                target_perimeter,
+                forces,
+                self,
+                0.0,
+                &mut Vec::new(),
+            );
+        }
+        let t = self.topology.as_ref().expect("patched above");
+        let torus = mesh.torus;
+        for &c in changed {
+            let lo = t.first[c as usize] as usize;
+            for h in lo..lo + t.len[c as usize] as usize {
+                let e = t.edge[h] as usize;
+                edge_pass(t, &mesh.positions, &torus, &mut self.edge[e..e + 1], e);
+            }
+        }
+        let coefs = Coefficients {
+            two_la: 2.0 * elasticity.lambda_a,
+            two_lp: 2.0 * elasticity.lambda_p,
+            target_area: &mesh.target_area,
+            target_perimeter,
+        };
+        for &c in changed {
+            let cells = c as usize..c as usize + 1;
+            let slots = t.slots(&cells);
+            cell_pass(t, &self.edge, &coefs, &mut self.corner[slots], cells);
+        }
+        for &c in changed {
+            for &v in &mesh.cells[c as usize] {
+                let v = v as usize;
+                vertex_pass(t, &self.corner, &mut forces[v..v + 1], v);
+            }
+        }
+        Ok(())
     }
 }

@@ -48,12 +48,20 @@ pub struct T1Scratch {
     /// Short edges `(a, b, cell with b after a)`, `a < b`.
     candidates: Vec<(u32, u32, u32)>,
     touched: Vec<bool>,
+    /// The cells the last call changed (each once per flip).
+    changed: Vec<u32>,
 }
 
 impl T1Scratch {
     /// Where a search (the force kernel's) leaves the short edges it finds.
     pub fn short_edges(&mut self) -> &mut Vec<(u32, u32, u32)> {
         &mut self.candidates
+    }
+
+    /// The cells whose vertex lists the last [`apply_t1s_to_found`]
+    /// changed.
+    pub fn changed_cells(&self) -> &[u32] {
+        &self.changed
     }
 
     /// True if the last search found a short edge.
@@ -90,6 +98,7 @@ pub fn apply_t1s_to_found(
 ) -> Result<T1Outcome, SimError> {
     let mut outcome = T1Outcome::default();
     let t2 = rule.threshold * rule.threshold;
+    scratch.changed.clear();
     for pass in 0..MAX_PASSES {
         if pass > 0 {
             collect_short_edges(mesh, t2, &mut scratch.candidates);
@@ -99,7 +108,15 @@ pub fn apply_t1s_to_found(
         let mut flipped = 0;
         let mut refused = 0;
         for &(a, b, c1) in &scratch.candidates {
-            match flip(mesh, a, b, c1, rule.new_length, &mut scratch.touched) {
+            match flip(
+                mesh,
+                a,
+                b,
+                c1,
+                rule.new_length,
+                &mut scratch.touched,
+                &mut scratch.changed,
+            ) {
                 Flip::Done => flipped += 1,
                 Flip::Refused => refused += 1,
                 Flip::Deferred => {}
@@ -152,7 +169,15 @@ fn other_cell(of: [u32; 3], not_a: u32, not_b: u32) -> Option<u32> {
     of.into_iter().find(|&c| c != not_a && c != not_b)
 }
 
-fn flip(mesh: &mut Mesh, a: u32, b: u32, c1: u32, new_length: f64, touched: &mut [bool]) -> Flip {
+fn flip(
+    mesh: &mut Mesh,
+    a: u32,
+    b: u32,
+    c1: u32,
+    new_length: f64,
+    touched: &mut [bool],
+    changed: &mut Vec<u32>,
+) -> Flip {
     let (ai, bi) = (a as usize, b as usize);
     let Some(c2) = mesh.vertex_cells[ai]
         .into_iter()
@@ -218,6 +243,7 @@ fn flip(mesh: &mut Mesh, a: u32, b: u32, c1: u32, new_length: f64, touched: &mut
 
     for c in four {
         touched[c] = true;
+        changed.push(c as u32);
     }
     Flip::Done
 }

@@ -22,6 +22,7 @@ mod server;
 mod service;
 mod sim_forces;
 mod sim_hard_cases;
+mod sim_kernel;
 mod sim_laws;
 mod sim_t1;
 mod snapshot;
