@@ -269,7 +269,8 @@ impl Simulation {
 
     /// Continues from `state` under `dynamics`: the steps that follow are
     /// bitwise those the trajectory would have taken (the scratch space is
-    /// rebuilt; it carries nothing from one step to the next).
+    /// rebuilt; it carries nothing from one step to the next but the
+    /// kernel's copy of the topology, whose numbering changes no number).
     ///
     /// A state from outside (a file, a pilot) is checked whole first: its
     /// arrays agree in length, every index is in range, and the mesh's

@@ -99,12 +99,28 @@ pub fn apply_t1s_to_found(
     let mut outcome = T1Outcome::default();
     let t2 = rule.threshold * rule.threshold;
     scratch.changed.clear();
+    scratch.touched.clear();
+    scratch.touched.resize(mesh.cell_count(), false);
+    let mut deferred: Vec<u32> = Vec::new();
+    let mut pass_start = 0;
     for pass in 0..MAX_PASSES {
         if pass > 0 {
-            collect_short_edges(mesh, t2, &mut scratch.candidates);
+            // Only edges of the cells the last pass changed (the ones with
+            // a moved vertex or a new edge) or left for later can be short
+            // and flippable now: any other short edge was refused, and
+            // stays so. Those cells are scanned in order, which gives the
+            // list a scan of the whole mesh would, less edges it refuses
+            // again without a change.
+            let mut cells: Vec<u32> = scratch.changed[pass_start..].to_vec();
+            cells.append(&mut deferred);
+            cells.sort_unstable();
+            cells.dedup();
+            for &c in &scratch.changed[pass_start..] {
+                scratch.touched[c as usize] = false;
+            }
+            pass_start = scratch.changed.len();
+            collect_short_edges_of(mesh, &cells, t2, &mut scratch.candidates);
         }
-        scratch.touched.clear();
-        scratch.touched.resize(mesh.cell_count(), false);
         let mut flipped = 0;
         let mut refused = 0;
         for &(a, b, c1) in &scratch.candidates {
@@ -119,12 +135,15 @@ pub fn apply_t1s_to_found(
             ) {
                 Flip::Done => flipped += 1,
                 Flip::Refused => refused += 1,
-                Flip::Deferred => {}
+                Flip::Deferred => deferred.push(c1),
             }
         }
         outcome.performed += flipped;
         if flipped == 0 {
             outcome.refused = refused;
+            for &c in &scratch.changed[pass_start..] {
+                scratch.touched[c as usize] = false;
+            }
             return Ok(outcome);
         }
     }
@@ -139,19 +158,32 @@ pub fn apply_t1s_to_found(
 
 fn collect_short_edges(mesh: &Mesh, t2: f64, out: &mut Vec<(u32, u32, u32)>) {
     out.clear();
-    for (c, vs) in mesh.cells.iter().enumerate() {
-        let m = vs.len();
-        for k in 0..m {
-            let a = vs[k];
-            let b = vs[if k + 1 == m { 0 } else { k + 1 }];
-            // Each edge is a->b in one cell and b->a in the other: take it once.
-            if a < b {
-                let d = mesh
-                    .torus
-                    .delta(mesh.positions[a as usize], mesh.positions[b as usize]);
-                if d[0] * d[0] + d[1] * d[1] < t2 {
-                    out.push((a, b, c as u32));
-                }
+    for c in 0..mesh.cell_count() {
+        push_short_edges(mesh, c, t2, out);
+    }
+}
+
+/// [`collect_short_edges`] of `cells` only (ascending).
+fn collect_short_edges_of(mesh: &Mesh, cells: &[u32], t2: f64, out: &mut Vec<(u32, u32, u32)>) {
+    out.clear();
+    for &c in cells {
+        push_short_edges(mesh, c as usize, t2, out);
+    }
+}
+
+fn push_short_edges(mesh: &Mesh, c: usize, t2: f64, out: &mut Vec<(u32, u32, u32)>) {
+    let vs = &mesh.cells[c];
+    let m = vs.len();
+    for k in 0..m {
+        let a = vs[k];
+        let b = vs[if k + 1 == m { 0 } else { k + 1 }];
+        // Each edge is a->b in one cell and b->a in the other: take it once.
+        if a < b {
+            let d = mesh
+                .torus
+                .delta(mesh.positions[a as usize], mesh.positions[b as usize]);
+            if d[0] * d[0] + d[1] * d[1] < t2 {
+                out.push((a, b, c as u32));
             }
         }
     }
