@@ -17,7 +17,6 @@ use super::geometry::{Torus, Vec2};
 use super::mesh::Mesh;
 use super::rng::RandomStream;
 use super::t1::{apply_t1s_to_found, T1Rule, T1Scratch};
-use super::turn::rotate_all;
 
 /// The integrators a job can choose.
 #[derive(
@@ -211,6 +210,17 @@ impl StepScratch {
             &mut self.forces,
             &mut self.kernel,
         );
+    }
+}
+
+/// Rotates each polarity by its angle in `angles` (exact for additive
+/// noise). `libm`'s `sincos` (pure Rust: the same bits on every machine)
+/// is a short polynomial itself for these small angles; a Taylor series in
+/// its place measured no faster, the Gaussian draw being most of the cost.
+fn rotate_all(polarity: &mut [Vec2], angles: &[f64]) {
+    for (n, &a) in polarity.iter_mut().zip(angles) {
+        let (sin, cos) = libm::sincos(a);
+        *n = [cos * n[0] - sin * n[1], sin * n[0] + cos * n[1]];
     }
 }
 

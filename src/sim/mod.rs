@@ -12,7 +12,6 @@ pub mod observe;
 pub mod rng;
 pub mod snapshot;
 pub mod t1;
-pub mod turn;
 pub mod voronoi;
 
 pub use dynamics::{Dynamics, Effects, Integrator, SimState, Simulation};
@@ -32,8 +31,7 @@ pub const MAX_CELLS: usize = 1_000_000;
 
 /// The version of the physics code. It is part of every job's identity, so
 /// a change to what a trajectory computes must bump it.
-/// `-2`: the rotational noise by a series instead of `sincos`.
-pub const SIM_VERSION: &str = concat!("avm-", env!("CARGO_PKG_VERSION"), "-2");
+pub const SIM_VERSION: &str = concat!("avm-", env!("CARGO_PKG_VERSION"), "-1");
 
 /// The box side `L = sqrt(N * mean(a0))`; the 50:50 mixture has mean a0 = 1.
 pub fn box_side(n_cells: usize) -> f64 {

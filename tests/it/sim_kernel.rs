@@ -1,7 +1,7 @@
 //! The step's fast paths against what they replace: the rotational noise
 //! in distribution, one trajectory on several threads bit for bit, and a
-//! state point's tau and chi4 peak against those the previous simulator
-//! (SIM_VERSION -1: `sincos` noise, the per-cell force loop) measured.
+//! state point's tau and chi4 peak against those the per-cell force loop
+//! measured (the stored tables of `docs/paper-small`), with other seeds.
 
 use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
 use avmfss::job::{run_job, JobResult, JobSpec};
@@ -113,7 +113,8 @@ fn measured(seeds: std::ops::Range<u64>) -> (f64, f64, f64, f64) {
 #[test]
 fn tau_and_chi4_agree_with_the_previous_simulator_within_errors() {
     // docs/paper-small/statepoints.csv: p0 = 3.85, v0 = 0.7, N = 64, seeds
-    // 0..6 run by SIM_VERSION -1 (same spec: t_run = 1000, t_lag_max = 1000).
+    // 0..6 run before the flat kernel (same spec: t_run = 1000, t_lag_max =
+    // 1000).
     let table = std::fs::read_to_string(
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/paper-small/statepoints.csv"),
     )
