@@ -225,7 +225,7 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
     });
     let rebuild = median_seconds(|| Topology::of(&warm.mesh).map(|_| ()))?;
     parts.push(Timing {
-        label: "kernel's topology built (at the start; a T1 patches it)".into(),
+        label: "topology built (once a run)".into(),
         ns_per_vertex_step: rebuild * 1e9 / warm.mesh.vertex_count() as f64,
         t1_count: None,
     });

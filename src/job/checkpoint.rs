@@ -70,6 +70,8 @@ impl Checkpoint {
         }
         let mut same = self.spec.clone();
         same.run.t_run = wanted.run.t_run;
+        // Threads change no bit of a trajectory.
+        same.run.threads = wanted.run.threads;
         // Taken before the sampled run began (in or at the end of the
         // equilibration), it fixes nothing of what is measured: the run's
         // length and the observables may change, `t_lag_max` included.

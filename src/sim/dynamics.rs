@@ -519,14 +519,16 @@ impl Simulation {
                 // Predictor: an Euler step; the drift (elastic + active) is kept.
                 s.start.copy_from_slice(&self.mesh.positions);
                 s.drift.copy_from_slice(&s.forces);
-                euler_move::<THERMAL>(
-                    threads,
-                    &mut self.mesh.positions,
-                    &s.forces,
-                    &s.kicks,
-                    dt,
-                    &torus,
-                );
+            }
+            euler_move::<THERMAL>(
+                threads,
+                &mut self.mesh.positions,
+                &s.forces,
+                &s.kicks,
+                dt,
+                &torus,
+            );
+            if HEUN {
                 s.elastic(&self.mesh, &self.dynamics.elasticity);
                 // Corrector: r + dt (F(r) + F(r~))/2 + dt f_active + kick. With
                 // drift = F(r) + f_active that is r + dt ((drift + F(r~))/2 + f_active/2).
@@ -553,15 +555,6 @@ impl Simulation {
                         *p = torus.wrap_point(q);
                     }
                 });
-            } else {
-                euler_move::<THERMAL>(
-                    threads,
-                    &mut self.mesh.positions,
-                    &s.forces,
-                    &s.kicks,
-                    dt,
-                    &torus,
-                );
             }
             if ROT {
                 // Exact for additive noise: rotate each polarity by its

@@ -105,13 +105,19 @@ pub fn apply_t1s_to_found(
     let mut pass_start = 0;
     for pass in 0..MAX_PASSES {
         if pass > 0 {
-            // Only edges of the cells the last pass changed (the ones with
-            // a moved vertex or a new edge) or left for later can be short
-            // and flippable now: any other short edge was refused, and
-            // stays so. Those cells are scanned in order, which gives the
-            // list a scan of the whole mesh would, less edges it refuses
-            // again without a change.
-            let mut cells: Vec<u32> = scratch.changed[pass_start..].to_vec();
+            // Only an edge with a moved end (in a changed cell), one left
+            // for later, or one refused for a cell that has changed since
+            // (its a -> b side may lie in the changed cell's neighbour) can
+            // flip now: every other short edge is refused again, with no
+            // change. So the cells changed, their neighbours and the
+            // deferred edges' cells are scanned, in order: the list a scan
+            // of the whole mesh gives, less edges it refuses again.
+            let mut cells: Vec<u32> = Vec::new();
+            for &c in &scratch.changed[pass_start..] {
+                for &v in &mesh.cells[c as usize] {
+                    cells.extend_from_slice(&mesh.vertex_cells[v as usize]);
+                }
+            }
             cells.append(&mut deferred);
             cells.sort_unstable();
             cells.dedup();

@@ -61,7 +61,9 @@ fn a_short_run_continued_from_its_checkpoint_is_the_long_run_bit_for_bit() {
         let path = dir.join(Checkpoint::file_name("job", 12.0));
         last.write(&path).unwrap();
         let read = Checkpoint::read(&path).unwrap();
-        let long = spec(integrator, 24.0);
+        let mut long = spec(integrator, 24.0);
+        // Threads change no bit: a checkpoint of one continues on two.
+        long.run.threads = if integrator == Integrator::Heun { 2 } else { 1 };
         let (continued, _) = done(run(&long, Some(read), false));
         let fresh = run_job(&long).unwrap();
         assert_eq!(strip_wall(continued), strip_wall(fresh), "{integrator:?}");

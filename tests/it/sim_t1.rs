@@ -1,7 +1,7 @@
 //! The T1 transition, one edge at a time.
 
 use avmfss::sim::t1::{apply_t1s, T1Rule, T1Scratch};
-use avmfss::sim::Mesh;
+use avmfss::sim::{initial_mesh, JobStreams, Mesh};
 
 use crate::helpers::simulation;
 
@@ -140,4 +140,41 @@ fn a_t1_that_would_leave_a_cell_with_two_sides_is_refused() {
         "the triangle must keep its three sides"
     );
     mesh.check_invariants(0.0, 0).unwrap();
+}
+
+/// The passes after the first look only where the last one changed the
+/// mesh (and around it); they must leave nothing a scan of the whole mesh
+/// would flip. With a long threshold most edges of a fresh tessellation
+/// are short, and cells turn into triangles and back within one call (a
+/// refused edge whose other cell then gains a side is the case to catch:
+/// N = 36, seed 3, threshold 0.5 has one).
+#[test]
+fn t1_passes_leave_no_edge_a_whole_scan_would_flip() {
+    let mut flipped = 0;
+    for seed in 0..16 {
+        for n in [16, 36, 64] {
+            let mut streams = JobStreams::from_seed(seed);
+            let Ok(mesh) = initial_mesh(n, 3.9, &mut streams) else {
+                continue;
+            };
+            for threshold in [0.3, 0.5] {
+                let rule = T1Rule::with_threshold(threshold);
+                let mut scratch = T1Scratch::default();
+                let mut m = mesh.clone();
+                let Ok(first) = apply_t1s(&mut m, &rule, &mut scratch, 0.0, 0) else {
+                    continue;
+                };
+                flipped += first.performed;
+                let again = apply_t1s(&mut m, &rule, &mut scratch, 0.0, 0).unwrap();
+                assert_eq!(
+                    again.performed, 0,
+                    "N = {n}, seed {seed}, threshold {threshold}"
+                );
+            }
+        }
+    }
+    assert!(
+        flipped > 1000,
+        "the meshes should have had many T1s, had {flipped}"
+    );
 }
