@@ -144,7 +144,7 @@ fn failed_seeds(failed: Vec<FailedJob>) -> Vec<FailedSeed> {
 
 /// A state point's runs as the store holds them: one template per run
 /// length (more than one once `auto_extend` lengthened them).
-struct RunLengths<'a> {
+struct StatePointRuns<'a> {
     /// The longest: where new seeds and the next extension go.
     current: &'a StatePointCost,
     runs: u32,
@@ -158,8 +158,8 @@ struct RunLengths<'a> {
     max_seed: u64,
 }
 
-fn run_lengths(costs: &[StatePointCost]) -> Vec<RunLengths<'_>> {
-    let mut groups: Vec<RunLengths<'_>> = Vec::new();
+fn runs_by_state_point(costs: &[StatePointCost]) -> Vec<StatePointRuns<'_>> {
+    let mut groups: Vec<StatePointRuns<'_>> = Vec::new();
     for c in costs {
         let pending = c.jobs - c.done - c.failed;
         let s = &c.spec;
@@ -180,7 +180,7 @@ fn run_lengths(costs: &[StatePointCost]) -> Vec<RunLengths<'_>> {
                     g.earlier_seconds += c.wall_seconds;
                 }
             }
-            None => groups.push(RunLengths {
+            None => groups.push(StatePointRuns {
                 current: c,
                 all: vec![c],
                 runs: 1,
@@ -481,7 +481,7 @@ impl Analyses {
             (Some(v), Some(e)) if v > 0.0 => Some(e / v),
             _ => None,
         };
-        let groups = run_lengths(&costs);
+        let groups = runs_by_state_point(&costs);
         let points: Vec<Point> = groups
             .iter()
             .map(|g| {
@@ -662,7 +662,7 @@ impl Analyses {
     async fn seeds_behind(
         &self,
         campaign: i64,
-        g: &RunLengths<'_>,
+        g: &StatePointRuns<'_>,
     ) -> Result<Vec<(u64, String)>, StoreError> {
         let have: std::collections::HashSet<u64> = self
             .store

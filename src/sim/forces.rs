@@ -292,14 +292,11 @@ impl Topology {
         Ok(t)
     }
 
-    /// The topology after T1s changed the vertex lists of `changed`
-    /// (their corners and edges patched; the edges they drop give their
-    /// numbers to those they gain), or rebuilt if a cell outgrew its room
-    /// (then true: every edge may have a new number).
-    pub fn patch(&mut self, mesh: &Mesh, changed: &[u32]) -> Result<bool, SimError> {
-        let mut cells: Vec<usize> = changed.iter().map(|&c| c as usize).collect();
-        cells.sort_unstable();
-        cells.dedup();
+    /// The topology after T1s changed the vertex lists of `cells`
+    /// (ascending, each once; their corners and edges patched, the edges
+    /// they drop giving their numbers to those they gain), or rebuilt if a
+    /// cell outgrew its room (then true: every edge may have a new number).
+    fn patch(&mut self, mesh: &Mesh, cells: &[usize]) -> Result<bool, SimError> {
         if cells
             .iter()
             .any(|&c| self.first[c] as usize + mesh.cells[c].len() > self.first[c + 1] as usize)
@@ -310,7 +307,7 @@ impl Topology {
         // The edges whose a -> b half-edge lies in a changed cell are
         // renumbered; every other edge keeps its number and its slots.
         let mut free = Vec::new();
-        for &c in &cells {
+        for &c in cells {
             self.patching[c] = true;
             let lo = self.first[c] as usize;
             for h in lo..lo + self.len[c] as usize {
@@ -323,7 +320,7 @@ impl Topology {
             self.from[lo..lo + vs.len()].copy_from_slice(vs);
         }
         let mut result = Ok(());
-        for &c in &cells {
+        for &c in cells {
             for &v in &mesh.cells[c] {
                 if let Err(e) = self.set_corners(mesh, v) {
                     result = Err(e);
@@ -331,12 +328,12 @@ impl Topology {
             }
         }
         free.reverse();
-        for &c in &cells {
+        for &c in cells {
             if result.is_ok() {
                 result = self.pair_cell(mesh, c, &mut || free.pop());
             }
         }
-        for &c in &cells {
+        for &c in cells {
             self.patching[c] = false;
         }
         if result.is_ok() && !free.is_empty() {
@@ -580,8 +577,12 @@ impl ForceScratch {
         forces: &mut [Vec2],
         changed: &[u32],
     ) -> Result<(), SimError> {
+        // A cell in two flips is listed twice: patched and computed once.
+        let mut cells: Vec<usize> = changed.iter().map(|&c| c as usize).collect();
+        cells.sort_unstable();
+        cells.dedup();
         let rebuilt = match &mut self.topology {
-            Some(t) => t.patch(mesh, changed)?,
+            Some(t) => t.patch(mesh, &cells)?,
             None => true,
         };
         if rebuilt {
@@ -597,9 +598,9 @@ impl ForceScratch {
         }
         let t = self.topology.as_ref().expect("patched above");
         let torus = mesh.torus;
-        for &c in changed {
-            let lo = t.first[c as usize] as usize;
-            for h in lo..lo + t.len[c as usize] as usize {
+        for &c in &cells {
+            let lo = t.first[c] as usize;
+            for h in lo..lo + t.len[c] as usize {
                 let e = t.edge[h] as usize;
                 edge_pass(t, &mesh.positions, &torus, &mut self.edge[e..e + 1], e);
             }
@@ -610,13 +611,13 @@ impl ForceScratch {
             target_area: &mesh.target_area,
             target_perimeter,
         };
-        for &c in changed {
-            let cells = c as usize..c as usize + 1;
-            let slots = t.slots(&cells);
-            cell_pass(t, &self.edge, &coefs, &mut self.corner[slots], cells);
+        for &c in &cells {
+            let one = c..c + 1;
+            let slots = t.slots(&one);
+            cell_pass(t, &self.edge, &coefs, &mut self.corner[slots], one);
         }
-        for &c in changed {
-            for &v in &mesh.cells[c as usize] {
+        for &c in &cells {
+            for &v in &mesh.cells[c] {
                 let v = v as usize;
                 vertex_pass(t, &self.corner, &mut forces[v..v + 1], v);
             }
