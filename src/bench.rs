@@ -90,6 +90,8 @@ pub struct Timing {
 pub struct BenchReport {
     pub config: BenchConfig,
     pub full: Timing,
+    /// With several threads: the full step on one, timed in turn with it.
+    pub one_thread: Option<Timing>,
     /// The full step with one effect removed, per selected effect, and
     /// with a job's default sampling added.
     pub ablation: Vec<Timing>,
@@ -134,11 +136,36 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
         Ok((seconds, sim.t1_count - t1_before))
     };
 
-    let (full_seconds, t1_count) = time_steps(config.dynamics)?;
-    let full = Timing {
-        label: "full step".into(),
-        ns_per_vertex_step: per_vertex_step(full_seconds),
-        t1_count: Some(t1_count),
+    let threads = config.dynamics.threads;
+    let (full, one_thread) = if threads > 1 {
+        // The same steps on one thread and on the team, repeats taken in
+        // turn, so that a slow spell of the machine hits both alike.
+        let (mut team, mut solo) = (warm.clone(), warm.clone());
+        let mut one = config.dynamics;
+        one.threads = 1;
+        solo.set_dynamics(one)?;
+        let t1_before = team.t1_count;
+        let (team_seconds, solo_seconds) =
+            median_seconds_in_turn(|| team.run_steps(per_repeat), || solo.run_steps(per_repeat))?;
+        let full = Timing {
+            label: format!("full step, {threads} threads"),
+            ns_per_vertex_step: per_vertex_step(team_seconds),
+            t1_count: Some(team.t1_count - t1_before),
+        };
+        let one = Timing {
+            label: "full step, one thread (in turn with the above)".into(),
+            ns_per_vertex_step: per_vertex_step(solo_seconds),
+            t1_count: Some(solo.t1_count - t1_before),
+        };
+        (full, Some(one))
+    } else {
+        let (seconds, t1_count) = time_steps(config.dynamics)?;
+        let full = Timing {
+            label: "full step".into(),
+            ns_per_vertex_step: per_vertex_step(seconds),
+            t1_count: Some(t1_count),
+        };
+        (full, None)
     };
     let e = config.effects;
     let mut ablation = Vec::new();
@@ -201,7 +228,6 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
     let mut parts = Vec::new();
     let mut forces = vec![[0.0; 2]; warm.mesh.vertex_count()];
     let mut scratch = ForceScratch::default();
-    scratch.set_threads(config.dynamics.threads);
     let targets = config
         .dynamics
         .elasticity
@@ -243,9 +269,31 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
     Ok(BenchReport {
         config: config.clone(),
         full,
+        one_thread,
         ablation,
         parts,
     })
+}
+
+/// The medians over [`REPEATS`] runs each of `a` and `b`, run in turn.
+fn median_seconds_in_turn<E>(
+    mut a: impl FnMut() -> Result<(), E>,
+    mut b: impl FnMut() -> Result<(), E>,
+) -> Result<(f64, f64), E> {
+    let (mut ta, mut tb) = (Vec::with_capacity(REPEATS), Vec::with_capacity(REPEATS));
+    for _ in 0..REPEATS {
+        for (f, times) in [
+            (&mut a as &mut dyn FnMut() -> Result<(), E>, &mut ta),
+            (&mut b, &mut tb),
+        ] {
+            let start = Instant::now();
+            f()?;
+            times.push(start.elapsed().as_secs_f64());
+        }
+    }
+    ta.sort_by(f64::total_cmp);
+    tb.sort_by(f64::total_cmp);
+    Ok((ta[REPEATS / 2], tb[REPEATS / 2]))
 }
 
 /// The median over [`REPEATS`] runs of `f`, in seconds.
@@ -279,8 +327,14 @@ impl fmt::Display for BenchReport {
         )?;
         writeln!(
             f,
-            "{} steps after {} warm-up steps, median of {} repeats, one thread",
-            c.steps, WARMUP_STEPS, REPEATS
+            "{} steps after {} warm-up steps, median of {} repeats, {}",
+            c.steps,
+            WARMUP_STEPS,
+            REPEATS,
+            match d.threads {
+                1 => "one thread".to_string(),
+                t => format!("{t} threads (the parts alone on one)"),
+            }
         )?;
         writeln!(
             f,
@@ -297,6 +351,16 @@ impl fmt::Display for BenchReport {
             "",
             t1s(&self.full)
         )?;
+        if let Some(one) = &self.one_thread {
+            writeln!(
+                f,
+                "{:<52} {:>14.2} {:>8} {:>8}",
+                one.label,
+                one.ns_per_vertex_step,
+                format!("{:.2}x", one.ns_per_vertex_step / full),
+                t1s(one)
+            )?;
+        }
         for t in &self.ablation {
             writeln!(
                 f,

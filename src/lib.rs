@@ -4,7 +4,9 @@
 //! of a mesh used by the command line; `bench` the step benchmark; `cli`
 //! the subcommands that `src/main.rs` dispatches to.
 
-#![forbid(unsafe_code)]
+// Denied everywhere but `sim::team`, whose three unsafe lines lend a
+// pass's closure to spinning threads (see the SAFETY comments there).
+#![deny(unsafe_code)]
 
 pub mod analysis;
 pub mod api;

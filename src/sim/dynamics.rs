@@ -10,13 +10,12 @@
 //! buffers, which can be dropped and rebuilt at any step.
 
 use super::error::{Invariant, SimError};
-use super::forces::{
-    elastic_forces, elastic_forces_finding_short_edges, for_chunks, Elasticity, ForceScratch,
-};
+use super::forces::{elastic_forces_finding_short_edges, Elasticity, ForceScratch};
 use super::geometry::{Torus, Vec2};
 use super::mesh::Mesh;
 use super::rng::RandomStream;
 use super::t1::{apply_t1s_to_found, T1Rule, T1Scratch};
+use super::team::Team;
 
 /// The integrators a job can choose.
 #[derive(
@@ -53,8 +52,9 @@ pub struct Dynamics {
     pub dt: f64,
     pub integrator: Integrator,
     pub t1: T1Rule,
-    /// Chunks of the step's passes may run on this many threads of the
-    /// current rayon pool (1: none). Changes no bit of the trajectory.
+    /// The step's passes run on a team of this many threads, borrowed
+    /// from the current rayon pool while they are idle (1: this thread
+    /// alone; see `sim::team`). Changes no bit of the trajectory.
     pub threads: usize,
 }
 
@@ -170,14 +170,14 @@ pub struct Simulation {
 /// `r <- r + dt F (+ kick)`, wrapped: the Euler step, and Heun's predictor.
 #[inline(always)]
 fn euler_move<const THERMAL: bool>(
-    threads: usize,
+    team: Team<'_>,
     positions: &mut [Vec2],
     forces: &[Vec2],
     kicks: &[Vec2],
     dt: f64,
     torus: &Torus,
 ) {
-    for_chunks(threads, positions, |start, chunk| {
+    team.for_chunks(positions, |start, chunk| {
         for (k, p) in chunk.iter_mut().enumerate() {
             let v = start + k;
             let f = forces[v];
@@ -193,23 +193,25 @@ fn euler_move<const THERMAL: bool>(
 
 impl StepScratch {
     fn new(dynamics: &Dynamics, mesh: &Mesh) -> Self {
-        let mut s = StepScratch {
+        StepScratch {
             target_perimeter: dynamics.elasticity.effective_target_perimeters(mesh),
             ..StepScratch::default()
-        };
-        s.kernel.set_threads(dynamics.threads);
-        s
+        }
     }
 
     /// The elastic forces of `mesh` into `forces` (no T1 search).
-    fn elastic(&mut self, mesh: &Mesh, elasticity: &Elasticity) {
-        elastic_forces(
+    fn elastic(&mut self, mesh: &Mesh, elasticity: &Elasticity, team: Team<'_>) {
+        elastic_forces_finding_short_edges(
             mesh,
             elasticity,
             &self.target_perimeter,
             &mut self.forces,
             &mut self.kernel,
-        );
+            team,
+            0.0,
+            &mut Vec::new(),
+        )
+        .expect("a mesh that passed its invariant check has a topology");
     }
 }
 
@@ -367,7 +369,6 @@ impl Simulation {
             self.polarity = random_polarities(self.mesh.cell_count(), &mut self.noise);
         }
         self.scratch.target_perimeter = dynamics.elasticity.effective_target_perimeters(&self.mesh);
-        self.scratch.kernel.set_threads(dynamics.threads);
         self.dynamics = dynamics;
         Ok(())
     }
@@ -418,30 +419,38 @@ impl Simulation {
         Ok(())
     }
 
-    /// Runs `steps` steps with no invariant check; dispatches once to the
-    /// step compiled for this job's effects and integrator.
+    /// Runs `steps` steps with no invariant check, on a team of the job's
+    /// threads; dispatches once to the step compiled for this job's effects
+    /// and integrator.
     fn run_unchecked(&mut self, steps: u64) -> Result<(), SimError> {
+        Team::with(self.dynamics.threads, |team| self.run_on(steps, team))
+    }
+
+    fn run_on(&mut self, steps: u64, team: Team<'_>) -> Result<(), SimError> {
         let e = self.dynamics.effects();
         let heun = self.dynamics.integrator == Integrator::Heun;
         match (e.propulsion, e.rotation, e.thermal, heun) {
-            (false, _, false, false) => self.steps_with::<false, false, false, false>(steps),
-            (false, _, true, false) => self.steps_with::<false, false, true, false>(steps),
-            (true, false, false, false) => self.steps_with::<true, false, false, false>(steps),
-            (true, false, true, false) => self.steps_with::<true, false, true, false>(steps),
-            (true, true, false, false) => self.steps_with::<true, true, false, false>(steps),
-            (true, true, true, false) => self.steps_with::<true, true, true, false>(steps),
-            (false, _, false, true) => self.steps_with::<false, false, false, true>(steps),
-            (false, _, true, true) => self.steps_with::<false, false, true, true>(steps),
-            (true, false, false, true) => self.steps_with::<true, false, false, true>(steps),
-            (true, false, true, true) => self.steps_with::<true, false, true, true>(steps),
-            (true, true, false, true) => self.steps_with::<true, true, false, true>(steps),
-            (true, true, true, true) => self.steps_with::<true, true, true, true>(steps),
+            (false, _, false, false) => self.steps_with::<false, false, false, false>(steps, team),
+            (false, _, true, false) => self.steps_with::<false, false, true, false>(steps, team),
+            (true, false, false, false) => {
+                self.steps_with::<true, false, false, false>(steps, team)
+            }
+            (true, false, true, false) => self.steps_with::<true, false, true, false>(steps, team),
+            (true, true, false, false) => self.steps_with::<true, true, false, false>(steps, team),
+            (true, true, true, false) => self.steps_with::<true, true, true, false>(steps, team),
+            (false, _, false, true) => self.steps_with::<false, false, false, true>(steps, team),
+            (false, _, true, true) => self.steps_with::<false, false, true, true>(steps, team),
+            (true, false, false, true) => self.steps_with::<true, false, false, true>(steps, team),
+            (true, false, true, true) => self.steps_with::<true, false, true, true>(steps, team),
+            (true, true, false, true) => self.steps_with::<true, true, false, true>(steps, team),
+            (true, true, true, true) => self.steps_with::<true, true, true, true>(steps, team),
         }
     }
 
     fn steps_with<const PROP: bool, const ROT: bool, const THERMAL: bool, const HEUN: bool>(
         &mut self,
         steps: u64,
+        team: Team<'_>,
     ) -> Result<(), SimError> {
         let n_vertices = self.mesh.vertex_count();
         let s = &mut self.scratch;
@@ -458,20 +467,38 @@ impl Simulation {
         let kick_scale = (2.0 * self.dynamics.temperature * dt).sqrt();
         let turn_scale = (2.0 * self.dynamics.rotational_diffusion * dt).sqrt();
         let t1_threshold = self.dynamics.t1.threshold;
-        let threads = self.dynamics.threads;
         for _ in 0..steps {
             // The kernel also finds the short edges; in the rare step that
             // has a T1, the forces are computed again on the new topology.
             // The result is as if T1s were applied first, then forces taken.
-            elastic_forces_finding_short_edges(
-                &self.mesh,
-                &self.dynamics.elasticity,
-                &s.target_perimeter,
-                &mut s.forces,
-                &mut s.kernel,
-                t1_threshold,
-                s.t1.short_edges(),
-            )
+            // The step's noise (kicks, then turns: the stream's order) is
+            // drawn beside the kernel's first pass, on another thread if
+            // the team has one; nothing before its use reads it.
+            let (noise, kicks, turns) = (&mut self.noise, &mut s.kicks, &mut s.turns);
+            let n_cells = self.polarity.len();
+            let draw = move || {
+                if THERMAL {
+                    for k in kicks.iter_mut() {
+                        *k = [kick_scale * noise.normal(), kick_scale * noise.normal()];
+                    }
+                }
+                if ROT {
+                    turns.clear();
+                    turns.extend((0..n_cells).map(|_| turn_scale * noise.normal()));
+                }
+            };
+            team.beside(draw, || {
+                elastic_forces_finding_short_edges(
+                    &self.mesh,
+                    &self.dynamics.elasticity,
+                    &s.target_perimeter,
+                    &mut s.forces,
+                    &mut s.kernel,
+                    team,
+                    t1_threshold,
+                    s.t1.short_edges(),
+                )
+            })
             .map_err(|e| e.at(self.time, self.steps))?;
             if s.t1.found_any() {
                 let outcome = apply_t1s_to_found(
@@ -490,23 +517,16 @@ impl Simulation {
                             &s.target_perimeter,
                             &mut s.forces,
                             s.t1.changed_cells(),
+                            team,
                         )
                         .map_err(|e| e.at(self.time, self.steps))?;
-                }
-            }
-            if THERMAL {
-                for k in s.kicks.iter_mut() {
-                    *k = [
-                        kick_scale * self.noise.normal(),
-                        kick_scale * self.noise.normal(),
-                    ];
                 }
             }
             if PROP {
                 // The active force enters both Heun stages alike (polarities
                 // frozen over the step), so it is added to the first-stage force.
                 let (cells, polarity) = (&self.mesh.vertex_cells, &self.polarity);
-                for_chunks(threads, &mut s.forces, |start, chunk| {
+                team.for_chunks(&mut s.forces, |start, chunk| {
                     for (f, cells) in chunk.iter_mut().zip(&cells[start..]) {
                         let [n0, n1, n2] = cells.map(|c| polarity[c as usize]);
                         f[0] += active_scale * (n0[0] + n1[0] + n2[0]);
@@ -521,7 +541,7 @@ impl Simulation {
                 s.drift.copy_from_slice(&s.forces);
             }
             euler_move::<THERMAL>(
-                threads,
+                team,
                 &mut self.mesh.positions,
                 &s.forces,
                 &s.kicks,
@@ -529,12 +549,12 @@ impl Simulation {
                 &torus,
             );
             if HEUN {
-                s.elastic(&self.mesh, &self.dynamics.elasticity);
+                s.elastic(&self.mesh, &self.dynamics.elasticity, team);
                 // Corrector: r + dt (F(r) + F(r~))/2 + dt f_active + kick. With
                 // drift = F(r) + f_active that is r + dt ((drift + F(r~))/2 + f_active/2).
                 let (cells, polarity) = (&self.mesh.vertex_cells, &self.polarity);
                 let (start, drift, forces, kicks) = (&s.start, &s.drift, &s.forces, &s.kicks);
-                for_chunks(threads, &mut self.mesh.positions, |first, chunk| {
+                team.for_chunks(&mut self.mesh.positions, |first, chunk| {
                     for (k, p) in chunk.iter_mut().enumerate() {
                         let v = first + k;
                         let r = start[v];
@@ -558,12 +578,9 @@ impl Simulation {
             }
             if ROT {
                 // Exact for additive noise: rotate each polarity by its
-                // angle increment, the angles drawn in one batch.
-                s.turns.clear();
-                s.turns
-                    .extend((0..self.polarity.len()).map(|_| turn_scale * self.noise.normal()));
+                // angle increment, the angles drawn in one batch above.
                 let turns = &s.turns;
-                for_chunks(threads, &mut self.polarity, |start, chunk| {
+                team.for_chunks(&mut self.polarity, |start, chunk| {
                     rotate_all(chunk, &turns[start..])
                 });
             }

@@ -13,12 +13,12 @@
 //! per step.
 
 use std::sync::atomic::{AtomicU64, Ordering};
-
-use rayon::prelude::*;
+use std::sync::Mutex;
 
 use super::error::{Invariant, SimError};
 use super::geometry::{Torus, Vec2};
 use super::mesh::Mesh;
+use super::team::Team;
 
 /// The elastic moduli and the optional line tension.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -96,6 +96,7 @@ pub fn elastic_forces(
         target_perimeter,
         forces,
         scratch,
+        Team::SOLO,
         0.0,
         &mut Vec::new(),
     )
@@ -116,13 +117,15 @@ pub fn elastic_forces(
 /// order. The sums are those of a loop over cells that scatters into the
 /// vertices, term by term, so the forces are bitwise those of that loop;
 /// and each pass is a map over independent items, so splitting a pass
-/// into chunks for threads changes no bit.
+/// into chunks for the `team`'s threads changes no bit.
+#[allow(clippy::too_many_arguments)]
 pub fn elastic_forces_finding_short_edges(
     mesh: &Mesh,
     elasticity: &Elasticity,
     target_perimeter: &[f64],
     forces: &mut [Vec2],
     scratch: &mut ForceScratch,
+    team: Team<'_>,
     threshold: f64,
     short_edges: &mut Vec<(u32, u32, u32)>,
 ) -> Result<(), SimError> {
@@ -134,87 +137,66 @@ pub fn elastic_forces_finding_short_edges(
     scratch.edge.resize(t.ends.len(), EdgeGeometry::default());
     scratch.corner.resize(t.from.len(), [0.0; 2]);
     let torus = mesh.torus;
-    let threads = scratch.threads;
     let cells = mesh.cell_count();
-    // The shortest edge of each chunk: the list is built, in order, only
-    // in the rare step that has one below the threshold.
+    // The shortest edge: the list of short ones is built only in a step
+    // that has one below the threshold.
     let shortest = AtomicU64::new(f64::INFINITY.to_bits());
-    for_chunks(threads, &mut scratch.edge, |start, out| {
+    team.for_chunks(&mut scratch.edge, |start, out| {
         let min = edge_pass(t, &mesh.positions, &torus, out, start);
         // Lengths are >= 0, whose bits order as the numbers do.
         shortest.fetch_min(min.to_bits(), Ordering::Relaxed);
     });
-    if f64::from_bits(shortest.into_inner()) < threshold {
-        for c in 0..cells {
-            let lo = t.first[c] as usize;
-            let m = t.len[c] as usize;
-            for h in lo..lo + m {
-                if t.sign[h] > 0.0 && scratch.edge[t.edge[h] as usize].len < threshold {
-                    let b = t.from[if h + 1 == lo + m { lo } else { h + 1 }];
-                    short_edges.push((t.from[h], b, c as u32));
-                }
-            }
-        }
-    }
     let coefs = Coefficients {
         two_la: 2.0 * elasticity.lambda_a,
         two_lp: 2.0 * elasticity.lambda_p,
         target_area: &mesh.target_area,
         target_perimeter,
     };
+    // At large N most steps have a short edge somewhere, so the cell pass
+    // lists them, each range its own, joined in cell order (the order a
+    // single scan would give: it is the order the T1s are tried in).
+    let scan = f64::from_bits(shortest.into_inner()) < threshold;
+    let found = Mutex::new(Vec::new());
     let edges = &scratch.edge;
-    by_cells(t, threads, cells, &mut scratch.corner, |range, out| {
+    let slots_end = |c: usize| t.first[c] as usize;
+    team.by_ranges(cells, &mut scratch.corner, slots_end, |range, out| {
+        if scan {
+            let mine = short_edges_of(t, edges, threshold, range.clone());
+            if !mine.is_empty() {
+                let mut found = found.lock().expect("the short edges' lock");
+                found.push((range.start, mine));
+            }
+        }
         cell_pass(t, edges, &coefs, out, range)
     });
+    let mut found = found.into_inner().expect("the short edges' lock");
+    found.sort_unstable_by_key(|(start, _)| *start);
+    short_edges.extend(found.into_iter().flat_map(|(_, mine)| mine));
     let corner = &scratch.corner;
-    for_chunks(threads, forces, |start, out| {
-        vertex_pass(t, corner, out, start)
-    });
+    team.for_chunks(forces, |start, out| vertex_pass(t, corner, out, start));
     Ok(())
 }
 
-/// `f(cells, slots)` over whole cells: split into `threads` chunks of
-/// cells (each with its stretch of `data`, one entry per slot) on the
-/// current rayon pool when `threads > 1`, else once over all.
-fn by_cells<T: Send>(
+/// The edges of `cells` shorter than `threshold`, each once (from the
+/// cell whose half-edge runs along it), as (from, to, cell) in cell order.
+fn short_edges_of(
     t: &Topology,
-    threads: usize,
-    cells: usize,
-    data: &mut [T],
-    f: impl Fn(std::ops::Range<usize>, &mut [T]) + Sync,
-) {
-    if threads <= 1 || cells < 2 * threads {
-        return f(0..cells, data);
+    edges: &[EdgeGeometry],
+    threshold: f64,
+    cells: std::ops::Range<usize>,
+) -> Vec<(u32, u32, u32)> {
+    let mut short = Vec::new();
+    for c in cells {
+        let lo = t.first[c] as usize;
+        let m = t.len[c] as usize;
+        for h in lo..lo + m {
+            if t.sign[h] > 0.0 && edges[t.edge[h] as usize].len < threshold {
+                let b = t.from[if h + 1 == lo + m { lo } else { h + 1 }];
+                short.push((t.from[h], b, c as u32));
+            }
+        }
     }
-    let per = cells.div_ceil(threads);
-    let mut parts = Vec::with_capacity(threads);
-    let mut rest = data;
-    for lo in (0..cells).step_by(per) {
-        let range = lo..(lo + per).min(cells);
-        let (part, tail) = rest.split_at_mut(t.slots(&range).len());
-        parts.push((range, part));
-        rest = tail;
-    }
-    parts.into_par_iter().for_each(|(range, out)| f(range, out));
-}
-
-/// `f(start, chunk)` over `data`: split into `threads` chunks (of even
-/// length) on the current rayon pool when `threads > 1`, else once over
-/// the whole. Each item is computed on its own, so the split changes no
-/// bit; the pool running the job lends the threads.
-pub(crate) fn for_chunks<T: Send>(
-    threads: usize,
-    data: &mut [T],
-    f: impl Fn(usize, &mut [T]) + Sync,
-) {
-    if threads > 1 && data.len() >= 2 * threads {
-        let per = data.len().div_ceil(threads).next_multiple_of(2);
-        data.par_chunks_mut(per)
-            .enumerate()
-            .for_each(|(i, chunk)| f(i * per, chunk));
-    } else {
-        f(0, data);
-    }
+    short
 }
 
 /// The mesh's topology as flat arrays, in cell order. Cell `c`'s
@@ -553,16 +535,9 @@ pub struct ForceScratch {
     topology: Option<Topology>,
     edge: Vec<EdgeGeometry>,
     corner: Vec<Vec2>,
-    /// Threads the passes may use (0 or 1: none).
-    threads: usize,
 }
 
 impl ForceScratch {
-    /// The passes split over `threads` from now on (see [`for_chunks`]).
-    pub fn set_threads(&mut self, threads: usize) {
-        self.threads = threads;
-    }
-
     /// T1s changed the vertex lists (and moved the vertices) of `changed`:
     /// the copy of the topology is patched there, and `forces` (those of
     /// the mesh before the T1s) made those of the mesh now. Only the
@@ -576,6 +551,7 @@ impl ForceScratch {
         target_perimeter: &[f64],
         forces: &mut [Vec2],
         changed: &[u32],
+        team: Team<'_>,
     ) -> Result<(), SimError> {
         // A cell in two flips is listed twice: patched and computed once.
         let mut cells: Vec<usize> = changed.iter().map(|&c| c as usize).collect();
@@ -592,6 +568,7 @@ impl ForceScratch {
                 target_perimeter,
                 forces,
                 self,
+                team,
                 0.0,
                 &mut Vec::new(),
             );

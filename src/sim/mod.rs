@@ -12,6 +12,7 @@ pub mod observe;
 pub mod rng;
 pub mod snapshot;
 pub mod t1;
+pub mod team;
 pub mod voronoi;
 
 pub use dynamics::{Dynamics, Effects, Integrator, SimState, Simulation};

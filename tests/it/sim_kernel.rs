@@ -1,10 +1,12 @@
 //! The step's fast paths against what they replace: the rotational noise
-//! in distribution, one trajectory on several threads bit for bit, and a
+//! in distribution, one trajectory on several threads bit for bit (and
+//! the team of threads it runs on, when its members cannot start or panic), and a
 //! state point's tau and chi4 peak against those the per-cell force loop
 //! measured (the stored tables of `docs/paper-small`), with other seeds.
 
 use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
 use avmfss::job::{run_job, JobResult, JobSpec};
+use avmfss::sim::team::Team;
 use rayon::prelude::*;
 
 use crate::helpers::simulation;
@@ -87,6 +89,100 @@ fn one_trajectory_on_several_threads_is_the_same_bit_for_bit() {
             );
         }
     }
+}
+
+/// A pass's result, computed by whoever claims each chunk.
+fn squares_on(team: Team<'_>, len: usize) -> Vec<u64> {
+    let mut out = vec![0u64; len];
+    team.for_chunks(&mut out, |start, chunk| {
+        for (k, x) in chunk.iter_mut().enumerate() {
+            *x = ((start + k) as u64).pow(2);
+        }
+    });
+    out
+}
+
+#[test]
+fn a_team_whose_members_never_start_still_finishes_alone() {
+    // A pool of one thread, busy with this very job: the members wait in
+    // its queue until the job is over, and the job does every chunk.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let expected: Vec<u64> = (0..10_000u64).map(|i| i * i).collect();
+    let (got, side_runs) = pool.install(|| {
+        Team::with(4, |team| {
+            let runs = std::sync::atomic::AtomicUsize::new(0);
+            let got = team.beside(
+                || {
+                    runs.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                },
+                || {
+                    (0..20)
+                        .map(|_| squares_on(team, 10_000))
+                        .collect::<Vec<_>>()
+                },
+            );
+            (got, runs.into_inner())
+        })
+    });
+    assert!(got.iter().all(|g| *g == expected));
+    assert_eq!(side_runs, 1, "the side task runs once");
+}
+
+#[test]
+fn a_team_runs_the_side_task_once_whether_or_not_a_pass_takes_it() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(3)
+        .build()
+        .unwrap();
+    for threads in [1, 2, 3] {
+        for passes in [0, 1, 3] {
+            let (runs, got) = pool.install(|| {
+                Team::with(threads, |team| {
+                    let mut runs = 0;
+                    let got = team.beside(
+                        || runs += 1,
+                        || {
+                            (0..passes)
+                                .map(|_| squares_on(team, 5_000))
+                                .collect::<Vec<_>>()
+                        },
+                    );
+                    (runs, got)
+                })
+            });
+            assert_eq!(runs, 1, "{threads} threads, {passes} passes");
+            assert!(got.iter().all(|g| *g == squares_on(Team::SOLO, 5_000)));
+        }
+    }
+}
+
+#[test]
+fn a_panic_in_a_members_chunk_fails_the_job_not_the_process() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    for _ in 0..20 {
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            pool.install(|| {
+                Team::with(2, |team| {
+                    let mut data = vec![0u8; 100_000];
+                    team.for_chunks(&mut data, |start, chunk| {
+                        // Every chunk but the first panics, so a member
+                        // (when it starts) and the job's thread both do.
+                        assert!(start == 0, "chunk at {start} breaks");
+                        chunk.fill(1);
+                    });
+                })
+            })
+        }));
+        assert!(outcome.is_err(), "the panic reaches the job's thread");
+    }
+    // The pool still works: nothing was left spinning on it.
+    assert_eq!(pool.install(|| squares_on(Team::SOLO, 3)), vec![0, 1, 4]);
 }
 
 /// tau and the chi4 peak of a state point, with their seed-bootstrap errors.
