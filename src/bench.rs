@@ -203,12 +203,12 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
         ("shape index only", only(false, false, true)),
     ] {
         let mut sim = warm.clone();
-        let mut sampler = Sampler::new(plan.clone(), &sim.mesh);
+        let mut sampler = Sampler::new(plan.clone(), &mut sim)?;
         let samples_per_repeat = per_repeat.div_ceil(plan.steps_per_sample).max(1);
         let seconds = median_seconds(|| {
             for _ in 0..samples_per_repeat {
                 sim.run_steps(plan.steps_per_sample)?;
-                sampler.sample(&sim.mesh);
+                sampler.sample(&mut sim)?;
             }
             Ok::<_, SimError>(())
         })?;
@@ -371,14 +371,20 @@ impl fmt::Display for BenchReport {
                 t1s(t)
             )?;
         }
-        writeln!(f, "parts alone:")?;
+        // The parts run on one thread: their shares are of the full step
+        // on one thread.
+        let one = self
+            .one_thread
+            .as_ref()
+            .map_or(full, |t| t.ns_per_vertex_step);
+        writeln!(f, "parts alone (one thread):")?;
         for t in &self.parts {
             writeln!(
                 f,
                 "  {:<50} {:>14.2} {:>7.1}%",
                 t.label,
                 t.ns_per_vertex_step,
-                100.0 * t.ns_per_vertex_step / full
+                100.0 * t.ns_per_vertex_step / one
             )?;
         }
         write!(f, "ns_per_vertex_step: {full:.3}")

@@ -287,7 +287,10 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
     let sampling = plan.fs || plan.msd || plan.shape;
     let equilibrated = (control.keep_final && sampler.is_none())
         .then(|| checkpoint(&sim, equil_steps, t1_equil, 0, None, None));
-    let mut sampler = sampler.unwrap_or_else(|| Sampler::new(plan.clone(), &sim.mesh));
+    let mut sampler = match sampler {
+        Some(s) => s,
+        None => Sampler::new(plan.clone(), &mut sim)?,
+    };
     // Every run goes sample by sample, sampled or not: the stretches change
     // nothing (invariants are checked by the step count), and a pause can
     // come at any of them.
@@ -321,7 +324,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         }
         sim.run_steps(steps_per_sample)?;
         if sampling {
-            sampler.sample(&sim.mesh);
+            sampler.sample(&mut sim)?;
         }
         if let Some(t) = &mut tracker {
             t.observe(&sim.mesh);

@@ -10,7 +10,7 @@
 //! buffers, which can be dropped and rebuilt at any step.
 
 use super::error::{Invariant, SimError};
-use super::forces::{elastic_forces_finding_short_edges, Elasticity, ForceScratch};
+use super::forces::{elastic_forces_finding_short_edges, CellShape, Elasticity, ForceScratch};
 use super::geometry::{Torus, Vec2};
 use super::mesh::Mesh;
 use super::rng::RandomStream;
@@ -210,6 +210,7 @@ impl StepScratch {
             team,
             0.0,
             &mut Vec::new(),
+            None,
         )
         .expect("a mesh that passed its invariant check has a topology");
     }
@@ -250,6 +251,12 @@ struct StepScratch {
     turns: Vec<f64>,
     kernel: ForceScratch,
     t1: T1Scratch,
+    /// The cells' shapes of the last [`Simulation::cell_shapes`].
+    shapes: Vec<CellShape>,
+    /// Whether that call left the kernel's output (forces, short edges)
+    /// for the next step, and the positions it is of.
+    ready: bool,
+    ready_at: Vec<Vec2>,
 }
 
 /// A trajectory's whole state but its dynamics (which the job's spec
@@ -369,6 +376,7 @@ impl Simulation {
             self.polarity = random_polarities(self.mesh.cell_count(), &mut self.noise);
         }
         self.scratch.target_perimeter = dynamics.elasticity.effective_target_perimeters(&self.mesh);
+        self.scratch.ready = false;
         self.dynamics = dynamics;
         Ok(())
     }
@@ -397,6 +405,35 @@ impl Simulation {
             }
         }
         Ok(())
+    }
+
+    /// Every cell's area, perimeter and centroid now, with the mesh they
+    /// are of. They come from the force kernel's own cell pass, run here
+    /// for the next step (which then skips it): a sample costs the
+    /// centroid sums, not a pass of its own.
+    pub fn cell_shapes(&mut self) -> Result<(&Mesh, &[CellShape]), SimError> {
+        let s = &mut self.scratch;
+        s.forces.resize(self.mesh.vertex_count(), [0.0; 2]);
+        let (mesh, dynamics) = (&self.mesh, &self.dynamics);
+        Team::with(dynamics.threads, |team| {
+            elastic_forces_finding_short_edges(
+                mesh,
+                &dynamics.elasticity,
+                &s.target_perimeter,
+                &mut s.forces,
+                &mut s.kernel,
+                team,
+                dynamics.t1.threshold,
+                s.t1.short_edges(),
+                Some(&mut s.shapes),
+            )
+        })
+        .map_err(|e| e.at(self.time, self.steps))?;
+        // Kept to tell whether the mesh moved before the next step (the
+        // caller may move it: `mesh` is public).
+        s.ready_at.clone_from(&self.mesh.positions);
+        s.ready = true;
+        Ok((&self.mesh, &s.shapes))
     }
 
     /// Checks all invariants now.
@@ -467,6 +504,7 @@ impl Simulation {
         let kick_scale = (2.0 * self.dynamics.temperature * dt).sqrt();
         let turn_scale = (2.0 * self.dynamics.rotational_diffusion * dt).sqrt();
         let t1_threshold = self.dynamics.t1.threshold;
+        let mut ready = std::mem::take(&mut s.ready) && s.ready_at == self.mesh.positions;
         for _ in 0..steps {
             // The kernel also finds the short edges; in the rare step that
             // has a T1, the forces are computed again on the new topology.
@@ -476,7 +514,7 @@ impl Simulation {
             // the team has one; nothing before its use reads it.
             let (noise, kicks, turns) = (&mut self.noise, &mut s.kicks, &mut s.turns);
             let n_cells = self.polarity.len();
-            let draw = move || {
+            let mut draw = move || {
                 if THERMAL {
                     for k in kicks.iter_mut() {
                         *k = [kick_scale * noise.normal(), kick_scale * noise.normal()];
@@ -487,19 +525,26 @@ impl Simulation {
                     turns.extend((0..n_cells).map(|_| turn_scale * noise.normal()));
                 }
             };
-            team.beside(draw, || {
-                elastic_forces_finding_short_edges(
-                    &self.mesh,
-                    &self.dynamics.elasticity,
-                    &s.target_perimeter,
-                    &mut s.forces,
-                    &mut s.kernel,
-                    team,
-                    t1_threshold,
-                    s.t1.short_edges(),
-                )
-            })
-            .map_err(|e| e.at(self.time, self.steps))?;
+            if ready {
+                // The kernel ran at these very positions for a sample.
+                ready = false;
+                draw();
+            } else {
+                team.beside(draw, || {
+                    elastic_forces_finding_short_edges(
+                        &self.mesh,
+                        &self.dynamics.elasticity,
+                        &s.target_perimeter,
+                        &mut s.forces,
+                        &mut s.kernel,
+                        team,
+                        t1_threshold,
+                        s.t1.short_edges(),
+                        None,
+                    )
+                })
+                .map_err(|e| e.at(self.time, self.steps))?;
+            }
             if s.t1.found_any() {
                 let outcome = apply_t1s_to_found(
                     &mut self.mesh,

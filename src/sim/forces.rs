@@ -99,8 +99,18 @@ pub fn elastic_forces(
         Team::SOLO,
         0.0,
         &mut Vec::new(),
+        None,
     )
     .expect("a mesh that passed its invariant check has a topology");
+}
+
+/// A cell's area, perimeter and wrapped area-weighted centroid, as the
+/// kernel's cell pass measures them (for the sampler).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CellShape {
+    pub area: f64,
+    pub perimeter: f64,
+    pub centroid: Vec2,
 }
 
 /// [`elastic_forces`], and on the way every edge shorter than `threshold`
@@ -128,6 +138,7 @@ pub fn elastic_forces_finding_short_edges(
     team: Team<'_>,
     threshold: f64,
     short_edges: &mut Vec<(u32, u32, u32)>,
+    shapes: Option<&mut Vec<CellShape>>,
 ) -> Result<(), SimError> {
     short_edges.clear();
     if scratch.topology.is_none() {
@@ -159,7 +170,8 @@ pub fn elastic_forces_finding_short_edges(
     let found = Mutex::new(Vec::new());
     let edges = &scratch.edge;
     let slots_end = |c: usize| t.first[c] as usize;
-    team.by_ranges(cells, &mut scratch.corner, slots_end, |range, out| {
+    let positions = &mesh.positions;
+    let short_edges_in = |range: &std::ops::Range<usize>| {
         if scan {
             let mine = short_edges_of(t, edges, threshold, range.clone());
             if !mine.is_empty() {
@@ -167,8 +179,32 @@ pub fn elastic_forces_finding_short_edges(
                 found.push((range.start, mine));
             }
         }
-        cell_pass(t, edges, &coefs, out, range)
-    });
+    };
+    match shapes {
+        None => team.by_ranges(
+            cells,
+            &mut scratch.corner,
+            slots_end,
+            &mut [] as &mut [CellShape],
+            |range, out, _| {
+                short_edges_in(&range);
+                cell_pass::<false>(t, edges, &coefs, out, range, positions, &torus, &mut [])
+            },
+        ),
+        Some(shapes) => {
+            shapes.resize(cells, CellShape::default());
+            team.by_ranges(
+                cells,
+                &mut scratch.corner,
+                slots_end,
+                shapes,
+                |range, out, own| {
+                    short_edges_in(&range);
+                    cell_pass::<true>(t, edges, &coefs, out, range, positions, &torus, own)
+                },
+            )
+        }
+    }
     let mut found = found.into_inner().expect("the short edges' lock");
     found.sort_unstable_by_key(|(start, _)| *start);
     short_edges.extend(found.into_iter().flat_map(|(_, mine)| mine));
@@ -470,14 +506,22 @@ fn lengths_and_inverses(squares: [f64; 2]) -> ([f64; 2], [f64; 2]) {
 ///   dA/dr_k = 1/2 ((d_{k-1} + d_k).y, -(d_{k-1} + d_k).x),
 ///   dP/dr_k = u_{k-1} - u_k,
 /// and each corner's term goes to `out`, whose first entry is the first
-/// half-edge of `cells.start`.
-fn cell_pass(
+/// half-edge of `cells.start`. With `SHAPES`, each cell's area, perimeter
+/// and centroid go to `shapes` too (one entry per cell of `cells`): the
+/// centroid's sums ride on the area's, `sum (2 r_k + d_k) (r_k x d_k) / 6A`
+/// over the chained corners `r_k` (from the cell's first corner).
+#[allow(clippy::too_many_arguments)]
+fn cell_pass<const SHAPES: bool>(
     t: &Topology,
     edges: &[EdgeGeometry],
     k: &Coefficients<'_>,
     out: &mut [Vec2],
     cells: std::ops::Range<usize>,
+    positions: &[Vec2],
+    torus: &Torus,
+    shapes: &mut [CellShape],
 ) {
+    let first_cell = cells.start;
     let base = t.first[cells.start] as usize;
     // The half-edge `h` as a vector of its own cell.
     let half = |h: usize| {
@@ -495,11 +539,27 @@ fn cell_pass(
         let mut twice_area = 0.0;
         let mut perimeter = 0.0;
         let mut at = [0.0, 0.0];
+        let (mut cx, mut cy) = (0.0, 0.0);
         for h in lo..hi {
             let (d, len, _) = half(h);
-            twice_area += at[0] * d[1] - at[1] * d[0];
+            let cross = at[0] * d[1] - at[1] * d[0];
+            twice_area += cross;
+            if SHAPES {
+                cx += (2.0 * at[0] + d[0]) * cross;
+                cy += (2.0 * at[1] + d[1]) * cross;
+            }
             at = [at[0] + d[0], at[1] + d[1]];
             perimeter += len;
+        }
+        if SHAPES {
+            let area = 0.5 * twice_area;
+            let origin = positions[t.from[lo] as usize];
+            shapes[c - first_cell] = CellShape {
+                area,
+                perimeter,
+                centroid: torus
+                    .wrap_point([origin[0] + cx / (6.0 * area), origin[1] + cy / (6.0 * area)]),
+            };
         }
         let half_coef_a = 0.5 * k.two_la * (0.5 * twice_area - k.target_area[c]);
         let coef_p = k.two_lp * (perimeter - k.target_perimeter[c]);
@@ -571,6 +631,7 @@ impl ForceScratch {
                 team,
                 0.0,
                 &mut Vec::new(),
+                None,
             );
         }
         let t = self.topology.as_ref().expect("patched above");
@@ -591,7 +652,17 @@ impl ForceScratch {
         for &c in &cells {
             let one = c..c + 1;
             let slots = t.slots(&one);
-            cell_pass(t, &self.edge, &coefs, &mut self.corner[slots], one);
+            let (positions, torus) = (&mesh.positions, &mesh.torus);
+            cell_pass::<false>(
+                t,
+                &self.edge,
+                &coefs,
+                &mut self.corner[slots],
+                one,
+                positions,
+                torus,
+                &mut [],
+            );
         }
         for &c in &cells {
             for &v in &mesh.cells[c] {

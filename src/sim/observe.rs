@@ -23,6 +23,8 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
+use super::dynamics::Simulation;
+use super::error::SimError;
 use super::geometry::Vec2;
 use super::mesh::{CellType, Mesh};
 
@@ -156,13 +158,13 @@ pub struct Sampler {
     sample: u64,
     shape_sum: f64,
     shape_samples: u64,
-    #[serde(skip)]
-    local: Vec<Vec2>,
 }
 
 impl Sampler {
-    /// Starts sampling; the current mesh is sample 0 (and the first origin).
-    pub fn new(plan: SamplingPlan, mesh: &Mesh) -> Self {
+    /// Starts sampling; the current state is sample 0 (and the first
+    /// origin).
+    pub fn new(plan: SamplingPlan, sim: &mut Simulation) -> Result<Self, SimError> {
+        let mesh = &sim.mesh;
         let alpha: Vec<bool> = mesh
             .cell_type
             .iter()
@@ -184,16 +186,15 @@ impl Sampler {
             sample: 0,
             shape_sum: 0.0,
             shape_samples: 0,
-            local: Vec::new(),
         };
-        sampler.measure(mesh, true);
-        sampler
+        sampler.measure(sim, true)?;
+        Ok(sampler)
     }
 
     /// Records the next sample (`steps_per_sample` steps after the last).
-    pub fn sample(&mut self, mesh: &Mesh) {
+    pub fn sample(&mut self, sim: &mut Simulation) -> Result<(), SimError> {
         self.sample += 1;
-        self.measure(mesh, false);
+        self.measure(sim, false)
     }
 
     pub fn finish(self) -> Observations {
@@ -208,16 +209,19 @@ impl Sampler {
         }
     }
 
-    fn measure(&mut self, mesh: &Mesh, first: bool) {
+    fn measure(&mut self, sim: &mut Simulation, first: bool) -> Result<(), SimError> {
         let track = self.plan.fs || self.plan.msd;
         if !track && !self.plan.shape {
-            return;
+            return Ok(());
         }
+        // The shapes come from the force kernel, which then skips its pass
+        // at the next step.
+        let (mesh, shapes) = sim.cell_shapes()?;
         let torus = mesh.torus;
         let mut shape_sum = 0.0;
-        for c in 0..mesh.cell_count() {
-            let (area, perimeter, centroid) = mesh.cell_geometry(c, &mut self.local);
-            shape_sum += perimeter / area.sqrt();
+        for (c, shape) in shapes.iter().enumerate() {
+            let centroid = shape.centroid;
+            shape_sum += shape.perimeter / shape.area.sqrt();
             if track {
                 if first {
                     self.unwrapped[c] = centroid;
@@ -233,7 +237,7 @@ impl Sampler {
             self.shape_samples += 1;
         }
         if !track {
-            return;
+            return Ok(());
         }
         let n = mesh.cell_count() as f64;
         let (sx, sy) = self
@@ -277,6 +281,7 @@ impl Sampler {
         {
             self.origins.pop_front();
         }
+        Ok(())
     }
 
     /// `Fs~` of the alpha cells and the MSD of all cells, between origin `o`

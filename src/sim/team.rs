@@ -22,18 +22,29 @@
 
 #![allow(unsafe_code)]
 
+use std::any::Any;
+use std::marker::PhantomData;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, MutexGuard};
 
 /// The threads one trajectory runs on, lent for one call (see
 /// [`Team::with`]); [`Team::SOLO`] runs everything on the calling thread.
+///
+/// Neither `Send` nor `Sync`: only the thread that made the team hands it
+/// passes, so a chunk cannot start a pass of its own (the protocol has
+/// one pass at a time).
 #[derive(Clone, Copy)]
 pub struct Team<'a> {
     crew: Option<&'a Crew>,
+    job_thread_only: PhantomData<*const ()>,
 }
 
 /// A pass's chunk, taken by the member that claims it.
 type Part<P> = Mutex<Option<P>>;
+
+/// A chunk of [`Team::by_ranges`]: its items, their stretch of the data and
+/// their own entries.
+type Stretch<'d, T, U> = (std::ops::Range<usize>, &'d mut [T], &'d mut [U]);
 
 /// Chunks per member in a pass: more than one, so that a member that
 /// starts late or is preempted leaves its share to the others.
@@ -44,7 +55,10 @@ const MIN_CHUNK: usize = 256;
 
 impl<'a> Team<'a> {
     /// No other threads: every pass runs whole on the calling thread.
-    pub const SOLO: Team<'static> = Team { crew: None };
+    pub const SOLO: Team<'static> = Team {
+        crew: None,
+        job_thread_only: PhantomData,
+    };
 
     /// Runs `f` with a team of `threads`: itself and `threads - 1` members
     /// spawned on the current rayon pool, which spin until `f` returns.
@@ -64,7 +78,7 @@ impl<'a> Team<'a> {
             phase: Mutex::new(Phase::default()),
             side: Mutex::new(None),
             stop: AtomicBool::new(false),
-            panicked: AtomicBool::new(false),
+            panic: Mutex::new(None),
         });
         for _ in 1..threads {
             let member = crew.clone();
@@ -78,14 +92,18 @@ impl<'a> Team<'a> {
             }
         }
         let _stop = Stop(&crew);
-        f(Team { crew: Some(&crew) })
+        f(Team {
+            crew: Some(&crew),
+            job_thread_only: PhantomData,
+        })
     }
 
     /// Runs `side` beside `main`: as one more chunk of the first pass
     /// `main` hands the team, so a serial task (the noise draws) overlaps
     /// a parallel pass instead of adding to the step; on the calling
-    /// thread first if `main` hands out no pass. `side` must not touch
-    /// what `main` does (the borrows see to it).
+    /// thread (before `main` on a solo team, after it otherwise) if
+    /// `main` hands out no pass. `side` must not touch what `main` does
+    /// (the borrows see to it).
     pub fn beside<R>(&self, side: impl FnOnce() + Send, main: impl FnOnce() -> R) -> R {
         let Some(crew) = self.crew else {
             side();
@@ -93,17 +111,24 @@ impl<'a> Team<'a> {
         };
         let once = Mutex::new(Some(side));
         let call = |_: usize| {
-            let side = once.lock().expect("the side task's lock").take();
+            let side = lock(&once).take();
             if let Some(side) = side {
                 side()
             }
         };
-        *crew.side.lock().expect("the side lock") = Some(Work::erase(&call));
+        // The erased pointer leaves the slot before `call` is dropped, on
+        // every way out (a panic of `main` included): a pass that took it
+        // has run it before it returned.
+        struct Clear<'c>(&'c Crew);
+        impl Drop for Clear<'_> {
+            fn drop(&mut self) {
+                lock(&self.0.side).take();
+            }
+        }
+        *lock(&crew.side) = Some(Work::erase(&call));
+        let clear = Clear(crew);
         let r = main();
-        // SAFETY of the erased pointer: a pass takes it from the slot and
-        // has run it before it returns; here it leaves the slot before
-        // `call` goes out of scope.
-        crew.side.lock().expect("the side lock").take();
+        drop(clear);
         call(0);
         r
     }
@@ -135,42 +160,57 @@ impl<'a> Team<'a> {
         });
     }
 
-    /// `f(items, stretch)` over `0..items` in ranges run by the team, where
-    /// `data` holds a stretch per item: `ends(r)` is the end in `data` of
-    /// the range `0..r`'s stretches (used for the cells' slots).
-    pub fn by_ranges<T: Send>(
+    /// `f(range, stretch, own)` over `0..items` in ranges run by the team,
+    /// where `data` holds a stretch per item, `ends(r)` being the end in
+    /// `data` of the range `0..r`'s stretches (the cells' slots), and `own`
+    /// is the range's part of `per_item` (one entry per item, or none).
+    pub fn by_ranges<T: Send, U: Send>(
         &self,
         items: usize,
         data: &mut [T],
         ends: impl Fn(usize) -> usize,
-        f: impl Fn(std::ops::Range<usize>, &mut [T]) + Sync,
+        per_item: &mut [U],
+        f: impl Fn(std::ops::Range<usize>, &mut [T], &mut [U]) + Sync,
     ) {
+        assert!(per_item.is_empty() || per_item.len() == items);
         let chunks = self.chunks(items);
         let Some(crew) = self.crew.filter(|_| chunks > 1) else {
-            return f(0..items, data);
+            return f(0..items, data, per_item);
         };
         let per = items.div_ceil(chunks);
-        let mut parts: Vec<Part<(std::ops::Range<usize>, &mut [T])>> = Vec::new();
+        let mut parts: Vec<Part<Stretch<'_, T, U>>> = Vec::new();
         let (mut rest, mut at) = (data, 0);
+        let mut own_rest = per_item;
         for lo in (0..items).step_by(per) {
             let hi = (lo + per).min(items);
-            let (part, tail) = rest.split_at_mut(ends(hi) - at);
-            parts.push(Mutex::new(Some((lo..hi, part))));
-            (rest, at) = (tail, ends(hi));
+            // The last range takes all that is left, as an unsplit call would.
+            let cut = if hi == items {
+                rest.len()
+            } else {
+                ends(hi) - at
+            };
+            let (part, tail) = rest.split_at_mut(cut);
+            let (own, own_tail) =
+                own_rest.split_at_mut(if own_rest.is_empty() { 0 } else { hi - lo });
+            parts.push(Mutex::new(Some((lo..hi, part, own))));
+            (rest, at, own_rest) = (tail, ends(hi), own_tail);
         }
         crew.run(parts.len(), &|i| {
-            let (range, stretch) = take(&parts[i]);
-            f(range, stretch)
+            let (range, stretch, own) = take(&parts[i]);
+            f(range, stretch, own)
         });
     }
 }
 
 /// The chunk a member claimed (each is claimed once).
 fn take<P>(part: &Part<P>) -> P {
-    part.lock()
-        .expect("a chunk's lock is held only to take it")
-        .take()
-        .expect("each chunk is claimed once")
+    lock(part).take().expect("each chunk is claimed once")
+}
+
+/// A lock of the team's, whose data stays whole even if a holder panicked
+/// (each is held only to read or swap a value), so poisoning is ignored.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// What the members share.
@@ -185,7 +225,9 @@ struct Crew {
     /// [`Team::beside`]); only the job's thread touches it.
     side: Mutex<Option<Work>>,
     stop: AtomicBool,
-    panicked: AtomicBool,
+    /// What a member's chunk panicked with, raised again on the job's
+    /// thread at the end of the pass.
+    panic: Mutex<Option<Box<dyn Any + Send>>>,
 }
 
 /// The current pass: its number, its chunk count and its work, with the
@@ -242,15 +284,12 @@ fn pause(spins: &mut u32) {
     }
 }
 
-/// Counts a claimed chunk done when it ends, even by a panic (so the job's
-/// thread never waits forever; it panics in turn).
+/// Counts a chunk of the job's thread done when it ends, even by a panic
+/// (the members are then waited for before the panic goes on).
 struct Finish<'c>(&'c Crew);
 
 impl Drop for Finish<'_> {
     fn drop(&mut self) {
-        if std::thread::panicking() {
-            self.0.panicked.store(true, Ordering::Release);
-        }
         self.0.done.fetch_add(1, Ordering::Release);
     }
 }
@@ -259,7 +298,8 @@ impl Crew {
     /// Runs `work(0..chunks)` on the team and returns when all are done,
     /// with the side task, if one waits, as chunk 0 (claimed first).
     fn run(&self, chunks: usize, work: &(dyn Fn(usize) + Sync)) {
-        match self.side.lock().expect("the side lock").take() {
+        let side = lock(&self.side).take();
+        match side {
             Some(side) => self.run_all(chunks + 1, &|i| match i {
                 // SAFETY: `Team::beside` keeps the side task alive until
                 // it has taken it back from the slot or this pass is done.
@@ -272,7 +312,7 @@ impl Crew {
 
     fn run_all(&self, chunks: usize, work: &(dyn Fn(usize) + Sync)) {
         let number = {
-            let mut phase = self.phase.lock().expect("the phase lock");
+            let mut phase = lock(&self.phase);
             // `work` outlives this call, and a member calls it only after
             // claiming one of this pass's chunks, which this call waits
             // for (`done`) before it returns; a member that read this pass
@@ -310,8 +350,9 @@ impl Crew {
         if let Err(panic) = own {
             std::panic::resume_unwind(panic);
         }
-        if self.panicked.load(Ordering::Acquire) {
-            panic!("a thread of the simulation's team panicked");
+        let member = lock(&self.panic).take();
+        if let Some(panic) = member {
+            std::panic::resume_unwind(panic);
         }
     }
 
@@ -339,7 +380,9 @@ impl Crew {
 
     /// A member: claims chunks of each new pass until the team stops.
     fn serve(&self) {
-        let mut seen = (self.state.load(Ordering::Acquire) >> 32) as u32;
+        // Pass numbers start at 1: a member that starts late joins the
+        // pass in progress, if it has chunks left.
+        let mut seen = 0;
         let mut spins = 0;
         while !self.stop.load(Ordering::Acquire) {
             let number = (self.state.load(Ordering::Acquire) >> 32) as u32;
@@ -348,7 +391,7 @@ impl Crew {
                 continue;
             }
             seen = number;
-            let phase = *self.phase.lock().expect("the phase lock");
+            let phase = *lock(&self.phase);
             // A newer pass than the one seen means that one has ended.
             let Some(work) = phase.work.filter(|_| phase.number == number) else {
                 continue;
@@ -358,12 +401,18 @@ impl Crew {
                 // spawned task): it is caught, counted, and raised again on
                 // the job's thread, which fails the job alone.
                 let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    let _finish = Finish(self);
                     // SAFETY: a chunk of pass `number` is claimed and not
                     // done, so `Crew::run` has not returned: `work` is alive.
                     unsafe { work.call(i) };
                 }));
-                if ran.is_err() {
+                // The payload is in place before the chunk counts as done,
+                // so the job's thread finds it when the pass ends.
+                let failed = ran.is_err();
+                if let Err(panic) = ran {
+                    *lock(&self.panic) = Some(panic);
+                }
+                self.done.fetch_add(1, Ordering::Release);
+                if failed {
                     return;
                 }
             }

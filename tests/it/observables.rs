@@ -62,12 +62,12 @@ fn minus_mean(p: &[Vec2]) -> Vec<Vec2> {
 #[test]
 fn j0_estimator_equals_the_average_over_360_directions() {
     let mut sim = simulation(100, 3.9, 1.0, 8, 5.0);
-    let mut sampler = Sampler::new(plan(vec![0, 30], 1000), &sim.mesh);
+    let mut sampler = Sampler::new(plan(vec![0, 30], 1000), &mut sim).unwrap();
     let mut track = Track::new(&sim.mesh);
     let start = minus_mean(&track.unwrapped);
     for _ in 0..30 {
         sim.run_steps(10).unwrap();
-        sampler.sample(&sim.mesh);
+        sampler.sample(&mut sim).unwrap();
         track.update(&sim.mesh);
     }
     let end = minus_mean(&track.unwrapped);
@@ -145,8 +145,8 @@ fn drift_across_the_box_changes_nothing_after_centre_of_mass_removal() {
     let mut still = simulation(64, 3.8, 0.3, 4, 2.0);
     let mut moved = still.clone();
     let side = still.mesh.torus.side();
-    let mut a = Sampler::new(plan(vec![0, 1, 5, 20, 60], 5), &still.mesh);
-    let mut b = Sampler::new(plan(vec![0, 1, 5, 20, 60], 5), &moved.mesh);
+    let mut a = Sampler::new(plan(vec![0, 1, 5, 20, 60], 5), &mut still).unwrap();
+    let mut b = Sampler::new(plan(vec![0, 1, 5, 20, 60], 5), &mut moved).unwrap();
     for _ in 0..120 {
         still.run_steps(10).unwrap();
         moved.run_steps(10).unwrap();
@@ -154,8 +154,8 @@ fn drift_across_the_box_changes_nothing_after_centre_of_mass_removal() {
         for p in moved.mesh.positions.iter_mut() {
             *p = torus.wrap_point([p[0] + 0.37 * side, p[1] + 0.21 * side]);
         }
-        a.sample(&still.mesh);
-        b.sample(&moved.mesh);
+        a.sample(&mut still).unwrap();
+        b.sample(&mut moved).unwrap();
     }
     let (a, b) = (a.finish().sums, b.finish().sums);
     assert_eq!(a.n, b.n);
@@ -173,13 +173,13 @@ fn drift_across_the_box_changes_nothing_after_centre_of_mass_removal() {
 fn a_uniform_drift_alone_gives_zero_msd() {
     let mut sim = simulation(36, 3.8, 0.0, 6, 1.0);
     let side = sim.mesh.torus.side();
-    let mut sampler = Sampler::new(plan(vec![0, 3, 10, 40], 2), &sim.mesh);
+    let mut sampler = Sampler::new(plan(vec![0, 3, 10, 40], 2), &mut sim).unwrap();
     for _ in 0..50 {
         let torus = sim.mesh.torus;
         for p in sim.mesh.positions.iter_mut() {
             *p = torus.wrap_point([p[0] + 0.45 * side, p[1] - 0.3 * side]);
         }
-        sampler.sample(&sim.mesh);
+        sampler.sample(&mut sim).unwrap();
     }
     let sums = sampler.finish().sums;
     assert!(sums.n[3] > 0);
@@ -200,9 +200,9 @@ fn cage_relative_displacements_remove_a_collective_translation() {
     let mut sim = simulation(64, 3.8, 0.0, 12, 1.0);
     let mut p = plan(vec![0, 10], 100);
     p.displacement = Displacement::CageRelative;
-    let mut cage = Sampler::new(p.clone(), &sim.mesh);
+    let mut cage = Sampler::new(p.clone(), &mut sim).unwrap();
     p.displacement = Displacement::Plain;
-    let mut plain = Sampler::new(p, &sim.mesh);
+    let mut plain = Sampler::new(p, &mut sim).unwrap();
     // A shear flow along x, smooth in y: neighbours move alike.
     let side = sim.mesh.torus.side();
     for _ in 0..10 {
@@ -211,8 +211,8 @@ fn cage_relative_displacements_remove_a_collective_translation() {
             let shift = 0.01 * (2.0 * std::f64::consts::PI * q[1] / side).sin();
             *q = torus.wrap_point([q[0] + shift, q[1]]);
         }
-        cage.sample(&sim.mesh);
-        plain.sample(&sim.mesh);
+        cage.sample(&mut sim).unwrap();
+        plain.sample(&mut sim).unwrap();
     }
     let (cage, plain) = (cage.finish().sums, plain.finish().sums);
     assert!(

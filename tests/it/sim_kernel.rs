@@ -91,6 +91,71 @@ fn one_trajectory_on_several_threads_is_the_same_bit_for_bit() {
     }
 }
 
+#[test]
+fn the_kernels_cell_shapes_are_the_polygons_measured_directly() {
+    // A fluid run, so that T1s have patched the kernel's topology (its
+    // cells may start at another corner than the mesh's lists) and cells
+    // straddle the box's edges.
+    let mut sim = simulation(400, 3.85, 0.5, 9, 20.0);
+    assert!(sim.t1_count > 0);
+    for threads in [1, 3] {
+        let mut d = sim.dynamics;
+        d.threads = threads;
+        sim.set_dynamics(d).unwrap();
+        let (mesh, shapes) = sim.cell_shapes().unwrap();
+        let side = mesh.torus.side();
+        let mut local = Vec::new();
+        let mut straddling = 0;
+        for (c, shape) in shapes.iter().enumerate() {
+            let (area, perimeter, centroid) = mesh.cell_geometry(c, &mut local);
+            assert!((shape.area - area).abs() < 1e-12 * area, "cell {c}");
+            assert!((shape.perimeter - perimeter).abs() < 1e-12 * perimeter);
+            let d = mesh.torus.delta(centroid, shape.centroid);
+            assert!(d[0].hypot(d[1]) < 1e-12 * side, "cell {c}: {d:?}");
+            assert!((0.0..side).contains(&shape.centroid[0]));
+            assert!((0.0..side).contains(&shape.centroid[1]));
+            straddling += local.iter().any(|p| {
+                let q = [mesh.positions[mesh.cells[c][0] as usize][0] + p[0], 0.0];
+                q[0] < 0.0 || q[0] >= side
+            }) as usize;
+        }
+        assert!(straddling > 0, "some cell should cross the box's edge");
+    }
+}
+
+#[test]
+fn a_sample_changes_no_bit_of_the_trajectory_even_if_the_mesh_is_moved_after_it() {
+    let start = simulation(256, 3.8, 0.5, 4, 2.0);
+    let (mut plain, mut sampled) = (start.clone(), start.clone());
+    let mut moved_plain = start.clone();
+    let mut moved_sampled = start;
+    // A shear, which changes the forces (a translation would not).
+    let shift = |sim: &mut avmfss::sim::Simulation| {
+        let torus = sim.mesh.torus;
+        let k = std::f64::consts::TAU / torus.side();
+        for p in sim.mesh.positions.iter_mut() {
+            *p = torus.wrap_point([p[0] + 1e-3 * (k * p[1]).sin(), p[1]]);
+        }
+    };
+    for _ in 0..30 {
+        plain.run_steps(7).unwrap();
+        sampled.cell_shapes().unwrap();
+        sampled.run_steps(7).unwrap();
+        // The kernel's output kept for the next step is of the positions
+        // before the shift: it must not be used.
+        moved_sampled.cell_shapes().unwrap();
+        shift(&mut moved_sampled);
+        shift(&mut moved_plain);
+        moved_sampled.run_steps(7).unwrap();
+        moved_plain.run_steps(7).unwrap();
+    }
+    assert!(plain.t1_count > 0);
+    assert_eq!(sampled.mesh.positions, plain.mesh.positions);
+    assert_eq!(sampled.polarity, plain.polarity);
+    assert_eq!(moved_sampled.mesh.positions, moved_plain.mesh.positions);
+    assert_ne!(moved_plain.mesh.positions, plain.mesh.positions);
+}
+
 /// A pass's result, computed by whoever claims each chunk.
 fn squares_on(team: Team<'_>, len: usize) -> Vec<u64> {
     let mut out = vec![0u64; len];
@@ -183,6 +248,69 @@ fn a_panic_in_a_members_chunk_fails_the_job_not_the_process() {
     }
     // The pool still works: nothing was left spinning on it.
     assert_eq!(pool.install(|| squares_on(Team::SOLO, 3)), vec![0, 1, 4]);
+}
+
+#[test]
+fn a_members_panic_reaches_the_job_with_its_message_and_the_team_goes_on() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::Instant;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        Team::with(2, |team| {
+            let job = std::thread::current().id();
+            let member_ran = AtomicBool::new(false);
+            let mut data = vec![0u8; 100_000];
+            let deadline = Instant::now() + std::time::Duration::from_secs(20);
+            let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                team.for_chunks(&mut data, |_, chunk| {
+                    if std::thread::current().id() != job {
+                        member_ran.store(true, Ordering::Release);
+                        panic!("a member's chunk broke");
+                    }
+                    // The job's thread waits (a while) for the member to
+                    // take a chunk, so that the member's panic is the one.
+                    while !member_ran.load(Ordering::Acquire) && Instant::now() < deadline {
+                        std::hint::spin_loop();
+                    }
+                    chunk.fill(1);
+                })
+            }));
+            let panic = outcome.expect_err("the member's panic fails the pass");
+            assert!(
+                member_ran.load(Ordering::Acquire),
+                "the member never started"
+            );
+            assert_eq!(
+                panic.downcast_ref::<&str>(),
+                Some(&"a member's chunk broke")
+            );
+            // The team is whole after the caught panic.
+            assert_eq!(squares_on(team, 5_000), squares_on(Team::SOLO, 5_000));
+        })
+    });
+}
+
+#[test]
+fn a_side_task_whose_main_panicked_is_never_run() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        Team::with(2, |team| {
+            let mut runs = 0;
+            let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                team.beside(|| runs += 1, || panic!("main broke before its pass"))
+            }));
+            assert!(outcome.is_err());
+            // The next pass must not find the dead side task.
+            assert_eq!(squares_on(team, 5_000), squares_on(Team::SOLO, 5_000));
+            assert_eq!(runs, 0);
+        })
+    });
 }
 
 /// tau and the chi4 peak of a state point, with their seed-bootstrap errors.
