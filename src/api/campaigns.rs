@@ -68,9 +68,14 @@ impl CampaignView {
         view.target = snapshot.and_then(|s| s.targets.as_deref().cloned());
         view.target_state = view.target.as_ref().map(|t| t.state);
         // Seeds may follow the last job: done means the targets add none
-        // (and have been looked at).
+        // (and have been looked at), and that the tables hold every
+        // finished job (the refresher folds results in just after they
+        // are stored).
         let undecided = view.spec.target.is_set() && view.target.is_none();
-        if view.state == "done" && (view.target_state == Some(TargetState::Working) || undecided) {
+        let unfolded = (view.results_analysed.unwrap_or(0) as i64) < view.jobs.done;
+        if view.state == "done"
+            && (view.target_state == Some(TargetState::Working) || undecided || unfolded)
+        {
             view.state = "running";
         }
         view

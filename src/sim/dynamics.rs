@@ -253,10 +253,41 @@ struct StepScratch {
     t1: T1Scratch,
     /// The cells' shapes of the last [`Simulation::cell_shapes`].
     shapes: Vec<CellShape>,
-    /// Whether that call left the kernel's output (forces, short edges)
-    /// for the next step, and the positions it is of.
-    ready: bool,
-    ready_at: Vec<Vec2>,
+    /// What that call left the kernel's output (forces, short edges) for
+    /// the next step at, if it did.
+    ready: Option<KernelInput>,
+}
+
+/// What the kernel's output depends on that a caller can change between
+/// a sample and the next step (`mesh` and `dynamics` are public); the
+/// topology is the kernel's own copy, which only T1s change.
+#[derive(Clone)]
+struct KernelInput {
+    positions: Vec<Vec2>,
+    target_area: Vec<f64>,
+    torus: Torus,
+    elasticity: Elasticity,
+    t1_threshold: f64,
+}
+
+impl KernelInput {
+    fn of(sim: &Simulation) -> Self {
+        KernelInput {
+            positions: sim.mesh.positions.clone(),
+            target_area: sim.mesh.target_area.clone(),
+            torus: sim.mesh.torus,
+            elasticity: sim.dynamics.elasticity,
+            t1_threshold: sim.dynamics.t1.threshold,
+        }
+    }
+
+    fn describes(&self, sim: &Simulation) -> bool {
+        self.positions == sim.mesh.positions
+            && self.target_area == sim.mesh.target_area
+            && self.torus == sim.mesh.torus
+            && self.elasticity == sim.dynamics.elasticity
+            && self.t1_threshold == sim.dynamics.t1.threshold
+    }
 }
 
 /// A trajectory's whole state but its dynamics (which the job's spec
@@ -376,7 +407,7 @@ impl Simulation {
             self.polarity = random_polarities(self.mesh.cell_count(), &mut self.noise);
         }
         self.scratch.target_perimeter = dynamics.elasticity.effective_target_perimeters(&self.mesh);
-        self.scratch.ready = false;
+        self.scratch.ready = None;
         self.dynamics = dynamics;
         Ok(())
     }
@@ -429,11 +460,10 @@ impl Simulation {
             )
         })
         .map_err(|e| e.at(self.time, self.steps))?;
-        // Kept to tell whether the mesh moved before the next step (the
-        // caller may move it: `mesh` is public).
-        s.ready_at.clone_from(&self.mesh.positions);
-        s.ready = true;
-        Ok((&self.mesh, &s.shapes))
+        // Kept to tell whether the caller changed what the forces depend
+        // on before the next step.
+        self.scratch.ready = Some(KernelInput::of(self));
+        Ok((&self.mesh, &self.scratch.shapes))
     }
 
     /// Checks all invariants now.
@@ -489,6 +519,9 @@ impl Simulation {
         steps: u64,
         team: Team<'_>,
     ) -> Result<(), SimError> {
+        // The kernel's output of a sample, if it is of this very state.
+        let ready = self.scratch.ready.take();
+        let mut ready = ready.is_some_and(|input| input.describes(self));
         let n_vertices = self.mesh.vertex_count();
         let s = &mut self.scratch;
         s.forces.resize(n_vertices, [0.0; 2]);
@@ -504,7 +537,6 @@ impl Simulation {
         let kick_scale = (2.0 * self.dynamics.temperature * dt).sqrt();
         let turn_scale = (2.0 * self.dynamics.rotational_diffusion * dt).sqrt();
         let t1_threshold = self.dynamics.t1.threshold;
-        let mut ready = std::mem::take(&mut s.ready) && s.ready_at == self.mesh.positions;
         for _ in 0..steps {
             // The kernel also finds the short edges; in the rare step that
             // has a T1, the forces are computed again on the new topology.

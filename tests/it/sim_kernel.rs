@@ -93,16 +93,17 @@ fn one_trajectory_on_several_threads_is_the_same_bit_for_bit() {
 
 #[test]
 fn the_kernels_cell_shapes_are_the_polygons_measured_directly() {
-    // A fluid run, so that T1s have patched the kernel's topology (its
-    // cells may start at another corner than the mesh's lists) and cells
-    // straddle the box's edges.
-    let mut sim = simulation(400, 3.85, 0.5, 9, 20.0);
+    // A fluid run, so that T1s have patched the kernel's topology and
+    // cells straddle the box's edges; N = 1024, so that with 3 threads the
+    // cell pass is split into chunks.
+    let mut sim = simulation(1024, 3.85, 0.5, 9, 20.0);
     assert!(sim.t1_count > 0);
     for threads in [1, 3] {
         let mut d = sim.dynamics;
         d.threads = threads;
         sim.set_dynamics(d).unwrap();
         let (mesh, shapes) = sim.cell_shapes().unwrap();
+        assert_eq!(shapes.len(), mesh.cell_count());
         let side = mesh.torus.side();
         let mut local = Vec::new();
         let mut straddling = 0;
@@ -114,46 +115,82 @@ fn the_kernels_cell_shapes_are_the_polygons_measured_directly() {
             assert!(d[0].hypot(d[1]) < 1e-12 * side, "cell {c}: {d:?}");
             assert!((0.0..side).contains(&shape.centroid[0]));
             assert!((0.0..side).contains(&shape.centroid[1]));
-            straddling += local.iter().any(|p| {
-                let q = [mesh.positions[mesh.cells[c][0] as usize][0] + p[0], 0.0];
-                q[0] < 0.0 || q[0] >= side
-            }) as usize;
+            let x0 = mesh.positions[mesh.cells[c][0] as usize][0];
+            straddling += local.iter().any(|p| !(0.0..side).contains(&(x0 + p[0]))) as usize;
         }
         assert!(straddling > 0, "some cell should cross the box's edge");
     }
 }
 
+/// Runs `stretches` of `steps`, each after `before` (a sample, a change).
+fn stretches(
+    sim: &mut avmfss::sim::Simulation,
+    before: impl Fn(&mut avmfss::sim::Simulation),
+) -> u64 {
+    let t1_before = sim.t1_count;
+    for _ in 0..40 {
+        before(sim);
+        sim.run_steps(5).unwrap();
+    }
+    sim.t1_count - t1_before
+}
+
 #[test]
-fn a_sample_changes_no_bit_of_the_trajectory_even_if_the_mesh_is_moved_after_it() {
-    let start = simulation(256, 3.8, 0.5, 4, 2.0);
-    let (mut plain, mut sampled) = (start.clone(), start.clone());
-    let mut moved_plain = start.clone();
-    let mut moved_sampled = start;
+fn a_sample_changes_no_bit_of_the_trajectory_even_if_the_state_is_changed_after_it() {
+    use avmfss::sim::{Integrator, Simulation};
     // A shear, which changes the forces (a translation would not).
-    let shift = |sim: &mut avmfss::sim::Simulation| {
+    let shear = |sim: &mut Simulation| {
         let torus = sim.mesh.torus;
         let k = std::f64::consts::TAU / torus.side();
         for p in sim.mesh.positions.iter_mut() {
             *p = torus.wrap_point([p[0] + 1e-3 * (k * p[1]).sin(), p[1]]);
         }
     };
-    for _ in 0..30 {
-        plain.run_steps(7).unwrap();
-        sampled.cell_shapes().unwrap();
-        sampled.run_steps(7).unwrap();
-        // The kernel's output kept for the next step is of the positions
-        // before the shift: it must not be used.
-        moved_sampled.cell_shapes().unwrap();
-        shift(&mut moved_sampled);
-        shift(&mut moved_plain);
-        moved_sampled.run_steps(7).unwrap();
-        moved_plain.run_steps(7).unwrap();
+    let stiffer = |sim: &mut Simulation| sim.dynamics.elasticity.lambda_p *= 1.01;
+    let sample = |sim: &mut Simulation| {
+        sim.cell_shapes().unwrap();
+    };
+    // Euler on one thread; Heun with thermal noise on a team, at a size
+    // whose passes split. A high T1 threshold puts T1s in the reused steps.
+    for (n, integrator, temperature, threads) in [
+        (256, Integrator::Euler, 0.0, 1),
+        (1024, Integrator::Heun, 0.01, 2),
+    ] {
+        let mut start = simulation(n, 3.85, 0.5, 4, 2.0);
+        let mut d = start.dynamics;
+        (d.integrator, d.temperature, d.threads) = (integrator, temperature, threads);
+        d.t1 = avmfss::sim::T1Rule::with_threshold(0.05);
+        start.set_dynamics(d).unwrap();
+        let label = format!("{integrator:?}, {threads} threads");
+
+        let (mut plain, mut sampled) = (start.clone(), start.clone());
+        let t1s = stretches(&mut plain, |_| {});
+        assert!(t1s > 10, "{label}: too few T1s in the stretches ({t1s})");
+        assert_eq!(stretches(&mut sampled, sample), t1s, "{label}");
+        assert_eq!(sampled.mesh.positions, plain.mesh.positions, "{label}");
+        assert_eq!(sampled.polarity, plain.polarity, "{label}");
+
+        // A change after the sample: the kept output must not be used.
+        for (what, change) in [
+            ("shear", &shear as &dyn Fn(&mut Simulation)),
+            ("lambda_p", &stiffer),
+        ] {
+            let (mut changed, mut changed_sampled) = (start.clone(), start.clone());
+            stretches(&mut changed, change);
+            stretches(&mut changed_sampled, |sim| {
+                sample(sim);
+                change(sim);
+            });
+            assert_eq!(
+                changed_sampled.mesh.positions, changed.mesh.positions,
+                "{label}, {what}"
+            );
+            assert_ne!(
+                changed.mesh.positions, plain.mesh.positions,
+                "{label}, {what}"
+            );
+        }
     }
-    assert!(plain.t1_count > 0);
-    assert_eq!(sampled.mesh.positions, plain.mesh.positions);
-    assert_eq!(sampled.polarity, plain.polarity);
-    assert_eq!(moved_sampled.mesh.positions, moved_plain.mesh.positions);
-    assert_ne!(moved_plain.mesh.positions, plain.mesh.positions);
 }
 
 /// A pass's result, computed by whoever claims each chunk.
