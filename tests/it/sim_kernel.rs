@@ -287,16 +287,21 @@ fn a_panic_in_a_members_chunk_fails_the_job_not_the_process() {
     assert_eq!(pool.install(|| squares_on(Team::SOLO, 3)), vec![0, 1, 4]);
 }
 
-#[test]
-fn a_members_panic_reaches_the_job_with_its_message_and_the_team_goes_on() {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    use std::time::Instant;
+/// `f` on a team of two threads of a pool of its own.
+fn on_a_team_of_two<R: Send>(f: impl FnOnce(Team<'_>) -> R + Send) -> R {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()
         .unwrap();
-    pool.install(|| {
-        Team::with(2, |team| {
+    pool.install(|| Team::with(2, f))
+}
+
+#[test]
+fn a_members_panic_reaches_the_job_with_its_message_and_the_team_goes_on() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::Instant;
+    on_a_team_of_two(|team| {
+        {
             let job = std::thread::current().id();
             let member_ran = AtomicBool::new(false);
             let mut data = vec![0u8; 100_000];
@@ -326,18 +331,14 @@ fn a_members_panic_reaches_the_job_with_its_message_and_the_team_goes_on() {
             );
             // The team is whole after the caught panic.
             assert_eq!(squares_on(team, 5_000), squares_on(Team::SOLO, 5_000));
-        })
+        }
     });
 }
 
 #[test]
 fn a_side_task_whose_main_panicked_is_never_run() {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(2)
-        .build()
-        .unwrap();
-    pool.install(|| {
-        Team::with(2, |team| {
+    on_a_team_of_two(|team| {
+        {
             let mut runs = 0;
             let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 team.beside(|| runs += 1, || panic!("main broke before its pass"))
@@ -346,7 +347,7 @@ fn a_side_task_whose_main_panicked_is_never_run() {
             // The next pass must not find the dead side task.
             assert_eq!(squares_on(team, 5_000), squares_on(Team::SOLO, 5_000));
             assert_eq!(runs, 0);
-        })
+        }
     });
 }
 
