@@ -301,53 +301,49 @@ fn a_members_panic_reaches_the_job_with_its_message_and_the_team_goes_on() {
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::time::Instant;
     on_a_team_of_two(|team| {
-        {
-            let job = std::thread::current().id();
-            let member_ran = AtomicBool::new(false);
-            let mut data = vec![0u8; 100_000];
-            let deadline = Instant::now() + std::time::Duration::from_secs(20);
-            let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                team.for_chunks(&mut data, |_, chunk| {
-                    if std::thread::current().id() != job {
-                        member_ran.store(true, Ordering::Release);
-                        panic!("a member's chunk broke");
-                    }
-                    // The job's thread waits (a while) for the member to
-                    // take a chunk, so that the member's panic is the one.
-                    while !member_ran.load(Ordering::Acquire) && Instant::now() < deadline {
-                        std::hint::spin_loop();
-                    }
-                    chunk.fill(1);
-                })
-            }));
-            let panic = outcome.expect_err("the member's panic fails the pass");
-            assert!(
-                member_ran.load(Ordering::Acquire),
-                "the member never started"
-            );
-            assert_eq!(
-                panic.downcast_ref::<&str>(),
-                Some(&"a member's chunk broke")
-            );
-            // The team is whole after the caught panic.
-            assert_eq!(squares_on(team, 5_000), squares_on(Team::SOLO, 5_000));
-        }
+        let job = std::thread::current().id();
+        let member_ran = AtomicBool::new(false);
+        let mut data = vec![0u8; 100_000];
+        let deadline = Instant::now() + std::time::Duration::from_secs(20);
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            team.for_chunks(&mut data, |_, chunk| {
+                if std::thread::current().id() != job {
+                    member_ran.store(true, Ordering::Release);
+                    panic!("a member's chunk broke");
+                }
+                // The job's thread waits (a while) for the member to
+                // take a chunk, so that the member's panic is the one.
+                while !member_ran.load(Ordering::Acquire) && Instant::now() < deadline {
+                    std::hint::spin_loop();
+                }
+                chunk.fill(1);
+            })
+        }));
+        let panic = outcome.expect_err("the member's panic fails the pass");
+        assert!(
+            member_ran.load(Ordering::Acquire),
+            "the member never started"
+        );
+        assert_eq!(
+            panic.downcast_ref::<&str>(),
+            Some(&"a member's chunk broke")
+        );
+        // The team is whole after the caught panic.
+        assert_eq!(squares_on(team, 5_000), squares_on(Team::SOLO, 5_000));
     });
 }
 
 #[test]
 fn a_side_task_whose_main_panicked_is_never_run() {
     on_a_team_of_two(|team| {
-        {
-            let mut runs = 0;
-            let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                team.beside(|| runs += 1, || panic!("main broke before its pass"))
-            }));
-            assert!(outcome.is_err());
-            // The next pass must not find the dead side task.
-            assert_eq!(squares_on(team, 5_000), squares_on(Team::SOLO, 5_000));
-            assert_eq!(runs, 0);
-        }
+        let mut runs = 0;
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            team.beside(|| runs += 1, || panic!("main broke before its pass"))
+        }));
+        assert!(outcome.is_err());
+        // The next pass must not find the dead side task.
+        assert_eq!(squares_on(team, 5_000), squares_on(Team::SOLO, 5_000));
+        assert_eq!(runs, 0);
     });
 }
 
