@@ -10,7 +10,9 @@
 //! buffers, which can be dropped and rebuilt at any step.
 
 use super::error::{Invariant, SimError};
-use super::forces::{elastic_forces_finding_short_edges, CellShape, Elasticity, ForceScratch};
+use super::forces::{
+    elastic_forces_finding_short_edges, elastic_forces_on, CellShape, Elasticity, ForceScratch,
+};
 use super::geometry::{Torus, Vec2};
 use super::mesh::Mesh;
 use super::rng::RandomStream;
@@ -201,18 +203,14 @@ impl StepScratch {
 
     /// The elastic forces of `mesh` into `forces` (no T1 search).
     fn elastic(&mut self, mesh: &Mesh, elasticity: &Elasticity, team: Team<'_>) {
-        elastic_forces_finding_short_edges(
+        elastic_forces_on(
             mesh,
             elasticity,
             &self.target_perimeter,
             &mut self.forces,
             &mut self.kernel,
             team,
-            0.0,
-            &mut Vec::new(),
-            None,
-        )
-        .expect("a mesh that passed its invariant check has a topology");
+        );
     }
 }
 

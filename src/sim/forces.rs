@@ -90,13 +90,32 @@ pub fn elastic_forces(
     forces: &mut [Vec2],
     scratch: &mut ForceScratch,
 ) {
-    elastic_forces_finding_short_edges(
+    elastic_forces_on(
         mesh,
         elasticity,
         target_perimeter,
         forces,
         scratch,
         Team::SOLO,
+    )
+}
+
+/// [`elastic_forces`], its passes run by `team`.
+pub fn elastic_forces_on(
+    mesh: &Mesh,
+    elasticity: &Elasticity,
+    target_perimeter: &[f64],
+    forces: &mut [Vec2],
+    scratch: &mut ForceScratch,
+    team: Team<'_>,
+) {
+    elastic_forces_finding_short_edges(
+        mesh,
+        elasticity,
+        target_perimeter,
+        forces,
+        scratch,
+        team,
         0.0,
         &mut Vec::new(),
         None,
@@ -180,31 +199,28 @@ pub fn elastic_forces_finding_short_edges(
             }
         }
     };
-    match shapes {
-        None => team.by_ranges(
-            cells,
-            &mut scratch.corner,
-            slots_end,
-            &mut [] as &mut [CellShape],
-            |range, out, _| {
-                short_edges_in(&range);
-                cell_pass::<false>(t, edges, &coefs, out, range, positions, &torus, &mut [])
-            },
-        ),
+    let want_shapes = shapes.is_some();
+    let shapes: &mut [CellShape] = match shapes {
         Some(shapes) => {
             shapes.resize(cells, CellShape::default());
-            team.by_ranges(
-                cells,
-                &mut scratch.corner,
-                slots_end,
-                shapes,
-                |range, out, own| {
-                    short_edges_in(&range);
-                    cell_pass::<true>(t, edges, &coefs, out, range, positions, &torus, own)
-                },
-            )
+            shapes
         }
-    }
+        None => &mut [],
+    };
+    team.by_ranges(
+        cells,
+        &mut scratch.corner,
+        slots_end,
+        shapes,
+        |range, out, own| {
+            short_edges_in(&range);
+            if want_shapes {
+                cell_pass::<true>(t, edges, &coefs, out, range, positions, &torus, own)
+            } else {
+                cell_pass::<false>(t, edges, &coefs, out, range, positions, &torus, own)
+            }
+        },
+    );
     let mut found = found.into_inner().expect("the short edges' lock");
     found.sort_unstable_by_key(|(start, _)| *start);
     short_edges.extend(found.into_iter().flat_map(|(_, mine)| mine));
@@ -649,10 +665,10 @@ impl ForceScratch {
             target_area: &mesh.target_area,
             target_perimeter,
         };
+        let (positions, torus) = (&mesh.positions, &mesh.torus);
         for &c in &cells {
             let one = c..c + 1;
             let slots = t.slots(&one);
-            let (positions, torus) = (&mesh.positions, &mesh.torus);
             cell_pass::<false>(
                 t,
                 &self.edge,
