@@ -70,9 +70,11 @@ impl CampaignView {
         // Seeds may follow the last job: done means the targets add none
         // (and have been looked at), and that the tables hold every
         // finished job (the refresher folds results in just after they
-        // are stored).
+        // are stored) or say why they cannot (a failed analysis keeps its
+        // last good count, which no later result would raise).
         let undecided = view.spec.target.is_set() && view.target.is_none();
-        let unfolded = (view.results_analysed.unwrap_or(0) as i64) < view.jobs.done;
+        let unfolded = view.analysis_error.is_none()
+            && (view.results_analysed.unwrap_or(0) as i64) < view.jobs.done;
         if view.state == "done"
             && (view.target_state == Some(TargetState::Working) || undecided || unfolded)
         {

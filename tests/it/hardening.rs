@@ -13,7 +13,9 @@ use avmfss::server::{start, ServeConfig};
 use avmfss::store::Store;
 use serde_json::{json, Value};
 
-use crate::server::{block_on, scratch_dir, stored_results, strip_wall, wait_until, Server};
+use crate::server::{
+    block_on, scratch_dir, stored_results, strip_wall, wait_until, Scratch, Server,
+};
 
 fn tiny_campaign(name: &str, seeds: Value) -> String {
     json!({
@@ -252,10 +254,11 @@ impl Drop for InProcess {
     }
 }
 
-#[test]
-fn a_panic_in_the_analysis_is_shown_and_the_last_tables_stay_served() {
-    let dir = scratch_dir("panic");
-    // Armed, the hook panics on the first batch that holds seed 1.
+/// A server without workers whose analysis panics, once, on the first
+/// batch that holds seed 1 (while the flag is armed); with its folder,
+/// which goes when dropped.
+fn server_whose_analysis_panics_at_seed_1(name: &str) -> (InProcess, Arc<AtomicBool>, Scratch) {
+    let dir = scratch_dir(name);
     let armed = Arc::new(AtomicBool::new(true));
     let trigger = armed.clone();
     let hook = AnalysisHook(Arc::new(move |batch| {
@@ -265,7 +268,34 @@ fn a_panic_in_the_analysis_is_shown_and_the_last_tables_stay_served() {
     }));
     let mut config = ServeConfig::new(dir.join("a.db"), "127.0.0.1:0".into(), 0);
     config.analysis_hook = Some(hook);
-    let server = InProcess::start(config);
+    (InProcess::start(config), armed, dir)
+}
+
+#[test]
+fn a_campaign_whose_last_result_breaks_the_analysis_is_done_with_the_error_shown() {
+    // Done waits for the tables to hold every result; a failed analysis
+    // never will, and must not keep the campaign running for ever.
+    let (server, _armed, _dir) = server_whose_analysis_panics_at_seed_1("panic-last");
+    let client = Server::client(&server.base);
+    let (status, body) = client.post("/api/campaigns", &tiny_campaign("panic-last", json!(2)));
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    for _ in 0..2 {
+        let (lease, r) = lease_and_run(&client, "p");
+        assert_eq!(
+            deliver(&client, &lease, &serde_json::to_value(&r).unwrap()).0,
+            200
+        );
+    }
+    wait_until("done, with the error", Duration::from_secs(20), || {
+        let (_, c) = client.get(&format!("/api/campaigns/{id}"));
+        c["state"] == "done" && c["analysis_error"].is_string()
+    });
+}
+
+#[test]
+fn a_panic_in_the_analysis_is_shown_and_the_last_tables_stay_served() {
+    let (server, armed, _dir) = server_whose_analysis_panics_at_seed_1("panic");
     let client = Server::client(&server.base);
 
     let (status, body) = client.post("/api/campaigns", &tiny_campaign("panic", json!(3)));
