@@ -317,7 +317,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         }
         let left = samples - done_samples;
         if longest == Some(left) {
-            tracker = Some(DisplacementTracker::start(&sim.mesh));
+            tracker = Some(DisplacementTracker::start(&mut sim)?);
         }
         if let Some(t) = tracker.as_mut().filter(|_| candidates.contains(&left)) {
             t.mark(left);
@@ -327,7 +327,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
             sampler.sample(&mut sim)?;
         }
         if let Some(t) = &mut tracker {
-            t.observe(&sim.mesh);
+            t.observe(&mut sim)?;
         }
         done_samples += 1;
     }

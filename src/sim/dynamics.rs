@@ -439,8 +439,18 @@ impl Simulation {
     /// Every cell's area, perimeter and centroid now, with the mesh they
     /// are of. They come from the force kernel's own cell pass, run here
     /// for the next step (which then skips it): a sample costs the
-    /// centroid sums, not a pass of its own.
+    /// centroid sums, not a pass of its own. Asked again before a step (or
+    /// any change the forces depend on), they are the same ones, not
+    /// measured again.
     pub fn cell_shapes(&mut self) -> Result<(&Mesh, &[CellShape]), SimError> {
+        if self
+            .scratch
+            .ready
+            .as_ref()
+            .is_some_and(|i| i.describes(self))
+        {
+            return Ok((&self.mesh, &self.scratch.shapes));
+        }
         let s = &mut self.scratch;
         s.forces.resize(self.mesh.vertex_count(), [0.0; 2]);
         let (mesh, dynamics) = (&self.mesh, &self.dynamics);

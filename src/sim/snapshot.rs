@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::dynamics::Simulation;
+use super::error::SimError;
 use super::geometry::{polygon_area_perimeter_centroid, Vec2};
 use super::mesh::Mesh;
 
@@ -34,43 +36,36 @@ pub struct Snapshot {
 /// steps between samples (a cell moves far less than half the box between
 /// two samples), so its motion is unwrapped. A mark keeps the motion so far
 /// under a key; displacements are taken since a mark, so one pass serves
-/// every candidate lag.
+/// every candidate lag. The centroids are the force kernel's
+/// ([`Simulation::cell_shapes`]), those the sampler reads too.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct DisplacementTracker {
     last: Vec<Vec2>,
     moved: Vec<Vec2>,
     marks: Vec<(u64, Vec<Vec2>)>,
-    #[serde(skip)]
-    local: Vec<Vec2>,
-}
-
-fn centroids(mesh: &Mesh, local: &mut Vec<Vec2>) -> Vec<Vec2> {
-    (0..mesh.cell_count())
-        .map(|c| mesh.cell_geometry(c, local).2)
-        .collect()
 }
 
 impl DisplacementTracker {
-    /// Starts at the mesh as it is.
-    pub fn start(mesh: &Mesh) -> Self {
-        let mut local = Vec::new();
-        let last = centroids(mesh, &mut local);
-        DisplacementTracker {
+    /// Starts at the state of `sim` as it is.
+    pub fn start(sim: &mut Simulation) -> Result<Self, SimError> {
+        let (_, shapes) = sim.cell_shapes()?;
+        let last: Vec<Vec2> = shapes.iter().map(|s| s.centroid).collect();
+        Ok(DisplacementTracker {
             moved: vec![[0.0, 0.0]; last.len()],
             last,
             marks: Vec::new(),
-            local,
-        }
+        })
     }
 
     /// Adds the motion since the last look.
-    pub fn observe(&mut self, mesh: &Mesh) {
-        for c in 0..mesh.cell_count() {
-            let now = mesh.cell_geometry(c, &mut self.local).2;
-            let d = mesh.torus.delta(self.last[c], now);
-            self.moved[c] = [self.moved[c][0] + d[0], self.moved[c][1] + d[1]];
-            self.last[c] = now;
+    pub fn observe(&mut self, sim: &mut Simulation) -> Result<(), SimError> {
+        let (mesh, shapes) = sim.cell_shapes()?;
+        for ((last, moved), shape) in self.last.iter_mut().zip(&mut self.moved).zip(shapes) {
+            let d = mesh.torus.delta(*last, shape.centroid);
+            *moved = [moved[0] + d[0], moved[1] + d[1]];
+            *last = shape.centroid;
         }
+        Ok(())
     }
 
     /// Keeps the motion so far under `key`.

@@ -196,3 +196,47 @@ fn the_largest_snapshot_allowed_fits_a_pilot_s_result_body() {
     over.observe.snapshot = false;
     over.validate().unwrap();
 }
+
+#[test]
+fn the_tracker_follows_the_centroids_measured_directly_whether_or_not_a_sample_came_first() {
+    use avmfss::sim::snapshot::DisplacementTracker;
+    let mut sim = crate::helpers::simulation(256, 3.85, 0.5, 3, 1.0);
+    let mut local = Vec::new();
+    let centroids = |sim: &avmfss::sim::Simulation, local: &mut Vec<[f64; 2]>| -> Vec<[f64; 2]> {
+        (0..sim.mesh.cell_count())
+            .map(|c| sim.mesh.cell_geometry(c, local).2)
+            .collect()
+    };
+    let mut last = centroids(&sim, &mut local);
+    let mut moved = vec![[0.0; 2]; last.len()];
+    let mut tracker = DisplacementTracker::start(&mut sim).unwrap();
+    tracker.mark(0);
+    for look in 0..40 {
+        sim.run_steps(25).unwrap();
+        if look % 3 == 0 {
+            // A sample's shapes first: the tracker must see the same ones.
+            sim.cell_shapes().unwrap();
+        }
+        tracker.observe(&mut sim).unwrap();
+        let now = centroids(&sim, &mut local);
+        for c in 0..now.len() {
+            let d = sim.mesh.torus.delta(last[c], now[c]);
+            moved[c] = [moved[c][0] + d[0], moved[c][1] + d[1]];
+        }
+        last = now;
+    }
+    let n = moved.len() as f64;
+    let mean = moved
+        .iter()
+        .fold([0.0, 0.0], |m, d| [m[0] + d[0] / n, m[1] + d[1] / n]);
+    let direct: Vec<f64> = moved
+        .iter()
+        .map(|d| ((d[0] - mean[0]).powi(2) + (d[1] - mean[1]).powi(2)).sqrt())
+        .collect();
+    let tracked = tracker.displacements_since(0).unwrap();
+    // The cells moved (well past rounding), and the two agree to rounding.
+    assert!(direct.iter().sum::<f64>() / n > 0.1, "{direct:?}");
+    for (a, b) in tracked.iter().zip(&direct) {
+        assert!((a - b).abs() < 1e-9, "{a} against {b}");
+    }
+}
