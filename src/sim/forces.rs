@@ -445,12 +445,14 @@ impl Topology {
     }
 }
 
-/// One edge this step: its vector `a -> b`, its length and unit vector.
+/// One edge this step: its vector `a -> b`, its length and the length's
+/// inverse (32 bytes, two edges a cache line). The cell pass takes the
+/// unit vector as `(s d) inv`, the bits of `s (d inv)`: a sign is exact.
 #[derive(Clone, Copy, Debug, Default)]
 struct EdgeGeometry {
     d: Vec2,
     len: f64,
-    unit: Vec2,
+    inv: f64,
 }
 
 /// The per-cell constants of the cell pass.
@@ -473,11 +475,7 @@ fn edge_pass(
 ) -> f64 {
     let mut shortest = f64::INFINITY;
     let ends = &t.ends[start..start + out.len()];
-    let geometry = |d: Vec2, len: f64, inv: f64| EdgeGeometry {
-        d,
-        len,
-        unit: [d[0] * inv, d[1] * inv],
-    };
+    let geometry = |d: Vec2, len: f64, inv: f64| EdgeGeometry { d, len, inv };
     let delta = |[a, b]: [u32; 2]| torus.delta(positions[a as usize], positions[b as usize]);
     let mut pairs = out.chunks_exact_mut(2);
     let mut ends2 = ends.chunks_exact(2);
@@ -540,24 +538,26 @@ fn cell_pass<const SHAPES: bool>(
     let first_cell = cells.start;
     let base = t.first[cells.start] as usize;
     // The half-edge `h` as a vector of its own cell.
-    let half = |h: usize| {
-        let g = &edges[t.edge[h] as usize];
-        let s = t.sign[h];
-        (
-            [s * g.d[0], s * g.d[1]],
-            g.len,
-            [s * g.unit[0], s * g.unit[1]],
-        )
+    // Half-edge `j` of a cell, from its slices of the edge numbers and
+    // signs, as a vector of its own cell.
+    let half = |edge: &[u32], sign: &[f64], j: usize| {
+        let g = &edges[edge[j] as usize];
+        let s = sign[j];
+        let d = [s * g.d[0], s * g.d[1]];
+        (d, g.len, [d[0] * g.inv, d[1] * g.inv])
     };
     for c in cells {
         let lo = t.first[c] as usize;
         let hi = lo + t.len[c] as usize;
+        // One bounds check a cell for each array, not one a half-edge.
+        let (edge, sign) = (&t.edge[lo..hi], &t.sign[lo..hi]);
+        let out = &mut out[lo - base..hi - base];
         let mut twice_area = 0.0;
         let mut perimeter = 0.0;
         let mut at = [0.0, 0.0];
         let (mut cx, mut cy) = (0.0, 0.0);
-        for h in lo..hi {
-            let (d, len, _) = half(h);
+        for j in 0..edge.len() {
+            let (d, len, _) = half(edge, sign, j);
             let cross = at[0] * d[1] - at[1] * d[0];
             twice_area += cross;
             if SHAPES {
@@ -579,12 +579,12 @@ fn cell_pass<const SHAPES: bool>(
         }
         let half_coef_a = 0.5 * k.two_la * (0.5 * twice_area - k.target_area[c]);
         let coef_p = k.two_lp * (perimeter - k.target_perimeter[c]);
-        let (mut prev_d, _, mut prev_u) = half(hi - 1);
-        for h in lo..hi {
-            let (d, _, u) = half(h);
+        let (mut prev_d, _, mut prev_u) = half(edge, sign, edge.len() - 1);
+        for (j, o) in out.iter_mut().enumerate() {
+            let (d, _, u) = half(edge, sign, j);
             let sx = prev_d[0] + d[0];
             let sy = prev_d[1] + d[1];
-            out[h - base] = [
+            *o = [
                 half_coef_a * sy + coef_p * (prev_u[0] - u[0]),
                 -half_coef_a * sx + coef_p * (prev_u[1] - u[1]),
             ];
