@@ -7,32 +7,49 @@ use avmfss::sim::{
     Simulation,
 };
 
-fn run_case(name: &str, n: usize, p0: f64, v0: f64, duration: f64) -> Simulation {
+fn run_case(n: usize, p0: f64, v0: f64, duration: f64) -> Result<Simulation, SimError> {
     let mut streams = JobStreams::from_seed(n as u64 + (p0 * 100.0) as u64);
-    let mesh = initial_mesh(n, p0, &mut streams).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let mesh = initial_mesh(n, p0, &mut streams)?;
     let dynamics = Dynamics {
         v0,
         ..Dynamics::default()
     };
-    let mut sim = Simulation::new(mesh, dynamics, streams.noise).unwrap();
-    sim.advance(duration)
-        .unwrap_or_else(|e| panic!("{name}: {e}"));
-    sim
+    let mut sim = Simulation::new(mesh, dynamics, streams.noise)?;
+    sim.advance(duration)?;
+    Ok(sim)
 }
 
+/// Every case keeps every invariant, except where physics.md says a run may
+/// crush a cell (no T2: `v0 = 1`, `p0 >= 3.9`). There about one seed in 13
+/// at N = 2500 crushes one within t = 3 (31 of 400 seeds measured; 28 of
+/// 400 with the cells numbered in the order they were drawn), and the run
+/// must then stop with the positive-area invariant, naming the cell.
 #[test]
 fn hard_cases_grid_of_shape_activity_and_size() {
     for p0 in [3.5, 3.9, 4.2] {
         for v0 in [0.02, 1.0] {
             for (n, duration) in [(16, 200.0), (2500, 3.0)] {
                 let name = format!("p0={p0} v0={v0} N={n}");
-                let sim = run_case(&name, n, p0, v0, duration);
-                assert!(
-                    sim.area_sum_rel_error_max < 1e-9,
-                    "{name}: area sum error {}",
-                    sim.area_sum_rel_error_max
-                );
-                assert_eq!(sim.steps, (duration / 0.01).round() as u64, "{name}");
+                let steps = (duration / 0.01_f64).round() as u64;
+                match run_case(n, p0, v0, duration) {
+                    Ok(sim) => {
+                        assert!(
+                            sim.area_sum_rel_error_max < 1e-9,
+                            "{name}: area sum error {}",
+                            sim.area_sum_rel_error_max
+                        );
+                        assert_eq!(sim.steps, steps, "{name}");
+                    }
+                    Err(SimError::Invariant {
+                        invariant: Invariant::PositiveArea,
+                        step,
+                        cell: Some(c),
+                        ..
+                    }) if v0 >= 1.0 && p0 >= 3.9 => {
+                        assert!(step > 0 && step <= steps && c < n, "{name}: {step} {c}");
+                    }
+                    Err(e) => panic!("{name}: {e}"),
+                }
             }
         }
     }

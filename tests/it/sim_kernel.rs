@@ -7,6 +7,7 @@
 use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
 use avmfss::job::{run_job, JobResult, JobSpec};
 use avmfss::sim::team::Team;
+use avmfss::sim::{initial_mesh, JobStreams};
 use rayon::prelude::*;
 
 use crate::helpers::simulation;
@@ -396,4 +397,43 @@ fn tau_and_chi4_agree_with_the_previous_simulator_within_errors() {
         z(chi, chi_err, chi_old, chi_old_err) < 3.5,
         "chi4 {chi} ± {chi_err} against {chi_old} ± {chi_old_err}"
     );
+}
+
+/// The mean gap between the numbers of neighbours, as a fraction of how many
+/// there are (numbered at random it would be 1/3).
+fn mean_gap(pairs: &[(usize, usize)], count: usize) -> f64 {
+    let sum: usize = pairs.iter().map(|&(i, j)| i.abs_diff(j)).sum();
+    sum as f64 / pairs.len() as f64 / count as f64
+}
+
+/// The initial cells are numbered along a Z-curve and their vertices as the
+/// cells are walked, so that cells and vertices that touch lie near each
+/// other in memory: the step reads from a few cache lines, not all over.
+#[test]
+fn touching_cells_and_vertices_have_nearby_numbers() {
+    for seed in 0..3 {
+        let n = 4096;
+        let mesh = initial_mesh(n, 3.8, &mut JobStreams::from_seed(seed)).unwrap();
+        let mut owners = vec![Vec::new(); mesh.positions.len()];
+        let mut edges = Vec::new();
+        for (c, vs) in mesh.cells.iter().enumerate() {
+            for (k, &v) in vs.iter().enumerate() {
+                owners[v as usize].push(c);
+                edges.push((v as usize, vs[(k + 1) % vs.len()] as usize));
+            }
+        }
+        let touching: Vec<(usize, usize)> = owners
+            .iter()
+            .flat_map(|cs| (0..3).map(move |k| (cs[k], cs[(k + 1) % 3])))
+            .collect();
+        let (cells, vertices) = (
+            mean_gap(&touching, n),
+            mean_gap(&edges, mesh.positions.len()),
+        );
+        assert!(cells < 0.05, "seed {seed}: cells' mean gap {cells} of N");
+        assert!(
+            vertices < 0.05,
+            "seed {seed}: vertices' mean gap {vertices} of their count"
+        );
+    }
 }

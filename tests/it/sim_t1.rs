@@ -110,21 +110,27 @@ fn a_t1_that_would_leave_a_cell_with_two_sides_is_refused() {
     let mut mesh = sim.mesh.clone();
     let rule = T1Rule::with_threshold(0.01);
     let c = 0;
-    // Forced T1s on the edges of cell 0 take one side from it each time...
+    // Forced T1s on the edges of cell 0 take one side from it each time: an
+    // edge whose other cell can lose a side, and whose shortening leaves the
+    // edges beside it long (moving its end moves theirs too).
     while mesh.cells[c].len() > 3 {
         let vs = mesh.cells[c].clone();
-        let (a, b) = (0..vs.len())
+        let before = vs.len();
+        let shortened = (0..vs.len())
             .map(|k| (vs[k], vs[(k + 1) % vs.len()]))
-            .find(|&(a, b)| {
+            .filter(|&(a, b)| {
                 cells_of_edge(&mesh, a, b)
                     .iter()
                     .all(|&x| mesh.cells[x].len() > 3)
             })
+            .find_map(|(a, b)| {
+                let mut m = mesh.clone();
+                shorten_edge(&mut m, a, b, 0.004);
+                let outcome = apply_t1s(&mut m, &rule, &mut T1Scratch::default(), 0.0, 0).unwrap();
+                (outcome.performed == 1).then_some(m)
+            })
             .expect("an edge whose other cell can lose a side");
-        let before = mesh.cells[c].len();
-        shorten_edge(&mut mesh, a, b, 0.004);
-        let outcome = apply_t1s(&mut mesh, &rule, &mut T1Scratch::default(), 0.0, 0).unwrap();
-        assert_eq!(outcome.performed, 1);
+        mesh = shortened;
         assert_eq!(mesh.cells[c].len(), before - 1);
         mesh.check_invariants(0.0, 0).unwrap();
     }
