@@ -12,7 +12,6 @@
 //! the kernel takes the effective targets, and a line tension costs nothing
 //! per step.
 
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
 use super::error::{Invariant, SimError};
@@ -168,13 +167,16 @@ pub fn elastic_forces_finding_short_edges(
     scratch.corner.resize(t.from.len(), [0.0; 2]);
     let torus = mesh.torus;
     let cells = mesh.cell_count();
-    // The shortest edge: the list of short ones is built only in a step
-    // that has one below the threshold.
-    let shortest = AtomicU64::new(f64::INFINITY.to_bits());
+    // The edge pass lists the edges shorter than the threshold (each chunk
+    // its own, put in cell order below). At large N most steps have one
+    // somewhere; a scan of every cell's half-edges for them cost 15% of
+    // the step at N = 16384.
+    let found = Mutex::new(Vec::new());
     team.for_chunks(&mut scratch.edge, |start, out| {
-        let min = edge_pass(t, &mesh.positions, &torus, out, start);
-        // Lengths are >= 0, whose bits order as the numbers do.
-        shortest.fetch_min(min.to_bits(), Ordering::Relaxed);
+        let mine = edge_pass(t, &mesh.positions, &torus, out, start, threshold);
+        if !mine.is_empty() {
+            found.lock().expect("the short edges' lock").extend(mine);
+        }
     });
     let coefs = Coefficients {
         two_la: 2.0 * elasticity.lambda_a,
@@ -182,23 +184,9 @@ pub fn elastic_forces_finding_short_edges(
         target_area: &mesh.target_area,
         target_perimeter,
     };
-    // At large N most steps have a short edge somewhere, so the cell pass
-    // lists them, each range its own, joined in cell order (the order a
-    // single scan would give: it is the order the T1s are tried in).
-    let scan = f64::from_bits(shortest.into_inner()) < threshold;
-    let found = Mutex::new(Vec::new());
     let edges = &scratch.edge;
     let slots_end = |c: usize| t.first[c] as usize;
     let positions = &mesh.positions;
-    let short_edges_in = |range: &std::ops::Range<usize>| {
-        if scan {
-            let mine = short_edges_of(t, edges, threshold, range.clone());
-            if !mine.is_empty() {
-                let mut found = found.lock().expect("the short edges' lock");
-                found.push((range.start, mine));
-            }
-        }
-    };
     let want_shapes = shapes.is_some();
     let shapes: &mut [CellShape] = match shapes {
         Some(shapes) => {
@@ -213,7 +201,6 @@ pub fn elastic_forces_finding_short_edges(
         slots_end,
         shapes,
         |range, out, own| {
-            short_edges_in(&range);
             if want_shapes {
                 cell_pass::<true>(t, edges, &coefs, out, range, positions, &torus, own)
             } else {
@@ -221,34 +208,11 @@ pub fn elastic_forces_finding_short_edges(
             }
         },
     );
-    let mut found = found.into_inner().expect("the short edges' lock");
-    found.sort_unstable_by_key(|(start, _)| *start);
-    short_edges.extend(found.into_iter().flat_map(|(_, mine)| mine));
+    let found = found.into_inner().expect("the short edges' lock");
+    t.short_edges_in_cell_order(&found, short_edges);
     let corner = &scratch.corner;
     team.for_chunks(forces, |start, out| vertex_pass(t, corner, out, start));
     Ok(())
-}
-
-/// The edges of `cells` shorter than `threshold`, each once (from the
-/// cell whose half-edge runs along it), as (from, to, cell) in cell order.
-fn short_edges_of(
-    t: &Topology,
-    edges: &[EdgeGeometry],
-    threshold: f64,
-    cells: std::ops::Range<usize>,
-) -> Vec<(u32, u32, u32)> {
-    let mut short = Vec::new();
-    for c in cells {
-        let lo = t.first[c] as usize;
-        let m = t.len[c] as usize;
-        for h in lo..lo + m {
-            if t.sign[h] > 0.0 && edges[t.edge[h] as usize].len < threshold {
-                let b = t.from[if h + 1 == lo + m { lo } else { h + 1 }];
-                short.push((t.from[h], b, c as u32));
-            }
-        }
-    }
-    short
 }
 
 /// The mesh's topology as flat arrays, in cell order. Cell `c`'s
@@ -431,6 +395,26 @@ impl Topology {
         Ok(())
     }
 
+    /// The edges `found` as (from, to, cell) of their a -> b half-edges, in
+    /// the order of those half-edges' slots: cell order, the order a scan
+    /// of the cells meets them in (the order the T1s are tried in).
+    fn short_edges_in_cell_order(&self, found: &[u32], out: &mut Vec<(u32, u32, u32)>) {
+        let mut slots: Vec<(usize, [u32; 2])> = found
+            .iter()
+            .map(|&e| {
+                let [a, b] = self.ends[e as usize];
+                let h = self.corners[a as usize]
+                    .iter()
+                    .map(|&h| h as usize)
+                    .find(|&h| self.edge[h] == e)
+                    .expect("an edge's a -> b half-edge leaves a");
+                (h, [a, b])
+            })
+            .collect();
+        slots.sort_unstable_by_key(|&(h, _)| h);
+        out.extend(slots.iter().map(|&(h, [a, b])| (a, b, self.cell_of[h])));
+    }
+
     /// The vertex half-edge `g` runs to.
     fn next_vertex(&self, mesh: &Mesh, g: usize) -> u32 {
         let c = self.cell_of[g] as usize;
@@ -464,15 +448,18 @@ struct Coefficients<'a> {
 }
 
 /// Pass 1, for the edges from `start` on (as many as `out` holds); returns
-/// the shortest length. Two edges at a time, so that their square roots
-/// and divisions pair into one SSE2 instruction each (`sqrtpd`, `divpd`).
+/// the numbers of those shorter than `threshold`, found by a second look
+/// at `out` when its shortest is (the hot loop only keeps the minimum).
+/// Two edges at a time, so that their square roots and divisions pair
+/// into one SSE2 instruction each (`sqrtpd`, `divpd`).
 fn edge_pass(
     t: &Topology,
     positions: &[Vec2],
     torus: &Torus,
     out: &mut [EdgeGeometry],
     start: usize,
-) -> f64 {
+    threshold: f64,
+) -> Vec<u32> {
     let mut shortest = f64::INFINITY;
     let ends = &t.ends[start..start + out.len()];
     let geometry = |d: Vec2, len: f64, inv: f64| EdgeGeometry { d, len, inv };
@@ -493,7 +480,14 @@ fn edge_pass(
         shortest = shortest.min(len);
         *g = geometry(d, len, 1.0 / len);
     }
-    shortest
+    if shortest >= threshold {
+        return Vec::new();
+    }
+    (start..start + out.len())
+        .zip(out.iter())
+        .filter(|(_, g)| g.len < threshold)
+        .map(|(e, _)| e as u32)
+        .collect()
 }
 
 /// `sqrt(x)` and `1 / sqrt(x)` of two numbers. IEEE 754 rounds both
@@ -656,7 +650,7 @@ impl ForceScratch {
             let lo = t.first[c] as usize;
             for h in lo..lo + t.len[c] as usize {
                 let e = t.edge[h] as usize;
-                edge_pass(t, &mesh.positions, &torus, &mut self.edge[e..e + 1], e);
+                edge_pass(t, &mesh.positions, &torus, &mut self.edge[e..e + 1], e, 0.0);
             }
         }
         let coefs = Coefficients {

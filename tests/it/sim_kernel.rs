@@ -6,6 +6,8 @@
 
 use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
 use avmfss::job::{run_job, JobResult, JobSpec};
+use avmfss::sim::forces::{elastic_forces_finding_short_edges, ForceScratch};
+use avmfss::sim::t1::{apply_t1s, T1Rule, T1Scratch};
 use avmfss::sim::team::Team;
 use avmfss::sim::{initial_mesh, JobStreams};
 use rayon::prelude::*;
@@ -436,4 +438,97 @@ fn touching_cells_and_vertices_have_nearby_numbers() {
             "seed {seed}: vertices' mean gap {vertices} of their count"
         );
     }
+}
+
+/// The edges shorter than `threshold` as (from, to, cell), each from the
+/// cell in which it runs from its lower-numbered end, in cell order: what
+/// a scan of the mesh gives, and the order the T1s are tried in.
+fn short_edges_scanned(mesh: &avmfss::sim::Mesh, threshold: f64) -> Vec<(u32, u32, u32)> {
+    let mut out = Vec::new();
+    for (c, vs) in mesh.cells.iter().enumerate() {
+        for (k, &a) in vs.iter().enumerate() {
+            let b = vs[(k + 1) % vs.len()];
+            let d = mesh
+                .torus
+                .delta(mesh.positions[a as usize], mesh.positions[b as usize]);
+            if a < b && (d[0] * d[0] + d[1] * d[1]).sqrt() < threshold {
+                out.push((a, b, c as u32));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn the_kernel_lists_the_short_edges_a_scan_of_the_mesh_finds_in_its_order() {
+    // A fluid run, so that T1s have patched (renumbered) the kernel's
+    // edges; thresholds from none short to a few hundred, on one thread
+    // and on two (the edge pass split into chunks).
+    let sim = simulation(1024, 3.85, 0.5, 9, 20.0);
+    assert!(sim.t1_count > 0);
+    let elasticity = sim.dynamics.elasticity;
+    let target_perimeter = elasticity.effective_target_perimeters(&sim.mesh);
+    let mut scratch = ForceScratch::default();
+    let mut forces = vec![[0.0; 2]; sim.mesh.vertex_count()];
+    // Patch the kernel's topology with T1s, as a run does.
+    let mut mesh = sim.mesh.clone();
+    let mut found = Vec::new();
+    elastic_forces_finding_short_edges(
+        &mesh,
+        &elasticity,
+        &target_perimeter,
+        &mut forces,
+        &mut scratch,
+        Team::SOLO,
+        0.0,
+        &mut found,
+        None,
+    )
+    .unwrap();
+    let rule = T1Rule::with_threshold(0.1);
+    let mut t1 = T1Scratch::default();
+    let flips = apply_t1s(&mut mesh, &rule, &mut t1, 0.0, 0).unwrap();
+    assert!(flips.performed > 0);
+    scratch
+        .cells_changed(
+            &mesh,
+            &elasticity,
+            &target_perimeter,
+            &mut forces,
+            t1.changed_cells(),
+            Team::SOLO,
+        )
+        .unwrap();
+    let mut listed = 0;
+    for threshold in [0.0, 0.02, 0.1, 0.2, 0.3] {
+        let expected = short_edges_scanned(&mesh, threshold);
+        listed = listed.max(expected.len());
+        for threads in [1, 2] {
+            let mut short = Vec::new();
+            let mut run = |team: Team<'_>| {
+                elastic_forces_finding_short_edges(
+                    &mesh,
+                    &elasticity,
+                    &target_perimeter,
+                    &mut forces.clone(),
+                    &mut scratch.clone(),
+                    team,
+                    threshold,
+                    &mut short,
+                    None,
+                )
+                .unwrap()
+            };
+            if threads == 1 {
+                run(Team::SOLO)
+            } else {
+                on_a_team_of_two(run)
+            }
+            assert_eq!(short, expected, "threshold {threshold}, {threads} threads");
+        }
+    }
+    assert!(
+        listed > 100,
+        "the longest threshold should list many edges, not {listed}"
+    );
 }
