@@ -240,7 +240,7 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
                 &targets,
                 &mut forces,
                 &mut scratch,
-            );
+            )?;
         }
         Ok::<_, SimError>(())
     })?;

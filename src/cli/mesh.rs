@@ -90,7 +90,7 @@ pub fn forces(args: &ForcesArgs) -> Result<()> {
         &mesh.target_perimeter,
         &mut forces,
         &mut ForceScratch::default(),
-    );
+    )?;
     let e = energy(&mesh, &elasticity, &mut Vec::new());
     println!("{}", serde_json::json!({"energy": e, "forces": forces}));
     Ok(())

@@ -202,7 +202,12 @@ impl StepScratch {
     }
 
     /// The elastic forces of `mesh` into `forces` (no T1 search).
-    fn elastic(&mut self, mesh: &Mesh, elasticity: &Elasticity, team: Team<'_>) {
+    fn elastic(
+        &mut self,
+        mesh: &Mesh,
+        elasticity: &Elasticity,
+        team: Team<'_>,
+    ) -> Result<(), SimError> {
         elastic_forces_on(
             mesh,
             elasticity,
@@ -210,7 +215,7 @@ impl StepScratch {
             &mut self.forces,
             &mut self.kernel,
             team,
-        );
+        )
     }
 }
 
@@ -634,7 +639,8 @@ impl Simulation {
                 &torus,
             );
             if HEUN {
-                s.elastic(&self.mesh, &self.dynamics.elasticity, team);
+                s.elastic(&self.mesh, &self.dynamics.elasticity, team)
+                    .map_err(|e| e.at(self.time, self.steps))?;
                 // Corrector: r + dt (F(r) + F(r~))/2 + dt f_active + kick. With
                 // drift = F(r) + f_active that is r + dt ((drift + F(r~))/2 + f_active/2).
                 let (cells, polarity) = (&self.mesh.vertex_cells, &self.polarity);

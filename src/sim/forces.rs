@@ -12,6 +12,7 @@
 //! the kernel takes the effective targets, and a line tension costs nothing
 //! per step.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use super::error::{Invariant, SimError};
@@ -88,7 +89,7 @@ pub fn elastic_forces(
     target_perimeter: &[f64],
     forces: &mut [Vec2],
     scratch: &mut ForceScratch,
-) {
+) -> Result<(), SimError> {
     elastic_forces_on(
         mesh,
         elasticity,
@@ -107,7 +108,7 @@ pub fn elastic_forces_on(
     forces: &mut [Vec2],
     scratch: &mut ForceScratch,
     team: Team<'_>,
-) {
+) -> Result<(), SimError> {
     elastic_forces_finding_short_edges(
         mesh,
         elasticity,
@@ -119,7 +120,6 @@ pub fn elastic_forces_on(
         &mut Vec::new(),
         None,
     )
-    .expect("a mesh that passed its invariant check has a topology");
 }
 
 /// A cell's area, perimeter and wrapped area-weighted centroid, as the
@@ -195,19 +195,26 @@ pub fn elastic_forces_finding_short_edges(
         }
         None => &mut [],
     };
+    // The lowest-numbered cell with no positive area, if any (the same
+    // for any split into ranges).
+    let crushed = AtomicUsize::new(usize::MAX);
     team.by_ranges(
         cells,
         &mut scratch.corner,
         slots_end,
         shapes,
         |range, out, own| {
-            if want_shapes {
+            let first = if want_shapes {
                 cell_pass::<true>(t, edges, &coefs, out, range, positions, &torus, own)
             } else {
                 cell_pass::<false>(t, edges, &coefs, out, range, positions, &torus, own)
+            };
+            if let Some(c) = first {
+                crushed.fetch_min(c, Ordering::Relaxed);
             }
         },
     );
+    check_areas(mesh, crushed.into_inner())?;
     let found = found.into_inner().expect("the short edges' lock");
     t.short_edges_in_cell_order(&found, short_edges);
     let corner = &scratch.corner;
@@ -528,7 +535,8 @@ fn cell_pass<const SHAPES: bool>(
     positions: &[Vec2],
     torus: &Torus,
     shapes: &mut [CellShape],
-) {
+) -> Option<usize> {
+    let mut crushed = None;
     let first_cell = cells.start;
     let base = t.first[cells.start] as usize;
     // The half-edge `h` as a vector of its own cell.
@@ -571,6 +579,9 @@ fn cell_pass<const SHAPES: bool>(
                     .wrap_point([origin[0] + cx / (6.0 * area), origin[1] + cy / (6.0 * area)]),
             };
         }
+        if twice_area <= 0.0 && crushed.is_none() {
+            crushed = Some(c);
+        }
         let half_coef_a = 0.5 * k.two_la * (0.5 * twice_area - k.target_area[c]);
         let coef_p = k.two_lp * (perimeter - k.target_perimeter[c]);
         let (mut prev_d, _, mut prev_u) = half(edge, sign, edge.len() - 1);
@@ -586,6 +597,26 @@ fn cell_pass<const SHAPES: bool>(
             prev_u = u;
         }
     }
+    crushed
+}
+
+/// The positive-area invariant, which the cell pass checks each time it
+/// runs: `crushed` is the lowest-numbered cell it found with an area not
+/// above zero (`usize::MAX` for none). A cell crushed between the run's
+/// invariant checks would otherwise go on as an inverted polygon, or give
+/// a sample a NaN shape index.
+fn check_areas(mesh: &Mesh, crushed: usize) -> Result<(), SimError> {
+    if crushed == usize::MAX {
+        return Ok(());
+    }
+    let (area, _, _) = mesh.cell_geometry(crushed, &mut Vec::new());
+    Err(SimError::Invariant {
+        invariant: Invariant::PositiveArea,
+        time: 0.0,
+        step: 0,
+        cell: Some(crushed),
+        detail: format!("its area is {area}"),
+    })
 }
 
 /// Pass 3, for the vertices from `start` on: minus the sum of the three
@@ -660,10 +691,11 @@ impl ForceScratch {
             target_perimeter,
         };
         let (positions, torus) = (&mesh.positions, &mesh.torus);
+        let mut crushed = usize::MAX;
         for &c in &cells {
             let one = c..c + 1;
             let slots = t.slots(&one);
-            cell_pass::<false>(
+            let first = cell_pass::<false>(
                 t,
                 &self.edge,
                 &coefs,
@@ -673,7 +705,9 @@ impl ForceScratch {
                 torus,
                 &mut [],
             );
+            crushed = crushed.min(first.unwrap_or(usize::MAX));
         }
+        check_areas(mesh, crushed)?;
         for &c in &cells {
             for &v in &mesh.cells[c] {
                 let v = v as usize;

@@ -26,7 +26,8 @@ pub fn forces_of(mesh: &Mesh, elasticity: &Elasticity) -> Vec<Vec2> {
         &targets,
         &mut forces,
         &mut ForceScratch::default(),
-    );
+    )
+    .expect("every cell has a positive area");
     forces
 }
 

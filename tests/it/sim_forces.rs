@@ -71,3 +71,78 @@ fn line_tension_forces_match_finite_differences() {
         "the line tension must change the forces"
     );
 }
+
+/// The force kernel checks that every cell has a positive area each time
+/// it runs (so a cell crushed between the run's invariant checks stops the
+/// run at once): a cell mirrored through a line is inverted, and the error
+/// names the lowest-numbered cell a direct measurement finds inverted, on
+/// one thread and on three.
+#[test]
+fn the_kernel_refuses_an_inverted_cell_and_names_it() {
+    use avmfss::sim::forces::{elastic_forces_on, ForceScratch};
+    use avmfss::sim::team::Team;
+    use avmfss::sim::{Invariant, SimError};
+
+    let sim = simulation(1024, 3.8, 0.0, 7, 2.0);
+    let elasticity = Elasticity::default();
+    let targets = elasticity.effective_target_perimeters(&sim.mesh);
+    for victim in [0, 500, 1023] {
+        let mut mesh = sim.mesh.clone();
+        let mut local = Vec::new();
+        let (area, _, centroid) = mesh.cell_geometry(victim, &mut local);
+        assert!(area > 0.0);
+        for &v in &mesh.cells[victim].clone() {
+            let d = mesh.torus.delta(centroid, mesh.positions[v as usize]);
+            mesh.positions[v as usize] = mesh
+                .torus
+                .wrap_point([centroid[0] - d[0], centroid[1] + d[1]]);
+        }
+        let inverted: Vec<usize> = (0..mesh.cell_count())
+            .filter(|&c| mesh.cell_geometry(c, &mut local).0 <= 0.0)
+            .collect();
+        assert!(inverted.contains(&victim), "{inverted:?}");
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut forces = vec![[0.0; 2]; mesh.vertex_count()];
+            let result = pool.install(|| {
+                Team::with(threads, |team| {
+                    elastic_forces_on(
+                        &mesh,
+                        &elasticity,
+                        &targets,
+                        &mut forces,
+                        &mut ForceScratch::default(),
+                        team,
+                    )
+                })
+            });
+            match result {
+                Err(SimError::Invariant {
+                    invariant: Invariant::PositiveArea,
+                    cell: Some(c),
+                    detail,
+                    ..
+                }) => {
+                    assert_eq!(c, inverted[0], "{threads} threads");
+                    let area = mesh.cell_geometry(c, &mut local).0;
+                    assert_eq!(detail, format!("its area is {area}"));
+                }
+                other => panic!("cell {victim}, {threads} threads: {other:?}"),
+            }
+        }
+    }
+    // The mesh as it was passes.
+    let mut forces = vec![[0.0; 2]; sim.mesh.vertex_count()];
+    elastic_forces_on(
+        &sim.mesh,
+        &elasticity,
+        &targets,
+        &mut forces,
+        &mut ForceScratch::default(),
+        Team::SOLO,
+    )
+    .unwrap();
+}
