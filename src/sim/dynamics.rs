@@ -640,7 +640,7 @@ impl Simulation {
             );
             if HEUN {
                 s.elastic(&self.mesh, &self.dynamics.elasticity, team)
-                    .map_err(|e| e.at(self.time, self.steps))?;
+                    .map_err(|e| e.at(self.time, self.steps).in_heun_predictor())?;
                 // Corrector: r + dt (F(r) + F(r~))/2 + dt f_active + kick. With
                 // drift = F(r) + f_active that is r + dt ((drift + F(r~))/2 + f_active/2).
                 let (cells, polarity) = (&self.mesh.vertex_cells, &self.polarity);

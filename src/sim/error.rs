@@ -59,6 +59,15 @@ fn cell_text(cell: Option<usize>) -> String {
 }
 
 impl SimError {
+    /// The error of a Heun step's predicted state (at the step's end, by an
+    /// Euler step from the state at its start, whose time it is given).
+    pub fn in_heun_predictor(mut self) -> Self {
+        if let SimError::Invariant { detail, .. } = &mut self {
+            detail.push_str(" (in this step's Heun predictor)");
+        }
+        self
+    }
+
     /// The error with the time and step of the run it happened in.
     pub fn at(mut self, t: f64, n: u64) -> Self {
         if let SimError::Invariant { time, step, .. } = &mut self {

@@ -12,7 +12,6 @@
 //! the kernel takes the effective targets, and a line tension costs nothing
 //! per step.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use super::error::{Invariant, SimError};
@@ -195,9 +194,9 @@ pub fn elastic_forces_finding_short_edges(
         }
         None => &mut [],
     };
-    // The lowest-numbered cell with no positive area, if any (the same
-    // for any split into ranges).
-    let crushed = AtomicUsize::new(usize::MAX);
+    // The lowest-numbered cell with no positive area, if any, and its
+    // area (the same for any split into ranges).
+    let crushed = Mutex::new(None);
     team.by_ranges(
         cells,
         &mut scratch.corner,
@@ -209,12 +208,13 @@ pub fn elastic_forces_finding_short_edges(
             } else {
                 cell_pass::<false>(t, edges, &coefs, out, range, positions, &torus, own)
             };
-            if let Some(c) = first {
-                crushed.fetch_min(c, Ordering::Relaxed);
+            if first.is_some() {
+                let mut crushed = crushed.lock().expect("the crushed cell's lock");
+                *crushed = lowest(*crushed, first);
             }
         },
     );
-    check_areas(mesh, crushed.into_inner())?;
+    check_areas(crushed.into_inner().expect("the crushed cell's lock"))?;
     let found = found.into_inner().expect("the short edges' lock");
     t.short_edges_in_cell_order(&found, short_edges);
     let corner = &scratch.corner;
@@ -535,7 +535,7 @@ fn cell_pass<const SHAPES: bool>(
     positions: &[Vec2],
     torus: &Torus,
     shapes: &mut [CellShape],
-) -> Option<usize> {
+) -> Option<(usize, f64)> {
     let mut crushed = None;
     let first_cell = cells.start;
     let base = t.first[cells.start] as usize;
@@ -579,8 +579,8 @@ fn cell_pass<const SHAPES: bool>(
                     .wrap_point([origin[0] + cx / (6.0 * area), origin[1] + cy / (6.0 * area)]),
             };
         }
-        if twice_area <= 0.0 && crushed.is_none() {
-            crushed = Some(c);
+        if (twice_area <= 0.0 || twice_area.is_nan()) && crushed.is_none() {
+            crushed = Some((c, 0.5 * twice_area));
         }
         let half_coef_a = 0.5 * k.two_la * (0.5 * twice_area - k.target_area[c]);
         let coef_p = k.two_lp * (perimeter - k.target_perimeter[c]);
@@ -600,22 +600,38 @@ fn cell_pass<const SHAPES: bool>(
     crushed
 }
 
+/// The lower-numbered of two crushed cells (number, area).
+fn lowest(a: Option<(usize, f64)>, b: Option<(usize, f64)>) -> Option<(usize, f64)> {
+    match (a, b) {
+        (Some(x), Some(y)) => Some(if y.0 < x.0 { y } else { x }),
+        (x, y) => x.or(y),
+    }
+}
+
 /// The positive-area invariant, which the cell pass checks each time it
 /// runs: `crushed` is the lowest-numbered cell it found with an area not
-/// above zero (`usize::MAX` for none). A cell crushed between the run's
-/// invariant checks would otherwise go on as an inverted polygon, or give
-/// a sample a NaN shape index.
-fn check_areas(mesh: &Mesh, crushed: usize) -> Result<(), SimError> {
-    if crushed == usize::MAX {
+/// above zero, and that area as the pass measured it. A cell crushed
+/// between the run's invariant checks would otherwise go on as an
+/// inverted polygon, or give a sample a NaN shape index. A NaN area means
+/// a position that is not finite, and is reported as that.
+fn check_areas(crushed: Option<(usize, f64)>) -> Result<(), SimError> {
+    let Some((cell, area)) = crushed else {
         return Ok(());
-    }
-    let (area, _, _) = mesh.cell_geometry(crushed, &mut Vec::new());
+    };
+    let (invariant, detail) = if area.is_nan() {
+        (
+            Invariant::Finite,
+            "its area is NaN: a corner's position is not finite".to_string(),
+        )
+    } else {
+        (Invariant::PositiveArea, format!("its area is {area}"))
+    };
     Err(SimError::Invariant {
-        invariant: Invariant::PositiveArea,
+        invariant,
         time: 0.0,
         step: 0,
-        cell: Some(crushed),
-        detail: format!("its area is {area}"),
+        cell: Some(cell),
+        detail,
     })
 }
 
@@ -691,7 +707,7 @@ impl ForceScratch {
             target_perimeter,
         };
         let (positions, torus) = (&mesh.positions, &mesh.torus);
-        let mut crushed = usize::MAX;
+        let mut crushed = None;
         for &c in &cells {
             let one = c..c + 1;
             let slots = t.slots(&one);
@@ -705,9 +721,9 @@ impl ForceScratch {
                 torus,
                 &mut [],
             );
-            crushed = crushed.min(first.unwrap_or(usize::MAX));
+            crushed = lowest(crushed, first);
         }
-        check_areas(mesh, crushed)?;
+        check_areas(crushed)?;
         for &c in &cells {
             for &v in &mesh.cells[c] {
                 let v = v as usize;

@@ -127,12 +127,41 @@ fn the_kernel_refuses_an_inverted_cell_and_names_it() {
                     ..
                 }) => {
                     assert_eq!(c, inverted[0], "{threads} threads");
+                    // The kernel's own area (its sums run along the chained
+                    // edges, so the last bits may differ from a direct one).
                     let area = mesh.cell_geometry(c, &mut local).0;
-                    assert_eq!(detail, format!("its area is {area}"));
+                    let reported: f64 = detail
+                        .strip_prefix("its area is ")
+                        .and_then(|a| a.parse().ok())
+                        .unwrap_or_else(|| panic!("{detail}"));
+                    assert!((reported - area).abs() <= 1e-12 * area.abs(), "{detail}");
                 }
                 other => panic!("cell {victim}, {threads} threads: {other:?}"),
             }
         }
+    }
+    // A corner that is not a number makes its cells' areas NaN: reported
+    // as the finite invariant, in the lowest-numbered of its cells.
+    let mut mesh = sim.mesh.clone();
+    mesh.positions[10] = [f64::NAN, 1.0];
+    let first = (0..mesh.cell_count())
+        .find(|&c| mesh.cells[c].contains(&10))
+        .unwrap();
+    let mut forces = vec![[0.0; 2]; mesh.vertex_count()];
+    match elastic_forces_on(
+        &mesh,
+        &elasticity,
+        &targets,
+        &mut forces,
+        &mut ForceScratch::default(),
+        Team::SOLO,
+    ) {
+        Err(SimError::Invariant {
+            invariant: Invariant::Finite,
+            cell: Some(c),
+            ..
+        }) => assert_eq!(c, first),
+        other => panic!("a NaN corner: {other:?}"),
     }
     // The mesh as it was passes.
     let mut forces = vec![[0.0; 2]; sim.mesh.vertex_count()];

@@ -7,12 +7,11 @@ use avmfss::sim::{
     Simulation,
 };
 
-fn run_case(n: usize, p0: f64, v0: f64, duration: f64, dt: f64) -> Result<Simulation, SimError> {
+fn run_case(n: usize, p0: f64, v0: f64, duration: f64) -> Result<Simulation, SimError> {
     let mut streams = JobStreams::from_seed(n as u64 + (p0 * 100.0) as u64);
     let mesh = initial_mesh(n, p0, &mut streams)?;
     let dynamics = Dynamics {
         v0,
-        dt,
         ..Dynamics::default()
     };
     let mut sim = Simulation::new(mesh, dynamics, streams.noise)?;
@@ -20,49 +19,43 @@ fn run_case(n: usize, p0: f64, v0: f64, duration: f64, dt: f64) -> Result<Simula
     Ok(sim)
 }
 
-/// Every case keeps every invariant at every step, except in two regimes
-/// where a cell may be inverted (the force kernel checks its areas each
-/// time it runs), and the run must then stop with the positive-area
-/// invariant, naming the cell:
-/// - physics.md's crush regime (no T2: `v0 = 1`, `p0 >= 3.9`): at N = 2500
-///   a tenth to a third of the seeds crush a cell within t = 3;
-/// - `p0 = 4.2` at `dt = 0.01`: a small cell of the random initial
-///   tessellation can be turned inside out in the first steps (about one
-///   seed in 20 at N = 2500); that is the time step's, not the model's, so
-///   the same case must pass at `dt = 0.005`.
+/// Every case keeps every invariant at every step, except where a cell may
+/// be crushed (the force kernel checks the areas each time it runs), and
+/// the run must then stop with the positive-area invariant, naming the
+/// cell. That is `p0 >= 3.9` (physics.md: no T2) in two ways:
+/// - activity (`v0 = 1`) crushes a squeezed cell at any time: at N = 2500 a
+///   tenth to a third of the seeds within t = 3;
+/// - a small cell of the random initial tessellation collapses in the first
+///   tenths of a time unit, at any activity and any `dt` (the same cell at
+///   the same time down to `dt = 0.001`): a few seeds in a hundred at
+///   N = 2500. Without activity to squeeze cells later, a crush at
+///   `v0 = 0.02` must come within t = 0.5.
 #[test]
 fn hard_cases_grid_of_shape_activity_and_size() {
     for p0 in [3.5, 3.9, 4.2] {
         for v0 in [0.02, 1.0] {
             for (n, duration) in [(16, 200.0), (2500, 3.0)] {
                 let name = format!("p0={p0} v0={v0} N={n}");
-                let check = |result: Result<Simulation, SimError>, dt: f64| {
-                    let sim = result.unwrap_or_else(|e| panic!("{name}, dt = {dt}: {e}"));
-                    assert!(
-                        sim.area_sum_rel_error_max < 1e-9,
-                        "{name}: area sum error {}",
-                        sim.area_sum_rel_error_max
-                    );
-                    assert_eq!(sim.steps, (duration / dt).round() as u64, "{name}");
-                };
-                match run_case(n, p0, v0, duration, 0.01) {
+                let steps = (duration / 0.01_f64).round() as u64;
+                match run_case(n, p0, v0, duration) {
+                    Ok(sim) => {
+                        assert!(
+                            sim.area_sum_rel_error_max < 1e-9,
+                            "{name}: area sum error {}",
+                            sim.area_sum_rel_error_max
+                        );
+                        assert_eq!(sim.steps, steps, "{name}");
+                    }
                     Err(SimError::Invariant {
                         invariant: Invariant::PositiveArea,
                         step,
                         cell: Some(c),
                         ..
-                    }) if v0 >= 1.0 && p0 >= 3.9 => {
-                        assert!(
-                            step as f64 <= duration / 0.01 && c < n,
-                            "{name}: {step} {c}"
-                        );
+                    }) if p0 >= 3.9 => {
+                        let latest = if v0 >= 1.0 { steps } else { 50 };
+                        assert!(step <= latest && c < n, "{name}: step {step}, cell {c}");
                     }
-                    Err(SimError::Invariant {
-                        invariant: Invariant::PositiveArea,
-                        cell: Some(_),
-                        ..
-                    }) if p0 >= 4.2 => check(run_case(n, p0, v0, duration, 0.005), 0.005),
-                    result => check(result, 0.01),
+                    Err(e) => panic!("{name}: {e}"),
                 }
             }
         }
