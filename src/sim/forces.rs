@@ -539,7 +539,6 @@ fn cell_pass<const SHAPES: bool>(
     let mut crushed = None;
     let first_cell = cells.start;
     let base = t.first[cells.start] as usize;
-    // The half-edge `h` as a vector of its own cell.
     // Half-edge `j` of a cell, from its slices of the edge numbers and
     // signs, as a vector of its own cell.
     let half = |edge: &[u32], sign: &[f64], j: usize| {
@@ -602,10 +601,7 @@ fn cell_pass<const SHAPES: bool>(
 
 /// The lower-numbered of two crushed cells (number, area).
 fn lowest(a: Option<(usize, f64)>, b: Option<(usize, f64)>) -> Option<(usize, f64)> {
-    match (a, b) {
-        (Some(x), Some(y)) => Some(if y.0 < x.0 { y } else { x }),
-        (x, y) => x.or(y),
-    }
+    a.into_iter().chain(b).min_by_key(|&(c, _)| c)
 }
 
 /// The positive-area invariant, which the cell pass checks each time it

@@ -32,7 +32,9 @@ pub const MAX_CELLS: usize = 1_000_000;
 
 /// The version of the physics code. It is part of every job's identity, so
 /// a change to what a trajectory computes must bump it.
-/// (`-2`: the initial cells numbered along a Z-curve.)
+/// (`-2`: the initial cells numbered along a Z-curve; a cell's area
+/// checked at every force evaluation, so a run that inverted a cell between
+/// the invariant checks now fails.)
 pub const SIM_VERSION: &str = concat!("avm-", env!("CARGO_PKG_VERSION"), "-2");
 
 /// The place of point `p` along a Z-curve (Morton order) through the box
