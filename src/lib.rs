@@ -27,6 +27,7 @@ pub mod queue;
 pub mod remote;
 pub mod report;
 pub mod runner;
+pub mod sensitivity;
 pub mod server;
 pub mod sim;
 pub mod store;

@@ -11,7 +11,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::campaign::{expand, CampaignSpec, Limits};
 use crate::job::{run_job, FieldError, JobError, JobSpec, Observable};
-use crate::sim::SIM_VERSION;
+use crate::sim::initial::RELAX_TIME_MAX;
+use crate::sim::{InitialState, Integrator, SIM_VERSION};
 
 /// The cost of a job's parts on one core, in nanoseconds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -39,7 +40,16 @@ impl Work {
     pub fn of(spec: &JobSpec) -> Work {
         let plan = spec.sampling_plan();
         let n = spec.n as f64;
-        let steps = ((spec.run.t_equil + spec.run.t_run) / spec.run.dt).round();
+        let mut steps = ((spec.run.t_equil + spec.run.t_run) / spec.run.dt).round();
+        if spec.model.initial == InitialState::Relaxed {
+            // A relaxation runs until it settles, at most this long.
+            steps += (RELAX_TIME_MAX / spec.run.dt).round();
+        }
+        // Heun evaluates the forces twice a step.
+        let evaluations = match spec.run.integrator {
+            Integrator::Euler => 1.0,
+            Integrator::Heun => 2.0,
+        };
         let sampled = plan.fs || plan.msd || plan.shape;
         let samples = if sampled {
             (spec.run.t_run / spec.observe.dt_sample).floor()
@@ -57,7 +67,7 @@ impl Work {
             0.0
         };
         Work {
-            vertex_steps: 2.0 * n * steps,
+            vertex_steps: 2.0 * n * steps * evaluations,
             cell_samples: n * samples,
             cell_lags,
         }

@@ -4,13 +4,16 @@
 //! finished jobs stay finished.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::analysis::campaign::CampaignAnalysis;
 use crate::analysis::statepoint::Summary;
-use crate::campaign::{expand, parse_toml, Limits};
+use crate::campaign::{expand, parse_toml, CampaignSpec, Limits};
+use crate::live::TargetView;
 use crate::server::{signal, start, ServeConfig};
 use crate::store::StoreError;
 use crate::targets::EXTENDED;
@@ -37,108 +40,31 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         .with_context(|| format!("reading {}", config.campaign.display()))?;
     let spec =
         parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
-    let jobs = expand(&spec, &Limits::default())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
-    let running = start(
-        ServeConfig::new(config.db.clone(), config.addr.clone(), config.workers),
-        true,
-    )
-    .await?;
-    let store = running.state.store.clone();
-    let id = match store.campaign_by_name(&spec.name).await? {
-        None => store.create_campaign(&spec, &jobs).await?.0,
-        Some(existing) if existing.spec == spec => {
-            println!(
-                "resuming campaign '{}' (id {}) from {}",
-                spec.name,
-                existing.id,
-                config.db.display()
-            );
-            existing.id
-        }
-        // The file changed since the last run: the file is the truth, and
-        // only the jobs it adds are queued.
-        Some(existing) => {
-            let added = store.extend_campaign(existing.id, &spec, &jobs).await?;
-            println!(
-                "campaign '{}' (id {}) changed since the last run: {added} new jobs",
-                spec.name, existing.id
-            );
-            existing.id
-        }
+    let pool = Pool {
+        db: config.db.clone(),
+        workers: config.workers,
+        addr: config.addr.clone(),
     };
-    running.state.wake.notify_waiters();
-    // The live analysis starts this campaign over (an edited file may link
-    // results accepted earlier, or change the [analysis] settings); the
-    // tables written at the end come from that build or a later one.
-    let build = running.state.analyses.rebuild(id);
-    println!("dashboard: http://{}/campaigns/{id}", running.addr);
-
-    let bar = ProgressBar::new(jobs.len() as u64).with_style(
-        ProgressStyle::with_template(
-            "{bar:40.cyan/blue} {pos}/{len} jobs · {per_sec} · ETA {eta} · {msg}",
-        )
-        .expect("a valid template"),
-    );
-    let interrupted = {
-        let stop = signal();
-        tokio::pin!(stop);
-        loop {
-            let c = store.campaign(id).await?;
-            bar.set_length(c.jobs.total() as u64);
-            bar.set_position((c.jobs.done + c.jobs.failed) as u64);
-            bar.set_message(format!(
-                "{} running, {} failed",
-                c.jobs.running, c.jobs.failed
-            ));
-            if c.jobs.queued + c.jobs.running == 0 && targets_settled(&running.state, id, &c) {
-                break false;
-            }
-            tokio::select! {
-                _ = &mut stop => break true,
-                _ = tokio::time::sleep(Duration::from_millis(300)) => {}
-            }
-        }
-    };
-    bar.finish();
-    if interrupted {
-        running.stop().await?;
-        println!(
-            "interrupted: running jobs are back in the queue; run the same command again to resume"
-        );
+    let Some(done) = run_campaigns(std::slice::from_ref(&spec), &pool, |e| {
+        anyhow::anyhow!("{}: {e}", config.campaign.display())
+    })
+    .await?
+    else {
         return Ok(Outcome::Interrupted);
-    }
-
-    // The live analysis has folded in every result by now; take its tables.
-    let analysis = loop {
-        let snapshot = match running.state.analyses.snapshot(id).await {
-            Ok(s) => s,
-            // A large campaign's first build takes a while.
-            Err(StoreError::NotReady(_)) => continue,
-            Err(e) => return Err(e.into()),
-        };
-        if let Some(error) = &snapshot.error {
-            running.stop().await?;
-            bail!("the analysis failed, no tables written: {error}");
-        }
-        let c = store.campaign(id).await?;
-        if snapshot.build >= build && snapshot.results as i64 >= c.jobs.done {
-            break snapshot.analysis.clone();
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
     };
+    let Finished {
+        id,
+        analysis,
+        targets,
+        failed,
+    } = done.into_iter().next().expect("one campaign in, one out");
     let out = config
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&spec.name));
     let files = crate::report::write_all(&out, &analysis)?;
     print_summary(&analysis.statepoints());
-    if let Some(t) = running
-        .state
-        .analyses
-        .peek(id)
-        .and_then(|s| s.targets.clone())
-    {
+    if let Some(t) = targets {
         let extended = t
             .decisions
             .iter()
@@ -155,12 +81,167 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
             t.spent_core_hours
         );
     }
-    let failed = store.campaign(id).await?.jobs.failed;
-    running.stop().await?;
     if failed > 0 {
         bail!("{failed} job(s) failed; see GET /api/campaigns/{id}/jobs?state=failed (tables written to {})", out.display());
     }
     Ok(Outcome::Finished { out, files })
+}
+
+/// The local pool campaigns run on: its database, workers and dashboard.
+#[derive(Clone, Debug)]
+pub struct Pool {
+    pub db: PathBuf,
+    pub workers: usize,
+    /// The dashboard's address (a free port if it is taken).
+    pub addr: String,
+}
+
+/// A campaign run to its end.
+pub struct Finished {
+    pub id: i64,
+    pub analysis: Arc<CampaignAnalysis>,
+    pub targets: Option<Arc<TargetView>>,
+    /// Jobs that failed for good.
+    pub failed: i64,
+}
+
+/// Runs campaigns to completion on one local pool, all queued at once (a
+/// campaign already in the database resumes; one whose spec changed gets
+/// the jobs it adds), with the dashboard served meanwhile; `None` when
+/// interrupted (running jobs go back to the queue). `context` labels an
+/// error of a spec.
+pub async fn run_campaigns(
+    specs: &[CampaignSpec],
+    pool: &Pool,
+    context: impl Fn(crate::job::FieldError) -> anyhow::Error,
+) -> Result<Option<Vec<Finished>>> {
+    let mut expanded = Vec::with_capacity(specs.len());
+    for spec in specs {
+        expanded.push(expand(spec, &Limits::default()).map_err(&context)?);
+    }
+    let running = start(
+        ServeConfig::new(pool.db.clone(), pool.addr.clone(), pool.workers),
+        true,
+    )
+    .await?;
+    let store = running.state.store.clone();
+    let mut ids = Vec::with_capacity(specs.len());
+    for (spec, jobs) in specs.iter().zip(&expanded) {
+        let id = match store.campaign_by_name(&spec.name).await? {
+            None => store.create_campaign(spec, jobs).await?.0,
+            Some(existing) if existing.spec == *spec => {
+                println!(
+                    "resuming campaign '{}' (id {}) from {}",
+                    spec.name,
+                    existing.id,
+                    pool.db.display()
+                );
+                existing.id
+            }
+            // The file changed since the last run: the file is the truth, and
+            // only the jobs it adds are queued.
+            Some(existing) => {
+                let added = store.extend_campaign(existing.id, spec, jobs).await?;
+                println!(
+                    "campaign '{}' (id {}) changed since the last run: {added} new jobs",
+                    spec.name, existing.id
+                );
+                existing.id
+            }
+        };
+        ids.push(id);
+    }
+    running.state.wake.notify_waiters();
+    // The live analysis starts each campaign over (an edited file may link
+    // results accepted earlier, or change the [analysis] settings); the
+    // tables taken at the end come from that build or a later one.
+    let builds: Vec<u64> = ids
+        .iter()
+        .map(|&id| running.state.analyses.rebuild(id))
+        .collect();
+    match ids.as_slice() {
+        [id] => println!("dashboard: http://{}/campaigns/{id}", running.addr),
+        _ => println!(
+            "dashboard: http://{}/ ({} campaigns)",
+            running.addr,
+            ids.len()
+        ),
+    }
+
+    let bar = ProgressBar::new(0).with_style(
+        ProgressStyle::with_template(
+            "{bar:40.cyan/blue} {pos}/{len} jobs · {per_sec} · ETA {eta} · {msg}",
+        )
+        .expect("a valid template"),
+    );
+    let interrupted = {
+        let stop = signal();
+        tokio::pin!(stop);
+        loop {
+            let (mut total, mut finished, mut active, mut failed) = (0, 0, 0, 0);
+            let mut settled = true;
+            for &id in &ids {
+                let c = store.campaign(id).await?;
+                total += c.jobs.total();
+                finished += c.jobs.done + c.jobs.failed;
+                active += c.jobs.queued + c.jobs.running;
+                failed += c.jobs.failed;
+                settled &= targets_settled(&running.state, id, &c);
+            }
+            bar.set_length(total as u64);
+            bar.set_position(finished as u64);
+            bar.set_message(format!("{} running or queued, {failed} failed", active));
+            if active == 0 && settled {
+                break false;
+            }
+            tokio::select! {
+                _ = &mut stop => break true,
+                _ = tokio::time::sleep(Duration::from_millis(300)) => {}
+            }
+        }
+    };
+    bar.finish();
+    if interrupted {
+        running.stop().await?;
+        println!(
+            "interrupted: running jobs are back in the queue; run the same command again to resume"
+        );
+        return Ok(None);
+    }
+
+    // The live analysis has folded in every result by now; take its tables.
+    let mut finished = Vec::with_capacity(ids.len());
+    for (&id, &build) in ids.iter().zip(&builds) {
+        let analysis = loop {
+            let snapshot = match running.state.analyses.snapshot(id).await {
+                Ok(s) => s,
+                // A large campaign's first build takes a while.
+                Err(StoreError::NotReady(_)) => continue,
+                Err(e) => return Err(e.into()),
+            };
+            if let Some(error) = &snapshot.error {
+                running.stop().await?;
+                bail!("the analysis failed, no tables written: {error}");
+            }
+            let c = store.campaign(id).await?;
+            if snapshot.build >= build && snapshot.results as i64 >= c.jobs.done {
+                break snapshot.analysis.clone();
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        };
+        finished.push(Finished {
+            id,
+            analysis,
+            targets: running
+                .state
+                .analyses
+                .peek(id)
+                .and_then(|s| s.targets.clone()),
+            failed: store.campaign(id).await?.jobs.failed,
+        });
+    }
+    running.stop().await?;
+    Ok(Some(finished))
 }
 
 /// Whether the campaign's targets add no more seeds: none are set, or the

@@ -41,9 +41,10 @@ pub struct BetaRegime {
 /// Both sides of a plateau: `(a, A, b, B, mean squared residual)`.
 type Sides = (f64, f64, f64, f64, f64);
 
-/// The beta-regime exponents, or `None` where the data show no plateau or
-/// too few points on either side of it.
-pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
+/// The lags between Fs = 0.95 and 0.3 (`ln t`, Fs), and the index among
+/// them of the flattest point if it is a plateau: `|dFs/d ln t|` there under
+/// a third of the steepest slope of that range.
+fn flattest(t: &[f64], fs: &[f64]) -> Option<(Vec<f64>, Vec<f64>, usize)> {
     let idx: Vec<usize> = (0..t.len())
         .filter(|&i| t[i] > 0.0 && fs[i].is_finite() && fs[i] < 0.95 && fs[i] > 0.3)
         .collect();
@@ -60,10 +61,22 @@ pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
         .enumerate()
         .min_by(|a, b| a.1.total_cmp(b.1))?;
     let s_max = slopes.iter().copied().fold(0.0, f64::max);
-    if s_min > s_max / 3.0 {
-        return None;
-    }
-    let k_p = k_min + 1;
+    (s_min <= s_max / 3.0).then_some((ln_t, f, k_min + 1))
+}
+
+/// The plateau of a two-step Fs: `(t, Fs)` at its flattest point between
+/// Fs = 0.95 and 0.3, or `None` where Fs falls in one step (no point of
+/// that range is flat against the rest).
+pub fn plateau(t: &[f64], fs: &[f64]) -> Option<(f64, f64)> {
+    let (ln_t, f, k) = flattest(t, fs)?;
+    Some((ln_t[k].exp(), f[k]))
+}
+
+/// The beta-regime exponents, or `None` where the data show no plateau or
+/// too few points on either side of it.
+pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
+    let (ln_t, f, k_p) = flattest(t, fs)?;
+    let idx_len = f.len();
     // The two log-log lines for a plateau value `f`: (a, A, b, B, mean
     // squared residual), if each side has three points.
     let sides = |f_plateau: f64| -> Option<Sides> {
@@ -87,7 +100,7 @@ pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
             Some((fit.slope, fit.intercept.exp(), fit.chi2 / xs.len() as f64))
         };
         let (early, big_a, r_early) = side(&mut (0..k_p), true)?;
-        let (late, big_b, r_late) = side(&mut (k_p + 1..idx.len()), false)?;
+        let (late, big_b, r_late) = side(&mut (k_p + 1..idx_len), false)?;
         Some((-early, big_a, late, big_b, r_early + r_late))
     };
     let mut best: Option<(f64, Sides)> = None;

@@ -104,6 +104,7 @@ impl From<&JobResult> for JobSample {
                     sum_msd: r.sum_msd.clone(),
                 },
                 shape_index: r.mean_shape_index,
+                structure: r.structure.clone(),
             },
             snapshot: r.snapshot.clone().map(Arc::new),
         }

@@ -11,11 +11,13 @@
 
 use serde::Serialize;
 
+use super::beta::plateau;
 use super::bootstrap::{generator, resample, std_dev, RESAMPLES};
 use super::flags::Flags;
 use super::linefit::line;
 use crate::sim::observe::LagSums;
 pub use crate::sim::observe::TAU_LEVEL;
+use crate::sim::structure::{first_peak, StructureSums};
 
 /// One seed's contribution.
 #[derive(Clone, Debug, PartialEq)]
@@ -23,6 +25,8 @@ pub struct SeedSample {
     pub seed: u64,
     pub sums: LagSums,
     pub shape_index: Option<f64>,
+    /// The seed's summed S(k), when its job measured it.
+    pub structure: Option<StructureSums>,
 }
 
 /// Everything measured at one state point, from all its seeds so far.
@@ -59,6 +63,12 @@ pub struct Curves {
     pub chi4_err: Vec<Option<f64>>,
     pub msd: Vec<f64>,
     pub msd_err: Vec<Option<f64>>,
+    /// The shells of the static structure factor, and S(k) of all cells
+    /// pooled over seeds (both empty unless the jobs measured it).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub structure_k: Vec<f64>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub structure: Vec<f64>,
 }
 
 /// The published numbers of one state point.
@@ -87,6 +97,16 @@ pub struct Summary {
     pub d_eff_err: Option<f64>,
     pub shape_index: Option<f64>,
     pub shape_index_err: Option<f64>,
+    /// Fs at its plateau, the flattest point between 0.95 and 0.3, where Fs
+    /// falls in two steps (none where it falls in one).
+    pub fs_plateau: Option<f64>,
+    pub fs_plateau_err: Option<f64>,
+    /// The first peak of the static structure factor of all cells, and its
+    /// height (when the jobs measured it).
+    pub k_max: Option<f64>,
+    pub k_max_err: Option<f64>,
+    pub s_max: Option<f64>,
+    pub s_max_err: Option<f64>,
     /// Why a number of this row should not be read as clean, or is left
     /// out of the collapses and fits.
     pub flags: Flags,
@@ -216,7 +236,14 @@ struct Estimates {
     peak: Option<(f64, f64, bool)>,
     d_s: Option<f64>,
     shape: Option<f64>,
+    plateau: Option<f64>,
+    /// The first peak of S(k), `(k, S)`.
+    structure_peak: Option<(f64, f64)>,
 }
+
+/// S(k) is searched for its first peak above this `|k|` (a finite sample's
+/// few longest waves can scatter more than a confluent sheet's low S there).
+pub const STRUCTURE_PEAK_K_MIN: f64 = 2.0;
 
 impl StatePointData {
     /// Whether `seed` is among its seeds.
@@ -238,13 +265,38 @@ impl StatePointData {
             .iter()
             .filter_map(|&i| self.seeds[i].shape_index)
             .collect();
+        let structure = self.pooled_structure(picks);
         let estimates = Estimates {
             tau: relaxation_time(&self.lags, &curves.0, TAU_LEVEL),
             peak: chi4_peak(&self.lags, &curves.1),
             d_s: self_diffusion(&self.lags, &curves.2),
             shape: (!shapes.is_empty()).then(|| shapes.iter().sum::<f64>() / shapes.len() as f64),
+            plateau: plateau(&self.lags, &curves.0).map(|p| p.1),
+            structure_peak: structure.and_then(|(k, s)| first_peak(&k, &s, STRUCTURE_PEAK_K_MIN)),
         };
         (estimates, curves)
+    }
+
+    /// The shells and S(k) of all cells over the picked seeds that measured
+    /// it on the same shells (every snapshot weighs the same).
+    fn pooled_structure(&self, picks: &[usize]) -> Option<(Vec<f64>, Vec<f64>)> {
+        let first = picks
+            .iter()
+            .find_map(|&i| self.seeds[i].structure.as_ref())?;
+        let mut sum = vec![0.0; first.k.len()];
+        let mut samples = 0;
+        for &i in picks {
+            if let Some(s) = self.seeds[i].structure.as_ref().filter(|s| s.k == first.k) {
+                for (a, b) in sum.iter_mut().zip(&s.sum_all) {
+                    *a += b;
+                }
+                samples += s.samples;
+            }
+        }
+        (samples > 0).then(|| {
+            let s = sum.iter().map(|x| x / samples as f64).collect();
+            (first.k.clone(), s)
+        })
     }
 
     fn d0(&self) -> Option<f64> {
@@ -264,6 +316,7 @@ impl StatePointData {
         let mut rng = generator(&self.label());
         let (mut taus, mut peaks, mut deffs, mut shapes) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut plateaus, mut k_peaks, mut s_peaks) = (Vec::new(), Vec::new(), Vec::new());
         let (mut rep_tau, mut rep_peak) = (Vec::new(), Vec::new());
         let lags = self.lags.len();
         let mut per_lag: Vec<[Vec<f64>; 3]> = (0..lags)
@@ -284,6 +337,9 @@ impl StatePointData {
                     _ => f64::NAN,
                 });
                 shapes.push(e.shape.unwrap_or(f64::NAN));
+                plateaus.push(e.plateau.unwrap_or(f64::NAN));
+                k_peaks.push(e.structure_peak.map_or(f64::NAN, |p| p.0));
+                s_peaks.push(e.structure_peak.map_or(f64::NAN, |p| p.1));
                 for l in 0..lags {
                     per_lag[l][0].push(f[l]);
                     per_lag[l][1].push(c[l]);
@@ -343,8 +399,15 @@ impl StatePointData {
             d_eff_err: err(&deffs),
             shape_index: central.shape,
             shape_index_err: err(&shapes),
+            fs_plateau: central.plateau,
+            fs_plateau_err: central.plateau.and(err(&plateaus)),
+            k_max: central.structure_peak.map(|p| p.0),
+            k_max_err: central.structure_peak.and(err(&k_peaks)),
+            s_max: central.structure_peak.map(|p| p.1),
+            s_max_err: central.structure_peak.and(err(&s_peaks)),
             flags,
         };
+        let (structure_k, structure) = self.pooled_structure(&all).unwrap_or_default();
         let curves = Curves {
             t: self.lags.clone(),
             fs,
@@ -353,6 +416,8 @@ impl StatePointData {
             chi4_err: per_lag.iter().map(|p| err(&p[1])).collect(),
             msd,
             msd_err: per_lag.iter().map(|p| err(&p[2])).collect(),
+            structure_k,
+            structure,
         };
         let replicas = Replicas {
             tau: rep_tau,

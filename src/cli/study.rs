@@ -2,7 +2,9 @@
 
 use std::path::PathBuf;
 
-use anyhow::{anyhow, ensure, Context, Result};
+use anyhow::{anyhow, bail, ensure, Context, Result};
+
+use super::init_logging;
 use clap::Subcommand;
 
 use crate::collapse_study::{self, CollapseStudyArgs};
@@ -17,6 +19,37 @@ pub enum StudyCommand {
     Collapse(CollapseStudyArgs),
     /// Euler and Heun over a ladder of dt, and error bars against seeds.
     Accuracy(AccuracyArgs),
+    /// What each model convention does to tau, the chi4 peak and the Fs
+    /// plateau: the base campaign and one campaign per changed knob, run on
+    /// the local pool (planned first), against each other.
+    Sensitivity(SensitivityArgs),
+}
+
+#[derive(clap::Args)]
+pub struct SensitivityArgs {
+    /// The base campaign (TOML): its state points, run lengths and the
+    /// conventions taken as the reference.
+    #[arg(default_value = "campaigns/sensitivity.toml")]
+    base: PathBuf,
+    /// Comma-separated knobs to vary [default: all]: lambda_a, lambda_p,
+    /// lambda (both), t1_threshold, t1_new_length, centre, drift, initial,
+    /// dt, integrator.
+    #[arg(long)]
+    knobs: Option<String>,
+    /// Print the plan (the cost of every arm) and stop.
+    #[arg(long)]
+    plan: bool,
+    #[arg(long, default_value = "avmfss.db")]
+    db: PathBuf,
+    /// Where the table and figure go [default: out/<base name>-sensitivity].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Local workers [default: the number of cores].
+    #[arg(long)]
+    workers: Option<usize>,
+    /// The dashboard's address (a free port if it is taken).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    addr: String,
 }
 
 #[derive(clap::Args)]
@@ -45,7 +78,138 @@ pub fn run(command: StudyCommand) -> Result<()> {
     match command {
         StudyCommand::Collapse(args) => collapse_study::run(&args),
         StudyCommand::Accuracy(args) => accuracy(args),
+        StudyCommand::Sensitivity(args) => sensitivity(args),
     }
+}
+
+fn sensitivity(args: SensitivityArgs) -> Result<()> {
+    use crate::plan::{cached_model, default_cache_path, plan_campaign};
+    use crate::sensitivity::{arms, chart, rows, Bound, Knob};
+    let text = std::fs::read_to_string(&args.base)
+        .with_context(|| format!("reading {}", args.base.display()))?;
+    let base =
+        crate::campaign::parse_toml(&text).map_err(|e| anyhow!("{}: {e}", args.base.display()))?;
+    let knobs: Vec<Knob> = match &args.knobs {
+        None => Knob::ALL.to_vec(),
+        Some(list) => list
+            .split(',')
+            .map(|k| {
+                Knob::parse(k.trim()).ok_or_else(|| {
+                    let names: Vec<&str> = Knob::ALL.iter().map(|k| k.name()).collect();
+                    anyhow!(
+                        "--knobs: no knob `{}`; choose from {}",
+                        k.trim(),
+                        names.join(", ")
+                    )
+                })
+            })
+            .collect::<Result<_>>()?,
+    };
+    let arms = arms(&base, &knobs);
+    let workers = args.workers.unwrap_or_else(super::cores);
+    let model = cached_model(&default_cache_path())?;
+    let mut core_hours = 0.0;
+    let mut longest: f64 = 0.0;
+    println!("{:<44} {:>6} {:>10}", "campaign", "jobs", "core-h");
+    for arm in &arms {
+        let plan = plan_campaign(
+            &arm.spec,
+            &crate::campaign::Limits::default(),
+            &model,
+            workers,
+        )
+        .map_err(|e| anyhow!("{}: {e}", arm.spec.name))?;
+        println!(
+            "{:<44} {:>6} {:>10.4}",
+            arm.spec.name, plan.jobs, plan.core_hours
+        );
+        core_hours += plan.core_hours;
+        longest = longest.max(plan.longest_job_seconds);
+    }
+    println!(
+        "total: {} campaigns, {core_hours:.3} core-hours; on {workers} cores about {:.2} hours (longest job {longest:.0} s)",
+        arms.len(),
+        core_hours / workers as f64
+    );
+    if args.plan {
+        return Ok(());
+    }
+    init_logging("warn");
+    let pool = crate::runner::Pool {
+        db: args.db,
+        workers,
+        addr: args.addr,
+    };
+    let specs: Vec<_> = arms.iter().map(|a| a.spec.clone()).collect();
+    let finished = tokio::runtime::Runtime::new()?.block_on(crate::runner::run_campaigns(
+        &specs,
+        &pool,
+        |e| anyhow!("{}: {e}", args.base.display()),
+    ))?;
+    let Some(finished) = finished else {
+        std::process::exit(130);
+    };
+    let tables: Vec<_> = finished.iter().map(|f| f.analysis.statepoints()).collect();
+    let table = rows(&arms, &tables);
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("out").join(format!("{}-sensitivity", base.name)));
+    std::fs::create_dir_all(&out)?;
+    std::fs::write(out.join("sensitivity.csv"), to_csv(&table)?)?;
+    std::fs::write(
+        out.join("sensitivity.json"),
+        serde_json::to_string_pretty(&table)?,
+    )?;
+    std::fs::write(out.join("sensitivity.svg"), chart(&table).render())?;
+    let cell = |v: Option<f64>, e: Option<f64>| match (v, e) {
+        (Some(v), Some(e)) => format!("{v:.3} ± {e:.3}"),
+        (Some(v), None) => format!("{v:.3}"),
+        _ => "–".into(),
+    };
+    println!(
+        "{:<14} {:>12} {:>6} {:>18} {:>16} {:>16} {:>16} {:>14}",
+        "knob", "value", "v0", "tau", "tau / base", "dln tau/dln x", "chi4 peak", "Fs plateau"
+    );
+    let mark = |b: Bound| match b {
+        Bound::Value => "",
+        Bound::Lower => "> ",
+        Bound::Upper => "< ",
+    };
+    for r in &table {
+        let tau = if r.tau_is_lower_bound {
+            format!("> {:.0}", r.tau.unwrap_or(f64::NAN))
+        } else {
+            cell(r.tau, r.tau_err)
+        };
+        println!(
+            "{:<14} {:>12} {:>6} {:>18} {:>16} {:>16} {:>16} {:>14}",
+            r.knob,
+            r.value,
+            r.v0,
+            tau,
+            format!(
+                "{}{}",
+                mark(r.tau_ratio_bound),
+                cell(r.tau_ratio, r.tau_ratio_err)
+            ),
+            format!(
+                "{}{}",
+                mark(r.dln_tau_dln_x_bound),
+                cell(r.dln_tau_dln_x, r.dln_tau_dln_x_err)
+            ),
+            cell(r.chi4_peak, r.chi4_peak_err),
+            cell(r.fs_plateau, r.fs_plateau_err)
+        );
+    }
+    println!(
+        "wrote sensitivity.csv, sensitivity.json, sensitivity.svg to {}",
+        out.display()
+    );
+    let failed: i64 = finished.iter().map(|f| f.failed).sum();
+    if failed > 0 {
+        bail!("{failed} job(s) failed: their seeds are not in the table");
+    }
+    Ok(())
 }
 
 fn accuracy(args: AccuracyArgs) -> Result<()> {

@@ -51,6 +51,7 @@ impl Drawing {
 pub const FIGURES: &[Figure] = &[
     Figure { name: "fs", caption: "Fs(k, t) for every v0 at one N per p0 (that of the fixed-size fits: [analysis] fit_n, else the largest N measured at every v0)", draw: Draw::Plot(fs) },
     Figure { name: "msd", caption: "mean squared displacement against t at the same N, with the ballistic (t^2) and diffusive (t) slopes drawn faintly", draw: Draw::Plot(msd) },
+    Figure { name: "structure", caption: "the static structure factor S(k) of all cell centres against |k| (shells of 2 pi / L) for every v0 at the same N, when the jobs measured it (observe.structure_factor); its first peak k_max is in the state-point table beside the Fs wave number", draw: Draw::Plot(structure) },
     Figure { name: "chi4", caption: "chi4(t) for every v0 at the N of the fixed-size fits", draw: Draw::Plot(chi4) },
     Figure { name: "chi4_n", caption: "chi4(t) for every N at the slowest v0 measured at several N: the finite-size effect", draw: Draw::Plot(chi4_n) },
     Figure { name: "chi4_p0", caption: "chi4(t) at one v0 (the slowest every p0 has) for every p0, at the N of each p0's fixed-size fits", draw: Draw::Plot(chi4_p0) },
@@ -213,6 +214,37 @@ fn fs(a: &CampaignAnalysis) -> Plot {
         "",
     );
     per_v0(a, &mut p, |c| (&c.fs, &c.fs_err));
+    p
+}
+
+fn structure(a: &CampaignAnalysis) -> Plot {
+    let mut p = plot(
+        "Static structure factor",
+        "|k|",
+        "S(k)",
+        false,
+        false,
+        "no S(k): set observe.structure_factor = true in the campaign",
+    );
+    let rows = a.statepoints();
+    for p0 in data::p0s(&rows) {
+        let Some(n) = one_n(a, &rows, p0) else {
+            continue;
+        };
+        for s in rows.iter().filter(|s| s.p0 == p0 && s.n == n) {
+            let Some(c) = curves_at(a, s).filter(|c| !c.structure.is_empty()) else {
+                continue;
+            };
+            let points = c
+                .structure_k
+                .iter()
+                .zip(&c.structure)
+                .map(|(&k, &v)| (k, v, None))
+                .collect();
+            p.series
+                .push(curve(format!("{}v0={} N={n}", prefix(a, p0), s.v0), points));
+        }
+    }
     p
 }
 

@@ -423,6 +423,171 @@ impl Plot {
     }
 }
 
+/// One group of bars: a value (with its error, and whether it is a lower
+/// bound) for each category, or none.
+#[derive(Clone, Debug, Default)]
+pub struct BarGroup {
+    pub label: String,
+    pub values: Vec<Option<Bar>>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bar {
+    pub value: f64,
+    pub error: Option<f64>,
+    pub bound: BarBound,
+}
+
+/// A bound is drawn hollow, with an arrow the way the true value lies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BarBound {
+    Value,
+    Lower,
+    Upper,
+}
+
+/// Bars by category, each category holding one bar per group, drawn from
+/// `base` (1 for a ratio on a log axis: bars above it are larger).
+#[derive(Clone, Debug, Default)]
+pub struct BarChart {
+    pub title: String,
+    pub y_label: String,
+    pub y_log: bool,
+    pub base: f64,
+    pub categories: Vec<String>,
+    pub groups: Vec<BarGroup>,
+    pub caption: String,
+}
+
+impl BarChart {
+    pub fn render(&self) -> String {
+        let (left, right, top, bottom) = (78.0, 170.0, 36.0, 150.0);
+        let per = 14.0 * self.groups.len().max(1) as f64 + 12.0;
+        let width = (left + right + per * self.categories.len() as f64).max(500.0);
+        let height = 460.0;
+        let mut ys = vec![self.base];
+        for g in &self.groups {
+            for b in g.values.iter().flatten() {
+                let e = b.error.unwrap_or(0.0);
+                ys.extend([b.value, b.value - e, b.value + e]);
+            }
+        }
+        let ys: Vec<f64> = ys.into_iter().filter(|y| !self.y_log || *y > 0.0).collect();
+        let (x0, x1, y0, y1) = (left, width - right, height - bottom, top);
+        let y = Axis::new(&ys, self.y_log, y0, y1);
+        let mut svg = String::new();
+        let title = escape(&self.title);
+        let _ = write!(
+            svg,
+            r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {width} {height}" width="{width}" height="{height}" font-family="sans-serif" font-size="12" role="img" aria-label="{title}"><rect width="{width}" height="{height}" fill="#fff"/>"##
+        );
+        if !self.caption.is_empty() {
+            let _ = write!(svg, "<desc>{}</desc>", escape(&self.caption));
+        }
+        let _ = write!(
+            svg,
+            r##"<text x="{left}" y="20" font-size="14" font-weight="bold">{title}</text><rect x="{x0}" y="{y1}" width="{}" height="{}" fill="none" stroke="#333"/>"##,
+            x1 - x0,
+            y0 - y1
+        );
+        for (v, label) in y.ticks() {
+            if let Some(py) = y.map(v) {
+                let _ = write!(
+                    svg,
+                    r##"<line x1="{x0}" y1="{py:.1}" x2="{x1}" y2="{py:.1}" stroke="#ddd"/><text x="{}" y="{:.1}" text-anchor="end">{}</text>"##,
+                    x0 - 6.0,
+                    py + 4.0,
+                    tick_text(&label)
+                );
+            }
+        }
+        let _ = write!(
+            svg,
+            r##"<text transform="translate(18 {:.1}) rotate(-90)" text-anchor="middle">{}</text>"##,
+            (y0 + y1) / 2.0,
+            escape(&self.y_label)
+        );
+        let base = y.map(self.base).unwrap_or(y0).clamp(y1, y0);
+        let _ = write!(
+            svg,
+            r##"<line x1="{x0}" y1="{base:.1}" x2="{x1}" y2="{base:.1}" stroke="#333"/>"##
+        );
+        let slot = (x1 - x0) / self.categories.len().max(1) as f64;
+        let bar = ((slot - 8.0) / self.groups.len().max(1) as f64).min(14.0);
+        for (c, name) in self.categories.iter().enumerate() {
+            let centre = x0 + slot * (c as f64 + 0.5);
+            let _ = write!(
+                svg,
+                r##"<text transform="translate({centre:.1} {:.1}) rotate(-50)" text-anchor="end">{}</text>"##,
+                y0 + 12.0,
+                escape(name)
+            );
+            let start = centre - 0.5 * bar * self.groups.len() as f64;
+            for (k, g) in self.groups.iter().enumerate() {
+                let Some(b) = g.values.get(c).copied().flatten() else {
+                    continue;
+                };
+                let Some(top) = y.map(b.value) else { continue };
+                let colour = COLOURS[k % COLOURS.len()];
+                let bx = start + bar * k as f64;
+                let (lo, hi) = (top.min(base), top.max(base));
+                let fill = if b.bound == BarBound::Value {
+                    colour
+                } else {
+                    "none"
+                };
+                let _ = write!(
+                    svg,
+                    r##"<rect class="bar" x="{bx:.1}" y="{lo:.1}" width="{:.1}" height="{:.1}" fill="{fill}" stroke="{colour}"/>"##,
+                    bar - 2.0,
+                    (hi - lo).max(0.5)
+                );
+                let mid = bx + 0.5 * (bar - 2.0);
+                if let Some(e) = b.error.filter(|e| *e > 0.0) {
+                    let elo = y.map(b.value - e).unwrap_or(y0);
+                    let ehi = y.map(b.value + e).unwrap_or(y1);
+                    let _ = write!(
+                        svg,
+                        r##"<line x1="{mid:.1}" y1="{elo:.1}" x2="{mid:.1}" y2="{ehi:.1}" stroke="#000"/>"##
+                    );
+                }
+                let arrow = match b.bound {
+                    BarBound::Value => None,
+                    BarBound::Lower => Some(("&#8593;", top - 4.0)),
+                    BarBound::Upper => Some(("&#8595;", top + 14.0)),
+                };
+                if let Some((arrow, ay)) = arrow {
+                    let _ = write!(
+                        svg,
+                        r##"<text x="{mid:.1}" y="{ay:.1}" text-anchor="middle" fill="{colour}">{arrow}</text>"##
+                    );
+                }
+            }
+        }
+        for (k, g) in self.groups.iter().enumerate() {
+            let colour = COLOURS[k % COLOURS.len()];
+            let ly = top + 8.0 + ROW * k as f64;
+            let _ = write!(
+                svg,
+                r##"<rect x="{}" y="{}" width="12" height="10" fill="{colour}"/><text x="{}" y="{}">{}</text>"##,
+                x1 + 12.0,
+                ly - 5.0,
+                x1 + 30.0,
+                ly + 4.0,
+                escape(&g.label)
+            );
+        }
+        let _ = write!(
+            svg,
+            r##"<text x="{}" y="{}" fill="#555">hollow: a bound (&#8593; lower, &#8595; upper)</text>"##,
+            x1 + 12.0,
+            top + 8.0 + ROW * self.groups.len() as f64 + 4.0
+        );
+        svg.push_str("</svg>");
+        svg
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -477,5 +642,57 @@ mod tests {
             r#"10<tspan dy="-5" font-size="9">-3</tspan>"#
         );
         assert_eq!(tick_text("a<b"), "a&lt;b");
+    }
+}
+
+#[cfg(test)]
+mod bar_tests {
+    use super::*;
+
+    /// A bar above the base rises from it, one below hangs from it; a
+    /// lower bound is hollow; every category is labelled once.
+    #[test]
+    fn bars_stand_on_their_base() {
+        let chart = BarChart {
+            title: "t".into(),
+            y_label: "ratio".into(),
+            y_log: true,
+            base: 1.0,
+            categories: vec!["a".into(), "b".into()],
+            groups: vec![BarGroup {
+                label: "g".into(),
+                values: vec![
+                    Some(Bar {
+                        value: 4.0,
+                        error: Some(0.5),
+                        bound: BarBound::Value,
+                    }),
+                    Some(Bar {
+                        value: 0.25,
+                        error: None,
+                        bound: BarBound::Lower,
+                    }),
+                ],
+            }],
+            caption: String::new(),
+        };
+        let svg = chart.render();
+        assert_eq!(svg.matches(r#"class="bar""#).count(), 2);
+        assert_eq!(svg.matches(r##"fill="none" stroke="#0072B2""##).count(), 1);
+        let ys: Vec<(f64, f64)> = svg
+            .split(r#"class="bar""#)
+            .skip(1)
+            .map(|part| {
+                let num = |key: &str| -> f64 {
+                    let rest = &part[part.find(key).unwrap() + key.len()..];
+                    rest[..rest.find('"').unwrap()].parse().unwrap()
+                };
+                (num(r#" y=""#), num(r#"height=""#))
+            })
+            .collect();
+        // Equal heights on a log axis (4 and 1/4 are a factor 4 each way),
+        // the first ending where the second begins.
+        assert!((ys[0].1 - ys[1].1).abs() < 0.2, "{ys:?}");
+        assert!((ys[0].0 + ys[0].1 - ys[1].0).abs() < 0.2, "{ys:?}");
     }
 }

@@ -92,6 +92,7 @@ impl JobResult {
             (false, None) => {}
         }
         self.check_snapshot()?;
+        self.check_structure()?;
         self.check_lags(wants(Observable::Fs), wants(Observable::Msd))?;
         self.check_snapshot_lag()
     }
@@ -118,6 +119,53 @@ impl JobResult {
             )),
             None => Err(bad("snapshot.lag", "the spec implies no snapshot lag")),
         }
+    }
+
+    /// S(k) iff asked for: shells of rising k within the measured range,
+    /// one sum of each kind a shell, finite and non-negative, and at least
+    /// one snapshot.
+    fn check_structure(&self) -> Result<(), FieldError> {
+        let s = match (&self.structure, self.spec.observe.structure_factor) {
+            (None, false) => return Ok(()),
+            (None, true) => return Err(bad("structure", "asked for but missing")),
+            (Some(_), false) => return Err(bad("structure", "present but not asked for")),
+            (Some(s), true) => s,
+        };
+        let rising = s.k.windows(2).all(|w| w[0] < w[1]);
+        let in_range =
+            s.k.iter()
+                .all(|&k| k.is_finite() && k > 0.0 && k <= crate::sim::structure::K_MAX);
+        if s.k.is_empty() || !rising || !in_range {
+            return Err(bad(
+                "structure.k",
+                format!(
+                    "must be shells of rising |k| in (0, {}]",
+                    crate::sim::structure::K_MAX
+                ),
+            ));
+        }
+        for (name, sums) in [
+            ("structure.sum_all", &s.sum_all),
+            ("structure.sum_alpha", &s.sum_alpha),
+        ] {
+            if sums.len() != s.k.len() {
+                return Err(bad(
+                    name,
+                    format!(
+                        "must hold one value a shell ({}), holds {}",
+                        s.k.len(),
+                        sums.len()
+                    ),
+                ));
+            }
+            if let Some(x) = sums.iter().find(|x| !(x.is_finite() && **x >= 0.0)) {
+                return Err(bad(name, format!("must be finite and >= 0, got {x}")));
+            }
+        }
+        if s.samples == 0 {
+            return Err(bad("structure.samples", "must be at least 1"));
+        }
+        Ok(())
     }
 
     /// A snapshot iff asked for: one cell per cell, finite polygons of three

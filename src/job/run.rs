@@ -4,9 +4,10 @@ use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+use crate::sim::initial::relax;
 use crate::sim::observe::{Sampler, TAU_LEVEL};
 use crate::sim::snapshot::{snapshot, DisplacementTracker};
-use crate::sim::{initial_mesh, JobStreams, SimError, Simulation, SIM_VERSION};
+use crate::sim::{initial_mesh, InitialState, JobStreams, SimError, Simulation, SIM_VERSION};
 
 use super::checkpoint::{Checkpoint, Kept};
 use super::spec::{FieldError, JobResult, JobSpec};
@@ -190,7 +191,10 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         match control.resume {
             None => {
                 let mut streams = JobStreams::from_seed(spec.seed);
-                let mesh = initial_mesh(spec.n, spec.p0, &mut streams)?;
+                let mut mesh = initial_mesh(spec.n, spec.p0, &mut streams)?;
+                if spec.model.initial == InitialState::Relaxed {
+                    mesh = relax(mesh, &spec.dynamics())?.0;
+                }
                 let sim = Simulation::new(mesh, spec.dynamics(), streams.noise)?;
                 (sim, 0, 0, 0, None, None, 0.0)
             }
@@ -380,6 +384,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         mean_shape_index: plan.shape.then_some(observations.mean_shape_index),
         area_sum_rel_error_max: sim.area_sum_rel_error_max,
         snapshot,
+        structure: observations.structure,
     };
     Ok(Finished::Done(Box::new(result), kept))
 }

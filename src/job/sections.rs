@@ -4,8 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::sim::observe::Displacement;
-use crate::sim::{Dynamics, Integrator};
+use crate::sim::observe::{Centre, Displacement, Drift};
+use crate::sim::{Dynamics, InitialState, Integrator};
 
 /// The cells' mechanics and noise.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -19,10 +19,19 @@ pub struct Model {
     pub dr: f64,
     /// T1 threshold `l_T1` (default 0.01).
     pub t1_threshold: f64,
+    /// Length of the edge a T1 creates, above `t1_threshold` (default
+    /// `1.5 t1_threshold`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub t1_new_length: Option<f64>,
     /// Translational noise temperature (default 0: none).
     pub temperature: f64,
     /// Tension of every edge (default 0: none).
     pub line_tension: f64,
+    /// `voronoi` (default: the tessellation of random points as it is) or
+    /// `relaxed` (that tessellation taken first to a minimum of the energy,
+    /// without activity or noise).
+    #[serde(skip_serializing_if = "InitialState::is_default")]
+    pub initial: InitialState,
 }
 
 impl Model {
@@ -31,8 +40,10 @@ impl Model {
         "lambda_p",
         "dr",
         "t1_threshold",
+        "t1_new_length",
         "temperature",
         "line_tension",
+        "initial",
     ];
 }
 
@@ -46,8 +57,10 @@ impl Default for Model {
             lambda_p: d.elasticity.lambda_p,
             dr: d.rotational_diffusion,
             t1_threshold: d.t1.threshold,
+            t1_new_length: None,
             temperature: d.temperature,
             line_tension: d.elasticity.line_tension,
+            initial: InitialState::default(),
         }
     }
 }
@@ -112,6 +125,15 @@ pub struct Observe {
     pub k: f64,
     /// `plain` (default) or `cage_relative`.
     pub displacement: Displacement,
+    /// The point of a cell that Fs, the MSD and chi4 follow: `centroid`
+    /// (default: the area-weighted centroid) or `vertex_mean` (the mean of
+    /// its vertices, as cellGPU).
+    #[serde(skip_serializing_if = "Centre::is_default")]
+    pub centre: Centre,
+    /// `subtracted` (default: the sheet's mean displacement removed before
+    /// Fs and the MSD) or `kept`.
+    #[serde(skip_serializing_if = "Drift::is_default")]
+    pub drift: Drift,
     /// Lags per decade (default 10).
     pub lags_per_decade: u32,
     /// Time between samples, a multiple of `dt` (default 0.1).
@@ -133,18 +155,27 @@ pub struct Observe {
     /// that far or is not measured).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub snapshot_lag: Option<f64>,
+    /// Also measure the static structure factor S(k) of the cell centres
+    /// (all cells and alpha cells, in shells of |k| up to 10), at time
+    /// origins, at most 50 times a run (default false: costs nothing; a
+    /// snapshot of it costs about `N^2` complex products).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub structure_factor: bool,
 }
 
 impl Observe {
     pub const FIELDS: &[&str] = &[
         "k",
         "displacement",
+        "centre",
+        "drift",
         "lags_per_decade",
         "dt_sample",
         "t_lag_max",
         "origin_interval",
         "snapshot",
         "snapshot_lag",
+        "structure_factor",
     ];
 }
 
@@ -153,12 +184,15 @@ impl Default for Observe {
         Observe {
             k: 4.5,
             displacement: Displacement::Plain,
+            centre: Centre::default(),
+            drift: Drift::default(),
             lags_per_decade: 10,
             dt_sample: 0.1,
             t_lag_max: None,
             origin_interval: 10.0,
             snapshot: false,
             snapshot_lag: None,
+            structure_factor: false,
         }
     }
 }
@@ -190,7 +224,12 @@ mod tests {
             k.sort();
             k
         };
-        let model = serde_json::to_value(Model::default()).unwrap();
+        let model = serde_json::to_value(Model {
+            t1_new_length: Some(0.02),
+            initial: InitialState::Relaxed,
+            ..Model::default()
+        })
+        .unwrap();
         assert_eq!(keys(model), sorted(Model::FIELDS));
         // `threads` is written only when it is not 1.
         let run = serde_json::to_value(Run::<f64> {
@@ -200,9 +239,12 @@ mod tests {
         .unwrap();
         assert_eq!(keys(run), sorted(Run::<f64>::FIELDS));
         let observe = Observe {
+            centre: Centre::VertexMean,
+            drift: Drift::Kept,
             t_lag_max: Some(1.0),
             snapshot: true,
             snapshot_lag: Some(1.0),
+            structure_factor: true,
             ..Observe::default()
         };
         assert_eq!(

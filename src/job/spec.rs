@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 use super::sections::{default_t_lag_max, Model, Observe, Run};
 use crate::sim::observe::{log_spaced_lags, SamplingPlan};
 use crate::sim::snapshot::Snapshot;
+use crate::sim::structure::{self, StructureSums};
 use crate::sim::{
     validate_cell_count, validate_shape_index, Dynamics, Elasticity, SimError, T1Rule,
 };
@@ -265,7 +266,7 @@ impl JobSpec {
             temperature: self.model.temperature,
             dt: self.run.dt,
             integrator: self.run.integrator,
-            t1: T1Rule::with_threshold(self.model.t1_threshold),
+            t1: T1Rule::with_new_length(self.model.t1_threshold, self.model.t1_new_length),
             threads: self.run.threads as usize,
         }
     }
@@ -410,9 +411,21 @@ impl JobSpec {
             lags: log_spaced_lags(last_lag, self.observe.lags_per_decade),
             wave_number: self.observe.k,
             displacement: self.observe.displacement,
+            centre: self.observe.centre,
+            drift: self.observe.drift,
             fs: self.observables.contains(&Observable::Fs),
             msd: self.observables.contains(&Observable::Msd),
             shape: self.observables.contains(&Observable::ShapeIndex),
+            structure_every: if self.observe.structure_factor {
+                // At time origins, at most MAX_SAMPLES of them.
+                let per_origin =
+                    whole(self.observe.origin_interval / self.observe.dt_sample).unwrap_or(1);
+                let samples = (self.run.t_run / self.run.dt).round() as u64 / steps_per_sample;
+                let origins = samples.div_ceil(per_origin).max(1);
+                per_origin * origins.div_ceil(structure::MAX_SAMPLES)
+            } else {
+                0
+            },
         }
     }
 }
@@ -455,4 +468,7 @@ pub struct JobResult {
     /// The monolayer at the end, when the spec asks for it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub snapshot: Option<Snapshot>,
+    /// The summed static structure factor, when the spec asks for it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub structure: Option<StructureSums>,
 }

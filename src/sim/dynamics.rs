@@ -94,6 +94,17 @@ impl Dynamics {
         finite_nonneg("dr", self.rotational_diffusion)?;
         finite_nonneg("temperature", self.temperature)?;
         finite_nonneg("t1_threshold", self.t1.threshold)?;
+        if self.t1.threshold > 0.0
+            && !(self.t1.new_length.is_finite() && self.t1.new_length > self.t1.threshold)
+        {
+            return Err(SimError::parameter(
+                "t1_new_length",
+                format!(
+                    "must be longer than t1_threshold = {} (a shorter new edge flips back at once), got {}",
+                    self.t1.threshold, self.t1.new_length
+                ),
+            ));
+        }
         if !self.elasticity.line_tension.is_finite() {
             return Err(SimError::parameter(
                 "line_tension",

@@ -115,3 +115,51 @@ pub fn polygon_area_perimeter_centroid(local: &[Vec2]) -> (f64, f64, Vec2) {
     let centroid = [cx / (6.0 * area), cy / (6.0 * area)];
     (area, perimeter, centroid)
 }
+
+/// The mean of a polygon's vertices in local coordinates: cellGPU's cell
+/// centre. It equals the area-weighted centroid for a regular polygon, not
+/// in general (a vertex in the middle of a straight side moves it, not the
+/// centroid).
+pub fn polygon_vertex_mean(local: &[Vec2]) -> Vec2 {
+    let m = local.len() as f64;
+    let (sx, sy) = local
+        .iter()
+        .fold((0.0, 0.0), |(x, y), p| (x + p[0], y + p[1]));
+    [sx / m, sy / m]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regular polygons of 3 to 9 sides, turned and shifted: the vertex
+    /// mean is the centroid.
+    #[test]
+    fn the_vertex_mean_of_a_regular_polygon_is_its_centroid() {
+        for m in 3..10 {
+            let local: Vec<Vec2> = (0..m)
+                .map(|k| {
+                    let t = 0.3 + 2.0 * std::f64::consts::PI * k as f64 / m as f64;
+                    [1.7 + 0.6 * t.cos(), -0.4 + 0.6 * t.sin()]
+                })
+                .collect();
+            let (_, _, centroid) = polygon_area_perimeter_centroid(&local);
+            let mean = polygon_vertex_mean(&local);
+            assert!((mean[0] - centroid[0]).abs() < 1e-12, "{m} sides");
+            assert!((mean[1] - centroid[1]).abs() < 1e-12, "{m} sides");
+        }
+    }
+
+    /// A unit square with a fifth vertex in the middle of its bottom side:
+    /// the same polygon, so the same centroid (1/2, 1/2); the vertex mean
+    /// moves to (1/2, 2/5).
+    #[test]
+    fn the_vertex_mean_of_an_irregular_polygon_is_not_its_centroid() {
+        let local = [[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+        let (area, _, centroid) = polygon_area_perimeter_centroid(&local);
+        assert!((area - 1.0).abs() < 1e-15);
+        assert!((centroid[0] - 0.5).abs() < 1e-15 && (centroid[1] - 0.5).abs() < 1e-15);
+        let mean = polygon_vertex_mean(&local);
+        assert!((mean[0] - 0.5).abs() < 1e-15 && (mean[1] - 0.4).abs() < 1e-15);
+    }
+}

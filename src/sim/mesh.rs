@@ -2,7 +2,7 @@
 //! vertex lists, and the per-cell targets of the binary mixture.
 
 use super::error::{Invariant, SimError};
-use super::geometry::{polygon_area_perimeter_centroid, Torus, Vec2};
+use super::geometry::{polygon_area_perimeter_centroid, polygon_vertex_mean, Torus, Vec2};
 use super::rng::RandomStream;
 
 /// Target area of the small (alpha) and large (beta) cells; their mean is 1.
@@ -170,6 +170,13 @@ impl Mesh {
         let (area, perimeter, c) = polygon_area_perimeter_centroid(local);
         let centroid = self.torus.wrap_point([origin[0] + c[0], origin[1] + c[1]]);
         (area, perimeter, centroid)
+    }
+
+    /// The wrapped mean of one cell's vertices.
+    pub fn cell_vertex_mean(&self, cell: usize, local: &mut Vec<Vec2>) -> Vec2 {
+        let origin = self.local_polygon(cell, local);
+        let c = polygon_vertex_mean(local);
+        self.torus.wrap_point([origin[0] + c[0], origin[1] + c[1]])
     }
 
     /// Checks every invariant of physics.md §1; returns the relative error of

@@ -27,6 +27,7 @@ use super::dynamics::Simulation;
 use super::error::SimError;
 use super::geometry::Vec2;
 use super::mesh::{CellType, Mesh};
+use super::structure::{self, StructureSums, WaveVectors};
 
 /// How a displacement is measured.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -38,6 +39,41 @@ pub enum Displacement {
     /// Relative to the mean displacement of the cell's neighbours at the time
     /// origin, which removes the long-wavelength (Mermin–Wagner) motion.
     CageRelative,
+}
+
+/// The point of a cell whose motion is measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Centre {
+    /// The area-weighted centroid of the polygon.
+    #[default]
+    Centroid,
+    /// The mean of the polygon's vertices (cellGPU's choice).
+    VertexMean,
+}
+
+impl Centre {
+    pub fn is_default(&self) -> bool {
+        *self == Centre::default()
+    }
+}
+
+/// What is done with the sheet's mean displacement.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Drift {
+    /// Subtracted from every cell's displacement (self-propulsion does not
+    /// conserve momentum, so the sheet as a whole wanders).
+    #[default]
+    Subtracted,
+    /// Kept: displacements are taken in the box's frame.
+    Kept,
+}
+
+impl Drift {
+    pub fn is_default(&self) -> bool {
+        *self == Drift::default()
+    }
 }
 
 /// The value of Fs that defines tau (the analysis's tau, and a snapshot's
@@ -56,12 +92,22 @@ pub struct SamplingPlan {
     /// The wave number `k` of Fs.
     pub wave_number: f64,
     pub displacement: Displacement,
+    /// Checkpoints from before these conventions carry neither, and took
+    /// their defaults.
+    #[serde(default)]
+    pub centre: Centre,
+    #[serde(default)]
+    pub drift: Drift,
     /// Measure Fs (needs the position tracking).
     pub fs: bool,
     /// Measure the MSD (needs the position tracking).
     pub msd: bool,
     /// Measure the mean shape index.
     pub shape: bool,
+    /// Samples between two snapshots of the structure factor, at time
+    /// origins (0: not measured).
+    #[serde(default)]
+    pub structure_every: u64,
 }
 
 /// Lags from 1 to `last` samples, `per_decade` per decade, log spaced and
@@ -126,6 +172,8 @@ pub struct Observations {
     /// Mean of `p_i / sqrt(a_i)` over cells and samples (NaN if not measured).
     pub mean_shape_index: f64,
     pub samples: u64,
+    /// The summed S(k), when the plan asks for it.
+    pub structure: Option<StructureSums>,
 }
 
 /// One open time origin.
@@ -158,6 +206,14 @@ pub struct Sampler {
     sample: u64,
     shape_sum: f64,
     shape_samples: u64,
+    /// A polygon unwrapped, for the vertex mean.
+    #[serde(skip)]
+    local: Vec<Vec2>,
+    #[serde(default)]
+    structure: Option<StructureSums>,
+    /// The box's wave vectors, built at the first snapshot of S(k).
+    #[serde(skip)]
+    waves: Option<WaveVectors>,
 }
 
 impl Sampler {
@@ -186,6 +242,9 @@ impl Sampler {
             sample: 0,
             shape_sum: 0.0,
             shape_samples: 0,
+            local: Vec::new(),
+            structure: None,
+            waves: None,
         };
         sampler.measure(sim, true)?;
         Ok(sampler)
@@ -206,12 +265,16 @@ impl Sampler {
                 f64::NAN
             },
             samples: self.sample + 1,
+            structure: self.structure,
         }
     }
 
     fn measure(&mut self, sim: &mut Simulation, first: bool) -> Result<(), SimError> {
         let track = self.plan.fs || self.plan.msd;
-        if !track && !self.plan.shape {
+        let structure =
+            self.plan.structure_every > 0 && self.sample.is_multiple_of(self.plan.structure_every);
+        let centres = track || structure;
+        if !centres && !self.plan.shape {
             return Ok(());
         }
         // The shapes come from the force kernel, which then skips its pass
@@ -220,17 +283,39 @@ impl Sampler {
         let torus = mesh.torus;
         let mut shape_sum = 0.0;
         for (c, shape) in shapes.iter().enumerate() {
-            let centroid = shape.centroid;
             shape_sum += shape.perimeter / shape.area.sqrt();
-            if track {
+            if centres {
+                let centre = match self.plan.centre {
+                    Centre::Centroid => shape.centroid,
+                    Centre::VertexMean => mesh.cell_vertex_mean(c, &mut self.local),
+                };
                 if first {
-                    self.unwrapped[c] = centroid;
+                    self.unwrapped[c] = centre;
                 } else {
-                    let d = torus.delta(self.last_centroid[c], centroid);
+                    let d = torus.delta(self.last_centroid[c], centre);
                     self.unwrapped[c] = [self.unwrapped[c][0] + d[0], self.unwrapped[c][1] + d[1]];
                 }
-                self.last_centroid[c] = centroid;
+                self.last_centroid[c] = centre;
             }
+        }
+        if structure {
+            let side = torus.side();
+            let waves = self
+                .waves
+                .get_or_insert_with(|| WaveVectors::new(side, side, structure::K_MAX));
+            let sums = self
+                .structure
+                .get_or_insert_with(|| StructureSums::zeros(waves.shell_k.clone()));
+            let alpha = &self.alpha;
+            let all = waves.structure_factor(&self.last_centroid, |_| true);
+            let of_alpha = waves.structure_factor(&self.last_centroid, |c| alpha[c]);
+            for (sum, s) in sums.sum_all.iter_mut().zip(all) {
+                *sum += s;
+            }
+            for (sum, s) in sums.sum_alpha.iter_mut().zip(of_alpha) {
+                *sum += s;
+            }
+            sums.samples += 1;
         }
         if self.plan.shape {
             self.shape_sum += shape_sum / mesh.cell_count() as f64;
@@ -240,11 +325,16 @@ impl Sampler {
             return Ok(());
         }
         let n = mesh.cell_count() as f64;
-        let (sx, sy) = self
-            .unwrapped
-            .iter()
-            .fold((0.0, 0.0), |(x, y), p| (x + p[0], y + p[1]));
-        let (mx, my) = (sx / n, sy / n);
+        let (mx, my) = match self.plan.drift {
+            Drift::Subtracted => {
+                let (sx, sy) = self
+                    .unwrapped
+                    .iter()
+                    .fold((0.0, 0.0), |(x, y), p| (x + p[0], y + p[1]));
+                (sx / n, sy / n)
+            }
+            Drift::Kept => (0.0, 0.0),
+        };
         for (c, p) in self.centred.iter_mut().zip(&self.unwrapped) {
             *c = [p[0] - mx, p[1] - my];
         }

@@ -20,15 +20,28 @@ const MAX_PASSES: usize = 1000;
 pub struct T1Rule {
     /// `l_T1`: edges shorter than this flip (default 0.01; 0 disables T1s).
     pub threshold: f64,
-    /// The length of the new edge, `1.5 l_T1` by physics.md.
+    /// The length of the new edge (default `1.5 l_T1`).
     pub new_length: f64,
 }
+
+/// The new edge's length over the threshold when none is given: long enough
+/// that the new edge does not flip back at once.
+pub const DEFAULT_NEW_LENGTH_FACTOR: f64 = 1.5;
 
 impl T1Rule {
     pub fn with_threshold(threshold: f64) -> Self {
         T1Rule {
             threshold,
-            new_length: 1.5 * threshold,
+            new_length: DEFAULT_NEW_LENGTH_FACTOR * threshold,
+        }
+    }
+
+    /// A rule whose new edges have length `new_length`, or the default
+    /// `1.5 l_T1` when it is `None`.
+    pub fn with_new_length(threshold: f64, new_length: Option<f64>) -> Self {
+        T1Rule {
+            new_length: new_length.unwrap_or(DEFAULT_NEW_LENGTH_FACTOR * threshold),
+            ..T1Rule::with_threshold(threshold)
         }
     }
 }

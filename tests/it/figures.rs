@@ -160,6 +160,7 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
     let mut spec = avmfss::job::JobSpec::new(16, 1.0, 3.9, 1);
     spec.run.t_equil = 1.0;
     spec.run.t_run = 50.0;
+    spec.observe.structure_factor = true;
     let result = avmfss::job::run_job(&spec).unwrap();
     let mut one = CampaignAnalysis::new(AnalysisSettings::default());
     one.add(JobSample::from(&result));
@@ -189,7 +190,15 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
             f.name
         );
     }
-    for drawn in ["fs", "msd", "chi4", "tau", "chi4_peak", "tau_n"] {
+    for drawn in [
+        "fs",
+        "msd",
+        "structure",
+        "chi4",
+        "tau",
+        "chi4_peak",
+        "tau_n",
+    ] {
         assert!(
             figure(&one, drawn).unwrap().point_count() > 0,
             "{drawn} empty with one state point"

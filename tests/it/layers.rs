@@ -12,7 +12,7 @@ const LAYERS: &[&[&str]] = &[
     &["job", "meshfile"],
     &["analysis", "protocol", "bench"],
     &["campaign", "figures", "offline", "remote"],
-    &["store", "report", "study", "plan", "targets"],
+    &["store", "report", "study", "sensitivity", "plan", "targets"],
     &["events", "collapse_study"],
     &["queue", "live"],
     &["api"],

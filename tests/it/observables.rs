@@ -2,7 +2,7 @@
 
 use avmfss::job::{run_job, JobSpec};
 use avmfss::sim::geometry::Vec2;
-use avmfss::sim::observe::{Displacement, LagSums, Sampler, SamplingPlan};
+use avmfss::sim::observe::{Centre, Displacement, Drift, LagSums, Sampler, SamplingPlan};
 use avmfss::sim::{CellType, Mesh};
 
 use crate::helpers::simulation;
@@ -14,9 +14,12 @@ fn plan(lags: Vec<u64>, samples_per_origin: u64) -> SamplingPlan {
         lags,
         wave_number: 4.5,
         displacement: Displacement::Plain,
+        centre: Centre::Centroid,
+        drift: Drift::Subtracted,
         fs: true,
         msd: true,
         shape: true,
+        structure_every: 0,
     }
 }
 
@@ -289,4 +292,127 @@ fn a_job_that_asks_for_nothing_measures_nothing() {
     assert!(r.lags.is_empty() && r.n.is_empty() && r.sum_fs.is_empty() && r.sum_msd.is_empty());
     assert_eq!(r.mean_shape_index, None);
     assert_eq!(r.steps, 2500, "the run still covers t_equil + t_run");
+}
+
+/// Two samplers on one active trajectory, the sheet's drift subtracted in
+/// one and kept in the other: at every lag the MSDs differ by exactly the
+/// squared mean displacement of the sheet, summed over the origins (the
+/// centred displacements sum to zero), which the test tracks itself.
+#[test]
+fn kept_and_subtracted_drift_differ_exactly_by_the_mean_displacement() {
+    let mut sim = simulation(64, 3.8, 0.5, 8, 2.0);
+    let lags = vec![0, 1, 4, 15, 40];
+    let (every, samples) = (5u64, 100u64);
+    let kept_plan = SamplingPlan {
+        drift: Drift::Kept,
+        ..plan(lags.clone(), every)
+    };
+    let mut subtracted = Sampler::new(plan(lags.clone(), every), &mut sim).unwrap();
+    let mut kept = Sampler::new(kept_plan, &mut sim).unwrap();
+    let mut track = Track::new(&sim.mesh);
+    let mean = |t: &Track| {
+        let n = t.unwrapped.len() as f64;
+        t.unwrapped
+            .iter()
+            .fold([0.0, 0.0], |m, p| [m[0] + p[0] / n, m[1] + p[1] / n])
+    };
+    let mut means = vec![mean(&track)];
+    for _ in 0..samples {
+        sim.run_steps(10).unwrap();
+        subtracted.sample(&mut sim).unwrap();
+        kept.sample(&mut sim).unwrap();
+        track.update(&sim.mesh);
+        means.push(mean(&track));
+    }
+    let (s, k) = (subtracted.finish().sums, kept.finish().sums);
+    assert_eq!(s.n, k.n);
+    let mut drifted = 0.0;
+    for (l, &lag) in lags.iter().enumerate() {
+        let squared: f64 = (0..=samples)
+            .step_by(every as usize)
+            .filter(|o| o + lag <= samples)
+            .map(|o| {
+                let (a, b) = (means[o as usize], means[(o + lag) as usize]);
+                (b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)
+            })
+            .sum();
+        let difference = k.sum_msd[l] - s.sum_msd[l];
+        assert!(
+            (difference - squared).abs() <= 1e-9 * (1.0 + k.sum_msd[l]),
+            "lag {lag}: kept - subtracted = {difference}, sum |mean|^2 = {squared}"
+        );
+        drifted += squared;
+    }
+    assert!(drifted > 1e-4, "the sheet drifted: {drifted}");
+}
+
+/// A rigid translation of the sheet by `d` a sample, drift kept: the MSD at
+/// lag `l` is `|l d|^2` and Fs is `J0(k |l d|)` exactly (to round-off).
+#[test]
+fn a_kept_drift_is_measured_as_motion() {
+    let mut sim = simulation(36, 3.8, 0.0, 6, 1.0);
+    let d = [0.05, -0.02];
+    let lags = vec![0, 1, 3, 10];
+    let mut sampler = Sampler::new(
+        SamplingPlan {
+            drift: Drift::Kept,
+            ..plan(lags.clone(), 2)
+        },
+        &mut sim,
+    )
+    .unwrap();
+    for _ in 0..30 {
+        let torus = sim.mesh.torus;
+        for p in sim.mesh.positions.iter_mut() {
+            *p = torus.wrap_point([p[0] + d[0], p[1] + d[1]]);
+        }
+        sampler.sample(&mut sim).unwrap();
+    }
+    let sums = sampler.finish().sums;
+    for (l, &lag) in lags.iter().enumerate() {
+        let r2 = (lag as f64).powi(2) * (d[0] * d[0] + d[1] * d[1]);
+        let n = sums.n[l] as f64;
+        assert!(n > 0.0);
+        assert!(
+            (sums.sum_msd[l] / n - r2).abs() < 1e-12,
+            "lag {lag}: {} against {r2}",
+            sums.sum_msd[l] / n
+        );
+        let fs = libm::j0(4.5 * r2.sqrt());
+        assert!((sums.sum_fs[l] / n - fs).abs() < 1e-12);
+    }
+}
+
+/// The vertex mean follows the cells as the centroid does: on a trajectory
+/// it gives a different MSD (cells are not regular polygons), but the same
+/// one under a rigid translation of the sheet (drift subtracted: zero).
+#[test]
+fn the_vertex_mean_is_a_centre_of_its_own() {
+    let mut sim = simulation(64, 3.8, 0.5, 9, 2.0);
+    let lags = vec![0, 2, 10];
+    let vertex_plan = SamplingPlan {
+        centre: Centre::VertexMean,
+        ..plan(lags.clone(), 2)
+    };
+    let mut centroid = Sampler::new(plan(lags.clone(), 2), &mut sim).unwrap();
+    let mut vertex = Sampler::new(vertex_plan, &mut sim).unwrap();
+    for _ in 0..30 {
+        sim.run_steps(10).unwrap();
+        centroid.sample(&mut sim).unwrap();
+        vertex.sample(&mut sim).unwrap();
+    }
+    let (c, v) = (centroid.finish().sums, vertex.finish().sums);
+    assert_eq!(c.n, v.n);
+    assert!(
+        (c.sum_msd[2] - v.sum_msd[2]).abs() > 1e-9 * c.sum_msd[2],
+        "two centres, two MSDs"
+    );
+    // Both follow the same cells: the same order of magnitude, and zero at
+    // lag 0.
+    let ratio = v.sum_msd[2] / c.sum_msd[2];
+    assert!(
+        (0.5..2.0).contains(&ratio),
+        "vertex mean / centroid MSD {ratio}"
+    );
+    assert_eq!((c.sum_msd[0], v.sum_msd[0]), (0.0, 0.0));
 }

@@ -51,6 +51,7 @@ fn state_point(
         shape_index: None,
         shape_index_err: None,
         flags: Default::default(),
+        ..Summary::default()
     };
     let curves = Curves {
         t: vec![0.0, 1.0],
@@ -60,6 +61,8 @@ fn state_point(
         chi4_err: vec![None, None],
         msd: vec![0.0, 1.0],
         msd_err: vec![None, None],
+        structure_k: Vec::new(),
+        structure: Vec::new(),
     };
     (summary, curves, replicas)
 }
@@ -259,6 +262,7 @@ fn one_seed(lags: Vec<f64>, relaxation: f64, t_run: Option<f64>) -> StatePointDa
             seed: 0,
             sums,
             shape_index: None,
+            structure: None,
         }],
     }
 }

@@ -197,3 +197,48 @@ fn a_collapsing_cell_is_reported_not_hidden() {
         "every seed collapsed: that is no longer a rare event"
     );
 }
+
+/// A relaxed initial state: lower energy than the raw Voronoi mesh it came
+/// from, every invariant kept, the same topology numbering and types; and
+/// relaxing again from it gains next to nothing (it is a minimum).
+#[test]
+fn a_relaxed_initial_state_sits_lower_and_keeps_every_invariant() {
+    use avmfss::sim::initial::{relax, RELAX_TIME_MAX};
+    for (n, p0, lambda) in [(64, 3.7, 1.0), (100, 3.78, 0.5), (64, 3.9, 1.0)] {
+        let mut streams = JobStreams::from_seed(11);
+        let raw = initial_mesh(n, p0, &mut streams).unwrap();
+        let dynamics = Dynamics {
+            elasticity: Elasticity {
+                lambda_a: lambda,
+                lambda_p: lambda,
+                ..Elasticity::default()
+            },
+            v0: 0.3,
+            ..Dynamics::default()
+        };
+        let mut local = Vec::new();
+        let before = energy(&raw, &dynamics.elasticity, &mut local);
+        let (relaxed, report) = relax(raw.clone(), &dynamics).unwrap();
+        let after = energy(&relaxed, &dynamics.elasticity, &mut local);
+        assert_eq!(report.energy_before, before);
+        assert!((report.energy_after - after).abs() <= 1e-12 * before);
+        assert!(
+            after < 0.9 * before,
+            "N = {n}, p0 = {p0}: energy {before} -> {after}"
+        );
+        println!(
+            "N = {n}, p0 = {p0}: relaxed for t = {} with {} T1s, energy {before} -> {after}",
+            report.time, report.t1_count
+        );
+        assert!(report.time > 0.0 && report.time <= RELAX_TIME_MAX);
+        relaxed.check_invariants(report.time, 0).unwrap();
+        assert_eq!(relaxed.cell_type, raw.cell_type);
+        let (_, again) = relax(relaxed, &dynamics).unwrap();
+        assert!(
+            again.energy_before - again.energy_after <= 1e-3 * (before - after),
+            "a second relaxation gains {} of {}",
+            again.energy_before - again.energy_after,
+            before - after
+        );
+    }
+}

@@ -37,6 +37,12 @@ fn shorten_edge(mesh: &mut Mesh, a: u32, b: u32, length: f64) {
 
 #[test]
 fn a_t1_reconnects_the_four_cells_and_keeps_the_tiling() {
+    // The default new edge (1.5 l_T1), and one of a length given.
+    a_t1_with(T1Rule::with_threshold(0.01), 0.015);
+    a_t1_with(T1Rule::with_new_length(0.01, Some(0.037)), 0.037);
+}
+
+fn a_t1_with(rule: T1Rule, new_length: f64) {
     let sim = simulation(64, 3.8, 0.0, 21, 5.0);
     let mut mesh = sim.mesh.clone();
     // The shortest edge whose two cells have more than three sides.
@@ -74,7 +80,6 @@ fn a_t1_reconnects_the_four_cells_and_keeps_the_tiling() {
     mesh.check_invariants(0.0, 0)
         .expect("the shortened mesh is still a tiling");
 
-    let rule = T1Rule::with_threshold(0.01);
     let outcome = apply_t1s(&mut mesh, &rule, &mut T1Scratch::default(), 0.0, 0).unwrap();
     assert_eq!(outcome.performed, 1);
     let sides_after = [c1, c2, c3, c4].map(|c| mesh.cells[c].len());
@@ -87,7 +92,7 @@ fn a_t1_reconnects_the_four_cells_and_keeps_the_tiling() {
             sides_before[3] + 1
         ]
     );
-    // The new edge joins c3 and c4, and has length 1.5 l_T1.
+    // The new edge joins c3 and c4, and has the rule's length.
     let mut shared = cells_of_edge(&mesh, a, b);
     shared.sort();
     let mut expected = vec![c3, c4];
@@ -96,7 +101,7 @@ fn a_t1_reconnects_the_four_cells_and_keeps_the_tiling() {
     let d = mesh
         .torus
         .delta(mesh.positions[a as usize], mesh.positions[b as usize]);
-    assert!((d[0].hypot(d[1]) - 0.015).abs() < 1e-12);
+    assert!((d[0].hypot(d[1]) - new_length).abs() < 1e-12);
     // The new edge is perpendicular to the old one: a moved towards c1.
     assert!(mesh.cells[c1].contains(&a) && !mesh.cells[c1].contains(&b));
     assert!(mesh.cells[c2].contains(&b) && !mesh.cells[c2].contains(&a));
