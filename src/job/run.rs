@@ -288,7 +288,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         .iter()
         .map(|&l| l as f64 * spec.observe.dt_sample)
         .collect();
-    let sampling = plan.fs || plan.msd || plan.shape;
+    let sampling = plan.fs || plan.msd || plan.shape || plan.structure_every > 0;
     let equilibrated = (control.keep_final && sampler.is_none())
         .then(|| checkpoint(&sim, equil_steps, t1_equil, 0, None, None));
     let mut sampler = match sampler {

@@ -157,7 +157,7 @@ pub struct Observe {
     pub snapshot_lag: Option<f64>,
     /// Also measure the static structure factor S(k) of the cell centres
     /// (all cells and alpha cells, in shells of |k| up to 10), at time
-    /// origins, at most 50 times a run (default false: costs nothing; a
+    /// origins, about 50 times a run (default false: costs nothing; a
     /// snapshot of it costs about `N^2` complex products).
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub structure_factor: bool,

@@ -14,7 +14,7 @@
 //! The phases of one point are built by repeated multiplication of
 //! `exp(i 2 pi x / Lx)` and `exp(i 2 pi y / Ly)`, so a sample costs about
 //! `N * modes` complex products (`modes` about `K_MAX^2 N / (8 pi)`): the
-//! sampler takes S(k) at most [`MAX_SAMPLES`] times a run.
+//! sampler takes S(k) about [`MAX_SAMPLES`] times a run.
 
 use std::f64::consts::PI;
 
@@ -26,7 +26,8 @@ use super::geometry::Vec2;
 /// study's `k = 4.5`.
 pub const K_MAX: f64 = 10.0;
 
-/// Most samples of S(k) in one run (it costs `O(N^2)` a sample).
+/// About how many samples of S(k) one run takes (it costs `O(N^2)` a
+/// sample): the time origins, thinned to at most this many after the first.
 pub const MAX_SAMPLES: u64 = 50;
 
 /// The allowed wave vectors up to `k_max`, in shells of `|k|`.

@@ -1,7 +1,8 @@
 //! The job schema: defaults, unknown fields, validation messages.
 
 use avmfss::job::{JobSpec, Observable};
-use avmfss::sim::Integrator;
+use avmfss::sim::observe::{Centre, Drift};
+use avmfss::sim::{InitialState, Integrator};
 
 fn parse(value: serde_json::Value) -> Result<JobSpec, String> {
     serde_json::from_value::<JobSpec>(value).map_err(|e| e.to_string())
@@ -115,6 +116,16 @@ fn bad_values_name_their_field() {
         ("k", serde_json::json!(-1.0), "wave number"),
         ("lags_per_decade", serde_json::json!(0), "between 1 and 100"),
         ("temperature", serde_json::json!(-1.0), ">= 0"),
+        (
+            "t1_new_length",
+            serde_json::json!(0.01),
+            "longer than t1_threshold",
+        ),
+        (
+            "t1_new_length",
+            serde_json::json!(0.005),
+            "longer than t1_threshold",
+        ),
     ] {
         let mut v = base.clone();
         v[field] = value;
@@ -197,6 +208,22 @@ fn the_readme_table_of_defaults_is_the_code_s() {
     let fields = echo.as_object().unwrap();
     let rows = readme_defaults();
     let mut seen = std::collections::BTreeSet::new();
+    // Fields left out of the echo while they have their default (so that
+    // jobs from before them keep their identity), as the code writes them.
+    let left_out: std::collections::BTreeMap<&str, serde_json::Value> = [
+        (
+            "initial",
+            serde_json::to_value(InitialState::default()).unwrap(),
+        ),
+        ("centre", serde_json::to_value(Centre::default()).unwrap()),
+        ("drift", serde_json::to_value(Drift::default()).unwrap()),
+        (
+            "structure_factor",
+            serde_json::json!(spec.observe.structure_factor),
+        ),
+    ]
+    .into_iter()
+    .collect();
     for (names, default) in &rows {
         let names: Vec<String> = names
             .split(',')
@@ -214,6 +241,7 @@ fn the_readme_table_of_defaults_is_the_code_s() {
             // read as null.
             let value = fields
                 .get(name.as_str())
+                .or(left_out.get(name.as_str()))
                 .unwrap_or(&serde_json::Value::Null);
             let given = defaults
                 .get(i)
@@ -224,6 +252,10 @@ fn the_readme_table_of_defaults_is_the_code_s() {
                 "required" => assert!(["N", "v0", "p0", "seed"].contains(&name.as_str()), "{name}"),
                 // Documented as depending on t_run; checked in the test above.
                 "min(100, t_run)" => assert_eq!(name, "t_lag_max"),
+                "1.5 t1_threshold" => {
+                    assert_eq!(name, "t1_new_length");
+                    assert_eq!(spec.dynamics().t1.new_length, 1.5 * spec.model.t1_threshold);
+                }
                 // Known once the job has run; tests/it/snapshot.rs checks it.
                 "the job's tau" => {
                     assert_eq!(name, "snapshot_lag");

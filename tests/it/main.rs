@@ -11,6 +11,7 @@ mod figures;
 mod hardening;
 mod helpers;
 mod http_policy;
+mod identity;
 mod job_spec;
 mod layers;
 mod leases;

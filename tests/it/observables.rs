@@ -416,3 +416,60 @@ fn the_vertex_mean_is_a_centre_of_its_own() {
     );
     assert_eq!((c.sum_msd[0], v.sum_msd[0]), (0.0, 0.0));
 }
+
+/// S(k) alone: the job samples for it and returns nothing else; its result
+/// passes the result check, with one snapshot at the first origin and the
+/// rest thinned to about 50; the peak of a confluent sheet of unit-area
+/// cells sits near the hexagonal 6.75.
+#[test]
+fn a_job_that_asks_for_the_structure_factor_alone_measures_it() {
+    let spec: JobSpec = serde_json::from_value(serde_json::json!({
+        "N": 100, "v0": 0.3, "p0": 3.8, "seed": 2, "t_equil": 5.0, "t_run": 200.0,
+        "t_lag_max": 10.0, "origin_interval": 1.0, "observables": [], "structure_factor": true
+    }))
+    .unwrap();
+    let r = run_job(&spec).unwrap();
+    r.check(&avmfss::job::identity::job_hash(&spec.resolved()))
+        .unwrap();
+    assert!(r.lags.is_empty() && r.sum_fs.is_empty() && r.mean_shape_index.is_none());
+    let s = r.structure.as_ref().expect("S(k) was asked for");
+    // 200 origins thinned to every 4th: 51 snapshots.
+    assert_eq!(s.samples, 51);
+    let mean: Vec<f64> = s.sum_all.iter().map(|x| x / s.samples as f64).collect();
+    let (k, peak) = avmfss::sim::structure::first_peak(&s.k, &mean, 2.0).unwrap();
+    assert!((6.0..7.5).contains(&k), "first peak at {k}");
+    assert!(peak > 1.5, "S(k_max) = {peak}");
+    let without = run_job(&JobSpec {
+        observe: avmfss::job::Observe {
+            structure_factor: false,
+            ..spec.observe.clone()
+        },
+        ..spec.clone()
+    })
+    .unwrap();
+    assert!(without.structure.is_none());
+    // The measurement does not touch the trajectory.
+    assert_eq!(without.t1_count, r.t1_count);
+}
+
+/// A relaxed start is a different job with the same seed's cells: it runs,
+/// passes the result check, and its trajectory is not the Voronoi start's.
+#[test]
+fn a_relaxed_start_runs_as_a_job() {
+    let spec = |initial: &str| -> JobSpec {
+        serde_json::from_value(serde_json::json!({
+            "N": 64, "v0": 0.3, "p0": 3.8, "seed": 5, "t_equil": 2.0, "t_run": 20.0,
+            "t_lag_max": 10.0, "initial": initial
+        }))
+        .unwrap()
+    };
+    let (voronoi, relaxed) = (spec("voronoi"), spec("relaxed"));
+    let (a, b) = (run_job(&voronoi).unwrap(), run_job(&relaxed).unwrap());
+    b.check(&avmfss::job::identity::job_hash(&relaxed.resolved()))
+        .unwrap();
+    assert_eq!(
+        a.steps, b.steps,
+        "the relaxation is not counted in the job's steps"
+    );
+    assert_ne!(a.sum_msd, b.sum_msd);
+}
