@@ -11,8 +11,12 @@
 //! d ln tau / d ln x = ln ratio / ln(x_arm / x_base)  (knobs with a number)
 //! ```
 //!
-//! with errors from the seed bootstrap of both, combined in quadrature
-//! (the arms' seeds are run anew: the two are independent estimates).
+//! with errors from the seed bootstrap of both, combined in quadrature.
+//! That treats the arms as independent of the base, which they are not
+//! quite: they run the same seeds, so they start from the same mesh and
+//! polarities, and an arm that changes only the measurement (`centre`,
+//! `drift`) runs the base's very trajectory. The shared part cancels in a
+//! ratio, so the quadrature error is an upper bound on its spread.
 
 use serde::Serialize;
 
@@ -98,16 +102,16 @@ impl Knob {
         match self {
             Knob::LambdaA => {
                 m.lambda_a *= 0.5;
-                format!("{}", m.lambda_a)
+                short(m.lambda_a)
             }
             Knob::LambdaP => {
                 m.lambda_p *= 0.5;
-                format!("{}", m.lambda_p)
+                short(m.lambda_p)
             }
             Knob::Lambda => {
                 m.lambda_a *= 0.5;
                 m.lambda_p *= 0.5;
-                format!("{}", m.lambda_a)
+                short(m.lambda_a)
             }
             Knob::T1Threshold => {
                 // The new edge keeps its ratio to the threshold.
@@ -116,14 +120,14 @@ impl Knob {
                     .map_or(DEFAULT_NEW_LENGTH_FACTOR, |l| l / m.t1_threshold);
                 m.t1_threshold *= 4.0;
                 m.t1_new_length = m.t1_new_length.map(|_| factor * m.t1_threshold);
-                format!("{}", m.t1_threshold)
+                short(m.t1_threshold)
             }
             Knob::T1NewLength => {
                 let now = m
                     .t1_new_length
                     .unwrap_or(DEFAULT_NEW_LENGTH_FACTOR * m.t1_threshold);
                 m.t1_new_length = Some(2.0 * now);
-                format!("{}", 2.0 * now)
+                short(2.0 * now)
             }
             Knob::Centre => {
                 spec.observe.centre = match spec.observe.centre {
@@ -148,7 +152,7 @@ impl Knob {
             }
             Knob::Dt => {
                 spec.run.dt *= 0.5;
-                format!("{}", spec.run.dt)
+                short(spec.run.dt)
             }
             Knob::Integrator => {
                 spec.run.integrator = match spec.run.integrator {
@@ -159,6 +163,13 @@ impl Knob {
             }
         }
     }
+}
+
+/// A number as a label: twelve significant digits, so that round-off in a
+/// product (`3 x 0.07`) does not reach a campaign's name.
+fn short(x: f64) -> String {
+    let rounded: f64 = format!("{x:.12e}").parse().unwrap_or(x);
+    format!("{rounded}")
 }
 
 /// A unit enum's name as its spec writes it.
@@ -180,16 +191,23 @@ pub struct Arm {
     pub spec: CampaignSpec,
 }
 
-/// The base and one arm per knob, each a campaign named after the base
-/// (`<base>-<knob>-<value>`), same grid and seeds.
+/// The base and one arm per knob (a knob named twice counts once), each a
+/// campaign named after the base (`<base>-<knob>-<value>`), same grid and
+/// seeds.
 pub fn arms(base: &CampaignSpec, knobs: &[Knob]) -> Vec<Arm> {
+    let mut once: Vec<Knob> = Vec::new();
+    for &k in knobs {
+        if !once.contains(&k) {
+            once.push(k);
+        }
+    }
     let mut out = vec![Arm {
         knob: None,
         value: "base".into(),
         numbers: None,
         spec: base.clone(),
     }];
-    for &knob in knobs {
+    for knob in once {
         let mut spec = base.clone();
         let value = knob.apply(&mut spec);
         spec.name = format!("{}-{}-{}", base.name, knob.name(), value);
@@ -257,13 +275,17 @@ pub struct SensitivityRow {
     /// bound where the base's is; none where both are.
     pub tau_ratio: Option<f64>,
     pub tau_ratio_err: Option<f64>,
-    pub tau_ratio_bound: Bound,
+    /// Whether the ratio is a value or a bound (empty without a ratio).
+    pub tau_ratio_bound: Option<Bound>,
     /// `d ln tau / d ln x`, for a knob with a number.
     pub dln_tau_dln_x: Option<f64>,
     pub dln_tau_dln_x_err: Option<f64>,
-    pub dln_tau_dln_x_bound: Bound,
+    pub dln_tau_dln_x_bound: Option<Bound>,
+    /// The chi4 peak over the base's; a peak at the longest lag is a lower
+    /// bound.
     pub chi4_peak_ratio: Option<f64>,
     pub chi4_peak_ratio_err: Option<f64>,
+    pub chi4_peak_ratio_bound: Option<Bound>,
     /// What makes a number of this row unsafe to read, `; ` between.
     pub flags: String,
 }
@@ -389,12 +411,13 @@ pub fn rows(arms: &[Arm], statepoints: &[Vec<Summary>]) -> Vec<SensitivityRow> {
                 fs_plateau_err: s.fs_plateau_err,
                 tau_ratio: tau_ratio.value,
                 tau_ratio_err: tau_ratio.err,
-                tau_ratio_bound: tau_ratio.bound,
+                tau_ratio_bound: tau_ratio.value.map(|_| tau_ratio.bound),
                 dln_tau_dln_x: slope.value,
                 dln_tau_dln_x_err: slope.err,
-                dln_tau_dln_x_bound: slope.bound,
+                dln_tau_dln_x_bound: slope.value.map(|_| slope.bound),
                 chi4_peak_ratio: peak_ratio.value,
                 chi4_peak_ratio_err: peak_ratio.err,
+                chi4_peak_ratio_bound: peak_ratio.value.map(|_| peak_ratio.bound),
                 flags: flags.join("; "),
             });
         }
@@ -430,7 +453,7 @@ pub fn chart(rows: &[SensitivityRow]) -> BarChart {
                     Some(Bar {
                         value: r.tau_ratio?,
                         error: r.tau_ratio_err,
-                        bound: match r.tau_ratio_bound {
+                        bound: match r.tau_ratio_bound? {
                             Bound::Value => BarBound::Value,
                             Bound::Lower => BarBound::Lower,
                             Bound::Upper => BarBound::Upper,
@@ -541,7 +564,7 @@ seeds = 2
         assert!((lambda.dln_tau_dln_x_err.unwrap() - rel / 2f64.ln()).abs() < 1e-12);
         let drift = &table[2];
         assert!(drift.tau_is_lower_bound && drift.tau_ratio == Some(1.2));
-        assert_eq!(drift.tau_ratio_bound, Bound::Lower);
+        assert_eq!(drift.tau_ratio_bound, Some(Bound::Lower));
         assert_eq!((drift.tau_ratio_err, drift.dln_tau_dln_x), (None, None));
         // The base row is 1 by definition.
         assert_eq!(
@@ -559,8 +582,8 @@ seeds = 2
         // A value over a lower bound is an upper bound; halving lambda
         // turns it into a lower bound on the slope.
         assert_eq!(bounded[1].tau_ratio, Some(0.5));
-        assert_eq!(bounded[1].tau_ratio_bound, Bound::Upper);
-        assert_eq!(bounded[1].dln_tau_dln_x_bound, Bound::Lower);
+        assert_eq!(bounded[1].tau_ratio_bound, Some(Bound::Upper));
+        assert_eq!(bounded[1].dln_tau_dln_x_bound, Some(Bound::Lower));
         assert!(bounded[1].flags.contains("base's tau is a lower bound"));
         let both = rows(
             &all,
@@ -570,7 +593,14 @@ seeds = 2
                 vec![summary(50.0, 2.0, false)],
             ],
         );
-        assert_eq!(both[1].tau_ratio, None);
+        assert_eq!((both[1].tau_ratio, both[1].tau_ratio_bound), (None, None));
+        // A knob named twice is one arm; a product's round-off is not in a
+        // name.
+        assert_eq!(arms(&base, &[Knob::Drift, Knob::Drift]).len(), 2);
+        let mut odd = base.clone();
+        odd.model.t1_threshold = 0.07;
+        let named = arms(&odd, &[Knob::T1NewLength]);
+        assert_eq!(named[1].spec.name, "s-t1_new_length-0.21");
         // One CSV record a row.
         let mut csv = csv::Writer::from_writer(Vec::new());
         for row in &table {

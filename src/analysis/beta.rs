@@ -65,11 +65,18 @@ fn flattest(t: &[f64], fs: &[f64]) -> Option<(Vec<f64>, Vec<f64>, usize)> {
 }
 
 /// The plateau of a two-step Fs: `(t, Fs)` at its flattest point between
-/// Fs = 0.95 and 0.3, or `None` where Fs falls in one step (no point of
-/// that range is flat against the rest).
+/// Fs = 0.95 and 0.3, or `None` where Fs falls in one step. A two-step
+/// decay is steeper on both sides of its plateau: the flattest point must
+/// have a slope at least three times its own before it (the first step)
+/// and after it (the alpha decay). A one-step decay is flattest at the
+/// window's edge, just below 0.95, with nothing steeper before it.
 pub fn plateau(t: &[f64], fs: &[f64]) -> Option<(f64, f64)> {
     let (ln_t, f, k) = flattest(t, fs)?;
-    Some((ln_t[k].exp(), f[k]))
+    let slope = |j: usize| ((f[j + 1] - f[j - 1]) / (ln_t[j + 1] - ln_t[j - 1])).abs();
+    let own = slope(k);
+    let before = (1..k).map(slope).fold(0.0, f64::max);
+    let after = (k + 1..f.len() - 1).map(slope).fold(0.0, f64::max);
+    (before >= 3.0 * own && after >= 3.0 * own).then(|| (ln_t[k].exp(), f[k]))
 }
 
 /// The beta-regime exponents, or `None` where the data show no plateau or
@@ -127,4 +134,28 @@ pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
         lambda_from_b: gamma(1.0 + b).powi(2) / gamma(1.0 + 2.0 * b),
         gamma_mct: 1.0 / (2.0 * a) + 1.0 / (2.0 * b),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A two-step Fs has its plateau found at the level between the steps;
+    /// one-step decays (exponential, stretched, compressed) have none.
+    #[test]
+    fn only_a_two_step_decay_has_a_plateau() {
+        let t: Vec<f64> = (0..=60)
+            .map(|i| 0.1 * 10f64.powf(i as f64 / 10.0))
+            .collect();
+        let two_step: Vec<f64> = t
+            .iter()
+            .map(|&x| 0.45 * (-x / 0.5).exp() + 0.55 * (-(x / 2000.0).powf(0.8)).exp())
+            .collect();
+        let (_, level) = plateau(&t, &two_step).expect("a plateau between the steps");
+        assert!((level - 0.55).abs() < 0.03, "plateau at {level}");
+        for beta in [0.7, 1.0, 1.5, 2.0] {
+            let one: Vec<f64> = t.iter().map(|&x| (-(x / 237.0).powf(beta)).exp()).collect();
+            assert_eq!(plateau(&t, &one), None, "stretching {beta}");
+        }
+    }
 }

@@ -354,6 +354,16 @@ impl StatePointData {
                 None
             }
         };
+        // A number that only some resamples have (a plateau found in a
+        // few of them) has no honest spread: the rest are not counted.
+        let err_of_most = |v: &[f64]| {
+            let found = v.iter().filter(|x| x.is_finite()).count();
+            if found as f64 >= 0.9 * v.len() as f64 {
+                err(v)
+            } else {
+                None
+            }
+        };
         let mut flags = Flags::default();
         if self.seeds.len() < 2 {
             flags.push("one seed: no error bar, left out of the collapses and fits");
@@ -400,11 +410,11 @@ impl StatePointData {
             shape_index: central.shape,
             shape_index_err: err(&shapes),
             fs_plateau: central.plateau,
-            fs_plateau_err: central.plateau.and(err(&plateaus)),
+            fs_plateau_err: central.plateau.and(err_of_most(&plateaus)),
             k_max: central.structure_peak.map(|p| p.0),
-            k_max_err: central.structure_peak.and(err(&k_peaks)),
+            k_max_err: central.structure_peak.and(err_of_most(&k_peaks)),
             s_max: central.structure_peak.map(|p| p.1),
-            s_max_err: central.structure_peak.and(err(&s_peaks)),
+            s_max_err: central.structure_peak.and(err_of_most(&s_peaks)),
             flags,
         };
         let (structure_k, structure) = self.pooled_structure(&all).unwrap_or_default();

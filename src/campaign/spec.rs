@@ -206,9 +206,37 @@ pub fn parse_json_object<T: serde::de::DeserializeOwned>(text: &[u8]) -> Result<
 pub fn parse_toml(text: &str) -> Result<CampaignSpec, FieldError> {
     let value: toml::Value =
         toml::from_str(text).map_err(|e| FieldError::new("toml", e.message().to_string()))?;
+    // JSON has no NaN or infinity: the conversion below would turn them
+    // into null, which an optional field reads as "left out".
+    if let Some((path, x)) = non_finite(&value, String::new()) {
+        return Err(FieldError::new(
+            &path,
+            format!("must be a finite number, got {x}"),
+        ));
+    }
     // Through a JSON value, so that both formats share one typed parser.
     let json = serde_json::to_value(value).map_err(|e| FieldError::new("toml", e.to_string()))?;
     serde_path_to_error::deserialize(json).map_err(path_error)
+}
+
+/// The path and value of the first NaN or infinity in a TOML value.
+fn non_finite(value: &toml::Value, path: String) -> Option<(String, f64)> {
+    match value {
+        toml::Value::Float(x) if !x.is_finite() => Some((path, *x)),
+        toml::Value::Array(items) => items
+            .iter()
+            .enumerate()
+            .find_map(|(i, v)| non_finite(v, format!("{path}[{i}]"))),
+        toml::Value::Table(table) => table.iter().find_map(|(k, v)| {
+            let inner = if path.is_empty() {
+                k.clone()
+            } else {
+                format!("{path}.{k}")
+            };
+            non_finite(v, inner)
+        }),
+        _ => None,
+    }
 }
 
 fn path_error<E: std::fmt::Display>(e: serde_path_to_error::Error<E>) -> FieldError {
@@ -239,6 +267,24 @@ mod tests {
 
     fn field_of(json: &str) -> String {
         parse_json(json.as_bytes()).unwrap_err().field
+    }
+
+    /// A NaN or infinity in TOML is refused by its path, not read as a
+    /// field left out.
+    #[test]
+    fn a_non_finite_number_in_toml_is_refused_by_name() {
+        let base = "name = \"a\"\n[grid]\np0 = [3.8]\nv0 = [0.1, nan]\nN = [16]\nseeds = 1\n";
+        let e = parse_toml(base).unwrap_err();
+        assert_eq!(
+            (e.field.as_str(), e.message.contains("finite")),
+            ("grid.v0[1]", true)
+        );
+        let e = parse_toml(&format!(
+            "{}[model]\nt1_new_length = inf\n",
+            base.replace(", nan", "")
+        ))
+        .unwrap_err();
+        assert_eq!(e.field, "model.t1_new_length");
     }
 
     #[test]

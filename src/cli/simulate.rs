@@ -61,9 +61,29 @@ pub struct SimulateArgs {
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     line_tension: Option<f64>,
+    /// Length of the edge a T1 creates [default: 1.5 t1_threshold]
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    t1_new_length: Option<f64>,
+    /// voronoi or relaxed
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    initial: Option<String>,
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     k: Option<f64>,
+    /// centroid or vertex_mean
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    centre: Option<String>,
+    /// subtracted or kept
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    drift: Option<String>,
+    /// Also measure the static structure factor S(k)
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    structure_factor: bool,
     /// plain or cage_relative
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]

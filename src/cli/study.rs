@@ -170,10 +170,10 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
         "{:<14} {:>12} {:>6} {:>18} {:>16} {:>16} {:>16} {:>14}",
         "knob", "value", "v0", "tau", "tau / base", "dln tau/dln x", "chi4 peak", "Fs plateau"
     );
-    let mark = |b: Bound| match b {
-        Bound::Value => "",
-        Bound::Lower => "> ",
-        Bound::Upper => "< ",
+    let mark = |b: Option<Bound>| match b {
+        None | Some(Bound::Value) => "",
+        Some(Bound::Lower) => "> ",
+        Some(Bound::Upper) => "< ",
     };
     for r in &table {
         let tau = if r.tau_is_lower_bound {

@@ -6,6 +6,7 @@ use super::sections::{default_t_lag_max, Model, Observe, Run};
 use crate::sim::observe::{log_spaced_lags, SamplingPlan};
 use crate::sim::snapshot::Snapshot;
 use crate::sim::structure::{self, StructureSums};
+use crate::sim::t1::DEFAULT_NEW_LENGTH_FACTOR;
 use crate::sim::{
     validate_cell_count, validate_shape_index, Dynamics, Elasticity, SimError, T1Rule,
 };
@@ -250,6 +251,15 @@ impl JobSpec {
     pub fn resolved(&self) -> JobSpec {
         let mut spec = self.clone();
         spec.observe.t_lag_max = Some(self.lag_max());
+        // The default new edge written out is the job that leaves it out.
+        let default_length = DEFAULT_NEW_LENGTH_FACTOR * self.model.t1_threshold;
+        if self
+            .model
+            .t1_new_length
+            .is_some_and(|l| (l - default_length).abs() <= 1e-12 * default_length)
+        {
+            spec.model.t1_new_length = None;
+        }
         spec
     }
 
@@ -284,6 +294,12 @@ impl JobSpec {
             ));
         }
         validate_shape_index(self.p0)?;
+        if self.model.t1_threshold == 0.0 && self.model.t1_new_length.is_some() {
+            return Err(FieldError::new(
+                "t1_new_length",
+                "has no effect with t1_threshold = 0 (no T1s); leave it out",
+            ));
+        }
         self.dynamics().validate()?;
         let time = |name: &str, x: f64, allow_zero: bool| -> Result<(), FieldError> {
             if x.is_finite() && (x > 0.0 || (allow_zero && x == 0.0)) {

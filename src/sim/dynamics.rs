@@ -105,6 +105,15 @@ impl Dynamics {
                 ),
             ));
         }
+        if self.t1.new_length > MAX_T1_NEW_LENGTH {
+            return Err(SimError::parameter(
+                "t1_new_length",
+                format!(
+                    "must be at most {MAX_T1_NEW_LENGTH} (a cell's edges are about 0.6 long; a longer new edge turns its neighbours inside out), got {}",
+                    self.t1.new_length
+                ),
+            ));
+        }
         if !self.elasticity.line_tension.is_finite() {
             return Err(SimError::parameter(
                 "line_tension",
@@ -155,6 +164,9 @@ pub struct Effects {
     pub line_tension: bool,
     pub t1: bool,
 }
+
+/// The longest edge a T1 may create.
+pub const MAX_T1_NEW_LENGTH: f64 = 0.3;
 
 /// Most threads one trajectory may use.
 pub const MAX_THREADS: usize = 64;

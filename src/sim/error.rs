@@ -68,6 +68,17 @@ impl SimError {
         self
     }
 
+    /// The error of the relaxation of a `relaxed` initial state, whose time
+    /// and step are the relaxation's own, before the job's time 0.
+    pub fn in_relaxation(mut self) -> Self {
+        if let SimError::Invariant { detail, .. } = &mut self {
+            detail.push_str(
+                " (while relaxing the initial state, on the relaxation's own clock; try initial = \"voronoi\" or a smaller dt)",
+            );
+        }
+        self
+    }
+
     /// The error with the time and step of the run it happened in.
     pub fn at(mut self, t: f64, n: u64) -> Self {
         if let SimError::Invariant { time, step, .. } = &mut self {

@@ -67,8 +67,11 @@ pub fn relax(mesh: Mesh, dynamics: &Dynamics) -> Result<(Mesh, Relaxation), SimE
     let mut sim = Simulation::new(mesh, quiet, JobStreams::from_seed(0).noise)?;
     let per_unit = (1.0 / quiet.dt).round().max(1.0) as u64;
     let mut previous = energy_before;
+    // A broken invariant says that it broke on the relaxation's own clock,
+    // before the job's time 0.
+    let during = |e: SimError| e.in_relaxation();
     while sim.time < RELAX_TIME_MAX {
-        sim.run_steps(per_unit)?;
+        sim.run_steps(per_unit).map_err(during)?;
         let now = energy(&sim.mesh, &quiet.elasticity, &mut local);
         let settled = previous - now <= RELAX_TOLERANCE * cells;
         previous = now;
@@ -76,7 +79,7 @@ pub fn relax(mesh: Mesh, dynamics: &Dynamics) -> Result<(Mesh, Relaxation), SimE
             break;
         }
     }
-    sim.check()?;
+    sim.check().map_err(during)?;
     let relaxation = Relaxation {
         energy_before,
         energy_after: previous,

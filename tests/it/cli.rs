@@ -209,6 +209,48 @@ fn simulate_from_flags_and_from_a_file_agree() {
     assert_eq!(a, b);
     assert_eq!(a["spec"]["dt"], 0.01);
     assert_eq!(a["steps"], 1200);
+
+    // The conventions, each a flag of its field's name.
+    std::fs::write(
+        &job,
+        r#"{"N": 36, "v0": 0.3, "p0": 3.8, "seed": 5, "t_equil": 2, "t_run": 10, "t_lag_max": 5,
+            "t1_new_length": 0.02, "initial": "relaxed", "centre": "vertex_mean", "drift": "kept",
+            "structure_factor": true}"#,
+    )
+    .unwrap();
+    let from_file = avmfss(&["simulate", "--job", job.to_str().unwrap()]);
+    let from_flags = avmfss(&[
+        "simulate",
+        "--n",
+        "36",
+        "--v0",
+        "0.3",
+        "--p0",
+        "3.8",
+        "--seed",
+        "5",
+        "--t-equil",
+        "2",
+        "--t-run",
+        "10",
+        "--t-lag-max",
+        "5",
+        "--t1-new-length",
+        "0.02",
+        "--initial",
+        "relaxed",
+        "--centre",
+        "vertex_mean",
+        "--drift",
+        "kept",
+        "--structure-factor",
+    ]);
+    assert!(from_file.status.success() && from_flags.status.success());
+    let (c, d) = (strip(&from_file), strip(&from_flags));
+    assert_eq!(c, d);
+    assert_eq!(c["spec"]["centre"], "vertex_mean");
+    assert!(c["structure"]["samples"].as_u64().unwrap() > 0);
+    assert_ne!(c["sum_msd"], a["sum_msd"]);
 }
 
 #[test]

@@ -34,10 +34,14 @@ fn jobs_from_before_keep_their_hash_and_their_result() {
     }
 }
 
-/// A convention set to anything but its default is part of the identity.
+/// A convention set to anything but its default is part of the identity;
+/// its default written out is not.
 #[test]
 fn a_convention_given_is_a_job_of_its_own() {
     let base = JobSpec::new(64, 0.3, 3.8, 1).resolved();
+    let mut explicit = JobSpec::new(64, 0.3, 3.8, 1);
+    explicit.model.t1_new_length = Some(1.5 * explicit.model.t1_threshold);
+    assert_eq!(job_hash(&explicit.resolved()), job_hash(&base));
     let mut seen = vec![job_hash(&base)];
     for change in [
         serde_json::json!({"t1_new_length": 0.02}),

@@ -126,6 +126,7 @@ fn bad_values_name_their_field() {
             serde_json::json!(0.005),
             "longer than t1_threshold",
         ),
+        ("t1_new_length", serde_json::json!(0.5), "at most 0.3"),
     ] {
         let mut v = base.clone();
         v[field] = value;
@@ -134,6 +135,18 @@ fn bad_values_name_their_field() {
         assert_eq!(err.field, field, "{err}");
         assert!(err.message.contains(needle), "{field}: {err}");
     }
+}
+
+/// A new edge's length without T1s is a mistake, named as one.
+#[test]
+fn a_new_edge_length_without_t1s_is_refused() {
+    let spec = parse(serde_json::json!({
+        "N": 16, "v0": 0.1, "p0": 3.8, "seed": 1, "t1_threshold": 0.0, "t1_new_length": 0.02
+    }))
+    .unwrap();
+    let err = spec.validate().unwrap_err();
+    assert_eq!(err.field, "t1_new_length");
+    assert!(err.message.contains("leave it out"), "{err}");
 }
 
 #[test]
