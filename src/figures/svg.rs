@@ -461,7 +461,7 @@ pub struct BarChart {
 
 impl BarChart {
     pub fn render(&self) -> String {
-        let (left, right, top, bottom) = (78.0, 170.0, 36.0, 150.0);
+        let (left, right, top, bottom) = (78.0, 200.0, 36.0, 150.0);
         let per = 14.0 * self.groups.len().max(1) as f64 + 12.0;
         let width = (left + right + per * self.categories.len() as f64).max(500.0);
         let height = 460.0;
@@ -577,11 +577,13 @@ impl BarChart {
                 escape(&g.label)
             );
         }
+        let note_y = top + 8.0 + ROW * self.groups.len() as f64 + 4.0;
         let _ = write!(
             svg,
-            r##"<text x="{}" y="{}" fill="#555">hollow: a bound (&#8593; lower, &#8595; upper)</text>"##,
+            r##"<text x="{}" y="{note_y}" fill="#555">hollow: a bound</text><text x="{}" y="{}" fill="#555">(&#8593; lower, &#8595; upper)</text>"##,
             x1 + 12.0,
-            top + 8.0 + ROW * self.groups.len() as f64 + 4.0
+            x1 + 12.0,
+            note_y + ROW
         );
         svg.push_str("</svg>");
         svg
