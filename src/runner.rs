@@ -21,12 +21,9 @@ use crate::targets::EXTENDED;
 #[derive(Clone, Debug)]
 pub struct RunConfig {
     pub campaign: PathBuf,
-    pub db: PathBuf,
     /// Where the tables and figures go (default `out/<campaign name>`).
     pub out: Option<PathBuf>,
-    pub workers: usize,
-    /// The dashboard's address (a free port if it is taken).
-    pub addr: String,
+    pub pool: Pool,
 }
 
 /// How a run ended.
@@ -40,12 +37,7 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         .with_context(|| format!("reading {}", config.campaign.display()))?;
     let spec =
         parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
-    let pool = Pool {
-        db: config.db.clone(),
-        workers: config.workers,
-        addr: config.addr.clone(),
-    };
-    let Some(done) = run_campaigns(std::slice::from_ref(&spec), &pool, |e| {
+    let Some(done) = run_campaigns(std::slice::from_ref(&spec), &config.pool, |e| {
         anyhow::anyhow!("{}: {e}", config.campaign.display())
     })
     .await?

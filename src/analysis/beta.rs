@@ -41,10 +41,13 @@ pub struct BetaRegime {
 /// Both sides of a plateau: `(a, A, b, B, mean squared residual)`.
 type Sides = (f64, f64, f64, f64, f64);
 
-/// The lags between Fs = 0.95 and 0.3 (`ln t`, Fs), and the index among
-/// them of the flattest point if it is a plateau: `|dFs/d ln t|` there under
-/// a third of the steepest slope of that range.
-fn flattest(t: &[f64], fs: &[f64]) -> Option<(Vec<f64>, Vec<f64>, usize)> {
+/// The lags between Fs = 0.95 and 0.3 (`ln t`, Fs), `|dFs/d ln t|` at
+/// each inner one (`slopes[k - 1]` is lag `k`'s), and the index among them
+/// of the flattest point if it is a plateau: its slope under a third of the
+/// steepest of that range.
+type Flattest = (Vec<f64>, Vec<f64>, Vec<f64>, usize);
+
+fn flattest(t: &[f64], fs: &[f64]) -> Option<Flattest> {
     let idx: Vec<usize> = (0..t.len())
         .filter(|&i| t[i] > 0.0 && fs[i].is_finite() && fs[i] < 0.95 && fs[i] > 0.3)
         .collect();
@@ -61,7 +64,7 @@ fn flattest(t: &[f64], fs: &[f64]) -> Option<(Vec<f64>, Vec<f64>, usize)> {
         .enumerate()
         .min_by(|a, b| a.1.total_cmp(b.1))?;
     let s_max = slopes.iter().copied().fold(0.0, f64::max);
-    (s_min <= s_max / 3.0).then_some((ln_t, f, k_min + 1))
+    (s_min <= s_max / 3.0).then_some((ln_t, f, slopes, k_min + 1))
 }
 
 /// The plateau of a two-step Fs: `(t, Fs)` at its flattest point between
@@ -71,18 +74,17 @@ fn flattest(t: &[f64], fs: &[f64]) -> Option<(Vec<f64>, Vec<f64>, usize)> {
 /// and after it (the alpha decay). A one-step decay is flattest at the
 /// window's edge, just below 0.95, with nothing steeper before it.
 pub fn plateau(t: &[f64], fs: &[f64]) -> Option<(f64, f64)> {
-    let (ln_t, f, k) = flattest(t, fs)?;
-    let slope = |j: usize| ((f[j + 1] - f[j - 1]) / (ln_t[j + 1] - ln_t[j - 1])).abs();
-    let own = slope(k);
-    let before = (1..k).map(slope).fold(0.0, f64::max);
-    let after = (k + 1..f.len() - 1).map(slope).fold(0.0, f64::max);
+    let (ln_t, f, slopes, k) = flattest(t, fs)?;
+    let own = slopes[k - 1];
+    let before = slopes[..k - 1].iter().copied().fold(0.0, f64::max);
+    let after = slopes[k..].iter().copied().fold(0.0, f64::max);
     (before >= 3.0 * own && after >= 3.0 * own).then(|| (ln_t[k].exp(), f[k]))
 }
 
 /// The beta-regime exponents, or `None` where the data show no plateau or
 /// too few points on either side of it.
 pub fn beta_regime(t: &[f64], fs: &[f64]) -> Option<BetaRegime> {
-    let (ln_t, f, k_p) = flattest(t, fs)?;
+    let (ln_t, f, _, k_p) = flattest(t, fs)?;
     let idx_len = f.len();
     // The two log-log lines for a plateau value `f`: (a, A, b, B, mean
     // squared residual), if each side has three points.

@@ -51,3 +51,27 @@ pub fn init_logging(default: &str) {
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
 }
+
+/// The local pool a command runs campaigns on: `run` and `study
+/// sensitivity` share these flags.
+#[derive(clap::Args)]
+pub struct PoolArgs {
+    #[arg(long, default_value = "avmfss.db")]
+    db: std::path::PathBuf,
+    /// Local workers [default: the number of cores].
+    #[arg(long)]
+    workers: Option<usize>,
+    /// The dashboard's address (a free port if it is taken).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    addr: String,
+}
+
+impl PoolArgs {
+    pub fn pool(self) -> crate::runner::Pool {
+        crate::runner::Pool {
+            db: self.db,
+            workers: self.workers.unwrap_or_else(cores),
+            addr: self.addr,
+        }
+    }
+}

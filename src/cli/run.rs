@@ -4,34 +4,26 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
-use super::{cores, init_logging};
+use super::{init_logging, PoolArgs};
 use crate::runner::{self, Outcome, RunConfig};
 
 #[derive(clap::Args)]
 pub struct RunArgs {
     /// The campaign (TOML), e.g. campaigns/demo.toml.
     campaign: PathBuf,
-    #[arg(long, default_value = "avmfss.db")]
-    db: PathBuf,
     /// Where tables and figures go [default: out/<campaign name>].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Local workers [default: the number of cores].
-    #[arg(long)]
-    workers: Option<usize>,
-    /// The dashboard's address (a free port if it is taken).
-    #[arg(long, default_value = "127.0.0.1:8080")]
-    addr: String,
+    #[command(flatten)]
+    pool: PoolArgs,
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
     init_logging("warn");
     let config = RunConfig {
         campaign: args.campaign,
-        db: args.db,
         out: args.out,
-        workers: args.workers.unwrap_or_else(cores),
-        addr: args.addr,
+        pool: args.pool.pool(),
     };
     match tokio::runtime::Runtime::new()?.block_on(runner::run(config))? {
         Outcome::Finished { out, files } => {

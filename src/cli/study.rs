@@ -39,17 +39,11 @@ pub struct SensitivityArgs {
     /// Print the plan (the cost of every arm) and stop.
     #[arg(long)]
     plan: bool,
-    #[arg(long, default_value = "avmfss.db")]
-    db: PathBuf,
     /// Where the table and figure go [default: out/<base name>-sensitivity].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Local workers [default: the number of cores].
-    #[arg(long)]
-    workers: Option<usize>,
-    /// The dashboard's address (a free port if it is taken).
-    #[arg(long, default_value = "127.0.0.1:8080")]
-    addr: String,
+    #[command(flatten)]
+    pool: super::PoolArgs,
 }
 
 #[derive(clap::Args)]
@@ -106,7 +100,8 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
             .collect::<Result<_>>()?,
     };
     let arms = arms(&base, &knobs);
-    let workers = args.workers.unwrap_or_else(super::cores);
+    let pool = args.pool.pool();
+    let workers = pool.workers;
     let model = cached_model(&default_cache_path())?;
     let mut core_hours = 0.0;
     let mut longest: f64 = 0.0;
@@ -135,11 +130,6 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
         return Ok(());
     }
     init_logging("warn");
-    let pool = crate::runner::Pool {
-        db: args.db,
-        workers,
-        addr: args.addr,
-    };
     let specs: Vec<_> = arms.iter().map(|a| a.spec.clone()).collect();
     let finished = tokio::runtime::Runtime::new()?.block_on(crate::runner::run_campaigns(
         &specs,

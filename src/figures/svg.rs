@@ -209,6 +209,31 @@ pub(super) fn escape(s: &str) -> String {
         .replace('>', "&gt;")
 }
 
+/// The y axis's ticks with their grid lines across `x0..x1`.
+fn y_grid(svg: &mut String, y: &Axis, x0: f64, x1: f64) {
+    for (v, label) in y.ticks() {
+        if let Some(py) = y.map(v) {
+            let _ = write!(
+                svg,
+                r##"<line x1="{x0}" y1="{py:.1}" x2="{x1}" y2="{py:.1}" stroke="#ddd"/><text x="{}" y="{:.1}" text-anchor="end">{}</text>"##,
+                x0 - 6.0,
+                py + 4.0,
+                tick_text(&label)
+            );
+        }
+    }
+}
+
+/// The y axis's label, turned, beside the plot from `y0` to `y1`.
+fn y_label(svg: &mut String, label: &str, y0: f64, y1: f64) {
+    let _ = write!(
+        svg,
+        r##"<text transform="translate(18 {:.1}) rotate(-90)" text-anchor="middle">{}</text>"##,
+        (y0 + y1) / 2.0,
+        escape(label)
+    );
+}
+
 impl Plot {
     /// The number of data points that will be drawn (markers, not fit lines).
     pub fn point_count(&self) -> usize {
@@ -306,17 +331,7 @@ impl Plot {
                 );
             }
         }
-        for (v, label) in y.ticks() {
-            if let Some(py) = y.map(v) {
-                let _ = write!(
-                    svg,
-                    r##"<line x1="{x0}" y1="{py:.1}" x2="{x1}" y2="{py:.1}" stroke="#ddd"/><text x="{}" y="{:.1}" text-anchor="end">{}</text>"##,
-                    x0 - 6.0,
-                    py + 4.0,
-                    tick_text(&label)
-                );
-            }
-        }
+        y_grid(&mut svg, &y, x0, x1);
         let _ = write!(
             svg,
             r##"<text x="{:.1}" y="{}" text-anchor="middle">{}</text>"##,
@@ -324,12 +339,7 @@ impl Plot {
             plot_height - 14.0,
             escape(&self.x_label)
         );
-        let _ = write!(
-            svg,
-            r##"<text transform="translate(18 {:.1}) rotate(-90)" text-anchor="middle">{}</text>"##,
-            (y0 + y1) / 2.0,
-            escape(&self.y_label)
-        );
+        y_label(&mut svg, &self.y_label, y0, y1);
         if self.point_count() == 0 {
             let missing = if self.missing.is_empty() {
                 "no data yet"
@@ -490,23 +500,8 @@ impl BarChart {
             x1 - x0,
             y0 - y1
         );
-        for (v, label) in y.ticks() {
-            if let Some(py) = y.map(v) {
-                let _ = write!(
-                    svg,
-                    r##"<line x1="{x0}" y1="{py:.1}" x2="{x1}" y2="{py:.1}" stroke="#ddd"/><text x="{}" y="{:.1}" text-anchor="end">{}</text>"##,
-                    x0 - 6.0,
-                    py + 4.0,
-                    tick_text(&label)
-                );
-            }
-        }
-        let _ = write!(
-            svg,
-            r##"<text transform="translate(18 {:.1}) rotate(-90)" text-anchor="middle">{}</text>"##,
-            (y0 + y1) / 2.0,
-            escape(&self.y_label)
-        );
+        y_grid(&mut svg, &y, x0, x1);
+        y_label(&mut svg, &self.y_label, y0, y1);
         let base = y.map(self.base).unwrap_or(y0).clamp(y1, y0);
         let _ = write!(
             svg,

@@ -306,9 +306,7 @@ impl Sampler {
             let sums = self
                 .structure
                 .get_or_insert_with(|| StructureSums::zeros(waves.shell_k.clone()));
-            let alpha = &self.alpha;
-            let all = waves.structure_factor(&self.last_centroid, |_| true);
-            let of_alpha = waves.structure_factor(&self.last_centroid, |c| alpha[c]);
+            let [all, of_alpha] = waves.structure_factors(&self.last_centroid, &self.alpha);
             for (sum, s) in sums.sum_all.iter_mut().zip(all) {
                 *sum += s;
             }

@@ -92,26 +92,40 @@ impl WaveVectors {
         }
     }
 
-    /// `S(k)` shell by shell of the points for which `select` is true,
-    /// normalised by their number (zeros when there are none).
-    pub fn structure_factor(&self, points: &[Vec2], select: impl Fn(usize) -> bool) -> Vec<f64> {
-        let mut rho = vec![[0.0f64; 2]; self.modes.len()];
+    /// `S(k)` shell by shell of all the points and of those marked in
+    /// `alpha`, each normalised by its number of points (zeros where it
+    /// has none), in one pass over the points.
+    pub fn structure_factors(&self, points: &[Vec2], alpha: &[bool]) -> [Vec<f64>; 2] {
+        let mut rho_all = vec![[0.0f64; 2]; self.modes.len()];
+        let mut rho_alpha = vec![[0.0f64; 2]; self.modes.len()];
         let mut ex = vec![[0.0f64; 2]; self.m_max + 1];
         let mut ey = vec![[0.0f64; 2]; 2 * self.n_max + 1];
-        let mut count = 0usize;
-        for (i, p) in points.iter().enumerate() {
-            if !select(i) {
-                continue;
-            }
-            count += 1;
+        let mut n_alpha = 0usize;
+        for (p, &is_alpha) in points.iter().zip(alpha) {
+            n_alpha += usize::from(is_alpha);
             powers(self.dk[0] * p[0], &mut ex, 0);
             powers(self.dk[1] * p[1], &mut ey, self.n_max);
-            for (r, &(m, n, _)) in rho.iter_mut().zip(&self.modes) {
+            for (k, &(m, n, _)) in self.modes.iter().enumerate() {
                 let (a, b) = (ex[m as usize], ey[n as usize]);
-                r[0] += a[0] * b[0] - a[1] * b[1];
-                r[1] += a[0] * b[1] + a[1] * b[0];
+                let term = [a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0]];
+                let r = &mut rho_all[k];
+                r[0] += term[0];
+                r[1] += term[1];
+                if is_alpha {
+                    let r = &mut rho_alpha[k];
+                    r[0] += term[0];
+                    r[1] += term[1];
+                }
             }
         }
+        [
+            self.shells(&rho_all, points.len()),
+            self.shells(&rho_alpha, n_alpha),
+        ]
+    }
+
+    /// `|rho|^2 / count` averaged over each shell's modes.
+    fn shells(&self, rho: &[[f64; 2]], count: usize) -> Vec<f64> {
         let mut s = vec![0.0; self.shell_k.len()];
         if count == 0 {
             return s;
@@ -230,7 +244,9 @@ mod tests {
         }
         let n = points.len() as f64;
         let waves = WaveVectors::new(lx, ly, K_MAX);
-        let s = waves.structure_factor(&points, |_| true);
+        let all = vec![true; points.len()];
+        let [s, alpha] = waves.structure_factors(&points, &all);
+        assert_eq!(s, alpha, "every point marked: the two are one");
         let bragg = 4.0 * PI / (3f64.sqrt() * a);
         let (k_peak, _) = first_peak(&waves.shell_k, &s, 0.0).unwrap();
         let top = (0..s.len()).max_by(|&x, &y| s[x].total_cmp(&s[y])).unwrap();
@@ -255,23 +271,22 @@ mod tests {
         }
         // A shift of every point changes no |rho|.
         let moved: Vec<Vec2> = points.iter().map(|p| [p[0] + 0.37, p[1] - 0.11]).collect();
-        let s2 = waves.structure_factor(&moved, |_| true);
+        let [s2, _] = waves.structure_factors(&moved, &all);
         for (x, y) in s.iter().zip(&s2) {
             assert!((x - y).abs() < 1e-9 * expected);
         }
     }
 
-    /// One point: S(k) = 1 at every k; the selection counts only its
+    /// One point: S(k) = 1 at every k; the alpha set counts only its
     /// points.
     #[test]
     fn a_single_point_scatters_equally_everywhere() {
         let waves = WaveVectors::new(8.0, 8.0, K_MAX);
-        let s = waves.structure_factor(&[[1.3, 2.9], [4.0, 4.0]], |i| i == 0);
+        let [_, s] = waves.structure_factors(&[[1.3, 2.9], [4.0, 4.0]], &[true, false]);
         assert!(s.iter().all(|&x| (x - 1.0).abs() < 1e-12));
-        assert!(waves
-            .structure_factor(&[[1.0, 1.0]], |_| false)
-            .iter()
-            .all(|&x| x == 0.0));
+        let [one, none] = waves.structure_factors(&[[1.0, 1.0]], &[false]);
+        assert!(one.iter().all(|&x| (x - 1.0).abs() < 1e-12));
+        assert!(none.iter().all(|&x| x == 0.0));
     }
 
     #[test]
