@@ -41,6 +41,9 @@ fn read_rows(path: &Path, need_n: bool) -> Result<Vec<Row>> {
         }
     }
     let mut rows = Vec::new();
+    // (p0, v0, N) by their bits, with the line that first gave them.
+    let mut seen: std::collections::HashMap<(u64, u64, Option<usize>), usize> =
+        std::collections::HashMap::new();
     for (i, record) in reader.deserialize().enumerate() {
         let line = i + 2;
         let row: Row = record.with_context(|| format!("{}: row {line}", path.display()))?;
@@ -56,6 +59,16 @@ fn read_rows(path: &Path, need_n: bool) -> Result<Vec<Row>> {
                 path.display(),
                 row.v0,
                 row.p0
+            );
+        }
+        let key = (row.p0.to_bits(), row.v0.to_bits(), row.n);
+        if let Some(first) = seen.insert(key, line) {
+            let n = row.n.map_or(String::new(), |n| format!(", N = {n}"));
+            bail!(
+                "{}: rows {first} and {line} are both p0 = {}, v0 = {}{n}; give each state point one row (average the seeds first)",
+                path.display(),
+                row.p0,
+                row.v0
             );
         }
         rows.push(row);

@@ -124,7 +124,8 @@ pub struct LengthError {
     pub v0: f64,
     pub rel_err: Option<f64>,
     /// The collapse flagged it (the data do not fix it): more seeds are
-    /// not what it lacks, so it draws none.
+    /// not what it lacks, so it draws none, and above its target it is
+    /// `blocked`, not met.
     pub flagged: bool,
 }
 
@@ -297,6 +298,15 @@ pub fn decide(target: &Target, points: &[Point], lengths: &[LengthError]) -> Out
             });
             let Some(i) = noisiest else { continue };
             if l.flagged {
+                // More seeds are not what it lacks; but a length whose error
+                // is above its target (or unknown) is not met either.
+                if over.is_none_or(|x| x > 1.0) {
+                    let why = Standing::Blocked(
+                        "xi: the collapse is flagged (see the lengths' flags), so seeds cannot fix this length"
+                            .into(),
+                    );
+                    standings[i] = std::mem::replace(&mut standings[i], Standing::Free).or(why);
+                }
                 continue;
             }
             let xi = match over {

@@ -20,7 +20,6 @@ use std::collections::{BTreeMap, BTreeSet};
 use serde::{Deserialize, Serialize};
 
 use super::beta::{beta_regime, BetaRegime};
-use super::bootstrap::std_dev;
 use super::campaign::Num;
 use super::collapse::{self, Collapse, Estimate, Point, COLLAPSE_RESAMPLES};
 use super::flags::Flags;
@@ -132,7 +131,13 @@ pub struct LengthRow {
     pub tau_inf_err: Option<f64>,
     /// `xi_s / xi_d`, both pinned to 1 at `reference_v0`.
     pub xi_ratio: Option<f64>,
+    /// Half the central 68 % interval of the resampled ratios: a ratio has a
+    /// long tail (a replica with `xi_d` near zero), which a standard
+    /// deviation would let inflate the error.
     pub xi_ratio_err: Option<f64>,
+    /// That interval's ends, the 16th and 84th percentiles.
+    pub xi_ratio_lo: Option<f64>,
+    pub xi_ratio_hi: Option<f64>,
     /// Where both lengths are 1.
     pub reference_v0: Option<f64>,
     /// Houdayer–Hartmann `S` of the chi4 collapse of this p0.
@@ -367,7 +372,12 @@ impl Series {
                             "outside the fit window: tau = {t:.3} < fit_tau_min = {min}"
                         ))
                     }
-                    None => reason = Some("outside the fit window: no tau to compare".into()),
+                    None => {
+                        reason = Some(
+                            "outside the fit window: no tau to compare (none measured, or only a lower bound)"
+                                .into(),
+                        )
+                    }
                 }
             }
             match reason {
@@ -658,10 +668,26 @@ fn dynamic_exponent(p0: f64, d: &CollapseRun, s: &CollapseRun) -> DynamicExponen
     DynamicExponent {
         p0,
         z: Some(1.0 / slope(&central)),
-        z_err: std_dev(&zs),
+        z_err: central_interval(&zs).map(|(lo, hi)| 0.5 * (hi - lo)),
         points: used.len(),
         note: None,
     }
+}
+
+/// The 16th and 84th percentiles of the finite values (linear between
+/// order statistics), or `None` with fewer than two.
+fn central_interval(values: &[f64]) -> Option<(f64, f64)> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.len() < 2 {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| {
+        let x = q * (v.len() - 1) as f64;
+        let (i, f) = (x.floor() as usize, x.fract());
+        v[i] + f * (v[(i + 1).min(v.len() - 1)] - v[i])
+    };
+    Some((at(0.16), at(0.84)))
 }
 
 fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<LengthRow> {
@@ -697,7 +723,7 @@ fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<Le
             };
             let dl = length(d, "xi_d", "chi4");
             let sl = length(s, "xi_s", "tau");
-            let (xi_ratio, xi_ratio_err) = match (&dl, &sl, common_reference) {
+            let (xi_ratio, interval) = match (&dl, &sl, common_reference) {
                 (Some(dl), Some(sl), Some(_)) => {
                     let ratios: Vec<f64> = d
                         .replicas
@@ -707,12 +733,12 @@ fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<Le
                             Some(se.as_ref()?.at(v0)?.0 / de.as_ref()?.at(v0)?.0)
                         })
                         .collect();
-                    let err = if Some(v0) == common_reference {
-                        Some(0.0)
+                    let interval = if Some(v0) == common_reference {
+                        Some((1.0, 1.0))
                     } else {
-                        std_dev(&ratios)
+                        central_interval(&ratios)
                     };
-                    (Some(sl.xi / dl.xi), err)
+                    (Some(sl.xi / dl.xi), interval)
                 }
                 (Some(_), Some(_), None) => {
                     flags.push("xi_s / xi_d: the collapses have no common reference v0");
@@ -732,7 +758,9 @@ fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<Le
                 tau_inf: sl.as_ref().map(|l| l.plateau),
                 tau_inf_err: sl.as_ref().and_then(|l| l.plateau_err),
                 xi_ratio,
-                xi_ratio_err,
+                xi_ratio_err: interval.map(|(lo, hi)| 0.5 * (hi - lo)),
+                xi_ratio_lo: interval.map(|i| i.0),
+                xi_ratio_hi: interval.map(|i| i.1),
                 reference_v0: common_reference
                     .or_else(|| d.ok().map(|c| c.reference_v0))
                     .or_else(|| s.ok().map(|c| c.reference_v0)),
@@ -780,17 +808,20 @@ pub fn analyse_p0(p0: f64, settings: &AnalysisSettings, sps: &[StatePoint]) -> P
     let s = run_collapse(sps, &tau_used, Quantity::Tau, reference, resamples);
 
     let n = fixed_n(sps, &v0s, settings);
+    // A tau that is a lower bound is not a value to hold against the
+    // window's fit_tau_min.
+    let tau_value = |sp: &StatePoint| sp.summary.tau.filter(|_| !sp.summary.tau_is_lower_bound);
     let tau_at_n = |v0: f64| {
         sps.iter()
             .find(|sp| Some(sp.summary.n) == n && sp.summary.v0 == v0)
-            .and_then(|sp| sp.summary.tau)
+            .and_then(tau_value)
     };
     let largest = largest_n_per_v0(sps.iter().map(|sp| (sp.summary.v0, sp.summary.n, sp)));
     let tau_inf = |v0: f64| {
         s.ok()
             .and_then(|c| c.points.iter().find(|l| l.v0 == v0))
             .map(|l| l.plateau)
-            .or_else(|| largest.get(&Num(v0)).and_then(|(_, sp)| sp.summary.tau))
+            .or_else(|| largest.get(&Num(v0)).and_then(|(_, sp)| tau_value(sp)))
     };
 
     let mut fits = Vec::new();

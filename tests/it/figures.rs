@@ -274,6 +274,8 @@ fn length(v0: f64, chi4_inf: Option<f64>, tau_inf: Option<f64>) -> LengthRow {
         tau_inf_err: None,
         xi_ratio: None,
         xi_ratio_err: None,
+        xi_ratio_lo: None,
+        xi_ratio_hi: None,
         reference_v0: None,
         collapse_quality: None,
         collapse_quality_s: None,

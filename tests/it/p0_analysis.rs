@@ -132,6 +132,15 @@ fn the_seed_bootstrap_refits_give_lengths_ratio_and_exponents_with_errors() {
         );
         // Both lengths pinned at the same v0: the ratio is 1.5 with an error.
         let (ratio, ratio_err) = (l.xi_ratio.unwrap(), l.xi_ratio_err.unwrap());
+        // The error is half the central 68 % interval of the resampled
+        // ratios, which brackets the ratio.
+        let (lo, hi) = (l.xi_ratio_lo.unwrap(), l.xi_ratio_hi.unwrap());
+        assert!((0.5 * (hi - lo) - ratio_err).abs() < 1e-12);
+        assert!(
+            lo <= ratio + 2.0 * ratio_err && ratio - 2.0 * ratio_err <= hi,
+            "v0 {}: {ratio} outside [{lo}, {hi}]",
+            l.v0
+        );
         assert_eq!(l.reference_v0, Some(0.8));
         if l.v0 != 0.8 {
             assert!(ratio_err > 0.0, "v0 {}: ratio error", l.v0);
@@ -238,6 +247,25 @@ fn the_fit_window_keeps_the_power_law_where_it_applies_and_lists_what_it_dropped
         fit.dropped
     );
     assert!(fit.points.iter().all(|p| p.v0 < 1.0));
+
+    // A tau that is only a lower bound is not read as a value by the window:
+    // the chi4 peak of that state point is left out, and says why.
+    let mut bounded = data.clone();
+    let slow = bounded
+        .iter_mut()
+        .find(|(s, _, _)| s.v0 == 0.3 && s.n == 1296)
+        .unwrap();
+    slow.0.tau_is_lower_bound = true;
+    let windowed = analyse(&bounded, &by_tau);
+    let chi4 = row(&windowed.fits, Quantity::Chi4Peak, "N = 1296");
+    assert!(
+        chi4.dropped
+            .iter()
+            .any(|d| d.v0 == 0.3 && d.reason.contains("only a lower bound")),
+        "{:?}",
+        chi4.dropped
+    );
+    assert!(chi4.points.iter().all(|p| p.v0 != 0.3));
 }
 
 /// One seed of a state point whose Fs is exp(-t / relaxation) at `lags`.

@@ -2,7 +2,8 @@
 //! in distribution, one trajectory on several threads bit for bit (and
 //! the team of threads it runs on, when its members cannot start or panic), and a
 //! state point's tau and chi4 peak against those the per-cell force loop
-//! measured (the stored tables of `docs/paper-small`), with other seeds.
+//! measured (a row of the paper-small table it wrote, kept in
+//! `tests/fixtures`), with other seeds.
 
 use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
 use avmfss::job::{run_job, JobResult, JobSpec};
@@ -373,11 +374,12 @@ fn measured(seeds: std::ops::Range<u64>) -> (f64, f64, f64, f64) {
 
 #[test]
 fn tau_and_chi4_agree_with_the_previous_simulator_within_errors() {
-    // docs/paper-small/statepoints.csv: p0 = 3.85, v0 = 0.7, N = 64, seeds
-    // 0..6 run before the flat kernel (same spec: t_run = 1000, t_lag_max =
-    // 1000).
+    // The row p0 = 3.85, v0 = 0.7, N = 64 of the paper-small table of the
+    // simulator before the flat kernel, seeds 0..6 (same spec: t_run = 1000,
+    // t_lag_max = 1000).
     let table = std::fs::read_to_string(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/paper-small/statepoints.csv"),
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/statepoint-before-flat-kernel.csv"),
     )
     .unwrap();
     let old: Vec<f64> = table

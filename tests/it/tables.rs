@@ -221,4 +221,22 @@ fn analyze_collapse_and_fit_read_csv_tables() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no column 'N'"));
+
+    // Two rows of one state point are refused with both row numbers.
+    let twice = dir.join("twice.csv");
+    std::fs::write(
+        &twice,
+        "p0,v0,N,value,error\n3.8,0.3,64,1,0.1\n3.8,0.4,64,2,0.1\n3.8,0.30,64,1.2,0.1\n",
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        .args(["analyze", "collapse", "--input", twice.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("rows 2 and 4 are both p0 = 3.8, v0 = 0.3, N = 64"),
+        "{stderr}"
+    );
 }

@@ -179,8 +179,14 @@ fn a_length_above_its_target_gives_seeds_to_its_noisiest_state_point() {
     // A flagged collapse (the data do not fix the length) draws no seeds.
     let mut flagged = lengths.clone();
     flagged[0].flagged = true;
-    let o = decide(&t, &[quiet, noisy, other], &flagged);
+    let o = decide(&t, &[quiet.clone(), noisy.clone(), other.clone()], &flagged);
     assert!(o.decisions.is_empty(), "{:?}", o.decisions);
+    // ... and, above its target, it is not met: the targets are blocked.
+    assert_eq!(o.state, TargetState::Blocked, "{:?}", o.points);
+    // A flagged length within its target is met.
+    flagged[0].rel_err = Some(0.05);
+    let o = decide(&t, &[quiet, noisy, other], &flagged);
+    assert_eq!(o.state, TargetState::Met, "{:?}", o.points);
 }
 
 /// A small campaign whose state points differ in noise: N = 16 is much
