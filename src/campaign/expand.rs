@@ -7,7 +7,7 @@ use crate::job::identity::{canonical_json, canonical_value, hash_text, spec_from
 use crate::job::{FieldError, JobSpec, Model, Observable, Observe, Run};
 use crate::sim::SIM_VERSION;
 
-use super::spec::{CampaignSpec, Grid, Limits, RunLength};
+use super::spec::{CampaignSpec, Grid, Limits, RunLength, Seeds};
 
 /// One job of a campaign with its identity.
 #[derive(Clone, Debug, PartialEq)]
@@ -173,11 +173,20 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
             ));
         }
     }
-    if grid.seeds.count() == 0 {
-        return Err(FieldError::new(
-            "grid.seeds",
-            "must list at least one value",
-        ));
+    match &grid.seeds {
+        Seeds::Count(0) => {
+            return Err(FieldError::new(
+                "grid.seeds",
+                "must be at least 1 (a count: seeds = 4 runs seeds 0..3), got 0",
+            ))
+        }
+        Seeds::List(l) if l.is_empty() => {
+            return Err(FieldError::new(
+                "grid.seeds",
+                "must list at least one seed, e.g. [3, 7], or give a count, e.g. 4",
+            ))
+        }
+        _ => {}
     }
     // Before anything the size of the grid is built.
     let count = check_job_count(grid, limits)?;

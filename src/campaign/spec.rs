@@ -204,8 +204,16 @@ pub fn parse_json_object<T: serde::de::DeserializeOwned>(text: &[u8]) -> Result<
 
 /// Parses a TOML campaign; an error names the field by its path.
 pub fn parse_toml(text: &str) -> Result<CampaignSpec, FieldError> {
-    let value: toml::Value =
-        toml::from_str(text).map_err(|e| FieldError::new("toml", e.message().to_string()))?;
+    let value: toml::Value = toml::from_str(text).map_err(|e| {
+        // Where it broke, as JSON's errors say it: line and column, from 1.
+        let at = e.span().map_or(String::new(), |span| {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.chars().rev().take_while(|&c| c != '\n').count() + 1;
+            format!("line {line}, column {column}: ")
+        });
+        FieldError::new("toml", format!("{at}{}", e.message()))
+    })?;
     // JSON has no NaN or infinity: the conversion below would turn them
     // into null, which an optional field reads as "left out".
     if let Some((path, x)) = non_finite(&value, String::new()) {

@@ -14,7 +14,7 @@ use crate::sim::{initial_mesh, Dynamics, JobStreams, Simulation};
 #[derive(clap::Args)]
 pub struct MeshArgs {
     /// Number of cells (even, at least 16).
-    #[arg(long = "n")]
+    #[arg(long = "n", visible_alias = "N")]
     n: usize,
     #[arg(long)]
     seed: u64,

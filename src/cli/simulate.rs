@@ -18,65 +18,85 @@ pub struct SimulateArgs {
     #[arg(long, conflicts_with = "flags")]
     #[serde(skip)]
     job: Option<PathBuf>,
-    #[arg(long = "n", group = "flags", required_unless_present = "job")]
+    /// Number of cells N (even, at least 16; the campaign field N).
+    #[arg(
+        long = "n",
+        visible_alias = "N",
+        group = "flags",
+        required_unless_present = "job"
+    )]
     #[serde(skip_serializing_if = "Option::is_none")]
     #[serde(rename = "N")]
     n: Option<usize>,
+    /// Self-propulsion speed.
     #[arg(long, group = "flags", required_unless_present = "job")]
     #[serde(skip_serializing_if = "Option::is_none")]
     v0: Option<f64>,
+    /// Target shape index.
     #[arg(long, group = "flags", required_unless_present = "job")]
     #[serde(skip_serializing_if = "Option::is_none")]
     p0: Option<f64>,
+    /// Seed of the job's random streams.
     #[arg(long, group = "flags", required_unless_present = "job")]
     #[serde(skip_serializing_if = "Option::is_none")]
     seed: Option<u64>,
+    /// Time step [default: 0.01].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     dt: Option<f64>,
+    /// Integrator [default: euler].
     #[arg(long, group = "flags", value_enum)]
     #[serde(skip_serializing_if = "Option::is_none")]
     integrator: Option<IntegratorArg>,
+    /// Equilibration time before sampling [default: 100].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     t_equil: Option<f64>,
+    /// Sampled run time [default: 1000].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     t_run: Option<f64>,
+    /// Area modulus; 0.5 with lambda_p = 0.5 is an energy with a factor 1/2 [default: 1].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     lambda_a: Option<f64>,
+    /// Perimeter modulus [default: 1].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     lambda_p: Option<f64>,
+    /// Rotational diffusion D_r of the polarity [default: 1].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     dr: Option<f64>,
+    /// Edge length below which a T1 happens, at most 0.2; 0: no T1s [default: 0.01].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     t1_threshold: Option<f64>,
+    /// Translational noise temperature [default: 0].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     temperature: Option<f64>,
+    /// Line tension [default: 0].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     line_tension: Option<f64>,
-    /// Length of the edge a T1 creates [default: 1.5 t1_threshold]
+    /// Length of the edge a T1 creates, above t1_threshold, at most 0.3 [default: 1.5 t1_threshold].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     t1_new_length: Option<f64>,
-    /// voronoi or relaxed
+    /// Initial state: voronoi, or relaxed (the Voronoi mesh taken to an energy minimum) [default: voronoi].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     initial: Option<String>,
+    /// Wave number of Fs [default: 4.5].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     k: Option<f64>,
-    /// centroid or vertex_mean
+    /// The point of a cell Fs and the MSD follow: centroid or vertex_mean [default: centroid].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     centre: Option<String>,
-    /// subtracted or kept
+    /// The sheet's mean displacement before Fs and the MSD: subtracted or kept [default: subtracted].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     drift: Option<String>,
@@ -84,19 +104,23 @@ pub struct SimulateArgs {
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     structure_factor: bool,
-    /// plain or cage_relative
+    /// Displacements: plain or cage_relative [default: plain].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     displacement: Option<String>,
+    /// Lags per decade of time [default: 10].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     lags_per_decade: Option<u32>,
+    /// Time between samples, a multiple of dt [default: 0.1].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     dt_sample: Option<f64>,
+    /// Longest lag, at most t_run [default: min(100, t_run)].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     t_lag_max: Option<f64>,
+    /// Time between time origins, a multiple of dt_sample [default: 10].
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     origin_interval: Option<f64>,

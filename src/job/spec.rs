@@ -419,7 +419,11 @@ impl JobSpec {
     /// The sampling plan; call after [`JobSpec::validate`].
     pub fn sampling_plan(&self) -> SamplingPlan {
         let steps_per_sample = whole(self.observe.dt_sample / self.run.dt).unwrap_or(1);
-        let last_lag = (self.lag_max() / self.observe.dt_sample).floor() as u64;
+        // The lags are whole samples up to t_lag_max: a t_lag_max that is a
+        // multiple of dt_sample in the decimals the user wrote (0.3 / 0.1 is
+        // 2.9999999999999996 in binary) is the last lag.
+        let ratio = self.lag_max() / self.observe.dt_sample;
+        let last_lag = whole(ratio).unwrap_or(ratio.floor() as u64);
         SamplingPlan {
             steps_per_sample,
             samples_per_origin: whole(self.observe.origin_interval / self.observe.dt_sample)

@@ -94,6 +94,15 @@ impl Dynamics {
         finite_nonneg("dr", self.rotational_diffusion)?;
         finite_nonneg("temperature", self.temperature)?;
         finite_nonneg("t1_threshold", self.t1.threshold)?;
+        if self.t1.threshold > MAX_T1_THRESHOLD {
+            return Err(SimError::parameter(
+                "t1_threshold",
+                format!(
+                    "must be at most {MAX_T1_THRESHOLD} (the edge a T1 creates must be longer, and at most {MAX_T1_NEW_LENGTH}: a cell's edges are about 0.6 long, and above about 0.5 a T1 turns cells inside out), got {}",
+                    self.t1.threshold
+                ),
+            ));
+        }
         if self.t1.threshold > 0.0
             && !(self.t1.new_length.is_finite() && self.t1.new_length > self.t1.threshold)
         {
@@ -105,7 +114,8 @@ impl Dynamics {
                 ),
             ));
         }
-        if self.t1.new_length > MAX_T1_NEW_LENGTH {
+        // Within rounding: 1.5 x 0.2 is 0.30000000000000004.
+        if self.t1.new_length > MAX_T1_NEW_LENGTH * (1.0 + 1e-12) {
             return Err(SimError::parameter(
                 "t1_new_length",
                 format!(
@@ -167,6 +177,10 @@ pub struct Effects {
 
 /// The longest edge a T1 may create.
 pub const MAX_T1_NEW_LENGTH: f64 = 0.3;
+
+/// The largest T1 threshold: its default new edge, 1.5 times it, is then
+/// the longest allowed.
+pub const MAX_T1_THRESHOLD: f64 = 0.2;
 
 /// Most threads one trajectory may use.
 pub const MAX_THREADS: usize = 64;

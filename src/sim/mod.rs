@@ -93,19 +93,35 @@ pub fn validate_shape_index(p0: f64) -> Result<(), SimError> {
     }
 }
 
+/// Draws of the initial points before a seed is given up on.
+const MAX_MESH_DRAWS: usize = 100;
+
 /// The initial mesh of a job: the periodic Voronoi tessellation of `n_cells`
 /// random points with the binary mixture, both drawn from `streams.structure`.
+/// A draw whose tessellation breaks an invariant (a few seeds in a thousand
+/// at N = 16, where one cell's neighbours reach across the whole box) is
+/// redrawn from the same stream, so a seed always gives the same mesh, and
+/// every seed whose first draw was good keeps its mesh.
 pub fn initial_mesh(n_cells: usize, p0: f64, streams: &mut JobStreams) -> Result<Mesh, SimError> {
     validate_cell_count(n_cells)?;
     validate_shape_index(p0)?;
     let side = box_side(n_cells);
-    let mut points =
-        voronoi::random_points(n_cells, side, voronoi::MIN_SPACING, &mut streams.structure)?;
-    // Cells numbered along a Z-curve, and so their vertices (numbered as
-    // the cells are walked): neighbours lie near each other in memory,
-    // which makes the step a quarter faster at N = 16384.
-    points.sort_by_cached_key(|p| z_curve(*p, side));
-    let (vertices, cells) = voronoi::periodic_voronoi(&points, side)?;
-    let types = mesh::binary_mixture(n_cells, &mut streams.structure);
-    Mesh::new(side, vertices, cells, types, p0)
+    let mut last = None;
+    for _ in 0..MAX_MESH_DRAWS {
+        let mut points =
+            voronoi::random_points(n_cells, side, voronoi::MIN_SPACING, &mut streams.structure)?;
+        // Cells numbered along a Z-curve, and so their vertices (numbered as
+        // the cells are walked): neighbours lie near each other in memory,
+        // which makes the step a quarter faster at N = 16384.
+        points.sort_by_cached_key(|p| z_curve(*p, side));
+        let mesh = voronoi::periodic_voronoi(&points, side).and_then(|(vertices, cells)| {
+            let types = mesh::binary_mixture(n_cells, &mut streams.structure);
+            Mesh::new(side, vertices, cells, types, p0)
+        });
+        match mesh {
+            Err(e @ (SimError::Tessellation(_) | SimError::InvalidMesh(_))) => last = Some(e),
+            other => return other,
+        }
+    }
+    Err(last.expect("at least one draw"))
 }

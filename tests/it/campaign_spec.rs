@@ -60,6 +60,20 @@ fn a_toml_error_names_the_field() {
     let err = expand(&parse_toml(&missing).unwrap(), &Limits::default()).unwrap_err();
     assert_eq!(err.field, "run.t_run");
     assert!(err.message.contains("0.5"), "{err}");
+    // A syntax error says where, as JSON's do.
+    let syntax = TOML.replace("N = [64, 100]", "N = [64 100]");
+    let err = parse_toml(&syntax).unwrap_err();
+    assert_eq!(err.field, "toml");
+    let line = TOML.lines().position(|l| l.starts_with("N = ")).unwrap() + 1;
+    assert!(
+        err.message.starts_with(&format!("line {line}, column ")),
+        "{err}"
+    );
+    // seeds = 0 is a count, and is answered as one.
+    let none = TOML.replace("seeds = [3, 4]", "seeds = 0");
+    let err = expand(&parse_toml(&none).unwrap(), &Limits::default()).unwrap_err();
+    assert_eq!(err.field, "grid.seeds");
+    assert!(err.message.contains("at least 1"), "{err}");
 }
 
 #[test]

@@ -298,3 +298,50 @@ fn a_failed_simulation_prints_nothing_on_stdout() {
     assert!(!out.status.success() && out.stdout.is_empty());
     assert!(String::from_utf8_lossy(&out.stderr).contains("dt_sample"));
 }
+
+/// `simulate --help` says what each flag is and its default, and `--N`
+/// (the campaign field's spelling) is `--n`.
+#[test]
+fn simulate_help_describes_every_flag_and_n_is_spelled_both_ways() {
+    let help = avmfss(&["simulate", "--help"]);
+    let text = String::from_utf8_lossy(&help.stdout);
+    // Each flag's line is followed by its description (clap's long help).
+    let lines: Vec<&str> = text.lines().map(str::trim_start).collect();
+    let flags: Vec<usize> = (0..lines.len())
+        .filter(|&i| lines[i].starts_with("--") && !lines[i].starts_with("--help"))
+        .collect();
+    assert!(flags.len() >= 20, "{text}");
+    for &i in &flags {
+        let next = lines.get(i + 1).copied().unwrap_or("");
+        assert!(
+            !next.is_empty() && !next.starts_with("--"),
+            "no description: {}",
+            lines[i]
+        );
+    }
+    for default in ["[default: 0.01]", "[default: 1000]", "[default: euler]"] {
+        assert!(text.contains(default), "{default} missing:\n{text}");
+    }
+    let spelled = avmfss(&[
+        "simulate",
+        "--N",
+        "16",
+        "--v0",
+        "0.1",
+        "--p0",
+        "3.8",
+        "--seed",
+        "1",
+        "--t-equil",
+        "1",
+        "--t-run",
+        "2",
+        "--t-lag-max",
+        "1",
+    ]);
+    assert!(
+        spelled.status.success(),
+        "{}",
+        String::from_utf8_lossy(&spelled.stderr)
+    );
+}

@@ -127,6 +127,10 @@ fn bad_values_name_their_field() {
             "longer than t1_threshold",
         ),
         ("t1_new_length", serde_json::json!(0.5), "at most 0.3"),
+        // Above 0.2 the default new edge (1.5 x) would pass 0.3; at 0.6 a
+        // job used to fail at its first step.
+        ("t1_threshold", serde_json::json!(0.6), "at most 0.2"),
+        ("t1_threshold", serde_json::json!(0.25), "at most 0.2"),
     ] {
         let mut v = base.clone();
         v[field] = value;
@@ -297,4 +301,25 @@ fn the_readme_table_of_defaults_is_the_code_s() {
         missing.is_empty(),
         "fields the README's table lacks: {missing:?}"
     );
+}
+
+/// The last lag is the t_lag_max the user wrote whenever it is a multiple of
+/// dt_sample in decimals, though 0.3 / 0.1 is 2.9999999999999996 in binary;
+/// a t_lag_max between samples ends at the sample below it.
+#[test]
+fn t_lag_max_is_the_last_lag_when_it_is_a_multiple_of_dt_sample() {
+    for (t_lag_max, last) in [(0.3, 3), (0.7, 7), (1.1, 11), (0.35, 3), (2.0, 20)] {
+        let spec = parse(serde_json::json!({
+            "N": 16, "v0": 0.1, "p0": 3.8, "seed": 1,
+            "t_run": 5, "dt_sample": 0.1, "t_lag_max": t_lag_max
+        }))
+        .unwrap();
+        spec.validate().unwrap();
+        let lags = spec.sampling_plan().lags;
+        assert_eq!(
+            lags.last(),
+            Some(&last),
+            "t_lag_max = {t_lag_max}: {lags:?}"
+        );
+    }
 }

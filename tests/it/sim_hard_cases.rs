@@ -151,3 +151,44 @@ fn hard_case_unstable_time_step_is_an_error_not_a_crash() {
     let text = err.to_string();
     assert!(text.contains("broken at t = "), "{text}");
 }
+
+/// Every seed gives a valid initial mesh at the smallest sizes, where a
+/// random tessellation breaks an invariant most often (N = 16, seed 357 did),
+/// and the same seed always gives the same mesh.
+#[test]
+fn every_seed_builds_a_valid_initial_mesh() {
+    use rayon::prelude::*;
+    for n in [16, 36, 64] {
+        let failed: Vec<u64> = (0..10_000u64)
+            .into_par_iter()
+            .filter(|&seed| initial_mesh(n, 3.8, &mut JobStreams::from_seed(seed)).is_err())
+            .collect();
+        assert!(failed.is_empty(), "N = {n}: seeds {failed:?} failed");
+    }
+    let a = initial_mesh(16, 3.8, &mut JobStreams::from_seed(357)).unwrap();
+    let b = initial_mesh(16, 3.8, &mut JobStreams::from_seed(357)).unwrap();
+    assert_eq!(a.positions, b.positions);
+}
+
+/// At the largest T1 threshold validation allows (its default new edge the
+/// longest allowed) an active run keeps every invariant.
+#[test]
+fn hard_case_the_largest_t1_threshold_runs() {
+    use avmfss::sim::dynamics::MAX_T1_THRESHOLD;
+    use avmfss::sim::t1::T1Rule;
+    for seed in 0..4 {
+        let mut streams = JobStreams::from_seed(seed);
+        let mesh = initial_mesh(64, 3.8, &mut streams).unwrap();
+        let dynamics = Dynamics {
+            v0: 0.5,
+            t1: T1Rule::with_new_length(MAX_T1_THRESHOLD, None),
+            ..Dynamics::default()
+        };
+        dynamics.validate().unwrap();
+        let mut sim = Simulation::new(mesh, dynamics, streams.noise).unwrap();
+        sim.advance(100.0)
+            .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        assert!(sim.t1_count > 0, "seed {seed}: no T1s");
+        assert!(sim.area_sum_rel_error_max < 1e-9);
+    }
+}
