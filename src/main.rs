@@ -5,7 +5,7 @@
 use std::process::ExitCode;
 
 use anyhow::Result;
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 
 use avmfss::cli;
 
@@ -65,13 +65,28 @@ fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) if e.use_stderr() => {
-            // One line that says what to change, not a page of usage.
+            // One line that says what to change, not a page of usage: the
+            // message, with the arguments clap lists under it (the missing
+            // ones), and the help of the subcommand it is about.
             let text = e.render().to_string();
-            let line = text
-                .lines()
-                .find(|l| !l.trim().is_empty())
-                .unwrap_or("invalid arguments");
-            eprintln!("{line} (see 'avmfss --help')");
+            let mut lines = text.lines().skip_while(|l| l.trim().is_empty());
+            let first = lines.next().unwrap_or("invalid arguments");
+            let listed: Vec<&str> = lines
+                .take_while(|l| l.starts_with(' ') && !l.trim().is_empty())
+                .map(str::trim)
+                .collect();
+            let line = if listed.is_empty() {
+                first.to_string()
+            } else {
+                format!("{first} {}", listed.join(", "))
+            };
+            let help = std::env::args()
+                .nth(1)
+                .filter(|a| Cli::command().find_subcommand(a).is_some())
+                .map_or("avmfss --help".to_string(), |a| {
+                    format!("avmfss {a} --help")
+                });
+            eprintln!("{line} (see '{help}')");
             return ExitCode::from(2);
         }
         Err(e) => {

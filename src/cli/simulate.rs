@@ -1,5 +1,6 @@
 //! `avmfss simulate`: one job, its result JSON on stdout.
 
+use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
@@ -124,7 +125,16 @@ pub struct SimulateArgs {
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     origin_interval: Option<f64>,
-    /// Comma-separated: fs, msd, shape_index (empty: none)
+    /// Keep the final monolayer and each cell's displacement over
+    /// snapshot_lag in the result.
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    snapshot: bool,
+    /// The lag of the snapshot's displacements [default: the job's tau].
+    #[arg(long, group = "flags")]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    snapshot_lag: Option<f64>,
+    /// Comma-separated: fs, msd, shape_index (empty: none) [default: fs,msd,shape_index]
     #[arg(long, group = "flags")]
     #[serde(skip_serializing_if = "Option::is_none")]
     #[serde(serialize_with = "names")]
@@ -161,6 +171,11 @@ impl SimulateArgs {
 pub fn run(args: &SimulateArgs) -> Result<()> {
     let spec = args.spec()?;
     let result = run_job(&spec)?;
-    println!("{}", serde_json::to_string(&result)?);
+    // A reader that stops early (`| head`) is not an error of the job's.
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{}", serde_json::to_string(&result)?) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+        written => written?,
+    }
     Ok(())
 }

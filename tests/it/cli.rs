@@ -115,6 +115,16 @@ fn invalid_arguments_exit_nonzero_with_one_line() {
             ],
             "unknown effect",
         ),
+        // Missing arguments are named, on the same line.
+        (vec!["mesh", "--seed", "1", "--out", out_arg], "--n <N>"),
+        (
+            vec!["simulate", "--v0", "0.1", "--p0", "3.8", "--seed", "1"],
+            "--n <N>",
+        ),
+        (
+            vec!["simulate", "--v0", "0.1", "--p0", "3.8", "--seed", "1"],
+            "avmfss simulate --help",
+        ),
     ] {
         let out = avmfss(&args);
         let stderr = String::from_utf8_lossy(&out.stderr);
