@@ -116,7 +116,10 @@ pub struct Grid {
 
 /// `seeds = 8` means seeds 0..8; a list names them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(untagged)]
+#[serde(
+    untagged,
+    expecting = "must be a count of seeds (seeds = 4: seeds 0..3) or a list of seeds (seeds = [3, 7]), whole numbers >= 0"
+)]
 pub enum Seeds {
     Count(u64),
     List(Vec<u64>),

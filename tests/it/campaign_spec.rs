@@ -74,6 +74,12 @@ fn a_toml_error_names_the_field() {
     let err = expand(&parse_toml(&none).unwrap(), &Limits::default()).unwrap_err();
     assert_eq!(err.field, "grid.seeds");
     assert!(err.message.contains("at least 1"), "{err}");
+    // A count that is not a whole number is told what seeds may be.
+    for bad in ["seeds = -1", "seeds = 1.5", "seeds = \"4\"", "seeds = [-1]"] {
+        let err = parse_toml(&TOML.replace("seeds = [3, 4]", bad)).unwrap_err();
+        assert_eq!(err.field, "grid.seeds", "{bad}: {err}");
+        assert!(err.message.contains("a count of seeds"), "{bad}: {err}");
+    }
 }
 
 #[test]
