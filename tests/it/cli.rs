@@ -182,6 +182,25 @@ fn bench_sim_ends_with_the_figure_of_merit() {
     }
 }
 
+/// The job both simulate tests write as a file, as flags.
+const SIMULATE_FLAGS: [&str; 15] = [
+    "simulate",
+    "--n",
+    "36",
+    "--v0",
+    "0.3",
+    "--p0",
+    "3.8",
+    "--seed",
+    "5",
+    "--t-equil",
+    "2",
+    "--t-run",
+    "10",
+    "--t-lag-max",
+    "5",
+];
+
 #[test]
 fn simulate_from_flags_and_from_a_file_agree() {
     let dir = crate::server::scratch_dir("cli");
@@ -192,23 +211,7 @@ fn simulate_from_flags_and_from_a_file_agree() {
     )
     .unwrap();
     let from_file = avmfss(&["simulate", "--job", job.to_str().unwrap()]);
-    let from_flags = avmfss(&[
-        "simulate",
-        "--n",
-        "36",
-        "--v0",
-        "0.3",
-        "--p0",
-        "3.8",
-        "--seed",
-        "5",
-        "--t-equil",
-        "2",
-        "--t-run",
-        "10",
-        "--t-lag-max",
-        "5",
-    ]);
+    let from_flags = avmfss(&SIMULATE_FLAGS);
     assert!(from_file.status.success() && from_flags.status.success());
     let strip = |out: &std::process::Output| {
         let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -229,32 +232,23 @@ fn simulate_from_flags_and_from_a_file_agree() {
     )
     .unwrap();
     let from_file = avmfss(&["simulate", "--job", job.to_str().unwrap()]);
-    let from_flags = avmfss(&[
-        "simulate",
-        "--n",
-        "36",
-        "--v0",
-        "0.3",
-        "--p0",
-        "3.8",
-        "--seed",
-        "5",
-        "--t-equil",
-        "2",
-        "--t-run",
-        "10",
-        "--t-lag-max",
-        "5",
-        "--t1-new-length",
-        "0.02",
-        "--initial",
-        "relaxed",
-        "--centre",
-        "vertex_mean",
-        "--drift",
-        "kept",
-        "--structure-factor",
-    ]);
+    let from_flags = avmfss(
+        &[
+            &SIMULATE_FLAGS[..],
+            &[
+                "--t1-new-length",
+                "0.02",
+                "--initial",
+                "relaxed",
+                "--centre",
+                "vertex_mean",
+                "--drift",
+                "kept",
+                "--structure-factor",
+            ][..],
+        ]
+        .concat(),
+    );
     assert!(from_file.status.success() && from_flags.status.success());
     let (c, d) = (strip(&from_file), strip(&from_flags));
     assert_eq!(c, d);
