@@ -45,6 +45,33 @@ pub struct Snapshot {
     /// Where the campaign stands against its targets, after this analysis
     /// (none without targets).
     pub targets: Option<Arc<TargetView>>,
+    /// Its tables as served, each serialised once.
+    pub serialised: Serialised,
+}
+
+/// The tables of one published analysis as the API serves them: each is
+/// serialised on its first request and answered from these bytes until the
+/// next analysis is published (with its own, empty, cache).
+#[derive(Debug, Default)]
+pub struct Serialised(std::sync::Mutex<HashMap<String, axum::body::Bytes>>);
+
+impl Serialised {
+    /// The bytes under `key`, made (outside the lock) if they are not there.
+    pub fn get_or_make<E>(
+        &self,
+        key: String,
+        make: impl FnOnce() -> Result<Vec<u8>, E>,
+    ) -> Result<axum::body::Bytes, E> {
+        if let Some(bytes) = self.0.lock().expect("table cache").get(&key) {
+            return Ok(bytes.clone());
+        }
+        let bytes = axum::body::Bytes::from(make()?);
+        self.0
+            .lock()
+            .expect("table cache")
+            .insert(key, bytes.clone());
+        Ok(bytes)
+    }
 }
 
 /// A campaign against its precision targets.
@@ -336,6 +363,7 @@ impl Analyses {
                                 error: None,
                                 build: next.build,
                                 targets,
+                                serialised: Serialised::default(),
                             })));
                             touched
                         }
@@ -368,6 +396,7 @@ impl Analyses {
                         error: Some(error),
                         build: last.build,
                         targets: last.targets.clone(),
+                        serialised: Serialised::default(),
                     })));
                 }
             }

@@ -1,11 +1,24 @@
 //! The wire types of the pilot routes (`/api/workers/...`): the server
 //! decodes them, the pilot (`remote::worker`) encodes them, so the two
-//! cannot drift apart. Unknown fields are refused.
+//! cannot drift apart. Unknown fields are refused; the version header is
+//! read first, so a pilot of another release is told about the versions,
+//! not about a field.
 
 use serde::{Deserialize, Serialize};
 
-use crate::job::checkpoint::Checkpoint;
+use crate::job::checkpoint::{Checkpoint, Kept};
 use crate::job::JobResult;
+
+/// The header every pilot request carries its protocol version in.
+pub const PROTOCOL_HEADER: &str = "avmfss-protocol";
+
+/// This release's pilot protocol. Version 2 added the kept checkpoints
+/// (`Lease::keep_checkpoints`, `Delivery::kept`) and the header itself.
+pub const PROTOCOL_VERSION: u32 = 2;
+
+/// The oldest version the server still accepts: the previous release's
+/// pilots (version 1, which sent no header) speak a subset of version 2.
+pub const OLDEST_PROTOCOL: u32 = 1;
 
 /// `POST /api/workers/lease`.
 #[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
@@ -31,6 +44,10 @@ pub struct Lease {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub checkpoint: Option<Box<Checkpoint>>,
+    /// The job's campaign extends runs: deliver the checkpoints a longer
+    /// run continues from with the result (`Delivery::kept`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub keep_checkpoints: bool,
 }
 
 /// `POST /api/workers/checkpoint`: a paused job's checkpoint, handed back
@@ -65,6 +82,11 @@ pub struct Delivery {
     /// The pilot's name, recorded when its lease has moved on.
     pub worker: Option<String>,
     pub result: JobResult,
+    /// Sent when the lease asked for them (`keep_checkpoints`): kept beside
+    /// the database, so a longer run continues instead of starting over.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub kept: Option<Kept>,
 }
 
 /// `POST /api/workers/fail`.
@@ -87,6 +109,10 @@ pub struct Renewed {
 #[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Accepted {
     pub accepted: bool,
+    /// The kept checkpoints sent with it were stored (false when none were
+    /// sent, or when they were not of this job: the result counts anyway).
+    #[serde(default)]
+    pub checkpoints_kept: bool,
 }
 
 /// The answer to a failure that was recorded.

@@ -257,17 +257,51 @@ pub async fn create(
     ))
 }
 
-/// Every campaign with its progress.
+#[derive(Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+pub struct ListQuery {
+    /// Only the campaign of this name (an empty list if there is none).
+    name: Option<String>,
+}
+
+/// Every campaign with its progress, or the one of a name.
 #[utoipa::path(get, path = "/api/campaigns", tag = "campaigns", operation_id = "list_campaigns",
-    responses((status = 200, description = "the campaigns, oldest first", body = Vec<CampaignView>)))]
-pub async fn list(State(state): State<AppState>) -> Result<Json<Vec<CampaignView>>, ApiError> {
-    let rows = state.store.campaigns().await?;
-    let mut views = Vec::with_capacity(rows.len());
-    for row in rows {
-        let mut view = CampaignView::new(row, &state.analyses);
-        view.cost = cost_of(&state, view.id).await?;
-        views.push(view);
-    }
+    params(ListQuery),
+    responses(
+        (status = 200, description = "the campaigns, oldest first (with `name`: that one, or none)", body = Vec<CampaignView>),
+        (status = 400, description = "an unknown query parameter", body = ErrorBody),
+    ))]
+pub async fn list(
+    State(state): State<AppState>,
+    query: Result<Query<ListQuery>, QueryRejection>,
+) -> Result<Json<Vec<CampaignView>>, ApiError> {
+    let Query(query) =
+        query.map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
+    let rows = match &query.name {
+        Some(name) => state
+            .store
+            .campaign_by_name(name)
+            .await?
+            .into_iter()
+            .collect(),
+        None => state.store.campaigns().await?,
+    };
+    // The costs of all campaigns in one query, not one per campaign.
+    let mut costs = match state.cost_model.get() {
+        Some(_) if !rows.is_empty() => state.store.all_campaign_costs().await?,
+        _ => Default::default(),
+    };
+    let views = rows
+        .into_iter()
+        .map(|row| {
+            let mut view = CampaignView::new(row, &state.analyses);
+            view.cost = state
+                .cost_model
+                .get()
+                .map(|model| correction(&costs.remove(&view.id).unwrap_or_default(), model));
+            view
+        })
+        .collect();
     Ok(Json(views))
 }
 

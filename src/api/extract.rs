@@ -80,7 +80,7 @@ impl<S: Send + Sync> FromRequestParts<S> for CampaignId {
                 ApiError::field(
                     StatusCode::BAD_REQUEST,
                     "id",
-                    "a campaign id is a whole number",
+                    "a campaign id is a whole number; find a campaign by its name with GET /api/campaigns?name=NAME",
                 )
             })
     }

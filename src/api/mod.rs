@@ -127,6 +127,7 @@ pub fn app(state: AppState) -> Router {
                 "no such route; see /api/docs or /api/openapi.json",
             )
         })
+        .layer(middleware::from_fn(pilot_protocol))
         .layer(middleware::from_fn_with_state(state.clone(), require_token))
         // A panicking handler is answered 500 (and logged) instead of
         // dropping the connection; every request is traced at debug level.
@@ -173,6 +174,51 @@ pub(crate) async fn blocking<T: Send + 'static>(
         tracing::error!("request work failed: {e}");
         ApiError::internal()
     })
+}
+
+/// A pilot's request is read only in a protocol version this server
+/// speaks: one of another release is told both versions (before its body
+/// is decoded, so not about a field it does not know). A request without
+/// the header is of version 1, the previous release's pilots.
+async fn pilot_protocol(request: Request, next: Next) -> Response {
+    use crate::protocol::{OLDEST_PROTOCOL, PROTOCOL_HEADER, PROTOCOL_VERSION};
+    let pilot_route =
+        request.method() == Method::POST && request.uri().path().starts_with("/api/workers/");
+    if pilot_route {
+        let given = request
+            .headers()
+            .get(PROTOCOL_HEADER)
+            .map(|v| v.to_str().ok().and_then(|v| v.trim().parse::<u32>().ok()));
+        let version = match given {
+            None => Some(1),
+            Some(v) => v,
+        };
+        if !version.is_some_and(|v| (OLDEST_PROTOCOL..=PROTOCOL_VERSION).contains(&v)) {
+            let theirs = version.map_or_else(
+                || "an unreadable version".to_string(),
+                |v| format!("version {v}"),
+            );
+            let mut refusal = axum::response::IntoResponse::into_response(ApiError::field(
+                StatusCode::UPGRADE_REQUIRED,
+                PROTOCOL_HEADER,
+                format!(
+                    "this pilot speaks protocol {theirs}; this server (avmfss {}) speaks version {PROTOCOL_VERSION} and accepts {OLDEST_PROTOCOL} to {PROTOCOL_VERSION}: run pilots of the server's release",
+                    env!("CARGO_PKG_VERSION")
+                ),
+            ));
+            refusal
+                .headers_mut()
+                .insert(PROTOCOL_HEADER, header::HeaderValue::from(PROTOCOL_VERSION));
+            return refusal;
+        }
+    }
+    let mut response = next.run(request).await;
+    if pilot_route {
+        response
+            .headers_mut()
+            .insert(PROTOCOL_HEADER, header::HeaderValue::from(PROTOCOL_VERSION));
+    }
+    response
 }
 
 /// Read-only requests are open; anything else needs the token if one is set.

@@ -4,7 +4,6 @@ use axum::extract::rejection::QueryRejection;
 use axum::extract::{Query, State};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
-use axum::Json;
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::campaign::{CampaignAnalysis, Key};
@@ -14,7 +13,7 @@ use crate::report::{to_csv, FitCsvRow};
 
 use super::error::ErrorBody;
 use super::extract::CampaignId;
-use super::{ApiError, AppState};
+use super::{blocking, ApiError, AppState};
 
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
@@ -26,6 +25,22 @@ pub struct Format {
 enum Kind {
     Json,
     Csv,
+}
+
+impl Kind {
+    fn content_type(self) -> &'static str {
+        match self {
+            Kind::Json => "application/json",
+            Kind::Csv => "text/csv; charset=utf-8",
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Json => "json",
+            Kind::Csv => "csv",
+        }
+    }
 }
 
 fn kind(format: &Option<String>) -> Result<Kind, ApiError> {
@@ -45,29 +60,44 @@ fn query<T>(q: Result<Query<T>, QueryRejection>) -> Result<T, ApiError> {
         .map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))
 }
 
-/// Rows as JSON or as CSV with a header line.
-fn table<T: Serialize>(rows: &[T], kind: Kind) -> Result<Response, ApiError> {
-    if kind == Kind::Json {
-        return Ok(Json(rows).into_response());
-    }
-    let bytes = to_csv(rows).map_err(|e| {
-        tracing::error!("csv: {e}");
+/// Rows as JSON, or as CSV with a header line.
+fn encode<T: Serialize>(rows: &[T], kind: Kind) -> Result<Vec<u8>, ApiError> {
+    let bytes = match kind {
+        Kind::Json => serde_json::to_vec(rows).map_err(|e| e.to_string()),
+        Kind::Csv => to_csv(rows).map_err(|e| e.to_string()),
+    };
+    bytes.map_err(|e| {
+        tracing::error!("serialising a table: {e}");
         ApiError::internal()
-    })?;
-    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], bytes).into_response())
+    })
 }
 
-/// The rows `pick` takes from the campaign's analysis, and the format asked for.
-async fn analysis_rows<T>(
+/// A table of the campaign's published analysis, made by `make`: serialised
+/// off the runtime on its first request, then served from those bytes
+/// until the next analysis is published.
+async fn served(
     state: &AppState,
     id: i64,
-    q: Result<Query<Format>, QueryRejection>,
-    pick: impl FnOnce(&CampaignAnalysis) -> Vec<T>,
-) -> Result<(Vec<T>, Kind), ApiError> {
-    let kind = kind(&query(q)?.format)?;
+    table: String,
+    kind: Kind,
+    make: impl FnOnce(&CampaignAnalysis) -> Result<Vec<u8>, ApiError> + Send + 'static,
+) -> Result<Response, ApiError> {
     let snapshot = state.analyses.snapshot(id).await?;
-    let rows = pick(&snapshot.analysis);
-    Ok((rows, kind))
+    let key = format!("{table}.{}", kind.name());
+    let bytes = blocking(move || {
+        snapshot
+            .serialised
+            .get_or_make(key, || make(&snapshot.analysis))
+    })
+    .await??;
+    Ok(([(header::CONTENT_TYPE, kind.content_type())], bytes).into_response())
+}
+
+/// A lag as the decimal it stands for: `k * dt_sample` in binary is
+/// `0.30000000000000004` for k = 3, dt = 0.1; twelve significant digits
+/// give back the 0.3 the user wrote.
+fn decimal(t: f64) -> f64 {
+    format!("{t:.11e}").parse().unwrap_or(t)
 }
 
 /// Per state point: tau, the chi4 peak, D_eff, the shape index, with errors and flags.
@@ -84,8 +114,11 @@ pub async fn statepoints(
     CampaignId(id): CampaignId,
     q: Result<Query<Format>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let (rows, kind) = analysis_rows(&state, id, q, CampaignAnalysis::statepoints).await?;
-    table(&rows, kind)
+    let kind = kind(&query(q)?.format)?;
+    served(&state, id, "statepoints".into(), kind, move |a| {
+        encode(&a.statepoints(), kind)
+    })
+    .await
 }
 
 #[derive(Deserialize)]
@@ -140,31 +173,39 @@ pub async fn curves(
         q.v0.ok_or_else(|| missing("v0"))?,
         q.n.ok_or_else(|| missing("N"))?,
     );
-    let snapshot = state.analyses.snapshot(id).await?;
-    let Some(c) = snapshot.analysis.curves(&key) else {
-        return Err(ApiError::new(
-            StatusCode::NOT_FOUND,
-            format!(
-                "no finished job at p0 = {}, v0 = {}, N = {} yet",
-                key.p0.0, key.v0.0, key.n
-            ),
-        ));
-    };
-    if kind == Kind::Json {
-        return Ok(Json(c).into_response());
-    }
-    let rows: Vec<CurveRow> = (0..c.t.len())
-        .map(|i| CurveRow {
-            t: c.t[i],
-            fs: c.fs[i],
-            fs_err: c.fs_err[i],
-            chi4: c.chi4[i],
-            chi4_err: c.chi4_err[i],
-            msd: c.msd[i],
-            msd_err: c.msd_err[i],
-        })
-        .collect();
-    table(&rows, kind)
+    let table = format!("curves {} {} {}", key.p0.0, key.v0.0, key.n);
+    served(&state, id, table, kind, move |analysis| {
+        let Some(c) = analysis.curves(&key) else {
+            return Err(ApiError::new(
+                StatusCode::NOT_FOUND,
+                format!(
+                    "no finished job at p0 = {}, v0 = {}, N = {} yet",
+                    key.p0.0, key.v0.0, key.n
+                ),
+            ));
+        };
+        let mut c = c.clone();
+        c.t = c.t.iter().map(|&t| decimal(t)).collect();
+        if kind == Kind::Json {
+            return serde_json::to_vec(&c).map_err(|e| {
+                tracing::error!("serialising curves: {e}");
+                ApiError::internal()
+            });
+        }
+        let rows: Vec<CurveRow> = (0..c.t.len())
+            .map(|i| CurveRow {
+                t: c.t[i],
+                fs: c.fs[i],
+                fs_err: c.fs_err[i],
+                chi4: c.chi4[i],
+                chi4_err: c.chi4_err[i],
+                msd: c.msd[i],
+                msd_err: c.msd_err[i],
+            })
+            .collect();
+        encode(&rows, kind)
+    })
+    .await
 }
 
 /// Per (p0, v0): xi_d and xi_s from the collapses, with errors and flags.
@@ -181,8 +222,11 @@ pub async fn lengths(
     CampaignId(id): CampaignId,
     q: Result<Query<Format>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let (rows, kind) = analysis_rows(&state, id, q, CampaignAnalysis::lengths).await?;
-    table(&rows, kind)
+    let kind = kind(&query(q)?.format)?;
+    served(&state, id, "lengths".into(), kind, move |a| {
+        encode(&a.lengths(), kind)
+    })
+    .await
 }
 
 /// The power-law fits per p0 and quantity: exponent, vc, amplitude, chi2, points used and dropped.
@@ -199,12 +243,15 @@ pub async fn fits(
     CampaignId(id): CampaignId,
     q: Result<Query<Format>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let (rows, kind) = analysis_rows(&state, id, q, CampaignAnalysis::fits).await?;
-    if kind == Kind::Json {
-        return Ok(Json(rows).into_response());
-    }
-    let csv_rows: Vec<FitCsvRow> = rows.iter().map(FitCsvRow::from).collect();
-    table(&csv_rows, kind)
+    let kind = kind(&query(q)?.format)?;
+    served(&state, id, "fits".into(), kind, move |a| {
+        let rows = a.fits();
+        match kind {
+            Kind::Json => encode(&rows, kind),
+            Kind::Csv => encode(&rows.iter().map(FitCsvRow::from).collect::<Vec<_>>(), kind),
+        }
+    })
+    .await
 }
 
 /// `z` and the beta regime per p0.
@@ -218,7 +265,8 @@ pub async fn mct(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
 ) -> Result<Response, ApiError> {
-    let snapshot = state.analyses.snapshot(id).await?;
-    let rows = snapshot.analysis.mct();
-    Ok(Json(rows).into_response())
+    served(&state, id, "mct".into(), Kind::Json, |a| {
+        encode(&a.mct(), Kind::Json)
+    })
+    .await
 }

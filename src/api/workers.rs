@@ -9,7 +9,7 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 
 use crate::events::Event;
-use crate::job::checkpoint::{remove_spent, Checkpoint};
+use crate::job::checkpoint::{remove_spent, Checkpoint, Kept};
 use crate::job::identity::job_hash;
 use crate::job::JobSpec;
 use crate::protocol::{
@@ -70,6 +70,7 @@ pub async fn lease(
                 attempts: claimed.attempts,
                 lease_secs: state.lease_secs,
                 checkpoint: checkpoint.map(Box::new),
+                keep_checkpoints: claimed.keep_checkpoints,
             })
             .into_response())
         }
@@ -134,11 +135,12 @@ pub async fn result(
     RawBody(raw): RawBody<RESULT_BODY_LIMIT>,
 ) -> Result<Json<Accepted>, ApiError> {
     // A result with a snapshot is megabytes: decode and check it off the
-    // runtime.
-    let (delivery, checked) = blocking(move || {
-        decode::<Delivery>(&raw).map(|d| {
+    // runtime, and with it the kept checkpoints, if any.
+    let (delivery, checked, kept) = blocking(move || {
+        decode::<Delivery>(&raw).map(|mut d| {
             let checked = d.result.check(&d.hash);
-            (d, checked)
+            let kept = d.kept.take().filter(|k| kept_of_job(k, &d.hash));
+            (d, checked, kept)
         })
     })
     .await??;
@@ -175,14 +177,30 @@ pub async fn result(
         Some(finished) => {
             // Its checkpoints, if it ever paused, are spent, and so are
             // those of the shorter run it continued.
-            remove_spent(
-                &state.checkpoints,
-                &delivery.hash,
-                finished.extends.as_deref(),
-                false,
+            // The kept ones (a campaign that extends its runs) stay for a
+            // longer run.
+            let (dir, hash, extends) = (
+                state.checkpoints.clone(),
+                delivery.hash.clone(),
+                finished.extends.clone(),
             );
+            let checkpoints_kept = blocking(move || {
+                let written = kept.is_some_and(|k| match k.write(&dir, &hash) {
+                    Ok(()) => true,
+                    Err(e) => {
+                        tracing::error!(job = %hash, "kept checkpoints not written: {e}");
+                        false
+                    }
+                });
+                remove_spent(&dir, &hash, extends.as_deref(), written);
+                written
+            })
+            .await?;
             let _ = state.events.send(Event::JobDone(finished));
-            Ok(Json(Accepted { accepted: true }))
+            Ok(Json(Accepted {
+                accepted: true,
+                checkpoints_kept,
+            }))
         }
         None => Err(
             match state.store.job_state(&delivery.hash).await?.as_deref() {
@@ -199,6 +217,21 @@ pub async fn result(
             },
         ),
     }
+}
+
+/// Whether a pilot's kept checkpoints are its job's and can be continued;
+/// ones that are not are dropped (the result still counts, and a longer
+/// run starts from the beginning).
+fn kept_of_job(kept: &Kept, hash: &str) -> bool {
+    let checkpoints = std::iter::once(&kept.last).chain(&kept.equilibrated);
+    let fine = checkpoints.into_iter().all(|c| {
+        job_hash(&c.spec) == hash
+            && crate::sim::Simulation::resume(c.sim.clone(), c.spec.dynamics()).is_ok()
+    });
+    if !fine {
+        tracing::warn!(job = %hash, "kept checkpoints dropped: not of this job, or they cannot be continued");
+    }
+    fine
 }
 
 /// At most `chars` characters of a client's text, for what the store keeps

@@ -38,6 +38,9 @@ pub struct SubmitArgs {
     workdir: Option<PathBuf>,
     #[arg(long, env = "AVMFSS_TOKEN", hide_env_values = true)]
     token: Option<String>,
+    /// Each pilot leases at most this many jobs, then exits.
+    #[arg(long)]
+    max_jobs: Option<u64>,
     /// Print the script instead of submitting it.
     #[arg(long)]
     dry_run: bool,
@@ -61,6 +64,7 @@ fn submit(args: SubmitArgs) -> Result<()> {
         cpus_per_task: args.cpus_per_task,
         binary: std::env::current_exe()?.canonicalize()?,
         workdir: workdir.canonicalize()?,
+        max_jobs: args.max_jobs,
     };
     if args.dry_run {
         print!("{}", slurm::script(&config)?);

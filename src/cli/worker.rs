@@ -35,6 +35,10 @@ pub struct WorkerArgs {
     /// A unique name [default: host, process id and Slurm job].
     #[arg(long)]
     name: Option<String>,
+    /// Lease at most this many jobs, then exit (a pilot for a fixed share of
+    /// a campaign) [default: no limit].
+    #[arg(long)]
+    max_jobs: Option<u64>,
     /// Seconds to retry delivering a result before spooling it.
     #[arg(long, default_value_t = 300.0)]
     retry_for: f64,
@@ -65,6 +69,7 @@ pub fn run(args: WorkerArgs) -> Result<()> {
         name: args.name.unwrap_or_else(default_name),
         spool: args.spool,
         retry_for: Duration::from_secs_f64(args.retry_for.max(0.0)),
+        max_jobs: args.max_jobs,
     };
     let summary = run_worker(config)?;
     println!(

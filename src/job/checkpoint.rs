@@ -210,7 +210,8 @@ impl Checkpoint {
 /// The checkpoints a finished job keeps for a longer run of it: the end of
 /// its equilibration (a run with longer lags starts there) and its end (a
 /// longer run with the same lags goes on from there).
-#[derive(Debug)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Kept {
     /// Absent when the run itself began from a later checkpoint.
     pub equilibrated: Option<Box<Checkpoint>>,

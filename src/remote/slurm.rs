@@ -23,6 +23,8 @@ pub struct SubmitConfig {
     pub binary: PathBuf,
     /// Where pilots write their logs and spool undeliverable results.
     pub workdir: PathBuf,
+    /// Each pilot leases at most this many jobs (`worker --max-jobs`).
+    pub max_jobs: Option<u64>,
 }
 
 /// Seconds in a Slurm time limit: `[D-]HH:MM:SS`, `MM:SS` or `MM`.
@@ -83,10 +85,14 @@ pub fn script(config: &SubmitConfig) -> Result<String> {
     s += "# environment of sbatch (exported to the job), never from this file.\n";
     s += "set -euo pipefail\n";
     s += &format!(
-        "exec {} worker --server {} --threads {} --max-idle 120 --max-time {max_time} --spool {}/spool-\"${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}\"\n",
+        "exec {} worker --server {} --threads {} --max-idle 120 --max-time {max_time}{} --spool {}/spool-\"${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}\"\n",
         quote(&config.binary.display().to_string()),
         quote(&config.server),
         config.cpus_per_task,
+        config
+            .max_jobs
+            .map(|n| format!(" --max-jobs {n}"))
+            .unwrap_or_default(),
         quote(&workdir),
     );
     Ok(s)

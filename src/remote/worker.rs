@@ -7,10 +7,13 @@
 //! with exponential backoff, with the lease still heart-beaten; a result that
 //! still cannot be delivered is written to the spool folder and sent again
 //! before the next lease and at the end, so none is lost: the server accepts
-//! a late result while the job is not done.
+//! a late result while the job is not done. When the job's campaign extends
+//! its runs, the checkpoints a longer run continues from go with the result,
+//! so the server keeps them after the pilot is gone. Every request carries
+//! the protocol version (`protocol::PROTOCOL_HEADER`).
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -18,7 +21,9 @@ use anyhow::{Context, Result};
 
 use crate::job::checkpoint::Checkpoint;
 use crate::job::{run_job_with, Control, Finished, JobError, JobSpec};
-use crate::protocol::{Delivery, Failure, Heartbeat, Lease, LeaseRequest, Paused};
+use crate::protocol::{
+    Delivery, Failure, Heartbeat, Lease, LeaseRequest, Paused, PROTOCOL_HEADER, PROTOCOL_VERSION,
+};
 
 #[derive(Clone, Debug)]
 pub struct WorkerConfig {
@@ -38,6 +43,8 @@ pub struct WorkerConfig {
     pub spool: PathBuf,
     /// How long to retry a delivery before spooling the result.
     pub retry_for: Duration,
+    /// Lease at most this many jobs, then stop.
+    pub max_jobs: Option<u64>,
 }
 
 /// What a pilot did, for its log and its exit.
@@ -103,7 +110,10 @@ impl Client {
 
     /// One POST; `Err` for network errors and 5xx (worth retrying).
     fn post_once(&self, path: &str, body: &serde_json::Value) -> Result<Answer> {
-        let mut request = self.agent.post(format!("{}{path}", self.base));
+        let mut request = self
+            .agent
+            .post(format!("{}{path}", self.base))
+            .header(PROTOCOL_HEADER, PROTOCOL_VERSION.to_string());
         if let Some(t) = &self.token {
             request = request.header("authorization", format!("Bearer {t}"));
         }
@@ -148,6 +158,8 @@ struct Shared {
     last_work: Mutex<Instant>,
     summary: Mutex<WorkerSummary>,
     stop: AtomicBool,
+    /// Leases taken or being asked for, against `max_jobs`.
+    leases: AtomicU64,
     /// The pilot's `--threads`: its jobs run here, so a job of several
     /// threads borrows those of the pilot that are idle, never more.
     pool: rayon::ThreadPool,
@@ -190,6 +202,7 @@ pub fn run_worker(config: WorkerConfig) -> Result<WorkerSummary> {
         last_work: Mutex::new(Instant::now()),
         summary: Mutex::new(WorkerSummary::default()),
         stop: AtomicBool::new(false),
+        leases: AtomicU64::new(0),
     });
     resend_spooled(&shared);
     let threads: Vec<_> = (0..shared.config.threads.max(1))
@@ -221,6 +234,20 @@ fn work_loop(shared: &Shared, thread: usize) {
             tracing::info!(worker = %name, "too little time left for another job; stopping");
             return;
         }
+        // A lease slot is taken before asking, so threads never take more
+        // than `max_jobs` between them; a request that brings no job gives
+        // its slot back.
+        let limit = shared.config.max_jobs.unwrap_or(u64::MAX);
+        if shared
+            .leases
+            .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| {
+                (n < limit).then_some(n + 1)
+            })
+            .is_err()
+        {
+            tracing::info!(worker = %name, "leased its {limit} jobs; stopping");
+            return;
+        }
         // An unreachable server counts as idleness: give up after max_idle.
         let patience = shared.config.max_idle.max(Duration::from_secs(1));
         let answer = shared.client.post(
@@ -230,6 +257,9 @@ fn work_loop(shared: &Shared, thread: usize) {
             }),
             patience,
         );
+        if !matches!(answer, Ok(Answer::Ok(_))) {
+            shared.leases.fetch_sub(1, Ordering::SeqCst);
+        }
         match answer {
             Ok(Answer::Ok(value)) => {
                 poll = Duration::from_millis(200);
@@ -368,7 +398,7 @@ fn run_one(shared: &Shared, lease: Lease) {
                     save_now: &save_now,
                     save: Some(&save),
                     resume,
-                    keep_final: false,
+                    keep_final: lease.keep_checkpoints,
                 },
             )
         })
@@ -380,12 +410,13 @@ fn run_one(shared: &Shared, lease: Lease) {
     // The heartbeat goes on while the result is delivered: a server that
     // comes back within the lease finds it still held.
     match outcome {
-        Ok(Ok(Finished::Done(result, _))) => {
+        Ok(Ok(Finished::Done(result, kept))) => {
             let body = wire(&Delivery {
                 hash: lease.hash.clone(),
                 token: lease.token.clone(),
                 worker: Some(shared.config.name.clone()),
                 result: *result,
+                kept,
             });
             deliver(shared, &lease.hash, &body);
         }

@@ -77,6 +77,10 @@ pub struct JobRow {
     /// Delivered results that failed their checks, and the last reason.
     pub bad_results: i64,
     pub bad_result: Option<String>,
+    /// Its run length (an extended run is longer than the grid's).
+    pub t_run: Option<f64>,
+    /// The job whose shorter run this one continues, if any.
+    pub extends: Option<String>,
 }
 
 /// A job that failed for good: its state point, seed and error.
@@ -230,35 +234,30 @@ impl Store {
 
     /// The campaign of this name, if there is one.
     pub async fn campaign_by_name(&self, name: &str) -> Result<Option<CampaignRow>, StoreError> {
-        let id: Option<i64> = sqlx::query_scalar("SELECT id FROM campaigns WHERE name = ?")
-            .bind(name)
-            .fetch_optional(&self.reader)
-            .await?;
-        match id {
-            Some(id) => Ok(Some(self.campaign(id).await?)),
-            None => Ok(None),
-        }
+        Ok(self.campaign_rows(None, Some(name)).await?.pop())
     }
 
+    /// Every campaign with its progress, oldest first.
     pub async fn campaigns(&self) -> Result<Vec<CampaignRow>, StoreError> {
-        let ids = self.campaign_ids().await?;
-        let mut out = Vec::with_capacity(ids.len());
-        for id in ids {
-            out.push(self.campaign(id).await?);
-        }
-        Ok(out)
+        self.campaign_rows(None, None).await
     }
 
     pub async fn campaign(&self, id: i64) -> Result<CampaignRow, StoreError> {
-        let row =
-            sqlx::query("SELECT id, name, spec, cancelled, created_at FROM campaigns WHERE id = ?")
-                .bind(id)
-                .fetch_optional(&self.reader)
-                .await?
-                .ok_or(StoreError::NotFound(id))?;
-        let spec: String = row.get("spec");
-        let stats = sqlx::query(
-            "SELECT
+        self.campaign_rows(Some(id), None)
+            .await?
+            .pop()
+            .ok_or(StoreError::NotFound(id))
+    }
+
+    /// Campaigns (all, or the one of this id or name) with their job
+    /// counts: one aggregate query, however many campaigns there are.
+    async fn campaign_rows(
+        &self,
+        id: Option<i64>,
+        name: Option<&str>,
+    ) -> Result<Vec<CampaignRow>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT c.id, c.name, c.spec, c.cancelled, c.created_at,
                 COALESCE(SUM(j.state = 'queued'), 0) AS queued,
                 COALESCE(SUM(j.state = 'running'), 0) AS running,
                 COALESCE(SUM(j.state = 'done'), 0) AS done,
@@ -266,24 +265,35 @@ impl Store {
                 AVG(j.wall_seconds) AS mean_seconds,
                 COUNT(DISTINCT CASE WHEN j.state = 'running' THEN j.lease_owner END) AS workers,
                 COALESCE(SUM(j.bad_results), 0) AS bad_results
-             FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
-             WHERE cj.campaign_id = ?",
+             FROM campaigns c
+             LEFT JOIN campaign_jobs cj ON cj.campaign_id = c.id
+             LEFT JOIN jobs j ON j.hash = cj.job_hash
+             WHERE (?1 IS NULL OR c.id = ?1) AND (?2 IS NULL OR c.name = ?2)
+             GROUP BY c.id ORDER BY c.id",
         )
         .bind(id)
-        .fetch_one(&self.reader)
+        .bind(name)
+        .fetch_all(&self.reader)
         .await?;
-        Ok(CampaignRow {
-            id,
-            name: row.get("name"),
-            spec: serde_json::from_str(&spec)
-                .map_err(|e| StoreError::Corrupt(format!("the spec of campaign {id}: {e}")))?,
-            cancelled: row.get::<i64, _>("cancelled") != 0,
-            created_at: row.get("created_at"),
-            jobs: JobCounts::from_row(&stats)?,
-            mean_job_seconds: stats.get("mean_seconds"),
-            active_workers: stats.get("workers"),
-            bad_results: stats.get("bad_results"),
-        })
+        rows.iter()
+            .map(|row| {
+                let id: i64 = row.get("id");
+                let spec: String = row.get("spec");
+                Ok(CampaignRow {
+                    id,
+                    name: row.get("name"),
+                    spec: serde_json::from_str(&spec).map_err(|e| {
+                        StoreError::Corrupt(format!("the spec of campaign {id}: {e}"))
+                    })?,
+                    cancelled: row.get::<i64, _>("cancelled") != 0,
+                    created_at: row.get("created_at"),
+                    jobs: JobCounts::from_row(row)?,
+                    mean_job_seconds: row.get("mean_seconds"),
+                    active_workers: row.get("workers"),
+                    bad_results: row.get("bad_results"),
+                })
+            })
+            .collect()
     }
 
     /// The campaign's jobs, optionally only those in one state.
@@ -295,8 +305,10 @@ impl Store {
         self.campaign(id).await?;
         Ok(sqlx::query_as::<_, JobRow>(
             "SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.state, j.attempts, j.error, j.wall_seconds, j.done_by,
-                    j.bad_results, j.bad_result
+                    j.bad_results, j.bad_result, j.extends,
+                    json_extract(COALESCE(t.spec, j.spec), '$.t_run') AS t_run
              FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
+             LEFT JOIN job_templates t ON t.id = j.template_id
              WHERE cj.campaign_id = ? AND (? IS NULL OR j.state = ?)
              ORDER BY j.p0, j.v0, j.n, j.seed",
         )
@@ -310,27 +322,49 @@ impl Store {
     /// Per state point of the campaign (a spec template, or a job of an
     /// older version without one), what its cost is made of.
     pub async fn campaign_costs(&self, id: i64) -> Result<Vec<StatePointCost>, StoreError> {
-        self.campaign(id).await?;
+        self.campaign_exists(id).await?;
+        Ok(self
+            .costs_of(Some(id))
+            .await?
+            .into_iter()
+            .map(|(_, cost)| cost)
+            .collect())
+    }
+
+    /// [`Store::campaign_costs`] of every campaign, by campaign id, in one
+    /// query.
+    pub async fn all_campaign_costs(
+        &self,
+    ) -> Result<std::collections::HashMap<i64, Vec<StatePointCost>>, StoreError> {
+        let mut by_campaign = std::collections::HashMap::<i64, Vec<StatePointCost>>::new();
+        for (id, cost) in self.costs_of(None).await? {
+            by_campaign.entry(id).or_default().push(cost);
+        }
+        Ok(by_campaign)
+    }
+
+    async fn costs_of(&self, id: Option<i64>) -> Result<Vec<(i64, StatePointCost)>, StoreError> {
         let rows = sqlx::query(
-            "SELECT COALESCE(t.spec, j.spec) AS spec, COUNT(*) AS jobs,
+            "SELECT cj.campaign_id AS id, COALESCE(t.spec, j.spec) AS spec, COUNT(*) AS jobs,
                     SUM(j.state = 'done') AS done, SUM(j.state = 'failed') AS failed,
                     TOTAL(CASE WHEN j.state = 'done' THEN j.wall_seconds END) AS wall,
                     MAX(j.seed) AS max_seed
              FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
              LEFT JOIN job_templates t ON t.id = j.template_id
-             WHERE cj.campaign_id = ?
-             GROUP BY COALESCE(CAST(j.template_id AS TEXT), j.hash)",
+             WHERE ?1 IS NULL OR cj.campaign_id = ?1
+             GROUP BY cj.campaign_id, COALESCE(CAST(j.template_id AS TEXT), j.hash)",
         )
         .bind(id)
         .fetch_all(&self.reader)
         .await?;
         rows.iter()
             .map(|r| {
+                let id: i64 = r.get("id");
                 let text: String = r.get("spec");
                 let spec = serde_json::from_str(&text).map_err(|e| {
                     StoreError::Corrupt(format!("a stored job spec of campaign {id}: {e}"))
                 })?;
-                Ok(StatePointCost {
+                let cost = StatePointCost {
                     spec,
                     template: text,
                     jobs: r.get::<i64, _>("jobs") as usize,
@@ -339,7 +373,8 @@ impl Store {
                     wall_seconds: r.get("wall"),
                     // Seeds are stored bit-cast to i64.
                     max_seed: r.get::<i64, _>("max_seed") as u64,
-                })
+                };
+                Ok((id, cost))
             })
             .collect()
     }

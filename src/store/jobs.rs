@@ -71,7 +71,7 @@ impl Store {
         let mut tx = self.writer.begin().await?;
         let row = sqlx::query(
             "UPDATE jobs SET state = 'running', attempts = attempts + 1,
-                 lease_owner = ?, lease_token = ?, lease_expires = ?
+                 lease_owner = ?, lease_token = ?, lease_expires = ?, leased_at = ?
              WHERE hash = (
                  SELECT j.hash FROM jobs j
                  WHERE j.state = 'queued' AND EXISTS (
@@ -86,6 +86,7 @@ impl Store {
         .bind(owner)
         .bind(&token)
         .bind(self.now() + lease_secs)
+        .bind(self.now())
         .fetch_optional(&mut *tx)
         .await?;
         let Some(row) = row else {
@@ -132,10 +133,17 @@ impl Store {
         token: &str,
         lease_secs: f64,
     ) -> Result<bool, StoreError> {
+        // A run that has lasted longer than the one a server died under
+        // got past that point: the deaths were not its doing.
+        let now = self.now();
         let done = sqlx::query(
-            "UPDATE jobs SET lease_expires = ? WHERE hash = ? AND lease_token = ? AND state = 'running'",
+            "UPDATE jobs SET lease_expires = ?,
+                 recoveries = CASE WHEN ? - leased_at > COALESCE(survived_secs, 0) THEN 0
+                                   ELSE recoveries END
+             WHERE hash = ? AND lease_token = ? AND state = 'running'",
         )
-        .bind(self.now() + lease_secs)
+        .bind(now + lease_secs)
+        .bind(now)
         .bind(hash)
         .bind(token)
         .execute(&self.writer)
@@ -233,7 +241,10 @@ impl Store {
     /// at `max_attempts` such deaths of the server is `failed` instead (it
     /// may be what kills it). Call only while holding the database's serve
     /// lock: no other instance's local workers are alive then. Remote
-    /// pilots' leases keep their expiry.
+    /// pilots' leases keep their expiry. How long the job had run is kept:
+    /// a later run of it that lasts longer (seen at a heartbeat) starts its
+    /// count of recoveries again, so a long job that outlives unrelated
+    /// deaths of the server is not blamed for them.
     pub async fn start_instance(
         &self,
         instance: &str,
@@ -248,12 +259,15 @@ impl Store {
                      ELSE error END,
                  finished_at = CASE WHEN recoveries + 1 >= ? THEN ? ELSE finished_at END,
                  attempts = MAX(attempts - 1, 0),
+                 survived_secs = MAX(COALESCE(survived_secs, 0), ? - COALESCE(leased_at, ?)),
                  lease_owner = NULL, lease_token = NULL, lease_expires = NULL
              WHERE state = 'running' AND lease_owner LIKE 'local-%'",
         )
         .bind(max_attempts)
         .bind(max_attempts)
         .bind(max_attempts)
+        .bind(self.now())
+        .bind(self.now())
         .bind(self.now())
         .execute(&mut *tx)
         .await?

@@ -154,3 +154,50 @@ fn a_restart_returns_dead_local_leases_and_fails_a_job_that_keeps_killing_the_se
         assert_eq!(state(&rows, &remote.hash), ("running".into(), 1));
     });
 }
+
+#[test]
+fn a_long_job_that_outlives_unrelated_server_deaths_is_not_blamed_for_them() {
+    let dir = scratch_dir("recover-reset");
+    block_on(async {
+        let clock = Clock::manual(1.0e9);
+        let store = Store::open_with_clock(&dir.join("a.db"), clock.clone())
+            .await
+            .unwrap();
+        let spec = parse_json(
+            br#"{"name": "long", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}}"#,
+        )
+        .unwrap();
+        let jobs = expand(&spec, &Limits::default()).unwrap();
+        store.create_campaign(&spec, &jobs).await.unwrap();
+        let state = || async { store.campaign_jobs(1, None).await.unwrap()[0].state.clone() };
+        // Runs `secs` (heart-beating every 10 s), then the server dies.
+        let run = |instance: &'static str, secs: f64| {
+            let (store, clock) = (store.clone(), clock.clone());
+            async move {
+                let job = store
+                    .claim(&format!("local-{instance}-0"), 600.0)
+                    .await
+                    .unwrap()
+                    .unwrap();
+                let mut t = 0.0;
+                while t + 10.0 <= secs {
+                    clock.advance(10.0);
+                    t += 10.0;
+                    assert!(store.heartbeat(&job.hash, &job.token, 600.0).await.unwrap());
+                }
+                clock.advance(secs - t);
+                assert_eq!(store.start_instance(instance, 3).await.unwrap(), 1);
+            }
+        };
+        // Three deaths of the server at a limit of three, but the second
+        // run got past the point where the first died: that one is not
+        // counted against the job.
+        run("a", 100.0).await;
+        run("b", 200.0).await;
+        run("c", 50.0).await;
+        assert_eq!(state().await, "queued", "two deaths count, not three");
+        // A job that dies at the same point every time is still caught.
+        run("d", 50.0).await;
+        assert_eq!(state().await, "failed");
+    });
+}

@@ -96,6 +96,20 @@ impl Server {
         )
     }
 
+    /// A GET whose body is text (a CSV table).
+    pub fn get_text(&self, path: &str) -> (u16, String) {
+        let mut response = self
+            .agent
+            .get(format!("{}{path}", self.base))
+            .call()
+            .expect("GET answered");
+        let status = response.status().as_u16();
+        (
+            status,
+            response.body_mut().read_to_string().unwrap_or_default(),
+        )
+    }
+
     pub fn post(&self, path: &str, body: &str) -> (u16, Value) {
         self.post_with(path, body, None)
     }

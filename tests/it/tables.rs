@@ -62,6 +62,45 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
         curves["t"].as_array().unwrap().len(),
         curves["chi4"].as_array().unwrap().len()
     );
+    // Lags are the decimals they stand for (k * 0.1 in binary is not),
+    // and the last is the t_lag_max asked for.
+    let lags = curves["t"].as_array().unwrap();
+    for t in lags {
+        let t = t.as_f64().unwrap();
+        let tenths = (t * 10.0).round();
+        assert_eq!(t, tenths / 10.0, "{t} is not a decimal of dt_sample = 0.1");
+    }
+    assert_eq!(lags.last().unwrap().as_f64(), Some(15.0));
+    let (_, csv) = server.get_text(&format!(
+        "/api/campaigns/{id}/curves?p0=3.85&v0=0.8&N=36&format=csv"
+    ));
+    assert!(!csv.contains("00000000"), "{csv}");
+    // The same table twice is the same bytes (served from one serialisation).
+    assert_eq!(
+        server.get_text(&format!("/api/campaigns/{id}/statepoints?format=csv")),
+        server.get_text(&format!("/api/campaigns/{id}/statepoints?format=csv"))
+    );
+    // A campaign is found by its name.
+    let (status, named) = server.get("/api/campaigns?name=tables");
+    assert_eq!(status, 200);
+    assert_eq!(named.as_array().unwrap().len(), 1);
+    assert_eq!(named[0]["id"], id);
+    assert_eq!(
+        server.get("/api/campaigns?name=nothing").1,
+        serde_json::json!([])
+    );
+    let (status, refused) = server.get("/api/campaigns?nmae=tables");
+    assert_eq!(
+        (status, refused["field"].as_str()),
+        (400, Some("query")),
+        "{refused}"
+    );
+    let (status, refused) = server.get("/api/campaigns/tables");
+    assert_eq!(status, 400);
+    assert!(
+        refused["error"].as_str().unwrap().contains("?name="),
+        "{refused}"
+    );
     let (status, _) = server.get(&format!("/api/campaigns/{id}/curves?p0=3.85&v0=0.8"));
     assert_eq!(status, 400);
     let (status, _) = server.get(&format!("/api/campaigns/{id}/curves?p0=3.85&v0=0.8&N=64"));

@@ -320,3 +320,137 @@ fn a_pilot_killed_mid_job_loses_only_the_time_since_its_last_checkpoint() {
         crate::server::strip_wall(avmfss::job::run_job(&result.spec).unwrap())
     );
 }
+
+/// Runs far shorter than tau, in a campaign that extends them.
+const SHORT_RUNS: &str = r#"{"name": "pilot-extend", "grid": {"p0": [3.8], "v0": [0.6], "N": [16], "seeds": 2},
+  "run": {"t_equil": 2, "t_run": 3}, "observe": {"t_lag_max": 3, "origin_interval": 0.5},
+  "target": {"auto_extend": true}}"#;
+
+#[test]
+fn a_pilots_jobs_keep_their_checkpoints_on_the_server_and_a_longer_run_continues_them_after_it_left(
+) {
+    let dir = scratch_dir("pilot-extend");
+    let db = dir.join("a.db");
+    let server = Server::start(&db, &["--workers", "0", "--lease-secs", "2"]);
+    let (status, body) = server.post("/api/campaigns", SHORT_RUNS);
+    assert_eq!(status, 201, "{body}");
+    let id = body["id"].as_i64().unwrap();
+    // The first pilot runs the grid's two jobs and leaves.
+    let out = worker(&server, "first", &dir.join("spool-a"), &["--max-jobs", "2"])
+        .wait_with_output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("2 jobs delivered"), "{said}");
+    let kept = avmfss::server::checkpoint_dir(&db);
+    let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs"));
+    let grid: Vec<String> = jobs
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|j| j["extends"].is_null())
+        .map(|j| j["hash"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(grid.len(), 2, "{jobs}");
+    for hash in &grid {
+        for name in avmfss::job::checkpoint::Kept::file_names(hash) {
+            assert!(kept.join(&name).exists(), "{name} kept on the server");
+        }
+    }
+    // Both seeds in, the targets queue the longer runs; a lease of one
+    // carries the end of the shorter run.
+    let mut leased = serde_json::Value::Null;
+    wait_until("a longer run to be leased", Duration::from_secs(30), || {
+        let (status, body) = server.post("/api/workers/lease", r#"{"worker": "probe"}"#);
+        leased = body;
+        status == 200
+    });
+    assert_eq!(leased["spec"]["t_run"], 6.0, "{}", leased["spec"]);
+    assert_eq!(leased["keep_checkpoints"], true);
+    assert_eq!(
+        leased["checkpoint"]["spec"]["t_run"], 3.0,
+        "the lease continues the shorter run"
+    );
+    // The probe's lease expires; a second pilot continues every longer run.
+    let second = worker(&server, "second", &dir.join("spool-b"), &[]);
+    server.wait_done(id, Duration::from_secs(120));
+    assert!(second.wait_with_output().unwrap().status.success());
+    let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs"));
+    let longer: Vec<&serde_json::Value> = jobs
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|j| !j["extends"].is_null())
+        .collect();
+    assert!(longer.len() >= 2, "{jobs}");
+    for j in &longer {
+        assert_eq!(j["done_by"], "remote:second-t0", "{j}");
+        assert!(j["t_run"].as_f64().unwrap() > 3.0, "{j}");
+    }
+    // Continued or not, each longest run is the run from the start.
+    let results = crate::server::stored_results(&db, id);
+    let longest = results.iter().map(|r| r.spec.run.t_run).fold(0.0, f64::max);
+    let mut checked = 0;
+    for r in results.into_iter().filter(|r| r.spec.run.t_run == longest) {
+        let fresh = avmfss::job::run_job(&r.spec).unwrap();
+        assert_eq!(
+            crate::server::strip_wall(r),
+            crate::server::strip_wall(fresh)
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 2);
+}
+
+#[test]
+fn a_pilot_of_another_protocol_version_is_told_both_versions() {
+    use avmfss::protocol::{PROTOCOL_HEADER, PROTOCOL_VERSION};
+    let dir = scratch_dir("protocol");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0"]);
+    let agent: ureq::Agent = ureq::Agent::config_builder()
+        .http_status_as_error(false)
+        .build()
+        .into();
+    let lease = |version: Option<&str>, body: &str| {
+        let mut request = agent
+            .post(format!("{}/api/workers/lease", server.base))
+            .header("content-type", "application/json");
+        if let Some(v) = version {
+            request = request.header(PROTOCOL_HEADER, v);
+        }
+        let mut response = request.send(body).unwrap();
+        let status = response.status().as_u16();
+        let answered = response
+            .headers()
+            .get(PROTOCOL_HEADER)
+            .map(|v| v.to_str().unwrap().to_string());
+        let body: serde_json::Value = response.body_mut().read_json().unwrap_or_default();
+        (status, answered, body)
+    };
+    // A newer pilot with a field this server does not know hears about the
+    // versions, not about the field.
+    let newer = (PROTOCOL_VERSION + 1).to_string();
+    let (status, answered, body) = lease(Some(&newer), r#"{"worker": "w", "gpus": 4}"#);
+    assert_eq!(status, 426, "{body}");
+    assert_eq!(body["field"], PROTOCOL_HEADER);
+    let message = body["error"].as_str().unwrap();
+    assert!(
+        message.contains(&format!("version {newer}"))
+            && message.contains(&format!("version {PROTOCOL_VERSION}")),
+        "{message}"
+    );
+    assert_eq!(
+        answered.as_deref(),
+        Some(PROTOCOL_VERSION.to_string().as_str())
+    );
+    assert_eq!(lease(Some("two"), r#"{"worker": "w"}"#).0, 426);
+    assert_eq!(lease(Some("0"), r#"{"worker": "w"}"#).0, 426);
+    // This release's pilots and the previous one's (no header) are served.
+    assert_eq!(
+        lease(Some(&PROTOCOL_VERSION.to_string()), r#"{"worker": "w"}"#).0,
+        204
+    );
+    assert_eq!(lease(None, r#"{"worker": "w"}"#).0, 204);
+    // Other routes are not the pilots'.
+    let (status, _) = server.get("/api/campaigns");
+    assert_eq!(status, 200);
+}

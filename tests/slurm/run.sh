@@ -117,4 +117,50 @@ pilots = {j["done_by"] for j in jobs}
 assert all(p and p.startswith("remote:") and "slurm" in p for p in pilots), pilots
 print(f"slurm: 12 jobs done by {len(pilots)} pilot thread(s): {sorted(pilots)}")
 ' || fail "not every job was done by a Slurm pilot"
-echo "slurm test: 1 passed, 0 failed"
+
+# A campaign that extends its runs: the first pilot runs the grid's two jobs
+# and leaves; their kept checkpoints stay with the service, and a pilot of a
+# later allocation continues the longer runs from them.
+scancel --name=avmfss-pilot >/dev/null 2>&1 || true
+wait_no_pilots() {
+  for _ in $(seq 1 120); do
+    [[ -z "$(squeue -h -n avmfss-pilot 2>/dev/null)" ]] && return 0
+    sleep 1
+  done
+  fail "pilots still listed after 2 minutes: $(squeue -n avmfss-pilot 2>&1)"
+}
+wait_no_pilots
+curl -sf -X POST "$url/api/campaigns" -d '{
+  "name": "slurm-extend", "grid": {"p0": [3.8], "v0": [0.6], "N": [16], "seeds": 2},
+  "run": {"t_equil": 2, "t_run": 3}, "observe": {"t_lag_max": 3, "origin_interval": 0.5},
+  "target": {"auto_extend": true}
+}' >/dev/null || fail "could not submit the extending campaign"
+"$bin" slurm submit --server "$url" --workers 1 --max-jobs 2 --time 00:05:00 --workdir "$work/pilots" \
+  || fail "avmfss slurm submit (first allocation) failed"
+wait_no_pilots
+kept=$(ls "$work/a.db.checkpoints" | grep -c -- '-final.ckpt$' || true)
+[[ "$kept" -eq 2 ]] || fail "the first pilot's 2 jobs left $kept final checkpoints: $(ls "$work/a.db.checkpoints")"
+"$bin" slurm submit --server "$url" --workers 1 --time 00:05:00 --workdir "$work/pilots" \
+  || fail "avmfss slurm submit (second allocation) failed"
+state=""
+for _ in $(seq 1 180); do
+  state=$(curl -sf "$url/api/campaigns/2" | python3 -c 'import json,sys; print(json.load(sys.stdin)["state"])')
+  [[ "$state" == done ]] && break
+  sleep 1
+done
+[[ "$state" == done ]] || fail "the extending campaign is not done after 3 minutes (state: $state)"
+resumed=$(grep -c 'resumes=true' "$work/serve.log" || true)
+curl -sf "$url/api/campaigns/2/jobs" | RESUMED="$resumed" python3 -c '
+import json, os, sys
+jobs = json.load(sys.stdin)
+grid = [j for j in jobs if j["extends"] is None]
+longer = [j for j in jobs if j["extends"] is not None]
+assert len(grid) == 2 and longer, jobs
+first = {j["done_by"] for j in grid}
+later = {j["done_by"] for j in longer}
+assert len(first) == 1 and not (first & later), (first, later)
+resumed = int(os.environ["RESUMED"])
+assert resumed >= len(longer), f"{resumed} leases resumed a checkpoint for {len(longer)} longer runs"
+print(f"slurm: {len(longer)} longer runs continued by {sorted(later)} from the checkpoints {sorted(first)} left")
+' || fail "the longer runs did not continue from the first pilot's checkpoints"
+echo "slurm test: 2 passed, 0 failed"

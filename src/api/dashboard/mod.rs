@@ -138,7 +138,7 @@ async fn draw(
         ApiError::field(
             StatusCode::BAD_REQUEST,
             "id",
-            "a campaign id is a whole number",
+            "a campaign id is a whole number; find a campaign by its name with GET /api/campaigns?name=NAME",
         )
     })?;
     let name = file.strip_suffix(".svg").unwrap_or(&file).to_string();
