@@ -12,7 +12,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::analysis::campaign::CampaignAnalysis;
 use crate::analysis::statepoint::Summary;
-use crate::campaign::{expand, parse_toml, CampaignSpec, Limits};
+use crate::campaign::{changes, expand, parse_toml, CampaignSpec, Limits};
 use crate::live::TargetView;
 use crate::server::{signal, start, ServeConfig};
 use crate::store::StoreError;
@@ -24,6 +24,8 @@ pub struct RunConfig {
     /// Where the tables and figures go (default `out/<campaign name>`).
     pub out: Option<PathBuf>,
     pub pool: Pool,
+    /// Run the file even if it changed since its campaign last ran here.
+    pub extend: bool,
 }
 
 /// How a run ended.
@@ -37,7 +39,7 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         .with_context(|| format!("reading {}", config.campaign.display()))?;
     let spec =
         parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
-    let Some(done) = run_campaigns(std::slice::from_ref(&spec), &config.pool, |e| {
+    let Some(done) = run_campaigns(std::slice::from_ref(&spec), &config.pool, config.extend, |e| {
         anyhow::anyhow!("{}: {e}", config.campaign.display())
     })
     .await?
@@ -105,6 +107,7 @@ pub struct Finished {
 pub async fn run_campaigns(
     specs: &[CampaignSpec],
     pool: &Pool,
+    extend: bool,
     context: impl Fn(crate::job::FieldError) -> anyhow::Error,
 ) -> Result<Option<Vec<Finished>>> {
     let mut expanded = Vec::with_capacity(specs.len());
@@ -130,13 +133,29 @@ pub async fn run_campaigns(
                 );
                 existing.id
             }
-            // The file changed since the last run: the file is the truth, and
-            // only the jobs it adds are queued.
+            // The file changed since the last run: as over REST, that is
+            // refused unless asked for; with `extend` the file is the truth,
+            // and only the jobs it adds are queued.
             Some(existing) => {
+                let said: Vec<String> = changes(&existing.spec, spec)
+                    .iter()
+                    .map(|c| format!("  {c}"))
+                    .collect();
+                if !extend {
+                    bail!(
+                        "campaign '{}' (id {}) in {} was run with another spec; the file changes\n{}\nrun again with --extend to queue the jobs it adds (finished results are kept), or give the campaign another name",
+                        spec.name,
+                        existing.id,
+                        pool.db.display(),
+                        said.join("\n")
+                    );
+                }
                 let added = store.extend_campaign(existing.id, spec, jobs).await?;
                 println!(
-                    "campaign '{}' (id {}) changed since the last run: {added} new jobs",
-                    spec.name, existing.id
+                    "campaign '{}' (id {}) extended: {added} new jobs; the file changes\n{}",
+                    spec.name,
+                    existing.id,
+                    said.join("\n")
                 );
                 existing.id
             }

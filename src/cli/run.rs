@@ -14,6 +14,11 @@ pub struct RunArgs {
     /// Where tables and figures go [default: out/<campaign name>].
     #[arg(long)]
     out: Option<PathBuf>,
+    /// The file changed since its campaign last ran on this database: queue
+    /// the jobs it adds (finished results are kept). Without it, an edited
+    /// file is refused with what it changes.
+    #[arg(long)]
+    extend: bool,
     #[command(flatten)]
     pool: PoolArgs,
 }
@@ -24,6 +29,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         campaign: args.campaign,
         out: args.out,
         pool: args.pool.pool(),
+        extend: args.extend,
     };
     match tokio::runtime::Runtime::new()?.block_on(runner::run(config))? {
         Outcome::Finished { out, files } => {

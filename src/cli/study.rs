@@ -131,9 +131,11 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
     }
     init_logging("warn");
     let specs: Vec<_> = arms.iter().map(|a| a.spec.clone()).collect();
+    // A study's arms follow its base file: an edited one extends them.
     let finished = tokio::runtime::Runtime::new()?.block_on(crate::runner::run_campaigns(
         &specs,
         &pool,
+        true,
         |e| anyhow!("{}: {e}", args.base.display()),
     ))?;
     let Some(finished) = finished else {

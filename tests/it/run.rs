@@ -185,4 +185,31 @@ fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
         );
     }
     assert!(out.join("statepoints.csv").exists());
+
+    // The file edited: refused with what it changes, as REST refuses a
+    // changed spec under a taken name, and nothing is queued...
+    std::fs::write(dir.join("slow.toml"), SLOW.replace("seeds = 8", "seeds = 9")).unwrap();
+    let refused = avmfss_run(&dir, "slow.toml", &out).output().unwrap();
+    let said = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success());
+    assert!(
+        said.contains("grid.seeds: 8 -> 9") && said.contains("--extend"),
+        "{said}"
+    );
+    let count = || {
+        block_on(async {
+            let store = Store::open(&db).await.unwrap();
+            store.campaign_jobs(1, None).await.unwrap().len()
+        })
+    };
+    assert_eq!(count(), 8);
+    // ...until asked: then only the job it adds runs.
+    let extended = avmfss_run(&dir, "slow.toml", &out)
+        .arg("--extend")
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&extended.stdout);
+    assert!(extended.status.success(), "{}", String::from_utf8_lossy(&extended.stderr));
+    assert!(said.contains("1 new jobs") && said.contains("grid.seeds: 8 -> 9"), "{said}");
+    assert_eq!(count(), 9);
 }

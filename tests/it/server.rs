@@ -13,6 +13,8 @@ pub struct Server {
     pub child: Option<Child>,
     pub base: String,
     agent: ureq::Agent,
+    /// The server's log lines so far.
+    log: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
 }
 
 /// A fresh folder for one test's files, removed when the test ends (keep
@@ -53,12 +55,15 @@ impl Server {
             .expect("the server starts");
         let stderr = child.stderr.take().unwrap();
         let (tx, rx) = mpsc::channel();
+        let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
         // Keep draining stderr so the server never blocks on a full pipe.
+        let lines = log.clone();
         std::thread::spawn(move || {
             for line in BufReader::new(stderr).lines().map_while(Result::ok) {
                 if let Some(at) = line.find("listening on http://") {
                     let _ = tx.send(line[at + "listening on ".len()..].trim().to_string());
                 }
+                lines.lock().unwrap().push(line);
             }
         });
         let base = rx
@@ -66,6 +71,7 @@ impl Server {
             .expect("the server logs its address");
         let mut server = Server::client(&base);
         server.child = Some(child);
+        server.log = log;
         server
     }
 
@@ -80,6 +86,7 @@ impl Server {
             child: None,
             base: base.to_string(),
             agent,
+            log: Default::default(),
         }
     }
 
@@ -94,6 +101,16 @@ impl Server {
             status,
             response.body_mut().read_json().unwrap_or(Value::Null),
         )
+    }
+
+    /// How many of the server's log lines so far contain `text`.
+    pub fn logged(&self, text: &str) -> usize {
+        self.log
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|l| l.contains(text))
+            .count()
     }
 
     /// A GET whose body is text (a CSV table).

@@ -454,3 +454,112 @@ fn a_pilot_of_another_protocol_version_is_told_both_versions() {
     let (status, _) = server.get("/api/campaigns");
     assert_eq!(status, 200);
 }
+
+/// Makes the server's writes of one kind fail, with a real SQLite error, from
+/// the moment it is installed until it is removed: a trigger in the
+/// database, written beside the running server.
+struct Fault {
+    pool: sqlx::SqlitePool,
+    name: &'static str,
+}
+
+impl Fault {
+    /// `when` picks the writes: a `BEFORE UPDATE ON jobs` condition, or
+    /// `None` for every insert of a result.
+    fn install(db: &std::path::Path, name: &'static str, when: Option<&str>) -> Fault {
+        block_on(async {
+            let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
+                .await
+                .unwrap();
+            let (event, condition) = match when {
+                Some(c) => ("BEFORE UPDATE ON jobs", format!("WHEN {c}")),
+                None => ("BEFORE INSERT ON results", String::new()),
+            };
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "CREATE TRIGGER {name} {event} {condition} BEGIN SELECT RAISE(ABORT, 'injected fault {name}'); END"
+            )))
+            .execute(&pool)
+            .await
+            .unwrap();
+            Fault { pool, name }
+        })
+    }
+
+    fn remove(self) {
+        block_on(async {
+            sqlx::query(sqlx::AssertSqlSafe(format!("DROP TRIGGER {}", self.name)))
+                .execute(&self.pool)
+                .await
+                .unwrap();
+        });
+    }
+}
+
+#[test]
+fn a_pilots_heartbeat_and_delivery_that_fail_to_be_written_are_retried_and_nothing_is_lost_or_doubled(
+) {
+    survives_failed_writes(true);
+}
+
+#[test]
+fn the_local_pools_heartbeat_and_delivery_that_fail_to_be_written_are_retried_too() {
+    survives_failed_writes(false);
+}
+
+/// One job, by a pilot or by the server's own pool: one heartbeat and one
+/// delivery fail to be written; the job is done once, under its first lease.
+fn survives_failed_writes(by_pilot: bool) {
+    let dir = scratch_dir("faults");
+    let db = dir.join("a.db");
+    let workers = if by_pilot { "0" } else { "1" };
+    let server = Server::start(&db, &["--workers", workers, "--lease-secs", "3"]);
+    let (status, body) = server.post("/api/campaigns", &campaign("faults", 1, 1500));
+    assert_eq!(status, 201);
+    let id = body["id"].as_i64().unwrap();
+    let pilot = by_pilot.then(|| worker(&server, "p", &dir.join("spool"), &["--retry-for", "60"]));
+    wait_until("the job to be leased", Duration::from_secs(30), || {
+        let (_, w) = server.get("/api/workers");
+        !w.as_array().unwrap().is_empty()
+    });
+    // One heartbeat fails to be written (a lease renewed: running stays
+    // running, the expiry moves on); the next, a second later, renews the
+    // lease before it runs out.
+    let beat = Fault::install(
+        &db,
+        "fail_heartbeat",
+        Some("OLD.state = 'running' AND NEW.state = 'running' AND NEW.lease_expires > OLD.lease_expires"),
+    );
+    wait_until("a heartbeat to fail", Duration::from_secs(10), || {
+        server.logged("injected fault fail_heartbeat") >= 1
+    });
+    beat.remove();
+    // Its result fails to be stored, and is delivered again.
+    let delivery = Fault::install(&db, "fail_result", None);
+    wait_until("a delivery to fail", Duration::from_secs(120), || {
+        server.logged("injected fault fail_result") >= 1
+    });
+    delivery.remove();
+    server.wait_done(id, Duration::from_secs(60));
+    if let Some(pilot) = pilot {
+        let out = pilot.wait_with_output().unwrap();
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(said.contains("1 jobs delivered") && said.contains("0 results spooled"), "{said}");
+    }
+    let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs"));
+    let job = &jobs[0];
+    // The lease never ran out (no second attempt) and the result was
+    // delivered under it (not as a late copy), once.
+    assert_eq!(job["attempts"], 1, "{job}");
+    let by = job["done_by"].as_str().unwrap();
+    if by_pilot {
+        assert_eq!(by, "remote:p-t0", "{job}");
+    } else {
+        assert!(by.starts_with("local-") && !by.contains("late"), "{job}");
+    }
+    let results = crate::server::stored_results(&db, id);
+    assert_eq!(results.len(), 1);
+    assert_eq!(
+        crate::server::strip_wall(results[0].clone()),
+        crate::server::strip_wall(avmfss::job::run_job(&results[0].spec).unwrap())
+    );
+}
