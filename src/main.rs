@@ -75,17 +75,28 @@ fn main() -> ExitCode {
                 .take_while(|l| l.starts_with(' ') && !l.trim().is_empty())
                 .map(str::trim)
                 .collect();
-            let line = if listed.is_empty() {
+            let mut line = if listed.is_empty() {
                 first.to_string()
             } else {
                 format!("{first} {}", listed.join(", "))
             };
-            let help = std::env::args()
-                .nth(1)
-                .filter(|a| Cli::command().find_subcommand(a).is_some())
-                .map_or("avmfss --help".to_string(), |a| {
-                    format!("avmfss {a} --help")
-                });
+            // A near miss (`--inptu`) keeps clap's tip of the flag meant.
+            if let Some(tip) = text.lines().map(str::trim).find(|l| l.starts_with("tip:")) {
+                line = format!("{line}; {tip}");
+            }
+            // The help of the innermost subcommand named (`analyze fit`).
+            let mut command = Cli::command();
+            let mut path = vec!["avmfss".to_string()];
+            for arg in std::env::args().skip(1) {
+                match command.find_subcommand(&arg) {
+                    Some(sub) => {
+                        path.push(arg);
+                        command = sub.clone();
+                    }
+                    None => break,
+                }
+            }
+            let help = format!("{} --help", path.join(" "));
             eprintln!("{line} (see '{help}')");
             return ExitCode::from(2);
         }

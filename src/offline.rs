@@ -44,9 +44,26 @@ fn read_rows(path: &Path, need_n: bool) -> Result<Vec<Row>> {
     // (p0, v0, N) by their bits, with the line that first gave them.
     let mut seen: std::collections::HashMap<(u64, u64, Option<usize>), usize> =
         std::collections::HashMap::new();
-    for (i, record) in reader.deserialize().enumerate() {
+    for (i, record) in reader.records().enumerate() {
         let line = i + 2;
-        let row: Row = record.with_context(|| format!("{}: row {line}", path.display()))?;
+        let record = record.with_context(|| format!("{}: row {line}", path.display()))?;
+        // A value that is not a number is named by its column and shown.
+        let row: Row = record.deserialize(Some(&headers)).map_err(|e| {
+            let field = match e.kind() {
+                csv::ErrorKind::Deserialize { err, .. } => err.field(),
+                _ => None,
+            };
+            let column =
+                field.and_then(|k| Some((headers.get(k as usize)?, record.get(k as usize)?)));
+            match column {
+                Some((name, value)) => anyhow::anyhow!(
+                    "{}: row {line}, column '{}': '{value}' is not a number",
+                    path.display(),
+                    name.trim()
+                ),
+                None => anyhow::anyhow!("{}: row {line}: {e}", path.display()),
+            }
+        })?;
         if need_n && row.n.is_none() {
             bail!(
                 "{}: row {line}: N is empty; give every row its N",

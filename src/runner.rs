@@ -39,9 +39,12 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         .with_context(|| format!("reading {}", config.campaign.display()))?;
     let spec =
         parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
-    let Some(done) = run_campaigns(std::slice::from_ref(&spec), &config.pool, config.extend, |e| {
-        anyhow::anyhow!("{}: {e}", config.campaign.display())
-    })
+    let Some(done) = run_campaigns(
+        std::slice::from_ref(&spec),
+        &config.pool,
+        config.extend,
+        |e| anyhow::anyhow!("{}: {e}", config.campaign.display()),
+    )
     .await?
     else {
         return Ok(Outcome::Interrupted);

@@ -60,7 +60,8 @@ mod tests {
     use super::*;
     use crate::campaign::parse_toml;
 
-    const BASE: &str = "name = \"c\"\n[grid]\np0 = [3.8]\nv0 = [0.3]\nN = [64]\nseeds = 3\n[run]\nt_run = 300\n";
+    const BASE: &str =
+        "name = \"c\"\n[grid]\np0 = [3.8]\nv0 = [0.3]\nN = [64]\nseeds = 3\n[run]\nt_run = 300\n";
 
     #[test]
     fn names_each_changed_field_with_both_values() {
@@ -71,10 +72,17 @@ mod tests {
             .replace("t_run = 300", "t_run = 600\nt_equil = 20");
         let new = parse_toml(&edited).unwrap();
         let said: Vec<String> = changes(&old, &new).iter().map(|c| c.to_string()).collect();
-        assert!(said.contains(&"grid.v0: [0.3] -> [0.3,0.4]".to_string()), "{said:?}");
-        assert!(said.contains(&"run.t_run: 300.0 -> 600.0".to_string()), "{said:?}");
         assert!(
-            said.iter().any(|c| c.starts_with("run.t_equil: ") && c.ends_with(" -> 20.0")),
+            said.contains(&"grid.v0: [0.3] -> [0.3,0.4]".to_string()),
+            "{said:?}"
+        );
+        assert!(
+            said.contains(&"run.t_run: 300.0 -> 600.0".to_string()),
+            "{said:?}"
+        );
+        assert!(
+            said.iter()
+                .any(|c| c.starts_with("run.t_equil: ") && c.ends_with(" -> 20.0")),
             "{said:?}"
         );
         assert_eq!(said.len(), 3, "{said:?}");

@@ -142,10 +142,25 @@ impl Dynamics {
                 format!("must be 1 to {MAX_THREADS}, got {}", self.threads),
             ));
         }
-        if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 1.0) {
+        if !(self.dt.is_finite() && self.dt > 0.0) {
             return Err(SimError::parameter(
                 "dt",
-                format!("must be in (0, 1], got {}; 0.01 is the reference", self.dt),
+                format!("must be a time > 0, got {}; 0.01 is the reference", self.dt),
+            ));
+        }
+        // The elastic forces scale with the larger lambda, and so does the
+        // stiffest mode an explicit step must resolve.
+        let stiffness = 1f64
+            .max(self.elasticity.lambda_a)
+            .max(self.elasticity.lambda_p);
+        let max_dt = MAX_STABLE_DT / stiffness;
+        if self.dt > max_dt * (1.0 + 1e-12) {
+            return Err(SimError::parameter(
+                "dt",
+                format!(
+                    "must be at most {MAX_STABLE_DT} / max(1, lambda_a, lambda_p) = {max_dt} (a longer explicit step turns cells inside out within a few steps), got {}; 0.01 is the reference",
+                    self.dt
+                ),
             ));
         }
         Ok(())
@@ -181,6 +196,12 @@ pub const MAX_T1_NEW_LENGTH: f64 = 0.3;
 /// The largest T1 threshold: its default new edge, 1.5 times it, is then
 /// the longest allowed.
 pub const MAX_T1_THRESHOLD: f64 = 0.2;
+
+/// The longest stable time step at lambda_a = lambda_p = 1 (shorter in
+/// proportion for stiffer cells): over p0 = 3.6 ... 4.2, v0 = 0 ... 1 and
+/// four seeds at N = 64, no run failed at dt = 0.04, 5 of 60 did at 0.05 and
+/// 15 of 60 at 0.06, each within its first steps.
+pub const MAX_STABLE_DT: f64 = 0.04;
 
 /// Most threads one trajectory may use.
 pub const MAX_THREADS: usize = 64;

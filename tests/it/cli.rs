@@ -79,6 +79,13 @@ fn invalid_arguments_exit_nonzero_with_one_line() {
     let dir = crate::server::scratch_dir("cli");
     let out_path = dir.join("x.json");
     let out_arg = out_path.to_str().unwrap();
+    let bad = dir.join("bad.csv");
+    std::fs::write(
+        &bad,
+        "p0,v0,N,value,error\n3.8,0.3,64,2.5,0.1\n3.8,0.4,64,abc,0.1\n",
+    )
+    .unwrap();
+    let bad_csv = bad.to_str().unwrap();
     for (args, needle) in [
         (
             vec!["mesh", "--n", "63", "--seed", "1", "--out", out_arg],
@@ -124,6 +131,21 @@ fn invalid_arguments_exit_nonzero_with_one_line() {
         (
             vec!["simulate", "--v0", "0.1", "--p0", "3.8", "--seed", "1"],
             "avmfss simulate --help",
+        ),
+        // A near miss keeps the tip of the flag meant, and the help is the
+        // innermost subcommand's.
+        (
+            vec!["analyze", "fit", "--inptu", "x.csv"],
+            "tip: a similar argument exists: '--input'",
+        ),
+        (
+            vec!["analyze", "fit", "--inptu", "x.csv"],
+            "(see 'avmfss analyze fit --help')",
+        ),
+        // A value that is not a number is named by its row and column.
+        (
+            vec!["analyze", "fit", "--input", bad_csv],
+            "row 3, column 'value': 'abc' is not a number",
         ),
     ] {
         let out = avmfss(&args);
@@ -259,22 +281,28 @@ fn simulate_from_flags_and_from_a_file_agree() {
 
 #[test]
 fn a_failed_simulation_prints_nothing_on_stdout() {
+    // A valid job whose run crushes a cell (p0 = 4.2 under full activity:
+    // seed 4 at t = 0.81).
     let out = avmfss(&[
         "simulate",
         "--n",
-        "64",
+        "2500",
         "--v0",
-        "0.1",
+        "1.0",
         "--p0",
-        "3.78",
+        "4.2",
         "--seed",
-        "1",
-        "--dt",
-        "0.5",
+        "4",
         "--dt-sample",
         "0.5",
         "--t-run",
-        "500",
+        "3",
+        "--t-equil",
+        "0",
+        "--t-lag-max",
+        "1",
+        "--origin-interval",
+        "1",
     ]);
     assert!(!out.status.success());
     assert!(

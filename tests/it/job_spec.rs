@@ -103,8 +103,9 @@ fn bad_values_name_their_field() {
         ("N", serde_json::json!(4_000_000), "at most"),
         ("p0", serde_json::json!(0.0), "> 0"),
         ("v0", serde_json::json!(-0.1), ">= 0"),
-        ("dt", serde_json::json!(0.0), "(0, 1]"),
-        ("dt", serde_json::json!(2.0), "(0, 1]"),
+        ("dt", serde_json::json!(0.0), "a time > 0"),
+        ("dt", serde_json::json!(2.0), "at most 0.04"),
+        ("dt", serde_json::json!(0.05), "at most 0.04"),
         ("t_run", serde_json::json!(0.0), "> 0"),
         ("dt_sample", serde_json::json!(0.015), "multiple of dt"),
         (
@@ -322,4 +323,66 @@ fn t_lag_max_is_the_last_lag_when_it_is_a_multiple_of_dt_sample() {
             "t_lag_max = {t_lag_max}: {lags:?}"
         );
     }
+}
+
+/// Random specs over every field a campaign may set, near and past the
+/// bounds: each one validation accepts runs, or fails only in its dynamics
+/// (an invariant broken after the start), never for a reason validation
+/// could have known (a parameter, the initial mesh, a bad sampling plan).
+#[test]
+fn every_spec_validation_accepts_runs_or_fails_only_in_its_dynamics() {
+    use avmfss::job::{run_job, JobError};
+    use avmfss::sim::SimError;
+    use rand_xoshiro::rand_core::{Rng, SeedableRng};
+
+    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(30);
+    let mut uniform = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+    let (mut accepted, mut refused, mut dynamical) = (0, 0, 0);
+    while accepted < 150 {
+        let mut pick = |options: &[f64]| options[(uniform() * options.len() as f64) as usize];
+        let dt = pick(&[0.005, 0.01, 0.02, 0.04, 0.05]);
+        let dt_sample = dt * pick(&[1.0, 2.0, 5.0, 10.0]);
+        let samples = pick(&[1.0, 3.0, 10.0, 40.0]);
+        let t_run = dt_sample * samples;
+        let threshold = pick(&[0.0, 0.005, 0.01, 0.05, 0.2, 0.25]);
+        let mut spec = serde_json::json!({
+            "N": pick(&[16.0, 25.0, 36.0, 64.0]) as u64,
+            "p0": 3.5 + 0.7 * pick(&[0.0, 0.3, 0.6, 1.0]),
+            "v0": pick(&[0.0, 0.1, 0.5, 1.0]),
+            "seed": (pick(&[0.0, 1.0, 2.0, 357.0, 9999.0])) as u64,
+            "lambda_a": pick(&[0.5, 1.0, 2.0]),
+            "lambda_p": pick(&[0.5, 1.0, 2.0]),
+            "temperature": pick(&[0.0, 0.01]),
+            "t1_threshold": threshold,
+            "initial": if pick(&[0.0, 1.0]) > 0.5 { "relaxed" } else { "voronoi" },
+            "integrator": if pick(&[0.0, 1.0]) > 0.5 { "heun" } else { "euler" },
+            "dt": dt,
+            "dt_sample": dt_sample,
+            "t_run": t_run,
+            "t_equil": dt * pick(&[0.0, 100.0]),
+            "t_lag_max": dt_sample * (samples * pick(&[0.3, 1.0])).ceil(),
+            "origin_interval": dt_sample * pick(&[1.0, 4.0]),
+            "lags_per_decade": pick(&[1.0, 10.0, 100.0]) as u64,
+        });
+        if threshold > 0.0 && pick(&[0.0, 1.0]) > 0.5 {
+            spec["t1_new_length"] = serde_json::json!(threshold * pick(&[0.5, 1.5, 3.0]));
+        }
+        let spec: JobSpec =
+            serde_json::from_value(spec.clone()).unwrap_or_else(|e| panic!("{e}: {spec}"));
+        if spec.validate().is_err() {
+            refused += 1;
+            continue;
+        }
+        accepted += 1;
+        match run_job(&spec) {
+            Ok(result) => assert_eq!(result.spec, spec.resolved()),
+            Err(JobError::Sim(SimError::Invariant { time, .. })) if time > 0.0 => dynamical += 1,
+            Err(e) => panic!("a spec validation accepted failed: {e}\n{spec:?}"),
+        }
+    }
+    assert!(refused > 20, "the bounds were tried: {refused} refused");
+    assert!(
+        dynamical <= 15,
+        "{dynamical} of {accepted} broke an invariant in their dynamics"
+    );
 }

@@ -188,7 +188,11 @@ fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
 
     // The file edited: refused with what it changes, as REST refuses a
     // changed spec under a taken name, and nothing is queued...
-    std::fs::write(dir.join("slow.toml"), SLOW.replace("seeds = 8", "seeds = 9")).unwrap();
+    std::fs::write(
+        dir.join("slow.toml"),
+        SLOW.replace("seeds = 8", "seeds = 9"),
+    )
+    .unwrap();
     let refused = avmfss_run(&dir, "slow.toml", &out).output().unwrap();
     let said = String::from_utf8_lossy(&refused.stderr);
     assert!(!refused.status.success());
@@ -209,7 +213,14 @@ fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
         .output()
         .unwrap();
     let said = String::from_utf8_lossy(&extended.stdout);
-    assert!(extended.status.success(), "{}", String::from_utf8_lossy(&extended.stderr));
-    assert!(said.contains("1 new jobs") && said.contains("grid.seeds: 8 -> 9"), "{said}");
+    assert!(
+        extended.status.success(),
+        "{}",
+        String::from_utf8_lossy(&extended.stderr)
+    );
+    assert!(
+        said.contains("1 new jobs") && said.contains("grid.seeds: 8 -> 9"),
+        "{said}"
+    );
     assert_eq!(count(), 9);
 }

@@ -192,13 +192,13 @@ fn bad_input_gets_a_4xx_that_names_the_field_and_the_server_keeps_answering() {
             with(&["run"], serde_json::json!({"dt": 5.0})),
             422,
             "run.dt",
-            "(0, 1]",
+            "at most 0.04",
         ),
         (
             with(&["run"], serde_json::json!({"dt": -0.01})),
             422,
             "run.dt",
-            "(0, 1]",
+            "a time > 0",
         ),
         (
             with(&["run"], serde_json::json!({"t_run": {"0.2": 100}})),

@@ -129,27 +129,60 @@ fn hard_case_a_million_steps_at_n64() {
 }
 
 #[test]
-fn hard_case_unstable_time_step_is_an_error_not_a_crash() {
+fn hard_case_a_time_step_beyond_the_stable_one_is_refused_before_any_step() {
+    use avmfss::sim::dynamics::MAX_STABLE_DT;
     let mut streams = JobStreams::from_seed(5);
     let mesh = initial_mesh(100, 3.78, &mut streams).unwrap();
-    let dynamics = Dynamics {
-        v0: 0.1,
-        dt: 0.5,
-        ..Dynamics::default()
-    };
-    let mut sim = Simulation::new(mesh, dynamics, streams.noise).unwrap();
-    let err = sim.advance(1000.0).expect_err("dt = 0.5 is unstable");
-    match &err {
-        SimError::Invariant {
-            time, invariant, ..
-        } => {
-            assert!(*time > 0.0 && *time <= 1000.0);
-            assert_ne!(*invariant, Invariant::T1Settles, "{err}");
-        }
-        other => panic!("expected an invariant error, got {other}"),
+    for (dt, lambda) in [
+        (0.5, 1.0),
+        (MAX_STABLE_DT * 1.01, 1.0),
+        (MAX_STABLE_DT, 2.0),
+    ] {
+        let mut dynamics = Dynamics {
+            v0: 0.1,
+            dt,
+            ..Dynamics::default()
+        };
+        dynamics.elasticity.lambda_p = lambda;
+        let err = Simulation::new(mesh.clone(), dynamics, streams.noise.clone())
+            .err()
+            .unwrap_or_else(|| panic!("dt = {dt} at lambda_p = {lambda} was accepted"));
+        let text = err.to_string();
+        assert!(text.starts_with("dt: must be at most 0.04"), "{text}");
     }
-    let text = err.to_string();
-    assert!(text.contains("broken at t = "), "{text}");
+}
+
+/// At the largest time step validation accepts, the grid that found the
+/// bound runs without a failure (at 0.05, 5 of these 60 runs fail).
+#[test]
+fn hard_case_the_largest_accepted_time_step_runs_across_the_grid() {
+    use avmfss::sim::dynamics::MAX_STABLE_DT;
+    use rayon::prelude::*;
+    let mut cases = Vec::new();
+    for p0 in [3.6, 3.7, 3.8, 4.0, 4.2] {
+        for v0 in [0.0, 0.5, 1.0] {
+            for seed in 1..=4u64 {
+                cases.push((p0, v0, seed));
+            }
+        }
+    }
+    let failed: Vec<String> = cases
+        .par_iter()
+        .filter_map(|&(p0, v0, seed)| {
+            let mut streams = JobStreams::from_seed(seed);
+            let mesh = initial_mesh(64, p0, &mut streams).unwrap();
+            let dynamics = Dynamics {
+                v0,
+                dt: MAX_STABLE_DT,
+                ..Dynamics::default()
+            };
+            let mut sim = Simulation::new(mesh, dynamics, streams.noise).unwrap();
+            sim.run_steps(700)
+                .err()
+                .map(|e| format!("p0 = {p0}, v0 = {v0}, seed {seed}: {e}"))
+        })
+        .collect();
+    assert!(failed.is_empty(), "{failed:#?}");
 }
 
 /// Every seed gives a valid initial mesh at the smallest sizes, where a

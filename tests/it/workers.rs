@@ -543,7 +543,10 @@ fn survives_failed_writes(by_pilot: bool) {
     if let Some(pilot) = pilot {
         let out = pilot.wait_with_output().unwrap();
         let said = String::from_utf8_lossy(&out.stdout);
-        assert!(said.contains("1 jobs delivered") && said.contains("0 results spooled"), "{said}");
+        assert!(
+            said.contains("1 jobs delivered") && said.contains("0 results spooled"),
+            "{said}"
+        );
     }
     let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs"));
     let job = &jobs[0];
