@@ -93,6 +93,26 @@ impl Dynamics {
         finite_nonneg("v0", self.v0)?;
         finite_nonneg("dr", self.rotational_diffusion)?;
         finite_nonneg("temperature", self.temperature)?;
+        // Without T2s a cell squeezed hard enough is crushed to a negative
+        // area, whatever the step: refused here, not found at t = 2.
+        if self.v0 > MAX_V0 {
+            return Err(SimError::parameter(
+                "v0",
+                format!(
+                    "must be at most {MAX_V0} (this model has no T2s: stronger activity crushes cells, at v0 = 2 in 16 of 30 runs at p0 = 3.5 ... 4), got {}",
+                    self.v0
+                ),
+            ));
+        }
+        if self.temperature > MAX_TEMPERATURE {
+            return Err(SimError::parameter(
+                "temperature",
+                format!(
+                    "must be at most {MAX_TEMPERATURE} (stronger noise crushes cells: at 0.15 in 2 of 12 runs, at 0.2 in 9 of 12), got {}",
+                    self.temperature
+                ),
+            ));
+        }
         finite_nonneg("t1_threshold", self.t1.threshold)?;
         if self.t1.threshold > MAX_T1_THRESHOLD {
             return Err(SimError::parameter(
@@ -202,6 +222,17 @@ pub const MAX_T1_THRESHOLD: f64 = 0.2;
 /// four seeds at N = 64, no run failed at dt = 0.04, 5 of 60 did at 0.05 and
 /// 15 of 60 at 0.06, each within its first steps.
 pub const MAX_STABLE_DT: f64 = 0.04;
+
+/// The largest self-propulsion speed: at v0 = 1.5 no run at p0 = 3.5 ... 3.8
+/// was crushed (N = 64, t = 20, 6 seeds each), at v0 = 2 16 of 30 were; at
+/// p0 >= 3.9 a crush can come from v0 = 1 (the hard-case grid: 3 of 6 at
+/// p0 = 4, v0 = 1.5), and near both this and [`MAX_TEMPERATURE`] too (9 of
+/// 12 at v0 = 1.5, T = 0.1; none at v0 = 1, T = 0.1).
+pub const MAX_V0: f64 = 1.5;
+
+/// The largest temperature of the translational noise (measured as
+/// [`MAX_V0`]: no crush at 0.1, 2 of 12 runs at 0.15).
+pub const MAX_TEMPERATURE: f64 = 0.1;
 
 /// Most threads one trajectory may use.
 pub const MAX_THREADS: usize = 64;

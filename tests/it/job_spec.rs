@@ -117,6 +117,8 @@ fn bad_values_name_their_field() {
         ("k", serde_json::json!(-1.0), "wave number"),
         ("lags_per_decade", serde_json::json!(0), "between 1 and 100"),
         ("temperature", serde_json::json!(-1.0), ">= 0"),
+        ("temperature", serde_json::json!(0.15), "at most 0.1"),
+        ("v0", serde_json::json!(1.6), "at most 1.5"),
         (
             "t1_new_length",
             serde_json::json!(0.01),
@@ -348,11 +350,11 @@ fn every_spec_validation_accepts_runs_or_fails_only_in_its_dynamics() {
         let mut spec = serde_json::json!({
             "N": pick(&[16.0, 25.0, 36.0, 64.0]) as u64,
             "p0": 3.5 + 0.7 * pick(&[0.0, 0.3, 0.6, 1.0]),
-            "v0": pick(&[0.0, 0.1, 0.5, 1.0]),
+            "v0": pick(&[0.0, 0.1, 0.5, 1.0, 1.6]),
             "seed": (pick(&[0.0, 1.0, 2.0, 357.0, 9999.0])) as u64,
             "lambda_a": pick(&[0.5, 1.0, 2.0]),
             "lambda_p": pick(&[0.5, 1.0, 2.0]),
-            "temperature": pick(&[0.0, 0.01]),
+            "temperature": pick(&[0.0, 0.01, 0.1, 0.2]),
             "t1_threshold": threshold,
             "initial": if pick(&[0.0, 1.0]) > 0.5 { "relaxed" } else { "voronoi" },
             "integrator": if pick(&[0.0, 1.0]) > 0.5 { "heun" } else { "euler" },
@@ -380,6 +382,7 @@ fn every_spec_validation_accepts_runs_or_fails_only_in_its_dynamics() {
             Err(e) => panic!("a spec validation accepted failed: {e}\n{spec:?}"),
         }
     }
+    println!("{accepted} specs accepted ({dynamical} broke an invariant in their dynamics), {refused} refused");
     assert!(refused > 20, "the bounds were tried: {refused} refused");
     assert!(
         dynamical <= 15,
