@@ -25,8 +25,11 @@ struct Row {
 }
 
 fn read_rows(path: &Path, need_n: bool) -> Result<Vec<Row>> {
-    let mut reader =
-        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    // Spaces around a value are the writer's layout, not part of it.
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_path(path)
+        .with_context(|| format!("reading {}", path.display()))?;
     let headers = reader.headers()?.clone();
     let mut wanted = vec!["p0", "v0", "value", "error"];
     if need_n {
@@ -42,11 +45,12 @@ fn read_rows(path: &Path, need_n: bool) -> Result<Vec<Row>> {
     }
     let mut rows = Vec::new();
     // (p0, v0, N) by their bits, with the line that first gave them.
-    let mut seen: std::collections::HashMap<(u64, u64, Option<usize>), usize> =
+    let mut seen: std::collections::HashMap<(u64, u64, Option<usize>), u64> =
         std::collections::HashMap::new();
-    for (i, record) in reader.records().enumerate() {
-        let line = i + 2;
-        let record = record.with_context(|| format!("{}: row {line}", path.display()))?;
+    for record in reader.records() {
+        let record = record.with_context(|| format!("{}: a row", path.display()))?;
+        // The file's own line number (blank lines are skipped, not rows).
+        let line = record.position().map_or(0, |p| p.line());
         // A value that is not a number is named by its column and shown.
         let row: Row = record.deserialize(Some(&headers)).map_err(|e| {
             let field = match e.kind() {
@@ -56,23 +60,38 @@ fn read_rows(path: &Path, need_n: bool) -> Result<Vec<Row>> {
             let column =
                 field.and_then(|k| Some((headers.get(k as usize)?, record.get(k as usize)?)));
             match column {
-                Some((name, value)) => anyhow::anyhow!(
-                    "{}: row {line}, column '{}': '{value}' is not a number",
-                    path.display(),
-                    name.trim()
-                ),
+                Some((name, value)) => {
+                    let kind = if name.trim() == "N" {
+                        "a whole number of cells"
+                    } else {
+                        "a number"
+                    };
+                    anyhow::anyhow!(
+                        "{}: line {line}, column '{}': '{value}' is not {kind}",
+                        path.display(),
+                        name.trim()
+                    )
+                }
                 None => anyhow::anyhow!("{}: row {line}: {e}", path.display()),
             }
         })?;
         if need_n && row.n.is_none() {
             bail!(
-                "{}: row {line}: N is empty; give every row its N",
+                "{}: line {line}: N is empty; give every row its N",
                 path.display()
+            );
+        }
+        if !(row.value.is_finite() && row.error.is_finite()) {
+            bail!(
+                "{}: line {line}: value and error must be finite numbers, got {} and {}",
+                path.display(),
+                row.value,
+                row.error
             );
         }
         if !(row.v0 > 0.0 && row.v0.is_finite() && row.p0.is_finite()) {
             bail!(
-                "{}: row {line}: v0 must be a positive number and p0 finite, got v0 = {}, p0 = {}",
+                "{}: line {line}: v0 must be a positive number and p0 finite, got v0 = {}, p0 = {}",
                 path.display(),
                 row.v0,
                 row.p0
@@ -82,7 +101,7 @@ fn read_rows(path: &Path, need_n: bool) -> Result<Vec<Row>> {
         if let Some(first) = seen.insert(key, line) {
             let n = row.n.map_or(String::new(), |n| format!(", N = {n}"));
             bail!(
-                "{}: rows {first} and {line} are both p0 = {}, v0 = {}{n}; give each state point one row (average the seeds first)",
+                "{}: lines {first} and {line} are both p0 = {}, v0 = {}{n}; give each state point one row (average the seeds first)",
                 path.display(),
                 row.p0,
                 row.v0

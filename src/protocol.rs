@@ -16,6 +16,11 @@ pub const PROTOCOL_HEADER: &str = "avmfss-protocol";
 /// (`Lease::keep_checkpoints`, `Delivery::kept`) and the header itself.
 pub const PROTOCOL_VERSION: u32 = 2;
 
+/// The largest body a pilot may send (a result, a checkpoint): a result is
+/// a few kB of sums, but a snapshot adds about 320 bytes a cell, and a
+/// checkpoint holds every open time origin's positions.
+pub const MAX_BODY_BYTES: usize = 64 << 20;
+
 /// The oldest version the server still accepts: the previous release's
 /// pilots (version 1, which sent no header) speak a subset of version 2.
 pub const OLDEST_PROTOCOL: u32 = 1;

@@ -117,6 +117,37 @@ pub async fn run_campaigns(
     for spec in specs {
         expanded.push(expand(spec, &Limits::default()).map_err(&context)?);
     }
+    // An edited file is refused (as REST refuses a changed spec under a
+    // taken name) before the pool starts, so no job is claimed by a run
+    // that stops at once; with `extend` the file is the truth, and only the
+    // jobs it adds are queued.
+    let mut edits = Vec::with_capacity(specs.len());
+    if pool.db.exists() {
+        let store = crate::store::Store::open(&pool.db).await?;
+        for spec in specs {
+            let said: Option<Vec<String>> = store
+                .campaign_by_name(&spec.name)
+                .await?
+                .filter(|existing| existing.spec != *spec)
+                .map(|existing| {
+                    changes(&existing.spec, spec)
+                        .iter()
+                        .map(|c| format!("  {c}"))
+                        .collect()
+                });
+            if let (Some(said), false) = (&said, extend) {
+                bail!(
+                    "campaign '{}' in {} was run with another spec; the file changes\n{}\nrun again with --extend to queue the jobs it adds (finished results are kept), or give the campaign another name",
+                    spec.name,
+                    pool.db.display(),
+                    said.join("\n")
+                );
+            }
+            edits.push(said);
+        }
+    } else {
+        edits.resize(specs.len(), None);
+    }
     let running = start(
         ServeConfig::new(pool.db.clone(), pool.addr.clone(), pool.workers),
         true,
@@ -124,7 +155,7 @@ pub async fn run_campaigns(
     .await?;
     let store = running.state.store.clone();
     let mut ids = Vec::with_capacity(specs.len());
-    for (spec, jobs) in specs.iter().zip(&expanded) {
+    for ((spec, jobs), said) in specs.iter().zip(&expanded).zip(&edits) {
         let id = match store.campaign_by_name(&spec.name).await? {
             None => store.create_campaign(spec, jobs).await?.0,
             Some(existing) if existing.spec == *spec => {
@@ -136,29 +167,13 @@ pub async fn run_campaigns(
                 );
                 existing.id
             }
-            // The file changed since the last run: as over REST, that is
-            // refused unless asked for; with `extend` the file is the truth,
-            // and only the jobs it adds are queued.
             Some(existing) => {
-                let said: Vec<String> = changes(&existing.spec, spec)
-                    .iter()
-                    .map(|c| format!("  {c}"))
-                    .collect();
-                if !extend {
-                    bail!(
-                        "campaign '{}' (id {}) in {} was run with another spec; the file changes\n{}\nrun again with --extend to queue the jobs it adds (finished results are kept), or give the campaign another name",
-                        spec.name,
-                        existing.id,
-                        pool.db.display(),
-                        said.join("\n")
-                    );
-                }
                 let added = store.extend_campaign(existing.id, spec, jobs).await?;
                 println!(
-                    "campaign '{}' (id {}) extended: {added} new jobs; the file changes\n{}",
+                    "campaign '{}' (id {}) extended: {added} new jobs; the file changes\n{}\n(a campaign only grows: values taken out of the file keep their jobs and results)",
                     spec.name,
                     existing.id,
-                    said.join("\n")
+                    said.as_deref().unwrap_or_default().join("\n")
                 );
                 existing.id
             }

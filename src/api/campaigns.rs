@@ -287,9 +287,12 @@ pub async fn list(
         None => state.store.campaigns().await?,
     };
     // The costs of all campaigns in one query, not one per campaign.
-    let mut costs = match state.cost_model.get() {
-        Some(_) if !rows.is_empty() => state.store.all_campaign_costs().await?,
-        _ => Default::default(),
+    let mut costs = match (state.cost_model.get(), &query.name, rows.first()) {
+        (None, ..) | (_, _, None) => Default::default(),
+        (Some(_), Some(_), Some(row)) => {
+            std::collections::HashMap::from([(row.id, state.store.campaign_costs(row.id).await?)])
+        }
+        (Some(_), None, Some(_)) => state.store.all_campaign_costs().await?,
     };
     let views = rows
         .into_iter()

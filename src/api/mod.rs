@@ -36,7 +36,7 @@ pub const BODY_LIMIT: usize = 1 << 20;
 
 /// Largest result a pilot may deliver: a result is a few kB of sums, but a
 /// snapshot adds about 320 bytes a cell (`job::MAX_SNAPSHOT_CELLS` fits).
-pub const RESULT_BODY_LIMIT: usize = 64 << 20;
+pub const RESULT_BODY_LIMIT: usize = crate::protocol::MAX_BODY_BYTES;
 
 /// What every handler can reach.
 #[derive(Clone)]
@@ -194,21 +194,30 @@ async fn pilot_protocol(request: Request, next: Next) -> Response {
             Some(v) => v,
         };
         if !version.is_some_and(|v| (OLDEST_PROTOCOL..=PROTOCOL_VERSION).contains(&v)) {
-            let theirs = version.map_or_else(
-                || "an unreadable version".to_string(),
-                |v| format!("version {v}"),
-            );
+            let theirs = match (version, request.headers().get(PROTOCOL_HEADER)) {
+                (Some(v), _) => format!("speaks protocol version {v}"),
+                (None, Some(raw)) => format!(
+                    "sent the version '{}', which is not a version number",
+                    String::from_utf8_lossy(raw.as_bytes())
+                ),
+                (None, None) => unreachable!("no header reads as version 1"),
+            };
             let mut refusal = axum::response::IntoResponse::into_response(ApiError::field(
                 StatusCode::UPGRADE_REQUIRED,
                 PROTOCOL_HEADER,
                 format!(
-                    "this pilot speaks protocol {theirs}; this server (avmfss {}) speaks version {PROTOCOL_VERSION} and accepts {OLDEST_PROTOCOL} to {PROTOCOL_VERSION}: run pilots of the server's release",
+                    "this pilot {theirs}; this server (avmfss {}) speaks version {PROTOCOL_VERSION} and accepts {OLDEST_PROTOCOL} to {PROTOCOL_VERSION}: run pilots of the server's release",
                     env!("CARGO_PKG_VERSION")
                 ),
             ));
-            refusal
-                .headers_mut()
-                .insert(PROTOCOL_HEADER, header::HeaderValue::from(PROTOCOL_VERSION));
+            let headers = refusal.headers_mut();
+            headers.insert(PROTOCOL_HEADER, header::HeaderValue::from(PROTOCOL_VERSION));
+            // 426 names the protocol to upgrade to (RFC 9110).
+            headers.insert(
+                header::UPGRADE,
+                header::HeaderValue::from_str(&format!("avmfss-protocol/{PROTOCOL_VERSION}"))
+                    .expect("an ASCII header"),
+            );
             return refusal;
         }
     }

@@ -39,8 +39,8 @@ pub struct SubmitArgs {
     #[arg(long, env = "AVMFSS_TOKEN", hide_env_values = true)]
     token: Option<String>,
     /// Each pilot leases at most this many jobs, then exits.
-    #[arg(long)]
-    max_jobs: Option<u64>,
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    max_leases: Option<u64>,
     /// Print the script instead of submitting it.
     #[arg(long)]
     dry_run: bool,
@@ -64,7 +64,7 @@ fn submit(args: SubmitArgs) -> Result<()> {
         cpus_per_task: args.cpus_per_task,
         binary: std::env::current_exe()?.canonicalize()?,
         workdir: workdir.canonicalize()?,
-        max_jobs: args.max_jobs,
+        max_leases: args.max_leases,
     };
     if args.dry_run {
         print!("{}", slurm::script(&config)?);

@@ -36,9 +36,9 @@ pub struct WorkerArgs {
     #[arg(long)]
     name: Option<String>,
     /// Lease at most this many jobs, then exit (a pilot for a fixed share of
-    /// a campaign) [default: no limit].
-    #[arg(long)]
-    max_jobs: Option<u64>,
+    /// a campaign; at least 1) [default: no limit].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    max_leases: Option<u64>,
     /// Seconds to retry delivering a result before spooling it.
     #[arg(long, default_value_t = 300.0)]
     retry_for: f64,
@@ -69,7 +69,7 @@ pub fn run(args: WorkerArgs) -> Result<()> {
         name: args.name.unwrap_or_else(default_name),
         spool: args.spool,
         retry_for: Duration::from_secs_f64(args.retry_for.max(0.0)),
-        max_jobs: args.max_jobs,
+        max_leases: args.max_leases,
     };
     let summary = run_worker(config)?;
     println!(

@@ -23,8 +23,8 @@ pub struct SubmitConfig {
     pub binary: PathBuf,
     /// Where pilots write their logs and spool undeliverable results.
     pub workdir: PathBuf,
-    /// Each pilot leases at most this many jobs (`worker --max-jobs`).
-    pub max_jobs: Option<u64>,
+    /// Each pilot leases at most this many jobs (`worker --max-leases`).
+    pub max_leases: Option<u64>,
 }
 
 /// Seconds in a Slurm time limit: `[D-]HH:MM:SS`, `MM:SS` or `MM`.
@@ -90,8 +90,8 @@ pub fn script(config: &SubmitConfig) -> Result<String> {
         quote(&config.server),
         config.cpus_per_task,
         config
-            .max_jobs
-            .map(|n| format!(" --max-jobs {n}"))
+            .max_leases
+            .map(|n| format!(" --max-leases {n}"))
             .unwrap_or_default(),
         quote(&workdir),
     );

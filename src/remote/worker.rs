@@ -22,7 +22,8 @@ use anyhow::{Context, Result};
 use crate::job::checkpoint::Checkpoint;
 use crate::job::{run_job_with, Control, Finished, JobError, JobSpec};
 use crate::protocol::{
-    Delivery, Failure, Heartbeat, Lease, LeaseRequest, Paused, PROTOCOL_HEADER, PROTOCOL_VERSION,
+    Delivery, Failure, Heartbeat, Lease, LeaseRequest, Paused, MAX_BODY_BYTES, PROTOCOL_HEADER,
+    PROTOCOL_VERSION,
 };
 
 #[derive(Clone, Debug)]
@@ -44,7 +45,7 @@ pub struct WorkerConfig {
     /// How long to retry a delivery before spooling the result.
     pub retry_for: Duration,
     /// Lease at most this many jobs, then stop.
-    pub max_jobs: Option<u64>,
+    pub max_leases: Option<u64>,
 }
 
 /// What a pilot did, for its log and its exit.
@@ -158,7 +159,7 @@ struct Shared {
     last_work: Mutex<Instant>,
     summary: Mutex<WorkerSummary>,
     stop: AtomicBool,
-    /// Leases taken or being asked for, against `max_jobs`.
+    /// Leases taken or being asked for, against `max_leases`.
     leases: AtomicU64,
     /// The pilot's `--threads`: its jobs run here, so a job of several
     /// threads borrows those of the pilot that are idle, never more.
@@ -235,9 +236,9 @@ fn work_loop(shared: &Shared, thread: usize) {
             return;
         }
         // A lease slot is taken before asking, so threads never take more
-        // than `max_jobs` between them; a request that brings no job gives
+        // than `max_leases` between them; a request that brings no job gives
         // its slot back.
-        let limit = shared.config.max_jobs.unwrap_or(u64::MAX);
+        let limit = shared.config.max_leases.unwrap_or(u64::MAX);
         if shared
             .leases
             .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| {
@@ -245,7 +246,7 @@ fn work_loop(shared: &Shared, thread: usize) {
             })
             .is_err()
         {
-            tracing::info!(worker = %name, "leased its {limit} jobs; stopping");
+            tracing::info!(worker = %name, "took the {limit} lease(s) of --max-leases; stopping");
             return;
         }
         // An unreachable server counts as idleness: give up after max_idle.
@@ -453,11 +454,27 @@ fn run_one(shared: &Shared, lease: Lease) {
     let _ = beat.join();
 }
 
+/// Delivers a result, with its kept checkpoints when the server can take
+/// them: a body over the server's limit, or checkpoints it refuses, go
+/// without them (a longer run then starts from the beginning), so the
+/// result is never held back by its checkpoints. A spooled result waits
+/// without them.
 fn deliver(shared: &Shared, hash: &str, body: &serde_json::Value) {
-    match shared
+    let mut body = within_limit(body, MAX_BODY_BYTES, hash);
+    let mut answer = shared
         .client
-        .post("/api/workers/result", body, shared.config.retry_for)
-    {
+        .post("/api/workers/result", &body, shared.config.retry_for);
+    if let Ok(Answer::Refused(status, text)) = &answer {
+        if body.get("kept").is_some() && refused_kept(*status, text) {
+            tracing::warn!(job = %hash, "kept checkpoints refused ({status}): {text}; sending the result without them");
+            drop_kept(&mut body);
+            answer = shared
+                .client
+                .post("/api/workers/result", &body, shared.config.retry_for);
+        }
+    }
+    let body = &body;
+    match answer {
         Ok(Answer::Ok(_)) => shared.summary.lock().expect("lock").jobs_done += 1,
         Ok(Answer::Refused(status, text)) if final_refusal(status, &text) => {
             // 409: another copy was accepted first; 422: the checks failed.
@@ -477,6 +494,36 @@ fn deliver(shared: &Shared, hash: &str, body: &serde_json::Value) {
     }
 }
 
+/// The body to send: the kept checkpoints left out when the body with them
+/// is over `limit` bytes (the server would cut the connection).
+fn within_limit(body: &serde_json::Value, limit: usize, hash: &str) -> serde_json::Value {
+    let mut body = body.clone();
+    if body.get("kept").is_some() {
+        let bytes = serde_json::to_vec(&body).map_or(usize::MAX, |b| b.len());
+        if bytes > limit {
+            tracing::warn!(job = %hash, "kept checkpoints left out: {} MB with the result, over the server's {} MB; a longer run will start over", bytes >> 20, limit >> 20);
+            drop_kept(&mut body);
+        }
+    }
+    body
+}
+
+fn drop_kept(body: &mut serde_json::Value) {
+    if let Some(fields) = body.as_object_mut() {
+        fields.remove("kept");
+    }
+}
+
+/// Whether a refusal is of the kept checkpoints (their field, or the body's
+/// size), not of the result.
+fn refused_kept(status: u16, text: &str) -> bool {
+    let field = serde_json::from_str::<serde_json::Value>(text)
+        .ok()
+        .and_then(|v| v["field"].as_str().map(str::to_string))
+        .unwrap_or_default();
+    status == 413 || field.starts_with("kept")
+}
+
 /// Whether a 4xx answer to a result settles it: 409 (the job is done, or
 /// the token was never the job's) or 422 from the result's checks. Anything
 /// else (401 after a token change, a proxy's 404 or 413) may pass later.
@@ -491,11 +538,15 @@ fn final_refusal(status: u16, text: &str) -> bool {
 /// Keeps a result to send again before the next lease, at the end, or at
 /// the next start.
 fn spool(shared: &Shared, hash: &str, body: &serde_json::Value) {
+    // The result alone: checkpoints of hundreds of MB are not worth a disk
+    // on a compute node, and a longer run can start over.
+    let mut body = body.clone();
+    drop_kept(&mut body);
     let path = shared.config.spool.join(format!("{hash}.json"));
     // Written whole under a temporary name, then renamed: a reader never
     // sees half a file.
     let partial = shared.config.spool.join(format!("{hash}.json.partial"));
-    let written = std::fs::write(&partial, serde_json::to_vec(body).expect("json"))
+    let written = std::fs::write(&partial, serde_json::to_vec(&body).expect("json"))
         .and_then(|()| std::fs::rename(&partial, &path));
     match written {
         Ok(()) => {
@@ -557,5 +608,23 @@ fn resend_spooled(shared: &Shared) {
             }
             _ => {}
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kept_checkpoints_too_large_or_refused_are_left_out_and_the_result_goes() {
+        let body = serde_json::json!({"hash": "h", "result": {"x": 1}, "kept": {"last": "x".repeat(1000)}});
+        let small = within_limit(&body, 100, "h");
+        assert!(small.get("kept").is_none());
+        assert_eq!(small["result"], body["result"]);
+        assert_eq!(within_limit(&body, 10_000, "h"), body);
+        assert!(refused_kept(413, ""));
+        assert!(refused_kept(422, r#"{"field": "kept.last.spec"}"#));
+        assert!(!refused_kept(422, r#"{"field": "result.sum_fs"}"#));
+        assert!(!final_refusal(422, r#"{"field": "kept.last"}"#));
     }
 }

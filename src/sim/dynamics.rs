@@ -172,13 +172,14 @@ impl Dynamics {
         // stiffest mode an explicit step must resolve.
         let stiffness = 1f64
             .max(self.elasticity.lambda_a)
-            .max(self.elasticity.lambda_p);
+            .max(self.elasticity.lambda_p)
+            .max(self.elasticity.line_tension.abs());
         let max_dt = MAX_STABLE_DT / stiffness;
         if self.dt > max_dt * (1.0 + 1e-12) {
             return Err(SimError::parameter(
                 "dt",
                 format!(
-                    "must be at most {MAX_STABLE_DT} / max(1, lambda_a, lambda_p) = {max_dt} (a longer explicit step turns cells inside out within a few steps), got {}; 0.01 is the reference",
+                    "must be at most {MAX_STABLE_DT} / max(1, lambda_a, lambda_p, |line_tension|) = {max_dt} (a longer explicit step turns cells inside out within a few steps), got {}; 0.01 is the reference at lambda = 1",
                     self.dt
                 ),
             ));
@@ -220,7 +221,10 @@ pub const MAX_T1_THRESHOLD: f64 = 0.2;
 /// The longest stable time step at lambda_a = lambda_p = 1 (shorter in
 /// proportion for stiffer cells): over p0 = 3.6 ... 4.2, v0 = 0 ... 1 and
 /// four seeds at N = 64, no run failed at dt = 0.04, 5 of 60 did at 0.05 and
-/// 15 of 60 at 0.06, each within its first steps.
+/// 15 of 60 at 0.06, each within its first steps. A line tension stiffens
+/// the cells too: at dt = 0.04 it crushed 1 of 12 runs at 2 and 6 of 12 at
+/// 5, at dt = 0.01 all 12 at 50 (none at 20), so it counts as a lambda
+/// (conservatively).
 pub const MAX_STABLE_DT: f64 = 0.04;
 
 /// The largest self-propulsion speed: at v0 = 1.5 no run at p0 = 3.5 ... 3.8

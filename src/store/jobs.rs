@@ -71,7 +71,7 @@ impl Store {
         let mut tx = self.writer.begin().await?;
         let row = sqlx::query(
             "UPDATE jobs SET state = 'running', attempts = attempts + 1,
-                 lease_owner = ?, lease_token = ?, lease_expires = ?, leased_at = ?
+                 lease_owner = ?, lease_token = ?, lease_expires = ?, leased_at = ?, beat_at = NULL
              WHERE hash = (
                  SELECT j.hash FROM jobs j
                  WHERE j.state = 'queued' AND EXISTS (
@@ -137,12 +137,13 @@ impl Store {
         // got past that point: the deaths were not its doing.
         let now = self.now();
         let done = sqlx::query(
-            "UPDATE jobs SET lease_expires = ?,
+            "UPDATE jobs SET lease_expires = ?, beat_at = ?,
                  recoveries = CASE WHEN ? - leased_at > COALESCE(survived_secs, 0) THEN 0
                                    ELSE recoveries END
              WHERE hash = ? AND lease_token = ? AND state = 'running'",
         )
         .bind(now + lease_secs)
+        .bind(now)
         .bind(now)
         .bind(hash)
         .bind(token)
@@ -241,10 +242,11 @@ impl Store {
     /// at `max_attempts` such deaths of the server is `failed` instead (it
     /// may be what kills it). Call only while holding the database's serve
     /// lock: no other instance's local workers are alive then. Remote
-    /// pilots' leases keep their expiry. How long the job had run is kept:
-    /// a later run of it that lasts longer (seen at a heartbeat) starts its
-    /// count of recoveries again, so a long job that outlives unrelated
-    /// deaths of the server is not blamed for them.
+    /// pilots' leases keep their expiry. How long the job had run (to its
+    /// last heartbeat) is kept: a later run of it that lasts longer starts
+    /// its count of recoveries again, so a long job that outlives unrelated
+    /// deaths of the server is not blamed for them. A lease taken before
+    /// these times were kept never starts the count again.
     pub async fn start_instance(
         &self,
         instance: &str,
@@ -259,15 +261,15 @@ impl Store {
                      ELSE error END,
                  finished_at = CASE WHEN recoveries + 1 >= ? THEN ? ELSE finished_at END,
                  attempts = MAX(attempts - 1, 0),
-                 survived_secs = MAX(COALESCE(survived_secs, 0), ? - COALESCE(leased_at, ?)),
+                 survived_secs = MAX(COALESCE(survived_secs, 0),
+                     CASE WHEN leased_at IS NULL THEN 1e300
+                          ELSE COALESCE(beat_at, leased_at) - leased_at END),
                  lease_owner = NULL, lease_token = NULL, lease_expires = NULL
              WHERE state = 'running' AND lease_owner LIKE 'local-%'",
         )
         .bind(max_attempts)
         .bind(max_attempts)
         .bind(max_attempts)
-        .bind(self.now())
-        .bind(self.now())
         .bind(self.now())
         .execute(&mut *tx)
         .await?

@@ -145,7 +145,7 @@ fn invalid_arguments_exit_nonzero_with_one_line() {
         // A value that is not a number is named by its row and column.
         (
             vec!["analyze", "fit", "--input", bad_csv],
-            "row 3, column 'value': 'abc' is not a number",
+            "line 3, column 'value': 'abc' is not a number",
         ),
     ] {
         let out = avmfss(&args);

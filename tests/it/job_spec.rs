@@ -365,6 +365,9 @@ fn every_spec_validation_accepts_runs_or_fails_only_in_its_dynamics() {
             "t_lag_max": dt_sample * (samples * pick(&[0.3, 1.0])).ceil(),
             "origin_interval": dt_sample * pick(&[1.0, 4.0]),
             "lags_per_decade": pick(&[1.0, 10.0, 100.0]) as u64,
+            "line_tension": pick(&[0.0, 0.0, 1.0, -1.0, 5.0]),
+            "dr": pick(&[0.1, 1.0, 10.0]),
+            "k": pick(&[1.0, 4.5, 10.0]),
         });
         if threshold > 0.0 && pick(&[0.0, 1.0]) > 0.5 {
             spec["t1_new_length"] = serde_json::json!(threshold * pick(&[0.5, 1.5, 3.0]));
@@ -378,7 +381,14 @@ fn every_spec_validation_accepts_runs_or_fails_only_in_its_dynamics() {
         accepted += 1;
         match run_job(&spec) {
             Ok(result) => assert_eq!(result.spec, spec.resolved()),
-            Err(JobError::Sim(SimError::Invariant { time, .. })) if time > 0.0 => dynamical += 1,
+            // A crush within the first steps is the step's instability,
+            // which validation must know, except where the random start
+            // has cells too small to survive (p0 >= 3.9).
+            Err(JobError::Sim(SimError::Invariant { step, .. }))
+                if step >= 10 || spec.p0 >= 3.9 =>
+            {
+                dynamical += 1
+            }
             Err(e) => panic!("a spec validation accepted failed: {e}\n{spec:?}"),
         }
     }

@@ -207,6 +207,25 @@ fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
         })
     };
     assert_eq!(count(), 8);
+    // The refusal comes before the pool starts: no server instance ran.
+    let instances = || {
+        block_on(async {
+            let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
+                .await
+                .unwrap();
+            sqlx::query_scalar::<_, i64>("SELECT COUNT(*) FROM server_instances")
+                .fetch_one(&pool)
+                .await
+                .unwrap()
+        })
+    };
+    let before = instances();
+    assert!(!avmfss_run(&dir, "slow.toml", &out)
+        .output()
+        .unwrap()
+        .status
+        .success());
+    assert_eq!(instances(), before, "a refused run started the pool");
     // ...until asked: then only the job it adds runs.
     let extended = avmfss_run(&dir, "slow.toml", &out)
         .arg("--extend")

@@ -275,7 +275,7 @@ fn analyze_collapse_and_fit_read_csv_tables() {
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        stderr.contains("rows 2 and 4 are both p0 = 3.8, v0 = 0.3, N = 64"),
+        stderr.contains("lines 2 and 4 are both p0 = 3.8, v0 = 0.3, N = 64"),
         "{stderr}"
     );
 }

@@ -336,9 +336,14 @@ fn a_pilots_jobs_keep_their_checkpoints_on_the_server_and_a_longer_run_continues
     assert_eq!(status, 201, "{body}");
     let id = body["id"].as_i64().unwrap();
     // The first pilot runs the grid's two jobs and leaves.
-    let out = worker(&server, "first", &dir.join("spool-a"), &["--max-jobs", "2"])
-        .wait_with_output()
-        .unwrap();
+    let out = worker(
+        &server,
+        "first",
+        &dir.join("spool-a"),
+        &["--max-leases", "2"],
+    )
+    .wait_with_output()
+    .unwrap();
     let said = String::from_utf8_lossy(&out.stdout);
     assert!(said.contains("2 jobs delivered"), "{said}");
     let kept = avmfss::server::checkpoint_dir(&db);

@@ -135,7 +135,7 @@ curl -sf -X POST "$url/api/campaigns" -d '{
   "run": {"t_equil": 2, "t_run": 3}, "observe": {"t_lag_max": 3, "origin_interval": 0.5},
   "target": {"auto_extend": true}
 }' >/dev/null || fail "could not submit the extending campaign"
-"$bin" slurm submit --server "$url" --workers 1 --max-jobs 2 --time 00:05:00 --workdir "$work/pilots" \
+"$bin" slurm submit --server "$url" --workers 1 --max-leases 2 --time 00:05:00 --workdir "$work/pilots" \
   || fail "avmfss slurm submit (first allocation) failed"
 wait_no_pilots
 kept=$(ls "$work/a.db.checkpoints" | grep -c -- '-final.ckpt$' || true)
