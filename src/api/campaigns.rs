@@ -328,14 +328,20 @@ pub async fn show(
 #[serde(deny_unknown_fields)]
 pub struct JobsQuery {
     state: Option<String>,
+    /// At most this many rows (1 to 10 000).
+    limit: Option<i64>,
+    /// The rows after this job (the hash of a page's last row).
+    after: Option<String>,
 }
 
 /// The campaign's jobs with their parameters, attempts and errors.
 #[utoipa::path(get, path = "/api/campaigns/{id}/jobs", tag = "campaigns",
     params(("id" = i64, Path, description = "the campaign's id"),
-        ("state" = Option<String>, Query, description = "only jobs in this state: queued, running, done or failed")),
+        ("state" = Option<String>, Query, description = "only jobs in this state: queued, running, done or failed"),
+        ("limit" = Option<i64>, Query, description = "at most this many rows, 1 to 10 000 (default: all)"),
+        ("after" = Option<String>, Query, description = "the rows after this job's hash (the last row of the page before)")),
     responses(
-        (status = 200, description = "the jobs", body = Vec<JobRow>),
+        (status = 200, description = "the jobs, ordered by p0, v0, N, seed", body = Vec<JobRow>),
         (status = 400, description = "an unknown state or query field", body = ErrorBody),
         (status = 404, description = "no such campaign", body = ErrorBody),
     ))]
@@ -355,10 +361,31 @@ pub async fn jobs(
             ));
         }
     }
+    if query.limit.is_some_and(|l| !(1..=10_000).contains(&l)) {
+        return Err(ApiError::field(
+            StatusCode::BAD_REQUEST,
+            "limit",
+            "a page is 1 to 10 000 rows",
+        ));
+    }
+    if let Some(after) = &query.after {
+        if state.store.job_state(after).await?.is_none() {
+            return Err(ApiError::field(
+                StatusCode::BAD_REQUEST,
+                "after",
+                format!("no job '{after}'; give the hash of the last row of the page before"),
+            ));
+        }
+    }
     Ok(Json(
         state
             .store
-            .campaign_jobs(id, query.state.as_deref())
+            .campaign_jobs_page(
+                id,
+                query.state.as_deref(),
+                query.after.as_deref(),
+                query.limit,
+            )
             .await?,
     ))
 }

@@ -302,19 +302,36 @@ impl Store {
         id: i64,
         state: Option<&str>,
     ) -> Result<Vec<JobRow>, StoreError> {
-        self.campaign(id).await?;
+        self.campaign_jobs_page(id, state, None, None).await
+    }
+
+    /// A page of [`Store::campaign_jobs`]: at most `limit` rows, those
+    /// after the job `after` (a hash) in the table's order (p0, v0, N,
+    /// seed), so the pages stay whole while jobs change state.
+    pub async fn campaign_jobs_page(
+        &self,
+        id: i64,
+        state: Option<&str>,
+        after: Option<&str>,
+        limit: Option<i64>,
+    ) -> Result<Vec<JobRow>, StoreError> {
+        self.campaign_exists(id).await?;
         Ok(sqlx::query_as::<_, JobRow>(
             "SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.state, j.attempts, j.error, j.wall_seconds, j.done_by,
                     j.bad_results, j.bad_result, j.extends,
                     json_extract(COALESCE(t.spec, j.spec), '$.t_run') AS t_run
              FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
              LEFT JOIN job_templates t ON t.id = j.template_id
-             WHERE cj.campaign_id = ? AND (? IS NULL OR j.state = ?)
-             ORDER BY j.p0, j.v0, j.n, j.seed",
+             WHERE cj.campaign_id = ?1 AND (?2 IS NULL OR j.state = ?2)
+               AND (?3 IS NULL OR (j.p0, j.v0, j.n, j.seed, j.hash) >
+                   (SELECT a.p0, a.v0, a.n, a.seed, a.hash FROM jobs a WHERE a.hash = ?3))
+             ORDER BY j.p0, j.v0, j.n, j.seed, j.hash
+             LIMIT COALESCE(?4, -1)",
         )
         .bind(id)
         .bind(state)
-        .bind(state)
+        .bind(after)
+        .bind(limit)
         .fetch_all(&self.reader)
         .await?)
     }

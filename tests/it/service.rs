@@ -36,6 +36,22 @@ fn a_campaign_runs_to_completion_and_its_results_are_stored() {
     let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs?state=done"));
     assert_eq!(jobs.as_array().unwrap().len(), 6);
     assert!(jobs.as_array().unwrap().iter().all(|j| j["attempts"] == 1));
+    // Pages of 4 (then 2) rows, each after the last of the page before,
+    // are the whole table in order.
+    let (_, page) = server.get(&format!("/api/campaigns/{id}/jobs?state=done&limit=4"));
+    let page = page.as_array().unwrap().clone();
+    assert_eq!(page.len(), 4);
+    let last = page[3]["hash"].as_str().unwrap();
+    let (_, rest) = server.get(&format!(
+        "/api/campaigns/{id}/jobs?state=done&limit=4&after={last}"
+    ));
+    let rest = rest.as_array().unwrap().clone();
+    assert_eq!(rest.len(), 2);
+    assert_eq!([page, rest].concat(), *jobs.as_array().unwrap());
+    for bad in ["limit=0", "limit=10001", "after=nosuchjob"] {
+        let (status, body) = server.get(&format!("/api/campaigns/{id}/jobs?{bad}"));
+        assert_eq!(status, 400, "{bad}: {body}");
+    }
 
     // The stored results are what the simulator computes for those specs.
     let results = stored_results(&db, id);
