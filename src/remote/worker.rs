@@ -517,22 +517,22 @@ fn drop_kept(body: &mut serde_json::Value) {
 /// Whether a refusal is of the kept checkpoints (their field, or the body's
 /// size), not of the result.
 fn refused_kept(status: u16, text: &str) -> bool {
-    let field = serde_json::from_str::<serde_json::Value>(text)
+    status == 413 || refused_field(text).starts_with("kept")
+}
+
+/// The field an error answer names (`{"field": ...}`), or "".
+fn refused_field(text: &str) -> String {
+    serde_json::from_str::<serde_json::Value>(text)
         .ok()
         .and_then(|v| v["field"].as_str().map(str::to_string))
-        .unwrap_or_default();
-    status == 413 || field.starts_with("kept")
+        .unwrap_or_default()
 }
 
 /// Whether a 4xx answer to a result settles it: 409 (the job is done, or
 /// the token was never the job's) or 422 from the result's checks. Anything
 /// else (401 after a token change, a proxy's 404 or 413) may pass later.
 fn final_refusal(status: u16, text: &str) -> bool {
-    let field = serde_json::from_str::<serde_json::Value>(text)
-        .ok()
-        .and_then(|v| v["field"].as_str().map(str::to_string))
-        .unwrap_or_default();
-    status == 409 || (status == 422 && field.starts_with("result"))
+    status == 409 || (status == 422 && refused_field(text).starts_with("result"))
 }
 
 /// Keeps a result to send again before the next lease, at the end, or at
