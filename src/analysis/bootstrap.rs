@@ -49,3 +49,64 @@ pub fn std_dev(values: &[f64]) -> Option<f64> {
     let mean = finite.iter().sum::<f64>() / n;
     Some((finite.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt())
 }
+
+/// The 16th and 84th percentiles of the finite values (linear between
+/// order statistics), or `None` with fewer than two: the 1-sigma interval
+/// of a bootstrap that a few replicas far off (in another valley of a fit,
+/// or near zero in a ratio) do not widen.
+pub fn central_interval(values: &[f64]) -> Option<(f64, f64)> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.len() < 2 {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| {
+        let x = q * (v.len() - 1) as f64;
+        let (i, f) = (x.floor() as usize, x.fract());
+        v[i] + f * (v[(i + 1).min(v.len() - 1)] - v[i])
+    };
+    Some((at(0.16), at(0.84)))
+}
+
+/// The standard deviation of the finite values within five robust sigmas
+/// (1.4826 median absolute deviations) of their median: for normal
+/// replicas the standard deviation itself, while the few refits that land
+/// in another valley of a fit's cost do not widen it. `None` with fewer
+/// than two.
+pub fn robust_std_dev(values: &[f64]) -> Option<f64> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.len() < 2 {
+        return None;
+    }
+    let median_of = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        0.5 * (v[(n - 1) / 2] + v[n / 2])
+    };
+    let median = median_of(&mut v);
+    let mut deviations: Vec<f64> = v.iter().map(|x| (x - median).abs()).collect();
+    let reach = 5.0 * 1.4826 * median_of(&mut deviations);
+    if reach == 0.0 {
+        return std_dev(&v);
+    }
+    let kept: Vec<f64> = v.into_iter().filter(|x| (x - median).abs() <= reach).collect();
+    std_dev(&kept)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_robust_spread_is_the_standard_deviation_without_the_far_replicas() {
+        let mut rng = generator("robust");
+        let normal_values: Vec<f64> = (0..200).map(|_| 1.0 + 0.1 * normal(&mut rng)).collect();
+        assert_eq!(robust_std_dev(&normal_values), std_dev(&normal_values));
+        let mut with_far = normal_values.clone();
+        with_far.extend([40.0, -25.0, f64::NAN]);
+        assert_eq!(robust_std_dev(&with_far), std_dev(&normal_values));
+        assert!(std_dev(&with_far).unwrap() > 10.0 * robust_std_dev(&with_far).unwrap());
+        assert_eq!(robust_std_dev(&[1.0, 1.0, 1.0]), Some(0.0));
+        assert_eq!(robust_std_dev(&[1.0]), None);
+    }
+}

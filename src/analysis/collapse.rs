@@ -7,22 +7,37 @@
 //! for one `p0`, with one master curve `f` for all `v0`.
 //!
 //! **The estimator** is a joint weighted least-squares fit of every point to
-//! one smooth master curve,
+//! one smooth master curve, in the weights of the errors of `ln Q`:
 //!
 //! ```text
 //! ln Q(N, v0) = ln Q_inf(v0) + ln f(N / xi(v0)^2),
-//! f(u) = (1 + (u0 / u)^beta)^(-alpha / beta),
+//! ln f(u) = -(alpha / beta) [softplus(-beta ln(u / u0)) - softplus(-beta ln(u / u1))]
 //! ```
 //!
-//! in the weights of the errors of `ln Q`. `f` rises as `u^alpha` (alpha >
-//! 0, like chi4) or falls as `u^alpha` (alpha < 0, like tau of small
-//! systems) below the crossover `u0`, and tends to 1 above it, so `Q_inf`
-//! is the N -> infinity limit itself; `beta` sets how sharp the crossover
-//! is. The unknowns are `ln xi` and `ln Q_inf` per curve and
-//! `(alpha, ln beta, ln u0)`; the cost is smooth in all of them, so
-//! Levenberg–Marquardt ([`super::lm`]) converges, and it is started from
-//! several points (one read off each curve's local slope at its largest N,
-//! others with evenly spaced lengths), keeping the lowest cost.
+//! ([`MasterCurve`]). Read from large `u` down: `f` is 1 above the upper
+//! crossover `u0`, so `Q_inf` is the N -> infinity limit itself; between
+//! `u1` and `u0` it goes as `(u / u0)^alpha`, rising (alpha > 0, like chi4)
+//! or falling (alpha < 0, like tau of small systems); below the lower
+//! crossover `u1` it levels off at `(u1 / u0)^alpha`; `beta` sets how sharp
+//! both crossovers are. That covers what the two quantities do: chi4 of a
+//! system smaller than its length grows with N, as a power law or from a
+//! finite value; tau of a small system is larger than tau_inf but finite,
+//! so `tau / tau_inf` falls from a level to 1; either approaches its
+//! plateau as a power law of `u` (an exponential approach is followed to
+//! about 2 % by a sharp crossover: see the study in the README). With `u1
+//! -> 0` the curve is `(1 + (u0 / u)^beta)^(-alpha / beta)`, unbounded at
+//! small `u`.
+//!
+//! The unknowns are `ln xi` and `ln Q_inf` per curve and `(alpha, ln beta,
+//! ln u0)`, and `ln ln(u0 / u1)` when the points leave a degree of freedom
+//! for it; the cost is smooth in all of them, so Levenberg–Marquardt
+//! ([`super::lm`]) converges. It is started from several points (one read
+//! off each curve's local slope at its largest N, others with evenly
+//! spaced lengths), first without the lower crossover, then with it, from
+//! that answer and from the same starts with a level as far from the
+//! plateau as the curves change; the lowest cost is kept. The curve without
+//! a lower crossover is the limit of the one with it, so the second stage
+//! can only improve on the first.
 //!
 //! `xi` is fixed only up to one overall constant: it is pinned at the
 //! **reference v0**, where `xi = 1`: the largest v0 whose curve changes over
@@ -40,15 +55,18 @@
 //! **Errors** come from refits of resampled data, each from the normal start
 //! (never from the optimum): the caller's resamples (the service resamples
 //! seeds) or, in [`collapse`], a parametric bootstrap about the fitted
-//! curve. When `chi2 / dof > 1` they are scaled by `sqrt(chi2 / dof)`, and
-//! the collapse says so.
+//! curve. Each is the replicas' standard deviation within five robust
+//! sigmas of their median, so that the few refits that land in another
+//! valley of the cost (a master curve of another shape that fits nearly as
+//! well) do not widen it. When `chi2 / dof > 1` they are
+//! scaled by `sqrt(chi2 / dof)`, and the collapse says so.
 
 use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
-use super::bootstrap::{generator, redraw, std_dev};
+use super::bootstrap::{generator, redraw, robust_std_dev};
 use super::flags::Flags;
-use super::lm::{minimise, Residuals};
+use super::lm::{minimise_from, Residuals};
 use nalgebra::DMatrix;
 
 /// Resamples of the parametric collapse bootstrap.
@@ -63,6 +81,12 @@ pub const MAX_QUALITY: f64 = 3.0;
 /// An error scale from this on is flagged (below, it is only reported in
 /// `error_scale`: half of all good fits have chi2/dof > 1).
 pub const NOTABLE_SCALE: f64 = 1.5;
+
+/// Iterations each start of a fit is followed before only the best goes on.
+const SCOUT_ITERATIONS: usize = 60;
+
+/// The closest the two crossovers of the master curve may come, in `ln u`.
+const MIN_GAP: f64 = 0.05;
 
 /// A curve whose largest N is further than this from its plateau (as a
 /// factor) has its plateau extrapolated by the master curve.
@@ -79,12 +103,22 @@ pub struct Point {
     pub error: f64,
 }
 
-/// The master curve `f(u) = (1 + (u0 / u)^beta)^(-alpha / beta)`.
+/// The master curve: in `z = ln(u / u0)`,
+///
+/// ```text
+/// ln f = -(alpha / beta) [softplus(-beta z) - softplus(-beta (z + ln(u0 / u1)))]
+/// ```
+///
+/// a power law `u^alpha` between a lower crossover `u1` and the upper one
+/// `u0`, a level `(u1 / u0)^alpha` below `u1`, and 1 above `u0`. Without
+/// `u1` (`None`, the limit `u1 -> 0`) it is `(1 + (u0 / u)^beta)^(-alpha /
+/// beta)`, which rises or falls without bound at small `u`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct MasterCurve {
     pub alpha: f64,
     pub beta: f64,
     pub u0: f64,
+    pub u1: Option<f64>,
 }
 
 /// `ln(1 + e^t)` without overflow.
@@ -96,10 +130,25 @@ fn softplus(t: f64) -> f64 {
     }
 }
 
+/// The logistic function, `d softplus(t) / dt`.
+fn logistic(t: f64) -> f64 {
+    1.0 / (1.0 + (-t).exp())
+}
+
 impl MasterCurve {
     /// `ln f` at `ln u`.
     pub fn ln_f(&self, ln_u: f64) -> f64 {
-        -(self.alpha / self.beta) * softplus(-self.beta * (ln_u - self.u0.ln()))
+        let upper = softplus(-self.beta * (ln_u - self.u0.ln()));
+        let lower = self
+            .u1
+            .map_or(0.0, |u1| softplus(-self.beta * (ln_u - u1.ln())));
+        -(self.alpha / self.beta) * (upper - lower)
+    }
+
+    /// `f` as `u -> 0`: `(u1 / u0)^alpha`, or `None` without a lower
+    /// crossover (then `f` tends to 0 or grows without bound).
+    pub fn small_u_level(&self) -> Option<f64> {
+        self.u1.map(|u1| (u1 / self.u0).powf(self.alpha))
     }
 }
 
@@ -180,18 +229,21 @@ struct Curve {
     s: Vec<f64>,
 }
 
-/// The free parameters: `ln xi` of every curve but the reference, `ln Q_inf`
-/// of every curve, then `alpha`, `ln beta`, `ln u0`.
+/// The parameters: `ln xi` of every curve but the reference, `ln Q_inf` of
+/// every curve, then `alpha`, `ln beta`, `ln u0` and `ln ln(u0 / u1)`, the
+/// last held (and not used) when the master curve has no lower crossover.
 #[derive(Clone, Copy)]
 struct Layout {
     curves: usize,
     reference: usize,
+    /// Whether the master curve has its lower crossover `u1`.
+    bounded: bool,
 }
 
 impl Layout {
-    /// The number of parameters.
+    /// The number of parameters, held ones included.
     fn len(&self) -> usize {
-        2 * self.curves + 2
+        2 * self.curves + 3
     }
     fn xi_index(&self, i: usize) -> Option<usize> {
         match i.cmp(&self.reference) {
@@ -215,11 +267,16 @@ impl Layout {
     fn ln_u0(&self) -> usize {
         2 * self.curves + 1
     }
+    fn ln_gap(&self) -> usize {
+        2 * self.curves + 2
+    }
     fn master(&self, p: &[f64]) -> MasterCurve {
+        let u0 = p[self.ln_u0()].exp();
         MasterCurve {
             alpha: p[self.alpha()],
             beta: p[self.ln_beta()].exp(),
-            u0: p[self.ln_u0()].exp(),
+            u0,
+            u1: self.bounded.then(|| u0 * (-p[self.ln_gap()].exp()).exp()),
         }
     }
 }
@@ -240,6 +297,7 @@ impl Residuals for Problem<'_> {
         let alpha = p[l.alpha()];
         let beta = p[l.ln_beta()].exp();
         let ln_u0 = p[l.ln_u0()];
+        let gap = p[l.ln_gap()].exp();
         if let Some(j) = jacobian.as_deref_mut() {
             j.fill(0.0);
         }
@@ -250,21 +308,30 @@ impl Residuals for Problem<'_> {
             for k in 0..c.x.len() {
                 let z = c.x[k] - 2.0 * ln_xi - ln_u0;
                 let t = -beta * z;
-                let sp = softplus(t);
-                let model = b - (alpha / beta) * sp;
+                // The lower crossover's term, z2 = ln(u / u1).
+                let z2 = z + gap;
+                let t2 = -beta * z2;
+                let (sp2, sigma2) = if l.bounded {
+                    (softplus(t2), logistic(t2))
+                } else {
+                    (0.0, 0.0)
+                };
+                let d = softplus(t) - sp2;
+                let model = b - (alpha / beta) * d;
                 r[row] = (model - c.y[k]) / c.s[k];
                 if let Some(j) = jacobian.as_deref_mut() {
                     let inv = 1.0 / c.s[k];
-                    // d softplus(t) / dt, the logistic function.
-                    let sigma = 1.0 / (1.0 + (-t).exp());
-                    let d_dz = alpha * sigma;
+                    let sigma = logistic(t);
+                    let d_dz = alpha * (sigma - sigma2);
                     if let Some(ix) = l.xi_index(i) {
                         j[(row, ix)] = -2.0 * d_dz * inv;
                     }
                     j[(row, l.plateau_index(i))] = inv;
-                    j[(row, l.alpha())] = -sp / beta * inv;
-                    j[(row, l.ln_beta())] = ((alpha / beta) * sp + alpha * sigma * z) * inv;
+                    j[(row, l.alpha())] = -d / beta * inv;
+                    j[(row, l.ln_beta())] =
+                        ((alpha / beta) * d + alpha * (sigma * z - sigma2 * z2)) * inv;
                     j[(row, l.ln_u0())] = -d_dz * inv;
+                    j[(row, l.ln_gap())] = -alpha * sigma2 * gap * inv;
                 }
                 row += 1;
             }
@@ -368,6 +435,12 @@ fn bounds(curves: &[Curve], layout: Layout) -> (Vec<f64>, Vec<f64>) {
     upper[layout.ln_beta()] = 20f64.ln();
     lower[layout.ln_u0()] = x_lo - 2.0 * xi_range - 3.0;
     upper[layout.ln_u0()] = x_hi + 2.0 * xi_range + 3.0;
+    if layout.bounded {
+        // From two crossovers nearly on top of each other to a lower one
+        // further below the upper than the data reach.
+        lower[layout.ln_gap()] = MIN_GAP.ln();
+        upper[layout.ln_gap()] = (x_hi - x_lo + 4.0 * xi_range + 6.0).ln();
+    }
     (lower, upper)
 }
 
@@ -391,6 +464,7 @@ fn starts(curves: &[Curve], layout: Layout) -> Vec<Vec<f64>> {
         alpha,
         beta: 1.0,
         u0: 1.0,
+        u1: None,
     };
     let r = layout.reference;
 
@@ -448,38 +522,83 @@ fn starts(curves: &[Curve], layout: Layout) -> Vec<Vec<f64>> {
     all
 }
 
-fn fit_curves(curves: &[Curve], reference: usize, fixed_beta: bool) -> Estimate {
-    let layout = Layout {
+/// The parameters of `start` (a fit without the lower crossover) with that
+/// crossover placed `gap` below the upper one in `ln u`.
+fn with_gap(start: &[f64], layout: Layout, gap: f64) -> Vec<f64> {
+    let mut p = start.to_vec();
+    p[layout.ln_gap()] = gap.ln();
+    p
+}
+
+fn fit_curves(curves: &[Curve], reference: usize, fixed_beta: bool, free_gap: bool) -> Estimate {
+    let unbounded = Layout {
         curves: curves.len(),
         reference,
+        bounded: false,
     };
     let points = curves.iter().map(|c| c.x.len()).sum();
-    let problem = Problem {
-        curves,
-        layout,
-        points,
+    let fit = |layout: Layout, starts: &[Vec<f64>]| {
+        let problem = Problem {
+            curves,
+            layout,
+            points,
+        };
+        let (mut lower, mut upper) = bounds(curves, layout);
+        if fixed_beta {
+            lower[layout.ln_beta()] = 0.0;
+            upper[layout.ln_beta()] = 0.0;
+        }
+        let best = minimise_from(&problem, starts, &lower, &upper, SCOUT_ITERATIONS);
+        (layout, best, lower, upper)
     };
-    let (mut lower, mut upper) = bounds(curves, layout);
-    if fixed_beta {
-        lower[layout.ln_beta()] = 0.0;
-        upper[layout.ln_beta()] = 0.0;
+    let mut chosen = fit(unbounded, &starts(curves, unbounded));
+    if free_gap {
+        // The lower crossover is started from the best curve without one,
+        // placed at, below and above the smallest scaled size: the fit can
+        // then only improve on it, and keeps it where the data show no
+        // level.
+        let bounded = Layout {
+            bounded: true,
+            ..unbounded
+        };
+        let p = &chosen.1.params;
+        let smallest = curves
+            .iter()
+            .enumerate()
+            .map(|(i, c)| c.x[0] - 2.0 * unbounded.ln_xi(p, i) - p[unbounded.ln_u0()])
+            .fold(f64::INFINITY, f64::min);
+        let depth = (-smallest).max(1.0);
+        let mut gap_starts: Vec<Vec<f64>> = [0.5, 1.0, 2.0]
+            .iter()
+            .map(|k| with_gap(p, bounded, k * depth))
+            .collect();
+        // And from the normal starts, with a level as far from the plateau
+        // as the curves change: the best curve without a level can sit in
+        // another valley (a steep fall mimicking a level).
+        let change = curves
+            .iter()
+            .map(|c| (c.y[0] - c.y[c.y.len() - 1]).abs())
+            .fold(0.0, f64::max);
+        for start in starts(curves, bounded) {
+            let alpha = start[bounded.alpha()].abs();
+            let gap = (change / alpha).max(MIN_GAP);
+            for k in [1.0, 2.0] {
+                gap_starts.push(with_gap(&start, bounded, k * gap));
+            }
+        }
+        let with_level = fit(bounded, &gap_starts);
+        if with_level.1.chi2 < chosen.1.chi2 {
+            chosen = with_level;
+        }
     }
-    let best = starts(curves, layout)
-        .iter()
-        .map(|s| minimise(&problem, s, &lower, &upper))
-        .min_by(|a, b| a.chi2.total_cmp(&b.chi2))
-        .expect("at least one start");
+    let (layout, best, lower, upper) = chosen;
     let p = &best.params;
+    let on_bound = |k: usize| (p[k] - lower[k]).abs() < 1e-6 || (p[k] - upper[k]).abs() < 1e-6;
     let ln_xi: Vec<f64> = (0..curves.len()).map(|i| layout.ln_xi(p, i)).collect();
     let xi_on_bound = (0..curves.len())
-        .map(|i| {
-            layout
-                .xi_index(i)
-                .is_some_and(|k| (p[k] - lower[k]).abs() < 1e-6 || (p[k] - upper[k]).abs() < 1e-6)
-        })
+        .map(|i| layout.xi_index(i).is_some_and(on_bound))
         .collect();
-    let on_bound = |k: usize| (p[k] - lower[k]).abs() < 1e-6 || (p[k] - upper[k]).abs() < 1e-6;
-    let master_on_bound = [
+    let mut master_on_bound: Vec<&'static str> = [
         (layout.alpha(), "alpha"),
         (layout.ln_beta(), "beta"),
         (layout.ln_u0(), "u0"),
@@ -488,6 +607,12 @@ fn fit_curves(curves: &[Curve], reference: usize, fixed_beta: bool) -> Estimate 
     .filter(|(k, _)| !(fixed_beta && *k == layout.ln_beta()) && on_bound(*k))
     .map(|(_, name)| *name)
     .collect();
+    // A lower crossover further down than the data reach is the curve
+    // without one: only the other end of its range says the data miss it.
+    if layout.bounded && (p[layout.ln_gap()] - lower[layout.ln_gap()]).abs() < 1e-6 {
+        master_on_bound.push("u1");
+    }
+    let free = layout.len() - 1 + layout.bounded as usize - fixed_beta as usize;
     Estimate {
         master_on_bound,
         reference_v0: curves[reference].v0,
@@ -499,7 +624,7 @@ fn fit_curves(curves: &[Curve], reference: usize, fixed_beta: bool) -> Estimate 
         xi_on_bound,
         master: layout.master(p),
         chi2: best.chi2,
-        dof: points - layout.len() + fixed_beta as usize,
+        dof: points - free,
         beta_fixed: fixed_beta,
         reference_flat: is_flat(&curves[reference]),
     }
@@ -567,7 +692,10 @@ fn prepare(
 /// `reference_v0` (default: the largest v0). No errors: see [`summarise`].
 pub fn estimate(points: &[Point], reference_v0: Option<f64>) -> Result<Estimate, CollapseError> {
     let (curves, _, reference, fixed_beta) = prepare(points, reference_v0)?;
-    Ok(fit_curves(&curves, reference, fixed_beta))
+    let have: usize = curves.iter().map(|c| c.x.len()).sum();
+    // The lower crossover only where a degree of freedom is left with it.
+    let free_gap = have >= 2 * curves.len() + 4;
+    Ok(fit_curves(&curves, reference, fixed_beta, free_gap))
 }
 
 /// Houdayer–Hartmann `S` of scaled curves `(x, y, dy)`, each sorted by x;
@@ -715,10 +843,10 @@ pub fn summarise(
             xi_err: if is_reference {
                 Some(0.0)
             } else {
-                std_dev(&xis).map(|e| e * error_scale)
+                robust_std_dev(&xis).map(|e| e * error_scale)
             },
             plateau: ln_plateau.exp(),
-            plateau_err: std_dev(&plateaus).map(|e| e * error_scale),
+            plateau_err: robust_std_dev(&plateaus).map(|e| e * error_scale),
             flags: length_flags,
         });
     }
@@ -858,17 +986,20 @@ mod tests {
         let layout = Layout {
             curves: 2,
             reference: 1,
+            bounded: true,
         };
         let problem = Problem {
             curves: &curves,
             layout,
             points: 5,
         };
-        let p = vec![0.7, 1.3, 1.1, 0.9, 0.2, 2.5];
+        // The lower crossover (gap e^0.4) close enough to the points to
+        // matter in every derivative.
+        let p = vec![0.7, 1.3, 1.1, 0.9, 0.2, 2.5, 0.4];
         let mut r = vec![0.0; 5];
-        let mut j = DMatrix::zeros(5, 6);
+        let mut j = DMatrix::zeros(5, 7);
         problem.eval(&p, &mut r, Some(&mut j));
-        for k in 0..6 {
+        for k in 0..7 {
             let h = 1e-6;
             let (mut up, mut down) = (p.clone(), p.clone());
             up[k] += h;
@@ -885,6 +1016,34 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_lower_crossover_levels_the_curve_off_and_its_limit_is_the_unbounded_curve() {
+        let unbounded = MasterCurve {
+            alpha: -0.5,
+            beta: 1.5,
+            u0: 20.0,
+            u1: None,
+        };
+        for ln_u in [-6.0, 0.0, 2.0, 3.0, 8.0] {
+            let u: f64 = f64::exp(ln_u);
+            let closed = (1.0 + (20.0 / u).powf(1.5)).powf(0.5 / 1.5);
+            assert!((unbounded.ln_f(ln_u).exp() / closed - 1.0).abs() < 1e-12);
+            let far = MasterCurve {
+                u1: Some(1e-9),
+                ..unbounded
+            };
+            assert!((far.ln_f(ln_u) - unbounded.ln_f(ln_u)).abs() < 1e-9);
+        }
+        let bounded = MasterCurve {
+            u1: Some(2.0),
+            ..unbounded
+        };
+        let level = bounded.small_u_level().unwrap();
+        assert!((level - 10f64.powf(0.5)).abs() < 1e-12);
+        assert!((bounded.ln_f(-30.0).exp() / level - 1.0).abs() < 1e-9);
+        assert!(bounded.ln_f(30.0).abs() < 1e-12);
     }
 
     #[test]

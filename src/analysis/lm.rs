@@ -34,9 +34,32 @@ fn chi2(r: &[f64]) -> f64 {
     r.iter().map(|x| x * x).sum()
 }
 
-/// Minimises the sum of squared residuals from `start` within
-/// `[lower, upper]` (element-wise).
-pub fn minimise<P: Residuals>(problem: &P, start: &[f64], lower: &[f64], upper: &[f64]) -> Minimum {
+/// Minimises the sum of squared residuals within `[lower, upper]`
+/// (element-wise): from each start for at most `scout` iterations, then on
+/// from the lowest to convergence, so that a start in a valley far above
+/// the best is not followed down its whole length.
+pub fn minimise_from<P: Residuals>(
+    problem: &P,
+    starts: &[Vec<f64>],
+    lower: &[f64],
+    upper: &[f64],
+    scout: usize,
+) -> Minimum {
+    let best = starts
+        .iter()
+        .map(|s| minimise_for(problem, s, lower, upper, scout))
+        .min_by(|a, b| a.chi2.total_cmp(&b.chi2))
+        .expect("at least one start");
+    minimise_for(problem, &best.params, lower, upper, MAX_ITERATIONS)
+}
+
+fn minimise_for<P: Residuals>(
+    problem: &P,
+    start: &[f64],
+    lower: &[f64],
+    upper: &[f64],
+    iterations: usize,
+) -> Minimum {
     let k = start.len();
     let m = problem.residual_count();
     let clamp = |p: &mut [f64]| {
@@ -59,7 +82,7 @@ pub fn minimise<P: Residuals>(problem: &P, start: &[f64], lower: &[f64], upper: 
     let mut lambda = 1e-3;
     let mut trial = vec![0.0; k];
     let mut r_trial = vec![0.0; m];
-    for _ in 0..MAX_ITERATIONS {
+    for _ in 0..iterations {
         let jt = jac.transpose();
         let normal = &jt * &jac;
         let gradient = &jt * DVector::from_column_slice(&r);
@@ -72,11 +95,37 @@ pub fn minimise<P: Residuals>(problem: &P, start: &[f64], lower: &[f64], upper: 
                 // parameter without influence) still gets a finite step.
                 damped[(i, i)] += lambda * normal[(i, i)].max(1e-12);
             }
-            let Some(cholesky) = damped.cholesky() else {
+            let Some(cholesky) = damped.clone().cholesky() else {
                 lambda *= 10.0;
                 continue;
             };
-            let step = cholesky.solve(&(-&gradient));
+            let mut step = cholesky.solve(&(-&gradient));
+            // A parameter on its bound that the step pushes further out is
+            // held there and the others solved for without it: clamping
+            // alone leaves a step that mostly moves the held one, and the
+            // fit crawls along the bound.
+            let held: Vec<usize> = (0..k)
+                .filter(|&i| {
+                    (p[i] <= lower[i] && step[i] < 0.0) || (p[i] >= upper[i] && step[i] > 0.0)
+                })
+                .collect();
+            if !held.is_empty() {
+                let mut reduced = damped.clone();
+                let mut g = -&gradient;
+                for &i in &held {
+                    reduced.row_mut(i).fill(0.0);
+                    reduced.column_mut(i).fill(0.0);
+                    reduced[(i, i)] = 1.0;
+                    g[i] = 0.0;
+                }
+                match reduced.cholesky() {
+                    Some(c) => step = c.solve(&g),
+                    None => {
+                        lambda *= 10.0;
+                        continue;
+                    }
+                }
+            }
             for i in 0..k {
                 trial[i] = p[i] + step[i];
             }
@@ -89,7 +138,7 @@ pub fn minimise<P: Residuals>(problem: &P, start: &[f64], lower: &[f64], upper: 
                 p.copy_from_slice(&trial);
                 cost = c;
                 lambda = (lambda / 3.0).max(1e-12);
-                improved = moved && relative > 1e-12 && cost > 1e-28;
+                improved = moved && relative > 1e-10 && cost > 1e-28;
                 break;
             }
             lambda *= 4.0;
@@ -137,11 +186,11 @@ mod tests {
         let x: Vec<f64> = (0..10).map(|i| i as f64 * 0.3).collect();
         let y = x.iter().map(|x| 2.5 * (-0.7 * x).exp()).collect();
         let problem = Decay { x, y };
-        let m = minimise(&problem, &[1.0, 0.1], &[0.0, 0.0], &[10.0, 10.0]);
+        let m = minimise_from(&problem, &[vec![1.0, 0.1]], &[0.0, 0.0], &[10.0, 10.0], 5);
         assert!((m.params[0] - 2.5).abs() < 1e-8, "{:?}", m.params);
         assert!((m.params[1] - 0.7).abs() < 1e-8, "{:?}", m.params);
         // With b held below its true value, the fit ends on the bound.
-        let m = minimise(&problem, &[1.0, 0.1], &[0.0, 0.0], &[10.0, 0.5]);
+        let m = minimise_from(&problem, &[vec![1.0, 0.1]], &[0.0, 0.0], &[10.0, 0.5], 5);
         assert_eq!(m.params[1], 0.5);
     }
 }

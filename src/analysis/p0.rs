@@ -19,6 +19,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use serde::{Deserialize, Serialize};
 
+use super::bootstrap::central_interval;
 use super::beta::{beta_regime, BetaRegime};
 use super::campaign::Num;
 use super::collapse::{self, Collapse, Estimate, Point, COLLAPSE_RESAMPLES};
@@ -672,22 +673,6 @@ fn dynamic_exponent(p0: f64, d: &CollapseRun, s: &CollapseRun) -> DynamicExponen
         points: used.len(),
         note: None,
     }
-}
-
-/// The 16th and 84th percentiles of the finite values (linear between
-/// order statistics), or `None` with fewer than two.
-fn central_interval(values: &[f64]) -> Option<(f64, f64)> {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.len() < 2 {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let at = |q: f64| {
-        let x = q * (v.len() - 1) as f64;
-        let (i, f) = (x.floor() as usize, x.fract());
-        v[i] + f * (v[(i + 1).min(v.len() - 1)] - v[i])
-    };
-    Some((at(0.16), at(0.84)))
 }
 
 fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<LengthRow> {

@@ -25,16 +25,33 @@ pub enum Shape {
     Sharp,
     /// `(1 + 1/u)^(1/2)`: falling like tau of small systems.
     Falling,
-    /// `1 - exp(-u)`: outside the estimator's family.
+    /// `1 - exp(-u)`: an exponential approach to the plateau, in no
+    /// member of the estimator's family.
     Exponential,
+    /// `1 + 2 / (1 + u)`: falling from a finite level, as tau of a small
+    /// system that is large but finite.
+    BoundedFalling,
+    /// `1 + 4 / (1 + u^2)`: falling from a finite level through a sharper
+    /// crossover.
+    SharpBoundedFalling,
+    /// `1 - exp(-u^0.6)`: a stretched-exponential approach to the plateau,
+    /// in no member of the family either.
+    Stretched,
+    /// `0.2 + 0.8 u^2 / (1 + u^2)`: a logistic in `ln u`, rising from a
+    /// finite level.
+    Logistic,
 }
 
 impl Shape {
-    pub const ALL: [Shape; 4] = [
+    pub const ALL: [Shape; 8] = [
         Shape::Saturating,
         Shape::Sharp,
         Shape::Falling,
         Shape::Exponential,
+        Shape::BoundedFalling,
+        Shape::SharpBoundedFalling,
+        Shape::Stretched,
+        Shape::Logistic,
     ];
 
     pub fn f(self, u: f64) -> f64 {
@@ -43,6 +60,10 @@ impl Shape {
             Shape::Sharp => u * u / (1.0 + u * u),
             Shape::Falling => (1.0 + 1.0 / u).sqrt(),
             Shape::Exponential => 1.0 - (-u).exp(),
+            Shape::BoundedFalling => 1.0 + 2.0 / (1.0 + u),
+            Shape::SharpBoundedFalling => 1.0 + 4.0 / (1.0 + u * u),
+            Shape::Stretched => 1.0 - (-u.powf(0.6)).exp(),
+            Shape::Logistic => 0.2 + 0.8 * u * u / (1.0 + u * u),
         }
     }
 
@@ -52,6 +73,10 @@ impl Shape {
             Shape::Sharp => "sharp",
             Shape::Falling => "falling",
             Shape::Exponential => "exponential",
+            Shape::BoundedFalling => "bounded_falling",
+            Shape::SharpBoundedFalling => "sharp_bounded_falling",
+            Shape::Stretched => "stretched",
+            Shape::Logistic => "logistic",
         }
     }
 }
