@@ -890,10 +890,11 @@ pub fn summarise(
 
 /// The collapse of `points` pinned at `reference_v0`, with errors from
 /// refits of resampled data: `replica(r, k)` is the value of `points[k]` in
-/// resample `r` (NaN or non-positive: missing there). Each resample keeps
-/// the data's relative errors as weights and is refitted from the normal
-/// start. Returns the refits too (`None` where one failed), for numbers
-/// derived from several collapses at once.
+/// resample `r` (NaN or non-positive: missing there, and that resample is
+/// left out, as in the power-law fits). Each resample keeps the data's
+/// relative errors as weights and is refitted from the normal start.
+/// Returns the refits too (`None` where one failed or was left out), for
+/// numbers derived from several collapses at once.
 pub fn with_replicas(
     points: &[Point],
     reference_v0: Option<f64>,
@@ -918,7 +919,11 @@ pub fn with_replicas(
                     })
                 })
                 .collect();
-            estimate(&resampled, Some(central.reference_v0)).ok()
+            // A resample that lost a point is a different fit: it is left
+            // out, as the power-law fits leave theirs.
+            (resampled.len() == points.len())
+                .then(|| estimate(&resampled, Some(central.reference_v0)).ok())
+                .flatten()
         })
         .collect();
     let fitted: Vec<Estimate> = refits.iter().flatten().cloned().collect();
@@ -1044,6 +1049,41 @@ mod tests {
         assert!((level - 10f64.powf(0.5)).abs() < 1e-12);
         assert!((bounded.ln_f(-30.0).exp() / level - 1.0).abs() < 1e-9);
         assert!(bounded.ln_f(30.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_resample_that_lost_a_point_is_left_out_of_the_errors() {
+        let master = MasterCurve {
+            alpha: 1.0,
+            beta: 1.0,
+            u0: 1.0,
+            u1: None,
+        };
+        let mut points = Vec::new();
+        for (v0, xi, plateau) in [(0.3, 3.0, 8.0), (0.5, 2.0, 5.0), (0.7, 1.0, 3.0)] {
+            for n in [4usize, 9, 16, 36] {
+                let u = n as f64 / (xi * xi);
+                let value = plateau * master.ln_f(f64::ln(u)).exp();
+                points.push(Point {
+                    v0,
+                    n,
+                    value,
+                    error: 0.02 * value,
+                });
+            }
+        }
+        // Every odd resample has no value for the first point.
+        let (c, refits) = with_replicas(&points, None, 10, |r, k| {
+            if k == 0 && r % 2 == 1 {
+                f64::NAN
+            } else {
+                points[k].value * (1.0 + 0.01 * ((r * 7 + k * 3) % 5) as f64 - 0.02)
+            }
+        });
+        let c = c.unwrap();
+        assert_eq!(c.resamples, 5);
+        assert!(refits.iter().skip(1).step_by(2).all(Option::is_none));
+        assert!(refits.iter().step_by(2).all(Option::is_some));
     }
 
     #[test]
