@@ -165,6 +165,9 @@ pub struct Plan {
     /// last from its equilibration (or the budget, if lower). The grid is the
     /// first round; how far past it the targets go depends on the errors.
     pub target_max_core_hours: Option<f64>,
+    /// What the grid cannot give (a collapse, a power law), and the
+    /// smallest grid that would.
+    pub warnings: Vec<String>,
 }
 
 /// The plan of `jobs` (any list: a campaign's, or one round of seeds) on
@@ -199,9 +202,58 @@ pub fn plan_jobs(jobs: &[JobSpec], model: &CostModel, cores: usize) -> Plan {
         wall_hours: (total / cores as f64).max(longest) / 3600.0,
         longest_job_seconds: longest,
         model: model.clone(),
+        warnings: grid_warnings(&rows),
         statepoints: rows,
         target_max_core_hours: None,
     }
+}
+
+/// Per p0, what the analysis cannot do with these state points: a collapse
+/// needs two v0 or more with two N or more each, and as many points as its
+/// unknowns (a length and a plateau per v0, one length pinned, and the
+/// master curve's three: `2 v0 + 2`), so three N at two v0; a power law in
+/// `v0^2 - vc^2` has three unknowns, so three v0 fit it exactly and four
+/// leave a degree of freedom. A state point of one seed has no error and
+/// counts for neither.
+pub fn grid_warnings(rows: &[PlanRow]) -> Vec<String> {
+    let mut p0s: Vec<f64> = rows.iter().map(|r| r.p0).collect();
+    p0s.sort_by(f64::total_cmp);
+    p0s.dedup();
+    let mut warnings = Vec::new();
+    for p0 in p0s {
+        let usable: Vec<&PlanRow> = rows.iter().filter(|r| r.p0 == p0 && r.seeds >= 2).collect();
+        if usable.is_empty() {
+            warnings.push(format!(
+                "p0 = {p0}: one seed per state point gives no errors, so no collapse and no fit; use seeds = 2 or more (8 for honest errors)"
+            ));
+            continue;
+        }
+        let mut v0s: Vec<f64> = usable.iter().map(|r| r.v0).collect();
+        v0s.sort_by(f64::total_cmp);
+        v0s.dedup();
+        let sizes = |v0: f64| usable.iter().filter(|r| r.v0 == v0).count();
+        let curves: Vec<usize> = v0s.iter().map(|&v| sizes(v)).filter(|&n| n >= 2).collect();
+        let points: usize = curves.iter().sum();
+        if curves.len() < 2 || points < 2 * curves.len() + 2 {
+            let most_n = v0s.iter().map(|&v| sizes(v)).max().unwrap_or(0);
+            warnings.push(format!(
+                "p0 = {p0}: no collapse, so no xi_d, xi_s, nu or z: {} v0 with at most {most_n} N give {points} points for {} unknowns; the smallest grid that collapses is 2 v0 x 3 N (3 v0 x 3 N or more for the lengths to have errors worth reading)",
+                v0s.len(),
+                2 * curves.len().max(2) + 2
+            ));
+        }
+        match v0s.len() {
+            0..=2 => warnings.push(format!(
+                "p0 = {p0}: {} v0: no power law in v0^2 - vc^2 (vc, gamma, delta, nu); it needs 3 v0, and 4 or more for a degree of freedom",
+                v0s.len()
+            )),
+            3 => warnings.push(format!(
+                "p0 = {p0}: 3 v0 fit the power laws in v0^2 - vc^2 exactly, with no degree of freedom to check them; 4 v0 or more leave one"
+            )),
+            _ => {}
+        }
+    }
+    warnings
 }
 
 /// The plan of a campaign's grid (its first round, before any target adds
@@ -318,4 +370,59 @@ fn host_name() -> String {
         .map(|h| h.trim().to_string())
         .or_else(|_| std::env::var("HOSTNAME"))
         .unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid(p0: f64, v0s: &[f64], sizes: &[usize], seeds: usize) -> Vec<PlanRow> {
+        let mut rows = Vec::new();
+        for &v0 in v0s {
+            for &n in sizes {
+                rows.push(PlanRow {
+                    p0,
+                    v0,
+                    n,
+                    seeds,
+                    job_core_seconds: 1.0,
+                    core_seconds: seeds as f64,
+                });
+            }
+        }
+        rows
+    }
+
+    #[test]
+    fn a_grid_too_small_for_a_collapse_or_a_power_law_is_named_with_the_smallest_that_works() {
+        // 2 v0 x 2 N: 4 points for 6 unknowns, and 2 v0 for a power law.
+        let w = grid_warnings(&grid(3.8, &[0.3, 0.4], &[64, 100], 3));
+        assert_eq!(w.len(), 2, "{w:?}");
+        assert!(w[0].contains("no collapse") && w[0].contains("4 points for 6 unknowns"));
+        assert!(w[0].contains("2 v0 x 3 N"));
+        assert!(w[1].contains("no power law") && w[1].contains("4 or more"));
+        // 2 v0 x 3 N collapses; still no power law.
+        let w = grid_warnings(&grid(3.8, &[0.3, 0.4], &[64, 100, 144], 3));
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(w[0].contains("no power law"));
+        // 3 v0: exact power laws, said; 4 v0 x 3 N: nothing to say.
+        let w = grid_warnings(&grid(3.8, &[0.3, 0.4, 0.5], &[64, 100, 144], 3));
+        assert_eq!(w.len(), 1);
+        assert!(w[0].contains("no degree of freedom"));
+        assert!(grid_warnings(&grid(3.8, &[0.3, 0.4, 0.5, 0.6], &[64, 100, 144], 3)).is_empty());
+        // One N everywhere: no collapse at any number of v0.
+        let w = grid_warnings(&grid(3.8, &[0.3, 0.4, 0.5, 0.6], &[256], 3));
+        assert_eq!(w.len(), 1);
+        assert!(w[0].contains("no collapse"));
+        // One seed: nothing has an error.
+        let w = grid_warnings(&grid(3.8, &[0.3, 0.4, 0.5, 0.6], &[64, 100, 144], 1));
+        assert_eq!(w.len(), 1);
+        assert!(w[0].contains("one seed"));
+        // Each p0 on its own.
+        let mut rows = grid(3.8, &[0.3, 0.4, 0.5, 0.6], &[64, 100, 144], 3);
+        rows.extend(grid(3.9, &[0.3], &[64, 100, 144], 3));
+        let w = grid_warnings(&rows);
+        assert_eq!(w.len(), 2, "{w:?}");
+        assert!(w.iter().all(|w| w.starts_with("p0 = 3.9")));
+    }
 }

@@ -86,4 +86,7 @@ fn print(name: &str, plan: &Plan) {
             "the grid is the targets' first round: at most {most:.3} core-hours in all (every state point at max_seeds, or the budget)"
         );
     }
+    for warning in &plan.warnings {
+        println!("warning: {warning}");
+    }
 }
