@@ -68,12 +68,31 @@ pub fn central_interval(values: &[f64]) -> Option<(f64, f64)> {
     Some((at(0.16), at(0.84)))
 }
 
+/// Half the width of [`central_interval`]: a 1-sigma error that a few far
+/// values do not widen (the standard deviation for normal ones).
+pub fn central_half_width(values: &[f64]) -> Option<f64> {
+    central_interval(values).map(|(lo, hi)| 0.5 * (hi - lo))
+}
+
 /// The standard deviation of the finite values within five robust sigmas
 /// (1.4826 median absolute deviations) of their median: for normal
 /// replicas the standard deviation itself, while the few refits that land
 /// in another valley of a fit's cost do not widen it. `None` with fewer
 /// than two.
 pub fn robust_std_dev(values: &[f64]) -> Option<f64> {
+    let (v, kept) = within_reach(values)?;
+    std_dev(if kept.is_empty() { &v } else { &kept })
+}
+
+/// How many finite values lie beyond five robust sigmas of their median.
+pub fn far_replicas(values: &[f64]) -> usize {
+    within_reach(values).map_or(0, |(v, kept)| if kept.is_empty() { 0 } else { v.len() - kept.len() })
+}
+
+/// The finite values, and those within five robust sigmas of their median
+/// (empty when the median absolute deviation is zero); `None` with fewer
+/// than two.
+fn within_reach(values: &[f64]) -> Option<(Vec<f64>, Vec<f64>)> {
     let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
     if v.len() < 2 {
         return None;
@@ -86,11 +105,12 @@ pub fn robust_std_dev(values: &[f64]) -> Option<f64> {
     let median = median_of(&mut v);
     let mut deviations: Vec<f64> = v.iter().map(|x| (x - median).abs()).collect();
     let reach = 5.0 * 1.4826 * median_of(&mut deviations);
-    if reach == 0.0 {
-        return std_dev(&v);
-    }
-    let kept: Vec<f64> = v.into_iter().filter(|x| (x - median).abs() <= reach).collect();
-    std_dev(&kept)
+    let kept: Vec<f64> = if reach == 0.0 {
+        Vec::new()
+    } else {
+        v.iter().copied().filter(|x| (x - median).abs() <= reach).collect()
+    };
+    Some((v, kept))
 }
 
 #[cfg(test)]
@@ -106,6 +126,8 @@ mod tests {
         with_far.extend([40.0, -25.0, f64::NAN]);
         assert_eq!(robust_std_dev(&with_far), std_dev(&normal_values));
         assert!(std_dev(&with_far).unwrap() > 10.0 * robust_std_dev(&with_far).unwrap());
+        assert_eq!(far_replicas(&with_far), 2);
+        assert_eq!(far_replicas(&normal_values), 0);
         assert_eq!(robust_std_dev(&[1.0, 1.0, 1.0]), Some(0.0));
         assert_eq!(robust_std_dev(&[1.0]), None);
     }

@@ -35,9 +35,11 @@
 //! off each curve's local slope at its largest N, others with evenly
 //! spaced lengths), first without the lower crossover, then with it, from
 //! that answer and from the same starts with a level as far from the
-//! plateau as the curves change; the lowest cost is kept. The curve without
-//! a lower crossover is the limit of the one with it, so the second stage
-//! can only improve on the first.
+//! plateau as the curves change (these only where the first misses the
+//! points). The curve without a lower crossover is the limit of the one
+//! with it, so the second stage can only improve on the first; it is kept
+//! where it lowers chi2 by more than 3.84, what one more unknown gives by
+//! chance 5 % of the time.
 //!
 //! `xi` is fixed only up to one overall constant: it is pinned at the
 //! **reference v0**, where `xi = 1`: the largest v0 whose curve changes over
@@ -55,16 +57,17 @@
 //! **Errors** come from refits of resampled data, each from the normal start
 //! (never from the optimum): the caller's resamples (the service resamples
 //! seeds) or, in [`collapse`], a parametric bootstrap about the fitted
-//! curve. Each is the replicas' standard deviation within five robust
-//! sigmas of their median, so that the few refits that land in another
-//! valley of the cost (a master curve of another shape that fits nearly as
-//! well) do not widen it. When `chi2 / dof > 1` they are
+//! curve. Each is the refits' standard deviation within five robust sigmas
+//! of their median, or half their 16-84 % interval where that is wider: one
+//! far refit does not widen it, refits split between valleys of the cost
+//! (master curves of other shapes that fit nearly as well) do, and the
+//! length says so. A resample that lost a point is left out. When `chi2 / dof > 1` they are
 //! scaled by `sqrt(chi2 / dof)`, and the collapse says so.
 
 use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
-use super::bootstrap::{generator, redraw, robust_std_dev};
+use super::bootstrap::{central_half_width, far_replicas, generator, redraw, robust_std_dev};
 use super::flags::Flags;
 use super::lm::{minimise_from, Residuals};
 use nalgebra::DMatrix;
@@ -84,6 +87,10 @@ pub const NOTABLE_SCALE: f64 = 1.5;
 
 /// Iterations each start of a fit is followed before only the best goes on.
 const SCOUT_ITERATIONS: usize = 60;
+
+/// The drop in chi2 a lower crossover must bring to be kept: the 95th
+/// percentile of chi2 with one degree of freedom.
+const LEVEL_CHI2_DROP: f64 = 3.84;
 
 /// The closest the two crossovers of the master curve may come, in `ln u`.
 const MIN_GAP: f64 = 0.05;
@@ -128,6 +135,13 @@ fn softplus(t: f64) -> f64 {
     } else {
         t.exp().ln_1p()
     }
+}
+
+/// Whether `chi2` on `dof` degrees of freedom is beyond what chance gives
+/// with probability `p`.
+fn misses(chi2: f64, dof: usize, p: f64) -> bool {
+    dof > 0
+        && ChiSquared::new(dof as f64).map_or(false, |d| 1.0 - d.cdf(chi2) < p)
 }
 
 /// The logistic function, `d softplus(t) / dt`.
@@ -575,19 +589,26 @@ fn fit_curves(curves: &[Curve], reference: usize, fixed_beta: bool, free_gap: bo
         // And from the normal starts, with a level as far from the plateau
         // as the curves change: the best curve without a level can sit in
         // another valley (a steep fall mimicking a level).
-        let change = curves
-            .iter()
-            .map(|c| (c.y[0] - c.y[c.y.len() - 1]).abs())
-            .fold(0.0, f64::max);
-        for start in starts(curves, bounded) {
-            let alpha = start[bounded.alpha()].abs();
-            let gap = (change / alpha).max(MIN_GAP);
-            for k in [1.0, 2.0] {
-                gap_starts.push(with_gap(&start, bounded, k * gap));
+        // Only where the curve without a level misses the points is one
+        // looked for from scratch too.
+        let dof = points - (unbounded.len() - 1 - fixed_beta as usize);
+        if misses(chosen.1.chi2, dof, 0.05) {
+            let change = curves
+                .iter()
+                .map(|c| (c.y[0] - c.y[c.y.len() - 1]).abs())
+                .fold(0.0, f64::max);
+            for start in starts(curves, bounded) {
+                let alpha = start[bounded.alpha()].abs();
+                let gap = (change / alpha).max(MIN_GAP);
+                for k in [1.0, 2.0] {
+                    gap_starts.push(with_gap(&start, bounded, k * gap));
+                }
             }
         }
         let with_level = fit(bounded, &gap_starts);
-        if with_level.1.chi2 < chosen.1.chi2 {
+        // The level is one more unknown: it is kept only for the drop in
+        // chi2 that one would give by chance 5 % of the time.
+        if with_level.1.chi2 < chosen.1.chi2 - LEVEL_CHI2_DROP {
             chosen = with_level;
         }
     }
@@ -746,6 +767,15 @@ fn houdayer_hartmann(curves: &[Vec<(f64, f64, f64)>]) -> (f64, usize) {
     }
 }
 
+/// The 1-sigma spread of refits: their standard deviation within five
+/// robust sigmas of their median, so that a few far refits do not widen it,
+/// or half their 16-84 % interval where that is wider (the refits split
+/// between valleys of the cost, and the trimmed spread would hide it).
+fn spread(values: &[f64]) -> Option<f64> {
+    let trimmed = robust_std_dev(values)?;
+    Some(central_half_width(values).map_or(trimmed, |h| h.max(trimmed)))
+}
+
 /// The collapse at `central`, with errors from the spread of `replicas`
 /// (refits of resampled data, each from the normal start), and its flags.
 pub fn summarise(
@@ -780,8 +810,7 @@ pub fn summarise(
         1.0
     };
     if central.dof > 0 {
-        let p = 1.0 - ChiSquared::new(central.dof as f64).map_or(0.0, |d| d.cdf(central.chi2));
-        model_misses = p < 1e-3;
+        model_misses = misses(central.chi2, central.dof, 1e-3);
         if model_misses {
             flags.push(format!(
                 "the master curve misses the points: chi2/dof = {:.1} for {} dof",
@@ -837,16 +866,28 @@ pub fn summarise(
             length_flags.push("xi on the bound of its search: the data do not fix it");
         }
         let is_reference = c.v0 == central.reference_v0;
+        for (what, values) in [("xi", &xis), ("plateau", &plateaus)] {
+            let far = far_replicas(values);
+            if far * 10 > values.len() {
+                length_flags.push(format!(
+                    "{what}: {far} of {} refits lie far from the rest (another valley of the fit)",
+                    values.len()
+                ));
+            }
+        }
         lengths.push(Length {
             v0: c.v0,
             xi: ln_xi.exp(),
             xi_err: if is_reference {
                 Some(0.0)
+            } else if central.xi_on_bound[i] {
+                // The search's edge, not the data, stopped it.
+                None
             } else {
-                robust_std_dev(&xis).map(|e| e * error_scale)
+                spread(&xis).map(|e| e * error_scale)
             },
             plateau: ln_plateau.exp(),
-            plateau_err: robust_std_dev(&plateaus).map(|e| e * error_scale),
+            plateau_err: spread(&plateaus).map(|e| e * error_scale),
             flags: length_flags,
         });
     }
@@ -927,7 +968,17 @@ pub fn with_replicas(
         })
         .collect();
     let fitted: Vec<Estimate> = refits.iter().flatten().cloned().collect();
-    (summarise(points, &central, &fitted), refits)
+    let mut summary = summarise(points, &central, &fitted);
+    if let Ok(c) = summary.as_mut() {
+        let lost = resamples - fitted.len();
+        if lost * 10 > resamples {
+            c.flags.push(format!(
+                "errors from {} of {resamples} resamples: the others lost a point (a lower-bound tau, a chi4 peak at the edge) or failed",
+                fitted.len()
+            ));
+        }
+    }
+    (summary, refits)
 }
 
 /// Collapses the points of one `p0` with errors from a parametric bootstrap:
@@ -1082,6 +1133,7 @@ mod tests {
         });
         let c = c.unwrap();
         assert_eq!(c.resamples, 5);
+        assert!(c.flags.has("errors from 5 of 10 resamples"), "{}", c.flags);
         assert!(refits.iter().skip(1).step_by(2).all(Option::is_none));
         assert!(refits.iter().step_by(2).all(Option::is_some));
     }
