@@ -86,7 +86,13 @@ pub fn robust_std_dev(values: &[f64]) -> Option<f64> {
 
 /// How many finite values lie beyond five robust sigmas of their median.
 pub fn far_replicas(values: &[f64]) -> usize {
-    within_reach(values).map_or(0, |(v, kept)| if kept.is_empty() { 0 } else { v.len() - kept.len() })
+    within_reach(values).map_or(0, |(v, kept)| {
+        if kept.is_empty() {
+            0
+        } else {
+            v.len() - kept.len()
+        }
+    })
 }
 
 /// The finite values, and those within five robust sigmas of their median
@@ -108,7 +114,10 @@ fn within_reach(values: &[f64]) -> Option<(Vec<f64>, Vec<f64>)> {
     let kept: Vec<f64> = if reach == 0.0 {
         Vec::new()
     } else {
-        v.iter().copied().filter(|x| (x - median).abs() <= reach).collect()
+        v.iter()
+            .copied()
+            .filter(|x| (x - median).abs() <= reach)
+            .collect()
     };
     Some((v, kept))
 }

@@ -140,8 +140,7 @@ fn softplus(t: f64) -> f64 {
 /// Whether `chi2` on `dof` degrees of freedom is beyond what chance gives
 /// with probability `p`.
 fn misses(chi2: f64, dof: usize, p: f64) -> bool {
-    dof > 0
-        && ChiSquared::new(dof as f64).map_or(false, |d| 1.0 - d.cdf(chi2) < p)
+    dof > 0 && ChiSquared::new(dof as f64).is_ok_and(|d| 1.0 - d.cdf(chi2) < p)
 }
 
 /// The logistic function, `d softplus(t) / dt`.

@@ -19,8 +19,8 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use serde::{Deserialize, Serialize};
 
-use super::bootstrap::central_interval;
 use super::beta::{beta_regime, BetaRegime};
+use super::bootstrap::central_interval;
 use super::campaign::Num;
 use super::collapse::{self, Collapse, Estimate, Point, COLLAPSE_RESAMPLES};
 use super::flags::Flags;

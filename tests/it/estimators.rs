@@ -53,7 +53,10 @@ fn noise_free_data_on_six_sizes_give_the_lengths_and_plateaus_to_one_percent() {
         };
         if let Some(level) = level {
             let fitted = c.master.small_u_level().unwrap();
-            assert!((fitted / level - 1.0).abs() < 0.01, "{shape:?}: level {fitted}");
+            assert!(
+                (fitted / level - 1.0).abs() < 0.01,
+                "{shape:?}: level {fitted}"
+            );
         }
         assert!(
             !c.flags.has("the master curve misses") && !c.flags.has("little overlap"),
