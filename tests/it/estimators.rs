@@ -12,33 +12,8 @@ fn noise_free_data_on_six_sizes_give_the_lengths_and_plateaus_to_one_percent() {
     // Three shapes of the curve without a lower crossover, three that level
     // off at small u (two falling, one rising), which it cannot describe.
     for shape in EXACT {
-        let mut design = Design::standard(shape, 0.02, 6, 0);
-        // Exact values with stated 2 % errors.
-        design.noise = 0.0;
-        let mut rng = generator("exact");
-        let mut data = generate(&design, &mut rng);
-        for p in data.points.iter_mut() {
-            p.error = 0.02 * p.value;
-        }
-        let c = collapse(&data.points, None, "exact").unwrap();
+        let c = exact_collapse(shape, 0.01);
         assert_eq!(c.reference_v0, 0.8);
-        let ratios = design.xi_ratios();
-        for (i, l) in c.points.iter().enumerate() {
-            assert!(
-                (l.xi / ratios[i] - 1.0).abs() < 0.01,
-                "{shape:?} v0 {}: xi {} vs {}",
-                l.v0,
-                l.xi,
-                ratios[i]
-            );
-            assert!(
-                (l.plateau / design.plateau[i] - 1.0).abs() < 0.01,
-                "{shape:?} v0 {}: plateau {} vs {}",
-                l.v0,
-                l.plateau,
-                design.plateau[i]
-            );
-        }
         assert!(
             c.chi2 < 1e-6,
             "{shape:?}: exact data fit exactly, chi2 {}",
@@ -71,6 +46,38 @@ fn noise_free_data_on_six_sizes_give_the_lengths_and_plateaus_to_one_percent() {
     }
 }
 
+/// The collapse of noise-free values of `shape` (the standard design) with
+/// stated 2 % errors, its lengths and plateaus checked against the truth to
+/// the relative `tolerance`.
+fn exact_collapse(shape: Shape, tolerance: f64) -> avmfss::analysis::collapse::Collapse {
+    let mut design = Design::standard(shape, 0.02, 6, 0);
+    design.noise = 0.0;
+    let mut rng = generator("exact");
+    let mut data = generate(&design, &mut rng);
+    for p in data.points.iter_mut() {
+        p.error = 0.02 * p.value;
+    }
+    let c = collapse(&data.points, None, "exact").unwrap();
+    let ratios = design.xi_ratios();
+    for (i, l) in c.points.iter().enumerate() {
+        assert!(
+            (l.xi / ratios[i] - 1.0).abs() < tolerance,
+            "{shape:?} v0 {}: xi {} vs {}",
+            l.v0,
+            l.xi,
+            ratios[i]
+        );
+        assert!(
+            (l.plateau / design.plateau[i] - 1.0).abs() < tolerance,
+            "{shape:?} v0 {}: plateau {} vs {}",
+            l.v0,
+            l.plateau,
+            design.plateau[i]
+        );
+    }
+    c
+}
+
 /// The shapes the master curve describes exactly.
 const EXACT: [Shape; 6] = [
     Shape::Saturating,
@@ -88,31 +95,7 @@ fn approaches_to_the_plateau_outside_every_member_are_followed_to_three_percent(
     // within 3 % (2.6 % and 1.2 % at worst, measured), with the misfit
     // small enough that 2 % errors do not flag it.
     for shape in [Shape::Exponential, Shape::Stretched] {
-        let mut design = Design::standard(shape, 0.02, 6, 0);
-        design.noise = 0.0;
-        let mut rng = generator("exact");
-        let mut data = generate(&design, &mut rng);
-        for p in data.points.iter_mut() {
-            p.error = 0.02 * p.value;
-        }
-        let c = collapse(&data.points, None, "exact").unwrap();
-        let ratios = design.xi_ratios();
-        for (i, l) in c.points.iter().enumerate() {
-            assert!(
-                (l.xi / ratios[i] - 1.0).abs() < 0.03,
-                "{shape:?} v0 {}: xi {} vs {}",
-                l.v0,
-                l.xi,
-                ratios[i]
-            );
-            assert!(
-                (l.plateau / design.plateau[i] - 1.0).abs() < 0.03,
-                "{shape:?} v0 {}: plateau {} vs {}",
-                l.v0,
-                l.plateau,
-                design.plateau[i]
-            );
-        }
+        let c = exact_collapse(shape, 0.03);
         assert!(c.chi2 > 1e-3, "{shape:?}: not exact, chi2 {}", c.chi2);
         assert!(!c.flags.has("the master curve misses"), "{}", c.flags);
     }
