@@ -564,7 +564,10 @@ fn fit_curves(curves: &[Curve], reference: usize, fixed_beta: bool, free_gap: bo
         let best = minimise_from(&problem, starts, &lower, &upper, SCOUT_ITERATIONS);
         (layout, best, lower, upper)
     };
-    let mut chosen = fit(unbounded, &starts(curves, unbounded));
+    // The same starts serve both stages: the layouts differ only in
+    // whether the lower crossover's slot is used.
+    let normal_starts = starts(curves, unbounded);
+    let mut chosen = fit(unbounded, &normal_starts);
     if free_gap {
         // The lower crossover is started from the best curve without one,
         // placed at, below and above the smallest scaled size: the fit can
@@ -596,11 +599,11 @@ fn fit_curves(curves: &[Curve], reference: usize, fixed_beta: bool, free_gap: bo
                 .iter()
                 .map(|c| (c.y[0] - c.y[c.y.len() - 1]).abs())
                 .fold(0.0, f64::max);
-            for start in starts(curves, bounded) {
+            for start in &normal_starts {
                 let alpha = start[bounded.alpha()].abs();
                 let gap = (change / alpha).max(MIN_GAP);
                 for k in [1.0, 2.0] {
-                    gap_starts.push(with_gap(&start, bounded, k * gap));
+                    gap_starts.push(with_gap(start, bounded, k * gap));
                 }
             }
         }
