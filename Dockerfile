@@ -5,13 +5,20 @@
 
 FROM rust:1.95-slim-bookworm AS build
 WORKDIR /src
-# Dependencies first, so that a change to the sources reuses their layer.
+# Dependencies first, so that a change to the sources reuses their layer:
+# the three crates' manifests with empty sources.
 COPY Cargo.toml Cargo.lock build.rs ./
-RUN mkdir -p src migrations && echo 'fn main() {}' > src/main.rs && touch src/lib.rs \
+COPY crates/sim/Cargo.toml crates/sim/
+COPY crates/core/Cargo.toml crates/core/
+RUN mkdir -p src migrations crates/sim/src crates/core/src \
+    && echo 'fn main() {}' > src/main.rs \
+    && touch src/lib.rs crates/sim/src/lib.rs crates/core/src/lib.rs \
     && cargo build --release --locked --bin avmfss || true
+COPY crates crates
 COPY src src
 COPY migrations migrations
-RUN touch src/main.rs src/lib.rs && cargo build --release --locked --bin avmfss
+RUN touch src/main.rs src/lib.rs crates/sim/src/lib.rs crates/core/src/lib.rs \
+    && cargo build --release --locked --bin avmfss
 
 FROM debian:bookworm-slim
 RUN useradd --system --create-home --home-dir /data --shell /usr/sbin/nologin avmfss

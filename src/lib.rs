@@ -1,35 +1,24 @@
 //! avmfss: finite-size-scaling campaigns of the active vertex model.
 //!
-//! `sim` holds the simulator (pure computation); `meshfile` the JSON form
-//! of a mesh used by the command line; `bench` the step benchmark; `cli`
-//! the subcommands that `src/main.rs` dispatches to.
+//! Three crates, one per layer:
+//! - `avmfss-sim` (re-exported as [`sim`]): the simulator, values in and
+//!   values out;
+//! - `avmfss-core` (its modules re-exported here): jobs, campaigns, their
+//!   analysis, figures, plans and the precision targets' decisions, with no
+//!   async and no SQL;
+//! - this crate: the service and the command line. [`store`] holds every
+//!   SQL statement; [`service`] the queue, the live analysis, the events and
+//!   the server that ties them together; [`api`] the REST routes and the
+//!   dashboard; [`pilot`] the pilot processes that pull jobs over HTTP and
+//!   their Slurm launcher; [`cli`] one module per subcommand, its arguments
+//!   beside its body.
 
-// Denied everywhere but `sim::team`, whose three unsafe lines lend a
-// pass's closure to spinning threads (see the SAFETY comments there).
 #![deny(unsafe_code)]
 
-pub mod analysis;
+pub use avmfss_core::{analysis, campaign, figures, job, plan, report, sim, study, targets};
+
 pub mod api;
-pub mod bench;
-pub mod bench_api;
-pub mod campaign;
 pub mod cli;
-pub mod collapse_study;
-pub mod events;
-pub mod figures;
-pub mod job;
-pub mod live;
-pub mod meshfile;
-pub mod offline;
-pub mod plan;
-pub mod protocol;
-pub mod queue;
-pub mod remote;
-pub mod report;
-pub mod runner;
-pub mod sensitivity;
-pub mod server;
-pub mod sim;
+pub mod pilot;
+pub mod service;
 pub mod store;
-pub mod study;
-pub mod targets;

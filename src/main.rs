@@ -35,9 +35,10 @@ enum Command {
     Run(cli::run::RunArgs),
     /// A campaign's predicted core-hours and wall time, before it runs.
     Plan(cli::plan::PlanArgs),
-    /// A pilot worker: leases jobs from a server over HTTP and runs them.
-    Worker(cli::worker::WorkerArgs),
-    /// Pilot workers through Slurm.
+    /// A pilot: leases jobs from a server over HTTP and runs them.
+    #[command(alias = "worker")]
+    Pilot(cli::pilot::PilotArgs),
+    /// Pilots through Slurm.
     Slurm {
         #[command(subcommand)]
         what: cli::slurm::SlurmCommand,
@@ -52,7 +53,7 @@ enum Command {
         #[command(subcommand)]
         what: cli::analyze::AnalyzeCommand,
     },
-    /// Run the HTTP service with a local worker pool.
+    /// Run the HTTP service with its local workers.
     Serve(cli::serve::ServeArgs),
     /// Benchmarks.
     Bench {
@@ -121,7 +122,7 @@ fn run(command: Command) -> Result<()> {
         Command::Forces(args) => cli::mesh::forces(&args),
         Command::Run(args) => cli::run::run(args),
         Command::Plan(args) => cli::plan::run(args),
-        Command::Worker(args) => cli::worker::run(args),
+        Command::Pilot(args) => cli::pilot::run(args),
         Command::Slurm { what } => cli::slurm::run(what),
         Command::Study { what } => cli::study::run(what),
         Command::Analyze { what } => cli::analyze::run(what),

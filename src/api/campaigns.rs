@@ -11,11 +11,11 @@ use serde::{Deserialize, Serialize};
 use crate::campaign::{
     check_job_count, expand, grid_key, run_lengths, CampaignSpec, Limits, Seeds,
 };
-use crate::events::Event;
 use crate::job::FieldError;
-use crate::live::{Analyses, TargetView};
 use crate::plan::{plan_campaign, Correction, CostModel, Plan, Work};
-use crate::store::{CampaignRow, JobCounts, JobRow};
+use crate::service::events::Event;
+use crate::service::live::{Analyses, TargetView};
+use crate::store::{CampaignRow, JobCounts, JobRow, JobState};
 use crate::targets::TargetState;
 
 use super::error::ErrorBody;
@@ -61,11 +61,11 @@ pub struct CampaignView {
 
 impl CampaignView {
     fn new(row: CampaignRow, analyses: &Analyses) -> Self {
-        let snapshot = analyses.peek(row.id);
+        let published = analyses.peek(row.id);
         let mut view = CampaignView::from(row);
-        view.results_analysed = snapshot.as_ref().map(|s| s.results);
-        view.analysis_error = snapshot.as_ref().and_then(|s| s.error.clone());
-        view.target = snapshot.and_then(|s| s.targets.as_deref().cloned());
+        view.results_analysed = published.as_ref().map(|s| s.results);
+        view.analysis_error = published.as_ref().and_then(|s| s.error.clone());
+        view.target = published.and_then(|s| s.targets.as_deref().cloned());
         view.target_state = view.target.as_ref().map(|t| t.state);
         // Seeds may follow the last job: done means the targets add none
         // (and have been looked at), and that the tables hold every
@@ -352,15 +352,13 @@ pub async fn jobs(
 ) -> Result<Json<Vec<JobRow>>, ApiError> {
     let Query(query) =
         query.map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
-    if let Some(s) = &query.state {
-        if !["queued", "running", "done", "failed"].contains(&s.as_str()) {
-            return Err(ApiError::field(
-                StatusCode::BAD_REQUEST,
-                "state",
-                format!("unknown state '{s}'; use queued, running, done or failed"),
-            ));
-        }
-    }
+    let job_state = match &query.state {
+        Some(s) => Some(
+            s.parse::<JobState>()
+                .map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "state", e))?,
+        ),
+        None => None,
+    };
     if query.limit.is_some_and(|l| !(1..=10_000).contains(&l)) {
         return Err(ApiError::field(
             StatusCode::BAD_REQUEST,
@@ -380,12 +378,7 @@ pub async fn jobs(
     Ok(Json(
         state
             .store
-            .campaign_jobs_page(
-                id,
-                query.state.as_deref(),
-                query.after.as_deref(),
-                query.limit,
-            )
+            .campaign_jobs_page(id, job_state, query.after.as_deref(), query.limit)
             .await?,
     ))
 }

@@ -25,8 +25,8 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use crate::campaign::Limits;
-use crate::events::Event;
-use crate::live::Analyses;
+use crate::service::events::Event;
+use crate::service::live::Analyses;
 use crate::store::Store;
 
 pub use error::ApiError;
@@ -36,7 +36,7 @@ pub const BODY_LIMIT: usize = 1 << 20;
 
 /// Largest result a pilot may deliver: a result is a few kB of sums, but a
 /// snapshot adds about 320 bytes a cell (`job::MAX_SNAPSHOT_CELLS` fits).
-pub const RESULT_BODY_LIMIT: usize = crate::protocol::MAX_BODY_BYTES;
+pub const RESULT_BODY_LIMIT: usize = crate::pilot::protocol::MAX_BODY_BYTES;
 
 /// What every handler can reach.
 #[derive(Clone)]
@@ -150,7 +150,7 @@ async fn healthz() -> Json<Health> {
 }
 
 fn panicked(payload: Box<dyn std::any::Any + Send + 'static>) -> Response {
-    let message = crate::live::panic_message(payload);
+    let message = crate::service::live::panic_message(payload);
     tracing::error!("a request handler panicked: {message}");
     axum::response::IntoResponse::into_response(ApiError::internal())
 }
@@ -181,7 +181,7 @@ pub(crate) async fn blocking<T: Send + 'static>(
 /// is decoded, so not about a field it does not know). A request without
 /// the header is of version 1, the previous release's pilots.
 async fn pilot_protocol(request: Request, next: Next) -> Response {
-    use crate::protocol::{OLDEST_PROTOCOL, PROTOCOL_HEADER, PROTOCOL_VERSION};
+    use crate::pilot::protocol::{OLDEST_PROTOCOL, PROTOCOL_HEADER, PROTOCOL_VERSION};
     let pilot_route =
         request.method() == Method::POST && request.uri().path().starts_with("/api/workers/");
     if pilot_route {

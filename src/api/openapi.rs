@@ -15,14 +15,14 @@ use utoipa::{Modify, OpenApi};
 #[openapi(
     info(
         title = "avmfss",
-        description = "Finite-size-scaling campaigns of the active vertex model: submit campaigns, pull the analysis tables, run pilot workers."
+        description = "Finite-size-scaling campaigns of the active vertex model: submit campaigns, pull the analysis tables, run pilots."
     ),
     modifiers(&Bearer),
     tags(
         (name = "campaigns", description = "submit, watch, extend and cancel campaigns"),
         (name = "tables", description = "the analysis of a campaign, as JSON or CSV"),
         (name = "events", description = "live events"),
-        (name = "workers", description = "the pilot protocol (`avmfss worker`)"),
+        (name = "workers", description = "the lease routes of the pilot protocol (`avmfss pilot`)"),
         (name = "dashboard", description = "the browser pages"),
         (name = "service", description = "health and this document"),
     )

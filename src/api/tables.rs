@@ -82,12 +82,12 @@ async fn served(
     kind: Kind,
     make: impl FnOnce(&CampaignAnalysis) -> Result<Vec<u8>, ApiError> + Send + 'static,
 ) -> Result<Response, ApiError> {
-    let snapshot = state.analyses.snapshot(id).await?;
+    let published = state.analyses.published(id).await?;
     let key = format!("{table}.{}", kind.name());
     let bytes = blocking(move || {
-        snapshot
+        published
             .serialised
-            .get_or_make(key, || make(&snapshot.analysis))
+            .get_or_make(key, || make(&published.analysis))
     })
     .await??;
     Ok(([(header::CONTENT_TYPE, kind.content_type())], bytes).into_response())

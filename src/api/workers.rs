@@ -1,6 +1,6 @@
 //! Routes for remote (pilot) workers: lease, heartbeat, result, fail and
 //! checkpoint, with
-//! the wire types of `crate::protocol`. The same lease rules as the local
+//! the wire types of `crate::pilot::protocol`. The same lease rules as the local
 //! pool: a result counts once, with a token issued for its job.
 
 use axum::extract::State;
@@ -8,13 +8,14 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 
-use crate::events::Event;
 use crate::job::checkpoint::{remove_spent, Checkpoint, Kept};
 use crate::job::identity::job_hash;
 use crate::job::JobSpec;
-use crate::protocol::{
+use crate::pilot::protocol::{
     Accepted, Delivery, Failure, Heartbeat, Lease, LeaseRequest, Paused, Recorded, Renewed,
 };
+use crate::service::events::Event;
+use crate::store::JobState;
 
 use super::error::ErrorBody;
 use super::extract::{decode, JsonBody, RawBody};
@@ -108,7 +109,7 @@ pub async fn heartbeat(
             ok: true,
             lease_secs: state.lease_secs,
         }))
-    } else if state.store.job_state(&beat.hash).await?.as_deref() == Some("done") {
+    } else if state.store.job_state(&beat.hash).await? == Some(JobState::Done) {
         // Another copy was accepted: the worker may stop its run.
         Err(ApiError::field(
             StatusCode::GONE,
@@ -202,20 +203,18 @@ pub async fn result(
                 checkpoints_kept,
             }))
         }
-        None => Err(
-            match state.store.job_state(&delivery.hash).await?.as_deref() {
-                Some("done") => ApiError::field(
-                    StatusCode::CONFLICT,
-                    "hash",
-                    "the job is done already (another copy of its result was accepted first)",
-                ),
-                _ => ApiError::field(
-                    StatusCode::CONFLICT,
-                    "token",
-                    "this token was never issued for this job; lease it first",
-                ),
-            },
-        ),
+        None => Err(match state.store.job_state(&delivery.hash).await? {
+            Some(JobState::Done) => ApiError::field(
+                StatusCode::CONFLICT,
+                "hash",
+                "the job is done already (another copy of its result was accepted first)",
+            ),
+            _ => ApiError::field(
+                StatusCode::CONFLICT,
+                "token",
+                "this token was never issued for this job; lease it first",
+            ),
+        }),
     }
 }
 

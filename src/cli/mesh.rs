@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use anyhow::{ensure, Context, Result};
 
 use crate::figures::monolayer::{self, Colour, Panel};
-use crate::meshfile::MeshFile;
 use crate::sim::forces::{elastic_forces, energy, ForceScratch};
+use crate::sim::meshfile::MeshFile;
 use crate::sim::snapshot::snapshot;
 use crate::sim::{initial_mesh, Dynamics, JobStreams, Simulation};
 

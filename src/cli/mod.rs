@@ -5,13 +5,13 @@
 pub mod analyze;
 pub mod bench;
 pub mod mesh;
+pub mod pilot;
 pub mod plan;
 pub mod run;
 pub mod serve;
 pub mod simulate;
 pub mod slurm;
 pub mod study;
-pub mod worker;
 
 use clap::ValueEnum;
 
@@ -67,8 +67,8 @@ pub struct PoolArgs {
 }
 
 impl PoolArgs {
-    pub fn pool(self) -> crate::runner::Pool {
-        crate::runner::Pool {
+    pub fn pool(self) -> crate::cli::run::runner::Pool {
+        crate::cli::run::runner::Pool {
             db: self.db,
             workers: self.workers.unwrap_or_else(cores),
             addr: self.addr,

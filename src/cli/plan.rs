@@ -17,7 +17,7 @@ pub struct PlanArgs {
     /// Slurm nodes the pilots run on (with --cpus-per-node).
     #[arg(long, requires = "cpus_per_node")]
     slurm_nodes: Option<usize>,
-    /// Cores per Slurm node (one pilot worker each).
+    /// Cores per Slurm node (one pilot each).
     #[arg(long, requires = "slurm_nodes")]
     cpus_per_node: Option<usize>,
     /// Measure the cost model again instead of reading its cache.

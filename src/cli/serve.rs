@@ -6,8 +6,8 @@ use anyhow::{ensure, Result};
 
 use super::{cores, init_logging};
 use crate::campaign::Limits;
-use crate::queue::QueueConfig;
-use crate::server::{serve, signal, ServeConfig};
+use crate::service::queue::QueueConfig;
+use crate::service::server::{serve, signal, ServeConfig};
 
 #[derive(clap::Args)]
 pub struct ServeArgs {

@@ -1,4 +1,4 @@
-//! `avmfss slurm`: pilot workers through Slurm.
+//! `avmfss slurm`: pilots through Slurm.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -6,7 +6,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Subcommand;
 
-use crate::remote::slurm;
+use crate::pilot::slurm;
 
 #[derive(Subcommand)]
 pub enum SlurmCommand {
@@ -24,8 +24,8 @@ pub struct SubmitArgs {
     #[arg(long)]
     server: String,
     /// Pilots (array tasks).
-    #[arg(long)]
-    workers: usize,
+    #[arg(long, alias = "workers")]
+    pilots: usize,
     #[arg(long)]
     partition: Option<String>,
     /// The time limit of each pilot.
@@ -58,7 +58,7 @@ fn submit(args: SubmitArgs) -> Result<()> {
     std::fs::create_dir_all(&workdir)?;
     let config = slurm::SubmitConfig {
         server: args.server,
-        workers: args.workers,
+        pilots: args.pilots,
         partition: args.partition,
         time: args.time,
         cpus_per_task: args.cpus_per_task,
@@ -72,7 +72,7 @@ fn submit(args: SubmitArgs) -> Result<()> {
         let (id, path) = slurm::submit(&config, args.token.as_deref())?;
         println!(
             "submitted Slurm job {id}: {} pilots ({})",
-            args.workers,
+            args.pilots,
             path.display()
         );
     }

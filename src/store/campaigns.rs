@@ -8,7 +8,7 @@ use sqlx::{FromRow, QueryBuilder, Row, Sqlite};
 use crate::campaign::{CampaignSpec, ExpandedJob};
 use crate::job::identity::{canonical_hash, hash_text};
 
-use super::Store;
+use super::{JobState, Store};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -68,7 +68,7 @@ pub struct JobRow {
     #[serde(rename = "N")]
     pub n: i64,
     pub seed: i64,
-    pub state: String,
+    pub state: JobState,
     pub attempts: i64,
     pub error: Option<String>,
     pub wall_seconds: Option<f64>,
@@ -81,6 +81,14 @@ pub struct JobRow {
     pub t_run: Option<f64>,
     /// The job whose shorter run this one continues, if any.
     pub extends: Option<String>,
+}
+
+/// One seed's job at a state point.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SeedJob {
+    pub hash: String,
+    pub seed: u64,
+    pub state: JobState,
 }
 
 /// A job that failed for good: its state point, seed and error.
@@ -300,7 +308,7 @@ impl Store {
     pub async fn campaign_jobs(
         &self,
         id: i64,
-        state: Option<&str>,
+        state: Option<JobState>,
     ) -> Result<Vec<JobRow>, StoreError> {
         self.campaign_jobs_page(id, state, None, None).await
     }
@@ -311,7 +319,7 @@ impl Store {
     pub async fn campaign_jobs_page(
         &self,
         id: i64,
-        state: Option<&str>,
+        state: Option<JobState>,
         after: Option<&str>,
         limit: Option<i64>,
     ) -> Result<Vec<JobRow>, StoreError> {
@@ -329,7 +337,7 @@ impl Store {
              LIMIT COALESCE(?4, -1)",
         )
         .bind(id)
-        .bind(state)
+        .bind(state.map(JobState::as_str))
         .bind(after)
         .bind(limit)
         .fetch_all(&self.reader)
@@ -436,12 +444,8 @@ impl Store {
     }
 
     /// The jobs of one of the campaign's state points (by its template's
-    /// text): `(hash, seed, state)`, by seed.
-    pub async fn jobs_of(
-        &self,
-        id: i64,
-        template: &str,
-    ) -> Result<Vec<(String, u64, String)>, StoreError> {
+    /// text), by seed.
+    pub async fn jobs_of(&self, id: i64, template: &str) -> Result<Vec<SeedJob>, StoreError> {
         let rows = sqlx::query(
             "SELECT j.hash, j.seed, j.state FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
              JOIN job_templates t ON t.id = j.template_id
@@ -453,12 +457,10 @@ impl Store {
         .await?;
         Ok(rows
             .iter()
-            .map(|r| {
-                (
-                    r.get("hash"),
-                    r.get::<i64, _>("seed") as u64,
-                    r.get("state"),
-                )
+            .map(|r| SeedJob {
+                hash: r.get("hash"),
+                seed: r.get::<i64, _>("seed") as u64,
+                state: r.get("state"),
             })
             .collect())
     }

@@ -11,7 +11,7 @@ use sqlx::Row;
 
 use crate::job::identity::spec_from_template;
 
-use super::{Store, StoreError};
+use super::{JobState, Store, StoreError};
 
 /// A job handed to a worker.
 #[derive(Clone, Debug)]
@@ -213,8 +213,8 @@ impl Store {
         }))
     }
 
-    /// The job's state (`queued`, `running`, `done`, `failed`), if it exists.
-    pub async fn job_state(&self, hash: &str) -> Result<Option<String>, StoreError> {
+    /// The job's state, if it exists.
+    pub async fn job_state(&self, hash: &str) -> Result<Option<JobState>, StoreError> {
         Ok(sqlx::query("SELECT state FROM jobs WHERE hash = ?")
             .bind(hash)
             .fetch_optional(&self.reader)

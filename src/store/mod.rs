@@ -20,10 +20,59 @@ use sqlx::sqlite::{
 };
 
 pub use campaigns::{
-    CampaignRow, FailedJob, JobCounts, JobRow, StatePointCost, StoreError, StoredResult,
+    CampaignRow, FailedJob, JobCounts, JobRow, SeedJob, StatePointCost, StoreError, StoredResult,
     TargetDecision,
 };
 pub use jobs::{ActiveWorker, Claimed, FinishedJob};
+
+/// Where a job stands: the four values of the `state` column.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    sqlx::Type,
+    utoipa::ToSchema,
+)]
+#[serde(rename_all = "lowercase")]
+#[sqlx(rename_all = "lowercase")]
+pub enum JobState {
+    /// Waiting for a worker or a pilot.
+    Queued,
+    /// Leased: a worker or a pilot runs it.
+    Running,
+    /// Its result is stored.
+    Done,
+    /// Failed for good: its attempts are spent.
+    Failed,
+}
+
+impl JobState {
+    pub const ALL: [JobState; 4] = [Self::Queued, Self::Running, Self::Done, Self::Failed];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Queued => "queued",
+            Self::Running => "running",
+            Self::Done => "done",
+            Self::Failed => "failed",
+        }
+    }
+}
+
+impl FromStr for JobState {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|state| state.as_str() == s)
+            .ok_or_else(|| format!("unknown state '{s}'; use queued, running, done or failed"))
+    }
+}
 
 /// How long a connection waits for a lock held by another process.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(30);

@@ -1,9 +1,9 @@
 //! What accuracy costs: the integrators' orders, and the study's table.
 
 use avmfss::sim::{Dynamics, Integrator, Simulation, T1Rule};
-use avmfss::study::{accuracy_study, StudyConfig};
+use avmfss::study::accuracy::{accuracy_study, StudyConfig};
 
-use crate::helpers::simulation;
+use crate::support::sim::simulation;
 
 /// Positions after `time` from the same start, with no noise and no T1s.
 fn positions_after(

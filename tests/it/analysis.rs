@@ -74,7 +74,8 @@ fn chi4_estimator_matches_the_variance_of_per_sample_values() {
             sums.sum_fs2[l] += v * v;
         }
     }
-    let (fs, chi4, _) = pooled_curves(&sums, n_alpha);
+    let pooled = pooled_curves(&sums, n_alpha);
+    let (fs, chi4) = (pooled.fs, pooled.chi4);
     for (l, values) in samples.iter().enumerate() {
         let m = values.iter().sum::<f64>() / values.len() as f64;
         let var = values.iter().map(|v| (v - m).powi(2)).sum::<f64>() / values.len() as f64;

@@ -5,10 +5,9 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use crate::server::{scratch_dir, Server};
+use crate::support::{scratch_dir, Server};
 
-/// CI (CI=true) always runs the browser test; elsewhere it runs when
-/// chromium and the npm packages are installed (`.ci/run` shows how).
+/// What the browser test needs beyond the build.
 fn browser_available() -> Result<(), String> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     if !std::path::Path::new("/usr/bin/chromium").exists() {
@@ -23,14 +22,14 @@ fn browser_available() -> Result<(), String> {
     Ok(())
 }
 
+/// Ignored by the plain test command, so that a machine without chromium
+/// reports it as not run rather than passed; `.ci/run` runs it with
+/// `--ignored`, and then a missing browser fails it.
 #[test]
+#[ignore = "needs Debian's chromium and tests/browser's npm packages; run with --ignored"]
 fn the_dashboard_shows_a_campaign_finish_live_with_plotted_data() {
-    let required =
-        std::env::var("CI").is_ok_and(|v| v == "true") || std::env::var("AVMFSS_BROWSER").is_ok();
     if let Err(why) = browser_available() {
-        assert!(!required, "the browser test must run here: {why}");
-        eprintln!("skipped: {why}");
-        return;
+        panic!("the browser test cannot run here: {why}");
     }
     let dir = scratch_dir("browser");
     let server = Server::start(&dir.join("a.db"), &["--workers", "2"]);

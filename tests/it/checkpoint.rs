@@ -9,7 +9,7 @@ use avmfss::job::checkpoint::Checkpoint;
 use avmfss::job::{run_job, run_job_with, Control, Finished, JobResult, JobSpec};
 use avmfss::sim::Integrator;
 
-use crate::server::{scratch_dir, strip_wall};
+use crate::support::{scratch_dir, strip_wall};
 
 /// Every effect on: propulsion with rotational diffusion, thermal noise,
 /// line tension, T1s; every observable and a snapshot.

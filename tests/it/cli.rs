@@ -2,9 +2,9 @@
 
 use std::process::Command;
 
-use avmfss::meshfile::MeshFile;
+use avmfss::sim::meshfile::MeshFile;
 
-use crate::helpers::{finite_difference_forces, max_relative_difference};
+use crate::support::sim::{finite_difference_forces, max_relative_difference};
 
 fn avmfss(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_avmfss"))
@@ -15,7 +15,7 @@ fn avmfss(args: &[&str]) -> std::process::Output {
 
 #[test]
 fn mesh_then_forces_gives_the_gradient_of_the_energy() {
-    let dir = crate::server::scratch_dir("cli");
+    let dir = crate::support::scratch_dir("cli");
     let path = dir.join("mesh.json");
     let out = avmfss(&[
         "mesh",
@@ -76,7 +76,7 @@ fn mesh_then_forces_gives_the_gradient_of_the_energy() {
 
 #[test]
 fn invalid_arguments_exit_nonzero_with_one_line() {
-    let dir = crate::server::scratch_dir("cli");
+    let dir = crate::support::scratch_dir("cli");
     let out_path = dir.join("x.json");
     let out_arg = out_path.to_str().unwrap();
     let bad = dir.join("bad.csv");
@@ -162,7 +162,7 @@ fn invalid_arguments_exit_nonzero_with_one_line() {
 
 #[test]
 fn forces_rejects_a_file_that_is_not_a_tiling() {
-    let dir = crate::server::scratch_dir("cli");
+    let dir = crate::support::scratch_dir("cli");
     let path = dir.join("bad.json");
     std::fs::write(
         &path,
@@ -225,7 +225,7 @@ const SIMULATE_FLAGS: [&str; 15] = [
 
 #[test]
 fn simulate_from_flags_and_from_a_file_agree() {
-    let dir = crate::server::scratch_dir("cli");
+    let dir = crate::support::scratch_dir("cli");
     let job = dir.join("job.json");
     std::fs::write(
         &job,

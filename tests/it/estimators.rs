@@ -3,7 +3,7 @@
 //! data that do not collapse.
 
 use avmfss::analysis::bootstrap::{generator, normal};
-use avmfss::analysis::collapse::{collapse, Point};
+use avmfss::analysis::collapse::{collapse, CurvePoint};
 use avmfss::analysis::powerlaw::{fit, FitPoint};
 use avmfss::analysis::synthetic::{generate, study, Design, Shape};
 
@@ -173,7 +173,7 @@ fn curves_without_a_common_master_curve_are_flagged() {
     let mut rng = generator("mixed");
     let a = generate(&design, &mut rng);
     let b = generate(&other, &mut rng);
-    let points: Vec<Point> = a
+    let points: Vec<CurvePoint> = a
         .points
         .iter()
         .zip(&b.points)

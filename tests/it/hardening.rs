@@ -4,17 +4,17 @@
 
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{mpsc, Arc};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use avmfss::job::{run_job, JobResult, JobSpec};
-use avmfss::live::AnalysisHook;
-use avmfss::server::{start, ServeConfig};
+use avmfss::service::live::AnalysisHook;
+use avmfss::service::server::ServeConfig;
 use avmfss::store::Store;
 use serde_json::{json, Value};
 
-use crate::server::{
-    block_on, scratch_dir, stored_results, strip_wall, wait_until, Scratch, Server,
+use crate::support::{
+    block_on, scratch_dir, stored_results, strip_wall, wait_until, InProcess, Scratch, Server,
 };
 
 fn tiny_campaign(name: &str, seeds: Value) -> String {
@@ -215,45 +215,6 @@ fn malformed_results_are_refused_by_field_and_the_tables_still_refresh() {
     );
 }
 
-/// A server in this process (for what only a library caller can set, like
-/// the analysis hook), on its own runtime thread.
-struct InProcess {
-    base: String,
-    stop: Option<mpsc::Sender<()>>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl InProcess {
-    fn start(config: ServeConfig) -> InProcess {
-        let (addr_tx, addr_rx) = mpsc::channel();
-        let (stop_tx, stop_rx) = mpsc::channel::<()>();
-        let thread = std::thread::spawn(move || {
-            let runtime = tokio::runtime::Runtime::new().unwrap();
-            runtime.block_on(async move {
-                let running = start(config, false).await.unwrap();
-                addr_tx.send(running.addr).unwrap();
-                let _ = tokio::task::spawn_blocking(move || stop_rx.recv()).await;
-                running.stop().await.unwrap();
-            });
-        });
-        let addr = addr_rx.recv_timeout(Duration::from_secs(30)).unwrap();
-        InProcess {
-            base: format!("http://{addr}"),
-            stop: Some(stop_tx),
-            thread: Some(thread),
-        }
-    }
-}
-
-impl Drop for InProcess {
-    fn drop(&mut self) {
-        drop(self.stop.take());
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
 /// A server without workers whose analysis panics, once, on the first
 /// batch that holds seed 1 (while the flag is armed); with its folder,
 /// which goes when dropped.
@@ -276,7 +237,7 @@ fn a_campaign_whose_last_result_breaks_the_analysis_is_done_with_the_error_shown
     // Done waits for the tables to hold every result; a failed analysis
     // never will, and must not keep the campaign running for ever.
     let (server, _armed, _dir) = server_whose_analysis_panics_at_seed_1("panic-last");
-    let client = Server::client(&server.base);
+    let client = server.client();
     let (status, body) = client.post("/api/campaigns", &tiny_campaign("panic-last", json!(2)));
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();
@@ -296,7 +257,7 @@ fn a_campaign_whose_last_result_breaks_the_analysis_is_done_with_the_error_shown
 #[test]
 fn a_panic_in_the_analysis_is_shown_and_the_last_tables_stay_served() {
     let (server, armed, _dir) = server_whose_analysis_panics_at_seed_1("panic");
-    let client = Server::client(&server.base);
+    let client = server.client();
 
     let (status, body) = client.post("/api/campaigns", &tiny_campaign("panic", json!(3)));
     assert_eq!(status, 201);
@@ -517,30 +478,6 @@ fn event_streams_beyond_the_limit_get_a_503() {
         open(3).status().as_u16() == 200
     });
     drop(second);
-}
-
-#[test]
-fn every_pilot_route_and_every_change_needs_the_token() {
-    let dir = scratch_dir("token-routes");
-    let server = Server::start(&dir.join("a.db"), &["--workers", "0", "--token", "s3cret"]);
-    let routes = [
-        "/api/campaigns",
-        "/api/campaigns/1/extend",
-        "/api/campaigns/1/cancel",
-        "/api/workers/lease",
-        "/api/workers/heartbeat",
-        "/api/workers/result",
-        "/api/workers/fail",
-    ];
-    for route in routes {
-        for token in [None, Some("s3cre"), Some("s3cret!"), Some("S3CRET")] {
-            let (status, body) = server.post_with(route, "{}", token);
-            assert_eq!(status, 401, "{route} with {token:?}: {body}");
-            assert_eq!(body["field"], "authorization");
-        }
-        let (status, _) = server.post_with(route, "{}", Some("s3cret"));
-        assert_ne!(status, 401, "{route} with the token");
-    }
 }
 
 #[test]

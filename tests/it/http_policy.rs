@@ -1,6 +1,6 @@
 //! One policy for every JSON body and every campaign id, whatever the route.
 
-use crate::server::{scratch_dir, Server};
+use crate::support::{scratch_dir, Server};
 
 #[test]
 fn every_body_route_answers_bad_json_the_same_way() {

@@ -1,9 +1,9 @@
 //! Leases on the real SQLite store: expiry, late results, exactly-once results.
 
 use avmfss::campaign::{expand, parse_json, Limits};
-use avmfss::store::{Clock, Store};
+use avmfss::store::{Clock, JobState, Store};
 
-use crate::server::{block_on, scratch_dir};
+use crate::support::{block_on, scratch_dir};
 
 #[test]
 fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
@@ -76,7 +76,7 @@ fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
             .await
             .unwrap());
         let jobs = store.campaign_jobs(1, None).await.unwrap();
-        assert_eq!((jobs[0].state.as_str(), jobs[0].attempts), ("done", 2));
+        assert_eq!((jobs[0].state, jobs[0].attempts), (JobState::Done, 2));
         assert_eq!(jobs[0].done_by.as_deref(), Some("worker-a (late)"));
         assert_eq!(store.campaign_results(1).await.unwrap().len(), 1);
     });
@@ -107,7 +107,10 @@ fn failures_are_retried_then_kept_with_their_message() {
             store.claim("w", 10.0).await.unwrap().is_none(),
             "a failed job is not retried past the limit"
         );
-        let failed = store.campaign_jobs(1, Some("failed")).await.unwrap();
+        let failed = store
+            .campaign_jobs(1, Some(JobState::Failed))
+            .await
+            .unwrap();
         assert_eq!(failed.len(), 1);
         assert_eq!(failed[0].error.as_deref(), Some("boom 2"));
     });
@@ -131,11 +134,11 @@ fn a_restart_returns_dead_local_leases_and_fails_a_job_that_keeps_killing_the_se
         assert_eq!(store.start_instance("new1", 2).await.unwrap(), 1);
         let state = |rows: &[avmfss::store::JobRow], hash: &str| {
             let j = rows.iter().find(|j| j.hash == hash).unwrap();
-            (j.state.clone(), j.attempts)
+            (j.state, j.attempts)
         };
         let rows = store.campaign_jobs(1, None).await.unwrap();
-        assert_eq!(state(&rows, &local.hash), ("queued".into(), 0));
-        assert_eq!(state(&rows, &remote.hash), ("running".into(), 1));
+        assert_eq!(state(&rows, &local.hash), (JobState::Queued, 0));
+        assert_eq!(state(&rows, &remote.hash), (JobState::Running, 1));
         // The same job running when the server dies a second time: failed,
         // with the reason.
         let again = store.claim("local-new1-0", 600.0).await.unwrap().unwrap();
@@ -143,7 +146,7 @@ fn a_restart_returns_dead_local_leases_and_fails_a_job_that_keeps_killing_the_se
         assert_eq!(store.start_instance("new2", 2).await.unwrap(), 1);
         let rows = store.campaign_jobs(1, None).await.unwrap();
         let job = rows.iter().find(|j| j.hash == local.hash).unwrap();
-        assert_eq!(job.state, "failed");
+        assert_eq!(job.state, JobState::Failed);
         assert!(
             job.error
                 .as_deref()
@@ -151,7 +154,7 @@ fn a_restart_returns_dead_local_leases_and_fails_a_job_that_keeps_killing_the_se
                 .contains("died while running this job 2 times"),
             "{job:?}"
         );
-        assert_eq!(state(&rows, &remote.hash), ("running".into(), 1));
+        assert_eq!(state(&rows, &remote.hash), (JobState::Running, 1));
     });
 }
 
@@ -169,7 +172,7 @@ fn a_long_job_that_outlives_unrelated_server_deaths_is_not_blamed_for_them() {
         .unwrap();
         let jobs = expand(&spec, &Limits::default()).unwrap();
         store.create_campaign(&spec, &jobs).await.unwrap();
-        let state = || async { store.campaign_jobs(1, None).await.unwrap()[0].state.clone() };
+        let state = || async { store.campaign_jobs(1, None).await.unwrap()[0].state };
         // Runs `secs` (heart-beating every 10 s), then the server dies.
         let run = |instance: &'static str, secs: f64| {
             let (store, clock) = (store.clone(), clock.clone());
@@ -195,9 +198,13 @@ fn a_long_job_that_outlives_unrelated_server_deaths_is_not_blamed_for_them() {
         run("a", 100.0).await;
         run("b", 200.0).await;
         run("c", 50.0).await;
-        assert_eq!(state().await, "queued", "two deaths count, not three");
+        assert_eq!(
+            state().await,
+            JobState::Queued,
+            "two deaths count, not three"
+        );
         // A job that dies at the same point every time is still caught.
         run("d", 50.0).await;
-        assert_eq!(state().await, "failed");
+        assert_eq!(state().await, JobState::Failed);
     });
 }

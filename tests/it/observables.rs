@@ -5,7 +5,7 @@ use avmfss::sim::geometry::Vec2;
 use avmfss::sim::observe::{Centre, Displacement, Drift, LagSums, Sampler, SamplingPlan};
 use avmfss::sim::{CellType, Mesh};
 
-use crate::helpers::simulation;
+use crate::support::sim::simulation;
 
 fn plan(lags: Vec<u64>, samples_per_origin: u64) -> SamplingPlan {
     SamplingPlan {

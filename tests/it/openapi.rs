@@ -3,7 +3,7 @@
 
 use std::collections::BTreeSet;
 
-use crate::server::{scratch_dir, Server};
+use crate::support::{scratch_dir, Server};
 
 /// The paths of the router's table, read from its `Debug` form (axum
 /// prints the table; nothing else in it is a quoted string starting `/`).

@@ -3,9 +3,9 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use avmfss::store::Store;
+use avmfss::store::{JobState, Store};
 
-use crate::server::{block_on, scratch_dir};
+use crate::support::{block_on, scratch_dir};
 
 const TINY: &str = r#"
 name = "tiny"
@@ -88,7 +88,7 @@ fn run_writes_tables_and_figures() {
     let csv = std::fs::read_to_string(out.join("statepoints.csv")).unwrap();
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    for column in crate::helpers::STATEPOINT_COLUMNS {
+    for column in crate::support::sim::STATEPOINT_COLUMNS {
         assert!(
             header.contains(&column),
             "statepoints.csv lacks {column}: {header:?}"
@@ -138,7 +138,7 @@ fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
         let jobs = block_on(async {
             match Store::open(&db).await {
                 Ok(store) => store
-                    .campaign_jobs(1, Some("done"))
+                    .campaign_jobs(1, Some(JobState::Done))
                     .await
                     .unwrap_or_default(),
                 Err(_) => Vec::new(),
@@ -176,7 +176,7 @@ fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
             .unwrap()
     });
     assert_eq!(jobs.len(), 8);
-    assert!(jobs.iter().all(|j| j.state == "done"));
+    assert!(jobs.iter().all(|j| j.state == JobState::Done));
     for hash in &done_before {
         let job = jobs.iter().find(|j| &j.hash == hash).unwrap();
         assert_eq!(

@@ -3,9 +3,9 @@
 use std::time::Duration;
 
 use avmfss::job::{run_job, JobResult, JobSpec};
-use avmfss::store::Store;
+use avmfss::store::{JobState, Store};
 
-use crate::server::{block_on, scratch_dir, stored_results, strip_wall, wait_until, Server};
+use crate::support::{block_on, scratch_dir, stored_results, strip_wall, wait_until, Server};
 
 fn small_campaign(name: &str, seeds: u64) -> String {
     serde_json::json!({
@@ -307,7 +307,7 @@ fn bad_input_gets_a_4xx_that_names_the_field_and_the_server_keeps_answering() {
 }
 
 #[test]
-fn a_token_guards_every_change_but_not_the_reads() {
+fn a_token_guards_every_change_and_every_pilot_route_but_not_the_reads() {
     let dir = scratch_dir("token");
     let server = Server::start(&dir.join("a.db"), &["--workers", "0", "--token", "s3cret"]);
     let (status, answer) = server.post("/api/campaigns", &small_campaign("t", 1));
@@ -318,8 +318,26 @@ fn a_token_guards_every_change_but_not_the_reads() {
         server.post_with("/api/campaigns", &small_campaign("t", 1), Some("s3cret"));
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();
-    let (status, _) = server.post(&format!("/api/campaigns/{id}/cancel"), "");
-    assert_eq!(status, 401);
+    // Every change and every pilot route: no token, or a near miss, is a
+    // 401 that names the header; the token itself passes the guard.
+    let routes = [
+        "/api/campaigns".to_string(),
+        format!("/api/campaigns/{id}/extend"),
+        format!("/api/campaigns/{id}/cancel"),
+        "/api/workers/lease".to_string(),
+        "/api/workers/heartbeat".to_string(),
+        "/api/workers/result".to_string(),
+        "/api/workers/fail".to_string(),
+    ];
+    for route in &routes {
+        for token in [None, Some("s3cre"), Some("s3cret!"), Some("S3CRET")] {
+            let (status, body) = server.post_with(route, "{}", token);
+            assert_eq!(status, 401, "{route} with {token:?}: {body}");
+            assert_eq!(body["field"], "authorization");
+        }
+        let (status, _) = server.post_with(route, "{}", Some("s3cret"));
+        assert_ne!(status, 401, "{route} with the token");
+    }
     assert_eq!(server.get("/api/campaigns").0, 200);
     assert_eq!(server.get(&format!("/api/campaigns/{id}")).0, 200);
 }
@@ -394,17 +412,17 @@ fn sigterm_returns_running_jobs_to_the_queue() {
     });
     assert!(
         jobs.iter()
-            .all(|j| j.state == "queued" || j.state == "done"),
+            .all(|j| j.state == JobState::Queued || j.state == JobState::Done),
         "{jobs:?}"
     );
     assert!(
         jobs.iter()
-            .filter(|j| j.state == "queued")
+            .filter(|j| j.state == JobState::Queued)
             .all(|j| j.attempts == 0),
         "a job given back on shutdown must not count as an attempt: {jobs:?}"
     );
     // The running job was paused with a checkpoint beside the database.
-    let dir_of_checkpoints = avmfss::server::checkpoint_dir(&db);
+    let dir_of_checkpoints = avmfss::service::server::checkpoint_dir(&db);
     let files: Vec<std::path::PathBuf> = std::fs::read_dir(&dir_of_checkpoints)
         .expect("a checkpoint folder")
         .map(|e| e.unwrap().path())

@@ -2,7 +2,9 @@
 
 use avmfss::sim::Elasticity;
 
-use crate::helpers::{finite_difference_forces, forces_of, max_relative_difference, simulation};
+use crate::support::sim::{
+    finite_difference_forces, forces_of, max_relative_difference, simulation,
+};
 
 /// Central differences with h = 1e-6 have a truncation error ~h^2 |H'''| and a
 /// round-off error ~eps |H| / h; both sit well below 1e-6 of the largest force.

@@ -22,7 +22,7 @@ fn run_case(n: usize, p0: f64, v0: f64, duration: f64) -> Result<Simulation, Sim
 /// Every case keeps every invariant at every step, except where a cell may
 /// be crushed (the force kernel checks the areas each time it runs), and
 /// the run must then stop with the positive-area invariant, naming the
-/// cell. That is `p0 >= 3.9` (physics.md: no T2) in two ways:
+/// cell. That is `p0 >= 3.9` (docs/model.md §1: no T2) in two ways:
 /// - activity (`v0 = 1`) crushes a squeezed cell at any time: at N = 2500 a
 ///   tenth to a third of the seeds within t = 3;
 /// - a small cell of the random initial tessellation collapses in the first

@@ -13,7 +13,7 @@ use avmfss::sim::team::Team;
 use avmfss::sim::{initial_mesh, JobStreams};
 use rayon::prelude::*;
 
-use crate::helpers::simulation;
+use crate::support::sim::simulation;
 
 /// The angle by which each polarity turned between two states.
 fn turns(before: &[[f64; 2]], after: &[[f64; 2]]) -> Vec<f64> {

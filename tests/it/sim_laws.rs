@@ -5,7 +5,7 @@ use avmfss::sim::{
     initial_mesh, Dynamics, Elasticity, Integrator, Invariant, JobStreams, SimError, Simulation,
 };
 
-use crate::helpers::simulation;
+use crate::support::sim::simulation;
 
 #[test]
 fn energy_never_increases_without_activity() {

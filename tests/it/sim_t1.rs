@@ -3,7 +3,7 @@
 use avmfss::sim::t1::{apply_t1s, T1Rule, T1Scratch};
 use avmfss::sim::{initial_mesh, JobStreams, Mesh};
 
-use crate::helpers::simulation;
+use crate::support::sim::simulation;
 
 /// The edges (a, b, cell in which b follows a) of a mesh.
 fn edges(mesh: &Mesh) -> Vec<(u32, u32, usize)> {

@@ -200,7 +200,7 @@ fn the_largest_snapshot_allowed_fits_a_pilot_s_result_body() {
 #[test]
 fn the_tracker_follows_the_centroids_measured_directly_whether_or_not_a_sample_came_first() {
     use avmfss::sim::snapshot::DisplacementTracker;
-    let mut sim = crate::helpers::simulation(256, 3.85, 0.5, 3, 1.0);
+    let mut sim = crate::support::sim::simulation(256, 3.85, 0.5, 3, 1.0);
     let mut local = Vec::new();
     let centroids = |sim: &avmfss::sim::Simulation, local: &mut Vec<[f64; 2]>| -> Vec<[f64; 2]> {
         (0..sim.mesh.cell_count())

@@ -6,7 +6,7 @@ use std::time::Duration;
 use avmfss::analysis::bootstrap::{generator, normal};
 use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
 
-use crate::server::{scratch_dir, stored_results, Server};
+use crate::support::{scratch_dir, stored_results, Server};
 
 #[test]
 fn tables_follow_the_results_and_equal_a_recomputation() {
@@ -41,7 +41,7 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
     let rows = rows.as_array().unwrap().clone();
     assert_eq!(rows.len(), 4, "{rows:?}");
     for r in &rows {
-        for field in crate::helpers::STATEPOINT_COLUMNS {
+        for field in crate::support::sim::STATEPOINT_COLUMNS {
             assert!(r.get(field).is_some(), "{field} missing in {r}");
         }
         assert_eq!(r["seeds"], 3);

@@ -10,7 +10,7 @@ use avmfss::targets::{decide, Action, Extent, LengthError, Point, TargetState};
 use avmfss::job::run_job;
 use serde_json::Value;
 
-use crate::server::{scratch_dir, stored_results, strip_wall, Server};
+use crate::support::{scratch_dir, stored_results, strip_wall, Server};
 
 fn point(v0: f64, n: usize, done: usize, tau_rel_err: Option<f64>, job_seconds: f64) -> Point {
     Point {
@@ -515,7 +515,7 @@ fn auto_extend_continues_short_runs_and_each_is_the_longer_run_bit_for_bit() {
     }
     // Only the longest runs keep checkpoints: each its end and the end of
     // its equilibration.
-    let files: Vec<String> = std::fs::read_dir(avmfss::server::checkpoint_dir(&db))
+    let files: Vec<String> = std::fs::read_dir(avmfss::service::server::checkpoint_dir(&db))
         .unwrap()
         .map(|e| e.unwrap().file_name().into_string().unwrap())
         .collect();

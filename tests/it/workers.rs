@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use avmfss::store::Store;
 
-use crate::server::{block_on, scratch_dir, wait_until, Server};
+use crate::support::{block_on, scratch_dir, wait_until, Server};
 
 fn worker(server: &Server, name: &str, spool: &std::path::Path, extra: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_avmfss"))
@@ -224,7 +224,7 @@ fn a_pilot_at_the_end_of_its_allocation_hands_its_job_back_and_another_continues
         said.contains("0 jobs delivered") && said.contains("1 paused"),
         "{said}"
     );
-    let kept = avmfss::server::checkpoint_dir(&db);
+    let kept = avmfss::service::server::checkpoint_dir(&db);
     let files: Vec<_> = std::fs::read_dir(&kept).unwrap().collect();
     assert_eq!(files.len(), 1, "the checkpoint is kept beside the database");
     let (_, c) = server.get(&format!("/api/campaigns/{id}"));
@@ -234,7 +234,7 @@ fn a_pilot_at_the_end_of_its_allocation_hands_its_job_back_and_another_continues
     server.wait_done(id, Duration::from_secs(120));
     let out = second.wait_with_output().unwrap();
     assert!(String::from_utf8_lossy(&out.stdout).contains("1 jobs delivered"));
-    let results = crate::server::stored_results(&db, id);
+    let results = crate::support::stored_results(&db, id);
     let jobs = block_on(async {
         let store = Store::open(&db).await.unwrap();
         store.campaign_jobs(id, None).await.unwrap()
@@ -245,8 +245,8 @@ fn a_pilot_at_the_end_of_its_allocation_hands_its_job_back_and_another_continues
     );
     let continued = &results[0];
     assert_eq!(
-        crate::server::strip_wall(continued.clone()),
-        crate::server::strip_wall(avmfss::job::run_job(&continued.spec).unwrap()),
+        crate::support::strip_wall(continued.clone()),
+        crate::support::strip_wall(avmfss::job::run_job(&continued.spec).unwrap()),
         "the continued run is the uninterrupted one"
     );
     assert_eq!(
@@ -271,7 +271,7 @@ fn a_pilot_killed_mid_job_loses_only_the_time_since_its_last_checkpoint() {
         &["--checkpoint-every", "0.5"],
     );
     // Kill it once a periodic checkpoint has reached the server.
-    let kept = avmfss::server::checkpoint_dir(&db);
+    let kept = avmfss::service::server::checkpoint_dir(&db);
     wait_until("a periodic checkpoint", Duration::from_secs(60), || {
         std::fs::read_dir(&kept).is_ok_and(|d| d.count() > 0)
     });
@@ -306,7 +306,7 @@ fn a_pilot_killed_mid_job_loses_only_the_time_since_its_last_checkpoint() {
     );
     server.wait_done(id, Duration::from_secs(120));
     drop(second);
-    let results = crate::server::stored_results(&db, id);
+    let results = crate::support::stored_results(&db, id);
     let result = &results[0];
     // Its wall time counts the first pilot's part up to the checkpoint.
     assert!(
@@ -316,8 +316,8 @@ fn a_pilot_killed_mid_job_loses_only_the_time_since_its_last_checkpoint() {
         newest.wall_seconds
     );
     assert_eq!(
-        crate::server::strip_wall(result.clone()),
-        crate::server::strip_wall(avmfss::job::run_job(&result.spec).unwrap())
+        crate::support::strip_wall(result.clone()),
+        crate::support::strip_wall(avmfss::job::run_job(&result.spec).unwrap())
     );
 }
 
@@ -346,7 +346,7 @@ fn a_pilots_jobs_keep_their_checkpoints_on_the_server_and_a_longer_run_continues
     .unwrap();
     let said = String::from_utf8_lossy(&out.stdout);
     assert!(said.contains("2 jobs delivered"), "{said}");
-    let kept = avmfss::server::checkpoint_dir(&db);
+    let kept = avmfss::service::server::checkpoint_dir(&db);
     let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs"));
     let grid: Vec<String> = jobs
         .as_array()
@@ -392,14 +392,14 @@ fn a_pilots_jobs_keep_their_checkpoints_on_the_server_and_a_longer_run_continues
         assert!(j["t_run"].as_f64().unwrap() > 3.0, "{j}");
     }
     // Continued or not, each longest run is the run from the start.
-    let results = crate::server::stored_results(&db, id);
+    let results = crate::support::stored_results(&db, id);
     let longest = results.iter().map(|r| r.spec.run.t_run).fold(0.0, f64::max);
     let mut checked = 0;
     for r in results.into_iter().filter(|r| r.spec.run.t_run == longest) {
         let fresh = avmfss::job::run_job(&r.spec).unwrap();
         assert_eq!(
-            crate::server::strip_wall(r),
-            crate::server::strip_wall(fresh)
+            crate::support::strip_wall(r),
+            crate::support::strip_wall(fresh)
         );
         checked += 1;
     }
@@ -408,7 +408,7 @@ fn a_pilots_jobs_keep_their_checkpoints_on_the_server_and_a_longer_run_continues
 
 #[test]
 fn a_pilot_of_another_protocol_version_is_told_both_versions() {
-    use avmfss::protocol::{PROTOCOL_HEADER, PROTOCOL_VERSION};
+    use avmfss::pilot::protocol::{PROTOCOL_HEADER, PROTOCOL_VERSION};
     let dir = scratch_dir("protocol");
     let server = Server::start(&dir.join("a.db"), &["--workers", "0"]);
     let agent: ureq::Agent = ureq::Agent::config_builder()
@@ -564,10 +564,10 @@ fn survives_failed_writes(by_pilot: bool) {
     } else {
         assert!(by.starts_with("local-") && !by.contains("late"), "{job}");
     }
-    let results = crate::server::stored_results(&db, id);
+    let results = crate::support::stored_results(&db, id);
     assert_eq!(results.len(), 1);
     assert_eq!(
-        crate::server::strip_wall(results[0].clone()),
-        crate::server::strip_wall(avmfss::job::run_job(&results[0].spec).unwrap())
+        crate::support::strip_wall(results[0].clone()),
+        crate::support::strip_wall(avmfss::job::run_job(&results[0].spec).unwrap())
     );
 }

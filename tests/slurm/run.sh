@@ -2,7 +2,9 @@
 # A real one-node Slurm (Debian's packages) and a campaign whose jobs are all
 # done by pilots that `avmfss slurm submit` launched. Run by .ci/run after
 # the release build; needs root. If Slurm cannot start, it says exactly why
-# and fails. The configuration follows shared/docs/slurm-single-node.md.
+# and fails. Slurm 22.05 from Debian, without systemd: munge, then slurmctld and
+# slurmd as root, one node named localhost (its real host name as
+# NodeHostname), no accounting (so job states come from squeue and scontrol).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 bin="$root/target/release/avmfss"
@@ -95,7 +97,7 @@ curl -sf -X POST "$url/api/campaigns" -d '{
   "run": {"t_equil": 2, "t_run": 40}, "observe": {"t_lag_max": 20, "origin_interval": 2}
 }' >/dev/null || fail "could not submit the campaign"
 
-"$bin" slurm submit --server "$url" --workers 2 --time 00:05:00 --cpus-per-task 1 --workdir "$work/pilots" \
+"$bin" slurm submit --server "$url" --pilots 2 --time 00:05:00 --cpus-per-task 1 --workdir "$work/pilots" \
   || fail "avmfss slurm submit failed"
 
 state=""
@@ -135,12 +137,13 @@ curl -sf -X POST "$url/api/campaigns" -d '{
   "run": {"t_equil": 2, "t_run": 3}, "observe": {"t_lag_max": 3, "origin_interval": 0.5},
   "target": {"auto_extend": true}
 }' >/dev/null || fail "could not submit the extending campaign"
+# `--workers`, the old name of `--pilots`, still works.
 "$bin" slurm submit --server "$url" --workers 1 --max-leases 2 --time 00:05:00 --workdir "$work/pilots" \
   || fail "avmfss slurm submit (first allocation) failed"
 wait_no_pilots
 kept=$(ls "$work/a.db.checkpoints" | grep -c -- '-final.ckpt$' || true)
 [[ "$kept" -eq 2 ]] || fail "the first pilot's 2 jobs left $kept final checkpoints: $(ls "$work/a.db.checkpoints")"
-"$bin" slurm submit --server "$url" --workers 1 --time 00:05:00 --workdir "$work/pilots" \
+"$bin" slurm submit --server "$url" --pilots 1 --time 00:05:00 --workdir "$work/pilots" \
   || fail "avmfss slurm submit (second allocation) failed"
 state=""
 for _ in $(seq 1 180); do

@@ -142,8 +142,8 @@ async fn draw(
         )
     })?;
     let name = file.strip_suffix(".svg").unwrap_or(&file).to_string();
-    let snapshot = state.analyses.snapshot(id).await?;
-    let plot = figures::figure(&snapshot.analysis, &name);
+    let published = state.analyses.published(id).await?;
+    let plot = figures::figure(&published.analysis, &name);
     let Some(plot) = plot else {
         let names: Vec<&str> = FIGURES.iter().map(|f| f.name).collect();
         return Err(ApiError::field(

@@ -1,0 +1,6 @@
+//! The studies of what accuracy costs: [`accuracy`] (time step, integrator
+//! and seeds against core-hours) and [`sensitivity`] (what each unstated
+//! convention of the model does to tau and chi4).
+
+pub mod accuracy;
+pub mod sensitivity;

@@ -1,0 +1,768 @@
+//! Overdamped dynamics of the active vertex model: the time step for each
+//! integrator, monomorphised over the effects a job asks for.
+//!
+//! ```text
+//! dr_j/dt = F_j + (v0/3) sum_{l in cells(j)} n_l  [+ sqrt(2T) xi_j]
+//! d theta_i = sqrt(2 D_r) dW_i
+//! ```
+//!
+//! State (mesh, polarities, random stream, clock) is kept apart from scratch
+//! buffers, which can be dropped and rebuilt at any step.
+
+use super::error::{Invariant, SimError};
+use super::forces::{
+    elastic_forces_finding_short_edges, elastic_forces_on, CellShape, Elasticity, ForceScratch,
+};
+use super::geometry::{Torus, Vec2};
+use super::mesh::Mesh;
+use super::rng::RandomStream;
+use super::t1::{apply_t1s_to_found, T1Rule, T1Scratch};
+use super::team::Team;
+
+/// The integrators a job can choose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
+#[serde(rename_all = "lowercase")]
+pub enum Integrator {
+    /// Euler–Maruyama: first order, the field's reference.
+    #[default]
+    Euler,
+    /// Heun: predictor with the polarities frozen, trapezoidal corrector.
+    Heun,
+}
+
+/// Everything that sets the dynamics of one trajectory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Dynamics {
+    pub elasticity: Elasticity,
+    /// `v0`: self-propulsion speed (0: no polarities at all).
+    pub v0: f64,
+    /// `D_r`: rotational diffusion constant of the polarities (default 1).
+    pub rotational_diffusion: f64,
+    /// `T`: translational noise temperature (0: no noise drawn).
+    pub temperature: f64,
+    /// The time step (default 0.01).
+    pub dt: f64,
+    pub integrator: Integrator,
+    pub t1: T1Rule,
+    /// The step's passes run on a team of this many threads, borrowed
+    /// from the current rayon pool while they are idle (1: this thread
+    /// alone; see `sim::team`). Changes no bit of the trajectory.
+    pub threads: usize,
+}
+
+impl Default for Dynamics {
+    fn default() -> Self {
+        Dynamics {
+            elasticity: Elasticity::default(),
+            v0: 0.0,
+            rotational_diffusion: 1.0,
+            temperature: 0.0,
+            dt: 0.01,
+            integrator: Integrator::Euler,
+            t1: T1Rule::with_threshold(0.01),
+            threads: 1,
+        }
+    }
+}
+
+impl Dynamics {
+    /// Rejects settings no run can use, with a message that says what to change.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let finite_nonneg = |name: &'static str, x: f64| {
+            if x.is_finite() && x >= 0.0 {
+                Ok(())
+            } else {
+                Err(SimError::parameter(
+                    name,
+                    format!("must be a finite number >= 0, got {x}"),
+                ))
+            }
+        };
+        finite_nonneg("lambda_a", self.elasticity.lambda_a)?;
+        finite_nonneg("lambda_p", self.elasticity.lambda_p)?;
+        finite_nonneg("v0", self.v0)?;
+        finite_nonneg("dr", self.rotational_diffusion)?;
+        finite_nonneg("temperature", self.temperature)?;
+        // Without T2s a cell squeezed hard enough is crushed to a negative
+        // area, whatever the step: refused here, not found at t = 2.
+        if self.v0 > MAX_V0 {
+            return Err(SimError::parameter(
+                "v0",
+                format!(
+                    "must be at most {MAX_V0} (this model has no T2s: stronger activity crushes cells, at v0 = 2 in 16 of 30 runs at p0 = 3.5 ... 4), got {}",
+                    self.v0
+                ),
+            ));
+        }
+        if self.temperature > MAX_TEMPERATURE {
+            return Err(SimError::parameter(
+                "temperature",
+                format!(
+                    "must be at most {MAX_TEMPERATURE} (stronger noise crushes cells: at 0.15 in 2 of 12 runs, at 0.2 in 9 of 12), got {}",
+                    self.temperature
+                ),
+            ));
+        }
+        finite_nonneg("t1_threshold", self.t1.threshold)?;
+        if self.t1.threshold > MAX_T1_THRESHOLD {
+            return Err(SimError::parameter(
+                "t1_threshold",
+                format!(
+                    "must be at most {MAX_T1_THRESHOLD} (the edge a T1 creates must be longer, and at most {MAX_T1_NEW_LENGTH}: a cell's edges are about 0.6 long, and above about 0.5 a T1 turns cells inside out), got {}",
+                    self.t1.threshold
+                ),
+            ));
+        }
+        if self.t1.threshold > 0.0
+            && !(self.t1.new_length.is_finite() && self.t1.new_length > self.t1.threshold)
+        {
+            return Err(SimError::parameter(
+                "t1_new_length",
+                format!(
+                    "must be longer than t1_threshold = {} (a shorter new edge flips back at once), got {}",
+                    self.t1.threshold, self.t1.new_length
+                ),
+            ));
+        }
+        // Within rounding: 1.5 x 0.2 is 0.30000000000000004.
+        if self.t1.new_length > MAX_T1_NEW_LENGTH * (1.0 + 1e-12) {
+            return Err(SimError::parameter(
+                "t1_new_length",
+                format!(
+                    "must be at most {MAX_T1_NEW_LENGTH} (a cell's edges are about 0.6 long; a longer new edge turns its neighbours inside out), got {}",
+                    self.t1.new_length
+                ),
+            ));
+        }
+        if !self.elasticity.line_tension.is_finite() {
+            return Err(SimError::parameter(
+                "line_tension",
+                "must be a finite number",
+            ));
+        }
+        if self.elasticity.line_tension != 0.0 && self.elasticity.lambda_p == 0.0 {
+            return Err(SimError::parameter(
+                "line_tension",
+                "needs lambda_p > 0 (the tension acts through the perimeter term)",
+            ));
+        }
+        if !(1..=MAX_THREADS).contains(&self.threads) {
+            return Err(SimError::parameter(
+                "threads",
+                format!("must be 1 to {MAX_THREADS}, got {}", self.threads),
+            ));
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(SimError::parameter(
+                "dt",
+                format!("must be a time > 0, got {}; 0.01 is the reference", self.dt),
+            ));
+        }
+        // The elastic forces scale with the larger lambda, and so does the
+        // stiffest mode an explicit step must resolve.
+        let stiffness = 1f64
+            .max(self.elasticity.lambda_a)
+            .max(self.elasticity.lambda_p)
+            .max(self.elasticity.line_tension.abs());
+        let max_dt = MAX_STABLE_DT / stiffness;
+        if self.dt > max_dt * (1.0 + 1e-12) {
+            return Err(SimError::parameter(
+                "dt",
+                format!(
+                    "must be at most {MAX_STABLE_DT} / max(1, lambda_a, lambda_p, |line_tension|) = {max_dt} (a longer explicit step turns cells inside out within a few steps), got {}; 0.01 is the reference at lambda = 1",
+                    self.dt
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The effects present in this job; absent ones are not in the step at all.
+    pub fn effects(&self) -> Effects {
+        let propulsion = self.v0 > 0.0;
+        Effects {
+            propulsion,
+            rotation: propulsion && self.rotational_diffusion > 0.0,
+            thermal: self.temperature > 0.0,
+            line_tension: self.elasticity.line_tension != 0.0,
+            t1: self.t1.threshold > 0.0,
+        }
+    }
+}
+
+/// Which terms a step contains.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Effects {
+    pub propulsion: bool,
+    pub rotation: bool,
+    pub thermal: bool,
+    /// Folded into the target perimeters: costs nothing per step.
+    pub line_tension: bool,
+    pub t1: bool,
+}
+
+/// The longest edge a T1 may create.
+pub const MAX_T1_NEW_LENGTH: f64 = 0.3;
+
+/// The largest T1 threshold: its default new edge, 1.5 times it, is then
+/// the longest allowed.
+pub const MAX_T1_THRESHOLD: f64 = 0.2;
+
+/// The longest stable time step at lambda_a = lambda_p = 1 (shorter in
+/// proportion for stiffer cells): over p0 = 3.6 ... 4.2, v0 = 0 ... 1 and
+/// four seeds at N = 64, no run failed at dt = 0.04, 5 of 60 did at 0.05 and
+/// 15 of 60 at 0.06, each within its first steps. A line tension stiffens
+/// the cells too: at dt = 0.04 it crushed 1 of 12 runs at 2 and 6 of 12 at
+/// 5, at dt = 0.01 all 12 at 50 (none at 20), so it counts as a lambda
+/// (conservatively).
+pub const MAX_STABLE_DT: f64 = 0.04;
+
+/// The largest self-propulsion speed: at v0 = 1.5 no run at p0 = 3.5 ... 3.8
+/// was crushed (N = 64, t = 20, 6 seeds each), at v0 = 2 16 of 30 were; at
+/// p0 >= 3.9 a crush can come from v0 = 1 (the hard-case grid: 3 of 6 at
+/// p0 = 4, v0 = 1.5), and near both this and [`MAX_TEMPERATURE`] too (9 of
+/// 12 at v0 = 1.5, T = 0.1; none at v0 = 1, T = 0.1).
+pub const MAX_V0: f64 = 1.5;
+
+/// The largest temperature of the translational noise (measured as
+/// [`MAX_V0`]: no crush at 0.1, 2 of 12 runs at 0.15).
+pub const MAX_TEMPERATURE: f64 = 0.1;
+
+/// Most threads one trajectory may use.
+pub const MAX_THREADS: usize = 64;
+
+/// Steps between two full invariant checks: a check costs about one force
+/// evaluation, so this keeps it under 1% of the run.
+pub const CHECK_INTERVAL: u64 = 200;
+
+/// One trajectory: the state and its scratch.
+#[derive(Clone)]
+pub struct Simulation {
+    pub mesh: Mesh,
+    /// Unit polarity vectors `n_i = (cos theta_i, sin theta_i)`, one per cell
+    /// (empty without propulsion).
+    pub polarity: Vec<Vec2>,
+    pub dynamics: Dynamics,
+    pub noise: RandomStream,
+    pub time: f64,
+    pub steps: u64,
+    pub t1_count: u64,
+    /// Largest relative error of the area sum seen at the checks.
+    pub area_sum_rel_error_max: f64,
+    scratch: StepScratch,
+}
+
+/// `r <- r + dt F (+ kick)`, wrapped: the Euler step, and Heun's predictor.
+#[inline(always)]
+fn euler_move<const THERMAL: bool>(
+    team: Team<'_>,
+    positions: &mut [Vec2],
+    forces: &[Vec2],
+    kicks: &[Vec2],
+    dt: f64,
+    torus: &Torus,
+) {
+    team.for_chunks(positions, |start, chunk| {
+        for (k, p) in chunk.iter_mut().enumerate() {
+            let v = start + k;
+            let f = forces[v];
+            let mut q = [p[0] + dt * f[0], p[1] + dt * f[1]];
+            if THERMAL {
+                q[0] += kicks[v][0];
+                q[1] += kicks[v][1];
+            }
+            *p = torus.wrap_point(q);
+        }
+    });
+}
+
+impl StepScratch {
+    fn new(dynamics: &Dynamics, mesh: &Mesh) -> Self {
+        StepScratch {
+            target_perimeter: dynamics.elasticity.effective_target_perimeters(mesh),
+            ..StepScratch::default()
+        }
+    }
+
+    /// The elastic forces of `mesh` into `forces` (no T1 search).
+    fn elastic(
+        &mut self,
+        mesh: &Mesh,
+        elasticity: &Elasticity,
+        team: Team<'_>,
+    ) -> Result<(), SimError> {
+        elastic_forces_on(
+            mesh,
+            elasticity,
+            &self.target_perimeter,
+            &mut self.forces,
+            &mut self.kernel,
+            team,
+        )
+    }
+}
+
+/// Rotates each polarity by its angle in `angles` (exact for additive
+/// noise). `libm`'s `sincos` (pure Rust: the same bits on every machine)
+/// is a short polynomial itself for these small angles; a Taylor series in
+/// its place measured no faster, the Gaussian draw being most of the cost.
+fn rotate_all(polarity: &mut [Vec2], angles: &[f64]) {
+    for (n, &a) in polarity.iter_mut().zip(angles) {
+        let (sin, cos) = libm::sincos(a);
+        *n = [cos * n[0] - sin * n[1], sin * n[0] + cos * n[1]];
+    }
+}
+
+/// Uniformly random unit polarities.
+fn random_polarities(n_cells: usize, noise: &mut RandomStream) -> Vec<Vec2> {
+    (0..n_cells)
+        .map(|_| {
+            let (s, c) = libm::sincos(2.0 * std::f64::consts::PI * noise.uniform());
+            [c, s]
+        })
+        .collect()
+}
+
+/// Buffers that each step overwrites.
+#[derive(Clone, Default)]
+struct StepScratch {
+    target_perimeter: Vec<f64>,
+    forces: Vec<Vec2>,
+    /// Heun: the positions at the start of the step and the first-stage drift.
+    start: Vec<Vec2>,
+    drift: Vec<Vec2>,
+    /// Thermal displacements of this step (Heun uses them in both stages).
+    kicks: Vec<Vec2>,
+    /// The polarities' rotation angles of this step.
+    turns: Vec<f64>,
+    kernel: ForceScratch,
+    t1: T1Scratch,
+    /// The cells' shapes of the last [`Simulation::cell_shapes`].
+    shapes: Vec<CellShape>,
+    /// What that call left the kernel's output (forces, short edges) for
+    /// the next step at, if it did.
+    ready: Option<KernelInput>,
+}
+
+/// What the kernel's output depends on that a caller can change between
+/// a sample and the next step (`mesh` and `dynamics` are public); the
+/// topology is the kernel's own copy, which only T1s change.
+#[derive(Clone)]
+struct KernelInput {
+    positions: Vec<Vec2>,
+    target_area: Vec<f64>,
+    torus: Torus,
+    elasticity: Elasticity,
+    t1_threshold: f64,
+}
+
+impl KernelInput {
+    fn of(sim: &Simulation) -> Self {
+        KernelInput {
+            positions: sim.mesh.positions.clone(),
+            target_area: sim.mesh.target_area.clone(),
+            torus: sim.mesh.torus,
+            elasticity: sim.dynamics.elasticity,
+            t1_threshold: sim.dynamics.t1.threshold,
+        }
+    }
+
+    fn describes(&self, sim: &Simulation) -> bool {
+        self.positions == sim.mesh.positions
+            && self.target_area == sim.mesh.target_area
+            && self.torus == sim.mesh.torus
+            && self.elasticity == sim.dynamics.elasticity
+            && self.t1_threshold == sim.dynamics.t1.threshold
+    }
+}
+
+/// A trajectory's whole state but its dynamics (which the job's spec
+/// gives): what a checkpoint keeps. Every number round-trips exactly.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct SimState {
+    pub mesh: Mesh,
+    pub polarity: Vec<Vec2>,
+    pub noise: RandomStream,
+    pub time: f64,
+    pub steps: u64,
+    pub t1_count: u64,
+    pub area_sum_rel_error_max: f64,
+}
+
+impl Simulation {
+    /// The state to continue from ([`Simulation::resume`]).
+    pub fn state(&self) -> SimState {
+        SimState {
+            mesh: self.mesh.clone(),
+            polarity: self.polarity.clone(),
+            noise: self.noise.clone(),
+            time: self.time,
+            steps: self.steps,
+            t1_count: self.t1_count,
+            area_sum_rel_error_max: self.area_sum_rel_error_max,
+        }
+    }
+
+    /// Continues from `state` under `dynamics`: the steps that follow are
+    /// bitwise those the trajectory would have taken (the scratch space is
+    /// rebuilt; it carries nothing from one step to the next but the
+    /// kernel's copy of the topology, whose numbering changes no number).
+    ///
+    /// A state from outside (a file, a pilot) is checked whole first: its
+    /// arrays agree in length, every index is in range, and the mesh's
+    /// invariants hold; a bad one is an error, never a panic later.
+    pub fn resume(mut state: SimState, dynamics: Dynamics) -> Result<Self, SimError> {
+        dynamics.validate()?;
+        let bad = |what: String| SimError::parameter("checkpoint", what);
+        let m = &state.mesh;
+        let (cells, vertices) = (m.cells.len(), m.positions.len());
+        let side = m.torus.side();
+        if !(side.is_finite() && side > 0.0) {
+            return Err(bad(format!("its box side is {side}")));
+        }
+        if m.vertex_cells.len() != vertices
+            || m.cell_type.len() != cells
+            || m.target_area.len() != cells
+            || m.target_perimeter.len() != cells
+            || !(state.polarity.is_empty() || state.polarity.len() == cells)
+        {
+            return Err(bad(
+                "its per-cell and per-vertex arrays differ in length".into()
+            ));
+        }
+        if m.cells.iter().flatten().any(|&v| v as usize >= vertices)
+            || m.vertex_cells
+                .iter()
+                .flatten()
+                .any(|&c| c as usize >= cells)
+        {
+            return Err(bad("it names a vertex or a cell that does not exist".into()));
+        }
+        // The half side is derived, not trusted.
+        state.mesh.torus = crate::geometry::Torus::new(side);
+        state.mesh.check_invariants(state.time, state.steps)?;
+        if dynamics.effects().propulsion == state.polarity.is_empty() {
+            return Err(SimError::parameter(
+                "v0",
+                "the checkpoint's polarities do not match the dynamics' propulsion",
+            ));
+        }
+        let scratch = StepScratch::new(&dynamics, &state.mesh);
+        Ok(Simulation {
+            mesh: state.mesh,
+            polarity: state.polarity,
+            dynamics,
+            noise: state.noise,
+            time: state.time,
+            steps: state.steps,
+            t1_count: state.t1_count,
+            area_sum_rel_error_max: state.area_sum_rel_error_max,
+            scratch,
+        })
+    }
+
+    /// Starts a trajectory on `mesh`; polarities are drawn from `noise` when
+    /// the job has propulsion.
+    pub fn new(mesh: Mesh, dynamics: Dynamics, mut noise: RandomStream) -> Result<Self, SimError> {
+        dynamics.validate()?;
+        let polarity = if dynamics.effects().propulsion {
+            random_polarities(mesh.cell_count(), &mut noise)
+        } else {
+            Vec::new()
+        };
+        let scratch = StepScratch::new(&dynamics, &mesh);
+        Ok(Simulation {
+            mesh,
+            polarity,
+            dynamics,
+            noise,
+            time: 0.0,
+            steps: 0,
+            t1_count: 0,
+            area_sum_rel_error_max: 0.0,
+            scratch,
+        })
+    }
+
+    /// Switches to other dynamics from the current state (used by the
+    /// benchmark's ablation and by staged runs); polarities are drawn if the
+    /// new dynamics needs them and the old one had none.
+    pub fn set_dynamics(&mut self, dynamics: Dynamics) -> Result<(), SimError> {
+        dynamics.validate()?;
+        if dynamics.effects().propulsion && self.polarity.is_empty() {
+            self.polarity = random_polarities(self.mesh.cell_count(), &mut self.noise);
+        }
+        self.scratch.target_perimeter = dynamics.elasticity.effective_target_perimeters(&self.mesh);
+        self.scratch.ready = None;
+        self.dynamics = dynamics;
+        Ok(())
+    }
+
+    /// Runs for `duration` time units (rounded to whole steps), checking the
+    /// invariants every [`CHECK_INTERVAL`] steps and at the end.
+    pub fn advance(&mut self, duration: f64) -> Result<(), SimError> {
+        let steps = (duration / self.dynamics.dt).round() as u64;
+        self.run_steps(steps)?;
+        self.check()
+    }
+
+    /// Runs `steps` steps, checking the invariants whenever the step count
+    /// passes a multiple of [`CHECK_INTERVAL`] (not at the end: a caller
+    /// that runs many short stretches, such as the sampler, would otherwise
+    /// pay a check for each; [`Simulation::advance`] and the job runner check
+    /// at the end).
+    pub fn run_steps(&mut self, steps: u64) -> Result<(), SimError> {
+        let mut left = steps;
+        while left > 0 {
+            let chunk = left.min(CHECK_INTERVAL - self.steps % CHECK_INTERVAL);
+            self.run_unchecked(chunk)?;
+            left -= chunk;
+            if self.steps.is_multiple_of(CHECK_INTERVAL) {
+                self.check()?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Every cell's area, perimeter and centroid now, with the mesh they
+    /// are of. They come from the force kernel's own cell pass, run here
+    /// for the next step (which then skips it): a sample costs the
+    /// centroid sums, not a pass of its own. Asked again before a step (or
+    /// any change the forces depend on), they are the same ones, not
+    /// measured again.
+    pub fn cell_shapes(&mut self) -> Result<(&Mesh, &[CellShape]), SimError> {
+        if self
+            .scratch
+            .ready
+            .as_ref()
+            .is_some_and(|i| i.describes(self))
+        {
+            return Ok((&self.mesh, &self.scratch.shapes));
+        }
+        let s = &mut self.scratch;
+        s.forces.resize(self.mesh.vertex_count(), [0.0; 2]);
+        let (mesh, dynamics) = (&self.mesh, &self.dynamics);
+        Team::with(dynamics.threads, |team| {
+            elastic_forces_finding_short_edges(
+                mesh,
+                &dynamics.elasticity,
+                &s.target_perimeter,
+                &mut s.forces,
+                &mut s.kernel,
+                team,
+                dynamics.t1.threshold,
+                s.t1.short_edges(),
+                Some(&mut s.shapes),
+            )
+        })
+        .map_err(|e| e.at(self.time, self.steps))?;
+        // Kept to tell whether the caller changed what the forces depend
+        // on before the next step.
+        self.scratch.ready = Some(KernelInput::of(self));
+        Ok((&self.mesh, &self.scratch.shapes))
+    }
+
+    /// Checks all invariants now.
+    pub fn check(&mut self) -> Result<(), SimError> {
+        let rel = self.mesh.check_invariants(self.time, self.steps)?;
+        if let Some(c) = self
+            .polarity
+            .iter()
+            .position(|n| !(n[0].is_finite() && n[1].is_finite()))
+        {
+            return Err(SimError::Invariant {
+                invariant: Invariant::Finite,
+                time: self.time,
+                step: self.steps,
+                cell: Some(c),
+                detail: "its polarity is not finite".into(),
+            });
+        }
+        self.area_sum_rel_error_max = self.area_sum_rel_error_max.max(rel);
+        Ok(())
+    }
+
+    /// Runs `steps` steps with no invariant check, on a team of the job's
+    /// threads; dispatches once to the step compiled for this job's effects
+    /// and integrator.
+    fn run_unchecked(&mut self, steps: u64) -> Result<(), SimError> {
+        Team::with(self.dynamics.threads, |team| self.run_on(steps, team))
+    }
+
+    fn run_on(&mut self, steps: u64, team: Team<'_>) -> Result<(), SimError> {
+        let e = self.dynamics.effects();
+        let heun = self.dynamics.integrator == Integrator::Heun;
+        match (e.propulsion, e.rotation, e.thermal, heun) {
+            (false, _, false, false) => self.steps_with::<false, false, false, false>(steps, team),
+            (false, _, true, false) => self.steps_with::<false, false, true, false>(steps, team),
+            (true, false, false, false) => {
+                self.steps_with::<true, false, false, false>(steps, team)
+            }
+            (true, false, true, false) => self.steps_with::<true, false, true, false>(steps, team),
+            (true, true, false, false) => self.steps_with::<true, true, false, false>(steps, team),
+            (true, true, true, false) => self.steps_with::<true, true, true, false>(steps, team),
+            (false, _, false, true) => self.steps_with::<false, false, false, true>(steps, team),
+            (false, _, true, true) => self.steps_with::<false, false, true, true>(steps, team),
+            (true, false, false, true) => self.steps_with::<true, false, false, true>(steps, team),
+            (true, false, true, true) => self.steps_with::<true, false, true, true>(steps, team),
+            (true, true, false, true) => self.steps_with::<true, true, false, true>(steps, team),
+            (true, true, true, true) => self.steps_with::<true, true, true, true>(steps, team),
+        }
+    }
+
+    fn steps_with<const PROP: bool, const ROT: bool, const THERMAL: bool, const HEUN: bool>(
+        &mut self,
+        steps: u64,
+        team: Team<'_>,
+    ) -> Result<(), SimError> {
+        // The kernel's output of a sample, if it is of this very state.
+        let ready = self.scratch.ready.take();
+        let mut ready = ready.is_some_and(|input| input.describes(self));
+        let n_vertices = self.mesh.vertex_count();
+        let s = &mut self.scratch;
+        s.forces.resize(n_vertices, [0.0; 2]);
+        if HEUN {
+            s.start.resize(n_vertices, [0.0; 2]);
+            s.drift.resize(n_vertices, [0.0; 2]);
+        }
+        if THERMAL {
+            s.kicks.resize(n_vertices, [0.0; 2]);
+        }
+        let dt = self.dynamics.dt;
+        let active_scale = self.dynamics.v0 / 3.0;
+        let kick_scale = (2.0 * self.dynamics.temperature * dt).sqrt();
+        let turn_scale = (2.0 * self.dynamics.rotational_diffusion * dt).sqrt();
+        let t1_threshold = self.dynamics.t1.threshold;
+        for _ in 0..steps {
+            // The kernel also finds the short edges; in the rare step that
+            // has a T1, the forces are computed again on the new topology.
+            // The result is as if T1s were applied first, then forces taken.
+            // The step's noise (kicks, then turns: the stream's order) is
+            // drawn beside the kernel's first pass, on another thread if
+            // the team has one; nothing before its use reads it.
+            let (noise, kicks, turns) = (&mut self.noise, &mut s.kicks, &mut s.turns);
+            let n_cells = self.polarity.len();
+            let mut draw = move || {
+                if THERMAL {
+                    for k in kicks.iter_mut() {
+                        *k = [kick_scale * noise.normal(), kick_scale * noise.normal()];
+                    }
+                }
+                if ROT {
+                    turns.clear();
+                    turns.extend((0..n_cells).map(|_| turn_scale * noise.normal()));
+                }
+            };
+            if ready {
+                // The kernel ran at these very positions for a sample.
+                ready = false;
+                draw();
+            } else {
+                team.beside(draw, || {
+                    elastic_forces_finding_short_edges(
+                        &self.mesh,
+                        &self.dynamics.elasticity,
+                        &s.target_perimeter,
+                        &mut s.forces,
+                        &mut s.kernel,
+                        team,
+                        t1_threshold,
+                        s.t1.short_edges(),
+                        None,
+                    )
+                })
+                .map_err(|e| e.at(self.time, self.steps))?;
+            }
+            if s.t1.found_any() {
+                let outcome = apply_t1s_to_found(
+                    &mut self.mesh,
+                    &self.dynamics.t1,
+                    &mut s.t1,
+                    self.time,
+                    self.steps,
+                )?;
+                self.t1_count += outcome.performed;
+                if outcome.performed > 0 {
+                    s.kernel
+                        .cells_changed(
+                            &self.mesh,
+                            &self.dynamics.elasticity,
+                            &s.target_perimeter,
+                            &mut s.forces,
+                            s.t1.changed_cells(),
+                            team,
+                        )
+                        .map_err(|e| e.at(self.time, self.steps))?;
+                }
+            }
+            if PROP {
+                // The active force enters both Heun stages alike (polarities
+                // frozen over the step), so it is added to the first-stage force.
+                let (cells, polarity) = (&self.mesh.vertex_cells, &self.polarity);
+                team.for_chunks(&mut s.forces, |start, chunk| {
+                    for (f, cells) in chunk.iter_mut().zip(&cells[start..]) {
+                        let [n0, n1, n2] = cells.map(|c| polarity[c as usize]);
+                        f[0] += active_scale * (n0[0] + n1[0] + n2[0]);
+                        f[1] += active_scale * (n0[1] + n1[1] + n2[1]);
+                    }
+                });
+            }
+            let torus = self.mesh.torus;
+            if HEUN {
+                // Predictor: an Euler step; the drift (elastic + active) is kept.
+                s.start.copy_from_slice(&self.mesh.positions);
+                s.drift.copy_from_slice(&s.forces);
+            }
+            euler_move::<THERMAL>(
+                team,
+                &mut self.mesh.positions,
+                &s.forces,
+                &s.kicks,
+                dt,
+                &torus,
+            );
+            if HEUN {
+                s.elastic(&self.mesh, &self.dynamics.elasticity, team)
+                    .map_err(|e| e.at(self.time, self.steps).in_heun_predictor())?;
+                // Corrector: r + dt (F(r) + F(r~))/2 + dt f_active + kick. With
+                // drift = F(r) + f_active that is r + dt ((drift + F(r~))/2 + f_active/2).
+                let (cells, polarity) = (&self.mesh.vertex_cells, &self.polarity);
+                let (start, drift, forces, kicks) = (&s.start, &s.drift, &s.forces, &s.kicks);
+                team.for_chunks(&mut self.mesh.positions, |first, chunk| {
+                    for (k, p) in chunk.iter_mut().enumerate() {
+                        let v = first + k;
+                        let r = start[v];
+                        let d = drift[v];
+                        let f = forces[v];
+                        let mut vx = 0.5 * (d[0] + f[0]);
+                        let mut vy = 0.5 * (d[1] + f[1]);
+                        if PROP {
+                            let [n0, n1, n2] = cells[v].map(|c| polarity[c as usize]);
+                            vx += 0.5 * active_scale * (n0[0] + n1[0] + n2[0]);
+                            vy += 0.5 * active_scale * (n0[1] + n1[1] + n2[1]);
+                        }
+                        let mut q = [r[0] + dt * vx, r[1] + dt * vy];
+                        if THERMAL {
+                            q[0] += kicks[v][0];
+                            q[1] += kicks[v][1];
+                        }
+                        *p = torus.wrap_point(q);
+                    }
+                });
+            }
+            if ROT {
+                // Exact for additive noise: rotate each polarity by its
+                // angle increment, the angles drawn in one batch above.
+                let turns = &s.turns;
+                team.for_chunks(&mut self.polarity, |start, chunk| {
+                    rotate_all(chunk, &turns[start..])
+                });
+            }
+            self.steps += 1;
+            // Counting steps, not summing dt, keeps the clock free of round-off drift.
+            self.time = self.steps as f64 * dt;
+        }
+        Ok(())
+    }
+}

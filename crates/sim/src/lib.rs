@@ -1,0 +1,135 @@
+//! The active vertex model on a periodic torus (docs/model.md §1).
+//!
+//! Values in, values out: no I/O, no async, no global state. A run is fully
+//! determined by its [`Dynamics`], its cell count, `p0` and its seed.
+//! [`meshfile`] is the JSON form of a mesh that the command line reads and
+//! writes. With the `schema` feature, the types the service publishes derive
+//! their OpenAPI schemas.
+
+// Denied everywhere but `team`, whose unsafe sites lend a pass's closure to
+// spinning threads (see the SAFETY comments there).
+#![deny(unsafe_code)]
+
+pub mod dynamics;
+pub mod error;
+pub mod forces;
+pub mod geometry;
+pub mod initial;
+pub mod mesh;
+pub mod meshfile;
+pub mod observe;
+pub mod rng;
+pub mod snapshot;
+pub mod structure;
+pub mod t1;
+pub mod team;
+pub mod voronoi;
+
+pub use dynamics::{Dynamics, Effects, Integrator, SimState, Simulation};
+pub use error::{Invariant, SimError};
+pub use forces::Elasticity;
+pub use initial::InitialState;
+pub use mesh::{CellType, Mesh};
+pub use rng::JobStreams;
+pub use t1::T1Rule;
+
+/// The smallest system the simulator accepts: below it, cells meet their own
+/// periodic images and the tessellation is not a proper tiling.
+pub const MIN_CELLS: usize = 16;
+
+/// The largest system a job may ask for: a mesh of a million cells takes
+/// about half a gigabyte with its scratch, a job's share of a node.
+pub const MAX_CELLS: usize = 1_000_000;
+
+/// The version of the physics code. It is part of every job's identity, so
+/// a change to what a trajectory computes must bump it.
+/// (`-2`: the initial cells numbered along a Z-curve; a cell's area
+/// checked at every force evaluation, so a run that inverted a cell between
+/// the invariant checks now fails.)
+pub const SIM_VERSION: &str = concat!("avm-", env!("CARGO_PKG_VERSION"), "-2");
+
+/// The place of point `p` along a Z-curve (Morton order) through the box
+/// of side `side`: the bits of its coordinates on a 2^16 grid, interleaved.
+fn z_curve(p: geometry::Vec2, side: f64) -> u64 {
+    let [x, y] = p.map(|x| ((x / side * 65536.0) as u64).min(65535));
+    (0..16).fold(0, |k, b| {
+        k | ((x >> b) & 1) << (2 * b) | ((y >> b) & 1) << (2 * b + 1)
+    })
+}
+
+/// The box side `L = sqrt(N * mean(a0))`; the 50:50 mixture has mean a0 = 1.
+pub fn box_side(n_cells: usize) -> f64 {
+    (n_cells as f64).sqrt()
+}
+
+/// Checks the cell count of a job: even (for the 50:50 mixture), at least
+/// [`MIN_CELLS`] and at most [`MAX_CELLS`].
+pub fn validate_cell_count(n_cells: usize) -> Result<(), SimError> {
+    if n_cells < MIN_CELLS {
+        return Err(SimError::parameter(
+            "N",
+            format!("must be at least {MIN_CELLS}, got {n_cells}"),
+        ));
+    }
+    if n_cells > MAX_CELLS {
+        return Err(SimError::parameter(
+            "N",
+            format!("must be at most {MAX_CELLS}, got {n_cells}"),
+        ));
+    }
+    if !n_cells.is_multiple_of(2) {
+        return Err(SimError::parameter(
+            "N",
+            format!(
+                "must be even for the 50:50 mixture, got {n_cells}; use {}",
+                n_cells + 1
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Checks the shape parameter `p0`.
+pub fn validate_shape_index(p0: f64) -> Result<(), SimError> {
+    if p0.is_finite() && p0 > 0.0 {
+        Ok(())
+    } else {
+        Err(SimError::parameter(
+            "p0",
+            format!("must be a finite number > 0, got {p0}"),
+        ))
+    }
+}
+
+/// Draws of the initial points before a seed is given up on.
+const MAX_MESH_DRAWS: usize = 100;
+
+/// The initial mesh of a job: the periodic Voronoi tessellation of `n_cells`
+/// random points with the binary mixture, both drawn from `streams.structure`.
+/// A draw whose tessellation breaks an invariant (a few seeds in a thousand
+/// at N = 16, where one cell's neighbours reach across the whole box) is
+/// redrawn from the same stream, so a seed always gives the same mesh, and
+/// every seed whose first draw was good keeps its mesh.
+pub fn initial_mesh(n_cells: usize, p0: f64, streams: &mut JobStreams) -> Result<Mesh, SimError> {
+    validate_cell_count(n_cells)?;
+    validate_shape_index(p0)?;
+    let side = box_side(n_cells);
+    let mut last = None;
+    for _ in 0..MAX_MESH_DRAWS {
+        let mut points =
+            voronoi::random_points(n_cells, side, voronoi::MIN_SPACING, &mut streams.structure)?;
+        // Cells numbered along a Z-curve, and so their vertices (numbered as
+        // the cells are walked): neighbours lie near each other in memory,
+        // which makes the step a quarter faster at N = 16384.
+        points.sort_by_cached_key(|p| z_curve(*p, side));
+        let mesh = voronoi::periodic_voronoi(&points, side).and_then(|(vertices, cells)| {
+            let types = mesh::binary_mixture(n_cells, &mut streams.structure);
+            Mesh::new(side, vertices, cells, types, p0)
+        });
+        match mesh {
+            Err(e @ (SimError::Tessellation(_) | SimError::InvalidMesh(_))) => last = Some(e),
+            other => return other,
+        }
+    }
+    Err(last.expect("at least one draw"))
+}

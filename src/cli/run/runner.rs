@@ -1,0 +1,320 @@
+//! `avmfss run CAMPAIGN.toml`: a campaign to completion on the local pool,
+//! with the dashboard served meanwhile, and its tables and figures written
+//! at the end. Interrupted and run again on the same database, it resumes:
+//! finished jobs stay finished.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::analysis::campaign::CampaignAnalysis;
+use crate::analysis::statepoint::Summary;
+use crate::campaign::{changes, expand, parse_toml, CampaignSpec, Limits};
+use crate::service::live::TargetView;
+use crate::service::server::{signal, start, ServeConfig};
+use crate::store::StoreError;
+use crate::targets::EXTENDED;
+
+#[derive(Clone, Debug)]
+pub struct RunConfig {
+    pub campaign: PathBuf,
+    /// Where the tables and figures go (default `out/<campaign name>`).
+    pub out: Option<PathBuf>,
+    pub pool: Pool,
+    /// Run the file even if it changed since its campaign last ran here.
+    pub extend: bool,
+}
+
+/// How a run ended.
+pub enum Outcome {
+    Finished { out: PathBuf, files: Vec<String> },
+    Interrupted,
+}
+
+pub async fn run(config: RunConfig) -> Result<Outcome> {
+    let text = std::fs::read_to_string(&config.campaign)
+        .with_context(|| format!("reading {}", config.campaign.display()))?;
+    let spec =
+        parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
+    let Some(done) = run_campaigns(
+        std::slice::from_ref(&spec),
+        &config.pool,
+        config.extend,
+        |e| anyhow::anyhow!("{}: {e}", config.campaign.display()),
+    )
+    .await?
+    else {
+        return Ok(Outcome::Interrupted);
+    };
+    let Finished {
+        id,
+        analysis,
+        targets,
+        failed,
+    } = done.into_iter().next().expect("one campaign in, one out");
+    let out = config
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(&spec.name));
+    let files = crate::report::write_all(&out, &analysis)?;
+    print_summary(&analysis.statepoints());
+    if let Some(t) = targets {
+        let extended = t
+            .decisions
+            .iter()
+            .filter(|d| d.reason.contains(EXTENDED))
+            .count();
+        println!(
+            "targets: {}; {} seed batches and {} extensions queued; {:.4} core-hours spent",
+            serde_json::to_value(t.state)
+                .expect("a state serialises")
+                .as_str()
+                .unwrap_or(""),
+            t.decisions.len() - extended,
+            extended,
+            t.spent_core_hours
+        );
+    }
+    if failed > 0 {
+        bail!("{failed} job(s) failed; see GET /api/campaigns/{id}/jobs?state=failed (tables written to {})", out.display());
+    }
+    Ok(Outcome::Finished { out, files })
+}
+
+/// The local pool campaigns run on: its database, workers and dashboard.
+#[derive(Clone, Debug)]
+pub struct Pool {
+    pub db: PathBuf,
+    pub workers: usize,
+    /// The dashboard's address (a free port if it is taken).
+    pub addr: String,
+}
+
+/// A campaign run to its end.
+pub struct Finished {
+    pub id: i64,
+    pub analysis: Arc<CampaignAnalysis>,
+    pub targets: Option<Arc<TargetView>>,
+    /// Jobs that failed for good.
+    pub failed: i64,
+}
+
+/// Runs campaigns to completion on one local pool, all queued at once (a
+/// campaign already in the database resumes; one whose spec changed gets
+/// the jobs it adds), with the dashboard served meanwhile; `None` when
+/// interrupted (running jobs go back to the queue). `context` labels an
+/// error of a spec.
+pub async fn run_campaigns(
+    specs: &[CampaignSpec],
+    pool: &Pool,
+    extend: bool,
+    context: impl Fn(crate::job::FieldError) -> anyhow::Error,
+) -> Result<Option<Vec<Finished>>> {
+    let mut expanded = Vec::with_capacity(specs.len());
+    for spec in specs {
+        expanded.push(expand(spec, &Limits::default()).map_err(&context)?);
+    }
+    // An edited file is refused (as REST refuses a changed spec under a
+    // taken name) before the pool starts, so no job is claimed by a run
+    // that stops at once; with `extend` the file is the truth, and only the
+    // jobs it adds are queued.
+    let mut edits = Vec::with_capacity(specs.len());
+    if pool.db.exists() {
+        let store = crate::store::Store::open(&pool.db).await?;
+        for spec in specs {
+            let said: Option<Vec<String>> = store
+                .campaign_by_name(&spec.name)
+                .await?
+                .filter(|existing| existing.spec != *spec)
+                .map(|existing| {
+                    changes(&existing.spec, spec)
+                        .iter()
+                        .map(|c| format!("  {c}"))
+                        .collect()
+                });
+            if let (Some(said), false) = (&said, extend) {
+                bail!(
+                    "campaign '{}' in {} was run with another spec; the file changes\n{}\nrun again with --extend to queue the jobs it adds (finished results are kept), or give the campaign another name",
+                    spec.name,
+                    pool.db.display(),
+                    said.join("\n")
+                );
+            }
+            edits.push(said);
+        }
+    } else {
+        edits.resize(specs.len(), None);
+    }
+    let running = start(
+        ServeConfig::new(pool.db.clone(), pool.addr.clone(), pool.workers),
+        true,
+    )
+    .await?;
+    let store = running.state.store.clone();
+    let mut ids = Vec::with_capacity(specs.len());
+    for ((spec, jobs), said) in specs.iter().zip(&expanded).zip(&edits) {
+        let id = match store.campaign_by_name(&spec.name).await? {
+            None => store.create_campaign(spec, jobs).await?.0,
+            Some(existing) if existing.spec == *spec => {
+                println!(
+                    "resuming campaign '{}' (id {}) from {}",
+                    spec.name,
+                    existing.id,
+                    pool.db.display()
+                );
+                existing.id
+            }
+            Some(existing) => {
+                let added = store.extend_campaign(existing.id, spec, jobs).await?;
+                println!(
+                    "campaign '{}' (id {}) extended: {added} new jobs; the file changes\n{}\n(a campaign only grows: values taken out of the file keep their jobs and results)",
+                    spec.name,
+                    existing.id,
+                    said.as_deref().unwrap_or_default().join("\n")
+                );
+                existing.id
+            }
+        };
+        ids.push(id);
+    }
+    running.state.wake.notify_waiters();
+    // The live analysis starts each campaign over (an edited file may link
+    // results accepted earlier, or change the [analysis] settings); the
+    // tables taken at the end come from that build or a later one.
+    let builds: Vec<u64> = ids
+        .iter()
+        .map(|&id| running.state.analyses.rebuild(id))
+        .collect();
+    match ids.as_slice() {
+        [id] => println!("dashboard: http://{}/campaigns/{id}", running.addr),
+        _ => println!(
+            "dashboard: http://{}/ ({} campaigns)",
+            running.addr,
+            ids.len()
+        ),
+    }
+
+    let bar = ProgressBar::new(0).with_style(
+        ProgressStyle::with_template(
+            "{bar:40.cyan/blue} {pos}/{len} jobs · {per_sec} · ETA {eta} · {msg}",
+        )
+        .expect("a valid template"),
+    );
+    let interrupted = {
+        let stop = signal();
+        tokio::pin!(stop);
+        loop {
+            let (mut total, mut finished, mut active, mut failed) = (0, 0, 0, 0);
+            let mut settled = true;
+            for &id in &ids {
+                let c = store.campaign(id).await?;
+                total += c.jobs.total();
+                finished += c.jobs.done + c.jobs.failed;
+                active += c.jobs.queued + c.jobs.running;
+                failed += c.jobs.failed;
+                settled &= targets_settled(&running.state, id, &c);
+            }
+            bar.set_length(total as u64);
+            bar.set_position(finished as u64);
+            bar.set_message(format!("{} running or queued, {failed} failed", active));
+            if active == 0 && settled {
+                break false;
+            }
+            tokio::select! {
+                _ = &mut stop => break true,
+                _ = tokio::time::sleep(Duration::from_millis(300)) => {}
+            }
+        }
+    };
+    bar.finish();
+    if interrupted {
+        running.stop().await?;
+        println!(
+            "interrupted: running jobs are back in the queue; run the same command again to resume"
+        );
+        return Ok(None);
+    }
+
+    // The live analysis has folded in every result by now; take its tables.
+    let mut finished = Vec::with_capacity(ids.len());
+    for (&id, &build) in ids.iter().zip(&builds) {
+        let analysis = loop {
+            let published = match running.state.analyses.published(id).await {
+                Ok(s) => s,
+                // A large campaign's first build takes a while.
+                Err(StoreError::NotReady(_)) => continue,
+                Err(e) => return Err(e.into()),
+            };
+            if let Some(error) = &published.error {
+                running.stop().await?;
+                bail!("the analysis failed, no tables written: {error}");
+            }
+            let c = store.campaign(id).await?;
+            if published.build >= build && published.results as i64 >= c.jobs.done {
+                break published.analysis.clone();
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        };
+        finished.push(Finished {
+            id,
+            analysis,
+            targets: running
+                .state
+                .analyses
+                .peek(id)
+                .and_then(|s| s.targets.clone()),
+            failed: store.campaign(id).await?.jobs.failed,
+        });
+    }
+    running.stop().await?;
+    Ok(Some(finished))
+}
+
+/// Whether the campaign's targets add no more seeds: none are set, or the
+/// analysis of every result so far found them met or out of reach.
+fn targets_settled(state: &crate::api::AppState, id: i64, c: &crate::store::CampaignRow) -> bool {
+    if c.spec.target.is_none() {
+        return true;
+    }
+    state.analyses.peek(id).is_some_and(|s| {
+        s.results as i64 >= c.jobs.done
+            && s.targets
+                .as_ref()
+                .is_some_and(|t| t.state != crate::targets::TargetState::Working)
+    })
+}
+
+fn cell(value: Option<f64>, error: Option<f64>) -> String {
+    match (value, error) {
+        (Some(v), Some(e)) => format!("{v:.4} ± {e:.2e}"),
+        (Some(v), None) => format!("{v:.4}"),
+        _ => "–".into(),
+    }
+}
+
+fn print_summary(rows: &[Summary]) {
+    println!(
+        "{:>6} {:>6} {:>6} {:>5}  {:>22}  {:>22}  {:>22}",
+        "p0", "v0", "N", "seeds", "tau", "chi4_peak", "D_eff"
+    );
+    for s in rows {
+        let tau = if s.tau_is_lower_bound {
+            format!("> {}", cell(s.tau, None))
+        } else {
+            cell(s.tau, s.tau_err)
+        };
+        println!(
+            "{:>6} {:>6} {:>6} {:>5}  {:>22}  {:>22}  {:>22}",
+            s.p0,
+            s.v0,
+            s.n,
+            s.seeds,
+            tau,
+            cell(s.chi4_peak, s.chi4_peak_err),
+            cell(s.d_eff, s.d_eff_err)
+        );
+    }
+}

@@ -1,0 +1,295 @@
+//! `avmfss study`: what accuracy costs.
+
+use std::path::PathBuf;
+
+use anyhow::{anyhow, bail, ensure, Context, Result};
+
+use super::init_logging;
+use clap::Subcommand;
+
+mod collapse;
+
+use crate::report::to_csv;
+use crate::sim::Integrator;
+use crate::study::accuracy::{accuracy_study, cost_plot, spec, StudyConfig};
+use collapse::CollapseStudyArgs;
+
+#[derive(Subcommand)]
+pub enum StudyCommand {
+    /// The collapse estimator on synthetic data of known answer: bias,
+    /// spread and coverage of its error bars.
+    Collapse(CollapseStudyArgs),
+    /// Euler and Heun over a ladder of dt, and error bars against seeds.
+    Accuracy(AccuracyArgs),
+    /// What each model convention does to tau, the chi4 peak and the Fs
+    /// plateau: the base campaign and one campaign per changed knob, run on
+    /// the local pool (planned first), against each other.
+    Sensitivity(SensitivityArgs),
+}
+
+#[derive(clap::Args)]
+pub struct SensitivityArgs {
+    /// The base campaign (TOML): its state points, run lengths and the
+    /// conventions taken as the reference.
+    #[arg(default_value = "campaigns/sensitivity.toml")]
+    base: PathBuf,
+    /// Comma-separated knobs to vary [default: all]: lambda_a, lambda_p,
+    /// lambda (both), t1_threshold, t1_new_length, centre, drift, initial,
+    /// dt, integrator.
+    #[arg(long)]
+    knobs: Option<String>,
+    /// Print the plan (the cost of every arm) and stop.
+    #[arg(long)]
+    plan: bool,
+    /// Where the table and figure go [default: out/<base name>-sensitivity].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    pool: super::PoolArgs,
+}
+
+#[derive(clap::Args)]
+pub struct AccuracyArgs {
+    #[arg(long = "n", default_value_t = 100)]
+    n: usize,
+    #[arg(long, default_value_t = 0.4)]
+    v0: f64,
+    #[arg(long, default_value_t = 3.85)]
+    p0: f64,
+    #[arg(long, default_value_t = 8)]
+    seeds: u64,
+    /// Measured time of each run.
+    #[arg(long, default_value_t = 300.0)]
+    t_run: f64,
+    /// Comma-separated time steps.
+    // Parsed by hand rather than with clap's value_delimiter, which would
+    // reject spaces after the commas and change the error message.
+    #[arg(long, default_value = "0.04,0.02,0.01,0.005,0.0025")]
+    dts: String,
+    #[arg(long, default_value = "out/accuracy")]
+    out: PathBuf,
+}
+
+pub fn run(command: StudyCommand) -> Result<()> {
+    match command {
+        StudyCommand::Collapse(args) => collapse::run(&args),
+        StudyCommand::Accuracy(args) => accuracy(args),
+        StudyCommand::Sensitivity(args) => sensitivity(args),
+    }
+}
+
+fn sensitivity(args: SensitivityArgs) -> Result<()> {
+    use crate::plan::{cached_model, default_cache_path, plan_campaign};
+    use crate::study::sensitivity::{arms, chart, rows, Bound, Knob};
+    let text = std::fs::read_to_string(&args.base)
+        .with_context(|| format!("reading {}", args.base.display()))?;
+    let base =
+        crate::campaign::parse_toml(&text).map_err(|e| anyhow!("{}: {e}", args.base.display()))?;
+    let knobs: Vec<Knob> = match &args.knobs {
+        None => Knob::ALL.to_vec(),
+        Some(list) => list
+            .split(',')
+            .map(|k| {
+                Knob::parse(k.trim()).ok_or_else(|| {
+                    let names: Vec<&str> = Knob::ALL.iter().map(|k| k.name()).collect();
+                    anyhow!(
+                        "--knobs: no knob `{}`; choose from {}",
+                        k.trim(),
+                        names.join(", ")
+                    )
+                })
+            })
+            .collect::<Result<_>>()?,
+    };
+    let arms = arms(&base, &knobs);
+    let pool = args.pool.pool();
+    let workers = pool.workers;
+    let model = cached_model(&default_cache_path())?;
+    let mut core_hours = 0.0;
+    let mut longest: f64 = 0.0;
+    println!("{:<44} {:>6} {:>10}", "campaign", "jobs", "core-h");
+    for arm in &arms {
+        let plan = plan_campaign(
+            &arm.spec,
+            &crate::campaign::Limits::default(),
+            &model,
+            workers,
+        )
+        .map_err(|e| anyhow!("{}: {e}", arm.spec.name))?;
+        println!(
+            "{:<44} {:>6} {:>10.4}",
+            arm.spec.name, plan.jobs, plan.core_hours
+        );
+        core_hours += plan.core_hours;
+        longest = longest.max(plan.longest_job_seconds);
+    }
+    println!(
+        "total: {} campaigns, {core_hours:.3} core-hours; on {workers} cores about {:.2} hours (longest job {longest:.0} s)",
+        arms.len(),
+        core_hours / workers as f64
+    );
+    if args.plan {
+        return Ok(());
+    }
+    init_logging("warn");
+    let specs: Vec<_> = arms.iter().map(|a| a.spec.clone()).collect();
+    // A study's arms follow its base file: an edited one extends them.
+    let finished = tokio::runtime::Runtime::new()?.block_on(
+        crate::cli::run::runner::run_campaigns(&specs, &pool, true, |e| {
+            anyhow!("{}: {e}", args.base.display())
+        }),
+    )?;
+    let Some(finished) = finished else {
+        std::process::exit(130);
+    };
+    let tables: Vec<_> = finished.iter().map(|f| f.analysis.statepoints()).collect();
+    let table = rows(&arms, &tables);
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("out").join(format!("{}-sensitivity", base.name)));
+    std::fs::create_dir_all(&out)?;
+    std::fs::write(out.join("sensitivity.csv"), to_csv(&table)?)?;
+    std::fs::write(
+        out.join("sensitivity.json"),
+        serde_json::to_string_pretty(&table)?,
+    )?;
+    std::fs::write(out.join("sensitivity.svg"), chart(&table).render())?;
+    let cell = |v: Option<f64>, e: Option<f64>| match (v, e) {
+        (Some(v), Some(e)) => format!("{v:.3} ± {e:.3}"),
+        (Some(v), None) => format!("{v:.3}"),
+        _ => "–".into(),
+    };
+    println!(
+        "{:<14} {:>12} {:>6} {:>18} {:>16} {:>16} {:>16} {:>14}",
+        "knob", "value", "v0", "tau", "tau / base", "dln tau/dln x", "chi4 peak", "Fs plateau"
+    );
+    let mark = |b: Option<Bound>| match b {
+        None | Some(Bound::Value) => "",
+        Some(Bound::Lower) => "> ",
+        Some(Bound::Upper) => "< ",
+    };
+    for r in &table {
+        let tau = if r.tau_is_lower_bound {
+            format!("> {:.0}", r.tau.unwrap_or(f64::NAN))
+        } else {
+            cell(r.tau, r.tau_err)
+        };
+        println!(
+            "{:<14} {:>12} {:>6} {:>18} {:>16} {:>16} {:>16} {:>14}",
+            r.knob,
+            r.value,
+            r.v0,
+            tau,
+            format!(
+                "{}{}",
+                mark(r.tau_ratio_bound),
+                cell(r.tau_ratio, r.tau_ratio_err)
+            ),
+            format!(
+                "{}{}",
+                mark(r.dln_tau_dln_x_bound),
+                cell(r.dln_tau_dln_x, r.dln_tau_dln_x_err)
+            ),
+            cell(r.chi4_peak, r.chi4_peak_err),
+            cell(r.fs_plateau, r.fs_plateau_err)
+        );
+    }
+    println!(
+        "wrote sensitivity.csv, sensitivity.json, sensitivity.svg to {}",
+        out.display()
+    );
+    let failed: i64 = finished.iter().map(|f| f.failed).sum();
+    if failed > 0 {
+        bail!("{failed} job(s) failed: their seeds are not in the table");
+    }
+    Ok(())
+}
+
+fn accuracy(args: AccuracyArgs) -> Result<()> {
+    let AccuracyArgs {
+        n,
+        v0,
+        p0,
+        seeds,
+        t_run,
+        dts,
+        out,
+    } = args;
+    let dts: Vec<f64> = dts
+        .split(',')
+        .map(|d| d.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .context("--dts: a comma-separated list of numbers")?;
+    ensure!(
+        !dts.is_empty() && seeds >= 2,
+        "--dts needs a value and --seeds at least 2"
+    );
+    let config = StudyConfig {
+        n,
+        v0,
+        p0,
+        seeds,
+        t_run,
+        dts,
+    };
+    for dt in &config.dts {
+        spec(&config, 0, Integrator::Euler, *dt)
+            .validate()
+            .map_err(|e| anyhow!("dt = {dt}: {e}"))?;
+    }
+    let study = accuracy_study(&config);
+    std::fs::create_dir_all(&out)?;
+    std::fs::write(out.join("accuracy.csv"), to_csv(&study.accuracy)?)?;
+    std::fs::write(out.join("seeds.csv"), to_csv(&study.seeds)?)?;
+    std::fs::write(
+        out.join("accuracy.svg"),
+        cost_plot(&study.accuracy).render(),
+    )?;
+    println!(
+        "reference: {}; N = {n}, v0 = {v0}, p0 = {p0}, {seeds} seeds, t_run = {t_run}",
+        study.reference
+    );
+    println!(
+        "{:<6} {:>7} {:>9} {:>22} {:>22} {:>18} {:>7} {:>7}",
+        "",
+        "dt",
+        "s/time",
+        "tau: diff (sigma)",
+        "chi4: diff (sigma)",
+        "Fs: max diff",
+        "noise?",
+        "stable"
+    );
+    for r in &study.accuracy {
+        println!(
+            "{:<6} {:>7} {:>9.4} {:>22} {:>22} {:>18} {:>7} {:>7}",
+            r.integrator,
+            r.dt,
+            r.seconds_per_time_unit,
+            format!("{:.3} ({:.3})", r.tau_diff, r.tau_sigma),
+            format!("{:.4} ({:.4})", r.chi4_peak_diff, r.chi4_peak_sigma),
+            format!("{:.4} ({:.4})", r.fs_max_diff, r.fs_sigma),
+            if r.within_noise { "yes" } else { "no" },
+            if r.stable { "yes" } else { "no" }
+        );
+    }
+    println!(
+        "{:>6} {:>16} {:>18} {:>14} {:>14}",
+        "seeds", "tau", "chi4_peak", "h for 1% tau", "h for 1% chi4"
+    );
+    for s in &study.seeds {
+        println!(
+            "{:>6} {:>16} {:>18} {:>14.3} {:>14.3}",
+            s.seeds,
+            format!("{:.3} ± {:.3}", s.tau, s.tau_err),
+            format!("{:.4} ± {:.4}", s.chi4_peak, s.chi4_peak_err),
+            s.core_hours_tau_1pct,
+            s.core_hours_chi4_1pct
+        );
+    }
+    println!(
+        "wrote accuracy.csv, seeds.csv, accuracy.svg to {}",
+        out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,73 @@
+//! What the integration tests share: the server harnesses, one process
+//! ([`process::Server`], for the tests that kill or restart it) and one in
+//! this process ([`in_process::InProcess`], for what only a library caller
+//! can set); the simulator's set-ups ([`sim`]); scratch folders, a runtime,
+//! polling and the stored results.
+
+pub mod in_process;
+pub mod process;
+pub mod sim;
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+pub use in_process::InProcess;
+pub use process::Server;
+
+/// A fresh folder for one test's files, removed when the test ends (keep
+/// it declared before any server using it, so the server is dropped first).
+pub struct Scratch(tempfile::TempDir);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        self.0.path()
+    }
+}
+
+pub fn scratch_dir(name: &str) -> Scratch {
+    Scratch(
+        tempfile::Builder::new()
+            .prefix(&format!("avmfss-{name}-"))
+            .tempdir()
+            .expect("a scratch folder"),
+    )
+}
+
+/// Runs a future on a fresh runtime (tests read the real SQLite file).
+pub fn block_on<F: std::future::Future>(f: F) -> F::Output {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(f)
+}
+
+/// Polls `f` until it holds, failing the test after `within`.
+pub fn wait_until(what: &str, within: Duration, mut f: impl FnMut() -> bool) {
+    let deadline = Instant::now() + within;
+    while !f() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(30));
+    }
+}
+
+/// The stored results of a campaign, read from the SQLite file.
+pub fn stored_results(db: &Path, id: i64) -> Vec<avmfss::job::JobResult> {
+    block_on(async {
+        let store = avmfss::store::Store::open(db).await.unwrap();
+        store
+            .campaign_results(id)
+            .await
+            .unwrap()
+            .iter()
+            .map(|text| serde_json::from_str(text).unwrap())
+            .collect()
+    })
+}
+
+/// A result without its wall time, the one field two runs differ in.
+pub fn strip_wall(mut r: avmfss::job::JobResult) -> avmfss::job::JobResult {
+    r.wall_seconds = 0.0;
+    r
+}
