@@ -827,7 +827,11 @@ mod tests {
         let points = target_points(&groups, &[], &costs);
         assert_eq!(points.len(), 2);
         assert!((points[0].job_seconds - 5.0).abs() < 1e-12);
-        assert!((points[1].job_seconds - 20.0).abs() < 1e-9, "{}", points[1].job_seconds);
+        assert!(
+            (points[1].job_seconds - 20.0).abs() < 1e-9,
+            "{}",
+            points[1].job_seconds
+        );
         assert_eq!((points[1].done, points[1].pending), (0, 2));
         // Before anything finished: the nominal cost of a vertex-step.
         let none = [cost(64, 100.0, 2, 0, 0.0)];

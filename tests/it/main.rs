@@ -8,6 +8,7 @@ mod checkpoint;
 mod cli;
 mod estimators;
 mod figures;
+mod fixture_db;
 mod hardening;
 mod http_policy;
 mod identity;
