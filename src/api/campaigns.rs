@@ -126,7 +126,7 @@ impl From<CampaignRow> for CampaignView {
 /// The campaign's cost, predicted per job by the cost model and measured
 /// for the jobs done; `None` until the model is measured.
 async fn cost_of(state: &AppState, id: i64) -> Result<Option<Correction>, ApiError> {
-    let Some(model) = state.cost_model.get() else {
+    let Some(model) = state.cost_model_if_ready() else {
         return Ok(None);
     };
     let points = state.store.campaign_costs(id).await?;
@@ -201,11 +201,12 @@ pub async fn create(
     let limits = state.limits;
     if query.dry_run {
         let spec: CampaignSpec = blocking(move || decode(&raw)).await??;
-        let model = state.cost_model().await?.clone();
-        let plan = blocking(move || -> Result<Plan, ApiError> {
+        let (model, source) = state.cost_model().await?.clone();
+        let mut plan = blocking(move || -> Result<Plan, ApiError> {
             Ok(plan_campaign(&spec, &limits, &model, 1)?)
         })
         .await??;
+        plan.model_source = Some(source);
         return Ok((StatusCode::OK, Json(CreateAnswer::Plan(plan))));
     }
     let started = std::time::Instant::now();
@@ -220,7 +221,7 @@ pub async fn create(
     let expanded = started.elapsed();
     // A budget below what the grid itself costs cannot be kept.
     if let Some(budget) = spec.target.budget_core_hours {
-        let model = state.cost_model().await?.clone();
+        let model = state.cost_model().await?.0.clone();
         let specs: Vec<_> = jobs.iter().map(|j| j.spec.clone()).collect();
         let grid = blocking(move || crate::plan::plan_jobs(&specs, &model, 1).core_hours).await?;
         if budget < grid {
@@ -287,7 +288,7 @@ pub async fn list(
         None => state.store.campaigns().await?,
     };
     // The costs of all campaigns in one query, not one per campaign.
-    let mut costs = match (state.cost_model.get(), &query.name, rows.first()) {
+    let mut costs = match (state.cost_model_if_ready(), &query.name, rows.first()) {
         (None, ..) | (_, _, None) => Default::default(),
         (Some(_), Some(_), Some(row)) => {
             std::collections::HashMap::from([(row.id, state.store.campaign_costs(row.id).await?)])
@@ -299,8 +300,7 @@ pub async fn list(
         .map(|row| {
             let mut view = CampaignView::new(row, &state.analyses);
             view.cost = state
-                .cost_model
-                .get()
+                .cost_model_if_ready()
                 .map(|model| correction(&costs.remove(&view.id).unwrap_or_default(), model));
             view
         })

@@ -57,14 +57,22 @@ pub struct AppState {
     pub event_streams: Arc<Semaphore>,
     /// Where paused jobs' checkpoints are kept (beside the database).
     pub checkpoints: std::path::PathBuf,
-    /// This machine's cost model, measured (or read from its cache) once.
-    pub cost_model: Arc<tokio::sync::OnceCell<crate::plan::CostModel>>,
+    /// This machine's cost model, measured (or read from its cache) once,
+    /// and where it comes from.
+    pub cost_model: Arc<tokio::sync::OnceCell<(crate::plan::CostModel, crate::plan::ModelSource)>>,
 }
 
 impl AppState {
     /// The cost model, calibrated on first use (a few seconds, off the
     /// runtime) or read from its cache.
-    pub async fn cost_model(&self) -> Result<&crate::plan::CostModel, ApiError> {
+    /// The cost model if it is measured already.
+    pub fn cost_model_if_ready(&self) -> Option<&crate::plan::CostModel> {
+        self.cost_model.get().map(|(model, _)| model)
+    }
+
+    pub async fn cost_model(
+        &self,
+    ) -> Result<&(crate::plan::CostModel, crate::plan::ModelSource), ApiError> {
         self.cost_model
             .get_or_try_init(|| async {
                 tokio::task::spawn_blocking(|| {

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::analysis::p0::{FitRow, LengthRow};
-use crate::analysis::statepoint::{Curves, Summary};
+use crate::analysis::state_point::{Curves, Summary};
 use crate::report::{to_csv, FitCsvRow};
 
 use super::error::ErrorBody;

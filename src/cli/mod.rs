@@ -67,8 +67,8 @@ pub struct PoolArgs {
 }
 
 impl PoolArgs {
-    pub fn pool(self) -> crate::cli::run::runner::Pool {
-        crate::cli::run::runner::Pool {
+    pub fn pool(self) -> crate::cli::run::local::Pool {
+        crate::cli::run::local::Pool {
             db: self.db,
             workers: self.workers.unwrap_or_else(cores),
             addr: self.addr,

@@ -73,7 +73,7 @@ pub fn run(args: PilotArgs) -> Result<()> {
     };
     let summary = run_pilot(config)?;
     println!(
-        "worker done: {} jobs delivered, {} failed, {} paused and handed back, {} results spooled, {} re-sent",
+        "pilot done: {} jobs delivered, {} failed, {} paused and handed back, {} results spooled, {} re-sent",
         summary.jobs_done, summary.jobs_failed, summary.jobs_paused, summary.results_spooled, summary.results_resent
     );
     Ok(())

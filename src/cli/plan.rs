@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 
 use crate::campaign::{parse_toml, Limits};
-use crate::plan::{cached_model, calibrate, default_cache_path, plan_campaign, Plan};
+use crate::plan::{cached_model, default_cache_path, plan_campaign, recalibrate, Plan};
 
 #[derive(clap::Args)]
 pub struct PlanArgs {
@@ -42,13 +42,14 @@ pub fn run(args: PlanArgs) -> Result<()> {
         (None, Some(_), Some(_)) => bail!("--slurm-nodes and --cpus-per-node must be at least 1"),
         _ => super::cores(),
     };
-    let model = if args.recalibrate {
-        calibrate()?
+    let (model, source) = if args.recalibrate {
+        recalibrate(&default_cache_path())?
     } else {
         cached_model(&default_cache_path())?
     };
-    let plan = plan_campaign(&spec, &Limits::default(), &model, cores)
+    let mut plan = plan_campaign(&spec, &Limits::default(), &model, cores)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.campaign.display()))?;
+    plan.model_source = Some(source);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&plan)?);
     } else {
@@ -62,6 +63,9 @@ fn print(name: &str, plan: &Plan) {
         "{name}: cost model {:.1} ns a vertex-step, {:.1} ns a cell-sample, {:.2} ns a cell-lag",
         plan.model.ns_per_vertex_step, plan.model.ns_per_cell_sample, plan.model.ns_per_cell_lag
     );
+    if let Some(source) = &plan.model_source {
+        println!("cost model: {}", source.describe());
+    }
     println!(
         "{:>6} {:>6} {:>6} {:>6} {:>14} {:>14}",
         "p0", "v0", "N", "seeds", "core-s a job", "core-h"

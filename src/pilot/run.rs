@@ -25,6 +25,7 @@ use crate::pilot::protocol::{
     Delivery, Failure, Heartbeat, Lease, LeaseRequest, Paused, MAX_BODY_BYTES, PROTOCOL_HEADER,
     PROTOCOL_VERSION,
 };
+use crate::plan::{default_cache_path, record_job};
 
 #[derive(Clone, Debug)]
 pub struct PilotConfig {
@@ -232,7 +233,7 @@ fn work_loop(shared: &Shared, thread: usize) {
             resend_spooled(shared);
         }
         if !shared.may_start_a_job() {
-            tracing::info!(worker = %name, "too little time left for another job; stopping");
+            tracing::info!(pilot = %name, "too little time left for another job; stopping");
             return;
         }
         // A lease slot is taken before asking, so threads never take more
@@ -246,7 +247,7 @@ fn work_loop(shared: &Shared, thread: usize) {
             })
             .is_err()
         {
-            tracing::info!(worker = %name, "took the {limit} lease(s) of --max-leases; stopping");
+            tracing::info!(pilot = %name, "took the {limit} lease(s) of --max-leases; stopping");
             return;
         }
         // An unreachable server counts as idleness: give up after max_idle.
@@ -273,14 +274,14 @@ fn work_loop(shared: &Shared, thread: usize) {
             }
             Ok(Answer::NoContent) => {
                 if shared.last_work.lock().expect("lock").elapsed() >= shared.config.max_idle {
-                    tracing::info!(worker = %name, "idle for {:?}; stopping", shared.config.max_idle);
+                    tracing::info!(pilot = %name, "idle for {:?}; stopping", shared.config.max_idle);
                     return;
                 }
                 std::thread::sleep(poll);
                 poll = (poll * 2).min(Duration::from_secs(5));
             }
             Ok(Answer::Refused(status, text)) => {
-                tracing::error!("the server refuses this worker ({status}): {text}");
+                tracing::error!("the server refuses this pilot ({status}): {text}");
                 shared.stop.store(true, Ordering::Relaxed);
                 return;
             }
@@ -363,6 +364,13 @@ fn run_one(shared: &Shared, lease: Lease) {
     // comes back within the lease finds it still held.
     match outcome {
         Ok(Ok(Finished::Done(result, kept))) => {
+            // A job run from its start tells this host's cost model what
+            // it cost.
+            if lease.checkpoint.is_none() {
+                if let Err(e) = record_job(&default_cache_path(), &spec, result.wall_seconds) {
+                    tracing::warn!(job = %lease.hash, "cost model not updated: {e:#}");
+                }
+            }
             let body = wire(&Delivery {
                 hash: lease.hash.clone(),
                 token: lease.token.clone(),

@@ -20,7 +20,7 @@ use tokio::sync::{broadcast, watch, Notify};
 
 use crate::analysis::campaign::{CampaignAnalysis, FailedSeed, JobSample, Key};
 use crate::analysis::p0::LengthRow;
-use crate::analysis::statepoint::Summary;
+use crate::analysis::state_point::Summary;
 use crate::campaign::{extended_template, jobs_for_seeds};
 use crate::job::JobResult;
 use crate::plan::{Work, NOMINAL_NS_PER_VERTEX_STEP};
@@ -190,7 +190,7 @@ fn target_points(
     let per_vertex_step = if work > 0.0 {
         wall / work
     } else {
-        1e-9 * NOMINAL_NS_PER_VERTEX_STEP
+        NOMINAL_NS_PER_VERTEX_STEP / 1e9
     };
     groups
         .iter()
@@ -836,7 +836,7 @@ mod tests {
         // Before anything finished: the nominal cost of a vertex-step.
         let none = [cost(64, 100.0, 2, 0, 0.0)];
         let points = target_points(&runs_by_state_point(&none), &[], &none);
-        let expected = 1e-9 * NOMINAL_NS_PER_VERTEX_STEP * Work::of(&none[0].spec).vertex_steps;
+        let expected = NOMINAL_NS_PER_VERTEX_STEP / 1e9 * Work::of(&none[0].spec).vertex_steps;
         assert!((points[0].job_seconds - expected).abs() < 1e-12 * expected);
     }
 

@@ -17,6 +17,7 @@ use tokio::task::JoinHandle;
 
 use crate::job::checkpoint::{remove_spent, Checkpoint, Kept};
 use crate::job::{run_job_with, Control, Finished, JobError, JobResult, JobSpec};
+use crate::plan::{default_cache_path, record_job};
 use crate::service::events::Event;
 use crate::store::{JobState, Store};
 
@@ -156,7 +157,8 @@ impl LocalWorker {
                 if let Some(c) = &resume {
                     tracing::info!(job = %hash, t = c.sim.time, "continuing from its checkpoint");
                 }
-                run_job_with(
+                let whole = resume.is_none();
+                let outcome = run_job_with(
                     &spec,
                     Control {
                         stop: &stop_run,
@@ -166,7 +168,15 @@ impl LocalWorker {
                         resume,
                         keep_final,
                     },
-                )
+                );
+                // A job run from its start tells this host's cost model
+                // what it cost.
+                if let (true, Ok(Finished::Done(result, _))) = (whole, &outcome) {
+                    if let Err(e) = record_job(&default_cache_path(), &spec, result.wall_seconds) {
+                        tracing::warn!(job = %hash, "cost model not updated: {e:#}");
+                    }
+                }
+                outcome
             });
             let _ = tx.send(outcome);
         });

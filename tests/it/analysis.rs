@@ -3,7 +3,7 @@
 use avmfss::analysis::beta::beta_regime;
 use avmfss::analysis::bootstrap::{generator, normal};
 use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
-use avmfss::analysis::statepoint::{chi4_peak, pooled_curves, relaxation_time};
+use avmfss::analysis::state_point::{chi4_peak, pooled_curves, relaxation_time};
 use avmfss::job::{run_job, JobSpec};
 use avmfss::sim::observe::LagSums;
 

@@ -6,7 +6,7 @@ use avmfss::analysis::campaign::{CampaignAnalysis, JobSample, Key};
 use avmfss::analysis::flags::Flags;
 use avmfss::analysis::p0::{AnalysisSettings, FitRow, LengthRow, Quantity};
 use avmfss::analysis::powerlaw::FitPoint;
-use avmfss::analysis::statepoint::Summary;
+use avmfss::analysis::state_point::Summary;
 use avmfss::figures::data;
 use avmfss::figures::{figure, FIGURES};
 

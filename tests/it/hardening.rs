@@ -391,6 +391,7 @@ fn a_pilot_cut_off_for_three_leases_delivers_its_result_once() {
     let (_, body) = server.post("/api/campaigns", &campaign.to_string());
     let id = body["id"].as_i64().unwrap();
     let addr = server.base.trim_start_matches("http://").to_string();
+    // By its earlier name, which still works.
     let pilot = Command::new(env!("CARGO_BIN_EXE_avmfss"))
         .args([
             "worker",
@@ -407,14 +408,7 @@ fn a_pilot_cut_off_for_three_leases_delivers_its_result_once() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    wait_until(
-        "the pilot to lease the job",
-        Duration::from_secs(30),
-        || {
-            let (_, w) = server.get("/api/workers");
-            !w.as_array().unwrap().is_empty()
-        },
-    );
+    server.wait_for_a_lease(Duration::from_secs(30));
     // Down for more than three lease lengths while the pilot simulates.
     server.kill();
     std::thread::sleep(Duration::from_millis(3500));

@@ -138,19 +138,65 @@ fn no_module_of_the_service_uses_one_above_it() {
 }
 
 /// The invariants the crates' manifests hold: the simulator and the core
-/// have no async runtime, no SQL and no HTTP among their dependencies.
+/// have no async runtime, no SQL, no HTTP and no argument parser among
+/// their dependencies, direct or pulled in by another (read from the
+/// resolved graph in Cargo.lock, so a renamed or a transitive dependency
+/// counts too).
 #[test]
 fn the_simulator_and_the_core_depend_on_no_runtime_sql_or_http() {
-    for manifest in ["crates/sim/Cargo.toml", "crates/core/Cargo.toml"] {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(manifest);
-        let text = std::fs::read_to_string(&path).unwrap();
-        let table: toml::Table = text.parse().unwrap();
-        let deps = table["dependencies"].as_table().unwrap();
-        for banned in ["tokio", "sqlx", "axum", "ureq", "tower-http", "clap"] {
-            assert!(!deps.contains_key(banned), "{manifest} depends on {banned}");
-        }
-        assert!(deps.len() > 3, "{manifest}: its dependencies were not read");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let lock: toml::Table = std::fs::read_to_string(root.join("Cargo.lock"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    // name -> the names it depends on ("name version" when two versions
+    // are locked).
+    let mut graph: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for package in lock["package"].as_array().unwrap() {
+        let name = package["name"].as_str().unwrap().to_string();
+        let deps: Vec<String> = package
+            .get("dependencies")
+            .and_then(|d| d.as_array())
+            .map(|d| {
+                d.iter()
+                    .map(|x| x.as_str().unwrap().split(' ').next().unwrap().to_string())
+                    .collect()
+            })
+            .unwrap_or_default();
+        graph.entry(name).or_default().extend(deps);
     }
+    let banned = [
+        "tokio",
+        "sqlx",
+        "sqlx-core",
+        "libsqlite3-sys",
+        "axum",
+        "hyper",
+        "ureq",
+        "tower-http",
+        "clap",
+    ];
+    // Every package `start` depends on, itself included.
+    let closure = |start: &str| {
+        let mut seen = std::collections::BTreeSet::new();
+        let mut stack = vec![start.to_string()];
+        while let Some(name) = stack.pop() {
+            if seen.insert(name.clone()) {
+                stack.extend(graph.get(&name).cloned().unwrap_or_default());
+            }
+        }
+        seen
+    };
+    for start in ["avmfss-sim", "avmfss-core"] {
+        let seen = closure(start);
+        assert!(seen.len() > 5, "{start}: its dependencies were not read");
+        for b in banned {
+            assert!(!seen.contains(b), "{start} depends on {b}, directly or not");
+        }
+    }
+    // And the service does (the check reads the graph it claims to).
+    let service = closure("avmfss");
+    assert!(service.contains("tokio") && service.contains("sqlx"));
 }
 
 /// The Dockerfile builds every crate of the workspace: each member's

@@ -5,21 +5,28 @@ use avmfss::store::{Clock, JobState, Store};
 
 use crate::support::{block_on, scratch_dir};
 
+/// A store in `dir` on `clock` (the system's by default), holding one
+/// campaign `name` of one state point with `seeds` jobs.
+async fn campaign_store(dir: &std::path::Path, clock: &Clock, name: &str, seeds: u64) -> Store {
+    let store = Store::open_with_clock(&dir.join("a.db"), clock.clone())
+        .await
+        .unwrap();
+    let text = format!(
+        r#"{{"name": "{name}", "grid": {{"p0": [3.8], "v0": [0.1], "N": [16], "seeds": {seeds}}}}}"#
+    );
+    let spec = parse_json(text.as_bytes()).unwrap();
+    let jobs = expand(&spec, &Limits::default()).unwrap();
+    store.create_campaign(&spec, &jobs).await.unwrap();
+    store
+}
+
 #[test]
 fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
     let dir = scratch_dir("lease");
     block_on(async {
         // The store's clock is moved by hand: expiry without sleeping.
         let clock = Clock::manual(1.0e9);
-        let store = Store::open_with_clock(&dir.join("a.db"), clock.clone())
-            .await
-            .unwrap();
-        let spec = parse_json(
-            br#"{"name": "l", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}}"#,
-        )
-        .unwrap();
-        let jobs = expand(&spec, &Limits::default()).unwrap();
-        store.create_campaign(&spec, &jobs).await.unwrap();
+        let store = campaign_store(&dir, &clock, "l", 1).await;
 
         let first = store
             .claim("worker-a", 0.3)
@@ -86,15 +93,7 @@ fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
 fn failures_are_retried_then_kept_with_their_message() {
     let dir = scratch_dir("failures");
     block_on(async {
-        let store = Store::open(&dir.join("a.db")).await.unwrap();
-        let spec = parse_json(
-            br#"{"name": "f", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}}"#,
-        )
-        .unwrap();
-        store
-            .create_campaign(&spec, &expand(&spec, &Limits::default()).unwrap())
-            .await
-            .unwrap();
+        let store = campaign_store(&dir, &Clock::default(), "f", 1).await;
         for attempt in 1..=2 {
             let job = store.claim("w", 10.0).await.unwrap().expect("queued again");
             assert_eq!(job.attempts, attempt);
@@ -120,13 +119,7 @@ fn failures_are_retried_then_kept_with_their_message() {
 fn a_restart_returns_dead_local_leases_and_fails_a_job_that_keeps_killing_the_server() {
     let dir = scratch_dir("recover");
     block_on(async {
-        let store = Store::open(&dir.join("a.db")).await.unwrap();
-        let spec = parse_json(
-            br#"{"name": "r", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 2}}"#,
-        )
-        .unwrap();
-        let jobs = expand(&spec, &Limits::default()).unwrap();
-        store.create_campaign(&spec, &jobs).await.unwrap();
+        let store = campaign_store(&dir, &Clock::default(), "r", 2).await;
         let local = store.claim("local-old-0", 600.0).await.unwrap().unwrap();
         let remote = store.claim("remote:pilot", 600.0).await.unwrap().unwrap();
         // A new instance: the local lease comes back at once, not counted;
@@ -163,15 +156,7 @@ fn a_long_job_that_outlives_unrelated_server_deaths_is_not_blamed_for_them() {
     let dir = scratch_dir("recover-reset");
     block_on(async {
         let clock = Clock::manual(1.0e9);
-        let store = Store::open_with_clock(&dir.join("a.db"), clock.clone())
-            .await
-            .unwrap();
-        let spec = parse_json(
-            br#"{"name": "long", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}}"#,
-        )
-        .unwrap();
-        let jobs = expand(&spec, &Limits::default()).unwrap();
-        store.create_campaign(&spec, &jobs).await.unwrap();
+        let store = campaign_store(&dir, &clock, "long", 1).await;
         let state = || async { store.campaign_jobs(1, None).await.unwrap()[0].state };
         // Runs `secs` (heart-beating every 10 s), then the server dies.
         let run = |instance: &'static str, secs: f64| {

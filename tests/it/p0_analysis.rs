@@ -4,7 +4,7 @@
 
 use avmfss::analysis::bootstrap::{generator, normal};
 use avmfss::analysis::p0::{analyse_p0, AnalysisSettings, FitRow, Quantity, StatePoint};
-use avmfss::analysis::statepoint::{Curves, Replicas, SeedSample, StatePointData, Summary};
+use avmfss::analysis::state_point::{Curves, Replicas, SeedSample, StatePointData, Summary};
 use avmfss::sim::observe::LagSums;
 
 /// A state point whose tau and chi4 peak are given, with `seeds` seeds and

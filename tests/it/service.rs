@@ -328,6 +328,7 @@ fn a_token_guards_every_change_and_every_pilot_route_but_not_the_reads() {
         "/api/workers/heartbeat".to_string(),
         "/api/workers/result".to_string(),
         "/api/workers/fail".to_string(),
+        "/api/workers/checkpoint".to_string(),
     ];
     for route in &routes {
         for token in [None, Some("s3cre"), Some("s3cret!"), Some("S3CRET")] {

@@ -347,6 +347,97 @@ fn avmfss_plan_prices_a_campaign_file_and_caches_its_cost_model() {
     assert!(cost(0.25, 256) > 3.0 * cost(0.25, 64));
 }
 
+/// A cost model calibrated at three times the cost (as a calibration taken
+/// while the machine was busy would be) learns from the jobs the local
+/// workers finish, and `plan` then predicts what they measured and says
+/// where its numbers come from.
+#[test]
+fn a_cost_model_calibrated_three_times_too_high_is_corrected_by_the_jobs_run_here() {
+    let dir = scratch_dir("plan-learns");
+    let cache = dir.join("cost-model.json");
+    let campaign = dir.join("learn.toml");
+    std::fs::write(
+        &campaign,
+        r#"name = "learn"
+[grid]
+p0 = [3.8]
+v0 = [0.4]
+N = [64, 100]
+seeds = 4
+[run]
+t_equil = 10
+t_run = 300
+[observe]
+t_lag_max = 50
+"#,
+    )
+    .unwrap();
+    let avmfss = |args: &[&str]| -> std::process::Output {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_avmfss"))
+            .args(args)
+            .env("AVMFSS_COST_MODEL", &cache)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out
+    };
+    let plan = |json: bool| {
+        let mut args = vec!["plan", campaign.to_str().unwrap()];
+        if json {
+            args.push("--json");
+        }
+        avmfss(&args).stdout
+    };
+    // Calibrate, then make the calibration three times too expensive.
+    plan(true);
+    let mut cached: Value =
+        serde_json::from_str(&std::fs::read_to_string(&cache).unwrap()).unwrap();
+    for cost in [
+        "ns_per_vertex_step",
+        "ns_per_cell_sample",
+        "ns_per_cell_lag",
+    ] {
+        let v = cached["model"][cost].as_f64().unwrap();
+        cached["model"][cost] = serde_json::json!(3.0 * v);
+    }
+    std::fs::write(&cache, cached.to_string()).unwrap();
+    let first: Value = serde_json::from_slice(&plan(true)).unwrap();
+    assert_eq!(first["model_source"]["jobs"], 0, "{first}");
+    // Eight jobs on this machine's workers teach it what they cost.
+    let db = dir.join("a.db");
+    avmfss(&[
+        "run",
+        campaign.to_str().unwrap(),
+        "--db",
+        db.to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+        "--addr",
+        "127.0.0.1:0",
+    ]);
+    let measured: f64 = stored_results(&db, 1).iter().map(|r| r.wall_seconds).sum();
+    let after: Value = serde_json::from_slice(&plan(true)).unwrap();
+    assert_eq!(after["model_source"]["jobs"], 8, "{after}");
+    let predicted = |p: &Value| p["core_hours"].as_f64().unwrap() * 3600.0;
+    // The first plan was the calibration's; the corrected one is within
+    // 30 % of what the jobs measured (the correction is the mean of their
+    // ratios, so only their spread separates the two).
+    assert!(
+        (predicted(&after) / measured - 1.0).abs() < 0.3,
+        "predicted {} s, measured {measured} s",
+        predicted(&after)
+    );
+    let said = String::from_utf8_lossy(&plan(false)).to_string();
+    assert!(
+        said.contains("cost model: calibrated") && said.contains("by the 8 jobs finished here"),
+        "{said}"
+    );
+}
+
 #[test]
 fn auto_extend_lengthens_a_run_too_short_for_its_tau_instead_of_adding_seeds() {
     let mut t = tau_target(0.02);

@@ -7,10 +7,12 @@ use avmfss::store::Store;
 
 use crate::support::{block_on, scratch_dir, wait_until, Server};
 
+/// A pilot process (`avmfss pilot`; the hardening tests start one by its
+/// earlier name, `worker`).
 fn worker(server: &Server, name: &str, spool: &std::path::Path, extra: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_avmfss"))
         .args([
-            "worker",
+            "pilot",
             "--server",
             &server.base,
             "--threads",
@@ -159,14 +161,7 @@ fn a_result_that_cannot_be_delivered_is_spooled_and_sent_later() {
     let (_, body) = server.post("/api/campaigns", &campaign("spool", 1, 1500));
     let id = body["id"].as_i64().unwrap();
     let mut pilot = worker(&server, "p", &spool, &["--retry-for", "1"]);
-    wait_until(
-        "the pilot to lease the job",
-        Duration::from_secs(30),
-        || {
-            let (_, w) = server.get("/api/workers");
-            !w.as_array().unwrap().is_empty()
-        },
-    );
+    server.wait_for_a_lease(Duration::from_secs(30));
     // The server dies while the pilot simulates.
     server.kill();
     let out = pilot.wait().unwrap();

@@ -165,6 +165,8 @@ pub struct Plan {
     /// The longest job, in core-seconds.
     pub longest_job_seconds: f64,
     pub model: CostModel,
+    /// Where `model` comes from (set by the caller that read it).
+    pub model_source: Option<ModelSource>,
     pub statepoints: Vec<PlanRow>,
     /// With targets: the most the campaign may cost, every state point at
     /// `max_seeds` and, with `auto_extend`, every run extended to the
@@ -208,6 +210,7 @@ pub fn plan_jobs(jobs: &[JobSpec], model: &CostModel, cores: usize) -> Plan {
         wall_hours: (total / cores as f64).max(longest) / 3600.0,
         longest_job_seconds: longest,
         model: model.clone(),
+        model_source: None,
         warnings: grid_warnings(&rows),
         statepoints: rows,
         target_max_core_hours: None,
@@ -329,31 +332,222 @@ impl Correction {
     }
 }
 
-/// The cost model cached in `path`: its file when it was measured with this
-/// simulator on this host, else calibrated now and written there.
-pub fn cached_model(path: &std::path::Path) -> anyhow::Result<CostModel> {
-    use anyhow::Context;
-    #[derive(Serialize, Deserialize)]
-    struct Cached {
-        host: String,
-        model: CostModel,
+/// How many of the latest finished jobs the correction remembers: enough
+/// that one slow job moves it little, few enough that a machine that got
+/// busier (or a calibration taken while it was busy) is caught up with
+/// after a handful.
+const CORRECTION_MEMORY: f64 = 8.0;
+
+/// The cost model as cached for one host: its calibration, and what the
+/// jobs the host finished since say about it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Cached {
+    host: String,
+    /// As calibrated.
+    model: CostModel,
+    /// When, in seconds since the Unix epoch (absent in caches written
+    /// before the correction existed).
+    #[serde(default)]
+    calibrated_at: Option<f64>,
+    #[serde(default)]
+    learned: Learned,
+}
+
+/// The correction the finished jobs make to a calibration: the running
+/// mean of `ln(measured / predicted)` over the latest
+/// [`CORRECTION_MEMORY`] jobs (an exponential moving average once there
+/// are that many).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+struct Learned {
+    jobs: u64,
+    ln_factor: f64,
+    last_at: Option<f64>,
+}
+
+impl Learned {
+    fn add(&mut self, predicted: f64, measured: f64, at: f64) {
+        if !(predicted > 0.0 && measured > 0.0 && predicted.is_finite() && measured.is_finite()) {
+            return;
+        }
+        self.jobs += 1;
+        let weight = 1.0 / (self.jobs as f64).min(CORRECTION_MEMORY);
+        self.ln_factor += weight * ((measured / predicted).ln() - self.ln_factor);
+        self.last_at = Some(at);
     }
-    let host = host_name();
-    if let Ok(text) = std::fs::read_to_string(path) {
-        if let Ok(c) = serde_json::from_str::<Cached>(&text) {
-            if c.host == host && c.model.sim_version == SIM_VERSION {
-                return Ok(c.model);
+
+    fn factor(&self) -> f64 {
+        self.ln_factor.exp()
+    }
+}
+
+/// Where a plan's cost model comes from: its calibration and the
+/// correction the jobs finished on this host have made to it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct ModelSource {
+    /// When it was calibrated (seconds since the Unix epoch), if known.
+    pub calibrated_at: Option<f64>,
+    /// Finished jobs on this host that corrected it.
+    pub jobs: u64,
+    /// Measured over calibrated cost, as learned from those jobs (1
+    /// before any): the model's costs are the calibration's times this.
+    pub factor: f64,
+    /// When the last of those jobs finished.
+    pub last_job_at: Option<f64>,
+}
+
+impl ModelSource {
+    /// One line for a person: where the numbers come from, and a warning
+    /// when the calibration was far off the jobs.
+    pub fn describe(&self) -> String {
+        let when = self
+            .calibrated_at
+            .map_or("at an unknown time".to_string(), utc);
+        let mut line = format!("calibrated {when} on this host");
+        if self.jobs == 0 {
+            line += "; no finished job has corrected it yet";
+        } else {
+            line += &format!(
+                "; corrected x{:.2} by the {} jobs finished here since (the last {})",
+                self.factor,
+                self.jobs,
+                self.last_job_at.map_or("at an unknown time".into(), utc)
+            );
+            if !(0.5..=2.0).contains(&self.factor) && self.jobs >= 3 {
+                line += &format!(
+                    "; the calibration was {:.1} times off (taken while the machine was busy?): the correction replaces it",
+                    if self.factor > 1.0 { self.factor } else { 1.0 / self.factor }
+                );
             }
         }
+        line
     }
-    let model = calibrate()?;
+}
+
+/// A time in seconds since the Unix epoch as `YYYY-MM-DD HH:MM UTC`.
+fn utc(t: f64) -> String {
+    let secs = t.max(0.0) as i64;
+    let (days, rest) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02} {:02}:{:02} UTC",
+        rest / 3600,
+        rest % 3600 / 60
+    )
+}
+
+fn now() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+impl CostModel {
+    /// The model with every cost times `factor`.
+    fn scaled(&self, factor: f64) -> CostModel {
+        CostModel {
+            ns_per_vertex_step: self.ns_per_vertex_step * factor,
+            ns_per_cell_sample: self.ns_per_cell_sample * factor,
+            ns_per_cell_lag: self.ns_per_cell_lag * factor,
+            sim_version: self.sim_version.clone(),
+        }
+    }
+}
+
+/// The cache in `path`, if it is this host's and this simulator's.
+fn read_cache(path: &std::path::Path, host: &str) -> Option<Cached> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let c: Cached = serde_json::from_str(&text).ok()?;
+    (c.host == host && c.model.sim_version == SIM_VERSION).then_some(c)
+}
+
+/// Writes the cache through a file of its own and a rename, so a reader
+/// never sees half a file.
+fn write_cache(path: &std::path::Path, cached: &Cached) -> anyhow::Result<()> {
+    use anyhow::Context;
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let cached = Cached { host, model };
-    std::fs::write(path, serde_json::to_string_pretty(&cached)?)
-        .with_context(|| format!("writing {}", path.display()))?;
-    Ok(cached.model)
+    let own = path.with_extension(format!(
+        "tmp-{}-{:?}",
+        std::process::id(),
+        std::thread::current().id()
+    ));
+    std::fs::write(&own, serde_json::to_string_pretty(cached)?)
+        .with_context(|| format!("writing {}", own.display()))?;
+    std::fs::rename(&own, path).with_context(|| format!("writing {}", path.display()))
+}
+
+/// The cost model cached in `path`, corrected by the jobs this host has
+/// finished, and where it comes from: its file when it was measured with
+/// this simulator on this host, else calibrated now and written there.
+pub fn cached_model(path: &std::path::Path) -> anyhow::Result<(CostModel, ModelSource)> {
+    let host = host_name();
+    let cached = match read_cache(path, &host) {
+        Some(c) => c,
+        None => {
+            let cached = Cached {
+                host,
+                model: calibrate()?,
+                calibrated_at: Some(now()),
+                learned: Learned::default(),
+            };
+            write_cache(path, &cached)?;
+            cached
+        }
+    };
+    Ok(corrected(&cached))
+}
+
+/// A new calibration, written to `path` (the correction starts again).
+pub fn recalibrate(path: &std::path::Path) -> anyhow::Result<(CostModel, ModelSource)> {
+    let cached = Cached {
+        host: host_name(),
+        model: calibrate()?,
+        calibrated_at: Some(now()),
+        learned: Learned::default(),
+    };
+    write_cache(path, &cached)?;
+    Ok(corrected(&cached))
+}
+
+fn corrected(cached: &Cached) -> (CostModel, ModelSource) {
+    let factor = cached.learned.factor();
+    (
+        cached.model.scaled(factor),
+        ModelSource {
+            calibrated_at: cached.calibrated_at,
+            jobs: cached.learned.jobs,
+            factor,
+            last_job_at: cached.learned.last_at,
+        },
+    )
+}
+
+/// Teaches the cost model in `path` what a job finished on this host cost:
+/// `measured` core-seconds for a job of `spec` run from its start (a run
+/// continued from a checkpoint measures only its part, and is not passed
+/// here). Without a cache of this host and simulator there is nothing to
+/// correct. The threads of one process take turns; two processes that
+/// finish jobs at the same instant may lose one of the two updates, which
+/// the next job makes up for.
+pub fn record_job(path: &std::path::Path, spec: &JobSpec, measured: f64) -> anyhow::Result<()> {
+    static TURNS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _turn = TURNS.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(mut cached) = read_cache(path, &host_name()) else {
+        return Ok(());
+    };
+    let predicted = cached.model.seconds(Work::of(spec));
+    cached.learned.add(predicted, measured, now());
+    write_cache(path, &cached)
 }
 
 /// Where the cost model is cached: `$AVMFSS_COST_MODEL`, else
@@ -430,5 +624,140 @@ mod tests {
         let w = grid_warnings(&rows);
         assert_eq!(w.len(), 2, "{w:?}");
         assert!(w.iter().all(|w| w.starts_with("p0 = 3.9")));
+    }
+
+    /// A cache file of this test's own, removed when dropped.
+    struct TempCache(std::path::PathBuf);
+
+    impl TempCache {
+        fn new(name: &str) -> TempCache {
+            let dir = std::env::temp_dir().join(format!(
+                "avmfss-plan-{name}-{}-{:?}",
+                std::process::id(),
+                std::thread::current().id()
+            ));
+            std::fs::create_dir_all(&dir).unwrap();
+            TempCache(dir.join("cost-model.json"))
+        }
+    }
+
+    impl Drop for TempCache {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(self.0.parent().unwrap());
+        }
+    }
+
+    fn truth() -> CostModel {
+        CostModel {
+            ns_per_vertex_step: 30.0,
+            ns_per_cell_sample: 60.0,
+            ns_per_cell_lag: 2.0,
+            sim_version: SIM_VERSION.to_string(),
+        }
+    }
+
+    #[test]
+    fn a_calibration_three_times_too_high_is_corrected_to_within_30_percent_by_a_handful_of_jobs() {
+        let cache = TempCache::new("learn");
+        let calibrated = Cached {
+            host: host_name(),
+            model: truth().scaled(3.0),
+            calibrated_at: Some(1.766e9),
+            learned: Learned::default(),
+        };
+        write_cache(&cache.0, &calibrated).unwrap();
+        let specs: Vec<JobSpec> = [64, 256, 1024]
+            .iter()
+            .zip([0.2, 0.3, 0.5])
+            .map(|(&n, v0)| JobSpec::new(n, v0, 3.8, 1))
+            .collect();
+        let off = |model: &CostModel, spec: &JobSpec| {
+            model.seconds(Work::of(spec)) / truth().seconds(Work::of(spec))
+        };
+        let (before, source) = cached_model(&cache.0).unwrap();
+        assert!((off(&before, &specs[0]) - 3.0).abs() < 1e-12);
+        assert!(source
+            .describe()
+            .contains("no finished job has corrected it"));
+        // Five jobs, each measured at the true cost within 10 %.
+        for (k, noise) in [1.1, 0.9, 1.05, 0.95, 1.08].into_iter().enumerate() {
+            let spec = &specs[k % specs.len()];
+            record_job(&cache.0, spec, noise * truth().seconds(Work::of(spec))).unwrap();
+        }
+        let (after, source) = cached_model(&cache.0).unwrap();
+        for spec in &specs {
+            let ratio = off(&after, spec);
+            assert!((0.7..=1.3).contains(&ratio), "{ratio}");
+        }
+        assert_eq!(source.jobs, 5);
+        assert!(
+            (source.factor - 1.0 / 3.0).abs() < 0.05,
+            "{}",
+            source.factor
+        );
+        let said = source.describe();
+        assert!(said.contains("corrected x0.3"), "{said}");
+        assert!(said.contains("by the 5 jobs finished here"), "{said}");
+        assert!(said.contains("3.0 times off"), "{said}");
+        assert!(said.starts_with("calibrated 2025-12-17"), "{said}");
+    }
+
+    #[test]
+    fn a_machine_that_got_slower_is_followed_by_the_latest_jobs() {
+        let cache = TempCache::new("drift");
+        let calibrated = Cached {
+            host: host_name(),
+            model: truth(),
+            calibrated_at: None,
+            learned: Learned::default(),
+        };
+        write_cache(&cache.0, &calibrated).unwrap();
+        let spec = JobSpec::new(256, 0.3, 3.8, 1);
+        let cost = truth().seconds(Work::of(&spec));
+        for _ in 0..20 {
+            record_job(&cache.0, &spec, cost).unwrap();
+        }
+        // Then twice as slow: within 30 % of it after a dozen jobs.
+        for _ in 0..12 {
+            record_job(&cache.0, &spec, 2.0 * cost).unwrap();
+        }
+        let (model, source) = cached_model(&cache.0).unwrap();
+        let ratio = model.seconds(Work::of(&spec)) / (2.0 * cost);
+        assert!((0.7..=1.0).contains(&ratio), "{ratio}");
+        assert_eq!(source.jobs, 32);
+    }
+
+    #[test]
+    fn jobs_never_touch_a_cache_of_another_host_or_simulator() {
+        let cache = TempCache::new("foreign");
+        let mut foreign = Cached {
+            host: "another-host".into(),
+            model: truth(),
+            calibrated_at: None,
+            learned: Learned::default(),
+        };
+        write_cache(&cache.0, &foreign).unwrap();
+        let spec = JobSpec::new(64, 0.3, 3.8, 1);
+        record_job(&cache.0, &spec, 1.0).unwrap();
+        let text = std::fs::read_to_string(&cache.0).unwrap();
+        let read: Cached = serde_json::from_str(&text).unwrap();
+        assert_eq!(read, foreign);
+        foreign.host = host_name();
+        foreign.model.sim_version = "avm-0.0.0".into();
+        write_cache(&cache.0, &foreign).unwrap();
+        record_job(&cache.0, &spec, 1.0).unwrap();
+        let read: Cached =
+            serde_json::from_str(&std::fs::read_to_string(&cache.0).unwrap()).unwrap();
+        assert_eq!(read.learned.jobs, 0);
+    }
+
+    #[test]
+    fn dates_are_the_civil_calendar_in_utc() {
+        assert_eq!(utc(0.0), "1970-01-01 00:00 UTC");
+        assert_eq!(utc(951_782_400.0), "2000-02-29 00:00 UTC");
+        assert_eq!(
+            utc(1_766_275_200.0 + 3_600.0 * 13.0 + 60.0 * 7.0),
+            "2025-12-21 13:07 UTC"
+        );
     }
 }

@@ -15,7 +15,7 @@
 
 use serde::Serialize;
 
-use crate::analysis::statepoint::{MIN_LAG_OVER_TAU, MIN_RUN_OVER_TAU};
+use crate::analysis::state_point::{MIN_LAG_OVER_TAU, MIN_RUN_OVER_TAU};
 use crate::campaign::Target;
 
 /// A state point as the targets see it.

@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::{Subcommand, ValueEnum};
 
 use crate::analysis::p0::Quantity;
-mod offline;
+mod from_csv;
 
 #[derive(Subcommand)]
 pub enum AnalyzeCommand {
@@ -67,9 +67,9 @@ impl From<FitQuantity> for Quantity {
 pub fn run(command: AnalyzeCommand) -> Result<()> {
     let out = match command {
         AnalyzeCommand::Collapse { input, quantity } => {
-            offline::collapses(&input, quantity.into())?
+            from_csv::collapses(&input, quantity.into())?
         }
-        AnalyzeCommand::Fit { input, quantity } => offline::fits(&input, quantity.into())?,
+        AnalyzeCommand::Fit { input, quantity } => from_csv::fits(&input, quantity.into())?,
     };
     for w in &out.warnings {
         eprintln!("flag: {w}");

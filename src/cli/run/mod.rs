@@ -5,9 +5,9 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use super::{init_logging, PoolArgs};
-pub mod runner;
+pub mod local;
 
-use runner::{Outcome, RunConfig};
+use local::{Outcome, RunConfig};
 
 #[derive(clap::Args)]
 pub struct RunArgs {
@@ -33,7 +33,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         pool: args.pool.pool(),
         extend: args.extend,
     };
-    match tokio::runtime::Runtime::new()?.block_on(runner::run(config))? {
+    match tokio::runtime::Runtime::new()?.block_on(local::run(config))? {
         Outcome::Finished { out, files } => {
             println!(
                 "wrote {} files to {}: {}",

@@ -104,7 +104,7 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
     let arms = arms(&base, &knobs);
     let pool = args.pool.pool();
     let workers = pool.workers;
-    let model = cached_model(&default_cache_path())?;
+    let (model, _) = cached_model(&default_cache_path())?;
     let mut core_hours = 0.0;
     let mut longest: f64 = 0.0;
     println!("{:<44} {:>6} {:>10}", "campaign", "jobs", "core-h");
@@ -135,7 +135,7 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
     let specs: Vec<_> = arms.iter().map(|a| a.spec.clone()).collect();
     // A study's arms follow its base file: an edited one extends them.
     let finished = tokio::runtime::Runtime::new()?.block_on(
-        crate::cli::run::runner::run_campaigns(&specs, &pool, true, |e| {
+        crate::cli::run::local::run_campaigns(&specs, &pool, true, |e| {
             anyhow!("{}: {e}", args.base.display())
         }),
     )?;

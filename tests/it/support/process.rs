@@ -136,6 +136,14 @@ impl Server {
         }
     }
 
+    /// Polls until some worker or pilot holds a lease (or the deadline).
+    pub fn wait_for_a_lease(&self, within: Duration) {
+        super::wait_until("a job to be leased", within, || {
+            let (_, w) = self.get("/api/workers");
+            w.as_array().is_some_and(|w| !w.is_empty())
+        });
+    }
+
     /// Kills with SIGKILL and reaps the process.
     pub fn kill(mut self) {
         if let Some(mut child) = self.child.take() {

@@ -15,7 +15,7 @@ use super::beta::BetaRegime;
 use super::p0::{
     analyse_p0, AnalysisSettings, DynamicExponent, FitRow, LengthRow, P0Analysis, StatePoint,
 };
-use super::statepoint::{Curves, Replicas, SeedSample, StatePointData, Summary};
+use super::state_point::{Curves, Replicas, SeedSample, StatePointData, Summary};
 use crate::job::JobResult;
 use crate::sim::observe::LagSums;
 use crate::sim::snapshot::Snapshot;

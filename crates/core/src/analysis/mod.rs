@@ -1,7 +1,7 @@
 //! From stored job results to what a physicist publishes (docs/model.md §3–4).
 //! Pure functions and values: no I/O, no clock, no async.
 //!
-//! - [`statepoint`]: Fs, chi4 and MSD pooled over seeds; tau, the chi4 peak,
+//! - [`state_point`]: Fs, chi4 and MSD pooled over seeds; tau, the chi4 peak,
 //!   D_s and D_eff, with bootstrap errors over seeds.
 //! - [`collapse`]: finite-size-scaling collapses for xi_d and xi_s.
 //! - [`powerlaw`]: the mode-coupling power laws in `v0^2 - vc^2`.
@@ -23,5 +23,5 @@ pub mod linefit;
 pub mod lm;
 pub mod p0;
 pub mod powerlaw;
-pub mod statepoint;
+pub mod state_point;
 pub mod synthetic;

@@ -26,7 +26,7 @@ use super::collapse::{self, Collapse, CurvePoint, Estimate, COLLAPSE_RESAMPLES};
 use super::flags::Flags;
 use super::linefit::weighted_line;
 use super::powerlaw::{self, FitPoint};
-use super::statepoint::{Curves, Replicas, Summary};
+use super::state_point::{Curves, Replicas, Summary};
 
 /// The `[analysis]` section of a campaign: where the power laws are fitted.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]

@@ -4,7 +4,7 @@
 
 use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::analysis::p0::Quantity;
-use crate::analysis::statepoint::{Curves, Summary};
+use crate::analysis::state_point::{Curves, Summary};
 
 use super::data::{self, Points};
 use super::monolayer::{self, Colour, Panel};

@@ -5,7 +5,7 @@ use crate::analysis::beta::BetaRegime;
 use crate::analysis::campaign::Key;
 use crate::analysis::linefit::weighted_line;
 use crate::analysis::p0::{FitRow, LengthRow, Quantity};
-use crate::analysis::statepoint::Summary;
+use crate::analysis::state_point::Summary;
 
 /// `(x, y, error of y)`, as the renderer takes them.
 pub type Points = Vec<(f64, f64, Option<f64>)>;

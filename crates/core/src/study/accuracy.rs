@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::analysis::campaign::JobSample;
-use crate::analysis::statepoint::{StatePointData, Summary};
+use crate::analysis::state_point::{StatePointData, Summary};
 use crate::job::{run_job, JobResult, JobSpec};
 use crate::sim::Integrator;
 

@@ -20,7 +20,7 @@
 
 use serde::Serialize;
 
-use crate::analysis::statepoint::Summary;
+use crate::analysis::state_point::Summary;
 use crate::campaign::CampaignSpec;
 use crate::figures::svg::{Bar, BarBound, BarChart, BarGroup};
 use crate::sim::initial::InitialState;

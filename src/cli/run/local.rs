@@ -11,7 +11,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::analysis::campaign::CampaignAnalysis;
-use crate::analysis::statepoint::Summary;
+use crate::analysis::state_point::Summary;
 use crate::campaign::{changes, expand, parse_toml, CampaignSpec, Limits};
 use crate::service::live::TargetView;
 use crate::service::server::{signal, start, ServeConfig};
