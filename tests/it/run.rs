@@ -119,6 +119,95 @@ fn run_writes_tables_and_figures() {
         4,
         "{stdout}"
     );
+    // Every state point's curves, one row per lag with its errors.
+    let curves = std::fs::read_to_string(out.join("curves.csv")).unwrap();
+    let mut lines = curves.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "p0,v0,N,t,fs,fs_err,chi4,chi4_err,msd,msd_err"
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    for (v0, n) in [("0.4", "16"), ("0.4", "36"), ("0.7", "16"), ("0.7", "36")] {
+        let lags = rows.iter().filter(|r| r[1] == v0 && r[2] == n).count();
+        assert!(lags > 5, "{v0} {n}: {lags} lags in curves.csv");
+    }
+    assert!(
+        rows.iter().all(|r| r[4].parse::<f64>().unwrap() <= 1.0),
+        "Fs is at most 1"
+    );
+    // What was run: the spec, the simulator, the run lengths.
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("campaign.json")).unwrap()).unwrap();
+    assert_eq!(record["spec"]["name"], "tiny");
+    assert_eq!(record["sim_version"], avmfss::sim::SIM_VERSION);
+    let lengths = record["run_lengths"].as_array().unwrap();
+    assert_eq!(lengths.len(), 4);
+    assert!(lengths
+        .iter()
+        .all(|l| l["t_run"] == serde_json::json!([30.0])));
+    assert!(record["finished_at"].as_str().unwrap().ends_with("UTC"));
+    // Numbers with the digits their errors allow, empty cells with their
+    // reason, the flags counted, and how to see the dashboard again.
+    assert!(!stdout.contains("e-") && !stdout.contains("e0"), "{stdout}");
+    assert!(
+        stdout.contains("flagged:") || stdout.contains("no state point is flagged"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("the dashboard stopped with the run; `avmfss serve --db"),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn run_with_serve_keeps_the_dashboard_up_until_interrupted() {
+    let dir = scratch_dir("run-serve");
+    std::fs::write(dir.join("tiny.toml"), TINY).unwrap();
+    let out = dir.join("out");
+    let mut child = avmfss_run(&dir, "tiny.toml", &out)
+        .arg("--serve")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line);
+        }
+    });
+    let url = loop {
+        let line = rx
+            .recv_timeout(Duration::from_secs(120))
+            .expect("run --serve says where the dashboard stays");
+        if let Some(at) = line.find("stays up at http://") {
+            let url = &line[at + "stays up at ".len()..];
+            break url.split_whitespace().next().unwrap().to_string();
+        }
+    };
+    assert!(
+        out.join("statepoints.csv").exists(),
+        "the tables come first"
+    );
+    let agent: ureq::Agent = ureq::Agent::config_builder()
+        .http_status_as_error(false)
+        .build()
+        .into();
+    let page = agent.get(&url).call().unwrap();
+    assert_eq!(page.status().as_u16(), 200, "{url}");
+    Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(
+        child.wait().unwrap().success(),
+        "Ctrl-C ends a finished run cleanly"
+    );
 }
 
 #[test]

@@ -424,7 +424,7 @@ impl ModelSource {
 }
 
 /// A time in seconds since the Unix epoch as `YYYY-MM-DD HH:MM UTC`.
-fn utc(t: f64) -> String {
+pub fn utc(t: f64) -> String {
     let secs = t.max(0.0) as i64;
     let (days, rest) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
@@ -444,7 +444,8 @@ fn utc(t: f64) -> String {
     )
 }
 
-fn now() -> f64 {
+/// Now, in seconds since the Unix epoch.
+pub fn unix_now() -> f64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64())
@@ -497,7 +498,7 @@ pub fn cached_model(path: &std::path::Path) -> anyhow::Result<(CostModel, ModelS
             let cached = Cached {
                 host,
                 model: calibrate()?,
-                calibrated_at: Some(now()),
+                calibrated_at: Some(unix_now()),
                 learned: Learned::default(),
             };
             write_cache(path, &cached)?;
@@ -512,7 +513,7 @@ pub fn recalibrate(path: &std::path::Path) -> anyhow::Result<(CostModel, ModelSo
     let cached = Cached {
         host: host_name(),
         model: calibrate()?,
-        calibrated_at: Some(now()),
+        calibrated_at: Some(unix_now()),
         learned: Learned::default(),
     };
     write_cache(path, &cached)?;
@@ -546,7 +547,7 @@ pub fn record_job(path: &std::path::Path, spec: &JobSpec, measured: f64) -> anyh
         return Ok(());
     };
     let predicted = cached.model.seconds(Work::of(spec));
-    cached.learned.add(predicted, measured, now());
+    cached.learned.add(predicted, measured, unix_now());
     write_cache(path, &cached)
 }
 

@@ -5,8 +5,9 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::analysis::campaign::CampaignAnalysis;
+use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::analysis::p0::FitRow;
+use crate::analysis::state_point::Summary;
 use crate::figures::{figure, FIGURES};
 
 /// Rows as CSV with a header line.
@@ -75,9 +76,52 @@ impl<'a> From<&'a FitRow> for FitCsvRow<'a> {
     }
 }
 
-/// Writes `statepoints`, `lengths` and `fits` (CSV and JSON), `mct.json`
-/// (z and the beta regime per p0) and every figure (SVG) into `dir`;
-/// returns the file names.
+/// One lag of one state point's curves, for `curves.csv`.
+#[derive(Serialize)]
+struct CurveRow {
+    p0: f64,
+    v0: f64,
+    #[serde(rename = "N")]
+    n: usize,
+    t: f64,
+    fs: f64,
+    fs_err: Option<f64>,
+    chi4: f64,
+    chi4_err: Option<f64>,
+    msd: f64,
+    msd_err: Option<f64>,
+}
+
+/// Every state point's Fs, chi4 and MSD against the lag, with their
+/// bootstrap errors, one row per lag (lags without samples left out).
+fn curve_rows(analysis: &CampaignAnalysis, statepoints: &[Summary]) -> Vec<CurveRow> {
+    let mut rows = Vec::new();
+    for s in statepoints {
+        let Some(c) = analysis.curves(&Key::new(s.p0, s.v0, s.n)) else {
+            continue;
+        };
+        for l in (0..c.t.len()).filter(|&l| c.fs[l].is_finite() || c.msd[l].is_finite()) {
+            rows.push(CurveRow {
+                p0: s.p0,
+                v0: s.v0,
+                n: s.n,
+                t: c.t[l],
+                fs: c.fs[l],
+                fs_err: c.fs_err[l],
+                chi4: c.chi4[l],
+                chi4_err: c.chi4_err[l],
+                msd: c.msd[l],
+                msd_err: c.msd_err[l],
+            });
+        }
+    }
+    rows
+}
+
+/// Writes `statepoints`, `lengths` and `fits` (CSV and JSON), `curves.csv`
+/// (every state point's Fs, chi4 and MSD against the lag), `mct.json` (z and
+/// the beta regime per p0) and every figure (SVG) into `dir`; returns the
+/// file names.
 pub fn write_all(dir: &Path, analysis: &CampaignAnalysis) -> anyhow::Result<Vec<String>> {
     std::fs::create_dir_all(dir)?;
     let mut written = Vec::new();
@@ -91,6 +135,10 @@ pub fn write_all(dir: &Path, analysis: &CampaignAnalysis) -> anyhow::Result<Vec<
     put(
         "statepoints.json".into(),
         serde_json::to_vec_pretty(&statepoints)?,
+    )?;
+    put(
+        "curves.csv".into(),
+        to_csv(&curve_rows(analysis, &statepoints))?,
     )?;
     let lengths = analysis.lengths();
     put("lengths.csv".into(), to_csv(&lengths)?)?;

@@ -14,7 +14,7 @@ use crate::analysis::campaign::CampaignAnalysis;
 use crate::analysis::state_point::Summary;
 use crate::campaign::{changes, expand, parse_toml, CampaignSpec, Limits};
 use crate::service::live::TargetView;
-use crate::service::server::{signal, start, ServeConfig};
+use crate::service::server::{signal, start, Running, ServeConfig};
 use crate::store::StoreError;
 use crate::targets::EXTENDED;
 
@@ -30,7 +30,14 @@ pub struct RunConfig {
 
 /// How a run ended.
 pub enum Outcome {
-    Finished { out: PathBuf, files: Vec<String> },
+    /// The tables and figures are written; the server is still up, for
+    /// the caller to stop or leave serving.
+    Finished {
+        out: PathBuf,
+        files: Vec<String>,
+        id: i64,
+        server: Box<Running>,
+    },
     Interrupted,
 }
 
@@ -39,7 +46,7 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         .with_context(|| format!("reading {}", config.campaign.display()))?;
     let spec =
         parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
-    let Some(done) = run_campaigns(
+    let Some(Ran { finished, server }) = run_campaigns(
         std::slice::from_ref(&spec),
         &config.pool,
         config.extend,
@@ -54,13 +61,33 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         analysis,
         targets,
         failed,
-    } = done.into_iter().next().expect("one campaign in, one out");
+        run_lengths,
+    } = finished
+        .into_iter()
+        .next()
+        .expect("one campaign in, one out");
     let out = config
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&spec.name));
-    let files = crate::report::write_all(&out, &analysis)?;
-    print_summary(&analysis.statepoints());
+    let mut files = crate::report::write_all(&out, &analysis)?;
+    let record = RunRecord {
+        spec: &spec,
+        sim_version: crate::sim::SIM_VERSION,
+        finished_at: crate::plan::utc(crate::plan::unix_now()),
+        database: &config.pool.db,
+        campaign_id: id,
+        run_lengths,
+    };
+    std::fs::write(
+        out.join("campaign.json"),
+        serde_json::to_vec_pretty(&record)?,
+    )
+    .with_context(|| format!("writing {}", out.join("campaign.json").display()))?;
+    files.push("campaign.json".into());
+    let rows = analysis.statepoints();
+    print_summary(&rows);
+    print_flag_counts(&rows);
     if let Some(t) = targets {
         let extended = t
             .decisions
@@ -79,9 +106,15 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         );
     }
     if failed > 0 {
+        server.stop().await?;
         bail!("{failed} job(s) failed; see GET /api/campaigns/{id}/jobs?state=failed (tables written to {})", out.display());
     }
-    Ok(Outcome::Finished { out, files })
+    Ok(Outcome::Finished {
+        out,
+        files,
+        id,
+        server: Box::new(server),
+    })
 }
 
 /// The local pool campaigns run on: its database, workers and dashboard.
@@ -100,19 +133,75 @@ pub struct Finished {
     pub targets: Option<Arc<TargetView>>,
     /// Jobs that failed for good.
     pub failed: i64,
+    /// The run lengths each state point ran at (more than one once its
+    /// targets extended it).
+    pub run_lengths: Vec<RunLengths>,
+}
+
+/// The run lengths of one state point, shortest first.
+#[derive(serde::Serialize)]
+pub struct RunLengths {
+    pub p0: f64,
+    pub v0: f64,
+    #[serde(rename = "N")]
+    pub n: usize,
+    pub t_run: Vec<f64>,
+    pub t_lag_max: Vec<f64>,
+}
+
+/// `campaign.json`: what was run, for whoever reads the tables later.
+#[derive(serde::Serialize)]
+struct RunRecord<'a> {
+    /// The campaign as run.
+    spec: &'a CampaignSpec,
+    sim_version: &'a str,
+    finished_at: String,
+    database: &'a std::path::Path,
+    campaign_id: i64,
+    run_lengths: Vec<RunLengths>,
+}
+
+/// The run lengths of a campaign's state points, as the store holds them.
+async fn run_lengths(store: &crate::store::Store, id: i64) -> Result<Vec<RunLengths>> {
+    let mut out: Vec<RunLengths> = Vec::new();
+    for c in store.campaign_costs(id).await? {
+        let s = &c.spec;
+        let (t_run, t_lag_max) = (s.run.t_run, s.lag_max());
+        match out
+            .iter_mut()
+            .find(|r| (r.p0, r.v0, r.n) == (s.p0, s.v0, s.n))
+        {
+            Some(r) => {
+                r.t_run.push(t_run);
+                r.t_lag_max.push(t_lag_max);
+            }
+            None => out.push(RunLengths {
+                p0: s.p0,
+                v0: s.v0,
+                n: s.n,
+                t_run: vec![t_run],
+                t_lag_max: vec![t_lag_max],
+            }),
+        }
+    }
+    for r in &mut out {
+        r.t_run.sort_by(f64::total_cmp);
+        r.t_lag_max.sort_by(f64::total_cmp);
+    }
+    Ok(out)
 }
 
 /// Runs campaigns to completion on one local pool, all queued at once (a
 /// campaign already in the database resumes; one whose spec changed gets
 /// the jobs it adds), with the dashboard served meanwhile; `None` when
-/// interrupted (running jobs go back to the queue). `context` labels an
-/// error of a spec.
+/// interrupted (running jobs go back to the queue). The caller stops the
+/// server. `context` labels an error of a spec.
 pub async fn run_campaigns(
     specs: &[CampaignSpec],
     pool: &Pool,
     extend: bool,
     context: impl Fn(crate::job::FieldError) -> anyhow::Error,
-) -> Result<Option<Vec<Finished>>> {
+) -> Result<Option<Ran>> {
     let mut expanded = Vec::with_capacity(specs.len());
     for spec in specs {
         expanded.push(expand(spec, &Limits::default()).map_err(&context)?);
@@ -267,10 +356,20 @@ pub async fn run_campaigns(
                 .peek(id)
                 .and_then(|s| s.targets.clone()),
             failed: store.campaign(id).await?.jobs.failed,
+            run_lengths: run_lengths(&store, id).await?,
         });
     }
-    running.stop().await?;
-    Ok(Some(finished))
+    Ok(Some(Ran {
+        finished,
+        server: running,
+    }))
+}
+
+/// Campaigns run to their end, and the server that ran them, still up (so
+/// that `run --serve` can leave the dashboard on).
+pub struct Ran {
+    pub finished: Vec<Finished>,
+    pub server: Running,
 }
 
 /// Whether the campaign's targets add no more seeds: none are set, or the
@@ -287,11 +386,27 @@ fn targets_settled(state: &crate::api::AppState, id: i64, c: &crate::store::Camp
     })
 }
 
-fn cell(value: Option<f64>, error: Option<f64>) -> String {
+/// `value ± error` with the digits the error allows (two significant
+/// digits of the error, the value rounded to the same place), or the value
+/// to four significant digits when it has no error; `empty` names why
+/// there is none.
+fn cell(value: Option<f64>, error: Option<f64>, empty: &str) -> String {
+    let decimals = |x: f64, significant: i32| -> usize {
+        if x == 0.0 || !x.is_finite() {
+            return 0;
+        }
+        (significant - 1 - x.abs().log10().floor() as i32).max(0) as usize
+    };
     match (value, error) {
-        (Some(v), Some(e)) => format!("{v:.4} ± {e:.2e}"),
-        (Some(v), None) => format!("{v:.4}"),
-        _ => "–".into(),
+        (Some(v), Some(e)) if e > 0.0 && e.is_finite() => {
+            let d = decimals(e, 2);
+            format!("{v:.d$} ± {e:.d$}")
+        }
+        (Some(v), _) => {
+            let d = decimals(v, 4);
+            format!("{v:.d$}")
+        }
+        (None, _) => format!("– ({empty})"),
     }
 }
 
@@ -302,19 +417,46 @@ fn print_summary(rows: &[Summary]) {
     );
     for s in rows {
         let tau = if s.tau_is_lower_bound {
-            format!("> {}", cell(s.tau, None))
+            format!("> {}", cell(s.tau, None, ""))
         } else {
-            cell(s.tau, s.tau_err)
+            cell(s.tau, s.tau_err, "no Fs")
         };
         println!(
-            "{:>6} {:>6} {:>6} {:>5}  {:>22}  {:>22}  {:>22}",
+            "{:>6} {:>6} {:>6} {:>5}  {:>22}  {:>22}  {:>22}{}",
             s.p0,
             s.v0,
             s.n,
             s.seeds,
             tau,
-            cell(s.chi4_peak, s.chi4_peak_err),
-            cell(s.d_eff, s.d_eff_err)
+            cell(s.chi4_peak, s.chi4_peak_err, "no chi4"),
+            cell(s.d_eff, s.d_eff_err, "MSD not diffusive"),
+            if s.flags.is_empty() { "" } else { "  *" }
         );
     }
+}
+
+/// How many state points are flagged, and for what (each kind of flag by
+/// the words before its colon); the full reasons are in statepoints.csv.
+fn print_flag_counts(rows: &[Summary]) {
+    let flagged = rows.iter().filter(|s| !s.flags.is_empty()).count();
+    if flagged == 0 {
+        println!("no state point is flagged");
+        return;
+    }
+    let mut kinds: Vec<(String, usize)> = Vec::new();
+    for s in rows {
+        for flag in s.flags.iter() {
+            let kind = flag.split(':').next().unwrap_or(flag).trim().to_string();
+            match kinds.iter_mut().find(|(k, _)| *k == kind) {
+                Some((_, count)) => *count += 1,
+                None => kinds.push((kind, 1)),
+            }
+        }
+    }
+    let list: Vec<String> = kinds.iter().map(|(k, c)| format!("{k}: {c}")).collect();
+    println!(
+        "* flagged: {flagged} of {} state points ({}); the reasons are in statepoints.csv",
+        rows.len(),
+        list.join(", ")
+    );
 }

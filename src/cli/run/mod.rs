@@ -4,9 +4,10 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
-use super::{init_logging, PoolArgs};
 pub mod local;
 
+use super::{init_logging, PoolArgs};
+use crate::service::server::signal;
 use local::{Outcome, RunConfig};
 
 #[derive(clap::Args)]
@@ -21,6 +22,9 @@ pub struct RunArgs {
     /// file is refused with what it changes.
     #[arg(long)]
     extend: bool,
+    /// Keep the dashboard up after the run, until Ctrl-C.
+    #[arg(long)]
+    serve: bool,
     #[command(flatten)]
     pool: PoolArgs,
 }
@@ -33,14 +37,38 @@ pub fn run(args: RunArgs) -> Result<()> {
         pool: args.pool.pool(),
         extend: args.extend,
     };
-    match tokio::runtime::Runtime::new()?.block_on(local::run(config))? {
-        Outcome::Finished { out, files } => {
+    let db = config.pool.db.clone();
+    let serve = args.serve;
+    let runtime = tokio::runtime::Runtime::new()?;
+    match runtime.block_on(local::run(config))? {
+        Outcome::Finished {
+            out,
+            files,
+            id,
+            server,
+        } => {
             println!(
                 "wrote {} files to {}: {}",
                 files.len(),
                 out.display(),
                 files.join(", ")
             );
+            runtime.block_on(async {
+                if serve {
+                    println!(
+                        "the dashboard stays up at http://{}/campaigns/{id} until Ctrl-C",
+                        server.addr
+                    );
+                    signal().await;
+                }
+                server.stop().await
+            })?;
+            if !serve {
+                println!(
+                    "the dashboard stopped with the run; `avmfss serve --db {}` shows it again (or run with --serve)",
+                    db.display()
+                );
+            }
         }
         // 128 + SIGINT, as a shell reports a process stopped by Ctrl-C.
         Outcome::Interrupted => std::process::exit(130),

@@ -134,11 +134,17 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
     init_logging("warn");
     let specs: Vec<_> = arms.iter().map(|a| a.spec.clone()).collect();
     // A study's arms follow its base file: an edited one extends them.
-    let finished = tokio::runtime::Runtime::new()?.block_on(
-        crate::cli::run::local::run_campaigns(&specs, &pool, true, |e| {
+    let finished = tokio::runtime::Runtime::new()?.block_on(async {
+        let ran = crate::cli::run::local::run_campaigns(&specs, &pool, true, |e| {
             anyhow!("{}: {e}", args.base.display())
-        }),
-    )?;
+        })
+        .await?;
+        let Some(ran) = ran else {
+            return anyhow::Ok(None);
+        };
+        ran.server.stop().await?;
+        Ok(Some(ran.finished))
+    })?;
     let Some(finished) = finished else {
         std::process::exit(130);
     };
