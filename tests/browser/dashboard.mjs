@@ -81,6 +81,18 @@ try {
   // shows each fit's source and flags.
   const lengthRows = await page.locator("#lengths tbody tr").count();
   if (lengthRows !== 3) throw new Error(`lengths table has ${lengthRows} rows, not 3`);
+  // The reference v0's lengths are marked as the reference, not shown as a
+  // measured 1 ± 0; no length cell shows an error as large as its value.
+  const lengthCells = await page.locator("#lengths tbody tr td:nth-child(3)").allTextContents();
+  const table = await (await fetch(`${base}/api/campaigns/${id}/lengths`)).json();
+  for (const [k, l] of table.entries()) {
+    const cell = lengthCells[k];
+    if (l.xi_d !== null && l.reference_v0 === l.v0 && cell !== "1 (reference v0)")
+      throw new Error(`the reference v0 ${l.v0} shows xi_d as ${cell}`);
+    const vague = l.xi_d_err === null || l.xi_d_err >= Math.abs(l.xi_d);
+    if (l.xi_d !== null && l.reference_v0 !== l.v0 && vague && !cell.startsWith("undetermined"))
+      throw new Error(`xi_d = ${l.xi_d} ± ${l.xi_d_err} shown as ${cell}`);
+  }
   const fitSources = await page.locator("#fits tbody tr td:nth-child(3)").allTextContents();
   if (!fitSources.some((s) => s.startsWith("collapse plateau")) || !fitSources.some((s) => s.startsWith("N = ")))
     throw new Error(`fits table lacks the two conventions: ${fitSources.join(" | ")}`);

@@ -110,15 +110,18 @@ fn run_writes_tables_and_figures() {
         svg.matches("class=\"point\"").count() > 10,
         "the Fs figure holds its points"
     );
-    // The summary on the terminal names every state point.
-    assert_eq!(
+    // The summary on the terminal names every state point, then the
+    // lengths of each v0.
+    let rows = |from: &str, to: &str| {
         stdout
             .lines()
+            .skip_while(|l| !l.contains(from))
+            .take_while(|l| !l.contains(to))
             .filter(|l| l.trim_start().starts_with("3.85"))
-            .count(),
-        4,
-        "{stdout}"
-    );
+            .count()
+    };
+    assert_eq!(rows("chi4_peak", "xi_s / xi_d"), 4, "{stdout}");
+    assert_eq!(rows("xi_s / xi_d", "wrote"), 2, "{stdout}");
     // Every state point's curves, one row per lag with its errors.
     let curves = std::fs::read_to_string(out.join("curves.csv")).unwrap();
     let mut lines = curves.lines();
@@ -157,6 +160,52 @@ fn run_writes_tables_and_figures() {
         stdout.contains("the dashboard stopped with the run; `avmfss serve --db"),
         "{stdout}"
     );
+}
+
+/// 2 v0 x 3 N, 2 seeds: six points for the six unknowns of a collapse of
+/// two curves. What the run prints for the lengths must not read as a
+/// result: the reference v0 is named as such, and the other's length is
+/// undetermined or missing with the collapse's reason.
+#[test]
+fn a_small_grids_lengths_are_shown_as_undetermined_or_with_the_reason() {
+    let dir = scratch_dir("run-small-grid");
+    std::fs::write(
+        dir.join("small.toml"),
+        TINY.replace("N = [16, 36]", "N = [16, 36, 64]"),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let result = avmfss_run(&dir, "small.toml", &out).output().unwrap();
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    assert!(result.status.success(), "{stdout}");
+    let header = stdout
+        .lines()
+        .position(|l| l.contains("xi_s / xi_d"))
+        .expect("a lengths table");
+    let rows: Vec<&str> = stdout.lines().skip(header + 1).take(2).collect();
+    assert!(
+        rows.iter().all(|r| r.trim_start().starts_with("3.85")),
+        "{stdout}"
+    );
+    let lengths = std::fs::read_to_string(out.join("lengths.csv")).unwrap();
+    // The xi_d cell of each row: the reference, or not a bare number.
+    let firsts: Vec<&str> = rows
+        .iter()
+        .map(|r| r.split_whitespace().nth(2).unwrap())
+        .collect();
+    assert_eq!(
+        firsts.iter().filter(|w| **w == "1").count(),
+        1,
+        "one reference v0: {stdout}"
+    );
+    for row in &rows {
+        if !row.contains("1 (the reference v0)") {
+            let first = row.split_whitespace().nth(2).unwrap();
+            assert!(first == "undetermined" || first == "–", "{row}\n{lengths}");
+        }
+    }
+    // Every number the table keeps is still in lengths.csv.
+    assert!(lengths.lines().count() == 3, "{lengths}");
 }
 
 #[test]

@@ -10,6 +10,35 @@ use crate::analysis::p0::FitRow;
 use crate::analysis::state_point::Summary;
 use crate::figures::{figure, FIGURES};
 
+/// A number as a person reads it: `value ± error` with the digits the error
+/// allows (two significant digits of the error, the value rounded to the
+/// same place); `undetermined (…)` when the error is as large as the value,
+/// so that the interval holds zero; the value to four significant digits
+/// when it has no error; `– (missing)` when there is none.
+pub fn shown(value: Option<f64>, error: Option<f64>, missing: &str) -> String {
+    let decimals = |x: f64, significant: i32| -> usize {
+        if x == 0.0 || !x.is_finite() {
+            return 0;
+        }
+        (significant - 1 - x.abs().log10().floor() as i32).max(0) as usize
+    };
+    match (value, error) {
+        (Some(v), Some(e)) if e > 0.0 && e.is_finite() => {
+            let d = decimals(e, 2);
+            if e >= v.abs() {
+                format!("undetermined ({v:.d$} ± {e:.d$})")
+            } else {
+                format!("{v:.d$} ± {e:.d$}")
+            }
+        }
+        (Some(v), _) => {
+            let d = decimals(v, 4);
+            format!("{v:.d$}")
+        }
+        (None, _) => format!("– ({missing})"),
+    }
+}
+
 /// Rows as CSV with a header line.
 pub fn to_csv<T: Serialize>(rows: &[T]) -> Result<Vec<u8>, csv::Error> {
     let mut writer = csv::Writer::from_writer(Vec::new());
@@ -158,4 +187,38 @@ pub fn write_all(dir: &Path, analysis: &CampaignAnalysis) -> anyhow::Result<Vec<
         }
     }
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::shown;
+
+    #[test]
+    fn numbers_keep_the_digits_their_errors_allow() {
+        assert_eq!(shown(Some(52.2211), Some(10.7), ""), "52 ± 11");
+        assert_eq!(shown(Some(18.4705), Some(0.127), ""), "18.47 ± 0.13");
+        assert_eq!(
+            shown(Some(0.0123456), Some(0.00021), ""),
+            "0.01235 ± 0.00021"
+        );
+        assert_eq!(shown(Some(1234.4), Some(250.0), ""), "1234 ± 250");
+        assert_eq!(shown(Some(1.23456), None, ""), "1.235");
+        assert_eq!(
+            shown(None, None, "MSD not diffusive"),
+            "– (MSD not diffusive)"
+        );
+    }
+
+    #[test]
+    fn a_value_within_its_error_of_zero_is_undetermined() {
+        assert_eq!(
+            shown(Some(0.0902), Some(4.1), ""),
+            "undetermined (0.1 ± 4.1)"
+        );
+        assert_eq!(
+            shown(Some(-2.0), Some(2.0), ""),
+            "undetermined (-2.0 ± 2.0)"
+        );
+        assert_eq!(shown(Some(2.0), Some(1.99), ""), "2.0 ± 2.0");
+    }
 }

@@ -11,8 +11,10 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::analysis::campaign::CampaignAnalysis;
+use crate::analysis::p0::LengthRow;
 use crate::analysis::state_point::Summary;
 use crate::campaign::{changes, expand, parse_toml, CampaignSpec, Limits};
+use crate::report::shown;
 use crate::service::live::TargetView;
 use crate::service::server::{signal, start, Running, ServeConfig};
 use crate::store::StoreError;
@@ -88,6 +90,7 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
     let rows = analysis.statepoints();
     print_summary(&rows);
     print_flag_counts(&rows);
+    print_lengths(&analysis.lengths());
     if let Some(t) = targets {
         let extended = t
             .decisions
@@ -386,30 +389,6 @@ fn targets_settled(state: &crate::api::AppState, id: i64, c: &crate::store::Camp
     })
 }
 
-/// `value ± error` with the digits the error allows (two significant
-/// digits of the error, the value rounded to the same place), or the value
-/// to four significant digits when it has no error; `empty` names why
-/// there is none.
-fn cell(value: Option<f64>, error: Option<f64>, empty: &str) -> String {
-    let decimals = |x: f64, significant: i32| -> usize {
-        if x == 0.0 || !x.is_finite() {
-            return 0;
-        }
-        (significant - 1 - x.abs().log10().floor() as i32).max(0) as usize
-    };
-    match (value, error) {
-        (Some(v), Some(e)) if e > 0.0 && e.is_finite() => {
-            let d = decimals(e, 2);
-            format!("{v:.d$} ± {e:.d$}")
-        }
-        (Some(v), _) => {
-            let d = decimals(v, 4);
-            format!("{v:.d$}")
-        }
-        (None, _) => format!("– ({empty})"),
-    }
-}
-
 fn print_summary(rows: &[Summary]) {
     println!(
         "{:>6} {:>6} {:>6} {:>5}  {:>22}  {:>22}  {:>22}",
@@ -417,9 +396,9 @@ fn print_summary(rows: &[Summary]) {
     );
     for s in rows {
         let tau = if s.tau_is_lower_bound {
-            format!("> {}", cell(s.tau, None, ""))
+            format!("> {}", shown(s.tau, None, ""))
         } else {
-            cell(s.tau, s.tau_err, "no Fs")
+            shown(s.tau, s.tau_err, "no Fs")
         };
         println!(
             "{:>6} {:>6} {:>6} {:>5}  {:>22}  {:>22}  {:>22}{}",
@@ -428,10 +407,46 @@ fn print_summary(rows: &[Summary]) {
             s.n,
             s.seeds,
             tau,
-            cell(s.chi4_peak, s.chi4_peak_err, "no chi4"),
-            cell(s.d_eff, s.d_eff_err, "MSD not diffusive"),
+            shown(s.chi4_peak, s.chi4_peak_err, "no chi4"),
+            shown(s.d_eff, s.d_eff_err, "MSD not diffusive"),
             if s.flags.is_empty() { "" } else { "  *" }
         );
+    }
+}
+
+/// The lengths per (p0, v0): the reference marked as such, a length whose
+/// error is as large as itself as undetermined, a missing one with the
+/// collapse's reason.
+fn print_lengths(rows: &[LengthRow]) {
+    if rows.is_empty() {
+        return;
+    }
+    println!(
+        "{:>6} {:>6}  {:>28}  {:>28}",
+        "p0", "v0", "xi_d", "xi_s / xi_d"
+    );
+    for l in rows {
+        // Why a collapse gave no length: its flag, without the collapse's name.
+        let why = |collapse: &str| -> String {
+            l.flags
+                .iter()
+                .find(|f| f.starts_with(&format!("no {collapse} collapse")))
+                .and_then(|f| f.split_once(": ").map(|(_, why)| why.to_string()))
+                .unwrap_or_else(|| "no collapse".into())
+        };
+        let reference = l.reference_v0 == Some(l.v0);
+        // A length of another v0 without an error (on the edge of its
+        // search, or from one seed) is not a result either.
+        let length = |value: Option<f64>, error: Option<f64>, collapse: &str| match (value, error) {
+            (Some(_), _) if reference => "1 (the reference v0)".to_string(),
+            (Some(v), None) => format!("undetermined ({v:.3}, no error)"),
+            _ => shown(value, error, &why(collapse)),
+        };
+        let (xi_d, ratio) = (
+            length(l.xi_d, l.xi_d_err, "chi4"),
+            length(l.xi_ratio, l.xi_ratio_err, "tau"),
+        );
+        println!("{:>6} {:>6}  {xi_d:>28}  {ratio:>28}", l.p0, l.v0);
     }
 }
 

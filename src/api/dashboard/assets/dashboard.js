@@ -11,9 +11,13 @@ function text(value, digits = 3) {
   return String(value);
 }
 
+// A value whose error is as large as itself (its interval holds zero) is
+// shown as undetermined, with the numbers beside it.
 function withError(value, error) {
   if (value === null || value === undefined) return "–";
-  return error === null || error === undefined ? text(value) : `${text(value)} ± ${text(error, 2)}`;
+  if (error === null || error === undefined) return text(value);
+  const both = `${text(value)} ± ${text(error, 2)}`;
+  return error >= Math.abs(value) ? `undetermined (${both})` : both;
 }
 
 function seconds(s) {
@@ -117,9 +121,17 @@ async function refreshAnalysis() {
     withError(s.chi4_peak, s.chi4_peak_err), text(s.t_peak), withError(s.d_eff, s.d_eff_err), text(s.shape_index, 4),
     s.flags,
   ]);
+  // The lengths are 1 at the reference v0 by definition, not by
+  // measurement; another v0's length without an error is no result either.
+  const length = (l, value, error) => {
+    if (value === null || value === undefined) return "–";
+    if (l.reference_v0 === l.v0) return "1 (reference v0)";
+    if (error === null || error === undefined) return `undetermined (${text(value)}, no error)`;
+    return withError(value, error);
+  };
   rows(document.querySelector("#lengths tbody"), lengths, (l) => [
-    l.p0, l.v0, withError(l.xi_d, l.xi_d_err), withError(l.chi4_inf, l.chi4_inf_err),
-    withError(l.xi_s, l.xi_s_err), withError(l.tau_inf, l.tau_inf_err), withError(l.xi_ratio, l.xi_ratio_err),
+    l.p0, l.v0, length(l, l.xi_d, l.xi_d_err), withError(l.chi4_inf, l.chi4_inf_err),
+    length(l, l.xi_s, l.xi_s_err), withError(l.tau_inf, l.tau_inf_err), length(l, l.xi_ratio, l.xi_ratio_err),
     `${text(l.collapse_quality, 2)}, ${text(l.collapse_quality_s, 2)}`, l.flags,
   ]);
   rows(document.querySelector("#fits tbody"), fits, (f) => [
