@@ -63,13 +63,14 @@ pub struct AppState {
 }
 
 impl AppState {
-    /// The cost model, calibrated on first use (a few seconds, off the
-    /// runtime) or read from its cache.
     /// The cost model if it is measured already.
     pub fn cost_model_if_ready(&self) -> Option<&crate::plan::CostModel> {
         self.cost_model.get().map(|(model, _)| model)
     }
 
+    /// The cost model, calibrated on first use (a few seconds, off the
+    /// runtime) or read from its cache with the correction its jobs made
+    /// (as it stood when the server first asked for it).
     pub async fn cost_model(
         &self,
     ) -> Result<&(crate::plan::CostModel, crate::plan::ModelSource), ApiError> {

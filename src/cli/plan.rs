@@ -20,7 +20,9 @@ pub struct PlanArgs {
     /// Cores per Slurm node (one pilot each).
     #[arg(long, requires = "slurm_nodes")]
     cpus_per_node: Option<usize>,
-    /// Measure the cost model again instead of reading its cache.
+    /// Measure the cost model again instead of reading its cache (the new
+    /// calibration is cached, and the correction learned from finished jobs
+    /// starts again).
     #[arg(long)]
     recalibrate: bool,
     /// Print the plan as JSON (what `POST /api/campaigns?dry_run=true` answers).

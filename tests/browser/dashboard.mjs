@@ -87,7 +87,7 @@ try {
   const table = await (await fetch(`${base}/api/campaigns/${id}/lengths`)).json();
   for (const [k, l] of table.entries()) {
     const cell = lengthCells[k];
-    if (l.xi_d !== null && l.reference_v0 === l.v0 && cell !== "1 (reference v0)")
+    if (l.xi_d === 1 && l.reference_v0 === l.v0 && cell !== "1 (reference v0)")
       throw new Error(`the reference v0 ${l.v0} shows xi_d as ${cell}`);
     const vague = l.xi_d_err === null || l.xi_d_err >= Math.abs(l.xi_d);
     if (l.xi_d !== null && l.reference_v0 !== l.v0 && vague && !cell.startsWith("undetermined"))

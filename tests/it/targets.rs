@@ -350,23 +350,27 @@ fn avmfss_plan_prices_a_campaign_file_and_caches_its_cost_model() {
 /// A cost model calibrated at three times the cost (as a calibration taken
 /// while the machine was busy would be) learns from the jobs the local
 /// workers finish, and `plan` then predicts what they measured and says
-/// where its numbers come from.
+/// where its numbers come from. The check is exact, not on timing: the
+/// learned factor must be the mean of `ln(measured / predicted)` over the
+/// jobs, recomputed here from the stored results.
 #[test]
 fn a_cost_model_calibrated_three_times_too_high_is_corrected_by_the_jobs_run_here() {
+    use avmfss::plan::{CostModel, Work, MIN_LEARNED_SECONDS};
     let dir = scratch_dir("plan-learns");
     let cache = dir.join("cost-model.json");
     let campaign = dir.join("learn.toml");
+    // Jobs of about a second: long enough to be learned from.
     std::fs::write(
         &campaign,
         r#"name = "learn"
 [grid]
 p0 = [3.8]
 v0 = [0.4]
-N = [64, 100]
+N = [144, 196]
 seeds = 4
 [run]
 t_equil = 10
-t_run = 300
+t_run = 1000
 [observe]
 t_lag_max = 50
 "#,
@@ -405,8 +409,10 @@ t_lag_max = 50
         cached["model"][cost] = serde_json::json!(3.0 * v);
     }
     std::fs::write(&cache, cached.to_string()).unwrap();
+    let calibration: CostModel = serde_json::from_value(cached["model"].clone()).unwrap();
     let first: Value = serde_json::from_slice(&plan(true)).unwrap();
     assert_eq!(first["model_source"]["jobs"], 0, "{first}");
+    assert_eq!(first["model_source"]["factor"], 1.0, "{first}");
     // Eight jobs on this machine's workers teach it what they cost.
     let db = dir.join("a.db");
     avmfss(&[
@@ -419,21 +425,37 @@ t_lag_max = 50
         "--addr",
         "127.0.0.1:0",
     ]);
-    let measured: f64 = stored_results(&db, 1).iter().map(|r| r.wall_seconds).sum();
+    let results = stored_results(&db, 1);
+    assert_eq!(results.len(), 8);
+    let learned: Vec<f64> = results
+        .iter()
+        .filter(|r| r.wall_seconds >= MIN_LEARNED_SECONDS)
+        .map(|r| (r.wall_seconds / calibration.seconds(Work::of(&r.spec))).ln())
+        .collect();
     let after: Value = serde_json::from_slice(&plan(true)).unwrap();
-    assert_eq!(after["model_source"]["jobs"], 8, "{after}");
-    let predicted = |p: &Value| p["core_hours"].as_f64().unwrap() * 3600.0;
-    // The first plan was the calibration's; the corrected one is within
-    // 30 % of what the jobs measured (the correction is the mean of their
-    // ratios, so only their spread separates the two).
-    assert!(
-        (predicted(&after) / measured - 1.0).abs() < 0.3,
-        "predicted {} s, measured {measured} s",
-        predicted(&after)
+    assert_eq!(
+        after["model_source"]["jobs"].as_u64(),
+        Some(learned.len() as u64),
+        "{after}"
     );
+    assert!(
+        learned.len() >= 4,
+        "jobs too short to learn from: {results:?}"
+    );
+    let factor = (learned.iter().sum::<f64>() / learned.len() as f64).exp();
+    let said = after["model_source"]["factor"].as_f64().unwrap();
+    assert!(
+        (said / factor - 1.0).abs() < 1e-9,
+        "{said} against {factor}"
+    );
+    // The plan's costs are the calibration's times the factor.
+    let ratio =
+        after["model"]["ns_per_vertex_step"].as_f64().unwrap() / calibration.ns_per_vertex_step;
+    assert!((ratio / factor - 1.0).abs() < 1e-9);
     let said = String::from_utf8_lossy(&plan(false)).to_string();
     assert!(
-        said.contains("cost model: calibrated") && said.contains("by the 8 jobs finished here"),
+        said.contains("cost model: calibrated")
+            && said.contains(&format!("by the {} jobs finished here", learned.len())),
         "{said}"
     );
 }

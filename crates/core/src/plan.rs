@@ -332,6 +332,11 @@ impl Correction {
     }
 }
 
+/// A job shorter than this is not learned from: the model has no term for
+/// what every job costs once (its mesh, its start), which dominates a job
+/// of a fraction of a second (the test suite's are such).
+pub const MIN_LEARNED_SECONDS: f64 = 0.2;
+
 /// How many of the latest finished jobs the correction remembers: enough
 /// that one slow job moves it little, few enough that a machine that got
 /// busier (or a calibration taken while it was busy) is caught up with
@@ -534,13 +539,17 @@ fn corrected(cached: &Cached) -> (CostModel, ModelSource) {
 }
 
 /// Teaches the cost model in `path` what a job finished on this host cost:
-/// `measured` core-seconds for a job of `spec` run from its start (a run
+/// `measured` seconds for a job of `spec` run from its start (a run
 /// continued from a checkpoint measures only its part, and is not passed
-/// here). Without a cache of this host and simulator there is nothing to
-/// correct. The threads of one process take turns; two processes that
+/// here). Only a job on one thread is learned from (its wall time is its
+/// core time), and only one of [`MIN_LEARNED_SECONDS`] or more. Without a
+/// cache of this host and simulator there is nothing to correct. The threads of one process take turns; two processes that
 /// finish jobs at the same instant may lose one of the two updates, which
 /// the next job makes up for.
 pub fn record_job(path: &std::path::Path, spec: &JobSpec, measured: f64) -> anyhow::Result<()> {
+    if spec.run.threads > 1 || measured < MIN_LEARNED_SECONDS {
+        return Ok(());
+    }
     static TURNS: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let _turn = TURNS.lock().unwrap_or_else(|e| e.into_inner());
     let Some(mut cached) = read_cache(path, &host_name()) else {
@@ -667,7 +676,7 @@ mod tests {
             learned: Learned::default(),
         };
         write_cache(&cache.0, &calibrated).unwrap();
-        let specs: Vec<JobSpec> = [64, 256, 1024]
+        let specs: Vec<JobSpec> = [256, 1024, 4096]
             .iter()
             .zip([0.2, 0.3, 0.5])
             .map(|(&n, v0)| JobSpec::new(n, v0, 3.8, 1))

@@ -11,31 +11,48 @@ use crate::analysis::state_point::Summary;
 use crate::figures::{figure, FIGURES};
 
 /// A number as a person reads it: `value ± error` with the digits the error
-/// allows (two significant digits of the error, the value rounded to the
+/// allows (the error to two significant digits, the value rounded to the
 /// same place); `undetermined (…)` when the error is as large as the value,
-/// so that the interval holds zero; the value to four significant digits
-/// when it has no error; `– (missing)` when there is none.
+/// so that the interval holds zero, or is not finite; the value to four
+/// significant digits when it has no error; `– (missing)` when there is
+/// none. Magnitudes outside 1e-4 … 1e6 are written with an exponent.
 pub fn shown(value: Option<f64>, error: Option<f64>, missing: &str) -> String {
-    let decimals = |x: f64, significant: i32| -> usize {
-        if x == 0.0 || !x.is_finite() {
-            return 0;
-        }
-        (significant - 1 - x.abs().log10().floor() as i32).max(0) as usize
+    let Some(v) = value.filter(|v| v.is_finite()) else {
+        return format!("– ({missing})");
     };
-    match (value, error) {
-        (Some(v), Some(e)) if e > 0.0 && e.is_finite() => {
-            let d = decimals(e, 2);
-            if e >= v.abs() {
-                format!("undetermined ({v:.d$} ± {e:.d$})")
+    let plain = |x: f64| x == 0.0 || (1e-4..1e6).contains(&x.abs());
+    // The place of the last digit kept: `significant` digits of `x`.
+    let place = |x: f64, significant: i32| x.abs().log10().floor() as i32 - (significant - 1);
+    let at = |x: f64, p: i32| {
+        if p >= 0 {
+            format!("{:.0}", (x / 10f64.powi(p)).round() * 10f64.powi(p))
+        } else {
+            format!("{x:.*}", (-p) as usize)
+        }
+    };
+    match error {
+        Some(e) if e > 0.0 => {
+            if !e.is_finite() {
+                return format!("undetermined ({v:.4e}, error not finite)");
+            }
+            // Two digits of the error, after rounding (9.96 is 10, not 10.0).
+            let mut p = place(e, 2);
+            let rounded = (e / 10f64.powi(p)).round() * 10f64.powi(p);
+            p = place(rounded, 2);
+            let both = if plain(v) && plain(e) {
+                format!("{} ± {}", at(v, p), at(rounded, p))
             } else {
-                format!("{v:.d$} ± {e:.d$}")
+                format!("{v:.2e} ± {e:.1e}")
+            };
+            if e >= v.abs() {
+                format!("undetermined ({both})")
+            } else {
+                both
             }
         }
-        (Some(v), _) => {
-            let d = decimals(v, 4);
-            format!("{v:.d$}")
-        }
-        (None, _) => format!("– ({missing})"),
+        _ if v == 0.0 => "0".into(),
+        _ if plain(v) => at(v, place(v, 4).min(0)),
+        _ => format!("{v:.3e}"),
     }
 }
 
@@ -201,12 +218,18 @@ mod tests {
             shown(Some(0.0123456), Some(0.00021), ""),
             "0.01235 ± 0.00021"
         );
-        assert_eq!(shown(Some(1234.4), Some(250.0), ""), "1234 ± 250");
+        assert_eq!(shown(Some(1234.4), Some(250.0), ""), "1230 ± 250");
+        assert_eq!(shown(Some(5234.0), Some(1234.0), ""), "5200 ± 1200");
+        assert_eq!(shown(Some(2.5), Some(9.96e-3), ""), "2.500 ± 0.010");
         assert_eq!(shown(Some(1.23456), None, ""), "1.235");
+        assert_eq!(shown(Some(123456.7), None, ""), "123457");
+        assert_eq!(shown(Some(2.5e-7), Some(1e-8), ""), "2.50e-7 ± 1.0e-8");
+        assert_eq!(shown(Some(0.0), Some(0.0), ""), "0");
         assert_eq!(
             shown(None, None, "MSD not diffusive"),
             "– (MSD not diffusive)"
         );
+        assert_eq!(shown(Some(f64::NAN), Some(1.0), "no Fs"), "– (no Fs)");
     }
 
     #[test]
@@ -220,5 +243,6 @@ mod tests {
             "undetermined (-2.0 ± 2.0)"
         );
         assert_eq!(shown(Some(2.0), Some(1.99), ""), "2.0 ± 2.0");
+        assert!(shown(Some(2.0), Some(f64::INFINITY), "").starts_with("undetermined"));
     }
 }

@@ -408,7 +408,7 @@ fn print_summary(rows: &[Summary]) {
             s.seeds,
             tau,
             shown(s.chi4_peak, s.chi4_peak_err, "no chi4"),
-            shown(s.d_eff, s.d_eff_err, "MSD not diffusive"),
+            shown(s.d_eff, s.d_eff_err, "no diffusive MSD"),
             if s.flags.is_empty() { "" } else { "  *" }
         );
     }
@@ -438,7 +438,9 @@ fn print_lengths(rows: &[LengthRow]) {
         // A length of another v0 without an error (on the edge of its
         // search, or from one seed) is not a result either.
         let length = |value: Option<f64>, error: Option<f64>, collapse: &str| match (value, error) {
-            (Some(_), _) if reference => "1 (the reference v0)".to_string(),
+            // 1 by definition where it is pinned (the tau collapse may pin
+            // xi_s elsewhere: then it is measured here).
+            (Some(v), _) if reference && v == 1.0 => "1 (the reference v0)".to_string(),
             (Some(v), None) => format!("undetermined ({v:.3}, no error)"),
             _ => shown(value, error, &why(collapse)),
         };

@@ -17,7 +17,7 @@ function withError(value, error) {
   if (value === null || value === undefined) return "–";
   if (error === null || error === undefined) return text(value);
   const both = `${text(value)} ± ${text(error, 2)}`;
-  return error >= Math.abs(value) ? `undetermined (${both})` : both;
+  return error > 0 && error >= Math.abs(value) ? `undetermined (${both})` : both;
 }
 
 function seconds(s) {
@@ -125,7 +125,9 @@ async function refreshAnalysis() {
   // measurement; another v0's length without an error is no result either.
   const length = (l, value, error) => {
     if (value === null || value === undefined) return "–";
-    if (l.reference_v0 === l.v0) return "1 (reference v0)";
+    // 1 by definition where it is pinned (the tau collapse may pin xi_s
+    // elsewhere: then it is measured here).
+    if (l.reference_v0 === l.v0 && value === 1) return "1 (reference v0)";
     if (error === null || error === undefined) return `undetermined (${text(value)}, no error)`;
     return withError(value, error);
   };
