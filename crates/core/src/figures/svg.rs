@@ -110,6 +110,20 @@ impl Axis {
             lo -= pad;
             hi += pad;
         }
+        if log && hi - lo <= LABELLED_DECADES {
+            // From the 1-2-5 tick below the data to the one above it, so
+            // that every point lies between two labelled ticks.
+            lo = nice_125(lo, true);
+            hi = nice_125(hi, false);
+            let pad = 0.02 * (hi - lo);
+            return Axis {
+                log,
+                lo: lo - pad,
+                hi: hi + pad,
+                from,
+                to,
+            };
+        }
         let pad = 0.05 * (hi - lo);
         Axis {
             log,
@@ -131,22 +145,29 @@ impl Axis {
     /// Tick values and their labels.
     fn ticks(&self) -> Vec<(f64, String)> {
         if self.log {
-            // Decades; with fewer than two in range, 2 and 5 times them; with
-            // fewer still, every mantissa.
+            // Up to LABELLED_DECADES of data (the snapping to 1-2-5 ends adds
+            // less than one): every decade and 2 and 5 times it, so
+            // that neighbouring labels are at most a factor 2.5 apart; wider,
+            // the decades (thinned to at most 8).
             let (a, b) = (self.lo.floor() as i32, self.hi.ceil() as i32);
             let within = |v: f64| v.log10() >= self.lo && v.log10() <= self.hi;
-            for mantissas in [
-                &[1.0][..],
-                &[1.0, 2.0, 5.0],
-                &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0],
-            ] {
+            let choices: &[&[f64]] = if self.hi - self.lo <= LABELLED_DECADES + 1.0 {
+                &[&[1.0, 2.0, 5.0]]
+            } else {
+                &[&[1.0], &[1.0, 2.0, 5.0]]
+            };
+            for &mantissas in choices {
                 let ticks: Vec<(f64, String)> = (a..=b)
                     .flat_map(|e| mantissas.iter().map(move |&m| (m, e)))
                     .filter(|&(m, e)| within(m * 10f64.powi(e)))
                     .map(|(m, e)| (m * 10f64.powi(e), format_log_tick(m, e)))
                     .collect();
-                if ticks.len() >= 2 || mantissas.len() == 9 {
-                    let step = ticks.len().div_ceil(8).max(1);
+                if ticks.len() >= 2 || mantissas.len() == 3 {
+                    let step = if mantissas.len() == 3 {
+                        1
+                    } else {
+                        ticks.len().div_ceil(8).max(1)
+                    };
                     return ticks.into_iter().step_by(step).collect();
                 }
             }
@@ -167,6 +188,25 @@ impl Axis {
         }
         out
     }
+}
+
+/// Log axes spanning at most this many decades label 2 and 5 times each
+/// decade too (a point is then read between labels a factor 2.5 apart at
+/// most); wider ones label the decades.
+const LABELLED_DECADES: f64 = 4.0;
+
+/// `u` (a log10) moved to the nearest 1, 2 or 5 times a power of ten,
+/// down or up.
+fn nice_125(u: f64, down: bool) -> f64 {
+    let decade = u.floor();
+    let steps = [0.0, 2f64.log10(), 5f64.log10(), 1.0];
+    let within = u - decade;
+    let pick = if down {
+        steps.iter().copied().rfind(|&s| s <= within + 1e-12)
+    } else {
+        steps.iter().copied().find(|&s| s >= within - 1e-12)
+    };
+    decade + pick.unwrap_or(if down { 0.0 } else { 1.0 })
 }
 
 /// `m x 10^e` as a label; powers of ten far from 1 as `10^e`, written
@@ -613,14 +653,56 @@ mod tests {
         let wide = Axis::new(&[1e-2, 1e3], true, 0.0, 100.0).ticks();
         let labels: Vec<&str> = wide.iter().map(|t| t.1.as_str()).collect();
         assert_eq!(labels, ["0.01", "0.1", "1", "10", "100", "1000"]);
-        // Less than one decade: 2 and 5 times the decades come in.
+        // Up to four decades: 2 and 5 times the decades too, from the tick
+        // below the data to the one above it.
         let narrow = Axis::new(&[1.5, 8.0], true, 0.0, 100.0).ticks();
         let values: Vec<f64> = narrow.iter().map(|t| t.0).collect();
-        assert_eq!(values, [2.0, 5.0]);
+        assert_eq!(values, [1.0, 2.0, 5.0, 10.0]);
+        let n = Axis::new(&[64.0, 144.0], true, 0.0, 100.0).ticks();
+        let labels: Vec<&str> = n.iter().map(|t| t.1.as_str()).collect();
+        assert_eq!(labels, ["50", "100", "200"]);
         // Far from 1, labels are powers; a non-positive value is not drawn.
         assert_eq!(format_log_tick(1.0, 6), "10^6");
         assert_eq!(format_log_tick(2.0, -5), "2x10^-5");
         assert_eq!(Axis::new(&[1.0, 10.0], true, 0.0, 1.0).map(0.0), None);
+    }
+
+    /// Every point of a log axis of up to four decades lies between two
+    /// labelled ticks at most a factor 2.5 apart, whatever the data.
+    #[test]
+    fn every_point_of_a_log_axis_lies_between_labels_at_most_2_5_apart() {
+        let mut seed = 7u64;
+        let mut uniform = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..2000 {
+            let first = 10f64.powf(-6.0 + 12.0 * uniform());
+            let span = 10f64.powf(4.0 * uniform());
+            let values: Vec<f64> = (0..5).map(|_| first * span.powf(uniform())).collect();
+            let axis = Axis::new(&values, true, 0.0, 100.0);
+            let ticks: Vec<f64> = axis.ticks().iter().map(|t| t.0).collect();
+            for &v in &values {
+                let below = ticks
+                    .iter()
+                    .copied()
+                    .filter(|t| *t <= v * (1.0 + 1e-12))
+                    .fold(0.0, f64::max);
+                let above = ticks
+                    .iter()
+                    .copied()
+                    .filter(|t| *t >= v * (1.0 - 1e-12))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(
+                    below > 0.0 && above.is_finite() && above / below <= 2.5 + 1e-9,
+                    "{v} between {below} and {above}: {ticks:?} for {values:?}"
+                );
+                let x = axis.map(v).unwrap();
+                assert!((0.0..=100.0).contains(&x), "{v} drawn outside the frame");
+            }
+        }
     }
 
     #[test]
