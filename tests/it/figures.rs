@@ -205,6 +205,20 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
         );
     }
     assert!(figure(&one, "no_such").is_none());
+    // A collapse figure that cannot be drawn says why in the analysis's
+    // own words, not a generic rule.
+    let pa = one.p0_analyses().next().expect("a p0 analysis");
+    for (name, c) in [
+        ("collapse_d", &pa.chi4_collapse),
+        ("collapse_s", &pa.tau_collapse),
+    ] {
+        let why = c.as_ref().expect_err("one state point collapses nothing");
+        let Some(avmfss::figures::Drawing::Plot(plot)) = figure(&one, name) else {
+            panic!("{name} is a plot");
+        };
+        assert_eq!(plot.missing, format!("no collapse: {why}"), "{name}");
+        assert!(plot.render().contains("a collapse needs"), "{name}");
+    }
 }
 
 #[test]

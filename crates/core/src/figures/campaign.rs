@@ -594,13 +594,22 @@ fn collapse(a: &CampaignAnalysis, dynamic: bool) -> Plot {
             "needs a collapse: two v0 or more, each at two N or more, with errors",
         )
     };
+    // Why each p0 has no collapse, in the analysis's words: shown in place
+    // of the data when no p0 has one.
+    let mut why = Vec::new();
     for pa in a.p0_analyses() {
         let c = if dynamic {
             &pa.chi4_collapse
         } else {
             &pa.tau_collapse
         };
-        let Ok(c) = c else { continue };
+        let c = match c {
+            Ok(c) => c,
+            Err(e) => {
+                why.push(format!("{}no collapse: {e}", prefix(a, pa.p0)));
+                continue;
+            }
+        };
         let mut v0s: Vec<f64> = c.scaled.iter().map(|s| s.v0).collect();
         v0s.dedup();
         for v0 in v0s {
@@ -613,6 +622,9 @@ fn collapse(a: &CampaignAnalysis, dynamic: bool) -> Plot {
                     .collect(),
             ));
         }
+    }
+    if p.series.is_empty() && !why.is_empty() {
+        p.missing = why.join("; ");
     }
     p
 }
