@@ -131,17 +131,6 @@ pub struct CurveQuery {
     format: Option<String>,
 }
 
-#[derive(Serialize)]
-struct CurveRow {
-    t: f64,
-    fs: f64,
-    fs_err: Option<f64>,
-    chi4: f64,
-    chi4_err: Option<f64>,
-    msd: f64,
-    msd_err: Option<f64>,
-}
-
 /// Fs, chi4 and the MSD against the lag at one state point.
 #[utoipa::path(get, path = "/api/campaigns/{id}/curves", tag = "tables",
     params(("id" = i64, Path, description = "the campaign's id"), ("format" = Option<String>, Query, description = "json (default) or csv"),
@@ -192,17 +181,7 @@ pub async fn curves(
                 ApiError::internal()
             });
         }
-        let rows: Vec<CurveRow> = (0..c.t.len())
-            .map(|i| CurveRow {
-                t: c.t[i],
-                fs: c.fs[i],
-                fs_err: c.fs_err[i],
-                chi4: c.chi4[i],
-                chi4_err: c.chi4_err[i],
-                msd: c.msd[i],
-                msd_err: c.msd_err[i],
-            })
-            .collect();
+        let rows: Vec<_> = crate::report::lag_rows(&c, None).collect();
         encode(&rows, kind)
     })
     .await

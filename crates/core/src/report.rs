@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::analysis::p0::FitRow;
-use crate::analysis::state_point::Summary;
+use crate::analysis::state_point::{Curves, Summary};
 use crate::figures::{figure, FIGURES};
 
 /// A number as a person reads it: `value ± error` with the digits the error
@@ -122,20 +122,39 @@ impl<'a> From<&'a FitRow> for FitCsvRow<'a> {
     }
 }
 
-/// One lag of one state point's curves, for `curves.csv`.
+/// One lag of a state point's curves: a row of the curves tables. The
+/// state point is named only in a table that holds several (`curves.csv`).
 #[derive(Serialize)]
-struct CurveRow {
-    p0: f64,
-    v0: f64,
-    #[serde(rename = "N")]
-    n: usize,
-    t: f64,
-    fs: f64,
-    fs_err: Option<f64>,
-    chi4: f64,
-    chi4_err: Option<f64>,
-    msd: f64,
-    msd_err: Option<f64>,
+pub struct CurveRow {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p0: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub v0: Option<f64>,
+    #[serde(rename = "N", skip_serializing_if = "Option::is_none")]
+    pub n: Option<usize>,
+    pub t: f64,
+    pub fs: f64,
+    pub fs_err: Option<f64>,
+    pub chi4: f64,
+    pub chi4_err: Option<f64>,
+    pub msd: f64,
+    pub msd_err: Option<f64>,
+}
+
+/// The rows of `c`, one per lag, naming the state point `at` if given.
+pub fn lag_rows<'a>(c: &'a Curves, at: Option<&'a Key>) -> impl Iterator<Item = CurveRow> + 'a {
+    (0..c.t.len()).map(move |l| CurveRow {
+        p0: at.map(|k| k.p0.0),
+        v0: at.map(|k| k.v0.0),
+        n: at.map(|k| k.n),
+        t: c.t[l],
+        fs: c.fs[l],
+        fs_err: c.fs_err[l],
+        chi4: c.chi4[l],
+        chi4_err: c.chi4_err[l],
+        msd: c.msd[l],
+        msd_err: c.msd_err[l],
+    })
 }
 
 /// Every state point's Fs, chi4 and MSD against the lag, with their
@@ -143,23 +162,11 @@ struct CurveRow {
 fn curve_rows(analysis: &CampaignAnalysis, statepoints: &[Summary]) -> Vec<CurveRow> {
     let mut rows = Vec::new();
     for s in statepoints {
-        let Some(c) = analysis.curves(&Key::new(s.p0, s.v0, s.n)) else {
+        let key = Key::new(s.p0, s.v0, s.n);
+        let Some(c) = analysis.curves(&key) else {
             continue;
         };
-        for l in (0..c.t.len()).filter(|&l| c.fs[l].is_finite() || c.msd[l].is_finite()) {
-            rows.push(CurveRow {
-                p0: s.p0,
-                v0: s.v0,
-                n: s.n,
-                t: c.t[l],
-                fs: c.fs[l],
-                fs_err: c.fs_err[l],
-                chi4: c.chi4[l],
-                chi4_err: c.chi4_err[l],
-                msd: c.msd[l],
-                msd_err: c.msd_err[l],
-            });
-        }
+        rows.extend(lag_rows(c, Some(&key)).filter(|r| r.fs.is_finite() || r.msd.is_finite()));
     }
     rows
 }
