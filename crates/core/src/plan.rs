@@ -496,21 +496,10 @@ fn write_cache(path: &std::path::Path, cached: &Cached) -> anyhow::Result<()> {
 /// finished, and where it comes from: its file when it was measured with
 /// this simulator on this host, else calibrated now and written there.
 pub fn cached_model(path: &std::path::Path) -> anyhow::Result<(CostModel, ModelSource)> {
-    let host = host_name();
-    let cached = match read_cache(path, &host) {
-        Some(c) => c,
-        None => {
-            let cached = Cached {
-                host,
-                model: calibrate()?,
-                calibrated_at: Some(unix_now()),
-                learned: Learned::default(),
-            };
-            write_cache(path, &cached)?;
-            cached
-        }
-    };
-    Ok(corrected(&cached))
+    match read_cache(path, &host_name()) {
+        Some(cached) => Ok(corrected(&cached)),
+        None => recalibrate(path),
+    }
 }
 
 /// A new calibration, written to `path` (the correction starts again).
