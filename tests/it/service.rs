@@ -343,12 +343,13 @@ fn a_token_guards_every_change_and_every_pilot_route_but_not_the_reads() {
     assert_eq!(server.get(&format!("/api/campaigns/{id}")).0, 200);
 }
 
-/// Jobs that take a noticeable time, so a kill lands mid-campaign.
-fn slow_campaign(name: &str) -> String {
+/// Jobs that take a noticeable time (about 0.2 s a job at `t_run` = 150),
+/// so a kill lands mid-campaign.
+fn slow_campaign(name: &str, t_run: f64) -> String {
     serde_json::json!({
         "name": name,
         "grid": {"p0": [3.85], "v0": [0.4], "N": [196], "seeds": 10},
-        "run": {"t_equil": 10, "t_run": 150},
+        "run": {"t_equil": 10, "t_run": t_run},
         "observe": {"t_lag_max": 50, "origin_interval": 5}
     })
     .to_string()
@@ -359,7 +360,7 @@ fn a_killed_server_loses_no_job_and_counts_none_twice() {
     let dir = scratch_dir("crash");
     let db = dir.join("a.db");
     let server = Server::start(&db, &["--workers", "2", "--lease-secs", "1"]);
-    let (status, body) = server.post("/api/campaigns", &slow_campaign("crash"));
+    let (status, body) = server.post("/api/campaigns", &slow_campaign("crash", 150.0));
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();
     // Kill -9 while jobs are running and some are done.
@@ -398,7 +399,9 @@ fn sigterm_returns_running_jobs_to_the_queue() {
     let dir = scratch_dir("sigterm");
     let db = dir.join("a.db");
     let server = Server::start(&db, &["--workers", "1", "--lease-secs", "30"]);
-    let (_, body) = server.post("/api/campaigns", &slow_campaign("term"));
+    // Jobs of about a second: the signal lands inside one, not in the
+    // moment between two (where no job runs and nothing is paused).
+    let (_, body) = server.post("/api/campaigns", &slow_campaign("term", 800.0));
     let id = body["id"].as_i64().unwrap();
     wait_until("a job to run", Duration::from_secs(60), || {
         server.get(&format!("/api/campaigns/{id}")).1["jobs"]["running"] == 1
