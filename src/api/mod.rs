@@ -113,6 +113,7 @@ pub fn routes() -> OpenApiRouter<AppState> {
         .routes(routes!(tables::lengths))
         .routes(routes!(tables::fits))
         .routes(routes!(tables::mct))
+        .routes(routes!(tables::flags))
         .routes(routes!(workers::list))
         .routes(routes!(workers::lease))
         .routes(routes!(workers::heartbeat))

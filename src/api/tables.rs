@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::analysis::p0::{FitRow, LengthRow};
 use crate::analysis::state_point::{Curves, Summary};
-use crate::report::{to_csv, FitCsvRow};
+use crate::report::{flag_rows, to_csv, FitCsvRow, FlagRow};
 
 use super::error::ErrorBody;
 use super::extract::CampaignId;
@@ -229,6 +229,28 @@ pub async fn fits(
             Kind::Json => encode(&rows, kind),
             Kind::Csv => encode(&rows.iter().map(FitCsvRow::from).collect::<Vec<_>>(), kind),
         }
+    })
+    .await
+}
+
+/// Every flag of the statepoints, lengths and fits tables, one per row, with
+/// its kind's code: what the tables' `flags` and `flag_codes` hold, flat.
+#[utoipa::path(get, path = "/api/campaigns/{id}/flags", tag = "tables",
+    params(("id" = i64, Path, description = "the campaign's id"), ("format" = Option<String>, Query, description = "json (default) or csv")),
+    responses(
+        (status = 200, description = "one row per flag (CSV with a header line under ?format=csv)", body = Vec<FlagRow>),
+        (status = 400, description = "an unknown format or query field", body = ErrorBody),
+        (status = 404, description = "no such campaign", body = ErrorBody),
+        (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
+    ))]
+pub async fn flags(
+    State(state): State<AppState>,
+    CampaignId(id): CampaignId,
+    q: Result<Query<Format>, QueryRejection>,
+) -> Result<Response, ApiError> {
+    let kind = kind(&query(q)?.format)?;
+    served(&state, id, "flags".into(), kind, move |a| {
+        encode(&flag_rows(a), kind)
     })
     .await
 }

@@ -1,13 +1,19 @@
 // End-to-end test of the dashboard in Debian's chromium (headless):
 // submit a campaign, open its page while it runs, wait until the page itself
 // (its DOM, updated by the live events) says the campaign is done, and check
-// that every plot holds data points. Writes a screenshot.
+// that every plot holds data points; then that the page reads at a glance:
+// its height and width at 1400 px, each figure in its section, the summary
+// equal to the fits table, a badge for every flag. Writes screenshots at
+// 1400 and 400 px (dashboard-1400.png, dashboard-400.png).
 //
-// usage: node dashboard.mjs BASE_URL SCREENSHOT.png USER_DATA_DIR FIGURE,NAMES,...
+// usage: node dashboard.mjs BASE_URL ARTEFACT_DIR USER_DATA_DIR NAME:SECTION,...
 import { chromium } from "playwright-core";
 
-const [base, screenshot, userDataDir, figureNames] = process.argv.slice(2);
-const expected = figureNames.split(",");
+const [base, artefacts, userDataDir, figureSections] = process.argv.slice(2);
+const sectionOf = Object.fromEntries(figureSections.split(",").map((p) => p.split(":")));
+const expected = Object.keys(sectionOf);
+// The page was one 14 000 px column at 1400 px; it must fit in a third.
+const MAX_HEIGHT = 14000 / 3;
 const spec = {
   name: "browser-e2e",
   description: "the dashboard end-to-end test",
@@ -96,14 +102,87 @@ try {
   const fitSources = await page.locator("#fits tbody tr td:nth-child(3)").allTextContents();
   if (!fitSources.some((s) => s.startsWith("collapse plateau")) || !fitSources.some((s) => s.startsWith("N = ")))
     throw new Error(`fits table lacks the two conventions: ${fitSources.join(" | ")}`);
-  const flagged = await page.locator("td.flag").allTextContents();
-  await page.screenshot({ path: screenshot, fullPage: true });
+  // Every figure sits in the section of the registry.
+  const misplaced = await page.evaluate((sections) =>
+    Object.entries(sections).filter(([name, section]) =>
+      document.querySelector(`figure[data-name="${name}"]`)?.closest("details.section")?.id !== section),
+    sectionOf);
+  if (misplaced.length) throw new Error(`figures outside their section: ${JSON.stringify(misplaced)}`);
+  // A badge per flag, each row's kinds those of the table's flag_codes,
+  // and the summary's counts those of the rows.
+  const flagRows = await (await fetch(`${base}/api/campaigns/${id}/flags`)).json();
+  const pairs = new Set();
+  for (const table of ["statepoints", "lengths", "fits"]) {
+    const api = await (await fetch(`${base}/api/campaigns/${id}/${table}`)).json();
+    const shown = await page.evaluate((t) =>
+      Array.from(document.querySelectorAll(`#${t} tbody tr`)).map((tr) =>
+        Array.from(tr.lastElementChild.querySelectorAll(".badge")).map((b) => b.dataset.code)), table);
+    const badgeCount = shown.flat().length;
+    const flagCount = flagRows.filter((f) => f.table === table).length;
+    if (badgeCount !== flagCount) throw new Error(`${table}: ${badgeCount} badges for ${flagCount} flags`);
+    for (const [k, row] of api.entries()) {
+      const codes = row.flag_codes ? row.flag_codes.split(" ") : [];
+      const kinds = [...new Set(shown[k])];
+      if (kinds.join(" ") !== codes.join(" ")) throw new Error(`${table} row ${k}: badges ${kinds} against flag_codes ${codes}`);
+      if (!!row.flags !== codes.length > 0) throw new Error(`${table} row ${k}: flags '${row.flags}' with codes '${row.flag_codes}'`);
+      for (const c of codes) pairs.add(`${table} ${k} ${c}`);
+    }
+  }
+  const summaryCounts = await page.evaluate(() =>
+    Array.from(document.querySelectorAll("#summary-flags .badge")).reduce((a, b) => a + Number(b.dataset.count), 0));
+  if (summaryCounts !== pairs.size) throw new Error(`the summary counts ${summaryCounts} flags, the tables ${pairs.size}`);
+  const flagged = flagRows.length;
+  // The summary's numbers are the fits table's, cell for cell.
+  const fitsApi = await (await fetch(`${base}/api/campaigns/${id}/fits`)).json();
+  const fitCells = await page.evaluate(() =>
+    Array.from(document.querySelectorAll("#fits tbody tr")).map((tr) => Array.from(tr.children).map((td) => td.textContent)));
+  const summaryCells = await page.evaluate(() =>
+    Array.from(document.querySelectorAll("#summary-fits [data-field]")).map((s) => ({ ...s.dataset, text: s.textContent })));
+  if (summaryCells.length < 4) throw new Error(`the summary shows ${summaryCells.length} numbers`);
+  for (const c of summaryCells) {
+    const k = fitsApi.findIndex((f) => String(f.p0) === c.p0 && f.quantity === c.quantity && f.source === c.source);
+    if (k < 0) throw new Error(`summary cell ${JSON.stringify(c)} has no fit`);
+    const inTable = c.field === "vc" ? fitCells[k][4] : fitCells[k][3].replace(/^\S+ = /, "");
+    if (c.text !== inTable && !(inTable === "–" && c.text === "–")) throw new Error(`summary ${JSON.stringify(c)} against the fits table's ${inTable}`);
+  }
+  // A click enlarges a figure.
+  await page.click('figure[data-name="tau"] .svg');
+  if (!(await page.locator("dialog#zoom[open] svg").count())) throw new Error("a click did not enlarge the figure");
+  await page.keyboard.press("Escape");
+  // The jobs, a page of them, and the filter by state.
+  const jobRows = await page.locator("#job-rows tbody tr").count();
+  if (jobRows !== 18) throw new Error(`the jobs table shows ${jobRows} rows`);
+  await page.selectOption("#jobs-state", "failed");
+  await page.waitForFunction(() => document.querySelectorAll("#job-rows tbody tr").length === 0);
+  await page.selectOption("#jobs-state", "");
+  await page.waitForFunction(() => document.querySelectorAll("#job-rows tbody tr").length === 18);
+  // Every section open: the height, and nothing wider than the window
+  // (a wide table scrolls in its own box).
+  const layout = async () => page.evaluate(() => {
+    for (const d of document.querySelectorAll("details")) d.open = true;
+    const width = window.innerWidth;
+    const wide = Array.from(document.querySelectorAll("body *"))
+      // An SVG's shapes are clipped to it: the SVG itself is what counts.
+      .filter((e) => !e.closest(".scroll") && !e.closest("dialog") && !(e instanceof SVGElement && e.tagName !== "svg"))
+      .filter((e) => { const r = e.getBoundingClientRect(); return r.width > 0 && (r.right > width + 1 || r.left < -1); })
+      .map((e) => `${e.tagName.toLowerCase()}${e.id ? "#" + e.id : ""}${e.className && typeof e.className === "string" ? "." + e.className : ""}`);
+    return { height: document.documentElement.scrollHeight, scrollWidth: document.documentElement.scrollWidth, width, wide: wide.slice(0, 10) };
+  });
+  const wide = await layout();
+  await page.screenshot({ path: `${artefacts}/dashboard-1400.png`, fullPage: true });
+  if (wide.height > MAX_HEIGHT) throw new Error(`the page is ${wide.height} px tall at 1400 px (at most ${MAX_HEIGHT})`);
+  if (wide.wide.length || wide.scrollWidth > wide.width) throw new Error(`wider than the window at 1400 px: ${JSON.stringify(wide)}`);
+  await page.setViewportSize({ width: 400, height: 800 });
+  const narrow = await layout();
+  await page.screenshot({ path: `${artefacts}/dashboard-400.png`, fullPage: true });
+  if (narrow.wide.length || narrow.scrollWidth > narrow.width) throw new Error(`wider than the window at 400 px: ${JSON.stringify(narrow)}`);
+  const heights = { at1400: wide.height, at400: narrow.height };
   // The API's page renders its routes from the generated document.
   await page.goto(`${base}/api/docs`);
   const docRoutes = await page.locator("h3 code").count();
   if (docRoutes < 20) throw new Error(`/api/docs lists ${docRoutes} routes`);
   if (errors.length) throw new Error(`page errors: ${errors.join("; ")}`);
-  console.log(JSON.stringify({ campaign: id, initial, counts, points, rows, lengthRows, flagged, docRoutes, drawn, cells }));
+  console.log(JSON.stringify({ campaign: id, initial, counts, points, rows, lengthRows, flagged, docRoutes, drawn, cells, heights }));
 } finally {
   await context.close();
 }

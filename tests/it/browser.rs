@@ -36,17 +36,19 @@ fn the_dashboard_shows_a_campaign_finish_live_with_plotted_data() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let artefacts = root.join("target/test-artefacts");
     std::fs::create_dir_all(&artefacts).unwrap();
-    let screenshot = artefacts.join("dashboard.png");
-    let _ = std::fs::remove_file(&screenshot);
+    let screenshots = ["dashboard-1400.png", "dashboard-400.png"].map(|f| artefacts.join(f));
+    for s in &screenshots {
+        let _ = std::fs::remove_file(s);
+    }
     let out = Command::new("node")
         .arg(root.join("tests/browser/dashboard.mjs"))
         .args([
             &server.base,
-            screenshot.to_str().unwrap(),
+            artefacts.to_str().unwrap(),
             dir.join("chromium-profile").to_str().unwrap(),
             &avmfss::figures::FIGURES
                 .iter()
-                .map(|f| f.name)
+                .map(|f| format!("{}:{}", f.name, f.section.name()))
                 .collect::<Vec<_>>()
                 .join(","),
         ])
@@ -62,10 +64,13 @@ fn the_dashboard_shows_a_campaign_finish_live_with_plotted_data() {
         serde_json::from_str(stdout.trim().lines().last().unwrap()).unwrap();
     assert_ne!(report["initial"], "done");
     assert!(report["points"]["fs"].as_u64().unwrap() >= 9, "{report}");
-    assert!(
-        std::fs::metadata(&screenshot).unwrap().len() > 10_000,
-        "a screenshot was kept"
-    );
+    for s in &screenshots {
+        assert!(
+            std::fs::metadata(s).unwrap().len() > 10_000,
+            "{} was kept",
+            s.display()
+        );
+    }
 }
 
 #[test]

@@ -44,6 +44,7 @@ fn exact_fit(quantity: Quantity, vc: f64, amplitude: f64, exponent: f64) -> FitR
         points,
         dropped: Vec::new(),
         flags: Flags::default(),
+        flag_codes: Default::default(),
         note: None,
     }
 }
@@ -190,18 +191,22 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
             f.name
         );
     }
-    for drawn in [
-        "fs",
-        "msd",
-        "structure",
-        "chi4",
-        "tau",
-        "chi4_peak",
-        "tau_n",
-    ] {
+    for drawn in ["fs", "msd", "structure", "chi4", "tau"] {
         assert!(
             figure(&one, drawn).unwrap().point_count() > 0,
             "{drawn} empty with one state point"
+        );
+    }
+    // Against N, one N is no figure: it says so instead of a lone column.
+    for against_n in ["chi4_peak", "tau_n"] {
+        let Some(avmfss::figures::Drawing::Plot(plot)) = figure(&one, against_n) else {
+            panic!("{against_n} is a plot");
+        };
+        assert_eq!(plot.point_count(), 0, "{against_n}");
+        assert!(
+            plot.missing.starts_with("one system size only (N = "),
+            "{against_n}: {}",
+            plot.missing
         );
     }
     assert!(figure(&one, "no_such").is_none());
@@ -294,6 +299,7 @@ fn length(v0: f64, chi4_inf: Option<f64>, tau_inf: Option<f64>) -> LengthRow {
         collapse_quality: None,
         collapse_quality_s: None,
         flags: Default::default(),
+        flag_codes: Default::default(),
     }
 }
 

@@ -1,12 +1,69 @@
 //! A database written by the previous release (`tests/fixtures/previous-release.db`,
 //! made by the campaign beside it) opens with this build, and its campaign
-//! analyses to the same tables, byte for byte, as that release served them.
+//! analyses to the same tables as that release served them: every column
+//! it had, byte for byte, and no other column but those added since
+//! (`ADDED`).
 
 use std::time::{Duration, Instant};
 
 use crate::support::{scratch_dir, Server};
 
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
+
+/// Columns this release added to the tables, each with what it must hold.
+const ADDED: &[&str] = &["flag_codes"];
+
+/// `got` holds `expected`'s columns in the same order with the same cells,
+/// byte for byte, and otherwise only `ADDED` columns; a `flag_codes` cell
+/// is empty exactly where the row's `flags` is.
+fn same_columns(file: &str, got: &str, expected: &str) {
+    let read = |text: &str| -> (Vec<String>, Vec<Vec<String>>) {
+        let mut reader = csv::Reader::from_reader(text.as_bytes());
+        let header = reader.headers().unwrap().iter().map(String::from).collect();
+        let rows = reader
+            .records()
+            .map(|r| r.unwrap().iter().map(String::from).collect())
+            .collect();
+        (header, rows)
+    };
+    let (old_header, old_rows) = read(expected);
+    let (new_header, new_rows) = read(got);
+    let kept: Vec<&String> = new_header
+        .iter()
+        .filter(|h| !ADDED.contains(&h.as_str()))
+        .collect();
+    assert_eq!(
+        kept,
+        old_header.iter().collect::<Vec<_>>(),
+        "{file}: columns"
+    );
+    assert_eq!(new_rows.len(), old_rows.len(), "{file}: rows");
+    let at = |name: &str| new_header.iter().position(|h| h == name);
+    for (new, old) in new_rows.iter().zip(&old_rows) {
+        let kept: Vec<&String> = new
+            .iter()
+            .zip(&new_header)
+            .filter(|(_, h)| !ADDED.contains(&h.as_str()))
+            .map(|(c, _)| c)
+            .collect();
+        assert_eq!(
+            kept,
+            old.iter().collect::<Vec<_>>(),
+            "{file}: a row differs"
+        );
+        if let (Some(codes), Some(flags)) = (at("flag_codes"), at("flags")) {
+            assert_eq!(
+                new[codes].is_empty(),
+                new[flags].is_empty(),
+                "{file}: {new:?}"
+            );
+        }
+    }
+    // The same bytes where nothing was added.
+    if new_header.len() == old_header.len() {
+        assert_eq!(got, expected, "{file} differs from the previous release's");
+    }
+}
 
 /// A table, asked for again while the first analysis is being built (503).
 fn table(server: &Server, route: &str) -> String {
@@ -49,7 +106,11 @@ fn a_database_of_the_previous_release_opens_and_analyses_to_the_same_tables() {
             "{file}"
         );
         let got = table(&server, route);
-        assert_eq!(got, expected, "{file} differs from the previous release's");
+        if file.ends_with(".csv") {
+            same_columns(file, &got, &expected);
+        } else {
+            assert_eq!(got, expected, "{file} differs from the previous release's");
+        }
     }
     // Done once its analysis holds every result.
     let (_, campaign) = server.get("/api/campaigns/1");

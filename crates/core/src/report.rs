@@ -6,6 +6,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::analysis::campaign::{CampaignAnalysis, Key};
+use crate::analysis::flags::Flag;
 use crate::analysis::p0::FitRow;
 use crate::analysis::state_point::{Curves, Summary};
 use crate::figures::{figure, FIGURES};
@@ -87,6 +88,7 @@ pub struct FitCsvRow<'a> {
     pub points: usize,
     pub dropped: String,
     pub flags: String,
+    pub flag_codes: String,
     pub note: Option<&'a str>,
 }
 
@@ -117,6 +119,7 @@ impl<'a> From<&'a FitRow> for FitCsvRow<'a> {
                 .collect::<Vec<_>>()
                 .join("; "),
             flags: r.flags.to_string(),
+            flag_codes: r.flags.codes().to_string(),
             note: r.note.as_deref(),
         }
     }
@@ -157,6 +160,65 @@ pub fn lag_rows<'a>(c: &'a Curves, at: Option<&'a Key>) -> impl Iterator<Item = 
     })
 }
 
+/// One flag of a campaign's tables: the row it belongs to (by the table's
+/// key columns), its kind, and its sentence.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct FlagRow {
+    /// `statepoints`, `lengths` or `fits`.
+    pub table: &'static str,
+    pub p0: f64,
+    pub v0: Option<f64>,
+    #[serde(rename = "N")]
+    pub n: Option<usize>,
+    /// The fits' quantity and source (`tau`, `collapse plateau`).
+    pub quantity: Option<&'static str>,
+    pub source: Option<String>,
+    pub code: &'static str,
+    pub label: &'static str,
+    /// Whether the number should not be read as a result (else a warning).
+    pub fault: bool,
+    pub text: String,
+}
+
+/// Every flag of the state-point, lengths and fits tables, one row each,
+/// in the tables' order.
+pub fn flag_rows(analysis: &CampaignAnalysis) -> Vec<FlagRow> {
+    let row = |table, p0, flag: &Flag| FlagRow {
+        table,
+        p0,
+        v0: None,
+        n: None,
+        quantity: None,
+        source: None,
+        code: flag.kind.code(),
+        label: flag.kind.label(),
+        fault: flag.kind.is_fault(),
+        text: flag.text.clone(),
+    };
+    let mut rows = Vec::new();
+    for s in analysis.statepoints() {
+        rows.extend(s.flags.flags().iter().map(|f| FlagRow {
+            v0: Some(s.v0),
+            n: Some(s.n),
+            ..row("statepoints", s.p0, f)
+        }));
+    }
+    for l in analysis.lengths() {
+        rows.extend(l.flags.flags().iter().map(|f| FlagRow {
+            v0: Some(l.v0),
+            ..row("lengths", l.p0, f)
+        }));
+    }
+    for fit in analysis.fits() {
+        rows.extend(fit.flags.flags().iter().map(|f| FlagRow {
+            quantity: Some(fit.quantity.name()),
+            source: Some(fit.source.clone()),
+            ..row("fits", fit.p0, f)
+        }));
+    }
+    rows
+}
+
 /// Every state point's Fs, chi4 and MSD against the lag, with their
 /// bootstrap errors, one row per lag (lags without samples left out).
 fn curve_rows(analysis: &CampaignAnalysis, statepoints: &[Summary]) -> Vec<CurveRow> {
@@ -172,7 +234,8 @@ fn curve_rows(analysis: &CampaignAnalysis, statepoints: &[Summary]) -> Vec<Curve
 }
 
 /// Writes `statepoints`, `lengths` and `fits` (CSV and JSON), `curves.csv`
-/// (every state point's Fs, chi4 and MSD against the lag), `mct.json` (z and
+/// (every state point's Fs, chi4 and MSD against the lag), `flags.csv` (every
+/// flag of those tables with its code, one per row), `mct.json` (z and
 /// the beta regime per p0) and every figure (SVG) into `dir`; returns the
 /// file names.
 pub fn write_all(dir: &Path, analysis: &CampaignAnalysis) -> anyhow::Result<Vec<String>> {
@@ -200,6 +263,7 @@ pub fn write_all(dir: &Path, analysis: &CampaignAnalysis) -> anyhow::Result<Vec<
     let fit_rows: Vec<FitCsvRow> = fits.iter().map(FitCsvRow::from).collect();
     put("fits.csv".into(), to_csv(&fit_rows)?)?;
     put("fits.json".into(), serde_json::to_vec_pretty(&fits)?)?;
+    put("flags.csv".into(), to_csv(&flag_rows(analysis))?)?;
     put(
         "mct.json".into(),
         serde_json::to_vec_pretty(&analysis.mct())?,

@@ -12,7 +12,7 @@ use utoipa_axum::routes;
 
 use super::extract::CampaignId;
 use super::{ApiError, AppState};
-use crate::figures::{self, FIGURES};
+use crate::figures::{self, Section, FIGURES};
 
 const INDEX: &str = include_str!("assets/index.html");
 const CAMPAIGN: &str = include_str!("assets/campaign.html");
@@ -81,11 +81,20 @@ async fn campaign_page(
     CampaignId(id): CampaignId,
 ) -> Result<Html<String>, ApiError> {
     let campaign = state.store.campaign(id).await?;
-    let figures: String = FIGURES
+    // Each part of the study: its figures in a grid, open by default.
+    let sections: String = Section::ALL
         .iter()
-        .map(|f| {
-            let (name, what) = (f.name, f.caption);
-            format!(r#"<figure class="plot" data-name="{name}"><div class="svg"></div><figcaption>{what} · <a href="/campaigns/{id}/plots/{name}.svg" download>SVG</a></figcaption></figure>"#)
+        .map(|&section| {
+            let figures: String = FIGURES
+                .iter()
+                .filter(|f| f.section == section)
+                .map(|f| {
+                    let (name, what) = (f.name, f.caption);
+                    format!(r#"<figure class="plot" data-name="{name}"><div class="svg" title="click to enlarge"></div><figcaption>{what} · <a href="/campaigns/{id}/plots/{name}.svg" download>SVG</a></figcaption></figure>"#)
+                })
+                .collect();
+            let (name, title) = (section.name(), section.title());
+            format!(r#"<details class="section" id="{name}" open><summary><h2>{title}</h2></summary><div class="grid">{figures}</div></details>"#)
         })
         .collect();
     let name = campaign.name.replace('&', "&amp;").replace('<', "&lt;");
@@ -93,7 +102,7 @@ async fn campaign_page(
         CAMPAIGN
             .replace("{{id}}", &id.to_string())
             .replace("{{name}}", &name)
-            .replace("{{figures}}", &figures),
+            .replace("{{figure_sections}}", &sections),
     ))
 }
 

@@ -11,6 +11,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::analysis::campaign::CampaignAnalysis;
+use crate::analysis::flags::FlagKind;
 use crate::analysis::p0::LengthRow;
 use crate::analysis::state_point::Summary;
 use crate::campaign::{changes, expand, parse_toml, CampaignSpec, Limits};
@@ -452,25 +453,21 @@ fn print_lengths(rows: &[LengthRow]) {
     }
 }
 
-/// How many state points are flagged, and for what (each kind of flag by
-/// the words before its colon); the full reasons are in statepoints.csv.
+/// How many state points are flagged, and for what (counted by kind, each
+/// state point once per kind); the full reasons are in statepoints.csv.
 fn print_flag_counts(rows: &[Summary]) {
     let flagged = rows.iter().filter(|s| !s.flags.is_empty()).count();
     if flagged == 0 {
         println!("no state point is flagged");
         return;
     }
-    let mut kinds: Vec<(String, usize)> = Vec::new();
-    for s in rows {
-        for flag in s.flags.iter() {
-            let kind = flag.split(':').next().unwrap_or(flag).trim().to_string();
-            match kinds.iter_mut().find(|(k, _)| *k == kind) {
-                Some((_, count)) => *count += 1,
-                None => kinds.push((kind, 1)),
-            }
-        }
-    }
-    let list: Vec<String> = kinds.iter().map(|(k, c)| format!("{k}: {c}")).collect();
+    let list: Vec<String> = FlagKind::ALL
+        .iter()
+        .filter_map(|&kind| {
+            let count = rows.iter().filter(|s| s.flags.has_kind(kind)).count();
+            (count > 0).then(|| format!("{}: {count}", kind.label()))
+        })
+        .collect();
     println!(
         "* flagged: {flagged} of {} state points ({}); the reasons are in statepoints.csv",
         rows.len(),

@@ -12,6 +12,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use super::beta::BetaRegime;
+use super::flags::FlagKind;
 use super::p0::{
     analyse_p0, AnalysisSettings, DynamicExponent, FitRow, LengthRow, P0Analysis, StatePoint,
 };
@@ -291,7 +292,7 @@ impl CampaignAnalysis {
             if data.seeds.iter().all(|s| s.sums.n.len() == data.lags.len()) {
                 let (mut summary, curves, replicas) = data.analyse();
                 if left_out > 0 {
-                    summary.flags.push(format!(
+                    summary.flags.push(FlagKind::MixedRuns, format!(
                         "{left_out} seeds of another run length left out (a run being extended); the row is of t_run = {}",
                         data.t_run.map_or("?".to_string(), |t| t.to_string())
                     ));
@@ -362,17 +363,25 @@ impl CampaignAnalysis {
             }
             let seeds: Vec<String> = failed.iter().map(|f| f.seed.to_string()).collect();
             let why = format!("seed {} ({})", seeds.join(", "), reasons.join(" / "));
-            row.flags.push(if row.seeds == 0 {
-                format!("every seed failed: {why}")
-            } else {
-                format!(
-                    "{} of {} seeds failed: {why}; the averages are over the survivors",
-                    failed.len(),
-                    failed.len() + row.seeds
-                )
-            });
+            row.flags.push(
+                FlagKind::FailedSeeds,
+                if row.seeds == 0 {
+                    format!("every seed failed: {why}")
+                } else {
+                    format!(
+                        "{} of {} seeds failed: {why}; the averages are over the survivors",
+                        failed.len(),
+                        failed.len() + row.seeds
+                    )
+                },
+            );
         }
-        rows.into_values().collect()
+        rows.into_values()
+            .map(|mut row| {
+                row.flag_codes = row.flags.codes();
+                row
+            })
+            .collect()
     }
 
     pub fn curves(&self, key: &Key) -> Option<&Curves> {
@@ -388,6 +397,10 @@ impl CampaignAnalysis {
         self.per_p0
             .values()
             .flat_map(|a| a.lengths.clone())
+            .map(|mut row| {
+                row.flag_codes = row.flags.codes();
+                row
+            })
             .collect()
     }
 
@@ -411,6 +424,13 @@ impl CampaignAnalysis {
     }
 
     pub fn fits(&self) -> Vec<FitRow> {
-        self.per_p0.values().flat_map(|a| a.fits.clone()).collect()
+        self.per_p0
+            .values()
+            .flat_map(|a| a.fits.clone())
+            .map(|mut row| {
+                row.flag_codes = row.flags.codes();
+                row
+            })
+            .collect()
     }
 }

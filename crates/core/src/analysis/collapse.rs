@@ -68,7 +68,7 @@ use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use super::bootstrap::{central_half_width, far_replicas, generator, redraw, robust_std_dev};
-use super::flags::Flags;
+use super::flags::{FlagKind, Flags};
 use super::lm::{minimise_from, Residuals};
 use nalgebra::DMatrix;
 
@@ -791,22 +791,34 @@ pub fn summarise(
     let (curves, single, _, _) = prepare(points, Some(central.reference_v0))?;
     let mut flags = Flags::default();
     if central.beta_fixed {
-        flags.push("beta held at 1: one point short of the full master curve");
+        flags.push(
+            FlagKind::MasterOff,
+            "beta held at 1: one point short of the full master curve",
+        );
     }
     if !central.master_on_bound.is_empty() {
-        flags.push(format!(
-            "master curve {} on the bound of its range: the data do not fix its shape",
-            central.master_on_bound.join(", ")
-        ));
+        flags.push(
+            FlagKind::OnBound,
+            format!(
+                "master curve {} on the bound of its range: the data do not fix its shape",
+                central.master_on_bound.join(", ")
+            ),
+        );
     }
     if central.reference_flat {
-        flags.push(format!(
-            "the reference v0 = {} is flat within its errors: every xi is poorly fixed",
-            central.reference_v0
-        ));
+        flags.push(
+            FlagKind::MasterOff,
+            format!(
+                "the reference v0 = {} is flat within its errors: every xi is poorly fixed",
+                central.reference_v0
+            ),
+        );
     }
     for v0 in &single {
-        flags.push(format!("v0 = {v0}: a single N, left out"));
+        flags.push(
+            FlagKind::LeftOut,
+            format!("v0 = {v0}: a single N, left out"),
+        );
     }
     let mut model_misses = false;
     let error_scale = if central.dof > 0 {
@@ -817,17 +829,21 @@ pub fn summarise(
     if central.dof > 0 {
         model_misses = misses(central.chi2, central.dof, 1e-3);
         if model_misses {
-            flags.push(format!(
-                "the master curve misses the points: chi2/dof = {:.1} for {} dof",
-                central.chi2 / central.dof as f64,
-                central.dof
-            ));
+            flags.push(
+                FlagKind::BadFit,
+                format!(
+                    "the master curve misses the points: chi2/dof = {:.1} for {} dof",
+                    central.chi2 / central.dof as f64,
+                    central.dof
+                ),
+            );
         }
     }
     if error_scale >= NOTABLE_SCALE {
-        flags.push(format!(
-            "errors scaled by sqrt(chi2/dof) = {error_scale:.2}"
-        ));
+        flags.push(
+            FlagKind::BadFit,
+            format!("errors scaled by sqrt(chi2/dof) = {error_scale:.2}"),
+        );
     }
 
     let mut scaled_curves = Vec::new();
@@ -863,21 +879,28 @@ pub fn summarise(
         let mut length_flags = Flags::default();
         let reach = central.master.ln_f(c.x[c.x.len() - 1] - 2.0 * ln_xi).exp();
         if reach.max(1.0 / reach) > PLATEAU_REACHED {
-            length_flags.push(format!(
-                "plateau extrapolated: the largest N is at {reach:.2} of it"
-            ));
+            length_flags.push(
+                FlagKind::Extrapolated,
+                format!("plateau extrapolated: the largest N is at {reach:.2} of it"),
+            );
         }
         if central.xi_on_bound[i] {
-            length_flags.push("xi on the bound of its search: the data do not fix it");
+            length_flags.push(
+                FlagKind::OnBound,
+                "xi on the bound of its search: the data do not fix it",
+            );
         }
         let is_reference = c.v0 == central.reference_v0;
         for (what, values) in [("xi", &xis), ("plateau", &plateaus)] {
             let far = far_replicas(values);
             if far * 10 > values.len() {
-                length_flags.push(format!(
+                length_flags.push(
+                    FlagKind::Resampling,
+                    format!(
                     "{what}: {far} of {} refits lie far from the rest (another valley of the fit)",
                     values.len()
-                ));
+                ),
+                );
             }
         }
         lengths.push(Length {
@@ -900,20 +923,24 @@ pub fn summarise(
     let total = scaled.len();
     let overlap = compared as f64 / total as f64;
     if overlap < MIN_OVERLAP {
-        flags.push(format!(
-            "little overlap: {compared} of {total} points lie within another curve's range"
-        ));
+        flags.push(
+            FlagKind::MasterOff,
+            format!(
+                "little overlap: {compared} of {total} points lie within another curve's range"
+            ),
+        );
     }
     if compared > 0 && quality > MAX_QUALITY {
         // S compares each point with a straight line through two points of
         // another curve: on sparse sizes a strongly curved master curve
         // alone lifts it. Say which of the two it is.
         if model_misses {
-            flags.push(format!(
-                "S = {quality:.1}: the curves do not fall on one master curve"
-            ));
+            flags.push(
+                FlagKind::MasterOff,
+                format!("S = {quality:.1}: the curves do not fall on one master curve"),
+            );
         } else {
-            flags.push(format!(
+            flags.push(FlagKind::MasterOff, format!(
                 "S = {quality:.1} while the master curve fits: the sizes are too sparse for S's straight-line comparison"
             ));
         }
@@ -977,7 +1004,7 @@ pub fn with_replicas(
     if let Ok(c) = summary.as_mut() {
         let lost = resamples - fitted.len();
         if lost * 10 > resamples {
-            c.flags.push(format!(
+            c.flags.push(FlagKind::Resampling, format!(
                 "errors from {} of {resamples} resamples: the others lost a point (a lower-bound tau, a chi4 peak at the edge) or failed",
                 fitted.len()
             ));

@@ -23,7 +23,7 @@ use super::beta::{beta_regime, BetaRegime};
 use super::bootstrap::central_interval;
 use super::campaign::Num;
 use super::collapse::{self, Collapse, CurvePoint, Estimate, COLLAPSE_RESAMPLES};
-use super::flags::Flags;
+use super::flags::{FlagCodes, FlagKind, Flags};
 use super::linefit::weighted_line;
 use super::powerlaw::{self, FitPoint};
 use super::state_point::{Curves, Replicas, Summary};
@@ -146,6 +146,8 @@ pub struct LengthRow {
     /// `S` of the tau collapse of this p0.
     pub collapse_quality_s: Option<f64>,
     pub flags: Flags,
+    /// The kinds of `flags`, as codes (set where the table is served).
+    pub flag_codes: FlagCodes,
 }
 
 /// One power-law fit, or why there is none.
@@ -176,6 +178,8 @@ pub struct FitRow {
     pub points: Vec<FitPoint>,
     pub dropped: Vec<Dropped>,
     pub flags: Flags,
+    /// The kinds of `flags`, as codes (set where the table is served).
+    pub flag_codes: FlagCodes,
     /// Why there is no fit, when there is none.
     pub note: Option<String>,
 }
@@ -419,6 +423,7 @@ fn fit_row(p0: f64, quantity: Quantity, settings: &AnalysisSettings, series: Ser
         points: series.points,
         dropped: series.dropped,
         flags: Flags::default(),
+        flag_codes: FlagCodes::default(),
         note: series.note,
     };
     if row.note.is_some() {
@@ -471,15 +476,16 @@ fn fit_row(p0: f64, quantity: Quantity, settings: &AnalysisSettings, series: Ser
     row.flags = f.flags;
     let largest = row.points.iter().map(|p| p.value).fold(0.0, f64::max);
     if row.v_g.is_some() && largest < 1e3 {
-        row.flags.push(format!(
-            "v_g extrapolated: the largest tau fitted is {largest:.3e} < 10^3"
-        ));
+        row.flags.push(
+            FlagKind::Extrapolated,
+            format!("v_g extrapolated: the largest tau fitted is {largest:.3e} < 10^3"),
+        );
     }
     if !row.dropped.is_empty() {
-        row.flags.push(format!(
-            "{} point(s) left out (see dropped)",
-            row.dropped.len()
-        ));
+        row.flags.push(
+            FlagKind::LeftOut,
+            format!("{} point(s) left out (see dropped)", row.dropped.len()),
+        );
     }
     row
 }
@@ -685,22 +691,19 @@ fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<Le
             let mut flags = Flags::default();
             let mut length = |run: &CollapseRun, name: &str, what: &str| match &run.result {
                 Err(e) => {
-                    flags.push(format!("no {what} collapse: {e}"));
+                    flags.push(FlagKind::NoCollapse, format!("no {what} collapse: {e}"));
                     None
                 }
                 Ok(c) => {
-                    for f in c.flags.iter() {
-                        flags.push(format!("{what} collapse: {f}"));
-                    }
+                    flags.extend_prefixed(&c.flags, &format!("{what} collapse: "));
                     let l = c.points.iter().find(|l| l.v0 == v0).cloned();
                     match &l {
-                        None => flags.push(format!(
-                            "not in the {what} collapse (fewer than two usable N)"
-                        )),
+                        None => flags.push(
+                            FlagKind::LeftOut,
+                            format!("not in the {what} collapse (fewer than two usable N)"),
+                        ),
                         Some(l) => {
-                            for f in l.flags.iter() {
-                                flags.push(format!("{name}: {f}"));
-                            }
+                            flags.extend_prefixed(&l.flags, &format!("{name}: "));
                         }
                     }
                     l
@@ -726,7 +729,10 @@ fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<Le
                     (Some(sl.xi / dl.xi), interval)
                 }
                 (Some(_), Some(_), None) => {
-                    flags.push("xi_s / xi_d: the collapses have no common reference v0");
+                    flags.push(
+                        FlagKind::NoCollapse,
+                        "xi_s / xi_d: the collapses have no common reference v0",
+                    );
                     (None, None)
                 }
                 _ => (None, None),
@@ -752,6 +758,7 @@ fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<Le
                 collapse_quality: d.ok().map(|c| c.quality),
                 collapse_quality_s: s.ok().map(|c| c.quality),
                 flags,
+                flag_codes: FlagCodes::default(),
             }
         })
         .collect()

@@ -20,7 +20,7 @@ use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use super::bootstrap::{generator, redraw, std_dev};
-use super::flags::Flags;
+use super::flags::{FlagKind, Flags};
 use super::linefit::{weighted_line, Line};
 
 /// Resamples of the parametric power-law bootstrap.
@@ -185,25 +185,34 @@ pub fn summarise(points: &[FitPoint], central: &Estimate, replicas: &[Estimate])
     let error_scale = chi2_dof.map_or(1.0, |c| c.sqrt().max(1.0));
     let mut flags = Flags::default();
     match central.vc_on_bound {
-        Some(VcBound::Zero) => flags.push("vc^2 on its bound 0"),
-        Some(VcBound::SmallestV0) => flags.push("vc on its bound: the smallest v0"),
+        Some(VcBound::Zero) => flags.push(FlagKind::OnBound, "vc^2 on its bound 0"),
+        Some(VcBound::SmallestV0) => {
+            flags.push(FlagKind::OnBound, "vc on its bound: the smallest v0")
+        }
         None => {}
     }
     if dof == 0 {
-        flags.push("no degrees of freedom: the points cannot test the power law");
+        flags.push(
+            FlagKind::NoDof,
+            "no degrees of freedom: the points cannot test the power law",
+        );
     } else {
         let p = 1.0 - ChiSquared::new(dof as f64).map_or(0.0, |d| d.cdf(central.chi2));
         if p < MIN_P_VALUE {
-            flags.push(format!(
-                "the power law does not describe the points: chi2/dof = {:.1} (p = {p:.1e})",
-                central.chi2 / dof as f64
-            ));
+            flags.push(
+                FlagKind::BadFit,
+                format!(
+                    "the power law does not describe the points: chi2/dof = {:.1} (p = {p:.1e})",
+                    central.chi2 / dof as f64
+                ),
+            );
         }
     }
     if error_scale >= super::collapse::NOTABLE_SCALE {
-        flags.push(format!(
-            "errors scaled by sqrt(chi2/dof) = {error_scale:.2}"
-        ));
+        flags.push(
+            FlagKind::BadFit,
+            format!("errors scaled by sqrt(chi2/dof) = {error_scale:.2}"),
+        );
     }
     let spread = |f: &dyn Fn(&Estimate) -> f64| {
         let values: Vec<f64> = replicas.iter().map(f).collect();

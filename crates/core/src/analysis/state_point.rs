@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use super::beta::plateau;
 use super::bootstrap::{generator, resample, std_dev, RESAMPLES};
-use super::flags::Flags;
+use super::flags::{FlagCodes, FlagKind, Flags};
 use super::linefit::line;
 use crate::sim::observe::LagSums;
 pub use crate::sim::observe::TAU_LEVEL;
@@ -110,6 +110,8 @@ pub struct Summary {
     /// Why a number of this row should not be read as clean, or is left
     /// out of the collapses and fits.
     pub flags: Flags,
+    /// The kinds of `flags`, as codes (set where the table is served).
+    pub flag_codes: FlagCodes,
 }
 
 /// The bootstrap replicas over seeds of the numbers that the collapses and
@@ -370,29 +372,38 @@ impl StatePointData {
         };
         let mut flags = Flags::default();
         if self.seeds.len() < 2 {
-            flags.push("one seed: no error bar, left out of the collapses and fits");
+            flags.push(
+                FlagKind::FewSeeds,
+                "one seed: no error bar, left out of the collapses and fits",
+            );
         }
         if central.tau.is_some_and(|t| t.1) {
             flags.push(
+                FlagKind::LowerBound,
                 "tau is a lower bound: Fs never fell to 0.3, left out of the tau collapse and fits",
             );
         }
         if central.peak.is_some_and(|p| p.2) {
-            flags.push("chi4 peaks at the longest lag: not reached, left out of the chi4 collapse and fits");
+            flags.push(FlagKind::PeakAtEdge, "chi4 peaks at the longest lag: not reached, left out of the chi4 collapse and fits");
         }
         // Run lengths that do not fit the state point (a lower-bound tau
         // is flagged above already).
         if let Some((tau, false)) = central.tau {
             if self.t_run.is_some_and(|t| t < MIN_RUN_OVER_TAU * tau) {
-                flags.push("t_run < 20 tau: few independent relaxations in each run; run longer");
+                flags.push(
+                    FlagKind::ShortRun,
+                    "t_run < 20 tau: few independent relaxations in each run; run longer",
+                );
             }
             if self
                 .lags
                 .last()
                 .is_some_and(|&l| l < MIN_LAG_OVER_TAU * tau)
             {
-                flags
-                    .push("t_lag_max < 3 tau: the lags end before Fs has decayed; raise t_lag_max");
+                flags.push(
+                    FlagKind::ShortLags,
+                    "t_lag_max < 3 tau: the lags end before Fs has decayed; raise t_lag_max",
+                );
             }
         }
         let summary = Summary {
@@ -420,6 +431,7 @@ impl StatePointData {
             s_max: central.structure_peak.map(|p| p.1),
             s_max_err: central.structure_peak.and(err_of_most(&s_peaks)),
             flags,
+            flag_codes: FlagCodes::default(),
         };
         let (structure_k, structure) = self.pooled_structure(&all).unwrap_or_default();
         let curves = Curves {

@@ -3,6 +3,7 @@
 //! point or none: a figure without data says what it is missing.
 
 use crate::analysis::campaign::{CampaignAnalysis, Key};
+use crate::analysis::collapse::Collapse;
 use crate::analysis::p0::Quantity;
 use crate::analysis::state_point::{Curves, Summary};
 
@@ -10,12 +11,50 @@ use super::data::{self, Points};
 use super::monolayer::{self, Colour, Panel};
 use super::svg::{Plot, Series};
 
-/// One figure: its name (in URLs and file names), its caption, and how it
-/// is drawn.
+/// One figure: its name (in URLs and file names), its caption, the part
+/// of the study it belongs to, and how it is drawn.
 pub struct Figure {
     pub name: &'static str,
     pub caption: &'static str,
+    pub section: Section,
     draw: Draw,
+}
+
+/// The parts of a study, in the order a campaign's page shows them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Section {
+    Curves,
+    Relaxation,
+    Heterogeneity,
+    Monolayer,
+}
+
+impl Section {
+    pub const ALL: [Section; 4] = [
+        Section::Curves,
+        Section::Relaxation,
+        Section::Heterogeneity,
+        Section::Monolayer,
+    ];
+
+    /// A stable name, for the page's anchors.
+    pub fn name(self) -> &'static str {
+        match self {
+            Section::Curves => "curves",
+            Section::Relaxation => "relaxation",
+            Section::Heterogeneity => "heterogeneity",
+            Section::Monolayer => "monolayer",
+        }
+    }
+
+    pub fn title(self) -> &'static str {
+        match self {
+            Section::Curves => "The curves: Fs, MSD, S(k), chi4",
+            Section::Relaxation => "Relaxation and mode-coupling fits",
+            Section::Heterogeneity => "Heterogeneity and finite-size scaling",
+            Section::Monolayer => "The monolayer",
+        }
+    }
 }
 
 /// How a figure is drawn: a plot of the tables, or the monolayer.
@@ -49,31 +88,31 @@ impl Drawing {
 
 /// Every figure, in the order of the study.
 pub const FIGURES: &[Figure] = &[
-    Figure { name: "fs", caption: "Fs(k, t) for every v0 at one N per p0 (that of the fixed-size fits: [analysis] fit_n, else the largest N measured at every v0)", draw: Draw::Plot(fs) },
-    Figure { name: "msd", caption: "mean squared displacement against t at the same N, with the ballistic (t^2) and diffusive (t) slopes drawn faintly", draw: Draw::Plot(msd) },
-    Figure { name: "structure", caption: "the static structure factor S(k) of all cell centres against |k| (shells of 2 pi / L) for every v0 at the same N, when the jobs measured it (observe.structure_factor); its first peak k_max is in the state-point table beside the Fs wave number", draw: Draw::Plot(structure) },
-    Figure { name: "chi4", caption: "chi4(t) for every v0 at the N of the fixed-size fits", draw: Draw::Plot(chi4) },
-    Figure { name: "chi4_n", caption: "chi4(t) for every N at the slowest v0 measured at several N: the finite-size effect", draw: Draw::Plot(chi4_n) },
-    Figure { name: "chi4_p0", caption: "chi4(t) at one v0 (the slowest every p0 has) for every p0, at the N of each p0's fixed-size fits", draw: Draw::Plot(chi4_p0) },
-    Figure { name: "tau", caption: "tau against v0^2 for every p0 and N, with each fitted power law A (v0^2 - vc^2)^-gamma", draw: Draw::Plot(tau) },
-    Figure { name: "master", caption: "the master plot: tau against v0^2 - vc^2 on log axes for every p0 and source (collapse plateau, fixed N), each with its own vc: slope -gamma", draw: Draw::Plot(master) },
-    Figure { name: "vc", caption: "the critical speed vc of the tau fits against p0, with errors", draw: Draw::Plot(vc) },
-    Figure { name: "d_eff", caption: "D_eff against v0^2 - vc^2 with its power law (gamma'), beside 1/tau at the same N, both against vc of that N's tau fit: where they part, Stokes-Einstein breaks down", draw: Draw::Plot(d_eff) },
-    Figure { name: "angell", caption: "the Angell plot: tau against v_g^2 / v0^2 (v_g: the fitted tau is 10^3) at the N of the fixed-size fits, with the Arrhenius line (straight in log tau) through the fastest point and tau = 10^3 at v_g; v_g marked when extrapolated beyond the largest tau fitted", draw: Draw::Plot(angell) },
-    Figure { name: "t_peak", caption: "the time of the chi4 peak against tau, with the fitted t_peak = c tau", draw: Draw::Plot(t_peak) },
-    Figure { name: "chi4_power", caption: "chi4 peak against v0^2 - vc^2 (vc of the tau fit from the same source, so one v0 sits at one x in every figure) with its power law (delta, fitted with its own vc)", draw: Draw::Plot(chi4_power) },
-    Figure { name: "chi4_peak", caption: "chi4 peak against N per v0", draw: Draw::Plot(chi4_peak) },
-    Figure { name: "collapse_d", caption: "collapse of the chi4 peak: chi4_peak / chi4_inf against N / xi_d^2; inset: xi_d against v0^2 - vc^2 with its power law (slope nu; also drawn alone as xi_d_power)", draw: Draw::Plot(collapse_d) },
-    Figure { name: "xi_d_power", caption: "xi_d against v0^2 - vc^2 (vc of the collapse-plateau tau fit) with its power law (nu, fitted with its own vc)", draw: Draw::Plot(xi_d_power) },
-    Figure { name: "xi_tau", caption: "xi_d against tau_inf (both from the collapses) on log axes: slope 1/z", draw: Draw::Plot(xi_tau) },
-    Figure { name: "tau_n", caption: "tau against N per v0", draw: Draw::Plot(tau_n) },
-    Figure { name: "collapse_s", caption: "collapse of tau: tau / tau_inf against N / xi_s^2", draw: Draw::Plot(collapse_s) },
-    Figure { name: "tau_chi4", caption: "tau / tau_inf against chi4_peak / chi4_inf, state point by state point", draw: Draw::Plot(tau_chi4) },
-    Figure { name: "lengths", caption: "xi_d and xi_s against v0^2 (both 1 at the reference v0)", draw: Draw::Plot(lengths) },
-    Figure { name: "xi_s_xi_d", caption: "xi_s against xi_d with the line through the origin fitted to the points (weighted by xi_s's errors)", draw: Draw::Plot(xi_s_xi_d) },
-    Figure { name: "beta", caption: "Fs around its plateau at the slowest state point (largest N), with the plateau f, the early law f + A t^-a and the late law f - B t^b drawn; a, b and the Gamma-function check (lambda from a against lambda from b) in the legend", draw: Draw::Plot(beta) },
-    Figure { name: "monolayer", caption: "the monolayer at the end of the run, at the slowest state point of each N (largest tau), each cell coloured by its displacement over the snapshot's lag less the mean: the mobile regions whose size is xi_d", draw: Draw::Cells(Colour::Displacement) },
-    Figure { name: "monolayer_shape", caption: "the same monolayers coloured by each cell's shape index p / sqrt(a)", draw: Draw::Cells(Colour::ShapeIndex) },
+    Figure { name: "fs", caption: "Fs(k, t) for every v0 at one N per p0 (that of the fixed-size fits: [analysis] fit_n, else the largest N measured at every v0)", section: Section::Curves, draw: Draw::Plot(fs) },
+    Figure { name: "msd", caption: "mean squared displacement against t at the same N, with the ballistic (t^2) and diffusive (t) slopes drawn faintly", section: Section::Curves, draw: Draw::Plot(msd) },
+    Figure { name: "structure", caption: "the static structure factor S(k) of all cell centres against |k| (shells of 2 pi / L) for every v0 at the same N, when the jobs measured it (observe.structure_factor); its first peak k_max is in the state-point table beside the Fs wave number", section: Section::Curves, draw: Draw::Plot(structure) },
+    Figure { name: "chi4", caption: "chi4(t) for every v0 at the N of the fixed-size fits", section: Section::Curves, draw: Draw::Plot(chi4) },
+    Figure { name: "chi4_n", caption: "chi4(t) for every N at the slowest v0 measured at several N: the finite-size effect", section: Section::Curves, draw: Draw::Plot(chi4_n) },
+    Figure { name: "chi4_p0", caption: "chi4(t) at one v0 (the slowest every p0 has) for every p0, at the N of each p0's fixed-size fits", section: Section::Curves, draw: Draw::Plot(chi4_p0) },
+    Figure { name: "tau", caption: "tau against v0^2 for every p0 and N, with each fitted power law A (v0^2 - vc^2)^-gamma", section: Section::Relaxation, draw: Draw::Plot(tau) },
+    Figure { name: "master", caption: "the master plot: tau against v0^2 - vc^2 on log axes for every p0 and source (collapse plateau, fixed N), each with its own vc: slope -gamma", section: Section::Relaxation, draw: Draw::Plot(master) },
+    Figure { name: "vc", caption: "the critical speed vc of the tau fits against p0, with errors", section: Section::Relaxation, draw: Draw::Plot(vc) },
+    Figure { name: "d_eff", caption: "D_eff against v0^2 - vc^2 with its power law (gamma'), beside 1/tau at the same N, both against vc of that N's tau fit: where they part, Stokes-Einstein breaks down", section: Section::Relaxation, draw: Draw::Plot(d_eff) },
+    Figure { name: "angell", caption: "the Angell plot: tau against v_g^2 / v0^2 (v_g: the fitted tau is 10^3) at the N of the fixed-size fits, with the Arrhenius line (straight in log tau) through the fastest point and tau = 10^3 at v_g; v_g marked when extrapolated beyond the largest tau fitted", section: Section::Relaxation, draw: Draw::Plot(angell) },
+    Figure { name: "t_peak", caption: "the time of the chi4 peak against tau, with the fitted t_peak = c tau", section: Section::Relaxation, draw: Draw::Plot(t_peak) },
+    Figure { name: "chi4_power", caption: "chi4 peak against v0^2 - vc^2 (vc of the tau fit from the same source, so one v0 sits at one x in every figure) with its power law (delta, fitted with its own vc)", section: Section::Heterogeneity, draw: Draw::Plot(chi4_power) },
+    Figure { name: "chi4_peak", caption: "chi4 peak against N per v0", section: Section::Heterogeneity, draw: Draw::Plot(chi4_peak) },
+    Figure { name: "collapse_d", caption: "collapse of the chi4 peak: chi4_peak / chi4_inf against N / xi_d^2; inset: xi_d against v0^2 - vc^2 with its power law (slope nu; also drawn alone as xi_d_power)", section: Section::Heterogeneity, draw: Draw::Plot(collapse_d) },
+    Figure { name: "xi_d_power", caption: "xi_d against v0^2 - vc^2 (vc of the collapse-plateau tau fit) with its power law (nu, fitted with its own vc)", section: Section::Heterogeneity, draw: Draw::Plot(xi_d_power) },
+    Figure { name: "xi_tau", caption: "xi_d against tau_inf (both from the collapses) on log axes: slope 1/z", section: Section::Heterogeneity, draw: Draw::Plot(xi_tau) },
+    Figure { name: "tau_n", caption: "tau against N per v0", section: Section::Heterogeneity, draw: Draw::Plot(tau_n) },
+    Figure { name: "collapse_s", caption: "collapse of tau: tau / tau_inf against N / xi_s^2", section: Section::Heterogeneity, draw: Draw::Plot(collapse_s) },
+    Figure { name: "tau_chi4", caption: "tau / tau_inf against chi4_peak / chi4_inf, state point by state point", section: Section::Heterogeneity, draw: Draw::Plot(tau_chi4) },
+    Figure { name: "lengths", caption: "xi_d and xi_s against v0^2 (both 1 at the reference v0)", section: Section::Heterogeneity, draw: Draw::Plot(lengths) },
+    Figure { name: "xi_s_xi_d", caption: "xi_s against xi_d with the line through the origin fitted to the points (weighted by xi_s's errors)", section: Section::Heterogeneity, draw: Draw::Plot(xi_s_xi_d) },
+    Figure { name: "beta", caption: "Fs around its plateau at the slowest state point (largest N), with the plateau f, the early law f + A t^-a and the late law f - B t^b drawn; a, b and the Gamma-function check (lambda from a against lambda from b) in the legend", section: Section::Relaxation, draw: Draw::Plot(beta) },
+    Figure { name: "monolayer", caption: "the monolayer at the end of the run, at the slowest state point of each N (largest tau), each cell coloured by its displacement over the snapshot's lag less the mean: the mobile regions whose size is xi_d", section: Section::Monolayer, draw: Draw::Cells(Colour::Displacement) },
+    Figure { name: "monolayer_shape", caption: "the same monolayers coloured by each cell's shape index p / sqrt(a)", section: Section::Monolayer, draw: Draw::Cells(Colour::ShapeIndex) },
 ];
 
 /// The figure called `name`, or `None` for an unknown name.
@@ -168,18 +207,31 @@ fn plot(title: &str, x: &str, y: &str, x_log: bool, y_log: bool, missing: &str) 
     }
 }
 
+/// The time axes, in the model's unit of time.
+const LAG: &str = "lag t [1/(lambda_A mu a0)]";
+const TAU: &str = "tau [1/(lambda_A mu a0)]";
+
 /// Which curve of a state point to draw: values and errors per lag.
 type LagPick = fn(&Curves) -> (&[f64], &[Option<f64>]);
 
 /// Which number of a state point to draw, with its error.
 type ValuePick = fn(&Summary) -> Option<(f64, Option<f64>)>;
 
+/// Lags closer than this factor to the one drawn before them are left out:
+/// on a log axis they would draw one marker on another (the grid's last
+/// lag, `t_lag_max`, can follow the one before it closely).
+const MIN_LAG_RATIO: f64 = 1.01;
+
 /// One curve of a state point against the lag.
 fn lag_curve(c: &Curves, values: &[f64], errors: &[Option<f64>]) -> Points {
-    (0..c.t.len())
-        .filter(|&i| c.t[i] > 0.0 && values[i].is_finite())
-        .map(|i| (c.t[i], values[i], errors[i]))
-        .collect()
+    let mut points: Points = Vec::new();
+    for i in (0..c.t.len()).filter(|&i| c.t[i] > 0.0 && values[i].is_finite()) {
+        if points.last().is_some_and(|p| c.t[i] < p.0 * MIN_LAG_RATIO) {
+            continue;
+        }
+        points.push((c.t[i], values[i], errors[i]));
+    }
+    points
 }
 
 fn curves_at<'a>(a: &'a CampaignAnalysis, s: &Summary) -> Option<&'a Curves> {
@@ -207,7 +259,7 @@ fn per_v0(a: &CampaignAnalysis, plot: &mut Plot, pick: LagPick) {
 fn fs(a: &CampaignAnalysis) -> Plot {
     let mut p = plot(
         "Self-intermediate scattering function",
-        "lag t",
+        LAG,
         "Fs(k, t)",
         true,
         false,
@@ -249,7 +301,7 @@ fn structure(a: &CampaignAnalysis) -> Plot {
 }
 
 fn msd(a: &CampaignAnalysis) -> Plot {
-    let mut p = plot("Mean squared displacement", "lag t", "MSD", true, true, "");
+    let mut p = plot("Mean squared displacement", LAG, "MSD", true, true, "");
     per_v0(a, &mut p, |c| (&c.msd, &c.msd_err));
     // Guides through the first drawn point: t^2 and t.
     let first = p
@@ -277,14 +329,7 @@ fn msd(a: &CampaignAnalysis) -> Plot {
 }
 
 fn chi4(a: &CampaignAnalysis) -> Plot {
-    let mut p = plot(
-        "Four-point susceptibility",
-        "lag t",
-        "chi4(t)",
-        true,
-        false,
-        "",
-    );
+    let mut p = plot("Four-point susceptibility", LAG, "chi4(t)", true, false, "");
     per_v0(a, &mut p, |c| (&c.chi4, &c.chi4_err));
     p
 }
@@ -292,7 +337,7 @@ fn chi4(a: &CampaignAnalysis) -> Plot {
 fn chi4_n(a: &CampaignAnalysis) -> Plot {
     let mut p = plot(
         "chi4(t) against system size",
-        "lag t",
+        LAG,
         "chi4(t)",
         true,
         false,
@@ -317,7 +362,7 @@ fn chi4_n(a: &CampaignAnalysis) -> Plot {
 fn chi4_p0(a: &CampaignAnalysis) -> Plot {
     let mut p = plot(
         "chi4(t) across p0",
-        "lag t",
+        LAG,
         "chi4(t)",
         true,
         false,
@@ -344,7 +389,7 @@ fn chi4_p0(a: &CampaignAnalysis) -> Plot {
 }
 
 fn tau(a: &CampaignAnalysis) -> Plot {
-    let mut p = plot("Relaxation time (Fs = 0.3)", "v0^2", "tau", false, true, "");
+    let mut p = plot("Relaxation time (Fs = 0.3)", "v0^2", TAU, false, true, "");
     let rows = a.statepoints();
     let mut sizes: Vec<(f64, usize)> = rows.iter().map(|s| (s.p0, s.n)).collect();
     sizes.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
@@ -396,7 +441,7 @@ fn master(a: &CampaignAnalysis) -> Plot {
     let mut p = plot(
         "Master plot of tau",
         "v0^2 - vc^2",
-        "tau",
+        TAU,
         true,
         true,
         "needs a power-law fit of tau (three v0 or more with errors)",
@@ -452,7 +497,7 @@ fn angell(a: &CampaignAnalysis) -> Plot {
     let mut p = plot(
         "Angell plot",
         "v_g^2 / v0^2",
-        "tau",
+        TAU,
         false,
         true,
         "needs a power-law fit of tau at one N (its v_g, where the fitted tau is 10^3)",
@@ -490,8 +535,8 @@ fn angell(a: &CampaignAnalysis) -> Plot {
 fn t_peak(a: &CampaignAnalysis) -> Plot {
     let mut p = plot(
         "Time of the chi4 peak against tau",
-        "tau",
-        "t_peak",
+        TAU,
+        "t_peak [1/(lambda_A mu a0)]",
         true,
         true,
         "needs tau and a chi4 peak inside the lags",
@@ -527,6 +572,13 @@ fn chi4_power(a: &CampaignAnalysis) -> Plot {
 /// A quantity against N, one curve per (p0, v0).
 fn against_n(a: &CampaignAnalysis, p: &mut Plot, pick: ValuePick) {
     let rows = a.statepoints();
+    let mut sizes: Vec<usize> = rows.iter().map(|s| s.n).collect();
+    sizes.sort_unstable();
+    sizes.dedup();
+    if let [n] = sizes[..] {
+        p.missing = format!("one system size only (N = {n}): this figure needs two N or more");
+        return;
+    }
     let mut states: Vec<(f64, f64)> = rows.iter().map(|s| (s.p0, s.v0)).collect();
     states.dedup();
     for (p0, v0) in states {
@@ -558,14 +610,7 @@ fn chi4_peak(a: &CampaignAnalysis) -> Plot {
 }
 
 fn tau_n(a: &CampaignAnalysis) -> Plot {
-    let mut p = plot(
-        "tau against system size",
-        "N (cells)",
-        "tau",
-        true,
-        true,
-        "",
-    );
+    let mut p = plot("tau against system size", "N (cells)", TAU, true, true, "");
     against_n(a, &mut p, |s| {
         (!s.tau_is_lower_bound)
             .then_some(())
@@ -597,6 +642,7 @@ fn collapse(a: &CampaignAnalysis, dynamic: bool) -> Plot {
     // Why each p0 has no collapse, in the analysis's words: shown in place
     // of the data when no p0 has one.
     let mut why = Vec::new();
+    let mut flagged = Vec::new();
     for pa in a.p0_analyses() {
         let c = if dynamic {
             &pa.chi4_collapse
@@ -622,11 +668,43 @@ fn collapse(a: &CampaignAnalysis, dynamic: bool) -> Plot {
                     .collect(),
             ));
         }
+        p.series.push(line(
+            format!("{}master curve", prefix(a, pa.p0)),
+            master_curve(c),
+        ));
+        if !c.flags.is_empty() {
+            flagged.push(format!("{}{}", prefix(a, pa.p0), c.flags.codes()));
+        }
+    }
+    if !flagged.is_empty() {
+        p.flag = format!(
+            "flagged: {} (the lengths table says why)",
+            flagged.join("; ")
+        );
     }
     if p.series.is_empty() && !why.is_empty() {
         p.missing = why.join("; ");
     }
     p
+}
+
+/// Points along the fitted master curve across the scaled points' range,
+/// evenly spaced in `log x`.
+fn master_curve(c: &Collapse) -> Points {
+    const STEPS: usize = 60;
+    let xs = c.scaled.iter().map(|s| s.x).filter(|x| *x > 0.0);
+    let (lo, hi) = xs.fold((f64::INFINITY, 0.0f64), |(lo, hi), x| {
+        (lo.min(x), hi.max(x))
+    });
+    if !lo.is_finite() || lo >= hi {
+        return Vec::new();
+    }
+    (0..=STEPS)
+        .map(|k| {
+            let ln_x = lo.ln() + (hi / lo).ln() * k as f64 / STEPS as f64;
+            (ln_x.exp(), c.master.ln_f(ln_x).exp(), None)
+        })
+        .collect()
 }
 
 /// The dynamic collapse, with the power law of xi_d (slope nu) as its
@@ -661,7 +739,7 @@ fn xi_d_power(a: &CampaignAnalysis) -> Plot {
 fn xi_tau(a: &CampaignAnalysis) -> Plot {
     let mut p = plot(
         "Dynamic length against relaxation time",
-        "tau_inf",
+        "tau_inf [1/(lambda_A mu a0)]",
         "xi_d",
         true,
         true,
@@ -763,7 +841,7 @@ fn xi_s_xi_d(a: &CampaignAnalysis) -> Plot {
 fn beta(a: &CampaignAnalysis) -> Plot {
     let mut p = plot(
         "The beta regime",
-        "lag t",
+        LAG,
         "Fs(k, t)",
         true,
         false,
@@ -825,4 +903,82 @@ fn law_points(from: f64, to: f64, law: &dyn Fn(f64) -> f64) -> Points {
         .map(|t| (t, law(t), None))
         .filter(|q| q.1 > 0.0 && q.1 < 1.0)
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::collapse::{MasterCurve, Scaled};
+
+    #[test]
+    fn a_lag_within_one_percent_of_the_one_before_is_not_drawn_again() {
+        let mut t: Vec<f64> = (0..200).map(f64::from).collect();
+        t.extend([199.5, 200.0]);
+        let values: Vec<f64> = t.iter().map(|t| (-t / 50.0).exp()).collect();
+        let none = vec![None; t.len()];
+        let c = Curves {
+            fs: values.clone(),
+            fs_err: none.clone(),
+            chi4: values.clone(),
+            chi4_err: none.clone(),
+            msd: values.clone(),
+            msd_err: none,
+            t,
+            structure_k: Vec::new(),
+            structure: Vec::new(),
+        };
+        let errors = vec![None; values.len()];
+        let drawn = lag_curve(&c, &values, &errors);
+        assert_eq!(drawn.first().unwrap().0, 1.0, "lag 0 is off a log axis");
+        for w in drawn.windows(2) {
+            assert!(w[1].0 >= 1.01 * w[0].0, "{} then {}", w[0].0, w[1].0);
+        }
+        // 199.5 and 200 are within 1 % of 199: one marker for the three.
+        assert_eq!(drawn.last().unwrap().0, 199.0);
+        // Below 100 every lag is more than 1 % from the one before.
+        assert_eq!(drawn.iter().filter(|p| p.0 < 100.0).count(), 99);
+    }
+
+    #[test]
+    fn the_master_curve_is_drawn_through_its_own_values_across_the_points() {
+        let master = MasterCurve {
+            alpha: 0.8,
+            beta: 2.0,
+            u0: 3.0,
+            u1: Some(0.2),
+        };
+        let scaled: Vec<Scaled> = [0.05, 0.4, 2.0, 9.0, 40.0]
+            .iter()
+            .map(|&x| Scaled {
+                v0: 0.5,
+                n: 64,
+                x,
+                y: master.ln_f(f64::ln(x)).exp(),
+                y_err: 0.01,
+            })
+            .collect();
+        let c = Collapse {
+            reference_v0: 0.5,
+            master,
+            chi2: 0.0,
+            dof: 1,
+            quality: 1.0,
+            compared: 5,
+            overlap: 1.0,
+            resamples: 10,
+            error_scale: 1.0,
+            points: Vec::new(),
+            scaled: scaled.clone(),
+            flags: Default::default(),
+        };
+        let line = master_curve(&c);
+        assert_eq!(line.len(), 61);
+        assert!((line[0].0 - 0.05).abs() < 1e-12 && (line[60].0 - 40.0).abs() < 1e-9);
+        // The ends are the outer points themselves; between, the curve
+        // runs from the level below u1 up to 1 above u0.
+        assert!((line[0].1 - scaled[0].y).abs() < 1e-12);
+        assert!((line[60].1 - scaled[4].y).abs() < 1e-9);
+        assert!(line.windows(2).all(|w| w[1].1 >= w[0].1), "alpha > 0 rises");
+        assert!(line[60].1 > 0.95 && line[0].1 < (0.2f64 / 3.0).powf(0.8) * 1.1);
+    }
 }

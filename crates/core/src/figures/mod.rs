@@ -9,4 +9,4 @@ pub mod data;
 pub mod monolayer;
 pub mod svg;
 
-pub use campaign::{figure, Drawing, Figure, FIGURES};
+pub use campaign::{figure, Drawing, Figure, Section, FIGURES};

@@ -22,9 +22,21 @@ struct Frame {
     legend_right: bool,
 }
 
-/// A figure: the right-hand column holds a legend of labels of about 40
-/// characters, and below it the inset, if any.
+/// A figure: the plot across the whole width, its legend below it in as
+/// many columns as its labels allow.
 const MAIN: Frame = Frame {
+    width: 720.0,
+    height: 370.0,
+    left: 78.0,
+    right: 18.0,
+    top: 36.0,
+    bottom: 56.0,
+    legend_right: false,
+};
+
+/// A figure with an inset: the right-hand column holds the legend and,
+/// below it, the inset.
+const MAIN_WITH_INSET: Frame = Frame {
     width: 800.0,
     height: 420.0,
     left: 78.0,
@@ -79,6 +91,9 @@ pub struct Plot {
     pub caption: String,
     /// A smaller plot drawn beside this one (below the legend).
     pub inset: Option<Box<Plot>>,
+    /// Shown on the figure, in red under its title, when what it draws
+    /// is flagged: the flags' codes.
+    pub flag: String,
 }
 
 struct Axis {
@@ -249,6 +264,108 @@ pub(super) fn escape(s: &str) -> String {
         .replace('>', "&gt;")
 }
 
+/// The names the code writes in ASCII, as a physicist writes them (whole
+/// words only; `_` and `^` then make sub- and superscripts).
+const SYMBOLS: [(&str, &str); 13] = [
+    ("tau", "τ"),
+    ("chi4", "χ_4"),
+    ("xi", "ξ"),
+    ("gamma", "γ"),
+    ("delta", "δ"),
+    ("nu", "ν"),
+    ("lambda", "λ"),
+    ("mu", "μ"),
+    ("v0", "v_0"),
+    ("p0", "p_0"),
+    ("a0", "a_0"),
+    ("vc", "v_c"),
+    ("Fs", "F_s"),
+];
+
+/// `s` with each whole word of `SYMBOLS` replaced.
+fn symbols(s: &str) -> String {
+    let mut out = String::new();
+    let mut word = String::new();
+    let flush = |word: &mut String, out: &mut String| {
+        let w = std::mem::take(word);
+        out.push_str(SYMBOLS.iter().find(|(a, _)| *a == w).map_or(&w, |(_, b)| b));
+    };
+    for c in s.chars() {
+        if c.is_ascii_alphanumeric() {
+            word.push(c);
+        } else {
+            flush(&mut word, &mut out);
+            out.push(c);
+        }
+    }
+    flush(&mut word, &mut out);
+    out
+}
+
+/// A label as a physicist writes it: the names of `SYMBOLS` as symbols,
+/// `_x` or `_{xy}` a subscript, `^x` or `^{xy}` a superscript (the token
+/// runs to the next character that is not a letter, digit or `'`; a
+/// superscript may start with `-`), everything else as written; escaped.
+pub(super) fn rich(s: &str) -> String {
+    let mut out = String::new();
+    let s = symbols(&s.replace("gamma_prime", "gamma'"));
+    let mut chars = s.chars().peekable();
+    while let Some(c) = chars.next() {
+        let shift = match c {
+            '_' => "sub",
+            '^' => "super",
+            _ => {
+                out.push_str(&escape(&c.to_string()));
+                continue;
+            }
+        };
+        let mut token = String::new();
+        if chars.peek() == Some(&'{') {
+            chars.next();
+            for c in chars.by_ref() {
+                if c == '}' {
+                    break;
+                }
+                token.push(c);
+            }
+        } else {
+            while let Some(&c) = chars.peek() {
+                if !(c.is_alphanumeric() || c == '\'' || c == '-' && token.is_empty()) {
+                    break;
+                }
+                token.push(c);
+                chars.next();
+            }
+        }
+        if token.is_empty() {
+            out.push(c);
+        } else {
+            let _ = write!(
+                out,
+                r#"<tspan baseline-shift="{shift}" font-size="75%">{}</tspan>"#,
+                escape(&token)
+            );
+        }
+    }
+    out
+}
+
+/// `text` in lines of at most `width` characters, broken at spaces (a
+/// longer word stands alone).
+fn wrap(text: &str, width: usize) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    for word in text.split(' ') {
+        match lines.last_mut() {
+            Some(line) if line.chars().count() + 1 + word.chars().count() <= width => {
+                line.push(' ');
+                line.push_str(word);
+            }
+            _ => lines.push(word.to_string()),
+        }
+    }
+    lines
+}
+
 /// The y axis's ticks with their grid lines across `x0..x1`.
 fn y_grid(svg: &mut String, y: &Axis, x0: f64, x1: f64) {
     for (v, label) in y.ticks() {
@@ -270,7 +387,7 @@ fn y_label(svg: &mut String, label: &str, y0: f64, y1: f64) {
         svg,
         r##"<text transform="translate(18 {:.1}) rotate(-90)" text-anchor="middle">{}</text>"##,
         (y0 + y1) / 2.0,
-        escape(label)
+        rich(label)
     );
 }
 
@@ -285,18 +402,43 @@ impl Plot {
     }
 
     pub fn render(&self) -> String {
-        self.draw(MAIN, None)
+        let frame = if self.inset.is_some() {
+            MAIN_WITH_INSET
+        } else {
+            MAIN
+        };
+        self.draw(frame, None)
+    }
+
+    /// The legend's columns below a plot on frame `f`: as many as labels
+    /// of the longest one's width fit across it.
+    fn legend_columns(&self, f: Frame) -> usize {
+        let longest = self
+            .series
+            .iter()
+            .map(|s| {
+                s.label
+                    .chars()
+                    .filter(|c| !matches!(c, '_' | '^' | '{' | '}'))
+                    .count()
+            })
+            .max()
+            .unwrap_or(0);
+        let column = 30.0 + 6.6 * longest as f64;
+        (((f.width - f.left) / column).floor() as usize).clamp(1, self.series.len().max(1))
     }
 
     /// The height of the canvas: the frame's, or more for the legend (and
     /// the inset beside it).
     fn height(&self, f: Frame) -> f64 {
-        let rows = ROW * self.series.len() as f64;
         if f.legend_right {
+            let rows = ROW * self.series.len() as f64;
             let inset = self.inset.as_ref().map_or(0.0, |i| i.height(INSET) + 8.0);
             f.height.max(f.top + rows + 24.0 + inset)
         } else {
-            f.height + rows
+            let columns = self.legend_columns(f);
+            let rows = self.series.len().div_ceil(columns);
+            f.height + ROW * rows as f64 + if rows > 0 { 12.0 } else { 0.0 }
         }
     }
 
@@ -350,9 +492,18 @@ impl Plot {
         }
         let _ = write!(
             svg,
-            r##"<text x="{}" y="20" font-size="14" font-weight="bold">{title}</text>"##,
-            f.left
+            r##"<text x="{}" y="20" font-size="14" font-weight="bold">{}</text>"##,
+            f.left,
+            rich(&self.title)
         );
+        if !self.flag.is_empty() {
+            let _ = write!(
+                svg,
+                r##"<text class="flagged" x="{}" y="32" font-size="11" fill="#b4300f">{}</text>"##,
+                f.left,
+                escape(&self.flag)
+            );
+        }
         // Frame, ticks, grid.
         let (x0, x1, y0, y1) = (f.left, width - f.right, plot_height - f.bottom, f.top);
         let _ = write!(
@@ -377,7 +528,7 @@ impl Plot {
             r##"<text x="{:.1}" y="{}" text-anchor="middle">{}</text>"##,
             (x0 + x1) / 2.0,
             plot_height - 14.0,
-            escape(&self.x_label)
+            rich(&self.x_label)
         );
         y_label(&mut svg, &self.y_label, y0, y1);
         if self.point_count() == 0 {
@@ -386,13 +537,25 @@ impl Plot {
             } else {
                 &self.missing
             };
+            // Wrapped to the plot's width, a line per tspan.
+            let per_line = (((x1 - x0) / 6.8) as usize).max(20);
+            let lines = wrap(missing, per_line);
+            let first = (y0 + y1) / 2.0 - 8.0 * (lines.len() as f64 - 1.0);
             let _ = write!(
                 svg,
-                r##"<text class="missing" x="{:.1}" y="{:.1}" text-anchor="middle" fill="#888">{}</text>"##,
+                r##"<text class="missing" x="{:.1}" y="{first:.1}" text-anchor="middle" fill="#888">"##,
                 (x0 + x1) / 2.0,
-                (y0 + y1) / 2.0,
-                escape(missing)
             );
+            for (k, line) in lines.iter().enumerate() {
+                let _ = write!(
+                    svg,
+                    r##"<tspan x="{:.1}" dy="{}">{}</tspan>"##,
+                    (x0 + x1) / 2.0,
+                    if k == 0 { 0.0 } else { 16.0 },
+                    escape(line)
+                );
+            }
+            svg.push_str("</text>");
         }
         // Data.
         for (k, s) in self.series.iter().enumerate() {
@@ -434,11 +597,16 @@ impl Plot {
                     );
                 }
             }
-            // Legend.
+            // Legend: beside the plot, or below it in columns.
             let (lx, ly) = if f.legend_right {
                 (width - f.right + 12.0, f.top + 8.0 + ROW * k as f64)
             } else {
-                (f.left, plot_height + ROW * k as f64)
+                let columns = self.legend_columns(f);
+                let column = (width - f.left) / columns as f64;
+                (
+                    f.left - 22.0 + column * (k % columns) as f64,
+                    plot_height + 8.0 + ROW * (k / columns) as f64,
+                )
             };
             if s.fit_line {
                 let _ = write!(
@@ -458,7 +626,7 @@ impl Plot {
                 r##"<text x="{}" y="{}">{}</text>"##,
                 lx + 22.0,
                 ly + 4.0,
-                escape(&s.label)
+                rich(&s.label)
             );
         }
         if let Some(inset) = &self.inset {
@@ -622,6 +790,89 @@ impl BarChart {
         );
         svg.push_str("</svg>");
         svg
+    }
+}
+
+#[cfg(test)]
+mod label_tests {
+    use super::*;
+
+    #[test]
+    fn names_become_symbols_and_marks_become_sub_and_superscripts() {
+        let sub = |t: &str| format!(r#"<tspan baseline-shift="sub" font-size="75%">{t}</tspan>"#);
+        let sup = |t: &str| format!(r#"<tspan baseline-shift="super" font-size="75%">{t}</tspan>"#);
+        assert_eq!(rich("tau"), "τ");
+        assert_eq!(rich("xi_d"), format!("ξ{}", sub("d")));
+        assert_eq!(
+            rich("v0^2 - vc^2"),
+            format!("v{}{} - v{}{}", sub("0"), sup("2"), sub("c"), sup("2"))
+        );
+        assert_eq!(
+            rich("chi4_peak / chi4_inf"),
+            format!("χ{}{} / χ{}{}", sub("4"), sub("peak"), sub("4"), sub("inf"))
+        );
+        assert_eq!(rich("f + A t^-a"), format!("f + A t{}", sup("-a")));
+        assert_eq!(rich("N_{cells}"), format!("N{}", sub("cells")));
+        assert_eq!(rich("gamma_prime=0.71"), "γ'=0.71");
+        // Only whole words: a word that contains a name stays as written.
+        assert_eq!(rich("taus nuance p0s"), "taus nuance p0s");
+        assert_eq!(rich("a<b_"), "a&lt;b_");
+    }
+
+    /// However many series and however long their labels, the legend sits
+    /// below the plot inside the canvas, one label per slot.
+    #[test]
+    fn legends_stay_inside_the_canvas_below_the_plot() {
+        for (count, chars) in [(1usize, 5usize), (9, 12), (30, 40), (4, 90)] {
+            let plot = Plot {
+                title: "t".into(),
+                series: (0..count)
+                    .map(|k| Series {
+                        label: format!("{k:0>width$}", width = chars),
+                        points: vec![(1.0, k as f64, None)],
+                        ..Series::default()
+                    })
+                    .collect(),
+                ..Plot::default()
+            };
+            let columns = plot.legend_columns(MAIN);
+            let column = (MAIN.width - MAIN.left) / columns as f64;
+            // A label's width at the legend's font (about 6.6 px a character).
+            assert!(
+                30.0 + 6.6 * chars as f64 <= column || columns == 1,
+                "{count} x {chars}"
+            );
+            let rows = count.div_ceil(columns);
+            assert_eq!(plot.height(MAIN), MAIN.height + ROW * rows as f64 + 12.0);
+            let svg = plot.render();
+            let height = plot.height(MAIN);
+            for k in 0..count {
+                let label = format!("{k:0>width$}", width = chars);
+                let at = svg
+                    .find(&format!(">{label}</text>"))
+                    .expect("every label drawn");
+                let tag = &svg[svg[..at].rfind("<text").unwrap()..at];
+                let num = |name: &str| -> f64 {
+                    let from = tag.find(&format!("{name}=\"")).unwrap() + name.len() + 2;
+                    tag[from..].split('"').next().unwrap().parse().unwrap()
+                };
+                let (x, y) = (num("x"), num("y"));
+                assert!(
+                    y > MAIN.height - MAIN.bottom && y <= height,
+                    "{count} x {chars}: row at {y}"
+                );
+                assert!(
+                    x >= 0.0 && x < MAIN.width,
+                    "{count} x {chars}: column at {x}"
+                );
+                if columns > 1 {
+                    assert!(
+                        x + 6.6 * chars as f64 <= MAIN.width + 1.0,
+                        "{count} x {chars}: overflows at {x}"
+                    );
+                }
+            }
+        }
     }
 }
 

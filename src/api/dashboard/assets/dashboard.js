@@ -32,7 +32,8 @@ function rows(tbody, items, cells) {
     const tr = document.createElement("tr");
     for (const c of cells(item)) {
       const td = document.createElement("td");
-      td.textContent = c;
+      if (c instanceof Node) td.append(c);
+      else td.textContent = c;
       tr.append(td);
     }
     return tr;
@@ -102,24 +103,152 @@ async function refreshProgress() {
       [p.p0, p.v0, p.N, p.seeds, p.pending, p.error_over_target == null ? "unknown" : text(p.error_over_target, 2), p.worst || "", added(p)]);
     rows(document.querySelector("#decisions tbody"), t.decisions, (d) => [d.p0, d.v0, d.N, d.seeds_added, d.reason]);
   }
-  const failed = await json(`/api/campaigns/${campaignId}/jobs?state=failed`);
-  rows(document.querySelector("#failed tbody"), failed, (j) => [j.p0, j.v0, j.N, j.seed, j.attempts, j.error || ""]);
+  await refreshJobs();
+}
+
+// The jobs, a page at a time: `pages` holds the `after` of each page
+// shown so far (the hash of the last row of the page before it).
+const PAGE = 50;
+const jobPages = { pages: [null], rows: [] };
+async function refreshJobs() {
+  const state = document.getElementById("jobs-state").value;
+  const after = jobPages.pages[jobPages.pages.length - 1];
+  const query = new URLSearchParams({ limit: String(PAGE) });
+  if (state) query.set("state", state);
+  if (after) query.set("after", after);
+  const jobs = await json(`/api/campaigns/${campaignId}/jobs?${query}`);
+  jobPages.rows = jobs;
+  rows(document.querySelector("#job-rows tbody"), jobs, (j) => [
+    j.p0, j.v0, j.N, j.seed, j.state, text(j.t_run), j.extends ? j.extends.slice(0, 10) : "", j.attempts,
+    j.wall_seconds == null ? "–" : seconds(j.wall_seconds), j.done_by || "", j.error || j.bad_result || "",
+  ]);
+  const first = (jobPages.pages.length - 1) * PAGE + 1;
+  document.getElementById("jobs-page").textContent =
+    jobs.length ? `jobs ${first}–${first + jobs.length - 1}` : (jobPages.pages.length > 1 ? "no more jobs" : "no jobs");
+  document.getElementById("jobs-next").disabled = jobs.length < PAGE;
+  document.getElementById("jobs-first").disabled = jobPages.pages.length === 1;
+}
+
+// A row's flags as badges (the kind's code, its sentence on hover); a click
+// on the cell lists the sentences.
+function badges(flags) {
+  const cell = document.createElement("span");
+  for (const f of flags) {
+    const b = document.createElement("span");
+    b.className = `badge ${f.fault ? "fault" : "warn"}`;
+    b.dataset.code = f.code;
+    b.textContent = f.code;
+    b.title = f.text;
+    cell.append(b);
+  }
+  return cell;
+}
+
+// The legend of a table's badges: each kind found in it, once.
+function legend(element, flags) {
+  const kinds = new Map();
+  for (const f of flags) kinds.set(f.code, f);
+  element.replaceChildren(...[...kinds.values()].map((f) => {
+    const item = document.createElement("span");
+    item.append(badges([{ ...f, text: f.label }]), ` ${f.label} `);
+    return item;
+  }));
+  element.hidden = kinds.size === 0;
+}
+
+// The flags cells (the last of each row) open on a click to the sentences.
+function expandable(tbody) {
+  for (const tr of tbody.children) {
+    const cell = tr.lastElementChild;
+    cell.classList.add("flags");
+    cell.addEventListener("click", () => {
+      const open = cell.querySelector("ul");
+      if (open) return open.remove();
+      const list = document.createElement("ul");
+      for (const b of cell.querySelectorAll(".badge")) {
+        const li = document.createElement("li");
+        li.textContent = `${b.dataset.code}: ${b.title}`;
+        list.append(li);
+      }
+      cell.append(list);
+    });
+  }
+}
+
+// Per p0 and source: vc and the exponents of the fits table, z of the mct
+// table; the state points done, flagged, failed; the flags by kind.
+function summary(points, fits, mct, flags) {
+  const sources = [];
+  for (const f of fits) {
+    const source = f.quantity === "xi_d" ? "collapse plateau" : f.source;
+    if (!sources.some((s) => s.p0 === f.p0 && s.source === source)) sources.push({ p0: f.p0, source });
+  }
+  const cell = (p0, quantity, source, field) => {
+    const f = fits.find((x) => x.p0 === p0 && x.quantity === quantity && x.source === source);
+    const td = document.createElement("span");
+    if (!f) return "";
+    td.dataset.p0 = p0;
+    td.dataset.quantity = quantity;
+    td.dataset.source = source;
+    td.dataset.field = field;
+    td.textContent = field === "vc" ? withError(f.vc, f.vc_err) : withError(f.exponent, f.exponent_err);
+    if (f.exponent === null && field !== "vc") td.title = f.note || "";
+    return td;
+  };
+  rows(document.querySelector("#summary-fits tbody"), sources, ({ p0, source }) => {
+    const plateau = source === "collapse plateau";
+    const z = plateau ? mct.find((m) => m.p0 === p0)?.z : null;
+    return [
+      p0, source, cell(p0, "tau", source, "vc"), cell(p0, "tau", source, "exponent"), cell(p0, "chi4_peak", source, "exponent"),
+      plateau ? cell(p0, "xi_d", "chi4 collapse", "exponent") : "",
+      z ? withError(z.z, z.z_err) : "", cell(p0, "d_eff", source, "exponent"),
+    ];
+  });
+  const done = points.filter((p) => p.seeds > 0).length;
+  const flagged = points.filter((p) => p.flags).length;
+  const failed = points.filter((p) => p.seeds_failed > 0).length;
+  document.getElementById("summary-points").textContent =
+    `${points.length} state points: ${done} with results, ${flagged} flagged, ${failed} with failed seeds.`;
+  // Each kind once per row it flags, across the three tables.
+  const counts = new Map();
+  const seen = new Set();
+  for (const f of flags) {
+    const row = `${f.table} ${f.p0} ${f.v0} ${f.N} ${f.quantity} ${f.source} ${f.code}`;
+    if (seen.has(row)) continue;
+    seen.add(row);
+    const c = counts.get(f.code) || { ...f, count: 0, tables: new Set() };
+    c.count += 1;
+    c.tables.add(f.table);
+    counts.set(f.code, c);
+  }
+  const element = document.getElementById("summary-flags");
+  element.replaceChildren(...[...counts.values()].map((c) => {
+    const item = document.createElement("span");
+    const b = badges([{ ...c, text: `${c.label}: ${c.count} row(s) of ${[...c.tables].join(", ")}` }]);
+    b.firstChild.dataset.count = c.count;
+    item.append(b, ` ×${c.count} `);
+    return item;
+  }));
+  if (!counts.size) element.textContent = "No flags.";
 }
 
 let version = 0;
 async function refreshAnalysis() {
   version += 1;
   const mine = version;
-  const [points, lengths, fits] = await Promise.all([
+  const [points, lengths, fits, mct, flags] = await Promise.all([
     json(`/api/campaigns/${campaignId}/statepoints`),
     json(`/api/campaigns/${campaignId}/lengths`),
     json(`/api/campaigns/${campaignId}/fits`),
+    json(`/api/campaigns/${campaignId}/mct`),
+    json(`/api/campaigns/${campaignId}/flags`),
   ]);
+  const of = (table, match) => flags.filter((f) => f.table === table && match(f));
   rows(document.querySelector("#statepoints tbody"), points, (s) => [
     s.p0, s.v0, s.N, s.seeds_failed ? `${s.seeds} (+${s.seeds_failed} failed)` : s.seeds,
     (s.tau_is_lower_bound ? "> " : "") + withError(s.tau, s.tau_err),
     withError(s.chi4_peak, s.chi4_peak_err), text(s.t_peak), withError(s.d_eff, s.d_eff_err), text(s.shape_index, 4),
-    s.flags,
+    badges(of("statepoints", (f) => f.p0 === s.p0 && f.v0 === s.v0 && f.N === s.N)),
   ]);
   // The lengths are 1 at the reference v0 by definition, not by
   // measurement; another v0's length without an error is no result either.
@@ -134,24 +263,53 @@ async function refreshAnalysis() {
   rows(document.querySelector("#lengths tbody"), lengths, (l) => [
     l.p0, l.v0, length(l, l.xi_d, l.xi_d_err), withError(l.chi4_inf, l.chi4_inf_err),
     length(l, l.xi_s, l.xi_s_err), withError(l.tau_inf, l.tau_inf_err), length(l, l.xi_ratio, l.xi_ratio_err),
-    `${text(l.collapse_quality, 2)}, ${text(l.collapse_quality_s, 2)}`, l.flags,
+    `${text(l.collapse_quality, 2)}, ${text(l.collapse_quality_s, 2)}`,
+    badges(of("lengths", (f) => f.p0 === l.p0 && f.v0 === l.v0)),
   ]);
-  rows(document.querySelector("#fits tbody"), fits, (f) => [
-    f.p0, f.quantity, f.source + (f.window ? ` (${f.window})` : ""),
-    f.exponent === null ? "–" : `${f.exponent_name} = ${withError(f.exponent, f.exponent_err)}`,
-    withError(f.vc, f.vc_err), withError(f.amplitude, f.amplitude_err), text(f.chi2_dof, 2), text(f.v_g),
-    f.dropped.map((d) => `v0 = ${d.v0}${d.N === null ? "" : `, N = ${d.N}`}: ${d.reason}`).join("; "),
-    [f.note, f.flags].filter((x) => x).join("; "),
-  ]);
+  rows(document.querySelector("#fits tbody"), fits, (f) => {
+    const cell = badges(of("fits", (g) => g.p0 === f.p0 && g.quantity === f.quantity && g.source === f.source));
+    if (f.note) cell.append(` ${f.note}`);
+    return [
+      f.p0, f.quantity, f.source + (f.window ? ` (${f.window})` : ""),
+      f.exponent === null ? "–" : `${f.exponent_name} = ${withError(f.exponent, f.exponent_err)}`,
+      withError(f.vc, f.vc_err), withError(f.amplitude, f.amplitude_err), text(f.chi2_dof, 2), text(f.v_g),
+      f.dropped.map((d) => `v0 = ${d.v0}${d.N === null ? "" : `, N = ${d.N}`}: ${d.reason}`).join("; "),
+      cell,
+    ];
+  });
   for (const table of ["statepoints", "lengths", "fits"]) {
-    for (const tr of document.querySelectorAll(`#${table} tbody tr`)) {
-      const flags = tr.lastElementChild;
-      if (flags.textContent) flags.classList.add("flag");
-    }
+    expandable(document.querySelector(`#${table} tbody`));
+    legend(document.querySelector(`.legend[data-table="${table}"]`), flags.filter((f) => f.table === table));
   }
+  summary(points, fits, mct, flags);
   for (const figure of document.querySelectorAll("figure.plot")) {
     const response = await fetch(`/campaigns/${campaignId}/plots/${figure.dataset.name}.svg`, { cache: "no-store" });
-    if (response.ok && mine === version) figure.querySelector(".svg").innerHTML = await response.text();
+    if (!response.ok || mine !== version) continue;
+    figure.querySelector(".svg").innerHTML = await response.text();
+    // A figure without data is one line saying what it lacks, after the
+    // drawn ones, instead of an empty frame.
+    const missing = figure.querySelector("svg text.missing");
+    const drawn = figure.querySelectorAll("svg circle.point, svg polygon.cell").length > 0;
+    figure.classList.toggle("empty", !drawn && !!missing);
+    let note = figure.querySelector(".note");
+    if (!note) {
+      note = document.createElement("p");
+      note.className = "note";
+      figure.prepend(note);
+    }
+    note.textContent = !drawn && missing ? `${figure.dataset.name}: ${[...missing.querySelectorAll("tspan")].map((t) => t.textContent).join(" ") || missing.textContent}` : "";
+  }
+}
+
+// A click on a figure shows it across the window, with its whole caption.
+function zoomable() {
+  const dialog = document.getElementById("zoom");
+  for (const figure of document.querySelectorAll("figure.plot")) {
+    figure.querySelector(".svg").addEventListener("click", () => {
+      dialog.querySelector(".svg").innerHTML = figure.querySelector(".svg").innerHTML;
+      dialog.querySelector(".caption").textContent = figure.querySelector("figcaption").firstChild.textContent;
+      dialog.showModal();
+    });
   }
 }
 
@@ -174,7 +332,9 @@ function follow(handlers) {
 if (page === "index") {
   refreshIndex().catch(console.error);
   const again = debounce(refreshIndex, 200);
-  follow({ job_done: again, job_failed: again, campaign: again });
+  // A campaign reads done once its tables hold every result: the analysis
+  // that follows the last job sends state_point events.
+  follow({ job_done: again, job_failed: again, campaign: again, state_point: again });
 } else if (page === "campaign") {
   refreshProgress().catch(console.error);
   refreshAnalysis().catch(console.error);
@@ -189,6 +349,14 @@ if (page === "index") {
     job_failed: progress,
     state_point: (event) => { if (JSON.parse(event.data).campaign === Number(campaignId)) { analysis(); progress(); } },
     campaign: progress,
+  });
+  zoomable();
+  document.getElementById("jobs-state").addEventListener("change", () => { jobPages.pages = [null]; refreshJobs().catch(console.error); });
+  document.getElementById("jobs-first").addEventListener("click", () => { jobPages.pages = [null]; refreshJobs().catch(console.error); });
+  document.getElementById("jobs-next").addEventListener("click", () => {
+    const last = jobPages.rows[jobPages.rows.length - 1];
+    if (last) jobPages.pages.push(last.hash);
+    refreshJobs().catch(console.error);
   });
   const token = document.getElementById("token");
   token.value = localStorage.getItem("avmfss-token") || "";
