@@ -862,7 +862,7 @@ mod label_tests {
                     "{count} x {chars}: row at {y}"
                 );
                 assert!(
-                    x >= 0.0 && x < MAIN.width,
+                    (0.0..MAIN.width).contains(&x),
                     "{count} x {chars}: column at {x}"
                 );
                 if columns > 1 {
