@@ -279,3 +279,115 @@ fn analyze_collapse_and_fit_read_csv_tables() {
         "{stderr}"
     );
 }
+
+/// The flags table holds every flag of the three tables, each with the code
+/// of its kind, and each table's `flag_codes` are its rows' kinds; a figure
+/// can be asked for one p0, except those that compare p0 values.
+#[test]
+fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
+    let dir = scratch_dir("flags-p0");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "2"]);
+    let spec = serde_json::json!({
+        "name": "flags-p0",
+        "grid": {"p0": [3.8, 3.9], "v0": [1.0], "N": [16], "seeds": 2},
+        "run": {"t_equil": 1, "t_run": 20},
+        "observe": {"t_lag_max": 10, "origin_interval": 1}
+    });
+    let (status, body) = server.post("/api/campaigns", &spec.to_string());
+    assert_eq!(status, 201, "{body}");
+    let id = body["id"].as_i64().unwrap();
+    server.wait_done(id, Duration::from_secs(60));
+    let table = |route: &str| loop {
+        let (status, v) = server.get(&format!("/api/campaigns/{id}/{route}"));
+        if status == 200 && (route != "statepoints" || v.as_array().unwrap().len() == 2) {
+            return v;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let points = table("statepoints");
+    let flags = table("flags");
+    let flags = flags.as_array().unwrap();
+    let mut kinds = 0;
+    for (name, rows) in [
+        ("statepoints", points),
+        ("lengths", table("lengths")),
+        ("fits", table("fits")),
+    ] {
+        for row in rows.as_array().unwrap() {
+            let mine: Vec<&serde_json::Value> = flags
+                .iter()
+                .filter(|f| {
+                    f["table"] == name
+                        && f["p0"] == row["p0"]
+                        && (name == "fits" || f["v0"] == row["v0"])
+                        && (name != "statepoints" || f["N"] == row["N"])
+                        && (name != "fits"
+                            || (f["quantity"] == row["quantity"] && f["source"] == row["source"]))
+                })
+                .collect();
+            // Every sentence of the row, in order, and the row's codes are
+            // their kinds, each once.
+            let texts: Vec<&str> = mine.iter().map(|f| f["text"].as_str().unwrap()).collect();
+            assert_eq!(
+                texts.join("; "),
+                row["flags"].as_str().unwrap(),
+                "{name}: {row}"
+            );
+            let mut codes: Vec<&str> = Vec::new();
+            for f in &mine {
+                let code = f["code"].as_str().unwrap();
+                assert!(
+                    avmfss::analysis::flags::FlagKind::from_code(code).is_some(),
+                    "{code}"
+                );
+                if !codes.contains(&code) {
+                    codes.push(code);
+                }
+            }
+            assert_eq!(
+                codes.join(" "),
+                row["flag_codes"].as_str().unwrap(),
+                "{name}: {row}"
+            );
+            kinds += codes.len();
+        }
+    }
+    assert!(kinds > 0, "a one-N grid of short runs is flagged");
+    let (status, csv) = server.get_text(&format!("/api/campaigns/{id}/flags?format=csv"));
+    assert_eq!(status, 200);
+    assert_eq!(csv.lines().count(), flags.len() + 1, "{csv}");
+    assert!(
+        csv.starts_with("table,p0,v0,N,quantity,source,code,label,fault,text"),
+        "{csv}"
+    );
+
+    // One p0: half the points of the two; the figures across p0 keep both.
+    let points_in = |route: &str| {
+        let (status, svg) = server.get_text(route);
+        assert_eq!(status, 200, "{route}: {svg}");
+        svg.matches(r#"class="point""#).count()
+    };
+    let base = format!("/campaigns/{id}/plots");
+    let both = points_in(&format!("{base}/tau.svg"));
+    assert_eq!(both, 2);
+    assert_eq!(points_in(&format!("{base}/tau.svg?p0=3.8")), 1);
+    assert_eq!(
+        points_in(&format!("/api/campaigns/{id}/figures/tau?p0=3.9")),
+        1
+    );
+    let (_, fs_one) = server.get_text(&format!("{base}/fs.svg?p0=3.9"));
+    assert!(!fs_one.contains("3.8"), "the other p0 is drawn: {fs_one}");
+    assert_eq!(
+        points_in(&format!("{base}/vc.svg?p0=3.8")),
+        points_in(&format!("{base}/vc.svg"))
+    );
+    let (status, body) = server.get(&format!("{base}/tau.svg?p0=3.7"));
+    assert_eq!(status, 404);
+    assert_eq!(body["field"], "p0", "{body}");
+    assert!(
+        body["error"].as_str().unwrap().contains("3.8, 3.9"),
+        "{body}"
+    );
+    let (status, body) = server.get(&format!("{base}/tau.svg?v0=1"));
+    assert_eq!(status, 400, "{body}");
+}

@@ -550,7 +550,9 @@ pub fn record_job(path: &std::path::Path, spec: &JobSpec, measured: f64) -> anyh
 }
 
 /// Where the cost model is cached: `$AVMFSS_COST_MODEL`, else
-/// `$XDG_CACHE_HOME/avmfss/cost-model.json`, else under `~/.cache`.
+/// `$XDG_CACHE_HOME/avmfss/cost-model-HOST.json`, else under `~/.cache`.
+/// A file per host: the nodes of a cluster share one `$HOME`, and each
+/// has its own speed to calibrate and to learn.
 pub fn default_cache_path() -> std::path::PathBuf {
     if let Some(p) = std::env::var_os("AVMFSS_COST_MODEL") {
         return p.into();
@@ -559,7 +561,27 @@ pub fn default_cache_path() -> std::path::PathBuf {
         .map(std::path::PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| std::path::Path::new(&h).join(".cache")))
         .unwrap_or_else(std::env::temp_dir);
-    base.join("avmfss").join("cost-model.json")
+    base.join("avmfss").join(cache_file_name(&host_name()))
+}
+
+/// `cost-model-HOST.json`, the host's name kept to the characters a file
+/// name takes anywhere (`cost-model.json` without a name).
+fn cache_file_name(host: &str) -> String {
+    let host: String = host
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '.' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if host.is_empty() {
+        "cost-model.json".into()
+    } else {
+        format!("cost-model-{host}.json")
+    }
 }
 
 /// This machine's name (a cache from another node of a cluster is not
@@ -590,6 +612,17 @@ mod tests {
             }
         }
         rows
+    }
+
+    #[test]
+    fn each_host_has_its_own_cache_file() {
+        assert_eq!(
+            cache_file_name("node-017.cluster"),
+            "cost-model-node-017.cluster.json"
+        );
+        assert_eq!(cache_file_name("a/b c"), "cost-model-a_b_c.json");
+        assert_eq!(cache_file_name(""), "cost-model.json");
+        assert_ne!(cache_file_name("node1"), cache_file_name("node2"));
     }
 
     #[test]

@@ -3,10 +3,11 @@
 //! figures (drawn by `crate::figures`). Pages update from the server-sent
 //! events of `/api/events`.
 
-use axum::extract::rejection::PathRejection;
-use axum::extract::{Path, State};
+use axum::extract::rejection::{PathRejection, QueryRejection};
+use axum::extract::{Path, Query, State};
 use axum::http::{header, StatusCode};
 use axum::response::{Html, IntoResponse, Response};
+use serde::Deserialize;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
@@ -90,7 +91,8 @@ async fn campaign_page(
                 .filter(|f| f.section == section)
                 .map(|f| {
                     let (name, what) = (f.name, f.caption);
-                    format!(r#"<figure class="plot" data-name="{name}"><div class="svg" title="click to enlarge"></div><figcaption>{what} · <a href="/campaigns/{id}/plots/{name}.svg" download>SVG</a></figcaption></figure>"#)
+                    let across = if f.compares_p0() { r#" data-across-p0="""# } else { "" };
+                    format!(r#"<figure class="plot" data-name="{name}"{across}><div class="svg" title="click to enlarge"></div><figcaption>{what} · <a href="/campaigns/{id}/plots/{name}.svg" download>SVG</a></figcaption></figure>"#)
                 })
                 .collect();
             let (name, title) = (section.name(), section.title());
@@ -109,7 +111,8 @@ async fn campaign_page(
 /// One of the campaign's figures, drawn from its published tables.
 #[utoipa::path(get, path = "/campaigns/{id}/plots/{name}", tag = "dashboard",
     params(("id" = i64, Path, description = "the campaign's id"),
-        ("name" = String, Path, description = "the figure's name, with or without `.svg`")),
+        ("name" = String, Path, description = "the figure's name, with or without `.svg`"),
+        ("p0" = Option<f64>, Query, description = "only this p0's state points (the figures that compare p0 values, vc and chi4_p0, show them all)")),
     responses(
         (status = 200, description = "the figure", content_type = "image/svg+xml"),
         (status = 404, description = "no such campaign or figure (the answer lists the figures)", body = super::error::ErrorBody),
@@ -118,15 +121,24 @@ async fn campaign_page(
 async fn figure(
     State(state): State<AppState>,
     path: Result<Path<(i64, String)>, PathRejection>,
+    query: Result<Query<FigureQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    draw(state, path).await
+    draw(state, path, query).await
+}
+
+/// A figure of one p0 only.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FigureQuery {
+    p0: Option<f64>,
 }
 
 /// One of the campaign's figures as SVG (the names are those of the
 /// dashboard: `fs`, `master`, `angell`, ...), drawn from its published tables.
 #[utoipa::path(get, path = "/api/campaigns/{id}/figures/{name}", tag = "tables",
     params(("id" = i64, Path, description = "the campaign's id"),
-        ("name" = String, Path, description = "the figure's name, with or without `.svg`")),
+        ("name" = String, Path, description = "the figure's name, with or without `.svg`"),
+        ("p0" = Option<f64>, Query, description = "only this p0's state points (the figures that compare p0 values, vc and chi4_p0, show them all)")),
     responses(
         (status = 200, description = "the figure", content_type = "image/svg+xml"),
         (status = 404, description = "no such campaign or figure (the answer lists the figures)", body = super::error::ErrorBody),
@@ -135,14 +147,18 @@ async fn figure(
 pub async fn api_figure(
     State(state): State<AppState>,
     path: Result<Path<(i64, String)>, PathRejection>,
+    query: Result<Query<FigureQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    draw(state, path).await
+    draw(state, path, query).await
 }
 
 async fn draw(
     state: AppState,
     path: Result<Path<(i64, String)>, PathRejection>,
+    query: Result<Query<FigureQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
+    let Query(query) =
+        query.map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
     let Path((id, file)) = path.map_err(|_| {
         ApiError::field(
             StatusCode::BAD_REQUEST,
@@ -152,7 +168,25 @@ async fn draw(
     })?;
     let name = file.strip_suffix(".svg").unwrap_or(&file).to_string();
     let published = state.analyses.published(id).await?;
-    let plot = figures::figure(&published.analysis, &name);
+    let plot = match query.p0 {
+        // Figures that compare the p0 values show them all.
+        Some(p0) if !FIGURES.iter().any(|f| f.name == name && f.compares_p0()) => {
+            let p0s = published.analysis.p0s();
+            if !p0s.contains(&p0) {
+                let listed: Vec<String> = p0s.iter().map(f64::to_string).collect();
+                return Err(ApiError::field(
+                    StatusCode::NOT_FOUND,
+                    "p0",
+                    format!(
+                        "no p0 = {p0} in this campaign's analysis; it has {}",
+                        listed.join(", ")
+                    ),
+                ));
+            }
+            figures::figure(&published.analysis.only_p0(p0), &name)
+        }
+        _ => figures::figure(&published.analysis, &name),
+    };
     let Some(plot) = plot else {
         let names: Vec<&str> = FIGURES.iter().map(|f| f.name).collect();
         return Err(ApiError::field(

@@ -338,6 +338,46 @@ impl CampaignAnalysis {
         self.failed.values().flatten().eq(failed.iter())
     }
 
+    /// The p0 values analysed, in order.
+    pub fn p0s(&self) -> Vec<f64> {
+        self.per_p0.keys().map(|p| p.0).collect()
+    }
+
+    /// The same analysis with only the state points of `p0`: what a figure
+    /// of one p0 is drawn from (the raw samples are left behind, so it is a
+    /// view to draw, not one to add results to).
+    pub fn only_p0(&self, p0: f64) -> CampaignAnalysis {
+        let keep = |k: &Key| k.p0.0 == p0;
+        CampaignAnalysis {
+            settings: self.settings.clone(),
+            failed: self
+                .failed
+                .iter()
+                .filter(|(k, _)| keep(k))
+                .map(|(k, v)| (*k, v.clone()))
+                .collect(),
+            data: BTreeMap::new(),
+            results: self
+                .results
+                .iter()
+                .filter(|(k, _)| keep(k))
+                .map(|(k, v)| (*k, v.clone()))
+                .collect(),
+            per_p0: self
+                .per_p0
+                .iter()
+                .filter(|(p, _)| p.0 == p0)
+                .map(|(p, v)| (*p, v.clone()))
+                .collect(),
+            snapshots: self
+                .snapshots
+                .iter()
+                .filter(|(k, _)| keep(k))
+                .map(|(k, v)| (*k, v.clone()))
+                .collect(),
+        }
+    }
+
     /// One row per state point, in (p0, v0, N) order; a state point whose
     /// every seed failed has a row of its own, without numbers.
     pub fn statepoints(&self) -> Vec<Summary> {

@@ -20,6 +20,14 @@ pub struct Figure {
     draw: Draw,
 }
 
+impl Figure {
+    /// Whether the figure compares the p0 values with one another (so a
+    /// view of one p0 does not apply to it).
+    pub fn compares_p0(&self) -> bool {
+        matches!(self.name, "vc" | "chi4_p0")
+    }
+}
+
 /// The parts of a study, in the order a campaign's page shows them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Section {

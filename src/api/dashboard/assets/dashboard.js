@@ -282,8 +282,28 @@ async function refreshAnalysis() {
     legend(document.querySelector(`.legend[data-table="${table}"]`), flags.filter((f) => f.table === table));
   }
   summary(points, fits, mct, flags);
+  p0Choice(points);
+  await drawFigures(mine);
+}
+
+// With several p0, the figures can show one p0 at a time.
+function p0Choice(points) {
+  const p0s = [...new Set(points.map((p) => p.p0))];
+  const select = document.getElementById("p0-view");
+  const have = [...select.options].slice(1).map((o) => Number(o.value));
+  if (have.join() !== p0s.join()) {
+    const chosen = select.value;
+    select.replaceChildren(select.options[0], ...p0s.map((p) => new Option(`p0 = ${p}`, String(p))));
+    select.value = p0s.includes(Number(chosen)) ? chosen : "";
+  }
+  document.getElementById("p0-choice").hidden = p0s.length < 2;
+}
+
+async function drawFigures(mine) {
+  const p0 = document.getElementById("p0-view").value;
   for (const figure of document.querySelectorAll("figure.plot")) {
-    const response = await fetch(`/campaigns/${campaignId}/plots/${figure.dataset.name}.svg`, { cache: "no-store" });
+    const only = p0 && !("acrossP0" in figure.dataset) ? `?p0=${p0}` : "";
+    const response = await fetch(`/campaigns/${campaignId}/plots/${figure.dataset.name}.svg${only}`, { cache: "no-store" });
     if (!response.ok || mine !== version) continue;
     figure.querySelector(".svg").innerHTML = await response.text();
     // A figure without data is one line saying what it lacks, after the
@@ -351,6 +371,7 @@ if (page === "index") {
     campaign: progress,
   });
   zoomable();
+  document.getElementById("p0-view").addEventListener("change", () => { version += 1; drawFigures(version).catch(console.error); });
   document.getElementById("jobs-state").addEventListener("change", () => { jobPages.pages = [null]; refreshJobs().catch(console.error); });
   document.getElementById("jobs-first").addEventListener("click", () => { jobPages.pages = [null]; refreshJobs().catch(console.error); });
   document.getElementById("jobs-next").addEventListener("click", () => {
