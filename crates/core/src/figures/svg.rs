@@ -308,7 +308,8 @@ fn symbols(s: &str) -> String {
 /// superscript may start with `-`), everything else as written; escaped.
 pub(super) fn rich(s: &str) -> String {
     let mut out = String::new();
-    let s = symbols(&s.replace("gamma_prime", "gamma'"));
+    // A difference takes a minus sign, not a hyphen.
+    let s = symbols(&s.replace("gamma_prime", "gamma'").replace(" - ", " − "));
     let mut chars = s.chars().peekable();
     while let Some(c) = chars.next() {
         let shift = match c {
@@ -805,7 +806,7 @@ mod label_tests {
         assert_eq!(rich("xi_d"), format!("ξ{}", sub("d")));
         assert_eq!(
             rich("v0^2 - vc^2"),
-            format!("v{}{} - v{}{}", sub("0"), sup("2"), sub("c"), sup("2"))
+            format!("v{}{} − v{}{}", sub("0"), sup("2"), sub("c"), sup("2"))
         );
         assert_eq!(
             rich("chi4_peak / chi4_inf"),
