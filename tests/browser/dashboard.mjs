@@ -156,6 +156,22 @@ try {
   await page.waitForFunction(() => document.querySelectorAll("#job-rows tbody tr").length === 0);
   await page.selectOption("#jobs-state", "");
   await page.waitForFunction(() => document.querySelectorAll("#job-rows tbody tr").length === 18);
+  // Pages of 10: 10, then the other 8 (none twice), then back to the first.
+  const hashes = () => page.evaluate(() => Array.from(document.querySelectorAll("#job-rows tbody tr")).map((tr) => tr.children[0].textContent + tr.children[1].textContent + tr.children[2].textContent + tr.children[3].textContent));
+  await page.selectOption("#jobs-limit", "10");
+  await page.waitForFunction(() => document.querySelectorAll("#job-rows tbody tr").length === 10);
+  const firstPage = await hashes();
+  await page.click("#jobs-next");
+  await page.waitForFunction(() => document.querySelectorAll("#job-rows tbody tr").length === 8);
+  const secondPage = await hashes();
+  if (new Set([...firstPage, ...secondPage]).size !== 18) throw new Error("the two pages of jobs overlap");
+  if (!(await page.isDisabled("#jobs-next"))) throw new Error("a next page after the last");
+  await page.click("#jobs-first");
+  await page.waitForFunction(() => document.querySelectorAll("#job-rows tbody tr").length === 10);
+  await page.selectOption("#jobs-limit", "50");
+  await page.waitForFunction(() => document.querySelectorAll("#job-rows tbody tr").length === 18);
+  // One p0: no p0 selector.
+  if (!(await page.locator("#p0-choice").isHidden())) throw new Error("a p0 selector for one p0");
   // Every section open: the height, and nothing wider than the window
   // (a wide table scrolls in its own box).
   const layout = async () => page.evaluate(() => {
@@ -177,6 +193,10 @@ try {
   await page.screenshot({ path: `${artefacts}/dashboard-400.png`, fullPage: true });
   if (narrow.wide.length || narrow.scrollWidth > narrow.width) throw new Error(`wider than the window at 400 px: ${JSON.stringify(narrow)}`);
   const heights = { at1400: wide.height, at400: narrow.height };
+  // The index reads done once the campaign is.
+  await page.goto(`${base}/`);
+  await page.waitForFunction((cid) => Array.from(document.querySelectorAll("#campaigns tbody tr"))
+    .some((tr) => tr.firstChild.textContent === String(cid) && tr.dataset.state === "done"), id, { timeout: 30000 });
   // The API's page renders its routes from the generated document.
   await page.goto(`${base}/api/docs`);
   const docRoutes = await page.locator("h3 code").count();

@@ -12,7 +12,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::extract::CampaignId;
-use super::{ApiError, AppState};
+use super::{blocking, ApiError, AppState};
 use crate::figures::{self, Section, FIGURES};
 
 const INDEX: &str = include_str!("assets/index.html");
@@ -115,7 +115,8 @@ async fn campaign_page(
         ("p0" = Option<f64>, Query, description = "only this p0's state points (the figures that compare p0 values, vc and chi4_p0, show them all)")),
     responses(
         (status = 200, description = "the figure", content_type = "image/svg+xml"),
-        (status = 404, description = "no such campaign or figure (the answer lists the figures)", body = super::error::ErrorBody),
+        (status = 400, description = "a query field other than p0", body = super::error::ErrorBody),
+        (status = 404, description = "no such campaign, figure (the answer lists the figures) or p0 (the answer lists the campaign's)", body = super::error::ErrorBody),
         (status = 503, description = "the first analysis is still being built; ask again", body = super::error::ErrorBody),
     ))]
 async fn figure(
@@ -141,7 +142,8 @@ pub struct FigureQuery {
         ("p0" = Option<f64>, Query, description = "only this p0's state points (the figures that compare p0 values, vc and chi4_p0, show them all)")),
     responses(
         (status = 200, description = "the figure", content_type = "image/svg+xml"),
-        (status = 404, description = "no such campaign or figure (the answer lists the figures)", body = super::error::ErrorBody),
+        (status = 400, description = "a query field other than p0", body = super::error::ErrorBody),
+        (status = 404, description = "no such campaign, figure (the answer lists the figures) or p0 (the answer lists the campaign's)", body = super::error::ErrorBody),
         (status = 503, description = "the first analysis is still being built; ask again", body = super::error::ErrorBody),
     ))]
 pub async fn api_figure(
@@ -167,27 +169,7 @@ async fn draw(
         )
     })?;
     let name = file.strip_suffix(".svg").unwrap_or(&file).to_string();
-    let published = state.analyses.published(id).await?;
-    let plot = match query.p0 {
-        // Figures that compare the p0 values show them all.
-        Some(p0) if !FIGURES.iter().any(|f| f.name == name && f.compares_p0()) => {
-            let p0s = published.analysis.p0s();
-            if !p0s.contains(&p0) {
-                let listed: Vec<String> = p0s.iter().map(f64::to_string).collect();
-                return Err(ApiError::field(
-                    StatusCode::NOT_FOUND,
-                    "p0",
-                    format!(
-                        "no p0 = {p0} in this campaign's analysis; it has {}",
-                        listed.join(", ")
-                    ),
-                ));
-            }
-            figures::figure(&published.analysis.only_p0(p0), &name)
-        }
-        _ => figures::figure(&published.analysis, &name),
-    };
-    let Some(plot) = plot else {
+    let Some(entry) = FIGURES.iter().find(|f| f.name == name) else {
         let names: Vec<&str> = FIGURES.iter().map(|f| f.name).collect();
         return Err(ApiError::field(
             StatusCode::NOT_FOUND,
@@ -195,12 +177,37 @@ async fn draw(
             format!("no figure '{name}'; there are {}", names.join(", ")),
         ));
     };
+    let published = state.analyses.published(id).await?;
+    if let Some(p0) = query.p0 {
+        let p0s = published.analysis.p0s();
+        if !p0s.contains(&p0) {
+            let listed: Vec<String> = p0s.iter().map(f64::to_string).collect();
+            return Err(ApiError::field(
+                StatusCode::NOT_FOUND,
+                "p0",
+                format!(
+                    "no p0 = {p0} with results in this campaign; it has {}",
+                    listed.join(", ")
+                ),
+            ));
+        }
+    }
+    // Figures that compare the p0 values show them all.
+    let only = query.p0.filter(|_| !entry.compares_p0());
+    let svg = blocking(move || {
+        let drawing = match only {
+            Some(p0) => figures::figure(&published.analysis.only_p0(p0), &name),
+            None => figures::figure(&published.analysis, &name),
+        };
+        drawing.map(|d| d.render()).unwrap_or_default()
+    })
+    .await?;
     Ok((
         [
             (header::CONTENT_TYPE, "image/svg+xml"),
             (header::CACHE_CONTROL, "no-store"),
         ],
-        plot.render(),
+        svg,
     )
         .into_response())
 }

@@ -403,8 +403,13 @@ impl CampaignAnalysis {
             }
             let seeds: Vec<String> = failed.iter().map(|f| f.seed.to_string()).collect();
             let why = format!("seed {} ({})", seeds.join(", "), reasons.join(" / "));
+            let kind = if row.seeds == 0 {
+                FlagKind::AllFailed
+            } else {
+                FlagKind::FailedSeeds
+            };
             row.flags.push(
-                FlagKind::FailedSeeds,
+                kind,
                 if row.seeds == 0 {
                     format!("every seed failed: {why}")
                 } else {

@@ -792,7 +792,7 @@ pub fn summarise(
     let mut flags = Flags::default();
     if central.beta_fixed {
         flags.push(
-            FlagKind::MasterOff,
+            FlagKind::Simplified,
             "beta held at 1: one point short of the full master curve",
         );
     }
@@ -807,7 +807,7 @@ pub fn summarise(
     }
     if central.reference_flat {
         flags.push(
-            FlagKind::MasterOff,
+            FlagKind::PoorlyFixed,
             format!(
                 "the reference v0 = {} is flat within its errors: every xi is poorly fixed",
                 central.reference_v0
@@ -841,7 +841,7 @@ pub fn summarise(
     }
     if error_scale >= NOTABLE_SCALE {
         flags.push(
-            FlagKind::BadFit,
+            FlagKind::ErrorsScaled,
             format!("errors scaled by sqrt(chi2/dof) = {error_scale:.2}"),
         );
     }
@@ -924,7 +924,7 @@ pub fn summarise(
     let overlap = compared as f64 / total as f64;
     if overlap < MIN_OVERLAP {
         flags.push(
-            FlagKind::MasterOff,
+            FlagKind::SparseSizes,
             format!(
                 "little overlap: {compared} of {total} points lie within another curve's range"
             ),
@@ -940,7 +940,7 @@ pub fn summarise(
                 format!("S = {quality:.1}: the curves do not fall on one master curve"),
             );
         } else {
-            flags.push(FlagKind::MasterOff, format!(
+            flags.push(FlagKind::SparseSizes, format!(
                 "S = {quality:.1} while the master curve fits: the sizes are too sparse for S's straight-line comparison"
             ));
         }

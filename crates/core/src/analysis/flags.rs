@@ -25,10 +25,16 @@ pub enum FlagKind {
     LeftOut,
     NoCollapse,
     Resampling,
+    ErrorsScaled,
+    PoorlyFixed,
+    Simplified,
+    SparseSizes,
+    AllFailed,
+    NoRatio,
 }
 
 impl FlagKind {
-    pub const ALL: [FlagKind; 15] = [
+    pub const ALL: [FlagKind; 21] = [
         FlagKind::LowerBound,
         FlagKind::ShortRun,
         FlagKind::ShortLags,
@@ -44,6 +50,12 @@ impl FlagKind {
         FlagKind::LeftOut,
         FlagKind::NoCollapse,
         FlagKind::Resampling,
+        FlagKind::ErrorsScaled,
+        FlagKind::PoorlyFixed,
+        FlagKind::Simplified,
+        FlagKind::SparseSizes,
+        FlagKind::AllFailed,
+        FlagKind::NoRatio,
     ];
 
     /// The code in `flag_codes` and on a badge: lower case, no spaces.
@@ -64,6 +76,12 @@ impl FlagKind {
             FlagKind::LeftOut => "left-out",
             FlagKind::NoCollapse => "no-collapse",
             FlagKind::Resampling => "resampling",
+            FlagKind::ErrorsScaled => "errors-scaled",
+            FlagKind::PoorlyFixed => "poorly-fixed",
+            FlagKind::Simplified => "simplified",
+            FlagKind::SparseSizes => "sparse-sizes",
+            FlagKind::AllFailed => "all-failed",
+            FlagKind::NoRatio => "no-ratio",
         }
     }
 
@@ -85,6 +103,12 @@ impl FlagKind {
             FlagKind::LeftOut => "points left out",
             FlagKind::NoCollapse => "no collapse",
             FlagKind::Resampling => "errors from part of the resamples",
+            FlagKind::ErrorsScaled => "errors scaled up by the scatter",
+            FlagKind::PoorlyFixed => "lengths poorly fixed",
+            FlagKind::Simplified => "master curve simplified",
+            FlagKind::SparseSizes => "too little overlap to compare",
+            FlagKind::AllFailed => "every seed failed",
+            FlagKind::NoRatio => "no xi_s / xi_d",
         }
     }
 
@@ -100,6 +124,7 @@ impl FlagKind {
                 | FlagKind::NoDof
                 | FlagKind::MasterOff
                 | FlagKind::NoCollapse
+                | FlagKind::AllFailed
         )
     }
 

@@ -730,7 +730,7 @@ fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<Le
                 }
                 (Some(_), Some(_), None) => {
                     flags.push(
-                        FlagKind::NoCollapse,
+                        FlagKind::NoRatio,
                         "xi_s / xi_d: the collapses have no common reference v0",
                     );
                     (None, None)

@@ -210,7 +210,7 @@ pub fn summarise(points: &[FitPoint], central: &Estimate, replicas: &[Estimate])
     }
     if error_scale >= super::collapse::NOTABLE_SCALE {
         flags.push(
-            FlagKind::BadFit,
+            FlagKind::ErrorsScaled,
             format!("errors scaled by sqrt(chi2/dof) = {error_scale:.2}"),
         );
     }

@@ -230,14 +230,24 @@ type ValuePick = fn(&Summary) -> Option<(f64, Option<f64>)>;
 /// lag, `t_lag_max`, can follow the one before it closely).
 const MIN_LAG_RATIO: f64 = 1.01;
 
-/// One curve of a state point against the lag.
+/// One curve of a state point against the lag. The longest lag is always
+/// drawn (a chi4 peak there is what a flag points at): it takes the place
+/// of the lag before it when the two are too close.
 fn lag_curve(c: &Curves, values: &[f64], errors: &[Option<f64>]) -> Points {
+    let lags: Vec<usize> = (0..c.t.len())
+        .filter(|&i| c.t[i] > 0.0 && values[i].is_finite())
+        .collect();
     let mut points: Points = Vec::new();
-    for i in (0..c.t.len()).filter(|&i| c.t[i] > 0.0 && values[i].is_finite()) {
-        if points.last().is_some_and(|p| c.t[i] < p.0 * MIN_LAG_RATIO) {
-            continue;
+    for (k, &i) in lags.iter().enumerate() {
+        let point = (c.t[i], values[i], errors[i]);
+        match points.last_mut() {
+            Some(p) if c.t[i] < p.0 * MIN_LAG_RATIO => {
+                if k + 1 == lags.len() {
+                    *p = point;
+                }
+            }
+            _ => points.push(point),
         }
-        points.push((c.t[i], values[i], errors[i]));
     }
     points
 }
@@ -941,8 +951,10 @@ mod tests {
         for w in drawn.windows(2) {
             assert!(w[1].0 >= 1.01 * w[0].0, "{} then {}", w[0].0, w[1].0);
         }
-        // 199.5 and 200 are within 1 % of 199: one marker for the three.
-        assert_eq!(drawn.last().unwrap().0, 199.0);
+        // 199.5 and 200 are within 1 % of 199: one marker for the three,
+        // at the longest lag.
+        assert_eq!(drawn.last().unwrap().0, 200.0);
+        assert!(!drawn.iter().any(|p| p.0 == 199.0 || p.0 == 199.5));
         // Below 100 every lag is more than 1 % from the one before.
         assert_eq!(drawn.iter().filter(|p| p.0 < 100.0).count(), 99);
     }

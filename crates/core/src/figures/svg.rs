@@ -309,7 +309,13 @@ fn symbols(s: &str) -> String {
 pub(super) fn rich(s: &str) -> String {
     let mut out = String::new();
     // A difference takes a minus sign, not a hyphen.
-    let s = symbols(&s.replace("gamma_prime", "gamma'").replace(" - ", " − "));
+    let s = symbols(
+        &s.replace("gamma_prime", "gamma'")
+            .replace("chi4_peak", "χ_{4,peak}")
+            .replace("chi4_inf", "χ_{4,∞}")
+            .replace("tau_inf", "τ_{∞}")
+            .replace(" - ", " − "),
+    );
     let mut chars = s.chars().peekable();
     while let Some(c) = chars.next() {
         let shift = match c {
@@ -498,12 +504,24 @@ impl Plot {
             rich(&self.title)
         );
         if !self.flag.is_empty() {
+            // Wrapped across the plot's width, from just under the title
+            // down into the plot's top.
+            let per_line = ((width - f.left - f.right) / 6.0).max(20.0) as usize;
             let _ = write!(
                 svg,
-                r##"<text class="flagged" x="{}" y="32" font-size="11" fill="#b4300f">{}</text>"##,
-                f.left,
-                escape(&self.flag)
+                r##"<text class="flagged" x="{}" y="32" font-size="11" fill="#b4300f">"##,
+                f.left
             );
+            for (k, line) in wrap(&self.flag, per_line).iter().enumerate() {
+                let _ = write!(
+                    svg,
+                    r##"<tspan x="{}" dy="{}">{}</tspan>"##,
+                    f.left,
+                    if k == 0 { 0.0 } else { 13.0 },
+                    escape(line)
+                );
+            }
+            svg.push_str("</text>");
         }
         // Frame, ticks, grid.
         let (x0, x1, y0, y1) = (f.left, width - f.right, plot_height - f.bottom, f.top);
@@ -810,8 +828,9 @@ mod label_tests {
         );
         assert_eq!(
             rich("chi4_peak / chi4_inf"),
-            format!("χ{}{} / χ{}{}", sub("4"), sub("peak"), sub("4"), sub("inf"))
+            format!("χ{} / χ{}", sub("4,peak"), sub("4,∞"))
         );
+        assert_eq!(rich("tau / tau_inf"), format!("τ / τ{}", sub("∞")));
         assert_eq!(rich("f + A t^-a"), format!("f + A t{}", sup("-a")));
         assert_eq!(rich("N_{cells}"), format!("N{}", sub("cells")));
         assert_eq!(rich("gamma_prime=0.71"), "γ'=0.71");

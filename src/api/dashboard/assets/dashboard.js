@@ -106,26 +106,31 @@ async function refreshProgress() {
   await refreshJobs();
 }
 
-// The jobs, a page at a time: `pages` holds the `after` of each page
+// The jobs, a page at a time (of the rows chosen): `pages` holds the `after` of each page
 // shown so far (the hash of the last row of the page before it).
-const PAGE = 50;
-const jobPages = { pages: [null], rows: [] };
+const jobPages = { pages: [null], rows: [], asked: 0 };
 async function refreshJobs() {
+  // Only the latest question fills the table (a filter or page changed
+  // while an earlier answer was on its way).
+  jobPages.asked += 1;
+  const asked = jobPages.asked;
   const state = document.getElementById("jobs-state").value;
   const after = jobPages.pages[jobPages.pages.length - 1];
-  const query = new URLSearchParams({ limit: String(PAGE) });
+  const limit = Number(document.getElementById("jobs-limit").value);
+  const query = new URLSearchParams({ limit: String(limit) });
   if (state) query.set("state", state);
   if (after) query.set("after", after);
   const jobs = await json(`/api/campaigns/${campaignId}/jobs?${query}`);
+  if (asked !== jobPages.asked) return;
   jobPages.rows = jobs;
   rows(document.querySelector("#job-rows tbody"), jobs, (j) => [
     j.p0, j.v0, j.N, j.seed, j.state, text(j.t_run), j.extends ? j.extends.slice(0, 10) : "", j.attempts,
     j.wall_seconds == null ? "–" : seconds(j.wall_seconds), j.done_by || "", j.error || j.bad_result || "",
   ]);
-  const first = (jobPages.pages.length - 1) * PAGE + 1;
+  const page = jobPages.pages.length;
   document.getElementById("jobs-page").textContent =
-    jobs.length ? `jobs ${first}–${first + jobs.length - 1}` : (jobPages.pages.length > 1 ? "no more jobs" : "no jobs");
-  document.getElementById("jobs-next").disabled = jobs.length < PAGE;
+    jobs.length ? `page ${page}: ${jobs.length} job(s)` : (page > 1 ? "no more jobs" : "no jobs");
+  document.getElementById("jobs-next").disabled = jobs.length < limit;
   document.getElementById("jobs-first").disabled = jobPages.pages.length === 1;
 }
 
@@ -243,6 +248,8 @@ async function refreshAnalysis() {
     json(`/api/campaigns/${campaignId}/mct`),
     json(`/api/campaigns/${campaignId}/flags`),
   ]);
+  // A later refresh started meanwhile: its tables are the newer ones.
+  if (mine !== version) return;
   const of = (table, match) => flags.filter((f) => f.table === table && match(f));
   rows(document.querySelector("#statepoints tbody"), points, (s) => [
     s.p0, s.v0, s.N, s.seeds_failed ? `${s.seeds} (+${s.seeds_failed} failed)` : s.seeds,
@@ -288,7 +295,8 @@ async function refreshAnalysis() {
 
 // With several p0, the figures can show one p0 at a time.
 function p0Choice(points) {
-  const p0s = [...new Set(points.map((p) => p.p0))];
+  // The p0 values with results (a p0 whose every seed failed has no figure).
+  const p0s = [...new Set(points.filter((p) => p.seeds > 0).map((p) => p.p0))];
   const select = document.getElementById("p0-view");
   const have = [...select.options].slice(1).map((o) => Number(o.value));
   if (have.join() !== p0s.join()) {
@@ -299,25 +307,38 @@ function p0Choice(points) {
   document.getElementById("p0-choice").hidden = p0s.length < 2;
 }
 
+// The line a figure shows in place of its frame when it draws nothing.
+function noteOf(figure) {
+  let note = figure.querySelector(".note");
+  if (!note) {
+    note = document.createElement("p");
+    note.className = "note";
+    figure.prepend(note);
+  }
+  return note;
+}
+
 async function drawFigures(mine) {
   const p0 = document.getElementById("p0-view").value;
   for (const figure of document.querySelectorAll("figure.plot")) {
     const only = p0 && !("acrossP0" in figure.dataset) ? `?p0=${p0}` : "";
     const response = await fetch(`/campaigns/${campaignId}/plots/${figure.dataset.name}.svg${only}`, { cache: "no-store" });
-    if (!response.ok || mine !== version) continue;
+    if (mine !== version) return;
+    if (!response.ok) {
+      // Say why rather than leave another choice's figure in place.
+      const why = await response.json().then((b) => b.error, () => `${response.status}`);
+      figure.querySelector(".svg").innerHTML = "";
+      figure.classList.add("empty");
+      noteOf(figure).textContent = `${figure.dataset.name}: not drawn (${why})`;
+      continue;
+    }
     figure.querySelector(".svg").innerHTML = await response.text();
     // A figure without data is one line saying what it lacks, after the
     // drawn ones, instead of an empty frame.
     const missing = figure.querySelector("svg text.missing");
     const drawn = figure.querySelectorAll("svg circle.point, svg polygon.cell").length > 0;
     figure.classList.toggle("empty", !drawn && !!missing);
-    let note = figure.querySelector(".note");
-    if (!note) {
-      note = document.createElement("p");
-      note.className = "note";
-      figure.prepend(note);
-    }
-    note.textContent = !drawn && missing ? `${figure.dataset.name}: ${[...missing.querySelectorAll("tspan")].map((t) => t.textContent).join(" ") || missing.textContent}` : "";
+    noteOf(figure).textContent = !drawn && missing ? `${figure.dataset.name}: ${[...missing.querySelectorAll("tspan")].map((t) => t.textContent).join(" ") || missing.textContent}` : "";
   }
 }
 
@@ -327,7 +348,7 @@ function zoomable() {
   for (const figure of document.querySelectorAll("figure.plot")) {
     figure.querySelector(".svg").addEventListener("click", () => {
       dialog.querySelector(".svg").innerHTML = figure.querySelector(".svg").innerHTML;
-      dialog.querySelector(".caption").textContent = figure.querySelector("figcaption").firstChild.textContent;
+      dialog.querySelector(".caption").textContent = figure.querySelector("figcaption").firstChild.textContent.replace(/ · $/, "");
       dialog.showModal();
     });
   }
@@ -372,7 +393,9 @@ if (page === "index") {
   });
   zoomable();
   document.getElementById("p0-view").addEventListener("change", () => { version += 1; drawFigures(version).catch(console.error); });
-  document.getElementById("jobs-state").addEventListener("change", () => { jobPages.pages = [null]; refreshJobs().catch(console.error); });
+  for (const id of ["jobs-state", "jobs-limit"]) {
+    document.getElementById(id).addEventListener("change", () => { jobPages.pages = [null]; refreshJobs().catch(console.error); });
+  }
   document.getElementById("jobs-first").addEventListener("click", () => { jobPages.pages = [null]; refreshJobs().catch(console.error); });
   document.getElementById("jobs-next").addEventListener("click", () => {
     const last = jobPages.rows[jobPages.rows.length - 1];
