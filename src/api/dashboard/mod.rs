@@ -115,7 +115,7 @@ async fn campaign_page(
         ("p0" = Option<f64>, Query, description = "only this p0's state points (the figures that compare p0 values, vc and chi4_p0, show them all)")),
     responses(
         (status = 200, description = "the figure", content_type = "image/svg+xml"),
-        (status = 400, description = "a query field other than p0", body = super::error::ErrorBody),
+        (status = 400, description = "an id that is not a whole number, a p0 that is not a number, or a query field other than p0", body = super::error::ErrorBody),
         (status = 404, description = "no such campaign, figure (the answer lists the figures) or p0 (the answer lists the campaign's)", body = super::error::ErrorBody),
         (status = 503, description = "the first analysis is still being built; ask again", body = super::error::ErrorBody),
     ))]
@@ -142,7 +142,7 @@ pub struct FigureQuery {
         ("p0" = Option<f64>, Query, description = "only this p0's state points (the figures that compare p0 values, vc and chi4_p0, show them all)")),
     responses(
         (status = 200, description = "the figure", content_type = "image/svg+xml"),
-        (status = 400, description = "a query field other than p0", body = super::error::ErrorBody),
+        (status = 400, description = "an id that is not a whole number, a p0 that is not a number, or a query field other than p0", body = super::error::ErrorBody),
         (status = 404, description = "no such campaign, figure (the answer lists the figures) or p0 (the answer lists the campaign's)", body = super::error::ErrorBody),
         (status = 503, description = "the first analysis is still being built; ask again", body = super::error::ErrorBody),
     ))]
@@ -199,9 +199,10 @@ async fn draw(
             Some(p0) => figures::figure(&published.analysis.only_p0(p0), &name),
             None => figures::figure(&published.analysis, &name),
         };
-        drawing.map(|d| d.render()).unwrap_or_default()
+        drawing.map(|d| d.render())
     })
-    .await?;
+    .await?
+    .ok_or_else(ApiError::internal)?;
     Ok((
         [
             (header::CONTENT_TYPE, "image/svg+xml"),

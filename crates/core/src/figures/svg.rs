@@ -504,24 +504,21 @@ impl Plot {
             rich(&self.title)
         );
         if !self.flag.is_empty() {
-            // Wrapped across the plot's width, from just under the title
-            // down into the plot's top.
-            let per_line = ((width - f.left - f.right) / 6.0).max(20.0) as usize;
+            // One line between the title and the plot, cut to the plot's
+            // width; the whole of it on hover.
+            let fits = ((width - f.left - f.right) / 6.0).max(20.0) as usize;
+            let shown: String = if self.flag.chars().count() > fits {
+                self.flag.chars().take(fits - 1).chain(['…']).collect()
+            } else {
+                self.flag.clone()
+            };
             let _ = write!(
                 svg,
-                r##"<text class="flagged" x="{}" y="32" font-size="11" fill="#b4300f">"##,
-                f.left
+                r##"<text class="flagged" x="{}" y="32" font-size="11" fill="#b4300f"><title>{}</title>{}</text>"##,
+                f.left,
+                escape(&self.flag),
+                escape(&shown)
             );
-            for (k, line) in wrap(&self.flag, per_line).iter().enumerate() {
-                let _ = write!(
-                    svg,
-                    r##"<tspan x="{}" dy="{}">{}</tspan>"##,
-                    f.left,
-                    if k == 0 { 0.0 } else { 13.0 },
-                    escape(line)
-                );
-            }
-            svg.push_str("</text>");
         }
         // Frame, ticks, grid.
         let (x0, x1, y0, y1) = (f.left, width - f.right, plot_height - f.bottom, f.top);

@@ -106,14 +106,16 @@ async function refreshProgress() {
   await refreshJobs();
 }
 
-// The jobs, a page at a time (of the rows chosen): `pages` holds the `after` of each page
-// shown so far (the hash of the last row of the page before it).
+// The jobs, a page at a time (of the rows chosen): `pages` holds the
+// `after` of each page shown so far (the hash of the last row of the page
+// before it).
 const jobPages = { pages: [null], rows: [], asked: 0 };
 async function refreshJobs() {
   // Only the latest question fills the table (a filter or page changed
   // while an earlier answer was on its way).
-  jobPages.asked += 1;
-  const asked = jobPages.asked;
+  const mine = ++jobPages.asked;
+  // "next" pages from the rows on screen: not while they are being replaced.
+  document.getElementById("jobs-next").disabled = true;
   const state = document.getElementById("jobs-state").value;
   const after = jobPages.pages[jobPages.pages.length - 1];
   const limit = Number(document.getElementById("jobs-limit").value);
@@ -121,7 +123,7 @@ async function refreshJobs() {
   if (state) query.set("state", state);
   if (after) query.set("after", after);
   const jobs = await json(`/api/campaigns/${campaignId}/jobs?${query}`);
-  if (asked !== jobPages.asked) return;
+  if (mine !== jobPages.asked) return;
   jobPages.rows = jobs;
   rows(document.querySelector("#job-rows tbody"), jobs, (j) => [
     j.p0, j.v0, j.N, j.seed, j.state, text(j.t_run), j.extends ? j.extends.slice(0, 10) : "", j.attempts,
@@ -237,10 +239,12 @@ function summary(points, fits, mct, flags) {
   if (!counts.size) element.textContent = "No flags.";
 }
 
-let version = 0;
+// Each refresh of the tables, and each drawing of the figures, counts:
+// only the latest writes to the page (a p0 change redraws the figures, not
+// the tables).
+const asked = { tables: 0, figures: 0 };
 async function refreshAnalysis() {
-  version += 1;
-  const mine = version;
+  const mine = ++asked.tables;
   const [points, lengths, fits, mct, flags] = await Promise.all([
     json(`/api/campaigns/${campaignId}/statepoints`),
     json(`/api/campaigns/${campaignId}/lengths`),
@@ -249,7 +253,7 @@ async function refreshAnalysis() {
     json(`/api/campaigns/${campaignId}/flags`),
   ]);
   // A later refresh started meanwhile: its tables are the newer ones.
-  if (mine !== version) return;
+  if (mine !== asked.tables) return;
   const of = (table, match) => flags.filter((f) => f.table === table && match(f));
   rows(document.querySelector("#statepoints tbody"), points, (s) => [
     s.p0, s.v0, s.N, s.seeds_failed ? `${s.seeds} (+${s.seeds_failed} failed)` : s.seeds,
@@ -290,7 +294,7 @@ async function refreshAnalysis() {
   }
   summary(points, fits, mct, flags);
   p0Choice(points);
-  await drawFigures(mine);
+  await drawFigures(++asked.figures);
 }
 
 // With several p0, the figures can show one p0 at a time.
@@ -323,16 +327,18 @@ async function drawFigures(mine) {
   for (const figure of document.querySelectorAll("figure.plot")) {
     const only = p0 && !("acrossP0" in figure.dataset) ? `?p0=${p0}` : "";
     const response = await fetch(`/campaigns/${campaignId}/plots/${figure.dataset.name}.svg${only}`, { cache: "no-store" });
-    if (mine !== version) return;
     if (!response.ok) {
       // Say why rather than leave another choice's figure in place.
       const why = await response.json().then((b) => b.error, () => `${response.status}`);
+      if (mine !== asked.figures) return;
       figure.querySelector(".svg").innerHTML = "";
       figure.classList.add("empty");
       noteOf(figure).textContent = `${figure.dataset.name}: not drawn (${why})`;
       continue;
     }
-    figure.querySelector(".svg").innerHTML = await response.text();
+    const svg = await response.text();
+    if (mine !== asked.figures) return;
+    figure.querySelector(".svg").innerHTML = svg;
     // A figure without data is one line saying what it lacks, after the
     // drawn ones, instead of an empty frame.
     const missing = figure.querySelector("svg text.missing");
@@ -392,12 +398,13 @@ if (page === "index") {
     campaign: progress,
   });
   zoomable();
-  document.getElementById("p0-view").addEventListener("change", () => { version += 1; drawFigures(version).catch(console.error); });
+  document.getElementById("p0-view").addEventListener("change", () => drawFigures(++asked.figures).catch(console.error));
   for (const id of ["jobs-state", "jobs-limit"]) {
     document.getElementById(id).addEventListener("change", () => { jobPages.pages = [null]; refreshJobs().catch(console.error); });
   }
   document.getElementById("jobs-first").addEventListener("click", () => { jobPages.pages = [null]; refreshJobs().catch(console.error); });
-  document.getElementById("jobs-next").addEventListener("click", () => {
+  document.getElementById("jobs-next").addEventListener("click", (event) => {
+    event.target.disabled = true;
     const last = jobPages.rows[jobPages.rows.length - 1];
     if (last) jobPages.pages.push(last.hash);
     refreshJobs().catch(console.error);
