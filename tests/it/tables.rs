@@ -297,11 +297,16 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
     assert_eq!(status, 201, "{body}");
     let id = body["id"].as_i64().unwrap();
     server.wait_done(id, Duration::from_secs(60));
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
     let table = |route: &str| loop {
         let (status, v) = server.get(&format!("/api/campaigns/{id}/{route}"));
         if status == 200 && (route != "statepoints" || v.as_array().unwrap().len() == 2) {
             return v;
         }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "{route}: {status} {v}"
+        );
         std::thread::sleep(Duration::from_millis(100));
     };
     let points = table("statepoints");

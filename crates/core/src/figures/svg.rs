@@ -573,7 +573,10 @@ impl Plot {
             }
             svg.push_str("</text>");
         }
-        // Data.
+        // Data, and a legend entry per series (below the plot: in columns
+        // of equal width).
+        let columns = self.legend_columns(f);
+        let column = (width - f.left) / columns as f64;
         for (k, s) in self.series.iter().enumerate() {
             let colour = COLOURS[k % COLOURS.len()];
             let mapped: Vec<(f64, f64, Option<f64>, f64)> = s
@@ -617,8 +620,6 @@ impl Plot {
             let (lx, ly) = if f.legend_right {
                 (width - f.right + 12.0, f.top + 8.0 + ROW * k as f64)
             } else {
-                let columns = self.legend_columns(f);
-                let column = (width - f.left) / columns as f64;
                 (
                     f.left - 22.0 + column * (k % columns) as f64,
                     plot_height + 8.0 + ROW * (k / columns) as f64,

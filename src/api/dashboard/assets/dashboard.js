@@ -192,15 +192,15 @@ function summary(points, fits, mct, flags) {
   }
   const cell = (p0, quantity, source, field) => {
     const f = fits.find((x) => x.p0 === p0 && x.quantity === quantity && x.source === source);
-    const td = document.createElement("span");
+    const span = document.createElement("span");
     if (!f) return "";
-    td.dataset.p0 = p0;
-    td.dataset.quantity = quantity;
-    td.dataset.source = source;
-    td.dataset.field = field;
-    td.textContent = field === "vc" ? withError(f.vc, f.vc_err) : withError(f.exponent, f.exponent_err);
-    if (f.exponent === null && field !== "vc") td.title = f.note || "";
-    return td;
+    span.dataset.p0 = p0;
+    span.dataset.quantity = quantity;
+    span.dataset.source = source;
+    span.dataset.field = field;
+    span.textContent = field === "vc" ? withError(f.vc, f.vc_err) : withError(f.exponent, f.exponent_err);
+    if (f.exponent === null && field !== "vc") span.title = f.note || "";
+    return span;
   };
   rows(document.querySelector("#summary-fits tbody"), sources, ({ p0, source }) => {
     const plateau = source === "collapse plateau";
