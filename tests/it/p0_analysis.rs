@@ -291,6 +291,7 @@ fn one_seed(lags: Vec<f64>, relaxation: f64, t_run: Option<f64>) -> StatePointDa
             sums,
             shape_index: None,
             structure: None,
+            rescued_steps: 0,
         }],
     }
 }

@@ -229,6 +229,12 @@ pub const MAX_V0: f64 = 1.5;
 /// [`MAX_V0`]: no crush at 0.1, 2 of 12 runs at 0.15).
 pub const MAX_TEMPERATURE: f64 = 0.1;
 
+/// Most substeps a step is split into (2, 4, ... up to this) when its move
+/// would crush a cell. A collapse that 64 substeps cannot avoid is the
+/// dynamics' own (a cell shrinking to a point, which needs a T2 this model
+/// does not have), not the explicit step's.
+pub const MAX_SUBSTEPS: u32 = 64;
+
 /// Most threads one trajectory may use.
 pub const MAX_THREADS: usize = 64;
 
@@ -250,27 +256,101 @@ pub struct Simulation {
     pub t1_count: u64,
     /// Largest relative error of the area sum seen at the checks.
     pub area_sum_rel_error_max: f64,
+    /// Steps whose move crushed a cell and were taken again in substeps.
+    pub rescued_steps: u64,
+    /// The most substeps one of them needed.
+    pub substeps_max: u32,
     scratch: StepScratch,
 }
 
-/// `r <- r + dt F (+ kick)`, wrapped: the Euler step, and Heun's predictor.
+/// `r <- r + dt F (+ kick)`, wrapped, from `from` into `to`: the Euler
+/// step, and Heun's predictor. The positions the move started from stay in
+/// `from`, so that a move that crushed a cell can be taken again.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn euler_move<const THERMAL: bool>(
     team: Team<'_>,
-    positions: &mut [Vec2],
+    from: &[Vec2],
+    to: &mut [Vec2],
     forces: &[Vec2],
     kicks: &[Vec2],
     dt: f64,
     torus: &Torus,
 ) {
-    team.for_chunks(positions, |start, chunk| {
+    team.for_chunks(to, |start, chunk| {
         for (k, p) in chunk.iter_mut().enumerate() {
             let v = start + k;
-            let f = forces[v];
-            let mut q = [p[0] + dt * f[0], p[1] + dt * f[1]];
+            let (r, f) = (from[v], forces[v]);
+            let mut q = [r[0] + dt * f[0], r[1] + dt * f[1]];
             if THERMAL {
                 q[0] += kicks[v][0];
                 q[1] += kicks[v][1];
+            }
+            *p = torus.wrap_point(q);
+        }
+    });
+}
+
+/// The active force `(v0/3) sum n` of each vertex's three cells added to
+/// `forces`.
+#[inline(always)]
+fn add_active(
+    team: Team<'_>,
+    forces: &mut [Vec2],
+    vertex_cells: &[[u32; 3]],
+    polarity: &[Vec2],
+    active_scale: f64,
+) {
+    team.for_chunks(forces, |start, chunk| {
+        for (f, cells) in chunk.iter_mut().zip(&vertex_cells[start..]) {
+            let [n0, n1, n2] = cells.map(|c| polarity[c as usize]);
+            f[0] += active_scale * (n0[0] + n1[0] + n2[0]);
+            f[1] += active_scale * (n0[1] + n1[1] + n2[1]);
+        }
+    });
+}
+
+/// What Heun's corrector reads: the step's start, its first-stage drift
+/// (elastic + active at the start), the elastic forces at the predicted
+/// positions, and the frozen polarities.
+struct HeunStage<'a> {
+    start: &'a [Vec2],
+    drift: &'a [Vec2],
+    forces: &'a [Vec2],
+    kicks: &'a [Vec2],
+    vertex_cells: &'a [[u32; 3]],
+    polarity: &'a [Vec2],
+}
+
+/// Heun's corrector into `positions`: `r + dt (F(r) + F(r~))/2 + dt
+/// f_active + kick`. With `drift = F(r) + f_active` that is
+/// `r + dt ((drift + F(r~))/2 + f_active/2)`.
+#[inline(always)]
+fn heun_correct<const PROP: bool, const THERMAL: bool>(
+    team: Team<'_>,
+    positions: &mut [Vec2],
+    stage: &HeunStage<'_>,
+    active_scale: f64,
+    dt: f64,
+    torus: &Torus,
+) {
+    team.for_chunks(positions, |first, chunk| {
+        for (k, p) in chunk.iter_mut().enumerate() {
+            let v = first + k;
+            let r = stage.start[v];
+            let d = stage.drift[v];
+            let f = stage.forces[v];
+            let mut vx = 0.5 * (d[0] + f[0]);
+            let mut vy = 0.5 * (d[1] + f[1]);
+            if PROP {
+                let [n0, n1, n2] = stage.vertex_cells[v].map(|c| stage.polarity[c as usize]);
+                vx += 0.5 * active_scale * (n0[0] + n1[0] + n2[0]);
+                vy += 0.5 * active_scale * (n0[1] + n1[1] + n2[1]);
+            }
+            let mut q = [r[0] + dt * vx, r[1] + dt * vy];
+            if THERMAL {
+                q[0] += stage.kicks[v][0];
+                q[1] += stage.kicks[v][1];
             }
             *p = torus.wrap_point(q);
         }
@@ -301,16 +381,39 @@ impl StepScratch {
             team,
         )
     }
+
+    /// The elastic forces of `mesh` with the short edges of the T1 rule,
+    /// as a step's first pass finds them, and the cells' shapes if asked.
+    fn forces_and_short_edges(
+        &mut self,
+        mesh: &Mesh,
+        dynamics: &Dynamics,
+        team: Team<'_>,
+        with_shapes: bool,
+    ) -> Result<(), SimError> {
+        self.forces.resize(mesh.vertex_count(), [0.0; 2]);
+        elastic_forces_finding_short_edges(
+            mesh,
+            &dynamics.elasticity,
+            &self.target_perimeter,
+            &mut self.forces,
+            &mut self.kernel,
+            team,
+            dynamics.t1.threshold,
+            self.t1.short_edges(),
+            with_shapes.then_some(&mut self.shapes),
+        )
+    }
 }
 
-/// Rotates each polarity by its angle in `angles` (exact for additive
-/// noise). `libm`'s `sincos` (pure Rust: the same bits on every machine)
+/// Rotates each polarity of `from` by its angle in `angles` into `to`
+/// (exact for additive noise). `libm`'s `sincos` (pure Rust: the same bits on every machine)
 /// is a short polynomial itself for these small angles; a Taylor series in
 /// its place measured no faster, the Gaussian draw being most of the cost.
-fn rotate_all(polarity: &mut [Vec2], angles: &[f64]) {
-    for (n, &a) in polarity.iter_mut().zip(angles) {
+fn rotate_all(from: &[Vec2], to: &mut [Vec2], angles: &[f64]) {
+    for ((n, &a), out) in from.iter().zip(angles).zip(to) {
         let (sin, cos) = libm::sincos(a);
-        *n = [cos * n[0] - sin * n[1], sin * n[0] + cos * n[1]];
+        *out = [cos * n[0] - sin * n[1], sin * n[0] + cos * n[1]];
     }
 }
 
@@ -329,11 +432,18 @@ fn random_polarities(n_cells: usize, noise: &mut RandomStream) -> Vec<Vec2> {
 struct StepScratch {
     target_perimeter: Vec<f64>,
     forces: Vec<Vec2>,
-    /// Heun: the positions at the start of the step and the first-stage drift.
-    start: Vec<Vec2>,
+    /// The positions at the start of the last move (the mesh's own are
+    /// written from them): Heun's `r`, and what a move that crushed a cell
+    /// is taken again from.
+    before: Vec<Vec2>,
+    /// The polarities at the start of the last step, frozen over its move.
+    polarity_before: Vec<Vec2>,
+    /// Heun: the first-stage drift.
     drift: Vec<Vec2>,
-    /// Thermal displacements of this step (Heun uses them in both stages).
+    /// Thermal displacements of this step (Heun uses them in both stages),
+    /// and of the step before it.
     kicks: Vec<Vec2>,
+    kicks_before: Vec<Vec2>,
     /// The polarities' rotation angles of this step.
     turns: Vec<f64>,
     kernel: ForceScratch,
@@ -388,6 +498,11 @@ pub struct SimState {
     pub steps: u64,
     pub t1_count: u64,
     pub area_sum_rel_error_max: f64,
+    /// Absent from the checkpoints of releases without substeps: none.
+    #[serde(default)]
+    pub rescued_steps: u64,
+    #[serde(default)]
+    pub substeps_max: u32,
 }
 
 impl Simulation {
@@ -401,6 +516,8 @@ impl Simulation {
             steps: self.steps,
             t1_count: self.t1_count,
             area_sum_rel_error_max: self.area_sum_rel_error_max,
+            rescued_steps: self.rescued_steps,
+            substeps_max: self.substeps_max,
         }
     }
 
@@ -458,6 +575,8 @@ impl Simulation {
             steps: state.steps,
             t1_count: state.t1_count,
             area_sum_rel_error_max: state.area_sum_rel_error_max,
+            rescued_steps: state.rescued_steps,
+            substeps_max: state.substeps_max,
             scratch,
         })
     }
@@ -481,6 +600,8 @@ impl Simulation {
             steps: 0,
             t1_count: 0,
             area_sum_rel_error_max: 0.0,
+            rescued_steps: 0,
+            substeps_max: 0,
             scratch,
         })
     }
@@ -540,21 +661,9 @@ impl Simulation {
         {
             return Ok((&self.mesh, &self.scratch.shapes));
         }
-        let s = &mut self.scratch;
-        s.forces.resize(self.mesh.vertex_count(), [0.0; 2]);
-        let (mesh, dynamics) = (&self.mesh, &self.dynamics);
+        let (mesh, dynamics, s) = (&self.mesh, &self.dynamics, &mut self.scratch);
         Team::with(dynamics.threads, |team| {
-            elastic_forces_finding_short_edges(
-                mesh,
-                &dynamics.elasticity,
-                &s.target_perimeter,
-                &mut s.forces,
-                &mut s.kernel,
-                team,
-                dynamics.t1.threshold,
-                s.t1.short_edges(),
-                Some(&mut s.shapes),
-            )
+            s.forces_and_short_edges(mesh, dynamics, team, true)
         })
         .map_err(|e| e.at(self.time, self.steps))?;
         // Kept to tell whether the caller changed what the forces depend
@@ -616,31 +725,50 @@ impl Simulation {
         steps: u64,
         team: Team<'_>,
     ) -> Result<(), SimError> {
+        if steps == 0 {
+            return Ok(());
+        }
         // The kernel's output of a sample, if it is of this very state.
         let ready = self.scratch.ready.take();
         let mut ready = ready.is_some_and(|input| input.describes(self));
         let n_vertices = self.mesh.vertex_count();
         let s = &mut self.scratch;
         s.forces.resize(n_vertices, [0.0; 2]);
+        s.before.resize(n_vertices, [0.0; 2]);
         if HEUN {
-            s.start.resize(n_vertices, [0.0; 2]);
             s.drift.resize(n_vertices, [0.0; 2]);
         }
         if THERMAL {
             s.kicks.resize(n_vertices, [0.0; 2]);
+            s.kicks_before.resize(n_vertices, [0.0; 2]);
+        }
+        if ROT {
+            s.polarity_before.resize(self.polarity.len(), [0.0; 2]);
         }
         let dt = self.dynamics.dt;
         let active_scale = self.dynamics.v0 / 3.0;
         let kick_scale = (2.0 * self.dynamics.temperature * dt).sqrt();
         let turn_scale = (2.0 * self.dynamics.rotational_diffusion * dt).sqrt();
         let t1_threshold = self.dynamics.t1.threshold;
-        for _ in 0..steps {
+        // The stream before this step's draws: a step whose kernel finds
+        // the last move crushed a cell draws again after that move is
+        // taken in substeps, and so draws the same numbers.
+        let mut noise_before = self.noise.clone();
+        // Whether the last move of this loop is yet to be checked by a
+        // kernel (which checks every cell's area).
+        let mut unchecked_move = false;
+        let mut done = 0;
+        while done < steps {
             // The kernel also finds the short edges; in the rare step that
             // has a T1, the forces are computed again on the new topology.
             // The result is as if T1s were applied first, then forces taken.
             // The step's noise (kicks, then turns: the stream's order) is
             // drawn beside the kernel's first pass, on another thread if
             // the team has one; nothing before its use reads it.
+            if THERMAL {
+                std::mem::swap(&mut s.kicks, &mut s.kicks_before);
+            }
+            noise_before.clone_from(&self.noise);
             let (noise, kicks, turns) = (&mut self.noise, &mut s.kicks, &mut s.turns);
             let n_cells = self.polarity.len();
             let mut draw = move || {
@@ -655,11 +783,12 @@ impl Simulation {
                 }
             };
             if ready {
-                // The kernel ran at these very positions for a sample.
+                // The kernel ran at these very positions for a sample, at
+                // the end of the last call, or after substeps.
                 ready = false;
                 draw();
             } else {
-                team.beside(draw, || {
+                let found = team.beside(draw, || {
                     elastic_forces_finding_short_edges(
                         &self.mesh,
                         &self.dynamics.elasticity,
@@ -671,8 +800,37 @@ impl Simulation {
                         s.t1.short_edges(),
                         None,
                     )
-                })
-                .map_err(|e| e.at(self.time, self.steps))?;
+                });
+                match found {
+                    Err(e) if unchecked_move && e.is_crushed() => {
+                        // The last step's move crushed a cell: its draws
+                        // are put back, it is taken again in substeps from
+                        // its start, and this step begins anew.
+                        self.noise.clone_from(&noise_before);
+                        if THERMAL {
+                            std::mem::swap(&mut s.kicks, &mut s.kicks_before);
+                        }
+                        let last = self.steps - 1;
+                        let k = rescue_last::<PROP, ROT, THERMAL, HEUN>(
+                            Rescued {
+                                mesh: &mut self.mesh,
+                                dynamics: &self.dynamics,
+                                t1_count: &mut self.t1_count,
+                                time: last as f64 * dt,
+                                step: last,
+                            },
+                            s,
+                            &self.polarity,
+                            team,
+                        )
+                        .map_err(|e| e.at(last as f64 * dt, last))?;
+                        self.rescued_steps += 1;
+                        self.substeps_max = self.substeps_max.max(k);
+                        (unchecked_move, ready) = (false, true);
+                        continue;
+                    }
+                    other => other.map_err(|e| e.at(self.time, self.steps))?,
+                }
             }
             if s.t1.found_any() {
                 let outcome = apply_t1s_to_found(
@@ -699,70 +857,252 @@ impl Simulation {
             if PROP {
                 // The active force enters both Heun stages alike (polarities
                 // frozen over the step), so it is added to the first-stage force.
-                let (cells, polarity) = (&self.mesh.vertex_cells, &self.polarity);
-                team.for_chunks(&mut s.forces, |start, chunk| {
-                    for (f, cells) in chunk.iter_mut().zip(&cells[start..]) {
-                        let [n0, n1, n2] = cells.map(|c| polarity[c as usize]);
-                        f[0] += active_scale * (n0[0] + n1[0] + n2[0]);
-                        f[1] += active_scale * (n0[1] + n1[1] + n2[1]);
-                    }
-                });
+                add_active(
+                    team,
+                    &mut s.forces,
+                    &self.mesh.vertex_cells,
+                    &self.polarity,
+                    active_scale,
+                );
             }
             let torus = self.mesh.torus;
             if HEUN {
                 // Predictor: an Euler step; the drift (elastic + active) is kept.
-                s.start.copy_from_slice(&self.mesh.positions);
                 s.drift.copy_from_slice(&s.forces);
             }
+            std::mem::swap(&mut self.mesh.positions, &mut s.before);
             euler_move::<THERMAL>(
                 team,
+                &s.before,
                 &mut self.mesh.positions,
                 &s.forces,
                 &s.kicks,
                 dt,
                 &torus,
             );
+            unchecked_move = true;
             if HEUN {
-                s.elastic(&self.mesh, &self.dynamics.elasticity, team)
-                    .map_err(|e| e.at(self.time, self.steps).in_heun_predictor())?;
-                // Corrector: r + dt (F(r) + F(r~))/2 + dt f_active + kick. With
-                // drift = F(r) + f_active that is r + dt ((drift + F(r~))/2 + f_active/2).
-                let (cells, polarity) = (&self.mesh.vertex_cells, &self.polarity);
-                let (start, drift, forces, kicks) = (&s.start, &s.drift, &s.forces, &s.kicks);
-                team.for_chunks(&mut self.mesh.positions, |first, chunk| {
-                    for (k, p) in chunk.iter_mut().enumerate() {
-                        let v = first + k;
-                        let r = start[v];
-                        let d = drift[v];
-                        let f = forces[v];
-                        let mut vx = 0.5 * (d[0] + f[0]);
-                        let mut vy = 0.5 * (d[1] + f[1]);
-                        if PROP {
-                            let [n0, n1, n2] = cells[v].map(|c| polarity[c as usize]);
-                            vx += 0.5 * active_scale * (n0[0] + n1[0] + n2[0]);
-                            vy += 0.5 * active_scale * (n0[1] + n1[1] + n2[1]);
-                        }
-                        let mut q = [r[0] + dt * vx, r[1] + dt * vy];
-                        if THERMAL {
-                            q[0] += kicks[v][0];
-                            q[1] += kicks[v][1];
-                        }
-                        *p = torus.wrap_point(q);
+                match s.elastic(&self.mesh, &self.dynamics.elasticity, team) {
+                    Err(e) if e.is_crushed() => {
+                        // The predictor crushed a cell: this step is taken
+                        // in substeps.
+                        let k = substeps::<PROP, THERMAL, HEUN>(
+                            Rescued {
+                                mesh: &mut self.mesh,
+                                dynamics: &self.dynamics,
+                                t1_count: &mut self.t1_count,
+                                time: self.time,
+                                step: self.steps,
+                            },
+                            s,
+                            &self.polarity,
+                            team,
+                        )
+                        .map_err(|e| e.at(self.time, self.steps).in_heun_predictor())?;
+                        self.rescued_steps += 1;
+                        self.substeps_max = self.substeps_max.max(k);
+                        (unchecked_move, ready) = (false, true);
                     }
-                });
+                    other => {
+                        other.map_err(|e| e.at(self.time, self.steps).in_heun_predictor())?;
+                        let stage = HeunStage {
+                            start: &s.before,
+                            drift: &s.drift,
+                            forces: &s.forces,
+                            kicks: &s.kicks,
+                            vertex_cells: &self.mesh.vertex_cells,
+                            polarity: &self.polarity,
+                        };
+                        heun_correct::<PROP, THERMAL>(
+                            team,
+                            &mut self.mesh.positions,
+                            &stage,
+                            active_scale,
+                            dt,
+                            &torus,
+                        );
+                    }
+                }
             }
             if ROT {
                 // Exact for additive noise: rotate each polarity by its
                 // angle increment, the angles drawn in one batch above.
-                let turns = &s.turns;
+                std::mem::swap(&mut self.polarity, &mut s.polarity_before);
+                let (from, turns) = (&s.polarity_before, &s.turns);
                 team.for_chunks(&mut self.polarity, |start, chunk| {
-                    rotate_all(chunk, &turns[start..])
+                    rotate_all(&from[start..], chunk, &turns[start..])
                 });
             }
             self.steps += 1;
+            done += 1;
             // Counting steps, not summing dt, keeps the clock free of round-off drift.
             self.time = self.steps as f64 * dt;
         }
+        // The kernel the next step (or a sample) would run, run now: it
+        // checks the last move, and its forces, short edges and shapes
+        // are that step's, so nothing is computed twice.
+        loop {
+            match s.forces_and_short_edges(&self.mesh, &self.dynamics, team, true) {
+                Err(e) if unchecked_move && e.is_crushed() => {
+                    let last = self.steps - 1;
+                    let k = rescue_last::<PROP, ROT, THERMAL, HEUN>(
+                        Rescued {
+                            mesh: &mut self.mesh,
+                            dynamics: &self.dynamics,
+                            t1_count: &mut self.t1_count,
+                            time: last as f64 * dt,
+                            step: last,
+                        },
+                        s,
+                        &self.polarity,
+                        team,
+                    )
+                    .map_err(|e| e.at(last as f64 * dt, last))?;
+                    self.rescued_steps += 1;
+                    self.substeps_max = self.substeps_max.max(k);
+                    unchecked_move = false;
+                }
+                other => {
+                    other.map_err(|e| e.at(self.time, self.steps))?;
+                    break;
+                }
+            }
+        }
+        self.scratch.ready = Some(KernelInput::of(self));
         Ok(())
     }
+}
+
+/// [`substeps`] for the last step taken, whose polarities at its start are
+/// `s.polarity_before` once it has rotated them (`polarity` is the
+/// polarities now).
+fn rescue_last<const PROP: bool, const ROT: bool, const THERMAL: bool, const HEUN: bool>(
+    sim: Rescued<'_>,
+    s: &mut StepScratch,
+    polarity: &[Vec2],
+    team: Team<'_>,
+) -> Result<u32, SimError> {
+    if !ROT {
+        return substeps::<PROP, THERMAL, HEUN>(sim, s, polarity, team);
+    }
+    let frozen = std::mem::take(&mut s.polarity_before);
+    let k = substeps::<PROP, THERMAL, HEUN>(sim, s, &frozen, team);
+    s.polarity_before = frozen;
+    k
+}
+
+/// What a step taken again in substeps changes of its trajectory, and the
+/// step's clock (for its errors).
+struct Rescued<'a> {
+    mesh: &'a mut Mesh,
+    dynamics: &'a Dynamics,
+    t1_count: &'a mut u64,
+    time: f64,
+    step: u64,
+}
+
+/// Takes the move of the step that starts at `s.before` (after its T1s,
+/// with the polarities `polarity` frozen over it and its kicks `s.kicks`)
+/// again as `k = 2, 4, ...` steps of `dt / k`, each with its own T1 search
+/// (an edge that shrinks through zero within the step must flip, not
+/// cross), until none crushes a cell; returns `k`. An attempt that fails
+/// leaves nothing: the mesh and the kernel's topology are put back. The
+/// step's thermal kick is split evenly over its substeps, so the step's
+/// displacement has the distribution it had and no number is drawn: the
+/// stream, and so every later step's noise, stays the one the seed gives.
+/// The last substep's positions are checked by the kernel the next step
+/// runs, whose forces and short edges it leaves in `s`.
+fn substeps<const PROP: bool, const THERMAL: bool, const HEUN: bool>(
+    mut sim: Rescued<'_>,
+    s: &mut StepScratch,
+    polarity: &[Vec2],
+    team: Team<'_>,
+) -> Result<u32, SimError> {
+    sim.mesh.positions.copy_from_slice(&s.before);
+    let (mesh0, kernel0) = (sim.mesh.clone(), s.kernel.clone());
+    let mut k = 2;
+    loop {
+        match substep_attempt::<PROP, THERMAL, HEUN>(&mut sim, s, polarity, team, k) {
+            Ok(t1s) => {
+                *sim.t1_count += t1s;
+                return Ok(k);
+            }
+            Err(e) if e.is_crushed() => {
+                sim.mesh.clone_from(&mesh0);
+                s.kernel.clone_from(&kernel0);
+                if k >= MAX_SUBSTEPS {
+                    return Err(e.not_saved_by_substeps());
+                }
+                k *= 2;
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// One attempt of [`substeps`] with `k` substeps; returns its T1 count.
+fn substep_attempt<const PROP: bool, const THERMAL: bool, const HEUN: bool>(
+    sim: &mut Rescued<'_>,
+    s: &mut StepScratch,
+    polarity: &[Vec2],
+    team: Team<'_>,
+    k: u32,
+) -> Result<u64, SimError> {
+    let (mesh, dynamics) = (&mut *sim.mesh, sim.dynamics);
+    let h = dynamics.dt / k as f64;
+    let active_scale = dynamics.v0 / 3.0;
+    let torus = mesh.torus;
+    let kicks: Vec<Vec2> = if THERMAL {
+        s.kicks
+            .iter()
+            .map(|q| [q[0] / k as f64, q[1] / k as f64])
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let mut start = mesh.positions.clone();
+    let mut t1s = 0;
+    for j in 0..k {
+        // The first substep starts where the step did, after its T1s.
+        if j > 0 {
+            s.forces_and_short_edges(mesh, dynamics, team, false)?;
+            if s.t1.found_any() {
+                let outcome =
+                    apply_t1s_to_found(mesh, &dynamics.t1, &mut s.t1, sim.time, sim.step)?;
+                t1s += outcome.performed;
+                if outcome.performed > 0 {
+                    s.kernel.cells_changed(
+                        mesh,
+                        &dynamics.elasticity,
+                        &s.target_perimeter,
+                        &mut s.forces,
+                        s.t1.changed_cells(),
+                        team,
+                    )?;
+                }
+            }
+        } else {
+            s.elastic(mesh, &dynamics.elasticity, team)?;
+        }
+        if PROP {
+            add_active(team, &mut s.forces, &mesh.vertex_cells, polarity, active_scale);
+        }
+        start.copy_from_slice(&mesh.positions);
+        euler_move::<THERMAL>(team, &start, &mut mesh.positions, &s.forces, &kicks, h, &torus);
+        if HEUN {
+            s.drift.copy_from_slice(&s.forces);
+            s.elastic(mesh, &dynamics.elasticity, team)?;
+            let stage = HeunStage {
+                start: &start,
+                drift: &s.drift,
+                forces: &s.forces,
+                kicks: &kicks,
+                vertex_cells: &mesh.vertex_cells,
+                polarity,
+            };
+            heun_correct::<PROP, THERMAL>(team, &mut mesh.positions, &stage, active_scale, h, &torus);
+        }
+    }
+    s.forces_and_short_edges(mesh, dynamics, team, true)?;
+    Ok(t1s)
 }

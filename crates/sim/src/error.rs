@@ -79,6 +79,29 @@ impl SimError {
         self
     }
 
+    /// True for a cell found with no positive area: a move crushed it.
+    pub fn is_crushed(&self) -> bool {
+        matches!(
+            self,
+            SimError::Invariant {
+                invariant: Invariant::PositiveArea,
+                ..
+            }
+        )
+    }
+
+    /// The error of a step whose move crushes a cell even in the most
+    /// substeps.
+    pub fn not_saved_by_substeps(mut self) -> Self {
+        if let SimError::Invariant { detail, .. } = &mut self {
+            detail.push_str(&format!(
+                " even in {} substeps: the cell collapses in the dynamics itself, not by the explicit step (a T2, which this model does not have, would remove it)",
+                crate::dynamics::MAX_SUBSTEPS
+            ));
+        }
+        self
+    }
+
     /// The error with the time and step of the run it happened in.
     pub fn at(mut self, t: f64, n: u64) -> Self {
         if let SimError::Invariant { time, step, .. } = &mut self {

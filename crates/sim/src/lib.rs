@@ -45,8 +45,9 @@ pub const MAX_CELLS: usize = 1_000_000;
 /// a change to what a trajectory computes must bump it.
 /// (`-2`: the initial cells numbered along a Z-curve; a cell's area
 /// checked at every force evaluation, so a run that inverted a cell between
-/// the invariant checks now fails.)
-pub const SIM_VERSION: &str = concat!("avm-", env!("CARGO_PKG_VERSION"), "-2");
+/// the invariant checks now fails. `-3`: the initial points smoothed by
+/// Lloyd steps; a move that would crush a cell taken again in substeps.)
+pub const SIM_VERSION: &str = concat!("avm-", env!("CARGO_PKG_VERSION"), "-3");
 
 /// The place of point `p` along a Z-curve (Morton order) through the box
 /// of side `side`: the bits of its coordinates on a 2^16 grid, interleaved.
@@ -104,12 +105,24 @@ pub fn validate_shape_index(p0: f64) -> Result<(), SimError> {
 /// Draws of the initial points before a seed is given up on.
 const MAX_MESH_DRAWS: usize = 100;
 
+/// Lloyd steps taken from the random points: each moves every point to the
+/// centroid of its Voronoi cell. The raw tessellation of random points has
+/// a few cells per thousand (at N = 576 and 1024) that collapse within the
+/// first tenth of a time unit at p0 = 4, with or without activity: small
+/// cells far below their target perimeter, whose edges buckle faster than
+/// any explicit step follows, with no T2 to remove them. One step left 2 of
+/// 1000 seeds at N = 1024 so (p0 = 4, v0 = 0.6), three left none at N = 576
+/// or 1024; three is also where the cells' areas stop spreading less.
+pub const LLOYD_STEPS: usize = 3;
+
 /// The initial mesh of a job: the periodic Voronoi tessellation of `n_cells`
-/// random points with the binary mixture, both drawn from `streams.structure`.
-/// A draw whose tessellation breaks an invariant (a few seeds in a thousand
+/// random points, smoothed by [`LLOYD_STEPS`] Lloyd steps, with the binary
+/// mixture; points and types are both drawn from `streams.structure`. A
+/// draw whose tessellation breaks an invariant (a few seeds in a thousand
 /// at N = 16, where one cell's neighbours reach across the whole box) is
-/// redrawn from the same stream, so a seed always gives the same mesh, and
-/// every seed whose first draw was good keeps its mesh.
+/// redrawn from the same stream, so a seed always gives the same mesh.
+/// The Lloyd steps draw nothing: the cell types, and the noise stream, are
+/// those the seed gave before them.
 pub fn initial_mesh(n_cells: usize, p0: f64, streams: &mut JobStreams) -> Result<Mesh, SimError> {
     validate_cell_count(n_cells)?;
     validate_shape_index(p0)?;
@@ -120,11 +133,21 @@ pub fn initial_mesh(n_cells: usize, p0: f64, streams: &mut JobStreams) -> Result
             voronoi::random_points(n_cells, side, voronoi::MIN_SPACING, &mut streams.structure)?;
         // Cells numbered along a Z-curve, and so their vertices (numbered as
         // the cells are walked): neighbours lie near each other in memory,
-        // which makes the step a quarter faster at N = 16384.
+        // which makes the step a quarter faster at N = 16384. The Lloyd
+        // steps move a point by a fraction of a cell and keep its number.
         points.sort_by_cached_key(|p| z_curve(*p, side));
         let mesh = voronoi::periodic_voronoi(&points, side).and_then(|(vertices, cells)| {
             let types = mesh::binary_mixture(n_cells, &mut streams.structure);
-            Mesh::new(side, vertices, cells, types, p0)
+            let mut mesh = Mesh::new(side, vertices, cells, types, p0)?;
+            let mut local = Vec::new();
+            for _ in 0..LLOYD_STEPS {
+                for (c, p) in points.iter_mut().enumerate() {
+                    *p = mesh.cell_geometry(c, &mut local).2;
+                }
+                let (vertices, cells) = voronoi::periodic_voronoi(&points, side)?;
+                mesh = Mesh::new(side, vertices, cells, mesh.cell_type.clone(), p0)?;
+            }
+            Ok(mesh)
         });
         match mesh {
             Err(e @ (SimError::Tessellation(_) | SimError::InvalidMesh(_))) => last = Some(e),

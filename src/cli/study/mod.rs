@@ -25,6 +25,39 @@ pub enum StudyCommand {
     /// plateau: the base campaign and one campaign per changed knob, run on
     /// the local pool (planned first), against each other.
     Sensitivity(SensitivityArgs),
+    /// Where the explicit step holds: over a grid of p0, v0, N, dt and
+    /// integrators, the runs that crush a cell (even in substeps) or need
+    /// substeps, their crush rate per cell-time and their cost.
+    Stability(StabilityArgs),
+}
+
+#[derive(clap::Args)]
+pub struct StabilityArgs {
+    /// Comma-separated shape indices.
+    #[arg(long, default_value = "3.8,3.85,3.9,3.95,4.0")]
+    p0: String,
+    /// Comma-separated activities.
+    #[arg(long, default_value = "0.4,0.5,0.6,0.7,0.8,0.9,1.0")]
+    v0: String,
+    /// Comma-separated cell counts.
+    #[arg(long = "n", default_value = "576,1024")]
+    n: String,
+    /// Comma-separated time steps.
+    #[arg(long, default_value = "0.01")]
+    dts: String,
+    /// Comma-separated integrators (euler, heun).
+    #[arg(long, default_value = "euler")]
+    integrators: String,
+    /// Comma-separated moduli, lambda_a = lambda_p.
+    #[arg(long, default_value = "1")]
+    lambda: String,
+    #[arg(long, default_value_t = 16)]
+    seeds: u64,
+    /// Time each run is taken to, from its initial mesh.
+    #[arg(long, default_value_t = 22.0)]
+    t_run: f64,
+    #[arg(long, default_value = "out/stability")]
+    out: PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -75,6 +108,7 @@ pub fn run(command: StudyCommand) -> Result<()> {
         StudyCommand::Collapse(args) => collapse::run(&args),
         StudyCommand::Accuracy(args) => accuracy(args),
         StudyCommand::Sensitivity(args) => sensitivity(args),
+        StudyCommand::Stability(args) => stability(args),
     }
 }
 
@@ -208,6 +242,104 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
     if failed > 0 {
         bail!("{failed} job(s) failed: their seeds are not in the table");
     }
+    Ok(())
+}
+
+/// A comma-separated list of `flag`'s values.
+fn list<T: std::str::FromStr>(flag: &str, text: &str) -> Result<Vec<T>> {
+    let values: Vec<T> = text
+        .split(',')
+        .map(|d| d.trim().parse::<T>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| anyhow!("--{flag}: a comma-separated list, got `{text}`"))?;
+    ensure!(!values.is_empty(), "--{flag} needs a value");
+    Ok(values)
+}
+
+fn stability(args: StabilityArgs) -> Result<()> {
+    use crate::study::stability::{stability_plot, stability_study, StabilityConfig};
+    let integrators = args
+        .integrators
+        .split(',')
+        .map(|i| match i.trim() {
+            "euler" => Ok(Integrator::Euler),
+            "heun" => Ok(Integrator::Heun),
+            other => Err(anyhow!("--integrators: no integrator `{other}`; choose euler or heun")),
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let config = StabilityConfig {
+        n: list("n", &args.n)?,
+        p0: list("p0", &args.p0)?,
+        v0: list("v0", &args.v0)?,
+        dt: list("dts", &args.dts)?,
+        integrators,
+        lambda: list("lambda", &args.lambda)?,
+        seeds: args.seeds,
+        t_run: args.t_run,
+    };
+    ensure!(
+        config.seeds >= 1 && args.t_run.is_finite() && args.t_run > 0.0,
+        "--seeds needs at least 1 and --t-run a time > 0"
+    );
+    // The grid is checked as jobs would be, except for the activity bound
+    // this study is there to measure.
+    for &n in &config.n {
+        crate::sim::validate_cell_count(n).map_err(|e| anyhow!("--n: {e}"))?;
+    }
+    for &dt in &config.dt {
+        for &lambda in &config.lambda {
+            let mut spec = crate::job::JobSpec::new(config.n[0], 0.0, config.p0[0], 0);
+            spec.run.dt = dt;
+            (spec.model.lambda_a, spec.model.lambda_p) = (lambda, lambda);
+            spec.validate()
+                .map_err(|e| anyhow!("dt = {dt}, lambda = {lambda}: {e}"))?;
+        }
+    }
+    let runs = config.p0.len()
+        * config.v0.len()
+        * config.n.len()
+        * config.dt.len()
+        * config.integrators.len()
+        * config.lambda.len()
+        * config.seeds as usize;
+    println!("{runs} runs of t = {} from their initial meshes", args.t_run);
+    let rows = stability_study(&config);
+    std::fs::create_dir_all(&args.out)?;
+    std::fs::write(args.out.join("stability.csv"), to_csv(&rows)?)?;
+    std::fs::write(
+        args.out.join("stability.json"),
+        serde_json::to_string_pretty(&rows)?,
+    )?;
+    std::fs::write(args.out.join("stability.svg"), stability_plot(&rows).render())?;
+    println!(
+        "{:>5} {:>5} {:>6} {:>6} {:>7} {:>6} {:>7} {:>8} {:>8} {:>22} {:>8}",
+        "p0", "v0", "N", "lambda", "dt", "int", "failed", "rescued", "first", "crushes/1e6 cell-t", "s/run"
+    );
+    for r in &rows {
+        let rate = if r.failed == 0 {
+            format!("< {:.2}", r.crush_rate_upper)
+        } else {
+            format!("{:.2} (< {:.2})", r.crush_rate, r.crush_rate_upper)
+        };
+        println!(
+            "{:>5} {:>5} {:>6} {:>6} {:>7} {:>6} {:>7} {:>8} {:>8} {:>22} {:>8.3}",
+            r.p0,
+            r.v0,
+            r.n,
+            r.lambda,
+            r.dt,
+            r.integrator,
+            format!("{}/{}", r.failed, r.runs),
+            r.rescued_runs,
+            r.first_failure.map_or("–".into(), |t| format!("{t:.2}")),
+            rate,
+            r.seconds_per_run
+        );
+    }
+    println!(
+        "wrote stability.csv, stability.json, stability.svg to {}",
+        args.out.display()
+    );
     Ok(())
 }
 

@@ -106,6 +106,7 @@ impl From<&JobResult> for JobSample {
                 },
                 shape_index: r.mean_shape_index,
                 structure: r.structure.clone(),
+                rescued_steps: r.rescued_steps,
             },
             snapshot: r.snapshot.clone().map(Arc::new),
         }
@@ -291,6 +292,18 @@ impl CampaignAnalysis {
         if let Some((data, left_out)) = self.data.get(key).and_then(Runs::current) {
             if data.seeds.iter().all(|s| s.sums.n.len() == data.lags.len()) {
                 let (mut summary, curves, replicas) = data.analyse();
+                let rescued: Vec<&SeedSample> =
+                    data.seeds.iter().filter(|s| s.rescued_steps > 0).collect();
+                if !rescued.is_empty() {
+                    let steps: u64 = rescued.iter().map(|s| s.rescued_steps).sum();
+                    let seeds: Vec<String> = rescued.iter().map(|s| s.seed.to_string()).collect();
+                    summary.flags.push(FlagKind::Substeps, format!(
+                        "{} of {} seeds took {steps} steps in substeps (seed {}): their moves would have crushed a cell, so this state point is near where the model without T2s breaks down",
+                        rescued.len(),
+                        data.seeds.len(),
+                        seeds.join(", ")
+                    ));
+                }
                 if left_out > 0 {
                     summary.flags.push(FlagKind::MixedRuns, format!(
                         "{left_out} seeds of another run length left out (a run being extended); the row is of t_run = {}",

@@ -31,10 +31,11 @@ pub enum FlagKind {
     SparseSizes,
     AllFailed,
     NoRatio,
+    Substeps,
 }
 
 impl FlagKind {
-    pub const ALL: [FlagKind; 21] = [
+    pub const ALL: [FlagKind; 22] = [
         FlagKind::LowerBound,
         FlagKind::ShortRun,
         FlagKind::ShortLags,
@@ -56,6 +57,7 @@ impl FlagKind {
         FlagKind::SparseSizes,
         FlagKind::AllFailed,
         FlagKind::NoRatio,
+        FlagKind::Substeps,
     ];
 
     /// The code in `flag_codes` and on a badge: lower case, no spaces.
@@ -82,6 +84,7 @@ impl FlagKind {
             FlagKind::SparseSizes => "sparse-sizes",
             FlagKind::AllFailed => "all-failed",
             FlagKind::NoRatio => "no-ratio",
+            FlagKind::Substeps => "substeps",
         }
     }
 
@@ -109,6 +112,7 @@ impl FlagKind {
             FlagKind::SparseSizes => "too little overlap to compare",
             FlagKind::AllFailed => "every seed failed",
             FlagKind::NoRatio => "no xi_s / xi_d",
+            FlagKind::Substeps => "steps taken in substeps",
         }
     }
 

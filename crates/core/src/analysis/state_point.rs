@@ -27,6 +27,8 @@ pub struct SeedSample {
     pub shape_index: Option<f64>,
     /// The seed's summed S(k), when its job measured it.
     pub structure: Option<StructureSums>,
+    /// Steps of its run taken in substeps (a move would have crushed a cell).
+    pub rescued_steps: u64,
 }
 
 /// Everything measured at one state point, from all its seeds so far.

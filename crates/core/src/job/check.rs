@@ -78,6 +78,18 @@ impl JobResult {
         }
         finite_non_negative("wall_seconds", self.wall_seconds)?;
         finite_non_negative("area_sum_rel_error_max", self.area_sum_rel_error_max)?;
+        if self.rescued_steps > self.steps
+            || (self.rescued_steps > 0) != (self.substeps_max > 0)
+            || self.substeps_max > crate::sim::dynamics::MAX_SUBSTEPS
+        {
+            return Err(bad(
+                "rescued_steps",
+                format!(
+                    "{} steps in substeps (at most {} each) do not fit a run of {steps} steps",
+                    self.rescued_steps, self.substeps_max
+                ),
+            ));
+        }
         let wants = |o: Observable| spec.observables.contains(&o);
         match (wants(Observable::ShapeIndex), self.mean_shape_index) {
             (true, Some(p)) if p.is_finite() && p >= MIN_SHAPE_INDEX * (1.0 - SLACK) => {}

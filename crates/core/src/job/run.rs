@@ -406,6 +406,8 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         wall_seconds: spent + started.elapsed().as_secs_f64(),
         mean_shape_index: plan.shape.then_some(observations.mean_shape_index),
         area_sum_rel_error_max: sim.area_sum_rel_error_max,
+        rescued_steps: sim.rescued_steps,
+        substeps_max: sim.substeps_max,
         snapshot,
         structure: observations.structure,
     };

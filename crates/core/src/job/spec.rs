@@ -485,6 +485,13 @@ pub struct JobResult {
     pub mean_shape_index: Option<f64>,
     /// Largest relative error of the area sum seen at the invariant checks.
     pub area_sum_rel_error_max: f64,
+    /// Steps whose move would have crushed a cell, taken again in substeps
+    /// (absent from results of releases without substeps: none).
+    #[serde(default)]
+    pub rescued_steps: u64,
+    /// The most substeps one of them needed.
+    #[serde(default)]
+    pub substeps_max: u32,
     /// The monolayer at the end, when the spec asks for it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub snapshot: Option<Snapshot>,
