@@ -6,7 +6,7 @@ use std::time::Duration;
 use anyhow::{ensure, Result};
 
 use super::{cores, init_logging};
-use crate::pilot::run::{default_name, run_pilot, PilotConfig};
+use crate::pilot::run::{default_name, default_spool, run_pilot, PilotConfig};
 
 #[derive(clap::Args)]
 pub struct PilotArgs {
@@ -29,9 +29,10 @@ pub struct PilotArgs {
     /// pilot killed mid-job loses only the time since (0: never).
     #[arg(long, default_value_t = 600.0)]
     checkpoint_every: f64,
-    /// Where undeliverable results wait to be sent again.
-    #[arg(long, default_value = "avmfss-spool")]
-    spool: PathBuf,
+    /// Where undeliverable results wait to be sent again [default:
+    /// `$XDG_STATE_HOME/avmfss/spool`, else `~/.local/state/avmfss/spool`].
+    #[arg(long)]
+    spool: Option<PathBuf>,
     /// A unique name [default: host, process id and Slurm job].
     #[arg(long)]
     name: Option<String>,
@@ -67,7 +68,7 @@ pub fn run(args: PilotArgs) -> Result<()> {
         checkpoint_every: (args.checkpoint_every > 0.0)
             .then(|| Duration::from_secs_f64(args.checkpoint_every)),
         name: args.name.unwrap_or_else(default_name),
-        spool: args.spool,
+        spool: args.spool.unwrap_or_else(default_spool),
         retry_for: Duration::from_secs_f64(args.retry_for.max(0.0)),
         max_leases: args.max_leases,
     };

@@ -566,6 +566,25 @@ fn final_refusal(status: u16, text: &str) -> bool {
     status == 409 || (status == 422 && refused_field(text).starts_with("result"))
 }
 
+/// The spool of pilots not told one: `$XDG_STATE_HOME/avmfss/spool`, else
+/// `~/.local/state/avmfss/spool`, else under the temporary folder. One
+/// folder for every pilot of a user, so that the next pilot on any node
+/// sharing the home sends what an earlier one could not: the files are
+/// named by job and a result the server already has is refused and dropped.
+pub fn default_spool() -> PathBuf {
+    std::env::var_os("XDG_STATE_HOME")
+        .filter(|s| !s.is_empty())
+        .map(PathBuf::from)
+        .or_else(|| {
+            std::env::var_os("HOME")
+                .filter(|s| !s.is_empty())
+                .map(|h| PathBuf::from(h).join(".local").join("state"))
+        })
+        .unwrap_or_else(std::env::temp_dir)
+        .join("avmfss")
+        .join("spool")
+}
+
 /// Keeps a result to send again before the next lease, at the end, or at
 /// the next start.
 fn spool(shared: &Shared, hash: &str, body: &serde_json::Value) {

@@ -14,7 +14,7 @@ use crate::support::{scratch_dir, strip_wall};
 /// Every effect on: propulsion with rotational diffusion, thermal noise,
 /// line tension, T1s; every observable and a snapshot.
 fn spec(integrator: Integrator, t_run: f64) -> JobSpec {
-    let mut s = JobSpec::new(36, 0.8, 3.85, 11);
+    let mut s = JobSpec::new(36, 0.7, 3.85, 11);
     s.model.temperature = 0.01;
     s.model.line_tension = 0.05;
     s.run.integrator = integrator;

@@ -158,7 +158,7 @@ fn t_peak_is_proportional_to_tau_with_the_slope_recovered() {
 fn every_figure_draws_with_no_state_point_and_with_one() {
     let empty = CampaignAnalysis::new(AnalysisSettings::default());
     // Fluid enough that Fs falls below 0.3 within the run (tau is measured).
-    let mut spec = avmfss::job::JobSpec::new(16, 1.0, 3.9, 1);
+    let mut spec = avmfss::job::JobSpec::new(16, 0.7, 3.9, 1);
     spec.run.t_equil = 1.0;
     spec.run.t_run = 50.0;
     spec.observe.structure_factor = true;

@@ -26,6 +26,7 @@ mod sim_kernel;
 mod sim_laws;
 mod sim_t1;
 mod snapshot;
+mod stability;
 mod support;
 mod tables;
 mod targets;

@@ -107,7 +107,7 @@ fn j0_estimator_equals_the_average_over_360_directions() {
 #[test]
 fn lag_zero_is_exact_and_activity_relaxes_fs() {
     let spec: JobSpec = serde_json::from_value(serde_json::json!({
-        "N": 64, "v0": 1.0, "p0": 3.9, "seed": 2, "t_equil": 10.0, "t_run": 60.0,
+        "N": 64, "v0": 0.7, "p0": 3.9, "seed": 2, "t_equil": 10.0, "t_run": 60.0,
         "t_lag_max": 30.0, "origin_interval": 5.0
     }))
     .unwrap();

@@ -108,7 +108,7 @@ fn resubmission_dedup_extension_and_cancel() {
     // Extending with a new v0 queues only the new jobs.
     let (status, ext) = server.post(
         &format!("/api/campaigns/{id}/extend"),
-        r#"{"grid": {"v0": [0.9]}}"#,
+        r#"{"grid": {"v0": [0.5]}}"#,
     );
     assert_eq!(status, 200, "{ext}");
     assert_eq!(ext["added"], 3);

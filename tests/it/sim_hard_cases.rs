@@ -22,14 +22,12 @@ fn run_case(n: usize, p0: f64, v0: f64, duration: f64) -> Result<Simulation, Sim
 /// Every case keeps every invariant at every step, except where a cell may
 /// be crushed (the force kernel checks the areas each time it runs), and
 /// the run must then stop with the positive-area invariant, naming the
-/// cell. That is `p0 >= 3.9` (docs/model.md §1: no T2) in two ways:
-/// - activity (`v0 = 1`) crushes a squeezed cell at any time: at N = 2500 a
-///   tenth to a third of the seeds within t = 3;
-/// - a small cell of the random initial tessellation collapses in the first
-///   tenths of a time unit, at any activity and any `dt` (the same cell at
-///   the same time down to `dt = 0.001`): a few seeds in a hundred at
-///   N = 2500. Without activity to squeeze cells later, a crush at
-///   `v0 = 0.02` must come within t = 0.5.
+/// cell. That is `v0 = 1` at `p0 >= 3.9`, beyond the activity bound jobs
+/// keep (`v0 <= 0.7 sqrt(lambda_a)`): activity flattens a cell at any time,
+/// at N = 2500 a tenth to a third of the seeds within t = 3. Slow activity
+/// crushes nothing at any p0: the small cells of a raw random tessellation
+/// that collapsed in the first tenths of a time unit at p0 >= 3.9 are gone
+/// with the Lloyd steps of the initial mesh.
 #[test]
 fn hard_cases_grid_of_shape_activity_and_size() {
     for p0 in [3.5, 3.9, 4.2] {
@@ -51,9 +49,8 @@ fn hard_cases_grid_of_shape_activity_and_size() {
                         step,
                         cell: Some(c),
                         ..
-                    }) if p0 >= 3.9 => {
-                        let latest = if v0 >= 1.0 { steps } else { 50 };
-                        assert!(step <= latest && c < n, "{name}: step {step}, cell {c}");
+                    }) if p0 >= 3.9 && v0 >= 1.0 => {
+                        assert!(step <= steps && c < n, "{name}: step {step}, cell {c}");
                     }
                     Err(e) => panic!("{name}: {e}"),
                 }

@@ -15,7 +15,7 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
     let server = Server::start(&db, &["--workers", "2"]);
     let spec = serde_json::json!({
         "name": "tables",
-        "grid": {"p0": [3.85], "v0": [0.5, 0.8], "N": [16, 36], "seeds": 3},
+        "grid": {"p0": [3.85], "v0": [0.5, 0.7], "N": [16, 36], "seeds": 3},
         "run": {"t_equil": 2, "t_run": 30},
         "observe": {"t_lag_max": 15, "origin_interval": 1}
     });
@@ -289,7 +289,7 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
     let server = Server::start(&dir.join("a.db"), &["--workers", "2"]);
     let spec = serde_json::json!({
         "name": "flags-p0",
-        "grid": {"p0": [3.8, 3.9], "v0": [1.0], "N": [16], "seeds": 2},
+        "grid": {"p0": [3.8, 3.9], "v0": [0.7], "N": [16], "seeds": 2},
         "run": {"t_equil": 1, "t_run": 20},
         "observe": {"t_lag_max": 10, "origin_interval": 1}
     });

@@ -225,6 +225,37 @@ pub const MAX_STABLE_DT: f64 = 0.04;
 /// 12 at v0 = 1.5, T = 0.1; none at v0 = 1, T = 0.1).
 pub const MAX_V0: f64 = 1.5;
 
+/// The activity a job may ask for, per square root of the area modulus:
+/// `v0 <= 0.7 sqrt(lambda_a)`. Beyond it the active push flattens a cell
+/// into a sliver at its target perimeter, where only the area term resists
+/// (a barrier of about `lambda_a A0^2`, crossed at a rate that grows with
+/// `v0^2 / lambda_a`, as an effective temperature would), and crushes it
+/// whatever the step; without T2s the run cannot go on. `avmfss study
+/// stability` (N = 576 and 1024, t = 22, 16 seeds each, D_r = 1) found no
+/// crush at or below it over p0 = 3.6 ... 4.5, lambda = 1/2 and 1, dt = 0.01
+/// and 0.04, Euler and Heun; just above it (v0 = 0.8 at lambda = 1, 0.5 and
+/// 0.6 at lambda = 1/2) 1 to 5 of 16 runs at p0 >= 3.85, and at v0 = 1,
+/// lambda = 1, p0 = 4 seven of 16 at N = 1024.
+pub const MAX_V0_PER_ROOT_LAMBDA: f64 = 0.7;
+
+/// The activity bound a job must keep ([`MAX_V0_PER_ROOT_LAMBDA`]); the
+/// simulator itself runs beyond it, for the studies that map it.
+pub fn validate_activity(dynamics: &Dynamics) -> Result<(), SimError> {
+    let lambda_a = dynamics.elasticity.lambda_a;
+    let bound = MAX_V0_PER_ROOT_LAMBDA * lambda_a.sqrt();
+    if dynamics.v0 <= bound {
+        return Ok(());
+    }
+    Err(SimError::parameter(
+        "v0",
+        format!(
+            "must be at most {MAX_V0_PER_ROOT_LAMBDA} sqrt(lambda_a) = {bound:.3} at lambda_a = {lambda_a}, got {}: stronger activity crushes cells flat, whatever the time step (at v0 = 0.8, lambda_a = 1, 1 in 16 runs of N = 1024 for t = 22 at p0 = 4.2 and 4.5; this model has no T2s to remove them); lower v0, or raise lambda_a to at least {:.3}",
+            dynamics.v0,
+            (dynamics.v0 / MAX_V0_PER_ROOT_LAMBDA).powi(2)
+        ),
+    ))
+}
+
 /// The largest temperature of the translational noise (measured as
 /// [`MAX_V0`]: no crush at 0.1, 2 of 12 runs at 0.15).
 pub const MAX_TEMPERATURE: f64 = 0.1;

@@ -113,7 +113,7 @@ fn post_json(
 fn campaign(seeds: u64) -> serde_json::Value {
     json!({
         "name": "bench-api",
-        "grid": {"p0": [3.8], "v0": [0.3, 0.5, 0.7, 0.9, 1.1], "N": [16, 36], "seeds": seeds},
+        "grid": {"p0": [3.8], "v0": [0.3, 0.4, 0.5, 0.6, 0.7], "N": [16, 36], "seeds": seeds},
         "run": {"t_equil": 1, "t_run": 20},
         "observe": {"t_lag_max": 10, "origin_interval": 1}
     })

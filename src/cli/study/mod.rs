@@ -290,6 +290,8 @@ fn stability(args: StabilityArgs) -> Result<()> {
         for &lambda in &config.lambda {
             let mut spec = crate::job::JobSpec::new(config.n[0], 0.0, config.p0[0], 0);
             spec.run.dt = dt;
+            // These runs sample nothing.
+            spec.observe.dt_sample = dt;
             (spec.model.lambda_a, spec.model.lambda_p) = (lambda, lambda);
             spec.validate()
                 .map_err(|e| anyhow!("dt = {dt}, lambda = {lambda}: {e}"))?;

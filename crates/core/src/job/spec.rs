@@ -8,7 +8,8 @@ use crate::sim::snapshot::Snapshot;
 use crate::sim::structure::{self, StructureSums};
 use crate::sim::t1::DEFAULT_NEW_LENGTH_FACTOR;
 use crate::sim::{
-    validate_cell_count, validate_shape_index, Dynamics, Elasticity, SimError, T1Rule,
+    dynamics::validate_activity, validate_cell_count, validate_shape_index, Dynamics, Elasticity,
+    SimError, T1Rule,
 };
 
 /// The observables a job can ask for.
@@ -300,7 +301,9 @@ impl JobSpec {
                 "has no effect with t1_threshold = 0 (no T1s); leave it out",
             ));
         }
-        self.dynamics().validate()?;
+        let dynamics = self.dynamics();
+        dynamics.validate()?;
+        validate_activity(&dynamics)?;
         let time = |name: &str, x: f64, allow_zero: bool| -> Result<(), FieldError> {
             if x.is_finite() && (x > 0.0 || (allow_zero && x == 0.0)) {
                 Ok(())
