@@ -1,10 +1,14 @@
 //! Jobs that existed before the model's conventions became parameters
 //! (`t1_new_length`, `initial`, `centre`, `drift`, `structure_factor`) keep
-//! their identity and their result: the fixture holds results written by
-//! that build (commit 0e168aa, `avmfss simulate --job`) for a default job,
-//! one that sets every field the build knew (Heun, two threads, thermal
-//! noise, line tension, cage-relative displacements), and one with a
-//! snapshot and a subset of the observables.
+//! their identity and their result: the fixture holds the specs as the
+//! build of commit 0e168aa wrote them (`avmfss simulate --job`) for a
+//! default job, one that sets every field the build knew (Heun, two
+//! threads, thermal noise, line tension, cage-relative displacements), and
+//! one with a snapshot and a subset of the observables. The results were
+//! renewed on purpose at `SIM_VERSION` `-3`, whose Lloyd steps change every
+//! initial mesh; the second and third specs' v0 were lowered then, from 0.5
+//! and 1 to 0.45 and 0.7, to within the activity bound
+//! `v0 <= 0.7 sqrt(lambda_a)`.
 
 use avmfss::job::identity::{canonical_hash, job_hash};
 use avmfss::job::{run_job, JobSpec};

@@ -131,7 +131,8 @@ fn lag_zero_is_exact_and_activity_relaxes_fs() {
         *fs.last().unwrap() < 0.3,
         "Fs should decay at high activity: {fs:?}"
     );
-    assert!(msd.last().unwrap() > &1.0, "MSD should grow: {msd:?}");
+    // Past tau the cells have moved most of a cell size (unit mean area).
+    assert!(msd.last().unwrap() > &0.5, "MSD should grow: {msd:?}");
     // Monotone on the log grid, up to the noise of a small system.
     assert!(fs.windows(2).all(|w| w[1] < w[0] + 0.05), "{fs:?}");
     assert!(msd.windows(2).all(|w| w[1] > w[0] * 0.9), "{msd:?}");

@@ -1116,10 +1116,24 @@ fn substep_attempt<const PROP: bool, const THERMAL: bool, const HEUN: bool>(
             s.elastic(mesh, &dynamics.elasticity, team)?;
         }
         if PROP {
-            add_active(team, &mut s.forces, &mesh.vertex_cells, polarity, active_scale);
+            add_active(
+                team,
+                &mut s.forces,
+                &mesh.vertex_cells,
+                polarity,
+                active_scale,
+            );
         }
         start.copy_from_slice(&mesh.positions);
-        euler_move::<THERMAL>(team, &start, &mut mesh.positions, &s.forces, &kicks, h, &torus);
+        euler_move::<THERMAL>(
+            team,
+            &start,
+            &mut mesh.positions,
+            &s.forces,
+            &kicks,
+            h,
+            &torus,
+        );
         if HEUN {
             s.drift.copy_from_slice(&s.forces);
             s.elastic(mesh, &dynamics.elasticity, team)?;
@@ -1131,7 +1145,14 @@ fn substep_attempt<const PROP: bool, const THERMAL: bool, const HEUN: bool>(
                 vertex_cells: &mesh.vertex_cells,
                 polarity,
             };
-            heun_correct::<PROP, THERMAL>(team, &mut mesh.positions, &stage, active_scale, h, &torus);
+            heun_correct::<PROP, THERMAL>(
+                team,
+                &mut mesh.positions,
+                &stage,
+                active_scale,
+                h,
+                &torus,
+            );
         }
     }
     s.forces_and_short_edges(mesh, dynamics, team, true)?;

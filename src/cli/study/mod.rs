@@ -264,7 +264,9 @@ fn stability(args: StabilityArgs) -> Result<()> {
         .map(|i| match i.trim() {
             "euler" => Ok(Integrator::Euler),
             "heun" => Ok(Integrator::Heun),
-            other => Err(anyhow!("--integrators: no integrator `{other}`; choose euler or heun")),
+            other => Err(anyhow!(
+                "--integrators: no integrator `{other}`; choose euler or heun"
+            )),
         })
         .collect::<Result<Vec<_>>>()?;
     let config = StabilityConfig {
@@ -304,7 +306,10 @@ fn stability(args: StabilityArgs) -> Result<()> {
         * config.integrators.len()
         * config.lambda.len()
         * config.seeds as usize;
-    println!("{runs} runs of t = {} from their initial meshes", args.t_run);
+    println!(
+        "{runs} runs of t = {} from their initial meshes",
+        args.t_run
+    );
     let rows = stability_study(&config);
     std::fs::create_dir_all(&args.out)?;
     std::fs::write(args.out.join("stability.csv"), to_csv(&rows)?)?;
@@ -312,10 +317,23 @@ fn stability(args: StabilityArgs) -> Result<()> {
         args.out.join("stability.json"),
         serde_json::to_string_pretty(&rows)?,
     )?;
-    std::fs::write(args.out.join("stability.svg"), stability_plot(&rows).render())?;
+    std::fs::write(
+        args.out.join("stability.svg"),
+        stability_plot(&rows).render(),
+    )?;
     println!(
         "{:>5} {:>5} {:>6} {:>6} {:>7} {:>6} {:>7} {:>8} {:>8} {:>22} {:>8}",
-        "p0", "v0", "N", "lambda", "dt", "int", "failed", "rescued", "first", "crushes/1e6 cell-t", "s/run"
+        "p0",
+        "v0",
+        "N",
+        "lambda",
+        "dt",
+        "int",
+        "failed",
+        "rescued",
+        "first",
+        "crushes/1e6 cell-t",
+        "s/run"
     );
     for r in &rows {
         let rate = if r.failed == 0 {

@@ -166,8 +166,11 @@ pub fn stability_study(config: &StabilityConfig) -> Vec<StabilityRow> {
         .iter()
         .enumerate()
         .map(|(i, &at)| {
-            let mine: Vec<&RunOutcome> =
-                runs.iter().filter(|(j, _)| *j == i).map(|(_, r)| r).collect();
+            let mine: Vec<&RunOutcome> = runs
+                .iter()
+                .filter(|(j, _)| *j == i)
+                .map(|(_, r)| r)
+                .collect();
             row(at, &mine)
         })
         .collect()
@@ -308,7 +311,10 @@ mod tests {
         // (2), 15.71 (9).
         for (k, exact) in [(0, 2.996), (1, 4.744), (2, 6.296), (9, 15.71)] {
             let b = poisson_upper_95(k);
-            assert!((b - exact).abs() / exact < 0.01, "k = {k}: {b} against {exact}");
+            assert!(
+                (b - exact).abs() / exact < 0.01,
+                "k = {k}: {b} against {exact}"
+            );
         }
     }
 }
