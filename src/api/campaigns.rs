@@ -259,6 +259,7 @@ pub async fn create(
 }
 
 #[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct ListQuery {
     /// Only the campaign of this name (an empty list if there is none).
@@ -512,20 +513,54 @@ impl Extension {
     }
 }
 
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtendQuery {
+    #[serde(default)]
+    dry_run: bool,
+}
+
+/// What an extension answers: the campaign extended, or a dry run's plan.
+#[derive(Serialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum ExtendAnswer {
+    Extended(Extended),
+    Plan(ExtensionPlan),
+}
+
+/// An extension not made: the jobs it would add and their predicted cost.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct ExtensionPlan {
+    pub id: i64,
+    /// The campaign's jobs after the extension.
+    pub job_count: usize,
+    /// The jobs the extension would add.
+    pub added: usize,
+    /// The plan of the added jobs alone.
+    pub plan: Plan,
+}
+
 /// Adds grid values, seeds or run lengths; only the new jobs are queued.
-#[utoipa::path(post, path = "/api/campaigns/{id}/extend", tag = "campaigns", params(("id" = i64, Path, description = "the campaign's id")),
+/// With `dry_run=true`, answers the jobs it would add and their plan, and
+/// stores and queues nothing.
+#[utoipa::path(post, path = "/api/campaigns/{id}/extend", tag = "campaigns",
+    params(("id" = i64, Path, description = "the campaign's id"),
+        ("dry_run" = Option<bool>, Query, description = "true: answer the jobs it would add and their plan, change nothing")),
     request_body = Extension, security(("bearer" = [])),
     responses(
-        (status = 200, description = "the campaign's jobs now, and those added", body = Extended),
-        (status = 400, description = "the body is not JSON", body = ErrorBody),
+        (status = 200, description = "the campaign's jobs now, and those added (`Extended`), or the dry run's (`ExtensionPlan`)", body = ExtendAnswer),
+        (status = 400, description = "the body is not JSON, or the query is wrong", body = ErrorBody),
         (status = 404, description = "no such campaign", body = ErrorBody),
         (status = 422, description = "a field is wrong (`field` names it)", body = ErrorBody),
     ))]
 pub async fn extend(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
+    query: Result<Query<ExtendQuery>, QueryRejection>,
     JsonBody(extension): JsonBody<Extension>,
-) -> Result<Json<Extended>, ApiError> {
+) -> Result<Json<ExtendAnswer>, ApiError> {
+    let Query(query) =
+        query.map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
     let current = state.store.campaign(id).await?;
     let limits = state.limits;
     let (spec, jobs) = blocking(move || -> Result<_, ApiError> {
@@ -534,15 +569,40 @@ pub async fn extend(
         Ok((spec, jobs))
     })
     .await??;
+    if query.dry_run {
+        let known: HashSet<String> = state
+            .store
+            .campaign_jobs(id, None)
+            .await?
+            .into_iter()
+            .map(|j| j.hash)
+            .collect();
+        let job_count = jobs.len();
+        let new: Vec<_> = jobs
+            .into_iter()
+            .filter(|j| !known.contains(&j.hash))
+            .map(|j| j.spec)
+            .collect();
+        let (model, source) = state.cost_model().await?.clone();
+        let added = new.len();
+        let mut plan = blocking(move || crate::plan::plan_jobs(&new, &model, 1)).await?;
+        plan.model_source = Some(source);
+        return Ok(Json(ExtendAnswer::Plan(ExtensionPlan {
+            id,
+            job_count,
+            added,
+            plan,
+        })));
+    }
     let added = state.store.extend_campaign(id, &spec, &jobs).await?;
     state.wake.notify_waiters();
     // Its jobs may include results accepted long ago, for another campaign.
     state.analyses.rebuild(id);
     let _ = state.events.send(Event::Campaign { id });
     tracing::info!(id, added, "campaign extended");
-    Ok(Json(Extended {
+    Ok(Json(ExtendAnswer::Extended(Extended {
         id,
         job_count: jobs.len(),
         added,
-    }))
+    })))
 }

@@ -131,6 +131,8 @@ pub fn router() -> Router<AppState> {
 /// The router with its layers and state.
 pub fn app(state: AppState) -> Router {
     router()
+        // After routing, so it knows which route was asked (no route, no check).
+        .route_layer(middleware::from_fn(declared_query))
         .fallback(|| async {
             ApiError::new(
                 StatusCode::NOT_FOUND,
@@ -238,6 +240,64 @@ async fn pilot_protocol(request: Request, next: Next) -> Response {
             .insert(PROTOCOL_HEADER, header::HeaderValue::from(PROTOCOL_VERSION));
     }
     response
+}
+
+/// The query parameters each route declares in the OpenAPI document, by
+/// method and path template.
+static DECLARED_QUERY: std::sync::LazyLock<
+    std::collections::HashMap<(String, String), Vec<String>>,
+> = std::sync::LazyLock::new(|| {
+    let mut declared = std::collections::HashMap::new();
+    let paths = openapi::DOCUMENT["paths"]
+        .as_object()
+        .cloned()
+        .unwrap_or_default();
+    for (path, item) in paths {
+        for (method, op) in item.as_object().into_iter().flatten() {
+            let names = op["parameters"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter(|p| p["in"] == "query")
+                .filter_map(|p| p["name"].as_str().map(str::to_string))
+                .collect();
+            declared.insert((method.to_uppercase(), path.clone()), names);
+        }
+    }
+    declared
+});
+
+/// One rule for every route: a query parameter the route does not declare
+/// in the OpenAPI document is a 400 that names it and lists those it takes
+/// (a misspelt `dry_run` must not run the campaign for real).
+async fn declared_query(
+    matched: Option<axum::extract::MatchedPath>,
+    request: Request,
+    next: Next,
+) -> Result<Response, ApiError> {
+    if let (Some(route), Some(_)) = (matched, request.uri().query()) {
+        let key = (
+            request.method().as_str().to_string(),
+            route.as_str().to_string(),
+        );
+        let declared = DECLARED_QUERY.get(&key).map(Vec::as_slice).unwrap_or(&[]);
+        let axum::extract::Query(pairs) =
+            axum::extract::Query::<Vec<(String, String)>>::try_from_uri(request.uri())
+                .map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
+        if let Some((unknown, _)) = pairs.iter().find(|(k, _)| !declared.contains(k)) {
+            let takes = if declared.is_empty() {
+                "this route takes none".to_string()
+            } else {
+                format!("this route takes {}", declared.join(", "))
+            };
+            return Err(ApiError::field(
+                StatusCode::BAD_REQUEST,
+                "query",
+                format!("unknown query parameter '{unknown}'; {takes} (see /api/openapi.json)"),
+            ));
+        }
+    }
+    Ok(next.run(request).await)
 }
 
 /// Read-only requests are open; anything else needs the token if one is set.

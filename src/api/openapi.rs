@@ -194,7 +194,7 @@ td,th{border:1px solid #ddd;padding:.15rem .5rem;text-align:left;vertical-align:
                     method.to_uppercase(),
                     escape(path),
                     if secured {
-                        r#" <span class="lock" title="needs Authorization: Bearer when the server has a token">&#128274; bearer</span>"#
+                        r#" <span class="lock" title="needs Authorization: Bearer when the server has a token">needs the token</span>"#
                     } else {
                         ""
                     },

@@ -85,7 +85,7 @@ pub fn script(config: &SubmitConfig) -> Result<String> {
     s += "# environment of sbatch (exported to the job), never from this file.\n";
     s += "set -euo pipefail\n";
     s += &format!(
-        "exec {} pilot --server {} --threads {} --max-idle 120 --max-time {max_time}{} --spool {}/spool-\"${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}\"\n",
+        "exec {} pilot --server {} --threads {} --max-idle 120 --max-time {max_time}{} --spool {}/spool\n",
         quote(&config.binary.display().to_string()),
         quote(&config.server),
         config.cpus_per_task,

@@ -36,11 +36,13 @@ pub struct JobCounts {
     pub running: i64,
     pub done: i64,
     pub failed: i64,
+    /// Queued when the campaign was cancelled: they will not run for it.
+    pub cancelled: i64,
 }
 
 impl JobCounts {
     pub fn total(&self) -> i64 {
-        self.queued + self.running + self.done + self.failed
+        self.queued + self.running + self.done + self.failed + self.cancelled
     }
 }
 
@@ -266,7 +268,8 @@ impl Store {
     ) -> Result<Vec<CampaignRow>, StoreError> {
         let rows = sqlx::query(
             "SELECT c.id, c.name, c.spec, c.cancelled, c.created_at,
-                COALESCE(SUM(j.state = 'queued'), 0) AS queued,
+                COALESCE(SUM(j.state = 'queued' AND c.cancelled = 0), 0) AS queued,
+                COALESCE(SUM(j.state = 'queued' AND c.cancelled = 1), 0) AS cancelled,
                 COALESCE(SUM(j.state = 'running'), 0) AS running,
                 COALESCE(SUM(j.state = 'done'), 0) AS done,
                 COALESCE(SUM(j.state = 'failed'), 0) AS failed,

@@ -130,7 +130,7 @@ fn beta_regime_exponents_of_a_synthetic_two_step_curve() {
 fn incremental_refresh_equals_a_recomputation_from_scratch() {
     let mut samples = Vec::new();
     for p0 in [3.8, 3.9] {
-        for v0 in [0.4, 0.8] {
+        for v0 in [0.4, 0.7] {
             for n in [16, 36] {
                 for seed in 0..3 {
                     let mut spec = JobSpec::new(n, v0, p0, seed);

@@ -281,18 +281,19 @@ fn simulate_from_flags_and_from_a_file_agree() {
 
 #[test]
 fn a_failed_simulation_prints_nothing_on_stdout() {
-    // A valid job whose run crushes a cell (p0 = 4.2 under full activity:
-    // seed 4 at t = 0.81).
+    // A valid job whose run crushes a cell: at the bounds, p0 = 4.2 and
+    // v0 = 0.7, one of the rare fragile starts (seed 425 at N = 576,
+    // t = 0.08; 1 of 500 seeds there).
     let out = avmfss(&[
         "simulate",
         "--n",
-        "2500",
+        "576",
         "--v0",
-        "1.0",
+        "0.7",
         "--p0",
         "4.2",
         "--seed",
-        "4",
+        "425",
         "--dt-sample",
         "0.5",
         "--t-run",

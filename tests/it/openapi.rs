@@ -108,6 +108,113 @@ fn the_document_lists_every_route_of_the_router_with_its_methods() {
     assert_eq!(icon.headers()["content-type"], "image/svg+xml");
 }
 
+/// A value of a declared parameter's type that the route accepts.
+fn sample(parameter: &serde_json::Value) -> String {
+    let kind = &parameter["schema"]["type"];
+    let kinds: Vec<&str> = match kind {
+        serde_json::Value::Array(list) => list.iter().filter_map(|v| v.as_str()).collect(),
+        other => other.as_str().into_iter().collect(),
+    };
+    match (parameter["name"].as_str().unwrap(), kinds.as_slice()) {
+        ("format", _) => "csv".into(),
+        ("state", _) => "queued".into(),
+        (_, k) if k.contains(&"boolean") => "false".into(),
+        (_, k) if k.contains(&"integer") => "16".into(),
+        (_, k) if k.contains(&"number") => "3.8".into(),
+        _ => "x".into(),
+    }
+}
+
+/// Every parameter sits where the router reads it: path parameters are in
+/// the path template and nowhere else; each declared query parameter is
+/// taken by its route, a required one is needed, an undeclared one (on
+/// every route alike) is a 400 that names it.
+#[test]
+fn every_declared_parameter_is_where_the_router_reads_it() {
+    let dir = scratch_dir("openapi-params");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0"]);
+    let (status, c) = server.post(
+        "/api/campaigns",
+        r#"{"name": "p", "grid": {"p0": [3.8], "v0": [0.5], "N": [16], "seeds": 1}}"#,
+    );
+    assert_eq!(status, 201, "{c}");
+    let doc = &*avmfss::api::openapi::DOCUMENT;
+    let agent: ureq::Agent = ureq::Agent::config_builder()
+        .http_status_as_error(false)
+        .build()
+        .into();
+    let call = |method: &str, url: String| -> (u16, serde_json::Value) {
+        let mut response = match method {
+            "get" => agent.get(&url).call(),
+            "post" => agent.post(&url).send(""),
+            other => panic!("no {other} routes expected"),
+        }
+        .expect("answered");
+        let status = response.status().as_u16();
+        let text = response.body_mut().read_to_string().unwrap_or_default();
+        (status, serde_json::from_str(&text).unwrap_or_default())
+    };
+    let mut queried = 0;
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for (method, op) in item.as_object().unwrap() {
+            let parameters = op["parameters"].as_array().cloned().unwrap_or_default();
+            let in_path: BTreeSet<&str> = parameters
+                .iter()
+                .filter(|p| p["in"] == "path")
+                .map(|p| p["name"].as_str().unwrap())
+                .collect();
+            let template: BTreeSet<&str> = path
+                .split('{')
+                .skip(1)
+                .map(|piece| piece.split('}').next().unwrap())
+                .collect();
+            assert_eq!(in_path, template, "{method} {path}: path parameters");
+            for p in parameters.iter().filter(|p| p["in"] == "path") {
+                assert_eq!(p["required"], true, "{method} {path}: {p}");
+            }
+            let url = |query: &str| format!("{}{}{query}", server.base, concrete(path));
+            let (status, body) = call(method, url("?foo=bar"));
+            assert_eq!(
+                (status, body["field"].as_str()),
+                (400, Some("query")),
+                "{method} {path}?foo=bar: {body}"
+            );
+            assert!(body["error"].as_str().unwrap().contains("'foo'"), "{body}");
+            let query: Vec<&serde_json::Value> =
+                parameters.iter().filter(|p| p["in"] == "query").collect();
+            let required: Vec<String> = query
+                .iter()
+                .filter(|p| p["required"] == true)
+                .map(|p| format!("{}={}", p["name"].as_str().unwrap(), sample(p)))
+                .collect();
+            for p in &query {
+                let name = p["name"].as_str().unwrap();
+                let mut pairs = required.clone();
+                if p["required"] != true {
+                    pairs.push(format!("{name}={}", sample(p)));
+                }
+                let (status, body) = call(method, url(&format!("?{}", pairs.join("&"))));
+                assert!(
+                    !(status == 400 && body["field"] == "query"),
+                    "{method} {path}: the declared '{name}' is refused: {body}"
+                );
+                if p["required"] == true {
+                    let others: Vec<&String> = required
+                        .iter()
+                        .filter(|r| !r.starts_with(&format!("{name}=")))
+                        .collect();
+                    let joined: Vec<&str> = others.iter().map(|s| s.as_str()).collect();
+                    let (status, body) = call(method, url(&format!("?{}", joined.join("&"))));
+                    assert_eq!(status, 400, "{method} {path} without '{name}': {body}");
+                }
+                queried += 1;
+            }
+        }
+    }
+    // The listing by name, the dry runs, the tables' formats, the curves' state point, ...
+    assert!(queried >= 12, "{queried} query parameters tried");
+}
+
 #[test]
 fn the_documented_defaults_are_the_codes() {
     // The document's defaults are derived from the code, except the run

@@ -180,7 +180,9 @@ fn a_small_grids_lengths_are_shown_as_undetermined_or_with_the_reason() {
     let dir = scratch_dir("run-small-grid");
     std::fs::write(
         dir.join("small.toml"),
-        TINY.replace("N = [16, 36]", "N = [16, 36, 64]"),
+        TINY.replace("N = [16, 36]", "N = [16, 36, 64]")
+            .replace("p0 = [3.85]", "p0 = [3.95]")
+            .replace("v0 = [0.4, 0.7]", "v0 = [0.55, 0.7]"),
     )
     .unwrap();
     let out = dir.join("out");
@@ -193,7 +195,7 @@ fn a_small_grids_lengths_are_shown_as_undetermined_or_with_the_reason() {
         .expect("a lengths table");
     let rows: Vec<&str> = stdout.lines().skip(header + 1).take(2).collect();
     assert!(
-        rows.iter().all(|r| r.trim_start().starts_with("3.85")),
+        rows.iter().all(|r| r.trim_start().starts_with("3.95")),
         "{stdout}"
     );
     let lengths = std::fs::read_to_string(out.join("lengths.csv")).unwrap();
@@ -207,12 +209,21 @@ fn a_small_grids_lengths_are_shown_as_undetermined_or_with_the_reason() {
         1,
         "one reference v0: {stdout}"
     );
+    // The other's length is undetermined, missing, or its row marked as
+    // flagged (the collapse's faults are in lengths.csv).
     for row in &rows {
         if !row.contains("1 (the reference v0)") {
             let first = row.split_whitespace().nth(2).unwrap();
-            assert!(first == "undetermined" || first == "–", "{row}\n{lengths}");
+            assert!(
+                first == "undetermined" || first == "–" || row.ends_with("  *"),
+                "{row}\n{lengths}"
+            );
         }
     }
+    assert!(
+        stdout.contains("length rows; the reasons are in lengths.csv"),
+        "{stdout}"
+    );
     // Every number the table keeps is still in lengths.csv.
     assert!(lengths.lines().count() == 3, "{lengths}");
 }

@@ -105,6 +105,27 @@ fn resubmission_dedup_extension_and_cancel() {
     );
     let c = server.wait_done(id, Duration::from_secs(60));
     assert_eq!(c["jobs"]["done"], 6);
+    // A dry run names the jobs it would add and their cost, and stores
+    // nothing: the campaign keeps its spec and its jobs.
+    let (status, plan) = server.post(
+        &format!("/api/campaigns/{id}/extend?dry_run=true"),
+        r#"{"grid": {"v0": [0.5]}}"#,
+    );
+    assert_eq!(status, 200, "{plan}");
+    assert_eq!(
+        (plan["added"].as_i64(), plan["job_count"].as_i64()),
+        (Some(3), Some(9)),
+        "{plan}"
+    );
+    assert_eq!(plan["plan"]["jobs"], 3, "{plan}");
+    assert!(plan["plan"]["core_hours"].as_f64().unwrap() > 0.0, "{plan}");
+    let (_, after) = server.get(&format!("/api/campaigns/{id}"));
+    assert_eq!(after["job_count"], 6, "{after}");
+    assert_eq!(
+        after["spec"]["grid"]["v0"],
+        serde_json::json!([0.3, 0.6]),
+        "{after}"
+    );
     // Extending with a new v0 queues only the new jobs.
     let (status, ext) = server.post(
         &format!("/api/campaigns/{id}/extend"),
@@ -132,9 +153,16 @@ fn resubmission_dedup_extension_and_cancel() {
     let (status, cancelled) = server.post(&format!("/api/campaigns/{id3}/cancel"), "");
     assert_eq!(status, 200);
     assert_eq!(cancelled["state"], "cancelled");
-    // Its 6 new jobs (seeds 3..5 at three v0... here: those not shared) stay queued.
-    let queued = cancelled["jobs"]["queued"].as_i64().unwrap();
-    assert!(queued > 0);
+    // Its jobs not shared with another campaign stay in the queue, counted
+    // as cancelled (they will not run for it), none as queued.
+    assert_eq!(cancelled["jobs"]["queued"], 0, "{cancelled}");
+    let stopped = cancelled["jobs"]["cancelled"].as_i64().unwrap();
+    assert!(stopped > 0, "{cancelled}");
+    assert_eq!(
+        cancelled["job_count"].as_i64().unwrap(),
+        stopped + cancelled["jobs"]["done"].as_i64().unwrap(),
+        "{cancelled}"
+    );
     block_on(async {
         let store = Store::open(&db).await.unwrap();
         assert!(

@@ -58,7 +58,7 @@ fn area_sum_degree_and_sides_hold_through_a_t1_storm() {
     // squeezed cell, which then collapses: that is a positive-area error, see
     // `a_collapsing_cell_is_reported_not_hidden`.)
     let mut sim = simulation(1024, 4.2, 0.5, 3, 0.0);
-    for _ in 0..60 {
+    for _ in 0..90 {
         sim.run_steps(50).unwrap();
         sim.check().expect("invariants hold through the storm");
     }

@@ -106,16 +106,27 @@ fn the_activity_bound_refuses_by_name_and_moves_with_the_area_modulus() {
     assert!(spec(0.7, 1.0).validate().is_ok());
     assert!(spec(0.7 * 0.5_f64.sqrt() - 1e-12, 0.5).validate().is_ok());
     assert!(spec(0.95, 2.0).validate().is_ok());
-    for (v0, lambda) in [(0.71, 1.0), (0.5, 0.5), (1.0, 2.0), (0.1, 0.0)] {
+    for (v0, lambda) in [
+        (0.71, 1.0),
+        (0.70001, 1.0),
+        (0.8, 1.0),
+        (0.5, 0.5),
+        (1.0, 2.0),
+        (0.1, 0.0),
+    ] {
         let err = spec(v0, lambda).validate().unwrap_err();
         assert_eq!(err.field, "v0", "v0 = {v0}, lambda = {lambda}");
         assert!(err.message.contains("sqrt(lambda_a)"), "{}", err.message);
-        let needed = (v0 / MAX_V0_PER_ROOT_LAMBDA).powi(2);
-        assert!(
-            err.message.contains(&format!("{needed:.3}")),
-            "{}",
-            err.message
-        );
+        // The modulus it names is enough (rounded up, not to nearest).
+        let needed: f64 = err
+            .message
+            .split("raise lambda_a to at least ")
+            .nth(1)
+            .and_then(|rest| rest.split(' ').next())
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("no modulus named: {}", err.message));
+        assert!(needed > lambda, "{}", err.message);
+        assert!(spec(v0, needed).validate().is_ok(), "{}", err.message);
     }
     assert!(run_job(&spec(0.8, 1.0)).is_err(), "run_job checks it too");
 }

@@ -54,7 +54,7 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
     let expected = serde_json::to_value(scratch.statepoints()).unwrap();
     assert_eq!(serde_json::Value::Array(rows), expected);
 
-    let (status, curves) = server.get(&format!("/api/campaigns/{id}/curves?p0=3.85&v0=0.8&N=36"));
+    let (status, curves) = server.get(&format!("/api/campaigns/{id}/curves?p0=3.85&v0=0.7&N=36"));
     assert_eq!(status, 200, "{curves}");
     assert_eq!(curves["t"][0], 0.0);
     assert_eq!(curves["fs"][0], 1.0);
@@ -72,7 +72,7 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
     }
     assert_eq!(lags.last().unwrap().as_f64(), Some(15.0));
     let (_, csv) = server.get_text(&format!(
-        "/api/campaigns/{id}/curves?p0=3.85&v0=0.8&N=36&format=csv"
+        "/api/campaigns/{id}/curves?p0=3.85&v0=0.7&N=36&format=csv"
     ));
     assert!(!csv.contains("00000000"), "{csv}");
     // The same table twice is the same bytes (served from one serialisation).
@@ -101,9 +101,9 @@ fn tables_follow_the_results_and_equal_a_recomputation() {
         refused["error"].as_str().unwrap().contains("?name="),
         "{refused}"
     );
-    let (status, _) = server.get(&format!("/api/campaigns/{id}/curves?p0=3.85&v0=0.8"));
+    let (status, _) = server.get(&format!("/api/campaigns/{id}/curves?p0=3.85&v0=0.7"));
     assert_eq!(status, 400);
-    let (status, _) = server.get(&format!("/api/campaigns/{id}/curves?p0=3.85&v0=0.8&N=64"));
+    let (status, _) = server.get(&format!("/api/campaigns/{id}/curves?p0=3.85&v0=0.7&N=64"));
     assert_eq!(status, 404);
 
     let (_, lengths) = server.get(&format!("/api/campaigns/{id}/lengths"));
@@ -290,8 +290,8 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
     let spec = serde_json::json!({
         "name": "flags-p0",
         "grid": {"p0": [3.8, 3.9], "v0": [0.7], "N": [16], "seeds": 2},
-        "run": {"t_equil": 1, "t_run": 20},
-        "observe": {"t_lag_max": 10, "origin_interval": 1}
+        "run": {"t_equil": 1, "t_run": 60},
+        "observe": {"t_lag_max": 30, "origin_interval": 1}
     });
     let (status, body) = server.post("/api/campaigns", &spec.to_string());
     assert_eq!(status, 201, "{body}");
@@ -381,7 +381,17 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
         1
     );
     let (_, fs_one) = server.get_text(&format!("{base}/fs.svg?p0=3.9"));
-    assert!(!fs_one.contains("3.8"), "the other p0 is drawn: {fs_one}");
+    let (_, fs_both) = server.get_text(&format!("{base}/fs.svg"));
+    assert!(fs_both.contains("p0=3.8"), "{fs_both}");
+    assert!(
+        !fs_one.contains("p0=3.8"),
+        "the other p0 is drawn: {fs_one}"
+    );
+    assert_eq!(
+        2 * fs_one.matches("v0=").count(),
+        fs_both.matches("v0=").count(),
+        "half the curves: {fs_one}"
+    );
     assert_eq!(
         points_in(&format!("{base}/vc.svg?p0=3.8")),
         points_in(&format!("{base}/vc.svg"))

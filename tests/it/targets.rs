@@ -191,7 +191,7 @@ fn a_length_above_its_target_gives_seeds_to_its_noisiest_state_point() {
 
 /// A small campaign whose state points differ in noise: N = 16 is much
 /// noisier per seed than N = 64.
-const CAMPAIGN: &str = r#"{"name": "targets", "grid": {"p0": [3.8], "v0": [0.6, 1.0], "N": [16, 64], "seeds": 3},
+const CAMPAIGN: &str = r#"{"name": "targets", "grid": {"p0": [3.8], "v0": [0.6, 0.7], "N": [16, 64], "seeds": 3},
   "run": {"t_equil": 5, "t_run": 120}, "observe": {"t_lag_max": 60, "origin_interval": 2},
   "target": {"tau_rel_err": 0.08, "max_seeds": 64}}"#;
 
@@ -539,8 +539,8 @@ fn auto_extend_lengthens_a_run_too_short_for_its_tau_instead_of_adding_seeds() {
 
 /// Runs far shorter than tau: the service continues them, from the kept
 /// checkpoints, until they fit or the extensions are used up.
-const SHORT_RUNS: &str = r#"{"name": "extend", "grid": {"p0": [3.8], "v0": [0.6, 1.5], "N": [16], "seeds": 4},
-  "run": {"t_equil": 2, "t_run": 3}, "observe": {"t_lag_max": 3, "origin_interval": 0.5},
+const SHORT_RUNS: &str = r#"{"name": "extend", "grid": {"p0": [3.8], "v0": [0.2, 0.7], "N": [16], "seeds": 4},
+  "run": {"t_equil": 2, "t_run": 10}, "observe": {"t_lag_max": 10, "origin_interval": 0.5},
   "target": {"auto_extend": true}}"#;
 
 #[test]

@@ -508,12 +508,13 @@ fn the_local_pools_heartbeat_and_delivery_that_fail_to_be_written_are_retried_to
 
 /// One job, by a pilot or by the server's own pool: one heartbeat and one
 /// delivery fail to be written; the job is done once, under its first lease.
+/// (It runs for about 6 s alone, several heartbeats of the 3 s lease.)
 fn survives_failed_writes(by_pilot: bool) {
     let dir = scratch_dir("faults");
     let db = dir.join("a.db");
     let workers = if by_pilot { "0" } else { "1" };
     let server = Server::start(&db, &["--workers", workers, "--lease-secs", "3"]);
-    let (status, body) = server.post("/api/campaigns", &campaign("faults", 1, 1500));
+    let (status, body) = server.post("/api/campaigns", &campaign("faults", 1, 15000));
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();
     let pilot = by_pilot.then(|| worker(&server, "p", &dir.join("spool"), &["--retry-for", "60"]));

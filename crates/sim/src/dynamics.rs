@@ -232,10 +232,12 @@ pub const MAX_V0: f64 = 1.5;
 /// `v0^2 / lambda_a`, as an effective temperature would), and crushes it
 /// whatever the step; without T2s the run cannot go on. `avmfss study
 /// stability` (N = 576 and 1024, t = 22, 16 seeds each, D_r = 1) found no
-/// crush at or below it over p0 = 3.6 ... 4.5, lambda = 1/2 and 1, dt = 0.01
-/// and 0.04, Euler and Heun; just above it (v0 = 0.8 at lambda = 1, 0.5 and
-/// 0.6 at lambda = 1/2) 1 to 5 of 16 runs at p0 >= 3.85, and at v0 = 1,
-/// lambda = 1, p0 = 4 seven of 16 at N = 1024.
+/// crush at or below it over p0 = 3.6 ... 4.5 at lambda = 1 (dt = 0.01 and
+/// 0.04, Euler and Heun), and at lambda = 1/2 one of 32 at p0 = 4.2 just
+/// above it (v0 = 0.5); above it, at v0 = 0.8 and lambda = 1, 2 and 3 of
+/// 128 at p0 = 4.2 and 4.5, and at v0 = 1 up to 20 of 32. It is a rate, not
+/// a wall: at the bound, p0 = 4, lambda = 1, about 0.15 crushes per million
+/// cell-time units (7 in 6000 runs to t = 10 at N = 576 and 1024).
 pub const MAX_V0_PER_ROOT_LAMBDA: f64 = 0.7;
 
 /// The activity bound a job must keep ([`MAX_V0_PER_ROOT_LAMBDA`]); the
@@ -246,12 +248,13 @@ pub fn validate_activity(dynamics: &Dynamics) -> Result<(), SimError> {
     if dynamics.v0 <= bound {
         return Ok(());
     }
+    // Rounded up at the third decimal, so the value named is accepted.
+    let needed = ((dynamics.v0 / MAX_V0_PER_ROOT_LAMBDA).powi(2) * 1000.0).ceil() / 1000.0;
     Err(SimError::parameter(
         "v0",
         format!(
-            "must be at most {MAX_V0_PER_ROOT_LAMBDA} sqrt(lambda_a) = {bound:.3} at lambda_a = {lambda_a}, got {}: stronger activity crushes cells flat, whatever the time step (at v0 = 0.8, lambda_a = 1, 1 in 16 runs of N = 1024 for t = 22 at p0 = 4.2 and 4.5; this model has no T2s to remove them); lower v0, or raise lambda_a to at least {:.3}",
+            "must be at most {MAX_V0_PER_ROOT_LAMBDA} sqrt(lambda_a) = {bound:.3} at lambda_a = {lambda_a}, got {}: stronger activity crushes cells flat, whatever the time step (at v0 = 0.8, lambda_a = 1, 1 in 16 runs of N = 1024 for t = 22 at p0 = 4.2 and 4.5; this model has no T2s to remove them); lower v0, or raise lambda_a to at least {needed} (dt is then at most {MAX_STABLE_DT} / lambda_a)",
             dynamics.v0,
-            (dynamics.v0 / MAX_V0_PER_ROOT_LAMBDA).powi(2)
         ),
     ))
 }

@@ -102,6 +102,14 @@ pub fn validate_shape_index(p0: f64) -> Result<(), SimError> {
     }
 }
 
+/// The largest p0 a job may ask for. Above it the initial meshes grow
+/// fragile again (seeds 0 ... 499 at N = 256 and 576 broken within t = 1,
+/// v0 = 0 and 0.7 together: none of 2000 at p0 = 4.1, 1 at 4.2, 4 at 4.3,
+/// 6 at 4.4; 2 of 500 at N = 256, p0 = 4.5), and beyond 5 the cells crush
+/// without activity (N = 256, t = 20, 8 seeds: 1 at p0 = 5.5, 4 at 6).
+/// The simulator itself runs beyond it.
+pub const MAX_JOB_P0: f64 = 4.2;
+
 /// Draws of the initial points before a seed is given up on.
 const MAX_MESH_DRAWS: usize = 100;
 
@@ -110,9 +118,11 @@ const MAX_MESH_DRAWS: usize = 100;
 /// a few cells per thousand (at N = 576 and 1024) that collapse within the
 /// first tenth of a time unit at p0 = 4, with or without activity: small
 /// cells far below their target perimeter, whose edges buckle faster than
-/// any explicit step follows, with no T2 to remove them. One step left 2 of
-/// 1000 seeds at N = 1024 so (p0 = 4, v0 = 0.6), three left none at N = 576
-/// or 1024; three is also where the cells' areas stop spreading less.
+/// any explicit step follows, with no T2 to remove them. At p0 = 4,
+/// v0 = 0.7, seeds 0 ... 999 at N = 576 and 1024: 16 broke within 0.15 time
+/// units without Lloyd steps, 6 with one, none in the first time unit with
+/// three (what breaks later is the activity's doing, at any count: five and
+/// eight steps did no better over t = 10).
 pub const LLOYD_STEPS: usize = 3;
 
 /// The initial mesh of a job: the periodic Voronoi tessellation of `n_cells`

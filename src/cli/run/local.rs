@@ -417,7 +417,8 @@ fn print_summary(rows: &[Summary]) {
 
 /// The lengths per (p0, v0): the reference marked as such, a length whose
 /// error is as large as itself as undetermined, a missing one with the
-/// collapse's reason.
+/// collapse's reason, and a row whose collapse carries faults marked `*`
+/// as the state points are (its numbers are not a result to quote as is).
 fn print_lengths(rows: &[LengthRow]) {
     if rows.is_empty() {
         return;
@@ -449,7 +450,15 @@ fn print_lengths(rows: &[LengthRow]) {
             length(l.xi_d, l.xi_d_err, "chi4"),
             length(l.xi_ratio, l.xi_ratio_err, "tau"),
         );
-        println!("{:>6} {:>6}  {xi_d:>28}  {ratio:>28}", l.p0, l.v0);
+        let mark = if l.flags.is_empty() { "" } else { "  *" };
+        println!("{:>6} {:>6}  {xi_d:>28}  {ratio:>28}{mark}", l.p0, l.v0);
+    }
+    let flagged = rows.iter().filter(|l| !l.flags.is_empty()).count();
+    if flagged > 0 {
+        println!(
+            "* flagged: {flagged} of {} length rows; the reasons are in lengths.csv",
+            rows.len()
+        );
     }
 }
 

@@ -249,9 +249,19 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
 fn list<T: std::str::FromStr>(flag: &str, text: &str) -> Result<Vec<T>> {
     let values: Vec<T> = text
         .split(',')
-        .map(|d| d.trim().parse::<T>())
+        // Numbers only: `nan` and `inf` parse as floats but are no value.
+        .map(|d| d.trim())
+        .filter(|d| {
+            !d.chars()
+                .any(|c| c.is_ascii_alphabetic() && c != 'e' && c != 'E')
+        })
+        .map(|d| d.parse::<T>())
         .collect::<Result<_, _>>()
-        .map_err(|_| anyhow!("--{flag}: a comma-separated list, got `{text}`"))?;
+        .map_err(|_| anyhow!("--{flag}: a comma-separated list of numbers, got `{text}`"))?;
+    ensure!(
+        values.len() == text.split(',').count(),
+        "--{flag}: a comma-separated list of numbers, got `{text}`"
+    );
     ensure!(!values.is_empty(), "--{flag} needs a value");
     Ok(values)
 }
@@ -279,26 +289,7 @@ fn stability(args: StabilityArgs) -> Result<()> {
         seeds: args.seeds,
         t_run: args.t_run,
     };
-    ensure!(
-        config.seeds >= 1 && args.t_run.is_finite() && args.t_run > 0.0,
-        "--seeds needs at least 1 and --t-run a time > 0"
-    );
-    // The grid is checked as jobs would be, except for the activity bound
-    // this study is there to measure.
-    for &n in &config.n {
-        crate::sim::validate_cell_count(n).map_err(|e| anyhow!("--n: {e}"))?;
-    }
-    for &dt in &config.dt {
-        for &lambda in &config.lambda {
-            let mut spec = crate::job::JobSpec::new(config.n[0], 0.0, config.p0[0], 0);
-            spec.run.dt = dt;
-            // These runs sample nothing.
-            spec.observe.dt_sample = dt;
-            (spec.model.lambda_a, spec.model.lambda_p) = (lambda, lambda);
-            spec.validate()
-                .map_err(|e| anyhow!("dt = {dt}, lambda = {lambda}: {e}"))?;
-        }
-    }
+    crate::study::stability::validate_config(&config).map_err(|e| anyhow!("{e}"))?;
     let runs = config.p0.len()
         * config.v0.len()
         * config.n.len()

@@ -9,7 +9,7 @@ use crate::sim::structure::{self, StructureSums};
 use crate::sim::t1::DEFAULT_NEW_LENGTH_FACTOR;
 use crate::sim::{
     dynamics::validate_activity, validate_cell_count, validate_shape_index, Dynamics, Elasticity,
-    SimError, T1Rule,
+    SimError, T1Rule, MAX_JOB_P0,
 };
 
 /// The observables a job can ask for.
@@ -284,6 +284,30 @@ impl JobSpec {
 
     /// Checks every field; the first problem found is returned.
     pub fn validate(&self) -> Result<(), FieldError> {
+        self.validate_within_the_stability_map()?;
+        self.validate_except_the_stability_bounds()
+    }
+
+    /// The bounds the stability map sets on a job (`avmfss study
+    /// stability`): p0 and the activity. The simulator runs beyond them.
+    fn validate_within_the_stability_map(&self) -> Result<(), FieldError> {
+        validate_shape_index(self.p0)?;
+        if self.p0 > MAX_JOB_P0 {
+            return Err(FieldError::new(
+                "p0",
+                format!(
+                    "must be at most {MAX_JOB_P0}, got {}: beyond it the initial meshes grow fragile (at p0 = 4.4, 6 of 2000 seeds at N = 256 and 576 crush a cell within t = 1) and the cells floppy enough to crush without activity (at p0 = 5.5, 1 of 8 runs of N = 256 within t = 20), and this model has no T2s to remove them",
+                    self.p0
+                ),
+            ));
+        }
+        validate_activity(&self.dynamics())?;
+        Ok(())
+    }
+
+    /// Every check but those of the stability map: what the stability study
+    /// asks of its runs, which go beyond the map on purpose.
+    pub fn validate_except_the_stability_bounds(&self) -> Result<(), FieldError> {
         validate_cell_count(self.n)?;
         if self.observe.snapshot && self.n > MAX_SNAPSHOT_CELLS {
             return Err(FieldError::new(
@@ -301,9 +325,7 @@ impl JobSpec {
                 "has no effect with t1_threshold = 0 (no T1s); leave it out",
             ));
         }
-        let dynamics = self.dynamics();
-        dynamics.validate()?;
-        validate_activity(&dynamics)?;
+        self.dynamics().validate()?;
         let time = |name: &str, x: f64, allow_zero: bool| -> Result<(), FieldError> {
             if x.is_finite() && (x > 0.0 || (allow_zero && x == 0.0)) {
                 Ok(())

@@ -91,14 +91,47 @@ struct Point {
     lambda: f64,
 }
 
-fn run_one(at: Point, seed: u64, t: f64) -> RunOutcome {
-    let started = Instant::now();
+/// The job a run of the study is: no equilibration, the whole run, and a
+/// sampling that asks nothing of the grid (one sample per step, one lag).
+fn run_spec(at: Point, seed: u64, t: f64) -> JobSpec {
     let Point { p0, v0, n, .. } = at;
     let mut spec = JobSpec::new(n, v0, p0, seed);
     spec.run.dt = at.dt;
     spec.run.integrator = at.integrator;
+    spec.run.t_equil = 0.0;
+    spec.run.t_run = t;
     spec.model.lambda_a = at.lambda;
     spec.model.lambda_p = at.lambda;
+    spec.observe.dt_sample = at.dt;
+    spec.observe.origin_interval = at.dt;
+    spec.observe.t_lag_max = Some(at.dt);
+    spec
+}
+
+/// Every grid point checked as a job would be, except for the stability
+/// bounds (p0 and the activity) the study is there to measure: the first
+/// point that could not run, and why.
+pub fn validate_config(config: &StabilityConfig) -> Result<(), String> {
+    if config.seeds == 0 {
+        return Err("--seeds needs at least 1".into());
+    }
+    for at in points(config) {
+        run_spec(at, 0, config.t_run)
+            .validate_except_the_stability_bounds()
+            .map_err(|e| {
+                format!(
+                    "p0 = {}, v0 = {}, N = {}, dt = {}, lambda = {}: {e}",
+                    at.p0, at.v0, at.n, at.dt, at.lambda
+                )
+            })?;
+    }
+    Ok(())
+}
+
+fn run_one(at: Point, seed: u64, t: f64) -> RunOutcome {
+    let started = Instant::now();
+    let Point { p0, n, .. } = at;
+    let spec = run_spec(at, seed, t);
     let mut streams = JobStreams::from_seed(seed);
     let sim = initial_mesh(n, p0, &mut streams)
         .and_then(|mesh| Simulation::new(mesh, spec.dynamics(), streams.noise));
@@ -131,8 +164,8 @@ fn integrator_name(i: Integrator) -> &'static str {
     }
 }
 
-/// Runs the grid on the current rayon pool, one run a task.
-pub fn stability_study(config: &StabilityConfig) -> Vec<StabilityRow> {
+/// The grid's points, in the order of the tables.
+fn points(config: &StabilityConfig) -> Vec<Point> {
     let mut points = Vec::new();
     for &p0 in &config.p0 {
         for &v0 in &config.v0 {
@@ -154,6 +187,12 @@ pub fn stability_study(config: &StabilityConfig) -> Vec<StabilityRow> {
             }
         }
     }
+    points
+}
+
+/// Runs the grid on the current rayon pool, one run a task.
+pub fn stability_study(config: &StabilityConfig) -> Vec<StabilityRow> {
+    let points = points(config);
     let runs: Vec<(usize, RunOutcome)> = points
         .iter()
         .enumerate()

@@ -41,7 +41,7 @@ function rows(tbody, items, cells) {
 }
 
 function bar(element, jobs) {
-  const total = jobs.queued + jobs.running + jobs.done + jobs.failed || 1;
+  const total = jobs.queued + jobs.running + jobs.done + jobs.failed + jobs.cancelled || 1;
   for (const state of ["done", "running", "failed"]) {
     element.querySelector(`.${state}`).style.width = `${(100 * jobs[state]) / total}%`;
   }
@@ -75,7 +75,7 @@ async function refreshProgress() {
   state.textContent = c.state;
   state.dataset.state = c.state;
   document.getElementById("counts").textContent =
-    `${c.jobs.done} done, ${c.jobs.running} running, ${c.jobs.queued} queued, ${c.jobs.failed} failed of ${c.job_count}`;
+    `${c.jobs.done} done, ${c.jobs.running} running, ${c.jobs.queued} queued, ${c.jobs.failed} failed${c.jobs.cancelled ? `, ${c.jobs.cancelled} cancelled` : ""} of ${c.job_count}`;
   document.getElementById("eta").textContent = seconds(c.eta_seconds);
   // A failed refresh of the tables, and results refused by their checks.
   const problems = [];
