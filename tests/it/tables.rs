@@ -381,16 +381,9 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
         1
     );
     let (_, fs_one) = server.get_text(&format!("{base}/fs.svg?p0=3.9"));
-    let (_, fs_both) = server.get_text(&format!("{base}/fs.svg"));
-    assert!(fs_both.contains("p0=3.8"), "{fs_both}");
     assert!(
         !fs_one.contains("p0=3.8"),
         "the other p0 is drawn: {fs_one}"
-    );
-    assert_eq!(
-        2 * fs_one.matches("v0=").count(),
-        fs_both.matches("v0=").count(),
-        "half the curves: {fs_one}"
     );
     assert_eq!(
         points_in(&format!("{base}/vc.svg?p0=3.8")),

@@ -284,8 +284,8 @@ impl JobSpec {
 
     /// Checks every field; the first problem found is returned.
     pub fn validate(&self) -> Result<(), FieldError> {
-        self.validate_within_the_stability_map()?;
-        self.validate_except_the_stability_bounds()
+        self.validate_except_the_stability_bounds()?;
+        self.validate_within_the_stability_map()
     }
 
     /// The bounds the stability map sets on a job (`avmfss study
