@@ -207,9 +207,9 @@ fn a_pilot_at_the_end_of_its_allocation_hands_its_job_back_and_another_continues
     let dir = scratch_dir("pilot-pause");
     let db = dir.join("a.db");
     let server = Server::start(&db, &["--workers", "0", "--lease-secs", "10"]);
-    // One job of several seconds; the first pilot has 3 s (it pauses 1 s
-    // before its end).
-    let (status, body) = server.post("/api/campaigns", &campaign("pause", 1, 4000));
+    // One job of several seconds (about 8 s alone); the first pilot has
+    // 3 s (it pauses 1 s before its end).
+    let (status, body) = server.post("/api/campaigns", &campaign("pause", 1, 20000));
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();
     let first = worker(&server, "short", &dir.join("spool-a"), &["--max-time", "3"]);
