@@ -60,6 +60,6 @@ pub fn run(args: ServeArgs) -> Result<()> {
         max_event_streams: args.max_event_streams,
         analysis_hook: None,
     };
-    tokio::runtime::Runtime::new()?.block_on(serve(config, signal()))?;
+    tokio::runtime::Runtime::new()?.block_on(async { serve(config, signal()).await })?;
     Ok(())
 }

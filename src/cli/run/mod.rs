@@ -55,11 +55,13 @@ pub fn run(args: RunArgs) -> Result<()> {
             );
             runtime.block_on(async {
                 if serve {
+                    // Listening before the line that says to press Ctrl-C.
+                    let stop = signal();
                     println!(
                         "the dashboard stays up at http://{}/campaigns/{id} until Ctrl-C",
                         server.addr
                     );
-                    signal().await;
+                    stop.await;
                 }
                 server.stop().await
             })?;
