@@ -239,7 +239,8 @@ fn clip(text: &str, chars: usize) -> String {
     text.chars().take(chars).collect()
 }
 
-/// Reports a run that failed; the job is retried up to the attempt limit.
+/// Reports a run that failed; the job is retried up to the attempt limit,
+/// unless the failure is `deterministic` (then it is failed at once).
 #[utoipa::path(post, path = "/api/workers/fail", tag = "workers",
     request_body = Failure, security(("bearer" = [])),
     responses(
@@ -259,7 +260,11 @@ pub async fn fail(
             &failure.hash,
             &failure.token,
             &failure.error,
-            state.max_attempts,
+            if failure.deterministic {
+                1
+            } else {
+                state.max_attempts
+            },
         )
         .await?
     {

@@ -13,16 +13,17 @@ use crate::job::JobResult;
 pub const PROTOCOL_HEADER: &str = "avmfss-protocol";
 
 /// This release's pilot protocol. Version 2 added the kept checkpoints
-/// (`Lease::keep_checkpoints`, `Delivery::kept`) and the header itself.
-pub const PROTOCOL_VERSION: u32 = 2;
+/// (`Lease::keep_checkpoints`, `Delivery::kept`) and the header itself;
+/// version 3 `Failure::deterministic`.
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// The largest body a pilot may send (a result, a checkpoint): a result is
 /// a few kB of sums, but a snapshot adds about 320 bytes a cell, and a
 /// checkpoint holds every open time origin's positions.
 pub const MAX_BODY_BYTES: usize = 64 << 20;
 
-/// The oldest version the server still accepts: the previous release's
-/// pilots (version 1, which sent no header) speak a subset of version 2.
+/// The oldest version the server still accepts: the earlier releases'
+/// pilots (version 1, which sent no header, and 2) speak subsets of 3.
 pub const OLDEST_PROTOCOL: u32 = 1;
 
 /// `POST /api/workers/lease`.
@@ -101,6 +102,11 @@ pub struct Failure {
     pub hash: String,
     pub token: String,
     pub error: String,
+    /// The same spec fails the same way anywhere (it is refused, or the run
+    /// broke): failed at once instead of retried. Absent (earlier pilots):
+    /// retried.
+    #[serde(default)]
+    pub deterministic: bool,
 }
 
 /// The answer to a heartbeat that renewed the lease.

@@ -300,10 +300,12 @@ fn run_one(shared: &Shared, lease: Lease) {
     let spec: JobSpec = match serde_json::from_value(lease.spec.clone()) {
         Ok(s) => s,
         Err(e) => {
+            // Another release's spec: another pilot may read it.
             report_failure(
                 shared,
                 &lease,
                 &format!("job spec unreadable by this pilot: {e}"),
+                false,
             );
             return;
         }
@@ -382,8 +384,8 @@ fn run_one(shared: &Shared, lease: Lease) {
         }
         Ok(Ok(Finished::Paused(checkpoint))) => hand_back(shared, &lease, checkpoint),
         Ok(Err(JobError::Cancelled)) => {}
-        Ok(Err(e)) => report_failure(shared, &lease, &e.to_string()),
-        Err(_) => report_failure(shared, &lease, "the simulation panicked"),
+        Ok(Err(e)) => report_failure(shared, &lease, &e.to_string(), e.is_deterministic()),
+        Err(_) => report_failure(shared, &lease, "the simulation panicked", false),
     }
     done.store(true, Ordering::Relaxed);
     let _ = beat.join();
@@ -609,13 +611,14 @@ fn spool(shared: &Shared, hash: &str, body: &serde_json::Value) {
     }
 }
 
-fn report_failure(shared: &Shared, lease: &Lease, error: &str) {
+fn report_failure(shared: &Shared, lease: &Lease, error: &str, deterministic: bool) {
     tracing::warn!(job = %lease.hash, "job failed: {error}");
     shared.summary.lock().expect("lock").jobs_failed += 1;
     let body = wire(&Failure {
         hash: lease.hash.clone(),
         token: lease.token.clone(),
         error: error.to_string(),
+        deterministic,
     });
     if let Err(e) = shared
         .client

@@ -236,9 +236,15 @@ impl LocalWorker {
             Ok(Ok(Ok(Finished::Done(result, kept)))) => self.finish(&job, &result, kept).await,
             Ok(Ok(Ok(Finished::Paused(_)))) => Ok(()),
             Ok(Ok(Err(JobError::Cancelled))) => Ok(()),
-            Ok(Ok(Err(error))) => self.failed(&job, &error.to_string()).await,
-            Ok(Err(_panic)) => self.failed(&job, "the simulation panicked").await,
-            Err(_dropped) => self.failed(&job, "the simulation thread vanished").await,
+            Ok(Ok(Err(error))) => {
+                self.failed(&job, &error.to_string(), error.is_deterministic())
+                    .await
+            }
+            Ok(Err(_panic)) => self.failed(&job, "the simulation panicked", false).await,
+            Err(_dropped) => {
+                self.failed(&job, "the simulation thread vanished", false)
+                    .await
+            }
         }
     }
 
@@ -281,8 +287,12 @@ impl LocalWorker {
         if let Err(e) = result.check(&job.hash) {
             let reason = format!("result.{}: {}", e.field, e.message);
             self.store.record_bad_result(&job.hash, &reason).await?;
-            self.failed(job, &format!("the result failed its checks: {reason}"))
-                .await?;
+            self.failed(
+                job,
+                &format!("the result failed its checks: {reason}"),
+                false,
+            )
+            .await?;
             return Ok(false);
         }
         let text = serde_json::to_string(result).expect("results serialise");
@@ -324,14 +334,23 @@ impl LocalWorker {
         }
     }
 
+    /// Records a failed attempt; a deterministic failure (the same spec
+    /// breaks the same way anywhere) is final at once, others are retried
+    /// up to the attempt limit.
     async fn failed(
         &self,
         job: &crate::store::Claimed,
         error: &str,
+        deterministic: bool,
     ) -> Result<(), crate::store::StoreError> {
-        tracing::warn!(job = %job.hash, attempt = job.attempts, "job failed: {error}");
+        tracing::warn!(job = %job.hash, attempt = job.attempts, deterministic, "job failed: {error}");
+        let attempts = if deterministic {
+            1
+        } else {
+            self.config.max_attempts
+        };
         self.store
-            .fail(&job.hash, &job.token, error, self.config.max_attempts)
+            .fail(&job.hash, &job.token, error, attempts)
             .await?;
         let _ = self.events.send(Event::JobFailed {
             hash: job.hash.clone(),

@@ -567,3 +567,43 @@ fn survives_failed_writes(by_pilot: bool) {
         crate::support::strip_wall(avmfss::job::run_job(&results[0].spec).unwrap())
     );
 }
+
+/// A run that breaks is tried once, by the server's own pool and by a
+/// pilot, and fails with its reason: the same seed breaks the same way on
+/// any machine (a rare fragile start at the bounds: N = 576, p0 = 4.2,
+/// v0 = 0.7, seed 425, at t = 0.08). A lost lease is still retried
+/// (`leases.rs`).
+#[test]
+fn a_run_that_breaks_is_tried_once_with_its_reason() {
+    for by_pilot in [false, true] {
+        let dir = scratch_dir("breaks");
+        let db = dir.join("a.db");
+        let workers = if by_pilot { "0" } else { "1" };
+        let server = Server::start(&db, &["--workers", workers, "--max-attempts", "3"]);
+        let spec = serde_json::json!({
+            "name": "breaks", "grid": {"p0": [4.2], "v0": [0.7], "N": [576], "seeds": [425]},
+            "run": {"t_equil": 0, "t_run": 2}, "observe": {"t_lag_max": 1, "origin_interval": 1}
+        });
+        let (status, body) = server.post("/api/campaigns", &spec.to_string());
+        assert_eq!(status, 201, "{body}");
+        let id = body["id"].as_i64().unwrap();
+        let pilot = by_pilot.then(|| worker(&server, "p", &dir.join("spool"), &[]));
+        let c = server.wait_done(id, Duration::from_secs(60));
+        assert_eq!(c["jobs"]["failed"], 1, "pilot {by_pilot}: {c}");
+        let (_, jobs) = server.get(&format!("/api/campaigns/{id}/jobs"));
+        let job = &jobs[0];
+        assert_eq!(job["attempts"], 1, "pilot {by_pilot}: {job}");
+        assert!(
+            job["error"].as_str().unwrap().contains("positive area"),
+            "{job}"
+        );
+        if let Some(pilot) = pilot {
+            let out = pilot.wait_with_output().unwrap();
+            assert!(
+                String::from_utf8_lossy(&out.stdout).contains("1 failed"),
+                "{}",
+                String::from_utf8_lossy(&out.stdout)
+            );
+        }
+    }
+}

@@ -25,6 +25,15 @@ pub enum JobError {
     Cancelled,
 }
 
+impl JobError {
+    /// A failure the same spec meets again on any machine: the spec is
+    /// refused, or the run broke (trajectories are bitwise reproducible per
+    /// seed). Trying it again would only spend the time again.
+    pub fn is_deterministic(&self) -> bool {
+        matches!(self, JobError::Spec(_) | JobError::Sim(_))
+    }
+}
+
 /// Steps between two looks at the stop flag outside the sampled loop; a
 /// multiple of the invariant-check interval, so the chunks change nothing.
 const STOP_CHECK_STEPS: u64 = 10_000;
