@@ -314,3 +314,80 @@ fn a_power_law_that_does_not_describe_its_points_is_flagged_and_its_errors_scale
     assert!(f.error_scale > 1.0);
     assert!(f.flags.has("errors scaled"), "{}", f.flags);
 }
+
+/// vc on the upper edge of its search: noise-free data whose vc lies within
+/// 0.05 % of the smallest v0 (the fit lands a hair below the bound) is
+/// flagged on the bound; one a few per cent below it is not.
+#[test]
+fn a_vc_at_the_smallest_v0_is_flagged_on_its_bound() {
+    let v0s = [0.22, 0.25, 0.3, 0.4, 0.5];
+    let flagged = |vc: f64| {
+        let points: Vec<FitPoint> = v0s
+            .iter()
+            .map(|&v0| {
+                let value = 3.0 * (v0 * v0 - vc * vc).powf(-1.5);
+                FitPoint {
+                    v0,
+                    value,
+                    error: 0.02 * value,
+                }
+            })
+            .collect();
+        let f = fit(&points, "edge").unwrap();
+        (
+            f.vc,
+            f.flags.has_kind(avmfss::analysis::flags::FlagKind::OnBound),
+        )
+    };
+    let (vc, on_bound) = flagged(0.21995);
+    assert!(on_bound && vc > 0.2198, "vc {vc}");
+    let (vc, on_bound) = flagged(0.21);
+    assert!(!on_bound && (vc - 0.21).abs() < 1e-3, "vc {vc}");
+}
+
+/// Doubt propagates through z: from two points it has no degree of
+/// freedom; a negative z, one whose error is as large as itself, or one
+/// built from faulty inputs, is undetermined (its error dropped, the reason
+/// said).
+#[test]
+fn z_from_doubtful_inputs_is_undetermined_and_says_why() {
+    use avmfss::analysis::flags::{FlagKind, Flags};
+    use avmfss::analysis::p0::undetermined_exponent;
+    let case = |value: f64, error: Option<f64>, points: usize, faulty: bool| {
+        let mut flags = Flags::default();
+        if faulty {
+            flags.push(
+                FlagKind::OnBound,
+                "tau collapse: master curve u0 on the bound",
+            );
+        }
+        let mut error = error;
+        undetermined_exponent(value, &mut error, points, &mut flags);
+        (error, flags)
+    };
+    // A good one stays as it is.
+    let (error, flags) = case(4.2, Some(0.3), 4, false);
+    assert_eq!(error, Some(0.3));
+    assert!(flags.is_empty(), "{flags}");
+    // Two points: kept, but flagged no-dof.
+    let (error, flags) = case(4.2, Some(0.3), 2, false);
+    assert_eq!(error, Some(0.3));
+    assert!(flags.has_kind(FlagKind::NoDof), "{flags}");
+    // The two: -4.42 +- 3.9 and -8.66 +- 8.37 from two points.
+    for (z, e) in [(-4.42, 3.9), (-8.66, 8.37)] {
+        let (error, flags) = case(z, Some(e), 2, false);
+        assert_eq!(error, None);
+        assert!(flags.has_kind(FlagKind::PoorlyFixed) && flags.has_kind(FlagKind::NoDof));
+        assert!(
+            flags.to_string().contains("not a positive exponent"),
+            "{flags}"
+        );
+    }
+    // An error as large as the value, and a faulty input.
+    let (error, flags) = case(2.0, Some(2.5), 5, false);
+    assert_eq!(error, None);
+    assert!(flags.to_string().contains("as large as itself"), "{flags}");
+    let (error, flags) = case(2.0, Some(0.1), 5, true);
+    assert_eq!(error, None);
+    assert!(flags.to_string().contains("faulty inputs"), "{flags}");
+}

@@ -468,7 +468,11 @@ impl CampaignAnalysis {
             .values()
             .map(|a| MctRow {
                 p0: a.p0,
-                z: a.z.clone(),
+                z: {
+                    let mut z = a.z.clone();
+                    z.flag_codes = z.flags.codes();
+                    z
+                },
                 beta: a
                     .beta
                     .iter()

@@ -188,10 +188,16 @@ pub struct FitRow {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct DynamicExponent {
     pub p0: f64,
+    /// Null where there is no estimate; without `z_err` where the estimate
+    /// is undetermined (see `flags`).
     pub z: Option<f64>,
     pub z_err: Option<f64>,
     pub points: usize,
     pub note: Option<String>,
+    /// The faults of the collapses and lengths it is made from, and its own.
+    pub flags: Flags,
+    /// The kinds of `flags`, as codes (set where the table is served).
+    pub flag_codes: FlagCodes,
 }
 
 /// Everything across the state points of one p0.
@@ -612,6 +618,8 @@ fn dynamic_exponent(p0: f64, d: &CollapseRun, s: &CollapseRun) -> DynamicExponen
         z_err: None,
         points: 0,
         note: Some(note.into()),
+        flags: Flags::default(),
+        flag_codes: FlagCodes::default(),
     };
     let (Some(dc), Some(sc)) = (d.ok(), s.ok()) else {
         return none("needs both collapses");
@@ -672,12 +680,59 @@ fn dynamic_exponent(p0: f64, d: &CollapseRun, s: &CollapseRun) -> DynamicExponen
             Some(1.0 / slope(&pairs?))
         })
         .collect();
+    // Its inputs' doubts are its own: the collapses' faults, and those of
+    // the lengths it is a line through.
+    let mut flags = Flags::default();
+    for (c, what) in [(dc, "chi4"), (sc, "tau")] {
+        flags.extend_prefixed(&c.flags, &format!("{what} collapse: "));
+        for l in c.points.iter().filter(|l| used.contains(&l.v0)) {
+            flags.extend_prefixed(&l.flags, &format!("{what} collapse at v0 = {}: ", l.v0));
+        }
+    }
+    let z = 1.0 / slope(&central);
+    let mut z_err = central_interval(&zs).map(|(lo, hi)| 0.5 * (hi - lo));
+    undetermined_exponent(z, &mut z_err, used.len(), &mut flags);
     DynamicExponent {
         p0,
-        z: Some(1.0 / slope(&central)),
-        z_err: central_interval(&zs).map(|(lo, hi)| 0.5 * (hi - lo)),
+        z: Some(z),
+        z_err,
         points: used.len(),
         note: None,
+        flags,
+        flag_codes: FlagCodes::default(),
+    }
+}
+
+/// The one rule for a derived exponent (z): from two points it is a line
+/// with no test of the power law (flagged, no degree of freedom); one that
+/// is not finite and positive, or whose error is as large as itself, is
+/// undetermined: it keeps its value, loses its error, and says why. A fault
+/// among its inputs makes it undetermined too.
+pub fn undetermined_exponent(
+    value: f64,
+    error: &mut Option<f64>,
+    points: usize,
+    flags: &mut Flags,
+) {
+    let faulty_inputs = flags.flags().iter().any(|f| f.kind.is_fault());
+    if points <= 2 {
+        flags.push(
+            FlagKind::NoDof,
+            format!("from {points} points: a line through them, with no test of the power law"),
+        );
+    }
+    let why = if !(value.is_finite() && value > 0.0) {
+        Some(format!("{value:.3} is not a positive exponent"))
+    } else if error.is_none_or(|e| !(e < value.abs())) {
+        Some("its error is as large as itself".to_string())
+    } else if faulty_inputs {
+        Some("built from faulty inputs".to_string())
+    } else {
+        None
+    };
+    if let Some(why) = why {
+        *error = None;
+        flags.push(FlagKind::PoorlyFixed, format!("undetermined: {why}"));
     }
 }
 
@@ -721,8 +776,18 @@ fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<Le
                             Some(se.as_ref()?.at(v0)?.0 / de.as_ref()?.at(v0)?.0)
                         })
                         .collect();
+                    // A ratio of an undetermined length (no error, or
+                    // one as large as itself) is undetermined too.
+                    let determined =
+                        |l: &&collapse::Length| l.xi_err.is_some_and(|e| e < l.xi.abs());
                     let interval = if Some(v0) == common_reference {
                         Some((1.0, 1.0))
+                    } else if !(determined(&dl) && determined(&sl)) {
+                        flags.push(
+                            FlagKind::PoorlyFixed,
+                            "xi_s / xi_d: undetermined, built from an undetermined length",
+                        );
+                        None
                     } else {
                         central_interval(&ratios)
                     };

@@ -82,6 +82,12 @@ pub struct Estimate {
     pub vc_on_bound: Option<VcBound>,
 }
 
+/// A vc^2 within this fraction of the smallest v0^2 (vc within 0.05 % of
+/// the smallest v0) is on that bound. The search stops short of it, where
+/// `ln(v0^2 - vc^2)` diverges, so a fit that wants the bound ends a hair
+/// below it (vc = 0.21999748 for a smallest v0 of 0.22) rather than on it.
+pub const VC_NEAR_SMALLEST_V0: f64 = 1e-3;
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum VcBound {
     Zero,
@@ -132,7 +138,7 @@ fn profile(v2: &[f64], ly: &[f64], w: &[f64]) -> Estimate {
     } = at(vc2);
     let vc_on_bound = if vc2 <= h * 1e-3 {
         Some(VcBound::Zero)
-    } else if vc2 >= top - h * 1e-3 {
+    } else if vc2 >= upper * (1.0 - VC_NEAR_SMALLEST_V0) {
         Some(VcBound::SmallestV0)
     } else {
         None

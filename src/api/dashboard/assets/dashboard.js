@@ -182,6 +182,23 @@ function expandable(tbody) {
   }
 }
 
+// z carries the doubts of what it is made from: undetermined where it has
+// no error, its flags' codes beside it and their sentences on hover.
+function exponentCell(z) {
+  const span = document.createElement("span");
+  if (z.z === null) {
+    span.textContent = "–";
+    span.title = z.note || "";
+    return span;
+  }
+  span.textContent = z.z_err === null ? `undetermined (${text(z.z)})` : withError(z.z, z.z_err);
+  if (z.flags) {
+    span.textContent += ` [${z.flag_codes}]`;
+    span.title = z.flags;
+  }
+  return span;
+}
+
 // Per p0 and source: vc and the exponents of the fits table, z of the mct
 // table; the state points done, flagged, failed; the flags by kind.
 function summary(points, fits, mct, flags) {
@@ -208,7 +225,7 @@ function summary(points, fits, mct, flags) {
     return [
       p0, source, cell(p0, "tau", source, "vc"), cell(p0, "tau", source, "exponent"), cell(p0, "chi4_peak", source, "exponent"),
       plateau ? cell(p0, "xi_d", "chi4 collapse", "exponent") : "",
-      z ? withError(z.z, z.z_err) : "", cell(p0, "d_eff", source, "exponent"),
+      z ? exponentCell(z) : "", cell(p0, "d_eff", source, "exponent"),
     ];
   });
   const done = points.filter((p) => p.seeds > 0).length;
