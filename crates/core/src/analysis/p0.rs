@@ -723,7 +723,7 @@ pub fn undetermined_exponent(
     }
     let why = if !(value.is_finite() && value > 0.0) {
         Some(format!("{value:.3} is not a positive exponent"))
-    } else if error.is_none_or(|e| !(e < value.abs())) {
+    } else if error.is_none_or(|e| e.is_nan() || e >= value.abs()) {
         Some("its error is as large as itself".to_string())
     } else if faulty_inputs {
         Some("built from faulty inputs".to_string())
