@@ -551,6 +551,7 @@ pub struct ExtensionPlan {
         (status = 200, description = "the campaign's jobs now, and those added (`Extended`), or the dry run's (`ExtensionPlan`)", body = ExtendAnswer),
         (status = 400, description = "the body is not JSON, or the query is wrong", body = ErrorBody),
         (status = 404, description = "no such campaign", body = ErrorBody),
+        (status = 409, description = "the campaign is cancelled", body = ErrorBody),
         (status = 422, description = "a field is wrong (`field` names it)", body = ErrorBody),
     ))]
 pub async fn extend(
@@ -562,6 +563,12 @@ pub async fn extend(
     let Query(query) =
         query.map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
     let current = state.store.campaign(id).await?;
+    if current.cancelled {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "this campaign is cancelled: its new jobs would never run; submit a new campaign (under another name) instead",
+        ));
+    }
     let limits = state.limits;
     let (spec, jobs) = blocking(move || -> Result<_, ApiError> {
         let spec = extension.apply(current.spec, &limits)?;

@@ -36,7 +36,8 @@ pub struct JobCounts {
     pub running: i64,
     pub done: i64,
     pub failed: i64,
-    /// Queued when the campaign was cancelled: they will not run for it.
+    /// Queued in a cancelled campaign and in no active one: they will not
+    /// run (a job an active campaign shares stays `queued`).
     pub cancelled: i64,
 }
 
@@ -268,8 +269,13 @@ impl Store {
     ) -> Result<Vec<CampaignRow>, StoreError> {
         let rows = sqlx::query(
             "SELECT c.id, c.name, c.spec, c.cancelled, c.created_at,
-                COALESCE(SUM(j.state = 'queued' AND c.cancelled = 0), 0) AS queued,
-                COALESCE(SUM(j.state = 'queued' AND c.cancelled = 1), 0) AS cancelled,
+                COALESCE(SUM(j.state = 'queued' AND NOT (c.cancelled = 1 AND NOT EXISTS (
+                    SELECT 1 FROM campaign_jobs o JOIN campaigns oc ON oc.id = o.campaign_id
+                    WHERE o.job_hash = j.hash AND oc.cancelled = 0))), 0) AS queued,
+                -- Queued for no active campaign: they will not run.
+                COALESCE(SUM(j.state = 'queued' AND c.cancelled = 1 AND NOT EXISTS (
+                    SELECT 1 FROM campaign_jobs o JOIN campaigns oc ON oc.id = o.campaign_id
+                    WHERE o.job_hash = j.hash AND oc.cancelled = 0)), 0) AS cancelled,
                 COALESCE(SUM(j.state = 'running'), 0) AS running,
                 COALESCE(SUM(j.state = 'done'), 0) AS done,
                 COALESCE(SUM(j.state = 'failed'), 0) AS failed,

@@ -2,7 +2,7 @@
 //! made by the campaign beside it) opens with this build, and its campaign
 //! analyses to the same tables as that release served them: every column
 //! it had, byte for byte, and no other column but those added since
-//! (`ADDED`).
+//! (`ADDED`), except where a rule changed on purpose (`renewed`).
 
 use std::time::{Duration, Instant};
 
@@ -26,7 +26,8 @@ fn same_columns(file: &str, got: &str, expected: &str) {
             .collect();
         (header, rows)
     };
-    let (old_header, old_rows) = read(expected);
+    let (old_header, mut old_rows) = read(expected);
+    renewed(file, &old_header, &mut old_rows);
     let (new_header, new_rows) = read(got);
     let kept: Vec<&String> = new_header
         .iter()
@@ -62,6 +63,38 @@ fn same_columns(file: &str, got: &str, expected: &str) {
     // The same bytes where nothing was added.
     if new_header.len() == old_header.len() {
         assert_eq!(got, expected, "{file} differs from the previous release's");
+    }
+}
+
+/// The previous release's rows as this one's rules have them: a ratio
+/// `xi_s / xi_d` built from an undetermined length (no error, or one as
+/// large as itself) is undetermined too, its interval dropped and the
+/// reason added to the row's flags.
+fn renewed(file: &str, header: &[String], rows: &mut [Vec<String>]) {
+    if file != "lengths.csv" {
+        return;
+    }
+    let at = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let number = |cell: &str| cell.parse::<f64>().ok();
+    for row in rows.iter_mut() {
+        let determined = |value: &str, error: &str| matches!((number(&row[at(value)]), number(&row[at(error)])), (Some(v), Some(e)) if e < v.abs());
+        let reference = row[at("v0")] == row[at("reference_v0")];
+        let has_ratio = !row[at("xi_ratio")].is_empty();
+        if has_ratio
+            && !reference
+            && !(determined("xi_d", "xi_d_err") && determined("xi_s", "xi_s_err"))
+        {
+            for column in ["xi_ratio_err", "xi_ratio_lo", "xi_ratio_hi"] {
+                row[at(column)].clear();
+            }
+            let flags = &mut row[at("flags")];
+            let reason = "xi_s / xi_d: undetermined, built from an undetermined length";
+            *flags = if flags.is_empty() {
+                reason.to_string()
+            } else {
+                format!("{flags}; {reason}")
+            };
+        }
     }
 }
 
@@ -109,6 +142,15 @@ fn a_database_of_the_previous_release_opens_and_analyses_to_the_same_tables() {
         if file.ends_with(".csv") {
             same_columns(file, &got, &expected);
         } else {
+            // z gained its flags since (none here: there is no z).
+            let mut got: serde_json::Value = serde_json::from_str(&got).unwrap();
+            for row in got.as_array_mut().unwrap() {
+                let z = row["z"].as_object_mut().unwrap();
+                for added in ["flags", "flag_codes"] {
+                    assert_eq!(z.remove(added), Some(serde_json::json!("")), "{file}");
+                }
+            }
+            let expected: serde_json::Value = serde_json::from_str(&expected).unwrap();
             assert_eq!(got, expected, "{file} differs from the previous release's");
         }
     }

@@ -163,6 +163,16 @@ fn resubmission_dedup_extension_and_cancel() {
         stopped + cancelled["jobs"]["done"].as_i64().unwrap(),
         "{cancelled}"
     );
+    // A cancelled campaign takes no more jobs.
+    let (status, body) = server.post(
+        &format!("/api/campaigns/{id3}/extend"),
+        r#"{"grid": {"seeds": 8}}"#,
+    );
+    assert_eq!(status, 409, "{body}");
+    assert!(
+        body["error"].as_str().unwrap().contains("cancelled"),
+        "{body}"
+    );
     block_on(async {
         let store = Store::open(&db).await.unwrap();
         assert!(
@@ -170,6 +180,20 @@ fn resubmission_dedup_extension_and_cancel() {
             "a cancelled campaign's job was claimed"
         );
     });
+    // A job it shares with an active campaign still runs: queued, not
+    // cancelled, in both.
+    let (status, fourth) = server.post("/api/campaigns", &small_campaign("four", 7));
+    assert_eq!(status, 201, "{fourth}");
+    let (_, after) = server.get(&format!("/api/campaigns/{id3}"));
+    let (_, active) = server.get(&format!("/api/campaigns/{}", fourth["id"]));
+    let shared = active["jobs"]["queued"].as_i64().unwrap() - 2;
+    assert!(shared > 0, "{active}");
+    assert_eq!(after["jobs"]["queued"].as_i64(), Some(shared), "{after}");
+    assert_eq!(
+        after["jobs"]["cancelled"].as_i64(),
+        Some(stopped - shared),
+        "{after}"
+    );
 }
 
 #[test]

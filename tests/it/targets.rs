@@ -540,7 +540,7 @@ fn auto_extend_lengthens_a_run_too_short_for_its_tau_instead_of_adding_seeds() {
 /// Runs far shorter than tau: the service continues them, from the kept
 /// checkpoints, until they fit or the extensions are used up.
 const SHORT_RUNS: &str = r#"{"name": "extend", "grid": {"p0": [3.8], "v0": [0.2, 0.7], "N": [16], "seeds": 4},
-  "run": {"t_equil": 2, "t_run": 10}, "observe": {"t_lag_max": 10, "origin_interval": 0.5},
+  "run": {"t_equil": 2, "t_run": 40}, "observe": {"t_lag_max": 20, "origin_interval": 0.5},
   "target": {"auto_extend": true}}"#;
 
 #[test]
