@@ -17,7 +17,7 @@ const MAX_HEIGHT = 14000 / 3;
 const spec = {
   name: "browser-e2e",
   description: "the dashboard end-to-end test",
-  grid: { p0: [3.85], v0: [0.4, 0.6, 0.7], N: [16, 36, 64], seeds: 2 },
+  grid: { p0: [3.85], v0: [0.4, 0.55, 0.7], N: [16, 36, 64], seeds: 2 },
   run: { t_equil: 5, t_run: 400 },
   // The snapshot's lag left out: each job takes its own tau.
   observe: { t_lag_max: 100, origin_interval: 2, snapshot: true },

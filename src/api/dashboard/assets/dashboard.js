@@ -193,8 +193,8 @@ function exponentCell(z) {
   }
   span.textContent = z.z_err === null ? `undetermined (${text(z.z)})` : withError(z.z, z.z_err);
   if (z.flags) {
-    span.textContent += ` [${z.flag_codes}]`;
-    span.title = z.flags;
+    span.textContent += " *";
+    span.title = `${z.flag_codes}: ${z.flags}`;
   }
   return span;
 }
