@@ -269,10 +269,9 @@ impl Store {
     ) -> Result<Vec<CampaignRow>, StoreError> {
         let rows = sqlx::query(
             "SELECT c.id, c.name, c.spec, c.cancelled, c.created_at,
-                COALESCE(SUM(j.state = 'queued' AND NOT (c.cancelled = 1 AND NOT EXISTS (
-                    SELECT 1 FROM campaign_jobs o JOIN campaigns oc ON oc.id = o.campaign_id
-                    WHERE o.job_hash = j.hash AND oc.cancelled = 0))), 0) AS queued,
-                -- Queued for no active campaign: they will not run.
+                COALESCE(SUM(j.state = 'queued'), 0) AS queued,
+                -- Queued for no active campaign: they will not run (taken
+                -- out of `queued` below).
                 COALESCE(SUM(j.state = 'queued' AND c.cancelled = 1 AND NOT EXISTS (
                     SELECT 1 FROM campaign_jobs o JOIN campaigns oc ON oc.id = o.campaign_id
                     WHERE o.job_hash = j.hash AND oc.cancelled = 0)), 0) AS cancelled,
@@ -304,7 +303,11 @@ impl Store {
                     })?,
                     cancelled: row.get::<i64, _>("cancelled") != 0,
                     created_at: row.get("created_at"),
-                    jobs: JobCounts::from_row(row)?,
+                    jobs: {
+                        let mut jobs = JobCounts::from_row(row)?;
+                        jobs.queued -= jobs.cancelled;
+                        jobs
+                    },
                     mean_job_seconds: row.get("mean_seconds"),
                     active_workers: row.get("workers"),
                     bad_results: row.get("bad_results"),

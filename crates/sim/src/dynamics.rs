@@ -845,7 +845,7 @@ impl Simulation {
                             std::mem::swap(&mut s.kicks, &mut s.kicks_before);
                         }
                         let last = self.steps - 1;
-                        let k = rescue_last::<PROP, ROT, THERMAL, HEUN>(
+                        rescue_last::<PROP, ROT, THERMAL, HEUN>(
                             Rescued {
                                 mesh: &mut self.mesh,
                                 dynamics: &self.dynamics,
@@ -856,10 +856,9 @@ impl Simulation {
                             s,
                             &self.polarity,
                             team,
-                        )
-                        .map_err(|e| e.at(last as f64 * dt, last))?;
-                        self.rescued_steps += 1;
-                        self.substeps_max = self.substeps_max.max(k);
+                            &mut self.rescued_steps,
+                            &mut self.substeps_max,
+                        )?;
                         (unchecked_move, ready) = (false, true);
                         continue;
                     }
@@ -979,7 +978,7 @@ impl Simulation {
             match s.forces_and_short_edges(&self.mesh, &self.dynamics, team, true) {
                 Err(e) if unchecked_move && e.is_crushed() => {
                     let last = self.steps - 1;
-                    let k = rescue_last::<PROP, ROT, THERMAL, HEUN>(
+                    rescue_last::<PROP, ROT, THERMAL, HEUN>(
                         Rescued {
                             mesh: &mut self.mesh,
                             dynamics: &self.dynamics,
@@ -990,10 +989,9 @@ impl Simulation {
                         s,
                         &self.polarity,
                         team,
-                    )
-                    .map_err(|e| e.at(last as f64 * dt, last))?;
-                    self.rescued_steps += 1;
-                    self.substeps_max = self.substeps_max.max(k);
+                        &mut self.rescued_steps,
+                        &mut self.substeps_max,
+                    )?;
                     unchecked_move = false;
                 }
                 other => {
@@ -1009,20 +1007,29 @@ impl Simulation {
 
 /// [`substeps`] for the last step taken, whose polarities at its start are
 /// `s.polarity_before` once it has rotated them (`polarity` is the
-/// polarities now).
+/// polarities now), counted in `rescued_steps` and `substeps_max`; an error
+/// is placed at that step.
 fn rescue_last<const PROP: bool, const ROT: bool, const THERMAL: bool, const HEUN: bool>(
     sim: Rescued<'_>,
     s: &mut StepScratch,
     polarity: &[Vec2],
     team: Team<'_>,
-) -> Result<u32, SimError> {
-    if !ROT {
-        return substeps::<PROP, THERMAL, HEUN>(sim, s, polarity, team);
+    rescued_steps: &mut u64,
+    substeps_max: &mut u32,
+) -> Result<(), SimError> {
+    let (time, step) = (sim.time, sim.step);
+    let k = if ROT {
+        let frozen = std::mem::take(&mut s.polarity_before);
+        let k = substeps::<PROP, THERMAL, HEUN>(sim, s, &frozen, team);
+        s.polarity_before = frozen;
+        k
+    } else {
+        substeps::<PROP, THERMAL, HEUN>(sim, s, polarity, team)
     }
-    let frozen = std::mem::take(&mut s.polarity_before);
-    let k = substeps::<PROP, THERMAL, HEUN>(sim, s, &frozen, team);
-    s.polarity_before = frozen;
-    k
+    .map_err(|e| e.at(time, step))?;
+    *rescued_steps += 1;
+    *substeps_max = (*substeps_max).max(k);
+    Ok(())
 }
 
 /// What a step taken again in substeps changes of its trajectory, and the
