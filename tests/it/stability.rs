@@ -5,7 +5,7 @@
 use avmfss::job::{run_job, JobSpec};
 use avmfss::sim::dynamics::{validate_activity, MAX_SUBSTEPS, MAX_V0_PER_ROOT_LAMBDA};
 use avmfss::sim::{initial_mesh, Dynamics, Integrator, JobStreams, SimError, SimState, Simulation};
-use avmfss::study::stability::{stability_study, StabilityConfig};
+use avmfss::study::stability::{stability_study, validate_config, StabilityConfig};
 use rayon::prelude::*;
 
 fn start(n: usize, p0: f64, seed: u64, dynamics: Dynamics) -> Simulation {
@@ -224,6 +224,24 @@ fn the_stability_study_tells_a_stable_point_from_a_crushing_one() {
         seeds: 4,
         t_run: 10.0,
     };
+    assert_eq!(validate_config(&config), Ok(()));
+    // A grid that could not run as jobs is refused before any run.
+    for broken in [
+        StabilityConfig {
+            v0: vec![f64::NAN],
+            ..config.clone()
+        },
+        StabilityConfig {
+            t_run: 0.005,
+            ..config.clone()
+        },
+        StabilityConfig {
+            seeds: 0,
+            ..config.clone()
+        },
+    ] {
+        assert!(validate_config(&broken).is_err(), "{broken:?}");
+    }
     let rows = stability_study(&config);
     assert_eq!(rows.len(), 4);
     for row in &rows {

@@ -249,19 +249,9 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
 fn list<T: std::str::FromStr>(flag: &str, text: &str) -> Result<Vec<T>> {
     let values: Vec<T> = text
         .split(',')
-        // Numbers only: `nan` and `inf` parse as floats but are no value.
-        .map(|d| d.trim())
-        .filter(|d| {
-            !d.chars()
-                .any(|c| c.is_ascii_alphabetic() && c != 'e' && c != 'E')
-        })
-        .map(|d| d.parse::<T>())
+        .map(|d| d.trim().parse::<T>())
         .collect::<Result<_, _>>()
-        .map_err(|_| anyhow!("--{flag}: a comma-separated list of numbers, got `{text}`"))?;
-    ensure!(
-        values.len() == text.split(',').count(),
-        "--{flag}: a comma-separated list of numbers, got `{text}`"
-    );
+        .map_err(|_| anyhow!("--{flag}: a comma-separated list, got `{text}`"))?;
     ensure!(!values.is_empty(), "--{flag} needs a value");
     Ok(values)
 }

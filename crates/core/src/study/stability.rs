@@ -115,6 +115,17 @@ pub fn validate_config(config: &StabilityConfig) -> Result<(), String> {
     if config.seeds == 0 {
         return Err("--seeds needs at least 1".into());
     }
+    // `nan` and `inf` parse as numbers but make no spec.
+    for (name, values) in [
+        ("p0", &config.p0),
+        ("v0", &config.v0),
+        ("dt", &config.dt),
+        ("lambda", &config.lambda),
+    ] {
+        if let Some(x) = values.iter().find(|x| !x.is_finite()) {
+            return Err(format!("{name}: must be a finite number, got {x}"));
+        }
+    }
     for at in points(config) {
         run_spec(at, 0, config.t_run)
             .validate_except_the_stability_bounds()
