@@ -6,6 +6,10 @@
 // equal to the fits table, a badge for every flag. Writes screenshots at
 // 1400 and 400 px (dashboard-1400.png, dashboard-400.png).
 //
+// The server runs no local workers: the campaign waits, queued, until the
+// page has loaded, when this script prints "page loaded" and the test starts
+// a pilot. So the page sees every job finish, however fast the machine.
+//
 // usage: node dashboard.mjs BASE_URL ARTEFACT_DIR USER_DATA_DIR NAME:SECTION,...
 import { chromium } from "playwright-core";
 
@@ -43,6 +47,7 @@ try {
   await page.waitForFunction(() => document.getElementById("state").dataset.state !== "");
   const initial = await page.getAttribute("#state", "data-state");
   if (initial === "done") throw new Error("the campaign finished before the page loaded: the test would not see live updates");
+  console.log("page loaded");
   // No reload from here on: only the server-sent events can change the page.
   await page.waitForSelector('#state[data-state="done"]', { timeout: 180000 });
   const counts = await page.textContent("#counts");
@@ -54,7 +59,9 @@ try {
     (names) =>
       document.querySelectorAll("#statepoints tbody tr").length === 9 &&
       Array.from(document.querySelectorAll("#statepoints tbody tr")).every((tr) => tr.children[3].textContent === "2") &&
-      names.every((n) => document.querySelectorAll(`figure[data-name="${n}"] svg circle.point`).length > 0),
+      names.every((n) => document.querySelectorAll(`figure[data-name="${n}"] svg circle.point`).length > 0) &&
+      // The monolayer of the last analysis: one panel per N (16 + 36 + 64 cells at least).
+      document.querySelectorAll('figure[data-name="monolayer"] svg polygon.cell').length >= 116,
     figures,
     { timeout: 90000 },
   );

@@ -2,7 +2,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::support::{scratch_dir, Server};
@@ -32,7 +32,8 @@ fn the_dashboard_shows_a_campaign_finish_live_with_plotted_data() {
         panic!("the browser test cannot run here: {why}");
     }
     let dir = scratch_dir("browser");
-    let server = Server::start(&dir.join("a.db"), &["--workers", "2"]);
+    // No local workers: the jobs wait until the page has loaded (below).
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0"]);
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let artefacts = root.join("target/test-artefacts");
     std::fs::create_dir_all(&artefacts).unwrap();
@@ -40,7 +41,7 @@ fn the_dashboard_shows_a_campaign_finish_live_with_plotted_data() {
     for s in &screenshots {
         let _ = std::fs::remove_file(s);
     }
-    let out = Command::new("node")
+    let mut node = Command::new("node")
         .arg(root.join("tests/browser/dashboard.mjs"))
         .args([
             &server.base,
@@ -52,13 +53,43 @@ fn the_dashboard_shows_a_campaign_finish_live_with_plotted_data() {
                 .collect::<Vec<_>>()
                 .join(","),
         ])
-        .output()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .expect("node runs");
-    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = node.stderr.take().unwrap();
+    let stderr = std::thread::spawn(move || std::io::read_to_string(stderr).unwrap_or_default());
+    // The pilot starts once the script says the page has loaded, so the
+    // page cannot find the campaign done, however fast the machine.
+    let mut pilot = None;
+    let mut stdout = String::new();
+    for line in BufReader::new(node.stdout.take().unwrap()).lines() {
+        let line = line.unwrap();
+        if line == "page loaded" && pilot.is_none() {
+            pilot = Some(
+                Command::new(env!("CARGO_BIN_EXE_avmfss"))
+                    .args(["pilot", "--server", &server.base, "--threads", "2"])
+                    .args(["--max-idle", "5", "--name", "browser"])
+                    .arg("--spool")
+                    .arg(dir.join("spool"))
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .expect("the pilot starts"),
+            );
+        }
+        stdout.push_str(&line);
+        stdout.push('\n');
+    }
+    let status = node.wait().unwrap();
+    if let Some(mut pilot) = pilot {
+        let _ = pilot.kill();
+        let _ = pilot.wait();
+    }
     assert!(
-        out.status.success(),
+        status.success(),
         "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
+        stderr.join().unwrap()
     );
     let report: serde_json::Value =
         serde_json::from_str(stdout.trim().lines().last().unwrap()).unwrap();
