@@ -86,11 +86,7 @@ fn the_dashboard_shows_a_campaign_finish_live_with_plotted_data() {
         let _ = pilot.kill();
         let _ = pilot.wait();
     }
-    assert!(
-        status.success(),
-        "{stdout}\n{}",
-        stderr.join().unwrap()
-    );
+    assert!(status.success(), "{stdout}\n{}", stderr.join().unwrap());
     let report: serde_json::Value =
         serde_json::from_str(stdout.trim().lines().last().unwrap()).unwrap();
     assert_ne!(report["initial"], "done");
