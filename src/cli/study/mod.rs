@@ -7,6 +7,7 @@ use anyhow::{anyhow, bail, ensure, Context, Result};
 use super::init_logging;
 use clap::Subcommand;
 
+mod calibrate;
 mod collapse;
 
 use crate::report::to_csv;
@@ -29,6 +30,11 @@ pub enum StudyCommand {
     /// integrators, the runs that crush a cell (even in substeps) or need
     /// substeps, their crush rate per cell-time and their cost.
     Stability(StabilityArgs),
+    /// The model's conventions fitted to a study's curve: a design over the
+    /// knobs run on the local pool (planned first), a surface through it,
+    /// the best point with its uncertainty and chi2/dof, and that point run
+    /// to check it.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 #[derive(clap::Args)]
@@ -109,6 +115,7 @@ pub fn run(command: StudyCommand) -> Result<()> {
         StudyCommand::Accuracy(args) => accuracy(args),
         StudyCommand::Sensitivity(args) => sensitivity(args),
         StudyCommand::Stability(args) => stability(args),
+        StudyCommand::Calibrate(args) => calibrate::run(args),
     }
 }
 
