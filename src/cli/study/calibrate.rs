@@ -119,10 +119,11 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         bail!("no anchor was measured (as a value, not a bound) at enough design points to fit; see {}", out.join("design.csv").display());
     };
     std::fs::write(out.join("fit.json"), serde_json::to_string_pretty(&result)?)?;
-    std::fs::write(
-        out.join("calibrate.svg"),
-        curve_plot(&cal, &result, &design, &measured).render(),
-    )?;
+    let figure = |check: Option<&[Vec<crate::study::calibrate::Measurement>]>| {
+        let plot = curve_plot(&cal, &result, &design, &measured, check);
+        std::fs::write(out.join("calibrate.svg"), plot.render())
+    };
+    figure(None)?;
     print_fit(&cal, &result);
     let failed: i64 = finished.iter().map(|f| f.failed).sum();
     if !args.no_check {
@@ -142,6 +143,8 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             std::slice::from_ref(&table),
         );
         std::fs::write(out.join("check.csv"), to_csv(&rows)?)?;
+        let own = measurements(&cal, std::slice::from_ref(&check), std::slice::from_ref(&table));
+        figure(Some(&own))?;
         println!(
             "{:>6} {:>6} {:>12} {:>10} {:>18} {:>12} {:>8}",
             "v0", "N", "observable", "target", "measured", "/ target", "within"

@@ -18,7 +18,10 @@ pub struct CampaignSpec {
     #[serde(default)]
     pub description: String,
     pub grid: Grid,
-    #[serde(default)]
+    /// Optionally `conventions = "study"`, the fields written beside it
+    /// overriding the set's.
+    #[serde(default, deserialize_with = "crate::job::sections::model_section")]
+    #[schema(value_type = crate::job::sections::ModelSection)]
     pub model: Model,
     #[serde(default)]
     pub run: Run<RunLength>,
@@ -296,6 +299,40 @@ mod tests {
         ))
         .unwrap_err();
         assert_eq!(e.field, "model.t1_new_length");
+    }
+
+    /// `conventions = "study"` is the study's model in one line; a field
+    /// beside it wins; the stored spec holds the fields, and an unknown
+    /// set, a misspelt field or a repeated one is refused by its path.
+    #[test]
+    fn a_named_set_of_conventions_fills_the_model_and_written_fields_override_it() {
+        let base = "name = \"a\"\n[grid]\np0 = [3.8]\nv0 = [0.1]\nN = [16]\nseeds = 1\n";
+        let study = parse_toml(&format!("{base}[model]\nconventions = \"study\"\n")).unwrap();
+        assert_eq!(study.model, crate::job::sections::Conventions::Study.model());
+        assert_ne!(study.model, Model::default());
+        let plain = parse_toml(base).unwrap();
+        assert_eq!(plain.model, Model::default(), "no conventions line: the defaults");
+        let over = parse_toml(&format!("{base}[model]\nconventions = \"study\"\nlambda_p = 0.3\n")).unwrap();
+        assert_eq!(over.model.lambda_p, 0.3);
+        assert_eq!(over.model.lambda_a, study.model.lambda_a);
+        assert_eq!(over.model.t1_threshold, study.model.t1_threshold);
+        // Stored as fields: the spec read back has no conventions line and
+        // is the same campaign.
+        let json = serde_json::to_string(&study).unwrap();
+        assert!(!json.contains("conventions"), "{json}");
+        assert_eq!(parse_json(json.as_bytes()).unwrap(), study);
+        let e = parse_toml(&format!("{base}[model]\nconventions = \"paper\"\n")).unwrap_err();
+        assert_eq!(e.field, "model.conventions", "{e}");
+        assert!(e.message.contains("study"), "{e}");
+        assert_eq!(
+            field_of(r#"{"name": "a", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}, "model": {"lamda_a": 1}}"#),
+            "model.lamda_a"
+        );
+        let e = parse_json(
+            br#"{"name": "a", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}, "model": {"lambda_a": 1, "lambda_a": 2}}"#,
+        )
+        .unwrap_err();
+        assert_eq!(e.field, "model.lambda_a", "{e}");
     }
 
     #[test]

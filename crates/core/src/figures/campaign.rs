@@ -216,8 +216,8 @@ fn plot(title: &str, x: &str, y: &str, x_log: bool, y_log: bool, missing: &str) 
 }
 
 /// The time axes, in the model's unit of time.
-const LAG: &str = "lag t [1/(lambda_A mu a0)]";
-const TAU: &str = "tau [1/(lambda_A mu a0)]";
+const LAG: &str = "lag t [1/(mu a0)]";
+const TAU: &str = "tau [1/(mu a0)]";
 
 /// Which curve of a state point to draw: values and errors per lag.
 type LagPick = fn(&Curves) -> (&[f64], &[Option<f64>]);
@@ -554,7 +554,7 @@ fn t_peak(a: &CampaignAnalysis) -> Plot {
     let mut p = plot(
         "Time of the chi4 peak against tau",
         TAU,
-        "t_peak [1/(lambda_A mu a0)]",
+        "t_peak [1/(mu a0)]",
         true,
         true,
         "needs tau and a chi4 peak inside the lags",
@@ -757,7 +757,7 @@ fn xi_d_power(a: &CampaignAnalysis) -> Plot {
 fn xi_tau(a: &CampaignAnalysis) -> Plot {
     let mut p = plot(
         "Dynamic length against relaxation time",
-        "tau_inf [1/(lambda_A mu a0)]",
+        "tau_inf [1/(mu a0)]",
         "xi_d",
         true,
         true,

@@ -65,6 +65,74 @@ impl Default for Model {
     }
 }
 
+/// A set of conventions a campaign's `[model]` can name in one line
+/// (`conventions = "study"`) instead of writing each field; a field written
+/// beside it overrides the set's value. The campaign stores the fields, not
+/// the name, so what a stored campaign means never moves with a set.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Conventions {
+    /// The study's model as `avmfss study calibrate` fitted it to the
+    /// study's tau(v0) at p0 = 3.78, N = 256 (docs/conventions.md).
+    Study,
+}
+
+impl Conventions {
+    /// The model the set stands for.
+    pub fn model(self) -> Model {
+        match self {
+            Conventions::Study => Model {
+                lambda_a: STUDY_LAMBDA,
+                lambda_p: STUDY_LAMBDA,
+                t1_threshold: STUDY_T1_THRESHOLD,
+                ..Model::default()
+            },
+        }
+    }
+}
+
+/// The calibrated conventions (`campaigns/anchors/study-p378.toml`).
+pub const STUDY_LAMBDA: f64 = 1.25;
+pub const STUDY_T1_THRESHOLD: f64 = 0.133;
+
+/// A campaign's `[model]` as written: every field optional, and the
+/// conventions it starts from (the defaults when none is named).
+#[derive(Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSection {
+    /// A named set of conventions to start from: `study`.
+    conventions: Option<Conventions>,
+    lambda_a: Option<f64>,
+    lambda_p: Option<f64>,
+    dr: Option<f64>,
+    t1_threshold: Option<f64>,
+    t1_new_length: Option<f64>,
+    temperature: Option<f64>,
+    line_tension: Option<f64>,
+    initial: Option<InitialState>,
+}
+
+impl From<ModelSection> for Model {
+    fn from(s: ModelSection) -> Model {
+        let base = s.conventions.map_or_else(Model::default, Conventions::model);
+        Model {
+            lambda_a: s.lambda_a.unwrap_or(base.lambda_a),
+            lambda_p: s.lambda_p.unwrap_or(base.lambda_p),
+            dr: s.dr.unwrap_or(base.dr),
+            t1_threshold: s.t1_threshold.unwrap_or(base.t1_threshold),
+            t1_new_length: s.t1_new_length.or(base.t1_new_length),
+            temperature: s.temperature.unwrap_or(base.temperature),
+            line_tension: s.line_tension.unwrap_or(base.line_tension),
+            initial: s.initial.unwrap_or(base.initial),
+        }
+    }
+}
+
+/// A campaign's `[model]` read through [`ModelSection`].
+pub fn model_section<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Model, D::Error> {
+    ModelSection::deserialize(d).map(Model::from)
+}
+
 /// How long and how finely to integrate. `t_run` is the time of measured
 /// dynamics (default 1000): one number for a job, one number or a table by
 /// `v0` for a campaign.

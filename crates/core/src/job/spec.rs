@@ -29,8 +29,8 @@ impl Observable {
 }
 
 /// One job. Every field but `N`, `v0`, `p0` and `seed` has a default; unknown
-/// or repeated fields are refused. Times are in units of
-/// `1 / (lambda_A mu a0)`. The fields of the model, run and observe sections
+/// or repeated fields are refused. Times are in units of `1 / (mu a0)`
+/// (unit friction and mean target area), whatever the moduli. The fields of the model, run and observe sections
 /// sit flat beside the state point, with the defaults a campaign has.
 #[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct JobSpec {

@@ -40,6 +40,9 @@ pub struct AnchorFile {
     pub base: String,
     #[serde(default)]
     pub description: String,
+    /// Seeds of every design point [default: the base's]: a base campaign
+    /// can then be run with more seeds to check the calibrated model.
+    pub seeds: Option<u64>,
     pub anchor: Vec<Anchor>,
     pub knob: Vec<KnobRange>,
 }
@@ -161,6 +164,20 @@ impl Knob {
         Knob::ALL.into_iter().find(|k| k.name() == name)
     }
 
+    /// The knob as a figure writes it.
+    fn symbol(self) -> &'static str {
+        match self {
+            Knob::Lambda => "λ",
+            Knob::LambdaA => "λ_A",
+            Knob::LambdaP => "λ_P",
+            Knob::LambdaPOverA => "λ_P/λ_A",
+            Knob::T1Threshold => "l_T1",
+            Knob::T1NewLength => "l_new",
+            Knob::T1NewFactor => "l_new/l_T1",
+            Knob::Dr => "D_r",
+        }
+    }
+
     /// Knobs that set the same field and cannot be set together.
     fn clashes_with(self, other: Knob) -> bool {
         use Knob::*;
@@ -209,7 +226,13 @@ pub struct Calibration {
 }
 
 impl Calibration {
-    pub fn new(file: AnchorFile, base: CampaignSpec) -> Result<Calibration, FieldError> {
+    pub fn new(file: AnchorFile, mut base: CampaignSpec) -> Result<Calibration, FieldError> {
+        if let Some(seeds) = file.seeds {
+            if seeds == 0 {
+                return Err(FieldError::new("seeds", "must be at least 1"));
+            }
+            base.grid.seeds = crate::campaign::Seeds::Count(seeds);
+        }
         if file.anchor.is_empty() {
             return Err(FieldError::new("anchor", "give at least one [[anchor]]"));
         }
@@ -811,13 +834,15 @@ pub fn design_rows(
 }
 
 /// The figure: the first observable's anchors against v0^2 with their
-/// tolerance, the surface at the best point, and the measured curves of the
-/// design points nearest to it.
+/// tolerance, the surface at the best point, the measured curves of the
+/// design points nearest to it, and the best point's own run (`check`, per
+/// anchor) where it has run.
 pub fn curve_plot(
     cal: &Calibration,
     fit: &Fit,
     design: &[DesignPoint],
     measured: &[Vec<Measurement>],
+    check: Option<&[Vec<Measurement>]>,
 ) -> Plot {
     let observable = cal.anchors[0].observable;
     let name = observable.name();
@@ -889,7 +914,7 @@ pub fn curve_plot(
             .knobs
             .iter()
             .zip(&point.values)
-            .map(|((k, _), x)| format!("{} {}", k.name(), short(*x)))
+            .map(|((k, _), x)| format!("{} {}", k.symbol(), short(*x)))
             .collect();
         plot.series.push(Series {
             label: format!("measured at {}", label.join(", ")),
@@ -905,6 +930,65 @@ pub fn curve_plot(
             fit_line: false,
         });
     }
+    if let Some(check) = check {
+        plot.series.push(Series {
+            label: "measured at the best point (its own run)".into(),
+            points: of_kind
+                .iter()
+                .filter_map(|&a| {
+                    let m = check[a].first()?;
+                    let v0 = cal.anchors[a].v0;
+                    (!m.bound).then_some((v0 * v0, m.value, m.err))
+                })
+                .collect(),
+            connect: true,
+            fit_line: false,
+        });
+    }
+    // Beside it, every curve over the targets: the shape the family misses
+    // shows there, where on the log axis it is a few pixels.
+    let target_at = |x: f64| {
+        of_kind
+            .iter()
+            .map(|&a| &cal.anchors[a])
+            .find(|a| a.v0 * a.v0 == x)
+            .map(|a| (a.target, a.rel_tol))
+    };
+    let mut inset = Plot {
+        title: format!("{name} / target"),
+        x_label: "v0²".into(),
+        y_label: format!("{name} / target"),
+        x_log: true,
+        ..Plot::default()
+    };
+    for (label, sign) in [("target + tolerance", 1.0), ("target - tolerance", -1.0)] {
+        inset.series.push(Series {
+            label: label.into(),
+            points: of_kind
+                .iter()
+                .map(|&a| {
+                    let x = &cal.anchors[a];
+                    (x.v0 * x.v0, 1.0 + sign * x.rel_tol, None)
+                })
+                .collect(),
+            connect: true,
+            fit_line: true,
+        });
+    }
+    for series in &plot.series[1..] {
+        inset.series.push(Series {
+            points: series
+                .points
+                .iter()
+                .filter_map(|&(x, y, e)| {
+                    let (t, _) = target_at(x)?;
+                    Some((x, y / t, e.map(|e| e / t)))
+                })
+                .collect(),
+            ..series.clone()
+        });
+    }
+    plot.inset = Some(Box::new(inset));
     plot
 }
 
@@ -957,6 +1041,7 @@ t_lag_max = 50
         let file = AnchorFile {
             base: "base.toml".into(),
             description: String::new(),
+            seeds: None,
             anchor: anchors,
             knob: vec![
                 KnobRange {
@@ -1020,6 +1105,7 @@ t_lag_max = 50
         let mut file = AnchorFile {
             base: "b".into(),
             description: String::new(),
+            seeds: Some(2),
             anchor: vec![Anchor {
                 p0: None,
                 v0: 0.5,
@@ -1036,6 +1122,9 @@ t_lag_max = 50
         let e = Calibration::new(file.clone(), base()).unwrap_err();
         assert_eq!(e.field, "anchor[0].v0", "{e}");
         file.anchor[0].v0 = 0.2;
+        // The file's seeds, not the base's four, in every design point.
+        let design = Calibration::new(file.clone(), base()).unwrap().design();
+        assert!(design.iter().all(|p| p.spec.grid.seeds.count() == 2));
         file.knob.push(KnobRange {
             name: "lambda_a".into(),
             values: vec![0.5, 1.0],
@@ -1065,6 +1154,15 @@ t_lag_max = 50
         }
         for r in &fit.residuals {
             assert!(r.rel_residual.unwrap().abs() < 0.01, "{r:?}");
+        }
+        // The figure's inset holds the surface over the targets: 1.
+        let design = cal.design();
+        let plot = curve_plot(&cal, &fit, &design, &measure(&cal, 0.0, "exact"), None);
+        let inset = plot.inset.expect("the ratio inset");
+        let surface = inset.series.iter().find(|s| s.label.starts_with("surface")).unwrap();
+        assert_eq!(surface.points.len(), 5);
+        for &(_, y, _) in &surface.points {
+            assert!((y - 1.0).abs() < 0.01, "{y}");
         }
     }
 
