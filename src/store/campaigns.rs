@@ -159,7 +159,7 @@ impl Store {
         jobs: &[ExpandedJob],
     ) -> Result<(i64, bool), StoreError> {
         let hash = canonical_hash(CAMPAIGN_SALT, spec);
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.write().await?;
         if let Some(row) = sqlx::query("SELECT id, spec_hash FROM campaigns WHERE name = ?")
             .bind(&spec.name)
             .fetch_optional(&mut *tx)
@@ -197,7 +197,7 @@ impl Store {
         spec: &CampaignSpec,
         jobs: &[ExpandedJob],
     ) -> Result<u64, StoreError> {
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.write().await?;
         let updated = sqlx::query("UPDATE campaigns SET spec = ?, spec_hash = ? WHERE id = ?")
             .bind(serde_json::to_string(spec).expect("spec serialises"))
             .bind(canonical_hash(CAMPAIGN_SALT, spec))
@@ -427,7 +427,7 @@ impl Store {
         extends: &[(String, String)],
         decisions: &[TargetDecision],
     ) -> Result<u64, StoreError> {
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.write().await?;
         let added = insert_jobs(&mut tx, id, jobs, self.now()).await?;
         for (job, parent) in extends {
             sqlx::query("UPDATE jobs SET extends = ? WHERE hash = ? AND extends IS NULL")

@@ -68,7 +68,7 @@ impl Store {
     /// Claims the oldest queued job of an active campaign for `owner`.
     pub async fn claim(&self, owner: &str, lease_secs: f64) -> Result<Option<Claimed>, StoreError> {
         let token = uuid::Uuid::new_v4().to_string();
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.write().await?;
         let row = sqlx::query(
             "UPDATE jobs SET state = 'running', attempts = attempts + 1,
                  lease_owner = ?, lease_token = ?, lease_expires = ?, leased_at = ?, beat_at = NULL
@@ -167,7 +167,7 @@ impl Store {
         result_json: &str,
         wall_seconds: f64,
     ) -> Result<Option<FinishedJob>, StoreError> {
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.write().await?;
         let row = sqlx::query(
             "UPDATE jobs SET state = 'done',
                  done_by = CASE WHEN lease_token = ? THEN lease_owner ELSE ? END,
@@ -252,7 +252,7 @@ impl Store {
         instance: &str,
         max_attempts: i64,
     ) -> Result<u64, StoreError> {
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.write().await?;
         let recovered = sqlx::query(
             "UPDATE jobs SET recoveries = recoveries + 1,
                  state = CASE WHEN recoveries + 1 >= ? THEN 'failed' ELSE 'queued' END,

@@ -113,6 +113,15 @@ impl Clock {
 }
 
 impl Store {
+    /// A write transaction that takes SQLite's write lock at its start.
+    /// A deferred one (`BEGIN`) that reads first and then writes fails at
+    /// once with `SQLITE_BUSY`, without waiting out the busy timeout, when
+    /// another connection (another process on the same file) wrote since its
+    /// read began; `BEGIN IMMEDIATE` waits for the lock instead.
+    async fn write(&self) -> Result<sqlx::Transaction<'static, sqlx::Sqlite>, sqlx::Error> {
+        self.writer.begin_with("BEGIN IMMEDIATE").await
+    }
+
     /// Opens (creating if needed) the database file and applies the
     /// embedded migrations.
     pub async fn open(path: &Path) -> Result<Store, sqlx::Error> {

@@ -385,22 +385,48 @@ fn calibrate_plans_the_repository_design_and_refuses_an_anchor_outside_its_base(
     let anchors = root.join("campaigns/anchors/study-p378.toml");
     let out = avmfss(&["study", "calibrate", anchors.to_str().unwrap(), "--plan"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     // Four values of each of two knobs: sixteen campaigns of five state
     // points with four seeds each.
-    assert_eq!(stdout.lines().filter(|l| l.starts_with("calibration-lambda-")).count(), 16, "{stdout}");
-    assert!(stdout.contains("calibration-lambda-0.8-t1_threshold-0.1 "), "{stdout}");
-    assert!(stdout.contains("total: 16 design points"), "{stdout}");
+    assert_eq!(
+        stdout
+            .lines()
+            .filter(|l| l.starts_with("calibration-lambda-"))
+            .count(),
+        16,
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("calibration-lambda-0.8-t1_threshold-0.1 "),
+        "{stdout}"
+    );
+    assert!(stdout.contains("total: 20 design points"), "{stdout}");
 
     let dir = crate::support::scratch_dir("calibrate");
-    std::fs::copy(root.join("campaigns/calibration.toml"), dir.join("base.toml")).unwrap();
+    std::fs::copy(
+        root.join("campaigns/calibration.toml"),
+        dir.join("base.toml"),
+    )
+    .unwrap();
     let text = std::fs::read_to_string(&anchors)
         .unwrap()
         .replace("../calibration.toml", "base.toml")
         .replace("v0 = 0.25", "v0 = 0.26");
     std::fs::write(dir.join("anchors.toml"), text).unwrap();
-    let out = avmfss(&["study", "calibrate", dir.join("anchors.toml").to_str().unwrap(), "--plan"]);
+    let out = avmfss(&[
+        "study",
+        "calibrate",
+        dir.join("anchors.toml").to_str().unwrap(),
+        "--plan",
+    ]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(stderr.contains("anchor[3].v0") && stderr.contains("v0 0.26"), "{stderr}");
+    assert!(
+        stderr.contains("anchor[3].v0") && stderr.contains("v0 0.26"),
+        "{stderr}"
+    );
 }

@@ -136,6 +136,12 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         let Some(ran) = run_all(std::slice::from_ref(&check.spec), &pool, &args.anchors)? else {
             std::process::exit(130);
         };
+        if ran[0].failed > 0 {
+            eprintln!(
+                "{} job(s) of the best point's run failed: its table lacks their seeds",
+                ran[0].failed
+            );
+        }
         let table = ran[0].analysis.statepoints();
         let rows = design_rows(
             &cal,
@@ -143,7 +149,11 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             std::slice::from_ref(&table),
         );
         std::fs::write(out.join("check.csv"), to_csv(&rows)?)?;
-        let own = measurements(&cal, std::slice::from_ref(&check), std::slice::from_ref(&table));
+        let own = measurements(
+            &cal,
+            std::slice::from_ref(&check),
+            std::slice::from_ref(&table),
+        );
         figure(Some(&own))?;
         println!(
             "{:>6} {:>6} {:>12} {:>10} {:>18} {:>12} {:>8}",

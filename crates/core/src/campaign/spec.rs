@@ -308,11 +308,21 @@ mod tests {
     fn a_named_set_of_conventions_fills_the_model_and_written_fields_override_it() {
         let base = "name = \"a\"\n[grid]\np0 = [3.8]\nv0 = [0.1]\nN = [16]\nseeds = 1\n";
         let study = parse_toml(&format!("{base}[model]\nconventions = \"study\"\n")).unwrap();
-        assert_eq!(study.model, crate::job::sections::Conventions::Study.model());
+        assert_eq!(
+            study.model,
+            crate::job::sections::Conventions::Study.model()
+        );
         assert_ne!(study.model, Model::default());
         let plain = parse_toml(base).unwrap();
-        assert_eq!(plain.model, Model::default(), "no conventions line: the defaults");
-        let over = parse_toml(&format!("{base}[model]\nconventions = \"study\"\nlambda_p = 0.3\n")).unwrap();
+        assert_eq!(
+            plain.model,
+            Model::default(),
+            "no conventions line: the defaults"
+        );
+        let over = parse_toml(&format!(
+            "{base}[model]\nconventions = \"study\"\nlambda_p = 0.3\n"
+        ))
+        .unwrap();
         assert_eq!(over.model.lambda_p, 0.3);
         assert_eq!(over.model.lambda_a, study.model.lambda_a);
         assert_eq!(over.model.t1_threshold, study.model.t1_threshold);
@@ -325,7 +335,9 @@ mod tests {
         assert_eq!(e.field, "model.conventions", "{e}");
         assert!(e.message.contains("study"), "{e}");
         assert_eq!(
-            field_of(r#"{"name": "a", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}, "model": {"lamda_a": 1}}"#),
+            field_of(
+                r#"{"name": "a", "grid": {"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}, "model": {"lamda_a": 1}}"#
+            ),
             "model.lamda_a"
         );
         let e = parse_json(

@@ -114,7 +114,9 @@ pub struct ModelSection {
 
 impl From<ModelSection> for Model {
     fn from(s: ModelSection) -> Model {
-        let base = s.conventions.map_or_else(Model::default, Conventions::model);
+        let base = s
+            .conventions
+            .map_or_else(Model::default, Conventions::model);
         Model {
             lambda_a: s.lambda_a.unwrap_or(base.lambda_a),
             lambda_p: s.lambda_p.unwrap_or(base.lambda_p),

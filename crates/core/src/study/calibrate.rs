@@ -872,10 +872,11 @@ pub fn curve_plot(
             .collect(),
         ..Series::default()
     });
-    let best: Vec<String> = fit
+    let best: Vec<String> = cal
         .knobs
         .iter()
-        .map(|k| format!("{} {}", k.knob, short(k.best)))
+        .zip(&fit.knobs)
+        .map(|((k, _), f)| format!("{} {}", k.symbol(), short(f.best)))
         .collect();
     plot.series.push(Series {
         label: format!("surface at the best point ({})", best.join(", ")),
@@ -961,20 +962,19 @@ pub fn curve_plot(
         x_log: true,
         ..Plot::default()
     };
-    for (label, sign) in [("target + tolerance", 1.0), ("target - tolerance", -1.0)] {
-        inset.series.push(Series {
-            label: label.into(),
-            points: of_kind
-                .iter()
-                .map(|&a| {
-                    let x = &cal.anchors[a];
-                    (x.v0 * x.v0, 1.0 + sign * x.rel_tol, None)
-                })
-                .collect(),
-            connect: true,
-            fit_line: true,
-        });
-    }
+    // The anchors at 1 with their tolerance, then every curve in the main
+    // plot's order, so that each keeps its colour.
+    inset.series.push(Series {
+        label: "anchors (1 ± tolerance)".into(),
+        points: of_kind
+            .iter()
+            .map(|&a| {
+                let x = &cal.anchors[a];
+                (x.v0 * x.v0, 1.0, Some(x.rel_tol))
+            })
+            .collect(),
+        ..Series::default()
+    });
     for series in &plot.series[1..] {
         inset.series.push(Series {
             points: series
@@ -1159,7 +1159,11 @@ t_lag_max = 50
         let design = cal.design();
         let plot = curve_plot(&cal, &fit, &design, &measure(&cal, 0.0, "exact"), None);
         let inset = plot.inset.expect("the ratio inset");
-        let surface = inset.series.iter().find(|s| s.label.starts_with("surface")).unwrap();
+        let surface = inset
+            .series
+            .iter()
+            .find(|s| s.label.starts_with("surface"))
+            .unwrap();
         assert_eq!(surface.points.len(), 5);
         for &(_, y, _) in &surface.points {
             assert!((y - 1.0).abs() < 0.01, "{y}");
