@@ -390,14 +390,14 @@ fn calibrate_plans_the_repository_design_and_refuses_an_anchor_outside_its_base(
         "{stdout}{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    // Four values of each of two knobs: sixteen campaigns of five state
-    // points with four seeds each.
+    // Five values of lambda and four of the threshold: twenty campaigns of
+    // five state points with four seeds each.
     assert_eq!(
         stdout
             .lines()
             .filter(|l| l.starts_with("calibration-lambda-"))
             .count(),
-        16,
+        20,
         "{stdout}"
     );
     assert!(
