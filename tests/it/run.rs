@@ -111,7 +111,7 @@ fn run_writes_tables_and_figures() {
         "the Fs figure holds its points"
     );
     // The summary on the terminal names every state point, then the
-    // lengths of each v0.
+    // lengths of each v0, or why there are none.
     let rows = |from: &str, to: &str| {
         stdout
             .lines()
@@ -121,7 +121,11 @@ fn run_writes_tables_and_figures() {
             .count()
     };
     assert_eq!(rows("chi4_peak", "xi_s / xi_d"), 4, "{stdout}");
-    assert_eq!(rows("xi_s / xi_d", "wrote"), 2, "{stdout}");
+    // This grid cannot collapse (one v0 has a tau): one line says so.
+    assert!(
+        stdout.contains("p0 = 3.85: no xi_d or xi_s at any v0: a collapse needs"),
+        "{stdout}"
+    );
     // Every state point's curves, one row per lag with its errors.
     let curves = std::fs::read_to_string(out.join("curves.csv")).unwrap();
     let mut lines = curves.lines();
@@ -400,4 +404,33 @@ fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
         "{said}"
     );
     assert_eq!(count(), 9);
+}
+
+/// A grid that cannot collapse (one N) says so in one line, not once per
+/// cell; and a reason shared by cells of the table is written once.
+#[test]
+fn a_grid_without_lengths_says_why_once() {
+    let dir = scratch_dir("run-no-lengths");
+    std::fs::write(
+        dir.join("one-n.toml"),
+        TINY.replace("N = [16, 36]", "N = [16]"),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let result = avmfss_run(&dir, "one-n.toml", &out).output().unwrap();
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    assert!(result.status.success(), "{stdout}");
+    let said: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.contains("a collapse needs"))
+        .collect();
+    assert_eq!(said.len(), 1, "{stdout}");
+    assert!(
+        said[0].starts_with("p0 = 3.85: no xi_d or xi_s at any v0"),
+        "{stdout}"
+    );
+    assert!(
+        !stdout.contains("xi_s / xi_d"),
+        "no table of empty cells: {stdout}"
+    );
 }
