@@ -200,7 +200,8 @@ pub fn plan_jobs(jobs: &[JobSpec], model: &CostModel, cores: usize) -> Plan {
             }),
         }
     }
-    let total: f64 = rows.iter().map(|r| r.core_seconds).sum();
+    // A float sum starts from -0.0: a plan of no jobs would say -0.0 hours.
+    let total: f64 = rows.iter().map(|r| r.core_seconds).fold(0.0, |a, b| a + b);
     let longest = rows.iter().map(|r| r.job_core_seconds).fold(0.0, f64::max);
     let cores = cores.max(1);
     Plan {
@@ -612,6 +613,19 @@ mod tests {
             }
         }
         rows
+    }
+
+    #[test]
+    fn a_plan_of_no_jobs_costs_zero_not_minus_zero() {
+        let model = CostModel {
+            ns_per_vertex_step: 30.0,
+            ns_per_cell_sample: 100.0,
+            ns_per_cell_lag: 10.0,
+            sim_version: SIM_VERSION.into(),
+        };
+        let plan = plan_jobs(&[], &model, 2);
+        assert_eq!(plan.core_hours.to_bits(), 0.0f64.to_bits());
+        assert_eq!(serde_json::to_string(&plan.core_hours).unwrap(), "0.0");
     }
 
     #[test]
