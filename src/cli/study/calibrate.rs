@@ -72,6 +72,9 @@ fn run_all(
 
 pub fn run(args: CalibrateArgs) -> Result<()> {
     let cal = load(&args.anchors)?;
+    // The base on its own first, so that its faults are named as its own.
+    crate::campaign::expand(&cal.base, &Limits::default())
+        .map_err(|e| anyhow!("{}: the base campaign: {e}", args.anchors.display()))?;
     let design = cal.design();
     let pool = args.pool.pool();
     let workers = pool.workers;
@@ -80,22 +83,29 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     println!("{:<64} {:>6} {:>10}", "design point", "jobs", "core-h");
     for point in &design {
         let plan = plan_campaign(&point.spec, &Limits::default(), &model, workers)
-            .map_err(|e| anyhow!("{}: {e}", point.spec.name))?;
+            .map_err(|e| anyhow!("design point {}: {e}", point.spec.name))?;
         println!(
             "{:<64} {:>6} {:>10.4}",
             point.spec.name, plan.jobs, plan.core_hours
         );
         core_hours += plan.core_hours;
     }
-    let per_point = core_hours / design.len() as f64;
+    // The check runs the base's own seeds at one point of the design's
+    // range (its cost there is about the design's mean).
+    let check_hours = core_hours / design.len() as f64 * cal.check_base.grid.seeds.count() as f64
+        / cal.base.grid.seeds.count() as f64;
     println!(
-        "total: {} design points, {core_hours:.3} core-hours; on {workers} cores about {:.2} hours{}",
+        "total: {} design points ({} seeds each), {core_hours:.3} core-hours; on {workers} cores about {:.2} hours{}",
         design.len(),
+        cal.base.grid.seeds.count(),
         core_hours / workers as f64,
         if args.no_check {
             String::new()
         } else {
-            format!(", and about {per_point:.3} core-hours more to run the best point")
+            format!(
+                ", and about {check_hours:.3} core-hours more to check the best point with the base's {} seeds",
+                cal.check_base.grid.seeds.count()
+            )
         }
     );
     if args.plan {
@@ -128,7 +138,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     let failed: i64 = finished.iter().map(|f| f.failed).sum();
     if !args.no_check {
         let best: Vec<f64> = result.knobs.iter().map(|k| rounded(k.best)).collect();
-        let check = cal.point(best);
+        let check = cal.check(best);
         println!(
             "\nthe best point as a campaign of its own: {}",
             check.spec.name
@@ -163,7 +173,12 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             let tol = cal
                 .anchors
                 .iter()
-                .find(|a| a.v0 == r.v0 && a.n == Some(r.n) && a.observable.name() == r.observable)
+                .find(|a| {
+                    a.p0 == Some(r.p0)
+                        && a.v0 == r.v0
+                        && a.n == Some(r.n)
+                        && a.observable.name() == r.observable
+                })
                 .map_or(0.0, |a| a.rel_tol);
             let (measured, ratio, within) = match r.value {
                 Some(v) if !r.bound => (
@@ -262,7 +277,7 @@ fn print_fit(cal: &Calibration, fit: &Fit) {
             .map_or(String::new(), |c| format!(": chi2/dof {c:.2}"))
     );
     if fit.bounds_left_out > 0 {
-        println!("{} design measurement(s) were bounds (tau past the longest lag), left out of the surface", fit.bounds_left_out);
+        println!("{} design measurement(s) were bounds (tau past the longest lag, or a chi4 peak at it), left out of the surface", fit.bounds_left_out);
     }
     println!(
         "{:>6} {:>12} {:>10} {:>16} {:>10}",

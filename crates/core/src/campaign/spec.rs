@@ -345,6 +345,13 @@ mod tests {
         )
         .unwrap_err();
         assert_eq!(e.field, "model.lambda_a", "{e}");
+        // A null is not a field left out.
+        for field in ["lambda_a", "conventions", "initial"] {
+            let json = format!(
+                r#"{{"name": "a", "grid": {{"p0": [3.8], "v0": [0.1], "N": [16], "seeds": 1}}, "model": {{"{field}": null}}}}"#
+            );
+            assert_eq!(field_of(&json), format!("model.{field}"));
+        }
     }
 
     #[test]

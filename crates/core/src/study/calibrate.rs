@@ -218,7 +218,11 @@ impl Knob {
 /// the base's grid, every knob known, with at least two distinct values.
 #[derive(Clone, Debug)]
 pub struct Calibration {
+    /// The base cut to the anchors' state points, with the design's seeds.
     pub base: CampaignSpec,
+    /// The same with the base file's own seeds: what the best point's
+    /// check runs.
+    pub check_base: CampaignSpec,
     /// With `p0` and `N` filled in.
     pub anchors: Vec<Anchor>,
     /// In the order they are applied.
@@ -226,12 +230,12 @@ pub struct Calibration {
 }
 
 impl Calibration {
-    pub fn new(file: AnchorFile, mut base: CampaignSpec) -> Result<Calibration, FieldError> {
-        if let Some(seeds) = file.seeds {
-            if seeds == 0 {
-                return Err(FieldError::new("seeds", "must be at least 1"));
-            }
-            base.grid.seeds = crate::campaign::Seeds::Count(seeds);
+    pub fn new(file: AnchorFile, base: CampaignSpec) -> Result<Calibration, FieldError> {
+        if !base.target.is_none() {
+            return Err(FieldError::new(
+                "base",
+                format!("the base campaign '{}' has a [target]: it would give the design points different seeds and run lengths; remove it from the base", base.name),
+            ));
         }
         if file.anchor.is_empty() {
             return Err(FieldError::new("anchor", "give at least one [[anchor]]"));
@@ -328,8 +332,21 @@ impl Calibration {
             if values.iter().any(|v| !v.is_finite()) {
                 return Err(FieldError::new(&at("values"), "must be finite numbers"));
             }
+            if let Some(j) = (1..values.len()).find(|&j| values[..j].contains(&values[j])) {
+                return Err(FieldError::new(
+                    &at(&format!("values[{j}]")),
+                    format!("{} is listed twice", values[j]),
+                ));
+            }
             values.sort_by(f64::total_cmp);
-            values.dedup();
+            // Each design point is a campaign named by its values to four
+            // digits: two values that name one campaign would share it.
+            if let Some(w) = values.windows(2).find(|w| short(w[0]) == short(w[1])) {
+                return Err(FieldError::new(
+                    &at("values"),
+                    format!("{} and {} are the same to four significant digits, which name the design's campaigns: space them further", w[0], w[1]),
+                ));
+            }
             if values.len() < 2 {
                 return Err(FieldError::new(
                     &at("values"),
@@ -345,6 +362,12 @@ impl Calibration {
             ));
         }
         knobs.sort_by_key(|(k, _)| *k);
+        if anchors.len() < knobs.len() {
+            return Err(FieldError::new(
+                "anchor",
+                format!("{} anchor(s) cannot fix {} knobs: give at least as many anchors as knobs, more to test the fit", anchors.len(), knobs.len()),
+            ));
+        }
         if terms(&knobs.iter().map(|(_, v)| v.len()).collect::<Vec<_>>()).len()
             > design_size(&knobs)
         {
@@ -353,8 +376,17 @@ impl Calibration {
                 "too few design points for the surface: give more values",
             ));
         }
+        let check_base = only_the_anchors(base, &anchors);
+        let mut base = check_base.clone();
+        if let Some(seeds) = file.seeds {
+            if seeds == 0 {
+                return Err(FieldError::new("seeds", "must be at least 1"));
+            }
+            base.grid.seeds = crate::campaign::Seeds::Count(seeds);
+        }
         Ok(Calibration {
             base,
+            check_base,
             anchors,
             knobs,
         })
@@ -384,13 +416,23 @@ impl Calibration {
 
     /// The base campaign at the given knob values.
     pub fn point(&self, values: Vec<f64>) -> DesignPoint {
-        let mut spec = self.base.clone();
+        self.at(&self.base, values, "")
+    }
+
+    /// The best point's check: the base with its own seeds at these
+    /// values, a campaign apart from the design's (`-check`).
+    pub fn check(&self, values: Vec<f64>) -> DesignPoint {
+        self.at(&self.check_base, values, "-check")
+    }
+
+    fn at(&self, base: &CampaignSpec, values: Vec<f64>, suffix: &str) -> DesignPoint {
+        let mut spec = base.clone();
         let mut label = Vec::new();
         for ((knob, _), &x) in self.knobs.iter().zip(&values) {
             knob.apply(x, &mut spec);
             label.push(format!("{}-{}", knob.name(), short(x)));
         }
-        spec.name = format!("{}-{}", self.base.name, label.join("-"));
+        spec.name = format!("{}-{}{suffix}", self.base.name, label.join("-"));
         spec.description = format!(
             "{} with {}",
             self.base.name,
@@ -413,11 +455,37 @@ impl Calibration {
         if let Some(l) = m.t1_new_length {
             out += &format!("t1_new_length = {}\n", short(l));
         }
-        if m.dr != 1.0 {
-            out += &format!("dr = {}\n", short(m.dr));
+        let default = crate::job::Model::default();
+        for (field, value, unset) in [
+            ("dr", m.dr, default.dr),
+            ("temperature", m.temperature, default.temperature),
+            ("line_tension", m.line_tension, default.line_tension),
+        ] {
+            if value != unset {
+                out += &format!("{field} = {}\n", short(value));
+            }
+        }
+        if m.initial != default.initial {
+            out += "initial = \"relaxed\"\n";
         }
         out
     }
+}
+
+/// The base cut to the anchors' state points (its grid lists and its
+/// `t_run` table), so the design runs nothing the fit does not use.
+fn only_the_anchors(mut base: CampaignSpec, anchors: &[Anchor]) -> CampaignSpec {
+    let g = &mut base.grid;
+    g.p0.retain(|p| anchors.iter().any(|a| a.p0 == Some(*p)));
+    g.v0.retain(|v| anchors.iter().any(|a| a.v0 == *v));
+    g.n.retain(|n| anchors.iter().any(|a| a.n == Some(*n)));
+    if let crate::campaign::RunLength::PerV0(table) = &mut base.run.t_run {
+        table.retain(|key, _| {
+            key.parse::<f64>()
+                .is_ok_and(|v| anchors.iter().any(|a| a.v0 == v))
+        });
+    }
+    base
 }
 
 /// One campaign of the design.
@@ -496,10 +564,12 @@ struct Surface {
 }
 
 impl Surface {
-    fn fit(terms: Vec<Term>, points: &[(Vec<f64>, f64, f64)]) -> Option<Surface> {
+    fn fit(terms: Vec<Term>, points: &[(Vec<f64>, f64, f64)]) -> Result<Surface, String> {
         let (n, p) = (points.len(), terms.len());
         if n < p {
-            return None;
+            return Err(format!(
+                "{n} design points measured it (a value, not a bound), too few for the surface's {p} terms"
+            ));
         }
         let mut x = nalgebra::DMatrix::zeros(n, p);
         let mut y = nalgebra::DVector::zeros(n);
@@ -509,8 +579,17 @@ impl Surface {
             }
             y[i] = ln_q / sigma;
         }
+        // The measured points must fix every term: a pattern of bounds can
+        // leave a direction of the design unmeasured even with enough points.
+        let singular = x.clone().svd(false, false).singular_values;
+        let (lo, hi) = (singular.min(), singular.max());
+        if !(lo > 1e-9 * hi) {
+            return Err("the design points that measured it (values, not bounds) do not fix the surface: a knob's measured values are too few or aligned".into());
+        }
         let xtx = x.transpose() * &x;
-        let inv = xtx.try_inverse()?;
+        let inv = xtx
+            .try_inverse()
+            .ok_or("the surface's normal equations are singular")?;
         let coef = &inv * x.transpose() * &y;
         let resid = &y - &x * &coef;
         // A surface that misses its points by more than their errors says
@@ -520,7 +599,7 @@ impl Surface {
         } else {
             1.0
         };
-        Some(Surface {
+        Ok(Surface {
             terms,
             coef,
             cov: inv * scale,
@@ -609,7 +688,9 @@ fn value_of(log: bool, u: f64) -> f64 {
     }
 }
 
-/// Grid points per knob of the search: about 40 000 in all.
+/// Grid points per knob of the search: about 40 000 in all up to three
+/// knobs, 11 a knob beyond (a tenth of each range: the intervals are then
+/// coarse).
 fn search_resolution(d: usize) -> usize {
     match d {
         1 => 2001,
@@ -635,7 +716,6 @@ pub fn fit(cal: &Calibration, measured: &[Vec<Measurement>]) -> Option<Fit> {
             .map(|(&x, &l)| coordinate(l, x))
             .collect()
     };
-    let counts: Vec<usize> = cal.knobs.iter().map(|(_, v)| v.len()).collect();
     let mut bounds_left_out = 0;
     let mut surfaces = Vec::with_capacity(cal.anchors.len());
     for m in measured {
@@ -653,9 +733,25 @@ pub fn fit(cal: &Calibration, measured: &[Vec<Measurement>]) -> Option<Fit> {
                 (to_u(&p.values), p.value.ln(), rel)
             })
             .collect();
-        surfaces.push(Surface::fit(terms(&counts), &points));
+        // The terms this anchor's points can fix: a knob measured at two
+        // values only enters linearly, one measured at one value not at all.
+        let counts: Vec<usize> = (0..d)
+            .map(|k| {
+                let mut seen: Vec<f64> = points.iter().map(|p| p.0[k]).collect();
+                seen.sort_by(f64::total_cmp);
+                seen.dedup();
+                seen.len()
+            })
+            .collect();
+        surfaces.push(match counts.iter().position(|&c| c < 2) {
+            Some(k) => Err(format!(
+                "measured (a value, not a bound) at fewer than two values of {}",
+                cal.knobs[k].0.name()
+            )),
+            None => Surface::fit(terms(&counts), &points),
+        });
     }
-    if surfaces.iter().all(Option::is_none) {
+    if surfaces.iter().all(Result::is_err) {
         return None;
     }
     let chi2_at = |u: &[f64]| -> f64 {
@@ -663,7 +759,7 @@ pub fn fit(cal: &Calibration, measured: &[Vec<Measurement>]) -> Option<Fit> {
             .iter()
             .zip(&surfaces)
             .filter_map(|(a, s)| {
-                let (y, var) = s.as_ref()?.predict(u);
+                let (y, var) = s.as_ref().ok()?.predict(u);
                 Some((y - a.target.ln()).powi(2) / (a.rel_tol.powi(2) + var))
             })
             .sum()
@@ -730,7 +826,7 @@ pub fn fit(cal: &Calibration, measured: &[Vec<Measurement>]) -> Option<Fit> {
         .iter()
         .zip(&surfaces)
         .map(|(a, s)| {
-            let predicted = s.as_ref().map(|s| s.predict(&best_u));
+            let predicted = s.as_ref().ok().map(|s| s.predict(&best_u));
             Residual {
                 p0: a.p0.unwrap_or_default(),
                 v0: a.v0,
@@ -741,10 +837,7 @@ pub fn fit(cal: &Calibration, measured: &[Vec<Measurement>]) -> Option<Fit> {
                 predicted: predicted.map(|(y, _)| y.exp()),
                 predicted_rel_err: predicted.map(|(_, var)| var.sqrt()),
                 rel_residual: predicted.map(|(y, _)| y.exp() / a.target - 1.0),
-                reason: s.is_none().then(|| {
-                    "too few design points measured it (a value, not a bound) for the surface"
-                        .to_string()
-                }),
+                reason: s.as_ref().err().cloned(),
             }
         })
         .collect::<Vec<_>>();
@@ -1135,8 +1228,51 @@ t_lag_max = 50
             name: "t1_threshold".into(),
             values: vec![0.1, 0.1],
         };
-        let e = Calibration::new(file, base()).unwrap_err();
+        let e = Calibration::new(file.clone(), base()).unwrap_err();
+        assert_eq!(e.field, "knob[1].values[1]", "{e}");
+        // Two values that would name one campaign.
+        file.knob[1].values = vec![0.1, 0.100001];
+        let e = Calibration::new(file.clone(), base()).unwrap_err();
         assert_eq!(e.field, "knob[1].values", "{e}");
+        assert!(e.message.contains("four significant digits"), "{e}");
+        // One anchor cannot fix two knobs.
+        file.knob[1].values = vec![0.05, 0.1];
+        let e = Calibration::new(file.clone(), base()).unwrap_err();
+        assert_eq!(e.field, "anchor", "{e}");
+        // The design runs the anchors' state points only, with the file's
+        // seeds; the check, the base's own.
+        file.knob.pop();
+        let cal = Calibration::new(file, base()).unwrap();
+        let point = cal.point(vec![0.5]);
+        assert_eq!(point.spec.grid.v0, vec![0.2]);
+        assert_eq!(point.spec.grid.seeds.count(), 2);
+        let check = cal.check(vec![0.5]);
+        assert_eq!(check.spec.grid.v0, vec![0.2]);
+        assert_eq!(check.spec.grid.seeds.count(), 4);
+        assert_ne!(check.spec.name, point.spec.name);
+    }
+
+    #[test]
+    fn an_anchor_whose_points_are_bounds_along_a_knob_gets_no_surface_and_says_why() {
+        let cal = calibration(|v0| ln_tau(v0, 0.83, 0.062).exp(), 0.05);
+        let mut measured = measure(&cal, 0.0, "exact");
+        // The slowest anchor measured at one threshold only: the others are
+        // bounds (Fs never fell).
+        for m in &mut measured[0] {
+            m.bound = m.values[1] != 0.15;
+        }
+        let fit = fit(&cal, &measured).unwrap();
+        let r = &fit.residuals[0];
+        assert!(r.predicted.is_none(), "{r:?}");
+        assert!(
+            r.reason.as_deref().unwrap().contains("t1_threshold"),
+            "{r:?}"
+        );
+        assert_eq!(
+            fit.dof,
+            4 - 2,
+            "an anchor without a surface is no degree of freedom"
+        );
     }
 
     #[test]
