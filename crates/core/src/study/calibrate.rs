@@ -583,7 +583,7 @@ impl Surface {
         // leave a direction of the design unmeasured even with enough points.
         let singular = x.clone().svd(false, false).singular_values;
         let (lo, hi) = (singular.min(), singular.max());
-        if !(lo > 1e-9 * hi) {
+        if lo.is_nan() || lo <= 1e-9 * hi {
             return Err("the design points that measured it (values, not bounds) do not fix the surface: a knob's measured values are too few or aligned".into());
         }
         let xtx = x.transpose() * &x;
