@@ -233,8 +233,9 @@ pub async fn fits(
     .await
 }
 
-/// Every flag of the statepoints, lengths and fits tables, one per row, with
-/// its kind's code: what the tables' `flags` and `flag_codes` hold, flat.
+/// Every flag of the statepoints, lengths and fits tables and of z (mct),
+/// one per row, with its kind's code: what the tables' `flags` and
+/// `flag_codes` hold, flat.
 #[utoipa::path(get, path = "/api/campaigns/{id}/flags", tag = "tables",
     params(("id" = i64, Path, description = "the campaign's id"), ("format" = Option<String>, Query, description = "json (default) or csv")),
     responses(

@@ -135,6 +135,15 @@ try {
       for (const c of codes) pairs.add(`${table} ${k} ${c}`);
     }
   }
+  // z's flags (the mct table) count in the summary too.
+  const mct = await (await fetch(`${base}/api/campaigns/${id}/mct`)).json();
+  for (const [k, row] of mct.entries()) {
+    const codes = row.z.flag_codes ? row.z.flag_codes.split(" ") : [];
+    if (codes.length !== new Set(flagRows.filter((f) => f.table === "mct" && f.p0 === row.p0).map((f) => f.code)).size) {
+      throw new Error(`mct row ${k}: codes '${row.z.flag_codes}' against the flags table`);
+    }
+    for (const c of codes) pairs.add(`mct ${k} ${c}`);
+  }
   const summaryCounts = await page.evaluate(() =>
     Array.from(document.querySelectorAll("#summary-flags .badge")).reduce((a, b) => a + Number(b.dataset.count), 0));
   if (summaryCounts !== pairs.size) throw new Error(`the summary counts ${summaryCounts} flags, the tables ${pairs.size}`);

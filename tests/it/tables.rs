@@ -313,10 +313,21 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
     let flags = table("flags");
     let flags = flags.as_array().unwrap();
     let mut kinds = 0;
+    let mut matched = 0;
+    // z's row of the mct table is its `z` object (it has its p0).
+    let z_rows = serde_json::Value::Array(
+        table("mct")
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|m| m["z"].clone())
+            .collect(),
+    );
     for (name, rows) in [
         ("statepoints", points),
         ("lengths", table("lengths")),
         ("fits", table("fits")),
+        ("mct", z_rows),
     ] {
         for row in rows.as_array().unwrap() {
             let mine: Vec<&serde_json::Value> = flags
@@ -324,7 +335,7 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
                 .filter(|f| {
                     f["table"] == name
                         && f["p0"] == row["p0"]
-                        && (name == "fits" || f["v0"] == row["v0"])
+                        && (name == "fits" || name == "mct" || f["v0"] == row["v0"])
                         && (name != "statepoints" || f["N"] == row["N"])
                         && (name != "fits"
                             || (f["quantity"] == row["quantity"] && f["source"] == row["source"]))
@@ -355,9 +366,11 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
                 "{name}: {row}"
             );
             kinds += codes.len();
+            matched += mine.len();
         }
     }
     assert!(kinds > 0, "a one-N grid of short runs is flagged");
+    assert_eq!(matched, flags.len(), "every flag row is a flag of a table's row");
     let (status, csv) = server.get_text(&format!("/api/campaigns/{id}/flags?format=csv"));
     assert_eq!(status, 200);
     assert_eq!(csv.lines().count(), flags.len() + 1, "{csv}");

@@ -164,13 +164,14 @@ pub fn lag_rows<'a>(c: &'a Curves, at: Option<&'a Key>) -> impl Iterator<Item = 
 /// key columns), its kind, and its sentence.
 #[derive(Serialize, utoipa::ToSchema)]
 pub struct FlagRow {
-    /// `statepoints`, `lengths` or `fits`.
+    /// `statepoints`, `lengths`, `fits` or `mct` (z's).
     pub table: &'static str,
     pub p0: f64,
     pub v0: Option<f64>,
     #[serde(rename = "N")]
     pub n: Option<usize>,
-    /// The fits' quantity and source (`tau`, `collapse plateau`).
+    /// The fits' quantity and source (`tau`, `collapse plateau`); `z` for
+    /// the mct table's.
     pub quantity: Option<&'static str>,
     pub source: Option<String>,
     pub code: &'static str,
@@ -216,6 +217,12 @@ pub fn flag_rows(analysis: &CampaignAnalysis) -> Vec<FlagRow> {
             ..row("fits", fit.p0, f)
         }));
     }
+    for m in analysis.mct() {
+        rows.extend(m.z.flags.flags().iter().map(|f| FlagRow {
+            quantity: Some("z"),
+            ..row("mct", m.p0, f)
+        }));
+    }
     rows
 }
 
@@ -235,7 +242,7 @@ fn curve_rows(analysis: &CampaignAnalysis, statepoints: &[Summary]) -> Vec<Curve
 
 /// Writes `statepoints`, `lengths` and `fits` (CSV and JSON), `curves.csv`
 /// (every state point's Fs, chi4 and MSD against the lag), `flags.csv` (every
-/// flag of those tables with its code, one per row), `mct.json` (z and
+/// flag of those tables and of z with its code, one per row), `mct.json` (z and
 /// the beta regime per p0) and every figure (SVG) into `dir`; returns the
 /// file names.
 pub fn write_all(dir: &Path, analysis: &CampaignAnalysis) -> anyhow::Result<Vec<String>> {

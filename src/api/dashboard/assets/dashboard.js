@@ -233,7 +233,7 @@ function summary(points, fits, mct, flags) {
   const failed = points.filter((p) => p.seeds_failed > 0).length;
   document.getElementById("summary-points").textContent =
     `${points.length} state points: ${done} with results, ${flagged} flagged, ${failed} with failed seeds.`;
-  // Each kind once per row it flags, across the three tables.
+  // Each kind once per row it flags, across the tables (z's of mct too).
   const counts = new Map();
   const seen = new Set();
   for (const f of flags) {
