@@ -370,7 +370,11 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
         }
     }
     assert!(kinds > 0, "a one-N grid of short runs is flagged");
-    assert_eq!(matched, flags.len(), "every flag row is a flag of a table's row");
+    assert_eq!(
+        matched,
+        flags.len(),
+        "every flag row is a flag of a table's row"
+    );
     let (status, csv) = server.get_text(&format!("/api/campaigns/{id}/flags?format=csv"));
     assert_eq!(status, 200);
     assert_eq!(csv.lines().count(), flags.len() + 1, "{csv}");
