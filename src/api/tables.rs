@@ -259,7 +259,7 @@ pub async fn flags(
 /// `z` and the beta regime per p0.
 #[utoipa::path(get, path = "/api/campaigns/{id}/mct", tag = "tables", params(("id" = i64, Path, description = "the campaign's id")),
     responses(
-        (status = 200, description = "per p0: `z`, and the beta-regime exponents per v0", body = Vec<serde_json::Value>),
+        (status = 200, description = "per p0: `z`, and the beta-regime exponents per v0", body = Vec<crate::analysis::campaign::MctRow>),
         (status = 404, description = "no such campaign", body = ErrorBody),
         (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
     ))]

@@ -20,7 +20,8 @@ use statrs::function::gamma::gamma;
 
 use super::linefit::line;
 
-#[derive(Clone, Debug, PartialEq, Serialize)]
+/// The beta regime of Fs around its plateau.
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct BetaRegime {
     pub plateau: f64,
     pub t_plateau: f64,

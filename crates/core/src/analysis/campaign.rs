@@ -61,7 +61,7 @@ impl Key {
 }
 
 /// `z` and the beta regime of one p0.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct MctRow {
     pub p0: f64,
     pub z: DynamicExponent,
@@ -69,7 +69,7 @@ pub struct MctRow {
 }
 
 /// The beta regime at one v0 (its largest N), if Fs shows one.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct BetaAt {
     pub v0: f64,
     pub beta: Option<BetaRegime>,

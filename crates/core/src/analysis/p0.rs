@@ -185,7 +185,7 @@ pub struct FitRow {
 }
 
 /// `z` of one p0 from `xi_d ~ tau_inf^(1/z)`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct DynamicExponent {
     pub p0: f64,
     /// Null where there is no estimate; without `z_err` where the estimate

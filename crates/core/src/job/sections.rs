@@ -102,37 +102,46 @@ pub const STUDY_T1_THRESHOLD: f64 = 0.133;
 pub struct ModelSection {
     /// A named set of conventions to start from: `study`.
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     conventions: Option<Conventions>,
     /// Area modulus (default 1).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     #[schema(default = 1.0)]
     lambda_a: Option<f64>,
     /// Perimeter modulus (default 1).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     #[schema(default = 1.0)]
     lambda_p: Option<f64>,
     /// Rotational diffusion constant `D_r` (default 1).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     #[schema(default = 1.0)]
     dr: Option<f64>,
     /// T1 threshold `l_T1` (default 0.01).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     #[schema(default = 0.01)]
     t1_threshold: Option<f64>,
     /// Length of the edge a T1 creates, above `t1_threshold` (default
     /// `1.5 t1_threshold`).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     t1_new_length: Option<f64>,
     /// Translational noise temperature (default 0: none).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     #[schema(default = 0.0)]
     temperature: Option<f64>,
     /// Tension of every edge (default 0: none).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     #[schema(default = 0.0)]
     line_tension: Option<f64>,
     /// `voronoi` (default) or `relaxed`.
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     initial: Option<InitialState>,
 }
 
