@@ -51,25 +51,6 @@ fn rounded(x: f64) -> f64 {
     format!("{x:.2e}").parse().unwrap_or(x)
 }
 
-/// Runs campaigns on the pool; `None` when interrupted.
-fn run_all(
-    specs: &[CampaignSpec],
-    pool: &crate::cli::run::local::Pool,
-    label: &Path,
-) -> Result<Option<Vec<crate::cli::run::local::Finished>>> {
-    tokio::runtime::Runtime::new()?.block_on(async {
-        let ran = crate::cli::run::local::run_campaigns(specs, pool, true, |e| {
-            anyhow!("{}: {e}", label.display())
-        })
-        .await?;
-        let Some(ran) = ran else {
-            return Ok(None);
-        };
-        ran.server.stop().await?;
-        Ok(Some(ran.finished))
-    })
-}
-
 pub fn run(args: CalibrateArgs) -> Result<()> {
     let cal = load(&args.anchors)?;
     // The base on its own first, so that its faults are named as its own.
@@ -113,7 +94,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     }
     init_logging("warn");
     let specs: Vec<CampaignSpec> = design.iter().map(|p| p.spec.clone()).collect();
-    let Some(finished) = run_all(&specs, &pool, &args.anchors)? else {
+    let Some(finished) = super::run_on_the_pool(&specs, &pool, &args.anchors)? else {
         std::process::exit(130);
     };
     let tables: Vec<_> = finished.iter().map(|f| f.analysis.statepoints()).collect();
@@ -143,7 +124,9 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             "\nthe best point as a campaign of its own: {}",
             check.spec.name
         );
-        let Some(ran) = run_all(std::slice::from_ref(&check.spec), &pool, &args.anchors)? else {
+        let Some(ran) =
+            super::run_on_the_pool(std::slice::from_ref(&check.spec), &pool, &args.anchors)?
+        else {
             std::process::exit(130);
         };
         if ran[0].failed > 0 {

@@ -174,19 +174,7 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
     }
     init_logging("warn");
     let specs: Vec<_> = arms.iter().map(|a| a.spec.clone()).collect();
-    // A study's arms follow its base file: an edited one extends them.
-    let finished = tokio::runtime::Runtime::new()?.block_on(async {
-        let ran = crate::cli::run::local::run_campaigns(&specs, &pool, true, |e| {
-            anyhow!("{}: {e}", args.base.display())
-        })
-        .await?;
-        let Some(ran) = ran else {
-            return anyhow::Ok(None);
-        };
-        ran.server.stop().await?;
-        Ok(Some(ran.finished))
-    })?;
-    let Some(finished) = finished else {
+    let Some(finished) = run_on_the_pool(&specs, &pool, &args.base)? else {
         std::process::exit(130);
     };
     let tables: Vec<_> = finished.iter().map(|f| f.analysis.statepoints()).collect();
@@ -250,6 +238,27 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
         bail!("{failed} job(s) failed: their seeds are not in the table");
     }
     Ok(())
+}
+
+/// A study's campaigns run to completion on the local pool, the server
+/// stopped after; `None` when interrupted. A study's campaigns follow its
+/// file: an edited one extends them. `label` names the file in errors.
+fn run_on_the_pool(
+    specs: &[crate::campaign::CampaignSpec],
+    pool: &crate::cli::run::local::Pool,
+    label: &std::path::Path,
+) -> Result<Option<Vec<crate::cli::run::local::Finished>>> {
+    tokio::runtime::Runtime::new()?.block_on(async {
+        let ran = crate::cli::run::local::run_campaigns(specs, pool, true, |e| {
+            anyhow!("{}: {e}", label.display())
+        })
+        .await?;
+        let Some(ran) = ran else {
+            return Ok(None);
+        };
+        ran.server.stop().await?;
+        Ok(Some(ran.finished))
+    })
 }
 
 /// A comma-separated list of `flag`'s values.

@@ -77,6 +77,17 @@ pub struct Anchor {
     pub rel_tol: f64,
 }
 
+impl Anchor {
+    /// The anchor's observable in a state-point table: value, seed error
+    /// and whether it is a bound.
+    fn measured_in(&self, table: &[Summary]) -> Option<(f64, Option<f64>, bool)> {
+        let s = table
+            .iter()
+            .find(|s| Some(s.p0) == self.p0 && s.v0 == self.v0 && Some(s.n) == self.n)?;
+        self.observable.of(s)
+    }
+}
+
 /// What an anchor fixes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -246,26 +257,12 @@ impl Calibration {
         let mut anchors = Vec::with_capacity(file.anchor.len());
         for (i, a) in file.anchor.iter().enumerate() {
             let at = |f: &str| format!("anchor[{i}].{f}");
-            let p0 = match (a.p0, base.grid.p0.as_slice()) {
-                (Some(p0), _) => p0,
-                (None, [one]) => *one,
-                (None, _) => {
-                    return Err(FieldError::new(
-                        &at("p0"),
-                        "the base has several p0 values: name one",
-                    ))
-                }
-            };
-            let n = match (a.n, base.grid.n.as_slice()) {
-                (Some(n), _) => n,
-                (None, [one]) => *one,
-                (None, _) => {
-                    return Err(FieldError::new(
-                        &at("N"),
-                        "the base has several N values: name one",
-                    ))
-                }
-            };
+            let p0 = given_or_the_one(a.p0, &base.grid.p0).ok_or_else(|| {
+                FieldError::new(&at("p0"), "the base has several p0 values: name one")
+            })?;
+            let n = given_or_the_one(a.n, &base.grid.n).ok_or_else(|| {
+                FieldError::new(&at("N"), "the base has several N values: name one")
+            })?;
             if !base.grid.p0.contains(&p0)
                 || !base.grid.v0.contains(&a.v0)
                 || !base.grid.n.contains(&n)
@@ -472,6 +469,15 @@ impl Calibration {
     }
 }
 
+/// A value the anchor names, else the base's only one.
+fn given_or_the_one<T: Copy>(given: Option<T>, list: &[T]) -> Option<T> {
+    match (given, list) {
+        (Some(x), _) => Some(x),
+        (None, [one]) => Some(*one),
+        (None, _) => None,
+    }
+}
+
 /// The base cut to the anchors' state points (its grid lists and its
 /// `t_run` table), so the design runs nothing the fit does not use.
 fn only_the_anchors(mut base: CampaignSpec, anchors: &[Anchor]) -> CampaignSpec {
@@ -654,7 +660,8 @@ pub struct Residual {
     pub predicted_rel_err: Option<f64>,
     /// `predicted / target - 1`.
     pub rel_residual: Option<f64>,
-    /// The surface could not be fitted (too few measured design points).
+    /// Why the anchor has no surface: too few measured points (values, not
+    /// bounds), or points that do not fix its terms.
     pub reason: Option<String>,
 }
 
@@ -867,10 +874,7 @@ pub fn measurements(
                 .iter()
                 .zip(tables)
                 .filter_map(|(point, table)| {
-                    let s = table
-                        .iter()
-                        .find(|s| Some(s.p0) == a.p0 && s.v0 == a.v0 && Some(s.n) == a.n)?;
-                    let (value, err, bound) = a.observable.of(s)?;
+                    let (value, err, bound) = a.measured_in(table)?;
                     Some(Measurement {
                         values: point.values.clone(),
                         value,
@@ -906,10 +910,7 @@ pub fn design_rows(
     let mut out = Vec::new();
     for (point, table) in design.iter().zip(tables) {
         for a in &cal.anchors {
-            let s = table
-                .iter()
-                .find(|s| Some(s.p0) == a.p0 && s.v0 == a.v0 && Some(s.n) == a.n);
-            let got = s.and_then(|s| a.observable.of(s));
+            let got = a.measured_in(table);
             out.push(DesignRow {
                 campaign: point.spec.name.clone(),
                 p0: a.p0.unwrap_or_default(),
