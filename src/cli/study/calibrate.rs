@@ -149,7 +149,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         );
         figure(Some(&own))?;
         println!(
-            "{:>6} {:>6} {:>12} {:>10} {:>18} {:>12} {:>8}",
+            "{:>6} {:>6} {:>12} {:>10} {:>18} {:>12} {:>8}  flags",
             "v0", "N", "observable", "target", "measured", "/ target", "within"
         );
         for r in &rows {
@@ -177,8 +177,8 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
                 None => ("–".into(), "–".into(), "no"),
             };
             println!(
-                "{:>6} {:>6} {:>12} {:>10} {:>18} {:>12} {:>8}",
-                r.v0, r.n, r.observable, r.target, measured, ratio, within
+                "{:>6} {:>6} {:>12} {:>10} {:>18} {:>12} {:>8}  {}",
+                r.v0, r.n, r.observable, r.target, measured, ratio, within, r.flag_codes
             );
         }
         println!("{}", cal.model_block(&check.values));
@@ -218,10 +218,14 @@ fn print_design(cal: &Calibration, rows: &[crate::study::calibrate::DesignRow]) 
                     (Some(v), None) => format!("{v:.4}"),
                     _ => "–".into(),
                 };
-                format!("{cell:>18}")
+                let mark = if r.flag_codes.is_empty() { " " } else { "*" };
+                format!("{cell:>17}{mark}")
             })
             .collect();
         println!("{:<64} {cells}", chunk[0].campaign);
+    }
+    if rows.iter().any(|r| !r.flag_codes.is_empty()) {
+        println!("* the state point is flagged: its codes are in design.csv (flag_codes)");
     }
     let targets: String = cal
         .anchors

@@ -78,13 +78,11 @@ pub struct Anchor {
 }
 
 impl Anchor {
-    /// The anchor's observable in a state-point table: value, seed error
-    /// and whether it is a bound.
-    fn measured_in(&self, table: &[Summary]) -> Option<(f64, Option<f64>, bool)> {
-        let s = table
+    /// The anchor's state point in a state-point table.
+    fn state_point<'a>(&self, table: &'a [Summary]) -> Option<&'a Summary> {
+        table
             .iter()
-            .find(|s| Some(s.p0) == self.p0 && s.v0 == self.v0 && Some(s.n) == self.n)?;
-        self.observable.of(s)
+            .find(|s| Some(s.p0) == self.p0 && s.v0 == self.v0 && Some(s.n) == self.n)
     }
 }
 
@@ -874,7 +872,7 @@ pub fn measurements(
                 .iter()
                 .zip(tables)
                 .filter_map(|(point, table)| {
-                    let (value, err, bound) = a.measured_in(table)?;
+                    let (value, err, bound) = a.observable.of(a.state_point(table)?)?;
                     Some(Measurement {
                         values: point.values.clone(),
                         value,
@@ -900,6 +898,8 @@ pub struct DesignRow {
     pub err: Option<f64>,
     pub bound: bool,
     pub target: f64,
+    /// The state point's flags, as codes: what to doubt in `value`.
+    pub flag_codes: String,
 }
 
 pub fn design_rows(
@@ -910,7 +910,8 @@ pub fn design_rows(
     let mut out = Vec::new();
     for (point, table) in design.iter().zip(tables) {
         for a in &cal.anchors {
-            let got = a.measured_in(table);
+            let s = a.state_point(table);
+            let got = s.and_then(|s| a.observable.of(s));
             out.push(DesignRow {
                 campaign: point.spec.name.clone(),
                 p0: a.p0.unwrap_or_default(),
@@ -921,6 +922,7 @@ pub fn design_rows(
                 err: got.and_then(|g| g.1),
                 bound: got.is_some_and(|g| g.2),
                 target: a.target,
+                flag_codes: s.map_or_else(String::new, |s| s.flags.codes().to_string()),
             });
         }
     }
