@@ -92,6 +92,17 @@ fn print(name: &str, plan: &Plan) {
             "the grid is the targets' first round: at most {most:.3} core-hours in all (every state point at max_seeds, or the budget)"
         );
     }
+    for c in &plan.dt_choices {
+        println!("dt at p0 = {}, v0 = {}: {}", c.p0, c.v0, c.note);
+    }
+    if let Some(default) = plan.core_hours_at_default_dt {
+        println!(
+            "dt = \"auto\": {:.3} core-hours against {default:.3} at dt = {} ({:.0} % saved)",
+            plan.core_hours,
+            crate::job::Run::default().dt,
+            100.0 * (1.0 - plan.core_hours / default)
+        );
+    }
     for warning in &plan.warnings {
         println!("warning: {warning}");
     }

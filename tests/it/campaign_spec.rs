@@ -124,3 +124,95 @@ fn a_campaign_with_only_short_runs_needs_no_t_lag_max() {
     assert_eq!(e.field, "observe.t_lag_max");
     assert!(e.message.contains("at v0 = 0.2"), "{e}");
 }
+
+/// A campaign of the calibrated conventions at the accuracy study's p0.
+fn auto_campaign(run: &str) -> String {
+    format!(
+        r#"
+name = "auto"
+[grid]
+p0 = [3.78]
+v0 = [0.1, 0.12, 0.16]
+N = [64]
+seeds = 2
+[model]
+conventions = "study"
+[run]
+t_equil = 200
+t_run = 12000
+{run}
+[observe]
+dt_sample = 0.16
+origin_interval = 10.08
+"#
+    )
+}
+
+#[test]
+fn dt_auto_and_its_tolerance_come_together_or_are_refused_by_field() {
+    let field = |run: &str| {
+        let spec = parse_toml(&auto_campaign(run)).map_err(|e| e.to_string());
+        match spec {
+            Err(e) => e,
+            Ok(spec) => expand(&spec, &Limits::default()).unwrap_err().to_string(),
+        }
+    };
+    let e = field("dt = \"auto\"");
+    assert!(
+        e.starts_with("run.dt_tolerance") && e.contains("e.g. dt_tolerance = 0.03"),
+        "{e}"
+    );
+    let e = field("dt = 0.01\ndt_tolerance = 0.03");
+    assert!(
+        e.starts_with("run.dt_tolerance") && e.contains("only with dt = \"auto\""),
+        "{e}"
+    );
+    let e = field("dt = \"auto\"\ndt_tolerance = 1.5");
+    assert!(
+        e.starts_with("run.dt_tolerance") && e.contains("between 0 and 1"),
+        "{e}"
+    );
+    let e = field("dt = \"fast\"");
+    assert!(e.starts_with("run.dt") && e.contains("\"auto\""), "{e}");
+    // A tolerance no measured step meets.
+    let e = field("dt = \"auto\"\ndt_tolerance = 0.0001");
+    assert!(
+        e.starts_with("run.dt_tolerance") && e.contains("raise dt_tolerance"),
+        "{e}"
+    );
+}
+
+#[test]
+fn dt_auto_gives_each_state_point_its_step_and_keeps_the_default_outside_the_table() {
+    let spec = parse_toml(&auto_campaign("dt = \"auto\"\ndt_tolerance = 0.05")).unwrap();
+    let choices = avmfss::campaign::dt_choices(&spec).unwrap();
+    let jobs = expand(&spec, &Limits::default()).unwrap();
+    for c in &choices {
+        let job = jobs.iter().find(|j| j.spec.v0 == c.v0).unwrap();
+        assert_eq!(job.spec.run.dt, c.dt, "{}", c.note);
+    }
+    // v0 = 0.1 is slower than anything measured: the default, said so.
+    let below = &choices[0];
+    assert!(!below.measured && below.dt == 0.01, "{}", below.note);
+    // Within the table, a measured step, within the tolerance.
+    for c in &choices[1..] {
+        assert!(c.measured, "{}", c.note);
+        assert!(c.bias_bound.unwrap() <= 0.05, "{}", c.note);
+    }
+    // A job's identity names the step it runs at: the same as a campaign
+    // that wrote that step.
+    let fixed = parse_toml(&auto_campaign(&format!("dt = {}", choices[1].dt))).unwrap();
+    let same = expand(&fixed, &Limits::default()).unwrap();
+    let at = |jobs: &[avmfss::campaign::ExpandedJob]| {
+        jobs.iter()
+            .find(|j| j.spec.v0 == 0.12)
+            .unwrap()
+            .hash
+            .clone()
+    };
+    assert_eq!(at(&jobs), at(&same));
+    // The campaign serialises back to what it said.
+    let json = serde_json::to_value(&spec).unwrap();
+    assert_eq!(json["run"]["dt"], "auto");
+    assert_eq!(json["run"]["dt_tolerance"], 0.05);
+}

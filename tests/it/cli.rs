@@ -430,3 +430,34 @@ fn calibrate_plans_the_repository_design_and_refuses_an_anchor_outside_its_base(
         "{stderr}"
     );
 }
+
+#[test]
+fn run_refuses_a_campaign_planned_past_a_day_without_yes() {
+    let dir = crate::support::scratch_dir("long-run");
+    let file = dir.join("long.toml");
+    std::fs::write(
+        &file,
+        "name = \"long\"\n[grid]\np0 = [3.8]\nv0 = [0.3]\nN = [1024]\nseeds = 1000\n[run]\nt_run = 100000\n",
+    )
+    .unwrap();
+    let db = dir.join("long.db");
+    let out = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        .args([
+            "run",
+            file.to_str().unwrap(),
+            "--db",
+            db.to_str().unwrap(),
+            "--workers",
+            "2",
+        ])
+        .env("AVMFSS_COST_MODEL", dir.join("cost-model.json"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success(), "{stdout}");
+    assert!(stdout.contains("plan: 1000 jobs"), "{stdout}");
+    assert!(stderr.contains("pass --yes to start it"), "{stderr}");
+    // Refused before the server opened the database: nothing queued.
+    assert!(!db.exists(), "the refused run created {}", db.display());
+}

@@ -159,7 +159,7 @@ fn with_errors_from_a_bootstrap_over_eight_seeds_the_intervals_still_cover() {
     // master curve could take a level, against 0.92 without: the level's
     // extra unknown widens the refits' spread by more than a bootstrap over
     // 8 seeds sees (that bootstrap alone is (n - 1) / n of the variance, 7 %
-    // short in the error). Said in the README; 1-sigma coverage and bias
+    // short in the error). Said in docs/accuracy.md; 1-sigma coverage and bias
     // are held to the same bounds as elsewhere.
     assert_honest_within("saturating, 6 sizes, 8 seeds", &row, 0.85);
 }

@@ -203,13 +203,13 @@ fn the_longest_lag_follows_a_short_run_unless_given() {
     assert_eq!(*result.lags.last().unwrap(), 20.0);
 }
 
-/// The README's table of job fields, as (field, default) pairs.
+/// The guide's table of job fields, as (field, default) pairs.
 fn readme_defaults() -> Vec<(String, String)> {
-    let readme = include_str!("../../README.md");
+    let readme = include_str!("../../docs/guide.md");
     let table = readme
         .split("| field | default | meaning |")
         .nth(1)
-        .expect("the job table in the README");
+        .expect("the job table in docs/guide.md");
     table
         .lines()
         .skip(2)
@@ -294,7 +294,10 @@ fn the_readme_table_of_defaults_is_the_code_s() {
                         (Some(a), Some(b)) => a == b,
                         _ => documented == *value,
                     };
-                    assert!(same, "README says {name} = {given}, the code has {value}");
+                    assert!(
+                        same,
+                        "docs/guide.md says {name} = {given}, the code has {value}"
+                    );
                 }
             }
         }
@@ -302,7 +305,7 @@ fn the_readme_table_of_defaults_is_the_code_s() {
     let missing: Vec<&String> = fields.keys().filter(|k| !seen.contains(*k)).collect();
     assert!(
         missing.is_empty(),
-        "fields the README's table lacks: {missing:?}"
+        "fields the guide's table lacks: {missing:?}"
     );
 }
 

@@ -6,6 +6,7 @@ mod browser;
 mod campaign_spec;
 mod checkpoint;
 mod cli;
+mod docs;
 mod estimators;
 mod figures;
 mod fixture_db;

@@ -28,6 +28,7 @@ fn state_point(
             tau: (0..200).map(|_| noisy(tau_m, rng)).collect(),
             chi4_peak: (0..200).map(|_| noisy(chi4_m, rng)).collect(),
             d_eff: vec![f64::NAN; 200],
+            fs_plateau: vec![f64::NAN; 200],
         }
     } else {
         Replicas::default()

@@ -291,7 +291,7 @@ fn a_campaign_meets_its_targets_without_seeds_beyond_one_batch_of_need() {
             );
         }
     }
-    // The cost model against what the jobs measured (the README quotes
+    // The cost model against what the jobs measured (docs/guide.md quotes
     // the factor; its size depends on how busy the machine is, so only
     // its presence is checked: a test never fails on timing).
     let cost = &c["cost"];

@@ -176,6 +176,13 @@ pub struct Plan {
     /// What the grid cannot give (a collapse, a power law), and the
     /// smallest grid that would.
     pub warnings: Vec<String>,
+    /// With `dt = "auto"`: the step of each (p0, v0) and why.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub dt_choices: Vec<crate::campaign::DtChoice>,
+    /// With `dt = "auto"`: the grid's core-hours at the default step, to
+    /// set against `core_hours`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub core_hours_at_default_dt: Option<f64>,
 }
 
 /// The plan of `jobs` (any list: a campaign's, or one round of seeds) on
@@ -215,6 +222,8 @@ pub fn plan_jobs(jobs: &[JobSpec], model: &CostModel, cores: usize) -> Plan {
         warnings: grid_warnings(&rows),
         statepoints: rows,
         target_max_core_hours: None,
+        dt_choices: Vec::new(),
+        core_hours_at_default_dt: None,
     }
 }
 
@@ -276,6 +285,19 @@ pub fn plan_campaign(
 ) -> Result<Plan, FieldError> {
     let jobs: Vec<JobSpec> = expand(spec, limits)?.into_iter().map(|j| j.spec).collect();
     let mut plan = plan_jobs(&jobs, model, cores);
+    plan.dt_choices = crate::campaign::dt_choices(spec)?;
+    if !plan.dt_choices.is_empty() {
+        let mut fixed = spec.clone();
+        fixed.run.dt = crate::campaign::Step::Fixed(crate::job::Run::default().dt);
+        fixed.run.dt_tolerance = None;
+        // The default step may be refused where a chosen one is not (a
+        // run length that is no whole number of its steps): then no
+        // comparison.
+        plan.core_hours_at_default_dt = expand(&fixed, limits).ok().map(|jobs| {
+            let jobs: Vec<JobSpec> = jobs.into_iter().map(|j| j.spec).collect();
+            plan_jobs(&jobs, model, cores).core_hours
+        });
+    }
     if spec.target.is_set() {
         let seeds = if spec.target.has_precision() {
             spec.target.max_seeds() as f64

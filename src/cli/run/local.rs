@@ -29,6 +29,51 @@ pub struct RunConfig {
     pub pool: Pool,
     /// Run the file even if it changed since its campaign last ran here.
     pub extend: bool,
+    /// Start a campaign planned past [`LONG_RUN_HOURS`] of wall time.
+    pub yes: bool,
+}
+
+/// Past this many hours of wall time on the local workers a run is said to
+/// be long before it starts.
+pub const LONG_RUN_WARN_HOURS: f64 = 1.0;
+/// Past this many it starts only with `--yes`.
+pub const LONG_RUN_HOURS: f64 = 24.0;
+
+/// The campaign's plan on the local pool, printed, and refused past
+/// [`LONG_RUN_HOURS`] without `yes`. The plan is of the whole grid: jobs
+/// this database has done already are not run again.
+fn say_the_plan(spec: &crate::campaign::CampaignSpec, config: &RunConfig) -> Result<()> {
+    use crate::plan::{cached_model, default_cache_path, plan_campaign};
+    let workers = config.pool.workers;
+    let (model, _) = cached_model(&default_cache_path())?;
+    let plan = plan_campaign(spec, &Limits::default(), &model, workers.max(1))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
+    for c in &plan.dt_choices {
+        println!("dt at p0 = {}, v0 = {}: {}", c.p0, c.v0, c.note);
+    }
+    if workers == 0 {
+        println!(
+            "plan: {} jobs, {:.2} core-hours, for the pilots to run (no local workers)",
+            plan.jobs, plan.core_hours
+        );
+        return Ok(());
+    }
+    println!(
+        "plan: {} jobs, {:.2} core-hours; on {workers} workers about {:.2} hours (jobs done on this database before are not run again)",
+        plan.jobs, plan.core_hours, plan.wall_hours
+    );
+    if plan.wall_hours > LONG_RUN_HOURS && !config.yes {
+        bail!(
+            "{}: planned at {:.0} hours on {workers} workers ({:.0} core-hours), past {LONG_RUN_HOURS} hours: pass --yes to start it, or cut the grid, set target.budget_core_hours, or run it on pilots (avmfss slurm)",
+            config.campaign.display(),
+            plan.wall_hours,
+            plan.core_hours
+        );
+    }
+    if plan.wall_hours > LONG_RUN_WARN_HOURS {
+        println!("warning: a long run; Ctrl-C stops it, and the same command resumes it");
+    }
+    Ok(())
 }
 
 /// How a run ended.
@@ -49,6 +94,7 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         .with_context(|| format!("reading {}", config.campaign.display()))?;
     let spec =
         parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config.campaign.display()))?;
+    say_the_plan(&spec, &config)?;
     let Some(Ran { finished, server }) = run_campaigns(
         std::slice::from_ref(&spec),
         &config.pool,
@@ -322,14 +368,16 @@ pub async fn run_campaigns(
             }
         }
     };
-    bar.finish();
     if interrupted {
+        // Left where it stood: the jobs not done are not drawn as done.
+        bar.abandon();
         running.stop().await?;
         println!(
             "interrupted: running jobs are back in the queue; run the same command again to resume"
         );
         return Ok(None);
     }
+    bar.finish();
 
     // The live analysis has folded in every result by now; take its tables.
     let mut finished = Vec::with_capacity(ids.len());

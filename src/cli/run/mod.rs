@@ -25,6 +25,9 @@ pub struct RunArgs {
     /// Keep the dashboard up after the run, until Ctrl-C.
     #[arg(long)]
     serve: bool,
+    /// Start a campaign planned at more than 24 hours on these workers.
+    #[arg(long)]
+    yes: bool,
     #[command(flatten)]
     pool: PoolArgs,
 }
@@ -36,6 +39,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         out: args.out,
         pool: args.pool.pool(),
         extend: args.extend,
+        yes: args.yes,
     };
     let db = config.pool.db.clone();
     let serve = args.serve;

@@ -64,7 +64,7 @@ pub fn max_relative_difference(a: &[Vec2], b: &[Vec2]) -> f64 {
     diff / scale
 }
 
-/// The documented columns of the state-point table (README, GET .../statepoints).
+/// The documented columns of the state-point table (docs/guide.md, GET .../statepoints).
 pub const STATEPOINT_COLUMNS: [&str; 14] = [
     "p0",
     "v0",

@@ -442,6 +442,13 @@ impl CampaignAnalysis {
             .collect()
     }
 
+    /// The bootstrap replicas of a state point: resample `r` of two
+    /// analyses of the same seeds picks the same seeds, so they compare
+    /// paired.
+    pub fn replicas(&self, key: &Key) -> Option<&Replicas> {
+        self.results.get(key).map(|r| &r.replicas)
+    }
+
     pub fn curves(&self, key: &Key) -> Option<&Curves> {
         self.results.get(key).map(|r| &r.curves)
     }

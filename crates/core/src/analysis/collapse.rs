@@ -24,7 +24,7 @@
 //! finite value; tau of a small system is larger than tau_inf but finite,
 //! so `tau / tau_inf` falls from a level to 1; either approaches its
 //! plateau as a power law of `u` (an exponential approach is followed to
-//! about 2 % by a sharp crossover: see the study in the README). With `u1
+//! about 2 % by a sharp crossover: see the study in docs/accuracy.md). With `u1
 //! -> 0` the curve is `(1 + (u0 / u)^beta)^(-alpha / beta)`, unbounded at
 //! small `u`.
 //!

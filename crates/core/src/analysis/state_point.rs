@@ -125,6 +125,7 @@ pub struct Replicas {
     pub tau: Vec<f64>,
     pub chi4_peak: Vec<f64>,
     pub d_eff: Vec<f64>,
+    pub fs_plateau: Vec<f64>,
 }
 
 /// Fs, chi4, MSD of pooled sums.
@@ -451,6 +452,7 @@ impl StatePointData {
             tau: rep_tau,
             chi4_peak: rep_peak,
             d_eff: deffs,
+            fs_plateau: plateaus,
         };
         (summary, curves, replicas)
     }

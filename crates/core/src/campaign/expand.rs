@@ -8,6 +8,7 @@ use crate::job::{FieldError, JobSpec, Model, Observable, Observe, Run};
 use crate::sim::SIM_VERSION;
 
 use super::spec::{CampaignSpec, Grid, Limits, RunLength, Seeds};
+use super::step::{choose_dt, tolerance, DtChoice, DtTable, Step};
 
 /// One job of a campaign with its identity.
 #[derive(Clone, Debug, PartialEq)]
@@ -27,7 +28,7 @@ fn campaign_field(job_field: &str) -> String {
         return "grid.seeds".to_string();
     } else if ["N", "v0", "p0"].contains(&job_field) {
         "grid"
-    } else if Run::<f64>::FIELDS.contains(&job_field) {
+    } else if Run::FIELDS.contains(&job_field) {
         "run"
     } else if Model::FIELDS.contains(&job_field) {
         "model"
@@ -138,6 +139,54 @@ fn t_run_at(spec: &CampaignSpec, table: &HashMap<u64, f64>, v0: f64) -> Result<f
     }
 }
 
+/// With `dt = "auto"`, the step of each (p0, v0) of the grid and why, from
+/// the stored accuracy table, among the steps its jobs' timings admit (a
+/// whole number of steps in `t_equil`, `t_run` and `dt_sample`); empty for
+/// a fixed step.
+pub fn dt_choices(spec: &CampaignSpec) -> Result<Vec<DtChoice>, FieldError> {
+    let Some(tol) = tolerance(spec.run.dt, spec.run.dt_tolerance)? else {
+        return Ok(Vec::new());
+    };
+    let table = match &spec.run.t_run {
+        RunLength::PerV0(t) => run_lengths(t)?,
+        RunLength::Fixed(_) => HashMap::new(),
+    };
+    let default = Run::default().dt;
+    let mut out = Vec::new();
+    for &p0 in &spec.grid.p0 {
+        for &v0 in &spec.grid.v0 {
+            let t_run = t_run_at(spec, &table, v0)?;
+            let admits = |dt: f64| {
+                spec.grid.n.iter().all(|&n| {
+                    let mut job = JobSpec::new(n, v0, p0, 0);
+                    job.model = spec.model.clone();
+                    job.run = Run {
+                        dt,
+                        integrator: spec.run.integrator,
+                        t_equil: spec.run.t_equil,
+                        t_run,
+                        threads: spec.run.threads,
+                    };
+                    job.observe = spec.observe.clone();
+                    job.validate().is_ok()
+                })
+            };
+            let choice = choose_dt(
+                DtTable::stored(),
+                (p0, v0),
+                &spec.model,
+                spec.run.integrator,
+                tol,
+                default,
+                admits,
+            )
+            .map_err(|e| FieldError::new("run.dt_tolerance", e))?;
+            out.push(choice);
+        }
+    }
+    Ok(out)
+}
+
 /// Checks a campaign whole and expands it to its jobs, in grid order
 /// (p0, then v0, then N, then seed). Nothing is returned unless every job is
 /// valid.
@@ -243,10 +292,21 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
         }
     }
     check_target(spec)?;
+    let choices = dt_choices(spec)?;
     let mut jobs = Vec::with_capacity(count);
     for &p0 in &grid.p0 {
         for &v0 in &grid.v0 {
             let t_run = t_run_at(spec, &run_lengths, v0)?;
+            let dt = match spec.run.dt {
+                Step::Fixed(dt) => dt,
+                Step::Auto => {
+                    choices
+                        .iter()
+                        .find(|c| c.p0 == p0 && c.v0 == v0)
+                        .expect("a choice per grid point")
+                        .dt
+                }
+            };
             for &n in &grid.n {
                 let template = JobSpec {
                     n,
@@ -255,7 +315,7 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
                     seed: 0,
                     model: spec.model.clone(),
                     run: Run {
-                        dt: spec.run.dt,
+                        dt,
                         integrator: spec.run.integrator,
                         t_equil: spec.run.t_equil,
                         t_run,

@@ -4,14 +4,16 @@
 mod changes;
 mod expand;
 mod spec;
+mod step;
 
 pub use changes::{changes, Change};
 
 pub use expand::{
-    check_job_count, expand, extended_template, grid_key, jobs_for_seeds, run_lengths, ExpandedJob,
-    MAX_TARGET_SEEDS,
+    check_job_count, dt_choices, expand, extended_template, grid_key, jobs_for_seeds, run_lengths,
+    ExpandedJob, MAX_TARGET_SEEDS,
 };
 pub use spec::{
-    check_json_syntax, parse_json, parse_json_as, parse_json_object, parse_toml, CampaignSpec,
-    Grid, Limits, Model, Observe, Run, RunLength, Seeds, Target,
+    check_json_syntax, parse_json, parse_json_as, parse_json_object, parse_toml, CampaignRun,
+    CampaignSpec, Grid, Limits, Model, Observe, Run, RunLength, Seeds, Target,
 };
+pub use step::{choose_dt, DtChoice, DtRow, DtTable, Step};

@@ -8,6 +8,9 @@ use serde::{Deserialize, Serialize};
 use crate::analysis::p0::AnalysisSettings;
 use crate::job::FieldError;
 pub use crate::job::{Model, Observe, Run};
+use crate::sim::Integrator;
+
+use super::step::Step;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -24,7 +27,7 @@ pub struct CampaignSpec {
     #[schema(value_type = crate::job::sections::ModelSection)]
     pub model: Model,
     #[serde(default)]
-    pub run: Run<RunLength>,
+    pub run: CampaignRun,
     #[serde(default)]
     pub observe: Observe,
     /// Where the power laws are fitted; not part of any job's identity.
@@ -141,6 +144,46 @@ impl Seeds {
         match self {
             Seeds::Count(k) => (0..*k).collect(),
             Seeds::List(v) => v.clone(),
+        }
+    }
+}
+
+/// A campaign's `[run]`: a job's fields, with a `t_run` that may be a table
+/// by `v0` and a `dt` that may be chosen by accuracy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct CampaignRun {
+    /// A time step (default 0.01), or `"auto"`: per state point the largest
+    /// measured step whose bias of tau is within `dt_tolerance`.
+    #[schema(value_type = Object, default = 0.01)]
+    pub dt: Step,
+    /// With `dt = "auto"`: the relative bias of tau accepted, e.g. 0.03.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dt_tolerance: Option<f64>,
+    /// `euler` (default) or `heun`.
+    #[schema(default = "euler")]
+    pub integrator: Integrator,
+    /// Time of dynamics before measuring (default 100), not measured.
+    #[schema(default = 100.0)]
+    pub t_equil: f64,
+    /// Time of measured dynamics (default 1000): one number, or a table by v0.
+    pub t_run: RunLength,
+    /// Threads one job may use (default 1), as a job's.
+    #[schema(default = 1)]
+    #[serde(skip_serializing_if = "crate::job::sections::is_one")]
+    pub threads: u32,
+}
+
+impl Default for CampaignRun {
+    fn default() -> Self {
+        let job = Run::default();
+        CampaignRun {
+            dt: Step::Fixed(job.dt),
+            dt_tolerance: None,
+            integrator: job.integrator,
+            t_equil: job.t_equil,
+            t_run: RunLength::Fixed(job.t_run),
+            threads: job.threads,
         }
     }
 }

@@ -176,14 +176,12 @@ pub fn model_section<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Model, D:
     ModelSection::deserialize(d).map(Model::from)
 }
 
-/// How long and how finely to integrate. `t_run` is the time of measured
-/// dynamics (default 1000): one number for a job, one number or a table by
-/// `v0` for a campaign.
+/// How long and how finely a job integrates. A campaign's `[run]` has the
+/// same fields, with `t_run` and `dt` that may vary over its grid
+/// ([`crate::campaign::CampaignRun`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
-pub struct Run<L> {
-    // The schema's defaults are written out: utoipa's `Self::default()`
-    // cannot name `L`.
+pub struct Run {
     /// Time step (default 0.01).
     #[schema(default = 0.01)]
     pub dt: f64,
@@ -195,7 +193,7 @@ pub struct Run<L> {
     pub t_equil: f64,
     /// Time of measured dynamics (default 1000).
     #[schema(default = 1000.0)]
-    pub t_run: L,
+    pub t_run: f64,
     /// Threads one job may use (default 1): the step's passes split into
     /// fixed chunks, the result bitwise the same for any value; worth it
     /// from N of about 10^4. The worker pool lends them from its own.
@@ -204,25 +202,26 @@ pub struct Run<L> {
     pub threads: u32,
 }
 
-fn is_one(k: &u32) -> bool {
+pub fn is_one(k: &u32) -> bool {
     *k == 1
 }
 
-impl<L> Run<L> {
+impl Run {
     pub const FIELDS: &[&str] = &["dt", "integrator", "t_equil", "t_run", "threads"];
 }
 
-/// The default run length, in either form.
+/// The default run length and equilibration.
 pub const T_RUN: f64 = 1000.0;
+pub const T_EQUIL: f64 = 100.0;
 
-impl<L: From<f64>> Default for Run<L> {
+impl Default for Run {
     fn default() -> Self {
         let d = Dynamics::default();
         Run {
             dt: d.dt,
             integrator: d.integrator,
-            t_equil: 100.0,
-            t_run: L::from(T_RUN),
+            t_equil: T_EQUIL,
+            t_run: T_RUN,
             threads: 1,
         }
     }
@@ -343,12 +342,12 @@ mod tests {
         .unwrap();
         assert_eq!(keys(model), sorted(Model::FIELDS));
         // `threads` is written only when it is not 1.
-        let run = serde_json::to_value(Run::<f64> {
+        let run = serde_json::to_value(Run {
             threads: 2,
             ..Run::default()
         })
         .unwrap();
-        assert_eq!(keys(run), sorted(Run::<f64>::FIELDS));
+        assert_eq!(keys(run), sorted(Run::FIELDS));
         let observe = Observe {
             centre: Centre::VertexMean,
             drift: Drift::Kept,

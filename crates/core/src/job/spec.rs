@@ -46,7 +46,7 @@ pub struct JobSpec {
     #[serde(flatten)]
     pub model: Model,
     #[serde(flatten)]
-    pub run: Run<f64>,
+    pub run: Run,
     #[serde(flatten)]
     pub observe: Observe,
     /// What to measure (default all: `fs`, `msd`, `shape_index`); an empty
@@ -115,7 +115,7 @@ impl JobSpec {
         [
             StatePoint::FIELDS,
             Model::FIELDS,
-            Run::<f64>::FIELDS,
+            Run::FIELDS,
             Observe::FIELDS,
         ]
     }

@@ -1,309 +1,727 @@
-//! `avmfss study accuracy`: what accuracy costs in time. The same state
-//! point and seeds for Euler and Heun over a ladder of time steps, each
-//! against the smallest-step Heun run; and the error bars against the
-//! number of seeds.
+//! `avmfss study accuracy`: what the time step costs in accuracy and in
+//! time, at the state points a campaign names. Every rung of a ladder of
+//! (integrator, dt) runs the campaign's grid with the same seeds, and every
+//! comparison is paired: resample `r` of the seed bootstrap picks the same
+//! seeds on every rung, so a ratio's spread over resamples is the paired
+//! error, not the sum of two.
 //!
-//! The noise of a run depends on its time step (a step draws its own
-//! increments), so two time steps never give one trajectory: the comparison
-//! is of ensemble averages, and every difference is shown beside its
-//! statistical error, `sigma = sqrt(err^2 + err_ref^2)`. A difference under
-//! two sigma is called noise.
+//! Each observable is compared with the reference rung (Euler at its
+//! smallest step) and with its limit dt -> 0, a straight line in dt through
+//! the Euler rungs (Euler is first order), fitted per resample. Two rungs of
+//! one integrator also give a limit of their own (the line through the two),
+//! whose error and cost say whether two cheap rungs beat one expensive one.
 
-use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::analysis::campaign::JobSample;
-use crate::analysis::state_point::{StatePointData, Summary};
-use crate::job::{run_job, JobResult, JobSpec};
+use crate::analysis::campaign::{CampaignAnalysis, Key};
+use crate::analysis::state_point::{Replicas, Summary};
+use crate::campaign::{CampaignSpec, DtRow, DtTable, Step};
 use crate::sim::Integrator;
 
-#[derive(Clone, Debug)]
-pub struct StudyConfig {
-    pub n: usize,
-    pub v0: f64,
-    pub p0: f64,
-    pub seeds: u64,
-    pub t_run: f64,
-    pub dts: Vec<f64>,
+/// One (integrator, dt) of the ladder.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rung {
+    pub integrator: Integrator,
+    pub dt: f64,
 }
 
-impl Default for StudyConfig {
-    fn default() -> Self {
-        StudyConfig {
-            n: 100,
-            v0: 0.4,
-            p0: 3.85,
-            seeds: 8,
-            t_run: 300.0,
-            dts: vec![0.04, 0.02, 0.01, 0.005, 0.0025],
+pub fn integrator_name(i: Integrator) -> &'static str {
+    match i {
+        Integrator::Euler => "euler",
+        Integrator::Heun => "heun",
+    }
+}
+
+impl Rung {
+    /// The rung's campaign name: `<base>-<integrator>-dt<dt>`.
+    pub fn campaign_name(&self, base: &str) -> String {
+        format!("{base}-{}-dt{}", integrator_name(self.integrator), self.dt)
+    }
+}
+
+/// Steps are compared on a grid of a millionth of a time unit.
+const STEP_UNIT: f64 = 1e-6;
+
+fn units(dt: f64) -> Option<u64> {
+    let u = (dt / STEP_UNIT).round();
+    (dt > 0.0 && dt.is_finite() && ((u * STEP_UNIT - dt) / dt).abs() < 1e-9).then_some(u as u64)
+}
+
+fn gcd(a: u64, b: u64) -> u64 {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+/// One campaign per rung: the base's grid, seeds and run lengths, with the
+/// rung's integrator and dt, and a sampling every rung's step divides (the
+/// base's `dt_sample` rounded to a multiple of all the steps), so that every
+/// rung samples the same times.
+pub fn rung_campaigns(base: &CampaignSpec, rungs: &[Rung]) -> Result<Vec<CampaignSpec>, String> {
+    if rungs.is_empty() {
+        return Err("the ladder has no rung: give --dts and --integrators".into());
+    }
+    if !base.target.is_none() {
+        return Err("the base has a [target]: targets add seeds per rung, and the rungs would no longer share their seeds; drop it".into());
+    }
+    let mut lcm: u64 = 1;
+    for (i, r) in rungs.iter().enumerate() {
+        let u = units(r.dt).ok_or_else(|| {
+            format!(
+                "dt = {} is not a positive multiple of {STEP_UNIT}; the rungs must share a sampling grid",
+                r.dt
+            )
+        })?;
+        if rungs[..i].contains(r) {
+            return Err(format!(
+                "{} at dt = {} is listed twice",
+                integrator_name(r.integrator),
+                r.dt
+            ));
+        }
+        lcm = lcm / gcd(lcm, u) * u;
+        if lcm > 1_000_000_000 {
+            return Err("the steps share no sampling grid under 1000 time units; pick steps with a common multiple, such as 0.005, 0.01, 0.02, 0.04".into());
+        }
+    }
+    let common = lcm as f64 * STEP_UNIT;
+    let dt_sample = common * (base.observe.dt_sample / common).round().max(1.0);
+    let origin_interval = dt_sample * (base.observe.origin_interval / dt_sample).round().max(1.0);
+    Ok(rungs
+        .iter()
+        .map(|r| {
+            let mut spec = base.clone();
+            spec.name = r.campaign_name(&base.name);
+            spec.description = format!(
+                "{} with {} at dt = {}",
+                base.name,
+                integrator_name(r.integrator),
+                r.dt
+            );
+            spec.run.dt = Step::Fixed(r.dt);
+            spec.run.dt_tolerance = None;
+            spec.run.integrator = r.integrator;
+            spec.observe.dt_sample = dt_sample;
+            spec.observe.origin_interval = origin_interval;
+            spec
+        })
+        .collect())
+}
+
+/// What one rung measured at one state point.
+#[derive(Clone, Debug)]
+pub struct Measured {
+    pub summary: Summary,
+    pub replicas: Replicas,
+    /// Mean core-seconds of one job.
+    pub job_core_seconds: f64,
+}
+
+/// What one rung measured, per state point.
+pub struct RungRun {
+    pub rung: Rung,
+    pub points: Vec<Measured>,
+}
+
+impl RungRun {
+    /// From a rung's campaign analysis and its jobs' mean core-seconds per
+    /// `(p0, v0, N)`.
+    pub fn from_analysis(
+        rung: Rung,
+        analysis: &CampaignAnalysis,
+        cost: &[((f64, f64, usize), f64)],
+    ) -> RungRun {
+        let points = analysis
+            .statepoints()
+            .into_iter()
+            .map(|summary| {
+                let key = (summary.p0, summary.v0, summary.n);
+                Measured {
+                    replicas: analysis
+                        .replicas(&Key::new(key.0, key.1, key.2))
+                        .cloned()
+                        .unwrap_or_default(),
+                    job_core_seconds: cost
+                        .iter()
+                        .find(|(k, _)| *k == key)
+                        .map_or(f64::NAN, |c| c.1),
+                    summary,
+                }
+            })
+            .collect();
+        RungRun { rung, points }
+    }
+
+    fn at(&self, key: (f64, f64, usize)) -> Option<Measured> {
+        self.points
+            .iter()
+            .find(|m| (m.summary.p0, m.summary.v0, m.summary.n) == key)
+            .cloned()
+    }
+}
+
+/// A value and its error, `NaN` where there is none.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Est {
+    pub value: f64,
+    pub err: f64,
+}
+
+impl Est {
+    const NONE: Est = Est {
+        value: f64::NAN,
+        err: f64::NAN,
+    };
+}
+
+/// The observables compared.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Observable {
+    Tau,
+    Chi4Peak,
+    FsPlateau,
+}
+
+impl Observable {
+    pub const ALL: [Observable; 3] = [Observable::Tau, Observable::Chi4Peak, Observable::FsPlateau];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Observable::Tau => "tau",
+            Observable::Chi4Peak => "chi4_peak",
+            Observable::FsPlateau => "fs_plateau",
+        }
+    }
+
+    fn central(self, s: &Summary) -> f64 {
+        match self {
+            Observable::Tau => s.tau.filter(|_| !s.tau_is_lower_bound),
+            Observable::Chi4Peak => s.chi4_peak.filter(|_| !s.chi4_peak_at_edge),
+            Observable::FsPlateau => s.fs_plateau,
+        }
+        .unwrap_or(f64::NAN)
+    }
+
+    fn error(self, s: &Summary) -> f64 {
+        match self {
+            Observable::Tau => s.tau_err,
+            Observable::Chi4Peak => s.chi4_peak_err,
+            Observable::FsPlateau => s.fs_plateau_err,
+        }
+        .unwrap_or(f64::NAN)
+    }
+
+    fn replicas(self, r: &Replicas) -> &[f64] {
+        match self {
+            Observable::Tau => &r.tau,
+            Observable::Chi4Peak => &r.chi4_peak,
+            Observable::FsPlateau => &r.fs_plateau,
         }
     }
 }
 
-/// One (integrator, dt) of the ladder.
+/// The spread of `f` over the resamples where every input is finite; none
+/// when fewer than nine in ten are.
+fn paired_spread(inputs: &[&[f64]], f: impl Fn(&[f64]) -> f64) -> f64 {
+    let len = inputs.iter().map(|r| r.len()).min().unwrap_or(0);
+    if len < 2 {
+        return f64::NAN;
+    }
+    let mut values = Vec::with_capacity(len);
+    let mut row = vec![0.0; inputs.len()];
+    for b in 0..len {
+        for (x, r) in row.iter_mut().zip(inputs) {
+            *x = r[b];
+        }
+        let v = f(&row);
+        if v.is_finite() {
+            values.push(v);
+        }
+    }
+    if (values.len() as f64) < 0.9 * len as f64 {
+        return f64::NAN;
+    }
+    crate::analysis::bootstrap::std_dev(&values).unwrap_or(f64::NAN)
+}
+
+/// The intercept at dt = 0 of the least-squares line through `(dt, y)`.
+fn intercept(dts: &[f64], ys: &[f64]) -> f64 {
+    let n = dts.len() as f64;
+    if dts.len() < 2 || ys.iter().any(|y| !y.is_finite()) {
+        return f64::NAN;
+    }
+    let (mx, my) = (dts.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
+    let sxx: f64 = dts.iter().map(|x| (x - mx).powi(2)).sum();
+    let sxy: f64 = dts.iter().zip(ys).map(|(x, y)| (x - mx) * (y - my)).sum();
+    if sxx <= 0.0 {
+        return f64::NAN;
+    }
+    my - sxy / sxx * mx
+}
+
+/// An observable's limit dt -> 0 through `points`, each `(dt, central,
+/// replicas)`, with its paired error.
+fn limit(points: &[(f64, f64, &[f64])]) -> Est {
+    let dts: Vec<f64> = points.iter().map(|p| p.0).collect();
+    let central: Vec<f64> = points.iter().map(|p| p.1).collect();
+    let reps: Vec<&[f64]> = points.iter().map(|p| p.2).collect();
+    Est {
+        value: intercept(&dts, &central),
+        err: paired_spread(&reps, |ys| intercept(&dts, ys)),
+    }
+}
+
+/// `x / reference - 1` and its paired error.
+fn relative(x: (f64, &[f64]), reference: (f64, &[f64])) -> Est {
+    Est {
+        value: x.0 / reference.0 - 1.0,
+        err: paired_spread(&[x.1, reference.1], |v| v[0] / v[1] - 1.0),
+    }
+}
+
+/// `x - reference` and its paired error (for the plateau, a fraction
+/// already).
+fn difference(x: (f64, &[f64]), reference: (f64, &[f64])) -> Est {
+    Est {
+        value: x.0 - reference.0,
+        err: paired_spread(&[x.1, reference.1], |v| v[0] - v[1]),
+    }
+}
+
+/// One observable at one rung and state point.
 #[derive(Clone, Debug, Serialize)]
 pub struct AccuracyRow {
+    pub p0: f64,
+    pub v0: f64,
+    #[serde(rename = "N")]
+    pub n: usize,
     pub integrator: &'static str,
     pub dt: f64,
+    pub observable: &'static str,
     pub seeds: usize,
-    /// Seeds whose run broke an invariant.
-    pub unstable_seeds: usize,
-    pub stable: bool,
-    /// Wall seconds per unit of simulated time, per job (one core).
-    pub seconds_per_time_unit: f64,
-    pub tau: f64,
-    pub tau_err: f64,
-    pub tau_diff: f64,
-    pub tau_sigma: f64,
-    pub chi4_peak: f64,
-    pub chi4_peak_err: f64,
-    pub chi4_peak_diff: f64,
-    pub chi4_peak_sigma: f64,
-    /// max over lags of |Fs - Fs_ref|.
-    pub fs_max_diff: f64,
-    /// The pooled error of Fs at that lag.
-    pub fs_sigma: f64,
-    /// All three differences under two sigma.
-    pub within_noise: bool,
-    pub t1_per_time_unit: f64,
+    /// Whether every rung at this state point has the same seeds, all
+    /// done: the comparisons are then paired.
+    pub paired: bool,
+    pub value: f64,
+    pub err: f64,
+    /// Against the reference rung: a relative difference (a difference for
+    /// the plateau), paired.
+    pub vs_reference: f64,
+    pub vs_reference_err: f64,
+    /// Against the limit dt -> 0 (the line through the Euler rungs): the
+    /// bias, relative (a difference for the plateau), paired.
+    pub bias: f64,
+    pub bias_err: f64,
+    /// Mean core-seconds of one job.
+    pub job_core_seconds: f64,
+    /// A job's cost over the cost of one at Euler, dt = 0.01.
+    pub cost_vs_default: f64,
+    /// Core-hours for this rung alone to put the observable within 3 % of
+    /// its limit (95 %): the seeds for `|bias| + 2 err <= 0.03`, from its
+    /// error at these seeds; none where the bias alone is that large.
+    pub core_hours_for_3pct: f64,
+    /// The state point's flag codes on this rung.
+    pub flags: String,
 }
 
-/// The error bars against the number of seeds.
+/// The limit dt -> 0 of one observable at one state point, from all the
+/// Euler rungs, or from two rungs of one integrator.
 #[derive(Clone, Debug, Serialize)]
-pub struct SeedsRow {
-    pub seeds: usize,
-    pub tau: f64,
-    pub tau_err: f64,
-    pub chi4_peak: f64,
-    pub chi4_peak_err: f64,
-    /// Core-hours for a 1% error of tau, extrapolating err ~ 1/sqrt(seeds).
-    pub core_hours_tau_1pct: f64,
-    /// The same for chi4_peak.
-    pub core_hours_chi4_1pct: f64,
+pub struct LimitRow {
+    pub p0: f64,
+    pub v0: f64,
+    #[serde(rename = "N")]
+    pub n: usize,
+    pub observable: &'static str,
+    /// `euler, all rungs` or `<integrator>, dt a and b`.
+    pub from: String,
+    pub value: f64,
+    pub err: f64,
+    /// Against the all-rung Euler limit, relative (plateau: difference).
+    pub vs_limit: f64,
+    /// Core-seconds of one seed of the rungs it uses.
+    pub seed_core_seconds: f64,
+    /// Core-hours for its error alone to be 1.5 %, a 3 % bound at 95 %
+    /// (for the plateau, 0.015 absolute).
+    pub core_hours_for_3pct: f64,
 }
 
-pub struct Study {
-    pub accuracy: Vec<AccuracyRow>,
-    pub seeds: Vec<SeedsRow>,
+pub struct Accuracy {
+    pub rows: Vec<AccuracyRow>,
+    pub limits: Vec<LimitRow>,
+    /// `<integrator> dt = <dt>`.
     pub reference: String,
 }
 
-/// The job of one seed at one (integrator, dt).
-pub fn spec(config: &StudyConfig, seed: u64, integrator: Integrator, dt: f64) -> JobSpec {
-    let mut s = JobSpec::new(config.n, config.v0, config.p0, seed);
-    s.run.integrator = integrator;
-    s.run.dt = dt;
-    s.run.t_equil = 20.0;
-    s.run.t_run = config.t_run;
-    s.observe.t_lag_max = Some((config.t_run / 2.0).min(100.0));
-    // Samples and origins on a grid that every step of the ladder divides,
-    // so every dt samples the same times: a multiple of the coarsest step,
-    // near 0.1.
-    let coarsest = config.dts.iter().copied().fold(0.0, f64::max);
-    let mut sample = coarsest * (0.1 / coarsest).ceil().max(1.0);
-    let divides = |t: f64| {
-        config
-            .dts
-            .iter()
-            .all(|dt| ((t / dt) - (t / dt).round()).abs() < 1e-9 * (t / dt))
-    };
-    while !divides(sample) {
-        sample += coarsest;
+/// The tolerance the cost columns are for.
+pub const COST_TOLERANCE: f64 = 0.03;
+
+/// Core-hours of `seeds` seeds at `seed_seconds` each, scaled to the seeds
+/// for which `|bias| + 2 err <= tol`.
+fn hours_for(seeds: usize, seed_seconds: f64, bias: f64, err: f64, tol: f64) -> f64 {
+    let room = tol - bias.abs();
+    if !(room > 0.0 && err.is_finite() && seed_seconds.is_finite()) {
+        return f64::NAN;
     }
-    s.observe.dt_sample = sample;
-    s.observe.origin_interval = sample * (5.0 / sample).round().max(1.0);
-    s
+    let needed = seeds as f64 * (2.0 * err / room).powi(2);
+    needed * seed_seconds / 3600.0
 }
 
-fn pooled(results: &[JobResult]) -> Option<(Summary, Vec<f64>, Vec<Option<f64>>)> {
-    let first = results.first()?;
-    let samples: Vec<JobSample> = results.iter().map(JobSample::from).collect();
-    let data = StatePointData {
-        p0: first.spec.p0,
-        v0: first.spec.v0,
-        n: first.spec.n,
-        n_alpha: first.n_alpha,
-        dr: first.spec.model.dr,
-        lags: first.lags.clone(),
-        t_run: Some(first.spec.run.t_run),
-        seeds: samples.into_iter().map(|s| s.seed).collect(),
-    };
-    let (summary, curves, _) = data.analyse();
-    Some((summary, curves.fs, curves.fs_err))
-}
-
-/// The results of every seed at one (integrator, dt).
-type LadderRun = ((Integrator, f64), Vec<Result<JobResult, String>>);
-
-/// Runs the study (on all cores; each job on one).
-pub fn accuracy_study(config: &StudyConfig) -> Study {
-    let mut ladder: Vec<(Integrator, f64)> = Vec::new();
-    for integrator in [Integrator::Euler, Integrator::Heun] {
-        for &dt in &config.dts {
-            ladder.push((integrator, dt));
-        }
-    }
-    let runs: Vec<LadderRun> = ladder
-        .par_iter()
-        .map(|&(integrator, dt)| {
-            let results = (0..config.seeds)
-                .into_par_iter()
-                .map(|seed| run_job(&spec(config, seed, integrator, dt)).map_err(|e| e.to_string()))
-                .collect();
-            ((integrator, dt), results)
-        })
-        .collect();
-    let smallest = config.dts.iter().copied().fold(f64::INFINITY, f64::min);
-    let reference = runs
+/// The comparison of every rung at every state point of the first rung.
+pub fn compare(runs: &[RungRun]) -> Accuracy {
+    let reference_index = runs
         .iter()
-        .find(|((i, dt), _)| *i == Integrator::Heun && *dt == smallest)
-        .map(|(_, r)| {
-            r.iter()
-                .filter_map(|x| x.as_ref().ok().cloned())
-                .collect::<Vec<_>>()
+        .enumerate()
+        .filter(|(_, r)| r.rung.integrator == Integrator::Euler)
+        .min_by(|a, b| a.1.rung.dt.total_cmp(&b.1.rung.dt))
+        .or_else(|| {
+            runs.iter()
+                .enumerate()
+                .min_by(|a, b| a.1.rung.dt.total_cmp(&b.1.rung.dt))
         })
-        .unwrap_or_default();
-    let reference_pooled = pooled(&reference);
-    let mut rows = Vec::new();
-    for ((integrator, dt), results) in &runs {
-        let ok: Vec<JobResult> = results
-            .iter()
-            .filter_map(|r| r.as_ref().ok().cloned())
-            .collect();
-        let unstable = results.len() - ok.len();
-        let name = match integrator {
-            Integrator::Euler => "euler",
-            Integrator::Heun => "heun",
+        .map(|(i, _)| i);
+    let mut out = Accuracy {
+        rows: Vec::new(),
+        limits: Vec::new(),
+        reference: reference_index.map_or(String::new(), |i| {
+            let r = runs[i].rung;
+            format!("{} dt = {}", integrator_name(r.integrator), r.dt)
+        }),
+    };
+    let Some(reference_index) = reference_index else {
+        return out;
+    };
+    let keys: Vec<(f64, f64, usize)> = runs[reference_index]
+        .points
+        .iter()
+        .map(|m| (m.summary.p0, m.summary.v0, m.summary.n))
+        .collect();
+    for key in keys {
+        let measured: Vec<Option<Measured>> = runs.iter().map(|r| r.at(key)).collect();
+        let Some(reference) = measured[reference_index].clone() else {
+            continue;
         };
-        let time = config.t_run + 20.0;
-        let seconds =
-            ok.iter().map(|r| r.wall_seconds).sum::<f64>() / ok.len().max(1) as f64 / time;
-        let t1 = ok
+        let seeds = reference.summary.seeds;
+        let paired = measured.iter().all(|m| {
+            m.as_ref()
+                .is_some_and(|m| m.summary.seeds == seeds && m.summary.seeds_failed == 0)
+        });
+        let default_cost = runs
             .iter()
-            .map(|r| (r.t1_count + r.t1_count_equil) as f64)
-            .sum::<f64>()
-            / ok.len().max(1) as f64
-            / time;
-        let nan = f64::NAN;
-        let (mut row_tau, mut row_chi) = ((nan, nan, nan, nan), (nan, nan, nan, nan));
-        let (mut fs_diff, mut fs_sigma) = (nan, nan);
-        if let (Some((s, fs, fs_err)), Some((r, rfs, rfs_err))) =
-            (pooled(&ok), reference_pooled.as_ref())
-        {
-            let compare = |v: Option<f64>, e: Option<f64>, rv: Option<f64>, re: Option<f64>| {
-                let (v, rv) = (v.unwrap_or(nan), rv.unwrap_or(nan));
-                let (e, re) = (e.unwrap_or(0.0), re.unwrap_or(0.0));
-                (v, e, (v - rv).abs(), (e * e + re * re).sqrt())
+            .zip(&measured)
+            .find(|(r, _)| {
+                r.rung.integrator == Integrator::Euler && (r.rung.dt - 0.01).abs() < 1e-12
+            })
+            .and_then(|(_, m)| m.as_ref())
+            .map_or(f64::NAN, |m| m.job_core_seconds);
+        for obs in Observable::ALL {
+            let compare_to = |m: &Measured, to: (f64, &[f64])| {
+                let x = (obs.central(&m.summary), obs.replicas(&m.replicas));
+                if obs == Observable::FsPlateau {
+                    difference(x, to)
+                } else {
+                    relative(x, to)
+                }
             };
-            row_tau = compare(s.tau, s.tau_err, r.tau, r.tau_err);
-            row_chi = compare(s.chi4_peak, s.chi4_peak_err, r.chi4_peak, r.chi4_peak_err);
-            let (mut worst, mut at) = (0.0, 0);
-            for l in 0..fs.len().min(rfs.len()) {
-                let d = (fs[l] - rfs[l]).abs();
-                if d > worst {
-                    worst = d;
-                    at = l;
+            let euler: Vec<(f64, f64, &[f64])> = runs
+                .iter()
+                .zip(&measured)
+                .filter(|(r, _)| r.rung.integrator == Integrator::Euler)
+                .filter_map(|(r, m)| {
+                    let m = m.as_ref()?;
+                    Some((
+                        r.rung.dt,
+                        obs.central(&m.summary),
+                        obs.replicas(&m.replicas),
+                    ))
+                })
+                .collect();
+            let euler_limit = if euler.len() >= 2 {
+                limit(&euler)
+            } else {
+                Est::NONE
+            };
+            // The limit's replicas, for the paired bias of every rung.
+            let limit_reps: Vec<f64> = {
+                let len = euler.iter().map(|p| p.2.len()).min().unwrap_or(0);
+                let dts: Vec<f64> = euler.iter().map(|p| p.0).collect();
+                (0..len)
+                    .map(|b| {
+                        let ys: Vec<f64> = euler.iter().map(|p| p.2[b]).collect();
+                        intercept(&dts, &ys)
+                    })
+                    .collect()
+            };
+            let reference_at = (
+                obs.central(&reference.summary),
+                obs.replicas(&reference.replicas),
+            );
+            for (run, m) in runs.iter().zip(&measured) {
+                let Some(m) = m else { continue };
+                let vs_reference = compare_to(m, reference_at);
+                let bias = if euler_limit.value.is_finite() {
+                    compare_to(m, (euler_limit.value, &limit_reps))
+                } else {
+                    Est::NONE
+                };
+                let (value, err) = (obs.central(&m.summary), obs.error(&m.summary));
+                let rel_err = if obs == Observable::FsPlateau {
+                    err
+                } else {
+                    err / value
+                };
+                out.rows.push(AccuracyRow {
+                    p0: key.0,
+                    v0: key.1,
+                    n: key.2,
+                    integrator: integrator_name(run.rung.integrator),
+                    dt: run.rung.dt,
+                    observable: obs.name(),
+                    seeds: m.summary.seeds,
+                    paired,
+                    value,
+                    err,
+                    vs_reference: vs_reference.value,
+                    vs_reference_err: vs_reference.err,
+                    bias: bias.value,
+                    bias_err: bias.err,
+                    job_core_seconds: m.job_core_seconds,
+                    cost_vs_default: m.job_core_seconds / default_cost,
+                    core_hours_for_3pct: hours_for(
+                        m.summary.seeds,
+                        m.job_core_seconds,
+                        bias.value,
+                        rel_err,
+                        COST_TOLERANCE,
+                    ),
+                    flags: m.summary.flags.codes().to_string(),
+                });
+            }
+            if !euler_limit.value.is_finite() {
+                continue;
+            }
+            let scale = |x: f64| {
+                if obs == Observable::FsPlateau {
+                    x
+                } else {
+                    x / euler_limit.value
+                }
+            };
+            let seed_cost = |idx: &[usize]| {
+                idx.iter()
+                    .map(|&i| {
+                        measured[i]
+                            .as_ref()
+                            .map_or(f64::NAN, |m| m.job_core_seconds)
+                    })
+                    .sum::<f64>()
+            };
+            let euler_idx: Vec<usize> = runs
+                .iter()
+                .enumerate()
+                .filter(|(i, r)| r.rung.integrator == Integrator::Euler && measured[*i].is_some())
+                .map(|(i, _)| i)
+                .collect();
+            let all_cost = seed_cost(&euler_idx);
+            out.limits.push(LimitRow {
+                p0: key.0,
+                v0: key.1,
+                n: key.2,
+                observable: obs.name(),
+                from: "euler, all rungs".into(),
+                value: euler_limit.value,
+                err: euler_limit.err,
+                vs_limit: 0.0,
+                seed_core_seconds: all_cost,
+                core_hours_for_3pct: hours_for(
+                    seeds,
+                    all_cost,
+                    0.0,
+                    scale(euler_limit.err),
+                    COST_TOLERANCE,
+                ),
+            });
+            // Every pair of rungs of one integrator: the line through two.
+            for (i, a) in runs.iter().enumerate() {
+                for (j, b) in runs.iter().enumerate().skip(i + 1) {
+                    if a.rung.integrator != b.rung.integrator {
+                        continue;
+                    }
+                    let (Some(ma), Some(mb)) = (&measured[i], &measured[j]) else {
+                        continue;
+                    };
+                    let est = limit(&[
+                        (
+                            a.rung.dt,
+                            obs.central(&ma.summary),
+                            obs.replicas(&ma.replicas),
+                        ),
+                        (
+                            b.rung.dt,
+                            obs.central(&mb.summary),
+                            obs.replicas(&mb.replicas),
+                        ),
+                    ]);
+                    let cost = seed_cost(&[i, j]);
+                    out.limits.push(LimitRow {
+                        p0: key.0,
+                        v0: key.1,
+                        n: key.2,
+                        observable: obs.name(),
+                        from: format!(
+                            "{}, dt {} and {}",
+                            integrator_name(a.rung.integrator),
+                            a.rung.dt.min(b.rung.dt),
+                            a.rung.dt.max(b.rung.dt)
+                        ),
+                        value: est.value,
+                        err: est.err,
+                        vs_limit: scale(est.value - euler_limit.value),
+                        seed_core_seconds: cost,
+                        core_hours_for_3pct: hours_for(
+                            seeds,
+                            cost,
+                            0.0,
+                            scale(est.err),
+                            COST_TOLERANCE,
+                        ),
+                    });
                 }
             }
-            fs_diff = worst;
-            let e = fs_err.get(at).copied().flatten().unwrap_or(0.0);
-            let re = rfs_err.get(at).copied().flatten().unwrap_or(0.0);
-            fs_sigma = (e * e + re * re).sqrt();
         }
-        let within = row_tau.2 <= 2.0 * row_tau.3
-            && row_chi.2 <= 2.0 * row_chi.3
-            && fs_diff <= 2.0 * fs_sigma;
-        rows.push(AccuracyRow {
-            integrator: name,
-            dt: *dt,
-            seeds: results.len(),
-            unstable_seeds: unstable,
-            stable: unstable == 0,
-            seconds_per_time_unit: seconds,
-            tau: row_tau.0,
-            tau_err: row_tau.1,
-            tau_diff: row_tau.2,
-            tau_sigma: row_tau.3,
-            chi4_peak: row_chi.0,
-            chi4_peak_err: row_chi.1,
-            chi4_peak_diff: row_chi.2,
-            chi4_peak_sigma: row_chi.3,
-            fs_max_diff: fs_diff,
-            fs_sigma,
-            within_noise: within,
-            t1_per_time_unit: t1,
-        });
     }
+    out
+}
 
-    // Seeds: the reference-step Euler runs (the field's default), in prefixes.
-    let euler_default: Vec<JobResult> = runs
+/// The table `dt = "auto"` reads: tau's bias per rung and state point.
+pub fn dt_table(
+    base: &CampaignSpec,
+    accuracy: &Accuracy,
+    sim_version: &str,
+    command: &str,
+) -> DtTable {
+    let rows = accuracy
+        .rows
         .iter()
-        .find(|((i, dt), _)| *i == Integrator::Euler && (*dt - 0.01).abs() < 1e-12)
-        .or_else(|| runs.iter().find(|((i, _), _)| *i == Integrator::Euler))
-        .map(|(_, r)| r.iter().filter_map(|x| x.as_ref().ok().cloned()).collect())
-        .unwrap_or_default();
-    let job_hours = euler_default.iter().map(|r| r.wall_seconds).sum::<f64>()
-        / euler_default.len().max(1) as f64
-        / 3600.0;
-    let mut seeds_rows = Vec::new();
-    let mut k = 2;
-    while k <= euler_default.len() {
-        if let Some((s, _, _)) = pooled(&euler_default[..k]) {
-            let hours = |value: Option<f64>, err: Option<f64>| match (value, err) {
-                (Some(v), Some(e)) if v > 0.0 => k as f64 * (e / v / 0.01).powi(2) * job_hours,
-                _ => f64::NAN,
-            };
-            seeds_rows.push(SeedsRow {
-                seeds: k,
-                tau: s.tau.unwrap_or(f64::NAN),
-                tau_err: s.tau_err.unwrap_or(f64::NAN),
-                chi4_peak: s.chi4_peak.unwrap_or(f64::NAN),
-                chi4_peak_err: s.chi4_peak_err.unwrap_or(f64::NAN),
-                core_hours_tau_1pct: hours(s.tau, s.tau_err),
-                core_hours_chi4_1pct: hours(s.chi4_peak, s.chi4_peak_err),
-            });
-        }
-        k *= 2;
-    }
-    Study {
-        accuracy: rows,
-        seeds: seeds_rows,
-        reference: format!("heun, dt = {smallest}"),
+        .filter(|r| r.observable == "tau" && r.bias.is_finite() && r.bias_err.is_finite())
+        .filter_map(|r| {
+            let tau = accuracy
+                .limits
+                .iter()
+                .find(|l| {
+                    l.observable == "tau"
+                        && l.from == "euler, all rungs"
+                        && (l.p0, l.v0, l.n) == (r.p0, r.v0, r.n)
+                })?
+                .value;
+            Some(DtRow {
+                p0: r.p0,
+                v0: r.v0,
+                n: r.n,
+                integrator: match r.integrator {
+                    "heun" => Integrator::Heun,
+                    _ => Integrator::Euler,
+                },
+                dt: r.dt,
+                tau,
+                bias: r.bias,
+                bias_err: r.bias_err,
+            })
+        })
+        .collect();
+    DtTable {
+        sim_version: sim_version.to_string(),
+        command: command.to_string(),
+        model: base.model.clone(),
+        rows,
     }
 }
 
-/// The error of tau and chi4_peak against the cost, one series per integrator.
-pub fn cost_plot(rows: &[AccuracyRow]) -> crate::figures::svg::Plot {
+/// An observable's bias against dt, one series per (integrator, v0), with
+/// the cost of a job against dt beside it.
+pub fn bias_plot(accuracy: &Accuracy, observable: Observable) -> crate::figures::svg::Plot {
     use crate::figures::svg::{Plot, Series};
+    let name = observable.name();
+    let rel = observable != Observable::FsPlateau;
     let mut plot = Plot {
-        title: "What accuracy costs".into(),
-        x_label: "wall seconds per time unit (one core)".into(),
-        y_label: "|difference| from the reference".into(),
-        x_log: true,
+        title: format!("{name}: bias against dt"),
+        x_label: "dt [1/(mu a0)]".into(),
+        y_label: if rel {
+            format!("{name}(dt) / {name}(dt -> 0) - 1")
+        } else {
+            format!("{name}(dt) - {name}(dt -> 0)")
+        },
+        caption: format!(
+            "The bias of {name} against its limit dt -> 0 (the line through the Euler rungs), with paired errors over the same seeds; beside it, a job's cost against dt."
+        ),
+        missing: "no rung measured it".into(),
+        ..Plot::default()
+    };
+    let mut cost = Plot {
+        title: "cost of a job".into(),
+        x_label: "dt".into(),
+        y_label: "core-seconds".into(),
         y_log: true,
         ..Plot::default()
     };
-    for integrator in ["euler", "heun"] {
-        for (what, pick) in [("tau", 0), ("chi4 peak", 1)] {
-            plot.series.push(Series {
-                label: format!("{integrator} {what}"),
-                points: rows
-                    .iter()
-                    .filter(|r| r.integrator == integrator && r.stable)
-                    .map(|r| {
-                        let (d, s) = if pick == 0 {
-                            (r.tau_diff, r.tau_sigma)
-                        } else {
-                            (r.chi4_peak_diff, r.chi4_peak_sigma)
-                        };
-                        (r.seconds_per_time_unit, d, Some(s))
-                    })
-                    .filter(|p| p.1 > 0.0)
-                    .collect(),
-                connect: true,
-                fit_line: false,
-            });
-        }
+    let mut keys: Vec<(&str, f64, f64, usize)> = accuracy
+        .rows
+        .iter()
+        .filter(|r| r.observable == name)
+        .map(|r| (r.integrator, r.p0, r.v0, r.n))
+        .collect();
+    keys.sort_by(|a, b| a.0.cmp(b.0).then(a.2.total_cmp(&b.2)).then(a.3.cmp(&b.3)));
+    keys.dedup();
+    let many_p0 = keys.iter().any(|k| k.1 != keys[0].1);
+    for (integrator, p0, v0, n) in keys {
+        let rows: Vec<&AccuracyRow> = accuracy
+            .rows
+            .iter()
+            .filter(|r| {
+                r.observable == name && (r.integrator, r.p0, r.v0, r.n) == (integrator, p0, v0, n)
+            })
+            .collect();
+        let label = if many_p0 {
+            format!("{integrator}, p0 {p0}, v0 {v0}, N {n}")
+        } else {
+            format!("{integrator}, v0 {v0}, N {n}")
+        };
+        plot.series.push(Series {
+            label: label.clone(),
+            points: rows
+                .iter()
+                .filter(|r| r.bias.is_finite())
+                .map(|r| (r.dt, r.bias, r.bias_err.is_finite().then_some(r.bias_err)))
+                .collect(),
+            connect: true,
+            fit_line: false,
+        });
+        cost.series.push(Series {
+            label,
+            points: rows
+                .iter()
+                .filter(|r| r.job_core_seconds > 0.0)
+                .map(|r| (r.dt, r.job_core_seconds, None))
+                .collect(),
+            connect: true,
+            fit_line: false,
+        });
     }
+    let flagged: Vec<&str> = accuracy
+        .rows
+        .iter()
+        .filter(|r| r.observable == name && !r.flags.is_empty())
+        .map(|r| r.flags.as_str())
+        .collect();
+    if !flagged.is_empty() {
+        let mut codes: Vec<&str> = flagged.iter().flat_map(|f| f.split(' ')).collect();
+        codes.sort();
+        codes.dedup();
+        plot.flag = format!("flagged: {}", codes.join(", "));
+    }
+    plot.inset = Some(Box::new(cost));
     plot
 }

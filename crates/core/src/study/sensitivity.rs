@@ -21,7 +21,7 @@
 use serde::Serialize;
 
 use crate::analysis::state_point::Summary;
-use crate::campaign::CampaignSpec;
+use crate::campaign::{CampaignSpec, Run, Step};
 use crate::figures::svg::{Bar, BarBound, BarChart, BarGroup};
 use crate::sim::initial::InitialState;
 use crate::sim::observe::{Centre, Drift};
@@ -89,7 +89,7 @@ impl Knob {
                 m.t1_new_length
                     .unwrap_or(DEFAULT_NEW_LENGTH_FACTOR * m.t1_threshold),
             ),
-            Knob::Dt => Some(spec.run.dt),
+            Knob::Dt => spec.run.dt.fixed(),
             Knob::Centre | Knob::Drift | Knob::Initial | Knob::Integrator => None,
         }
     }
@@ -151,8 +151,10 @@ impl Knob {
                 label(&m.initial)
             }
             Knob::Dt => {
-                spec.run.dt *= 0.5;
-                short(spec.run.dt)
+                // A base of dt = "auto" is refused before any arm is built.
+                let dt = 0.5 * spec.run.dt.fixed().unwrap_or(Run::default().dt);
+                spec.run.dt = Step::Fixed(dt);
+                short(dt)
             }
             Knob::Integrator => {
                 spec.run.integrator = match spec.run.integrator {

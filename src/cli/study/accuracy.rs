@@ -1,0 +1,231 @@
+//! `avmfss study accuracy`: the ladder of (integrator, dt) run on the local
+//! pool at a campaign's state points, compared paired, with the table that
+//! `dt = "auto"` reads.
+
+use std::path::PathBuf;
+
+use anyhow::{anyhow, bail, Context, Result};
+
+use crate::campaign::Limits;
+use crate::cli::init_logging;
+use crate::plan::{cached_model, default_cache_path, plan_campaign};
+use crate::report::to_csv;
+use crate::sim::Integrator;
+use crate::study::accuracy::{
+    bias_plot, compare, dt_table, rung_campaigns, Observable, Rung, RungRun,
+};
+
+#[derive(clap::Args)]
+pub struct AccuracyArgs {
+    /// The campaign (TOML) whose state points, seeds and run lengths every
+    /// rung runs; its own dt and integrator are replaced by the rungs'.
+    #[arg(default_value = "campaigns/accuracy.toml")]
+    base: PathBuf,
+    /// Comma-separated time steps.
+    #[arg(long, default_value = "0.005,0.01,0.02,0.032")]
+    dts: String,
+    /// Comma-separated integrators (euler, heun): each at every step.
+    #[arg(long, default_value = "euler,heun")]
+    integrators: String,
+    /// Print the plan (the cost of every rung) and stop.
+    #[arg(long)]
+    plan: bool,
+    /// Where the tables and figures go [default: out/<base name>-accuracy].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    pool: crate::cli::PoolArgs,
+}
+
+fn integrator(name: &str) -> Result<Integrator> {
+    match name.trim() {
+        "euler" => Ok(Integrator::Euler),
+        "heun" => Ok(Integrator::Heun),
+        other => Err(anyhow!(
+            "--integrators: no integrator `{other}`; choose euler or heun"
+        )),
+    }
+}
+
+pub fn run(args: AccuracyArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&args.base)
+        .with_context(|| format!("reading {}", args.base.display()))?;
+    let base =
+        crate::campaign::parse_toml(&text).map_err(|e| anyhow!("{}: {e}", args.base.display()))?;
+    let dts: Vec<f64> = super::list("dts", &args.dts)?;
+    let integrators = args
+        .integrators
+        .split(',')
+        .map(integrator)
+        .collect::<Result<Vec<_>>>()?;
+    let rungs: Vec<Rung> = integrators
+        .iter()
+        .flat_map(|&integrator| dts.iter().map(move |&dt| Rung { integrator, dt }))
+        .collect();
+    let specs =
+        rung_campaigns(&base, &rungs).map_err(|e| anyhow!("{}: {e}", args.base.display()))?;
+    let pool = args.pool.pool();
+    let workers = pool.workers;
+    let (model, _) = cached_model(&default_cache_path())?;
+    let mut core_hours = 0.0;
+    println!("{:<40} {:>6} {:>10}", "campaign", "jobs", "core-h");
+    for spec in &specs {
+        let plan = plan_campaign(spec, &Limits::default(), &model, workers)
+            .map_err(|e| anyhow!("{}: {}: {e}", args.base.display(), spec.name))?;
+        println!(
+            "{:<40} {:>6} {:>10.4}",
+            spec.name, plan.jobs, plan.core_hours
+        );
+        core_hours += plan.core_hours;
+    }
+    println!(
+        "total: {} rungs, {core_hours:.3} core-hours; on {workers} cores about {:.2} hours",
+        specs.len(),
+        core_hours / workers as f64
+    );
+    if args.plan {
+        return Ok(());
+    }
+    init_logging("warn");
+    let label = args.base.clone();
+    let ran = tokio::runtime::Runtime::new()?.block_on(async {
+        let ran = crate::cli::run::local::run_campaigns(&specs, &pool, true, |e| {
+            anyhow!("{}: {e}", label.display())
+        })
+        .await?;
+        let Some(ran) = ran else {
+            return Ok::<_, anyhow::Error>(None);
+        };
+        let mut costs = Vec::new();
+        for f in &ran.finished {
+            let rows = ran.server.state.store.campaign_costs(f.id).await?;
+            costs.push(
+                rows.iter()
+                    .filter(|c| c.done > 0)
+                    .map(|c| {
+                        (
+                            (c.spec.p0, c.spec.v0, c.spec.n),
+                            c.wall_seconds / c.done as f64,
+                        )
+                    })
+                    .collect::<Vec<_>>(),
+            );
+        }
+        ran.server.stop().await?;
+        Ok(Some((ran.finished, costs)))
+    })?;
+    let Some((finished, costs)) = ran else {
+        std::process::exit(130);
+    };
+    let runs: Vec<RungRun> = rungs
+        .iter()
+        .zip(&finished)
+        .zip(costs)
+        .map(|((rung, f), cost)| RungRun::from_analysis(*rung, &f.analysis, &cost))
+        .collect();
+    let accuracy = compare(&runs);
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("out").join(format!("{}-accuracy", base.name)));
+    std::fs::create_dir_all(&out)?;
+    std::fs::write(out.join("accuracy.csv"), to_csv(&accuracy.rows)?)?;
+    std::fs::write(out.join("limits.csv"), to_csv(&accuracy.limits)?)?;
+    std::fs::write(
+        out.join("accuracy.json"),
+        serde_json::to_string_pretty(&serde_json::json!({
+            "reference": accuracy.reference,
+            "rows": accuracy.rows,
+            "limits": accuracy.limits,
+        }))?,
+    )?;
+    for obs in Observable::ALL {
+        std::fs::write(
+            out.join(format!("{}.svg", obs.name())),
+            bias_plot(&accuracy, obs).render(),
+        )?;
+    }
+    let command = format!(
+        "avmfss study accuracy {} --dts {} --integrators {}",
+        args.base.display(),
+        args.dts,
+        args.integrators
+    );
+    let table = dt_table(&base, &accuracy, crate::sim::SIM_VERSION, &command);
+    std::fs::write(
+        out.join("dt_table.toml"),
+        format!(
+            "# tau's bias against dt, measured by `{command}`.\n# `dt = \"auto\"` reads this table from crates/core/src/campaign/dt_table.toml.\n{}",
+            table.to_toml()
+        ),
+    )?;
+    print_tables(&accuracy);
+    println!(
+        "wrote accuracy.csv, limits.csv, accuracy.json, tau.svg, chi4_peak.svg, fs_plateau.svg, dt_table.toml to {}",
+        out.display()
+    );
+    let failed: i64 = finished.iter().map(|f| f.failed).sum();
+    if failed > 0 {
+        bail!("{failed} job(s) failed: their seeds are not in the table, and the rungs are compared unpaired where they differ");
+    }
+    Ok(())
+}
+
+fn pct(x: f64, e: f64) -> String {
+    if x.is_finite() && e.is_finite() {
+        format!("{:+.1} ± {:.1} %", 100.0 * x, 100.0 * e)
+    } else if x.is_finite() {
+        format!("{:+.1} %", 100.0 * x)
+    } else {
+        "–".into()
+    }
+}
+
+fn print_tables(accuracy: &crate::study::accuracy::Accuracy) {
+    println!(
+        "reference: {}; bias against the line through the Euler rungs at dt -> 0; errors paired over the seeds",
+        accuracy.reference
+    );
+    println!(
+        "{:>5} {:>4} {:<6} {:>6} {:>17} {:>18} {:>18} {:>7} {:>10}",
+        "v0", "N", "", "dt", "tau", "vs reference", "bias", "cost", "core-h 3%"
+    );
+    for r in accuracy.rows.iter().filter(|r| r.observable == "tau") {
+        println!(
+            "{:>5} {:>4} {:<6} {:>6} {:>17} {:>18} {:>18} {:>7} {:>10}{}",
+            r.v0,
+            r.n,
+            r.integrator,
+            r.dt,
+            format!("{:.1} ± {:.1}", r.value, r.err),
+            pct(r.vs_reference, r.vs_reference_err),
+            pct(r.bias, r.bias_err),
+            if r.cost_vs_default.is_finite() {
+                format!("{:.2}x", r.cost_vs_default)
+            } else {
+                "–".into()
+            },
+            if r.core_hours_for_3pct.is_finite() {
+                format!("{:.3}", r.core_hours_for_3pct)
+            } else {
+                "never".into()
+            },
+            if r.paired { "" } else { "  (unpaired)" }
+        );
+    }
+    println!("tau at dt -> 0:");
+    for l in accuracy.limits.iter().filter(|l| l.observable == "tau") {
+        println!(
+            "{:>5} {:>4} {:<28} {:>17} {:>12} {:>10}",
+            l.v0,
+            l.n,
+            l.from,
+            format!("{:.1} ± {:.1}", l.value, l.err),
+            pct(l.vs_limit, f64::NAN),
+            if l.core_hours_for_3pct.is_finite() {
+                format!("{:.3}", l.core_hours_for_3pct)
+            } else {
+                "–".into()
+            }
+        );
+    }
+}
