@@ -161,12 +161,20 @@ pub enum CreateAnswer {
     Plan(Plan),
 }
 
-/// A stored campaign and its number of jobs.
+/// A stored campaign, its number of jobs, and what its grid is planned to
+/// cost on this machine.
 #[derive(Serialize, utoipa::ToSchema)]
 pub struct Submitted {
     pub id: i64,
     pub job_count: usize,
+    /// The grid's predicted core-hours (its first round, before targets).
+    pub core_hours: f64,
+    /// What the grid cannot give, and a long campaign said to be long.
+    pub warnings: Vec<String>,
 }
+
+/// Past this many core-hours a submission's answer says it is long.
+pub const LONG_CAMPAIGN_CORE_HOURS: f64 = 24.0;
 
 /// A campaign after an extension: its jobs in all, and those just queued.
 #[derive(Serialize, utoipa::ToSchema)]
@@ -219,11 +227,20 @@ pub async fn create(
     })
     .await??;
     let expanded = started.elapsed();
+    let model = state.cost_model().await?.0.clone();
+    let specs: Vec<_> = jobs.iter().map(|j| j.spec.clone()).collect();
+    let plan = blocking(move || crate::plan::plan_jobs(&specs, &model, 1)).await?;
+    let grid = plan.core_hours;
+    let mut warnings = plan.warnings;
+    if grid > LONG_CAMPAIGN_CORE_HOURS {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        warnings.push(format!(
+            "a long campaign: {grid:.0} core-hours predicted for its grid by this machine's cost model, about {:.0} hours on its {cores} cores; POST /api/campaigns/{{id}}/cancel stops it",
+            grid / cores as f64
+        ));
+    }
     // A budget below what the grid itself costs cannot be kept.
     if let Some(budget) = spec.target.budget_core_hours {
-        let model = state.cost_model().await?.0.clone();
-        let specs: Vec<_> = jobs.iter().map(|j| j.spec.clone()).collect();
-        let grid = blocking(move || crate::plan::plan_jobs(&specs, &model, 1).core_hours).await?;
         if budget < grid {
             return Err(ApiError::field(
                 StatusCode::UNPROCESSABLE_ENTITY,
@@ -254,6 +271,8 @@ pub async fn create(
         Json(CreateAnswer::Submitted(Submitted {
             id,
             job_count: jobs.len(),
+            core_hours: grid,
+            warnings,
         })),
     ))
 }

@@ -26,6 +26,19 @@ fn a_campaign_runs_to_completion_and_its_results_are_stored() {
     let (status, body) = server.post("/api/campaigns", &small_campaign("complete", 3));
     assert_eq!(status, 201, "{body}");
     assert_eq!(body["job_count"], 6);
+    // The answer says what the grid will cost, and what it cannot give
+    // (one p0, two v0 of one N: no collapse, no power law).
+    assert!(body["core_hours"].as_f64().unwrap() > 0.0, "{body}");
+    let warnings = body["warnings"].as_array().unwrap();
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.as_str().unwrap().contains("no collapse")),
+        "{body}"
+    );
+    assert!(!warnings
+        .iter()
+        .any(|w| w.as_str().unwrap().contains("a long campaign")));
     let id = body["id"].as_i64().unwrap();
     let c = server.wait_done(id, Duration::from_secs(60));
     assert_eq!(c["jobs"]["done"], 6);
@@ -509,4 +522,25 @@ fn sigterm_returns_running_jobs_to_the_queue() {
     // Its wall time includes the part before the shutdown.
     assert!(continued.wall_seconds >= checkpoint.wall_seconds);
     assert_eq!(std::fs::read_dir(&dir_of_checkpoints).unwrap().count(), 0);
+}
+
+#[test]
+fn a_submission_planned_past_a_day_says_it_is_long() {
+    let dir = scratch_dir("long-campaign");
+    let server = Server::start(&dir.join("a.db"), &["--workers", "0"]);
+    let long = serde_json::json!({
+        "name": "long",
+        "grid": {"p0": [3.8], "v0": [0.3], "N": [1024], "seeds": 1000},
+        "run": {"t_run": 100000}
+    });
+    let (status, body) = server.post("/api/campaigns", &long.to_string());
+    assert_eq!(status, 201, "{body}");
+    assert!(body["core_hours"].as_f64().unwrap() > 24.0, "{body}");
+    let warnings = body["warnings"].as_array().unwrap();
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.as_str().unwrap().starts_with("a long campaign")),
+        "{body}"
+    );
 }

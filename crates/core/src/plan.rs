@@ -189,22 +189,29 @@ pub struct Plan {
 /// `cores` cores.
 pub fn plan_jobs(jobs: &[JobSpec], model: &CostModel, cores: usize) -> Plan {
     let mut rows: Vec<PlanRow> = Vec::new();
+    // Keyed, so that a grid of many state points plans in linear time.
+    let mut index: std::collections::HashMap<(u64, u64, usize), usize> =
+        std::collections::HashMap::new();
     for spec in jobs {
         let seconds = model.seconds(Work::of(spec));
-        let same = |r: &&mut PlanRow| r.p0 == spec.p0 && r.v0 == spec.v0 && r.n == spec.n;
-        match rows.iter_mut().find(same) {
-            Some(row) => {
-                row.seeds += 1;
-                row.core_seconds += seconds;
+        // `+ 0.0` makes -0.0 the key of 0.0, as `==` has it.
+        let key = ((spec.p0 + 0.0).to_bits(), (spec.v0 + 0.0).to_bits(), spec.n);
+        match index.get(&key) {
+            Some(&i) => {
+                rows[i].seeds += 1;
+                rows[i].core_seconds += seconds;
             }
-            None => rows.push(PlanRow {
-                p0: spec.p0,
-                v0: spec.v0,
-                n: spec.n,
-                seeds: 1,
-                job_core_seconds: seconds,
-                core_seconds: seconds,
-            }),
+            None => {
+                index.insert(key, rows.len());
+                rows.push(PlanRow {
+                    p0: spec.p0,
+                    v0: spec.v0,
+                    n: spec.n,
+                    seeds: 1,
+                    job_core_seconds: seconds,
+                    core_seconds: seconds,
+                });
+            }
         }
     }
     // A float sum starts from -0.0: a plan of no jobs would say -0.0 hours.
