@@ -111,6 +111,7 @@ fn measured(v0: f64, tau: f64, err: f64, noise: &[f64], cost: f64) -> Measured {
         summary,
         replicas,
         job_core_seconds: cost,
+        t1_rate: 0.01,
     }
 }
 

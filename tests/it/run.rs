@@ -165,10 +165,25 @@ fn run_writes_tables_and_figures() {
             .all(|l| !l.contains("e-") && !l.contains("e0")),
         "{stdout}"
     );
-    assert!(
-        stdout.contains("flagged:") || stdout.contains("no state point is flagged"),
-        "{stdout}"
-    );
+    // The flags counted: as many state points as statepoints.csv flags.
+    let table = std::fs::read_to_string(out.join("statepoints.csv")).unwrap();
+    let mut lines = table.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let codes = header.iter().position(|h| *h == "flag_codes").unwrap();
+    let rows: Vec<&str> = lines.collect();
+    // The codes are the last column, free of commas (the reasons before
+    // it are quoted).
+    assert_eq!(codes, header.len() - 1);
+    let flagged = rows
+        .iter()
+        .filter(|r| !r.rsplit(',').next().unwrap().trim_matches('"').is_empty())
+        .count();
+    if flagged == 0 {
+        assert!(stdout.contains("no state point is flagged"), "{stdout}");
+    } else {
+        let said = format!("* flagged: {flagged} of {} state points (", rows.len());
+        assert!(stdout.contains(&said), "{said}\n{stdout}");
+    }
     assert!(
         stdout.contains("the dashboard stopped with the run; `avmfss serve --db"),
         "{stdout}"
@@ -228,8 +243,29 @@ fn a_small_grids_lengths_are_shown_as_undetermined_or_with_the_reason() {
         stdout.contains("length rows; the reasons are in lengths.csv"),
         "{stdout}"
     );
-    // Every number the table keeps is still in lengths.csv.
-    assert!(lengths.lines().count() == 3, "{lengths}");
+    // Every number the table shows is in lengths.csv: each row's v0 has
+    // its row there, and a number shown for xi_d is the CSV's, rounded.
+    let csv: Vec<Vec<&str>> = lengths
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(csv.len(), 2, "{lengths}");
+    for row in &rows {
+        let v0 = row.split_whitespace().nth(1).unwrap();
+        let line = csv
+            .iter()
+            .find(|c| c[1] == v0)
+            .unwrap_or_else(|| panic!("v0 = {v0} of {row} is not in lengths.csv:\n{lengths}"));
+        let shown = row.split_whitespace().nth(2).unwrap();
+        if let Ok(x) = shown.parse::<f64>() {
+            let stored: f64 = line[2].parse().unwrap();
+            assert!(
+                (x - stored).abs() <= 0.05 * stored.abs().max(1e-9),
+                "{row} shows xi_d = {x}, lengths.csv holds {stored}"
+            );
+        }
+    }
 }
 
 #[test]

@@ -361,8 +361,16 @@ fn bad_input_gets_a_4xx_that_names_the_field_and_the_server_keeps_answering() {
     assert_eq!(status, 400);
     let (status, answer) = server.get("/api/campaigns/99");
     assert_eq!(status, 404, "{answer}");
+    // A state that does not exist is the query's fault, before any
+    // campaign is looked up; a real state of a missing campaign is a 404.
     let (status, answer) = server.get("/api/campaigns/1/jobs?state=sleeping");
-    assert!(status == 400 || status == 404, "{answer}");
+    assert_eq!(status, 400, "{answer}");
+    assert!(
+        answer["error"].as_str().unwrap().contains("sleeping"),
+        "{answer}"
+    );
+    let (status, answer) = server.get("/api/campaigns/1/jobs?state=done");
+    assert_eq!(status, 404, "{answer}");
     // Nothing was queued, and the server still answers.
     let (status, list) = server.get("/api/campaigns");
     assert_eq!(status, 200);
@@ -439,8 +447,10 @@ fn a_killed_server_loses_no_job_and_counts_none_twice() {
         std::thread::sleep(Duration::from_millis(20));
     }
     server.kill();
-    // Restart on the same file: the lost leases expire, the jobs rerun.
-    let server = Server::start(&db, &["--workers", "2", "--lease-secs", "1"]);
+    // Restart on the same file with leases of an hour: the dead server's
+    // leases are returned by the new one at start-up (not by expiry, which
+    // would take that hour), and the jobs rerun.
+    let server = Server::start(&db, &["--workers", "2", "--lease-secs", "3600"]);
     let c = server.wait_done(id, Duration::from_secs(120));
     assert_eq!(c["jobs"]["done"], 10, "{c}");
     let results = stored_results(&db, id);

@@ -12,7 +12,7 @@ use crate::plan::{cached_model, default_cache_path, plan_campaign};
 use crate::report::to_csv;
 use crate::sim::Integrator;
 use crate::study::accuracy::{
-    bias_plot, compare, dt_table, rung_campaigns, Observable, Rung, RungRun,
+    bias_plot, compare, dt_table, rung_campaigns, t1_plot, JobCosts, Observable, Rung, RungRun,
 };
 
 #[derive(clap::Args)]
@@ -98,18 +98,16 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
         };
         let mut costs = Vec::new();
         for f in &ran.finished {
-            let rows = ran.server.state.store.campaign_costs(f.id).await?;
-            costs.push(
-                rows.iter()
-                    .filter(|c| c.done > 0)
-                    .map(|c| {
-                        (
-                            (c.spec.p0, c.spec.v0, c.spec.n),
-                            c.wall_seconds / c.done as f64,
-                        )
-                    })
-                    .collect::<Vec<_>>(),
-            );
+            let results: Vec<crate::job::JobResult> = ran
+                .server
+                .state
+                .store
+                .campaign_results(f.id)
+                .await?
+                .iter()
+                .map(|text| serde_json::from_str(text))
+                .collect::<Result<_, _>>()?;
+            costs.push(JobCosts::of(&results));
         }
         ran.server.stop().await?;
         Ok(Some((ran.finished, costs)))
@@ -138,6 +136,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
             "limits": accuracy.limits,
         }))?,
     )?;
+    std::fs::write(out.join("t1_rate.svg"), t1_plot(&accuracy).render())?;
     for obs in Observable::ALL {
         std::fs::write(
             out.join(format!("{}.svg", obs.name())),
@@ -160,7 +159,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
     )?;
     print_tables(&accuracy);
     println!(
-        "wrote accuracy.csv, limits.csv, accuracy.json, tau.svg, chi4_peak.svg, fs_plateau.svg, dt_table.toml to {}",
+        "wrote accuracy.csv, limits.csv, accuracy.json, tau.svg, chi4_peak.svg, fs_plateau.svg, t1_rate.svg, dt_table.toml to {}",
         out.display()
     );
     let failed: i64 = finished.iter().map(|f| f.failed).sum();
@@ -186,12 +185,12 @@ fn print_tables(accuracy: &crate::study::accuracy::Accuracy) {
         accuracy.reference
     );
     println!(
-        "{:>5} {:>4} {:<6} {:>6} {:>17} {:>18} {:>18} {:>7} {:>10}",
-        "v0", "N", "", "dt", "tau", "vs reference", "bias", "cost", "core-h 3%"
+        "{:>5} {:>4} {:<6} {:>6} {:>17} {:>18} {:>18} {:>7} {:>9} {:>10}",
+        "v0", "N", "", "dt", "tau", "vs reference", "bias", "cost", "T1/cell-t", "core-h 3%"
     );
     for r in accuracy.rows.iter().filter(|r| r.observable == "tau") {
         println!(
-            "{:>5} {:>4} {:<6} {:>6} {:>17} {:>18} {:>18} {:>7} {:>10}{}",
+            "{:>5} {:>4} {:<6} {:>6} {:>17} {:>18} {:>18} {:>7} {:>9.4} {:>10}{}",
             r.v0,
             r.n,
             r.integrator,
@@ -204,6 +203,7 @@ fn print_tables(accuracy: &crate::study::accuracy::Accuracy) {
             } else {
                 "–".into()
             },
+            r.t1_rate,
             if r.core_hours_for_3pct.is_finite() {
                 format!("{:.3}", r.core_hours_for_3pct)
             } else {

@@ -117,6 +117,43 @@ pub struct Measured {
     pub replicas: Replicas,
     /// Mean core-seconds of one job.
     pub job_core_seconds: f64,
+    /// T1 transitions per cell and unit time over `t_run`, mean over seeds.
+    pub t1_rate: f64,
+}
+
+/// Per state point `(p0, v0, N)`, the mean over its finished jobs of their
+/// core-seconds and T1 rate.
+#[derive(Clone, Debug, Default)]
+pub struct JobCosts(pub Vec<((f64, f64, usize), f64, f64)>);
+
+impl JobCosts {
+    pub fn of(results: &[crate::job::JobResult]) -> JobCosts {
+        let mut sums: Vec<((f64, f64, usize), f64, f64, usize)> = Vec::new();
+        for r in results {
+            let key = (r.spec.p0, r.spec.v0, r.spec.n);
+            let rate = r.t1_count as f64 / (r.spec.n as f64 * r.spec.run.t_run);
+            match sums.iter_mut().find(|s| s.0 == key) {
+                Some(s) => {
+                    s.1 += r.wall_seconds;
+                    s.2 += rate;
+                    s.3 += 1;
+                }
+                None => sums.push((key, r.wall_seconds, rate, 1)),
+            }
+        }
+        JobCosts(
+            sums.into_iter()
+                .map(|(k, w, t, n)| (k, w / n as f64, t / n as f64))
+                .collect(),
+        )
+    }
+
+    fn at(&self, key: (f64, f64, usize)) -> (f64, f64) {
+        self.0
+            .iter()
+            .find(|c| c.0 == key)
+            .map_or((f64::NAN, f64::NAN), |c| (c.1, c.2))
+    }
 }
 
 /// What one rung measured, per state point.
@@ -126,27 +163,21 @@ pub struct RungRun {
 }
 
 impl RungRun {
-    /// From a rung's campaign analysis and its jobs' mean core-seconds per
-    /// `(p0, v0, N)`.
-    pub fn from_analysis(
-        rung: Rung,
-        analysis: &CampaignAnalysis,
-        cost: &[((f64, f64, usize), f64)],
-    ) -> RungRun {
+    /// From a rung's campaign analysis and its jobs' costs.
+    pub fn from_analysis(rung: Rung, analysis: &CampaignAnalysis, cost: &JobCosts) -> RungRun {
         let points = analysis
             .statepoints()
             .into_iter()
             .map(|summary| {
                 let key = (summary.p0, summary.v0, summary.n);
+                let (job_core_seconds, t1_rate) = cost.at(key);
                 Measured {
                     replicas: analysis
                         .replicas(&Key::new(key.0, key.1, key.2))
                         .cloned()
                         .unwrap_or_default(),
-                    job_core_seconds: cost
-                        .iter()
-                        .find(|(k, _)| *k == key)
-                        .map_or(f64::NAN, |c| c.1),
+                    job_core_seconds,
+                    t1_rate,
                     summary,
                 }
             })
@@ -317,6 +348,8 @@ pub struct AccuracyRow {
     pub bias_err: f64,
     /// Mean core-seconds of one job.
     pub job_core_seconds: f64,
+    /// T1 transitions per cell and unit time, mean over seeds.
+    pub t1_rate: f64,
     /// A job's cost over the cost of one at Euler, dt = 0.01.
     pub cost_vs_default: f64,
     /// Core-hours for this rung alone to put the observable within 3 % of
@@ -489,6 +522,7 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
                     bias: bias.value,
                     bias_err: bias.err,
                     job_core_seconds: m.job_core_seconds,
+                    t1_rate: m.t1_rate,
                     cost_vs_default: m.job_core_seconds / default_cost,
                     core_hours_for_3pct: hours_for(
                         m.summary.seeds,
@@ -723,5 +757,48 @@ pub fn bias_plot(accuracy: &Accuracy, observable: Observable) -> crate::figures:
         plot.flag = format!("flagged: {}", codes.join(", "));
     }
     plot.inset = Some(Box::new(cost));
+    plot
+}
+
+/// The T1 rate against dt, one series per (integrator, v0): where the step
+/// is too long for the T1 rule, an edge made by a T1 shrinks back under
+/// the threshold within steps, and the rate leaves its limit.
+pub fn t1_plot(accuracy: &Accuracy) -> crate::figures::svg::Plot {
+    use crate::figures::svg::{Plot, Series};
+    let mut plot = Plot {
+        title: "T1 rate against dt".into(),
+        x_label: "dt [1/(mu a0)]".into(),
+        y_label: "T1s per cell and unit time".into(),
+        y_log: true,
+        caption:
+            "T1 transitions per cell and unit time over t_run, the mean over seeds, at every rung."
+                .into(),
+        missing: "no rung measured it".into(),
+        ..Plot::default()
+    };
+    let mut keys: Vec<(&str, f64, usize)> = accuracy
+        .rows
+        .iter()
+        .filter(|r| r.observable == "tau")
+        .map(|r| (r.integrator, r.v0, r.n))
+        .collect();
+    keys.sort_by(|a, b| a.0.cmp(b.0).then(a.1.total_cmp(&b.1)).then(a.2.cmp(&b.2)));
+    keys.dedup();
+    for (integrator, v0, n) in keys {
+        plot.series.push(Series {
+            label: format!("{integrator}, v0 {v0}, N {n}"),
+            points: accuracy
+                .rows
+                .iter()
+                .filter(|r| {
+                    r.observable == "tau" && (r.integrator, r.v0, r.n) == (integrator, v0, n)
+                })
+                .filter(|r| r.t1_rate > 0.0)
+                .map(|r| (r.dt, r.t1_rate, None))
+                .collect(),
+            connect: true,
+            fit_line: false,
+        });
+    }
     plot
 }
