@@ -544,7 +544,7 @@ pub struct ExtendQuery {
 #[serde(untagged)]
 pub enum ExtendAnswer {
     Extended(Extended),
-    Plan(ExtensionPlan),
+    Plan(Box<ExtensionPlan>),
 }
 
 /// An extension not made: the jobs it would add and their predicted cost.
@@ -613,12 +613,12 @@ pub async fn extend(
         let added = new.len();
         let mut plan = blocking(move || crate::plan::plan_jobs(&new, &model, 1)).await?;
         plan.model_source = Some(source);
-        return Ok(Json(ExtendAnswer::Plan(ExtensionPlan {
+        return Ok(Json(ExtendAnswer::Plan(Box::new(ExtensionPlan {
             id,
             job_count,
             added,
             plan,
-        })));
+        }))));
     }
     let added = state.store.extend_campaign(id, &spec, &jobs).await?;
     state.wake.notify_waiters();

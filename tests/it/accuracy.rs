@@ -385,6 +385,11 @@ fn the_stored_table_parses_and_holds_the_study_conventions() {
     )
     .unwrap();
     assert_eq!(t.model, study.model);
+    assert_eq!(
+        t.sim_version,
+        avmfss::sim::SIM_VERSION,
+        "the simulator changed since the accuracy table was measured: run `avmfss study accuracy` and store its dt_table.toml"
+    );
     assert!(!t.rows.is_empty());
     assert!(t
         .rows

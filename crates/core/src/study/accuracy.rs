@@ -121,14 +121,17 @@ pub struct Measured {
     pub t1_rate: f64,
 }
 
-/// Per state point `(p0, v0, N)`, the mean over its finished jobs of their
-/// core-seconds and T1 rate.
+/// A state point `(p0, v0, N)`.
+type PointKey = (f64, f64, usize);
+
+/// Per state point, the mean over its finished jobs of their core-seconds
+/// and T1 rate.
 #[derive(Clone, Debug, Default)]
-pub struct JobCosts(pub Vec<((f64, f64, usize), f64, f64)>);
+pub struct JobCosts(pub Vec<(PointKey, f64, f64)>);
 
 impl JobCosts {
     pub fn of(results: &[crate::job::JobResult]) -> JobCosts {
-        let mut sums: Vec<((f64, f64, usize), f64, f64, usize)> = Vec::new();
+        let mut sums: Vec<(PointKey, f64, f64, usize)> = Vec::new();
         for r in results {
             let key = (r.spec.p0, r.spec.v0, r.spec.n);
             let rate = r.t1_count as f64 / (r.spec.n as f64 * r.spec.run.t_run);
@@ -148,7 +151,7 @@ impl JobCosts {
         )
     }
 
-    fn at(&self, key: (f64, f64, usize)) -> (f64, f64) {
+    fn at(&self, key: PointKey) -> (f64, f64) {
         self.0
             .iter()
             .find(|c| c.0 == key)
