@@ -96,11 +96,19 @@ fn print(name: &str, plan: &Plan) {
         println!("dt at p0 = {}, v0 = {}: {}", c.p0, c.v0, c.note);
     }
     if let Some(default) = plan.core_hours_at_default_dt {
+        let saved = 1.0 - plan.core_hours / default;
+        let share = if saved >= 0.0 {
+            format!("{:.0} % saved", 100.0 * saved)
+        } else {
+            format!(
+                "{:.0} % more: smaller steps where the tolerance asks",
+                -100.0 * saved
+            )
+        };
         println!(
-            "dt = \"auto\": {:.3} core-hours against {default:.3} at dt = {} ({:.0} % saved)",
+            "dt = \"auto\": {:.3} core-hours against {default:.3} at dt = {} ({share})",
             plan.core_hours,
             crate::job::Run::default().dt,
-            100.0 * (1.0 - plan.core_hours / default)
         );
     }
     for warning in &plan.warnings {

@@ -159,7 +159,7 @@ fn noise_free_lines_come_out_exactly_and_shared_noise_cancels_in_the_pairs() {
     let limit = acc
         .limits
         .iter()
-        .find(|l| l.observable == "tau" && l.from == "euler, all rungs")
+        .find(|l| l.observable == "tau" && l.line)
         .unwrap();
     assert!((limit.value - 600.0).abs() < 1e-9, "{}", limit.value);
     // The limit's spread is the shared noise's (2 % of 600), no more.
@@ -511,5 +511,72 @@ t_lag_max = 1000
         .unwrap()
         .parse()
         .unwrap();
-    assert!(saved > 0.0 && saved < 100.0, "{line}");
+    assert!(
+        line.contains("% saved") && saved > 0.0 && saved < 100.0,
+        "{line}"
+    );
+}
+
+#[test]
+fn the_study_runs_its_rungs_on_the_pool_and_writes_its_table() {
+    let dir = crate::support::scratch_dir("accuracy-study");
+    std::fs::write(
+        dir.join("base.toml"),
+        r#"
+name = "tiny-accuracy"
+[grid]
+p0 = [3.85]
+v0 = [0.7]
+N = [16]
+seeds = 3
+[run]
+t_equil = 2
+t_run = 200
+[observe]
+t_lag_max = 50
+origin_interval = 1
+"#,
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        .args(["study", "accuracy", dir.join("base.toml").to_str().unwrap()])
+        .args(["--rungs", "euler:0.01,euler:0.02,heun:0.02", "--seeds", "4"])
+        .args([
+            "--db",
+            dir.join("a.db").to_str().unwrap(),
+            "--addr",
+            "127.0.0.1:0",
+        ])
+        .args(["--out", out.to_str().unwrap()])
+        .env("AVMFSS_COST_MODEL", dir.join("cost-model.json"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(stdout.contains("tiny-accuracy-heun-dt0.02"), "{stdout}");
+    for file in [
+        "accuracy.csv",
+        "limits.csv",
+        "accuracy.json",
+        "tau.svg",
+        "t1_rate.svg",
+    ] {
+        assert!(out.join(file).exists(), "{file}");
+    }
+    let table: DtTable =
+        toml::from_str(&std::fs::read_to_string(out.join("dt_table.toml")).unwrap()).unwrap();
+    // A row per rung at the one state point, 4 seeds each, all paired.
+    assert_eq!(table.rows.len(), 3, "{table:?}");
+    assert!(table
+        .command
+        .contains("--seeds 4 --rungs euler:0.01,euler:0.02,heun:0.02"));
+    let csv = std::fs::read_to_string(out.join("accuracy.csv")).unwrap();
+    let tau_rows: Vec<&str> = csv.lines().filter(|l| l.contains(",tau,")).collect();
+    assert_eq!(tau_rows.len(), 3);
+    assert!(tau_rows.iter().all(|l| l.contains(",4,true,")), "{csv}");
 }

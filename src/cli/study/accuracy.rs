@@ -27,6 +27,15 @@ pub struct AccuracyArgs {
     /// Comma-separated integrators (euler, heun): each at every step.
     #[arg(long, default_value = "euler,heun")]
     integrators: String,
+    /// The rungs one by one instead, `integrator:dt` comma-separated (e.g.
+    /// `euler:0.005,euler:0.01,heun:0.032`); the sampling follows the
+    /// steps listed, so a subset of a ladder samples like the ladder only
+    /// if its steps share the ladder's common multiple.
+    #[arg(long, conflicts_with_all = ["dts", "integrators"])]
+    rungs: Option<String>,
+    /// Seeds 0..K on every rung instead of the base's.
+    #[arg(long)]
+    seeds: Option<u64>,
     /// Print the plan (the cost of every rung) and stop.
     #[arg(long)]
     plan: bool,
@@ -50,18 +59,40 @@ fn integrator(name: &str) -> Result<Integrator> {
 pub fn run(args: AccuracyArgs) -> Result<()> {
     let text = std::fs::read_to_string(&args.base)
         .with_context(|| format!("reading {}", args.base.display()))?;
-    let base =
+    let mut base =
         crate::campaign::parse_toml(&text).map_err(|e| anyhow!("{}: {e}", args.base.display()))?;
-    let dts: Vec<f64> = super::list("dts", &args.dts)?;
-    let integrators = args
-        .integrators
-        .split(',')
-        .map(integrator)
-        .collect::<Result<Vec<_>>>()?;
-    let rungs: Vec<Rung> = integrators
-        .iter()
-        .flat_map(|&integrator| dts.iter().map(move |&dt| Rung { integrator, dt }))
-        .collect();
+    if let Some(k) = args.seeds {
+        base.grid.seeds = crate::campaign::Seeds::Count(k);
+    }
+    let rungs: Vec<Rung> = match &args.rungs {
+        Some(list) => list
+            .split(',')
+            .map(|r| {
+                let (i, dt) = r.trim().split_once(':').ok_or_else(|| {
+                    anyhow!("--rungs: `{r}` is not integrator:dt, e.g. euler:0.01")
+                })?;
+                let dt = dt
+                    .parse::<f64>()
+                    .map_err(|_| anyhow!("--rungs: `{dt}` in `{r}` is not a time step"))?;
+                Ok(Rung {
+                    integrator: integrator(i)?,
+                    dt,
+                })
+            })
+            .collect::<Result<_>>()?,
+        None => {
+            let dts: Vec<f64> = super::list("dts", &args.dts)?;
+            let integrators = args
+                .integrators
+                .split(',')
+                .map(integrator)
+                .collect::<Result<Vec<_>>>()?;
+            integrators
+                .iter()
+                .flat_map(|&integrator| dts.iter().map(move |&dt| Rung { integrator, dt }))
+                .collect()
+        }
+    };
     let specs =
         rung_campaigns(&base, &rungs).map_err(|e| anyhow!("{}: {e}", args.base.display()))?;
     let pool = args.pool.pool();
@@ -143,12 +174,21 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
             bias_plot(&accuracy, obs).render(),
         )?;
     }
-    let command = format!(
-        "avmfss study accuracy {} --dts {} --integrators {}",
-        args.base.display(),
-        args.dts,
-        args.integrators
-    );
+    let seeds = args
+        .seeds
+        .map_or(String::new(), |k| format!(" --seeds {k}"));
+    let command = match &args.rungs {
+        Some(r) => format!(
+            "avmfss study accuracy {}{seeds} --rungs {r}",
+            args.base.display()
+        ),
+        None => format!(
+            "avmfss study accuracy {}{seeds} --dts {} --integrators {}",
+            args.base.display(),
+            args.dts,
+            args.integrators
+        ),
+    };
     let table = dt_table(&base, &accuracy, crate::sim::SIM_VERSION, &command);
     std::fs::write(
         out.join("dt_table.toml"),
@@ -181,7 +221,7 @@ fn pct(x: f64, e: f64) -> String {
 
 fn print_tables(accuracy: &crate::study::accuracy::Accuracy) {
     println!(
-        "reference: {}; bias against the line through the Euler rungs at dt -> 0; errors paired over the seeds",
+        "reference: {}; bias against the limit dt -> 0 of the Euler rungs on one line; errors paired over the seeds",
         accuracy.reference
     );
     println!(
@@ -209,7 +249,12 @@ fn print_tables(accuracy: &crate::study::accuracy::Accuracy) {
             } else {
                 "never".into()
             },
-            if r.paired { "" } else { "  (unpaired)" }
+            match (r.in_limit, r.paired) {
+                (true, true) => "  (in the limit)",
+                (true, false) => "  (in the limit; unpaired)",
+                (false, true) => "",
+                (false, false) => "  (unpaired)",
+            }
         );
     }
     println!("tau at dt -> 0:");

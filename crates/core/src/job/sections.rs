@@ -178,7 +178,7 @@ pub fn model_section<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Model, D:
 
 /// How long and how finely a job integrates. A campaign's `[run]` has the
 /// same fields, with `t_run` and `dt` that may vary over its grid
-/// ([`crate::campaign::CampaignRun`]).
+/// (the campaign's `CampaignRun`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Run {

@@ -281,19 +281,58 @@ fn paired_spread(inputs: &[&[f64]], f: impl Fn(&[f64]) -> f64) -> f64 {
     crate::analysis::bootstrap::std_dev(&values).unwrap_or(f64::NAN)
 }
 
-/// The intercept at dt = 0 of the least-squares line through `(dt, y)`.
-fn intercept(dts: &[f64], ys: &[f64]) -> f64 {
+/// The least-squares line through `(dt, y)`, at `x`.
+fn line_at(dts: &[f64], ys: &[f64], x: f64) -> f64 {
     let n = dts.len() as f64;
     if dts.len() < 2 || ys.iter().any(|y| !y.is_finite()) {
         return f64::NAN;
     }
     let (mx, my) = (dts.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
-    let sxx: f64 = dts.iter().map(|x| (x - mx).powi(2)).sum();
-    let sxy: f64 = dts.iter().zip(ys).map(|(x, y)| (x - mx) * (y - my)).sum();
+    let sxx: f64 = dts.iter().map(|d| (d - mx).powi(2)).sum();
+    let sxy: f64 = dts.iter().zip(ys).map(|(d, y)| (d - mx) * (y - my)).sum();
     if sxx <= 0.0 {
         return f64::NAN;
     }
-    my - sxy / sxx * mx
+    my + sxy / sxx * (x - mx)
+}
+
+/// The intercept at dt = 0 of the least-squares line through `(dt, y)`.
+fn intercept(dts: &[f64], ys: &[f64]) -> f64 {
+    line_at(dts, ys, 0.0)
+}
+
+/// A rung whose T1 rate is more than this many times that of the smallest
+/// step flickers (edges made by T1s shrink back under the threshold within
+/// steps), and is left out of the limit.
+pub const FLICKER_RATE: f64 = 2.0;
+
+/// A rung further than this many paired errors from the line through the
+/// smaller steps is off the line: in another regime (T1s that flicker),
+/// not in the first-order one the limit is drawn through.
+pub const OFF_THE_LINE_SIGMAS: f64 = 3.0;
+
+/// The points, sorted by dt, that the limit is drawn through: all, less the
+/// largest steps while the largest lies off the line through the others.
+fn on_the_line(mut points: Vec<(f64, f64, &[f64])>) -> Vec<(f64, f64, &[f64])> {
+    points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    while points.len() > 2 {
+        let (last, rest) = points.split_last().expect("more than two");
+        let dts: Vec<f64> = rest.iter().map(|p| p.0).collect();
+        let ys: Vec<f64> = rest.iter().map(|p| p.1).collect();
+        let off = last.1 - line_at(&dts, &ys, last.0);
+        let mut reps: Vec<&[f64]> = rest.iter().map(|p| p.2).collect();
+        reps.push(last.2);
+        let err = paired_spread(&reps, |v| {
+            let (y, rest) = v.split_last().expect("a value per point");
+            y - line_at(&dts, rest, last.0)
+        });
+        if off.abs() > OFF_THE_LINE_SIGMAS * err {
+            points.pop();
+        } else {
+            break;
+        }
+    }
+    points
 }
 
 /// An observable's limit dt -> 0 through `points`, each `(dt, central,
@@ -345,10 +384,13 @@ pub struct AccuracyRow {
     /// the plateau), paired.
     pub vs_reference: f64,
     pub vs_reference_err: f64,
-    /// Against the limit dt -> 0 (the line through the Euler rungs): the
-    /// bias, relative (a difference for the plateau), paired.
+    /// Against the limit dt -> 0 (the line through the Euler rungs on it):
+    /// the bias, relative (a difference for the plateau), paired.
     pub bias: f64,
     pub bias_err: f64,
+    /// Whether the limit dt -> 0 is drawn through this rung (an Euler rung
+    /// on the line).
+    pub in_limit: bool,
     /// Mean core-seconds of one job.
     pub job_core_seconds: f64,
     /// T1 transitions per cell and unit time, mean over seeds.
@@ -372,7 +414,10 @@ pub struct LimitRow {
     #[serde(rename = "N")]
     pub n: usize,
     pub observable: &'static str,
-    /// `euler, all rungs` or `<integrator>, dt a and b`.
+    /// The limit of the Euler rungs on the line (the one every bias is
+    /// against), not a line through two rungs.
+    pub line: bool,
+    /// `euler, the line through dt ...` or `<integrator>, dt a and b`.
     pub from: String,
     pub value: f64,
     pub err: f64,
@@ -475,19 +520,33 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
                     ))
                 })
                 .collect();
-            let euler_limit = if euler.len() >= 2 {
-                limit(&euler)
+            // A rung whose T1s flicker (an edge a T1 made shrinking back
+            // under the threshold within steps) is in another regime.
+            let rate = |dt: f64| {
+                runs.iter()
+                    .zip(&measured)
+                    .find(|(r, _)| r.rung.integrator == Integrator::Euler && r.rung.dt == dt)
+                    .and_then(|(_, m)| m.as_ref())
+                    .map_or(f64::NAN, |m| m.t1_rate)
+            };
+            let smallest_rate = euler.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+            let smallest_rate = rate(smallest_rate);
+            // Unknown rates (NaN) flicker for no one.
+            let flickers = |dt: f64| rate(dt) > FLICKER_RATE * smallest_rate;
+            let line = on_the_line(euler.iter().filter(|p| !flickers(p.0)).cloned().collect());
+            let line_dts: Vec<f64> = line.iter().map(|p| p.0).collect();
+            let euler_limit = if line.len() >= 2 {
+                limit(&line)
             } else {
                 Est::NONE
             };
             // The limit's replicas, for the paired bias of every rung.
             let limit_reps: Vec<f64> = {
-                let len = euler.iter().map(|p| p.2.len()).min().unwrap_or(0);
-                let dts: Vec<f64> = euler.iter().map(|p| p.0).collect();
+                let len = line.iter().map(|p| p.2.len()).min().unwrap_or(0);
                 (0..len)
                     .map(|b| {
-                        let ys: Vec<f64> = euler.iter().map(|p| p.2[b]).collect();
-                        intercept(&dts, &ys)
+                        let ys: Vec<f64> = line.iter().map(|p| p.2[b]).collect();
+                        intercept(&line_dts, &ys)
                     })
                     .collect()
             };
@@ -524,6 +583,8 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
                     vs_reference_err: vs_reference.err,
                     bias: bias.value,
                     bias_err: bias.err,
+                    in_limit: run.rung.integrator == Integrator::Euler
+                        && line_dts.contains(&run.rung.dt),
                     job_core_seconds: m.job_core_seconds,
                     t1_rate: m.t1_rate,
                     cost_vs_default: m.job_core_seconds / default_cost,
@@ -559,7 +620,11 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
             let euler_idx: Vec<usize> = runs
                 .iter()
                 .enumerate()
-                .filter(|(i, r)| r.rung.integrator == Integrator::Euler && measured[*i].is_some())
+                .filter(|(i, r)| {
+                    r.rung.integrator == Integrator::Euler
+                        && measured[*i].is_some()
+                        && line_dts.contains(&r.rung.dt)
+                })
                 .map(|(i, _)| i)
                 .collect();
             let all_cost = seed_cost(&euler_idx);
@@ -568,7 +633,15 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
                 v0: key.1,
                 n: key.2,
                 observable: obs.name(),
-                from: "euler, all rungs".into(),
+                line: true,
+                from: format!(
+                    "euler, the line through dt {}",
+                    line_dts
+                        .iter()
+                        .map(|d| d.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
                 value: euler_limit.value,
                 err: euler_limit.err,
                 vs_limit: 0.0,
@@ -608,6 +681,7 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
                         v0: key.1,
                         n: key.2,
                         observable: obs.name(),
+                        line: false,
                         from: format!(
                             "{}, dt {} and {}",
                             integrator_name(a.rung.integrator),
@@ -649,9 +723,7 @@ pub fn dt_table(
                 .limits
                 .iter()
                 .find(|l| {
-                    l.observable == "tau"
-                        && l.from == "euler, all rungs"
-                        && (l.p0, l.v0, l.n) == (r.p0, r.v0, r.n)
+                    l.observable == "tau" && l.line && (l.p0, l.v0, l.n) == (r.p0, r.v0, r.n)
                 })?
                 .value;
             Some(DtRow {
