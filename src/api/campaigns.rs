@@ -171,6 +171,9 @@ pub struct Submitted {
     pub core_hours: f64,
     /// What the grid cannot give, and a long campaign said to be long.
     pub warnings: Vec<String>,
+    /// With `dt = "auto"`: the step of each (p0, v0), and why.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub dt_choices: Vec<crate::campaign::DtChoice>,
 }
 
 /// Past this many core-hours a submission's answer says it is long.
@@ -273,6 +276,7 @@ pub async fn create(
             job_count: jobs.len(),
             core_hours: grid,
             warnings,
+            dt_choices: crate::campaign::dt_choices(&spec)?,
         })),
     ))
 }

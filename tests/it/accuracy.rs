@@ -433,7 +433,7 @@ origin_interval = 10
         let seeds: Vec<u64> = jobs.iter().map(|j| j.spec.seed).collect();
         assert_eq!(seeds, [0, 1, 2, 0, 1, 2]);
     }
-    assert_eq!(specs[3].name, "acc-euler-dt0.032");
+    assert_eq!(specs[3].name, "acc-euler-dt0.032-sample0.16-3seeds");
     let mut targeted = base.clone();
     targeted.target.tau_rel_err = Some(0.05);
     let err = rung_campaigns(&targeted, &ladder()).unwrap_err();
@@ -558,7 +558,10 @@ origin_interval = 1
         "{stdout}{}",
         String::from_utf8_lossy(&run.stderr)
     );
-    assert!(stdout.contains("tiny-accuracy-heun-dt0.02"), "{stdout}");
+    assert!(
+        stdout.contains("tiny-accuracy-heun-dt0.02-sample0.1-4seeds"),
+        "{stdout}"
+    );
     for file in [
         "accuracy.csv",
         "limits.csv",

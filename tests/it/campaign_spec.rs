@@ -216,3 +216,31 @@ fn dt_auto_gives_each_state_point_its_step_and_keeps_the_default_outside_the_tab
     assert_eq!(json["run"]["dt"], "auto");
     assert_eq!(json["run"]["dt_tolerance"], 0.05);
 }
+
+#[test]
+fn dt_auto_leaves_other_faults_to_their_own_fields_and_reads_conventions_as_used() {
+    // A wrong wave number is the wave number's fault, with the chosen step.
+    let text = auto_campaign("dt = \"auto\"\ndt_tolerance = 0.05")
+        .replace("[observe]", "[observe]\nk = -1");
+    let spec = parse_toml(&text).unwrap();
+    let e = expand(&spec, &Limits::default()).unwrap_err();
+    assert_eq!(e.field, "observe.k", "{e}");
+    // The new edge written out at its default length is the same model.
+    let text = auto_campaign("dt = \"auto\"\ndt_tolerance = 0.05").replace(
+        "conventions = \"study\"",
+        "conventions = \"study\"\nt1_new_length = 0.1995",
+    );
+    let choices = avmfss::campaign::dt_choices(&parse_toml(&text).unwrap()).unwrap();
+    assert!(choices[1].measured, "{}", choices[1].note);
+    // A field that differs is named.
+    let text = auto_campaign("dt = \"auto\"\ndt_tolerance = 0.05").replace(
+        "conventions = \"study\"",
+        "conventions = \"study\"\nlambda_p = 1",
+    );
+    let choices = avmfss::campaign::dt_choices(&parse_toml(&text).unwrap()).unwrap();
+    assert!(
+        !choices[1].measured && choices[1].note.contains("lambda_p differ"),
+        "{}",
+        choices[1].note
+    );
+}

@@ -127,6 +127,8 @@ pub async fn run(config: RunConfig) -> Result<Outcome> {
         database: &config.pool.db,
         campaign_id: id,
         run_lengths,
+        // The campaign expanded before it ran: its choices are valid.
+        dt_choices: crate::campaign::dt_choices(&spec).unwrap_or_default(),
     };
     std::fs::write(
         out.join("campaign.json"),
@@ -209,6 +211,9 @@ struct RunRecord<'a> {
     database: &'a std::path::Path,
     campaign_id: i64,
     run_lengths: Vec<RunLengths>,
+    /// With `dt = "auto"`: the step each (p0, v0) ran at, and why.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    dt_choices: Vec<crate::campaign::DtChoice>,
 }
 
 /// The run lengths of a campaign's state points, as the store holds them.

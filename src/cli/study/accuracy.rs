@@ -46,12 +46,12 @@ pub struct AccuracyArgs {
     pool: crate::cli::PoolArgs,
 }
 
-fn integrator(name: &str) -> Result<Integrator> {
+fn integrator(flag: &str, name: &str) -> Result<Integrator> {
     match name.trim() {
         "euler" => Ok(Integrator::Euler),
         "heun" => Ok(Integrator::Heun),
         other => Err(anyhow!(
-            "--integrators: no integrator `{other}`; choose euler or heun"
+            "--{flag}: no integrator `{other}`; choose euler or heun"
         )),
     }
 }
@@ -75,7 +75,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
                     .parse::<f64>()
                     .map_err(|_| anyhow!("--rungs: `{dt}` in `{r}` is not a time step"))?;
                 Ok(Rung {
-                    integrator: integrator(i)?,
+                    integrator: integrator("rungs", i)?,
                     dt,
                 })
             })
@@ -85,7 +85,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
             let integrators = args
                 .integrators
                 .split(',')
-                .map(integrator)
+                .map(|i| integrator("integrators", i))
                 .collect::<Result<Vec<_>>>()?;
             integrators
                 .iter()

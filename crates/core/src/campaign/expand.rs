@@ -156,20 +156,13 @@ pub fn dt_choices(spec: &CampaignSpec) -> Result<Vec<DtChoice>, FieldError> {
     for &p0 in &spec.grid.p0 {
         for &v0 in &spec.grid.v0 {
             let t_run = t_run_at(spec, &table, v0)?;
+            // Only the timing: a fault of another field is the job check's
+            // to name, with the chosen step, not a reason to pass a step by.
             let admits = |dt: f64| {
-                spec.grid.n.iter().all(|&n| {
-                    let mut job = JobSpec::new(n, v0, p0, 0);
-                    job.model = spec.model.clone();
-                    job.run = Run {
-                        dt,
-                        integrator: spec.run.integrator,
-                        t_equil: spec.run.t_equil,
-                        t_run,
-                        threads: spec.run.threads,
-                    };
-                    job.observe = spec.observe.clone();
-                    job.validate().is_ok()
-                })
+                let steps = |t: f64| t == 0.0 || crate::job::whole(t / dt).is_some();
+                steps(spec.run.t_equil)
+                    && steps(t_run)
+                    && crate::job::whole(spec.observe.dt_sample / dt).is_some()
             };
             let choice = choose_dt(
                 DtTable::stored(),

@@ -160,9 +160,11 @@ pub fn choose_dt(
         note,
     };
     let name = integrator_name(integrator);
-    if &table.model != model {
+    let differ = differing_fields(&table.model, model);
+    if !differ.is_empty() {
         return Ok(kept(format!(
-            "the accuracy table was measured in other model conventions: dt = {default} (the default) kept"
+            "the accuracy table was measured in other model conventions ({} differ; the table's are conventions = \"study\"): dt = {default} (the default) kept",
+            differ.join(", ")
         )));
     }
     let rows: Vec<&DtRow> = table
@@ -251,6 +253,34 @@ pub fn choose_dt(
     }
 }
 
+/// The `[model]` fields in which two models differ, the new edge's length
+/// compared as used (left out, it is 1.5 times the threshold).
+fn differing_fields(a: &Model, b: &Model) -> Vec<&'static str> {
+    let edge = |m: &Model| {
+        m.t1_new_length
+            .unwrap_or(crate::sim::t1::DEFAULT_NEW_LENGTH_FACTOR * m.t1_threshold)
+    };
+    let same = |x: f64, y: f64| (x - y).abs() <= 1e-12 * x.abs().max(y.abs()).max(1.0);
+    let mut out = Vec::new();
+    for (field, x, y) in [
+        ("lambda_a", a.lambda_a, b.lambda_a),
+        ("lambda_p", a.lambda_p, b.lambda_p),
+        ("dr", a.dr, b.dr),
+        ("t1_threshold", a.t1_threshold, b.t1_threshold),
+        ("t1_new_length", edge(a), edge(b)),
+        ("temperature", a.temperature, b.temperature),
+        ("line_tension", a.line_tension, b.line_tension),
+    ] {
+        if !same(x, y) {
+            out.push(field);
+        }
+    }
+    if a.initial != b.initial {
+        out.push("initial");
+    }
+    out
+}
+
 fn integrator_name(i: Integrator) -> &'static str {
     match i {
         Integrator::Euler => "euler",
@@ -265,7 +295,7 @@ pub fn tolerance(step: Step, tolerance: Option<f64>) -> Result<Option<f64>, Fiel
         (Step::Fixed(_), None) => Ok(None),
         (Step::Fixed(dt), Some(_)) => Err(FieldError::new(
             "run.dt_tolerance",
-            format!("applies only with dt = \"auto\"; this campaign gives dt = {dt}: drop one of them"),
+            format!("applies only with dt = \"auto\"; this campaign's dt is {dt} (written, or the default): write dt = \"auto\", or drop dt_tolerance"),
         )),
         (Step::Auto, None) => Err(FieldError::new(
             "run.dt_tolerance",

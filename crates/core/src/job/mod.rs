@@ -10,4 +10,4 @@ mod spec;
 
 pub use run::{run_job, run_job_until, run_job_with, Control, Finished, JobError};
 pub use sections::{default_t_lag_max, Model, Observe, Run};
-pub use spec::{FieldError, JobResult, JobSpec, Observable, MAX_SNAPSHOT_CELLS};
+pub use spec::{whole, FieldError, JobResult, JobSpec, Observable, MAX_SNAPSHOT_CELLS};

@@ -216,7 +216,8 @@ impl From<SimError> for FieldError {
 const MAX_OPEN_ORIGINS: f64 = 10_000.0;
 
 /// `ratio` as a whole number if it is one (to 1e-9), else `None`.
-fn whole(ratio: f64) -> Option<u64> {
+/// Whether `ratio` is a whole number of at least one (of steps, samples).
+pub fn whole(ratio: f64) -> Option<u64> {
     let r = ratio.round();
     ((ratio - r).abs() <= 1e-9 * r.max(1.0) && r >= 1.0).then_some(r as u64)
 }

@@ -33,9 +33,16 @@ pub fn integrator_name(i: Integrator) -> &'static str {
 }
 
 impl Rung {
-    /// The rung's campaign name: `<base>-<integrator>-dt<dt>`.
-    pub fn campaign_name(&self, base: &str) -> String {
-        format!("{base}-{}-dt{}", integrator_name(self.integrator), self.dt)
+    /// The rung's campaign name, `<base>-<integrator>-dt<dt>-sample<dt_sample>-<k>seeds`:
+    /// a ladder of other steps samples otherwise, and other seeds are
+    /// another comparison, so each is a campaign of its own (their jobs are
+    /// shared: nothing runs twice).
+    pub fn campaign_name(&self, base: &str, dt_sample: f64, seeds: u64) -> String {
+        format!(
+            "{base}-{}-dt{}-sample{dt_sample}-{seeds}seeds",
+            integrator_name(self.integrator),
+            self.dt
+        )
     }
 }
 
@@ -64,7 +71,10 @@ pub fn rung_campaigns(base: &CampaignSpec, rungs: &[Rung]) -> Result<Vec<Campaig
         return Err("the ladder has no rung: give --dts and --integrators".into());
     }
     if !base.target.is_none() {
-        return Err("the base has a [target]: targets add seeds per rung, and the rungs would no longer share their seeds; drop it".into());
+        return Err("the base has a [target]: targets add seeds or lengthen runs per rung, and the rungs would no longer share their seeds and lengths; drop it".into());
+    }
+    if base.grid.seeds.count() < 2 {
+        return Err("the base has one seed: a rung's error, and so every comparison, needs 2 or more (8 or more to mean much)".into());
     }
     let mut lcm: u64 = 1;
     for (i, r) in rungs.iter().enumerate() {
@@ -86,6 +96,14 @@ pub fn rung_campaigns(base: &CampaignSpec, rungs: &[Rung]) -> Result<Vec<Campaig
             return Err("the steps share no sampling grid under 1000 time units; pick steps with a common multiple, such as 0.005, 0.01, 0.02, 0.04".into());
         }
     }
+    if rungs
+        .iter()
+        .filter(|r| r.integrator == Integrator::Euler)
+        .count()
+        < 2
+    {
+        return Err("the ladder has fewer than two Euler rungs: the limit dt -> 0 is drawn through them; add Euler steps".into());
+    }
     let common = lcm as f64 * STEP_UNIT;
     let dt_sample = common * (base.observe.dt_sample / common).round().max(1.0);
     let origin_interval = dt_sample * (base.observe.origin_interval / dt_sample).round().max(1.0);
@@ -93,7 +111,7 @@ pub fn rung_campaigns(base: &CampaignSpec, rungs: &[Rung]) -> Result<Vec<Campaig
         .iter()
         .map(|r| {
             let mut spec = base.clone();
-            spec.name = r.campaign_name(&base.name);
+            spec.name = r.campaign_name(&base.name, dt_sample, base.grid.seeds.count());
             spec.description = format!(
                 "{} with {} at dt = {}",
                 base.name,
@@ -498,6 +516,10 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
             })
             .and_then(|(_, m)| m.as_ref())
             .map_or(f64::NAN, |m| m.job_core_seconds);
+        // The rungs of the limit, chosen on tau (Observable::ALL starts with
+        // it) and kept for the others: a noisier observable does not pick
+        // a line of its own.
+        let mut tau_line: Option<Vec<f64>> = None;
         for obs in Observable::ALL {
             let compare_to = |m: &Measured, to: (f64, &[f64])| {
                 let x = (obs.central(&m.summary), obs.replicas(&m.replicas));
@@ -533,8 +555,18 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
             let smallest_rate = rate(smallest_rate);
             // Unknown rates (NaN) flicker for no one.
             let flickers = |dt: f64| rate(dt) > FLICKER_RATE * smallest_rate;
-            let line = on_the_line(euler.iter().filter(|p| !flickers(p.0)).cloned().collect());
+            let line = match &tau_line {
+                Some(dts) => euler
+                    .iter()
+                    .filter(|p| dts.contains(&p.0))
+                    .cloned()
+                    .collect(),
+                None => on_the_line(euler.iter().filter(|p| !flickers(p.0)).cloned().collect()),
+            };
             let line_dts: Vec<f64> = line.iter().map(|p| p.0).collect();
+            if obs == Observable::Tau {
+                tau_line = Some(line_dts.clone());
+            }
             let euler_limit = if line.len() >= 2 {
                 limit(&line)
             } else {
@@ -563,11 +595,6 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
                     Est::NONE
                 };
                 let (value, err) = (obs.central(&m.summary), obs.error(&m.summary));
-                let rel_err = if obs == Observable::FsPlateau {
-                    err
-                } else {
-                    err / value
-                };
                 out.rows.push(AccuracyRow {
                     p0: key.0,
                     v0: key.1,
@@ -588,11 +615,13 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
                     job_core_seconds: m.job_core_seconds,
                     t1_rate: m.t1_rate,
                     cost_vs_default: m.job_core_seconds / default_cost,
+                    // The bound the table holds: the bias and its paired
+                    // error (the limit's doubt included).
                     core_hours_for_3pct: hours_for(
                         m.summary.seeds,
                         m.job_core_seconds,
                         bias.value,
-                        rel_err,
+                        bias.err,
                         COST_TOLERANCE,
                     ),
                     flags: m.summary.flags.codes().to_string(),
@@ -717,7 +746,9 @@ pub fn dt_table(
     let rows = accuracy
         .rows
         .iter()
-        .filter(|r| r.observable == "tau" && r.bias.is_finite() && r.bias_err.is_finite())
+        .filter(|r| {
+            r.observable == "tau" && r.paired && r.bias.is_finite() && r.bias_err.is_finite()
+        })
         .filter_map(|r| {
             let tau = accuracy
                 .limits
