@@ -432,7 +432,9 @@ fn slow_campaign(name: &str, t_run: f64) -> String {
 fn a_killed_server_loses_no_job_and_counts_none_twice() {
     let dir = scratch_dir("crash");
     let db = dir.join("a.db");
-    let server = Server::start(&db, &["--workers", "2", "--lease-secs", "1"]);
+    // Leases of an hour from the start: a lease the killed server held
+    // would outlive the test, so only recovery can return its jobs.
+    let server = Server::start(&db, &["--workers", "2", "--lease-secs", "3600"]);
     let (status, body) = server.post("/api/campaigns", &slow_campaign("crash", 150.0));
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();
