@@ -169,9 +169,7 @@ fn noise_free_lines_come_out_exactly_and_shared_noise_cancels_in_the_pairs() {
             .rows
             .iter()
             .find(|r| {
-                r.observable == "tau"
-                    && r.dt == rung.dt
-                    && r.integrator == avmfss::study::accuracy::integrator_name(rung.integrator)
+                r.observable == "tau" && r.dt == rung.dt && r.integrator == rung.integrator.name()
             })
             .unwrap();
         let bias = truth(rung, slope) / 600.0 - 1.0;

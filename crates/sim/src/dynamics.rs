@@ -31,6 +31,16 @@ pub enum Integrator {
     Heun,
 }
 
+impl Integrator {
+    /// Its name in specs and tables (`euler`, `heun`), as serde writes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Integrator::Euler => "euler",
+            Integrator::Heun => "heun",
+        }
+    }
+}
+
 /// Everything that sets the dynamics of one trajectory.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Dynamics {

@@ -10,7 +10,6 @@ use crate::campaign::Limits;
 use crate::cli::init_logging;
 use crate::plan::{cached_model, default_cache_path, plan_campaign};
 use crate::report::to_csv;
-use crate::sim::Integrator;
 use crate::study::accuracy::{
     bias_plot, compare, dt_table, rung_campaigns, t1_plot, JobCosts, Observable, Rung, RungRun,
 };
@@ -46,16 +45,6 @@ pub struct AccuracyArgs {
     pool: crate::cli::PoolArgs,
 }
 
-fn integrator(flag: &str, name: &str) -> Result<Integrator> {
-    match name.trim() {
-        "euler" => Ok(Integrator::Euler),
-        "heun" => Ok(Integrator::Heun),
-        other => Err(anyhow!(
-            "--{flag}: no integrator `{other}`; choose euler or heun"
-        )),
-    }
-}
-
 pub fn run(args: AccuracyArgs) -> Result<()> {
     let text = std::fs::read_to_string(&args.base)
         .with_context(|| format!("reading {}", args.base.display()))?;
@@ -75,7 +64,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
                     .parse::<f64>()
                     .map_err(|_| anyhow!("--rungs: `{dt}` in `{r}` is not a time step"))?;
                 Ok(Rung {
-                    integrator: integrator("rungs", i)?,
+                    integrator: super::integrator("rungs", i)?,
                     dt,
                 })
             })
@@ -85,7 +74,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
             let integrators = args
                 .integrators
                 .split(',')
-                .map(|i| integrator("integrators", i))
+                .map(|i| super::integrator("integrators", i))
                 .collect::<Result<Vec<_>>>()?;
             integrators
                 .iter()

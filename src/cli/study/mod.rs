@@ -259,18 +259,23 @@ fn list<T: std::str::FromStr>(flag: &str, text: &str) -> Result<Vec<T>> {
     Ok(values)
 }
 
+/// An integrator by name, for the flag `flag`.
+fn integrator(flag: &str, name: &str) -> Result<Integrator> {
+    match name.trim() {
+        "euler" => Ok(Integrator::Euler),
+        "heun" => Ok(Integrator::Heun),
+        other => Err(anyhow!(
+            "--{flag}: no integrator `{other}`; choose euler or heun"
+        )),
+    }
+}
+
 fn stability(args: StabilityArgs) -> Result<()> {
     use crate::study::stability::{stability_plot, stability_study, StabilityConfig};
     let integrators = args
         .integrators
         .split(',')
-        .map(|i| match i.trim() {
-            "euler" => Ok(Integrator::Euler),
-            "heun" => Ok(Integrator::Heun),
-            other => Err(anyhow!(
-                "--integrators: no integrator `{other}`; choose euler or heun"
-            )),
-        })
+        .map(|i| integrator("integrators", i))
         .collect::<Result<Vec<_>>>()?;
     let config = StabilityConfig {
         n: list("n", &args.n)?,

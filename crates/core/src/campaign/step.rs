@@ -24,7 +24,7 @@ pub enum Step {
 }
 
 impl Step {
-    /// The default step: a job's.
+    /// The step, when one is written (none for `"auto"`).
     pub fn fixed(self) -> Option<f64> {
         match self {
             Step::Fixed(dt) => Some(dt),
@@ -159,7 +159,7 @@ pub fn choose_dt(
         measured: false,
         note,
     };
-    let name = integrator_name(integrator);
+    let name = integrator.name();
     let differ = differing_fields(&table.model, model);
     if !differ.is_empty() {
         return Ok(kept(format!(
@@ -279,13 +279,6 @@ fn differing_fields(a: &Model, b: &Model) -> Vec<&'static str> {
         out.push("initial");
     }
     out
-}
-
-fn integrator_name(i: Integrator) -> &'static str {
-    match i {
-        Integrator::Euler => "euler",
-        Integrator::Heun => "heun",
-    }
 }
 
 /// A campaign's `dt` and `dt_tolerance` together: the tolerance, or the

@@ -25,13 +25,6 @@ pub struct Rung {
     pub dt: f64,
 }
 
-pub fn integrator_name(i: Integrator) -> &'static str {
-    match i {
-        Integrator::Euler => "euler",
-        Integrator::Heun => "heun",
-    }
-}
-
 impl Rung {
     /// The rung's campaign name, `<base>-<integrator>-dt<dt>-sample<dt_sample>-<k>seeds`:
     /// a ladder of other steps samples otherwise, and other seeds are
@@ -40,7 +33,7 @@ impl Rung {
     pub fn campaign_name(&self, base: &str, dt_sample: f64, seeds: u64) -> String {
         format!(
             "{base}-{}-dt{}-sample{dt_sample}-{seeds}seeds",
-            integrator_name(self.integrator),
+            self.integrator.name(),
             self.dt
         )
     }
@@ -87,7 +80,7 @@ pub fn rung_campaigns(base: &CampaignSpec, rungs: &[Rung]) -> Result<Vec<Campaig
         if rungs[..i].contains(r) {
             return Err(format!(
                 "{} at dt = {} is listed twice",
-                integrator_name(r.integrator),
+                r.integrator.name(),
                 r.dt
             ));
         }
@@ -115,7 +108,7 @@ pub fn rung_campaigns(base: &CampaignSpec, rungs: &[Rung]) -> Result<Vec<Campaig
             spec.description = format!(
                 "{} with {} at dt = {}",
                 base.name,
-                integrator_name(r.integrator),
+                r.integrator.name(),
                 r.dt
             );
             spec.run.dt = Step::Fixed(r.dt);
@@ -354,15 +347,23 @@ fn on_the_line(mut points: Vec<(f64, f64, &[f64])>) -> Vec<(f64, f64, &[f64])> {
 }
 
 /// An observable's limit dt -> 0 through `points`, each `(dt, central,
-/// replicas)`, with its paired error.
-fn limit(points: &[(f64, f64, &[f64])]) -> Est {
+/// replicas)`, with its paired error and its replicas (resample `b` the
+/// line through every point's resample `b`; NaN where one has none).
+fn limit(points: &[(f64, f64, &[f64])]) -> (Est, Vec<f64>) {
     let dts: Vec<f64> = points.iter().map(|p| p.0).collect();
     let central: Vec<f64> = points.iter().map(|p| p.1).collect();
-    let reps: Vec<&[f64]> = points.iter().map(|p| p.2).collect();
-    Est {
+    let len = points.iter().map(|p| p.2.len()).min().unwrap_or(0);
+    let reps: Vec<f64> = (0..len)
+        .map(|b| {
+            let ys: Vec<f64> = points.iter().map(|p| p.2[b]).collect();
+            intercept(&dts, &ys)
+        })
+        .collect();
+    let est = Est {
         value: intercept(&dts, &central),
-        err: paired_spread(&reps, |ys| intercept(&dts, ys)),
-    }
+        err: paired_spread(&[&reps], |v| v[0]),
+    };
+    (est, reps)
 }
 
 /// `x / reference - 1` and its paired error.
@@ -487,7 +488,7 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
         limits: Vec::new(),
         reference: reference_index.map_or(String::new(), |i| {
             let r = runs[i].rung;
-            format!("{} dt = {}", integrator_name(r.integrator), r.dt)
+            format!("{} dt = {}", r.integrator.name(), r.dt)
         }),
     };
     let Some(reference_index) = reference_index else {
@@ -567,20 +568,11 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
             if obs == Observable::Tau {
                 tau_line = Some(line_dts.clone());
             }
-            let euler_limit = if line.len() >= 2 {
+            // With its replicas, for the paired bias of every rung.
+            let (euler_limit, limit_reps) = if line.len() >= 2 {
                 limit(&line)
             } else {
-                Est::NONE
-            };
-            // The limit's replicas, for the paired bias of every rung.
-            let limit_reps: Vec<f64> = {
-                let len = line.iter().map(|p| p.2.len()).min().unwrap_or(0);
-                (0..len)
-                    .map(|b| {
-                        let ys: Vec<f64> = line.iter().map(|p| p.2[b]).collect();
-                        intercept(&line_dts, &ys)
-                    })
-                    .collect()
+                (Est::NONE, Vec::new())
             };
             let reference_at = (
                 obs.central(&reference.summary),
@@ -599,7 +591,7 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
                     p0: key.0,
                     v0: key.1,
                     n: key.2,
-                    integrator: integrator_name(run.rung.integrator),
+                    integrator: run.rung.integrator.name(),
                     dt: run.rung.dt,
                     observable: obs.name(),
                     seeds: m.summary.seeds,
@@ -692,7 +684,7 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
                     let (Some(ma), Some(mb)) = (&measured[i], &measured[j]) else {
                         continue;
                     };
-                    let est = limit(&[
+                    let (est, _) = limit(&[
                         (
                             a.rung.dt,
                             obs.central(&ma.summary),
@@ -713,7 +705,7 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
                         line: false,
                         from: format!(
                             "{}, dt {} and {}",
-                            integrator_name(a.rung.integrator),
+                            a.rung.integrator.name(),
                             a.rung.dt.min(b.rung.dt),
                             a.rung.dt.max(b.rung.dt)
                         ),

@@ -168,13 +168,6 @@ fn run_one(at: Point, seed: u64, t: f64) -> RunOutcome {
     }
 }
 
-fn integrator_name(i: Integrator) -> &'static str {
-    match i {
-        Integrator::Euler => "euler",
-        Integrator::Heun => "heun",
-    }
-}
-
 /// The grid's points, in the order of the tables.
 fn points(config: &StabilityConfig) -> Vec<Point> {
     let mut points = Vec::new();
@@ -259,7 +252,7 @@ fn row(at: Point, runs: &[&RunOutcome]) -> StabilityRow {
         n,
         lambda: at.lambda,
         dt,
-        integrator: integrator_name(at.integrator),
+        integrator: at.integrator.name(),
         runs: runs.len(),
         failed: failed.len(),
         rescued_runs: runs
