@@ -39,6 +39,7 @@ fn exact_fit(quantity: Quantity, vc: f64, amplitude: f64, exponent: f64) -> FitR
         chi2_dof: Some(0.0),
         error_scale: None,
         v_g: None,
+        v_g_err: None,
         source: "N = 400".into(),
         window: String::new(),
         points,
@@ -327,6 +328,32 @@ fn the_finite_size_ratios_divide_by_their_own_v0_s_infinite_values() {
     // 0.5 has no tau_inf: no point.
     assert_eq!(points, vec![(0.5, 0.6, None), (0.75, 0.8, None)]);
     assert!(data::finite_size_ratios(&rows, &lengths, 3.9).is_empty());
+}
+
+/// xi_s against xi_d: a v0 whose xi_d has no error, or one as large as
+/// itself, is drawn apart and has no weight on the line; the reference v0
+/// (1 and 1 by definition) stays.
+#[test]
+fn undetermined_lengths_are_left_out_of_the_xi_s_xi_d_line() {
+    let with = |v0: f64, d: (f64, Option<f64>), s: (f64, Option<f64>)| LengthRow {
+        xi_d: Some(d.0),
+        xi_d_err: d.1,
+        xi_s: Some(s.0),
+        xi_s_err: s.1,
+        reference_v0: Some(0.4),
+        ..length(v0, None, None)
+    };
+    let rows = vec![
+        with(0.4, (1.0, None), (1.0, None)),
+        with(0.3, (2.0, Some(0.2)), (1.4, Some(0.1))),
+        with(0.25, (3.3, Some(2.7)), (2.0, Some(0.1))),
+        with(0.22, (3.0, Some(3.5)), (2.2, Some(0.1))),
+        with(0.2, (4.0, None), (2.5, Some(0.1))),
+        length(0.18, None, None),
+    ];
+    let (good, doubtful) = data::xi_s_against_xi_d(&rows);
+    assert_eq!(good, vec![(1.0, 1.0, None), (2.0, 1.4, Some(0.1)), (3.3, 2.0, Some(0.1))]);
+    assert_eq!(doubtful, vec![(3.0, 2.2, Some(0.1)), (4.0, 2.5, Some(0.1))]);
 }
 
 fn regime(plateau: f64) -> BetaRegime {

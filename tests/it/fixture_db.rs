@@ -11,7 +11,7 @@ use crate::support::{scratch_dir, Server};
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
 
 /// Columns this release added to the tables, each with what it must hold.
-const ADDED: &[&str] = &["flag_codes"];
+const ADDED: &[&str] = &["flag_codes", "v_g_err"];
 
 /// `got` holds `expected`'s columns in the same order with the same cells,
 /// byte for byte, and otherwise only `ADDED` columns; a `flag_codes` cell

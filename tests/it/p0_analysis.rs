@@ -317,3 +317,116 @@ fn runs_short_for_their_tau_are_flagged() {
     assert!(short.flags.has("t_run < 20 tau"), "{}", short.flags);
     assert!(short.flags.has("t_lag_max < 3 tau"), "{}", short.flags);
 }
+
+/// Doubt propagates into every fit, at either source: gamma, delta, nu and
+/// gamma', with vc, the amplitude and v_g. A warning on an input is carried
+/// and names the input, and the errors stay; a fault on an input leaves
+/// every number of the row without an error and says why; a flag about
+/// another observable of the same state point is not carried.
+#[test]
+fn every_fit_carries_the_doubts_of_its_inputs() {
+    use avmfss::analysis::flags::FlagKind;
+    let mut rng = generator("p0-d-eff");
+    let mut clean = campaign(None);
+    // D_eff = 0.5 (v0^2 - vc^2)^0.8, so that gamma' has a fit too.
+    for (s, _, r) in &mut clean {
+        let d = 0.5 * (s.v0 * s.v0 - VC * VC).powf(0.8);
+        s.d_eff = Some(d);
+        s.d_eff_err = Some(0.02 * d);
+        r.d_eff = (0..200)
+            .map(|_| d * (1.0 + 0.02 * normal(&mut rng)))
+            .collect();
+    }
+    let rows = [
+        (Quantity::Tau, "collapse plateau"),
+        (Quantity::Tau, "N = 1296"),
+        (Quantity::Chi4Peak, "collapse plateau"),
+        (Quantity::Chi4Peak, "N = 1296"),
+        (Quantity::XiD, "chi4 collapse"),
+        (Quantity::DEff, "N = 1296"),
+    ];
+    let a = analyse(&clean, &AnalysisSettings::default());
+    for (q, source) in rows {
+        let f = row(&a.fits, q, source);
+        assert!(f.exponent_err.is_some() && f.vc_err.is_some(), "{f:?}");
+        assert!(!f.flags.has_kind(FlagKind::PoorlyFixed), "{}", f.flags);
+    }
+    let gamma_prime = row(&a.fits, Quantity::DEff, "N = 1296");
+    let (g, e) = (gamma_prime.exponent.unwrap(), gamma_prime.exponent_err.unwrap());
+    assert!((g - 0.8).abs() <= 4.0 * e, "gamma' {g} ± {e}");
+    // v_g: tau_inf = 2 x^-1.5 is 10^3 at x = 0.002^(2/3).
+    let tau = row(&a.fits, Quantity::Tau, "collapse plateau");
+    let truth = (VC * VC + 0.002f64.powf(2.0 / 3.0)).sqrt();
+    let (v_g, v_g_err) = (tau.v_g.unwrap(), tau.v_g_err.unwrap());
+    assert!(v_g_err > 0.0 && (v_g - truth).abs() <= 4.0 * v_g_err, "v_g {v_g} ± {v_g_err} vs {truth}");
+
+    // A warning at one input: carried by every fit through it, naming it.
+    let mut warned = clean.clone();
+    let at = warned
+        .iter_mut()
+        .find(|(s, _, _)| s.v0 == 0.4 && s.n == 1296)
+        .unwrap();
+    at.0.flags.push(FlagKind::ShortRun, "t_run = 500 < 20 tau");
+    let a = analyse(&warned, &AnalysisSettings::default());
+    for (q, source) in rows {
+        let f = row(&a.fits, q, source);
+        assert!(
+            f.flags.has("inputs: t_run < 20 tau (") && f.flags.to_string().contains("v0 = 0.4, N = 1296"),
+            "{q:?} {source}: {}",
+            f.flags
+        );
+        assert!(f.exponent_err.is_some(), "a warning keeps the error: {f:?}");
+    }
+    assert!(a.z.flags.has_kind(FlagKind::ShortRun), "z: {}", a.z.flags);
+
+    // A chi4 peak at the longest lag is a fault of the chi4 fits (the point
+    // is left out of them), not of tau's.
+    let mut edge = clean.clone();
+    let at = edge
+        .iter_mut()
+        .find(|(s, _, _)| s.v0 == 0.4 && s.n == 1296)
+        .unwrap();
+    at.0.chi4_peak_at_edge = true;
+    at.0.flags.push(FlagKind::PeakAtEdge, "chi4 peaks at the longest lag");
+    let a = analyse(&edge, &AnalysisSettings::default());
+    for source in ["collapse plateau", "N = 1296"] {
+        let f = row(&a.fits, Quantity::Tau, source);
+        assert!(!f.flags.has_kind(FlagKind::PeakAtEdge), "{}", f.flags);
+        assert!(f.exponent_err.is_some(), "{f:?}");
+    }
+    let f = row(&a.fits, Quantity::Chi4Peak, "N = 1296");
+    assert!(f.dropped.iter().any(|d| d.v0 == 0.4), "{f:?}");
+
+    // A fault at one input (any kind a state point may carry; here one
+    // pushed by hand): every fit through it is undetermined, so is z.
+    let mut faulty = clean.clone();
+    let at = faulty
+        .iter_mut()
+        .find(|(s, _, _)| s.v0 == 0.4 && s.n == 1296)
+        .unwrap();
+    at.0.flags.push(FlagKind::AllFailed, "every seed of a rerun failed");
+    let a = analyse(&faulty, &AnalysisSettings::default());
+    for (q, source) in rows {
+        let f = row(&a.fits, q, source);
+        assert!(f.exponent.is_some(), "the value is kept: {f:?}");
+        assert!(
+            f.exponent_err.is_none() && f.vc_err.is_none() && f.amplitude_err.is_none() && f.v_g_err.is_none(),
+            "{q:?} {source}: {f:?}"
+        );
+        assert!(f.flags.has("undetermined: built from faulty inputs"), "{}", f.flags);
+    }
+    assert!(a.z.z_err.is_none(), "z: {:?}", a.z);
+}
+
+/// The rule itself: no error, an error as large as the value, a value that
+/// is no positive exponent, and faulty inputs each give a reason.
+#[test]
+fn the_rule_for_an_undetermined_exponent() {
+    use avmfss::analysis::p0::undetermined;
+    assert_eq!(undetermined(1.5, Some(0.1), false), None);
+    assert!(undetermined(1.5, None, false).unwrap().contains("no error"));
+    assert!(undetermined(1.5, Some(1.5), false).unwrap().contains("as large"));
+    assert!(undetermined(-0.3, Some(0.1), false).unwrap().contains("not a positive"));
+    assert!(undetermined(f64::NAN, Some(0.1), false).unwrap().contains("not a positive"));
+    assert!(undetermined(1.5, Some(0.1), true).unwrap().contains("faulty"));
+}

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 pub mod local;
+mod tables;
 
 use super::{init_logging, PoolArgs};
 use crate::service::server::signal;

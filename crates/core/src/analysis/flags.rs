@@ -107,7 +107,7 @@ impl FlagKind {
             FlagKind::NoCollapse => "no collapse",
             FlagKind::Resampling => "errors from part of the resamples",
             FlagKind::ErrorsScaled => "errors scaled up by the scatter",
-            FlagKind::PoorlyFixed => "lengths poorly fixed",
+            FlagKind::PoorlyFixed => "poorly fixed or undetermined",
             FlagKind::Simplified => "master curve simplified",
             FlagKind::SparseSizes => "too little overlap to compare",
             FlagKind::AllFailed => "every seed failed",
@@ -163,6 +163,35 @@ impl Flags {
         for f in &other.0 {
             self.push(f.kind, format!("{prefix}{}", f.text));
         }
+    }
+
+    /// The doubts of the inputs a number is built from, one reason per
+    /// kind that names the inputs carrying it, e.g. `inputs: t_run < 20 tau
+    /// (v0 = 0.12, N = 256; v0 = 0.15, N = 256)`; the inputs' own rows keep
+    /// their sentences. `keep` leaves out kinds that are about another
+    /// quantity of the same row.
+    pub fn extend_from_inputs<'a>(
+        &mut self,
+        inputs: impl IntoIterator<Item = (String, &'a Flags)>,
+        keep: impl Fn(FlagKind) -> bool,
+    ) {
+        let mut by_kind: std::collections::BTreeMap<FlagKind, Vec<String>> = Default::default();
+        for (input, flags) in inputs {
+            for kind in flags.codes().0.into_iter().filter(|k| keep(*k)) {
+                by_kind.entry(kind).or_default().push(input.clone());
+            }
+        }
+        for (kind, inputs) in by_kind {
+            self.push(
+                kind,
+                format!("inputs: {} ({})", kind.label(), inputs.join("; ")),
+            );
+        }
+    }
+
+    /// Whether any reason is a fault (the number is not a result as is).
+    pub fn has_fault(&self) -> bool {
+        self.0.iter().any(|f| f.kind.is_fault())
     }
 
     pub fn is_empty(&self) -> bool {

@@ -20,7 +20,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use serde::{Deserialize, Serialize};
 
 use super::beta::{beta_regime, BetaRegime};
-use super::bootstrap::central_interval;
+use super::bootstrap::{central_interval, std_dev};
 use super::campaign::Num;
 use super::collapse::{self, Collapse, CurvePoint, Estimate, COLLAPSE_RESAMPLES};
 use super::flags::{FlagCodes, FlagKind, Flags};
@@ -171,6 +171,8 @@ pub struct FitRow {
     pub error_scale: Option<f64>,
     /// The v0 where the fitted tau is 10^3 (tau only).
     pub v_g: Option<f64>,
+    /// Its error: the spread of the refits' v_g, scaled as the others.
+    pub v_g_err: Option<f64>,
     /// Where the values come from: `collapse plateau`, `N = 256`, `chi4 collapse`.
     pub source: String,
     /// The campaign's fit window (empty: every point).
@@ -270,6 +272,8 @@ fn usable(x: f64) -> Option<f64> {
 struct CollapseRun {
     result: Result<Collapse, String>,
     replicas: Vec<Option<Estimate>>,
+    /// The doubts of the state points it collapses.
+    inputs: Flags,
 }
 
 impl CollapseRun {
@@ -323,9 +327,30 @@ fn run_collapse(
     let (result, replicas) = collapse::with_replicas(&points, reference, resamples, |r, k| {
         replica(sps[used[k].0].replicas, q, r)
     });
+    let mut inputs = Flags::default();
+    inputs.extend_from_inputs(
+        used.iter().map(|(k, p)| {
+            (
+                format!("v0 = {}, N = {}", p.v0, p.n),
+                &sps[*k].summary.flags,
+            )
+        }),
+        |k| !about_another_quantity(q, k),
+    );
     CollapseRun {
         result: result.map_err(|e| e.to_string()),
         replicas,
+        inputs,
+    }
+}
+
+/// Whether a state point's flag is about another observable than `q`
+/// (tau's lower bound is no doubt on its chi4 peak, and the reverse).
+fn about_another_quantity(q: Quantity, k: FlagKind) -> bool {
+    match k {
+        FlagKind::LowerBound => q != Quantity::Tau,
+        FlagKind::PeakAtEdge => q != Quantity::Chi4Peak,
+        _ => false,
     }
 }
 
@@ -337,6 +362,9 @@ struct Series {
     replicas: Vec<Vec<f64>>,
     dropped: Vec<Dropped>,
     note: Option<String>,
+    /// The doubts of what the points are made from (the fit's own are
+    /// added by the fit).
+    inputs: Flags,
 }
 
 impl Series {
@@ -347,6 +375,7 @@ impl Series {
             replicas: vec![Vec::new(); resamples],
             dropped: Vec::new(),
             note: None,
+            inputs: Flags::default(),
         }
     }
 
@@ -424,6 +453,7 @@ fn fit_row(p0: f64, quantity: Quantity, settings: &AnalysisSettings, series: Ser
         chi2_dof: None,
         error_scale: None,
         v_g: None,
+        v_g_err: None,
         source: series.source,
         window: settings.window(),
         points: series.points,
@@ -479,6 +509,13 @@ fn fit_row(p0: f64, quantity: Quantity, settings: &AnalysisSettings, series: Ser
     row.v_g = (quantity == Quantity::Tau)
         .then(|| f.v0_where(1e3))
         .flatten();
+    if row.v_g.is_some() {
+        let v_gs: Vec<f64> = replicas.iter().filter_map(|e| e.v0_where(1e3)).collect();
+        row.v_g_err = (v_gs.len() == replicas.len())
+            .then(|| std_dev(&v_gs))
+            .flatten()
+            .map(|e| e * f.error_scale);
+    }
     row.flags = f.flags;
     let largest = row.points.iter().map(|p| p.value).fold(0.0, f64::max);
     if row.v_g.is_some() && largest < 1e3 {
@@ -492,6 +529,18 @@ fn fit_row(p0: f64, quantity: Quantity, settings: &AnalysisSettings, series: Ser
             FlagKind::LeftOut,
             format!("{} point(s) left out (see dropped)", row.dropped.len()),
         );
+    }
+    // What its points carry is the fit's too; a fault among them, or an
+    // exponent its errors cannot tell from zero, leaves every number of
+    // the row without an error.
+    row.flags.extend_prefixed(&series.inputs, "");
+    let exponent = row.exponent.expect("set above");
+    if let Some(why) = undetermined(exponent, row.exponent_err, series.inputs.has_fault()) {
+        row.exponent_err = None;
+        row.vc_err = None;
+        row.amplitude_err = None;
+        row.v_g_err = None;
+        row.flags.push(FlagKind::PoorlyFixed, format!("undetermined: {why}"));
     }
     row
 }
@@ -538,6 +587,7 @@ fn fixed_n_series(
         return s;
     };
     let mut series = Series::new(format!("N = {n}"), resamples);
+    let mut inputs = Vec::new();
     for &v0 in v0s {
         let Some(sp) = sps
             .iter()
@@ -547,12 +597,18 @@ fn fixed_n_series(
             continue;
         };
         match measured(sp.summary, q) {
-            Ok((value, error)) => series.push(FitPoint { v0, value, error }, |r| {
-                replica(sp.replicas, q, r)
-            }),
+            Ok((value, error)) => {
+                series.push(FitPoint { v0, value, error }, |r| {
+                    replica(sp.replicas, q, r)
+                });
+                inputs.push((format!("v0 = {v0}, N = {n}"), &sp.summary.flags));
+            }
             Err(reason) => series.drop(v0, Some(n), reason),
         }
     }
+    series
+        .inputs
+        .extend_from_inputs(inputs, |k| !about_another_quantity(q, k));
     series
 }
 
@@ -571,6 +627,9 @@ fn collapse_series(run: &CollapseRun, v0s: &[f64], lengths: bool, resamples: usi
             return series;
         }
     };
+    series.inputs = run.inputs.clone();
+    series.inputs.extend_prefixed(&c.flags, "collapse: ");
+    let mut inputs = Vec::new();
     // The reference's xi is 1 by definition; in the fit of its power law it
     // weighs as much as the best-measured other length.
     let best_relative = c
@@ -606,7 +665,9 @@ fn collapse_series(run: &CollapseRun, v0s: &[f64], lengths: bool, resamples: usi
                 .and_then(|e| e.at(v0))
                 .map_or(f64::NAN, |(xi, plateau)| if lengths { xi } else { plateau })
         });
+        inputs.push((format!("v0 = {v0}"), &l.flags));
     }
+    series.inputs.extend_from_inputs(inputs, |_| true);
     series
 }
 
@@ -683,7 +744,8 @@ fn dynamic_exponent(p0: f64, d: &CollapseRun, s: &CollapseRun) -> DynamicExponen
     // Its inputs' doubts are its own: the collapses' faults, and those of
     // the lengths it is a line through.
     let mut flags = Flags::default();
-    for (c, what) in [(dc, "chi4"), (sc, "tau")] {
+    for ((c, run), what) in [((dc, d), "chi4"), ((sc, s), "tau")] {
+        flags.extend_prefixed(&run.inputs, &format!("{what} collapse: "));
         flags.extend_prefixed(&c.flags, &format!("{what} collapse: "));
         for l in c.points.iter().filter(|l| used.contains(&l.v0)) {
             flags.extend_prefixed(&l.flags, &format!("{what} collapse at v0 = {}: ", l.v0));
@@ -703,36 +765,43 @@ fn dynamic_exponent(p0: f64, d: &CollapseRun, s: &CollapseRun) -> DynamicExponen
     }
 }
 
-/// The one rule for a derived exponent (z): from two points it is a line
-/// with no test of the power law (flagged, no degree of freedom); one that
-/// is not finite and positive, or whose error is as large as itself, is
-/// undetermined: it keeps its value, loses its error, and says why. A fault
-/// among its inputs makes it undetermined too.
+/// `z`'s use of the one rule ([`undetermined`]): from two points it is a
+/// line with no test of the power law (flagged, no degree of freedom), and
+/// the faults already in `flags` are its inputs'.
 pub fn undetermined_exponent(
     value: f64,
     error: &mut Option<f64>,
     points: usize,
     flags: &mut Flags,
 ) {
-    let faulty_inputs = flags.flags().iter().any(|f| f.kind.is_fault());
+    let faulty_inputs = flags.has_fault();
     if points <= 2 {
         flags.push(
             FlagKind::NoDof,
             format!("from {points} points: a line through them, with no test of the power law"),
         );
     }
-    let why = if !(value.is_finite() && value > 0.0) {
+    if let Some(why) = undetermined(value, *error, faulty_inputs) {
+        *error = None;
+        flags.push(FlagKind::PoorlyFixed, format!("undetermined: {why}"));
+    }
+}
+
+/// The one rule for a derived exponent (z, and gamma, delta, nu, gamma' of
+/// the fits): one that is not finite and positive, has no error, or whose
+/// error is as large as itself, is undetermined; so is one built from
+/// faulty inputs. It keeps its value and loses its error; this says why.
+pub fn undetermined(value: f64, error: Option<f64>, faulty_inputs: bool) -> Option<String> {
+    if !(value.is_finite() && value > 0.0) {
         Some(format!("{value:.3} is not a positive exponent"))
-    } else if error.is_none_or(|e| e.is_nan() || e >= value.abs()) {
+    } else if error.is_none_or(|e| e.is_nan()) {
+        Some("it has no error".to_string())
+    } else if error.is_some_and(|e| e >= value.abs()) {
         Some("its error is as large as itself".to_string())
     } else if faulty_inputs {
         Some("built from faulty inputs".to_string())
     } else {
         None
-    };
-    if let Some(why) = why {
-        *error = None;
-        flags.push(FlagKind::PoorlyFixed, format!("undetermined: {why}"));
     }
 }
 

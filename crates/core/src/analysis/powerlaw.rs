@@ -270,15 +270,26 @@ pub fn fit(points: &[FitPoint], label: &str) -> Result<PowerLaw, FitError> {
     Ok(summarise(points, &central, &replicas))
 }
 
+/// The `v0` where `A (v0^2 - vc^2)^p` equals `target`; needs `p != 0`.
+fn v0_where(vc2: f64, amplitude: f64, exponent: f64, target: f64) -> Option<f64> {
+    if exponent == 0.0 {
+        return None;
+    }
+    let v2 = vc2 + (target / amplitude).powf(1.0 / exponent);
+    (v2 > 0.0 && v2.is_finite()).then(|| v2.sqrt())
+}
+
 impl PowerLaw {
     /// The `v0` where the fitted value equals `target` (for tau = 10^3: the
     /// Angell-plot reference `v_g`); needs `p != 0`.
     pub fn v0_where(&self, target: f64) -> Option<f64> {
-        if self.exponent == 0.0 {
-            return None;
-        }
-        let x = (target / self.amplitude).powf(1.0 / self.exponent);
-        let v2 = self.vc * self.vc + x;
-        (v2 > 0.0 && v2.is_finite()).then(|| v2.sqrt())
+        v0_where(self.vc * self.vc, self.amplitude, self.exponent, target)
+    }
+}
+
+impl Estimate {
+    /// [`PowerLaw::v0_where`] of one refit.
+    pub fn v0_where(&self, target: f64) -> Option<f64> {
+        v0_where(self.vc2, self.ln_amplitude.exp(), self.exponent, target)
     }
 }

@@ -4,7 +4,7 @@
 
 use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::analysis::collapse::Collapse;
-use crate::analysis::p0::Quantity;
+use crate::analysis::p0::{FitRow, Quantity};
 use crate::analysis::state_point::{Curves, Summary};
 
 use super::data::{self, Points};
@@ -421,15 +421,56 @@ fn tau(a: &CampaignAnalysis) -> Plot {
                 .collect(),
         ));
     }
-    for f in data::fits_of(&a.fits(), Quantity::Tau) {
+    let fits = a.fits();
+    let mut drawn = Vec::new();
+    for f in data::fits_of(&fits, Quantity::Tau) {
         if let Some(gamma) = f.exponent {
             p.series.push(line(
-                format!("{}fit gamma={gamma:.2}", prefix(a, f.p0)),
+                format!("{}fit {} gamma={gamma:.2}{}", prefix(a, f.p0), f.source, doubt(f)),
                 data::power_law_line(f, None),
             ));
+            drawn.push(f);
         }
     }
+    p.flag = fits_flag(a, &drawn);
     p
+}
+
+/// What a fit's line says of its doubts in a legend: `(undetermined)`
+/// where its exponent has no error, `(flagged)` where it carries a fault.
+fn doubt(f: &FitRow) -> &'static str {
+    if f.exponent_err.is_none() {
+        " (undetermined)"
+    } else if f.flags.has_fault() {
+        " (flagged)"
+    } else {
+        ""
+    }
+}
+
+/// The figure's red line for the drawn fits with a fault: each fit's
+/// faults by code (the fits table says why).
+fn fits_flag(a: &CampaignAnalysis, drawn: &[&FitRow]) -> String {
+    let flagged: Vec<String> = drawn
+        .iter()
+        .filter(|f| f.flags.has_fault())
+        .map(|f| {
+            let faults: Vec<&str> = f
+                .flags
+                .codes()
+                .0
+                .into_iter()
+                .filter(|k| k.is_fault())
+                .map(|k| k.code())
+                .collect();
+            format!("{}{} ({}): {}", prefix(a, f.p0), f.exponent_name, f.source, faults.join(" "))
+        })
+        .collect();
+    if flagged.is_empty() {
+        String::new()
+    } else {
+        format!("flagged: {} (the fits table says why)", flagged.join("; "))
+    }
 }
 
 /// A quantity's fit points against `v0^2 - vc^2` and its fitted law, per p0.
@@ -438,21 +479,23 @@ fn tau(a: &CampaignAnalysis) -> Plot {
 fn against_distance(a: &CampaignAnalysis, p: &mut Plot, quantity: Quantity) {
     let (name, _) = quantity.exponent();
     let fits = a.fits();
+    let mut drawn = Vec::new();
     for f in data::fits_of(&fits, quantity) {
         let (Some(exponent), Some(vc)) = (f.exponent, data::axis_vc(&fits, f.p0, &f.source)) else {
             continue;
         };
         let pre = prefix(a, f.p0);
-        let flagged = if f.flags.is_empty() { "" } else { " (flagged)" };
         p.series.push(points(
             format!("{pre}{} ({})", quantity.name(), f.source),
             data::distance_points(f, vc),
         ));
         p.series.push(line(
-            format!("{pre}{name}={exponent:.2}{flagged}"),
+            format!("{pre}{name}={exponent:.2}{}", doubt(f)),
             data::power_law_line(f, Some(vc)),
         ));
+        drawn.push(f);
     }
+    p.flag = fits_flag(a, &drawn);
 }
 
 fn master(a: &CampaignAnalysis) -> Plot {
@@ -523,7 +566,9 @@ fn angell(a: &CampaignAnalysis) -> Plot {
     let rows = a.statepoints();
     // The fixed-size fit: its v_g and the measured tau are at the same N.
     let mut fastest: Option<(f64, f64)> = None;
-    for f in data::fits_of(&a.fits(), Quantity::Tau).filter(|f| f.source.starts_with("N = ")) {
+    let fits = a.fits();
+    let mut drawn = Vec::new();
+    for f in data::fits_of(&fits, Quantity::Tau).filter(|f| f.source.starts_with("N = ")) {
         let (Some(v_g), Some(n)) = (f.v_g, one_n(a, &rows, f.p0)) else {
             continue;
         };
@@ -538,11 +583,17 @@ fn angell(a: &CampaignAnalysis) -> Plot {
         } else {
             ""
         };
+        let v_g = match f.v_g_err {
+            Some(e) => format!("{v_g:.3}±{e:.3}"),
+            None => format!("{v_g:.3} (undetermined)"),
+        };
         p.series.push(points(
-            format!("{}N={n} v_g={v_g:.3}{extrapolated}", prefix(a, f.p0)),
+            format!("{}N={n} v_g={v_g}{extrapolated}", prefix(a, f.p0)),
             pts,
         ));
+        drawn.push(f);
     }
+    p.flag = fits_flag(a, &drawn);
     if let Some((x, tau)) = fastest.filter(|f| f.0 < 1.0) {
         p.series
             .push(line("Arrhenius".into(), data::arrhenius_line(x, tau)));
@@ -763,17 +814,25 @@ fn xi_tau(a: &CampaignAnalysis) -> Plot {
         true,
         "needs lengths and tau_inf from the collapses",
     );
+    let mut flagged = Vec::new();
     for pa in a.p0_analyses() {
         let pts: Points = pa
             .lengths
             .iter()
             .filter_map(|l| Some((l.tau_inf?, l.xi_d?, l.xi_d_err)))
             .collect();
-        let label = match pa.z.z {
-            Some(z) => format!("{}z={z:.2}", prefix(a, pa.p0)),
-            None => format!("{}xi_d", prefix(a, pa.p0)),
+        let label = match (pa.z.z, pa.z.z_err) {
+            (Some(z), Some(_)) => format!("{}z={z:.2}", prefix(a, pa.p0)),
+            (Some(z), None) => format!("{}z={z:.2} (undetermined)", prefix(a, pa.p0)),
+            (None, _) => format!("{}xi_d", prefix(a, pa.p0)),
         };
         p.series.push(points(label, pts));
+        if pa.z.flags.has_fault() {
+            flagged.push(format!("{}z: {}", prefix(a, pa.p0), pa.z.flags.codes()));
+        }
+    }
+    if !flagged.is_empty() {
+        p.flag = format!("flagged: {} (the mct table says why)", flagged.join("; "));
     }
     p
 }
@@ -834,24 +893,33 @@ fn xi_s_xi_d(a: &CampaignAnalysis) -> Plot {
         false,
         "needs both collapses",
     );
+    let mut flagged = Vec::new();
     for pa in a.p0_analyses() {
-        let pts: Points = pa
-            .lengths
-            .iter()
-            .filter_map(|l| Some((l.xi_d?, l.xi_s?, l.xi_s_err)))
-            .collect();
+        let pre = prefix(a, pa.p0);
+        let (good, doubtful) = data::xi_s_against_xi_d(&pa.lengths);
         // Weighted by xi_s's errors; the reference v0 (both lengths 1 by
         // construction, error 0) carries no information and is left out.
-        let slope = data::slope_through_origin(&pts);
-        let top = pts.iter().map(|q| q.0).fold(0.0, f64::max);
-        p.series
-            .push(points(format!("{}lengths", prefix(a, pa.p0)), pts));
+        let slope = data::slope_through_origin(&good);
+        let top = good.iter().map(|q| q.0).fold(0.0, f64::max);
+        if !doubtful.is_empty() {
+            flagged.push(format!(
+                "{pre}{} of {} v0 undetermined, left out of the line",
+                doubtful.len(),
+                good.len() + doubtful.len()
+            ));
+            p.series
+                .push(points(format!("{pre}undetermined lengths"), doubtful));
+        }
+        p.series.push(points(format!("{pre}lengths"), good));
         if let Some(r) = slope.filter(|_| top > 0.0) {
             p.series.push(line(
-                format!("{}xi_s = {r:.2} xi_d", prefix(a, pa.p0)),
+                format!("{pre}xi_s = {r:.2} xi_d"),
                 vec![(0.0, 0.0, None), (top, r * top, None)],
             ));
         }
+    }
+    if !flagged.is_empty() {
+        p.flag = format!("flagged: {} (the lengths table says why)", flagged.join("; "));
     }
     p
 }

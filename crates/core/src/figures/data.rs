@@ -261,3 +261,24 @@ pub fn vc_by_source(fits: &[FitRow]) -> Vec<(String, Points)> {
     }
     curves.into_iter().collect()
 }
+
+/// The points `(xi_d, xi_s, xi_s_err)` of the lengths figure, split: those
+/// both of whose lengths are determined (or pinned at the reference v0),
+/// and those where either has no error or one as large as itself, which
+/// are drawn apart and carry no weight on the line.
+pub fn xi_s_against_xi_d(rows: &[LengthRow]) -> (Points, Points) {
+    let determined = |value: f64, error: Option<f64>| error.is_some_and(|e| e < value.abs());
+    let (mut good, mut doubtful) = (Vec::new(), Vec::new());
+    for l in rows {
+        let (Some(d), Some(s)) = (l.xi_d, l.xi_s) else {
+            continue;
+        };
+        let reference = l.reference_v0 == Some(l.v0);
+        if reference || (determined(d, l.xi_d_err) && determined(s, l.xi_s_err)) {
+            good.push((d, s, l.xi_s_err));
+        } else {
+            doubtful.push((d, s, l.xi_s_err));
+        }
+    }
+    (good, doubtful)
+}

@@ -20,6 +20,15 @@ function withError(value, error) {
   return error > 0 && error >= Math.abs(value) ? `undetermined (${both})` : both;
 }
 
+// A derived number (a fit's exponent, vc, amplitude, v_g; z) without an
+// error is undetermined: the rule in the core dropped it, and the row's
+// flags say why.
+function derived(value, error) {
+  if (value === null || value === undefined) return "–";
+  if (error === null || error === undefined) return `undetermined (${text(value)})`;
+  return withError(value, error);
+}
+
 function seconds(s) {
   if (s === null || s === undefined) return "–";
   if (s < 90) return `${Math.round(s)} s`;
@@ -191,7 +200,7 @@ function exponentCell(z) {
     span.title = z.note || "";
     return span;
   }
-  span.textContent = z.z_err === null ? `undetermined (${text(z.z)})` : withError(z.z, z.z_err);
+  span.textContent = derived(z.z, z.z_err);
   if (z.flags) {
     span.textContent += " *";
     span.title = `${z.flag_codes}: ${z.flags}`;
@@ -215,8 +224,20 @@ function summary(points, fits, mct, flags) {
     span.dataset.quantity = quantity;
     span.dataset.source = source;
     span.dataset.field = field;
-    span.textContent = field === "vc" ? withError(f.vc, f.vc_err) : withError(f.exponent, f.exponent_err);
-    if (f.exponent === null && field !== "vc") span.title = f.note || "";
+    const [value, error] = field === "vc" ? [f.vc, f.vc_err] : [f.exponent, f.exponent_err];
+    if (value === null) {
+      span.textContent = "–";
+      span.title = f.note || "";
+      return span;
+    }
+    span.textContent = derived(value, error);
+    // A fit with a fault (its own, or one of its inputs') is no result as
+    // is: marked, its sentences on hover.
+    const faults = flags.filter((g) => g.table === "fits" && g.fault && g.p0 === p0 && g.quantity === quantity && g.source === source);
+    if (faults.length) {
+      span.textContent += " *";
+      span.title = faults.map((g) => `${g.code}: ${g.text}`).join("\n");
+    }
     return span;
   };
   rows(document.querySelector("#summary-fits tbody"), sources, ({ p0, source }) => {
@@ -299,8 +320,8 @@ async function refreshAnalysis() {
     if (f.note) cell.append(` ${f.note}`);
     return [
       f.p0, f.quantity, f.source + (f.window ? ` (${f.window})` : ""),
-      f.exponent === null ? "–" : `${f.exponent_name} = ${withError(f.exponent, f.exponent_err)}`,
-      withError(f.vc, f.vc_err), withError(f.amplitude, f.amplitude_err), text(f.chi2_dof, 2), text(f.v_g),
+      f.exponent === null ? "–" : `${f.exponent_name} = ${derived(f.exponent, f.exponent_err)}`,
+      derived(f.vc, f.vc_err), derived(f.amplitude, f.amplitude_err), text(f.chi2_dof, 2), derived(f.v_g, f.v_g_err),
       f.dropped.map((d) => `v0 = ${d.v0}${d.N === null ? "" : `, N = ${d.N}`}: ${d.reason}`).join("; "),
       cell,
     ];
