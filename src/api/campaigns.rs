@@ -15,7 +15,7 @@ use crate::job::FieldError;
 use crate::plan::{plan_campaign, Correction, CostModel, Plan, Work};
 use crate::service::events::Event;
 use crate::service::live::{Analyses, TargetView};
-use crate::store::{CampaignRow, JobCounts, JobRow, JobState};
+use crate::store::{CampaignJobState, CampaignRow, JobCounts, JobRow};
 use crate::targets::TargetState;
 
 use super::error::ErrorBody;
@@ -361,7 +361,7 @@ pub struct JobsQuery {
 /// The campaign's jobs with their parameters, attempts and errors.
 #[utoipa::path(get, path = "/api/campaigns/{id}/jobs", tag = "campaigns",
     params(("id" = i64, Path, description = "the campaign's id"),
-        ("state" = Option<String>, Query, description = "only jobs in this state: queued, running, done or failed"),
+        ("state" = Option<String>, Query, description = "only jobs in this state: queued, running, done, failed, or cancelled (queued in this cancelled campaign and in no active one)"),
         ("limit" = Option<i64>, Query, description = "at most this many rows, 1 to 10 000 (default: all)"),
         ("after" = Option<String>, Query, description = "the rows after this job's hash (the last row of the page before)")),
     responses(
@@ -378,7 +378,7 @@ pub async fn jobs(
         query.map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
     let job_state = match &query.state {
         Some(s) => Some(
-            s.parse::<JobState>()
+            s.parse::<CampaignJobState>()
                 .map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "state", e))?,
         ),
         None => None,

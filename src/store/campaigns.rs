@@ -63,6 +63,63 @@ pub struct CampaignRow {
     pub bad_results: i64,
 }
 
+/// A job's state as one campaign sees it: the stored state, or
+/// `cancelled` for a queued job that only cancelled campaigns hold (it will
+/// not run; the same job in an active campaign stays `queued`).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    sqlx::Type,
+    utoipa::ToSchema,
+)]
+#[serde(rename_all = "lowercase")]
+#[sqlx(rename_all = "lowercase")]
+pub enum CampaignJobState {
+    Queued,
+    Running,
+    Done,
+    Failed,
+    Cancelled,
+}
+
+impl CampaignJobState {
+    pub const ALL: [CampaignJobState; 5] = [
+        Self::Queued,
+        Self::Running,
+        Self::Done,
+        Self::Failed,
+        Self::Cancelled,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Queued => "queued",
+            Self::Running => "running",
+            Self::Done => "done",
+            Self::Failed => "failed",
+            Self::Cancelled => "cancelled",
+        }
+    }
+}
+
+impl std::str::FromStr for CampaignJobState {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|state| state.as_str() == s)
+            .ok_or_else(|| {
+                format!("unknown state '{s}'; use queued, running, done, failed or cancelled")
+            })
+    }
+}
+
 #[derive(Clone, Debug, serde::Serialize, sqlx::FromRow, utoipa::ToSchema)]
 pub struct JobRow {
     pub hash: String,
@@ -71,7 +128,7 @@ pub struct JobRow {
     #[serde(rename = "N")]
     pub n: i64,
     pub seed: i64,
-    pub state: JobState,
+    pub state: CampaignJobState,
     pub attempts: i64,
     pub error: Option<String>,
     pub wall_seconds: Option<f64>,
@@ -320,7 +377,7 @@ impl Store {
     pub async fn campaign_jobs(
         &self,
         id: i64,
-        state: Option<JobState>,
+        state: Option<CampaignJobState>,
     ) -> Result<Vec<JobRow>, StoreError> {
         self.campaign_jobs_page(id, state, None, None).await
     }
@@ -331,25 +388,34 @@ impl Store {
     pub async fn campaign_jobs_page(
         &self,
         id: i64,
-        state: Option<JobState>,
+        state: Option<CampaignJobState>,
         after: Option<&str>,
         limit: Option<i64>,
     ) -> Result<Vec<JobRow>, StoreError> {
         self.campaign_exists(id).await?;
+        // The campaign's view of a job's state: queued in this cancelled
+        // campaign and in no active one is cancelled (as the counts say).
         Ok(sqlx::query_as::<_, JobRow>(
-            "SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.state, j.attempts, j.error, j.wall_seconds, j.done_by,
+            "SELECT * FROM (
+               SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.attempts, j.error, j.wall_seconds, j.done_by,
                     j.bad_results, j.bad_result, j.extends,
-                    json_extract(COALESCE(t.spec, j.spec), '$.t_run') AS t_run
-             FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
-             LEFT JOIN job_templates t ON t.id = j.template_id
-             WHERE cj.campaign_id = ?1 AND (?2 IS NULL OR j.state = ?2)
-               AND (?3 IS NULL OR (j.p0, j.v0, j.n, j.seed, j.hash) >
-                   (SELECT a.p0, a.v0, a.n, a.seed, a.hash FROM jobs a WHERE a.hash = ?3))
-             ORDER BY j.p0, j.v0, j.n, j.seed, j.hash
+                    json_extract(COALESCE(t.spec, j.spec), '$.t_run') AS t_run,
+                    CASE WHEN j.state = 'queued' AND c.cancelled = 1 AND NOT EXISTS (
+                        SELECT 1 FROM campaign_jobs o JOIN campaigns oc ON oc.id = o.campaign_id
+                        WHERE o.job_hash = j.hash AND oc.cancelled = 0)
+                      THEN 'cancelled' ELSE j.state END AS state
+               FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
+               JOIN campaigns c ON c.id = cj.campaign_id
+               LEFT JOIN job_templates t ON t.id = j.template_id
+               WHERE cj.campaign_id = ?1
+                 AND (?3 IS NULL OR (j.p0, j.v0, j.n, j.seed, j.hash) >
+                     (SELECT a.p0, a.v0, a.n, a.seed, a.hash FROM jobs a WHERE a.hash = ?3)))
+             WHERE ?2 IS NULL OR state = ?2
+             ORDER BY p0, v0, n, seed, hash
              LIMIT COALESCE(?4, -1)",
         )
         .bind(id)
-        .bind(state.map(JobState::as_str))
+        .bind(state.map(CampaignJobState::as_str))
         .bind(after)
         .bind(limit)
         .fetch_all(&self.reader)

@@ -20,7 +20,7 @@ use sqlx::sqlite::{
 };
 
 pub use campaigns::{
-    CampaignRow, FailedJob, JobCounts, JobRow, SeedJob, StatePointCost, StoreError, StoredResult,
+    CampaignJobState, CampaignRow, FailedJob, JobCounts, JobRow, SeedJob, StatePointCost, StoreError, StoredResult,
     TargetDecision,
 };
 pub use jobs::{ActiveWorker, Claimed, FinishedJob};

@@ -65,6 +65,8 @@ try {
     figures,
     { timeout: 90000 },
   );
+  // The page says when its latest refresh is on screen.
+  await page.waitForSelector('body[data-drawn="true"]', { timeout: 60000 });
   // Every figure of the page is drawn: data, or the message that says what it lacks.
   const drawn = await page.evaluate(() =>
     Array.from(document.querySelectorAll("figure.plot")).map((f) => ({
@@ -209,6 +211,17 @@ try {
   await page.screenshot({ path: `${artefacts}/dashboard-400.png`, fullPage: true });
   if (narrow.wide.length || narrow.scrollWidth > narrow.width) throw new Error(`wider than the window at 400 px: ${JSON.stringify(narrow)}`);
   const heights = { at1400: wide.height, at400: narrow.height };
+  // ?live=false: the page draws once and opens no event stream, so a
+  // headless browser's page settles.
+  const still = await context.newPage();
+  const streams = [];
+  still.on("request", (r) => { if (r.url().includes("/api/events")) streams.push(r.url()); });
+  await still.goto(`${base}/campaigns/${id}?live=false`);
+  await still.waitForSelector('body[data-drawn="true"]', { timeout: 60000 });
+  const stillPoints = await still.evaluate(() => document.querySelectorAll('figure[data-name="tau"] svg circle.point').length);
+  if (!stillPoints) throw new Error("?live=false drew no tau points");
+  if (streams.length) throw new Error(`?live=false followed the events: ${streams}`);
+  await still.close();
   // The index reads done once the campaign is.
   await page.goto(`${base}/`);
   await page.waitForFunction((cid) => Array.from(document.querySelectorAll("#campaigns tbody tr"))

@@ -227,6 +227,30 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
     }
 }
 
+/// A campaign whose every job failed says so on every figure, not "no
+/// finished job yet".
+#[test]
+fn every_figure_of_an_all_failed_campaign_says_every_job_failed() {
+    use avmfss::analysis::campaign::FailedSeed;
+    let mut a = CampaignAnalysis::new(AnalysisSettings::default());
+    a.set_failures((0..3).map(|seed| FailedSeed {
+        key: Key::new(3.8, 0.4, 64),
+        seed,
+        error: "a cell's area went negative".into(),
+    }));
+    for f in FIGURES {
+        let svg = figure(&a, f.name).unwrap().render();
+        assert!(
+            svg.contains("every job failed (3 seeds at 1 state points)"),
+            "{}: {svg}",
+            f.name
+        );
+    }
+    // With nothing failed and nothing done, it is "not yet".
+    let empty = CampaignAnalysis::new(AnalysisSettings::default());
+    assert!(figure(&empty, "tau").unwrap().render().contains("no finished job yet"));
+}
+
 #[test]
 fn the_monolayer_shows_the_slowest_state_point_of_each_n() {
     // Two N; at N = 64 the slower of two known taus wins, at N = 100 a

@@ -1,7 +1,7 @@
 //! Leases on the real SQLite store: expiry, late results, exactly-once results.
 
 use avmfss::campaign::{expand, parse_json, Limits};
-use avmfss::store::{Clock, JobState, Store};
+use avmfss::store::{CampaignJobState, Clock, Store};
 
 use crate::support::{block_on, scratch_dir};
 
@@ -83,7 +83,7 @@ fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
             .await
             .unwrap());
         let jobs = store.campaign_jobs(1, None).await.unwrap();
-        assert_eq!((jobs[0].state, jobs[0].attempts), (JobState::Done, 2));
+        assert_eq!((jobs[0].state, jobs[0].attempts), (CampaignJobState::Done, 2));
         assert_eq!(jobs[0].done_by.as_deref(), Some("worker-a (late)"));
         assert_eq!(store.campaign_results(1).await.unwrap().len(), 1);
     });
@@ -107,7 +107,7 @@ fn failures_are_retried_then_kept_with_their_message() {
             "a failed job is not retried past the limit"
         );
         let failed = store
-            .campaign_jobs(1, Some(JobState::Failed))
+            .campaign_jobs(1, Some(CampaignJobState::Failed))
             .await
             .unwrap();
         assert_eq!(failed.len(), 1);
@@ -130,8 +130,8 @@ fn a_restart_returns_dead_local_leases_and_fails_a_job_that_keeps_killing_the_se
             (j.state, j.attempts)
         };
         let rows = store.campaign_jobs(1, None).await.unwrap();
-        assert_eq!(state(&rows, &local.hash), (JobState::Queued, 0));
-        assert_eq!(state(&rows, &remote.hash), (JobState::Running, 1));
+        assert_eq!(state(&rows, &local.hash), (CampaignJobState::Queued, 0));
+        assert_eq!(state(&rows, &remote.hash), (CampaignJobState::Running, 1));
         // The same job running when the server dies a second time: failed,
         // with the reason.
         let again = store.claim("local-new1-0", 600.0).await.unwrap().unwrap();
@@ -139,7 +139,7 @@ fn a_restart_returns_dead_local_leases_and_fails_a_job_that_keeps_killing_the_se
         assert_eq!(store.start_instance("new2", 2).await.unwrap(), 1);
         let rows = store.campaign_jobs(1, None).await.unwrap();
         let job = rows.iter().find(|j| j.hash == local.hash).unwrap();
-        assert_eq!(job.state, JobState::Failed);
+        assert_eq!(job.state, CampaignJobState::Failed);
         assert!(
             job.error
                 .as_deref()
@@ -147,7 +147,7 @@ fn a_restart_returns_dead_local_leases_and_fails_a_job_that_keeps_killing_the_se
                 .contains("died while running this job 2 times"),
             "{job:?}"
         );
-        assert_eq!(state(&rows, &remote.hash), (JobState::Running, 1));
+        assert_eq!(state(&rows, &remote.hash), (CampaignJobState::Running, 1));
     });
 }
 
@@ -185,11 +185,11 @@ fn a_long_job_that_outlives_unrelated_server_deaths_is_not_blamed_for_them() {
         run("c", 50.0).await;
         assert_eq!(
             state().await,
-            JobState::Queued,
+            CampaignJobState::Queued,
             "two deaths count, not three"
         );
         // A job that dies at the same point every time is still caught.
         run("d", 50.0).await;
-        assert_eq!(state().await, JobState::Failed);
+        assert_eq!(state().await, CampaignJobState::Failed);
     });
 }

@@ -3,7 +3,7 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use avmfss::store::{JobState, Store};
+use avmfss::store::{CampaignJobState, Store};
 
 use crate::support::{block_on, scratch_dir};
 
@@ -336,7 +336,7 @@ fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
         let jobs = block_on(async {
             match Store::open(&db).await {
                 Ok(store) => store
-                    .campaign_jobs(1, Some(JobState::Done))
+                    .campaign_jobs(1, Some(CampaignJobState::Done))
                     .await
                     .unwrap_or_default(),
                 Err(_) => Vec::new(),
@@ -374,7 +374,7 @@ fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
             .unwrap()
     });
     assert_eq!(jobs.len(), 8);
-    assert!(jobs.iter().all(|j| j.state == JobState::Done));
+    assert!(jobs.iter().all(|j| j.state == CampaignJobState::Done));
     for hash in &done_before {
         let job = jobs.iter().find(|j| &j.hash == hash).unwrap();
         assert_eq!(

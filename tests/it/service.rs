@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 use avmfss::job::{run_job, JobResult, JobSpec};
-use avmfss::store::{JobState, Store};
+use avmfss::store::{CampaignJobState, Store};
 
 use crate::support::{block_on, scratch_dir, stored_results, strip_wall, wait_until, Server};
 
@@ -176,6 +176,15 @@ fn resubmission_dedup_extension_and_cancel() {
         stopped + cancelled["jobs"]["done"].as_i64().unwrap(),
         "{cancelled}"
     );
+    // The jobs table says the same: those jobs read cancelled, and the
+    // state filter finds them (and no queued one).
+    let (status, rows) = server.get(&format!("/api/campaigns/{id3}/jobs?state=cancelled"));
+    assert_eq!(status, 200, "{rows}");
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len() as i64, stopped, "{rows:?}");
+    assert!(rows.iter().all(|j| j["state"] == "cancelled"), "{rows:?}");
+    let (_, queued) = server.get(&format!("/api/campaigns/{id3}/jobs?state=queued"));
+    assert_eq!(queued.as_array().unwrap().len(), 0, "{queued}");
     // A cancelled campaign takes no more jobs.
     let (status, body) = server.post(
         &format!("/api/campaigns/{id3}/extend"),
@@ -493,12 +502,12 @@ fn sigterm_returns_running_jobs_to_the_queue() {
     });
     assert!(
         jobs.iter()
-            .all(|j| j.state == JobState::Queued || j.state == JobState::Done),
+            .all(|j| j.state == CampaignJobState::Queued || j.state == CampaignJobState::Done),
         "{jobs:?}"
     );
     assert!(
         jobs.iter()
-            .filter(|j| j.state == JobState::Queued)
+            .filter(|j| j.state == CampaignJobState::Queued)
             .all(|j| j.attempts == 0),
         "a job given back on shutdown must not count as an attempt: {jobs:?}"
     );

@@ -389,7 +389,7 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
         assert_eq!(status, 200, "{route}: {svg}");
         svg.matches(r#"class="point""#).count()
     };
-    let base = format!("/campaigns/{id}/plots");
+    let base = format!("/api/campaigns/{id}/figures");
     let both = points_in(&format!("{base}/tau.svg"));
     assert_eq!(both, 2);
     assert_eq!(points_in(&format!("{base}/tau.svg?p0=3.8")), 1);
@@ -415,4 +415,18 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
     );
     let (status, body) = server.get(&format!("{base}/tau.svg?v0=1"));
     assert_eq!(status, 400, "{body}");
+    // One URL per figure: the page links and draws the API's.
+    let (status, _) = server.get_text(&format!("/campaigns/{id}/plots/tau.svg"));
+    assert_eq!(status, 404);
+    let (status, page) = server.get_text(&format!("/campaigns/{id}"));
+    assert_eq!(status, 200);
+    assert!(page.contains(&format!("/api/campaigns/{id}/figures/tau.svg")) && !page.contains("/plots/"));
+    assert!(page.contains(r#"data-live="true""#), "live by default");
+    // ?live=false: a page that draws once and does not follow the events.
+    let (status, page) = server.get_text(&format!("/campaigns/{id}?live=false"));
+    assert_eq!(status, 200);
+    assert!(page.contains(r#"data-live="false""#) && page.contains(r#"data-drawn="false""#));
+    let (status, body) = server.get(&format!("/campaigns/{id}?live=maybe"));
+    assert_eq!(status, 400, "{body}");
+    assert_eq!(body["field"], "live", "{body}");
 }

@@ -26,7 +26,6 @@ pub fn routes() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
         .routes(routes!(index))
         .routes(routes!(campaign_page))
-        .routes(routes!(figure))
         .routes(routes!(api_figure))
         .routes(routes!(script))
         .routes(routes!(style))
@@ -70,17 +69,31 @@ async fn favicon() -> impl IntoResponse {
     )
 }
 
-/// One campaign: progress, tables and figures, updated live.
+/// How the campaign page runs.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PageQuery {
+    live: Option<bool>,
+}
+
+/// One campaign: progress, tables and figures, updated live. The page sets
+/// `data-drawn="true"` on its body once the tables and figures of its
+/// latest refresh are in.
 #[utoipa::path(get, path = "/campaigns/{id}", tag = "dashboard",
-    params(("id" = i64, Path, description = "the campaign's id")),
+    params(("id" = i64, Path, description = "the campaign's id"),
+        ("live" = Option<bool>, Query, description = "false: load once and do not follow the events, so that a headless browser's page settles (e.g. `chromium --headless --virtual-time-budget=30000 --screenshot URL?live=false`)")),
     responses(
         (status = 200, description = "an HTML page", content_type = "text/html"),
+        (status = 400, description = "live that is not true or false", body = super::error::ErrorBody),
         (status = 404, description = "no such campaign", body = super::error::ErrorBody),
     ))]
 async fn campaign_page(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
+    query: Result<Query<PageQuery>, QueryRejection>,
 ) -> Result<Html<String>, ApiError> {
+    let Query(query) =
+        query.map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "live", e.body_text()))?;
     let campaign = state.store.campaign(id).await?;
     // Each part of the study: its figures in a grid, open by default.
     let sections: String = Section::ALL
@@ -92,7 +105,7 @@ async fn campaign_page(
                 .map(|f| {
                     let (name, what) = (f.name, f.caption);
                     let across = if f.compares_p0() { r#" data-across-p0="""# } else { "" };
-                    format!(r#"<figure class="plot" data-name="{name}"{across}><div class="svg" title="click to enlarge"></div><figcaption>{what} · <a href="/campaigns/{id}/plots/{name}.svg" download>SVG</a></figcaption></figure>"#)
+                    format!(r#"<figure class="plot" data-name="{name}"{across}><div class="svg" title="click to enlarge"></div><figcaption>{what} · <a href="/api/campaigns/{id}/figures/{name}.svg" download>SVG</a></figcaption></figure>"#)
                 })
                 .collect();
             let (name, title) = (section.name(), section.title());
@@ -103,28 +116,10 @@ async fn campaign_page(
     Ok(Html(
         CAMPAIGN
             .replace("{{id}}", &id.to_string())
+            .replace("{{live}}", if query.live == Some(false) { "false" } else { "true" })
             .replace("{{name}}", &name)
             .replace("{{figure_sections}}", &sections),
     ))
-}
-
-/// One of the campaign's figures, drawn from its published tables.
-#[utoipa::path(get, path = "/campaigns/{id}/plots/{name}", tag = "dashboard",
-    params(("id" = i64, Path, description = "the campaign's id"),
-        ("name" = String, Path, description = "the figure's name, with or without `.svg`"),
-        ("p0" = Option<f64>, Query, description = "only this p0's state points (the figures that compare p0 values, vc and chi4_p0, show them all)")),
-    responses(
-        (status = 200, description = "the figure", content_type = "image/svg+xml"),
-        (status = 400, description = "an id that is not a whole number, a p0 that is not a number, or a query field other than p0", body = super::error::ErrorBody),
-        (status = 404, description = "no such campaign, figure (the answer lists the figures) or p0 (the answer lists the campaign's)", body = super::error::ErrorBody),
-        (status = 503, description = "the first analysis is still being built; ask again", body = super::error::ErrorBody),
-    ))]
-async fn figure(
-    State(state): State<AppState>,
-    path: Result<Path<(i64, String)>, PathRejection>,
-    query: Result<Query<FigureQuery>, QueryRejection>,
-) -> Result<Response, ApiError> {
-    draw(state, path, query).await
 }
 
 /// A figure of one p0 only.

@@ -126,11 +126,14 @@ pub const FIGURES: &[Figure] = &[
 /// The figure called `name`, or `None` for an unknown name.
 pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Drawing> {
     let f = FIGURES.iter().find(|f| f.name == name)?;
+    let nothing = nothing_finished(a);
     Some(match f.draw {
         Draw::Plot(draw) => {
             let mut plot = draw(a);
             plot.caption = f.caption.to_string();
-            if plot.missing.is_empty() {
+            if let Some(why) = &nothing {
+                plot.missing = why.clone();
+            } else if plot.missing.is_empty() {
                 plot.missing = "no finished job yet".into();
             }
             Drawing::Plot(plot)
@@ -146,10 +149,31 @@ pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Drawing> {
                 title,
                 &panels,
                 colour,
-                "no snapshot: set observe.snapshot = true in the campaign",
+                nothing
+                    .as_deref()
+                    .unwrap_or("no snapshot: set observe.snapshot = true in the campaign"),
             );
             Drawing::Cells { svg, cells }
         }
+    })
+}
+
+/// Why no figure can have data, when no state point has a finished seed:
+/// every job failed (said on every figure, not "not yet"), or none has
+/// finished yet.
+fn nothing_finished(a: &CampaignAnalysis) -> Option<String> {
+    let rows = a.statepoints();
+    if rows.iter().any(|s| s.seeds > 0) {
+        return None;
+    }
+    let failed: usize = rows.iter().map(|s| s.seeds_failed).sum();
+    Some(if failed > 0 {
+        format!(
+            "every job failed ({failed} seeds at {} state points): the jobs table has their errors",
+            rows.iter().filter(|s| s.seeds_failed > 0).count()
+        )
+    } else {
+        "no finished job yet".into()
     })
 }
 

@@ -361,10 +361,11 @@ function noteOf(figure) {
 }
 
 async function drawFigures(mine) {
+  document.body.dataset.drawn = "false";
   const p0 = document.getElementById("p0-view").value;
   for (const figure of document.querySelectorAll("figure.plot")) {
     const only = p0 && !("acrossP0" in figure.dataset) ? `?p0=${p0}` : "";
-    const response = await fetch(`/campaigns/${campaignId}/plots/${figure.dataset.name}.svg${only}`, { cache: "no-store" });
+    const response = await fetch(`/api/campaigns/${campaignId}/figures/${figure.dataset.name}.svg${only}`, { cache: "no-store" });
     if (!response.ok) {
       // Say why rather than leave another choice's figure in place.
       const why = await response.json().then((b) => b.error, () => `${response.status}`);
@@ -384,6 +385,8 @@ async function drawFigures(mine) {
     figure.classList.toggle("empty", !drawn && !!missing);
     noteOf(figure).textContent = !drawn && missing ? `${figure.dataset.name}: ${[...missing.querySelectorAll("tspan")].map((t) => t.textContent).join(" ") || missing.textContent}` : "";
   }
+  // The latest refresh is on screen: what a headless browser waits for.
+  if (mine === asked.figures) document.body.dataset.drawn = "true";
 }
 
 // A click on a figure shows it across the window, with its whole caption.
@@ -429,7 +432,8 @@ if (page === "index") {
     const data = JSON.parse(event.data);
     if (!data.campaigns || data.campaigns.includes(Number(campaignId))) handler();
   };
-  follow({
+  // ?live=false: drawn once, no event stream (a headless page settles).
+  if (document.body.dataset.live !== "false") follow({
     job_done: mine(progress),
     job_failed: progress,
     state_point: (event) => { if (JSON.parse(event.data).campaign === Number(campaignId)) { analysis(); progress(); } },
