@@ -47,8 +47,42 @@ pub static DOCUMENT: LazyLock<Value> = LazyLock::new(|| {
     let (_, doc) = super::routes().split_for_parts();
     let mut doc = serde_json::to_value(doc).expect("the document serialises");
     merge_flattened(&mut doc);
+    common_answers(&mut doc);
     doc
 });
+
+/// The answers every route can give, listed where a route's own attribute
+/// does not: 400 for a query parameter it does not declare (the rule of
+/// `super::declared_query`, for every route), and 401 for a missing or
+/// wrong token where the route needs one.
+fn common_answers(doc: &mut Value) {
+    let error = serde_json::json!({
+        "application/json": { "schema": { "$ref": "#/components/schemas/ErrorBody" } }
+    });
+    let Some(paths) = doc["paths"].as_object_mut() else {
+        return;
+    };
+    for op in paths.values_mut().filter_map(Value::as_object_mut).flat_map(|item| item.values_mut()) {
+        let secured = op.get("security").is_some();
+        let Some(responses) = op["responses"].as_object_mut() else {
+            continue;
+        };
+        responses.entry("400").or_insert_with(|| {
+            serde_json::json!({
+                "description": "a query parameter this route does not declare (the answer names it and lists those it takes)",
+                "content": error,
+            })
+        });
+        if secured {
+            responses.entry("401").or_insert_with(|| {
+                serde_json::json!({
+                    "description": "the token is missing or wrong",
+                    "content": error,
+                })
+            });
+        }
+    }
+}
 
 /// A struct with flattened sections (the job spec) comes out of the derive
 /// as `allOf` the sections, each of which refuses fields it does not know:

@@ -155,8 +155,17 @@ fn every_declared_parameter_is_where_the_router_reads_it() {
         (status, serde_json::from_str(&text).unwrap_or_default())
     };
     let mut queried = 0;
+    // Every route can answer 400 (an undeclared query parameter, below) and
+    // every one that needs the token 401: the document must say so.
+    let mut undocumented = Vec::new();
     for (path, item) in doc["paths"].as_object().unwrap() {
         for (method, op) in item.as_object().unwrap() {
+            if op["responses"].get("400").is_none() {
+                undocumented.push(format!("{method} {path}: 400"));
+            }
+            if op.get("security").is_some() && op["responses"].get("401").is_none() {
+                undocumented.push(format!("{method} {path}: 401"));
+            }
             let parameters = op["parameters"].as_array().cloned().unwrap_or_default();
             let in_path: BTreeSet<&str> = parameters
                 .iter()
@@ -213,6 +222,7 @@ fn every_declared_parameter_is_where_the_router_reads_it() {
     }
     // The listing by name, the dry runs, the tables' formats, the curves' state point, ...
     assert!(queried >= 12, "{queried} query parameters tried");
+    assert!(undocumented.is_empty(), "answers the document does not list: {undocumented:#?}");
 }
 
 #[test]
