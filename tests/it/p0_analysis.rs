@@ -430,3 +430,30 @@ fn the_rule_for_an_undetermined_exponent() {
     assert!(undetermined(f64::NAN, Some(0.1), false).unwrap().contains("not a positive"));
     assert!(undetermined(1.5, Some(0.1), true).unwrap().contains("faulty"));
 }
+
+/// chi4 from fewer than 10 time origins per seed at its peak is flagged
+/// `few-origins` (a warning: the peak is there, but noisy); from 10 it is not.
+#[test]
+fn a_chi4_from_few_time_origins_is_flagged() {
+    use avmfss::analysis::flags::FlagKind;
+    let lags: Vec<f64> = (0..=30).map(|i| i as f64).collect();
+    let point = |origins: u64| {
+        let mut data = one_seed(lags.clone(), 10.0, Some(1000.0));
+        let sums = &mut data.seeds[0].sums;
+        for (l, &t) in lags.iter().enumerate() {
+            let f: f64 = (-t / 10.0).exp();
+            let n = origins as f64;
+            sums.n[l] = origins;
+            sums.sum_fs[l] = n * f;
+            // A variance over origins that peaks at t = 12.
+            sums.sum_fs2[l] = n * (f * f + 0.01 * (-((t - 12.0) / 4.0).powi(2)).exp());
+        }
+        data.analyse().0
+    };
+    let enough = point(10);
+    assert!(enough.t_peak.is_some_and(|t| (t - 12.0).abs() <= 1.0), "{:?}", enough.t_peak);
+    assert!(!enough.flags.has_kind(FlagKind::FewOrigins), "{}", enough.flags);
+    let few = point(3);
+    assert!(few.flags.has_kind(FlagKind::FewOrigins), "{}", few.flags);
+    assert!(few.flags.has("chi4 from 3 time origins per seed"), "{}", few.flags);
+}

@@ -32,10 +32,11 @@ pub enum FlagKind {
     AllFailed,
     NoRatio,
     Substeps,
+    FewOrigins,
 }
 
 impl FlagKind {
-    pub const ALL: [FlagKind; 22] = [
+    pub const ALL: [FlagKind; 23] = [
         FlagKind::LowerBound,
         FlagKind::ShortRun,
         FlagKind::ShortLags,
@@ -58,6 +59,7 @@ impl FlagKind {
         FlagKind::AllFailed,
         FlagKind::NoRatio,
         FlagKind::Substeps,
+        FlagKind::FewOrigins,
     ];
 
     /// The code in `flag_codes` and on a badge: lower case, no spaces.
@@ -85,6 +87,7 @@ impl FlagKind {
             FlagKind::AllFailed => "all-failed",
             FlagKind::NoRatio => "no-ratio",
             FlagKind::Substeps => "substeps",
+            FlagKind::FewOrigins => "few-origins",
         }
     }
 
@@ -113,6 +116,7 @@ impl FlagKind {
             FlagKind::AllFailed => "every seed failed",
             FlagKind::NoRatio => "no xi_s / xi_d",
             FlagKind::Substeps => "steps taken in substeps",
+            FlagKind::FewOrigins => "chi4 from few time origins",
         }
     }
 

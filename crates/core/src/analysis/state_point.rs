@@ -51,6 +51,10 @@ pub struct StatePointData {
 /// relaxations: tau and chi4 carry a bias the seed bootstrap does not see.
 pub const MIN_RUN_OVER_TAU: f64 = 20.0;
 
+/// Fewer time origins per seed than this at the chi4 peak's lag flag the
+/// state point (`few-origins`).
+pub const MIN_ORIGINS: u64 = 10;
+
 /// The longest lag should reach this many tau, so that chi4's peak and
 /// Fs's decay are inside the lags.
 pub const MIN_LAG_OVER_TAU: f64 = 3.0;
@@ -388,6 +392,20 @@ impl StatePointData {
         }
         if central.peak.is_some_and(|p| p.2) {
             flags.push(FlagKind::PeakAtEdge, "chi4 peaks at the longest lag: not reached, left out of the chi4 collapse and fits");
+        }
+        // chi4 is a variance over time origins: from a handful of them per
+        // seed its peak is noise, whatever the seeds.
+        if let Some((_, t_peak, _)) = central.peak {
+            let at = self.lags.iter().position(|&l| l >= t_peak);
+            let fewest = at.and_then(|l| self.seeds.iter().map(|s| s.sums.n[l]).min());
+            if let Some(n) = fewest.filter(|&n| n < MIN_ORIGINS) {
+                flags.push(
+                    FlagKind::FewOrigins,
+                    format!(
+                        "chi4 from {n} time origins per seed at its peak (fewer than {MIN_ORIGINS}): run longer or shorten origin_interval"
+                    ),
+                );
+            }
         }
         // Run lengths that do not fit the state point (a lower-bound tau
         // is flagged above already).
