@@ -198,6 +198,19 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
             "{drawn} empty with one state point"
         );
     }
+    // Times are in 1/(mu a0): the time axes say at which moduli.
+    let moduli = format!(
+        "[1/(mu a0), lambda_A = lambda_P = {}]",
+        spec.model.lambda_a
+    );
+    assert_eq!(spec.model.lambda_a, spec.model.lambda_p);
+    for (name, time_axis) in [("tau", "y"), ("fs", "x"), ("t_peak", "x")] {
+        let Some(avmfss::figures::Drawing::Plot(plot)) = figure(&one, name) else {
+            panic!("{name} is a plot");
+        };
+        let label = if time_axis == "x" { &plot.x_label } else { &plot.y_label };
+        assert!(label.ends_with(&moduli), "{name}: {label}");
+    }
     // Against N, one N is no figure: it says so instead of a lone column.
     for against_n in ["chi4_peak", "tau_n"] {
         let Some(avmfss::figures::Drawing::Plot(plot)) = figure(&one, against_n) else {

@@ -8,7 +8,7 @@
 //! the state points of one p0 is in [`super::p0`].
 
 use std::cmp::Ordering;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
 use super::beta::BetaRegime;
@@ -81,6 +81,9 @@ pub struct JobSample {
     pub key: Key,
     pub n_alpha: usize,
     pub dr: f64,
+    /// The area and perimeter moduli (lambda_A, lambda_P): the unit of time
+    /// is `1/(mu a0)`, so the figures say which moduli their times are at.
+    pub moduli: (f64, f64),
     pub lags: Vec<f64>,
     pub t_run: Option<f64>,
     pub seed: SeedSample,
@@ -94,6 +97,7 @@ impl From<&JobResult> for JobSample {
             key: Key::new(r.spec.p0, r.spec.v0, r.spec.n),
             n_alpha: r.n_alpha,
             dr: r.spec.model.dr,
+            moduli: (r.spec.model.lambda_a, r.spec.model.lambda_p),
             lags: r.lags.clone(),
             t_run: Some(r.spec.run.t_run),
             seed: SeedSample {
@@ -207,6 +211,8 @@ pub struct CampaignAnalysis {
     /// One snapshot per state point: the lowest seed's, so the picture does
     /// not depend on the order results arrive in.
     snapshots: BTreeMap<Key, (u64, Arc<Snapshot>)>,
+    /// The (lambda_A, lambda_P) of the results, each pair once.
+    moduli: BTreeSet<(Num, Num)>,
 }
 
 impl CampaignAnalysis {
@@ -270,6 +276,8 @@ impl CampaignAnalysis {
     }
 
     fn insert(&mut self, sample: JobSample) {
+        self.moduli
+            .insert((Num(sample.moduli.0), Num(sample.moduli.1)));
         if let Some(snapshot) = &sample.snapshot {
             let seed = sample.seed.seed;
             let kept = self
@@ -388,7 +396,13 @@ impl CampaignAnalysis {
                 .filter(|(k, _)| keep(k))
                 .map(|(k, v)| (*k, v.clone()))
                 .collect(),
+            moduli: self.moduli.clone(),
         }
+    }
+
+    /// The (lambda_A, lambda_P) pairs the results were run at, in order.
+    pub fn moduli(&self) -> Vec<(f64, f64)> {
+        self.moduli.iter().map(|(a, p)| (a.0, p.0)).collect()
     }
 
     /// One row per state point, in (p0, v0, N) order; a state point whose

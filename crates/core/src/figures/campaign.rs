@@ -131,6 +131,10 @@ pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Drawing> {
         Draw::Plot(draw) => {
             let mut plot = draw(a);
             plot.caption = f.caption.to_string();
+            let at = moduli(a);
+            for label in [&mut plot.x_label, &mut plot.y_label] {
+                *label = label.replace(TIME_UNIT, &format!("[1/(mu a0){at}]"));
+            }
             if let Some(why) = &nothing {
                 plot.missing = why.clone();
             } else if plot.missing.is_empty() {
@@ -239,9 +243,26 @@ fn plot(title: &str, x: &str, y: &str, x_log: bool, y_log: bool, missing: &str) 
     }
 }
 
-/// The time axes, in the model's unit of time.
+/// The time axes, in the model's unit of time; [`figure`] adds the moduli
+/// the times are at.
+const TIME_UNIT: &str = "[1/(mu a0)]";
 const LAG: &str = "lag t [1/(mu a0)]";
 const TAU: &str = "tau [1/(mu a0)]";
+
+/// The moduli of the results, as a time axis names them after its unit:
+/// `, lambda_A = lambda_P = 1.25`, `, lambda_A = 1, lambda_P = 0.8`, or
+/// with several pairs `, lambda_A, lambda_P = (1, 1), (0.5, 0.5)`.
+fn moduli(a: &CampaignAnalysis) -> String {
+    match a.moduli()[..] {
+        [] => String::new(),
+        [(l_a, l_p)] if l_a == l_p => format!(", lambda_A = lambda_P = {l_a}"),
+        [(l_a, l_p)] => format!(", lambda_A = {l_a}, lambda_P = {l_p}"),
+        ref pairs => {
+            let listed: Vec<String> = pairs.iter().map(|(a, p)| format!("({a}, {p})")).collect();
+            format!(", lambda_A, lambda_P = {}", listed.join(", "))
+        }
+    }
+}
 
 /// Which curve of a state point to draw: values and errors per lag.
 type LagPick = fn(&Curves) -> (&[f64], &[Option<f64>]);
