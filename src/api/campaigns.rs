@@ -138,7 +138,7 @@ pub fn correction(points: &[crate::store::StatePointCost], model: &CostModel) ->
     Correction::new(points.iter().flat_map(|p| {
         let job = model.seconds(Work::of(&p.spec));
         let mean = if p.done > 0 {
-            p.wall_seconds / p.done as f64
+            p.core_seconds / p.done as f64
         } else {
             0.0
         };

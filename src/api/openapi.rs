@@ -62,7 +62,11 @@ fn common_answers(doc: &mut Value) {
     let Some(paths) = doc["paths"].as_object_mut() else {
         return;
     };
-    for op in paths.values_mut().filter_map(Value::as_object_mut).flat_map(|item| item.values_mut()) {
+    for op in paths
+        .values_mut()
+        .filter_map(Value::as_object_mut)
+        .flat_map(|item| item.values_mut())
+    {
         let secured = op.get("security").is_some();
         let Some(responses) = op["responses"].as_object_mut() else {
             continue;

@@ -171,7 +171,7 @@ pub async fn result(
             &delivery.token,
             &by,
             &text,
-            delivery.result.wall_seconds,
+            crate::store::JobCost::of(&delivery.result),
         )
         .await?
     {

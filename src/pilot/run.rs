@@ -369,7 +369,7 @@ fn run_one(shared: &Shared, lease: Lease) {
             // A job run from its start tells this host's cost model what
             // it cost.
             if lease.checkpoint.is_none() {
-                if let Err(e) = record_job(&default_cache_path(), &spec, result.wall_seconds) {
+                if let Err(e) = record_job(&default_cache_path(), &spec, result.core_seconds()) {
                     tracing::warn!(job = %lease.hash, "cost model not updated: {e:#}");
                 }
             }

@@ -183,7 +183,7 @@ fn target_points(
 ) -> Vec<Point> {
     let (wall, work) = costs.iter().fold((0.0, 0.0), |(w, v), c| {
         (
-            w + c.wall_seconds,
+            w + c.core_seconds,
             v + c.done as f64 * Work::of(&c.spec).vertex_steps,
         )
     });
@@ -208,7 +208,7 @@ fn target_points(
                 pending: g.pending,
                 failed: g.failed,
                 job_seconds: if c.done > 0 {
-                    c.wall_seconds / c.done as f64
+                    c.core_seconds / c.done as f64
                 } else {
                     per_vertex_step * Work::of(s).vertex_steps
                 },
@@ -288,10 +288,10 @@ fn runs_by_state_point(costs: &[StatePointCost]) -> Vec<StatePointRuns<'_>> {
                 g.failed += c.failed;
                 g.max_seed = g.max_seed.max(c.max_seed);
                 if s.run.t_run > g.current.spec.run.t_run {
-                    g.earlier_seconds += g.current.wall_seconds;
+                    g.earlier_seconds += g.current.core_seconds;
                     g.current = c;
                 } else {
-                    g.earlier_seconds += c.wall_seconds;
+                    g.earlier_seconds += c.core_seconds;
                 }
             }
             None => groups.push(StatePointRuns {
@@ -804,7 +804,7 @@ mod tests {
     use super::*;
     use crate::job::JobSpec;
 
-    fn cost(n: usize, t_run: f64, jobs: usize, done: usize, wall_seconds: f64) -> StatePointCost {
+    fn cost(n: usize, t_run: f64, jobs: usize, done: usize, core_seconds: f64) -> StatePointCost {
         let mut spec = JobSpec::new(n, 0.3, 3.8, 0);
         spec.run.t_run = t_run;
         StatePointCost {
@@ -813,7 +813,7 @@ mod tests {
             jobs,
             done,
             failed: 0,
-            wall_seconds,
+            core_seconds,
             max_seed: jobs as u64,
         }
     }

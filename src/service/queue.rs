@@ -19,7 +19,7 @@ use crate::job::checkpoint::{remove_spent, Checkpoint, Kept};
 use crate::job::{run_job_with, Control, Finished, JobError, JobResult, JobSpec};
 use crate::plan::{default_cache_path, record_job};
 use crate::service::events::Event;
-use crate::store::{JobState, Store};
+use crate::store::{JobCost, JobState, Store};
 
 /// Settings shared by the local pool, the reaper and remote workers.
 #[derive(Clone, Copy, Debug)]
@@ -172,7 +172,8 @@ impl LocalWorker {
                 // A job run from its start tells this host's cost model
                 // what it cost.
                 if let (true, Ok(Finished::Done(result, _))) = (whole, &outcome) {
-                    if let Err(e) = record_job(&default_cache_path(), &spec, result.wall_seconds) {
+                    if let Err(e) = record_job(&default_cache_path(), &spec, result.core_seconds())
+                    {
                         tracing::warn!(job = %hash, "cost model not updated: {e:#}");
                     }
                 }
@@ -309,7 +310,7 @@ impl LocalWorker {
                     &job.token,
                     &self.owner,
                     &text,
-                    result.wall_seconds,
+                    JobCost::of(result),
                 )
                 .await
             {

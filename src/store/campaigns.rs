@@ -132,6 +132,9 @@ pub struct JobRow {
     pub attempts: i64,
     pub error: Option<String>,
     pub wall_seconds: Option<f64>,
+    /// CPU seconds of the thread that ran it (its cost in core-seconds;
+    /// none for a result that did not measure them).
+    pub cpu_seconds: Option<f64>,
     /// The worker that delivered the result.
     pub done_by: Option<String>,
     /// Delivered results that failed their checks, and the last reason.
@@ -163,7 +166,7 @@ pub struct FailedJob {
 
 /// One state point of a campaign, for its cost and its targets: the spec
 /// (as its template, seed 0), the number of jobs, of those done and failed,
-/// the done ones' measured wall seconds, and the largest seed.
+/// the done ones' measured core-seconds, and the largest seed.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StatePointCost {
     pub spec: crate::job::JobSpec,
@@ -172,7 +175,9 @@ pub struct StatePointCost {
     pub jobs: usize,
     pub done: usize,
     pub failed: usize,
-    pub wall_seconds: f64,
+    /// The done jobs' cost: their CPU seconds, or their wall seconds where
+    /// a result did not measure CPU time.
+    pub core_seconds: f64,
     pub max_seed: u64,
 }
 
@@ -397,7 +402,7 @@ impl Store {
         // campaign and in no active one is cancelled (as the counts say).
         Ok(sqlx::query_as::<_, JobRow>(
             "SELECT * FROM (
-               SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.attempts, j.error, j.wall_seconds, j.done_by,
+               SELECT j.hash, j.p0, j.v0, j.n, j.seed, j.attempts, j.error, j.wall_seconds, j.cpu_seconds, j.done_by,
                     j.bad_results, j.bad_result, j.extends,
                     json_extract(COALESCE(t.spec, j.spec), '$.t_run') AS t_run,
                     CASE WHEN j.state = 'queued' AND c.cancelled = 1 AND NOT EXISTS (
@@ -450,7 +455,7 @@ impl Store {
         let rows = sqlx::query(
             "SELECT cj.campaign_id AS id, COALESCE(t.spec, j.spec) AS spec, COUNT(*) AS jobs,
                     SUM(j.state = 'done') AS done, SUM(j.state = 'failed') AS failed,
-                    TOTAL(CASE WHEN j.state = 'done' THEN j.wall_seconds END) AS wall,
+                    TOTAL(CASE WHEN j.state = 'done' THEN COALESCE(j.cpu_seconds, j.wall_seconds) END) AS core,
                     MAX(j.seed) AS max_seed
              FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
              LEFT JOIN job_templates t ON t.id = j.template_id
@@ -473,7 +478,7 @@ impl Store {
                     jobs: r.get::<i64, _>("jobs") as usize,
                     done: r.get::<i64, _>("done") as usize,
                     failed: r.get::<i64, _>("failed") as usize,
-                    wall_seconds: r.get("wall"),
+                    core_seconds: r.get("core"),
                     // Seeds are stored bit-cast to i64.
                     max_seed: r.get::<i64, _>("max_seed") as u64,
                 };

@@ -29,6 +29,25 @@ pub struct Claimed {
     pub keep_checkpoints: bool,
 }
 
+/// What a finished job cost: its wall seconds, and its CPU seconds where
+/// its result measured them (`None` for a result of a release or pilot
+/// before they were: its cost is then its wall time).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JobCost {
+    pub wall_seconds: f64,
+    pub cpu_seconds: Option<f64>,
+}
+
+impl JobCost {
+    /// The cost a result reports.
+    pub fn of(result: &crate::job::JobResult) -> JobCost {
+        JobCost {
+            wall_seconds: result.wall_seconds,
+            cpu_seconds: (result.cpu_seconds > 0.0).then_some(result.cpu_seconds),
+        }
+    }
+}
+
 /// A job whose result was just accepted, for the live views.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct FinishedJob {
@@ -165,21 +184,22 @@ impl Store {
         token: &str,
         delivered_by: &str,
         result_json: &str,
-        wall_seconds: f64,
+        cost: JobCost,
     ) -> Result<Option<FinishedJob>, StoreError> {
         let mut tx = self.write().await?;
         let row = sqlx::query(
             "UPDATE jobs SET state = 'done',
                  done_by = CASE WHEN lease_token = ? THEN lease_owner ELSE ? END,
                  lease_owner = NULL, lease_token = NULL, lease_expires = NULL,
-                 error = NULL, wall_seconds = ?, finished_at = ?
+                 error = NULL, wall_seconds = ?, cpu_seconds = ?, finished_at = ?
              WHERE hash = ? AND state != 'done' AND (lease_token = ? OR EXISTS (
                  SELECT 1 FROM job_leases l WHERE l.token = ? AND l.job_hash = jobs.hash))
              RETURNING p0, v0, n, extends",
         )
         .bind(token)
         .bind(format!("{delivered_by} (late)"))
-        .bind(wall_seconds)
+        .bind(cost.wall_seconds)
+        .bind(cost.cpu_seconds)
         .bind(self.now())
         .bind(hash)
         .bind(token)

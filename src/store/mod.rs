@@ -20,10 +20,10 @@ use sqlx::sqlite::{
 };
 
 pub use campaigns::{
-    CampaignJobState, CampaignRow, FailedJob, JobCounts, JobRow, SeedJob, StatePointCost, StoreError, StoredResult,
-    TargetDecision,
+    CampaignJobState, CampaignRow, FailedJob, JobCounts, JobRow, SeedJob, StatePointCost,
+    StoreError, StoredResult, TargetDecision,
 };
-pub use jobs::{ActiveWorker, Claimed, FinishedJob};
+pub use jobs::{ActiveWorker, Claimed, FinishedJob, JobCost};
 
 /// Where a job stands: the four values of the `state` column.
 #[derive(

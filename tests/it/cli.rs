@@ -238,6 +238,7 @@ fn simulate_from_flags_and_from_a_file_agree() {
     let strip = |out: &std::process::Output| {
         let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         v["wall_seconds"] = serde_json::json!(0);
+        v["cpu_seconds"] = serde_json::json!(0);
         v
     };
     let (a, b) = (strip(&from_file), strip(&from_flags));

@@ -199,16 +199,17 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
         );
     }
     // Times are in 1/(mu a0): the time axes say at which moduli.
-    let moduli = format!(
-        "[1/(mu a0), lambda_A = lambda_P = {}]",
-        spec.model.lambda_a
-    );
+    let moduli = format!("[1/(mu a0), lambda_A = lambda_P = {}]", spec.model.lambda_a);
     assert_eq!(spec.model.lambda_a, spec.model.lambda_p);
     for (name, time_axis) in [("tau", "y"), ("fs", "x"), ("t_peak", "x")] {
         let Some(avmfss::figures::Drawing::Plot(plot)) = figure(&one, name) else {
             panic!("{name} is a plot");
         };
-        let label = if time_axis == "x" { &plot.x_label } else { &plot.y_label };
+        let label = if time_axis == "x" {
+            &plot.x_label
+        } else {
+            &plot.y_label
+        };
         assert!(label.ends_with(&moduli), "{name}: {label}");
     }
     // Against N, one N is no figure: it says so instead of a lone column.
@@ -261,7 +262,10 @@ fn every_figure_of_an_all_failed_campaign_says_every_job_failed() {
     }
     // With nothing failed and nothing done, it is "not yet".
     let empty = CampaignAnalysis::new(AnalysisSettings::default());
-    assert!(figure(&empty, "tau").unwrap().render().contains("no finished job yet"));
+    assert!(figure(&empty, "tau")
+        .unwrap()
+        .render()
+        .contains("no finished job yet"));
 }
 
 #[test]
@@ -389,7 +393,14 @@ fn undetermined_lengths_are_left_out_of_the_xi_s_xi_d_line() {
         length(0.18, None, None),
     ];
     let (good, doubtful) = data::xi_s_against_xi_d(&rows);
-    assert_eq!(good, vec![(1.0, 1.0, None), (2.0, 1.4, Some(0.1)), (3.3, 2.0, Some(0.1))]);
+    assert_eq!(
+        good,
+        vec![
+            (1.0, 1.0, None),
+            (2.0, 1.4, Some(0.1)),
+            (3.3, 2.0, Some(0.1))
+        ]
+    );
     assert_eq!(doubtful, vec![(3.0, 2.2, Some(0.1)), (4.0, 2.5, Some(0.1))]);
 }
 

@@ -32,8 +32,11 @@ fn jobs_from_before_keep_their_hash_and_their_result() {
             old["spec"]
         );
         let mut new = serde_json::to_value(run_job(&spec).unwrap()).unwrap();
-        // The one field that differs between two runs of a spec.
+        // The fields that differ between two runs of a spec: the wall time,
+        // and the CPU time, which the stored results predate.
         new["wall_seconds"] = old["wall_seconds"].clone();
+        assert!(new["cpu_seconds"].as_f64().unwrap() > 0.0);
+        new.as_object_mut().unwrap().remove("cpu_seconds");
         assert!(new == old, "the result of {} changed", old["spec"]);
     }
 }

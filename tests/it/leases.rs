@@ -65,7 +65,16 @@ fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
         // The late result of the first worker still counts (the job is not
         // done, and a job's result is deterministic)...
         let late = store
-            .complete(&first.hash, &first.token, "worker-a", "{}", 1.0)
+            .complete(
+                &first.hash,
+                &first.token,
+                "worker-a",
+                "{}",
+                avmfss::store::JobCost {
+                    wall_seconds: 1.0,
+                    cpu_seconds: None,
+                },
+            )
             .await
             .unwrap();
         assert!(
@@ -74,7 +83,16 @@ fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
         );
         // ...and the second copy, though it holds the lease, is not stored again.
         assert!(store
-            .complete(&second.hash, &second.token, "worker-b", "{}", 1.0)
+            .complete(
+                &second.hash,
+                &second.token,
+                "worker-b",
+                "{}",
+                avmfss::store::JobCost {
+                    wall_seconds: 1.0,
+                    cpu_seconds: None
+                }
+            )
             .await
             .unwrap()
             .is_none());
@@ -83,7 +101,10 @@ fn an_abandoned_lease_is_reclaimed_and_the_first_result_counts_once() {
             .await
             .unwrap());
         let jobs = store.campaign_jobs(1, None).await.unwrap();
-        assert_eq!((jobs[0].state, jobs[0].attempts), (CampaignJobState::Done, 2));
+        assert_eq!(
+            (jobs[0].state, jobs[0].attempts),
+            (CampaignJobState::Done, 2)
+        );
         assert_eq!(jobs[0].done_by.as_deref(), Some("worker-a (late)"));
         assert_eq!(store.campaign_results(1).await.unwrap().len(), 1);
     });
@@ -191,5 +212,37 @@ fn a_long_job_that_outlives_unrelated_server_deaths_is_not_blamed_for_them() {
         // A job that dies at the same point every time is still caught.
         run("d", 50.0).await;
         assert_eq!(state().await, CampaignJobState::Failed);
+    });
+}
+
+/// A job's cost is its CPU time where its result measured it, else (a
+/// result of an older release or pilot) its wall time: the campaign's
+/// measured cost adds them so, and the jobs table shows both.
+#[test]
+fn a_campaign_costs_its_jobs_cpu_seconds_or_their_wall_seconds_where_unmeasured() {
+    let dir = scratch_dir("cpu-cost");
+    block_on(async {
+        let store = campaign_store(&dir, &Clock::default(), "c", 2).await;
+        let a = store.claim("w", 600.0).await.unwrap().unwrap();
+        let b = store.claim("w", 600.0).await.unwrap().unwrap();
+        let cost = |wall_seconds, cpu_seconds| avmfss::store::JobCost {
+            wall_seconds,
+            cpu_seconds,
+        };
+        // A busy machine: 10 s of wall for 4 s of CPU.
+        store
+            .complete(&a.hash, &a.token, "w", "{}", cost(10.0, Some(4.0)))
+            .await
+            .unwrap();
+        store
+            .complete(&b.hash, &b.token, "w", "{}", cost(6.0, None))
+            .await
+            .unwrap();
+        let costs = store.campaign_costs(1).await.unwrap();
+        let total: f64 = costs.iter().map(|c| c.core_seconds).sum();
+        assert_eq!(total, 10.0, "{costs:?}");
+        let rows = store.campaign_jobs(1, None).await.unwrap();
+        let row = rows.iter().find(|j| j.hash == a.hash).unwrap();
+        assert_eq!((row.wall_seconds, row.cpu_seconds), (Some(10.0), Some(4.0)));
     });
 }

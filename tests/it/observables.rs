@@ -272,10 +272,9 @@ fn job_results_are_bitwise_deterministic_but_for_wall_time() {
         "integrator": "heun", "temperature": 0.001
     }))
     .unwrap();
-    let text = |mut r: avmfss::job::JobResult| {
-        assert!(r.wall_seconds > 0.0);
-        r.wall_seconds = 0.0;
-        serde_json::to_string(&r).unwrap()
+    let text = |r: avmfss::job::JobResult| {
+        assert!(r.wall_seconds > 0.0 && r.cpu_seconds > 0.0);
+        serde_json::to_string(&r.without_timings()).unwrap()
     };
     let first = text(run_job(&spec).unwrap());
     let second = text(run_job(&spec).unwrap());

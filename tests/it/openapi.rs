@@ -222,7 +222,10 @@ fn every_declared_parameter_is_where_the_router_reads_it() {
     }
     // The listing by name, the dry runs, the tables' formats, the curves' state point, ...
     assert!(queried >= 12, "{queried} query parameters tried");
-    assert!(undocumented.is_empty(), "answers the document does not list: {undocumented:#?}");
+    assert!(
+        undocumented.is_empty(),
+        "answers the document does not list: {undocumented:#?}"
+    );
 }
 
 #[test]

@@ -352,13 +352,19 @@ fn every_fit_carries_the_doubts_of_its_inputs() {
         assert!(!f.flags.has_kind(FlagKind::PoorlyFixed), "{}", f.flags);
     }
     let gamma_prime = row(&a.fits, Quantity::DEff, "N = 1296");
-    let (g, e) = (gamma_prime.exponent.unwrap(), gamma_prime.exponent_err.unwrap());
+    let (g, e) = (
+        gamma_prime.exponent.unwrap(),
+        gamma_prime.exponent_err.unwrap(),
+    );
     assert!((g - 0.8).abs() <= 4.0 * e, "gamma' {g} ± {e}");
     // v_g: tau_inf = 2 x^-1.5 is 10^3 at x = 0.002^(2/3).
     let tau = row(&a.fits, Quantity::Tau, "collapse plateau");
     let truth = (VC * VC + 0.002f64.powf(2.0 / 3.0)).sqrt();
     let (v_g, v_g_err) = (tau.v_g.unwrap(), tau.v_g_err.unwrap());
-    assert!(v_g_err > 0.0 && (v_g - truth).abs() <= 4.0 * v_g_err, "v_g {v_g} ± {v_g_err} vs {truth}");
+    assert!(
+        v_g_err > 0.0 && (v_g - truth).abs() <= 4.0 * v_g_err,
+        "v_g {v_g} ± {v_g_err} vs {truth}"
+    );
 
     // A warning at one input: carried by every fit through it, naming it.
     let mut warned = clean.clone();
@@ -371,7 +377,8 @@ fn every_fit_carries_the_doubts_of_its_inputs() {
     for (q, source) in rows {
         let f = row(&a.fits, q, source);
         assert!(
-            f.flags.has("inputs: t_run < 20 tau (") && f.flags.to_string().contains("v0 = 0.4, N = 1296"),
+            f.flags.has("inputs: t_run < 20 tau (")
+                && f.flags.to_string().contains("v0 = 0.4, N = 1296"),
             "{q:?} {source}: {}",
             f.flags
         );
@@ -387,7 +394,8 @@ fn every_fit_carries_the_doubts_of_its_inputs() {
         .find(|(s, _, _)| s.v0 == 0.4 && s.n == 1296)
         .unwrap();
     at.0.chi4_peak_at_edge = true;
-    at.0.flags.push(FlagKind::PeakAtEdge, "chi4 peaks at the longest lag");
+    at.0.flags
+        .push(FlagKind::PeakAtEdge, "chi4 peaks at the longest lag");
     let a = analyse(&edge, &AnalysisSettings::default());
     for source in ["collapse plateau", "N = 1296"] {
         let f = row(&a.fits, Quantity::Tau, source);
@@ -404,16 +412,24 @@ fn every_fit_carries_the_doubts_of_its_inputs() {
         .iter_mut()
         .find(|(s, _, _)| s.v0 == 0.4 && s.n == 1296)
         .unwrap();
-    at.0.flags.push(FlagKind::AllFailed, "every seed of a rerun failed");
+    at.0.flags
+        .push(FlagKind::AllFailed, "every seed of a rerun failed");
     let a = analyse(&faulty, &AnalysisSettings::default());
     for (q, source) in rows {
         let f = row(&a.fits, q, source);
         assert!(f.exponent.is_some(), "the value is kept: {f:?}");
         assert!(
-            f.exponent_err.is_none() && f.vc_err.is_none() && f.amplitude_err.is_none() && f.v_g_err.is_none(),
+            f.exponent_err.is_none()
+                && f.vc_err.is_none()
+                && f.amplitude_err.is_none()
+                && f.v_g_err.is_none(),
             "{q:?} {source}: {f:?}"
         );
-        assert!(f.flags.has("undetermined: built from faulty inputs"), "{}", f.flags);
+        assert!(
+            f.flags.has("undetermined: built from faulty inputs"),
+            "{}",
+            f.flags
+        );
     }
     assert!(a.z.z_err.is_none(), "z: {:?}", a.z);
 }
@@ -425,10 +441,18 @@ fn the_rule_for_an_undetermined_exponent() {
     use avmfss::analysis::p0::undetermined;
     assert_eq!(undetermined(1.5, Some(0.1), false), None);
     assert!(undetermined(1.5, None, false).unwrap().contains("no error"));
-    assert!(undetermined(1.5, Some(1.5), false).unwrap().contains("as large"));
-    assert!(undetermined(-0.3, Some(0.1), false).unwrap().contains("not a positive"));
-    assert!(undetermined(f64::NAN, Some(0.1), false).unwrap().contains("not a positive"));
-    assert!(undetermined(1.5, Some(0.1), true).unwrap().contains("faulty"));
+    assert!(undetermined(1.5, Some(1.5), false)
+        .unwrap()
+        .contains("as large"));
+    assert!(undetermined(-0.3, Some(0.1), false)
+        .unwrap()
+        .contains("not a positive"));
+    assert!(undetermined(f64::NAN, Some(0.1), false)
+        .unwrap()
+        .contains("not a positive"));
+    assert!(undetermined(1.5, Some(0.1), true)
+        .unwrap()
+        .contains("faulty"));
 }
 
 /// chi4 from fewer than 10 time origins per seed at its peak is flagged
@@ -451,9 +475,21 @@ fn a_chi4_from_few_time_origins_is_flagged() {
         data.analyse().0
     };
     let enough = point(10);
-    assert!(enough.t_peak.is_some_and(|t| (t - 12.0).abs() <= 1.0), "{:?}", enough.t_peak);
-    assert!(!enough.flags.has_kind(FlagKind::FewOrigins), "{}", enough.flags);
+    assert!(
+        enough.t_peak.is_some_and(|t| (t - 12.0).abs() <= 1.0),
+        "{:?}",
+        enough.t_peak
+    );
+    assert!(
+        !enough.flags.has_kind(FlagKind::FewOrigins),
+        "{}",
+        enough.flags
+    );
     let few = point(3);
     assert!(few.flags.has_kind(FlagKind::FewOrigins), "{}", few.flags);
-    assert!(few.flags.has("chi4 from 3 time origins per seed"), "{}", few.flags);
+    assert!(
+        few.flags.has("chi4 from 3 time origins per seed"),
+        "{}",
+        few.flags
+    );
 }

@@ -71,8 +71,8 @@ fn one_trajectory_on_several_threads_is_the_same_bit_for_bit() {
     spec.model.temperature = 0.01;
     spec.run.t_equil = 2.0;
     spec.run.t_run = 10.0;
-    let strip = |mut r: JobResult| {
-        r.wall_seconds = 0.0;
+    let strip = |r: JobResult| {
+        let mut r = r.without_timings();
         r.spec.run.threads = 1;
         r
     };

@@ -420,7 +420,9 @@ fn flags_are_listed_by_kind_and_figures_drawn_for_one_p0() {
     assert_eq!(status, 404);
     let (status, page) = server.get_text(&format!("/campaigns/{id}"));
     assert_eq!(status, 200);
-    assert!(page.contains(&format!("/api/campaigns/{id}/figures/tau.svg")) && !page.contains("/plots/"));
+    assert!(
+        page.contains(&format!("/api/campaigns/{id}/figures/tau.svg")) && !page.contains("/plots/")
+    );
     assert!(page.contains(r#"data-live="true""#), "live by default");
     // ?live=false: a page that draws once and does not follow the events.
     let (status, page) = server.get_text(&format!("/campaigns/{id}?live=false"));

@@ -429,8 +429,8 @@ t_lag_max = 50
     assert_eq!(results.len(), 8);
     let learned: Vec<f64> = results
         .iter()
-        .filter(|r| r.wall_seconds >= MIN_LEARNED_SECONDS)
-        .map(|r| (r.wall_seconds / calibration.seconds(Work::of(&r.spec))).ln())
+        .filter(|r| r.core_seconds() >= MIN_LEARNED_SECONDS)
+        .map(|r| (r.core_seconds() / calibration.seconds(Work::of(&r.spec))).ln())
         .collect();
     let after: Value = serde_json::from_slice(&plan(true)).unwrap();
     assert_eq!(
@@ -448,10 +448,30 @@ t_lag_max = 50
         (said / factor - 1.0).abs() < 1e-9,
         "{said} against {factor}"
     );
-    // The plan's costs are the calibration's times the factor.
-    let ratio =
-        after["model"]["ns_per_vertex_step"].as_f64().unwrap() / calibration.ns_per_vertex_step;
-    assert!((ratio / factor - 1.0).abs() < 1e-9);
+    // The plan's costs are the calibration's, each term times its factor.
+    for (term, cost) in [
+        ("step", calibration.ns_per_vertex_step),
+        ("sample", calibration.ns_per_cell_sample),
+        ("lag", calibration.ns_per_cell_lag),
+    ] {
+        let name = match term {
+            "step" => "ns_per_vertex_step",
+            "sample" => "ns_per_cell_sample",
+            _ => "ns_per_cell_lag",
+        };
+        // (A calibration can put a term at 0: then it stays 0.)
+        let corrected = after["model"][name].as_f64().unwrap();
+        let said = after["model_source"]["factors"][term].as_f64().unwrap();
+        assert!(
+            (corrected - said * cost).abs() <= 1e-9 * corrected.abs().max(1e-12),
+            "{term}: {corrected} against {said} x {cost}"
+        );
+    }
+    // The jobs' CPU time is what it learned: they ran on one thread each,
+    // so their CPU seconds are at most their wall seconds.
+    assert!(results
+        .iter()
+        .all(|r| r.cpu_seconds > 0.0 && r.cpu_seconds <= r.wall_seconds * 1.01 + 0.01));
     let said = String::from_utf8_lossy(&plan(false)).to_string();
     assert!(
         said.contains("cost model: calibrated")

@@ -1,11 +1,11 @@
 //! What a campaign will cost before it runs: core-seconds per job from a
 //! cost model of this machine (the step, the per-sample centroid pass and
 //! the per-lag sums, each per cell), per state point and in total, and the
-//! wall time on a number of cores. The model is calibrated by a few short
-//! jobs ([`calibrate`]); campaigns correct it from their measured
-//! `wall_seconds` ([`Correction`]).
-
-use std::time::Instant;
+//! wall time on a number of cores. Costs are CPU time, which the machine's
+//! load does not inflate as it does the wall clock. The model is calibrated
+//! by a few short jobs ([`calibrate`]); every finished job corrects it per
+//! term ([`record_job`]), and a campaign's own jobs correct its remaining
+//! cost ([`Correction`]).
 
 use serde::{Deserialize, Serialize};
 
@@ -109,15 +109,15 @@ fn calibration_specs() -> [JobSpec; 3] {
 }
 
 /// Measures the cost model on this machine: three short jobs (about a
-/// second each at N = 256), each the faster of two runs.
+/// second each at N = 256), each the faster of two runs, in CPU seconds.
 pub fn calibrate() -> Result<CostModel, JobError> {
     let [bare, sparse, dense] = calibration_specs();
+    // CPU seconds, as the jobs that correct the model are measured: a
+    // machine busy with other work slows the wall clock, not these.
     let time = |spec: &JobSpec| -> Result<f64, JobError> {
         let mut best = f64::INFINITY;
         for _ in 0..2 {
-            let started = Instant::now();
-            run_job(spec)?;
-            best = best.min(started.elapsed().as_secs_f64());
+            best = best.min(run_job(spec)?.core_seconds());
         }
         Ok(best)
     };
@@ -328,7 +328,8 @@ pub fn plan_campaign(
 pub struct Correction {
     /// Predicted core-hours of all the campaign's jobs.
     pub predicted_core_hours: f64,
-    /// Of the jobs done so far: predicted, and measured (`wall_seconds`).
+    /// Of the jobs done so far: predicted, and measured (CPU seconds where
+    /// the results measured them, else wall seconds).
     pub done_predicted_core_hours: f64,
     pub done_measured_core_hours: f64,
     /// measured / predicted over the jobs done (1 before any is).
@@ -388,30 +389,99 @@ struct Cached {
     learned: Learned,
 }
 
-/// The correction the finished jobs make to a calibration: the running
-/// mean of `ln(measured / predicted)` over the latest
-/// [`CORRECTION_MEMORY`] jobs (an exponential moving average once there
-/// are that many).
+/// The correction the finished jobs make to a calibration.
+///
+/// **Overall**, the running mean of `ln(measured / predicted)` over the
+/// latest [`CORRECTION_MEMORY`] jobs (an exponential moving average once
+/// there are that many): `factor`.
+///
+/// **Per term**, since one factor cannot mend a model whose terms are off
+/// by different amounts (a campaign at dt 0.02 is more samples and lags per
+/// step than one at dt 0.01): a job's ratio `y = measured / predicted` is
+/// the mix `s . f` of the terms' factors `f` (step, sample, lag), weighted
+/// by their shares `s` of its predicted cost. `f` is the least-squares fit
+/// over the same memory, pulled weakly ([`TERM_PRIOR`]) towards the overall
+/// factor, so a term the jobs do not tell apart from the others follows it.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 struct Learned {
     jobs: u64,
     ln_factor: f64,
     last_at: Option<f64>,
+    /// The fit's normal equations, weighted as the mean: the mean of
+    /// `s s^T` and of `s y` (absent from caches written before the fit).
+    #[serde(default)]
+    shares: [[f64; 3]; 3],
+    #[serde(default)]
+    ratios: [f64; 3],
 }
 
+/// How strongly the per-term factors are held to the overall one, against
+/// the jobs' weight of 1: enough to keep the fit solvable when the jobs all
+/// mix the terms alike, little enough to let them part when they do not.
+const TERM_PRIOR: f64 = 0.005;
+
 impl Learned {
-    fn add(&mut self, predicted: f64, measured: f64, at: f64) {
+    fn add(&mut self, shares: [f64; 3], predicted: f64, measured: f64, at: f64) {
         if !(predicted > 0.0 && measured > 0.0 && predicted.is_finite() && measured.is_finite()) {
             return;
         }
         self.jobs += 1;
         let weight = 1.0 / (self.jobs as f64).min(CORRECTION_MEMORY);
-        self.ln_factor += weight * ((measured / predicted).ln() - self.ln_factor);
+        let y = measured / predicted;
+        self.ln_factor += weight * (y.ln() - self.ln_factor);
+        for i in 0..3 {
+            for j in 0..3 {
+                self.shares[i][j] += weight * (shares[i] * shares[j] - self.shares[i][j]);
+            }
+            self.ratios[i] += weight * (shares[i] * y - self.ratios[i]);
+        }
         self.last_at = Some(at);
     }
 
     fn factor(&self) -> f64 {
         self.ln_factor.exp()
+    }
+
+    /// The factors of the step, sample and lag terms (each the overall
+    /// factor before any job taught the fit).
+    fn term_factors(&self) -> TermFactors {
+        let g = self.factor();
+        let a = nalgebra::Matrix3::from_fn(|i, j| {
+            self.shares[i][j] + if i == j { TERM_PRIOR } else { 0.0 }
+        });
+        let b = nalgebra::Vector3::from_fn(|i, _| self.ratios[i] + TERM_PRIOR * g);
+        let f = a
+            .cholesky()
+            .map(|c| c.solve(&b))
+            .filter(|f| f.iter().all(|x| x.is_finite()))
+            .unwrap_or_else(|| nalgebra::Vector3::repeat(g));
+        // A term the fit drives to nothing or to an absurd cost is not
+        // measured by these jobs: keep it within a factor 10 of the rest.
+        let keep = |x: f64| x.clamp(g / 10.0, g * 10.0);
+        TermFactors {
+            step: keep(f[0]),
+            sample: keep(f[1]),
+            lag: keep(f[2]),
+        }
+    }
+}
+
+/// What the finished jobs taught each term of the cost model: measured
+/// over calibrated cost of a vertex-step, a cell sample and a cell lag.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct TermFactors {
+    pub step: f64,
+    pub sample: f64,
+    pub lag: f64,
+}
+
+impl Default for TermFactors {
+    fn default() -> Self {
+        TermFactors {
+            step: 1.0,
+            sample: 1.0,
+            lag: 1.0,
+        }
     }
 }
 
@@ -424,8 +494,11 @@ pub struct ModelSource {
     /// Finished jobs on this host that corrected it.
     pub jobs: u64,
     /// Measured over calibrated cost, as learned from those jobs (1
-    /// before any): the model's costs are the calibration's times this.
+    /// before any): the mean correction of a job.
     pub factor: f64,
+    /// The same per term: the model's costs are the calibration's, each
+    /// term times its factor.
+    pub factors: TermFactors,
     /// When the last of those jobs finished.
     pub last_job_at: Option<f64>,
 }
@@ -441,15 +514,19 @@ impl ModelSource {
         if self.jobs == 0 {
             line += "; no finished job has corrected it yet";
         } else {
+            let f = self.factors;
             line += &format!(
-                "; corrected x{:.2} by the {} jobs finished here since (the last {})",
+                "; corrected x{:.2} by the {} jobs finished here since (the last {}; per term: steps x{:.2}, samples x{:.2}, lags x{:.2})",
                 self.factor,
                 self.jobs,
-                self.last_job_at.map_or("at an unknown time".into(), utc)
+                self.last_job_at.map_or("at an unknown time".into(), utc),
+                f.step,
+                f.sample,
+                f.lag,
             );
             if !(0.5..=2.0).contains(&self.factor) && self.jobs >= 3 {
                 line += &format!(
-                    "; the calibration was {:.1} times off (taken while the machine was busy?): the correction replaces it",
+                    "; the calibration was {:.1} times off these jobs' CPU time: the correction replaces it",
                     if self.factor > 1.0 { self.factor } else { 1.0 / self.factor }
                 );
             }
@@ -488,12 +565,37 @@ pub fn unix_now() -> f64 {
 
 impl CostModel {
     /// The model with every cost times `factor`.
+    #[cfg(test)]
     fn scaled(&self, factor: f64) -> CostModel {
+        self.corrected(TermFactors {
+            step: factor,
+            sample: factor,
+            lag: factor,
+        })
+    }
+
+    /// The model with each term's cost times its factor.
+    fn corrected(&self, f: TermFactors) -> CostModel {
         CostModel {
-            ns_per_vertex_step: self.ns_per_vertex_step * factor,
-            ns_per_cell_sample: self.ns_per_cell_sample * factor,
-            ns_per_cell_lag: self.ns_per_cell_lag * factor,
+            ns_per_vertex_step: self.ns_per_vertex_step * f.step,
+            ns_per_cell_sample: self.ns_per_cell_sample * f.sample,
+            ns_per_cell_lag: self.ns_per_cell_lag * f.lag,
             sim_version: self.sim_version.clone(),
+        }
+    }
+
+    /// The shares of a job's predicted cost: step, samples, lags.
+    fn shares(&self, work: Work) -> [f64; 3] {
+        let parts = [
+            self.ns_per_vertex_step * work.vertex_steps,
+            self.ns_per_cell_sample * work.cell_samples,
+            self.ns_per_cell_lag * work.cell_lags,
+        ];
+        let total: f64 = parts.iter().sum();
+        if total > 0.0 {
+            parts.map(|p| p / total)
+        } else {
+            [1.0, 0.0, 0.0]
         }
     }
 }
@@ -545,23 +647,25 @@ pub fn recalibrate(path: &std::path::Path) -> anyhow::Result<(CostModel, ModelSo
 }
 
 fn corrected(cached: &Cached) -> (CostModel, ModelSource) {
-    let factor = cached.learned.factor();
+    let factors = cached.learned.term_factors();
     (
-        cached.model.scaled(factor),
+        cached.model.corrected(factors),
         ModelSource {
             calibrated_at: cached.calibrated_at,
             jobs: cached.learned.jobs,
-            factor,
+            factor: cached.learned.factor(),
+            factors,
             last_job_at: cached.learned.last_at,
         },
     )
 }
 
 /// Teaches the cost model in `path` what a job finished on this host cost:
-/// `measured` seconds for a job of `spec` run from its start (a run
-/// continued from a checkpoint measures only its part, and is not passed
-/// here). Only a job on one thread is learned from (its wall time is its
-/// core time), and only one of [`MIN_LEARNED_SECONDS`] or more. Without a
+/// `measured` core-seconds (its CPU time, [`crate::job::JobResult::core_seconds`]) for
+/// a job of `spec` run from its start (a run continued from a checkpoint
+/// measures only its part, and is not passed here). Only a job on one
+/// thread is learned from (its thread's CPU time is all its cost), and
+/// only one of [`MIN_LEARNED_SECONDS`] or more. Without a
 /// cache of this host and simulator there is nothing to correct. The threads of one process take turns; two processes that
 /// finish jobs at the same instant may lose one of the two updates, which
 /// the next job makes up for.
@@ -574,8 +678,11 @@ pub fn record_job(path: &std::path::Path, spec: &JobSpec, measured: f64) -> anyh
     let Some(mut cached) = read_cache(path, &host_name()) else {
         return Ok(());
     };
-    let predicted = cached.model.seconds(Work::of(spec));
-    cached.learned.add(predicted, measured, unix_now());
+    let work = Work::of(spec);
+    let predicted = cached.model.seconds(work);
+    cached
+        .learned
+        .add(cached.model.shares(work), predicted, measured, unix_now());
     write_cache(path, &cached)
 }
 
@@ -800,6 +907,82 @@ mod tests {
         let ratio = model.seconds(Work::of(&spec)) / (2.0 * cost);
         assert!((0.7..=1.0).contains(&ratio), "{ratio}");
         assert_eq!(source.jobs, 32);
+    }
+
+    /// A calibration whose terms are off by different amounts (steps 2x
+    /// too cheap, samples 2x too dear) is mended per term by jobs that mix
+    /// the terms differently (dt 0.01 and 0.02, sampled every 0.02 or 0.1,
+    /// sparse and dense origins),
+    /// which one factor cannot do: after them every kind of job is priced
+    /// within 10 %, where the overall factor alone is 25 % off or more on
+    /// some.
+    #[test]
+    fn terms_off_by_different_amounts_are_mended_per_term() {
+        let cache = TempCache::new("terms");
+        let truth = truth();
+        let calibrated = CostModel {
+            ns_per_vertex_step: truth.ns_per_vertex_step / 2.0,
+            ns_per_cell_sample: truth.ns_per_cell_sample * 2.0,
+            ..truth.clone()
+        };
+        write_cache(
+            &cache.0,
+            &Cached {
+                host: host_name(),
+                model: calibrated.clone(),
+                calibrated_at: None,
+                learned: Learned::default(),
+            },
+        )
+        .unwrap();
+        let kind = |dt: f64, dt_sample: f64, origin_interval: f64| {
+            let mut spec = JobSpec::new(256, 0.3, 3.8, 1);
+            spec.run.dt = dt;
+            spec.run.t_run = 400.0;
+            spec.observe.dt_sample = dt_sample;
+            spec.observe.origin_interval = origin_interval;
+            spec
+        };
+        let kinds = [
+            kind(0.01, 0.1, 10.0),
+            kind(0.02, 0.02, 10.0),
+            kind(0.02, 0.1, 1.0),
+            kind(0.01, 0.02, 1.0),
+        ];
+        let mut rng = crate::analysis::bootstrap::generator("terms");
+        for k in 0..24 {
+            let spec = &kinds[k % kinds.len()];
+            let noise = 1.0 + 0.03 * crate::analysis::bootstrap::normal(&mut rng);
+            record_job(&cache.0, spec, noise * truth.seconds(Work::of(spec))).unwrap();
+        }
+        let (model, source) = cached_model(&cache.0).unwrap();
+        for spec in &kinds {
+            let ratio = model.seconds(Work::of(spec)) / truth.seconds(Work::of(spec));
+            assert!(
+                (0.9..=1.1).contains(&ratio),
+                "per term: {ratio}, {source:?}"
+            );
+        }
+        let scalar = calibrated.scaled(source.factor);
+        let worst = kinds
+            .iter()
+            .map(|s| {
+                (scalar.seconds(Work::of(s)) / truth.seconds(Work::of(s)))
+                    .ln()
+                    .abs()
+            })
+            .fold(0.0, f64::max);
+        assert!(worst > 0.25f64.ln_1p(), "one factor would do: {worst}");
+        assert!((source.factors.step / 2.0 - 1.0).abs() < 0.15, "{source:?}");
+        assert!(
+            (source.factors.sample / 0.5 - 1.0).abs() < 0.15,
+            "{source:?}"
+        );
+        assert!(
+            source.describe().contains("per term: steps x"),
+            "{}",
+            source.describe()
+        );
     }
 
     #[test]

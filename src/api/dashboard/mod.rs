@@ -116,7 +116,14 @@ async fn campaign_page(
     Ok(Html(
         CAMPAIGN
             .replace("{{id}}", &id.to_string())
-            .replace("{{live}}", if query.live == Some(false) { "false" } else { "true" })
+            .replace(
+                "{{live}}",
+                if query.live == Some(false) {
+                    "false"
+                } else {
+                    "true"
+                },
+            )
             .replace("{{name}}", &name)
             .replace("{{figure_sections}}", &sections),
     ))

@@ -437,10 +437,7 @@ pub struct ParallelReport {
 
 pub fn bench_jobs(specs: &[JobSpec]) -> Result<ParallelReport, crate::job::JobError> {
     use rayon::prelude::*;
-    let strip = |mut r: crate::job::JobResult| {
-        r.wall_seconds = 0.0;
-        r
-    };
+    let strip = |r: crate::job::JobResult| r.without_timings();
     let start = Instant::now();
     let sequential: Vec<_> = specs
         .iter()

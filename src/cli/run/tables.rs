@@ -193,7 +193,11 @@ fn print_fits(analysis: &CampaignAnalysis) {
                     String::new(),
                 )
             } else {
-                (String::new(), String::new(), cell(find(p0, Quantity::DEff, false), false))
+                (
+                    String::new(),
+                    String::new(),
+                    cell(find(p0, Quantity::DEff, false), false),
+                )
             };
             println!(
                 "{p0:>6} {:>18}  {:>22} {:>22} {:>22} {nu:>22} {z:>22} {gamma_prime:>22}",

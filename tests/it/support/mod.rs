@@ -66,8 +66,7 @@ pub fn stored_results(db: &Path, id: i64) -> Vec<avmfss::job::JobResult> {
     })
 }
 
-/// A result without its wall time, the one field two runs differ in.
-pub fn strip_wall(mut r: avmfss::job::JobResult) -> avmfss::job::JobResult {
-    r.wall_seconds = 0.0;
-    r
+/// A result without its timings, the fields two runs differ in.
+pub fn strip_wall(r: avmfss::job::JobResult) -> avmfss::job::JobResult {
+    r.without_timings()
 }

@@ -540,7 +540,8 @@ fn fit_row(p0: f64, quantity: Quantity, settings: &AnalysisSettings, series: Ser
         row.vc_err = None;
         row.amplitude_err = None;
         row.v_g_err = None;
-        row.flags.push(FlagKind::PoorlyFixed, format!("undetermined: {why}"));
+        row.flags
+            .push(FlagKind::PoorlyFixed, format!("undetermined: {why}"));
     }
     row
 }

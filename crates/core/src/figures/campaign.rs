@@ -471,7 +471,12 @@ fn tau(a: &CampaignAnalysis) -> Plot {
     for f in data::fits_of(&fits, Quantity::Tau) {
         if let Some(gamma) = f.exponent {
             p.series.push(line(
-                format!("{}fit {} gamma={gamma:.2}{}", prefix(a, f.p0), f.source, doubt(f)),
+                format!(
+                    "{}fit {} gamma={gamma:.2}{}",
+                    prefix(a, f.p0),
+                    f.source,
+                    doubt(f)
+                ),
                 data::power_law_line(f, None),
             ));
             drawn.push(f);
@@ -508,7 +513,13 @@ fn fits_flag(a: &CampaignAnalysis, drawn: &[&FitRow]) -> String {
                 .filter(|k| k.is_fault())
                 .map(|k| k.code())
                 .collect();
-            format!("{}{} ({}): {}", prefix(a, f.p0), f.exponent_name, f.source, faults.join(" "))
+            format!(
+                "{}{} ({}): {}",
+                prefix(a, f.p0),
+                f.exponent_name,
+                f.source,
+                faults.join(" ")
+            )
         })
         .collect();
     if flagged.is_empty() {
@@ -964,7 +975,10 @@ fn xi_s_xi_d(a: &CampaignAnalysis) -> Plot {
         }
     }
     if !flagged.is_empty() {
-        p.flag = format!("flagged: {} (the lengths table says why)", flagged.join("; "));
+        p.flag = format!(
+            "flagged: {} (the lengths table says why)",
+            flagged.join("; ")
+        );
     }
     p
 }

@@ -31,6 +31,24 @@ fn finite_non_negative(field: &str, x: f64) -> Result<(), FieldError> {
 }
 
 impl JobResult {
+    /// What the job cost a core: its CPU seconds, or its wall seconds in a
+    /// result of a release that did not measure CPU time.
+    pub fn core_seconds(&self) -> f64 {
+        if self.cpu_seconds > 0.0 {
+            self.cpu_seconds
+        } else {
+            self.wall_seconds
+        }
+    }
+
+    /// The result with its timings zeroed: what two runs of one spec
+    /// share, bit for bit.
+    pub fn without_timings(mut self) -> JobResult {
+        self.wall_seconds = 0.0;
+        self.cpu_seconds = 0.0;
+        self
+    }
+
     /// Checks that this is a whole, finite, self-consistent result of the
     /// job with identity `hash`; the first problem found is returned.
     pub fn check(&self, hash: &str) -> Result<(), FieldError> {
@@ -77,6 +95,7 @@ impl JobResult {
             ));
         }
         finite_non_negative("wall_seconds", self.wall_seconds)?;
+        finite_non_negative("cpu_seconds", self.cpu_seconds)?;
         finite_non_negative("area_sum_rel_error_max", self.area_sum_rel_error_max)?;
         if self.rescued_steps > self.steps
             || (self.rescued_steps > 0) != (self.substeps_max > 0)

@@ -38,6 +38,10 @@ pub struct Checkpoint {
     pub tracker: Option<DisplacementTracker>,
     /// Wall time spent on the job so far.
     pub wall_seconds: f64,
+    /// CPU time of the threads that ran it so far (absent from checkpoints
+    /// of releases before it was measured: 0).
+    #[serde(default)]
+    pub cpu_seconds: f64,
 }
 
 #[derive(Debug, thiserror::Error)]

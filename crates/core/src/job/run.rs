@@ -196,8 +196,46 @@ struct Progress {
     sampler: Option<Sampler>,
     /// The snapshot's displacements, once its window has begun.
     tracker: Option<DisplacementTracker>,
-    /// Wall seconds this job had run before this run took it up.
-    spent: f64,
+    /// What this job had cost before this run took it up.
+    spent: Spent,
+}
+
+/// Time a job has cost: wall seconds, and CPU seconds of the thread that
+/// ran it (a core's time, whatever else the machine runs: the wall time
+/// grows with the machine's load, this does not).
+#[derive(Clone, Copy, Debug, Default)]
+struct Spent {
+    wall: f64,
+    cpu: f64,
+}
+
+/// The clocks of one run of a job, started when the run took it up.
+struct Clocks {
+    wall: Instant,
+    cpu: f64,
+}
+
+impl Clocks {
+    fn start() -> Clocks {
+        Clocks {
+            wall: Instant::now(),
+            cpu: thread_cpu_seconds(),
+        }
+    }
+
+    /// `before` and this run so far.
+    fn spent(&self, before: Spent) -> Spent {
+        Spent {
+            wall: before.wall + self.wall.elapsed().as_secs_f64(),
+            cpu: before.cpu + (thread_cpu_seconds() - self.cpu).max(0.0),
+        }
+    }
+}
+
+/// CPU time of the calling thread, in seconds.
+fn thread_cpu_seconds() -> f64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+    t.tv_sec as f64 + 1e-9 * t.tv_nsec as f64
 }
 
 impl Progress {
@@ -216,7 +254,7 @@ impl Progress {
             samples: 0,
             sampler: None,
             tracker: None,
-            spent: 0.0,
+            spent: Spent::default(),
         })
     }
 
@@ -253,9 +291,12 @@ impl Progress {
         // shorter run (a job of its own, with its own wall time) does not,
         // so the campaign counts each core-second once.
         let spent = if c.spec == spec.resolved() {
-            c.wall_seconds
+            Spent {
+                wall: c.wall_seconds,
+                cpu: c.cpu_seconds,
+            }
         } else {
-            0.0
+            Spent::default()
         };
         Ok(Progress {
             sim: Simulation::resume(c.sim, spec.dynamics())?,
@@ -268,9 +309,9 @@ impl Progress {
         })
     }
 
-    /// The checkpoint of this point of the run, `started` being when this
-    /// run took the job up.
-    fn checkpoint(&self, spec: &JobSpec, started: Instant) -> Box<Checkpoint> {
+    /// The checkpoint of this point of the run, `clocks` those of this run.
+    fn checkpoint(&self, spec: &JobSpec, clocks: &Clocks) -> Box<Checkpoint> {
+        let spent = clocks.spent(self.spent);
         Box::new(Checkpoint {
             spec: spec.resolved(),
             sim_version: SIM_VERSION.to_string(),
@@ -280,7 +321,8 @@ impl Progress {
             samples: self.samples,
             sampler: self.sampler.clone(),
             tracker: self.tracker.clone(),
-            wall_seconds: self.spent + started.elapsed().as_secs_f64(),
+            wall_seconds: spent.wall,
+            cpu_seconds: spent.cpu,
         })
     }
 }
@@ -288,11 +330,11 @@ impl Progress {
 /// Runs a job under `control`: from the start or from a checkpoint, to its
 /// result or to a pause. A run paused and continued any number of times
 /// gives the result of one run without pauses, bit for bit (but for
-/// `wall_seconds`), and so does a shorter run's final checkpoint continued
+/// `wall_seconds` and `cpu_seconds`), and so does a shorter run's final checkpoint continued
 /// to a longer `t_run`.
 pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, JobError> {
     spec.validate()?;
-    let started = Instant::now();
+    let clocks = Clocks::start();
     let (stop, pause) = (control.stop, control.pause);
     let plan = spec.sampling_plan();
     let samples = sample_count(spec);
@@ -310,7 +352,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
                 return Err(JobError::Cancelled);
             }
             if pause.load(Ordering::Relaxed) {
-                return Ok(Finished::Paused(at.checkpoint(spec, started)));
+                return Ok(Finished::Paused(at.checkpoint(spec, &clocks)));
             }
             let chunk = (equil_total - at.equil_steps).min(STOP_CHECK_STEPS);
             at.sim.run_steps(chunk)?;
@@ -328,7 +370,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         .collect();
     let sampling = plan.fs || plan.msd || plan.shape || plan.structure_every > 0;
     let equilibrated =
-        (control.keep_final && at.sampler.is_none()).then(|| at.checkpoint(spec, started));
+        (control.keep_final && at.sampler.is_none()).then(|| at.checkpoint(spec, &clocks));
     if at.sampler.is_none() {
         at.sampler = Some(Sampler::new(plan.clone(), &mut at.sim)?);
     }
@@ -343,7 +385,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         let pausing = pause.load(Ordering::Relaxed);
         let saving = control.save.is_some() && control.save_now.swap(false, Ordering::Relaxed);
         if pausing || saving {
-            let here = at.checkpoint(spec, started);
+            let here = at.checkpoint(spec, &clocks);
             match control.save {
                 Some(save) if !pausing => save(here),
                 _ => return Ok(Finished::Paused(here)),
@@ -368,7 +410,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
     }
     let kept = control.keep_final.then(|| Kept {
         equilibrated,
-        last: at.checkpoint(spec, started),
+        last: at.checkpoint(spec, &clocks),
     });
     let Progress {
         mut sim,
@@ -396,6 +438,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
 
     let tracked = plan.fs || plan.msd;
     let keep = |wanted: bool, v: Vec<f64>| if wanted { v } else { Vec::new() };
+    let total = clocks.spent(spent);
     let result = JobResult {
         spec: spec.resolved(),
         sim_version: SIM_VERSION.to_string(),
@@ -412,7 +455,8 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         t1_count: sim.t1_count - t1_equil,
         t1_count_equil: t1_equil,
         steps: sim.steps,
-        wall_seconds: spent + started.elapsed().as_secs_f64(),
+        wall_seconds: total.wall,
+        cpu_seconds: total.cpu,
         mean_shape_index: plan.shape.then_some(observations.mean_shape_index),
         area_sum_rel_error_max: sim.area_sum_rel_error_max,
         rescued_steps: sim.rescued_steps,

@@ -504,9 +504,15 @@ pub struct JobResult {
     pub t1_count_equil: u64,
     /// Time steps in all (`t_equil` and `t_run`).
     pub steps: u64,
-    /// Wall-clock time of the whole job; the only field that differs between
-    /// two runs of the same spec.
+    /// Wall-clock time of the whole job; with `cpu_seconds`, the only
+    /// fields that differ between two runs of the same spec.
     pub wall_seconds: f64,
+    /// CPU time of the thread that ran it: its cost in core-seconds, not
+    /// inflated by the machine's load (0 in results of releases before it
+    /// was measured). A job on a team of threads counts only its own
+    /// thread's.
+    #[serde(default)]
+    pub cpu_seconds: f64,
     /// Mean of `p_i / sqrt(a_i)` over cells and samples (null unless asked for).
     pub mean_shape_index: Option<f64>,
     /// Largest relative error of the area sum seen at the invariant checks.

@@ -136,7 +136,7 @@ async function refreshJobs() {
   jobPages.rows = jobs;
   rows(document.querySelector("#job-rows tbody"), jobs, (j) => [
     j.p0, j.v0, j.N, j.seed, j.state, text(j.t_run), j.extends ? j.extends.slice(0, 10) : "", j.attempts,
-    j.wall_seconds == null ? "–" : seconds(j.wall_seconds), j.done_by || "", j.error || j.bad_result || "",
+    j.wall_seconds == null ? "–" : seconds(j.wall_seconds) + (j.cpu_seconds == null ? "" : ` (${seconds(j.cpu_seconds)} CPU)`), j.done_by || "", j.error || j.bad_result || "",
   ]);
   const page = jobPages.pages.length;
   document.getElementById("jobs-page").textContent =
