@@ -12,10 +12,10 @@ use crate::campaign::{
     check_job_count, expand, grid_key, run_lengths, CampaignSpec, Limits, Seeds,
 };
 use crate::job::FieldError;
-use crate::plan::{plan_campaign, Correction, CostModel, Plan, Work};
+use crate::plan::{plan_campaign, Correction, Plan};
 use crate::service::events::Event;
 use crate::service::live::{Analyses, TargetView};
-use crate::store::{CampaignJobState, CampaignRow, JobCounts, JobRow};
+use crate::store::{CampaignJobState, CampaignRow, JobCounts, JobRow, StatePointCost};
 use crate::targets::TargetState;
 
 use super::error::ErrorBody;
@@ -130,20 +130,7 @@ async fn cost_of(state: &AppState, id: i64) -> Result<Option<Correction>, ApiErr
         return Ok(None);
     };
     let points = state.store.campaign_costs(id).await?;
-    Ok(Some(correction(&points, model)))
-}
-
-/// Measured against predicted over a campaign's state points.
-pub fn correction(points: &[crate::store::StatePointCost], model: &CostModel) -> Correction {
-    Correction::new(points.iter().flat_map(|p| {
-        let job = model.seconds(Work::of(&p.spec));
-        let mean = if p.done > 0 {
-            p.core_seconds / p.done as f64
-        } else {
-            0.0
-        };
-        (0..p.jobs).map(move |k| (job, (k < p.done).then_some(mean)))
-    }))
+    Ok(Some(StatePointCost::correction(&points, model)))
 }
 
 #[derive(Deserialize)]
@@ -325,7 +312,7 @@ pub async fn list(
             let mut view = CampaignView::new(row, &state.analyses);
             view.cost = state
                 .cost_model_if_ready()
-                .map(|model| correction(&costs.remove(&view.id).unwrap_or_default(), model));
+                .map(|model| StatePointCost::correction(&costs.remove(&view.id).unwrap_or_default(), model));
             view
         })
         .collect();

@@ -181,6 +181,26 @@ pub struct StatePointCost {
     pub max_seed: u64,
 }
 
+impl StatePointCost {
+    /// Measured against predicted over a campaign's state points: each
+    /// job priced by `model`, each done one at its state point's mean
+    /// measured cost.
+    pub fn correction(
+        points: &[StatePointCost],
+        model: &crate::plan::CostModel,
+    ) -> crate::plan::Correction {
+        crate::plan::Correction::new(points.iter().flat_map(|p| {
+            let job = model.seconds(crate::plan::Work::of(&p.spec));
+            let mean = if p.done > 0 {
+                p.core_seconds / p.done as f64
+            } else {
+                0.0
+            };
+            (0..p.jobs).map(move |k| (job, (k < p.done).then_some(mean)))
+        }))
+    }
+}
+
 /// A decision of a campaign's targets: seeds added to a state point.
 #[derive(Clone, Debug, PartialEq, Serialize, sqlx::FromRow, utoipa::ToSchema)]
 pub struct TargetDecision {

@@ -336,17 +336,24 @@ pub async fn run_campaigns(
         ),
     }
 
+    // The bar fills by predicted cost, not by job count (a campaign's slow
+    // state points are its last jobs), and its ETA is the cost left,
+    // corrected by what the done jobs measured, over the workers.
     let bar = ProgressBar::new(0).with_style(
-        ProgressStyle::with_template(
-            "{bar:40.cyan/blue} {pos}/{len} jobs · {per_sec} · ETA {eta} · {msg}",
-        )
-        .expect("a valid template"),
+        ProgressStyle::with_template("{bar:40.cyan/blue} {msg}").expect("a valid template"),
     );
+    let model = running
+        .state
+        .cost_model()
+        .await
+        .ok()
+        .map(|(model, _)| model.clone());
     let interrupted = {
         let stop = signal();
         tokio::pin!(stop);
         loop {
             let (mut total, mut finished, mut active, mut failed) = (0, 0, 0, 0);
+            let (mut predicted, mut done_predicted, mut left) = (0.0, 0.0, 0.0);
             let mut settled = true;
             for &id in &ids {
                 let c = store.campaign(id).await?;
@@ -355,10 +362,35 @@ pub async fn run_campaigns(
                 active += c.jobs.queued + c.jobs.running;
                 failed += c.jobs.failed;
                 settled &= targets_settled(&running.state, id, &c);
+                if let Some(model) = &model {
+                    let cost = crate::store::StatePointCost::correction(
+                        &store.campaign_costs(id).await?,
+                        model,
+                    );
+                    predicted += cost.predicted_core_hours;
+                    done_predicted += cost.done_predicted_core_hours;
+                    left += cost.remaining_core_hours;
+                }
             }
-            bar.set_length(total as u64);
-            bar.set_position(finished as u64);
-            bar.set_message(format!("{} running or queued, {failed} failed", active));
+            let eta = match (&model, done_predicted > 0.0) {
+                (None, _) => "ETA –".to_string(),
+                (Some(_), measured) => format!(
+                    "ETA {} ({})",
+                    short_duration(left * 3600.0 / pool.workers.max(1) as f64),
+                    if measured { "corrected by the jobs done" } else { "predicted" }
+                ),
+            };
+            // In predicted core-milliseconds, or in jobs without a model.
+            let (length, position) = if predicted > 0.0 {
+                ((predicted * 3.6e6) as u64, (done_predicted * 3.6e6) as u64)
+            } else {
+                (total as u64, finished as u64)
+            };
+            bar.set_length(length.max(1));
+            bar.set_position(position);
+            bar.set_message(format!(
+                "{finished}/{total} jobs · {eta} · {active} running or queued, {failed} failed"
+            ));
             if active == 0 && settled {
                 break false;
             }
@@ -436,4 +468,15 @@ fn targets_settled(state: &crate::api::AppState, id: i64, c: &crate::store::Camp
                 .as_ref()
                 .is_some_and(|t| t.state != crate::targets::TargetState::Working)
     })
+}
+
+/// Seconds as a person reads a wait: `40 s`, `12 min`, `3.5 h`.
+fn short_duration(seconds: f64) -> String {
+    if seconds < 90.0 {
+        format!("{:.0} s", seconds.max(0.0))
+    } else if seconds < 5400.0 {
+        format!("{:.0} min", seconds / 60.0)
+    } else {
+        format!("{:.1} h", seconds / 3600.0)
+    }
 }
