@@ -310,9 +310,9 @@ pub async fn list(
         .into_iter()
         .map(|row| {
             let mut view = CampaignView::new(row, &state.analyses);
-            view.cost = state
-                .cost_model_if_ready()
-                .map(|model| StatePointCost::correction(&costs.remove(&view.id).unwrap_or_default(), model));
+            view.cost = state.cost_model_if_ready().map(|model| {
+                StatePointCost::correction(&costs.remove(&view.id).unwrap_or_default(), model)
+            });
             view
         })
         .collect();

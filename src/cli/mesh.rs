@@ -70,7 +70,13 @@ pub fn mesh(args: &MeshArgs) -> Result<()> {
             ),
             snapshot: &cells,
         };
-        let svg = monolayer::render("The mesh: shape index", &[panel], Colour::ShapeIndex, "");
+        let svg = monolayer::render(
+            "The mesh: shape index",
+            "the initial mesh coloured by each cell's shape index p / sqrt(a)",
+            &[panel],
+            Colour::ShapeIndex,
+            "",
+        );
         std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())

@@ -259,6 +259,19 @@ fn every_figure_of_an_all_failed_campaign_says_every_job_failed() {
             "{}: {svg}",
             f.name
         );
+        // Every figure, the monolayer's too, has a title and its caption.
+        let desc = format!(
+            "<desc>{}",
+            f.caption
+                .replace('&', "&amp;")
+                .replace('<', "&lt;")
+                .replace('>', "&gt;")
+        );
+        assert!(
+            svg.contains("<title>") && svg.contains(&desc),
+            "{}: {svg}",
+            f.name
+        );
     }
     // With nothing failed and nothing done, it is "not yet".
     let empty = CampaignAnalysis::new(AnalysisSettings::default());

@@ -377,7 +377,11 @@ pub async fn run_campaigns(
                 (Some(_), measured) => format!(
                     "ETA {} ({})",
                     short_duration(left * 3600.0 / pool.workers.max(1) as f64),
-                    if measured { "corrected by the jobs done" } else { "predicted" }
+                    if measured {
+                        "corrected by the jobs done"
+                    } else {
+                        "predicted"
+                    }
                 ),
             };
             // In predicted core-milliseconds, or in jobs without a model.

@@ -151,6 +151,7 @@ pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Drawing> {
             };
             let svg = monolayer::render(
                 title,
+                f.caption,
                 &panels,
                 colour,
                 nothing

@@ -88,7 +88,13 @@ fn range(values: &[f64]) -> (f64, f64) {
 }
 
 /// The SVG of the panels; with none, a frame that says what is `missing`.
-pub fn render(title: &str, panels: &[Panel], colour: Colour, missing: &str) -> String {
+pub fn render(
+    title: &str,
+    caption: &str,
+    panels: &[Panel],
+    colour: Colour,
+    missing: &str,
+) -> String {
     let columns = panels.len().clamp(1, 3);
     let rows = panels.len().div_ceil(3).max(1);
     // Wide enough for the colour bar's caption with one panel.
@@ -97,8 +103,9 @@ pub fn render(title: &str, panels: &[Panel], colour: Colour, missing: &str) -> S
     let mut svg = String::new();
     let _ = write!(
         svg,
-        r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {width} {height}" width="{width}" height="{height}" font-family="sans-serif" font-size="12" role="img" aria-label="{t}"><rect width="{width}" height="{height}" fill="#fff"/><text x="{GAP}" y="22" font-size="14" font-weight="bold">{t}</text>"##,
-        t = escape(title)
+        r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {width} {height}" width="{width}" height="{height}" font-family="sans-serif" font-size="12" role="img" aria-label="{t}"><title>{t}</title><desc>{c}</desc><rect width="{width}" height="{height}" fill="#fff"/><text x="{GAP}" y="22" font-size="14" font-weight="bold">{t}</text>"##,
+        t = escape(title),
+        c = escape(caption)
     );
     if panels.is_empty() {
         let _ = write!(

@@ -480,7 +480,7 @@ impl Plot {
             None => {
                 let _ = write!(
                     svg,
-                    r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {width} {height}" width="{width}" height="{height}" font-family="sans-serif" font-size="12" role="img" aria-label="{title}">"##
+                    r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {width} {height}" width="{width}" height="{height}" font-family="sans-serif" font-size="12" role="img" aria-label="{title}"><title>{title}</title>"##
                 );
             }
             Some((ax, ay)) => {
