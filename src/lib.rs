@@ -15,7 +15,7 @@
 
 #![deny(unsafe_code)]
 
-pub use avmfss_core::{analysis, campaign, figures, job, plan, report, sim, study, targets};
+pub use avmfss_core::{analysis, campaign, figures, job, num, plan, report, sim, study, targets};
 
 pub mod api;
 pub mod cli;

@@ -8,10 +8,9 @@ use axum::http::StatusCode;
 use axum::Json;
 use serde::{Deserialize, Serialize};
 
-use crate::campaign::{
-    check_job_count, expand, grid_key, run_lengths, CampaignSpec, Limits, Seeds,
-};
+use crate::campaign::{check_job_count, expand, run_lengths, CampaignSpec, Limits, Seeds};
 use crate::job::FieldError;
+use crate::num::Num;
 use crate::plan::{plan_campaign, Correction, Plan};
 use crate::service::events::Event;
 use crate::service::live::{Analyses, TargetView};
@@ -28,9 +27,7 @@ pub struct CampaignView {
     pub id: i64,
     pub name: String,
     pub description: String,
-    /// `running` while jobs are queued or running (or its targets may add
-    /// seeds), then `done`; `cancelled`.
-    pub state: &'static str,
+    pub state: CampaignState,
     pub jobs: JobCounts,
     pub job_count: i64,
     pub created_at: f64,
@@ -59,6 +56,19 @@ pub struct CampaignView {
     pub spec: CampaignSpec,
 }
 
+/// Where a campaign stands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum CampaignState {
+    /// Jobs are queued or running, its targets may add seeds, or its tables
+    /// do not hold every finished job yet.
+    Running,
+    /// Nothing left to run, and the tables hold every result.
+    Done,
+    /// Cancelled: its queued jobs will not run for it.
+    Cancelled,
+}
+
 impl CampaignView {
     fn new(row: CampaignRow, analyses: &Analyses) -> Self {
         let published = analyses.peek(row.id);
@@ -75,10 +85,10 @@ impl CampaignView {
         let undecided = view.spec.target.is_set() && view.target.is_none();
         let unfolded = view.analysis_error.is_none()
             && (view.results_analysed.unwrap_or(0) as i64) < view.jobs.done;
-        if view.state == "done"
+        if view.state == CampaignState::Done
             && (view.target_state == Some(TargetState::Working) || undecided || unfolded)
         {
-            view.state = "running";
+            view.state = CampaignState::Running;
         }
         view
     }
@@ -88,11 +98,11 @@ impl From<CampaignRow> for CampaignView {
     fn from(row: CampaignRow) -> Self {
         let remaining = row.jobs.queued + row.jobs.running;
         let state = if row.cancelled {
-            "cancelled"
+            CampaignState::Cancelled
         } else if remaining > 0 {
-            "running"
+            CampaignState::Running
         } else {
-            "done"
+            CampaignState::Done
         };
         let eta_seconds = row.mean_job_seconds.map(|mean| {
             if remaining == 0 {
@@ -455,8 +465,8 @@ fn append_new<T: Copy, K: std::hash::Hash + Eq>(
 impl Extension {
     fn apply(self, mut spec: CampaignSpec, limits: &Limits) -> Result<CampaignSpec, FieldError> {
         let grid = &mut spec.grid;
-        append_new(&mut grid.p0, self.grid.p0, grid_key);
-        append_new(&mut grid.v0, self.grid.v0, grid_key);
+        append_new(&mut grid.p0, self.grid.p0, Num);
+        append_new(&mut grid.v0, self.grid.v0, Num);
         append_new(&mut grid.n, self.grid.n, |n| n);
         if let Some(seeds) = self.grid.seeds {
             // A count is checked against the limit before it is listed.
@@ -496,7 +506,7 @@ impl Extension {
                         FieldError::new(&field, e.message)
                     })?;
                     for (key, t) in self.t_run {
-                        let v0 = grid_key(key.trim().parse::<f64>().expect("checked"));
+                        let v0 = Num(key.trim().parse::<f64>().expect("checked"));
                         match known.get(&v0) {
                             Some(&old) if old != t => {
                                 return Err(FieldError::new(

@@ -1,7 +1,8 @@
 //! The analysis tables: JSON by default, CSV with `?format=csv`.
 
 use axum::extract::rejection::QueryRejection;
-use axum::extract::{Query, State};
+use axum::extract::{FromRequestParts, Query, State};
+use axum::http::request::Parts;
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
@@ -14,12 +15,6 @@ use crate::report::{flag_rows, to_csv, FitCsvRow, FlagRow};
 use super::error::ErrorBody;
 use super::extract::CampaignId;
 use super::{blocking, ApiError, AppState};
-
-#[derive(Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-pub struct Format {
-    format: Option<String>,
-}
 
 #[derive(Clone, Copy, PartialEq)]
 enum Kind {
@@ -43,21 +38,32 @@ impl Kind {
     }
 }
 
-fn kind(format: &Option<String>) -> Result<Kind, ApiError> {
-    match format.as_deref() {
-        None | Some("json") => Ok(Kind::Json),
-        Some("csv") => Ok(Kind::Csv),
-        Some(other) => Err(ApiError::field(
-            StatusCode::BAD_REQUEST,
-            "format",
-            format!("unknown format '{other}'; use json or csv"),
-        )),
-    }
-}
+/// A table route's `?format=json|csv` (json when absent), as one
+/// extractor for every table. It reads only `format`: the route's other
+/// query fields are its own, and the router refuses undeclared ones.
+pub struct TableFormat(Kind);
 
-fn query<T>(q: Result<Query<T>, QueryRejection>) -> Result<T, ApiError> {
-    q.map(|Query(q)| q)
-        .map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))
+impl<S: Send + Sync> FromRequestParts<S> for TableFormat {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, ApiError> {
+        let Query(pairs) = Query::<Vec<(String, String)>>::try_from_uri(&parts.uri)
+            .map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
+        match pairs
+            .iter()
+            .rev()
+            .find(|(k, _)| k == "format")
+            .map(|(_, v)| v.as_str())
+        {
+            None | Some("json") => Ok(TableFormat(Kind::Json)),
+            Some("csv") => Ok(TableFormat(Kind::Csv)),
+            Some(other) => Err(ApiError::field(
+                StatusCode::BAD_REQUEST,
+                "format",
+                format!("unknown format '{other}'; use json or csv"),
+            )),
+        }
+    }
 }
 
 /// Rows as JSON, or as CSV with a header line.
@@ -112,23 +118,23 @@ fn decimal(t: f64) -> f64 {
 pub async fn statepoints(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
-    q: Result<Query<Format>, QueryRejection>,
+    TableFormat(kind): TableFormat,
 ) -> Result<Response, ApiError> {
-    let kind = kind(&query(q)?.format)?;
     served(&state, id, "statepoints".into(), kind, move |a| {
         encode(&a.statepoints(), kind)
     })
     .await
 }
 
+/// The state point of `/curves`. Its `format` is [`TableFormat`]'s, and
+/// fields the route does not declare are refused by the router, so this
+/// takes the three it needs and lets the rest be.
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct CurveQuery {
     p0: Option<f64>,
     v0: Option<f64>,
     #[serde(rename = "N")]
     n: Option<usize>,
-    format: Option<String>,
 }
 
 /// Fs, chi4 and the MSD against the lag at one state point.
@@ -146,10 +152,11 @@ pub struct CurveQuery {
 pub async fn curves(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
+    TableFormat(kind): TableFormat,
     q: Result<Query<CurveQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let q = query(q)?;
-    let kind = kind(&q.format)?;
+    let Query(q) =
+        q.map_err(|e| ApiError::field(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
     let missing = |name: &str| {
         ApiError::field(
             StatusCode::BAD_REQUEST,
@@ -199,9 +206,8 @@ pub async fn curves(
 pub async fn lengths(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
-    q: Result<Query<Format>, QueryRejection>,
+    TableFormat(kind): TableFormat,
 ) -> Result<Response, ApiError> {
-    let kind = kind(&query(q)?.format)?;
     served(&state, id, "lengths".into(), kind, move |a| {
         encode(&a.lengths(), kind)
     })
@@ -220,9 +226,8 @@ pub async fn lengths(
 pub async fn fits(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
-    q: Result<Query<Format>, QueryRejection>,
+    TableFormat(kind): TableFormat,
 ) -> Result<Response, ApiError> {
-    let kind = kind(&query(q)?.format)?;
     served(&state, id, "fits".into(), kind, move |a| {
         let rows = a.fits();
         match kind {
@@ -247,9 +252,8 @@ pub async fn fits(
 pub async fn flags(
     State(state): State<AppState>,
     CampaignId(id): CampaignId,
-    q: Result<Query<Format>, QueryRejection>,
+    TableFormat(kind): TableFormat,
 ) -> Result<Response, ApiError> {
-    let kind = kind(&query(q)?.format)?;
     served(&state, id, "flags".into(), kind, move |a| {
         encode(&flag_rows(a), kind)
     })

@@ -469,3 +469,26 @@ fn vc_has_one_curve_per_source_with_every_fixed_n_together() {
     assert_eq!(xy(0), [(3.8, 0.17), (3.85, 0.15)]);
     assert_eq!(xy(1), [(3.8, 0.18), (3.85, 0.16)]);
 }
+
+/// `fits.csv` is the fits table with its points counted and its dropped
+/// points as text: every field of a fit row is a column, in the same order,
+/// so a field added to one and not the other fails here.
+#[test]
+fn the_fits_csv_has_a_column_for_every_field_of_a_fit_row() {
+    let row = exact_fit(Quantity::Tau, 0.2, 1.0, 1.5);
+    let json = serde_json::to_value(&row).unwrap();
+    let fields: Vec<&str> = json
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    let csv = avmfss::report::to_csv(&[avmfss::report::FitCsvRow::from(&row)]).unwrap();
+    let text = String::from_utf8(csv).unwrap();
+    let columns: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let mut sorted_fields = fields.clone();
+    sorted_fields.sort_unstable();
+    let mut sorted_columns = columns.clone();
+    sorted_columns.sort_unstable();
+    assert_eq!(sorted_columns, sorted_fields, "fits.csv against FitRow");
+}

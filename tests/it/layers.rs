@@ -7,10 +7,10 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// `avmfss-core`, low to high: the re-exported simulator, the job, the
+/// `avmfss-core`, low to high: the re-exported simulator and the float key, the job, the
 /// analysis of its results, what is built on both, what is built on those.
 const CORE: &[&[&str]] = &[
-    &["sim"],
+    &["sim", "num"],
     &["job"],
     &["analysis"],
     &["campaign", "figures"],
@@ -22,7 +22,8 @@ const CORE: &[&[&str]] = &[
 /// HTTP routes, the server that starts them all, the commands.
 const SERVICE: &[&[&str]] = &[
     &[
-        "sim", "job", "analysis", "campaign", "figures", "report", "study", "plan", "targets",
+        "sim", "num", "job", "analysis", "campaign", "figures", "report", "study", "plan",
+        "targets",
     ],
     &["store", "pilot::protocol"],
     &["service::events", "pilot::run", "pilot::slurm"],

@@ -21,6 +21,7 @@ pub mod analysis;
 pub mod campaign;
 pub mod figures;
 pub mod job;
+pub mod num;
 pub mod plan;
 pub mod report;
 pub mod study;

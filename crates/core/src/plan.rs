@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::campaign::{expand, CampaignSpec, Limits};
 use crate::job::{run_job, FieldError, JobError, JobSpec, Observable};
+use crate::num::Num;
 use crate::sim::initial::RELAX_TIME_MAX;
 use crate::sim::{InitialState, Integrator, SIM_VERSION};
 
@@ -190,12 +191,11 @@ pub struct Plan {
 pub fn plan_jobs(jobs: &[JobSpec], model: &CostModel, cores: usize) -> Plan {
     let mut rows: Vec<PlanRow> = Vec::new();
     // Keyed, so that a grid of many state points plans in linear time.
-    let mut index: std::collections::HashMap<(u64, u64, usize), usize> =
+    let mut index: std::collections::HashMap<(Num, Num, usize), usize> =
         std::collections::HashMap::new();
     for spec in jobs {
         let seconds = model.seconds(Work::of(spec));
-        // `+ 0.0` makes -0.0 the key of 0.0, as `==` has it.
-        let key = ((spec.p0 + 0.0).to_bits(), (spec.v0 + 0.0).to_bits(), spec.n);
+        let key = (Num(spec.p0), Num(spec.v0), spec.n);
         match index.get(&key) {
             Some(&i) => {
                 rows[i].seeds += 1;

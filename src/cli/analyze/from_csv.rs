@@ -9,10 +9,10 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
-use crate::analysis::campaign::Num;
 use crate::analysis::collapse::{collapse, Collapse, CurvePoint};
 use crate::analysis::p0::{largest_n_per_v0, Dropped, Quantity};
 use crate::analysis::powerlaw::{fit, FitPoint};
+use crate::num::Num;
 
 #[derive(Debug, Deserialize)]
 struct Row {
@@ -45,7 +45,7 @@ fn read_rows(path: &Path, need_n: bool) -> Result<Vec<Row>> {
     }
     let mut rows = Vec::new();
     // (p0, v0, N) by their bits, with the line that first gave them.
-    let mut seen: std::collections::HashMap<(u64, u64, Option<usize>), u64> =
+    let mut seen: std::collections::HashMap<(Num, Num, Option<usize>), u64> =
         std::collections::HashMap::new();
     for record in reader.records() {
         let record = record.with_context(|| format!("{}: a row", path.display()))?;
@@ -97,7 +97,7 @@ fn read_rows(path: &Path, need_n: bool) -> Result<Vec<Row>> {
                 row.p0
             );
         }
-        let key = (row.p0.to_bits(), row.v0.to_bits(), row.n);
+        let key = (Num(row.p0), Num(row.v0), row.n);
         if let Some(first) = seen.insert(key, line) {
             let n = row.n.map_or(String::new(), |n| format!(", N = {n}"));
             bail!(

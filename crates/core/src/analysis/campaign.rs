@@ -7,7 +7,6 @@
 //! depend on the order in which results arrived. What is computed across
 //! the state points of one p0 is in [`super::p0`].
 
-use std::cmp::Ordering;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
@@ -21,26 +20,7 @@ use crate::job::JobResult;
 use crate::sim::observe::LagSums;
 use crate::sim::snapshot::Snapshot;
 
-/// A number used as a key (ordered by `total_cmp`).
-#[derive(Clone, Copy, Debug)]
-pub struct Num(pub f64);
-
-impl PartialEq for Num {
-    fn eq(&self, other: &Self) -> bool {
-        self.0.total_cmp(&other.0) == Ordering::Equal
-    }
-}
-impl Eq for Num {}
-impl PartialOrd for Num {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl Ord for Num {
-    fn cmp(&self, other: &Self) -> Ordering {
-        self.0.total_cmp(&other.0)
-    }
-}
+use crate::num::Num;
 
 /// A state point `(p0, v0, N)`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]

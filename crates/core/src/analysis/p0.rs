@@ -21,12 +21,12 @@ use serde::{Deserialize, Serialize};
 
 use super::beta::{beta_regime, BetaRegime};
 use super::bootstrap::{central_interval, std_dev};
-use super::campaign::Num;
 use super::collapse::{self, Collapse, CurvePoint, Estimate, COLLAPSE_RESAMPLES};
 use super::flags::{FlagCodes, FlagKind, Flags};
 use super::linefit::weighted_line;
 use super::powerlaw::{self, FitPoint};
 use super::state_point::{Curves, Replicas, Summary};
+use crate::num::Num;
 
 /// The `[analysis]` section of a campaign: where the power laws are fitted.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]

@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use crate::job::identity::{canonical_json, canonical_value, hash_text, spec_from_template};
 use crate::job::{FieldError, JobSpec, Model, Observable, Observe, Run};
+use crate::num::Num;
 use crate::sim::SIM_VERSION;
 
 use super::spec::{CampaignSpec, Grid, Limits, RunLength, Seeds};
@@ -48,11 +49,6 @@ fn require_list<T>(field: &str, list: &[T]) -> Result<(), FieldError> {
     }
 }
 
-/// The key under which two floats count as the same grid value (`-0.0` is `0.0`).
-pub fn grid_key(x: f64) -> u64 {
-    (x + 0.0).to_bits()
-}
-
 /// Finite and each listed once; a hash set keeps this linear in the list.
 fn no_duplicates(field: &str, values: &[f64]) -> Result<(), FieldError> {
     let mut seen = HashSet::with_capacity(values.len());
@@ -63,7 +59,7 @@ fn no_duplicates(field: &str, values: &[f64]) -> Result<(), FieldError> {
                 format!("must be a finite number, got {x}"),
             ));
         }
-        if !seen.insert(grid_key(*x)) {
+        if !seen.insert(Num(*x)) {
             return Err(FieldError::new(
                 &format!("{field}[{i}]"),
                 format!("{x} is listed twice"),
@@ -107,7 +103,7 @@ pub fn check_job_count(grid: &Grid, limits: &Limits) -> Result<usize, FieldError
 
 /// The run lengths of a `t_run` table by grid key of their v0; a key that
 /// is not a number, or names a v0 twice (`"0.5"` and `"0.50"`), is refused.
-pub fn run_lengths(table: &BTreeMap<String, f64>) -> Result<HashMap<u64, f64>, FieldError> {
+pub fn run_lengths(table: &BTreeMap<String, f64>) -> Result<HashMap<Num, f64>, FieldError> {
     let mut out = HashMap::with_capacity(table.len());
     for (key, &t) in table {
         let v0 = key.trim().parse::<f64>().map_err(|_| {
@@ -116,7 +112,7 @@ pub fn run_lengths(table: &BTreeMap<String, f64>) -> Result<HashMap<u64, f64>, F
                 format!("'{key}' is not a number; key the table by v0 values"),
             )
         })?;
-        if out.insert(grid_key(v0), t).is_some() {
+        if out.insert(Num(v0), t).is_some() {
             return Err(FieldError::new(
                 &format!("run.t_run.{key}"),
                 format!("v0 = {v0} has two entries; keep one"),
@@ -127,10 +123,10 @@ pub fn run_lengths(table: &BTreeMap<String, f64>) -> Result<HashMap<u64, f64>, F
 }
 
 /// The run length of the jobs at `v0`.
-fn t_run_at(spec: &CampaignSpec, table: &HashMap<u64, f64>, v0: f64) -> Result<f64, FieldError> {
+fn t_run_at(spec: &CampaignSpec, table: &HashMap<Num, f64>, v0: f64) -> Result<f64, FieldError> {
     match &spec.run.t_run {
         RunLength::Fixed(t) => Ok(*t),
-        RunLength::PerV0(_) => table.get(&grid_key(v0)).copied().ok_or_else(|| {
+        RunLength::PerV0(_) => table.get(&Num(v0)).copied().ok_or_else(|| {
             FieldError::new(
                 "run.t_run",
                 format!("the table has no entry for v0 = {v0}; add \"{v0}\" = <time>"),
@@ -242,10 +238,10 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
     let run_lengths = match &spec.run.t_run {
         RunLength::PerV0(table) => {
             let lengths = run_lengths(table)?;
-            let v0s: HashSet<u64> = grid.v0.iter().map(|&v| grid_key(v)).collect();
+            let v0s: HashSet<Num> = grid.v0.iter().map(|&v| Num(v)).collect();
             for key in table.keys() {
                 let v0 = key.trim().parse::<f64>().expect("checked by run_lengths");
-                if !v0s.contains(&grid_key(v0)) {
+                if !v0s.contains(&Num(v0)) {
                     return Err(FieldError::new(
                         &format!("run.t_run.{key}"),
                         format!("'{key}' is not one of the grid's v0 values"),

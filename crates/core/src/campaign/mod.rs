@@ -9,7 +9,7 @@ mod step;
 pub use changes::{changes, Change};
 
 pub use expand::{
-    check_job_count, dt_choices, expand, extended_template, grid_key, jobs_for_seeds, run_lengths,
+    check_job_count, dt_choices, expand, extended_template, jobs_for_seeds, run_lengths,
     ExpandedJob, MAX_TARGET_SEEDS,
 };
 pub use spec::{
