@@ -385,8 +385,8 @@ fn the_finite_size_ratios_divide_by_their_own_v0_s_infinite_values() {
 }
 
 /// xi_s against xi_d: a v0 whose xi_d has no error, or one as large as
-/// itself, is drawn apart and has no weight on the line; the reference v0
-/// (1 and 1 by definition) stays.
+/// itself, or whose row carries a fault, is drawn apart and has no weight
+/// on the line; the reference v0 (1 and 1 by definition) stays.
 #[test]
 fn undetermined_lengths_are_left_out_of_the_xi_s_xi_d_line() {
     let with = |v0: f64, d: (f64, Option<f64>), s: (f64, Option<f64>)| LengthRow {
@@ -404,6 +404,15 @@ fn undetermined_lengths_are_left_out_of_the_xi_s_xi_d_line() {
         with(0.22, (3.0, Some(3.5)), (2.2, Some(0.1))),
         with(0.2, (4.0, None), (2.5, Some(0.1))),
         length(0.18, None, None),
+        // Determined lengths from a collapse with a fault: drawn apart too.
+        LengthRow {
+            flags: {
+                let mut f = Flags::default();
+                f.push(avmfss::analysis::flags::FlagKind::MasterOff, "chi4 collapse: S = 4.2");
+                f
+            },
+            ..with(0.35, (1.5, Some(0.1)), (1.2, Some(0.1)))
+        },
     ];
     let (good, doubtful) = data::xi_s_against_xi_d(&rows);
     assert_eq!(
@@ -414,7 +423,10 @@ fn undetermined_lengths_are_left_out_of_the_xi_s_xi_d_line() {
             (3.3, 2.0, Some(0.1))
         ]
     );
-    assert_eq!(doubtful, vec![(3.0, 2.2, Some(0.1)), (4.0, 2.5, Some(0.1))]);
+    assert_eq!(
+        doubtful,
+        vec![(3.0, 2.2, Some(0.1)), (4.0, 2.5, Some(0.1)), (1.5, 1.2, Some(0.1))]
+    );
 }
 
 fn regime(plateau: f64) -> BetaRegime {

@@ -386,6 +386,28 @@ fn every_fit_carries_the_doubts_of_its_inputs() {
     }
     assert!(a.z.flags.has_kind(FlagKind::ShortRun), "z: {}", a.z.flags);
 
+    // A point the fit window leaves out takes its doubts with it, and a
+    // flag about chi4 (few origins) is not a tau fit's.
+    let mut outside = clean.clone();
+    for (s, _, _) in outside.iter_mut().filter(|(s, _, _)| s.n == 1296) {
+        if s.v0 == 0.8 {
+            s.flags.push(FlagKind::AllFailed, "a fault at the v0 the window drops");
+        }
+        s.flags.push(FlagKind::FewOrigins, "chi4 from 3 time origins per seed");
+    }
+    let window = AnalysisSettings {
+        fit_v0_max: Some(0.7),
+        ..AnalysisSettings::default()
+    };
+    let a = analyse(&outside, &window);
+    let tau = row(&a.fits, Quantity::Tau, "N = 1296");
+    assert!(tau.dropped.iter().any(|d| d.v0 == 0.8), "{tau:?}");
+    assert!(tau.exponent_err.is_some(), "{}", tau.flags);
+    assert!(!tau.flags.to_string().contains("v0 = 0.8"), "{}", tau.flags);
+    assert!(!tau.flags.has_kind(FlagKind::FewOrigins), "{}", tau.flags);
+    let chi4 = row(&a.fits, Quantity::Chi4Peak, "N = 1296");
+    assert!(chi4.flags.has_kind(FlagKind::FewOrigins), "{}", chi4.flags);
+
     // A chi4 peak at the longest lag is a fault of the chi4 fits (the point
     // is left out of them), not of tau's.
     let mut edge = clean.clone();
@@ -432,6 +454,11 @@ fn every_fit_carries_the_doubts_of_its_inputs() {
         );
     }
     assert!(a.z.z_err.is_none(), "z: {:?}", a.z);
+    // And so is xi_s / xi_d, at every v0 but the reference.
+    for l in a.lengths.iter().filter(|l| l.reference_v0 != Some(l.v0)) {
+        assert!(l.xi_ratio.is_some() && l.xi_ratio_err.is_none(), "{l:?}");
+        assert!(l.flags.has("xi_s / xi_d: undetermined, built from a collapse with a fault"), "{}", l.flags);
+    }
 }
 
 /// The rule itself: no error, an error as large as the value, a value that

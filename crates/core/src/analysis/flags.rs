@@ -193,6 +193,11 @@ impl Flags {
         }
     }
 
+    /// The reasons `keep` keeps, in order.
+    pub fn retained(&self, keep: impl Fn(&Flag) -> bool) -> Flags {
+        Flags(self.0.iter().filter(|f| keep(f)).cloned().collect())
+    }
+
     /// Whether any reason is a fault (the number is not a result as is).
     pub fn has_fault(&self) -> bool {
         self.0.iter().any(|f| f.kind.is_fault())

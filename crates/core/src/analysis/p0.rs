@@ -349,7 +349,7 @@ fn run_collapse(
 fn about_another_quantity(q: Quantity, k: FlagKind) -> bool {
     match k {
         FlagKind::LowerBound => q != Quantity::Tau,
-        FlagKind::PeakAtEdge => q != Quantity::Chi4Peak,
+        FlagKind::PeakAtEdge | FlagKind::FewOrigins => q != Quantity::Chi4Peak,
         _ => false,
     }
 }
@@ -362,9 +362,11 @@ struct Series {
     replicas: Vec<Vec<f64>>,
     dropped: Vec<Dropped>,
     note: Option<String>,
-    /// The doubts of what the points are made from (the fit's own are
-    /// added by the fit).
-    inputs: Flags,
+    /// The doubts of what every point is made from (the collapse's).
+    common: Flags,
+    /// Each point's own doubts, named, beside `points` (the window drops
+    /// them with their points).
+    point_flags: Vec<(String, Flags)>,
 }
 
 impl Series {
@@ -375,12 +377,25 @@ impl Series {
             replicas: vec![Vec::new(); resamples],
             dropped: Vec::new(),
             note: None,
-            inputs: Flags::default(),
+            common: Flags::default(),
+            point_flags: Vec::new(),
         }
     }
 
-    fn push(&mut self, point: FitPoint, replica: impl Fn(usize) -> f64) {
+    /// The doubts of what the fit is made from: those of every point and
+    /// those of each point still in it, one line per kind.
+    fn inputs(&self) -> Flags {
+        let mut inputs = self.common.clone();
+        inputs.extend_from_inputs(
+            self.point_flags.iter().map(|(what, f)| (what.clone(), f)),
+            |_| true,
+        );
+        inputs
+    }
+
+    fn push(&mut self, point: FitPoint, flags: (String, Flags), replica: impl Fn(usize) -> f64) {
         self.points.push(point);
+        self.point_flags.push(flags);
         for (r, values) in self.replicas.iter_mut().enumerate() {
             values.push(replica(r));
         }
@@ -430,6 +445,7 @@ impl Series {
             }
         }
         self.points = keep.iter().map(|&k| self.points[k]).collect();
+        self.point_flags = keep.iter().map(|&k| self.point_flags[k].clone()).collect();
         for values in self.replicas.iter_mut() {
             *values = keep.iter().map(|&k| values[k]).collect();
         }
@@ -438,6 +454,7 @@ impl Series {
 
 fn fit_row(p0: f64, quantity: Quantity, settings: &AnalysisSettings, series: Series) -> FitRow {
     let (exponent_name, sign) = quantity.exponent();
+    let inputs = series.inputs();
     let mut row = FitRow {
         p0,
         quantity,
@@ -533,9 +550,9 @@ fn fit_row(p0: f64, quantity: Quantity, settings: &AnalysisSettings, series: Ser
     // What its points carry is the fit's too; a fault among them, or an
     // exponent its errors cannot tell from zero, leaves every number of
     // the row without an error.
-    row.flags.extend_prefixed(&series.inputs, "");
+    row.flags.extend_prefixed(&inputs, "");
     let exponent = row.exponent.expect("set above");
-    if let Some(why) = undetermined(exponent, row.exponent_err, series.inputs.has_fault()) {
+    if let Some(why) = undetermined(exponent, row.exponent_err, inputs.has_fault()) {
         row.exponent_err = None;
         row.vc_err = None;
         row.amplitude_err = None;
@@ -588,7 +605,6 @@ fn fixed_n_series(
         return s;
     };
     let mut series = Series::new(format!("N = {n}"), resamples);
-    let mut inputs = Vec::new();
     for &v0 in v0s {
         let Some(sp) = sps
             .iter()
@@ -599,17 +615,20 @@ fn fixed_n_series(
         };
         match measured(sp.summary, q) {
             Ok((value, error)) => {
-                series.push(FitPoint { v0, value, error }, |r| {
-                    replica(sp.replicas, q, r)
-                });
-                inputs.push((format!("v0 = {v0}, N = {n}"), &sp.summary.flags));
+                // A state point's flags about another observable are not this fit's.
+                let own = sp
+                    .summary
+                    .flags
+                    .retained(|f| !about_another_quantity(q, f.kind));
+                series.push(
+                    FitPoint { v0, value, error },
+                    (format!("v0 = {v0}, N = {n}"), own),
+                    |r| replica(sp.replicas, q, r),
+                );
             }
             Err(reason) => series.drop(v0, Some(n), reason),
         }
     }
-    series
-        .inputs
-        .extend_from_inputs(inputs, |k| !about_another_quantity(q, k));
     series
 }
 
@@ -628,9 +647,11 @@ fn collapse_series(run: &CollapseRun, v0s: &[f64], lengths: bool, resamples: usi
             return series;
         }
     };
-    series.inputs = run.inputs.clone();
-    series.inputs.extend_prefixed(&c.flags, "collapse: ");
-    let mut inputs = Vec::new();
+    series.common = run.inputs.clone();
+    series.common.extend_prefixed(&c.flags, "collapse: ");
+    // A length's flags are about its xi or its plateau: each series takes
+    // those of what it fits.
+    let word = if lengths { "xi" } else { "plateau" };
     // The reference's xi is 1 by definition; in the fit of its power law it
     // weighs as much as the best-measured other length.
     let best_relative = c
@@ -659,16 +680,19 @@ fn collapse_series(run: &CollapseRun, v0s: &[f64], lengths: bool, resamples: usi
             series.drop(v0, None, "no error from the collapse bootstrap");
             continue;
         }
-        series.push(FitPoint { v0, value, error }, |r| {
-            run.replicas
-                .get(r)
-                .and_then(|e| e.as_ref())
-                .and_then(|e| e.at(v0))
-                .map_or(f64::NAN, |(xi, plateau)| if lengths { xi } else { plateau })
-        });
-        inputs.push((format!("v0 = {v0}"), &l.flags));
+        let own = l.flags.retained(|f| f.text.starts_with(word));
+        series.push(
+            FitPoint { v0, value, error },
+            (format!("{word} at v0 = {v0}"), own),
+            |r| {
+                run.replicas
+                    .get(r)
+                    .and_then(|e| e.as_ref())
+                    .and_then(|e| e.at(v0))
+                    .map_or(f64::NAN, |(xi, plateau)| if lengths { xi } else { plateau })
+            },
+        );
     }
-    series.inputs.extend_from_inputs(inputs, |_| true);
     series
 }
 
@@ -850,12 +874,23 @@ fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<Le
                     // one as large as itself) is undetermined too.
                     let determined =
                         |l: &&collapse::Length| l.xi_err.is_some_and(|e| e < l.xi.abs());
+                    // So is one from a collapse with a fault (or faulty
+                    // state points): the rule of `undetermined`.
+                    let faulty = [d, s].iter().any(|run| {
+                        run.inputs.has_fault() || run.ok().is_some_and(|c| c.flags.has_fault())
+                    });
                     let interval = if Some(v0) == common_reference {
                         Some((1.0, 1.0))
                     } else if !(determined(&dl) && determined(&sl)) {
                         flags.push(
                             FlagKind::PoorlyFixed,
                             "xi_s / xi_d: undetermined, built from an undetermined length",
+                        );
+                        None
+                    } else if faulty {
+                        flags.push(
+                            FlagKind::PoorlyFixed,
+                            "xi_s / xi_d: undetermined, built from a collapse with a fault",
                         );
                         None
                     } else {

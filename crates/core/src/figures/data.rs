@@ -264,8 +264,9 @@ pub fn vc_by_source(fits: &[FitRow]) -> Vec<(String, Points)> {
 
 /// The points `(xi_d, xi_s, xi_s_err)` of the lengths figure, split: those
 /// both of whose lengths are determined (or pinned at the reference v0),
-/// and those where either has no error or one as large as itself, which
-/// are drawn apart and carry no weight on the line.
+/// and those where either has no error or one as large as itself, or whose
+/// row carries a fault (a collapse's), which are drawn apart and carry no
+/// weight on the line.
 pub fn xi_s_against_xi_d(rows: &[LengthRow]) -> (Points, Points) {
     let determined = |value: f64, error: Option<f64>| error.is_some_and(|e| e < value.abs());
     let (mut good, mut doubtful) = (Vec::new(), Vec::new());
@@ -274,7 +275,9 @@ pub fn xi_s_against_xi_d(rows: &[LengthRow]) -> (Points, Points) {
             continue;
         };
         let reference = l.reference_v0 == Some(l.v0);
-        if reference || (determined(d, l.xi_d_err) && determined(s, l.xi_s_err)) {
+        if reference
+            || (determined(d, l.xi_d_err) && determined(s, l.xi_s_err) && !l.flags.has_fault())
+        {
             good.push((d, s, l.xi_s_err));
         } else {
             doubtful.push((d, s, l.xi_s_err));
