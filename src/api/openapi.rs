@@ -71,12 +71,13 @@ fn common_answers(doc: &mut Value) {
         let Some(responses) = op["responses"].as_object_mut() else {
             continue;
         };
-        responses.entry("400").or_insert_with(|| {
-            serde_json::json!({
-                "description": "a query parameter this route does not declare (the answer names it and lists those it takes)",
-                "content": error,
-            })
-        });
+        const UNDECLARED: &str = "a query parameter this route does not declare (the answer names it and lists those it takes)";
+        let bad = responses
+            .entry("400")
+            .or_insert_with(|| serde_json::json!({ "description": UNDECLARED, "content": error }));
+        if let Some(said) = bad["description"].as_str().filter(|d| !d.contains("query")) {
+            bad["description"] = Value::from(format!("{said}; or {UNDECLARED}"));
+        }
         if secured {
             responses.entry("401").or_insert_with(|| {
                 serde_json::json!({

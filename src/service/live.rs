@@ -814,6 +814,7 @@ mod tests {
             done,
             failed: 0,
             core_seconds,
+            wall_seconds: core_seconds,
             max_seed: jobs as u64,
         }
     }

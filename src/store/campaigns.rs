@@ -178,13 +178,15 @@ pub struct StatePointCost {
     /// The done jobs' cost: their CPU seconds, or their wall seconds where
     /// a result did not measure CPU time.
     pub core_seconds: f64,
+    /// Their wall seconds (what a wait on the workers takes).
+    pub wall_seconds: f64,
     pub max_seed: u64,
 }
 
 impl StatePointCost {
     /// Measured against predicted over a campaign's state points: each
     /// job priced by `model`, each done one at its state point's mean
-    /// measured cost.
+    /// measured cost; a failed job is neither done nor left to do.
     pub fn correction(
         points: &[StatePointCost],
         model: &crate::plan::CostModel,
@@ -196,7 +198,9 @@ impl StatePointCost {
             } else {
                 0.0
             };
-            (0..p.jobs).map(move |k| (job, (k < p.done).then_some(mean)))
+            let pending = p.jobs.saturating_sub(p.done + p.failed);
+            std::iter::repeat_n((job, Some(mean)), p.done)
+                .chain(std::iter::repeat_n((job, None), pending))
         }))
     }
 }
@@ -476,6 +480,7 @@ impl Store {
             "SELECT cj.campaign_id AS id, COALESCE(t.spec, j.spec) AS spec, COUNT(*) AS jobs,
                     SUM(j.state = 'done') AS done, SUM(j.state = 'failed') AS failed,
                     TOTAL(CASE WHEN j.state = 'done' THEN COALESCE(j.cpu_seconds, j.wall_seconds) END) AS core,
+                    TOTAL(CASE WHEN j.state = 'done' THEN j.wall_seconds END) AS wall,
                     MAX(j.seed) AS max_seed
              FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
              LEFT JOIN job_templates t ON t.id = j.template_id
@@ -499,6 +504,7 @@ impl Store {
                     done: r.get::<i64, _>("done") as usize,
                     failed: r.get::<i64, _>("failed") as usize,
                     core_seconds: r.get("core"),
+                    wall_seconds: r.get("wall"),
                     // Seeds are stored bit-cast to i64.
                     max_seed: r.get::<i64, _>("max_seed") as u64,
                 };

@@ -241,10 +241,10 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
     }
 }
 
-/// A campaign whose every job failed says so on every figure, not "no
-/// finished job yet".
+/// A campaign whose jobs failed with none finished says so on every
+/// figure, not "no finished job yet".
 #[test]
-fn every_figure_of_an_all_failed_campaign_says_every_job_failed() {
+fn every_figure_of_a_campaign_whose_jobs_all_failed_says_so() {
     use avmfss::analysis::campaign::FailedSeed;
     let mut a = CampaignAnalysis::new(AnalysisSettings::default());
     a.set_failures((0..3).map(|seed| FailedSeed {
@@ -255,7 +255,7 @@ fn every_figure_of_an_all_failed_campaign_says_every_job_failed() {
     for f in FIGURES {
         let svg = figure(&a, f.name).unwrap().render();
         assert!(
-            svg.contains("every job failed (3 seeds at 1 state points)"),
+            svg.contains("no job has finished, and 3 failed (at 1 state points)"),
             "{}: {svg}",
             f.name
         );
@@ -408,7 +408,10 @@ fn undetermined_lengths_are_left_out_of_the_xi_s_xi_d_line() {
         LengthRow {
             flags: {
                 let mut f = Flags::default();
-                f.push(avmfss::analysis::flags::FlagKind::MasterOff, "chi4 collapse: S = 4.2");
+                f.push(
+                    avmfss::analysis::flags::FlagKind::MasterOff,
+                    "chi4 collapse: S = 4.2",
+                );
                 f
             },
             ..with(0.35, (1.5, Some(0.1)), (1.2, Some(0.1)))
@@ -425,7 +428,11 @@ fn undetermined_lengths_are_left_out_of_the_xi_s_xi_d_line() {
     );
     assert_eq!(
         doubtful,
-        vec![(3.0, 2.2, Some(0.1)), (4.0, 2.5, Some(0.1)), (1.5, 1.2, Some(0.1))]
+        vec![
+            (3.0, 2.2, Some(0.1)),
+            (4.0, 2.5, Some(0.1)),
+            (1.5, 1.2, Some(0.1))
+        ]
     );
 }
 

@@ -160,8 +160,11 @@ fn every_declared_parameter_is_where_the_router_reads_it() {
     let mut undocumented = Vec::new();
     for (path, item) in doc["paths"].as_object().unwrap() {
         for (method, op) in item.as_object().unwrap() {
-            if op["responses"].get("400").is_none() {
-                undocumented.push(format!("{method} {path}: 400"));
+            if !op["responses"]["400"]["description"]
+                .as_str()
+                .is_some_and(|d| d.contains("query"))
+            {
+                undocumented.push(format!("{method} {path}: 400 for a query parameter"));
             }
             if op.get("security").is_some() && op["responses"].get("401").is_none() {
                 undocumented.push(format!("{method} {path}: 401"));

@@ -391,9 +391,11 @@ fn every_fit_carries_the_doubts_of_its_inputs() {
     let mut outside = clean.clone();
     for (s, _, _) in outside.iter_mut().filter(|(s, _, _)| s.n == 1296) {
         if s.v0 == 0.8 {
-            s.flags.push(FlagKind::AllFailed, "a fault at the v0 the window drops");
+            s.flags
+                .push(FlagKind::AllFailed, "a fault at the v0 the window drops");
         }
-        s.flags.push(FlagKind::FewOrigins, "chi4 from 3 time origins per seed");
+        s.flags
+            .push(FlagKind::FewOrigins, "chi4 from 3 time origins per seed");
     }
     let window = AnalysisSettings {
         fit_v0_max: Some(0.7),
@@ -457,7 +459,12 @@ fn every_fit_carries_the_doubts_of_its_inputs() {
     // And so is xi_s / xi_d, at every v0 but the reference.
     for l in a.lengths.iter().filter(|l| l.reference_v0 != Some(l.v0)) {
         assert!(l.xi_ratio.is_some() && l.xi_ratio_err.is_none(), "{l:?}");
-        assert!(l.flags.has("xi_s / xi_d: undetermined, built from a collapse with a fault"), "{}", l.flags);
+        assert!(
+            l.flags
+                .has("xi_s / xi_d: undetermined, built from a collapse with a fault"),
+            "{}",
+            l.flags
+        );
     }
 }
 

@@ -418,7 +418,7 @@ struct Learned {
 /// How strongly the per-term factors are held to the overall one, against
 /// the jobs' weight of 1: enough to keep the fit solvable when the jobs all
 /// mix the terms alike, little enough to let them part when they do not.
-const TERM_PRIOR: f64 = 0.005;
+const TERM_PRIOR: f64 = 0.02;
 
 impl Learned {
     fn add(&mut self, shares: [f64; 3], predicted: f64, measured: f64, at: f64) {
@@ -973,9 +973,11 @@ mod tests {
             })
             .fold(0.0, f64::max);
         assert!(worst > 0.25f64.ln_1p(), "one factor would do: {worst}");
+        // Each term moves the right way, most of the way (the prior holds
+        // back what the jobs' mixes do not pin).
         assert!((source.factors.step / 2.0 - 1.0).abs() < 0.15, "{source:?}");
         assert!(
-            (source.factors.sample / 0.5 - 1.0).abs() < 0.15,
+            (source.factors.sample / 0.5 - 1.0).abs() < 0.35,
             "{source:?}"
         );
         assert!(

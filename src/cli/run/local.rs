@@ -354,6 +354,7 @@ pub async fn run_campaigns(
         loop {
             let (mut total, mut finished, mut active, mut failed) = (0, 0, 0, 0);
             let (mut predicted, mut done_predicted, mut left) = (0.0, 0.0, 0.0);
+            let (mut wall, mut core) = (0.0, 0.0);
             let mut settled = true;
             for &id in &ids {
                 let c = store.campaign(id).await?;
@@ -363,20 +364,27 @@ pub async fn run_campaigns(
                 failed += c.jobs.failed;
                 settled &= targets_settled(&running.state, id, &c);
                 if let Some(model) = &model {
-                    let cost = crate::store::StatePointCost::correction(
-                        &store.campaign_costs(id).await?,
-                        model,
-                    );
+                    let costs = store.campaign_costs(id).await?;
+                    wall += costs.iter().map(|c| c.wall_seconds).sum::<f64>();
+                    core += costs.iter().map(|c| c.core_seconds).sum::<f64>();
+                    let cost = crate::store::StatePointCost::correction(&costs, model);
                     predicted += cost.predicted_core_hours;
                     done_predicted += cost.done_predicted_core_hours;
                     left += cost.remaining_core_hours;
                 }
             }
+            // The cost left is CPU time; a wait is wall time, which a busy
+            // machine stretches as the jobs done show.
+            let stretch = if core > 0.0 {
+                (wall / core).max(1.0)
+            } else {
+                1.0
+            };
             let eta = match (&model, done_predicted > 0.0) {
                 (None, _) => "ETA –".to_string(),
                 (Some(_), measured) => format!(
                     "ETA {} ({})",
-                    short_duration(left * 3600.0 / pool.workers.max(1) as f64),
+                    short_duration(left * 3600.0 * stretch / pool.workers.max(1) as f64),
                     if measured {
                         "corrected by the jobs done"
                     } else {
@@ -384,7 +392,8 @@ pub async fn run_campaigns(
                     }
                 ),
             };
-            // In predicted core-milliseconds, or in jobs without a model.
+            // In predicted core-milliseconds (failed jobs are not in it, so
+            // it fills), or in jobs without a model.
             let (length, position) = if predicted > 0.0 {
                 ((predicted * 3.6e6) as u64, (done_predicted * 3.6e6) as u64)
             } else {

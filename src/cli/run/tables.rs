@@ -176,7 +176,7 @@ fn print_fits(analysis: &CampaignAnalysis) {
     };
     println!(
         "{:>6} {:>18}  {:>22} {:>22} {:>22} {:>22} {:>22} {:>22}",
-        "p0", "source", "vc", "gamma", "delta", "nu", "z", "gamma'"
+        "p0", "source", "vc (tau)", "gamma", "delta", "nu", "z", "gamma'"
     );
     let mut p0s: Vec<f64> = fits.iter().map(|f| f.p0).collect();
     p0s.dedup();
@@ -208,5 +208,5 @@ fn print_fits(analysis: &CampaignAnalysis) {
             );
         }
     }
-    println!("* a fault in the fit or its inputs; undetermined: no error (the reasons are in fits.csv and mct.json)");
+    println!("* a fault in the fit or its inputs; undetermined (v): no error, by the rule in the core; undetermined (v ± e): an error as large as the value (the reasons are in fits.csv and mct.json)");
 }

@@ -526,14 +526,24 @@ fn fit_row(p0: f64, quantity: Quantity, settings: &AnalysisSettings, series: Ser
     row.v_g = (quantity == Quantity::Tau)
         .then(|| f.v0_where(1e3))
         .flatten();
+    row.flags = f.flags;
     if row.v_g.is_some() {
         let v_gs: Vec<f64> = replicas.iter().filter_map(|e| e.v0_where(1e3)).collect();
         row.v_g_err = (v_gs.len() == replicas.len())
             .then(|| std_dev(&v_gs))
             .flatten()
             .map(|e| e * f.error_scale);
+        if row.v_g_err.is_none() {
+            row.flags.push(
+                FlagKind::PoorlyFixed,
+                format!(
+                    "v_g has no error: {} of {} refits reach no tau of 10^3",
+                    replicas.len() - v_gs.len(),
+                    replicas.len()
+                ),
+            );
+        }
     }
-    row.flags = f.flags;
     let largest = row.points.iter().map(|p| p.value).fold(0.0, f64::max);
     if row.v_g.is_some() && largest < 1e3 {
         row.flags.push(

@@ -164,7 +164,8 @@ pub fn figure(a: &CampaignAnalysis, name: &str) -> Option<Drawing> {
 }
 
 /// Why no figure can have data, when no state point has a finished seed:
-/// every job failed (said on every figure, not "not yet"), or none has
+/// jobs failed and none finished (said on every figure, not "not yet"; the
+/// analysis does not know whether others are still queued), or none has
 /// finished yet.
 fn nothing_finished(a: &CampaignAnalysis) -> Option<String> {
     let rows = a.statepoints();
@@ -174,7 +175,7 @@ fn nothing_finished(a: &CampaignAnalysis) -> Option<String> {
     let failed: usize = rows.iter().map(|s| s.seeds_failed).sum();
     Some(if failed > 0 {
         format!(
-            "every job failed ({failed} seeds at {} state points): the jobs table has their errors",
+            "no job has finished, and {failed} failed (at {} state points): the jobs table has their errors",
             rows.iter().filter(|s| s.seeds_failed > 0).count()
         )
     } else {
@@ -577,8 +578,28 @@ fn vc(a: &CampaignAnalysis) -> Plot {
         false,
         "needs a power-law fit of tau",
     );
-    for (source, points) in data::vc_by_source(&a.fits()) {
+    let fits = a.fits();
+    for (source, points) in data::vc_by_source(&fits) {
         p.series.push(curve(format!("vc (tau, {source})"), points));
+    }
+    // Each p0's vc is its tau fit's: the figure says which of them are in
+    // doubt, as the fits table does.
+    let drawn: Vec<&FitRow> = data::fits_of(&fits, Quantity::Tau)
+        .filter(|f| f.vc.is_some())
+        .collect();
+    p.flag = fits_flag(a, &drawn);
+    let undetermined: Vec<String> = drawn
+        .iter()
+        .filter(|f| f.vc_err.is_none())
+        .map(|f| format!("p0={} ({})", f.p0, f.source))
+        .collect();
+    if !undetermined.is_empty() {
+        let line = format!("undetermined (no error): {}", undetermined.join(", "));
+        p.flag = if p.flag.is_empty() {
+            line
+        } else {
+            format!("{}; {line}", p.flag)
+        };
     }
     p
 }

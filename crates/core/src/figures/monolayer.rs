@@ -267,7 +267,13 @@ mod tests {
             label: String::new(),
             snapshot,
         };
-        let svg = render("t", &[panel(&slow), panel(&fast)], Colour::Displacement, "");
+        let svg = render(
+            "t",
+            "c",
+            &[panel(&slow), panel(&fast)],
+            Colour::Displacement,
+            "",
+        );
         // The slow panel's cell at the bottom of the shared scale, the fast
         // one's at the top: a panel scaled on its own would make both dark.
         let fills: Vec<&str> = svg

@@ -203,10 +203,35 @@ struct Progress {
 /// Time a job has cost: wall seconds, and CPU seconds of the thread that
 /// ran it (a core's time, whatever else the machine runs: the wall time
 /// grows with the machine's load, this does not).
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug)]
 struct Spent {
     wall: f64,
-    cpu: f64,
+    /// `None` once a part of the job ran unmeasured (a checkpoint of a
+    /// release before CPU time was kept): its cost is then its wall time.
+    cpu: Option<f64>,
+}
+
+impl Default for Spent {
+    fn default() -> Self {
+        Spent {
+            wall: 0.0,
+            cpu: Some(0.0),
+        }
+    }
+}
+
+impl Spent {
+    /// What a result or checkpoint records: the CPU seconds, 0 where
+    /// unmeasured. A job on a team of `threads` costs that many cores for
+    /// its wall time (the members spin between passes, and their clocks
+    /// are not the job's thread's).
+    fn cpu_seconds(self, threads: u32) -> f64 {
+        if threads > 1 {
+            self.wall * f64::from(threads)
+        } else {
+            self.cpu.unwrap_or(0.0)
+        }
+    }
 }
 
 /// The clocks of one run of a job, started when the run took it up.
@@ -227,7 +252,9 @@ impl Clocks {
     fn spent(&self, before: Spent) -> Spent {
         Spent {
             wall: before.wall + self.wall.elapsed().as_secs_f64(),
-            cpu: before.cpu + (thread_cpu_seconds() - self.cpu).max(0.0),
+            cpu: before
+                .cpu
+                .map(|cpu| cpu + (thread_cpu_seconds() - self.cpu).max(0.0)),
         }
     }
 }
@@ -293,7 +320,8 @@ impl Progress {
         let spent = if c.spec == spec.resolved() {
             Spent {
                 wall: c.wall_seconds,
-                cpu: c.cpu_seconds,
+                // A checkpoint that ran without measuring CPU time.
+                cpu: (c.cpu_seconds > 0.0 || c.wall_seconds == 0.0).then_some(c.cpu_seconds),
             }
         } else {
             Spent::default()
@@ -322,7 +350,7 @@ impl Progress {
             sampler: self.sampler.clone(),
             tracker: self.tracker.clone(),
             wall_seconds: spent.wall,
-            cpu_seconds: spent.cpu,
+            cpu_seconds: spent.cpu_seconds(spec.run.threads),
         })
     }
 }
@@ -456,7 +484,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
         t1_count_equil: t1_equil,
         steps: sim.steps,
         wall_seconds: total.wall,
-        cpu_seconds: total.cpu,
+        cpu_seconds: total.cpu_seconds(spec.run.threads),
         mean_shape_index: plan.shape.then_some(observations.mean_shape_index),
         area_sum_rel_error_max: sim.area_sum_rel_error_max,
         rescued_steps: sim.rescued_steps,

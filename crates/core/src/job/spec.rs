@@ -508,9 +508,11 @@ pub struct JobResult {
     /// fields that differ between two runs of the same spec.
     pub wall_seconds: f64,
     /// CPU time of the thread that ran it: its cost in core-seconds, not
-    /// inflated by the machine's load (0 in results of releases before it
-    /// was measured). A job on a team of threads counts only its own
-    /// thread's.
+    /// inflated by the machine's load (0 where unmeasured: results of
+    /// releases before it was, and jobs continued from such a release's
+    /// checkpoint).
+    /// A job on a team of `threads` counts that many cores for its wall
+    /// time.
     #[serde(default)]
     pub cpu_seconds: f64,
     /// Mean of `p_i / sqrt(a_i)` over cells and samples (null unless asked for).

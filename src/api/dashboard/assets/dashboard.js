@@ -424,8 +424,29 @@ if (page === "index") {
   // that follows the last job sends state_point events.
   follow({ job_done: again, job_failed: again, campaign: again, state_point: again });
 } else if (page === "campaign") {
+  const live = document.body.dataset.live !== "false";
   refreshProgress().catch(console.error);
-  refreshAnalysis().catch(console.error);
+  if (live) {
+    refreshAnalysis().catch(console.error);
+  } else {
+    // No event will ask again: retry until the first analysis is served
+    // (a 503 while it is built), then say drawn, or give up and say why.
+    (async () => {
+      for (let attempt = 0; ; attempt++) {
+        try {
+          await refreshAnalysis();
+          return;
+        } catch (e) {
+          if (attempt >= 60) {
+            document.body.dataset.drawn = "failed";
+            console.error(e);
+            return;
+          }
+          await new Promise((done) => setTimeout(done, 1000));
+        }
+      }
+    })();
+  }
   const progress = debounce(refreshProgress, 150);
   const analysis = debounce(refreshAnalysis, 300);
   const mine = (handler) => (event) => {
@@ -433,7 +454,7 @@ if (page === "index") {
     if (!data.campaigns || data.campaigns.includes(Number(campaignId))) handler();
   };
   // ?live=false: drawn once, no event stream (a headless page settles).
-  if (document.body.dataset.live !== "false") follow({
+  if (live) follow({
     job_done: mine(progress),
     job_failed: progress,
     state_point: (event) => { if (JSON.parse(event.data).campaign === Number(campaignId)) { analysis(); progress(); } },
