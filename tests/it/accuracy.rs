@@ -20,18 +20,18 @@ fn positions_after(
     sim.set_dynamics(Dynamics {
         integrator,
         dt,
-        ..sim.dynamics
+        ..*sim.dynamics()
     })
     .unwrap();
     sim.advance(time).unwrap();
-    sim.mesh.positions.clone()
+    sim.mesh().positions.clone()
 }
 
 fn max_distance(start: &Simulation, a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
     a.iter()
         .zip(b)
         .map(|(p, q)| {
-            let d = start.mesh.torus.delta(*p, *q);
+            let d = start.mesh().torus.delta(*p, *q);
             d[0].hypot(d[1])
         })
         .fold(0.0, f64::max)

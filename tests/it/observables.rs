@@ -66,19 +66,19 @@ fn minus_mean(p: &[Vec2]) -> Vec<Vec2> {
 fn j0_estimator_equals_the_average_over_360_directions() {
     let mut sim = simulation(100, 3.9, 1.0, 8, 5.0);
     let mut sampler = Sampler::new(plan(vec![0, 30], 1000), &mut sim).unwrap();
-    let mut track = Track::new(&sim.mesh);
+    let mut track = Track::new(&sim.mesh());
     let start = minus_mean(&track.unwrapped);
     for _ in 0..30 {
         sim.run_steps(10).unwrap();
         sampler.sample(&mut sim).unwrap();
-        track.update(&sim.mesh);
+        track.update(&sim.mesh());
     }
     let end = minus_mean(&track.unwrapped);
     let obs = sampler.finish();
     assert_eq!(obs.sums.n, vec![1, 1]);
     let k = 4.5;
     let alpha: Vec<usize> = (0..100)
-        .filter(|&c| sim.mesh.cell_type[c] == CellType::Alpha)
+        .filter(|&c| sim.mesh().cell_type[c] == CellType::Alpha)
         .collect();
     let mut direct = 0.0;
     let mut largest = 0.0_f64;
@@ -148,14 +148,14 @@ fn drift_across_the_box_changes_nothing_after_centre_of_mass_removal() {
     // the two measurements the same.
     let mut still = simulation(64, 3.8, 0.3, 4, 2.0);
     let mut moved = still.clone();
-    let side = still.mesh.torus.side();
+    let side = still.mesh().torus.side();
     let mut a = Sampler::new(plan(vec![0, 1, 5, 20, 60], 5), &mut still).unwrap();
     let mut b = Sampler::new(plan(vec![0, 1, 5, 20, 60], 5), &mut moved).unwrap();
     for _ in 0..120 {
         still.run_steps(10).unwrap();
         moved.run_steps(10).unwrap();
-        let torus = moved.mesh.torus;
-        for p in moved.mesh.positions.iter_mut() {
+        let torus = moved.mesh().torus;
+        for p in moved.mesh_mut().positions.iter_mut() {
             *p = torus.wrap_point([p[0] + 0.37 * side, p[1] + 0.21 * side]);
         }
         a.sample(&mut still).unwrap();
@@ -176,11 +176,11 @@ fn drift_across_the_box_changes_nothing_after_centre_of_mass_removal() {
 #[test]
 fn a_uniform_drift_alone_gives_zero_msd() {
     let mut sim = simulation(36, 3.8, 0.0, 6, 1.0);
-    let side = sim.mesh.torus.side();
+    let side = sim.mesh().torus.side();
     let mut sampler = Sampler::new(plan(vec![0, 3, 10, 40], 2), &mut sim).unwrap();
     for _ in 0..50 {
-        let torus = sim.mesh.torus;
-        for p in sim.mesh.positions.iter_mut() {
+        let torus = sim.mesh().torus;
+        for p in sim.mesh_mut().positions.iter_mut() {
             *p = torus.wrap_point([p[0] + 0.45 * side, p[1] - 0.3 * side]);
         }
         sampler.sample(&mut sim).unwrap();
@@ -208,10 +208,10 @@ fn cage_relative_displacements_remove_a_collective_translation() {
     p.displacement = Displacement::Plain;
     let mut plain = Sampler::new(p, &mut sim).unwrap();
     // A shear flow along x, smooth in y: neighbours move alike.
-    let side = sim.mesh.torus.side();
+    let side = sim.mesh().torus.side();
     for _ in 0..10 {
-        let torus = sim.mesh.torus;
-        for q in sim.mesh.positions.iter_mut() {
+        let torus = sim.mesh().torus;
+        for q in sim.mesh_mut().positions.iter_mut() {
             let shift = 0.01 * (2.0 * std::f64::consts::PI * q[1] / side).sin();
             *q = torus.wrap_point([q[0] + shift, q[1]]);
         }
@@ -309,7 +309,7 @@ fn kept_and_subtracted_drift_differ_exactly_by_the_mean_displacement() {
     };
     let mut subtracted = Sampler::new(plan(lags.clone(), every), &mut sim).unwrap();
     let mut kept = Sampler::new(kept_plan, &mut sim).unwrap();
-    let mut track = Track::new(&sim.mesh);
+    let mut track = Track::new(&sim.mesh());
     let mean = |t: &Track| {
         let n = t.unwrapped.len() as f64;
         t.unwrapped
@@ -321,7 +321,7 @@ fn kept_and_subtracted_drift_differ_exactly_by_the_mean_displacement() {
         sim.run_steps(10).unwrap();
         subtracted.sample(&mut sim).unwrap();
         kept.sample(&mut sim).unwrap();
-        track.update(&sim.mesh);
+        track.update(&sim.mesh());
         means.push(mean(&track));
     }
     let (s, k) = (subtracted.finish().sums, kept.finish().sums);
@@ -362,8 +362,8 @@ fn a_kept_drift_is_measured_as_motion() {
     )
     .unwrap();
     for _ in 0..30 {
-        let torus = sim.mesh.torus;
-        for p in sim.mesh.positions.iter_mut() {
+        let torus = sim.mesh().torus;
+        for p in sim.mesh_mut().positions.iter_mut() {
             *p = torus.wrap_point([p[0] + d[0], p[1] + d[1]]);
         }
         sampler.sample(&mut sim).unwrap();

@@ -28,7 +28,7 @@ fn turns(before: &[[f64; 2]], after: &[[f64; 2]]) -> Vec<f64> {
 fn rotational_noise_has_the_moments_and_the_autocorrelation_of_diffusion() {
     // D_r = 1, dt = 0.01: each step's angle is N(0, 2 D_r dt).
     let mut sim = simulation(1024, 3.85, 0.3, 5, 1.0);
-    let dt = sim.dynamics.dt;
+    let dt = sim.dynamics().dt;
     let (mut m2, mut m4, mut m1, mut count) = (0.0, 0.0, 0.0, 0.0);
     let start = sim.polarity.clone();
     let mut lagged = Vec::new();
@@ -103,7 +103,7 @@ fn the_kernels_cell_shapes_are_the_polygons_measured_directly() {
     let mut sim = simulation(1024, 3.85, 0.5, 9, 20.0);
     assert!(sim.t1_count > 0);
     for threads in [1, 3] {
-        let mut d = sim.dynamics;
+        let mut d = *sim.dynamics();
         d.threads = threads;
         sim.set_dynamics(d).unwrap();
         let (mesh, shapes) = sim.cell_shapes().unwrap();
@@ -144,13 +144,17 @@ fn a_sample_changes_no_bit_of_the_trajectory_even_if_the_state_is_changed_after_
     use avmfss::sim::{Integrator, Simulation};
     // A shear, which changes the forces (a translation would not).
     let shear = |sim: &mut Simulation| {
-        let torus = sim.mesh.torus;
+        let torus = sim.mesh().torus;
         let k = std::f64::consts::TAU / torus.side();
-        for p in sim.mesh.positions.iter_mut() {
+        for p in sim.mesh_mut().positions.iter_mut() {
             *p = torus.wrap_point([p[0] + 1e-3 * (k * p[1]).sin(), p[1]]);
         }
     };
-    let stiffer = |sim: &mut Simulation| sim.dynamics.elasticity.lambda_p *= 1.01;
+    let stiffer = |sim: &mut Simulation| {
+        let mut d = *sim.dynamics();
+        d.elasticity.lambda_p *= 1.01;
+        sim.set_dynamics(d).unwrap();
+    };
     let sample = |sim: &mut Simulation| {
         sim.cell_shapes().unwrap();
     };
@@ -161,7 +165,7 @@ fn a_sample_changes_no_bit_of_the_trajectory_even_if_the_state_is_changed_after_
         (1024, Integrator::Heun, 0.01, 2),
     ] {
         let mut start = simulation(n, 3.85, 0.5, 4, 2.0);
-        let mut d = start.dynamics;
+        let mut d = *start.dynamics();
         (d.integrator, d.temperature, d.threads) = (integrator, temperature, threads);
         d.t1 = avmfss::sim::T1Rule::with_threshold(0.05);
         start.set_dynamics(d).unwrap();
@@ -171,7 +175,7 @@ fn a_sample_changes_no_bit_of_the_trajectory_even_if_the_state_is_changed_after_
         let t1s = stretches(&mut plain, |_| {});
         assert!(t1s > 10, "{label}: too few T1s in the stretches ({t1s})");
         assert_eq!(stretches(&mut sampled, sample), t1s, "{label}");
-        assert_eq!(sampled.mesh.positions, plain.mesh.positions, "{label}");
+        assert_eq!(sampled.mesh().positions, plain.mesh().positions, "{label}");
         assert_eq!(sampled.polarity, plain.polarity, "{label}");
 
         // A change after the sample: the kept output must not be used.
@@ -186,11 +190,13 @@ fn a_sample_changes_no_bit_of_the_trajectory_even_if_the_state_is_changed_after_
                 change(sim);
             });
             assert_eq!(
-                changed_sampled.mesh.positions, changed.mesh.positions,
+                changed_sampled.mesh().positions,
+                changed.mesh().positions,
                 "{label}, {what}"
             );
             assert_ne!(
-                changed.mesh.positions, plain.mesh.positions,
+                changed.mesh().positions,
+                plain.mesh().positions,
                 "{label}, {what}"
             );
         }
@@ -468,12 +474,12 @@ fn the_kernel_lists_the_short_edges_a_scan_of_the_mesh_finds_in_its_order() {
     // and on two (the edge pass split into chunks).
     let sim = simulation(1024, 3.85, 0.5, 9, 20.0);
     assert!(sim.t1_count > 0);
-    let elasticity = sim.dynamics.elasticity;
-    let target_perimeter = elasticity.effective_target_perimeters(&sim.mesh);
+    let elasticity = sim.dynamics().elasticity;
+    let target_perimeter = elasticity.effective_target_perimeters(&sim.mesh());
     let mut scratch = ForceScratch::default();
-    let mut forces = vec![[0.0; 2]; sim.mesh.vertex_count()];
+    let mut forces = vec![[0.0; 2]; sim.mesh().vertex_count()];
     // Patch the kernel's topology with T1s, as a run does.
-    let mut mesh = sim.mesh.clone();
+    let mut mesh = sim.mesh().clone();
     let mut found = Vec::new();
     elastic_forces_finding_short_edges(
         &mesh,

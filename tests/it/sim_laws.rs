@@ -22,13 +22,13 @@ fn energy_never_increases_without_activity() {
         let mut sim = Simulation::new(mesh, dynamics, streams.noise).unwrap();
         let elasticity = Elasticity::default();
         let mut local = Vec::new();
-        let mut previous = energy(&sim.mesh, &elasticity, &mut local);
+        let mut previous = energy(&sim.mesh(), &elasticity, &mut local);
         let start = previous;
         let mut steps_compared = 0;
         for _ in 0..3000 {
             let t1_before = sim.t1_count;
             sim.run_steps(1).unwrap();
-            let now = energy(&sim.mesh, &elasticity, &mut local);
+            let now = energy(&sim.mesh(), &elasticity, &mut local);
             // A T1 moves two vertices by hand; only steps without one are pure descent.
             if sim.t1_count == t1_before {
                 assert!(
@@ -72,8 +72,8 @@ fn area_sum_degree_and_sides_hold_through_a_t1_storm() {
         "area sum error {}",
         sim.area_sum_rel_error_max
     );
-    let mut seen = vec![0; sim.mesh.vertex_count()];
-    for cell in &sim.mesh.cells {
+    let mut seen = vec![0; sim.mesh().vertex_count()];
+    for cell in &sim.mesh().cells {
         assert!(cell.len() >= 3);
         for &v in cell {
             seen[v as usize] += 1;
@@ -97,7 +97,7 @@ fn polarities_stay_unit_vectors() {
 /// The bits of a trajectory's final state.
 fn fingerprint(sim: &Simulation) -> Vec<u64> {
     let mut bits: Vec<u64> = sim
-        .mesh
+        .mesh()
         .positions
         .iter()
         .flat_map(|p| [p[0].to_bits(), p[1].to_bits()])
@@ -108,7 +108,7 @@ fn fingerprint(sim: &Simulation) -> Vec<u64> {
             .flat_map(|p| [p[0].to_bits(), p[1].to_bits()]),
     );
     bits.extend(
-        sim.mesh
+        sim.mesh()
             .cells
             .iter()
             .flat_map(|c| c.iter().map(|&v| v as u64)),

@@ -44,7 +44,7 @@ fn a_t1_reconnects_the_four_cells_and_keeps_the_tiling() {
 
 fn a_t1_with(rule: T1Rule, new_length: f64) {
     let sim = simulation(64, 3.8, 0.0, 21, 5.0);
-    let mut mesh = sim.mesh.clone();
+    let mut mesh = sim.mesh().clone();
     // The shortest edge whose two cells have more than three sides.
     let (a, b, c1) = edges(&mesh)
         .into_iter()
@@ -112,7 +112,7 @@ fn a_t1_with(rule: T1Rule, new_length: f64) {
 #[test]
 fn a_t1_that_would_leave_a_cell_with_two_sides_is_refused() {
     let sim = simulation(64, 3.8, 0.0, 22, 5.0);
-    let mut mesh = sim.mesh.clone();
+    let mut mesh = sim.mesh().clone();
     let rule = T1Rule::with_threshold(0.01);
     let c = 0;
     // Forced T1s on the edges of cell 0 take one side from it each time: an

@@ -203,8 +203,8 @@ fn the_tracker_follows_the_centroids_measured_directly_whether_or_not_a_sample_c
     let mut sim = crate::support::sim::simulation(256, 3.85, 0.5, 3, 1.0);
     let mut local = Vec::new();
     let centroids = |sim: &avmfss::sim::Simulation, local: &mut Vec<[f64; 2]>| -> Vec<[f64; 2]> {
-        (0..sim.mesh.cell_count())
-            .map(|c| sim.mesh.cell_geometry(c, local).2)
+        (0..sim.mesh().cell_count())
+            .map(|c| sim.mesh().cell_geometry(c, local).2)
             .collect()
     };
     let mut last = centroids(&sim, &mut local);
@@ -220,7 +220,7 @@ fn the_tracker_follows_the_centroids_measured_directly_whether_or_not_a_sample_c
         tracker.observe(&mut sim).unwrap();
         let now = centroids(&sim, &mut local);
         for c in 0..now.len() {
-            let d = sim.mesh.torus.delta(last[c], now[c]);
+            let d = sim.mesh().torus.delta(last[c], now[c]);
             moved[c] = [moved[c][0] + d[0], moved[c][1] + d[1]];
         }
         last = now;

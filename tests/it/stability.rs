@@ -35,7 +35,8 @@ fn a_step_that_would_crush_a_cell_goes_on_in_substeps_the_same_on_any_thread_cou
         let mut other = start(576, 4.5, 3, dynamics(threads));
         other.advance(1.0).unwrap();
         assert_eq!(
-            other.mesh.positions, one.mesh.positions,
+            other.mesh().positions,
+            one.mesh().positions,
             "{threads} threads"
         );
         assert_eq!(other.rescued_steps, one.rescued_steps);
@@ -54,7 +55,7 @@ fn a_step_that_would_crush_a_cell_goes_on_in_substeps_the_same_on_any_thread_cou
     assert_eq!(resumed.rescued_steps, one.rescued_steps);
     assert_eq!(resumed.substeps_max, one.substeps_max);
     resumed.advance(0.8).unwrap();
-    assert_eq!(resumed.mesh.positions, one.mesh.positions);
+    assert_eq!(resumed.mesh().positions, one.mesh().positions);
 }
 
 /// A cell pushed flat by activity beyond the bound collapses whatever the
@@ -86,7 +87,7 @@ fn a_crush_no_substep_avoids_stops_with_the_message_that_says_so() {
     );
     assert!(text.contains("T2"), "{text}");
     assert!(
-        validate_activity(&sim.dynamics).is_err(),
+        validate_activity(sim.dynamics()).is_err(),
         "such a job is refused"
     );
     // Other errors are not taken for a crush.

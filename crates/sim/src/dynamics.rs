@@ -289,11 +289,14 @@ pub const CHECK_INTERVAL: u64 = 200;
 /// One trajectory: the state and its scratch.
 #[derive(Clone)]
 pub struct Simulation {
-    pub mesh: Mesh,
+    /// Read through [`Simulation::mesh`]; changed only through
+    /// [`Simulation::mesh_mut`], which tells the kernel its output is stale.
+    mesh: Mesh,
     /// Unit polarity vectors `n_i = (cos theta_i, sin theta_i)`, one per cell
     /// (empty without propulsion).
     pub polarity: Vec<Vec2>,
-    pub dynamics: Dynamics,
+    /// Changed only through [`Simulation::set_dynamics`].
+    dynamics: Dynamics,
     pub noise: RandomStream,
     pub time: f64,
     pub steps: u64,
@@ -494,41 +497,13 @@ struct StepScratch {
     t1: T1Scratch,
     /// The cells' shapes of the last [`Simulation::cell_shapes`].
     shapes: Vec<CellShape>,
-    /// What that call left the kernel's output (forces, short edges) for
-    /// the next step at, if it did.
-    ready: Option<KernelInput>,
-}
-
-/// What the kernel's output depends on that a caller can change between
-/// a sample and the next step (`mesh` and `dynamics` are public); the
-/// topology is the kernel's own copy, which only T1s change.
-#[derive(Clone)]
-struct KernelInput {
-    positions: Vec<Vec2>,
-    target_area: Vec<f64>,
-    torus: Torus,
-    elasticity: Elasticity,
-    t1_threshold: f64,
-}
-
-impl KernelInput {
-    fn of(sim: &Simulation) -> Self {
-        KernelInput {
-            positions: sim.mesh.positions.clone(),
-            target_area: sim.mesh.target_area.clone(),
-            torus: sim.mesh.torus,
-            elasticity: sim.dynamics.elasticity,
-            t1_threshold: sim.dynamics.t1.threshold,
-        }
-    }
-
-    fn describes(&self, sim: &Simulation) -> bool {
-        self.positions == sim.mesh.positions
-            && self.target_area == sim.mesh.target_area
-            && self.torus == sim.mesh.torus
-            && self.elasticity == sim.dynamics.elasticity
-            && self.t1_threshold == sim.dynamics.t1.threshold
-    }
+    /// Whether the kernel's output (forces, short edges, shapes) is of the
+    /// state now: left by the last step or sample, and dropped by any
+    /// change the forces depend on (`mesh_mut`, `set_dynamics`).
+    ready: bool,
+    /// Whether the mesh was handed out to change since the target
+    /// perimeters (which follow its target areas) were computed.
+    perimeters_stale: bool,
 }
 
 /// A trajectory's whole state but its dynamics (which the job's spec
@@ -659,9 +634,45 @@ impl Simulation {
             self.polarity = random_polarities(self.mesh.cell_count(), &mut self.noise);
         }
         self.scratch.target_perimeter = dynamics.elasticity.effective_target_perimeters(&self.mesh);
-        self.scratch.ready = None;
+        self.scratch.ready = false;
+        self.scratch.perimeters_stale = false;
         self.dynamics = dynamics;
         Ok(())
+    }
+
+    /// The mesh now.
+    pub fn mesh(&self) -> &Mesh {
+        &self.mesh
+    }
+
+    /// The mesh, to change (positions, target areas, the box): the
+    /// kernel's output of the last sample is dropped, and the target
+    /// perimeters follow the target areas at the next step.
+    pub fn mesh_mut(&mut self) -> &mut Mesh {
+        self.scratch.ready = false;
+        self.scratch.perimeters_stale = true;
+        &mut self.mesh
+    }
+
+    /// The mesh, the simulation done with.
+    pub fn into_mesh(self) -> Mesh {
+        self.mesh
+    }
+
+    /// The dynamics it runs (changed by [`Simulation::set_dynamics`]).
+    pub fn dynamics(&self) -> &Dynamics {
+        &self.dynamics
+    }
+
+    /// The target perimeters again, if the mesh was changed by hand.
+    fn refresh_perimeters(&mut self) {
+        if self.scratch.perimeters_stale {
+            self.scratch.target_perimeter = self
+                .dynamics
+                .elasticity
+                .effective_target_perimeters(&self.mesh);
+            self.scratch.perimeters_stale = false;
+        }
     }
 
     /// Runs for `duration` time units (rounded to whole steps), checking the
@@ -697,22 +708,16 @@ impl Simulation {
     /// any change the forces depend on), they are the same ones, not
     /// measured again.
     pub fn cell_shapes(&mut self) -> Result<(&Mesh, &[CellShape]), SimError> {
-        if self
-            .scratch
-            .ready
-            .as_ref()
-            .is_some_and(|i| i.describes(self))
-        {
+        if self.scratch.ready {
             return Ok((&self.mesh, &self.scratch.shapes));
         }
+        self.refresh_perimeters();
         let (mesh, dynamics, s) = (&self.mesh, &self.dynamics, &mut self.scratch);
         Team::with(dynamics.threads, |team| {
             s.forces_and_short_edges(mesh, dynamics, team, true)
         })
         .map_err(|e| e.at(self.time, self.steps))?;
-        // Kept to tell whether the caller changed what the forces depend
-        // on before the next step.
-        self.scratch.ready = Some(KernelInput::of(self));
+        self.scratch.ready = true;
         Ok((&self.mesh, &self.scratch.shapes))
     }
 
@@ -773,8 +778,8 @@ impl Simulation {
             return Ok(());
         }
         // The kernel's output of a sample, if it is of this very state.
-        let ready = self.scratch.ready.take();
-        let mut ready = ready.is_some_and(|input| input.describes(self));
+        self.refresh_perimeters();
+        let mut ready = std::mem::take(&mut self.scratch.ready);
         let n_vertices = self.mesh.vertex_count();
         let s = &mut self.scratch;
         s.forces.resize(n_vertices, [0.0; 2]);
@@ -1010,7 +1015,7 @@ impl Simulation {
                 }
             }
         }
-        self.scratch.ready = Some(KernelInput::of(self));
+        self.scratch.ready = true;
         Ok(())
     }
 }

@@ -166,7 +166,7 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
     warm.run_steps(WARMUP_STEPS)?;
     // Each repeat runs its share of the steps; costs are per vertex and step.
     let per_repeat = config.steps.div_ceil(REPEATS as u64).max(1);
-    let vertex_steps_per_repeat = (warm.mesh.vertex_count() as u64 * per_repeat) as f64;
+    let vertex_steps_per_repeat = (warm.mesh().vertex_count() as u64 * per_repeat) as f64;
     let per_vertex_step = |seconds: f64| seconds * 1e9 / vertex_steps_per_repeat;
 
     let time_steps = |dynamics: Dynamics| -> Result<(f64, u64), SimError> {
@@ -250,7 +250,7 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
                 plan.steps_per_sample
             ),
             ns_per_vertex_step: seconds * 1e9
-                / (warm.mesh.vertex_count() as f64
+                / (warm.mesh().vertex_count() as f64
                     * (samples_per_repeat * plan.steps_per_sample) as f64),
             t1_count: None,
         });
@@ -258,16 +258,16 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
 
     // Parts alone, each called once per step on the warmed-up state.
     let mut parts = Vec::new();
-    let mut forces = vec![[0.0; 2]; warm.mesh.vertex_count()];
+    let mut forces = vec![[0.0; 2]; warm.mesh().vertex_count()];
     let mut scratch = ForceScratch::default();
     let targets = config
         .dynamics
         .elasticity
-        .effective_target_perimeters(&warm.mesh);
+        .effective_target_perimeters(&warm.mesh());
     let kernel = median_seconds(|| {
         for _ in 0..per_repeat {
             elastic_forces(
-                &warm.mesh,
+                &warm.mesh(),
                 &config.dynamics.elasticity,
                 &targets,
                 &mut forces,
@@ -281,20 +281,20 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
         ns_per_vertex_step: per_vertex_step(kernel),
         t1_count: None,
     });
-    let rebuild = median_seconds(|| Topology::of(&warm.mesh).map(|_| ()))?;
+    let rebuild = median_seconds(|| Topology::of(&warm.mesh()).map(|_| ()))?;
     parts.push(Timing {
         label: "topology built (once a run)".into(),
-        ns_per_vertex_step: rebuild * 1e9 / warm.mesh.vertex_count() as f64,
+        ns_per_vertex_step: rebuild * 1e9 / warm.mesh().vertex_count() as f64,
         t1_count: None,
     });
-    let invariants = median_seconds(|| warm.mesh.check_invariants(0.0, 0).map(|_| ()))?;
+    let invariants = median_seconds(|| warm.mesh().check_invariants(0.0, 0).map(|_| ()))?;
     parts.push(Timing {
         label: format!(
             "invariant check (every {} steps)",
             crate::sim::dynamics::CHECK_INTERVAL
         ),
         ns_per_vertex_step: invariants * 1e9
-            / (warm.mesh.vertex_count() as f64 * crate::sim::dynamics::CHECK_INTERVAL as f64),
+            / (warm.mesh().vertex_count() as f64 * crate::sim::dynamics::CHECK_INTERVAL as f64),
         t1_count: None,
     });
 
