@@ -57,12 +57,12 @@ pub fn mesh(args: &MeshArgs) -> Result<()> {
     let mut sim = Simulation::new(mesh, dynamics, streams.noise)?;
     sim.advance(relax)?;
     if let Some(out) = &args.out {
-        let file = MeshFile::from_mesh(&sim.mesh(), &dynamics.elasticity);
+        let file = MeshFile::from_mesh(sim.mesh(), &dynamics.elasticity);
         let json = serde_json::to_string(&file)?;
         std::fs::write(out, json).with_context(|| format!("writing {}", out.display()))?;
     }
     if let Some(path) = &args.svg {
-        let cells = snapshot(&sim.mesh(), None, 0.0);
+        let cells = snapshot(sim.mesh(), None, 0.0);
         let panel = Panel {
             label: format!(
                 "N={} p0={} seed={} after t={}",

@@ -66,12 +66,12 @@ fn minus_mean(p: &[Vec2]) -> Vec<Vec2> {
 fn j0_estimator_equals_the_average_over_360_directions() {
     let mut sim = simulation(100, 3.9, 1.0, 8, 5.0);
     let mut sampler = Sampler::new(plan(vec![0, 30], 1000), &mut sim).unwrap();
-    let mut track = Track::new(&sim.mesh());
+    let mut track = Track::new(sim.mesh());
     let start = minus_mean(&track.unwrapped);
     for _ in 0..30 {
         sim.run_steps(10).unwrap();
         sampler.sample(&mut sim).unwrap();
-        track.update(&sim.mesh());
+        track.update(sim.mesh());
     }
     let end = minus_mean(&track.unwrapped);
     let obs = sampler.finish();
@@ -309,7 +309,7 @@ fn kept_and_subtracted_drift_differ_exactly_by_the_mean_displacement() {
     };
     let mut subtracted = Sampler::new(plan(lags.clone(), every), &mut sim).unwrap();
     let mut kept = Sampler::new(kept_plan, &mut sim).unwrap();
-    let mut track = Track::new(&sim.mesh());
+    let mut track = Track::new(sim.mesh());
     let mean = |t: &Track| {
         let n = t.unwrapped.len() as f64;
         t.unwrapped
@@ -321,7 +321,7 @@ fn kept_and_subtracted_drift_differ_exactly_by_the_mean_displacement() {
         sim.run_steps(10).unwrap();
         subtracted.sample(&mut sim).unwrap();
         kept.sample(&mut sim).unwrap();
-        track.update(&sim.mesh());
+        track.update(sim.mesh());
         means.push(mean(&track));
     }
     let (s, k) = (subtracted.finish().sums, kept.finish().sums);

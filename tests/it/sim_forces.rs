@@ -16,8 +16,8 @@ fn analytic_forces_match_finite_differences_on_relaxed_meshes() {
     for (n, p0, seed) in [(16, 3.6, 1), (64, 3.78, 2), (100, 3.9, 3), (256, 4.1, 4)] {
         let sim = simulation(n, p0, 0.0, seed, 5.0);
         let elasticity = Elasticity::default();
-        let analytic = forces_of(&sim.mesh(), &elasticity);
-        let numeric = finite_difference_forces(&sim.mesh(), &elasticity, H);
+        let analytic = forces_of(sim.mesh(), &elasticity);
+        let numeric = finite_difference_forces(sim.mesh(), &elasticity, H);
         let err = max_relative_difference(&analytic, &numeric);
         assert!(
             err < TOLERANCE,
@@ -40,8 +40,8 @@ fn analytic_forces_match_finite_differences_after_many_t1s() {
         lambda_p: 0.7,
         line_tension: 0.0,
     };
-    let analytic = forces_of(&sim.mesh(), &elasticity);
-    let numeric = finite_difference_forces(&sim.mesh(), &elasticity, H);
+    let analytic = forces_of(sim.mesh(), &elasticity);
+    let numeric = finite_difference_forces(sim.mesh(), &elasticity, H);
     let err = max_relative_difference(&analytic, &numeric);
     assert!(
         err < TOLERANCE,
@@ -60,14 +60,14 @@ fn line_tension_forces_match_finite_differences() {
         lambda_p: 1.0,
         line_tension: 0.3,
     };
-    let analytic = forces_of(&sim.mesh(), &elasticity);
-    let numeric = finite_difference_forces(&sim.mesh(), &elasticity, H);
+    let analytic = forces_of(sim.mesh(), &elasticity);
+    let numeric = finite_difference_forces(sim.mesh(), &elasticity, H);
     let err = max_relative_difference(&analytic, &numeric);
     assert!(
         err < TOLERANCE,
         "relative force error {err:.2e} with line tension"
     );
-    let without = forces_of(&sim.mesh(), &Elasticity::default());
+    let without = forces_of(sim.mesh(), &Elasticity::default());
     assert!(
         max_relative_difference(&analytic, &without) > 1e-3,
         "the line tension must change the forces"
@@ -87,7 +87,7 @@ fn the_kernel_refuses_an_inverted_cell_and_names_it() {
 
     let sim = simulation(1024, 3.8, 0.0, 7, 2.0);
     let elasticity = Elasticity::default();
-    let targets = elasticity.effective_target_perimeters(&sim.mesh());
+    let targets = elasticity.effective_target_perimeters(sim.mesh());
     for victim in [0, 500, 1023] {
         let mut mesh = sim.mesh().clone();
         let mut local = Vec::new();
@@ -168,7 +168,7 @@ fn the_kernel_refuses_an_inverted_cell_and_names_it() {
     // The mesh as it was passes.
     let mut forces = vec![[0.0; 2]; sim.mesh().vertex_count()];
     elastic_forces_on(
-        &sim.mesh(),
+        sim.mesh(),
         &elasticity,
         &targets,
         &mut forces,

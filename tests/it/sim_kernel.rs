@@ -475,7 +475,7 @@ fn the_kernel_lists_the_short_edges_a_scan_of_the_mesh_finds_in_its_order() {
     let sim = simulation(1024, 3.85, 0.5, 9, 20.0);
     assert!(sim.t1_count > 0);
     let elasticity = sim.dynamics().elasticity;
-    let target_perimeter = elasticity.effective_target_perimeters(&sim.mesh());
+    let target_perimeter = elasticity.effective_target_perimeters(sim.mesh());
     let mut scratch = ForceScratch::default();
     let mut forces = vec![[0.0; 2]; sim.mesh().vertex_count()];
     // Patch the kernel's topology with T1s, as a run does.

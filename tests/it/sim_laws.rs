@@ -22,13 +22,13 @@ fn energy_never_increases_without_activity() {
         let mut sim = Simulation::new(mesh, dynamics, streams.noise).unwrap();
         let elasticity = Elasticity::default();
         let mut local = Vec::new();
-        let mut previous = energy(&sim.mesh(), &elasticity, &mut local);
+        let mut previous = energy(sim.mesh(), &elasticity, &mut local);
         let start = previous;
         let mut steps_compared = 0;
         for _ in 0..3000 {
             let t1_before = sim.t1_count;
             sim.run_steps(1).unwrap();
-            let now = energy(&sim.mesh(), &elasticity, &mut local);
+            let now = energy(sim.mesh(), &elasticity, &mut local);
             // A T1 moves two vertices by hand; only steps without one are pure descent.
             if sim.t1_count == t1_before {
                 assert!(

@@ -73,7 +73,7 @@ pub fn relax(mesh: Mesh, dynamics: &Dynamics) -> Result<(Mesh, Relaxation), SimE
     let during = |e: SimError| e.in_relaxation();
     while sim.time < RELAX_TIME_MAX {
         sim.run_steps(per_unit).map_err(during)?;
-        let now = energy(&sim.mesh(), &quiet.elasticity, &mut local);
+        let now = energy(sim.mesh(), &quiet.elasticity, &mut local);
         let settled = previous - now <= RELAX_TOLERANCE * cells;
         previous = now;
         if settled {

@@ -223,7 +223,7 @@ impl Sampler {
     /// Starts sampling; the current state is sample 0 (and the first
     /// origin).
     pub fn new(plan: SamplingPlan, sim: &mut Simulation) -> Result<Self, SimError> {
-        let mesh = &sim.mesh();
+        let mesh = sim.mesh();
         let alpha: Vec<bool> = mesh
             .cell_type
             .iter()

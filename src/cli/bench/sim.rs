@@ -263,11 +263,11 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
     let targets = config
         .dynamics
         .elasticity
-        .effective_target_perimeters(&warm.mesh());
+        .effective_target_perimeters(warm.mesh());
     let kernel = median_seconds(|| {
         for _ in 0..per_repeat {
             elastic_forces(
-                &warm.mesh(),
+                warm.mesh(),
                 &config.dynamics.elasticity,
                 &targets,
                 &mut forces,
@@ -281,7 +281,7 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
         ns_per_vertex_step: per_vertex_step(kernel),
         t1_count: None,
     });
-    let rebuild = median_seconds(|| Topology::of(&warm.mesh()).map(|_| ()))?;
+    let rebuild = median_seconds(|| Topology::of(warm.mesh()).map(|_| ()))?;
     parts.push(Timing {
         label: "topology built (once a run)".into(),
         ns_per_vertex_step: rebuild * 1e9 / warm.mesh().vertex_count() as f64,

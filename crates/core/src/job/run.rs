@@ -453,7 +453,7 @@ pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, Jo
     let snapshot = snapshot_lag(spec, &candidates, &sums.n, &sums.sum_fs).map(|lag| {
         let displacements = tracker.as_ref().and_then(|t| t.displacements_since(lag));
         snapshot(
-            &sim.mesh(),
+            sim.mesh(),
             displacements.as_deref(),
             lag_time(lag, spec.observe.dt_sample),
         )
