@@ -161,7 +161,12 @@ try {
     const k = fitsApi.findIndex((f) => String(f.p0) === c.p0 && f.quantity === c.quantity && f.source === c.source);
     if (k < 0) throw new Error(`summary cell ${JSON.stringify(c)} has no fit`);
     const inTable = c.field === "vc" ? fitCells[k][4] : fitCells[k][3].replace(/^\S+ = /, "");
-    if (c.text !== inTable && !(inTable === "–" && c.text === "–")) throw new Error(`summary ${JSON.stringify(c)} against the fits table's ${inTable}`);
+    // A fit with a fault (its own or an input's) is marked "*" in the summary.
+    const fault = flagRows.some((f) => f.table === "fits" && f.fault && String(f.p0) === c.p0 && f.quantity === c.quantity && f.source === c.source);
+    const marked = c.text.endsWith(" *");
+    if (c.text !== "–" && marked !== fault) throw new Error(`summary ${JSON.stringify(c)}: marked ${marked}, a fault ${fault}`);
+    const text = marked ? c.text.slice(0, -2) : c.text;
+    if (text !== inTable && !(inTable === "–" && text === "–")) throw new Error(`summary ${JSON.stringify(c)} against the fits table's ${inTable}`);
   }
   // A click enlarges a figure.
   await page.click('figure[data-name="tau"] .svg');
