@@ -1,9 +1,9 @@
 //! The T1 transition, one edge at a time.
 
-use avmfss::sim::t1::{apply_t1s, T1Rule, T1Scratch};
-use avmfss::sim::{initial_mesh, JobStreams, Mesh};
+use avmfss_sim::t1::{apply_t1s, T1Rule, T1Scratch};
+use avmfss_sim::{initial_mesh, JobStreams, Mesh};
 
-use crate::support::sim::simulation;
+use crate::support::simulation;
 
 /// The edges (a, b, cell in which b follows a) of a mesh.
 fn edges(mesh: &Mesh) -> Vec<(u32, u32, usize)> {

@@ -1,10 +1,8 @@
 //! Analytic forces against finite differences of the energy.
 
-use avmfss::sim::Elasticity;
+use avmfss_sim::Elasticity;
 
-use crate::support::sim::{
-    finite_difference_forces, forces_of, max_relative_difference, simulation,
-};
+use crate::support::{finite_difference_forces, forces_of, max_relative_difference, simulation};
 
 /// Central differences with h = 1e-6 have a truncation error ~h^2 |H'''| and a
 /// round-off error ~eps |H| / h; both sit well below 1e-6 of the largest force.
@@ -81,9 +79,9 @@ fn line_tension_forces_match_finite_differences() {
 /// one thread and on three.
 #[test]
 fn the_kernel_refuses_an_inverted_cell_and_names_it() {
-    use avmfss::sim::forces::{elastic_forces_on, ForceScratch};
-    use avmfss::sim::team::Team;
-    use avmfss::sim::{Invariant, SimError};
+    use avmfss_sim::forces::{elastic_forces_on, ForceScratch};
+    use avmfss_sim::team::Team;
+    use avmfss_sim::{Invariant, SimError};
 
     let sim = simulation(1024, 3.8, 0.0, 7, 2.0);
     let elasticity = Elasticity::default();

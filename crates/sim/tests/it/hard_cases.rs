@@ -1,8 +1,8 @@
 //! The hard-case suite: each case is named, each must keep every invariant
 //! or (for the unstable time step) fail with an error that says what broke.
 
-use avmfss::sim::voronoi::periodic_voronoi;
-use avmfss::sim::{
+use avmfss_sim::voronoi::periodic_voronoi;
+use avmfss_sim::{
     box_side, initial_mesh, mesh::binary_mixture, Dynamics, Invariant, JobStreams, Mesh, SimError,
     Simulation,
 };
@@ -127,7 +127,7 @@ fn hard_case_a_million_steps_at_n64() {
 
 #[test]
 fn hard_case_a_time_step_beyond_the_stable_one_is_refused_before_any_step() {
-    use avmfss::sim::dynamics::MAX_STABLE_DT;
+    use avmfss_sim::dynamics::MAX_STABLE_DT;
     let mut streams = JobStreams::from_seed(5);
     let mesh = initial_mesh(100, 3.78, &mut streams).unwrap();
     for (dt, lambda) in [
@@ -153,7 +153,7 @@ fn hard_case_a_time_step_beyond_the_stable_one_is_refused_before_any_step() {
 /// bound runs without a failure (at 0.05, 5 of these 60 runs fail).
 #[test]
 fn hard_case_the_largest_accepted_time_step_runs_across_the_grid() {
-    use avmfss::sim::dynamics::MAX_STABLE_DT;
+    use avmfss_sim::dynamics::MAX_STABLE_DT;
     use rayon::prelude::*;
     let mut cases = Vec::new();
     for p0 in [3.6, 3.7, 3.8, 4.0, 4.2] {
@@ -204,8 +204,8 @@ fn every_seed_builds_a_valid_initial_mesh() {
 /// longest allowed) an active run keeps every invariant.
 #[test]
 fn hard_case_the_largest_t1_threshold_runs() {
-    use avmfss::sim::dynamics::MAX_T1_THRESHOLD;
-    use avmfss::sim::t1::T1Rule;
+    use avmfss_sim::dynamics::MAX_T1_THRESHOLD;
+    use avmfss_sim::t1::T1Rule;
     for seed in 0..4 {
         let mut streams = JobStreams::from_seed(seed);
         let mesh = initial_mesh(64, 3.8, &mut streams).unwrap();

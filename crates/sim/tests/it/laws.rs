@@ -1,11 +1,11 @@
 //! Conservation laws, monotone energy and determinism.
 
-use avmfss::sim::forces::energy;
-use avmfss::sim::{
+use avmfss_sim::forces::energy;
+use avmfss_sim::{
     initial_mesh, Dynamics, Elasticity, Integrator, Invariant, JobStreams, SimError, Simulation,
 };
 
-use crate::support::sim::simulation;
+use crate::support::simulation;
 
 #[test]
 fn energy_never_increases_without_activity() {
@@ -203,7 +203,7 @@ fn a_collapsing_cell_is_reported_not_hidden() {
 /// relaxing again from it gains next to nothing (it is a minimum).
 #[test]
 fn a_relaxed_initial_state_sits_lower_and_keeps_every_invariant() {
-    use avmfss::sim::initial::{relax, RELAX_TIME_MAX};
+    use avmfss_sim::initial::{relax, RELAX_TIME_MAX};
     for (n, p0, lambda) in [(64, 3.7, 1.0), (100, 3.78, 0.5), (64, 3.9, 1.0)] {
         let mut streams = JobStreams::from_seed(11);
         let raw = initial_mesh(n, p0, &mut streams).unwrap();
