@@ -1,29 +1,21 @@
 //! The integration tests: one binary, a module per area.
 
 mod accuracy;
-mod analysis;
 mod browser;
-mod campaign_spec;
 mod checkpoint;
 mod cli;
 mod docs;
-mod estimators;
-mod figures;
 mod fixture_db;
 mod hardening;
 mod http_policy;
-mod identity;
-mod job_spec;
 mod layers;
 mod leases;
 mod observables;
 mod openapi;
-mod p0_analysis;
 mod run;
 mod service;
 mod sim_kernel;
 mod snapshot;
-mod stability;
 mod support;
 mod tables;
 mod targets;

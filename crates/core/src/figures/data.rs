@@ -1,5 +1,5 @@
 //! The numbers behind the figures, from the tables alone: pure functions
-//! tested on synthetic rows of known answer (`tests/it/figures.rs`).
+//! tested on synthetic rows of known answer (`crates/core/tests/it/figures.rs`).
 
 use crate::analysis::beta::BetaRegime;
 use crate::analysis::campaign::Key;

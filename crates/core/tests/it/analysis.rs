@@ -1,11 +1,11 @@
 //! The analysis against synthetic data with known answers.
 
-use avmfss::analysis::beta::beta_regime;
-use avmfss::analysis::bootstrap::{generator, normal};
-use avmfss::analysis::campaign::{CampaignAnalysis, JobSample};
-use avmfss::analysis::state_point::{chi4_peak, pooled_curves, relaxation_time};
-use avmfss::job::{run_job, JobSpec};
-use avmfss::sim::observe::LagSums;
+use avmfss_core::analysis::beta::beta_regime;
+use avmfss_core::analysis::bootstrap::{generator, normal};
+use avmfss_core::analysis::campaign::{CampaignAnalysis, JobSample};
+use avmfss_core::analysis::state_point::{chi4_peak, pooled_curves, relaxation_time};
+use avmfss_core::job::{run_job, JobSpec};
+use avmfss_core::sim::observe::LagSums;
 
 fn log_grid(from: f64, to: f64, per_decade: usize) -> Vec<f64> {
     let decades = (to / from).log10();

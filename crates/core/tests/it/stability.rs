@@ -2,10 +2,12 @@
 //! in substeps, the activity bound validation keeps, the starts the Lloyd
 //! steps make robust, and the stability study that maps all three.
 
-use avmfss::job::{run_job, JobSpec};
-use avmfss::sim::dynamics::{validate_activity, MAX_SUBSTEPS, MAX_V0_PER_ROOT_LAMBDA};
-use avmfss::sim::{initial_mesh, Dynamics, Integrator, JobStreams, SimError, SimState, Simulation};
-use avmfss::study::stability::{stability_study, validate_config, StabilityConfig};
+use avmfss_core::job::{run_job, JobSpec};
+use avmfss_core::sim::dynamics::{validate_activity, MAX_SUBSTEPS, MAX_V0_PER_ROOT_LAMBDA};
+use avmfss_core::sim::{
+    initial_mesh, Dynamics, Integrator, JobStreams, SimError, SimState, Simulation,
+};
+use avmfss_core::study::stability::{stability_study, validate_config, StabilityConfig};
 use rayon::prelude::*;
 
 fn start(n: usize, p0: f64, seed: u64, dynamics: Dynamics) -> Simulation {

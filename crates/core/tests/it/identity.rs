@@ -10,11 +10,11 @@
 //! and 1 to 0.45 and 0.7, to within the activity bound
 //! `v0 <= 0.7 sqrt(lambda_a)`.
 
-use avmfss::job::identity::{canonical_hash, job_hash};
-use avmfss::job::{run_job, JobSpec};
-use avmfss::sim::SIM_VERSION;
+use avmfss_core::job::identity::{canonical_hash, job_hash};
+use avmfss_core::job::{run_job, JobSpec};
+use avmfss_core::sim::SIM_VERSION;
 
-const STORED: &str = include_str!("../fixtures/results-before-conventions.json");
+const STORED: &str = include_str!("../../../../tests/fixtures/results-before-conventions.json");
 
 #[test]
 fn jobs_from_before_keep_their_hash_and_their_result() {

@@ -1,8 +1,8 @@
 //! Campaign files: TOML and JSON alike, run lengths per v0, job identities.
 
-use avmfss::campaign::{expand, parse_json, parse_toml, Limits};
-use avmfss::job::identity::job_hash;
-use avmfss::job::JobSpec;
+use avmfss_core::campaign::{expand, parse_json, parse_toml, Limits};
+use avmfss_core::job::identity::job_hash;
+use avmfss_core::job::JobSpec;
 
 const TOML: &str = r#"
 name = "fss"
@@ -185,7 +185,7 @@ fn dt_auto_and_its_tolerance_come_together_or_are_refused_by_field() {
 #[test]
 fn dt_auto_gives_each_state_point_its_step_and_keeps_the_default_outside_the_table() {
     let spec = parse_toml(&auto_campaign("dt = \"auto\"\ndt_tolerance = 0.05")).unwrap();
-    let choices = avmfss::campaign::dt_choices(&spec).unwrap();
+    let choices = avmfss_core::campaign::dt_choices(&spec).unwrap();
     let jobs = expand(&spec, &Limits::default()).unwrap();
     for c in &choices {
         let job = jobs.iter().find(|j| j.spec.v0 == c.v0).unwrap();
@@ -203,7 +203,7 @@ fn dt_auto_gives_each_state_point_its_step_and_keeps_the_default_outside_the_tab
     // that wrote that step.
     let fixed = parse_toml(&auto_campaign(&format!("dt = {}", choices[1].dt))).unwrap();
     let same = expand(&fixed, &Limits::default()).unwrap();
-    let at = |jobs: &[avmfss::campaign::ExpandedJob]| {
+    let at = |jobs: &[avmfss_core::campaign::ExpandedJob]| {
         jobs.iter()
             .find(|j| j.spec.v0 == 0.12)
             .unwrap()
@@ -230,14 +230,14 @@ fn dt_auto_leaves_other_faults_to_their_own_fields_and_reads_conventions_as_used
         "conventions = \"study\"",
         "conventions = \"study\"\nt1_new_length = 0.1995",
     );
-    let choices = avmfss::campaign::dt_choices(&parse_toml(&text).unwrap()).unwrap();
+    let choices = avmfss_core::campaign::dt_choices(&parse_toml(&text).unwrap()).unwrap();
     assert!(choices[1].measured, "{}", choices[1].note);
     // A field that differs is named.
     let text = auto_campaign("dt = \"auto\"\ndt_tolerance = 0.05").replace(
         "conventions = \"study\"",
         "conventions = \"study\"\nlambda_p = 1",
     );
-    let choices = avmfss::campaign::dt_choices(&parse_toml(&text).unwrap()).unwrap();
+    let choices = avmfss_core::campaign::dt_choices(&parse_toml(&text).unwrap()).unwrap();
     assert!(
         !choices[1].measured && choices[1].note.contains("lambda_p differ"),
         "{}",

@@ -2,10 +2,10 @@
 //! a full refit, the points it leaves out, the fit window, the two fit
 //! conventions.
 
-use avmfss::analysis::bootstrap::{generator, normal};
-use avmfss::analysis::p0::{analyse_p0, AnalysisSettings, FitRow, Quantity, StatePoint};
-use avmfss::analysis::state_point::{Curves, Replicas, SeedSample, StatePointData, Summary};
-use avmfss::sim::observe::LagSums;
+use avmfss_core::analysis::bootstrap::{generator, normal};
+use avmfss_core::analysis::p0::{analyse_p0, AnalysisSettings, FitRow, Quantity, StatePoint};
+use avmfss_core::analysis::state_point::{Curves, Replicas, SeedSample, StatePointData, Summary};
+use avmfss_core::sim::observe::LagSums;
 
 /// A state point whose tau and chi4 peak are given, with `seeds` seeds and
 /// bootstrap replicas drawn within `rel` relative errors.
@@ -97,7 +97,7 @@ fn campaign(one_seed_at: Option<(f64, usize)>) -> Vec<(Summary, Curves, Replicas
 fn analyse(
     data: &[(Summary, Curves, Replicas)],
     settings: &AnalysisSettings,
-) -> avmfss::analysis::p0::P0Analysis {
+) -> avmfss_core::analysis::p0::P0Analysis {
     let sps: Vec<StatePoint> = data
         .iter()
         .map(|(summary, curves, replicas)| StatePoint {
@@ -325,7 +325,7 @@ fn runs_short_for_their_tau_are_flagged() {
 /// another observable of the same state point is not carried.
 #[test]
 fn every_fit_carries_the_doubts_of_its_inputs() {
-    use avmfss::analysis::flags::FlagKind;
+    use avmfss_core::analysis::flags::FlagKind;
     let mut rng = generator("p0-d-eff");
     let mut clean = campaign(None);
     // D_eff = 0.5 (v0^2 - vc^2)^0.8, so that gamma' has a fit too.
@@ -472,7 +472,7 @@ fn every_fit_carries_the_doubts_of_its_inputs() {
 /// is no positive exponent, and faulty inputs each give a reason.
 #[test]
 fn the_rule_for_an_undetermined_exponent() {
-    use avmfss::analysis::p0::undetermined;
+    use avmfss_core::analysis::p0::undetermined;
     assert_eq!(undetermined(1.5, Some(0.1), false), None);
     assert!(undetermined(1.5, None, false).unwrap().contains("no error"));
     assert!(undetermined(1.5, Some(1.5), false)
@@ -493,7 +493,7 @@ fn the_rule_for_an_undetermined_exponent() {
 /// `few-origins` (a warning: the peak is there, but noisy); from 10 it is not.
 #[test]
 fn a_chi4_from_few_time_origins_is_flagged() {
-    use avmfss::analysis::flags::FlagKind;
+    use avmfss_core::analysis::flags::FlagKind;
     let lags: Vec<f64> = (0..=30).map(|i| i as f64).collect();
     let point = |origins: u64| {
         let mut data = one_seed(lags.clone(), 10.0, Some(1000.0));

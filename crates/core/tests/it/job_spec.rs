@@ -1,8 +1,8 @@
 //! The job schema: defaults, unknown fields, validation messages.
 
-use avmfss::job::{JobSpec, Observable};
-use avmfss::sim::observe::{Centre, Drift};
-use avmfss::sim::{InitialState, Integrator};
+use avmfss_core::job::{JobSpec, Observable};
+use avmfss_core::sim::observe::{Centre, Drift};
+use avmfss_core::sim::{InitialState, Integrator};
 
 fn parse(value: serde_json::Value) -> Result<JobSpec, String> {
     serde_json::from_value::<JobSpec>(value).map_err(|e| e.to_string())
@@ -51,20 +51,20 @@ fn defaults_are_filled_in() {
 #[test]
 fn a_field_given_twice_is_refused_by_name() {
     let text = br#"{"N": 100, "v0": 0.1, "p0": 3.8, "seed": 1, "seed": 7}"#;
-    let e = avmfss::campaign::parse_json_as::<JobSpec>(text).unwrap_err();
+    let e = avmfss_core::campaign::parse_json_as::<JobSpec>(text).unwrap_err();
     assert_eq!(e.field, "seed", "{e}");
     assert!(e.message.contains("duplicate"), "{e}");
     // Inside a section too, and a wrong type by its field.
     let text = br#"{"N": 100, "v0": 0.1, "p0": 3.8, "seed": 1, "dt": 0.01, "dt": 0.02}"#;
     assert_eq!(
-        avmfss::campaign::parse_json_as::<JobSpec>(text)
+        avmfss_core::campaign::parse_json_as::<JobSpec>(text)
             .unwrap_err()
             .field,
         "dt"
     );
     let text = br#"{"N": 100, "v0": 0.1, "p0": 3.8, "seed": 1, "observables": ["fs", 3]}"#;
     assert_eq!(
-        avmfss::campaign::parse_json_as::<JobSpec>(text)
+        avmfss_core::campaign::parse_json_as::<JobSpec>(text)
             .unwrap_err()
             .field,
         "observables[1]"
@@ -161,7 +161,7 @@ fn a_stop_flag_set_during_a_run_stops_it() {
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
     // Long enough (about a minute) that it cannot finish before the flag.
-    let mut spec = avmfss::job::JobSpec::new(400, 0.5, 3.8, 3);
+    let mut spec = avmfss_core::job::JobSpec::new(400, 0.5, 3.8, 3);
     spec.run.t_equil = 5000.0;
     let stop = Arc::new(AtomicBool::new(false));
     let setter = {
@@ -171,10 +171,10 @@ fn a_stop_flag_set_during_a_run_stops_it() {
             stop.store(true, Ordering::Relaxed);
         })
     };
-    let outcome = avmfss::job::run_job_until(&spec, &stop);
+    let outcome = avmfss_core::job::run_job_until(&spec, &stop);
     setter.join().unwrap();
     assert!(
-        matches!(outcome, Err(avmfss::job::JobError::Cancelled)),
+        matches!(outcome, Err(avmfss_core::job::JobError::Cancelled)),
         "{outcome:?}"
     );
 }
@@ -198,14 +198,14 @@ fn the_longest_lag_follows_a_short_run_unless_given() {
     // A result echoes the value used.
     let mut run = short.clone();
     run.run.t_equil = 1.0;
-    let result = avmfss::job::run_job(&run).unwrap();
+    let result = avmfss_core::job::run_job(&run).unwrap();
     assert_eq!(result.spec.observe.t_lag_max, Some(20.0));
     assert_eq!(*result.lags.last().unwrap(), 20.0);
 }
 
 /// The guide's table of job fields, as (field, default) pairs.
 fn readme_defaults() -> Vec<(String, String)> {
-    let readme = include_str!("../../docs/guide.md");
+    let readme = include_str!("../../../../docs/guide.md");
     let table = readme
         .split("| field | default | meaning |")
         .nth(1)
@@ -336,8 +336,8 @@ fn t_lag_max_is_the_last_lag_when_it_is_a_multiple_of_dt_sample() {
 /// could have known (a parameter, the initial mesh, a bad sampling plan).
 #[test]
 fn every_spec_validation_accepts_runs_or_fails_only_in_its_dynamics() {
-    use avmfss::job::{run_job, JobError};
-    use avmfss::sim::SimError;
+    use avmfss_core::job::{run_job, JobError};
+    use avmfss_core::sim::SimError;
     use rand_xoshiro::rand_core::{Rng, SeedableRng};
 
     let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(30);

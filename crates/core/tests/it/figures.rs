@@ -1,14 +1,14 @@
 //! The figures: the numbers behind each come out exactly on synthetic rows
 //! of known answer, and every figure draws with no state point or one.
 
-use avmfss::analysis::beta::BetaRegime;
-use avmfss::analysis::campaign::{CampaignAnalysis, JobSample, Key};
-use avmfss::analysis::flags::Flags;
-use avmfss::analysis::p0::{AnalysisSettings, FitRow, LengthRow, Quantity};
-use avmfss::analysis::powerlaw::FitPoint;
-use avmfss::analysis::state_point::Summary;
-use avmfss::figures::data;
-use avmfss::figures::{figure, FIGURES};
+use avmfss_core::analysis::beta::BetaRegime;
+use avmfss_core::analysis::campaign::{CampaignAnalysis, JobSample, Key};
+use avmfss_core::analysis::flags::Flags;
+use avmfss_core::analysis::p0::{AnalysisSettings, FitRow, LengthRow, Quantity};
+use avmfss_core::analysis::powerlaw::FitPoint;
+use avmfss_core::analysis::state_point::Summary;
+use avmfss_core::figures::data;
+use avmfss_core::figures::{figure, FIGURES};
 
 /// A fit row of `quantity` whose points lie exactly on its law.
 fn exact_fit(quantity: Quantity, vc: f64, amplitude: f64, exponent: f64) -> FitRow {
@@ -159,11 +159,11 @@ fn t_peak_is_proportional_to_tau_with_the_slope_recovered() {
 fn every_figure_draws_with_no_state_point_and_with_one() {
     let empty = CampaignAnalysis::new(AnalysisSettings::default());
     // Fluid enough that Fs falls below 0.3 within the run (tau is measured).
-    let mut spec = avmfss::job::JobSpec::new(16, 0.7, 3.9, 1);
+    let mut spec = avmfss_core::job::JobSpec::new(16, 0.7, 3.9, 1);
     spec.run.t_equil = 1.0;
     spec.run.t_run = 50.0;
     spec.observe.structure_factor = true;
-    let result = avmfss::job::run_job(&spec).unwrap();
+    let result = avmfss_core::job::run_job(&spec).unwrap();
     let mut one = CampaignAnalysis::new(AnalysisSettings::default());
     one.add(JobSample::from(&result));
     let mut names = std::collections::BTreeSet::new();
@@ -202,7 +202,7 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
     let moduli = format!("[1/(mu a0), lambda_A = lambda_P = {}]", spec.model.lambda_a);
     assert_eq!(spec.model.lambda_a, spec.model.lambda_p);
     for (name, time_axis) in [("tau", "y"), ("fs", "x"), ("t_peak", "x")] {
-        let Some(avmfss::figures::Drawing::Plot(plot)) = figure(&one, name) else {
+        let Some(avmfss_core::figures::Drawing::Plot(plot)) = figure(&one, name) else {
             panic!("{name} is a plot");
         };
         let label = if time_axis == "x" {
@@ -214,7 +214,7 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
     }
     // Against N, one N is no figure: it says so instead of a lone column.
     for against_n in ["chi4_peak", "tau_n"] {
-        let Some(avmfss::figures::Drawing::Plot(plot)) = figure(&one, against_n) else {
+        let Some(avmfss_core::figures::Drawing::Plot(plot)) = figure(&one, against_n) else {
             panic!("{against_n} is a plot");
         };
         assert_eq!(plot.point_count(), 0, "{against_n}");
@@ -233,7 +233,7 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
         ("collapse_s", &pa.tau_collapse),
     ] {
         let why = c.as_ref().expect_err("one state point collapses nothing");
-        let Some(avmfss::figures::Drawing::Plot(plot)) = figure(&one, name) else {
+        let Some(avmfss_core::figures::Drawing::Plot(plot)) = figure(&one, name) else {
             panic!("{name} is a plot");
         };
         assert_eq!(plot.missing, format!("no collapse: {why}"), "{name}");
@@ -245,7 +245,7 @@ fn every_figure_draws_with_no_state_point_and_with_one() {
 /// figure, not "no finished job yet".
 #[test]
 fn every_figure_of_a_campaign_whose_jobs_all_failed_says_so() {
-    use avmfss::analysis::campaign::FailedSeed;
+    use avmfss_core::analysis::campaign::FailedSeed;
     let mut a = CampaignAnalysis::new(AnalysisSettings::default());
     a.set_failures((0..3).map(|seed| FailedSeed {
         key: Key::new(3.8, 0.4, 64),
@@ -409,7 +409,7 @@ fn undetermined_lengths_are_left_out_of_the_xi_s_xi_d_line() {
             flags: {
                 let mut f = Flags::default();
                 f.push(
-                    avmfss::analysis::flags::FlagKind::MasterOff,
+                    avmfss_core::analysis::flags::FlagKind::MasterOff,
                     "chi4 collapse: S = 4.2",
                 );
                 f
@@ -502,7 +502,7 @@ fn the_fits_csv_has_a_column_for_every_field_of_a_fit_row() {
         .keys()
         .map(String::as_str)
         .collect();
-    let csv = avmfss::report::to_csv(&[avmfss::report::FitCsvRow::from(&row)]).unwrap();
+    let csv = avmfss_core::report::to_csv(&[avmfss_core::report::FitCsvRow::from(&row)]).unwrap();
     let text = String::from_utf8(csv).unwrap();
     let columns: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     let mut sorted_fields = fields.clone();

@@ -2,10 +2,10 @@
 //! on noise-free data, honest coverage over many noisy data sets, flags on
 //! data that do not collapse.
 
-use avmfss::analysis::bootstrap::{generator, normal};
-use avmfss::analysis::collapse::{collapse, CurvePoint};
-use avmfss::analysis::powerlaw::{fit, FitPoint};
-use avmfss::analysis::synthetic::{generate, study, Design, Shape};
+use avmfss_core::analysis::bootstrap::{generator, normal};
+use avmfss_core::analysis::collapse::{collapse, CurvePoint};
+use avmfss_core::analysis::powerlaw::{fit, FitPoint};
+use avmfss_core::analysis::synthetic::{generate, study, Design, Shape};
 
 #[test]
 fn noise_free_data_on_six_sizes_give_the_lengths_and_plateaus_to_one_percent() {
@@ -49,7 +49,7 @@ fn noise_free_data_on_six_sizes_give_the_lengths_and_plateaus_to_one_percent() {
 /// The collapse of noise-free values of `shape` (the standard design) with
 /// stated 2 % errors, its lengths and plateaus checked against the truth to
 /// the relative `tolerance`.
-fn exact_collapse(shape: Shape, tolerance: f64) -> avmfss::analysis::collapse::Collapse {
+fn exact_collapse(shape: Shape, tolerance: f64) -> avmfss_core::analysis::collapse::Collapse {
     let mut design = Design::standard(shape, 0.02, 6, 0);
     design.noise = 0.0;
     let mut rng = generator("exact");
@@ -101,12 +101,16 @@ fn approaches_to_the_plateau_outside_every_member_are_followed_to_three_percent(
     }
 }
 
-fn assert_honest(name: &str, row: &avmfss::analysis::synthetic::StudyRow) {
+fn assert_honest(name: &str, row: &avmfss_core::analysis::synthetic::StudyRow) {
     assert_honest_within(name, row, 0.90);
 }
 
 /// As [`assert_honest`], with the least 2-sigma coverage given.
-fn assert_honest_within(name: &str, row: &avmfss::analysis::synthetic::StudyRow, two_sigma: f64) {
+fn assert_honest_within(
+    name: &str,
+    row: &avmfss_core::analysis::synthetic::StudyRow,
+    two_sigma: f64,
+) {
     assert_eq!(row.fitted, row.sets, "{name}: every set fitted");
     for (what, c) in [("xi", &row.xi), ("plateau", &row.plateau)] {
         assert!(
@@ -336,7 +340,8 @@ fn a_vc_at_the_smallest_v0_is_flagged_on_its_bound() {
         let f = fit(&points, "edge").unwrap();
         (
             f.vc,
-            f.flags.has_kind(avmfss::analysis::flags::FlagKind::OnBound),
+            f.flags
+                .has_kind(avmfss_core::analysis::flags::FlagKind::OnBound),
         )
     };
     let (vc, on_bound) = flagged(0.21995);
@@ -351,8 +356,8 @@ fn a_vc_at_the_smallest_v0_is_flagged_on_its_bound() {
 /// said).
 #[test]
 fn z_from_doubtful_inputs_is_undetermined_and_says_why() {
-    use avmfss::analysis::flags::{FlagKind, Flags};
-    use avmfss::analysis::p0::undetermined_exponent;
+    use avmfss_core::analysis::flags::{FlagKind, Flags};
+    use avmfss_core::analysis::p0::undetermined_exponent;
     let case = |value: f64, error: Option<f64>, points: usize, faulty: bool| {
         let mut flags = Flags::default();
         if faulty {
