@@ -209,7 +209,7 @@ pub async fn create(
     let limits = state.limits;
     if query.dry_run {
         let spec: CampaignSpec = blocking(move || decode(&raw)).await??;
-        let (model, source) = state.cost_model().await?.clone();
+        let (model, source) = state.cost_model().await?;
         let mut plan = blocking(move || -> Result<Plan, ApiError> {
             Ok(plan_campaign(&spec, &limits, &model, 1)?)
         })
@@ -227,7 +227,7 @@ pub async fn create(
     })
     .await??;
     let expanded = started.elapsed();
-    let model = state.cost_model().await?.0.clone();
+    let model = state.cost_model().await?.0;
     let specs: Vec<_> = jobs.iter().map(|j| j.spec.clone()).collect();
     let plan = blocking(move || crate::plan::plan_jobs(&specs, &model, 1)).await?;
     let grid = plan.core_hours;
@@ -610,7 +610,7 @@ pub async fn extend(
             .filter(|j| !known.contains(&j.hash))
             .map(|j| j.spec)
             .collect();
-        let (model, source) = state.cost_model().await?.clone();
+        let (model, source) = state.cost_model().await?;
         let added = new.len();
         let mut plan = blocking(move || crate::plan::plan_jobs(&new, &model, 1)).await?;
         plan.model_source = Some(source);

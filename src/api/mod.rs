@@ -69,9 +69,24 @@ impl AppState {
     }
 
     /// The cost model, calibrated on first use (a few seconds, off the
-    /// runtime) or read from its cache with the correction its jobs made
-    /// (as it stood when the server first asked for it).
+    /// runtime) or read from its cache, with the correction the jobs
+    /// finished since have made: the cache as it stands now, which is what
+    /// `avmfss plan` reads, so a dry run and `plan` price a campaign alike.
     pub async fn cost_model(
+        &self,
+    ) -> Result<(crate::plan::CostModel, crate::plan::ModelSource), ApiError> {
+        let first = self.first_cost_model().await?.clone();
+        let now = tokio::task::spawn_blocking(|| {
+            crate::plan::learned_model(&crate::plan::default_cache_path())
+        })
+        .await
+        .ok()
+        .flatten();
+        Ok(now.unwrap_or(first))
+    }
+
+    /// The cost model as measured or read the first time it was asked for.
+    async fn first_cost_model(
         &self,
     ) -> Result<&(crate::plan::CostModel, crate::plan::ModelSource), ApiError> {
         self.cost_model

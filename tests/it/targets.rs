@@ -478,6 +478,33 @@ t_lag_max = 50
             && said.contains(&format!("by the {} jobs finished here", learned.len())),
         "{said}"
     );
+    // A server's dry run prices the campaign as `plan` does: both read the
+    // cache as the finished jobs left it (a server that read it before
+    // they finished, as this one did at its start, reads it again).
+    let server = crate::support::Server::start_with(
+        &dir.join("b.db"),
+        "127.0.0.1:0",
+        &["--workers", "0"],
+        &[("AVMFSS_COST_MODEL", cache.as_path())],
+    );
+    let body = r#"{"name": "learn", "grid": {"p0": [3.8], "v0": [0.4], "N": [144, 196], "seeds": 4},
+        "run": {"t_equil": 10, "t_run": 1000}, "observe": {"t_lag_max": 50}}"#;
+    let first: Value = server.post("/api/campaigns?dry_run=true", body).1;
+    let mut cached: Value =
+        serde_json::from_str(&std::fs::read_to_string(&cache).unwrap()).unwrap();
+    cached["learned"]["ln_factor"] = serde_json::json!(0.5f64.ln());
+    std::fs::write(&cache, cached.to_string()).unwrap();
+    let (status, dry) = server.post("/api/campaigns?dry_run=true", body);
+    assert_eq!(status, 200, "{dry}");
+    let planned: Value = serde_json::from_slice(&plan(true)).unwrap();
+    assert_eq!(
+        dry["core_hours"], planned["core_hours"],
+        "dry run {dry} against plan {planned}"
+    );
+    assert_ne!(
+        dry["core_hours"], first["core_hours"],
+        "the server read the cache again"
+    );
 }
 
 #[test]

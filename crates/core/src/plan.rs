@@ -634,6 +634,13 @@ pub fn cached_model(path: &std::path::Path) -> anyhow::Result<(CostModel, ModelS
     }
 }
 
+/// The cost model cached in `path` as the jobs finished since have
+/// corrected it, without calibrating: `None` when there is no cache of this
+/// host and simulator.
+pub fn learned_model(path: &std::path::Path) -> Option<(CostModel, ModelSource)> {
+    read_cache(path, &host_name()).map(|cached| corrected(&cached))
+}
+
 /// A new calibration, written to `path` (the correction starts again).
 pub fn recalibrate(path: &std::path::Path) -> anyhow::Result<(CostModel, ModelSource)> {
     let cached = Cached {

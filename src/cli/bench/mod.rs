@@ -1,11 +1,12 @@
-//! `avmfss bench`: the service's read latency, independent jobs, and the
-//! simulation step with its effect ablation.
+//! `avmfss bench`: the service's read latency, independent jobs, a job's
+//! cost under load, and the simulation step with its effect ablation.
 
 use anyhow::{anyhow, ensure, Result};
 use clap::Subcommand;
 
 use super::{init_logging, IntegratorArg};
 mod api;
+mod load;
 mod sim;
 
 use crate::job::JobSpec;
@@ -20,6 +21,9 @@ pub enum BenchCommand {
     Api(ApiBenchArgs),
     /// Independent jobs on one thread, then on all cores (rayon).
     Jobs(JobsArgs),
+    /// One job alone, then beside threads spinning on every core: its wall
+    /// and CPU seconds (what the cost model learns from) under load.
+    Load(load::LoadArgs),
     /// Time the simulation step, with an ablation over the effects.
     #[command(allow_negative_numbers = true)]
     Sim(SimArgs),
@@ -78,6 +82,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
             println!("{}", api::run(&args)?);
         }
         BenchCommand::Jobs(args) => jobs(&args)?,
+        BenchCommand::Load(args) => load::run(&args)?,
         BenchCommand::Sim(args) => sim(&args)?,
     }
     Ok(())

@@ -347,7 +347,7 @@ pub async fn run_campaigns(
         .cost_model()
         .await
         .ok()
-        .map(|(model, _)| model.clone());
+        .map(|(model, _)| model);
     let interrupted = {
         let stop = signal();
         tokio::pin!(stop);

@@ -26,9 +26,15 @@ impl Server {
 
     /// The same at a given address (a restart on the port pilots know).
     pub fn start_at(db: &Path, addr: &str, args: &[&str]) -> Server {
+        Server::start_with(db, addr, args, &[])
+    }
+
+    /// The same with environment variables set for the server.
+    pub fn start_with(db: &Path, addr: &str, args: &[&str], env: &[(&str, &Path)]) -> Server {
         let mut child = Command::new(env!("CARGO_BIN_EXE_avmfss"))
             .args(["serve", "--addr", addr, "--db", db.to_str().unwrap()])
             .args(args)
+            .envs(env.iter().map(|(k, v)| (*k, *v)))
             .env("RUST_LOG", "info")
             .stderr(Stdio::piped())
             .stdout(Stdio::null())
