@@ -318,7 +318,7 @@ fn a_pilot_killed_mid_job_loses_only_the_time_since_its_last_checkpoint() {
 
 /// Runs far shorter than tau, in a campaign that extends them.
 const SHORT_RUNS: &str = r#"{"name": "pilot-extend", "grid": {"p0": [3.8], "v0": [0.6], "N": [16], "seeds": 2},
-  "run": {"t_equil": 2, "t_run": 3}, "observe": {"t_lag_max": 3, "origin_interval": 0.5},
+  "run": {"t_equil": 2, "t_run": 3}, "observe": {"t_lag_max": 3, "origin_interval": 0.3},
   "target": {"auto_extend": true}}"#;
 
 #[test]
@@ -582,7 +582,7 @@ fn a_run_that_breaks_is_tried_once_with_its_reason() {
         let server = Server::start(&db, &["--workers", workers, "--max-attempts", "3"]);
         let spec = serde_json::json!({
             "name": "breaks", "grid": {"p0": [4.2], "v0": [0.7], "N": [576], "seeds": [425]},
-            "run": {"t_equil": 0, "t_run": 2}, "observe": {"t_lag_max": 1, "origin_interval": 1}
+            "run": {"t_equil": 0, "t_run": 2}, "observe": {"t_lag_max": 1, "origin_interval": 0.2}
         });
         let (status, body) = server.post("/api/campaigns", &spec.to_string());
         assert_eq!(status, 201, "{body}");

@@ -134,7 +134,7 @@ wait_no_pilots() {
 wait_no_pilots
 curl -sf -X POST "$url/api/campaigns" -d '{
   "name": "slurm-extend", "grid": {"p0": [3.8], "v0": [0.6], "N": [16], "seeds": 2},
-  "run": {"t_equil": 2, "t_run": 3}, "observe": {"t_lag_max": 3, "origin_interval": 0.5},
+  "run": {"t_equil": 2, "t_run": 3}, "observe": {"t_lag_max": 3, "origin_interval": 0.3},
   "target": {"auto_extend": true}
 }' >/dev/null || fail "could not submit the extending campaign"
 # `--workers`, the old name of `--pilots`, still works.

@@ -3,6 +3,7 @@
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::Arc;
 
+use crate::analysis::state_point::MIN_ORIGINS;
 use crate::job::identity::{canonical_json, canonical_value, hash_text, spec_from_template};
 use crate::job::{FieldError, JobSpec, Model, Observable, Observe, Run};
 use crate::num::Num;
@@ -120,6 +121,24 @@ pub fn run_lengths(table: &BTreeMap<String, f64>) -> Result<HashMap<Num, f64>, F
         }
     }
     Ok(out)
+}
+
+/// chi4 is a variance over a run's time origins: a campaign whose runs hold
+/// fewer than [`MIN_ORIGINS`] of them cannot measure it, and is refused by
+/// the field to change. (A job on its own is not: the stored jobs of
+/// earlier releases keep their meaning.)
+fn enough_origins(t_run: f64, origin_interval: f64, v0: f64) -> Result<(), FieldError> {
+    let origins = (t_run / origin_interval).floor();
+    if origins >= MIN_ORIGINS as f64 {
+        return Ok(());
+    }
+    Err(FieldError::new(
+        "observe.origin_interval",
+        format!(
+            "t_run = {t_run} at v0 = {v0} holds {origins} time origins {origin_interval} apart; chi4 needs at least {MIN_ORIGINS} per run: set origin_interval to at most {} or lengthen t_run",
+            t_run / MIN_ORIGINS as f64
+        ),
+    ))
 }
 
 /// The run length of the jobs at `v0`.
@@ -286,6 +305,7 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
     for &p0 in &grid.p0 {
         for &v0 in &grid.v0 {
             let t_run = t_run_at(spec, &run_lengths, v0)?;
+            enough_origins(t_run, spec.observe.origin_interval, v0)?;
             let dt = match spec.run.dt {
                 Step::Fixed(dt) => dt,
                 Step::Auto => {

@@ -105,7 +105,7 @@ fn job_identity_ignores_number_spelling_but_not_values() {
 fn a_campaign_with_only_short_runs_needs_no_t_lag_max() {
     let spec = parse_json(
         br#"{"name": "short", "grid": {"p0": [3.8], "v0": [0.2, 0.5], "N": [16], "seeds": 1},
-             "run": {"t_run": {"0.2": 20, "0.5": 400}}}"#,
+             "run": {"t_run": {"0.2": 20, "0.5": 400}}, "observe": {"origin_interval": 2}}"#,
     )
     .unwrap();
     let jobs = expand(&spec, &Limits::default()).unwrap();
@@ -117,7 +117,7 @@ fn a_campaign_with_only_short_runs_needs_no_t_lag_max() {
     // Given explicitly and longer than a run: refused, naming the field.
     let wrong = parse_json(
         br#"{"name": "w", "grid": {"p0": [3.8], "v0": [0.2], "N": [16], "seeds": 1},
-             "run": {"t_run": 20}, "observe": {"t_lag_max": 50}}"#,
+             "run": {"t_run": 20}, "observe": {"t_lag_max": 50, "origin_interval": 2}}"#,
     )
     .unwrap();
     let e = expand(&wrong, &Limits::default()).unwrap_err();
@@ -243,4 +243,25 @@ fn dt_auto_leaves_other_faults_to_their_own_fields_and_reads_conventions_as_used
         "{}",
         choices[1].note
     );
+}
+
+/// A campaign whose runs hold fewer than 10 time origins cannot measure
+/// chi4: refused by the field to change, with the largest interval that
+/// would do; one more origin and it expands.
+#[test]
+fn a_campaign_of_runs_with_too_few_time_origins_is_refused_by_name() {
+    let with = |t_run: f64| {
+        let text = format!(
+            r#"{{"name": "few", "grid": {{"p0": [3.8], "v0": [0.4], "N": [16], "seeds": 1}},
+                "run": {{"t_run": {t_run}}}, "observe": {{"origin_interval": 10, "t_lag_max": 20}}}}"#
+        );
+        expand(&parse_json(text.as_bytes()).unwrap(), &Limits::default())
+    };
+    let e = with(99.0).unwrap_err();
+    assert_eq!(e.field, "observe.origin_interval", "{e:?}");
+    assert!(
+        e.message.contains("holds 9 time origins") && e.message.contains("at most 9.9"),
+        "{e:?}"
+    );
+    assert!(with(100.0).is_ok());
 }
