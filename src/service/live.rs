@@ -629,7 +629,7 @@ impl Analyses {
                 p0: s.p0,
                 v0: s.v0,
                 n: s.n,
-                seeds_added: seeds.len() as i64,
+                jobs_added: seeds.len() as i64,
                 reason: format!(
                     "seeds of a shorter run continued to this state point's t_run = {}",
                     s.run.t_run
@@ -704,7 +704,7 @@ impl Analyses {
                     p0: d.p0,
                     v0: d.v0,
                     n: d.n,
-                    seeds_added: count as i64,
+                    jobs_added: count as i64,
                     reason: d.reason.clone(),
                 });
             }

@@ -205,7 +205,8 @@ impl StatePointCost {
     }
 }
 
-/// A decision of a campaign's targets: seeds added to a state point.
+/// A decision of a campaign's targets: seeds added to a state point, or
+/// its runs extended (each a job of its own).
 #[derive(Clone, Debug, PartialEq, Serialize, sqlx::FromRow, utoipa::ToSchema)]
 pub struct TargetDecision {
     pub at: f64,
@@ -214,7 +215,9 @@ pub struct TargetDecision {
     #[serde(rename = "N")]
     #[sqlx(try_from = "i64")]
     pub n: usize,
-    pub seeds_added: i64,
+    /// The jobs it queued: new seeds, or longer runs of the seeds done
+    /// (the store's column is still `seeds_added`).
+    pub jobs_added: i64,
     pub reason: String,
 }
 
@@ -543,7 +546,7 @@ impl Store {
             .bind(d.p0)
             .bind(d.v0)
             .bind(d.n as i64)
-            .bind(d.seeds_added)
+            .bind(d.jobs_added)
             .bind(&d.reason)
             .execute(&mut *tx)
             .await?;
@@ -577,7 +580,7 @@ impl Store {
     /// The decisions of the campaign's targets, oldest first.
     pub async fn target_decisions(&self, id: i64) -> Result<Vec<TargetDecision>, StoreError> {
         Ok(sqlx::query_as::<_, TargetDecision>(
-            "SELECT at, p0, v0, n, seeds_added, reason FROM target_decisions
+            "SELECT at, p0, v0, n, seeds_added AS jobs_added, reason FROM target_decisions
              WHERE campaign_id = ? ORDER BY id",
         )
         .bind(id)

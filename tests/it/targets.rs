@@ -269,7 +269,7 @@ fn a_campaign_meets_its_targets_without_seeds_beyond_one_batch_of_need() {
     let jobs = jobs.as_array().unwrap();
     let added: i64 = decisions
         .iter()
-        .map(|d| d["seeds_added"].as_i64().unwrap())
+        .map(|d| d["jobs_added"].as_i64().unwrap())
         .sum();
     assert_eq!(jobs.len() as i64, 12 + added);
     let mut seeds: Vec<(String, u64)> = jobs
@@ -604,7 +604,7 @@ fn auto_extend_continues_short_runs_and_each_is_the_longer_run_bit_for_bit() {
     for d in &decisions {
         let reason = d["reason"].as_str().unwrap();
         assert!(reason.contains(avmfss::targets::EXTENDED), "{reason}");
-        assert_eq!(d["seeds_added"], 4, "{d}");
+        assert_eq!(d["jobs_added"], 4, "{d}");
         reasons.push_str(reason);
     }
     // Both ways of continuing were taken: from the end of a run (only
@@ -642,7 +642,7 @@ fn auto_extend_continues_short_runs_and_each_is_the_longer_run_bit_for_bit() {
     // Two new seeds at each of two state points (in batches as they finish).
     let caught: i64 = caught
         .iter()
-        .map(|d| d["seeds_added"].as_i64().unwrap())
+        .map(|d| d["jobs_added"].as_i64().unwrap())
         .sum();
     assert_eq!(caught, 4, "{c}");
     let (_, rows) = server.get(&format!("/api/campaigns/{id}/statepoints"));

@@ -107,10 +107,10 @@ async function refreshProgress() {
     document.getElementById("target-state").textContent = t.state;
     document.getElementById("target-summary").textContent =
       `${text(t.spent_core_hours)} core-h spent, ${text(t.projected_core_hours)} projected with the queued jobs`;
-    const added = (p) => t.decisions.filter((d) => d.p0 === p.p0 && d.v0 === p.v0 && d.N === p.N).reduce((a, d) => a + d.seeds_added, 0);
+    const added = (p) => t.decisions.filter((d) => d.p0 === p.p0 && d.v0 === p.v0 && d.N === p.N).reduce((a, d) => a + d.jobs_added, 0);
     rows(document.querySelector("#targets tbody"), t.statepoints, (p) =>
       [p.p0, p.v0, p.N, p.seeds, p.pending, p.error_over_target == null ? "unknown" : text(p.error_over_target, 2), p.worst || "", added(p)]);
-    rows(document.querySelector("#decisions tbody"), t.decisions, (d) => [d.p0, d.v0, d.N, d.seeds_added, d.reason]);
+    rows(document.querySelector("#decisions tbody"), t.decisions, (d) => [d.p0, d.v0, d.N, d.jobs_added, d.reason]);
   }
   await refreshJobs();
 }
