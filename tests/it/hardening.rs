@@ -324,17 +324,20 @@ fn a_restarted_server_requeues_its_dead_workers_jobs_at_once() {
     let (status, body) = server.post("/api/campaigns", &campaign);
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();
+    // The workers are read in the same look as the counts: a job that
+    // finishes between two requests must not leave the list empty.
+    let mut old_owners: Vec<String> = Vec::new();
     wait_until("jobs done and running", Duration::from_secs(60), || {
         let (_, c) = server.get(&format!("/api/campaigns/{id}"));
-        c["jobs"]["done"].as_i64().unwrap() >= 1 && c["jobs"]["running"].as_i64().unwrap() >= 1
+        let (_, workers) = server.get("/api/workers");
+        old_owners = workers
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| w["owner"].as_str().unwrap().to_string())
+            .collect();
+        c["jobs"]["done"].as_i64().unwrap() >= 1 && !old_owners.is_empty()
     });
-    let (_, before) = server.get("/api/workers");
-    let old_owners: Vec<String> = before
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|w| w["owner"].as_str().unwrap().to_string())
-        .collect();
     assert!(!old_owners.is_empty());
     server.kill();
 

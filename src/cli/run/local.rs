@@ -351,10 +351,13 @@ pub async fn run_campaigns(
     let interrupted = {
         let stop = signal();
         tokio::pin!(stop);
+        // The costs change only when jobs are added or finish: their query
+        // (a pass over the campaign's jobs) runs then, not every tick.
+        let mut costs_at: Option<(i64, i64)> = None;
+        let (mut predicted, mut done_predicted, mut left) = (0.0, 0.0, 0.0);
+        let (mut wall, mut core) = (0.0, 0.0);
         loop {
             let (mut total, mut finished, mut active, mut failed) = (0, 0, 0, 0);
-            let (mut predicted, mut done_predicted, mut left) = (0.0, 0.0, 0.0);
-            let (mut wall, mut core) = (0.0, 0.0);
             let mut settled = true;
             for &id in &ids {
                 let c = store.campaign(id).await?;
@@ -363,7 +366,14 @@ pub async fn run_campaigns(
                 active += c.jobs.queued + c.jobs.running;
                 failed += c.jobs.failed;
                 settled &= targets_settled(&running.state, id, &c);
-                if let Some(model) = &model {
+            }
+            if let Some(model) = model
+                .as_ref()
+                .filter(|_| costs_at != Some((total, finished)))
+            {
+                costs_at = Some((total, finished));
+                (predicted, done_predicted, left, wall, core) = (0.0, 0.0, 0.0, 0.0, 0.0);
+                for &id in &ids {
                     let costs = store.campaign_costs(id).await?;
                     wall += costs.iter().map(|c| c.wall_seconds).sum::<f64>();
                     core += costs.iter().map(|c| c.core_seconds).sum::<f64>();

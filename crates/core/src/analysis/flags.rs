@@ -172,16 +172,15 @@ impl Flags {
     /// The doubts of the inputs a number is built from, one reason per
     /// kind that names the inputs carrying it, e.g. `inputs: t_run < 20 tau
     /// (v0 = 0.12, N = 256; v0 = 0.15, N = 256)`; the inputs' own rows keep
-    /// their sentences. `keep` leaves out kinds that are about another
-    /// quantity of the same row.
+    /// their sentences. (A caller leaves out what is not about its number
+    /// with [`Flags::retained`].)
     pub fn extend_from_inputs<'a>(
         &mut self,
         inputs: impl IntoIterator<Item = (String, &'a Flags)>,
-        keep: impl Fn(FlagKind) -> bool,
     ) {
         let mut by_kind: std::collections::BTreeMap<FlagKind, Vec<String>> = Default::default();
         for (input, flags) in inputs {
-            for kind in flags.codes().0.into_iter().filter(|k| keep(*k)) {
+            for kind in flags.codes().0 {
                 by_kind.entry(kind).or_default().push(input.clone());
             }
         }

@@ -327,16 +327,19 @@ fn run_collapse(
     let (result, replicas) = collapse::with_replicas(&points, reference, resamples, |r, k| {
         replica(sps[used[k].0].replicas, q, r)
     });
+    // A state point's flags about another observable are not this one's.
+    let own: Vec<(String, Flags)> = used
+        .iter()
+        .map(|(k, p)| {
+            let flags = sps[*k]
+                .summary
+                .flags
+                .retained(|f| !about_another_quantity(q, f.kind));
+            (format!("v0 = {}, N = {}", p.v0, p.n), flags)
+        })
+        .collect();
     let mut inputs = Flags::default();
-    inputs.extend_from_inputs(
-        used.iter().map(|(k, p)| {
-            (
-                format!("v0 = {}, N = {}", p.v0, p.n),
-                &sps[*k].summary.flags,
-            )
-        }),
-        |k| !about_another_quantity(q, k),
-    );
+    inputs.extend_from_inputs(own.iter().map(|(what, f)| (what.clone(), f)));
     CollapseRun {
         result: result.map_err(|e| e.to_string()),
         replicas,
@@ -386,10 +389,7 @@ impl Series {
     /// those of each point still in it, one line per kind.
     fn inputs(&self) -> Flags {
         let mut inputs = self.common.clone();
-        inputs.extend_from_inputs(
-            self.point_flags.iter().map(|(what, f)| (what.clone(), f)),
-            |_| true,
-        );
+        inputs.extend_from_inputs(self.point_flags.iter().map(|(what, f)| (what.clone(), f)));
         inputs
     }
 
@@ -822,6 +822,13 @@ pub fn undetermined_exponent(
     }
 }
 
+/// Whether a number's error pins it: there is one, and it is smaller than
+/// the number (the rule of [`undetermined`], and of the lengths a ratio or
+/// a figure is built from).
+pub fn determined(value: f64, error: Option<f64>) -> bool {
+    error.is_some_and(|e| e < value.abs())
+}
+
 /// The one rule for a derived exponent (z, and gamma, delta, nu, gamma' of
 /// the fits): one that is not finite and positive, has no error, or whose
 /// error is as large as itself, is undetermined; so is one built from
@@ -831,7 +838,7 @@ pub fn undetermined(value: f64, error: Option<f64>, faulty_inputs: bool) -> Opti
         Some(format!("{value:.3} is not a positive exponent"))
     } else if error.is_none_or(|e| e.is_nan()) {
         Some("it has no error".to_string())
-    } else if error.is_some_and(|e| e >= value.abs()) {
+    } else if !determined(value, error) {
         Some("its error is as large as itself".to_string())
     } else if faulty_inputs {
         Some("built from faulty inputs".to_string())
@@ -882,8 +889,7 @@ fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<Le
                         .collect();
                     // A ratio of an undetermined length (no error, or
                     // one as large as itself) is undetermined too.
-                    let determined =
-                        |l: &&collapse::Length| l.xi_err.is_some_and(|e| e < l.xi.abs());
+                    let pinned = |l: &collapse::Length| determined(l.xi, l.xi_err);
                     // So is one from a collapse with a fault (or faulty
                     // state points): the rule of `undetermined`.
                     let faulty = [d, s].iter().any(|run| {
@@ -891,7 +897,7 @@ fn length_rows(p0: f64, v0s: &[f64], d: &CollapseRun, s: &CollapseRun) -> Vec<Le
                     });
                     let interval = if Some(v0) == common_reference {
                         Some((1.0, 1.0))
-                    } else if !(determined(&dl) && determined(&sl)) {
+                    } else if !(pinned(dl) && pinned(sl)) {
                         flags.push(
                             FlagKind::PoorlyFixed,
                             "xi_s / xi_d: undetermined, built from an undetermined length",

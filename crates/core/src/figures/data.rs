@@ -4,7 +4,7 @@
 use crate::analysis::beta::BetaRegime;
 use crate::analysis::campaign::Key;
 use crate::analysis::linefit::weighted_line;
-use crate::analysis::p0::{FitRow, LengthRow, Quantity};
+use crate::analysis::p0::{determined, FitRow, LengthRow, Quantity};
 use crate::analysis::state_point::Summary;
 
 /// `(x, y, error of y)`, as the renderer takes them.
@@ -268,7 +268,6 @@ pub fn vc_by_source(fits: &[FitRow]) -> Vec<(String, Points)> {
 /// row carries a fault (a collapse's), which are drawn apart and carry no
 /// weight on the line.
 pub fn xi_s_against_xi_d(rows: &[LengthRow]) -> (Points, Points) {
-    let determined = |value: f64, error: Option<f64>| error.is_some_and(|e| e < value.abs());
     let (mut good, mut doubtful) = (Vec::new(), Vec::new());
     for l in rows {
         let (Some(d), Some(s)) = (l.xi_d, l.xi_s) else {
