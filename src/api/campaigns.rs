@@ -11,10 +11,11 @@ use serde::{Deserialize, Serialize};
 use crate::campaign::{check_job_count, expand, run_lengths, CampaignSpec, Limits, Seeds};
 use crate::job::FieldError;
 use crate::num::Num;
+use crate::plan::StatePointCost;
 use crate::plan::{plan_campaign, Correction, Plan};
 use crate::service::events::Event;
 use crate::service::live::{Analyses, TargetView};
-use crate::store::{CampaignJobState, CampaignRow, JobCounts, JobRow, StatePointCost};
+use crate::store::{CampaignJobState, CampaignRow, JobCounts, JobRow};
 use crate::targets::TargetState;
 
 use super::error::ErrorBody;

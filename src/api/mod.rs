@@ -59,7 +59,7 @@ pub struct AppState {
     pub checkpoints: std::path::PathBuf,
     /// This machine's cost model, measured (or read from its cache) once,
     /// and where it comes from.
-    pub cost_model: Arc<tokio::sync::OnceCell<(crate::plan::CostModel, crate::plan::ModelSource)>>,
+    pub cost_model: crate::service::live::SharedCostModel,
 }
 
 impl AppState {

@@ -19,16 +19,11 @@ use std::sync::{Arc, Mutex};
 use tokio::sync::{broadcast, watch, Notify};
 
 use crate::analysis::campaign::{CampaignAnalysis, FailedSeed, JobSample, Key};
-use crate::analysis::p0::LengthRow;
-use crate::analysis::state_point::Summary;
-use crate::campaign::{extended_template, jobs_for_seeds};
 use crate::job::JobResult;
-use crate::plan::{Work, NOMINAL_NS_PER_VERTEX_STEP};
+use crate::plan::{CostModel, ModelSource};
 use crate::service::events::Event;
-use crate::store::{
-    FailedJob, JobState, SeedJob, StatePointCost, Store, StoreError, StoredResult, TargetDecision,
-};
-use crate::targets::{decide, Action, Extent, LengthError, Point, PointProgress, TargetState};
+use crate::store::{FailedJob, Store, StoreError, StoredResult};
+use crate::targets::{plan_round, PointProgress, RoundInputs, TargetDecision, TargetState};
 
 /// How long a request waits for a campaign's first analysis before a 503.
 const FIRST_BUILD_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
@@ -123,7 +118,13 @@ pub struct Analyses {
     builds: Arc<AtomicU64>,
     /// Wakes the workers when the targets queue jobs.
     wake: Arc<Notify>,
+    /// This machine's cost model, once measured: what prices the targets'
+    /// state points before their first job is done.
+    cost_model: SharedCostModel,
 }
+
+/// The cost model the server measures (or reads) once, shared.
+pub type SharedCostModel = Arc<tokio::sync::OnceCell<(CostModel, ModelSource)>>;
 
 /// Most `state_point` events one refresh sends: a full build of a large
 /// campaign would otherwise flood the event channel.
@@ -173,141 +174,6 @@ fn failed_seeds(failed: Vec<FailedJob>) -> Vec<FailedSeed> {
         .collect()
 }
 
-/// The targets' view of each state point: its jobs, its errors, its run's
-/// extent and what a job of it costs (a state point without a finished job
-/// at what the campaign's finished ones cost per vertex-step).
-fn target_points(
-    groups: &[StatePointRuns<'_>],
-    rows: &[Summary],
-    costs: &[StatePointCost],
-) -> Vec<Point> {
-    let (wall, work) = costs.iter().fold((0.0, 0.0), |(w, v), c| {
-        (
-            w + c.core_seconds,
-            v + c.done as f64 * Work::of(&c.spec).vertex_steps,
-        )
-    });
-    let per_vertex_step = if work > 0.0 {
-        wall / work
-    } else {
-        NOMINAL_NS_PER_VERTEX_STEP / 1e9
-    };
-    groups
-        .iter()
-        .map(|g| {
-            let c = g.current;
-            let s = &c.spec;
-            let row = rows
-                .iter()
-                .find(|r| r.p0 == s.p0 && r.v0 == s.v0 && r.n == s.n);
-            Point {
-                p0: s.p0,
-                v0: s.v0,
-                n: s.n,
-                done: c.done,
-                pending: g.pending,
-                failed: g.failed,
-                job_seconds: if c.done > 0 {
-                    c.core_seconds / c.done as f64
-                } else {
-                    per_vertex_step * Work::of(s).vertex_steps
-                },
-                tau_rel_err: row.and_then(|r| relative(r.tau, r.tau_err)),
-                chi4_peak_rel_err: row.and_then(|r| relative(r.chi4_peak, r.chi4_peak_err)),
-                tau_is_lower_bound: row.is_some_and(|r| r.tau_is_lower_bound),
-                extent: Extent {
-                    t_run: s.run.t_run,
-                    t_lag_max: s.lag_max(),
-                    tau: row.and_then(|r| r.tau),
-                    extensions: g.runs - 1,
-                    lag_cap: s.lag_max_allowed(),
-                },
-                earlier_seconds: g.earlier_seconds,
-            }
-        })
-        .collect()
-}
-
-/// The targets' view of each length: the larger relative error of `xi_d`
-/// and `xi_s`, and whether the collapse is flagged.
-fn length_errors(lengths: &[LengthRow]) -> Vec<LengthError> {
-    lengths
-        .iter()
-        .map(|l| {
-            let (d, s) = (relative(l.xi_d, l.xi_d_err), relative(l.xi_s, l.xi_s_err));
-            LengthError {
-                p0: l.p0,
-                v0: l.v0,
-                flagged: !l.flags.is_empty(),
-                rel_err: match (d, s) {
-                    (Some(d), Some(s)) => Some(d.max(s)),
-                    (one, other) => one.or(other),
-                },
-            }
-        })
-        .collect()
-}
-
-/// A value's relative error, when both are known.
-fn relative(value: Option<f64>, error: Option<f64>) -> Option<f64> {
-    match (value, error) {
-        (Some(v), Some(e)) if v > 0.0 => Some(e / v),
-        _ => None,
-    }
-}
-
-/// A state point's runs as the store holds them: one template per run
-/// length (more than one once `auto_extend` lengthened them).
-struct StatePointRuns<'a> {
-    /// The longest: where new seeds and the next extension go.
-    current: &'a StatePointCost,
-    runs: u32,
-    /// Every length's template, the current one among them.
-    all: Vec<&'a StatePointCost>,
-    /// Jobs queued or running, and failed, at any length.
-    pending: usize,
-    failed: usize,
-    /// Wall time of the shorter runs' finished jobs.
-    earlier_seconds: f64,
-    max_seed: u64,
-}
-
-fn runs_by_state_point(costs: &[StatePointCost]) -> Vec<StatePointRuns<'_>> {
-    let mut groups: Vec<StatePointRuns<'_>> = Vec::new();
-    for c in costs {
-        let pending = c.jobs - c.done - c.failed;
-        let s = &c.spec;
-        match groups.iter_mut().find(|g| {
-            let t = &g.current.spec;
-            (t.p0, t.v0, t.n) == (s.p0, s.v0, s.n)
-        }) {
-            Some(g) => {
-                g.runs += 1;
-                g.all.push(c);
-                g.pending += pending;
-                g.failed += c.failed;
-                g.max_seed = g.max_seed.max(c.max_seed);
-                if s.run.t_run > g.current.spec.run.t_run {
-                    g.earlier_seconds += g.current.core_seconds;
-                    g.current = c;
-                } else {
-                    g.earlier_seconds += c.core_seconds;
-                }
-            }
-            None => groups.push(StatePointRuns {
-                current: c,
-                all: vec![c],
-                runs: 1,
-                pending,
-                failed: c.failed,
-                earlier_seconds: 0.0,
-                max_seed: c.max_seed,
-            }),
-        }
-    }
-    groups
-}
-
 /// One campaign's analysis as its refresher holds it.
 struct Folded {
     analysis: CampaignAnalysis,
@@ -339,8 +205,10 @@ impl Analyses {
         hook: Option<AnalysisHook>,
         stop: watch::Receiver<bool>,
         wake: Arc<Notify>,
+        cost_model: SharedCostModel,
     ) -> Self {
         Analyses {
+            cost_model,
             store,
             refreshers: Arc::new(Mutex::new(HashMap::new())),
             hook,
@@ -586,9 +454,9 @@ impl Analyses {
         }
     }
 
-    /// Applies the campaign's targets to the analysis just built: queues the
-    /// seeds they decide on (and logs the decisions), and says where the
-    /// campaign stands. `None` for a campaign without targets.
+    /// Plans a round of the campaign's targets on the analysis just built
+    /// and queues its jobs, and says where the campaign stands. `None` for
+    /// a campaign without targets.
     async fn apply_targets(
         &self,
         campaign: i64,
@@ -599,176 +467,50 @@ impl Analyses {
         if row.spec.target.is_none() || row.cancelled {
             return Ok(None);
         }
-        let spec = row.spec;
         let costs = self.store.campaign_costs(campaign).await?;
-        let groups = runs_by_state_point(&costs);
-        let points = target_points(&groups, &analysis.statepoints(), &costs);
-        let lengths = length_errors(&analysis.lengths());
-        let mut outcome = decide(&spec.target, &points, &lengths);
-        let corrupt = |e: serde_json::Error| {
-            StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}"))
-        };
-        // Seeds added to the grid after a state point's runs were extended
-        // run at the grid's length: each is first continued to the
-        // current one, and the targets decide once they are in.
-        let (mut jobs, mut extends, mut logged) = (Vec::new(), Vec::new(), Vec::new());
-        for g in groups.iter().filter(|g| g.runs > 1) {
-            let behind = self.seeds_behind(campaign, g).await?;
-            if behind.is_empty() {
-                continue;
-            }
-            let seeds: Vec<u64> = behind.iter().map(|b| b.0).collect();
-            let longer = jobs_for_seeds(&g.current.template, &seeds).map_err(corrupt)?;
-            for (job, (_, parent)) in longer.iter().zip(&behind) {
-                extends.push((job.hash.clone(), parent.clone()));
-            }
-            jobs.extend(longer);
-            let s = &g.current.spec;
-            logged.push(TargetDecision {
-                at: self.store.now(),
-                p0: s.p0,
-                v0: s.v0,
-                n: s.n,
-                jobs_added: seeds.len() as i64,
-                reason: format!(
-                    "seeds of a shorter run continued to this state point's t_run = {}",
-                    s.run.t_run
-                ),
-            });
+        let jobs = self.store.seed_jobs(campaign).await?;
+        // Until this machine's model is measured, the nominal one: either
+        // is scaled by what the campaign's done jobs cost.
+        let nominal = CostModel::nominal();
+        let model = self.cost_model.get().map_or(&nominal, |(model, _)| model);
+        let round = plan_round(&RoundInputs {
+            target: &row.spec.target,
+            costs: &costs,
+            jobs: &jobs,
+            statepoints: &analysis.statepoints(),
+            lengths: &analysis.lengths(),
+            model,
+            now: self.store.now(),
+        })
+        .map_err(|e| StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}")))?;
+        for warning in &round.warnings {
+            tracing::warn!(campaign, "targets: {warning}");
         }
-        if !jobs.is_empty() {
-            outcome.decisions.clear();
-            outcome.state = TargetState::Working;
+        for d in &round.decisions {
+            tracing::info!(
+                campaign,
+                p0 = d.p0,
+                v0 = d.v0,
+                n = d.n,
+                jobs = d.jobs_added,
+                "target: {}",
+                d.reason
+            );
         }
-        if !outcome.decisions.is_empty() {
-            let now = self.store.now();
-            for d in &outcome.decisions {
-                let Some(g) = groups.iter().find(|g| {
-                    g.current.spec.p0 == d.p0
-                        && g.current.spec.v0 == d.v0
-                        && g.current.spec.n == d.n
-                }) else {
-                    continue;
-                };
-                let c = g.current;
-                let count = match d.action {
-                    Action::Seeds(add) => {
-                        // The next unused seed numbers of the state point.
-                        let seeds: Vec<u64> = (1..=add as u64)
-                            .map_while(|k| g.max_seed.checked_add(k))
-                            .collect();
-                        jobs.extend(jobs_for_seeds(&c.template, &seeds).map_err(corrupt)?);
-                        seeds.len()
-                    }
-                    Action::Extend { t_run, t_lag_max } => {
-                        let template = match extended_template(&c.template, t_run, t_lag_max) {
-                            Ok(t) => t,
-                            Err(e) => {
-                                tracing::warn!(
-                                    campaign,
-                                    p0 = d.p0,
-                                    v0 = d.v0,
-                                    n = d.n,
-                                    "cannot extend: {e}"
-                                );
-                                continue;
-                            }
-                        };
-                        let done: Vec<SeedJob> = self
-                            .store
-                            .jobs_of(campaign, &c.template)
-                            .await?
-                            .into_iter()
-                            .filter(|j| j.state == JobState::Done)
-                            .collect();
-                        let seeds: Vec<u64> = done.iter().map(|j| j.seed).collect();
-                        let longer = jobs_for_seeds(&template, &seeds).map_err(corrupt)?;
-                        for (job, parent) in longer.iter().zip(&done) {
-                            extends.push((job.hash.clone(), parent.hash.clone()));
-                        }
-                        jobs.extend(longer);
-                        seeds.len()
-                    }
-                };
-                tracing::info!(
-                    campaign,
-                    p0 = d.p0,
-                    v0 = d.v0,
-                    n = d.n,
-                    jobs = count,
-                    "target: {}",
-                    d.reason
-                );
-                logged.push(TargetDecision {
-                    at: now,
-                    p0: d.p0,
-                    v0: d.v0,
-                    n: d.n,
-                    jobs_added: count as i64,
-                    reason: d.reason.clone(),
-                });
-            }
-        }
-        if !jobs.is_empty() {
+        if !round.jobs.is_empty() {
             self.store
-                .add_target_jobs(campaign, &jobs, &extends, &logged)
+                .add_target_jobs(campaign, &round.jobs, &round.extends, &round.decisions)
                 .await?;
             self.wake.notify_waiters();
             let _ = self.events.send(Event::Campaign { id: campaign });
-        } else if outcome.state == TargetState::Working && points.iter().all(|p| p.pending == 0) {
-            // Every decision fell through (a longer run no job can have):
-            // nothing is working.
-            outcome.state = TargetState::Blocked;
         }
         Ok(Some(TargetView {
-            state: outcome.state,
-            spent_core_hours: outcome.spent_core_hours,
-            projected_core_hours: outcome.projected_core_hours,
-            statepoints: outcome.points,
+            state: round.state,
+            spent_core_hours: round.spent_core_hours,
+            projected_core_hours: round.projected_core_hours,
+            statepoints: round.points,
             decisions: self.store.target_decisions(campaign).await?,
         }))
-    }
-
-    /// The seeds a state point's shorter runs hold, done, that its current
-    /// length has no job for, each with its longest done run's job.
-    async fn seeds_behind(
-        &self,
-        campaign: i64,
-        g: &StatePointRuns<'_>,
-    ) -> Result<Vec<(u64, String)>, StoreError> {
-        let have: std::collections::HashSet<u64> = self
-            .store
-            .jobs_of(campaign, &g.current.template)
-            .await?
-            .into_iter()
-            .map(|j| j.seed)
-            .collect();
-        let mut best: std::collections::BTreeMap<u64, (f64, String)> = Default::default();
-        let mut busy = std::collections::HashSet::new();
-        for c in g.all.iter().filter(|c| !std::ptr::eq(**c, g.current)) {
-            for SeedJob { hash, seed, state } in self.store.jobs_of(campaign, &c.template).await? {
-                if have.contains(&seed) {
-                    continue;
-                }
-                match state {
-                    JobState::Done => {
-                        let t = c.spec.run.t_run;
-                        if best.get(&seed).is_none_or(|b| b.0 < t) {
-                            best.insert(seed, (t, hash));
-                        }
-                    }
-                    JobState::Failed => {}
-                    JobState::Queued | JobState::Running => {
-                        busy.insert(seed);
-                    }
-                }
-            }
-        }
-        Ok(best
-            .into_iter()
-            .filter(|(seed, _)| !busy.contains(seed))
-            .map(|(seed, (_, hash))| (seed, hash))
-            .collect())
     }
 
     /// Follows the queue's events until the channel closes, poking the
@@ -796,60 +538,5 @@ impl Analyses {
                 }
             }
         })
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::job::JobSpec;
-
-    fn cost(n: usize, t_run: f64, jobs: usize, done: usize, core_seconds: f64) -> StatePointCost {
-        let mut spec = JobSpec::new(n, 0.3, 3.8, 0);
-        spec.run.t_run = t_run;
-        StatePointCost {
-            template: serde_json::to_string(&spec).unwrap(),
-            spec,
-            jobs,
-            done,
-            failed: 0,
-            core_seconds,
-            wall_seconds: core_seconds,
-            max_seed: jobs as u64,
-        }
-    }
-
-    #[test]
-    fn a_state_point_without_a_finished_job_is_priced_at_what_the_finished_ones_cost() {
-        // N = 64 has two jobs done in 10 s; N = 256, none: four times the
-        // vertices, so four times a job's cost per vertex-step.
-        let costs = [cost(64, 100.0, 2, 2, 10.0), cost(256, 100.0, 2, 0, 0.0)];
-        let groups = runs_by_state_point(&costs);
-        let points = target_points(&groups, &[], &costs);
-        assert_eq!(points.len(), 2);
-        assert!((points[0].job_seconds - 5.0).abs() < 1e-12);
-        assert!(
-            (points[1].job_seconds - 20.0).abs() < 1e-9,
-            "{}",
-            points[1].job_seconds
-        );
-        assert_eq!((points[1].done, points[1].pending), (0, 2));
-        // Before anything finished: the nominal cost of a vertex-step.
-        let none = [cost(64, 100.0, 2, 0, 0.0)];
-        let points = target_points(&runs_by_state_point(&none), &[], &none);
-        let expected = NOMINAL_NS_PER_VERTEX_STEP / 1e9 * Work::of(&none[0].spec).vertex_steps;
-        assert!((points[0].job_seconds - expected).abs() < 1e-12 * expected);
-    }
-
-    #[test]
-    fn a_longer_run_is_the_current_one_and_the_shorter_runs_time_is_counted_as_earlier() {
-        let costs = [cost(64, 100.0, 2, 2, 10.0), cost(64, 200.0, 2, 1, 9.0)];
-        let groups = runs_by_state_point(&costs);
-        assert_eq!(groups.len(), 1);
-        let points = target_points(&groups, &[], &costs);
-        assert_eq!(points[0].extent.t_run, 200.0);
-        assert_eq!(points[0].extent.extensions, 1);
-        assert_eq!(points[0].earlier_seconds, 10.0);
-        assert_eq!((points[0].done, points[0].pending), (1, 1));
     }
 }

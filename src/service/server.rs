@@ -138,12 +138,14 @@ pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<R
     let background = queue.start(config.workers, stopped.clone());
     tracing::info!(workers = config.workers, db = %config.db.display(), instance, "queue started");
 
+    let cost_model = crate::service::live::SharedCostModel::default();
     let analyses = Analyses::new(
         store.clone(),
         events.clone(),
         config.analysis_hook.clone(),
         stopped.clone(),
         wake.clone(),
+        cost_model.clone(),
     );
     let listener_task = analyses.spawn_listener(&events);
     analyses.start_all().await?;
@@ -158,7 +160,7 @@ pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<R
         token: config.token.map(Arc::from),
         events,
         wake,
-        cost_model: Default::default(),
+        cost_model,
         checkpoints: checkpoint_dir(&config.db),
     };
     // Measured now, so the first plan or campaign view need not wait.

@@ -2,11 +2,12 @@
 
 use std::collections::{HashMap, HashSet};
 
-use serde::Serialize;
 use sqlx::{FromRow, QueryBuilder, Row, Sqlite};
 
 use crate::campaign::{CampaignSpec, ExpandedJob};
 use crate::job::identity::{canonical_hash, hash_text};
+use crate::plan::StatePointCost;
+use crate::targets::{SeedJob, SeedState, TargetDecision};
 
 use super::{JobState, Store};
 
@@ -146,14 +147,6 @@ pub struct JobRow {
     pub extends: Option<String>,
 }
 
-/// One seed's job at a state point.
-#[derive(Clone, Debug, PartialEq)]
-pub struct SeedJob {
-    pub hash: String,
-    pub seed: u64,
-    pub state: JobState,
-}
-
 /// A job that failed for good: its state point, seed and error.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FailedJob {
@@ -162,63 +155,6 @@ pub struct FailedJob {
     pub n: usize,
     pub seed: u64,
     pub error: String,
-}
-
-/// One state point of a campaign, for its cost and its targets: the spec
-/// (as its template, seed 0), the number of jobs, of those done and failed,
-/// the done ones' measured core-seconds, and the largest seed.
-#[derive(Clone, Debug, PartialEq)]
-pub struct StatePointCost {
-    pub spec: crate::job::JobSpec,
-    /// The canonical JSON the spec was read from.
-    pub template: String,
-    pub jobs: usize,
-    pub done: usize,
-    pub failed: usize,
-    /// The done jobs' cost: their CPU seconds, or their wall seconds where
-    /// a result did not measure CPU time.
-    pub core_seconds: f64,
-    /// Their wall seconds (what a wait on the workers takes).
-    pub wall_seconds: f64,
-    pub max_seed: u64,
-}
-
-impl StatePointCost {
-    /// Measured against predicted over a campaign's state points: each
-    /// job priced by `model`, each done one at its state point's mean
-    /// measured cost; a failed job is neither done nor left to do.
-    pub fn correction(
-        points: &[StatePointCost],
-        model: &crate::plan::CostModel,
-    ) -> crate::plan::Correction {
-        crate::plan::Correction::new(points.iter().flat_map(|p| {
-            let job = model.seconds(crate::plan::Work::of(&p.spec));
-            let mean = if p.done > 0 {
-                p.core_seconds / p.done as f64
-            } else {
-                0.0
-            };
-            let pending = p.jobs.saturating_sub(p.done + p.failed);
-            std::iter::repeat_n((job, Some(mean)), p.done)
-                .chain(std::iter::repeat_n((job, None), pending))
-        }))
-    }
-}
-
-/// A decision of a campaign's targets: seeds added to a state point, or
-/// its runs extended (each a job of its own).
-#[derive(Clone, Debug, PartialEq, Serialize, sqlx::FromRow, utoipa::ToSchema)]
-pub struct TargetDecision {
-    pub at: f64,
-    pub p0: f64,
-    pub v0: f64,
-    #[serde(rename = "N")]
-    #[sqlx(try_from = "i64")]
-    pub n: usize,
-    /// The jobs it queued: new seeds, or longer runs of the seeds done
-    /// (the store's column is still `seeds_added`).
-    pub jobs_added: i64,
-    pub reason: String,
 }
 
 /// A stored result and its position in the order of acceptance.
@@ -484,7 +420,7 @@ impl Store {
                     SUM(j.state = 'done') AS done, SUM(j.state = 'failed') AS failed,
                     TOTAL(CASE WHEN j.state = 'done' THEN COALESCE(j.cpu_seconds, j.wall_seconds) END) AS core,
                     TOTAL(CASE WHEN j.state = 'done' THEN j.wall_seconds END) AS wall,
-                    MAX(j.seed) AS max_seed
+                    MAX(j.seed) AS max_seed, MAX(j.template_id) AS template_id
              FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
              LEFT JOIN job_templates t ON t.id = j.template_id
              WHERE ?1 IS NULL OR cj.campaign_id = ?1
@@ -503,6 +439,7 @@ impl Store {
                 let cost = StatePointCost {
                     spec,
                     template: text,
+                    template_id: r.get("template_id"),
                     jobs: r.get::<i64, _>("jobs") as usize,
                     done: r.get::<i64, _>("done") as usize,
                     failed: r.get::<i64, _>("failed") as usize,
@@ -555,37 +492,59 @@ impl Store {
         Ok(added)
     }
 
-    /// The jobs of one of the campaign's state points (by its template's
-    /// text), by seed.
-    pub async fn jobs_of(&self, id: i64, template: &str) -> Result<Vec<SeedJob>, StoreError> {
+    /// Every job of the campaign stored with a template, by the
+    /// template's number, each run's by seed: what the targets' round
+    /// reads once.
+    pub async fn seed_jobs(&self, id: i64) -> Result<HashMap<i64, Vec<SeedJob>>, StoreError> {
         let rows = sqlx::query(
-            "SELECT j.hash, j.seed, j.state FROM campaign_jobs cj JOIN jobs j ON j.hash = cj.job_hash
-             JOIN job_templates t ON t.id = j.template_id
-             WHERE cj.campaign_id = ? AND t.hash = ? ORDER BY j.seed",
+            "SELECT j.template_id, j.hash, j.seed, j.state FROM campaign_jobs cj
+             JOIN jobs j ON j.hash = cj.job_hash
+             WHERE cj.campaign_id = ? AND j.template_id IS NOT NULL ORDER BY j.template_id, j.seed",
         )
         .bind(id)
-        .bind(hash_text(TEMPLATE_SALT, template))
         .fetch_all(&self.reader)
         .await?;
-        Ok(rows
-            .iter()
-            .map(|r| SeedJob {
-                hash: r.get("hash"),
-                seed: r.get::<i64, _>("seed") as u64,
-                state: r.get("state"),
-            })
-            .collect())
+        let mut by_template = HashMap::<i64, Vec<SeedJob>>::new();
+        for r in &rows {
+            let state = match r.get::<JobState, _>("state") {
+                JobState::Done => SeedState::Done,
+                JobState::Failed => SeedState::Failed,
+                JobState::Queued | JobState::Running => SeedState::Pending,
+            };
+            by_template
+                .entry(r.get("template_id"))
+                .or_default()
+                .push(SeedJob {
+                    hash: r.get("hash"),
+                    // Seeds are stored bit-cast to i64.
+                    seed: r.get::<i64, _>("seed") as u64,
+                    state,
+                });
+        }
+        Ok(by_template)
     }
 
     /// The decisions of the campaign's targets, oldest first.
     pub async fn target_decisions(&self, id: i64) -> Result<Vec<TargetDecision>, StoreError> {
-        Ok(sqlx::query_as::<_, TargetDecision>(
-            "SELECT at, p0, v0, n, seeds_added AS jobs_added, reason FROM target_decisions
+        let rows = sqlx::query(
+            "SELECT at, p0, v0, n, seeds_added, reason FROM target_decisions
              WHERE campaign_id = ? ORDER BY id",
         )
         .bind(id)
         .fetch_all(&self.reader)
-        .await?)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| TargetDecision {
+                at: r.get("at"),
+                p0: r.get("p0"),
+                v0: r.get("v0"),
+                n: r.get::<i64, _>("n") as usize,
+                // The column's name from before extensions were decisions.
+                jobs_added: r.get("seeds_added"),
+                reason: r.get("reason"),
+            })
+            .collect())
     }
 
     /// The stored result (JSON text) of one job.

@@ -20,8 +20,7 @@ use sqlx::sqlite::{
 };
 
 pub use campaigns::{
-    CampaignJobState, CampaignRow, FailedJob, JobCounts, JobRow, SeedJob, StatePointCost,
-    StoreError, StoredResult, TargetDecision,
+    CampaignJobState, CampaignRow, FailedJob, JobCounts, JobRow, StoreError, StoredResult,
 };
 pub use jobs::{ActiveWorker, Claimed, FinishedJob, JobCost};
 

@@ -8,13 +8,15 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// `avmfss-core`, low to high: the re-exported simulator and the float key, the job, the
-/// analysis of its results, what is built on both, what is built on those.
+/// analysis of its results, what is built on both, what is built on those,
+/// and the targets, which price their decisions with the plan's cost model.
 const CORE: &[&[&str]] = &[
     &["sim", "num"],
     &["job"],
     &["analysis"],
     &["campaign", "figures"],
-    &["report", "study", "plan", "targets"],
+    &["report", "study", "plan"],
+    &["targets"],
 ];
 
 /// `avmfss`, low to high: the core (re-exported), the store and the wire

@@ -82,6 +82,19 @@ impl Work {
 }
 
 impl CostModel {
+    /// The model assumed before anything was measured: every vertex-step
+    /// at [`NOMINAL_NS_PER_VERTEX_STEP`], samples and lags free. Scaled by a
+    /// campaign's [`Correction`], it prices a job at what the campaign's
+    /// finished jobs cost per vertex-step.
+    pub fn nominal() -> CostModel {
+        CostModel {
+            ns_per_vertex_step: NOMINAL_NS_PER_VERTEX_STEP,
+            ns_per_cell_sample: 0.0,
+            ns_per_cell_lag: 0.0,
+            sim_version: SIM_VERSION.to_string(),
+        }
+    }
+
     /// Predicted core-seconds of `work`.
     pub fn seconds(&self, work: Work) -> f64 {
         1e-9 * (self.ns_per_vertex_step * work.vertex_steps
@@ -360,6 +373,47 @@ impl Correction {
             factor,
             remaining_core_hours: factor * left / 3600.0,
         }
+    }
+}
+
+/// One state point of a campaign, for its cost and its targets: the spec
+/// (as its template, seed 0), the number of jobs, of those done and failed,
+/// the done ones' measured core-seconds, and the largest seed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StatePointCost {
+    pub spec: JobSpec,
+    /// The canonical JSON the spec was read from.
+    pub template: String,
+    /// The store's number of that template (none for jobs of an older
+    /// version, stored without one): the key of its jobs.
+    pub template_id: Option<i64>,
+    pub jobs: usize,
+    pub done: usize,
+    pub failed: usize,
+    /// The done jobs' cost: their CPU seconds, or their wall seconds where
+    /// a result did not measure CPU time.
+    pub core_seconds: f64,
+    /// Their wall seconds (what a wait on the workers takes).
+    pub wall_seconds: f64,
+    pub max_seed: u64,
+}
+
+impl StatePointCost {
+    /// Measured against predicted over a campaign's state points: each
+    /// job priced by `model`, each done one at its state point's mean
+    /// measured cost; a failed job is neither done nor left to do.
+    pub fn correction(points: &[StatePointCost], model: &CostModel) -> Correction {
+        Correction::new(points.iter().flat_map(|p| {
+            let job = model.seconds(Work::of(&p.spec));
+            let mean = if p.done > 0 {
+                p.core_seconds / p.done as f64
+            } else {
+                0.0
+            };
+            let pending = p.jobs.saturating_sub(p.done + p.failed);
+            std::iter::repeat_n((job, Some(mean)), p.done)
+                .chain(std::iter::repeat_n((job, None), pending))
+        }))
     }
 }
 

@@ -377,7 +377,7 @@ pub async fn run_campaigns(
                     let costs = store.campaign_costs(id).await?;
                     wall += costs.iter().map(|c| c.wall_seconds).sum::<f64>();
                     core += costs.iter().map(|c| c.core_seconds).sum::<f64>();
-                    let cost = crate::store::StatePointCost::correction(&costs, model);
+                    let cost = crate::plan::StatePointCost::correction(&costs, model);
                     predicted += cost.predicted_core_hours;
                     done_predicted += cost.done_predicted_core_hours;
                     left += cost.remaining_core_hours;

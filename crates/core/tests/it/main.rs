@@ -11,3 +11,4 @@ mod identity;
 mod job_spec;
 mod p0_analysis;
 mod stability;
+mod targets;
