@@ -476,7 +476,7 @@ t_lag_max = 1000
 "#,
     )
     .unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_avmfss"))
+    let out = crate::support::avmfss()
         .args(["plan", file.to_str().unwrap(), "--workers", "2"])
         .env("AVMFSS_COST_MODEL", dir.join("cost-model.json"))
         .output()
@@ -537,7 +537,7 @@ origin_interval = 1
     )
     .unwrap();
     let out = dir.join("out");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_avmfss"))
+    let run = crate::support::avmfss()
         .args(["study", "accuracy", dir.join("base.toml").to_str().unwrap()])
         .args(["--rungs", "euler:0.01,euler:0.02,heun:0.02", "--seeds", "4"])
         .args([

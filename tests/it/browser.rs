@@ -67,7 +67,7 @@ fn the_dashboard_shows_a_campaign_finish_live_with_plotted_data() {
         let line = line.unwrap();
         if line == "page loaded" && pilot.is_none() {
             pilot = Some(
-                Command::new(env!("CARGO_BIN_EXE_avmfss"))
+                crate::support::avmfss()
                     .args(["pilot", "--server", &server.base, "--threads", "2"])
                     .args(["--max-idle", "5", "--name", "browser"])
                     .arg("--spool")

@@ -1,13 +1,11 @@
 //! The command line, run as a user runs it.
 
-use std::process::Command;
-
 use avmfss::sim::meshfile::MeshFile;
 
 use crate::support::sim::{finite_difference_forces, max_relative_difference};
 
 fn avmfss(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_avmfss"))
+    crate::support::avmfss()
         .args(args)
         .output()
         .expect("the binary runs")
@@ -442,7 +440,7 @@ fn run_refuses_a_campaign_planned_past_a_day_without_yes() {
     )
     .unwrap();
     let db = dir.join("long.db");
-    let out = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+    let out = crate::support::avmfss()
         .args([
             "run",
             file.to_str().unwrap(),

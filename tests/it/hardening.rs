@@ -2,7 +2,7 @@
 //! it down, results that would poison its tables, a panic in the analysis,
 //! a killed server, a pilot cut off for longer than its lease.
 
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -10,11 +10,11 @@ use std::time::{Duration, Instant};
 use avmfss::job::{run_job, JobResult, JobSpec};
 use avmfss::service::live::AnalysisHook;
 use avmfss::service::server::ServeConfig;
-use avmfss::store::Store;
 use serde_json::{json, Value};
 
 use crate::support::{
-    block_on, scratch_dir, stored_results, strip_wall, wait_until, InProcess, Scratch, Server,
+    scratch_dir, stored_result_texts, stored_results, strip_wall, wait_until, InProcess, Scratch,
+    Server,
 };
 
 fn tiny_campaign(name: &str, seeds: Value) -> String {
@@ -395,7 +395,7 @@ fn a_pilot_cut_off_for_three_leases_delivers_its_result_once() {
     let id = body["id"].as_i64().unwrap();
     let addr = server.base.trim_start_matches("http://").to_string();
     // By its earlier name, which still works.
-    let pilot = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+    let pilot = crate::support::avmfss()
         .args([
             "worker",
             "--server",
@@ -431,14 +431,7 @@ fn a_pilot_cut_off_for_three_leases_delivers_its_result_once() {
         0,
         "the spool is emptied"
     );
-    let results = block_on(async {
-        Store::open(&db)
-            .await
-            .unwrap()
-            .campaign_results(id)
-            .await
-            .unwrap()
-    });
+    let results = stored_result_texts(&db, id);
     assert_eq!(results.len(), 1);
 }
 

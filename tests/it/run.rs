@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use avmfss::store::{CampaignJobState, Store};
 
-use crate::support::{block_on, scratch_dir};
+use crate::support::{block_on, scratch_dir, stored_jobs};
 
 const TINY: &str = r#"
 name = "tiny"
@@ -38,7 +38,7 @@ origin_interval = 5
 "#;
 
 fn avmfss_run(dir: &std::path::Path, file: &str, out: &std::path::Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_avmfss"));
+    let mut c = crate::support::avmfss();
     c.args([
         "run",
         dir.join(file).to_str().unwrap(),
@@ -365,14 +365,7 @@ fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
         String::from_utf8_lossy(&again.stderr)
     );
     assert!(String::from_utf8_lossy(&again.stdout).contains("resuming"));
-    let jobs = block_on(async {
-        Store::open(&db)
-            .await
-            .unwrap()
-            .campaign_jobs(1, None)
-            .await
-            .unwrap()
-    });
+    let jobs = stored_jobs(&db, 1);
     assert_eq!(jobs.len(), 8);
     assert!(jobs.iter().all(|j| j.state == CampaignJobState::Done));
     for hash in &done_before {
@@ -398,12 +391,7 @@ fn an_interrupted_run_resumes_without_rerunning_finished_jobs() {
         said.contains("grid.seeds: 8 -> 9") && said.contains("--extend"),
         "{said}"
     );
-    let count = || {
-        block_on(async {
-            let store = Store::open(&db).await.unwrap();
-            store.campaign_jobs(1, None).await.unwrap().len()
-        })
-    };
+    let count = || stored_jobs(&db, 1).len();
     assert_eq!(count(), 8);
     // The refusal comes before the pool starts: no server instance ran.
     let instances = || {

@@ -5,7 +5,9 @@ use std::time::Duration;
 use avmfss::job::{run_job, JobResult, JobSpec};
 use avmfss::store::{CampaignJobState, Store};
 
-use crate::support::{block_on, scratch_dir, stored_results, strip_wall, wait_until, Server};
+use crate::support::{
+    block_on, scratch_dir, stored_jobs, stored_results, strip_wall, wait_until, Server,
+};
 
 fn small_campaign(name: &str, seeds: u64) -> String {
     serde_json::json!({
@@ -496,10 +498,7 @@ fn sigterm_returns_running_jobs_to_the_queue() {
     std::thread::sleep(Duration::from_millis(300));
     let status = server.terminate();
     assert!(status.success(), "exit status {status}");
-    let jobs = block_on(async {
-        let store = Store::open(&db).await.unwrap();
-        store.campaign_jobs(id, None).await.unwrap()
-    });
+    let jobs = stored_jobs(&db, id);
     assert!(
         jobs.iter()
             .all(|j| j.state == CampaignJobState::Queued || j.state == CampaignJobState::Done),

@@ -1,6 +1,5 @@
 //! The analysis tables over REST and the offline `analyze` command.
 
-use std::process::Command;
 use std::time::Duration;
 
 use avmfss::analysis::bootstrap::{generator, normal};
@@ -182,7 +181,7 @@ fn analyze_collapse_and_fit_read_csv_tables() {
     csv += "3.8,0.4,3600,9.5,0\n";
     let path = dir.join("chi4.csv");
     std::fs::write(&path, &csv).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+    let out = crate::support::avmfss()
         .args(["analyze", "collapse", "--input", path.to_str().unwrap()])
         .output()
         .unwrap();
@@ -229,7 +228,7 @@ fn analyze_collapse_and_fit_read_csv_tables() {
     }
     let path = dir.join("tau.csv");
     std::fs::write(&path, &csv).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+    let out = crate::support::avmfss()
         .args([
             "analyze",
             "fit",
@@ -254,7 +253,7 @@ fn analyze_collapse_and_fit_read_csv_tables() {
     // A table without the columns says which is missing.
     let bad = dir.join("bad.csv");
     std::fs::write(&bad, "p0,v0,value\n3.8,0.3,1\n").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+    let out = crate::support::avmfss()
         .args(["analyze", "collapse", "--input", bad.to_str().unwrap()])
         .output()
         .unwrap();
@@ -268,7 +267,7 @@ fn analyze_collapse_and_fit_read_csv_tables() {
         "p0,v0,N,value,error\n3.8,0.3,64,1,0.1\n3.8,0.4,64,2,0.1\n3.8,0.30,64,1.2,0.1\n",
     )
     .unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+    let out = crate::support::avmfss()
         .args(["analyze", "collapse", "--input", twice.to_str().unwrap()])
         .output()
         .unwrap();

@@ -125,7 +125,7 @@ fn avmfss_plan_prices_a_campaign_file_and_caches_its_cost_model() {
     let dir = scratch_dir("plan");
     let cache = dir.join("cost-model.json");
     let plan = |args: &[&str]| -> serde_json::Value {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        let out = crate::support::avmfss()
             .args(["plan", "campaigns/demo.toml", "--json"])
             .args(args)
             .env("AVMFSS_COST_MODEL", &cache)
@@ -197,7 +197,7 @@ t_lag_max = 50
     )
     .unwrap();
     let avmfss = |args: &[&str]| -> std::process::Output {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        let out = crate::support::avmfss()
             .args(args)
             .env("AVMFSS_COST_MODEL", &cache)
             .output()

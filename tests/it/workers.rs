@@ -1,16 +1,14 @@
 //! Remote pilot workers over HTTP: exactly once, SIGKILL, stale results, spool.
 
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::Duration;
 
-use avmfss::store::Store;
-
-use crate::support::{block_on, scratch_dir, wait_until, Server};
+use crate::support::{block_on, scratch_dir, stored_jobs, stored_result_texts, wait_until, Server};
 
 /// A pilot process (`avmfss pilot`; the hardening tests start one by its
 /// earlier name, `worker`).
 fn worker(server: &Server, name: &str, spool: &std::path::Path, extra: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_avmfss"))
+    crate::support::avmfss()
         .args([
             "pilot",
             "--server",
@@ -62,22 +60,8 @@ fn two_workers_and_the_local_pool_do_every_job_once_even_when_one_is_killed() {
     assert_eq!(c["jobs"]["done"], 12, "{c}");
     let out = b.wait_with_output().unwrap();
     assert!(out.status.success());
-    let jobs = block_on(async {
-        Store::open(&db)
-            .await
-            .unwrap()
-            .campaign_jobs(id, None)
-            .await
-            .unwrap()
-    });
-    let results = block_on(async {
-        Store::open(&db)
-            .await
-            .unwrap()
-            .campaign_results(id)
-            .await
-            .unwrap()
-    });
+    let jobs = stored_jobs(&db, id);
+    let results = stored_result_texts(&db, id);
     assert_eq!(results.len(), 12, "one result per job");
     let by = |prefix: &str| {
         jobs.iter()
@@ -186,14 +170,7 @@ fn a_result_that_cannot_be_delivered_is_spooled_and_sent_later() {
         0,
         "the spool is emptied"
     );
-    let jobs = block_on(async {
-        Store::open(&db)
-            .await
-            .unwrap()
-            .campaign_jobs(id, None)
-            .await
-            .unwrap()
-    });
+    let jobs = stored_jobs(&db, id);
     assert_eq!(
         jobs[0].done_by.as_deref(),
         Some("remote:p-t0"),
@@ -230,10 +207,7 @@ fn a_pilot_at_the_end_of_its_allocation_hands_its_job_back_and_another_continues
     let out = second.wait_with_output().unwrap();
     assert!(String::from_utf8_lossy(&out.stdout).contains("1 jobs delivered"));
     let results = crate::support::stored_results(&db, id);
-    let jobs = block_on(async {
-        let store = Store::open(&db).await.unwrap();
-        store.campaign_jobs(id, None).await.unwrap()
-    });
+    let jobs = stored_jobs(&db, id);
     assert_eq!(
         jobs[0].attempts, 1,
         "a hand-back is not an attempt: {jobs:?}"

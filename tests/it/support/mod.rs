@@ -1,8 +1,8 @@
 //! What the integration tests share: the server harnesses, one process
 //! ([`process::Server`], for the tests that kill or restart it) and one in
 //! this process ([`in_process::InProcess`], for what only a library caller
-//! can set); the simulator's set-ups ([`sim`]); scratch folders, a runtime,
-//! polling and the stored results.
+//! can set); the simulator's set-ups ([`sim`]); the binary ([`avmfss`]),
+//! scratch folders, a runtime, polling, and the stored jobs and results.
 
 pub mod in_process;
 pub mod process;
@@ -52,18 +52,33 @@ pub fn wait_until(what: &str, within: Duration, mut f: impl FnMut() -> bool) {
     }
 }
 
-/// The stored results of a campaign, read from the SQLite file.
-pub fn stored_results(db: &Path, id: i64) -> Vec<avmfss::job::JobResult> {
+/// The `avmfss` binary this build made, to run as a user would.
+pub fn avmfss() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_avmfss"))
+}
+
+/// The jobs of a campaign, read from the SQLite file.
+pub fn stored_jobs(db: &Path, id: i64) -> Vec<avmfss::store::JobRow> {
     block_on(async {
         let store = avmfss::store::Store::open(db).await.unwrap();
-        store
-            .campaign_results(id)
-            .await
-            .unwrap()
-            .iter()
-            .map(|text| serde_json::from_str(text).unwrap())
-            .collect()
+        store.campaign_jobs(id, None).await.unwrap()
     })
+}
+
+/// The stored results of a campaign as the store holds them (JSON text).
+pub fn stored_result_texts(db: &Path, id: i64) -> Vec<String> {
+    block_on(async {
+        let store = avmfss::store::Store::open(db).await.unwrap();
+        store.campaign_results(id).await.unwrap()
+    })
+}
+
+/// The stored results of a campaign, parsed.
+pub fn stored_results(db: &Path, id: i64) -> Vec<avmfss::job::JobResult> {
+    stored_result_texts(db, id)
+        .iter()
+        .map(|text| serde_json::from_str(text).unwrap())
+        .collect()
 }
 
 /// A result without its timings, the fields two runs differ in.

@@ -31,7 +31,7 @@ impl Server {
 
     /// The same with environment variables set for the server.
     pub fn start_with(db: &Path, addr: &str, args: &[&str], env: &[(&str, &Path)]) -> Server {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_avmfss"))
+        let mut child = crate::support::avmfss()
             .args(["serve", "--addr", addr, "--db", db.to_str().unwrap()])
             .args(args)
             .envs(env.iter().map(|(k, v)| (*k, *v)))
