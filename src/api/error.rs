@@ -7,6 +7,7 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 
 use crate::job::FieldError;
+use crate::service::live::NotPublished;
 use crate::store::StoreError;
 
 #[derive(Debug)]
@@ -52,9 +53,6 @@ impl From<StoreError> for ApiError {
     fn from(e: StoreError) -> Self {
         match e {
             StoreError::NotFound(_) => ApiError::new(StatusCode::NOT_FOUND, e.to_string()),
-            StoreError::NotReady(_) => {
-                ApiError::new(StatusCode::SERVICE_UNAVAILABLE, e.to_string())
-            }
             StoreError::Conflict(message) => ApiError::field(StatusCode::CONFLICT, "name", message),
             StoreError::Corrupt(what) => {
                 tracing::error!("the store holds unreadable data: {what}");
@@ -63,6 +61,17 @@ impl From<StoreError> for ApiError {
             StoreError::Db(inner) => {
                 tracing::error!("database error: {inner:?}");
                 ApiError::internal()
+            }
+        }
+    }
+}
+
+impl From<NotPublished> for ApiError {
+    fn from(e: NotPublished) -> Self {
+        match e {
+            NotPublished::Store(e) => e.into(),
+            NotPublished::Building(_) => {
+                ApiError::new(StatusCode::SERVICE_UNAVAILABLE, e.to_string())
             }
         }
     }

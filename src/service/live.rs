@@ -28,6 +28,16 @@ use crate::targets::{plan_round, PointProgress, RoundInputs, TargetDecision, Tar
 /// How long a request waits for a campaign's first analysis before a 503.
 const FIRST_BUILD_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
 
+/// Why a campaign's analysis cannot be served.
+#[derive(Debug, thiserror::Error)]
+pub enum NotPublished {
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// Its first build is still running: worth asking again shortly.
+    #[error("the tables of campaign {0} are being built; ask again in a few seconds")]
+    Building(i64),
+}
+
 /// What the tables are served from.
 #[derive(Debug, Default)]
 pub struct Published {
@@ -250,16 +260,12 @@ impl Analyses {
 
     /// The campaign's latest published analysis, waiting only for its first build,
     /// and for that at most `FIRST_BUILD_WAIT`.
-    pub async fn published(&self, campaign: i64) -> Result<Arc<Published>, StoreError> {
+    pub async fn published(&self, campaign: i64) -> Result<Arc<Published>, NotPublished> {
         self.store.campaign_exists(campaign).await?;
         let (mut rx, _, _) = self.refresher(campaign);
         let built = tokio::time::timeout(FIRST_BUILD_WAIT, rx.wait_for(|s| s.is_some()))
             .await
-            .map_err(|_| {
-                StoreError::NotReady(format!(
-                    "the tables of campaign {campaign} are being built; ask again in a few seconds"
-                ))
-            })?
+            .map_err(|_| NotPublished::Building(campaign))?
             .map(|s| s.clone().expect("built"));
         // The refresher only ends when the server stops.
         Ok(built.unwrap_or_default())

@@ -17,9 +17,6 @@ pub enum StoreError {
     Conflict(String),
     #[error("no campaign with id {0}")]
     NotFound(i64),
-    /// Not available yet; worth asking again shortly.
-    #[error("{0}")]
-    NotReady(String),
     /// The store holds something it cannot read back (a spec or template
     /// written by another version, or damaged): a server-side fault.
     #[error("unreadable stored data: {0}")]

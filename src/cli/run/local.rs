@@ -12,9 +12,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::analysis::campaign::CampaignAnalysis;
 use crate::campaign::{changes, expand, parse_toml, CampaignSpec, Limits};
-use crate::service::live::TargetView;
+use crate::service::live::{NotPublished, TargetView};
 use crate::service::server::{signal, start, Running, ServeConfig};
-use crate::store::StoreError;
 use crate::targets::EXTENDED;
 
 use super::tables;
@@ -441,7 +440,7 @@ pub async fn run_campaigns(
             let published = match running.state.analyses.published(id).await {
                 Ok(s) => s,
                 // A large campaign's first build takes a while.
-                Err(StoreError::NotReady(_)) => continue,
+                Err(NotPublished::Building(_)) => continue,
                 Err(e) => return Err(e.into()),
             };
             if let Some(error) = &published.error {
