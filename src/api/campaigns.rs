@@ -18,7 +18,7 @@ use crate::service::live::{Analyses, TargetView};
 use crate::store::{CampaignJobState, CampaignRow, JobCounts, JobRow};
 use crate::targets::TargetState;
 
-use super::error::ErrorBody;
+use super::error::{CampaignAnswers, ErrorBody};
 use super::extract::{decode, CampaignId, JsonBody, RawBody};
 use super::{blocking, ApiError, AppState};
 
@@ -335,7 +335,7 @@ pub async fn list(
     responses(
         (status = 200, description = "the campaign", body = CampaignView),
         (status = 400, description = "the id is not a whole number", body = ErrorBody),
-        (status = 404, description = "no such campaign", body = ErrorBody),
+        CampaignAnswers,
     ))]
 pub async fn show(
     State(state): State<AppState>,
@@ -365,7 +365,7 @@ pub struct JobsQuery {
     responses(
         (status = 200, description = "the jobs, ordered by p0, v0, N, seed", body = Vec<JobRow>),
         (status = 400, description = "an unknown state or query field", body = ErrorBody),
-        (status = 404, description = "no such campaign", body = ErrorBody),
+        CampaignAnswers,
     ))]
 pub async fn jobs(
     State(state): State<AppState>,
@@ -410,7 +410,7 @@ pub async fn jobs(
     security(("bearer" = [])),
     responses(
         (status = 200, description = "the campaign, cancelled", body = CampaignView),
-        (status = 404, description = "no such campaign", body = ErrorBody),
+        CampaignAnswers,
     ))]
 pub async fn cancel(
     State(state): State<AppState>,
@@ -571,7 +571,7 @@ pub struct ExtensionPlan {
     responses(
         (status = 200, description = "the campaign's jobs now, and those added (`Extended`), or the dry run's (`ExtensionPlan`)", body = ExtendAnswer),
         (status = 400, description = "the body is not JSON, or the query is wrong", body = ErrorBody),
-        (status = 404, description = "no such campaign", body = ErrorBody),
+        CampaignAnswers,
         (status = 409, description = "the campaign is cancelled", body = ErrorBody),
         (status = 422, description = "a field is wrong (`field` names it)", body = ErrorBody),
     ))]

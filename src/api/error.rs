@@ -87,6 +87,29 @@ pub struct ErrorBody {
     pub field: Option<String>,
 }
 
+/// The answers of a route about one campaign, for its OpenAPI entry (the
+/// answers themselves are `ApiError`s: these types only describe them).
+#[derive(utoipa::IntoResponses)]
+#[expect(dead_code, reason = "describes answers that ApiError builds")]
+pub enum CampaignAnswers {
+    #[response(status = 404, description = "no such campaign")]
+    NoSuchCampaign(ErrorBody),
+}
+
+/// The answers of a route that reads a campaign's published analysis, for
+/// its OpenAPI entry.
+#[derive(utoipa::IntoResponses)]
+#[expect(dead_code, reason = "describes answers that ApiError builds")]
+pub enum AnalysisAnswers {
+    #[response(status = 404, description = "no such campaign")]
+    NoSuchCampaign(ErrorBody),
+    #[response(
+        status = 503,
+        description = "the first analysis is still being built; ask again"
+    )]
+    Building(ErrorBody),
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let body = ErrorBody {

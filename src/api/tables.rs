@@ -12,7 +12,7 @@ use crate::analysis::p0::{FitRow, LengthRow};
 use crate::analysis::state_point::{Curves, Summary};
 use crate::report::{flag_rows, to_csv, FitCsvRow, FlagRow};
 
-use super::error::ErrorBody;
+use super::error::{AnalysisAnswers, ErrorBody};
 use super::extract::CampaignId;
 use super::{blocking, ApiError, AppState};
 
@@ -112,8 +112,7 @@ fn decimal(t: f64) -> f64 {
     responses(
         (status = 200, description = "one row per (p0, v0, N) (CSV with a header line under ?format=csv)", body = Vec<Summary>),
         (status = 400, description = "an unknown format or query field", body = ErrorBody),
-        (status = 404, description = "no such campaign", body = ErrorBody),
-        (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
+        AnalysisAnswers,
     ))]
 pub async fn statepoints(
     State(state): State<AppState>,
@@ -200,8 +199,7 @@ pub async fn curves(
     responses(
         (status = 200, description = "one row per (p0, v0) (CSV with a header line under ?format=csv)", body = Vec<LengthRow>),
         (status = 400, description = "an unknown format or query field", body = ErrorBody),
-        (status = 404, description = "no such campaign", body = ErrorBody),
-        (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
+        AnalysisAnswers,
     ))]
 pub async fn lengths(
     State(state): State<AppState>,
@@ -220,8 +218,7 @@ pub async fn lengths(
     responses(
         (status = 200, description = "one row per (p0, quantity) (CSV with a header line under ?format=csv)", body = Vec<FitRow>),
         (status = 400, description = "an unknown format or query field", body = ErrorBody),
-        (status = 404, description = "no such campaign", body = ErrorBody),
-        (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
+        AnalysisAnswers,
     ))]
 pub async fn fits(
     State(state): State<AppState>,
@@ -246,8 +243,7 @@ pub async fn fits(
     responses(
         (status = 200, description = "one row per flag (CSV with a header line under ?format=csv)", body = Vec<FlagRow>),
         (status = 400, description = "an unknown format or query field", body = ErrorBody),
-        (status = 404, description = "no such campaign", body = ErrorBody),
-        (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
+        AnalysisAnswers,
     ))]
 pub async fn flags(
     State(state): State<AppState>,
@@ -264,8 +260,7 @@ pub async fn flags(
 #[utoipa::path(get, path = "/api/campaigns/{id}/mct", tag = "tables", params(("id" = i64, Path, description = "the campaign's id")),
     responses(
         (status = 200, description = "per p0: `z`, and the beta-regime exponents per v0", body = Vec<crate::analysis::campaign::MctRow>),
-        (status = 404, description = "no such campaign", body = ErrorBody),
-        (status = 503, description = "the first analysis is still being built; ask again", body = ErrorBody),
+        AnalysisAnswers,
     ))]
 pub async fn mct(
     State(state): State<AppState>,

@@ -85,7 +85,7 @@ pub struct PageQuery {
     responses(
         (status = 200, description = "an HTML page", content_type = "text/html"),
         (status = 400, description = "live that is not true or false", body = super::error::ErrorBody),
-        (status = 404, description = "no such campaign", body = super::error::ErrorBody),
+        super::error::CampaignAnswers,
     ))]
 async fn campaign_page(
     State(state): State<AppState>,
