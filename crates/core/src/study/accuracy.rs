@@ -470,10 +470,10 @@ fn hours_for(seeds: usize, seed_seconds: f64, bias: f64, err: f64, tol: f64) -> 
     needed * seed_seconds / 3600.0
 }
 
-/// The comparison of every rung at every state point of the first rung.
-pub fn compare(runs: &[RungRun]) -> Accuracy {
-    let reference_index = runs
-        .iter()
+/// The rung every other is compared to: the Euler rung of the smallest dt,
+/// or, without Euler rungs, the rung of the smallest dt.
+fn reference_rung(runs: &[RungRun]) -> Option<usize> {
+    runs.iter()
         .enumerate()
         .filter(|(_, r)| r.rung.integrator == Integrator::Euler)
         .min_by(|a, b| a.1.rung.dt.total_cmp(&b.1.rung.dt))
@@ -482,7 +482,12 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
                 .enumerate()
                 .min_by(|a, b| a.1.rung.dt.total_cmp(&b.1.rung.dt))
         })
-        .map(|(i, _)| i);
+        .map(|(i, _)| i)
+}
+
+/// The comparison of every rung at every state point of the first rung.
+pub fn compare(runs: &[RungRun]) -> Accuracy {
+    let reference_index = reference_rung(runs);
     let mut out = Accuracy {
         rows: Vec::new(),
         limits: Vec::new(),
@@ -500,10 +505,77 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
         .map(|m| (m.summary.p0, m.summary.v0, m.summary.n))
         .collect();
     for key in keys {
-        let measured: Vec<Option<Measured>> = runs.iter().map(|r| r.at(key)).collect();
-        let Some(reference) = measured[reference_index].clone() else {
+        let Some(point) = PointRuns::at(runs, reference_index, key) else {
             continue;
         };
+        // The rungs of the limit, chosen on tau (Observable::ALL starts with
+        // it) and kept for the others: a noisier observable does not pick
+        // a line of its own.
+        let mut tau_line: Option<Vec<f64>> = None;
+        for obs in Observable::ALL {
+            let line = point.limit_line(obs, tau_line.as_deref());
+            let line_dts: Vec<f64> = line.iter().map(|p| p.0).collect();
+            if obs == Observable::Tau {
+                tau_line = Some(line_dts.clone());
+            }
+            // With its replicas, for the paired bias of every rung.
+            let (euler_limit, limit_reps) = if line.len() >= 2 {
+                limit(&line)
+            } else {
+                (Est::NONE, Vec::new())
+            };
+            point.push_rung_rows(obs, &line_dts, (euler_limit, &limit_reps), &mut out.rows);
+            if !euler_limit.value.is_finite() {
+                continue;
+            }
+            out.limits
+                .push(point.line_limit_row(obs, &line_dts, euler_limit));
+            point.push_pair_limit_rows(obs, euler_limit, &mut out.limits);
+        }
+    }
+    out
+}
+
+/// `m`'s value of `obs` against `to`: a relative difference, a difference
+/// for the plateau, paired.
+fn compare_to(obs: Observable, m: &Measured, to: (f64, &[f64])) -> Est {
+    let x = (obs.central(&m.summary), obs.replicas(&m.replicas));
+    if obs == Observable::FsPlateau {
+        difference(x, to)
+    } else {
+        relative(x, to)
+    }
+}
+
+/// `x` relative to the limit `euler_limit` (for the plateau, a fraction
+/// already, `x` itself).
+fn scaled(obs: Observable, x: f64, euler_limit: Est) -> f64 {
+    if obs == Observable::FsPlateau {
+        x
+    } else {
+        x / euler_limit.value
+    }
+}
+
+/// What every rung measured at one state point of the reference rung.
+struct PointRuns<'a> {
+    runs: &'a [RungRun],
+    key: PointKey,
+    /// Per rung of `runs`, none where it has no such state point.
+    measured: Vec<Option<Measured>>,
+    reference: Measured,
+    seeds: usize,
+    /// Whether every rung has the reference's seeds, all done.
+    paired: bool,
+    /// A job's core-seconds at Euler, dt = 0.01.
+    default_cost: f64,
+}
+
+impl<'a> PointRuns<'a> {
+    /// None where the reference rung has nothing at `key`.
+    fn at(runs: &'a [RungRun], reference_index: usize, key: PointKey) -> Option<PointRuns<'a>> {
+        let measured: Vec<Option<Measured>> = runs.iter().map(|r| r.at(key)).collect();
+        let reference = measured[reference_index].clone()?;
         let seeds = reference.summary.seeds;
         let paired = measured.iter().all(|m| {
             m.as_ref()
@@ -517,215 +589,222 @@ pub fn compare(runs: &[RungRun]) -> Accuracy {
             })
             .and_then(|(_, m)| m.as_ref())
             .map_or(f64::NAN, |m| m.job_core_seconds);
-        // The rungs of the limit, chosen on tau (Observable::ALL starts with
-        // it) and kept for the others: a noisier observable does not pick
-        // a line of its own.
-        let mut tau_line: Option<Vec<f64>> = None;
-        for obs in Observable::ALL {
-            let compare_to = |m: &Measured, to: (f64, &[f64])| {
-                let x = (obs.central(&m.summary), obs.replicas(&m.replicas));
-                if obs == Observable::FsPlateau {
-                    difference(x, to)
-                } else {
-                    relative(x, to)
-                }
-            };
-            let euler: Vec<(f64, f64, &[f64])> = runs
+        Some(PointRuns {
+            runs,
+            key,
+            measured,
+            reference,
+            seeds,
+            paired,
+            default_cost,
+        })
+    }
+
+    /// The Euler rungs the limit of `obs` is drawn through, each `(dt,
+    /// central, replicas)`: those of `tau_line` where tau chose them, else
+    /// the ones on the line among those whose T1s do not flicker.
+    fn limit_line(&self, obs: Observable, tau_line: Option<&[f64]>) -> Vec<(f64, f64, &[f64])> {
+        let euler: Vec<(f64, f64, &[f64])> = self
+            .runs
+            .iter()
+            .zip(&self.measured)
+            .filter(|(r, _)| r.rung.integrator == Integrator::Euler)
+            .filter_map(|(r, m)| {
+                let m = m.as_ref()?;
+                Some((
+                    r.rung.dt,
+                    obs.central(&m.summary),
+                    obs.replicas(&m.replicas),
+                ))
+            })
+            .collect();
+        // A rung whose T1s flicker (an edge a T1 made shrinking back
+        // under the threshold within steps) is in another regime.
+        let rate = |dt: f64| {
+            self.runs
                 .iter()
-                .zip(&measured)
-                .filter(|(r, _)| r.rung.integrator == Integrator::Euler)
-                .filter_map(|(r, m)| {
-                    let m = m.as_ref()?;
-                    Some((
-                        r.rung.dt,
-                        obs.central(&m.summary),
-                        obs.replicas(&m.replicas),
-                    ))
-                })
-                .collect();
-            // A rung whose T1s flicker (an edge a T1 made shrinking back
-            // under the threshold within steps) is in another regime.
-            let rate = |dt: f64| {
-                runs.iter()
-                    .zip(&measured)
-                    .find(|(r, _)| r.rung.integrator == Integrator::Euler && r.rung.dt == dt)
-                    .and_then(|(_, m)| m.as_ref())
-                    .map_or(f64::NAN, |m| m.t1_rate)
-            };
-            let smallest_rate = euler.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
-            let smallest_rate = rate(smallest_rate);
-            // Unknown rates (NaN) flicker for no one.
-            let flickers = |dt: f64| rate(dt) > FLICKER_RATE * smallest_rate;
-            let line = match &tau_line {
-                Some(dts) => euler
-                    .iter()
-                    .filter(|p| dts.contains(&p.0))
-                    .cloned()
-                    .collect(),
-                None => on_the_line(euler.iter().filter(|p| !flickers(p.0)).cloned().collect()),
-            };
-            let line_dts: Vec<f64> = line.iter().map(|p| p.0).collect();
-            if obs == Observable::Tau {
-                tau_line = Some(line_dts.clone());
-            }
-            // With its replicas, for the paired bias of every rung.
-            let (euler_limit, limit_reps) = if line.len() >= 2 {
-                limit(&line)
+                .zip(&self.measured)
+                .find(|(r, _)| r.rung.integrator == Integrator::Euler && r.rung.dt == dt)
+                .and_then(|(_, m)| m.as_ref())
+                .map_or(f64::NAN, |m| m.t1_rate)
+        };
+        let smallest_rate = euler.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+        let smallest_rate = rate(smallest_rate);
+        // Unknown rates (NaN) flicker for no one.
+        let flickers = |dt: f64| rate(dt) > FLICKER_RATE * smallest_rate;
+        match tau_line {
+            Some(dts) => euler
+                .iter()
+                .filter(|p| dts.contains(&p.0))
+                .cloned()
+                .collect(),
+            None => on_the_line(euler.iter().filter(|p| !flickers(p.0)).cloned().collect()),
+        }
+    }
+
+    /// A row of `obs` per rung measured here, against the reference and
+    /// against the limit `(value, replicas)` through the rungs of
+    /// `line_dts`.
+    fn push_rung_rows(
+        &self,
+        obs: Observable,
+        line_dts: &[f64],
+        (euler_limit, limit_reps): (Est, &[f64]),
+        rows: &mut Vec<AccuracyRow>,
+    ) {
+        let reference_at = (
+            obs.central(&self.reference.summary),
+            obs.replicas(&self.reference.replicas),
+        );
+        for (run, m) in self.runs.iter().zip(&self.measured) {
+            let Some(m) = m else { continue };
+            let vs_reference = compare_to(obs, m, reference_at);
+            let bias = if euler_limit.value.is_finite() {
+                compare_to(obs, m, (euler_limit.value, limit_reps))
             } else {
-                (Est::NONE, Vec::new())
+                Est::NONE
             };
-            let reference_at = (
-                obs.central(&reference.summary),
-                obs.replicas(&reference.replicas),
-            );
-            for (run, m) in runs.iter().zip(&measured) {
-                let Some(m) = m else { continue };
-                let vs_reference = compare_to(m, reference_at);
-                let bias = if euler_limit.value.is_finite() {
-                    compare_to(m, (euler_limit.value, &limit_reps))
-                } else {
-                    Est::NONE
-                };
-                let (value, err) = (obs.central(&m.summary), obs.error(&m.summary));
-                out.rows.push(AccuracyRow {
-                    p0: key.0,
-                    v0: key.1,
-                    n: key.2,
-                    integrator: run.rung.integrator.name(),
-                    dt: run.rung.dt,
-                    observable: obs.name(),
-                    seeds: m.summary.seeds,
-                    paired,
-                    value,
-                    err,
-                    vs_reference: vs_reference.value,
-                    vs_reference_err: vs_reference.err,
-                    bias: bias.value,
-                    bias_err: bias.err,
-                    in_limit: run.rung.integrator == Integrator::Euler
-                        && line_dts.contains(&run.rung.dt),
-                    job_core_seconds: m.job_core_seconds,
-                    t1_rate: m.t1_rate,
-                    cost_vs_default: m.job_core_seconds / default_cost,
-                    // The bound the table holds: the bias and its paired
-                    // error (the limit's doubt included).
-                    core_hours_for_3pct: hours_for(
-                        m.summary.seeds,
-                        m.job_core_seconds,
-                        bias.value,
-                        bias.err,
-                        COST_TOLERANCE,
-                    ),
-                    flags: m.summary.flags.codes().to_string(),
-                });
-            }
-            if !euler_limit.value.is_finite() {
-                continue;
-            }
-            let scale = |x: f64| {
-                if obs == Observable::FsPlateau {
-                    x
-                } else {
-                    x / euler_limit.value
-                }
-            };
-            let seed_cost = |idx: &[usize]| {
-                idx.iter()
-                    .map(|&i| {
-                        measured[i]
-                            .as_ref()
-                            .map_or(f64::NAN, |m| m.job_core_seconds)
-                    })
-                    .sum::<f64>()
-            };
-            let euler_idx: Vec<usize> = runs
-                .iter()
-                .enumerate()
-                .filter(|(i, r)| {
-                    r.rung.integrator == Integrator::Euler
-                        && measured[*i].is_some()
-                        && line_dts.contains(&r.rung.dt)
-                })
-                .map(|(i, _)| i)
-                .collect();
-            let all_cost = seed_cost(&euler_idx);
-            out.limits.push(LimitRow {
-                p0: key.0,
-                v0: key.1,
-                n: key.2,
+            let (value, err) = (obs.central(&m.summary), obs.error(&m.summary));
+            rows.push(AccuracyRow {
+                p0: self.key.0,
+                v0: self.key.1,
+                n: self.key.2,
+                integrator: run.rung.integrator.name(),
+                dt: run.rung.dt,
                 observable: obs.name(),
-                line: true,
-                from: format!(
-                    "euler, the line through dt {}",
-                    line_dts
-                        .iter()
-                        .map(|d| d.to_string())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
-                value: euler_limit.value,
-                err: euler_limit.err,
-                vs_limit: 0.0,
-                seed_core_seconds: all_cost,
+                seeds: m.summary.seeds,
+                paired: self.paired,
+                value,
+                err,
+                vs_reference: vs_reference.value,
+                vs_reference_err: vs_reference.err,
+                bias: bias.value,
+                bias_err: bias.err,
+                in_limit: run.rung.integrator == Integrator::Euler
+                    && line_dts.contains(&run.rung.dt),
+                job_core_seconds: m.job_core_seconds,
+                t1_rate: m.t1_rate,
+                cost_vs_default: m.job_core_seconds / self.default_cost,
+                // The bound the table holds: the bias and its paired
+                // error (the limit's doubt included).
                 core_hours_for_3pct: hours_for(
-                    seeds,
-                    all_cost,
-                    0.0,
-                    scale(euler_limit.err),
+                    m.summary.seeds,
+                    m.job_core_seconds,
+                    bias.value,
+                    bias.err,
                     COST_TOLERANCE,
                 ),
+                flags: m.summary.flags.codes().to_string(),
             });
-            // Every pair of rungs of one integrator: the line through two.
-            for (i, a) in runs.iter().enumerate() {
-                for (j, b) in runs.iter().enumerate().skip(i + 1) {
-                    if a.rung.integrator != b.rung.integrator {
-                        continue;
-                    }
-                    let (Some(ma), Some(mb)) = (&measured[i], &measured[j]) else {
-                        continue;
-                    };
-                    let (est, _) = limit(&[
-                        (
-                            a.rung.dt,
-                            obs.central(&ma.summary),
-                            obs.replicas(&ma.replicas),
-                        ),
-                        (
-                            b.rung.dt,
-                            obs.central(&mb.summary),
-                            obs.replicas(&mb.replicas),
-                        ),
-                    ]);
-                    let cost = seed_cost(&[i, j]);
-                    out.limits.push(LimitRow {
-                        p0: key.0,
-                        v0: key.1,
-                        n: key.2,
-                        observable: obs.name(),
-                        line: false,
-                        from: format!(
-                            "{}, dt {} and {}",
-                            a.rung.integrator.name(),
-                            a.rung.dt.min(b.rung.dt),
-                            a.rung.dt.max(b.rung.dt)
-                        ),
-                        value: est.value,
-                        err: est.err,
-                        vs_limit: scale(est.value - euler_limit.value),
-                        seed_core_seconds: cost,
-                        core_hours_for_3pct: hours_for(
-                            seeds,
-                            cost,
-                            0.0,
-                            scale(est.err),
-                            COST_TOLERANCE,
-                        ),
-                    });
+        }
+    }
+
+    /// Core-seconds of one seed of the rungs `idx` (NaN where one has
+    /// none).
+    fn seed_cost(&self, idx: &[usize]) -> f64 {
+        idx.iter()
+            .map(|&i| {
+                self.measured[i]
+                    .as_ref()
+                    .map_or(f64::NAN, |m| m.job_core_seconds)
+            })
+            .sum::<f64>()
+    }
+
+    /// The limit of `obs` through the Euler rungs of `line_dts`, the one
+    /// every bias is against.
+    fn line_limit_row(&self, obs: Observable, line_dts: &[f64], euler_limit: Est) -> LimitRow {
+        let euler_idx: Vec<usize> = self
+            .runs
+            .iter()
+            .enumerate()
+            .filter(|(i, r)| {
+                r.rung.integrator == Integrator::Euler
+                    && self.measured[*i].is_some()
+                    && line_dts.contains(&r.rung.dt)
+            })
+            .map(|(i, _)| i)
+            .collect();
+        let all_cost = self.seed_cost(&euler_idx);
+        LimitRow {
+            p0: self.key.0,
+            v0: self.key.1,
+            n: self.key.2,
+            observable: obs.name(),
+            line: true,
+            from: format!(
+                "euler, the line through dt {}",
+                line_dts
+                    .iter()
+                    .map(|d| d.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            value: euler_limit.value,
+            err: euler_limit.err,
+            vs_limit: 0.0,
+            seed_core_seconds: all_cost,
+            core_hours_for_3pct: hours_for(
+                self.seeds,
+                all_cost,
+                0.0,
+                scaled(obs, euler_limit.err, euler_limit),
+                COST_TOLERANCE,
+            ),
+        }
+    }
+
+    /// Every pair of rungs of one integrator: the line through two, against
+    /// `euler_limit`.
+    fn push_pair_limit_rows(&self, obs: Observable, euler_limit: Est, limits: &mut Vec<LimitRow>) {
+        for (i, a) in self.runs.iter().enumerate() {
+            for (j, b) in self.runs.iter().enumerate().skip(i + 1) {
+                if a.rung.integrator != b.rung.integrator {
+                    continue;
                 }
+                let (Some(ma), Some(mb)) = (&self.measured[i], &self.measured[j]) else {
+                    continue;
+                };
+                let (est, _) = limit(&[
+                    (
+                        a.rung.dt,
+                        obs.central(&ma.summary),
+                        obs.replicas(&ma.replicas),
+                    ),
+                    (
+                        b.rung.dt,
+                        obs.central(&mb.summary),
+                        obs.replicas(&mb.replicas),
+                    ),
+                ]);
+                let cost = self.seed_cost(&[i, j]);
+                limits.push(LimitRow {
+                    p0: self.key.0,
+                    v0: self.key.1,
+                    n: self.key.2,
+                    observable: obs.name(),
+                    line: false,
+                    from: format!(
+                        "{}, dt {} and {}",
+                        a.rung.integrator.name(),
+                        a.rung.dt.min(b.rung.dt),
+                        a.rung.dt.max(b.rung.dt)
+                    ),
+                    value: est.value,
+                    err: est.err,
+                    vs_limit: scaled(obs, est.value - euler_limit.value, euler_limit),
+                    seed_core_seconds: cost,
+                    core_hours_for_3pct: hours_for(
+                        self.seeds,
+                        cost,
+                        0.0,
+                        scaled(obs, est.err, euler_limit),
+                        COST_TOLERANCE,
+                    ),
+                });
             }
         }
     }
-    out
 }
 
 /// The table `dt = "auto"` reads: tau's bias per rung and state point.
