@@ -256,6 +256,50 @@ pub async fn run_campaigns(
     for spec in specs {
         expanded.push(expand(spec, &Limits::default()).map_err(&context)?);
     }
+    let edits = edits_allowed(specs, pool, extend).await?;
+    let running = start(
+        ServeConfig::new(pool.db.clone(), pool.addr.clone(), pool.workers),
+        true,
+    )
+    .await?;
+    let store = running.state.store.clone();
+    let ids = queue_campaigns(&store, specs, &expanded, &edits, pool).await?;
+    running.state.wake.notify_waiters();
+    // The live analysis starts each campaign over (an edited file may link
+    // results accepted earlier, or change the [analysis] settings); the
+    // tables taken at the end come from that build or a later one.
+    let builds: Vec<u64> = ids
+        .iter()
+        .map(|&id| running.state.analyses.rebuild(id))
+        .collect();
+    match ids.as_slice() {
+        [id] => println!("dashboard: http://{}/campaigns/{id}", running.addr),
+        _ => println!(
+            "dashboard: http://{}/ ({} campaigns)",
+            running.addr,
+            ids.len()
+        ),
+    }
+
+    if show_progress(&running, &store, &ids, pool).await? {
+        running.stop().await?;
+        println!(
+            "interrupted: running jobs are back in the queue; run the same command again to resume"
+        );
+        return Ok(None);
+    }
+
+    take_tables(running, &store, &ids, &builds).await.map(Some)
+}
+
+/// Per spec, the changes its file makes to the campaign of its name in the
+/// database (none for a new or an unchanged one); an edited file without
+/// `extend` is refused.
+async fn edits_allowed(
+    specs: &[CampaignSpec],
+    pool: &Pool,
+    extend: bool,
+) -> Result<Vec<Option<Vec<String>>>> {
     // An edited file is refused (as REST refuses a changed spec under a
     // taken name) before the pool starts, so no job is claimed by a run
     // that stops at once; with `extend` the file is the truth, and only the
@@ -287,14 +331,20 @@ pub async fn run_campaigns(
     } else {
         edits.resize(specs.len(), None);
     }
-    let running = start(
-        ServeConfig::new(pool.db.clone(), pool.addr.clone(), pool.workers),
-        true,
-    )
-    .await?;
-    let store = running.state.store.clone();
+    Ok(edits)
+}
+
+/// Each campaign's id, created, resumed or extended by the jobs its `edits`
+/// add.
+async fn queue_campaigns(
+    store: &crate::store::Store,
+    specs: &[CampaignSpec],
+    expanded: &[Vec<crate::campaign::ExpandedJob>],
+    edits: &[Option<Vec<String>>],
+    pool: &Pool,
+) -> Result<Vec<i64>> {
     let mut ids = Vec::with_capacity(specs.len());
-    for ((spec, jobs), said) in specs.iter().zip(&expanded).zip(&edits) {
+    for ((spec, jobs), said) in specs.iter().zip(expanded).zip(edits) {
         let id = match store.campaign_by_name(&spec.name).await? {
             None => store.create_campaign(spec, jobs).await?.0,
             Some(existing) if existing.spec == *spec => {
@@ -319,23 +369,117 @@ pub async fn run_campaigns(
         };
         ids.push(id);
     }
-    running.state.wake.notify_waiters();
-    // The live analysis starts each campaign over (an edited file may link
-    // results accepted earlier, or change the [analysis] settings); the
-    // tables taken at the end come from that build or a later one.
-    let builds: Vec<u64> = ids
-        .iter()
-        .map(|&id| running.state.analyses.rebuild(id))
-        .collect();
-    match ids.as_slice() {
-        [id] => println!("dashboard: http://{}/campaigns/{id}", running.addr),
-        _ => println!(
-            "dashboard: http://{}/ ({} campaigns)",
-            running.addr,
-            ids.len()
-        ),
+    Ok(ids)
+}
+
+/// The jobs of the campaigns, by state, summed.
+struct JobsNow {
+    total: i64,
+    finished: i64,
+    active: i64,
+    failed: i64,
+    /// Whether no campaign's targets are still to queue jobs.
+    settled: bool,
+}
+
+impl JobsNow {
+    async fn of(
+        store: &crate::store::Store,
+        state: &crate::api::AppState,
+        ids: &[i64],
+    ) -> Result<JobsNow> {
+        let (mut total, mut finished, mut active, mut failed) = (0, 0, 0, 0);
+        let mut settled = true;
+        for &id in ids {
+            let c = store.campaign(id).await?;
+            total += c.jobs.total();
+            finished += c.jobs.done + c.jobs.failed;
+            active += c.jobs.queued + c.jobs.running;
+            failed += c.jobs.failed;
+            settled &= targets_settled(state, id, &c);
+        }
+        Ok(JobsNow {
+            total,
+            finished,
+            active,
+            failed,
+            settled,
+        })
+    }
+}
+
+/// The campaigns' costs, predicted and measured, summed.
+#[derive(Default)]
+struct CostsNow {
+    /// The `(total, finished)` jobs they were queried at.
+    at: Option<(i64, i64)>,
+    predicted: f64,
+    done_predicted: f64,
+    left: f64,
+    wall: f64,
+    core: f64,
+}
+
+impl CostsNow {
+    /// Queried again where `jobs` were added or finished since.
+    async fn refresh(
+        &mut self,
+        store: &crate::store::Store,
+        ids: &[i64],
+        model: &crate::plan::CostModel,
+        jobs: &JobsNow,
+    ) -> Result<()> {
+        if self.at == Some((jobs.total, jobs.finished)) {
+            return Ok(());
+        }
+        *self = CostsNow {
+            at: Some((jobs.total, jobs.finished)),
+            ..CostsNow::default()
+        };
+        for &id in ids {
+            let costs = store.campaign_costs(id).await?;
+            self.wall += costs.iter().map(|c| c.wall_seconds).sum::<f64>();
+            self.core += costs.iter().map(|c| c.core_seconds).sum::<f64>();
+            let cost = crate::store::StatePointCost::correction(&costs, model);
+            self.predicted += cost.predicted_core_hours;
+            self.done_predicted += cost.done_predicted_core_hours;
+            self.left += cost.remaining_core_hours;
+        }
+        Ok(())
     }
 
+    /// The time left on `workers`, or a dash without a cost model.
+    fn eta(&self, has_model: bool, workers: usize) -> String {
+        // The cost left is CPU time; a wait is wall time, which a busy
+        // machine stretches as the jobs done show.
+        let stretch = if self.core > 0.0 {
+            (self.wall / self.core).max(1.0)
+        } else {
+            1.0
+        };
+        match (has_model, self.done_predicted > 0.0) {
+            (false, _) => "ETA –".to_string(),
+            (true, measured) => format!(
+                "ETA {} ({})",
+                short_duration(self.left * 3600.0 * stretch / workers.max(1) as f64),
+                if measured {
+                    "corrected by the jobs done"
+                } else {
+                    "predicted"
+                }
+            ),
+        }
+    }
+}
+
+/// A progress bar of the campaigns until their jobs are done and their
+/// targets settled; whether it was interrupted first.
+async fn show_progress(
+    running: &Running,
+    store: &crate::store::Store,
+    ids: &[i64],
+    pool: &Pool,
+) -> Result<bool> {
     // The bar fills by predicted cost, not by job count (a campaign's slow
     // state points are its last jobs), and its ETA is the cost left,
     // corrected by what the done jobs measured, over the workers.
@@ -353,68 +497,30 @@ pub async fn run_campaigns(
         tokio::pin!(stop);
         // The costs change only when jobs are added or finish: their query
         // (a pass over the campaign's jobs) runs then, not every tick.
-        let mut costs_at: Option<(i64, i64)> = None;
-        let (mut predicted, mut done_predicted, mut left) = (0.0, 0.0, 0.0);
-        let (mut wall, mut core) = (0.0, 0.0);
+        let mut costs = CostsNow::default();
         loop {
-            let (mut total, mut finished, mut active, mut failed) = (0, 0, 0, 0);
-            let mut settled = true;
-            for &id in &ids {
-                let c = store.campaign(id).await?;
-                total += c.jobs.total();
-                finished += c.jobs.done + c.jobs.failed;
-                active += c.jobs.queued + c.jobs.running;
-                failed += c.jobs.failed;
-                settled &= targets_settled(&running.state, id, &c);
+            let jobs = JobsNow::of(store, &running.state, ids).await?;
+            if let Some(model) = &model {
+                costs.refresh(store, ids, model, &jobs).await?;
             }
-            if let Some(model) = model
-                .as_ref()
-                .filter(|_| costs_at != Some((total, finished)))
-            {
-                costs_at = Some((total, finished));
-                (predicted, done_predicted, left, wall, core) = (0.0, 0.0, 0.0, 0.0, 0.0);
-                for &id in &ids {
-                    let costs = store.campaign_costs(id).await?;
-                    wall += costs.iter().map(|c| c.wall_seconds).sum::<f64>();
-                    core += costs.iter().map(|c| c.core_seconds).sum::<f64>();
-                    let cost = crate::store::StatePointCost::correction(&costs, model);
-                    predicted += cost.predicted_core_hours;
-                    done_predicted += cost.done_predicted_core_hours;
-                    left += cost.remaining_core_hours;
-                }
-            }
-            // The cost left is CPU time; a wait is wall time, which a busy
-            // machine stretches as the jobs done show.
-            let stretch = if core > 0.0 {
-                (wall / core).max(1.0)
-            } else {
-                1.0
-            };
-            let eta = match (&model, done_predicted > 0.0) {
-                (None, _) => "ETA –".to_string(),
-                (Some(_), measured) => format!(
-                    "ETA {} ({})",
-                    short_duration(left * 3600.0 * stretch / pool.workers.max(1) as f64),
-                    if measured {
-                        "corrected by the jobs done"
-                    } else {
-                        "predicted"
-                    }
-                ),
-            };
+            let eta = costs.eta(model.is_some(), pool.workers);
             // In predicted core-milliseconds (failed jobs are not in it, so
             // it fills), or in jobs without a model.
-            let (length, position) = if predicted > 0.0 {
-                ((predicted * 3.6e6) as u64, (done_predicted * 3.6e6) as u64)
+            let (length, position) = if costs.predicted > 0.0 {
+                (
+                    (costs.predicted * 3.6e6) as u64,
+                    (costs.done_predicted * 3.6e6) as u64,
+                )
             } else {
-                (total as u64, finished as u64)
+                (jobs.total as u64, jobs.finished as u64)
             };
             bar.set_length(length.max(1));
             bar.set_position(position);
             bar.set_message(format!(
-                "{finished}/{total} jobs · {eta} · {active} running or queued, {failed} failed"
+                "{}/{} jobs · {eta} · {} running or queued, {} failed",
+                jobs.finished, jobs.total, jobs.active, jobs.failed
             ));
-            if active == 0 && settled {
+            if jobs.active == 0 && jobs.settled {
                 break false;
             }
             tokio::select! {
@@ -426,17 +532,23 @@ pub async fn run_campaigns(
     if interrupted {
         // Left where it stood: the jobs not done are not drawn as done.
         bar.abandon();
-        running.stop().await?;
-        println!(
-            "interrupted: running jobs are back in the queue; run the same command again to resume"
-        );
-        return Ok(None);
+    } else {
+        bar.finish();
     }
-    bar.finish();
+    Ok(interrupted)
+}
 
-    // The live analysis has folded in every result by now; take its tables.
+/// Each campaign's tables, once the live analysis has folded in every
+/// result, and the server still up; the server stopped where the analysis
+/// failed.
+async fn take_tables(
+    running: Running,
+    store: &crate::store::Store,
+    ids: &[i64],
+    builds: &[u64],
+) -> Result<Ran> {
     let mut finished = Vec::with_capacity(ids.len());
-    for (&id, &build) in ids.iter().zip(&builds) {
+    for (&id, &build) in ids.iter().zip(builds) {
         let analysis = loop {
             let published = match running.state.analyses.published(id).await {
                 Ok(s) => s,
@@ -463,13 +575,13 @@ pub async fn run_campaigns(
                 .peek(id)
                 .and_then(|s| s.targets.clone()),
             failed: store.campaign(id).await?.jobs.failed,
-            run_lengths: run_lengths(&store, id).await?,
+            run_lengths: run_lengths(store, id).await?,
         });
     }
-    Ok(Some(Ran {
+    Ok(Ran {
         finished,
         server: running,
-    }))
+    })
 }
 
 /// Campaigns run to their end, and the server that ran them, still up (so
