@@ -456,6 +456,51 @@ impl Plot {
         let height = self.height(f);
         // The plot's own area: above a legend below it, if any.
         let plot_height = if f.legend_right { height } else { f.height };
+        let (x, y) = self.axes(f, plot_height);
+        let mut svg = String::new();
+        self.write_head(&mut svg, f, height, at);
+        let (x0, x1, y0, y1) = (f.left, width - f.right, plot_height - f.bottom, f.top);
+        self.write_frame(&mut svg, &x, &y, (x0, x1, y0, y1), plot_height);
+        if self.point_count() == 0 {
+            let missing = if self.missing.is_empty() {
+                "no data yet"
+            } else {
+                &self.missing
+            };
+            write_missing(&mut svg, missing, (x0, x1, y0, y1));
+        }
+        // Data, and a legend entry per series (below the plot: in columns
+        // of equal width).
+        let columns = self.legend_columns(f);
+        let column = (width - f.left) / columns as f64;
+        for (k, s) in self.series.iter().enumerate() {
+            let colour = COLOURS[k % COLOURS.len()];
+            s.write_data(&mut svg, colour, (&x, &y), (y0, y1));
+            // Legend: beside the plot, or below it in columns.
+            let (lx, ly) = if f.legend_right {
+                (width - f.right + 12.0, f.top + 8.0 + ROW * k as f64)
+            } else {
+                (
+                    f.left - 22.0 + column * (k % columns) as f64,
+                    plot_height + 8.0 + ROW * (k / columns) as f64,
+                )
+            };
+            s.write_legend_entry(&mut svg, colour, lx, ly);
+        }
+        if let Some(inset) = &self.inset {
+            let at = (
+                width - f.right + 6.0,
+                f.top + ROW * self.series.len() as f64 + 16.0,
+            );
+            svg.push_str(&inset.draw(INSET, Some(at)));
+        }
+        svg.push_str("</svg>");
+        svg
+    }
+
+    /// The x and y axes over every point (and error bar) of the series, on
+    /// frame `f` with the plot's area `plot_height` high.
+    fn axes(&self, f: Frame, plot_height: f64) -> (Axis, Axis) {
         let xs: Vec<f64> = self
             .series
             .iter()
@@ -472,9 +517,15 @@ impl Plot {
             })
             .filter(|y| !self.y_log || *y > 0.0)
             .collect();
-        let x = Axis::new(&xs, self.x_log, f.left, width - f.right);
+        let x = Axis::new(&xs, self.x_log, f.left, f.width - f.right);
         let y = Axis::new(&ys, self.y_log, plot_height - f.bottom, f.top);
-        let mut svg = String::new();
+        (x, y)
+    }
+
+    /// The opening `<svg>` (of a figure, or of an inset at `at`), the
+    /// background, the caption, the title and the flag line.
+    fn write_head(&self, svg: &mut String, f: Frame, height: f64, at: Option<(f64, f64)>) {
+        let width = f.width;
         let title = escape(&self.title);
         match at {
             None => {
@@ -520,8 +571,18 @@ impl Plot {
                 escape(&shown)
             );
         }
-        // Frame, ticks, grid.
-        let (x0, x1, y0, y1) = (f.left, width - f.right, plot_height - f.bottom, f.top);
+    }
+
+    /// Frame, ticks, grid and the axes' labels, around the plot's area
+    /// `(x0, x1, y0, y1)`.
+    fn write_frame(
+        &self,
+        svg: &mut String,
+        x: &Axis,
+        y: &Axis,
+        (x0, x1, y0, y1): (f64, f64, f64, f64),
+        plot_height: f64,
+    ) {
         let _ = write!(
             svg,
             r##"<rect x="{x0}" y="{y1}" width="{}" height="{}" fill="none" stroke="#333"/>"##,
@@ -538,7 +599,7 @@ impl Plot {
                 );
             }
         }
-        y_grid(&mut svg, &y, x0, x1);
+        y_grid(svg, y, x0, x1);
         let _ = write!(
             svg,
             r##"<text x="{:.1}" y="{}" text-anchor="middle">{}</text>"##,
@@ -546,115 +607,104 @@ impl Plot {
             plot_height - 14.0,
             rich(&self.x_label)
         );
-        y_label(&mut svg, &self.y_label, y0, y1);
-        if self.point_count() == 0 {
-            let missing = if self.missing.is_empty() {
-                "no data yet"
+        y_label(svg, &self.y_label, y0, y1);
+    }
+}
+
+/// What is missing, in place of the data in the plot's area `(x0, x1, y0,
+/// y1)`: wrapped to its width, a line per tspan.
+fn write_missing(svg: &mut String, missing: &str, (x0, x1, y0, y1): (f64, f64, f64, f64)) {
+    let per_line = (((x1 - x0) / 6.8) as usize).max(20);
+    let lines = wrap(missing, per_line);
+    let first = (y0 + y1) / 2.0 - 8.0 * (lines.len() as f64 - 1.0);
+    let _ = write!(
+        svg,
+        r##"<text class="missing" x="{:.1}" y="{first:.1}" text-anchor="middle" fill="#888">"##,
+        (x0 + x1) / 2.0,
+    );
+    for (k, line) in lines.iter().enumerate() {
+        let _ = write!(
+            svg,
+            r##"<tspan x="{:.1}" dy="{}">{}</tspan>"##,
+            (x0 + x1) / 2.0,
+            if k == 0 { 0.0 } else { 16.0 },
+            escape(line)
+        );
+    }
+    svg.push_str("</text>");
+}
+
+impl Series {
+    /// The series on axes `(x, y)`: its line, and its markers with their
+    /// error bars (cut at the plot's edges `y0` and `y1`).
+    fn write_data(
+        &self,
+        svg: &mut String,
+        colour: &str,
+        (x, y): (&Axis, &Axis),
+        (y0, y1): (f64, f64),
+    ) {
+        let mapped: Vec<(f64, f64, Option<f64>, f64)> = self
+            .points
+            .iter()
+            .filter_map(|&(px, py, e)| Some((x.map(px)?, y.map(py)?, e, py)))
+            .collect();
+        if self.connect || self.fit_line {
+            let path: Vec<String> = mapped
+                .iter()
+                .map(|p| format!("{:.1},{:.1}", p.0, p.1))
+                .collect();
+            let dash = if self.fit_line {
+                r#" stroke-dasharray="6 4""#
             } else {
-                &self.missing
+                ""
             };
-            // Wrapped to the plot's width, a line per tspan.
-            let per_line = (((x1 - x0) / 6.8) as usize).max(20);
-            let lines = wrap(missing, per_line);
-            let first = (y0 + y1) / 2.0 - 8.0 * (lines.len() as f64 - 1.0);
             let _ = write!(
                 svg,
-                r##"<text class="missing" x="{:.1}" y="{first:.1}" text-anchor="middle" fill="#888">"##,
-                (x0 + x1) / 2.0,
+                r##"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.5"{dash}/>"##,
+                path.join(" ")
             );
-            for (k, line) in lines.iter().enumerate() {
-                let _ = write!(
-                    svg,
-                    r##"<tspan x="{:.1}" dy="{}">{}</tspan>"##,
-                    (x0 + x1) / 2.0,
-                    if k == 0 { 0.0 } else { 16.0 },
-                    escape(line)
-                );
-            }
-            svg.push_str("</text>");
         }
-        // Data, and a legend entry per series (below the plot: in columns
-        // of equal width).
-        let columns = self.legend_columns(f);
-        let column = (width - f.left) / columns as f64;
-        for (k, s) in self.series.iter().enumerate() {
-            let colour = COLOURS[k % COLOURS.len()];
-            let mapped: Vec<(f64, f64, Option<f64>, f64)> = s
-                .points
-                .iter()
-                .filter_map(|&(px, py, e)| Some((x.map(px)?, y.map(py)?, e, py)))
-                .collect();
-            if s.connect || s.fit_line {
-                let path: Vec<String> = mapped
-                    .iter()
-                    .map(|p| format!("{:.1},{:.1}", p.0, p.1))
-                    .collect();
-                let dash = if s.fit_line {
-                    r#" stroke-dasharray="6 4""#
-                } else {
-                    ""
-                };
-                let _ = write!(
-                    svg,
-                    r##"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.5"{dash}/>"##,
-                    path.join(" ")
-                );
-            }
-            if !s.fit_line {
-                for &(px, py, e, raw) in &mapped {
-                    if let Some(e) = e.filter(|e| *e > 0.0) {
-                        let lo = y.map(raw - e).unwrap_or(y0);
-                        let hi = y.map(raw + e).unwrap_or(y1);
-                        let _ = write!(
-                            svg,
-                            r##"<line x1="{px:.1}" y1="{lo:.1}" x2="{px:.1}" y2="{hi:.1}" stroke="{colour}"/>"##
-                        );
-                    }
+        if !self.fit_line {
+            for &(px, py, e, raw) in &mapped {
+                if let Some(e) = e.filter(|e| *e > 0.0) {
+                    let lo = y.map(raw - e).unwrap_or(y0);
+                    let hi = y.map(raw + e).unwrap_or(y1);
                     let _ = write!(
                         svg,
-                        r##"<circle class="point" cx="{px:.1}" cy="{py:.1}" r="3" fill="{colour}"/>"##
+                        r##"<line x1="{px:.1}" y1="{lo:.1}" x2="{px:.1}" y2="{hi:.1}" stroke="{colour}"/>"##
                     );
                 }
-            }
-            // Legend: beside the plot, or below it in columns.
-            let (lx, ly) = if f.legend_right {
-                (width - f.right + 12.0, f.top + 8.0 + ROW * k as f64)
-            } else {
-                (
-                    f.left - 22.0 + column * (k % columns) as f64,
-                    plot_height + 8.0 + ROW * (k / columns) as f64,
-                )
-            };
-            if s.fit_line {
                 let _ = write!(
                     svg,
-                    r##"<line x1="{lx}" y1="{ly}" x2="{}" y2="{ly}" stroke="{colour}" stroke-dasharray="6 4"/>"##,
-                    lx + 16.0
-                );
-            } else {
-                let _ = write!(
-                    svg,
-                    r##"<circle cx="{}" cy="{ly}" r="4" fill="{colour}"/>"##,
-                    lx + 8.0
+                    r##"<circle class="point" cx="{px:.1}" cy="{py:.1}" r="3" fill="{colour}"/>"##
                 );
             }
+        }
+    }
+
+    /// The series' legend entry at `(lx, ly)`: its mark and its label.
+    fn write_legend_entry(&self, svg: &mut String, colour: &str, lx: f64, ly: f64) {
+        if self.fit_line {
             let _ = write!(
                 svg,
-                r##"<text x="{}" y="{}">{}</text>"##,
-                lx + 22.0,
-                ly + 4.0,
-                rich(&s.label)
+                r##"<line x1="{lx}" y1="{ly}" x2="{}" y2="{ly}" stroke="{colour}" stroke-dasharray="6 4"/>"##,
+                lx + 16.0
+            );
+        } else {
+            let _ = write!(
+                svg,
+                r##"<circle cx="{}" cy="{ly}" r="4" fill="{colour}"/>"##,
+                lx + 8.0
             );
         }
-        if let Some(inset) = &self.inset {
-            let at = (
-                width - f.right + 6.0,
-                f.top + ROW * self.series.len() as f64 + 16.0,
-            );
-            svg.push_str(&inset.draw(INSET, Some(at)));
-        }
-        svg.push_str("</svg>");
-        svg
+        let _ = write!(
+            svg,
+            r##"<text x="{}" y="{}">{}</text>"##,
+            lx + 22.0,
+            ly + 4.0,
+            rich(&self.label)
+        );
     }
 }
 
