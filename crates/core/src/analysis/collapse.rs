@@ -789,6 +789,50 @@ pub fn summarise(
     replicas: &[Estimate],
 ) -> Result<Collapse, CollapseError> {
     let (curves, single, _, _) = prepare(points, Some(central.reference_v0))?;
+    let (mut flags, error_scale, model_misses) = fit_flags(central, &single);
+
+    let mut scaled_curves = Vec::new();
+    let mut scaled = Vec::new();
+    let mut lengths = Vec::new();
+    for (i, c) in curves.iter().enumerate() {
+        scaled_curves.push(scaled_curve(
+            c,
+            central.ln_xi[i],
+            central.ln_plateau[i],
+            &mut scaled,
+        ));
+        lengths.push(length(c, i, central, replicas, error_scale));
+    }
+    let (quality, compared) = houdayer_hartmann(&scaled_curves);
+    let total = scaled.len();
+    let overlap = compared as f64 / total as f64;
+    overlap_flags(
+        &mut flags,
+        (quality, compared),
+        total,
+        overlap,
+        model_misses,
+    );
+    Ok(Collapse {
+        reference_v0: central.reference_v0,
+        master: central.master,
+        chi2: central.chi2,
+        dof: central.dof,
+        quality,
+        compared,
+        overlap,
+        resamples: replicas.len(),
+        error_scale,
+        points: lengths,
+        scaled,
+        flags,
+    })
+}
+
+/// The flags of the fit at `central` (`single`: the v0 left out with a
+/// single N), the scale of its errors, and whether the master curve misses
+/// the points.
+fn fit_flags(central: &Estimate, single: &[f64]) -> (Flags, f64, bool) {
     let mut flags = Flags::default();
     if central.beta_fixed {
         flags.push(
@@ -814,7 +858,7 @@ pub fn summarise(
             ),
         );
     }
-    for v0 in &single {
+    for v0 in single {
         flags.push(
             FlagKind::LeftOut,
             format!("v0 = {v0}: a single N, left out"),
@@ -845,83 +889,106 @@ pub fn summarise(
             format!("errors scaled by sqrt(chi2/dof) = {error_scale:.2}"),
         );
     }
+    (flags, error_scale, model_misses)
+}
 
-    let mut scaled_curves = Vec::new();
-    let mut scaled = Vec::new();
-    let mut lengths = Vec::new();
-    for (i, c) in curves.iter().enumerate() {
-        let (ln_xi, ln_plateau) = (central.ln_xi[i], central.ln_plateau[i]);
-        let mut curve: Vec<(f64, f64, f64)> = (0..c.x.len())
-            .map(|k| (c.x[k] - 2.0 * ln_xi, c.y[k] - ln_plateau, c.s[k]))
-            .collect();
-        for (k, &(x, y, s)) in curve.iter().enumerate() {
-            scaled.push(Scaled {
-                v0: c.v0,
-                n: c.n[k],
-                x: x.exp(),
-                y: y.exp(),
-                y_err: y.exp() * s,
-            });
-        }
-        curve.sort_by(|a, b| a.0.total_cmp(&b.0));
-        scaled_curves.push(curve);
+/// Curve `c` scaled by its `ln_xi` and `ln_plateau`, as `(x, y, dy)` in
+/// logs sorted by x; its points, unlogged, pushed to `scaled` in N's order.
+fn scaled_curve(
+    c: &Curve,
+    ln_xi: f64,
+    ln_plateau: f64,
+    scaled: &mut Vec<Scaled>,
+) -> Vec<(f64, f64, f64)> {
+    let mut curve: Vec<(f64, f64, f64)> = (0..c.x.len())
+        .map(|k| (c.x[k] - 2.0 * ln_xi, c.y[k] - ln_plateau, c.s[k]))
+        .collect();
+    for (k, &(x, y, s)) in curve.iter().enumerate() {
+        scaled.push(Scaled {
+            v0: c.v0,
+            n: c.n[k],
+            x: x.exp(),
+            y: y.exp(),
+            y_err: y.exp() * s,
+        });
+    }
+    curve.sort_by(|a, b| a.0.total_cmp(&b.0));
+    curve
+}
 
-        let xis: Vec<f64> = replicas
-            .iter()
-            .filter_map(|r| r.at(c.v0))
-            .map(|x| x.0)
-            .collect();
-        let plateaus: Vec<f64> = replicas
-            .iter()
-            .filter_map(|r| r.at(c.v0))
-            .map(|x| x.1)
-            .collect();
-        let mut length_flags = Flags::default();
-        let reach = central.master.ln_f(c.x[c.x.len() - 1] - 2.0 * ln_xi).exp();
-        if reach.max(1.0 / reach) > PLATEAU_REACHED {
+/// The length and plateau of curve `c` (the `i`th), their errors from the
+/// refits' spread scaled by `error_scale`, and their flags.
+fn length(
+    c: &Curve,
+    i: usize,
+    central: &Estimate,
+    replicas: &[Estimate],
+    error_scale: f64,
+) -> Length {
+    let (ln_xi, ln_plateau) = (central.ln_xi[i], central.ln_plateau[i]);
+    let xis: Vec<f64> = replicas
+        .iter()
+        .filter_map(|r| r.at(c.v0))
+        .map(|x| x.0)
+        .collect();
+    let plateaus: Vec<f64> = replicas
+        .iter()
+        .filter_map(|r| r.at(c.v0))
+        .map(|x| x.1)
+        .collect();
+    let mut length_flags = Flags::default();
+    let reach = central.master.ln_f(c.x[c.x.len() - 1] - 2.0 * ln_xi).exp();
+    if reach.max(1.0 / reach) > PLATEAU_REACHED {
+        length_flags.push(
+            FlagKind::Extrapolated,
+            format!("plateau extrapolated: the largest N is at {reach:.2} of it"),
+        );
+    }
+    if central.xi_on_bound[i] {
+        length_flags.push(
+            FlagKind::OnBound,
+            "xi on the bound of its search: the data do not fix it",
+        );
+    }
+    let is_reference = c.v0 == central.reference_v0;
+    for (what, values) in [("xi", &xis), ("plateau", &plateaus)] {
+        let far = far_replicas(values);
+        if far * 10 > values.len() {
             length_flags.push(
-                FlagKind::Extrapolated,
-                format!("plateau extrapolated: the largest N is at {reach:.2} of it"),
-            );
-        }
-        if central.xi_on_bound[i] {
-            length_flags.push(
-                FlagKind::OnBound,
-                "xi on the bound of its search: the data do not fix it",
-            );
-        }
-        let is_reference = c.v0 == central.reference_v0;
-        for (what, values) in [("xi", &xis), ("plateau", &plateaus)] {
-            let far = far_replicas(values);
-            if far * 10 > values.len() {
-                length_flags.push(
-                    FlagKind::Resampling,
-                    format!(
+                FlagKind::Resampling,
+                format!(
                     "{what}: {far} of {} refits lie far from the rest (another valley of the fit)",
                     values.len()
                 ),
-                );
-            }
+            );
         }
-        lengths.push(Length {
-            v0: c.v0,
-            xi: ln_xi.exp(),
-            xi_err: if is_reference {
-                Some(0.0)
-            } else if central.xi_on_bound[i] {
-                // The search's edge, not the data, stopped it.
-                None
-            } else {
-                spread(&xis).map(|e| e * error_scale)
-            },
-            plateau: ln_plateau.exp(),
-            plateau_err: spread(&plateaus).map(|e| e * error_scale),
-            flags: length_flags,
-        });
     }
-    let (quality, compared) = houdayer_hartmann(&scaled_curves);
-    let total = scaled.len();
-    let overlap = compared as f64 / total as f64;
+    Length {
+        v0: c.v0,
+        xi: ln_xi.exp(),
+        xi_err: if is_reference {
+            Some(0.0)
+        } else if central.xi_on_bound[i] {
+            // The search's edge, not the data, stopped it.
+            None
+        } else {
+            spread(&xis).map(|e| e * error_scale)
+        },
+        plateau: ln_plateau.exp(),
+        plateau_err: spread(&plateaus).map(|e| e * error_scale),
+        flags: length_flags,
+    }
+}
+
+/// The flags of the curves' overlap: `compared` of `total` points within
+/// another curve's range, and their Houdayer–Hartmann `quality`.
+fn overlap_flags(
+    flags: &mut Flags,
+    (quality, compared): (f64, usize),
+    total: usize,
+    overlap: f64,
+    model_misses: bool,
+) {
     if overlap < MIN_OVERLAP {
         flags.push(
             FlagKind::SparseSizes,
@@ -945,20 +1012,6 @@ pub fn summarise(
             ));
         }
     }
-    Ok(Collapse {
-        reference_v0: central.reference_v0,
-        master: central.master,
-        chi2: central.chi2,
-        dof: central.dof,
-        quality,
-        compared,
-        overlap,
-        resamples: replicas.len(),
-        error_scale,
-        points: lengths,
-        scaled,
-        flags,
-    })
 }
 
 /// The collapse of `points` pinned at `reference_v0`, with errors from
