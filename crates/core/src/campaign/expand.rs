@@ -203,48 +203,7 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
         return Err(FieldError::new("name", "must not be empty"));
     }
     let grid = &spec.grid;
-    require_list("grid.p0", &grid.p0)?;
-    require_list("grid.v0", &grid.v0)?;
-    require_list("grid.N", &grid.n)?;
-    no_duplicates("grid.p0", &grid.p0)?;
-    no_duplicates("grid.v0", &grid.v0)?;
-    if let Some((i, n)) = first_repeat(&grid.n) {
-        return Err(FieldError::new(
-            &format!("grid.N[{i}]"),
-            format!("{n} is listed twice"),
-        ));
-    }
-    for (i, &n) in grid.n.iter().enumerate() {
-        crate::sim::validate_cell_count(n)
-            .map_err(|e| FieldError::new(&format!("grid.N[{i}]"), strip(e)))?;
-    }
-    for (i, &p0) in grid.p0.iter().enumerate() {
-        crate::sim::validate_shape_index(p0)
-            .map_err(|e| FieldError::new(&format!("grid.p0[{i}]"), strip(e)))?;
-    }
-    for (i, &v0) in grid.v0.iter().enumerate() {
-        if v0 < 0.0 {
-            return Err(FieldError::new(
-                &format!("grid.v0[{i}]"),
-                format!("must be >= 0, got {v0}"),
-            ));
-        }
-    }
-    match &grid.seeds {
-        Seeds::Count(0) => {
-            return Err(FieldError::new(
-                "grid.seeds",
-                "must be at least 1 (a count: seeds = 4 runs seeds 0..3), got 0",
-            ))
-        }
-        Seeds::List(l) if l.is_empty() => {
-            return Err(FieldError::new(
-                "grid.seeds",
-                "must list at least one seed, e.g. [3, 7], or give a count, e.g. 4",
-            ))
-        }
-        _ => {}
-    }
+    check_grid_values(grid)?;
     // Before anything the size of the grid is built.
     let count = check_job_count(grid, limits)?;
     let seeds = grid.seeds.list();
@@ -254,51 +213,8 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
             format!("seed {s} is listed twice"),
         ));
     }
-    let run_lengths = match &spec.run.t_run {
-        RunLength::PerV0(table) => {
-            let lengths = run_lengths(table)?;
-            let v0s: HashSet<Num> = grid.v0.iter().map(|&v| Num(v)).collect();
-            for key in table.keys() {
-                let v0 = key.trim().parse::<f64>().expect("checked by run_lengths");
-                if !v0s.contains(&Num(v0)) {
-                    return Err(FieldError::new(
-                        &format!("run.t_run.{key}"),
-                        format!("'{key}' is not one of the grid's v0 values"),
-                    ));
-                }
-            }
-            lengths
-        }
-        RunLength::Fixed(_) => HashMap::new(),
-    };
-    let a = &spec.analysis;
-    if let Some(t) = a.fit_tau_min {
-        if !(t > 0.0 && t.is_finite()) {
-            return Err(FieldError::new(
-                "analysis.fit_tau_min",
-                format!("must be a positive time, got {t}; leave it out to fit every tau"),
-            ));
-        }
-    }
-    if let Some(v) = a.fit_v0_max {
-        if !(v > 0.0 && v.is_finite()) {
-            return Err(FieldError::new(
-                "analysis.fit_v0_max",
-                format!("must be a positive v0, got {v}; leave it out to fit every v0"),
-            ));
-        }
-    }
-    if let Some(n) = a.fit_n {
-        if !grid.n.contains(&n) {
-            return Err(FieldError::new(
-                "analysis.fit_n",
-                format!(
-                    "{n} is not one of the grid's N {:?}; pick one, or leave it out for the largest N measured at every v0",
-                    grid.n
-                ),
-            ));
-        }
-    }
+    let run_lengths = grid_run_lengths(spec)?;
+    check_analysis(spec)?;
     check_target(spec)?;
     let choices = dt_choices(spec)?;
     let mut jobs = Vec::with_capacity(count);
@@ -333,40 +249,149 @@ pub fn expand(spec: &CampaignSpec, limits: &Limits) -> Result<Vec<ExpandedJob>, 
                     observe: spec.observe.clone(),
                     observables: Observable::ALL.to_vec(),
                 };
-                // The seed takes no part in validity: one check per state point.
-                template.validate().map_err(|e| {
-                    let message = if e.field == "t_run" || e.field == "t_lag_max" {
-                        format!("{} (at v0 = {v0})", e.message)
-                    } else {
-                        e.message
-                    };
-                    FieldError::new(&campaign_field(&e.field), message)
-                })?;
-                // Resolved after the check (which tells a default from a value
-                // given), so the job's identity names the values used.
-                let template = template.resolved();
-                // Only the seed differs between the jobs of a state point:
-                // the canonical form is built once and the seed set in it.
-                let mut canonical = canonical_value(&template);
-                let shared: Arc<str> = Arc::from(canonical.to_string());
-                for &seed in &seeds {
-                    let job = JobSpec {
-                        seed,
-                        ..template.clone()
-                    };
-                    canonical["seed"] = serde_json::json!(seed);
-                    let json = serde_json::to_string(&canonical).expect("a value serialises");
-                    debug_assert_eq!(json, canonical_json(&job));
-                    jobs.push(ExpandedJob {
-                        hash: hash_text(SIM_VERSION, &json),
-                        spec: job,
-                        template: shared.clone(),
-                    });
-                }
+                push_state_point_jobs(template, &seeds, &mut jobs)?;
             }
         }
     }
     Ok(jobs)
+}
+
+/// The grid's lists are given, each value listed once and in range, and
+/// its seeds are some.
+fn check_grid_values(grid: &Grid) -> Result<(), FieldError> {
+    require_list("grid.p0", &grid.p0)?;
+    require_list("grid.v0", &grid.v0)?;
+    require_list("grid.N", &grid.n)?;
+    no_duplicates("grid.p0", &grid.p0)?;
+    no_duplicates("grid.v0", &grid.v0)?;
+    if let Some((i, n)) = first_repeat(&grid.n) {
+        return Err(FieldError::new(
+            &format!("grid.N[{i}]"),
+            format!("{n} is listed twice"),
+        ));
+    }
+    for (i, &n) in grid.n.iter().enumerate() {
+        crate::sim::validate_cell_count(n)
+            .map_err(|e| FieldError::new(&format!("grid.N[{i}]"), strip(e)))?;
+    }
+    for (i, &p0) in grid.p0.iter().enumerate() {
+        crate::sim::validate_shape_index(p0)
+            .map_err(|e| FieldError::new(&format!("grid.p0[{i}]"), strip(e)))?;
+    }
+    for (i, &v0) in grid.v0.iter().enumerate() {
+        if v0 < 0.0 {
+            return Err(FieldError::new(
+                &format!("grid.v0[{i}]"),
+                format!("must be >= 0, got {v0}"),
+            ));
+        }
+    }
+    match &grid.seeds {
+        Seeds::Count(0) => Err(FieldError::new(
+            "grid.seeds",
+            "must be at least 1 (a count: seeds = 4 runs seeds 0..3), got 0",
+        )),
+        Seeds::List(l) if l.is_empty() => Err(FieldError::new(
+            "grid.seeds",
+            "must list at least one seed, e.g. [3, 7], or give a count, e.g. 4",
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// The `t_run` table's run lengths by v0, each key one of the grid's v0;
+/// empty for a fixed run length.
+fn grid_run_lengths(spec: &CampaignSpec) -> Result<HashMap<Num, f64>, FieldError> {
+    match &spec.run.t_run {
+        RunLength::PerV0(table) => {
+            let lengths = run_lengths(table)?;
+            let v0s: HashSet<Num> = spec.grid.v0.iter().map(|&v| Num(v)).collect();
+            for key in table.keys() {
+                let v0 = key.trim().parse::<f64>().expect("checked by run_lengths");
+                if !v0s.contains(&Num(v0)) {
+                    return Err(FieldError::new(
+                        &format!("run.t_run.{key}"),
+                        format!("'{key}' is not one of the grid's v0 values"),
+                    ));
+                }
+            }
+            Ok(lengths)
+        }
+        RunLength::Fixed(_) => Ok(HashMap::new()),
+    }
+}
+
+/// The `[analysis]` settings are in range and name the grid's N.
+fn check_analysis(spec: &CampaignSpec) -> Result<(), FieldError> {
+    let a = &spec.analysis;
+    if let Some(t) = a.fit_tau_min {
+        if !(t > 0.0 && t.is_finite()) {
+            return Err(FieldError::new(
+                "analysis.fit_tau_min",
+                format!("must be a positive time, got {t}; leave it out to fit every tau"),
+            ));
+        }
+    }
+    if let Some(v) = a.fit_v0_max {
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(FieldError::new(
+                "analysis.fit_v0_max",
+                format!("must be a positive v0, got {v}; leave it out to fit every v0"),
+            ));
+        }
+    }
+    if let Some(n) = a.fit_n {
+        if !spec.grid.n.contains(&n) {
+            return Err(FieldError::new(
+                "analysis.fit_n",
+                format!(
+                    "{n} is not one of the grid's N {:?}; pick one, or leave it out for the largest N measured at every v0",
+                    spec.grid.n
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The jobs of one state point, one per seed of `seeds`, from its
+/// `template` (seed 0), checked once.
+fn push_state_point_jobs(
+    template: JobSpec,
+    seeds: &[u64],
+    jobs: &mut Vec<ExpandedJob>,
+) -> Result<(), FieldError> {
+    // The seed takes no part in validity: one check per state point.
+    template.validate().map_err(|e| {
+        let message = if e.field == "t_run" || e.field == "t_lag_max" {
+            format!("{} (at v0 = {})", e.message, template.v0)
+        } else {
+            e.message
+        };
+        FieldError::new(&campaign_field(&e.field), message)
+    })?;
+    // Resolved after the check (which tells a default from a value
+    // given), so the job's identity names the values used.
+    let template = template.resolved();
+    // Only the seed differs between the jobs of a state point:
+    // the canonical form is built once and the seed set in it.
+    let mut canonical = canonical_value(&template);
+    let shared: Arc<str> = Arc::from(canonical.to_string());
+    for &seed in seeds {
+        let job = JobSpec {
+            seed,
+            ..template.clone()
+        };
+        canonical["seed"] = serde_json::json!(seed);
+        let json = serde_json::to_string(&canonical).expect("a value serialises");
+        debug_assert_eq!(json, canonical_json(&job));
+        jobs.push(ExpandedJob {
+            hash: hash_text(SIM_VERSION, &json),
+            spec: job,
+            template: shared.clone(),
+        });
+    }
+    Ok(())
 }
 
 /// The targets are positive, and `max_seeds` leaves room for the grid's.
