@@ -252,111 +252,8 @@ impl Calibration {
         if file.knob.is_empty() {
             return Err(FieldError::new("knob", "give at least one [[knob]]"));
         }
-        let mut anchors = Vec::with_capacity(file.anchor.len());
-        for (i, a) in file.anchor.iter().enumerate() {
-            let at = |f: &str| format!("anchor[{i}].{f}");
-            let p0 = given_or_the_one(a.p0, &base.grid.p0).ok_or_else(|| {
-                FieldError::new(&at("p0"), "the base has several p0 values: name one")
-            })?;
-            let n = given_or_the_one(a.n, &base.grid.n).ok_or_else(|| {
-                FieldError::new(&at("N"), "the base has several N values: name one")
-            })?;
-            if !base.grid.p0.contains(&p0)
-                || !base.grid.v0.contains(&a.v0)
-                || !base.grid.n.contains(&n)
-            {
-                return Err(FieldError::new(
-                    &at("v0"),
-                    format!(
-                        "(p0 {p0}, v0 {}, N {n}) is not a state point of the base campaign '{}': add it to its grid",
-                        a.v0, base.name
-                    ),
-                ));
-            }
-            if !(a.target.is_finite() && a.target > 0.0) {
-                return Err(FieldError::new(&at("target"), "must be a positive number"));
-            }
-            if !(a.rel_tol.is_finite() && a.rel_tol > 0.0 && a.rel_tol <= 1.0) {
-                return Err(FieldError::new(
-                    &at("rel_tol"),
-                    "must be in (0, 1], e.g. 0.1 for 10 %",
-                ));
-            }
-            let same = |b: &Anchor| {
-                b.p0 == Some(p0) && b.v0 == a.v0 && b.n == Some(n) && b.observable == a.observable
-            };
-            if anchors.iter().any(same) {
-                return Err(FieldError::new(
-                    &at("v0"),
-                    format!(
-                        "a second {} anchor at the same state point",
-                        a.observable.name()
-                    ),
-                ));
-            }
-            anchors.push(Anchor {
-                p0: Some(p0),
-                n: Some(n),
-                ..a.clone()
-            });
-        }
-        let mut knobs: Vec<(Knob, Vec<f64>)> = Vec::new();
-        for (i, k) in file.knob.iter().enumerate() {
-            let at = |f: &str| format!("knob[{i}].{f}");
-            let knob = Knob::parse(&k.name).ok_or_else(|| {
-                let names: Vec<&str> = Knob::ALL.iter().map(|k| k.name()).collect();
-                FieldError::new(
-                    &at("name"),
-                    format!("no knob `{}`; choose from {}", k.name, names.join(", ")),
-                )
-            })?;
-            if let Some((other, _)) = knobs
-                .iter()
-                .find(|(o, _)| *o == knob || o.clashes_with(knob))
-            {
-                return Err(FieldError::new(
-                    &at("name"),
-                    format!(
-                        "`{}` sets what `{}` sets: keep one",
-                        knob.name(),
-                        other.name()
-                    ),
-                ));
-            }
-            let mut values = k.values.clone();
-            if values.iter().any(|v| !v.is_finite()) {
-                return Err(FieldError::new(&at("values"), "must be finite numbers"));
-            }
-            if let Some(j) = (1..values.len()).find(|&j| values[..j].contains(&values[j])) {
-                return Err(FieldError::new(
-                    &at(&format!("values[{j}]")),
-                    format!("{} is listed twice", values[j]),
-                ));
-            }
-            values.sort_by(f64::total_cmp);
-            // Each design point is a campaign named by its values to four
-            // digits: two values that name one campaign would share it.
-            if let Some(w) = values.windows(2).find(|w| short(w[0]) == short(w[1])) {
-                return Err(FieldError::new(
-                    &at("values"),
-                    format!("{} and {} are the same to four significant digits, which name the design's campaigns: space them further", w[0], w[1]),
-                ));
-            }
-            if values.len() < 2 {
-                return Err(FieldError::new(
-                    &at("values"),
-                    "give at least two distinct values to fit between",
-                ));
-            }
-            knobs.push((knob, values));
-        }
-        if knobs.len() > MAX_KNOBS {
-            return Err(FieldError::new(
-                "knob",
-                format!("at most {MAX_KNOBS} knobs"),
-            ));
-        }
-        knobs.sort_by_key(|(k, _)| *k);
+        let anchors = checked_anchors(&file.anchor, &base)?;
+        let knobs = checked_knobs(&file.knob)?;
         if anchors.len() < knobs.len() {
             return Err(FieldError::new(
                 "anchor",
@@ -465,6 +362,124 @@ impl Calibration {
         }
         out
     }
+}
+
+/// The anchors, each a state point of `base` given once, with a positive
+/// target and a tolerance in (0, 1], their `p0` and `N` filled in.
+fn checked_anchors(
+    file_anchors: &[Anchor],
+    base: &CampaignSpec,
+) -> Result<Vec<Anchor>, FieldError> {
+    let mut anchors = Vec::with_capacity(file_anchors.len());
+    for (i, a) in file_anchors.iter().enumerate() {
+        let at = |f: &str| format!("anchor[{i}].{f}");
+        let p0 = given_or_the_one(a.p0, &base.grid.p0).ok_or_else(|| {
+            FieldError::new(&at("p0"), "the base has several p0 values: name one")
+        })?;
+        let n = given_or_the_one(a.n, &base.grid.n)
+            .ok_or_else(|| FieldError::new(&at("N"), "the base has several N values: name one"))?;
+        if !base.grid.p0.contains(&p0) || !base.grid.v0.contains(&a.v0) || !base.grid.n.contains(&n)
+        {
+            return Err(FieldError::new(
+                &at("v0"),
+                format!(
+                    "(p0 {p0}, v0 {}, N {n}) is not a state point of the base campaign '{}': add it to its grid",
+                    a.v0, base.name
+                ),
+            ));
+        }
+        if !(a.target.is_finite() && a.target > 0.0) {
+            return Err(FieldError::new(&at("target"), "must be a positive number"));
+        }
+        if !(a.rel_tol.is_finite() && a.rel_tol > 0.0 && a.rel_tol <= 1.0) {
+            return Err(FieldError::new(
+                &at("rel_tol"),
+                "must be in (0, 1], e.g. 0.1 for 10 %",
+            ));
+        }
+        let same = |b: &Anchor| {
+            b.p0 == Some(p0) && b.v0 == a.v0 && b.n == Some(n) && b.observable == a.observable
+        };
+        if anchors.iter().any(same) {
+            return Err(FieldError::new(
+                &at("v0"),
+                format!(
+                    "a second {} anchor at the same state point",
+                    a.observable.name()
+                ),
+            ));
+        }
+        anchors.push(Anchor {
+            p0: Some(p0),
+            n: Some(n),
+            ..a.clone()
+        });
+    }
+    Ok(anchors)
+}
+
+/// The knobs, each known and set by no other, with two or more distinct
+/// values (sorted) that name distinct campaigns; in the order they are
+/// applied.
+fn checked_knobs(file_knobs: &[KnobRange]) -> Result<Vec<(Knob, Vec<f64>)>, FieldError> {
+    let mut knobs: Vec<(Knob, Vec<f64>)> = Vec::new();
+    for (i, k) in file_knobs.iter().enumerate() {
+        let at = |f: &str| format!("knob[{i}].{f}");
+        let knob = Knob::parse(&k.name).ok_or_else(|| {
+            let names: Vec<&str> = Knob::ALL.iter().map(|k| k.name()).collect();
+            FieldError::new(
+                &at("name"),
+                format!("no knob `{}`; choose from {}", k.name, names.join(", ")),
+            )
+        })?;
+        if let Some((other, _)) = knobs
+            .iter()
+            .find(|(o, _)| *o == knob || o.clashes_with(knob))
+        {
+            return Err(FieldError::new(
+                &at("name"),
+                format!(
+                    "`{}` sets what `{}` sets: keep one",
+                    knob.name(),
+                    other.name()
+                ),
+            ));
+        }
+        let mut values = k.values.clone();
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(FieldError::new(&at("values"), "must be finite numbers"));
+        }
+        if let Some(j) = (1..values.len()).find(|&j| values[..j].contains(&values[j])) {
+            return Err(FieldError::new(
+                &at(&format!("values[{j}]")),
+                format!("{} is listed twice", values[j]),
+            ));
+        }
+        values.sort_by(f64::total_cmp);
+        // Each design point is a campaign named by its values to four
+        // digits: two values that name one campaign would share it.
+        if let Some(w) = values.windows(2).find(|w| short(w[0]) == short(w[1])) {
+            return Err(FieldError::new(
+                &at("values"),
+                format!("{} and {} are the same to four significant digits, which name the design's campaigns: space them further", w[0], w[1]),
+            ));
+        }
+        if values.len() < 2 {
+            return Err(FieldError::new(
+                &at("values"),
+                "give at least two distinct values to fit between",
+            ));
+        }
+        knobs.push((knob, values));
+    }
+    if knobs.len() > MAX_KNOBS {
+        return Err(FieldError::new(
+            "knob",
+            format!("at most {MAX_KNOBS} knobs"),
+        ));
+    }
+    knobs.sort_by_key(|(k, _)| *k);
+    Ok(knobs)
 }
 
 /// A value the anchor names, else the base's only one.
@@ -714,10 +729,63 @@ pub fn fit(cal: &Calibration, measured: &[Vec<Measurement>]) -> Option<Fit> {
         .iter()
         .map(|(_, v)| v.iter().all(|&x| x > 0.0))
         .collect();
+    let (surfaces, bounds_left_out) = anchor_surfaces(cal, measured, &logs);
+    if surfaces.iter().all(Result::is_err) {
+        return None;
+    }
+    let chi2_at = |u: &[f64]| -> f64 {
+        cal.anchors
+            .iter()
+            .zip(&surfaces)
+            .filter_map(|(a, s)| {
+                let (y, var) = s.as_ref().ok()?.predict(u);
+                Some((y - a.target.ln()).powi(2) / (a.rel_tol.powi(2) + var))
+            })
+            .sum()
+    };
+    let search = SearchGrid::over(cal, &logs);
+    let grid = search.chi2_everywhere(chi2_at);
+    let (best_index, chi2) = grid
+        .iter()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, c)| (i.clone(), *c))?;
+    let best_u = search.at(&best_index);
+    let mut knobs = Vec::with_capacity(d);
+    for k in 0..d {
+        let (u_lo, u_hi, at_edge) = search.interval(&grid, chi2, k);
+        knobs.push(KnobFit {
+            knob: cal.knobs[k].0.name().to_string(),
+            best: value_of(logs[k], best_u[k]),
+            lo: value_of(logs[k], u_lo),
+            hi: value_of(logs[k], u_hi),
+            at_edge,
+        });
+    }
+    let residuals = residuals(cal, &surfaces, &best_u);
+    let fitted = residuals.iter().filter(|r| r.predicted.is_some()).count() as i64;
+    let dof = fitted - d as i64;
+    Some(Fit {
+        knobs,
+        chi2,
+        dof,
+        chi2_per_dof: (dof > 0).then(|| chi2 / dof as f64),
+        residuals,
+        bounds_left_out,
+    })
+}
+
+/// Each anchor's surface over the knobs' coordinates (`logs`: which are
+/// logs), or why it has none; and the design points left out as bounds.
+fn anchor_surfaces(
+    cal: &Calibration,
+    measured: &[Vec<Measurement>],
+    logs: &[bool],
+) -> (Vec<Result<Surface, String>>, usize) {
+    let d = cal.knobs.len();
     let to_u = |values: &[f64]| -> Vec<f64> {
         values
             .iter()
-            .zip(&logs)
+            .zip(logs)
             .map(|(&x, &l)| coordinate(l, x))
             .collect()
     };
@@ -756,59 +824,71 @@ pub fn fit(cal: &Calibration, measured: &[Vec<Measurement>]) -> Option<Fit> {
             None => Surface::fit(terms(&counts), &points),
         });
     }
-    if surfaces.iter().all(Result::is_err) {
-        return None;
-    }
-    let chi2_at = |u: &[f64]| -> f64 {
-        cal.anchors
+    (surfaces, bounds_left_out)
+}
+
+/// The search: a regular grid over the design's box in coordinates, `m`
+/// points a knob from `lo` to `hi`.
+struct SearchGrid {
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    m: usize,
+}
+
+impl SearchGrid {
+    fn over(cal: &Calibration, logs: &[bool]) -> SearchGrid {
+        let lo: Vec<f64> = cal
+            .knobs
             .iter()
-            .zip(&surfaces)
-            .filter_map(|(a, s)| {
-                let (y, var) = s.as_ref().ok()?.predict(u);
-                Some((y - a.target.ln()).powi(2) / (a.rel_tol.powi(2) + var))
-            })
-            .sum()
-    };
-    // The search: a regular grid over the design's box in coordinates.
-    let m = search_resolution(d);
-    let lo: Vec<f64> = cal
-        .knobs
-        .iter()
-        .zip(&logs)
-        .map(|((_, v), &l)| coordinate(l, v[0]))
-        .collect();
-    let hi: Vec<f64> = cal
-        .knobs
-        .iter()
-        .zip(&logs)
-        .map(|((_, v), &l)| coordinate(l, *v.last().unwrap()))
-        .collect();
-    let at = |index: &[usize]| -> Vec<f64> {
-        (0..d)
-            .map(|k| lo[k] + (hi[k] - lo[k]) * index[k] as f64 / (m - 1) as f64)
-            .collect()
-    };
-    let total = m.pow(d as u32);
-    let mut grid = Vec::with_capacity(total);
-    let mut index = vec![0; d];
-    for _ in 0..total {
-        let u = at(&index);
-        grid.push((index.clone(), chi2_at(&u)));
-        for k in (0..d).rev() {
-            index[k] += 1;
-            if index[k] < m {
-                break;
-            }
-            index[k] = 0;
+            .zip(logs)
+            .map(|((_, v), &l)| coordinate(l, v[0]))
+            .collect();
+        let hi: Vec<f64> = cal
+            .knobs
+            .iter()
+            .zip(logs)
+            .map(|((_, v), &l)| coordinate(l, *v.last().unwrap()))
+            .collect();
+        SearchGrid {
+            lo,
+            hi,
+            m: search_resolution(cal.knobs.len()),
         }
     }
-    let (best_index, chi2) = grid
-        .iter()
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|(i, c)| (i.clone(), *c))?;
-    let best_u = at(&best_index);
-    let mut knobs = Vec::with_capacity(d);
-    for k in 0..d {
+
+    /// The coordinates of the grid point `index`.
+    fn at(&self, index: &[usize]) -> Vec<f64> {
+        let (lo, hi, m) = (&self.lo, &self.hi, self.m);
+        (0..lo.len())
+            .map(|k| lo[k] + (hi[k] - lo[k]) * index[k] as f64 / (m - 1) as f64)
+            .collect()
+    }
+
+    /// Every grid point's index and `chi2_at` it, the last knob fastest.
+    fn chi2_everywhere(&self, chi2_at: impl Fn(&[f64]) -> f64) -> Vec<(Vec<usize>, f64)> {
+        let (d, m) = (self.lo.len(), self.m);
+        let total = m.pow(d as u32);
+        let mut grid = Vec::with_capacity(total);
+        let mut index = vec![0; d];
+        for _ in 0..total {
+            let u = self.at(&index);
+            grid.push((index.clone(), chi2_at(&u)));
+            for k in (0..d).rev() {
+                index[k] += 1;
+                if index[k] < m {
+                    break;
+                }
+                index[k] = 0;
+            }
+        }
+        grid
+    }
+
+    /// Knob `k`'s projection of the grid's region where chi2 is within 1
+    /// of its minimum `chi2`, in coordinates, and whether it reaches the
+    /// end of the knob's range.
+    fn interval(&self, grid: &[(Vec<usize>, f64)], chi2: f64, k: usize) -> (f64, f64, bool) {
+        let (lo, hi, m) = (&self.lo, &self.hi, self.m);
         let inside = grid
             .iter()
             .filter(|(_, c)| *c <= chi2 + 1.0)
@@ -818,20 +898,21 @@ pub fn fit(cal: &Calibration, measured: &[Vec<Measurement>]) -> Option<Fit> {
         let step = (hi[k] - lo[k]) / (m - 1) as f64;
         let u_lo = (lo[k] + step * (first as f64 - 0.5)).max(lo[k]);
         let u_hi = (lo[k] + step * (last as f64 + 0.5)).min(hi[k]);
-        knobs.push(KnobFit {
-            knob: cal.knobs[k].0.name().to_string(),
-            best: value_of(logs[k], best_u[k]),
-            lo: value_of(logs[k], u_lo),
-            hi: value_of(logs[k], u_hi),
-            at_edge: first == 0 || last == m - 1,
-        });
+        (u_lo, u_hi, first == 0 || last == m - 1)
     }
-    let residuals = cal
-        .anchors
+}
+
+/// Each anchor against its surface's prediction at the best point `best_u`.
+fn residuals(
+    cal: &Calibration,
+    surfaces: &[Result<Surface, String>],
+    best_u: &[f64],
+) -> Vec<Residual> {
+    cal.anchors
         .iter()
-        .zip(&surfaces)
+        .zip(surfaces)
         .map(|(a, s)| {
-            let predicted = s.as_ref().ok().map(|s| s.predict(&best_u));
+            let predicted = s.as_ref().ok().map(|s| s.predict(best_u));
             Residual {
                 p0: a.p0.unwrap_or_default(),
                 v0: a.v0,
@@ -845,17 +926,7 @@ pub fn fit(cal: &Calibration, measured: &[Vec<Measurement>]) -> Option<Fit> {
                 reason: s.as_ref().err().cloned(),
             }
         })
-        .collect::<Vec<_>>();
-    let fitted = residuals.iter().filter(|r| r.predicted.is_some()).count() as i64;
-    let dof = fitted - d as i64;
-    Some(Fit {
-        knobs,
-        chi2,
-        dof,
-        chi2_per_dof: (dof > 0).then(|| chi2 / dof as f64),
-        residuals,
-        bounds_left_out,
-    })
+        .collect()
 }
 
 /// Each anchor's measurements over the design: `tables[j]` is design point
@@ -990,7 +1061,45 @@ pub fn curve_plot(
         connect: true,
         fit_line: false,
     });
-    // The nearest design points, by distance in the knobs' ranges.
+    for point in nearest_design_points(cal, fit, design) {
+        let label: Vec<String> = cal
+            .knobs
+            .iter()
+            .zip(&point.values)
+            .map(|((k, _), x)| format!("{} {}", k.symbol(), short(*x)))
+            .collect();
+        let at_point = |a: usize| measured[a].iter().find(|m| m.values == point.values);
+        plot.series.push(measured_series(
+            cal,
+            &of_kind,
+            format!("measured at {}", label.join(", ")),
+            at_point,
+        ));
+    }
+    if let Some(check) = check {
+        plot.series.push(measured_series(
+            cal,
+            &of_kind,
+            "measured at the best point (its own run)".into(),
+            |a| check[a].first(),
+        ));
+    }
+    plot.inset = Some(Box::new(over_the_targets(
+        cal,
+        &of_kind,
+        name,
+        &plot.series[1..],
+    )));
+    plot
+}
+
+/// The three design points nearest to the best point, by distance in the
+/// knobs' ranges.
+fn nearest_design_points<'a>(
+    cal: &Calibration,
+    fit: &Fit,
+    design: &'a [DesignPoint],
+) -> impl Iterator<Item = &'a DesignPoint> {
     let spans: Vec<(f64, f64)> = cal
         .knobs
         .iter()
@@ -1006,44 +1115,36 @@ pub fn curve_plot(
     };
     let mut order: Vec<&DesignPoint> = design.iter().collect();
     order.sort_by(|p, q| distance(&p.values).total_cmp(&distance(&q.values)));
-    for point in order.into_iter().take(3) {
-        let label: Vec<String> = cal
-            .knobs
+    order.into_iter().take(3)
+}
+
+/// A measured curve over the anchors `of_kind`: `at(a)` is anchor `a`'s
+/// measurement, if any (a bound is left out).
+fn measured_series<'m>(
+    cal: &Calibration,
+    of_kind: &[usize],
+    label: String,
+    at: impl Fn(usize) -> Option<&'m Measurement>,
+) -> Series {
+    Series {
+        label,
+        points: of_kind
             .iter()
-            .zip(&point.values)
-            .map(|((k, _), x)| format!("{} {}", k.symbol(), short(*x)))
-            .collect();
-        plot.series.push(Series {
-            label: format!("measured at {}", label.join(", ")),
-            points: of_kind
-                .iter()
-                .filter_map(|&a| {
-                    let m = measured[a].iter().find(|m| m.values == point.values)?;
-                    let v0 = cal.anchors[a].v0;
-                    (!m.bound).then_some((v0 * v0, m.value, m.err))
-                })
-                .collect(),
-            connect: true,
-            fit_line: false,
-        });
+            .filter_map(|&a| {
+                let m = at(a)?;
+                let v0 = cal.anchors[a].v0;
+                (!m.bound).then_some((v0 * v0, m.value, m.err))
+            })
+            .collect(),
+        connect: true,
+        fit_line: false,
     }
-    if let Some(check) = check {
-        plot.series.push(Series {
-            label: "measured at the best point (its own run)".into(),
-            points: of_kind
-                .iter()
-                .filter_map(|&a| {
-                    let m = check[a].first()?;
-                    let v0 = cal.anchors[a].v0;
-                    (!m.bound).then_some((v0 * v0, m.value, m.err))
-                })
-                .collect(),
-            connect: true,
-            fit_line: false,
-        });
-    }
-    // Beside it, every curve over the targets: the shape the family misses
-    // shows there, where on the log axis it is a few pixels.
+}
+
+/// The inset beside the plot: every one of `curves` (the main plot's, its
+/// anchors left out) over the targets of the anchors `of_kind`. The shape
+/// the family misses shows there, where on the log axis it is a few pixels.
+fn over_the_targets(cal: &Calibration, of_kind: &[usize], name: &str, curves: &[Series]) -> Plot {
     let target_at = |x: f64| {
         of_kind
             .iter()
@@ -1071,7 +1172,7 @@ pub fn curve_plot(
             .collect(),
         ..Series::default()
     });
-    for series in &plot.series[1..] {
+    for series in curves {
         inset.series.push(Series {
             points: series
                 .points
@@ -1084,8 +1185,7 @@ pub fn curve_plot(
             ..series.clone()
         });
     }
-    plot.inset = Some(Box::new(inset));
-    plot
+    inset
 }
 
 #[cfg(test)]
