@@ -2,7 +2,7 @@
 //! pool at a campaign's state points, compared paired, with the table that
 //! `dt = "auto"` reads.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
 
@@ -11,7 +11,8 @@ use crate::cli::init_logging;
 use crate::plan::{cached_model, default_cache_path, plan_campaign};
 use crate::report::to_csv;
 use crate::study::accuracy::{
-    bias_plot, compare, dt_table, rung_campaigns, t1_plot, JobCosts, Observable, Rung, RungRun,
+    bias_plot, compare, dt_table, rung_campaigns, t1_plot, Accuracy, JobCosts, Observable, Rung,
+    RungRun,
 };
 
 #[derive(clap::Args)]
@@ -53,7 +54,45 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
     if let Some(k) = args.seeds {
         base.grid.seeds = crate::campaign::Seeds::Count(k);
     }
-    let rungs: Vec<Rung> = match &args.rungs {
+    let rungs = rungs_of(&args)?;
+    let specs =
+        rung_campaigns(&base, &rungs).map_err(|e| anyhow!("{}: {e}", args.base.display()))?;
+    let command = study_command(&args);
+    let pool = args.pool.pool();
+    say_the_plan(&specs, &args.base, pool.workers)?;
+    if args.plan {
+        return Ok(());
+    }
+    init_logging("warn");
+    let Some((finished, costs)) = run_the_rungs(&specs, &pool, &args.base)? else {
+        std::process::exit(130);
+    };
+    let runs: Vec<RungRun> = rungs
+        .iter()
+        .zip(&finished)
+        .zip(costs)
+        .map(|((rung, f), cost)| RungRun::from_analysis(*rung, &f.analysis, &cost))
+        .collect();
+    let accuracy = compare(&runs);
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("out").join(format!("{}-accuracy", base.name)));
+    write_outputs(&out, &base, &accuracy, &command)?;
+    print_tables(&accuracy);
+    println!(
+        "wrote accuracy.csv, limits.csv, accuracy.json, tau.svg, chi4_peak.svg, fs_plateau.svg, t1_rate.svg, dt_table.toml to {}",
+        out.display()
+    );
+    let failed: i64 = finished.iter().map(|f| f.failed).sum();
+    if failed > 0 {
+        bail!("{failed} job(s) failed: their seeds are not in the table, and the rungs are compared unpaired where they differ");
+    }
+    Ok(())
+}
+
+/// The rungs `--rungs` lists, or every integrator at every step.
+fn rungs_of(args: &AccuracyArgs) -> Result<Vec<Rung>> {
+    Ok(match &args.rungs {
         Some(list) => list
             .split(',')
             .map(|r| {
@@ -81,17 +120,41 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
                 .flat_map(|&integrator| dts.iter().map(move |&dt| Rung { integrator, dt }))
                 .collect()
         }
-    };
-    let specs =
-        rung_campaigns(&base, &rungs).map_err(|e| anyhow!("{}: {e}", args.base.display()))?;
-    let pool = args.pool.pool();
-    let workers = pool.workers;
+    })
+}
+
+/// The command that measured the table, for its header.
+fn study_command(args: &AccuracyArgs) -> String {
+    let seeds = args
+        .seeds
+        .map_or(String::new(), |k| format!(" --seeds {k}"));
+    match &args.rungs {
+        Some(r) => format!(
+            "avmfss study accuracy {}{seeds} --rungs {r}",
+            args.base.display()
+        ),
+        None => format!(
+            "avmfss study accuracy {}{seeds} --dts {} --integrators {}",
+            args.base.display(),
+            args.dts,
+            args.integrators
+        ),
+    }
+}
+
+/// The cost of every rung's campaign on `workers`, printed; `base` labels
+/// an error.
+fn say_the_plan(
+    specs: &[crate::campaign::CampaignSpec],
+    base: &Path,
+    workers: usize,
+) -> Result<()> {
     let (model, _) = cached_model(&default_cache_path())?;
     let mut core_hours = 0.0;
     println!("{:<40} {:>6} {:>10}", "campaign", "jobs", "core-h");
-    for spec in &specs {
+    for spec in specs {
         let plan = plan_campaign(spec, &Limits::default(), &model, workers)
-            .map_err(|e| anyhow!("{}: {}: {e}", args.base.display(), spec.name))?;
+            .map_err(|e| anyhow!("{}: {}: {e}", base.display(), spec.name))?;
         println!(
             "{:<40} {:>6} {:>10.4}",
             spec.name, plan.jobs, plan.core_hours
@@ -103,13 +166,18 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
         specs.len(),
         core_hours / workers as f64
     );
-    if args.plan {
-        return Ok(());
-    }
-    init_logging("warn");
-    let label = args.base.clone();
-    let ran = tokio::runtime::Runtime::new()?.block_on(async {
-        let ran = crate::cli::run::local::run_campaigns(&specs, &pool, true, |e| {
+    Ok(())
+}
+
+/// The rungs' campaigns run on `pool`, each with its jobs' costs; `None`
+/// when interrupted. `label` labels an error of a spec.
+fn run_the_rungs(
+    specs: &[crate::campaign::CampaignSpec],
+    pool: &crate::cli::run::local::Pool,
+    label: &Path,
+) -> Result<Option<(Vec<crate::cli::run::local::Finished>, Vec<JobCosts>)>> {
+    tokio::runtime::Runtime::new()?.block_on(async {
+        let ran = crate::cli::run::local::run_campaigns(specs, pool, true, |e| {
             anyhow!("{}: {e}", label.display())
         })
         .await?;
@@ -131,21 +199,18 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
         }
         ran.server.stop().await?;
         Ok(Some((ran.finished, costs)))
-    })?;
-    let Some((finished, costs)) = ran else {
-        std::process::exit(130);
-    };
-    let runs: Vec<RungRun> = rungs
-        .iter()
-        .zip(&finished)
-        .zip(costs)
-        .map(|((rung, f), cost)| RungRun::from_analysis(*rung, &f.analysis, &cost))
-        .collect();
-    let accuracy = compare(&runs);
-    let out = args
-        .out
-        .unwrap_or_else(|| PathBuf::from("out").join(format!("{}-accuracy", base.name)));
-    std::fs::create_dir_all(&out)?;
+    })
+}
+
+/// The tables, the figures and the `dt = "auto"` table `command` measured,
+/// written to `out`.
+fn write_outputs(
+    out: &Path,
+    base: &crate::campaign::CampaignSpec,
+    accuracy: &Accuracy,
+    command: &str,
+) -> Result<()> {
+    std::fs::create_dir_all(out)?;
     std::fs::write(out.join("accuracy.csv"), to_csv(&accuracy.rows)?)?;
     std::fs::write(out.join("limits.csv"), to_csv(&accuracy.limits)?)?;
     std::fs::write(
@@ -156,29 +221,14 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
             "limits": accuracy.limits,
         }))?,
     )?;
-    std::fs::write(out.join("t1_rate.svg"), t1_plot(&accuracy).render())?;
+    std::fs::write(out.join("t1_rate.svg"), t1_plot(accuracy).render())?;
     for obs in Observable::ALL {
         std::fs::write(
             out.join(format!("{}.svg", obs.name())),
-            bias_plot(&accuracy, obs).render(),
+            bias_plot(accuracy, obs).render(),
         )?;
     }
-    let seeds = args
-        .seeds
-        .map_or(String::new(), |k| format!(" --seeds {k}"));
-    let command = match &args.rungs {
-        Some(r) => format!(
-            "avmfss study accuracy {}{seeds} --rungs {r}",
-            args.base.display()
-        ),
-        None => format!(
-            "avmfss study accuracy {}{seeds} --dts {} --integrators {}",
-            args.base.display(),
-            args.dts,
-            args.integrators
-        ),
-    };
-    let table = dt_table(&base, &accuracy, crate::sim::SIM_VERSION, &command);
+    let table = dt_table(base, accuracy, crate::sim::SIM_VERSION, command);
     std::fs::write(
         out.join("dt_table.toml"),
         format!(
@@ -186,15 +236,6 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
             table.to_toml()
         ),
     )?;
-    print_tables(&accuracy);
-    println!(
-        "wrote accuracy.csv, limits.csv, accuracy.json, tau.svg, chi4_peak.svg, fs_plateau.svg, t1_rate.svg, dt_table.toml to {}",
-        out.display()
-    );
-    let failed: i64 = finished.iter().map(|f| f.failed).sum();
-    if failed > 0 {
-        bail!("{failed} job(s) failed: their seeds are not in the table, and the rungs are compared unpaired where they differ");
-    }
     Ok(())
 }
 
