@@ -254,6 +254,25 @@ struct Estimates {
     structure_peak: Option<(f64, f64)>,
 }
 
+/// Per bootstrap resample of the seeds, its estimates (NaN where it has
+/// none), and per lag its pooled curves' values.
+#[derive(Default)]
+struct Resampled {
+    taus: Vec<f64>,
+    peaks: Vec<f64>,
+    deffs: Vec<f64>,
+    shapes: Vec<f64>,
+    plateaus: Vec<f64>,
+    k_peaks: Vec<f64>,
+    s_peaks: Vec<f64>,
+    /// tau where it is no bound, and the chi4 peak where it is not at the
+    /// edge: the collapses' replicas.
+    rep_tau: Vec<f64>,
+    rep_peak: Vec<f64>,
+    /// Fs, chi4 and the MSD.
+    per_lag: Vec<[Vec<f64>; 3]>,
+}
+
 /// S(k) is searched for its first peak above this `|k|` (a finite sample's
 /// few longest waves can scatter more than a confluent sheet's low S there).
 pub const STRUCTURE_PEAK_K_MIN: f64 = 2.0;
@@ -326,40 +345,7 @@ impl StatePointData {
         let all: Vec<usize> = (0..self.seeds.len()).collect();
         let (central, PooledCurves { fs, chi4, msd }) = self.estimate(&all);
         let d0 = self.d0();
-        let mut rng = generator(&self.label());
-        let (mut taus, mut peaks, mut deffs, mut shapes) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let (mut plateaus, mut k_peaks, mut s_peaks) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut rep_tau, mut rep_peak) = (Vec::new(), Vec::new());
-        let lags = self.lags.len();
-        let mut per_lag: Vec<[Vec<f64>; 3]> = (0..lags)
-            .map(|_| [Vec::new(), Vec::new(), Vec::new()])
-            .collect();
-        if self.seeds.len() >= 2 {
-            for _ in 0..RESAMPLES {
-                let picks = resample(&mut rng, self.seeds.len());
-                let (e, pooled) = self.estimate(&picks);
-                taus.push(e.tau.map_or(f64::NAN, |t| t.0));
-                peaks.push(e.peak.map_or(f64::NAN, |p| p.0));
-                // A resample whose tau is a bound or whose peak is at the
-                // edge has no value for the collapses, as such a central one.
-                rep_tau.push(e.tau.filter(|t| !t.1).map_or(f64::NAN, |t| t.0));
-                rep_peak.push(e.peak.filter(|p| !p.2).map_or(f64::NAN, |p| p.0));
-                deffs.push(match (e.d_s, d0) {
-                    (Some(d), Some(d0)) => d / d0,
-                    _ => f64::NAN,
-                });
-                shapes.push(e.shape.unwrap_or(f64::NAN));
-                plateaus.push(e.plateau.unwrap_or(f64::NAN));
-                k_peaks.push(e.structure_peak.map_or(f64::NAN, |p| p.0));
-                s_peaks.push(e.structure_peak.map_or(f64::NAN, |p| p.1));
-                for (l, at_lag) in per_lag.iter_mut().enumerate() {
-                    at_lag[0].push(pooled.fs[l]);
-                    at_lag[1].push(pooled.chi4[l]);
-                    at_lag[2].push(pooled.msd[l]);
-                }
-            }
-        }
+        let r = self.resampled(d0);
         let err = |v: &[f64]| {
             if self.seeds.len() >= 2 {
                 std_dev(v)
@@ -377,6 +363,96 @@ impl StatePointData {
                 None
             }
         };
+        let summary = Summary {
+            p0: self.p0,
+            v0: self.v0,
+            n: self.n,
+            seeds: self.seeds.len(),
+            seeds_failed: 0,
+            tau: central.tau.map(|t| t.0),
+            tau_err: err(&r.taus),
+            tau_is_lower_bound: central.tau.is_some_and(|t| t.1),
+            chi4_peak: central.peak.map(|p| p.0),
+            chi4_peak_err: err(&r.peaks),
+            t_peak: central.peak.map(|p| p.1),
+            chi4_peak_at_edge: central.peak.is_some_and(|p| p.2),
+            d_s: central.d_s,
+            d_eff: central.d_s.zip(d0).map(|(d, d0)| d / d0),
+            d_eff_err: err(&r.deffs),
+            shape_index: central.shape,
+            shape_index_err: err(&r.shapes),
+            fs_plateau: central.plateau,
+            fs_plateau_err: central.plateau.and(err_of_most(&r.plateaus)),
+            k_max: central.structure_peak.map(|p| p.0),
+            k_max_err: central.structure_peak.and(err_of_most(&r.k_peaks)),
+            s_max: central.structure_peak.map(|p| p.1),
+            s_max_err: central.structure_peak.and(err_of_most(&r.s_peaks)),
+            flags: self.flags(&central),
+            flag_codes: FlagCodes::default(),
+        };
+        let (structure_k, structure) = self.pooled_structure(&all).unwrap_or_default();
+        let curves = Curves {
+            t: self.lags.clone(),
+            fs,
+            fs_err: r.per_lag.iter().map(|p| err(&p[0])).collect(),
+            chi4,
+            chi4_err: r.per_lag.iter().map(|p| err(&p[1])).collect(),
+            msd,
+            msd_err: r.per_lag.iter().map(|p| err(&p[2])).collect(),
+            structure_k,
+            structure,
+        };
+        let replicas = Replicas {
+            tau: r.rep_tau,
+            chi4_peak: r.rep_peak,
+            d_eff: r.deffs,
+            fs_plateau: r.plateaus,
+        };
+        (summary, curves, replicas)
+    }
+
+    /// The estimates of every bootstrap resample of the seeds (none with
+    /// fewer than two seeds); `d0` scales the diffusion.
+    fn resampled(&self, d0: Option<f64>) -> Resampled {
+        let mut rng = generator(&self.label());
+        let mut r = Resampled {
+            per_lag: (0..self.lags.len())
+                .map(|_| [Vec::new(), Vec::new(), Vec::new()])
+                .collect(),
+            ..Resampled::default()
+        };
+        if self.seeds.len() >= 2 {
+            for _ in 0..RESAMPLES {
+                let picks = resample(&mut rng, self.seeds.len());
+                let (e, pooled) = self.estimate(&picks);
+                r.taus.push(e.tau.map_or(f64::NAN, |t| t.0));
+                r.peaks.push(e.peak.map_or(f64::NAN, |p| p.0));
+                // A resample whose tau is a bound or whose peak is at the
+                // edge has no value for the collapses, as such a central one.
+                r.rep_tau
+                    .push(e.tau.filter(|t| !t.1).map_or(f64::NAN, |t| t.0));
+                r.rep_peak
+                    .push(e.peak.filter(|p| !p.2).map_or(f64::NAN, |p| p.0));
+                r.deffs.push(match (e.d_s, d0) {
+                    (Some(d), Some(d0)) => d / d0,
+                    _ => f64::NAN,
+                });
+                r.shapes.push(e.shape.unwrap_or(f64::NAN));
+                r.plateaus.push(e.plateau.unwrap_or(f64::NAN));
+                r.k_peaks.push(e.structure_peak.map_or(f64::NAN, |p| p.0));
+                r.s_peaks.push(e.structure_peak.map_or(f64::NAN, |p| p.1));
+                for (l, at_lag) in r.per_lag.iter_mut().enumerate() {
+                    at_lag[0].push(pooled.fs[l]);
+                    at_lag[1].push(pooled.chi4[l]);
+                    at_lag[2].push(pooled.msd[l]);
+                }
+            }
+        }
+        r
+    }
+
+    /// The flags of the state point at its `central` estimates.
+    fn flags(&self, central: &Estimates) -> Flags {
         let mut flags = Flags::default();
         if self.seeds.len() < 2 {
             flags.push(
@@ -427,51 +503,6 @@ impl StatePointData {
                 );
             }
         }
-        let summary = Summary {
-            p0: self.p0,
-            v0: self.v0,
-            n: self.n,
-            seeds: self.seeds.len(),
-            seeds_failed: 0,
-            tau: central.tau.map(|t| t.0),
-            tau_err: err(&taus),
-            tau_is_lower_bound: central.tau.is_some_and(|t| t.1),
-            chi4_peak: central.peak.map(|p| p.0),
-            chi4_peak_err: err(&peaks),
-            t_peak: central.peak.map(|p| p.1),
-            chi4_peak_at_edge: central.peak.is_some_and(|p| p.2),
-            d_s: central.d_s,
-            d_eff: central.d_s.zip(d0).map(|(d, d0)| d / d0),
-            d_eff_err: err(&deffs),
-            shape_index: central.shape,
-            shape_index_err: err(&shapes),
-            fs_plateau: central.plateau,
-            fs_plateau_err: central.plateau.and(err_of_most(&plateaus)),
-            k_max: central.structure_peak.map(|p| p.0),
-            k_max_err: central.structure_peak.and(err_of_most(&k_peaks)),
-            s_max: central.structure_peak.map(|p| p.1),
-            s_max_err: central.structure_peak.and(err_of_most(&s_peaks)),
-            flags,
-            flag_codes: FlagCodes::default(),
-        };
-        let (structure_k, structure) = self.pooled_structure(&all).unwrap_or_default();
-        let curves = Curves {
-            t: self.lags.clone(),
-            fs,
-            fs_err: per_lag.iter().map(|p| err(&p[0])).collect(),
-            chi4,
-            chi4_err: per_lag.iter().map(|p| err(&p[1])).collect(),
-            msd,
-            msd_err: per_lag.iter().map(|p| err(&p[2])).collect(),
-            structure_k,
-            structure,
-        };
-        let replicas = Replicas {
-            tau: rep_tau,
-            chi4_peak: rep_peak,
-            d_eff: deffs,
-            fs_plateau: plateaus,
-        };
-        (summary, curves, replicas)
+        flags
     }
 }
