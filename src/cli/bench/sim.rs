@@ -160,144 +160,11 @@ impl BenchConfig {
 }
 
 pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
-    let mut streams = JobStreams::from_seed(config.seed);
-    let mesh = initial_mesh(config.n_cells, config.p0, &mut streams)?;
-    let mut warm = Simulation::new(mesh, config.dynamics, streams.noise)?;
-    warm.run_steps(WARMUP_STEPS)?;
-    // Each repeat runs its share of the steps; costs are per vertex and step.
-    let per_repeat = config.steps.div_ceil(REPEATS as u64).max(1);
-    let vertex_steps_per_repeat = (warm.mesh().vertex_count() as u64 * per_repeat) as f64;
-    let per_vertex_step = |seconds: f64| seconds * 1e9 / vertex_steps_per_repeat;
-
-    let time_steps = |dynamics: Dynamics| -> Result<(f64, u64), SimError> {
-        let mut sim = warm.clone();
-        sim.set_dynamics(dynamics)?;
-        let t1_before = sim.t1_count;
-        let seconds = median_seconds(|| sim.run_steps(per_repeat))?;
-        Ok((seconds, sim.t1_count - t1_before))
-    };
-
-    let threads = config.dynamics.threads;
-    let (full, one_thread) = if threads > 1 {
-        // The same steps on one thread and on the team, repeats taken in
-        // turn, so that a slow spell of the machine hits both alike.
-        let (mut team, mut solo) = (warm.clone(), warm.clone());
-        let mut one = config.dynamics;
-        one.threads = 1;
-        solo.set_dynamics(one)?;
-        let t1_before = team.t1_count;
-        let (team_seconds, solo_seconds) =
-            median_seconds_in_turn(|| team.run_steps(per_repeat), || solo.run_steps(per_repeat))?;
-        let full = Timing {
-            label: format!("full step, {threads} threads"),
-            ns_per_vertex_step: per_vertex_step(team_seconds),
-            t1_count: Some(team.t1_count - t1_before),
-        };
-        let one = Timing {
-            label: "full step, one thread (in turn with the above)".into(),
-            ns_per_vertex_step: per_vertex_step(solo_seconds),
-            t1_count: Some(solo.t1_count - t1_before),
-        };
-        (full, Some(one))
-    } else {
-        let (seconds, t1_count) = time_steps(config.dynamics)?;
-        let full = Timing {
-            label: "full step".into(),
-            ns_per_vertex_step: per_vertex_step(seconds),
-            t1_count: Some(t1_count),
-        };
-        (full, None)
-    };
-    let mut ablation = Vec::new();
-    for effect in Effect::ALL.into_iter().filter(|&x| config.effects.has(x)) {
-        let (seconds, t1s) = time_steps(config.without(effect))?;
-        ablation.push(Timing {
-            label: format!("without {}", effect.name()),
-            ns_per_vertex_step: per_vertex_step(seconds),
-            t1_count: Some(t1s),
-        });
-    }
-
-    // The full step with a job's default sampling (every dt_sample): all
-    // observables, then each alone, so what each costs is measured.
-    let all =
-        JobSpec::new(config.n_cells, config.dynamics.v0, config.p0, config.seed).sampling_plan();
-    let only = |fs: bool, msd: bool, shape: bool| crate::sim::observe::SamplingPlan {
-        fs,
-        msd,
-        shape,
-        ..all.clone()
-    };
-    for (label, plan) in [
-        ("Fs, MSD, shape index", all.clone()),
-        ("Fs only", only(true, false, false)),
-        ("MSD only", only(false, true, false)),
-        ("shape index only", only(false, false, true)),
-    ] {
-        let mut sim = warm.clone();
-        let mut sampler = Sampler::new(plan.clone(), &mut sim)?;
-        let samples_per_repeat = per_repeat.div_ceil(plan.steps_per_sample).max(1);
-        let seconds = median_seconds(|| {
-            for _ in 0..samples_per_repeat {
-                sim.run_steps(plan.steps_per_sample)?;
-                sampler.sample(&mut sim)?;
-            }
-            Ok::<_, SimError>(())
-        })?;
-        ablation.push(Timing {
-            label: format!(
-                "with sampling ({label}) every {} steps",
-                plan.steps_per_sample
-            ),
-            ns_per_vertex_step: seconds * 1e9
-                / (warm.mesh().vertex_count() as f64
-                    * (samples_per_repeat * plan.steps_per_sample) as f64),
-            t1_count: None,
-        });
-    }
-
-    // Parts alone, each called once per step on the warmed-up state.
-    let mut parts = Vec::new();
-    let mut forces = vec![[0.0; 2]; warm.mesh().vertex_count()];
-    let mut scratch = ForceScratch::default();
-    let targets = config
-        .dynamics
-        .elasticity
-        .effective_target_perimeters(warm.mesh());
-    let kernel = median_seconds(|| {
-        for _ in 0..per_repeat {
-            elastic_forces(
-                warm.mesh(),
-                &config.dynamics.elasticity,
-                &targets,
-                &mut forces,
-                &mut scratch,
-            )?;
-        }
-        Ok::<_, SimError>(())
-    })?;
-    parts.push(Timing {
-        label: "elastic force kernel".into(),
-        ns_per_vertex_step: per_vertex_step(kernel),
-        t1_count: None,
-    });
-    let rebuild = median_seconds(|| Topology::of(warm.mesh()).map(|_| ()))?;
-    parts.push(Timing {
-        label: "topology built (once a run)".into(),
-        ns_per_vertex_step: rebuild * 1e9 / warm.mesh().vertex_count() as f64,
-        t1_count: None,
-    });
-    let invariants = median_seconds(|| warm.mesh().check_invariants(0.0, 0).map(|_| ()))?;
-    parts.push(Timing {
-        label: format!(
-            "invariant check (every {} steps)",
-            crate::sim::dynamics::CHECK_INTERVAL
-        ),
-        ns_per_vertex_step: invariants * 1e9
-            / (warm.mesh().vertex_count() as f64 * crate::sim::dynamics::CHECK_INTERVAL as f64),
-        t1_count: None,
-    });
-
+    let bench = Bench::warmed_up(config)?;
+    let (full, one_thread) = bench.full_step()?;
+    let mut ablation = bench.without_each_effect()?;
+    ablation.extend(bench.with_sampling()?);
+    let parts = bench.parts()?;
     Ok(BenchReport {
         config: config.clone(),
         full,
@@ -305,6 +172,190 @@ pub fn bench_sim(config: &BenchConfig) -> Result<BenchReport, SimError> {
         ablation,
         parts,
     })
+}
+
+/// The warmed-up state every timing starts from, and the steps of each
+/// repeat.
+struct Bench<'a> {
+    config: &'a BenchConfig,
+    warm: Simulation,
+    /// Each repeat runs its share of the steps; costs are per vertex and
+    /// step.
+    per_repeat: u64,
+    vertex_steps_per_repeat: f64,
+}
+
+impl<'a> Bench<'a> {
+    fn warmed_up(config: &'a BenchConfig) -> Result<Bench<'a>, SimError> {
+        let mut streams = JobStreams::from_seed(config.seed);
+        let mesh = initial_mesh(config.n_cells, config.p0, &mut streams)?;
+        let mut warm = Simulation::new(mesh, config.dynamics, streams.noise)?;
+        warm.run_steps(WARMUP_STEPS)?;
+        let per_repeat = config.steps.div_ceil(REPEATS as u64).max(1);
+        let vertex_steps_per_repeat = (warm.mesh().vertex_count() as u64 * per_repeat) as f64;
+        Ok(Bench {
+            config,
+            warm,
+            per_repeat,
+            vertex_steps_per_repeat,
+        })
+    }
+
+    fn per_vertex_step(&self, seconds: f64) -> f64 {
+        seconds * 1e9 / self.vertex_steps_per_repeat
+    }
+
+    /// The median seconds of a repeat's steps with `dynamics`, and the T1s
+    /// of the last repeat.
+    fn time_steps(&self, dynamics: Dynamics) -> Result<(f64, u64), SimError> {
+        let mut sim = self.warm.clone();
+        sim.set_dynamics(dynamics)?;
+        let t1_before = sim.t1_count;
+        let seconds = median_seconds(|| sim.run_steps(self.per_repeat))?;
+        Ok((seconds, sim.t1_count - t1_before))
+    }
+
+    /// The full step, and with several threads the full step on one.
+    fn full_step(&self) -> Result<(Timing, Option<Timing>), SimError> {
+        let (config, per_repeat) = (self.config, self.per_repeat);
+        let threads = config.dynamics.threads;
+        if threads > 1 {
+            // The same steps on one thread and on the team, repeats taken in
+            // turn, so that a slow spell of the machine hits both alike.
+            let (mut team, mut solo) = (self.warm.clone(), self.warm.clone());
+            let mut one = config.dynamics;
+            one.threads = 1;
+            solo.set_dynamics(one)?;
+            let t1_before = team.t1_count;
+            let (team_seconds, solo_seconds) = median_seconds_in_turn(
+                || team.run_steps(per_repeat),
+                || solo.run_steps(per_repeat),
+            )?;
+            let full = Timing {
+                label: format!("full step, {threads} threads"),
+                ns_per_vertex_step: self.per_vertex_step(team_seconds),
+                t1_count: Some(team.t1_count - t1_before),
+            };
+            let one = Timing {
+                label: "full step, one thread (in turn with the above)".into(),
+                ns_per_vertex_step: self.per_vertex_step(solo_seconds),
+                t1_count: Some(solo.t1_count - t1_before),
+            };
+            Ok((full, Some(one)))
+        } else {
+            let (seconds, t1_count) = self.time_steps(config.dynamics)?;
+            let full = Timing {
+                label: "full step".into(),
+                ns_per_vertex_step: self.per_vertex_step(seconds),
+                t1_count: Some(t1_count),
+            };
+            Ok((full, None))
+        }
+    }
+
+    /// The full step without each selected effect in turn.
+    fn without_each_effect(&self) -> Result<Vec<Timing>, SimError> {
+        let config = self.config;
+        let mut ablation = Vec::new();
+        for effect in Effect::ALL.into_iter().filter(|&x| config.effects.has(x)) {
+            let (seconds, t1s) = self.time_steps(config.without(effect))?;
+            ablation.push(Timing {
+                label: format!("without {}", effect.name()),
+                ns_per_vertex_step: self.per_vertex_step(seconds),
+                t1_count: Some(t1s),
+            });
+        }
+        Ok(ablation)
+    }
+
+    /// The full step with a job's default sampling (every dt_sample): all
+    /// observables, then each alone, so what each costs is measured.
+    fn with_sampling(&self) -> Result<Vec<Timing>, SimError> {
+        let (config, warm) = (self.config, &self.warm);
+        let all = JobSpec::new(config.n_cells, config.dynamics.v0, config.p0, config.seed)
+            .sampling_plan();
+        let only = |fs: bool, msd: bool, shape: bool| crate::sim::observe::SamplingPlan {
+            fs,
+            msd,
+            shape,
+            ..all.clone()
+        };
+        let mut timings = Vec::new();
+        for (label, plan) in [
+            ("Fs, MSD, shape index", all.clone()),
+            ("Fs only", only(true, false, false)),
+            ("MSD only", only(false, true, false)),
+            ("shape index only", only(false, false, true)),
+        ] {
+            let mut sim = warm.clone();
+            let mut sampler = Sampler::new(plan.clone(), &mut sim)?;
+            let samples_per_repeat = self.per_repeat.div_ceil(plan.steps_per_sample).max(1);
+            let seconds = median_seconds(|| {
+                for _ in 0..samples_per_repeat {
+                    sim.run_steps(plan.steps_per_sample)?;
+                    sampler.sample(&mut sim)?;
+                }
+                Ok::<_, SimError>(())
+            })?;
+            timings.push(Timing {
+                label: format!(
+                    "with sampling ({label}) every {} steps",
+                    plan.steps_per_sample
+                ),
+                ns_per_vertex_step: seconds * 1e9
+                    / (warm.mesh().vertex_count() as f64
+                        * (samples_per_repeat * plan.steps_per_sample) as f64),
+                t1_count: None,
+            });
+        }
+        Ok(timings)
+    }
+
+    /// Parts alone, each called once per step on the warmed-up state.
+    fn parts(&self) -> Result<Vec<Timing>, SimError> {
+        let (config, warm) = (self.config, &self.warm);
+        let mut parts = Vec::new();
+        let mut forces = vec![[0.0; 2]; warm.mesh().vertex_count()];
+        let mut scratch = ForceScratch::default();
+        let targets = config
+            .dynamics
+            .elasticity
+            .effective_target_perimeters(warm.mesh());
+        let kernel = median_seconds(|| {
+            for _ in 0..self.per_repeat {
+                elastic_forces(
+                    warm.mesh(),
+                    &config.dynamics.elasticity,
+                    &targets,
+                    &mut forces,
+                    &mut scratch,
+                )?;
+            }
+            Ok::<_, SimError>(())
+        })?;
+        parts.push(Timing {
+            label: "elastic force kernel".into(),
+            ns_per_vertex_step: self.per_vertex_step(kernel),
+            t1_count: None,
+        });
+        let rebuild = median_seconds(|| Topology::of(warm.mesh()).map(|_| ()))?;
+        parts.push(Timing {
+            label: "topology built (once a run)".into(),
+            ns_per_vertex_step: rebuild * 1e9 / warm.mesh().vertex_count() as f64,
+            t1_count: None,
+        });
+        let invariants = median_seconds(|| warm.mesh().check_invariants(0.0, 0).map(|_| ()))?;
+        parts.push(Timing {
+            label: format!(
+                "invariant check (every {} steps)",
+                crate::sim::dynamics::CHECK_INTERVAL
+            ),
+            ns_per_vertex_step: invariants * 1e9
+                / (warm.mesh().vertex_count() as f64 * crate::sim::dynamics::CHECK_INTERVAL as f64),
+            t1_count: None,
+        });
+        Ok(parts)
+    }
 }
 
 /// The medians over [`REPEATS`] runs each of `a` and `b`, run in turn.
