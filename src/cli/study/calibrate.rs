@@ -10,7 +10,8 @@ use crate::cli::init_logging;
 use crate::plan::{cached_model, default_cache_path, plan_campaign};
 use crate::report::to_csv;
 use crate::study::calibrate::{
-    curve_plot, design_rows, fit, measurements, AnchorFile, Calibration, Fit,
+    curve_plot, design_rows, fit, measurements, AnchorFile, Calibration, DesignPoint, Fit,
+    Measurement,
 };
 
 #[derive(clap::Args)]
@@ -58,37 +59,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         .map_err(|e| anyhow!("{}: the base campaign: {e}", args.anchors.display()))?;
     let design = cal.design();
     let pool = args.pool.pool();
-    let workers = pool.workers;
-    let (model, _) = cached_model(&default_cache_path())?;
-    let mut core_hours = 0.0;
-    println!("{:<64} {:>6} {:>10}", "design point", "jobs", "core-h");
-    for point in &design {
-        let plan = plan_campaign(&point.spec, &Limits::default(), &model, workers)
-            .map_err(|e| anyhow!("design point {}: {e}", point.spec.name))?;
-        println!(
-            "{:<64} {:>6} {:>10.4}",
-            point.spec.name, plan.jobs, plan.core_hours
-        );
-        core_hours += plan.core_hours;
-    }
-    // The check runs the base's own seeds at one point of the design's
-    // range (its cost there is about the design's mean).
-    let check_hours = core_hours / design.len() as f64 * cal.check_base.grid.seeds.count() as f64
-        / cal.base.grid.seeds.count() as f64;
-    println!(
-        "total: {} design points ({} seeds each), {core_hours:.3} core-hours; on {workers} cores about {:.2} hours{}",
-        design.len(),
-        cal.base.grid.seeds.count(),
-        core_hours / workers as f64,
-        if args.no_check {
-            String::new()
-        } else {
-            format!(
-                ", and about {check_hours:.3} core-hours more to check the best point with the base's {} seeds",
-                cal.check_base.grid.seeds.count()
-            )
-        }
-    );
+    say_the_plan(&cal, &design, pool.workers, args.no_check)?;
     if args.plan {
         return Ok(());
     }
@@ -110,7 +81,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         bail!("no anchor was measured (as a value, not a bound) at enough design points to fit; see {}", out.join("design.csv").display());
     };
     std::fs::write(out.join("fit.json"), serde_json::to_string_pretty(&result)?)?;
-    let figure = |check: Option<&[Vec<crate::study::calibrate::Measurement>]>| {
+    let figure = |check: Option<&[Vec<Measurement>]>| {
         let plot = curve_plot(&cal, &result, &design, &measured, check);
         std::fs::write(out.join("calibrate.svg"), plot.render())
     };
@@ -118,70 +89,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     print_fit(&cal, &result);
     let failed: i64 = finished.iter().map(|f| f.failed).sum();
     if !args.no_check {
-        let best: Vec<f64> = result.knobs.iter().map(|k| rounded(k.best)).collect();
-        let check = cal.check(best);
-        println!(
-            "\nthe best point as a campaign of its own: {}",
-            check.spec.name
-        );
-        let Some(ran) =
-            super::run_on_the_pool(std::slice::from_ref(&check.spec), &pool, &args.anchors)?
-        else {
-            std::process::exit(130);
-        };
-        if ran[0].failed > 0 {
-            eprintln!(
-                "{} job(s) of the best point's run failed: its table lacks their seeds",
-                ran[0].failed
-            );
-        }
-        let table = ran[0].analysis.statepoints();
-        let rows = design_rows(
-            &cal,
-            std::slice::from_ref(&check),
-            std::slice::from_ref(&table),
-        );
-        std::fs::write(out.join("check.csv"), to_csv(&rows)?)?;
-        let own = measurements(
-            &cal,
-            std::slice::from_ref(&check),
-            std::slice::from_ref(&table),
-        );
-        figure(Some(&own))?;
-        println!(
-            "{:>6} {:>6} {:>12} {:>10} {:>18} {:>12} {:>8}  flags",
-            "v0", "N", "observable", "target", "measured", "/ target", "within"
-        );
-        for r in &rows {
-            let tol = cal
-                .anchors
-                .iter()
-                .find(|a| {
-                    a.p0 == Some(r.p0)
-                        && a.v0 == r.v0
-                        && a.n == Some(r.n)
-                        && a.observable.name() == r.observable
-                })
-                .map_or(0.0, |a| a.rel_tol);
-            let (measured, ratio, within) = match r.value {
-                Some(v) if !r.bound => (
-                    format!("{v:.4} ± {:.2}", r.err.unwrap_or(f64::NAN)),
-                    format!("{:.3}", v / r.target),
-                    if (v / r.target - 1.0).abs() <= tol {
-                        "yes"
-                    } else {
-                        "no"
-                    },
-                ),
-                Some(v) => (format!("> {v:.4}"), "–".into(), "no"),
-                None => ("–".into(), "–".into(), "no"),
-            };
-            println!(
-                "{:>6} {:>6} {:>12} {:>10} {:>18} {:>12} {:>8}  {}",
-                r.v0, r.n, r.observable, r.target, measured, ratio, within, r.flag_codes
-            );
-        }
-        println!("{}", cal.model_block(&check.values));
+        check_the_best_point(&cal, &result, (&pool, &args.anchors), &out, figure)?;
     }
     println!(
         "wrote design.csv, fit.json, calibrate.svg{} to {}",
@@ -192,6 +100,128 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         bail!("{failed} job(s) of the design failed: their seeds are not in the table");
     }
     Ok(())
+}
+
+/// The cost of every design point on `workers`, and of the best point's
+/// check unless `no_check`, printed.
+fn say_the_plan(
+    cal: &Calibration,
+    design: &[DesignPoint],
+    workers: usize,
+    no_check: bool,
+) -> Result<()> {
+    let (model, _) = cached_model(&default_cache_path())?;
+    let mut core_hours = 0.0;
+    println!("{:<64} {:>6} {:>10}", "design point", "jobs", "core-h");
+    for point in design {
+        let plan = plan_campaign(&point.spec, &Limits::default(), &model, workers)
+            .map_err(|e| anyhow!("design point {}: {e}", point.spec.name))?;
+        println!(
+            "{:<64} {:>6} {:>10.4}",
+            point.spec.name, plan.jobs, plan.core_hours
+        );
+        core_hours += plan.core_hours;
+    }
+    // The check runs the base's own seeds at one point of the design's
+    // range (its cost there is about the design's mean).
+    let check_hours = core_hours / design.len() as f64 * cal.check_base.grid.seeds.count() as f64
+        / cal.base.grid.seeds.count() as f64;
+    println!(
+        "total: {} design points ({} seeds each), {core_hours:.3} core-hours; on {workers} cores about {:.2} hours{}",
+        design.len(),
+        cal.base.grid.seeds.count(),
+        core_hours / workers as f64,
+        if no_check {
+            String::new()
+        } else {
+            format!(
+                ", and about {check_hours:.3} core-hours more to check the best point with the base's {} seeds",
+                cal.check_base.grid.seeds.count()
+            )
+        }
+    );
+    Ok(())
+}
+
+/// The best point of `result`, rounded, run as a campaign of its own on
+/// `pool` (`anchors` labels an error): its table written to `out` and
+/// printed against the targets, and drawn by `figure`.
+fn check_the_best_point(
+    cal: &Calibration,
+    result: &Fit,
+    (pool, anchors): (&crate::cli::run::local::Pool, &Path),
+    out: &Path,
+    figure: impl Fn(Option<&[Vec<Measurement>]>) -> std::io::Result<()>,
+) -> Result<()> {
+    let best: Vec<f64> = result.knobs.iter().map(|k| rounded(k.best)).collect();
+    let check = cal.check(best);
+    println!(
+        "\nthe best point as a campaign of its own: {}",
+        check.spec.name
+    );
+    let Some(ran) = super::run_on_the_pool(std::slice::from_ref(&check.spec), pool, anchors)?
+    else {
+        std::process::exit(130);
+    };
+    if ran[0].failed > 0 {
+        eprintln!(
+            "{} job(s) of the best point's run failed: its table lacks their seeds",
+            ran[0].failed
+        );
+    }
+    let table = ran[0].analysis.statepoints();
+    let rows = design_rows(
+        cal,
+        std::slice::from_ref(&check),
+        std::slice::from_ref(&table),
+    );
+    std::fs::write(out.join("check.csv"), to_csv(&rows)?)?;
+    let own = measurements(
+        cal,
+        std::slice::from_ref(&check),
+        std::slice::from_ref(&table),
+    );
+    figure(Some(&own))?;
+    print_check(cal, &rows);
+    println!("{}", cal.model_block(&check.values));
+    Ok(())
+}
+
+/// The best point's own run against the targets, a row per anchor.
+fn print_check(cal: &Calibration, rows: &[crate::study::calibrate::DesignRow]) {
+    println!(
+        "{:>6} {:>6} {:>12} {:>10} {:>18} {:>12} {:>8}  flags",
+        "v0", "N", "observable", "target", "measured", "/ target", "within"
+    );
+    for r in rows {
+        let tol = cal
+            .anchors
+            .iter()
+            .find(|a| {
+                a.p0 == Some(r.p0)
+                    && a.v0 == r.v0
+                    && a.n == Some(r.n)
+                    && a.observable.name() == r.observable
+            })
+            .map_or(0.0, |a| a.rel_tol);
+        let (measured, ratio, within) = match r.value {
+            Some(v) if !r.bound => (
+                format!("{v:.4} ± {:.2}", r.err.unwrap_or(f64::NAN)),
+                format!("{:.3}", v / r.target),
+                if (v / r.target - 1.0).abs() <= tol {
+                    "yes"
+                } else {
+                    "no"
+                },
+            ),
+            Some(v) => (format!("> {v:.4}"), "–".into(), "no"),
+            None => ("–".into(), "–".into(), "no"),
+        };
+        println!(
+            "{:>6} {:>6} {:>12} {:>10} {:>18} {:>12} {:>8}  {}",
+            r.v0, r.n, r.observable, r.target, measured, ratio, within, r.flag_codes
+        );
+    }
 }
 
 fn print_design(cal: &Calibration, rows: &[crate::study::calibrate::DesignRow]) {
