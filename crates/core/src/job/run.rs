@@ -5,7 +5,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use crate::sim::initial::relax;
-use crate::sim::observe::{Sampler, TAU_LEVEL};
+use crate::sim::observe::{Sampler, SamplingPlan, TAU_LEVEL};
 use crate::sim::snapshot::{snapshot, DisplacementTracker};
 use crate::sim::{initial_mesh, InitialState, JobStreams, SimError, Simulation, SIM_VERSION};
 
@@ -200,6 +200,15 @@ struct Progress {
     spent: Spent,
 }
 
+/// The sampled run's shape: its plan and samples, the snapshot's candidate
+/// lags (in samples), and whether any sample is taken.
+struct SampledRun<'a> {
+    plan: &'a SamplingPlan,
+    samples: u64,
+    candidates: &'a BTreeSet<u64>,
+    sampling: bool,
+}
+
 /// Time a job has cost: wall seconds, and CPU seconds of the thread that
 /// ran it (a core's time, whatever else the machine runs: the wall time
 /// grows with the machine's load, this does not).
@@ -337,6 +346,152 @@ impl Progress {
         })
     }
 
+    /// The equilibration run on to its end under `control`; the checkpoint
+    /// where it paused.
+    fn equilibrate(
+        &mut self,
+        spec: &JobSpec,
+        control: &Control<'_>,
+        clocks: &Clocks,
+    ) -> Result<Option<Box<Checkpoint>>, JobError> {
+        let equil_total = (spec.run.t_equil / spec.run.dt).round() as u64;
+        while self.equil_steps < equil_total {
+            if control.stop.load(Ordering::Relaxed) {
+                return Err(JobError::Cancelled);
+            }
+            if control.pause.load(Ordering::Relaxed) {
+                return Ok(Some(self.checkpoint(spec, clocks)));
+            }
+            let chunk = (equil_total - self.equil_steps).min(STOP_CHECK_STEPS);
+            self.sim.run_steps(chunk)?;
+            self.equil_steps += chunk;
+        }
+        self.sim.check()?;
+        self.t1_equil = self.sim.t1_count;
+        Ok(None)
+    }
+
+    /// The sampled run on to its last sample under `control`, saving
+    /// checkpoints when asked; the checkpoint where it paused.
+    fn run_samples(
+        &mut self,
+        spec: &JobSpec,
+        control: &Control<'_>,
+        clocks: &Clocks,
+        run: &SampledRun<'_>,
+    ) -> Result<Option<Box<Checkpoint>>, JobError> {
+        let longest = run.candidates.last().copied();
+        // Every run goes sample by sample, sampled or not: the stretches change
+        // nothing (invariants are checked by the step count), and a pause can
+        // come at any of them.
+        while self.samples < run.samples {
+            if control.stop.load(Ordering::Relaxed) {
+                return Err(JobError::Cancelled);
+            }
+            // A pause, or a periodic save: the same checkpoint of this sample.
+            let pausing = control.pause.load(Ordering::Relaxed);
+            let saving = control.save.is_some() && control.save_now.swap(false, Ordering::Relaxed);
+            if pausing || saving {
+                let here = self.checkpoint(spec, clocks);
+                match control.save {
+                    Some(save) if !pausing => save(here),
+                    _ => return Ok(Some(here)),
+                }
+            }
+            let left = run.samples - self.samples;
+            if longest == Some(left) {
+                self.tracker = Some(DisplacementTracker::start(&mut self.sim)?);
+            }
+            if let Some(t) = self
+                .tracker
+                .as_mut()
+                .filter(|_| run.candidates.contains(&left))
+            {
+                t.mark(left);
+            }
+            self.sim.run_steps(run.plan.steps_per_sample)?;
+            if run.sampling {
+                let sampler = self.sampler.as_mut().expect("set before the sampled run");
+                sampler.sample(&mut self.sim)?;
+            }
+            if let Some(t) = &mut self.tracker {
+                t.observe(&mut self.sim)?;
+            }
+            self.samples += 1;
+        }
+        Ok(None)
+    }
+
+    /// The result of the run past its last sample: the snapshot taken, and
+    /// the steps left after the last whole sample run (until `stop`).
+    fn finish(
+        self,
+        spec: &JobSpec,
+        clocks: &Clocks,
+        run: &SampledRun<'_>,
+        stop: &AtomicBool,
+    ) -> Result<JobResult, JobError> {
+        let plan = run.plan;
+        let steps_per_sample = plan.steps_per_sample;
+        let lags: Vec<f64> = plan
+            .lags
+            .iter()
+            .map(|&l| l as f64 * spec.observe.dt_sample)
+            .collect();
+        let Progress {
+            mut sim,
+            t1_equil,
+            sampler,
+            tracker,
+            spent,
+            ..
+        } = self;
+        let observations = sampler.expect("set before the sampled run").finish();
+        let sums = &observations.sums;
+        let snapshot = snapshot_lag(spec, run.candidates, &sums.n, &sums.sum_fs).map(|lag| {
+            let displacements = tracker.as_ref().and_then(|t| t.displacements_since(lag));
+            snapshot(
+                sim.mesh(),
+                displacements.as_deref(),
+                lag_time(lag, spec.observe.dt_sample),
+            )
+        });
+        // Whatever is left after the last whole sample still runs, so every job
+        // covers its t_run.
+        let run_steps = (spec.run.t_run / spec.run.dt).round() as u64;
+        run_steps_until(&mut sim, run_steps - run.samples * steps_per_sample, stop)?;
+        sim.check()?;
+
+        let tracked = plan.fs || plan.msd;
+        let keep = |wanted: bool, v: Vec<f64>| if wanted { v } else { Vec::new() };
+        let total = clocks.spent(spent);
+        Ok(JobResult {
+            spec: spec.resolved(),
+            sim_version: SIM_VERSION.to_string(),
+            n_alpha: spec.n / 2,
+            lags: if tracked { lags } else { Vec::new() },
+            n: if tracked {
+                observations.sums.n
+            } else {
+                Vec::new()
+            },
+            sum_fs: keep(plan.fs, observations.sums.sum_fs.clone()),
+            sum_fs2: keep(plan.fs, observations.sums.sum_fs2),
+            sum_msd: keep(plan.msd, observations.sums.sum_msd),
+            t1_count: sim.t1_count - t1_equil,
+            t1_count_equil: t1_equil,
+            steps: sim.steps,
+            wall_seconds: total.wall,
+            cpu_seconds: total.cpu_seconds(spec.run.threads),
+            mean_shape_index: plan.shape.then_some(observations.mean_shape_index),
+            area_sum_rel_error_max: sim.area_sum_rel_error_max,
+            rescued_steps: sim.rescued_steps,
+            substeps_max: sim.substeps_max,
+            snapshot,
+            structure: observations.structure,
+        })
+    }
+
     /// The checkpoint of this point of the run, `clocks` those of this run.
     fn checkpoint(&self, spec: &JobSpec, clocks: &Clocks) -> Box<Checkpoint> {
         let spent = clocks.spent(self.spent);
@@ -360,137 +515,42 @@ impl Progress {
 /// gives the result of one run without pauses, bit for bit (but for
 /// `wall_seconds` and `cpu_seconds`), and so does a shorter run's final checkpoint continued
 /// to a longer `t_run`.
-pub fn run_job_with(spec: &JobSpec, control: Control<'_>) -> Result<Finished, JobError> {
+pub fn run_job_with(spec: &JobSpec, mut control: Control<'_>) -> Result<Finished, JobError> {
     spec.validate()?;
     let clocks = Clocks::start();
-    let (stop, pause) = (control.stop, control.pause);
     let plan = spec.sampling_plan();
     let samples = sample_count(spec);
     let candidates = snapshot_candidates(spec, samples);
     let longest = candidates.last().copied();
-    let mut at = match control.resume {
+    let mut at = match control.resume.take() {
         None => Progress::start(spec)?,
         Some(c) => Progress::resume(spec, c, samples, longest)?,
     };
 
-    let equil_total = (spec.run.t_equil / spec.run.dt).round() as u64;
     if at.sampler.is_none() {
-        while at.equil_steps < equil_total {
-            if stop.load(Ordering::Relaxed) {
-                return Err(JobError::Cancelled);
-            }
-            if pause.load(Ordering::Relaxed) {
-                return Ok(Finished::Paused(at.checkpoint(spec, &clocks)));
-            }
-            let chunk = (equil_total - at.equil_steps).min(STOP_CHECK_STEPS);
-            at.sim.run_steps(chunk)?;
-            at.equil_steps += chunk;
+        if let Some(paused) = at.equilibrate(spec, &control, &clocks)? {
+            return Ok(Finished::Paused(paused));
         }
-        at.sim.check()?;
-        at.t1_equil = at.sim.t1_count;
     }
 
-    let steps_per_sample = plan.steps_per_sample;
-    let lags: Vec<f64> = plan
-        .lags
-        .iter()
-        .map(|&l| l as f64 * spec.observe.dt_sample)
-        .collect();
-    let sampling = plan.fs || plan.msd || plan.shape || plan.structure_every > 0;
     let equilibrated =
         (control.keep_final && at.sampler.is_none()).then(|| at.checkpoint(spec, &clocks));
     if at.sampler.is_none() {
         at.sampler = Some(Sampler::new(plan.clone(), &mut at.sim)?);
     }
-    // Every run goes sample by sample, sampled or not: the stretches change
-    // nothing (invariants are checked by the step count), and a pause can
-    // come at any of them.
-    while at.samples < samples {
-        if stop.load(Ordering::Relaxed) {
-            return Err(JobError::Cancelled);
-        }
-        // A pause, or a periodic save: the same checkpoint of this sample.
-        let pausing = pause.load(Ordering::Relaxed);
-        let saving = control.save.is_some() && control.save_now.swap(false, Ordering::Relaxed);
-        if pausing || saving {
-            let here = at.checkpoint(spec, &clocks);
-            match control.save {
-                Some(save) if !pausing => save(here),
-                _ => return Ok(Finished::Paused(here)),
-            }
-        }
-        let left = samples - at.samples;
-        if longest == Some(left) {
-            at.tracker = Some(DisplacementTracker::start(&mut at.sim)?);
-        }
-        if let Some(t) = at.tracker.as_mut().filter(|_| candidates.contains(&left)) {
-            t.mark(left);
-        }
-        at.sim.run_steps(steps_per_sample)?;
-        if sampling {
-            let sampler = at.sampler.as_mut().expect("set before the sampled run");
-            sampler.sample(&mut at.sim)?;
-        }
-        if let Some(t) = &mut at.tracker {
-            t.observe(&mut at.sim)?;
-        }
-        at.samples += 1;
+    let run = SampledRun {
+        plan: &plan,
+        samples,
+        candidates: &candidates,
+        sampling: plan.fs || plan.msd || plan.shape || plan.structure_every > 0,
+    };
+    if let Some(paused) = at.run_samples(spec, &control, &clocks, &run)? {
+        return Ok(Finished::Paused(paused));
     }
     let kept = control.keep_final.then(|| Kept {
         equilibrated,
         last: at.checkpoint(spec, &clocks),
     });
-    let Progress {
-        mut sim,
-        t1_equil,
-        sampler,
-        tracker,
-        spent,
-        ..
-    } = at;
-    let observations = sampler.expect("set before the sampled run").finish();
-    let sums = &observations.sums;
-    let snapshot = snapshot_lag(spec, &candidates, &sums.n, &sums.sum_fs).map(|lag| {
-        let displacements = tracker.as_ref().and_then(|t| t.displacements_since(lag));
-        snapshot(
-            sim.mesh(),
-            displacements.as_deref(),
-            lag_time(lag, spec.observe.dt_sample),
-        )
-    });
-    // Whatever is left after the last whole sample still runs, so every job
-    // covers its t_run.
-    let run_steps = (spec.run.t_run / spec.run.dt).round() as u64;
-    run_steps_until(&mut sim, run_steps - samples * steps_per_sample, stop)?;
-    sim.check()?;
-
-    let tracked = plan.fs || plan.msd;
-    let keep = |wanted: bool, v: Vec<f64>| if wanted { v } else { Vec::new() };
-    let total = clocks.spent(spent);
-    let result = JobResult {
-        spec: spec.resolved(),
-        sim_version: SIM_VERSION.to_string(),
-        n_alpha: spec.n / 2,
-        lags: if tracked { lags } else { Vec::new() },
-        n: if tracked {
-            observations.sums.n
-        } else {
-            Vec::new()
-        },
-        sum_fs: keep(plan.fs, observations.sums.sum_fs.clone()),
-        sum_fs2: keep(plan.fs, observations.sums.sum_fs2),
-        sum_msd: keep(plan.msd, observations.sums.sum_msd),
-        t1_count: sim.t1_count - t1_equil,
-        t1_count_equil: t1_equil,
-        steps: sim.steps,
-        wall_seconds: total.wall,
-        cpu_seconds: total.cpu_seconds(spec.run.threads),
-        mean_shape_index: plan.shape.then_some(observations.mean_shape_index),
-        area_sum_rel_error_max: sim.area_sum_rel_error_max,
-        rescued_steps: sim.rescued_steps,
-        substeps_max: sim.substeps_max,
-        snapshot,
-        structure: observations.structure,
-    };
+    let result = at.finish(spec, &clocks, &run, control.stop)?;
     Ok(Finished::Done(Box::new(result), kept))
 }
