@@ -327,6 +327,29 @@ impl JobSpec {
             ));
         }
         self.dynamics().validate()?;
+        self.validate_times()?;
+        if !(self.observe.k.is_finite() && self.observe.k > 0.0) {
+            return Err(FieldError::new(
+                "k",
+                format!("must be a finite wave number > 0, got {}", self.observe.k),
+            ));
+        }
+        if !(1..=100).contains(&self.observe.lags_per_decade) {
+            return Err(FieldError::new(
+                "lags_per_decade",
+                format!(
+                    "must be between 1 and 100, got {}",
+                    self.observe.lags_per_decade
+                ),
+            ));
+        }
+        self.validate_whole_steps()?;
+        self.validate_lags()
+    }
+
+    /// The run's and the sampling's times are finite and positive (`t_equil`
+    /// may be 0).
+    fn validate_times(&self) -> Result<(), FieldError> {
         let time = |name: &str, x: f64, allow_zero: bool| -> Result<(), FieldError> {
             if x.is_finite() && (x > 0.0 || (allow_zero && x == 0.0)) {
                 Ok(())
@@ -343,21 +366,11 @@ impl JobSpec {
         time("dt_sample", self.observe.dt_sample, false)?;
         time("t_lag_max", self.lag_max(), false)?;
         time("origin_interval", self.observe.origin_interval, false)?;
-        if !(self.observe.k.is_finite() && self.observe.k > 0.0) {
-            return Err(FieldError::new(
-                "k",
-                format!("must be a finite wave number > 0, got {}", self.observe.k),
-            ));
-        }
-        if !(1..=100).contains(&self.observe.lags_per_decade) {
-            return Err(FieldError::new(
-                "lags_per_decade",
-                format!(
-                    "must be between 1 and 100, got {}",
-                    self.observe.lags_per_decade
-                ),
-            ));
-        }
+        Ok(())
+    }
+
+    /// The times are whole numbers of steps, and the origins of samples.
+    fn validate_whole_steps(&self) -> Result<(), FieldError> {
         if whole(self.run.t_run / self.run.dt).is_none() {
             return Err(FieldError::new(
                 "t_run",
@@ -388,6 +401,12 @@ impl JobSpec {
                 ),
             ));
         }
+        Ok(())
+    }
+
+    /// The lags, the snapshot's among them, lie within the run and its
+    /// samples, with not too many origins open at once.
+    fn validate_lags(&self) -> Result<(), FieldError> {
         let lag_max = self.lag_max();
         let (dt_sample, t_run) = (self.observe.dt_sample, self.run.t_run);
         match self.observe.t_lag_max {
