@@ -131,61 +131,74 @@ pub fn render(
         .collect();
     let (lo, hi) = range(&values.concat());
     for (k, (panel, values)) in panels.iter().zip(&values).enumerate() {
-        let (col, row) = ((k % 3) as f64, (k / 3) as f64);
-        let x0 = GAP + col * (SIDE + GAP);
-        let y0 = TOP + row * (SIDE + GAP + 18.0);
-        let s = panel.snapshot;
-        let scale = SIDE / s.box_length;
-        let _ = write!(
-            svg,
-            r##"<clipPath id="box{k}"><rect x="{x0}" y="{y0}" width="{SIDE}" height="{SIDE}"/></clipPath><g clip-path="url(#box{k})" stroke="#333" stroke-width="0.4">"##
+        write_panel(&mut svg, k, panel, values, (lo, hi));
+    }
+    write_colour_bar(&mut svg, height, (lo, hi), colour);
+    svg
+}
+
+/// Panel `k`, its cells coloured by `values` on the scale `lo..hi`, in
+/// its place of the grid of three columns.
+fn write_panel(svg: &mut String, k: usize, panel: &Panel, values: &[f64], (lo, hi): (f64, f64)) {
+    let (col, row) = ((k % 3) as f64, (k / 3) as f64);
+    let x0 = GAP + col * (SIDE + GAP);
+    let y0 = TOP + row * (SIDE + GAP + 18.0);
+    let s = panel.snapshot;
+    let scale = SIDE / s.box_length;
+    let _ = write!(
+        svg,
+        r##"<clipPath id="box{k}"><rect x="{x0}" y="{y0}" width="{SIDE}" height="{SIDE}"/></clipPath><g clip-path="url(#box{k})" stroke="#333" stroke-width="0.4">"##
+    );
+    let l = s.box_length;
+    for (cell, value) in s.cells.iter().zip(values) {
+        let fill = colour_of((value - lo) / (hi - lo));
+        let (min_x, max_x, min_y, max_y) = cell.polygon.iter().fold(
+            (
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            ),
+            |(a, b, c, d), p| (a.min(p[0]), b.max(p[0]), c.min(p[1]), d.max(p[1])),
         );
-        let l = s.box_length;
-        for (cell, value) in s.cells.iter().zip(values) {
-            let fill = colour_of((value - lo) / (hi - lo));
-            let (min_x, max_x, min_y, max_y) = cell.polygon.iter().fold(
-                (
-                    f64::INFINITY,
-                    f64::NEG_INFINITY,
-                    f64::INFINITY,
-                    f64::NEG_INFINITY,
-                ),
-                |(a, b, c, d), p| (a.min(p[0]), b.max(p[0]), c.min(p[1]), d.max(p[1])),
-            );
-            // The periodic images that reach into the box.
-            for sx in [-l, 0.0, l] {
-                for sy in [-l, 0.0, l] {
-                    if max_x + sx < 0.0 || min_x + sx > l || max_y + sy < 0.0 || min_y + sy > l {
-                        continue;
-                    }
-                    let points: Vec<String> = cell
-                        .polygon
-                        .iter()
-                        // y grows upwards in the box, downwards in SVG.
-                        .map(|p| {
-                            format!(
-                                "{:.1},{:.1}",
-                                x0 + (p[0] + sx) * scale,
-                                y0 + SIDE - (p[1] + sy) * scale
-                            )
-                        })
-                        .collect();
-                    let _ = write!(
-                        svg,
-                        r##"<polygon class="cell" points="{}" fill="{fill}"/>"##,
-                        points.join(" ")
-                    );
+        // The periodic images that reach into the box.
+        for sx in [-l, 0.0, l] {
+            for sy in [-l, 0.0, l] {
+                if max_x + sx < 0.0 || min_x + sx > l || max_y + sy < 0.0 || min_y + sy > l {
+                    continue;
                 }
+                let points: Vec<String> = cell
+                    .polygon
+                    .iter()
+                    // y grows upwards in the box, downwards in SVG.
+                    .map(|p| {
+                        format!(
+                            "{:.1},{:.1}",
+                            x0 + (p[0] + sx) * scale,
+                            y0 + SIDE - (p[1] + sy) * scale
+                        )
+                    })
+                    .collect();
+                let _ = write!(
+                    svg,
+                    r##"<polygon class="cell" points="{}" fill="{fill}"/>"##,
+                    points.join(" ")
+                );
             }
         }
-        let _ = write!(
-            svg,
-            r##"</g><rect x="{x0}" y="{y0}" width="{SIDE}" height="{SIDE}" fill="none" stroke="#333"/><text x="{x0}" y="{:.1}">{}</text>"##,
-            y0 + SIDE + 14.0,
-            escape(&panel.label)
-        );
     }
-    // The colour bar, with the values at its ends and middle.
+    let _ = write!(
+        svg,
+        r##"</g><rect x="{x0}" y="{y0}" width="{SIDE}" height="{SIDE}" fill="none" stroke="#333"/><text x="{x0}" y="{:.1}">{}</text>"##,
+        y0 + SIDE + 14.0,
+        escape(&panel.label)
+    );
+}
+
+/// The colour bar below the panels of a figure `height` high, with the
+/// values of the scale `lo..hi` at its ends and middle; and the closing
+/// tag.
+fn write_colour_bar(svg: &mut String, height: f64, (lo, hi): (f64, f64), colour: Colour) {
     let bar_y = height - BOTTOM + 16.0;
     const STEPS: usize = 50;
     const STEP_WIDTH: f64 = 4.0;
@@ -215,7 +228,6 @@ pub fn render(
         colour.name(),
         bar_y + 44.0
     );
-    svg
 }
 
 /// A colour-bar value: to three decimals, in exponent form outside
