@@ -102,28 +102,12 @@ pub fn run(command: StudyCommand) -> Result<()> {
 }
 
 fn sensitivity(args: SensitivityArgs) -> Result<()> {
-    use crate::plan::{cached_model, default_cache_path, plan_campaign};
-    use crate::study::sensitivity::{arms, chart, rows, Bound, Knob};
+    use crate::study::sensitivity::{arms, chart, rows};
     let text = std::fs::read_to_string(&args.base)
         .with_context(|| format!("reading {}", args.base.display()))?;
     let base =
         crate::campaign::parse_toml(&text).map_err(|e| anyhow!("{}: {e}", args.base.display()))?;
-    let knobs: Vec<Knob> = match &args.knobs {
-        None => Knob::ALL.to_vec(),
-        Some(list) => list
-            .split(',')
-            .map(|k| {
-                Knob::parse(k.trim()).ok_or_else(|| {
-                    let names: Vec<&str> = Knob::ALL.iter().map(|k| k.name()).collect();
-                    anyhow!(
-                        "--knobs: no knob `{}`; choose from {}",
-                        k.trim(),
-                        names.join(", ")
-                    )
-                })
-            })
-            .collect::<Result<_>>()?,
-    };
+    let knobs = sensitivity_knobs(args.knobs.as_deref())?;
     ensure!(
         base.run.dt.fixed().is_some(),
         "{}: run.dt = \"auto\" chooses the step per state point; the sensitivity study needs one fixed dt in its base",
@@ -131,31 +115,7 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
     );
     let arms = arms(&base, &knobs);
     let pool = args.pool.pool();
-    let workers = pool.workers;
-    let (model, _) = cached_model(&default_cache_path())?;
-    let mut core_hours = 0.0;
-    let mut longest: f64 = 0.0;
-    println!("{:<44} {:>6} {:>10}", "campaign", "jobs", "core-h");
-    for arm in &arms {
-        let plan = plan_campaign(
-            &arm.spec,
-            &crate::campaign::Limits::default(),
-            &model,
-            workers,
-        )
-        .map_err(|e| anyhow!("{}: {e}", arm.spec.name))?;
-        println!(
-            "{:<44} {:>6} {:>10.4}",
-            arm.spec.name, plan.jobs, plan.core_hours
-        );
-        core_hours += plan.core_hours;
-        longest = longest.max(plan.longest_job_seconds);
-    }
-    println!(
-        "total: {} campaigns, {core_hours:.3} core-hours; on {workers} cores about {:.2} hours (longest job {longest:.0} s)",
-        arms.len(),
-        core_hours / workers as f64
-    );
+    say_the_sensitivity_plan(&arms, pool.workers)?;
     if args.plan {
         return Ok(());
     }
@@ -176,6 +136,72 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
         serde_json::to_string_pretty(&table)?,
     )?;
     std::fs::write(out.join("sensitivity.svg"), chart(&table).render())?;
+    print_sensitivity(&table);
+    println!(
+        "wrote sensitivity.csv, sensitivity.json, sensitivity.svg to {}",
+        out.display()
+    );
+    let failed: i64 = finished.iter().map(|f| f.failed).sum();
+    if failed > 0 {
+        bail!("{failed} job(s) failed: their seeds are not in the table");
+    }
+    Ok(())
+}
+
+/// The knobs `--knobs` lists, or all of them.
+fn sensitivity_knobs(list: Option<&str>) -> Result<Vec<crate::study::sensitivity::Knob>> {
+    use crate::study::sensitivity::Knob;
+    Ok(match list {
+        None => Knob::ALL.to_vec(),
+        Some(list) => list
+            .split(',')
+            .map(|k| {
+                Knob::parse(k.trim()).ok_or_else(|| {
+                    let names: Vec<&str> = Knob::ALL.iter().map(|k| k.name()).collect();
+                    anyhow!(
+                        "--knobs: no knob `{}`; choose from {}",
+                        k.trim(),
+                        names.join(", ")
+                    )
+                })
+            })
+            .collect::<Result<_>>()?,
+    })
+}
+
+/// The cost of every arm's campaign on `workers`, printed.
+fn say_the_sensitivity_plan(arms: &[crate::study::sensitivity::Arm], workers: usize) -> Result<()> {
+    use crate::plan::{cached_model, default_cache_path, plan_campaign};
+    let (model, _) = cached_model(&default_cache_path())?;
+    let mut core_hours = 0.0;
+    let mut longest: f64 = 0.0;
+    println!("{:<44} {:>6} {:>10}", "campaign", "jobs", "core-h");
+    for arm in arms {
+        let plan = plan_campaign(
+            &arm.spec,
+            &crate::campaign::Limits::default(),
+            &model,
+            workers,
+        )
+        .map_err(|e| anyhow!("{}: {e}", arm.spec.name))?;
+        println!(
+            "{:<44} {:>6} {:>10.4}",
+            arm.spec.name, plan.jobs, plan.core_hours
+        );
+        core_hours += plan.core_hours;
+        longest = longest.max(plan.longest_job_seconds);
+    }
+    println!(
+        "total: {} campaigns, {core_hours:.3} core-hours; on {workers} cores about {:.2} hours (longest job {longest:.0} s)",
+        arms.len(),
+        core_hours / workers as f64
+    );
+    Ok(())
+}
+
+/// The sensitivity table, a row per arm and v0.
+fn print_sensitivity(table: &[crate::study::sensitivity::SensitivityRow]) {
+    use crate::study::sensitivity::Bound;
     let cell = |v: Option<f64>, e: Option<f64>| match (v, e) {
         (Some(v), Some(e)) => format!("{v:.3} ± {e:.3}"),
         (Some(v), None) => format!("{v:.3}"),
@@ -190,7 +216,7 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
         Some(Bound::Lower) => "> ",
         Some(Bound::Upper) => "< ",
     };
-    for r in &table {
+    for r in table {
         let tau = if r.tau_is_lower_bound {
             format!("> {:.0}", r.tau.unwrap_or(f64::NAN))
         } else {
@@ -216,15 +242,6 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
             cell(r.fs_plateau, r.fs_plateau_err)
         );
     }
-    println!(
-        "wrote sensitivity.csv, sensitivity.json, sensitivity.svg to {}",
-        out.display()
-    );
-    let failed: i64 = finished.iter().map(|f| f.failed).sum();
-    if failed > 0 {
-        bail!("{failed} job(s) failed: their seeds are not in the table");
-    }
-    Ok(())
 }
 
 /// A study's campaigns run to completion on the local pool, the server
