@@ -21,6 +21,9 @@ use crate::plan::{default_cache_path, record_job};
 use crate::service::events::Event;
 use crate::store::{JobCost, JobState, Store};
 
+/// How a job's run on a worker thread ended: its outcome, or its panic.
+type RunOutcome = std::thread::Result<Result<Finished, JobError>>;
+
 /// Settings shared by the local pool, the reaper and remote workers.
 #[derive(Clone, Copy, Debug)]
 pub struct QueueConfig {
@@ -139,12 +142,50 @@ impl LocalWorker {
                 return Ok(());
             }
         };
-        let (tx, mut rx) = tokio::sync::oneshot::channel();
         // Set when another copy of the job was accepted: the run stops.
         let stop = Arc::new(AtomicBool::new(false));
         // Set on shutdown: the run stops with a checkpoint.
         let pause = Arc::new(AtomicBool::new(false));
-        let (stop_run, pause_run) = (stop.clone(), pause.clone());
+        let mut rx = self.spawn_run(spec, &job, stop.clone(), pause.clone());
+        let mut heartbeat =
+            tokio::time::interval(Duration::from_secs_f64(self.config.lease_secs / 3.0));
+        heartbeat.tick().await;
+        let outcome = loop {
+            tokio::select! {
+                outcome = &mut rx => break outcome,
+                _ = heartbeat.tick() => self.beat(&job, &stop).await,
+                _ = shutdown.changed() => {
+                    return self.pause_on_shutdown(&job, &mut rx, (&stop, &pause)).await;
+                }
+            }
+        };
+        match outcome {
+            Ok(Ok(Ok(Finished::Done(result, kept)))) => self.finish(&job, &result, kept).await,
+            Ok(Ok(Ok(Finished::Paused(_)))) => Ok(()),
+            Ok(Ok(Err(JobError::Cancelled))) => Ok(()),
+            Ok(Ok(Err(error))) => {
+                self.failed(&job, &error.to_string(), error.is_deterministic())
+                    .await
+            }
+            Ok(Err(_panic)) => self.failed(&job, "the simulation panicked", false).await,
+            Err(_dropped) => {
+                self.failed(&job, "the simulation thread vanished", false)
+                    .await
+            }
+        }
+    }
+
+    /// The job run on the worker's threads under `stop` and `pause`, from
+    /// its checkpoint where it has one; its outcome (or its panic) comes on
+    /// the channel.
+    fn spawn_run(
+        &self,
+        spec: JobSpec,
+        job: &crate::store::Claimed,
+        stop_run: Arc<AtomicBool>,
+        pause_run: Arc<AtomicBool>,
+    ) -> tokio::sync::oneshot::Receiver<RunOutcome> {
+        let (tx, rx) = tokio::sync::oneshot::channel();
         let (dir, hash, extends) = (
             self.checkpoints.clone(),
             job.hash.clone(),
@@ -181,72 +222,65 @@ impl LocalWorker {
             });
             let _ = tx.send(outcome);
         });
-        let mut heartbeat =
-            tokio::time::interval(Duration::from_secs_f64(self.config.lease_secs / 3.0));
-        heartbeat.tick().await;
-        let outcome = loop {
-            tokio::select! {
-                outcome = &mut rx => break outcome,
-                _ = heartbeat.tick() => {
-                    // A failed beat (a busy or briefly broken database) is
-                    // tried again at the next tick; even a lost lease does
-                    // not stop the run, since its result is still accepted
-                    // while the job is not done.
-                    match self.store.heartbeat(&job.hash, &job.token, self.config.lease_secs).await {
-                        Ok(true) => {}
-                        Ok(false) => match self.store.job_state(&job.hash).await {
-                            Ok(Some(JobState::Done)) => {
-                                tracing::info!(job = %job.hash, "finished elsewhere; stopping the run");
-                                stop.store(true, Ordering::Relaxed);
-                            }
-                            _ => tracing::warn!(job = %job.hash, "lease lost; finishing the run anyway"),
-                        },
-                        Err(e) => tracing::warn!(job = %job.hash, "heartbeat failed ({e}); trying again"),
-                    }
+        rx
+    }
+
+    /// One heartbeat of the job's lease. A failed beat (a busy or briefly
+    /// broken database) is tried again at the next tick; even a lost lease
+    /// does not stop the run, since its result is still accepted while the
+    /// job is not done. A job done elsewhere sets `stop`.
+    async fn beat(&self, job: &crate::store::Claimed, stop: &AtomicBool) {
+        match self
+            .store
+            .heartbeat(&job.hash, &job.token, self.config.lease_secs)
+            .await
+        {
+            Ok(true) => {}
+            Ok(false) => match self.store.job_state(&job.hash).await {
+                Ok(Some(JobState::Done)) => {
+                    tracing::info!(job = %job.hash, "finished elsewhere; stopping the run");
+                    stop.store(true, Ordering::Relaxed);
                 }
-                _ = shutdown.changed() => {
-                    // The run pauses at its next sample (milliseconds); its
-                    // checkpoint is kept and the job goes back to the queue.
-                    pause.store(true, Ordering::Relaxed);
-                    let paused = tokio::time::timeout(
-                        Duration::from_secs_f64(self.config.lease_secs),
-                        &mut rx,
-                    )
-                    .await;
-                    match paused {
-                        Ok(Ok(Ok(Ok(Finished::Paused(c))))) => {
-                            let path = self.checkpoints.join(Checkpoint::file_name(&job.hash, c.sim.time));
-                            match c.write(&path) {
-                                Ok(()) => tracing::info!(job = %job.hash, t = c.sim.time, "checkpoint written on shutdown"),
-                                Err(e) => tracing::error!(job = %job.hash, "checkpoint not written: {e}"),
-                            }
-                        }
-                        // It finished just now: the result counts.
-                        Ok(Ok(Ok(Ok(Finished::Done(result, kept))))) => {
-                            return self.finish(&job, &result, kept).await;
-                        }
-                        _ => stop.store(true, Ordering::Relaxed),
-                    }
-                    self.store.release(&job.hash, &job.token).await?;
-                    tracing::info!(job = %job.hash, "returned to the queue on shutdown");
-                    return Ok(());
-                }
-            }
-        };
-        match outcome {
-            Ok(Ok(Ok(Finished::Done(result, kept)))) => self.finish(&job, &result, kept).await,
-            Ok(Ok(Ok(Finished::Paused(_)))) => Ok(()),
-            Ok(Ok(Err(JobError::Cancelled))) => Ok(()),
-            Ok(Ok(Err(error))) => {
-                self.failed(&job, &error.to_string(), error.is_deterministic())
-                    .await
-            }
-            Ok(Err(_panic)) => self.failed(&job, "the simulation panicked", false).await,
-            Err(_dropped) => {
-                self.failed(&job, "the simulation thread vanished", false)
-                    .await
-            }
+                _ => tracing::warn!(job = %job.hash, "lease lost; finishing the run anyway"),
+            },
+            Err(e) => tracing::warn!(job = %job.hash, "heartbeat failed ({e}); trying again"),
         }
+    }
+
+    /// On shutdown the run pauses at its next sample (milliseconds); its
+    /// checkpoint is kept and the job goes back to the queue. A run that
+    /// finished just then delivers its result; one that does not pause in
+    /// time is stopped.
+    async fn pause_on_shutdown(
+        &self,
+        job: &crate::store::Claimed,
+        rx: &mut tokio::sync::oneshot::Receiver<RunOutcome>,
+        (stop, pause): (&AtomicBool, &AtomicBool),
+    ) -> Result<(), crate::store::StoreError> {
+        pause.store(true, Ordering::Relaxed);
+        let paused =
+            tokio::time::timeout(Duration::from_secs_f64(self.config.lease_secs), rx).await;
+        match paused {
+            Ok(Ok(Ok(Ok(Finished::Paused(c))))) => {
+                let path = self
+                    .checkpoints
+                    .join(Checkpoint::file_name(&job.hash, c.sim.time));
+                match c.write(&path) {
+                    Ok(()) => {
+                        tracing::info!(job = %job.hash, t = c.sim.time, "checkpoint written on shutdown")
+                    }
+                    Err(e) => tracing::error!(job = %job.hash, "checkpoint not written: {e}"),
+                }
+            }
+            // It finished just now: the result counts.
+            Ok(Ok(Ok(Ok(Finished::Done(result, kept))))) => {
+                return self.finish(job, &result, kept).await;
+            }
+            _ => stop.store(true, Ordering::Relaxed),
+        }
+        self.store.release(&job.hash, &job.token).await?;
+        tracing::info!(job = %job.hash, "returned to the queue on shutdown");
+        Ok(())
     }
 
     /// Delivers a result; the checkpoints a longer run would continue from
