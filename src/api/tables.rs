@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::analysis::p0::{FitRow, LengthRow};
-use crate::analysis::state_point::{Curves, Summary};
+use crate::analysis::state_point::{Curves, StatePointRow};
 use crate::report::{flag_rows, to_csv, FitCsvRow, FlagRow};
 
 use super::error::{AnalysisAnswers, ErrorBody};
@@ -110,7 +110,7 @@ fn decimal(t: f64) -> f64 {
 #[utoipa::path(get, path = "/api/campaigns/{id}/statepoints", tag = "tables",
     params(("id" = i64, Path, description = "the campaign's id"), ("format" = Option<String>, Query, description = "json (default) or csv")),
     responses(
-        (status = 200, description = "one row per (p0, v0, N) (CSV with a header line under ?format=csv)", body = Vec<Summary>),
+        (status = 200, description = "one row per (p0, v0, N) (CSV with a header line under ?format=csv)", body = Vec<StatePointRow>),
         (status = 400, description = "an unknown format or query field", body = ErrorBody),
         AnalysisAnswers,
     ))]

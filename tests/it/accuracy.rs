@@ -2,7 +2,7 @@
 //! the study's rungs on data of known bias, and the rule of `dt = "auto"`.
 
 use avmfss::analysis::bootstrap::{generator, normal};
-use avmfss::analysis::state_point::{Replicas, Summary};
+use avmfss::analysis::state_point::{Replicas, StatePointRow};
 use avmfss::campaign::{choose_dt, parse_toml, DtRow, DtTable, Model};
 use avmfss::sim::{Dynamics, Integrator, Simulation, T1Rule};
 use avmfss::study::accuracy::{compare, rung_campaigns, Measured, Rung, RungRun};
@@ -88,7 +88,7 @@ const RESAMPLES: usize = 400;
 /// A state point measured on one rung: tau and its bootstrap replicas
 /// `tau * (1 + noise[b])`, the chi4 peak and plateau likewise.
 fn measured(v0: f64, tau: f64, err: f64, noise: &[f64], cost: f64) -> Measured {
-    let summary = Summary {
+    let summary = StatePointRow {
         p0: 3.78,
         v0,
         n: 256,
@@ -99,7 +99,7 @@ fn measured(v0: f64, tau: f64, err: f64, noise: &[f64], cost: f64) -> Measured {
         chi4_peak_err: Some(err * tau / 100.0),
         fs_plateau: Some(0.8),
         fs_plateau_err: Some(0.01),
-        ..Summary::default()
+        ..StatePointRow::default()
     };
     let replicas = Replicas {
         tau: noise.iter().map(|z| tau * (1.0 + z)).collect(),

@@ -8,7 +8,7 @@ use serde::Serialize;
 use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::analysis::flags::Flag;
 use crate::analysis::p0::FitRow;
-use crate::analysis::state_point::{Curves, Summary};
+use crate::analysis::state_point::{Curves, StatePointRow};
 use crate::figures::{figure, FIGURES};
 
 /// A number as a person reads it: `value ± error` with the digits the error
@@ -230,7 +230,7 @@ pub fn flag_rows(analysis: &CampaignAnalysis) -> Vec<FlagRow> {
 
 /// Every state point's Fs, chi4 and MSD against the lag, with their
 /// bootstrap errors, one row per lag (lags without samples left out).
-fn curve_rows(analysis: &CampaignAnalysis, statepoints: &[Summary]) -> Vec<CurveRow> {
+fn curve_rows(analysis: &CampaignAnalysis, statepoints: &[StatePointRow]) -> Vec<CurveRow> {
     let mut rows = Vec::new();
     for s in statepoints {
         let key = Key::new(s.p0, s.v0, s.n);

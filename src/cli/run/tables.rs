@@ -6,7 +6,7 @@
 use crate::analysis::campaign::CampaignAnalysis;
 use crate::analysis::flags::FlagKind;
 use crate::analysis::p0::{FitRow, LengthRow, Quantity};
-use crate::analysis::state_point::Summary;
+use crate::analysis::state_point::StatePointRow;
 use crate::report::shown;
 
 /// Every table, in the order a reader wants them.
@@ -18,7 +18,7 @@ pub fn print(analysis: &CampaignAnalysis) {
     print_fits(analysis);
 }
 
-fn print_summary(rows: &[Summary]) {
+fn print_summary(rows: &[StatePointRow]) {
     println!(
         "{:>6} {:>6} {:>6} {:>5}  {:>22}  {:>22}  {:>22}",
         "p0", "v0", "N", "seeds", "tau", "chi4_peak", "D_eff"
@@ -122,7 +122,7 @@ fn print_lengths(rows: &[LengthRow]) {
 
 /// How many state points are flagged, and for what (counted by kind, each
 /// state point once per kind); the full reasons are in statepoints.csv.
-fn print_flag_counts(rows: &[Summary]) {
+fn print_flag_counts(rows: &[StatePointRow]) {
     let flagged = rows.iter().filter(|s| !s.flags.is_empty()).count();
     if flagged == 0 {
         println!("no state point is flagged");

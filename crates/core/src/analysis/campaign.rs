@@ -15,7 +15,7 @@ use super::flags::FlagKind;
 use super::p0::{
     analyse_p0, AnalysisSettings, DynamicExponent, FitRow, LengthRow, P0Analysis, StatePoint,
 };
-use super::state_point::{Curves, Replicas, SeedSample, StatePointData, Summary};
+use super::state_point::{Curves, Replicas, SeedSample, StatePointData, StatePointRow};
 use crate::job::JobResult;
 use crate::sim::observe::LagSums;
 use crate::sim::snapshot::Snapshot;
@@ -101,7 +101,7 @@ impl From<&JobResult> for JobSample {
 /// of its seed bootstrap.
 #[derive(Clone, Debug, PartialEq)]
 struct StatePointResult {
-    summary: Summary,
+    summary: StatePointRow,
     curves: Curves,
     replicas: Replicas,
 }
@@ -387,18 +387,18 @@ impl CampaignAnalysis {
 
     /// One row per state point, in (p0, v0, N) order; a state point whose
     /// every seed failed has a row of its own, without numbers.
-    pub fn statepoints(&self) -> Vec<Summary> {
-        let mut rows: BTreeMap<Key, Summary> = self
+    pub fn statepoints(&self) -> Vec<StatePointRow> {
+        let mut rows: BTreeMap<Key, StatePointRow> = self
             .results
             .iter()
             .map(|(k, r)| (*k, r.summary.clone()))
             .collect();
         for (key, failed) in &self.failed {
-            let row = rows.entry(*key).or_insert_with(|| Summary {
+            let row = rows.entry(*key).or_insert_with(|| StatePointRow {
                 p0: key.p0.0,
                 v0: key.v0.0,
                 n: key.n,
-                ..Summary::default()
+                ..StatePointRow::default()
             });
             row.seeds_failed = failed.len();
             let mut reasons: Vec<String> = Vec::new();

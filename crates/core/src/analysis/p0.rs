@@ -25,7 +25,7 @@ use super::collapse::{self, Collapse, CurvePoint, Estimate, COLLAPSE_RESAMPLES};
 use super::flags::{FlagCodes, FlagKind, Flags};
 use super::linefit::weighted_line;
 use super::powerlaw::{self, FitPoint};
-use super::state_point::{Curves, Replicas, Summary};
+use super::state_point::{Curves, Replicas, StatePointRow};
 use crate::num::Num;
 
 /// The `[analysis]` section of a campaign: where the power laws are fitted.
@@ -221,13 +221,13 @@ pub struct P0Analysis {
 /// One state point as this analysis reads it.
 #[derive(Clone, Copy)]
 pub struct StatePoint<'a> {
-    pub summary: &'a Summary,
+    pub summary: &'a StatePointRow,
     pub curves: &'a Curves,
     pub replicas: &'a Replicas,
 }
 
 /// The value and error of a measured quantity, or why it has none.
-fn measured(s: &Summary, q: Quantity) -> Result<(f64, f64), String> {
+fn measured(s: &StatePointRow, q: Quantity) -> Result<(f64, f64), String> {
     if s.seeds < 2 {
         return Err("one seed: no error bar".into());
     }

@@ -79,7 +79,7 @@ pub struct Curves {
 
 /// The published numbers of one state point.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct Summary {
+pub struct StatePointRow {
     pub p0: f64,
     pub v0: f64,
     #[serde(rename = "N")]
@@ -341,7 +341,7 @@ impl StatePointData {
 
     /// The summary, the curves and the replicas, with bootstrap errors over
     /// seeds.
-    pub fn analyse(&self) -> (Summary, Curves, Replicas) {
+    pub fn analyse(&self) -> (StatePointRow, Curves, Replicas) {
         let all: Vec<usize> = (0..self.seeds.len()).collect();
         let (central, PooledCurves { fs, chi4, msd }) = self.estimate(&all);
         let d0 = self.d0();
@@ -363,7 +363,7 @@ impl StatePointData {
                 None
             }
         };
-        let summary = Summary {
+        let summary = StatePointRow {
             p0: self.p0,
             v0: self.v0,
             n: self.n,

@@ -5,7 +5,7 @@
 use crate::analysis::campaign::{CampaignAnalysis, Key};
 use crate::analysis::collapse::Collapse;
 use crate::analysis::p0::{FitRow, Quantity};
-use crate::analysis::state_point::{Curves, Summary};
+use crate::analysis::state_point::{Curves, StatePointRow};
 
 use super::data::{self, Points};
 use super::monolayer::{self, Colour, Panel};
@@ -195,7 +195,7 @@ fn slowest_snapshots(a: &CampaignAnalysis) -> Vec<Panel<'_>> {
 }
 
 /// The N the fixed-size fits of `p0` use, else the largest N of the p0.
-fn one_n(a: &CampaignAnalysis, rows: &[Summary], p0: f64) -> Option<usize> {
+fn one_n(a: &CampaignAnalysis, rows: &[StatePointRow], p0: f64) -> Option<usize> {
     a.p0_analyses()
         .find(|pa| pa.p0 == p0)
         .and_then(|pa| pa.fixed_n)
@@ -270,7 +270,7 @@ fn moduli(a: &CampaignAnalysis) -> String {
 type LagPick = fn(&Curves) -> (&[f64], &[Option<f64>]);
 
 /// Which number of a state point to draw, with its error.
-type ValuePick = fn(&Summary) -> Option<(f64, Option<f64>)>;
+type ValuePick = fn(&StatePointRow) -> Option<(f64, Option<f64>)>;
 
 /// Lags closer than this factor to the one drawn before them are left out:
 /// on a log axis they would draw one marker on another (the grid's last
@@ -299,7 +299,7 @@ fn lag_curve(c: &Curves, values: &[f64], errors: &[Option<f64>]) -> Points {
     points
 }
 
-fn curves_at<'a>(a: &'a CampaignAnalysis, s: &Summary) -> Option<&'a Curves> {
+fn curves_at<'a>(a: &'a CampaignAnalysis, s: &StatePointRow) -> Option<&'a Curves> {
     a.curves(&Key::new(s.p0, s.v0, s.n))
 }
 

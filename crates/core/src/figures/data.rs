@@ -5,7 +5,7 @@ use crate::analysis::beta::BetaRegime;
 use crate::analysis::campaign::Key;
 use crate::analysis::linefit::weighted_line;
 use crate::analysis::p0::{determined, FitRow, LengthRow, Quantity};
-use crate::analysis::state_point::Summary;
+use crate::analysis::state_point::StatePointRow;
 
 /// `(x, y, error of y)`, as the renderer takes them.
 pub type Points = Vec<(f64, f64, Option<f64>)>;
@@ -94,7 +94,7 @@ pub fn log_space(from: f64, to: f64, n: usize) -> impl Iterator<Item = f64> {
 
 /// The Angell plot's points: `tau` against `v_g^2 / v0^2`, where `v_g` is
 /// the `v0` at which the fitted `tau` is 10^3.
-pub fn angell_points(rows: &[Summary], p0: f64, n: usize, v_g: f64) -> Points {
+pub fn angell_points(rows: &[StatePointRow], p0: f64, n: usize, v_g: f64) -> Points {
     rows.iter()
         .filter(|s| s.p0 == p0 && s.n == n && !s.tau_is_lower_bound && s.v0 > 0.0)
         .filter_map(|s| Some((v_g * v_g / (s.v0 * s.v0), s.tau?, s.tau_err)))
@@ -117,7 +117,7 @@ pub fn arrhenius_line(x_f: f64, tau_f: f64) -> Points {
 /// `t_peak` against `tau` and the slope `c` of `t_peak = c tau`: least
 /// squares through the origin (a line with an intercept would not be the
 /// proportionality the figure tests), unweighted, as t_peak has no error.
-pub fn t_peak_against_tau(rows: &[Summary]) -> (Points, Option<f64>) {
+pub fn t_peak_against_tau(rows: &[StatePointRow]) -> (Points, Option<f64>) {
     let points: Points = rows
         .iter()
         .filter(|s| !s.tau_is_lower_bound && !s.chi4_peak_at_edge)
@@ -158,7 +158,7 @@ pub fn fits_of(fits: &[FitRow], quantity: Quantity) -> impl Iterator<Item = &Fit
 }
 
 /// The p0s of the rows, in order.
-pub fn p0s(rows: &[Summary]) -> Vec<f64> {
+pub fn p0s(rows: &[StatePointRow]) -> Vec<f64> {
     let mut p0s: Vec<f64> = rows.iter().map(|s| s.p0).collect();
     p0s.sort_by(f64::total_cmp);
     p0s.dedup();
@@ -169,7 +169,7 @@ pub fn p0s(rows: &[Summary]) -> Vec<f64> {
 /// the largest tau, or the smallest v0 where a tau is unknown.
 pub fn slowest_per_n<'a, T>(
     items: impl IntoIterator<Item = (&'a Key, T)>,
-    rows: &[Summary],
+    rows: &[StatePointRow],
 ) -> Vec<(&'a Key, T)> {
     let tau_of = |k: &Key| {
         rows.iter()
@@ -194,7 +194,7 @@ pub fn slowest_per_n<'a, T>(
 
 /// The smallest v0 of `p0` measured at two N or more (the one `chi4(t)`
 /// against N is drawn at).
-pub fn v0_at_several_n(rows: &[Summary], p0: f64) -> Option<f64> {
+pub fn v0_at_several_n(rows: &[StatePointRow], p0: f64) -> Option<f64> {
     let mut v0s: Vec<f64> = rows.iter().filter(|s| s.p0 == p0).map(|s| s.v0).collect();
     v0s.sort_by(f64::total_cmp);
     v0s.dedup();
@@ -204,7 +204,7 @@ pub fn v0_at_several_n(rows: &[Summary], p0: f64) -> Option<f64> {
 
 /// The smallest v0 that every p0 of the rows has (the one `chi4(t)` across
 /// p0 is drawn at).
-pub fn v0_shared_by_every_p0(rows: &[Summary]) -> Option<f64> {
+pub fn v0_shared_by_every_p0(rows: &[StatePointRow]) -> Option<f64> {
     let p0s = p0s(rows);
     let mut v0s: Vec<f64> = rows.iter().map(|s| s.v0).collect();
     v0s.sort_by(f64::total_cmp);
@@ -218,7 +218,7 @@ pub fn v0_shared_by_every_p0(rows: &[Summary]) -> Option<f64> {
 /// The finite-size effects of `p0`'s state points against each other:
 /// `(chi4_peak / chi4_inf, tau / tau_inf)`, each over its own collapse's
 /// infinite-size value at that v0.
-pub fn finite_size_ratios(rows: &[Summary], lengths: &[LengthRow], p0: f64) -> Points {
+pub fn finite_size_ratios(rows: &[StatePointRow], lengths: &[LengthRow], p0: f64) -> Points {
     lengths
         .iter()
         .filter(|l| l.p0 == p0)

@@ -14,7 +14,7 @@
 use serde::Serialize;
 
 use crate::analysis::campaign::{CampaignAnalysis, Key};
-use crate::analysis::state_point::{Replicas, Summary};
+use crate::analysis::state_point::{Replicas, StatePointRow};
 use crate::campaign::{CampaignSpec, DtRow, DtTable, Step};
 use crate::sim::Integrator;
 
@@ -124,7 +124,7 @@ pub fn rung_campaigns(base: &CampaignSpec, rungs: &[Rung]) -> Result<Vec<Campaig
 /// What one rung measured at one state point.
 #[derive(Clone, Debug)]
 pub struct Measured {
-    pub summary: Summary,
+    pub summary: StatePointRow,
     pub replicas: Replicas,
     /// Mean core-seconds of one job.
     pub job_core_seconds: f64,
@@ -241,7 +241,7 @@ impl Observable {
         }
     }
 
-    fn central(self, s: &Summary) -> f64 {
+    fn central(self, s: &StatePointRow) -> f64 {
         match self {
             Observable::Tau => s.tau.filter(|_| !s.tau_is_lower_bound),
             Observable::Chi4Peak => s.chi4_peak.filter(|_| !s.chi4_peak_at_edge),
@@ -250,7 +250,7 @@ impl Observable {
         .unwrap_or(f64::NAN)
     }
 
-    fn error(self, s: &Summary) -> f64 {
+    fn error(self, s: &StatePointRow) -> f64 {
         match self {
             Observable::Tau => s.tau_err,
             Observable::Chi4Peak => s.chi4_peak_err,

@@ -26,7 +26,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::analysis::state_point::Summary;
+use crate::analysis::state_point::StatePointRow;
 use crate::campaign::CampaignSpec;
 use crate::figures::svg::{Plot, Series};
 use crate::job::FieldError;
@@ -79,7 +79,7 @@ pub struct Anchor {
 
 impl Anchor {
     /// The anchor's state point in a state-point table.
-    fn state_point<'a>(&self, table: &'a [Summary]) -> Option<&'a Summary> {
+    fn state_point<'a>(&self, table: &'a [StatePointRow]) -> Option<&'a StatePointRow> {
         table
             .iter()
             .find(|s| Some(s.p0) == self.p0 && s.v0 == self.v0 && Some(s.n) == self.n)
@@ -107,7 +107,7 @@ impl Observable {
 
     /// The value and seed error at a state point, and whether the value is
     /// only a bound (tau where Fs never fell, a peak at the longest lag).
-    fn of(self, s: &Summary) -> Option<(f64, Option<f64>, bool)> {
+    fn of(self, s: &StatePointRow) -> Option<(f64, Option<f64>, bool)> {
         match self {
             Observable::Tau => s.tau.map(|v| (v, s.tau_err, s.tau_is_lower_bound)),
             Observable::Chi4Peak => s
@@ -934,7 +934,7 @@ fn residuals(
 pub fn measurements(
     cal: &Calibration,
     design: &[DesignPoint],
-    tables: &[Vec<Summary>],
+    tables: &[Vec<StatePointRow>],
 ) -> Vec<Vec<Measurement>> {
     cal.anchors
         .iter()
@@ -976,7 +976,7 @@ pub struct DesignRow {
 pub fn design_rows(
     cal: &Calibration,
     design: &[DesignPoint],
-    tables: &[Vec<Summary>],
+    tables: &[Vec<StatePointRow>],
 ) -> Vec<DesignRow> {
     let mut out = Vec::new();
     for (point, table) in design.iter().zip(tables) {

@@ -20,7 +20,7 @@
 
 use serde::Serialize;
 
-use crate::analysis::state_point::Summary;
+use crate::analysis::state_point::StatePointRow;
 use crate::campaign::{CampaignSpec, Run, Step};
 use crate::figures::svg::{Bar, BarBound, BarChart, BarGroup};
 use crate::sim::initial::InitialState;
@@ -340,7 +340,7 @@ fn log_slope(r: Measured, numbers: Option<(f64, f64)>) -> Measured {
     }
 }
 
-fn tau_of(s: &Summary) -> Measured {
+fn tau_of(s: &StatePointRow) -> Measured {
     Measured {
         value: s.tau,
         err: s.tau_err,
@@ -352,7 +352,7 @@ fn tau_of(s: &Summary) -> Measured {
     }
 }
 
-fn peak_of(s: &Summary) -> Measured {
+fn peak_of(s: &StatePointRow) -> Measured {
     Measured {
         value: s.chi4_peak,
         err: s.chi4_peak_err,
@@ -366,7 +366,7 @@ fn peak_of(s: &Summary) -> Measured {
 
 /// The table: every arm at every state point of the base (rows in arm
 /// order), `statepoints[i]` being arm `i`'s state-point table.
-pub fn rows(arms: &[Arm], statepoints: &[Vec<Summary>]) -> Vec<SensitivityRow> {
+pub fn rows(arms: &[Arm], statepoints: &[Vec<StatePointRow>]) -> Vec<SensitivityRow> {
     let Some(base) = statepoints.first() else {
         return Vec::new();
     };
@@ -532,8 +532,8 @@ seeds = 2
         assert_eq!(names, unique);
     }
 
-    fn summary(tau: f64, err: f64, lower: bool) -> Summary {
-        Summary {
+    fn summary(tau: f64, err: f64, lower: bool) -> StatePointRow {
+        StatePointRow {
             p0: 3.78,
             v0: 0.2,
             n: 64,
@@ -541,7 +541,7 @@ seeds = 2
             tau: Some(tau),
             tau_err: Some(err),
             tau_is_lower_bound: lower,
-            ..Summary::default()
+            ..StatePointRow::default()
         }
     }
 

@@ -17,7 +17,7 @@ use super::{
 };
 use crate::analysis::campaign::Key;
 use crate::analysis::p0::LengthRow;
-use crate::analysis::state_point::Summary;
+use crate::analysis::state_point::StatePointRow;
 use crate::campaign::{extended_template, jobs_for_seeds, ExpandedJob, Target};
 use crate::plan::{CostModel, StatePointCost, Work};
 
@@ -30,7 +30,7 @@ pub struct RoundInputs<'a> {
     /// Their jobs, by [`StatePointCost::template_id`], by seed.
     pub jobs: &'a HashMap<i64, Vec<SeedJob>>,
     /// The analysis's state points and lengths.
-    pub statepoints: &'a [Summary],
+    pub statepoints: &'a [StatePointRow],
     pub lengths: &'a [LengthRow],
     /// Prices a run none of whose jobs is done, scaled by what the
     /// campaign's done jobs measured against it.
@@ -263,7 +263,7 @@ fn runs_by_state_point(costs: &[StatePointCost]) -> Vec<StatePointRuns<'_>> {
 /// as the campaign's done jobs correct it).
 fn target_points(groups: &[StatePointRuns<'_>], inputs: &RoundInputs<'_>) -> Vec<Point> {
     let correction = StatePointCost::correction(inputs.costs, inputs.model);
-    let rows: BTreeMap<Key, &Summary> = inputs
+    let rows: BTreeMap<Key, &StatePointRow> = inputs
         .statepoints
         .iter()
         .map(|r| (Key::new(r.p0, r.v0, r.n), r))

@@ -6,7 +6,7 @@ use avmfss_core::analysis::campaign::{CampaignAnalysis, JobSample, Key};
 use avmfss_core::analysis::flags::Flags;
 use avmfss_core::analysis::p0::{AnalysisSettings, FitRow, LengthRow, Quantity};
 use avmfss_core::analysis::powerlaw::FitPoint;
-use avmfss_core::analysis::state_point::Summary;
+use avmfss_core::analysis::state_point::StatePointRow;
 use avmfss_core::figures::data;
 use avmfss_core::figures::{figure, FIGURES};
 
@@ -89,8 +89,8 @@ fn the_master_plot_slope_is_the_fitted_exponent_for_every_quantity() {
     }
 }
 
-fn summary(v0: f64, n: usize, tau: f64) -> Summary {
-    Summary {
+fn summary(v0: f64, n: usize, tau: f64) -> StatePointRow {
+    StatePointRow {
         p0: 3.8,
         v0,
         n,
@@ -99,13 +99,13 @@ fn summary(v0: f64, n: usize, tau: f64) -> Summary {
         tau_err: Some(0.05 * tau),
         t_peak: Some(0.7 * tau),
         chi4_peak: Some(1.0),
-        ..Summary::default()
+        ..StatePointRow::default()
     }
 }
 
 #[test]
 fn the_angell_axis_puts_v_g_at_one_and_the_arrhenius_line_ends_at_a_thousand() {
-    let rows: Vec<Summary> = [(0.5, 10.0), (0.4, 100.0), (0.3, 1000.0)]
+    let rows: Vec<StatePointRow> = [(0.5, 10.0), (0.4, 100.0), (0.3, 1000.0)]
         .iter()
         .map(|&(v0, tau)| summary(v0, 400, tau))
         .collect();
@@ -142,7 +142,7 @@ fn the_line_through_the_origin_is_weighted_by_the_errors() {
 
 #[test]
 fn t_peak_is_proportional_to_tau_with_the_slope_recovered() {
-    let rows: Vec<Summary> = [10.0, 30.0, 100.0, 300.0]
+    let rows: Vec<StatePointRow> = [10.0, 30.0, 100.0, 300.0]
         .iter()
         .map(|&tau| summary(0.4, 100, tau))
         .collect();
@@ -289,7 +289,7 @@ fn the_monolayer_shows_the_slowest_state_point_of_each_n() {
         summary(0.3, 64, 50.0),
         summary(0.5, 64, 500.0),
         summary(0.4, 100, 80.0),
-        Summary {
+        StatePointRow {
             tau: None,
             ..summary(0.2, 100, 0.0)
         },
@@ -309,7 +309,7 @@ fn the_monolayer_shows_the_slowest_state_point_of_each_n() {
 
 #[test]
 fn chi4_against_n_and_across_p0_use_the_v0_they_can_compare() {
-    let at = |p0: f64, v0: f64, n: usize| Summary {
+    let at = |p0: f64, v0: f64, n: usize| StatePointRow {
         p0,
         ..summary(v0, n, 10.0)
     };
@@ -361,15 +361,15 @@ fn length(v0: f64, chi4_inf: Option<f64>, tau_inf: Option<f64>) -> LengthRow {
 #[test]
 fn the_finite_size_ratios_divide_by_their_own_v0_s_infinite_values() {
     let rows = vec![
-        Summary {
+        StatePointRow {
             chi4_peak: Some(4.0),
             ..summary(0.3, 64, 30.0)
         },
-        Summary {
+        StatePointRow {
             chi4_peak: Some(6.0),
             ..summary(0.3, 100, 40.0)
         },
-        Summary {
+        StatePointRow {
             chi4_peak: Some(2.0),
             ..summary(0.5, 64, 5.0)
         },

@@ -4,7 +4,9 @@
 
 use avmfss_core::analysis::bootstrap::{generator, normal};
 use avmfss_core::analysis::p0::{analyse_p0, AnalysisSettings, FitRow, Quantity, StatePoint};
-use avmfss_core::analysis::state_point::{Curves, Replicas, SeedSample, StatePointData, Summary};
+use avmfss_core::analysis::state_point::{
+    Curves, Replicas, SeedSample, StatePointData, StatePointRow,
+};
 use avmfss_core::sim::observe::LagSums;
 
 /// A state point whose tau and chi4 peak are given, with `seeds` seeds and
@@ -19,7 +21,7 @@ fn state_point(
     seeds: usize,
     rel: f64,
     rng: &mut rand_xoshiro::Xoshiro256PlusPlus,
-) -> (Summary, Curves, Replicas) {
+) -> (StatePointRow, Curves, Replicas) {
     let noisy = |x: f64, rng: &mut _| x * (1.0 + rel * normal(rng));
     let (tau_m, chi4_m) = (noisy(tau, rng), noisy(chi4, rng));
     let has_errors = seeds >= 2;
@@ -33,7 +35,7 @@ fn state_point(
     } else {
         Replicas::default()
     };
-    let summary = Summary {
+    let summary = StatePointRow {
         seeds_failed: 0,
         p0,
         v0,
@@ -52,7 +54,7 @@ fn state_point(
         shape_index: None,
         shape_index_err: None,
         flags: Default::default(),
-        ..Summary::default()
+        ..StatePointRow::default()
     };
     let curves = Curves {
         t: vec![0.0, 1.0],
@@ -75,7 +77,7 @@ const VC: f64 = 0.2;
 const GAMMA: f64 = 1.5;
 const AMP: f64 = 2.0;
 
-fn campaign(one_seed_at: Option<(f64, usize)>) -> Vec<(Summary, Curves, Replicas)> {
+fn campaign(one_seed_at: Option<(f64, usize)>) -> Vec<(StatePointRow, Curves, Replicas)> {
     let mut rng = generator("p0-campaign");
     let mut out = Vec::new();
     for &v0 in &[0.3, 0.35, 0.4, 0.5, 0.6, 0.8] {
@@ -95,7 +97,7 @@ fn campaign(one_seed_at: Option<(f64, usize)>) -> Vec<(Summary, Curves, Replicas
 }
 
 fn analyse(
-    data: &[(Summary, Curves, Replicas)],
+    data: &[(StatePointRow, Curves, Replicas)],
     settings: &AnalysisSettings,
 ) -> avmfss_core::analysis::p0::P0Analysis {
     let sps: Vec<StatePoint> = data

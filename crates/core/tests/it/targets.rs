@@ -304,8 +304,12 @@ fn run(id: i64, jobs: &[ExpandedJob], states: &[SeedState]) -> (StatePointCost, 
 }
 
 /// A state-point row of the analysis with this tau.
-fn row(tau: f64, tau_err: f64, lower_bound: bool) -> avmfss_core::analysis::state_point::Summary {
-    avmfss_core::analysis::state_point::Summary {
+fn row(
+    tau: f64,
+    tau_err: f64,
+    lower_bound: bool,
+) -> avmfss_core::analysis::state_point::StatePointRow {
+    avmfss_core::analysis::state_point::StatePointRow {
         p0: 3.8,
         v0: 0.5,
         n: 16,
@@ -320,7 +324,7 @@ fn row(tau: f64, tau_err: f64, lower_bound: bool) -> avmfss_core::analysis::stat
 fn round(
     target: &Target,
     runs: Vec<(StatePointCost, Vec<SeedJob>)>,
-    rows: &[avmfss_core::analysis::state_point::Summary],
+    rows: &[avmfss_core::analysis::state_point::StatePointRow],
 ) -> Round {
     let mut costs = Vec::new();
     let mut jobs = HashMap::new();
