@@ -141,7 +141,7 @@ async fn cost_of(state: &AppState, id: i64) -> Result<Option<Correction>, ApiErr
         return Ok(None);
     };
     let points = state.store.campaign_costs(id).await?;
-    Ok(Some(StatePointCost::correction(&points, model)))
+    Ok(Some(StatePointCost::correction(&points, &model)))
 }
 
 #[derive(Deserialize)]
@@ -310,7 +310,8 @@ pub async fn list(
         None => state.store.campaigns().await?,
     };
     // The costs of all campaigns in one query, not one per campaign.
-    let mut costs = match (state.cost_model_if_ready(), &query.name, rows.first()) {
+    let model = state.cost_model_if_ready();
+    let mut costs = match (&model, &query.name, rows.first()) {
         (None, ..) | (_, _, None) => Default::default(),
         (Some(_), Some(_), Some(row)) => {
             std::collections::HashMap::from([(row.id, state.store.campaign_costs(row.id).await?)])
@@ -321,7 +322,7 @@ pub async fn list(
         .into_iter()
         .map(|row| {
             let mut view = CampaignView::new(row, &state.analyses);
-            view.cost = state.cost_model_if_ready().map(|model| {
+            view.cost = model.as_ref().map(|model| {
                 StatePointCost::correction(&costs.remove(&view.id).unwrap_or_default(), model)
             });
             view

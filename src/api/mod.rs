@@ -57,15 +57,15 @@ pub struct AppState {
     pub event_streams: Arc<Semaphore>,
     /// Where paused jobs' checkpoints are kept (beside the database).
     pub checkpoints: std::path::PathBuf,
-    /// This machine's cost model, measured (or read from its cache) once,
-    /// and where it comes from.
-    pub cost_model: crate::service::live::SharedCostModel,
+    /// This machine's cost model, measured (or read from its cache) once and
+    /// re-read when the cache changes.
+    pub cost_model: Arc<crate::service::cost::CostModels>,
 }
 
 impl AppState {
-    /// The cost model if it is measured already.
-    pub fn cost_model_if_ready(&self) -> Option<&crate::plan::CostModel> {
-        self.cost_model.get().map(|(model, _)| model)
+    /// The cost model as the cache holds it now, if it is measured already.
+    pub fn cost_model_if_ready(&self) -> Option<crate::plan::CostModel> {
+        self.cost_model.current().map(|(model, _)| model)
     }
 
     /// The cost model, calibrated on first use (a few seconds, off the
@@ -75,36 +75,13 @@ impl AppState {
     pub async fn cost_model(
         &self,
     ) -> Result<(crate::plan::CostModel, crate::plan::ModelSource), ApiError> {
-        let first = self.first_cost_model().await?.clone();
-        let now = tokio::task::spawn_blocking(|| {
-            crate::plan::learned_model(&crate::plan::default_cache_path())
+        self.cost_model.get().await.map_err(|e| {
+            tracing::error!("cost model: {e:#}");
+            ApiError::new(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                "the cost model could not be measured",
+            )
         })
-        .await
-        .ok()
-        .flatten();
-        Ok(now.unwrap_or(first))
-    }
-
-    /// The cost model as measured or read the first time it was asked for.
-    async fn first_cost_model(
-        &self,
-    ) -> Result<&(crate::plan::CostModel, crate::plan::ModelSource), ApiError> {
-        self.cost_model
-            .get_or_try_init(|| async {
-                tokio::task::spawn_blocking(|| {
-                    crate::plan::cached_model(&crate::plan::default_cache_path())
-                })
-                .await
-                .map_err(|e| anyhow::anyhow!("calibration panicked: {e}"))?
-            })
-            .await
-            .map_err(|e: anyhow::Error| {
-                tracing::error!("cost model: {e:#}");
-                ApiError::new(
-                    StatusCode::INTERNAL_SERVER_ERROR,
-                    "the cost model could not be measured",
-                )
-            })
     }
 }
 

@@ -20,7 +20,8 @@ use tokio::sync::{broadcast, watch, Notify};
 
 use crate::analysis::campaign::{CampaignAnalysis, FailedSeed, JobSample, Key};
 use crate::job::JobResult;
-use crate::plan::{CostModel, ModelSource};
+use crate::plan::CostModel;
+use crate::service::cost::CostModels;
 use crate::service::events::Event;
 use crate::store::{FailedJob, Store, StoreError, StoredResult};
 use crate::targets::{plan_round, PointProgress, RoundInputs, TargetDecision, TargetState};
@@ -130,11 +131,8 @@ pub struct Analyses {
     wake: Arc<Notify>,
     /// This machine's cost model, once measured: what prices the targets'
     /// state points before their first job is done.
-    cost_model: SharedCostModel,
+    cost_model: Arc<CostModels>,
 }
-
-/// The cost model the server measures (or reads) once, shared.
-pub type SharedCostModel = Arc<tokio::sync::OnceCell<(CostModel, ModelSource)>>;
 
 /// Most `state_point` events one refresh sends: a full build of a large
 /// campaign would otherwise flood the event channel.
@@ -215,7 +213,7 @@ impl Analyses {
         hook: Option<AnalysisHook>,
         stop: watch::Receiver<bool>,
         wake: Arc<Notify>,
-        cost_model: SharedCostModel,
+        cost_model: Arc<CostModels>,
     ) -> Self {
         Analyses {
             cost_model,
@@ -477,15 +475,17 @@ impl Analyses {
         let jobs = self.store.seed_jobs(campaign).await?;
         // Until this machine's model is measured, the nominal one: either
         // is scaled by what the campaign's done jobs cost.
-        let nominal = CostModel::nominal();
-        let model = self.cost_model.get().map_or(&nominal, |(model, _)| model);
+        let model = self
+            .cost_model
+            .current()
+            .map_or_else(CostModel::nominal, |(model, _)| model);
         let round = plan_round(&RoundInputs {
             target: &row.spec.target,
             costs: &costs,
             jobs: &jobs,
             statepoints: &analysis.statepoints(),
             lengths: &analysis.lengths(),
-            model,
+            model: &model,
             now: self.store.now(),
         })
         .map_err(|e| StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}")))?;

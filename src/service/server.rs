@@ -138,7 +138,9 @@ pub async fn start(config: ServeConfig, fallback_port: bool) -> anyhow::Result<R
     let background = queue.start(config.workers, stopped.clone());
     tracing::info!(workers = config.workers, db = %config.db.display(), instance, "queue started");
 
-    let cost_model = crate::service::live::SharedCostModel::default();
+    let cost_model = Arc::new(crate::service::cost::CostModels::new(
+        crate::plan::default_cache_path(),
+    ));
     let analyses = Analyses::new(
         store.clone(),
         events.clone(),

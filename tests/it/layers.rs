@@ -28,7 +28,12 @@ const SERVICE: &[&[&str]] = &[
         "targets",
     ],
     &["store", "pilot::protocol"],
-    &["service::events", "pilot::run", "pilot::slurm"],
+    &[
+        "service::events",
+        "service::cost",
+        "pilot::run",
+        "pilot::slurm",
+    ],
     &["service::queue", "service::live"],
     &["api"],
     &["service::server"],

@@ -310,6 +310,16 @@ t_lag_max = 50
     let body = r#"{"name": "learn", "grid": {"p0": [3.8], "v0": [0.4], "N": [144, 196], "seeds": 4},
         "run": {"t_equil": 10, "t_run": 1000}, "observe": {"t_lag_max": 50}}"#;
     let first: Value = server.post("/api/campaigns?dry_run=true", body).1;
+    let (status, created) = server.post("/api/campaigns", body);
+    assert_eq!(status, 201, "{created}");
+    let view = format!("/api/campaigns/{}", created["id"]);
+    let predicted = |path: &str| -> f64 {
+        let (status, v) = server.get(path);
+        assert_eq!(status, 200, "{v}");
+        let v = if v.is_array() { v[0].clone() } else { v };
+        v["cost"]["predicted_core_hours"].as_f64().unwrap()
+    };
+    let viewed = predicted(&view);
     let mut cached: Value =
         serde_json::from_str(&std::fs::read_to_string(&cache).unwrap()).unwrap();
     cached["learned"]["ln_factor"] = serde_json::json!(0.5f64.ln());
@@ -325,6 +335,15 @@ t_lag_max = 50
         dry["core_hours"], first["core_hours"],
         "the server read the cache again"
     );
+    // The campaign's views read it again too, and price alike.
+    let ratio = dry["core_hours"].as_f64().unwrap() / first["core_hours"].as_f64().unwrap();
+    for path in [view.as_str(), "/api/campaigns"] {
+        let now = predicted(path);
+        assert!(
+            (now / viewed / ratio - 1.0).abs() < 1e-9,
+            "{path}: {viewed} then {now}, the dry run x{ratio}"
+        );
+    }
 }
 
 /// Runs far shorter than tau: the service continues them, from the kept
