@@ -14,7 +14,8 @@ use crate::num::Num;
 use crate::plan::StatePointCost;
 use crate::plan::{plan_campaign, Correction, Plan};
 use crate::service::events::Event;
-use crate::service::live::{Analyses, TargetView};
+use crate::service::live::Analyses;
+use crate::service::targets::TargetView;
 use crate::store::{CampaignJobState, CampaignRow, JobCounts, JobRow};
 use crate::targets::TargetState;
 

@@ -9,13 +9,18 @@ use std::time::SystemTime;
 
 use crate::plan::{cached_model, learned_model, CostModel, ModelSource};
 
+/// A file's modification time and length.
+type Stamp = (SystemTime, u64);
+
 pub struct CostModels {
     path: PathBuf,
     /// The model as first measured or read: what stands when the cache
     /// cannot be read again.
     first: tokio::sync::OnceCell<(CostModel, ModelSource)>,
-    /// The last one read, and the cache file's modification time then.
-    latest: Mutex<Option<(SystemTime, (CostModel, ModelSource))>>,
+    /// The last one read, and the cache file's modification time and
+    /// length then (two writes within one tick of the clock rarely have
+    /// one length).
+    latest: Mutex<Option<(Stamp, (CostModel, ModelSource))>>,
 }
 
 impl CostModels {
@@ -47,7 +52,7 @@ impl CostModels {
     pub fn current(&self) -> Option<(CostModel, ModelSource)> {
         let first = self.first.get()?;
         let modified = std::fs::metadata(&self.path)
-            .and_then(|m| m.modified())
+            .and_then(|m| Ok((m.modified()?, m.len())))
             .ok();
         let mut latest = self.latest.lock().expect("cost model");
         if let (Some(at), Some((seen, model))) = (modified, latest.as_ref()) {

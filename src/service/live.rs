@@ -20,11 +20,10 @@ use tokio::sync::{broadcast, watch, Notify};
 
 use crate::analysis::campaign::{CampaignAnalysis, FailedSeed, JobSample, Key};
 use crate::job::JobResult;
-use crate::plan::CostModel;
 use crate::service::cost::CostModels;
 use crate::service::events::Event;
+use crate::service::targets::{self, TargetView};
 use crate::store::{FailedJob, Store, StoreError, StoredResult};
-use crate::targets::{plan_round, PointProgress, RoundInputs, TargetDecision, TargetState};
 
 /// How long a request waits for a campaign's first analysis before a 503.
 const FIRST_BUILD_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
@@ -82,18 +81,6 @@ impl Serialised {
             .insert(key, bytes.clone());
         Ok(bytes)
     }
-}
-
-/// A campaign against its precision targets.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, utoipa::ToSchema)]
-pub struct TargetView {
-    pub state: TargetState,
-    /// Core-hours spent by the done jobs, and projected with those queued.
-    pub spent_core_hours: f64,
-    pub projected_core_hours: f64,
-    pub statepoints: Vec<PointProgress>,
-    /// Every decision so far, oldest first.
-    pub decisions: Vec<TargetDecision>,
 }
 
 /// Called on every batch of samples before it is folded in, on the blocking
@@ -458,65 +445,19 @@ impl Analyses {
         }
     }
 
-    /// Plans a round of the campaign's targets on the analysis just built
-    /// and queues its jobs, and says where the campaign stands. `None` for
-    /// a campaign without targets.
+    /// Applies the campaign's targets to the analysis just built, and
+    /// wakes the workers when they queued jobs.
     async fn apply_targets(
         &self,
         campaign: i64,
         analysis: &CampaignAnalysis,
     ) -> Result<Option<TargetView>, StoreError> {
-        let row = self.store.campaign(campaign).await?;
-        // A cancelled campaign gets no more seeds.
-        if row.spec.target.is_none() || row.cancelled {
-            return Ok(None);
-        }
-        let costs = self.store.campaign_costs(campaign).await?;
-        let jobs = self.store.seed_jobs(campaign).await?;
-        // Until this machine's model is measured, the nominal one: either
-        // is scaled by what the campaign's done jobs cost.
-        let model = self
-            .cost_model
-            .current()
-            .map_or_else(CostModel::nominal, |(model, _)| model);
-        let round = plan_round(&RoundInputs {
-            target: &row.spec.target,
-            costs: &costs,
-            jobs: &jobs,
-            statepoints: &analysis.statepoints(),
-            lengths: &analysis.lengths(),
-            model: &model,
-            now: self.store.now(),
-        })
-        .map_err(|e| StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}")))?;
-        for warning in &round.warnings {
-            tracing::warn!(campaign, "targets: {warning}");
-        }
-        for d in &round.decisions {
-            tracing::info!(
-                campaign,
-                p0 = d.p0,
-                v0 = d.v0,
-                n = d.n,
-                jobs = d.jobs_added,
-                "target: {}",
-                d.reason
-            );
-        }
-        if !round.jobs.is_empty() {
-            self.store
-                .add_target_jobs(campaign, &round.jobs, &round.extends, &round.decisions)
-                .await?;
+        let applied = targets::apply(&self.store, &self.cost_model, campaign, analysis).await?;
+        if applied.as_ref().is_some_and(|a| a.queued > 0) {
             self.wake.notify_waiters();
             let _ = self.events.send(Event::Campaign { id: campaign });
         }
-        Ok(Some(TargetView {
-            state: round.state,
-            spent_core_hours: round.spent_core_hours,
-            projected_core_hours: round.projected_core_hours,
-            statepoints: round.points,
-            decisions: self.store.target_decisions(campaign).await?,
-        }))
+        Ok(applied.map(|a| a.view))
     }
 
     /// Follows the queue's events until the channel closes, poking the

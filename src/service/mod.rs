@@ -8,3 +8,4 @@ pub mod events;
 pub mod live;
 pub mod queue;
 pub mod server;
+pub mod targets;

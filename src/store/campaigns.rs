@@ -489,16 +489,26 @@ impl Store {
         Ok(added)
     }
 
-    /// Every job of the campaign stored with a template, by the
-    /// template's number, each run's by seed: what the targets' round
-    /// reads once.
-    pub async fn seed_jobs(&self, id: i64) -> Result<HashMap<i64, Vec<SeedJob>>, StoreError> {
+    /// The jobs of the campaign's runs of these templates, by template
+    /// number, each run's by seed: what the targets' round reads, in one
+    /// query (none without templates).
+    pub async fn seed_jobs(
+        &self,
+        id: i64,
+        templates: &[i64],
+    ) -> Result<HashMap<i64, Vec<SeedJob>>, StoreError> {
+        if templates.is_empty() {
+            return Ok(HashMap::new());
+        }
+        let listed = serde_json::to_string(templates).expect("numbers serialise");
         let rows = sqlx::query(
             "SELECT j.template_id, j.hash, j.seed, j.state FROM campaign_jobs cj
              JOIN jobs j ON j.hash = cj.job_hash
-             WHERE cj.campaign_id = ? AND j.template_id IS NOT NULL ORDER BY j.template_id, j.seed",
+             WHERE cj.campaign_id = ? AND j.template_id IN (SELECT value FROM json_each(?))
+             ORDER BY j.template_id, j.seed",
         )
         .bind(id)
+        .bind(listed)
         .fetch_all(&self.reader)
         .await?;
         let mut by_template = HashMap::<i64, Vec<SeedJob>>::new();

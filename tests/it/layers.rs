@@ -20,8 +20,9 @@ const CORE: &[&[&str]] = &[
 ];
 
 /// `avmfss`, low to high: the core (re-exported), the store and the wire
-/// types, the pilot and the events, the queue and the live analysis, the
-/// HTTP routes, the server that starts them all, the commands.
+/// types, the pilot, the events and the cost model, the targets applied,
+/// the queue and the live analysis, the HTTP routes, the server that starts
+/// them all, the commands.
 const SERVICE: &[&[&str]] = &[
     &[
         "sim", "num", "job", "analysis", "campaign", "figures", "report", "study", "plan",
@@ -34,6 +35,7 @@ const SERVICE: &[&[&str]] = &[
         "pilot::run",
         "pilot::slurm",
     ],
+    &["service::targets"],
     &["service::queue", "service::live"],
     &["api"],
     &["service::server"],

@@ -12,8 +12,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::analysis::campaign::CampaignAnalysis;
 use crate::campaign::{changes, expand, parse_toml, CampaignSpec, Limits};
-use crate::service::live::{NotPublished, TargetView};
+use crate::service::live::NotPublished;
 use crate::service::server::{signal, start, Running, ServeConfig};
+use crate::service::targets::TargetView;
 use crate::targets::EXTENDED;
 
 use super::tables;

@@ -1,12 +1,15 @@
 //! The targets' rule: where each state point stands against its targets,
 //! what it asks for, and what the budget pays for.
 
+use std::collections::BTreeMap;
+
 use super::{
     Action, Decision, Extent, LengthError, Outcome, Point, PointProgress, TargetState, EXTENDED,
     MAX_EXTENSIONS, MIN_SEEDS,
 };
 use crate::analysis::state_point::{MIN_LAG_OVER_TAU, MIN_RUN_OVER_TAU};
 use crate::campaign::Target;
+use crate::num::Num;
 
 /// Why a run too short for its tau is not extended.
 #[derive(Clone, Debug, PartialEq)]
@@ -146,11 +149,16 @@ fn carry_lengths(
     lengths: &[LengthError],
     standings: &mut [Standing],
 ) {
+    // The state points of each (p0, v0), in their order, found once.
+    let mut of_v0: BTreeMap<(Num, Num), Vec<usize>> = BTreeMap::new();
+    for (i, p) in points.iter().enumerate() {
+        of_v0.entry((Num(p.p0), Num(p.v0))).or_default().push(i);
+    }
     for l in lengths {
         let over = l.rel_err.map(|e| e / xi_target);
-        let members: Vec<usize> = (0..points.len())
-            .filter(|&i| points[i].p0 == l.p0 && points[i].v0 == l.v0)
-            .collect();
+        let members = of_v0
+            .get(&(Num(l.p0), Num(l.v0)))
+            .map_or(&[][..], Vec::as_slice);
         let noisiest = members.iter().copied().max_by(|&a, &b| {
             let e = |i: usize| {
                 points[i]

@@ -23,7 +23,7 @@ mod decide;
 mod round;
 
 pub use decide::decide;
-pub use round::{plan_round, Round, RoundInputs};
+pub use round::{jobs_needed, plan_round, Round, RoundInputs};
 
 /// A state point as the targets see it.
 #[derive(Clone, Debug, PartialEq)]

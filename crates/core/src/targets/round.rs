@@ -9,16 +9,17 @@
 //! first continued to the current length, and the targets decide again
 //! once they are in.
 
-use std::collections::{BTreeMap, HashMap, HashSet};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 
 use super::{
-    decide, Action, Decision, Extent, LengthError, Point, PointProgress, SeedJob, SeedState,
-    TargetDecision, TargetState,
+    decide, Action, Decision, Extent, LengthError, Outcome, Point, PointProgress, SeedJob,
+    SeedState, TargetDecision, TargetState,
 };
 use crate::analysis::campaign::Key;
 use crate::analysis::p0::LengthRow;
 use crate::analysis::state_point::StatePointRow;
 use crate::campaign::{extended_template, jobs_for_seeds, ExpandedJob, Target};
+use crate::num::Num;
 use crate::plan::{CostModel, StatePointCost, Work};
 
 /// What a round is planned from.
@@ -27,7 +28,8 @@ pub struct RoundInputs<'a> {
     pub target: &'a Target,
     /// The campaign's runs: one per state point and run length.
     pub costs: &'a [StatePointCost],
-    /// Their jobs, by [`StatePointCost::template_id`], by seed.
+    /// Their jobs, by [`StatePointCost::template_id`], by seed: those of
+    /// the runs [`jobs_needed`] names are all the round reads.
     pub jobs: &'a HashMap<i64, Vec<SeedJob>>,
     /// The analysis's state points and lengths.
     pub statepoints: &'a [StatePointRow],
@@ -59,8 +61,16 @@ pub struct Round {
 /// A state point's runs: the longest is where new seeds and the next
 /// extension go.
 struct StatePointRuns<'a> {
+    /// A template of the longest run.
     current: &'a StatePointCost,
-    /// Every length's run, the current one among them.
+    /// The jobs done at that length, and their cost, over every stored run
+    /// of it (jobs of an older version, stored without a template, are a
+    /// run each).
+    done: usize,
+    core_seconds: f64,
+    /// The distinct `t_run`s run so far.
+    lengths: Vec<Num>,
+    /// Every run, the current one among them.
     all: Vec<&'a StatePointCost>,
     /// Jobs queued or running, and failed, at any length.
     pending: usize,
@@ -77,15 +87,70 @@ impl StatePointRuns<'_> {
     }
 
     fn extensions(&self) -> u32 {
-        self.all.len() as u32 - 1
+        self.lengths.len() as u32 - 1
     }
+
+    /// The runs shorter than the current one.
+    fn shorter(&self) -> impl Iterator<Item = &StatePointCost> + '_ {
+        let t_run = self.current.spec.run.t_run;
+        self.all
+            .iter()
+            .copied()
+            .filter(move |c| c.spec.run.t_run < t_run)
+    }
+}
+
+/// What the rule decides, and what it was decided on.
+struct Ruled<'a> {
+    groups: Vec<StatePointRuns<'a>>,
+    points: Vec<Point>,
+    outcome: Outcome,
+}
+
+fn rule<'a>(inputs: &RoundInputs<'a>) -> Ruled<'a> {
+    let groups = runs_by_state_point(inputs.costs);
+    let points = target_points(&groups, inputs);
+    let outcome = decide(inputs.target, &points, &length_errors(inputs.lengths));
+    Ruled {
+        groups,
+        points,
+        outcome,
+    }
+}
+
+/// The runs whose jobs a round reads (by template number): every run of a
+/// state point run at more than one length (seeds of its shorter runs may
+/// be behind), and the current run of each state point the rule extends.
+/// `plan_round` takes any other run as having no jobs it needs, so the
+/// store reads these only; `inputs.jobs` is not looked at here.
+pub fn jobs_needed(inputs: &RoundInputs<'_>) -> Vec<i64> {
+    let Ruled {
+        groups, outcome, ..
+    } = rule(inputs);
+    let extended: BTreeSet<Key> = outcome
+        .decisions
+        .iter()
+        .filter(|d| matches!(d.action, Action::Extend { .. }))
+        .map(|d| Key::new(d.p0, d.v0, d.n))
+        .collect();
+    let mut needed: Vec<i64> = Vec::new();
+    for g in &groups {
+        if g.lengths.len() > 1 {
+            needed.extend(g.all.iter().filter_map(|c| c.template_id));
+        } else if extended.contains(&g.key()) {
+            needed.extend(g.current.template_id);
+        }
+    }
+    needed
 }
 
 /// Plans the round. Fails only on a stored template that does not parse.
 pub fn plan_round(inputs: &RoundInputs<'_>) -> Result<Round, serde_json::Error> {
-    let groups = runs_by_state_point(inputs.costs);
-    let points = target_points(&groups, inputs);
-    let outcome = decide(inputs.target, &points, &length_errors(inputs.lengths));
+    let Ruled {
+        groups,
+        points,
+        outcome,
+    } = rule(inputs);
     let mut round = Round {
         jobs: Vec::new(),
         extends: Vec::new(),
@@ -96,7 +161,7 @@ pub fn plan_round(inputs: &RoundInputs<'_>) -> Result<Round, serde_json::Error> 
         projected_core_hours: outcome.projected_core_hours,
         points: outcome.points,
     };
-    for g in groups.iter().filter(|g| g.all.len() > 1) {
+    for g in groups.iter().filter(|g| g.lengths.len() > 1) {
         round.continue_seeds_behind(g, inputs)?;
     }
     if !round.jobs.is_empty() {
@@ -198,6 +263,15 @@ impl Round {
                     .iter()
                     .filter(|j| j.state == SeedState::Done)
                     .collect();
+                if done.is_empty() {
+                    // Jobs of an older version, stored without a template:
+                    // nothing here to continue.
+                    self.warnings.push(format!(
+                        "p0 = {}, v0 = {}, N = {}: no done job of its template to extend",
+                        d.p0, d.v0, d.n
+                    ));
+                    return Ok(());
+                }
                 let seeds: Vec<u64> = done.iter().map(|j| j.seed).collect();
                 let longer = jobs_for_seeds(&template, &seeds)?;
                 for (job, parent) in longer.iter().zip(&done) {
@@ -219,43 +293,51 @@ fn jobs_of<'a>(run: &StatePointCost, jobs: &'a HashMap<i64, Vec<SeedJob>>) -> &'
         .map_or(&[], Vec::as_slice)
 }
 
-/// The campaign's runs grouped by state point, in the order of their
-/// first run.
+/// The campaign's runs grouped by state point, in the grid's order.
 fn runs_by_state_point(costs: &[StatePointCost]) -> Vec<StatePointRuns<'_>> {
-    let mut groups: Vec<StatePointRuns<'_>> = Vec::new();
-    let mut index: BTreeMap<Key, usize> = BTreeMap::new();
+    let mut groups: BTreeMap<Key, StatePointRuns<'_>> = BTreeMap::new();
     for c in costs {
         let pending = c.jobs - c.done - c.failed;
         let s = &c.spec;
-        let key = Key::new(s.p0, s.v0, s.n);
-        match index.get(&key) {
-            Some(&i) => {
-                let g = &mut groups[i];
-                g.all.push(c);
-                g.pending += pending;
-                g.failed += c.failed;
-                g.max_seed = g.max_seed.max(c.max_seed);
-                if s.run.t_run > g.current.spec.run.t_run {
-                    g.earlier_seconds += g.current.core_seconds;
-                    g.current = c;
-                } else {
-                    g.earlier_seconds += c.core_seconds;
-                }
-            }
-            None => {
-                index.insert(key, groups.len());
-                groups.push(StatePointRuns {
+        let t_run = s.run.t_run;
+        let Some(g) = groups.get_mut(&Key::new(s.p0, s.v0, s.n)) else {
+            groups.insert(
+                Key::new(s.p0, s.v0, s.n),
+                StatePointRuns {
                     current: c,
+                    done: c.done,
+                    core_seconds: c.core_seconds,
+                    lengths: vec![Num(t_run)],
                     all: vec![c],
                     pending,
                     failed: c.failed,
                     earlier_seconds: 0.0,
                     max_seed: c.max_seed,
-                });
-            }
+                },
+            );
+            continue;
+        };
+        g.all.push(c);
+        g.pending += pending;
+        g.failed += c.failed;
+        g.max_seed = g.max_seed.max(c.max_seed);
+        if !g.lengths.contains(&Num(t_run)) {
+            g.lengths.push(Num(t_run));
+        }
+        let current = g.current.spec.run.t_run;
+        if t_run == current {
+            g.done += c.done;
+            g.core_seconds += c.core_seconds;
+        } else if t_run > current {
+            g.earlier_seconds += g.core_seconds;
+            g.current = c;
+            g.done = c.done;
+            g.core_seconds = c.core_seconds;
+        } else {
+            g.earlier_seconds += c.core_seconds;
         }
     }
-    groups
+    groups.into_values().collect()
 }
 
 /// The targets' view of each state point: its jobs, its errors, its run's
@@ -278,11 +360,11 @@ fn target_points(groups: &[StatePointRuns<'_>], inputs: &RoundInputs<'_>) -> Vec
                 p0: s.p0,
                 v0: s.v0,
                 n: s.n,
-                done: c.done,
+                done: g.done,
                 pending: g.pending,
                 failed: g.failed,
-                job_seconds: if c.done > 0 {
-                    c.core_seconds / c.done as f64
+                job_seconds: if g.done > 0 {
+                    g.core_seconds / g.done as f64
                 } else {
                     correction.factor * inputs.model.seconds(Work::of(s))
                 },
@@ -337,7 +419,7 @@ fn seeds_behind(g: &StatePointRuns<'_>, jobs: &HashMap<i64, Vec<SeedJob>>) -> Ve
     let have: HashSet<u64> = jobs_of(g.current, jobs).iter().map(|j| j.seed).collect();
     let mut best: BTreeMap<u64, (f64, &str)> = BTreeMap::new();
     let mut busy = HashSet::new();
-    for c in g.all.iter().filter(|c| !std::ptr::eq(**c, g.current)) {
+    for c in g.shorter() {
         for job in jobs_of(c, jobs).iter().filter(|j| !have.contains(&j.seed)) {
             match job.state {
                 SeedState::Done => {

@@ -482,3 +482,91 @@ fn a_round_reports_what_the_rule_decides_for_every_state_point() {
     assert!((r.points[0].error_over_target.unwrap() - 2.5).abs() < 1e-12);
     assert!((r.spent_core_hours * 3600.0 - 4.0).abs() < 1e-9);
 }
+
+#[test]
+fn a_round_reads_the_jobs_only_of_the_runs_it_continues_or_extends() {
+    let plain = r#"{"tau_rel_err": 0.02, "auto_extend": true}"#;
+    let (target, short) = grid(4, 40.0, plain);
+    let (_, long) = grid(4, 80.0, plain);
+    let done = [SeedState::Done; 4];
+    let needed = |runs: &[(StatePointCost, Vec<SeedJob>)],
+                  rows: &[avmfss_core::analysis::state_point::StatePointRow]| {
+        let costs: Vec<StatePointCost> = runs.iter().map(|r| r.0.clone()).collect();
+        avmfss_core::targets::jobs_needed(&RoundInputs {
+            target: &target,
+            costs: &costs,
+            jobs: &HashMap::new(),
+            statepoints: rows,
+            lengths: &[],
+            model: &CostModel::nominal(),
+            now: 0.0,
+        })
+    };
+    // Seeds only: no job is read.
+    let one = [run(1, &short, &done)];
+    assert!(needed(&one, &[row(1.0, 0.5, false)]).is_empty());
+    // An extension reads the run it extends.
+    assert_eq!(needed(&one, &[row(20.0, 0.1, true)]), [1]);
+    // A state point run at two lengths reads both.
+    let two = [run(1, &short, &done), run(2, &long, &done)];
+    let mut both = needed(&two, &[row(1.0, 0.5, false)]);
+    both.sort();
+    assert_eq!(both, [1, 2]);
+}
+
+#[test]
+fn jobs_stored_without_a_template_count_as_one_run_of_their_length() {
+    // An older version stored each job with its own spec: the store sums
+    // them one job a run. They are the state point's four seeds at one
+    // length, not one seed extended three times.
+    let (target, jobs) = grid(4, 40.0, r#"{"tau_rel_err": 0.02}"#);
+    let legacy: Vec<(StatePointCost, Vec<SeedJob>)> = jobs
+        .iter()
+        .enumerate()
+        .map(|(i, j)| {
+            let (mut cost, _) = run(i as i64, std::slice::from_ref(j), &[SeedState::Done]);
+            cost.template_id = None;
+            cost.template = serde_json::to_string(&j.spec).unwrap();
+            (cost, Vec::new())
+        })
+        .collect();
+    let costs: Vec<StatePointCost> = legacy.iter().map(|r| r.0.clone()).collect();
+    let r = plan_round(&RoundInputs {
+        target: &target,
+        costs: &costs,
+        jobs: &HashMap::new(),
+        statepoints: &[row(10.0, 0.5, false)],
+        lengths: &[],
+        model: &CostModel::nominal(),
+        now: 0.0,
+    })
+    .unwrap();
+    assert_eq!(
+        (r.points[0].seeds, r.points[0].pending),
+        (4, 0),
+        "{:?}",
+        r.points
+    );
+    // 2.5 x the target at 4 seeds: 4 more, the next unused numbers.
+    let seeds: Vec<u64> = r.jobs.iter().map(|j| j.spec.seed).collect();
+    assert_eq!(seeds, [4, 5, 6, 7], "{:?}", r.decisions);
+    // A lower bound asks for an extension; with no job of a template to
+    // continue, it queues nothing, logs nothing and says why.
+    let extending = Target {
+        auto_extend: true,
+        ..target.clone()
+    };
+    let r = plan_round(&RoundInputs {
+        target: &extending,
+        costs: &costs,
+        jobs: &HashMap::new(),
+        statepoints: &[row(20.0, 0.1, true)],
+        lengths: &[],
+        model: &CostModel::nominal(),
+        now: 0.0,
+    })
+    .unwrap();
+    assert!(r.jobs.is_empty() && r.decisions.is_empty(), "{r:?}");
+    assert_eq!(r.state, TargetState::Blocked);
+    assert!(r.warnings[0].contains("no done job"), "{:?}", r.warnings);
+}
