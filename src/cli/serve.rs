@@ -36,30 +36,37 @@ pub struct ServeArgs {
     max_event_streams: usize,
 }
 
+impl ServeArgs {
+    /// The server these arguments ask for, or what is wrong with them.
+    pub fn into_config(self) -> Result<ServeConfig> {
+        ensure!(
+            self.lease_secs.is_finite() && self.lease_secs >= 0.5,
+            "--lease-secs: must be at least 0.5, got {}",
+            self.lease_secs
+        );
+        ensure!(self.max_attempts >= 1, "--max-attempts: must be at least 1");
+        Ok(ServeConfig {
+            db: self.db,
+            addr: self.addr,
+            workers: self.workers.unwrap_or_else(cores),
+            queue: QueueConfig {
+                lease_secs: self.lease_secs,
+                max_attempts: self.max_attempts,
+                ..QueueConfig::default()
+            },
+            token: self.token.filter(|t| !t.is_empty()),
+            limits: Limits {
+                max_jobs: self.max_jobs,
+            },
+            max_event_streams: self.max_event_streams,
+            analysis_hook: None,
+        })
+    }
+}
+
 pub fn run(args: ServeArgs) -> Result<()> {
-    ensure!(
-        args.lease_secs.is_finite() && args.lease_secs >= 0.5,
-        "--lease-secs: must be at least 0.5, got {}",
-        args.lease_secs
-    );
-    ensure!(args.max_attempts >= 1, "--max-attempts: must be at least 1");
+    let config = args.into_config()?;
     init_logging("info");
-    let config = ServeConfig {
-        db: args.db,
-        addr: args.addr,
-        workers: args.workers.unwrap_or_else(cores),
-        queue: QueueConfig {
-            lease_secs: args.lease_secs,
-            max_attempts: args.max_attempts,
-            ..QueueConfig::default()
-        },
-        token: args.token.filter(|t| !t.is_empty()),
-        limits: Limits {
-            max_jobs: args.max_jobs,
-        },
-        max_event_streams: args.max_event_streams,
-        analysis_hook: None,
-    };
     tokio::runtime::Runtime::new()?.block_on(async { serve(config, signal()).await })?;
     Ok(())
 }

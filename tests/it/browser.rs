@@ -103,7 +103,7 @@ fn the_dashboard_shows_a_campaign_finish_live_with_plotted_data() {
 #[test]
 fn the_event_stream_delivers_a_progress_event_for_each_finished_job() {
     let dir = scratch_dir("sse");
-    let server = Server::start(&dir.join("a.db"), &["--workers", "2"]);
+    let server = Server::process(&dir.join("a.db"), &["--workers", "2"]);
     // Subscribe first, then submit.
     let agent: ureq::Agent = ureq::Agent::config_builder()
         .timeout_global(Some(Duration::from_secs(60)))

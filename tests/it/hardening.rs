@@ -13,8 +13,7 @@ use avmfss::service::server::ServeConfig;
 use serde_json::{json, Value};
 
 use crate::support::{
-    scratch_dir, stored_result_texts, stored_results, strip_wall, wait_until, InProcess, Scratch,
-    Server,
+    scratch_dir, stored_result_texts, stored_results, strip_wall, wait_until, Scratch, Server,
 };
 
 fn tiny_campaign(name: &str, seeds: Value) -> String {
@@ -218,7 +217,7 @@ fn malformed_results_are_refused_by_field_and_the_tables_still_refresh() {
 /// A server without workers whose analysis panics, once, on the first
 /// batch that holds seed 1 (while the flag is armed); with its folder,
 /// which goes when dropped.
-fn server_whose_analysis_panics_at_seed_1(name: &str) -> (InProcess, Arc<AtomicBool>, Scratch) {
+fn server_whose_analysis_panics_at_seed_1(name: &str) -> (Server, Arc<AtomicBool>, Scratch) {
     let dir = scratch_dir(name);
     let armed = Arc::new(AtomicBool::new(true));
     let trigger = armed.clone();
@@ -229,7 +228,7 @@ fn server_whose_analysis_panics_at_seed_1(name: &str) -> (InProcess, Arc<AtomicB
     }));
     let mut config = ServeConfig::new(dir.join("a.db"), "127.0.0.1:0".into(), 0);
     config.analysis_hook = Some(hook);
-    (InProcess::start(config), armed, dir)
+    (Server::in_process(config), armed, dir)
 }
 
 #[test]
@@ -237,7 +236,7 @@ fn a_campaign_whose_last_result_breaks_the_analysis_is_done_with_the_error_shown
     // Done waits for the tables to hold every result; a failed analysis
     // never will, and must not keep the campaign running for ever.
     let (server, _armed, _dir) = server_whose_analysis_panics_at_seed_1("panic-last");
-    let client = server.client();
+    let client = &server;
     let (status, body) = client.post("/api/campaigns", &tiny_campaign("panic-last", json!(2)));
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();
@@ -257,7 +256,7 @@ fn a_campaign_whose_last_result_breaks_the_analysis_is_done_with_the_error_shown
 #[test]
 fn a_panic_in_the_analysis_is_shown_and_the_last_tables_stay_served() {
     let (server, armed, _dir) = server_whose_analysis_panics_at_seed_1("panic");
-    let client = server.client();
+    let client = &server;
 
     let (status, body) = client.post("/api/campaigns", &tiny_campaign("panic", json!(3)));
     assert_eq!(status, 201);
@@ -320,7 +319,7 @@ fn a_restarted_server_requeues_its_dead_workers_jobs_at_once() {
     .to_string();
     // Leases of 10 minutes: without recovery, nothing resumes in this test.
     let args = ["--workers", "2", "--lease-secs", "600"];
-    let server = Server::start(&db, &args);
+    let server = Server::process(&db, &args);
     let (status, body) = server.post("/api/campaigns", &campaign);
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();
@@ -341,7 +340,7 @@ fn a_restarted_server_requeues_its_dead_workers_jobs_at_once() {
     assert!(!old_owners.is_empty());
     server.kill();
 
-    let server = Server::start(&db, &args);
+    let server = Server::process(&db, &args);
     // At once, none of the dead instance's leases is held any more.
     let (_, after) = server.get("/api/workers");
     for w in after.as_array().unwrap() {
@@ -386,7 +385,7 @@ fn a_pilot_cut_off_for_three_leases_delivers_its_result_once() {
     let db = dir.join("a.db");
     let spool = dir.join("spool");
     let args = ["--workers", "0", "--lease-secs", "1"];
-    let server = Server::start(&db, &args);
+    let server = Server::process(&db, &args);
     let campaign = json!({
         "name": "outage", "grid": {"p0": [3.85], "v0": [0.4], "N": [100], "seeds": 1},
         "run": {"t_equil": 2, "t_run": 2500}, "observe": {"t_lag_max": 50, "origin_interval": 5}
@@ -415,7 +414,7 @@ fn a_pilot_cut_off_for_three_leases_delivers_its_result_once() {
     // Down for more than three lease lengths while the pilot simulates.
     server.kill();
     std::thread::sleep(Duration::from_millis(3500));
-    let server = Server::start_at(&db, &addr, &args);
+    let server = Server::process_at(&db, &addr, &args);
     let out = pilot.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}");

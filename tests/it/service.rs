@@ -81,7 +81,7 @@ fn a_campaign_runs_to_completion_and_its_results_are_stored() {
 fn resubmission_dedup_extension_and_cancel() {
     let dir = scratch_dir("lifecycle");
     let db = dir.join("a.db");
-    let server = Server::start(&db, &["--workers", "2"]);
+    let server = Server::process(&db, &["--workers", "2"]);
     let (status, first) = server.post("/api/campaigns", &small_campaign("one", 2));
     assert_eq!(status, 201);
     let id = first["id"].as_i64().unwrap();
@@ -161,7 +161,7 @@ fn resubmission_dedup_extension_and_cancel() {
     server.kill();
 
     // Cancel: with no workers, a cancelled campaign's jobs are never claimed.
-    let server = Server::start(&db, &["--workers", "0"]);
+    let server = Server::process(&db, &["--workers", "0"]);
     let (status, third) = server.post("/api/campaigns", &small_campaign("three", 6));
     assert_eq!(status, 201);
     let id3 = third["id"].as_i64().unwrap();
@@ -445,7 +445,7 @@ fn a_killed_server_loses_no_job_and_counts_none_twice() {
     let db = dir.join("a.db");
     // Leases of an hour from the start: a lease the killed server held
     // would outlive the test, so only recovery can return its jobs.
-    let server = Server::start(&db, &["--workers", "2", "--lease-secs", "3600"]);
+    let server = Server::process(&db, &["--workers", "2", "--lease-secs", "3600"]);
     let (status, body) = server.post("/api/campaigns", &slow_campaign("crash", 150.0));
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();
@@ -463,7 +463,7 @@ fn a_killed_server_loses_no_job_and_counts_none_twice() {
     // Restart on the same file with leases of an hour: the dead server's
     // leases are returned by the new one at start-up (not by expiry, which
     // would take that hour), and the jobs rerun.
-    let server = Server::start(&db, &["--workers", "2", "--lease-secs", "3600"]);
+    let server = Server::process(&db, &["--workers", "2", "--lease-secs", "3600"]);
     let c = server.wait_done(id, Duration::from_secs(120));
     assert_eq!(c["jobs"]["done"], 10, "{c}");
     let results = stored_results(&db, id);
@@ -486,7 +486,7 @@ fn a_killed_server_loses_no_job_and_counts_none_twice() {
 fn sigterm_returns_running_jobs_to_the_queue() {
     let dir = scratch_dir("sigterm");
     let db = dir.join("a.db");
-    let server = Server::start(&db, &["--workers", "1", "--lease-secs", "30"]);
+    let server = Server::process(&db, &["--workers", "1", "--lease-secs", "30"]);
     // Jobs of about a second: the signal lands inside one, not in the
     // moment between two (where no job runs and nothing is paused).
     let (_, body) = server.post("/api/campaigns", &slow_campaign("term", 800.0));
@@ -528,7 +528,7 @@ fn sigterm_returns_running_jobs_to_the_queue() {
         .starts_with(&hash));
     // A restart continues it: the result is the uninterrupted run's, and
     // the spent checkpoint is removed.
-    let server = Server::start(&db, &["--workers", "2", "--lease-secs", "30"]);
+    let server = Server::process(&db, &["--workers", "2", "--lease-secs", "30"]);
     server.wait_done(id, Duration::from_secs(120));
     let results = stored_results(&db, id);
     let continued = results

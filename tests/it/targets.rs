@@ -301,7 +301,7 @@ t_lag_max = 50
     // A server's dry run prices the campaign as `plan` does: both read the
     // cache as the finished jobs left it (a server that read it before
     // they finished, as this one did at its start, reads it again).
-    let server = crate::support::Server::start_with(
+    let server = crate::support::Server::process_with(
         &dir.join("b.db"),
         "127.0.0.1:0",
         &["--workers", "0"],

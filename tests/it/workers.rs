@@ -141,7 +141,7 @@ fn a_result_that_cannot_be_delivered_is_spooled_and_sent_later() {
     let dir = scratch_dir("spool");
     let db = dir.join("a.db");
     let spool = dir.join("spool");
-    let server = Server::start(&db, &["--workers", "0", "--lease-secs", "60"]);
+    let server = Server::process(&db, &["--workers", "0", "--lease-secs", "60"]);
     let (_, body) = server.post("/api/campaigns", &campaign("spool", 1, 1500));
     let id = body["id"].as_i64().unwrap();
     let mut pilot = worker(&server, "p", &spool, &["--retry-for", "1"]);
@@ -154,7 +154,7 @@ fn a_result_that_cannot_be_delivered_is_spooled_and_sent_later() {
     assert_eq!(spooled.len(), 1, "the result waits in the spool");
 
     // The server is back within the lease: the next pilot start re-sends it.
-    let server = Server::start(&db, &["--workers", "0", "--lease-secs", "60"]);
+    let server = Server::process(&db, &["--workers", "0", "--lease-secs", "60"]);
     let again = worker(&server, "q", &spool, &[])
         .wait_with_output()
         .unwrap();
@@ -487,7 +487,7 @@ fn survives_failed_writes(by_pilot: bool) {
     let dir = scratch_dir("faults");
     let db = dir.join("a.db");
     let workers = if by_pilot { "0" } else { "1" };
-    let server = Server::start(&db, &["--workers", workers, "--lease-secs", "3"]);
+    let server = Server::process(&db, &["--workers", workers, "--lease-secs", "3"]);
     let (status, body) = server.post("/api/campaigns", &campaign("faults", 1, 15000));
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();

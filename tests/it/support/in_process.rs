@@ -1,12 +1,10 @@
-//! A server in this process, on its own runtime thread, on a free port: for
-//! what only a library caller can set (the analysis hook, say).
+//! A server in this process, on its own runtime thread: started, and
+//! stopped gracefully when dropped.
 
 use std::sync::mpsc;
 use std::time::Duration;
 
 use avmfss::service::server::{start, ServeConfig};
-
-use super::Server;
 
 /// The server, and the channel that stops it when dropped.
 pub struct InProcess {
@@ -34,13 +32,6 @@ impl InProcess {
             stop: Some(stop_tx),
             thread: Some(thread),
         }
-    }
-}
-
-impl InProcess {
-    /// A client of it.
-    pub fn client(&self) -> Server {
-        Server::client(&self.base)
     }
 }
 

@@ -1,18 +1,16 @@
-//! What the integration tests share: the server harnesses, one process
-//! ([`process::Server`], for the tests that kill or restart it) and one in
-//! this process ([`in_process::InProcess`], for what only a library caller
-//! can set); the simulator's set-ups ([`sim`]); the binary ([`avmfss`]),
+//! What the integration tests share: the server ([`server::Server`]: in
+//! this process by default, a process for the tests that kill or restart
+//! it); the simulator's set-ups ([`sim`]); the binary ([`avmfss`]),
 //! scratch folders, a runtime, polling, and the stored jobs and results.
 
-pub mod in_process;
-pub mod process;
+mod in_process;
+pub mod server;
 pub mod sim;
 
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-pub use in_process::InProcess;
-pub use process::Server;
+pub use server::Server;
 
 /// A fresh folder for one test's files, removed when the test ends (keep
 /// it declared before any server using it, so the server is dropped first).

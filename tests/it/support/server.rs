@@ -1,5 +1,8 @@
-//! A real `avmfss serve` process on a free port, and a client of it: the
-//! harness of the tests that kill, restart or signal the server.
+//! The server the tests talk to over real HTTP on a free port, and a
+//! client of it: by default in this process ([`Server::start`], on its own
+//! runtime thread, stopped gracefully when dropped); a real `avmfss serve`
+//! process for the tests that kill, restart, signal it or read its log
+//! ([`Server::process`]).
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -7,30 +10,72 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use avmfss::service::server::ServeConfig;
 use serde_json::Value;
 
+use super::in_process::InProcess;
+
 pub struct Server {
-    /// The server process; `None` for a client of a server started otherwise.
+    /// The server process, if it is one.
     pub child: Option<Child>,
+    /// The server in this process, if it is one (neither: a client of a
+    /// server started otherwise).
+    in_process: Option<InProcess>,
     pub base: String,
     agent: ureq::Agent,
     /// The server's log lines so far.
     log: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
 }
 
+/// `avmfss serve`'s arguments, as the command line reads them.
+#[derive(clap::Parser)]
+struct ServeLine {
+    #[command(flatten)]
+    serve: avmfss::cli::serve::ServeArgs,
+}
+
 impl Server {
-    /// Starts the server on `db` and waits for its `listening on` line.
+    /// Starts a server in this process on `db`, with `avmfss serve`'s
+    /// arguments `args`, on a free port.
     pub fn start(db: &Path, args: &[&str]) -> Server {
-        Server::start_at(db, "127.0.0.1:0", args)
+        let line = [
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--db",
+            db.to_str().unwrap(),
+        ]
+        .into_iter()
+        .chain(args.iter().copied());
+        let config = <ServeLine as clap::Parser>::try_parse_from(line)
+            .expect("serve's arguments")
+            .serve
+            .into_config()
+            .expect("a server's configuration");
+        Server::in_process(config)
+    }
+
+    /// Starts a server in this process from a configuration only a library
+    /// caller can give (an analysis hook, say).
+    pub fn in_process(config: ServeConfig) -> Server {
+        let server = InProcess::start(config);
+        let mut client = Server::client(&server.base);
+        client.in_process = Some(server);
+        client
+    }
+
+    /// Starts `avmfss serve` on `db` and waits for its `listening on` line.
+    pub fn process(db: &Path, args: &[&str]) -> Server {
+        Server::process_at(db, "127.0.0.1:0", args)
     }
 
     /// The same at a given address (a restart on the port pilots know).
-    pub fn start_at(db: &Path, addr: &str, args: &[&str]) -> Server {
-        Server::start_with(db, addr, args, &[])
+    pub fn process_at(db: &Path, addr: &str, args: &[&str]) -> Server {
+        Server::process_with(db, addr, args, &[])
     }
 
     /// The same with environment variables set for the server.
-    pub fn start_with(db: &Path, addr: &str, args: &[&str], env: &[(&str, &Path)]) -> Server {
+    pub fn process_with(db: &Path, addr: &str, args: &[&str], env: &[(&str, &Path)]) -> Server {
         let mut child = crate::support::avmfss()
             .args(["serve", "--addr", addr, "--db", db.to_str().unwrap()])
             .args(args)
@@ -71,6 +116,7 @@ impl Server {
             .into();
         Server {
             child: None,
+            in_process: None,
             base: base.to_string(),
             agent,
             log: Default::default(),
@@ -82,8 +128,13 @@ impl Server {
         (status, serde_json::from_str(&text).unwrap_or(Value::Null))
     }
 
-    /// How many of the server's log lines so far contain `text`.
+    /// How many of the server's log lines so far contain `text` (a server
+    /// process's: one in this process logs nowhere).
     pub fn logged(&self, text: &str) -> usize {
+        assert!(
+            self.child.is_some(),
+            "only a server process has a log: start it with Server::process"
+        );
         self.log
             .lock()
             .unwrap()
@@ -152,15 +203,20 @@ impl Server {
 
     /// Kills with SIGKILL and reaps the process.
     pub fn kill(mut self) {
-        if let Some(mut child) = self.child.take() {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
+        let mut child = self
+            .child
+            .take()
+            .expect("only a process can be killed: start it with Server::process");
+        let _ = child.kill();
+        let _ = child.wait();
     }
 
     /// Sends SIGTERM and waits for the exit.
     pub fn terminate(mut self) -> std::process::ExitStatus {
-        let mut child = self.child.take().expect("a server process");
+        let mut child = self
+            .child
+            .take()
+            .expect("only a process can be signalled: start it with Server::process");
         let pid = child.id().to_string();
         Command::new("kill").args(["-TERM", &pid]).status().unwrap();
         child.wait().unwrap()
