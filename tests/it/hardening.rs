@@ -235,8 +235,7 @@ fn server_whose_analysis_panics_at_seed_1(name: &str) -> (Server, Arc<AtomicBool
 fn a_campaign_whose_last_result_breaks_the_analysis_is_done_with_the_error_shown() {
     // Done waits for the tables to hold every result; a failed analysis
     // never will, and must not keep the campaign running for ever.
-    let (server, _armed, _dir) = server_whose_analysis_panics_at_seed_1("panic-last");
-    let client = &server;
+    let (client, _armed, _dir) = server_whose_analysis_panics_at_seed_1("panic-last");
     let (status, body) = client.post("/api/campaigns", &tiny_campaign("panic-last", json!(2)));
     assert_eq!(status, 201);
     let id = body["id"].as_i64().unwrap();
@@ -255,8 +254,7 @@ fn a_campaign_whose_last_result_breaks_the_analysis_is_done_with_the_error_shown
 
 #[test]
 fn a_panic_in_the_analysis_is_shown_and_the_last_tables_stay_served() {
-    let (server, armed, _dir) = server_whose_analysis_panics_at_seed_1("panic");
-    let client = &server;
+    let (client, armed, _dir) = server_whose_analysis_panics_at_seed_1("panic");
 
     let (status, body) = client.post("/api/campaigns", &tiny_campaign("panic", json!(3)));
     assert_eq!(status, 201);
