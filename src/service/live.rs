@@ -314,7 +314,8 @@ impl Analyses {
                 }) => {
                     let touched = match changed {
                         Some(Changed { analysis, touched }) => {
-                            let targets = match self.apply_targets(campaign, &analysis).await {
+                            let targets = match self.apply_targets(campaign, analysis.clone()).await
+                            {
                                 Ok(t) => t.map(Arc::new),
                                 Err(e) => {
                                     tracing::error!(campaign, "targets: {e}");
@@ -450,8 +451,8 @@ impl Analyses {
     async fn apply_targets(
         &self,
         campaign: i64,
-        analysis: &CampaignAnalysis,
-    ) -> Result<Option<TargetView>, StoreError> {
+        analysis: Arc<CampaignAnalysis>,
+    ) -> anyhow::Result<Option<TargetView>> {
         let applied = targets::apply(&self.store, &self.cost_model, campaign, analysis).await?;
         if applied.as_ref().is_some_and(|a| a.queued > 0) {
             self.wake.notify_waiters();

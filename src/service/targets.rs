@@ -3,13 +3,17 @@
 //! its jobs and decisions written in one transaction.
 
 use std::collections::HashMap;
+use std::sync::Arc;
 
 use crate::analysis::campaign::CampaignAnalysis;
-use crate::plan::CostModel;
+use crate::analysis::p0::LengthRow;
+use crate::analysis::state_point::StatePointRow;
+use crate::campaign::Target;
+use crate::plan::{CostModel, StatePointCost};
 use crate::service::cost::CostModels;
 use crate::store::{Store, StoreError};
 use crate::targets::{
-    jobs_needed, plan_round, PointProgress, RoundInputs, TargetDecision, TargetState,
+    jobs_needed, plan_round, PointProgress, RoundInputs, SeedJob, TargetDecision, TargetState,
 };
 
 /// A campaign against its precision targets.
@@ -30,6 +34,31 @@ pub struct Applied {
     pub queued: usize,
 }
 
+/// What a round is planned from, owned, so the planning runs off the
+/// runtime (a round of 100 000 state points takes about a second).
+struct RoundData {
+    target: Target,
+    costs: Vec<StatePointCost>,
+    statepoints: Vec<StatePointRow>,
+    lengths: Vec<LengthRow>,
+    model: CostModel,
+    now: f64,
+}
+
+impl RoundData {
+    fn inputs<'a>(&'a self, jobs: &'a HashMap<i64, Vec<SeedJob>>) -> RoundInputs<'a> {
+        RoundInputs {
+            target: &self.target,
+            costs: &self.costs,
+            jobs,
+            statepoints: &self.statepoints,
+            lengths: &self.lengths,
+            model: &self.model,
+            now: self.now,
+        }
+    }
+}
+
 /// Plans a round of the campaign's targets on the analysis just built and
 /// queues its jobs, and says where the campaign stands. `None` for a
 /// campaign without targets (or cancelled).
@@ -37,33 +66,37 @@ pub async fn apply(
     store: &Store,
     cost_model: &CostModels,
     campaign: i64,
-    analysis: &CampaignAnalysis,
-) -> Result<Option<Applied>, StoreError> {
+    analysis: Arc<CampaignAnalysis>,
+) -> anyhow::Result<Option<Applied>> {
     let row = store.campaign(campaign).await?;
     // A cancelled campaign gets no more seeds.
     if row.spec.target.is_none() || row.cancelled {
         return Ok(None);
     }
     let costs = store.campaign_costs(campaign).await?;
-    // Until this machine's model is measured, the nominal one: either
-    // is scaled by what the campaign's done jobs cost.
+    // Until this machine's model is measured, the nominal one: either is
+    // scaled by what the campaign's done jobs cost.
     let model = cost_model
         .current()
         .map_or_else(CostModel::nominal, |(model, _)| model);
-    let (statepoints, lengths) = (analysis.statepoints(), analysis.lengths());
-    let mut inputs = RoundInputs {
-        target: &row.spec.target,
-        costs: &costs,
-        jobs: &HashMap::new(),
-        statepoints: &statepoints,
-        lengths: &lengths,
-        model: &model,
-        now: store.now(),
-    };
+    let now = store.now();
+    let data = tokio::task::spawn_blocking(move || {
+        let data = RoundData {
+            target: row.spec.target,
+            costs,
+            statepoints: analysis.statepoints(),
+            lengths: analysis.lengths(),
+            model,
+            now,
+        };
+        let needed = jobs_needed(&data.inputs(&HashMap::new()));
+        (data, needed)
+    });
+    let (data, needed) = data.await?;
     // Only the runs the round continues or extends are read.
-    let jobs = store.seed_jobs(campaign, &jobs_needed(&inputs)).await?;
-    inputs.jobs = &jobs;
-    let round = plan_round(&inputs)
+    let jobs = store.seed_jobs(campaign, &needed).await?;
+    let round = tokio::task::spawn_blocking(move || plan_round(&data.inputs(&jobs)))
+        .await?
         .map_err(|e| StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}")))?;
     for warning in &round.warnings {
         tracing::warn!(campaign, "targets: {warning}");
