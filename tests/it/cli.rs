@@ -173,6 +173,23 @@ fn forces_rejects_a_file_that_is_not_a_tiling() {
 }
 
 #[test]
+fn bench_targets_times_a_round_met_and_one_that_queues_the_next_seeds() {
+    let out = avmfss(&["bench", "targets", "--state-points", "40", "--rounds", "1"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    // Half the 40 state points at 2.5 x their target get 4 seeds each.
+    assert!(
+        stdout.contains("every target met: ") && stdout.contains(", 0 jobs queued"),
+        "{stdout}"
+    );
+    assert!(stdout.contains(", 80 jobs queued"), "{stdout}");
+}
+
+#[test]
 fn bench_sim_ends_with_the_figure_of_merit() {
     let out = avmfss(&[
         "bench",

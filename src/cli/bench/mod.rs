@@ -1,5 +1,6 @@
 //! `avmfss bench`: the service's read latency, independent jobs, a job's
-//! cost under load, and the simulation step with its effect ablation.
+//! cost under load, the simulation step with its effect ablation, and a
+//! round of the precision targets.
 
 use anyhow::{anyhow, ensure, Result};
 use clap::Subcommand;
@@ -8,6 +9,7 @@ use super::{init_logging, IntegratorArg};
 mod api;
 mod load;
 mod sim;
+mod targets;
 
 use crate::job::JobSpec;
 use crate::sim::{Dynamics, T1Rule};
@@ -27,6 +29,8 @@ pub enum BenchCommand {
     /// Time the simulation step, with an ablation over the effects.
     #[command(allow_negative_numbers = true)]
     Sim(SimArgs),
+    /// One round of the precision targets on a large synthetic grid.
+    Targets(targets::TargetsArgs),
 }
 
 #[derive(clap::Args)]
@@ -84,6 +88,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Jobs(args) => jobs(&args)?,
         BenchCommand::Load(args) => load::run(&args)?,
         BenchCommand::Sim(args) => sim(&args)?,
+        BenchCommand::Targets(args) => targets::run(&args)?,
     }
     Ok(())
 }
