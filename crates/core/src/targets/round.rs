@@ -1,7 +1,9 @@
 //! One round of a campaign's targets: from its runs, their jobs and its
 //! analysis, the jobs to queue, the decisions to log and where the campaign
-//! stands. The service reads the store once, plans the round, and writes
-//! what it queues in one transaction.
+//! stands. The service reads the campaign's runs, then the jobs of only the
+//! runs the round will continue or extend ([`jobs_needed`], the same rule
+//! run once more), plans the round, and writes what it queues in one
+//! transaction.
 //!
 //! A state point's runs are its templates, one per run length (more than
 //! one once `auto_extend` lengthened them). Seeds added to the grid after
