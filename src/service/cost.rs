@@ -9,17 +9,16 @@ use std::time::SystemTime;
 
 use crate::plan::{cached_model, learned_model, CostModel, ModelSource};
 
-/// A file's modification time and length.
-type Stamp = (SystemTime, u64);
+/// A file's modification time, length and inode (the cache is replaced by
+/// a rename: a new file, whatever its time and length).
+type Stamp = (SystemTime, u64, u64);
 
 pub struct CostModels {
     path: PathBuf,
     /// The model as first measured or read: what stands when the cache
     /// cannot be read again.
     first: tokio::sync::OnceCell<(CostModel, ModelSource)>,
-    /// The last one read, and the cache file's modification time and
-    /// length then (two writes within one tick of the clock rarely have
-    /// one length).
+    /// The last one read, and the cache file's stamp then.
     latest: Mutex<Option<(Stamp, (CostModel, ModelSource))>>,
 }
 
@@ -52,7 +51,7 @@ impl CostModels {
     pub fn current(&self) -> Option<(CostModel, ModelSource)> {
         let first = self.first.get()?;
         let modified = std::fs::metadata(&self.path)
-            .and_then(|m| Ok((m.modified()?, m.len())))
+            .and_then(|m| Ok((m.modified()?, m.len(), inode(&m))))
             .ok();
         let mut latest = self.latest.lock().expect("cost model");
         if let (Some(at), Some((seen, model))) = (modified, latest.as_ref()) {
@@ -66,4 +65,14 @@ impl CostModels {
         }
         Some(model)
     }
+}
+
+#[cfg(unix)]
+fn inode(m: &std::fs::Metadata) -> u64 {
+    std::os::unix::fs::MetadataExt::ino(m)
+}
+
+#[cfg(not(unix))]
+fn inode(_: &std::fs::Metadata) -> u64 {
+    0
 }

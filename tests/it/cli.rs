@@ -181,12 +181,70 @@ fn bench_targets_times_a_round_met_and_one_that_queues_the_next_seeds() {
         String::from_utf8_lossy(&out.stderr)
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
-    // Half the 40 state points at 2.5 x their target get 4 seeds each.
+    // The 20 state points at 2.5 x their target get 4 seeds each.
     assert!(
         stdout.contains("every target met: ") && stdout.contains(", 0 jobs queued"),
         "{stdout}"
     );
-    assert!(stdout.contains(", 80 jobs queued"), "{stdout}");
+    assert!(
+        stdout.contains("20 above their target: ") && stdout.contains(", 80 jobs queued"),
+        "{stdout}"
+    );
+    let out = avmfss(&["bench", "targets", "--rounds", "0"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--rounds: must be at least 1"));
+}
+
+#[test]
+fn serve_refuses_a_lease_too_short_and_no_attempts_before_it_starts() {
+    let dir = crate::support::scratch_dir("serve-args");
+    let db = dir.join("s.db");
+    for (args, said) in [
+        (
+            &["--lease-secs", "0.1"][..],
+            "--lease-secs: must be at least 0.5, got 0.1",
+        ),
+        (
+            &["--lease-secs", "NaN"][..],
+            "--lease-secs: must be at least 0.5",
+        ),
+        (
+            &["--max-attempts", "0"][..],
+            "--max-attempts: must be at least 1",
+        ),
+    ] {
+        let mut line = vec![
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--db",
+            db.to_str().unwrap(),
+        ];
+        line.extend_from_slice(args);
+        // A server that took these would serve for ever: it gets 20 s.
+        let mut child = crate::support::avmfss()
+            .args(&line)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+        let status = loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                break status;
+            }
+            if std::time::Instant::now() > deadline {
+                let _ = child.kill();
+                panic!("{args:?}: the server started");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        };
+        assert!(!status.success(), "{args:?}");
+        let mut stderr = String::new();
+        std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+        assert!(stderr.contains(said), "{args:?}: {stderr}");
+    }
+    assert!(!db.exists(), "a refused server created its database");
 }
 
 #[test]

@@ -1,8 +1,9 @@
 //! `avmfss bench targets`: what one round of the precision targets costs on
 //! a large grid (a round runs after every fold of the live analysis). The
 //! state points are synthetic, each with four done seeds: with every error
-//! met the round only stands them against their targets; with half at 2.5x
-//! their target it also makes the jobs of their next seeds.
+//! met the round only stands them against their targets; with those of
+//! every other v0 at 2.5x their target it also makes the jobs of their next
+//! seeds.
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -63,6 +64,7 @@ fn grid(count: usize, met: bool) -> (Vec<StatePointCost>, Vec<StatePointRow>) {
 
 pub fn run(args: &TargetsArgs) -> Result<()> {
     ensure!(args.state_points > 0, "--state-points: must be at least 1");
+    ensure!(args.rounds > 0, "--rounds: must be at least 1");
     let target = Target {
         tau_rel_err: Some(0.02),
         ..Target::default()
@@ -70,9 +72,8 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
     let model = CostModel::nominal();
     let jobs = HashMap::new();
     println!(
-        "one round of the targets, {} state points (median of {}):",
-        args.state_points,
-        args.rounds.max(1)
+        "one round of the targets on {} state points (median of {} rounds):",
+        args.state_points, args.rounds
     );
     for met in [true, false] {
         let (costs, rows) = grid(args.state_points, met);
@@ -87,16 +88,17 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
         };
         let mut seconds = Vec::new();
         let mut queued = 0;
-        for _ in 0..args.rounds.max(1) {
+        for _ in 0..args.rounds {
             let t = Instant::now();
             queued = plan_round(&inputs)?.jobs.len();
             seconds.push(t.elapsed().as_secs_f64());
         }
         seconds.sort_by(f64::total_cmp);
+        let above = rows.iter().filter(|r| r.tau_err == Some(0.5)).count();
         let what = if met {
-            "every target met"
+            "every target met".to_string()
         } else {
-            "half the state points above their target"
+            format!("{above} above their target")
         };
         println!(
             "  {what}: {:.3} s, {queued} jobs queued",
