@@ -1,20 +1,14 @@
 //! A campaign's precision targets applied on the server: the campaign's
-//! runs read once, the round planned in the core (`targets::plan_round`),
+//! runs read once, the round planned in the core (`targets::plan`),
 //! its jobs and decisions written in one transaction.
 
-use std::collections::HashMap;
 use std::sync::Arc;
 
 use crate::analysis::campaign::CampaignAnalysis;
-use crate::analysis::p0::LengthRow;
-use crate::analysis::state_point::StatePointRow;
-use crate::campaign::Target;
-use crate::plan::{CostModel, StatePointCost};
+use crate::plan::CostModel;
 use crate::service::cost::CostModels;
 use crate::store::{Store, StoreError};
-use crate::targets::{
-    jobs_needed, plan_round, PointProgress, RoundInputs, SeedJob, TargetDecision, TargetState,
-};
+use crate::targets::{PointProgress, Round, RoundInputs, TargetDecision, TargetState};
 
 /// A campaign against its precision targets.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, utoipa::ToSchema)]
@@ -32,31 +26,6 @@ pub struct TargetView {
 pub struct Applied {
     pub view: TargetView,
     pub queued: usize,
-}
-
-/// What a round is planned from, owned, so the planning runs off the
-/// runtime (a round of 100 000 state points takes about a second).
-struct RoundData {
-    target: Target,
-    costs: Vec<StatePointCost>,
-    statepoints: Vec<StatePointRow>,
-    lengths: Vec<LengthRow>,
-    model: CostModel,
-    now: f64,
-}
-
-impl RoundData {
-    fn inputs<'a>(&'a self, jobs: &'a HashMap<i64, Vec<SeedJob>>) -> RoundInputs<'a> {
-        RoundInputs {
-            target: &self.target,
-            costs: &self.costs,
-            jobs,
-            statepoints: &self.statepoints,
-            lengths: &self.lengths,
-            model: &self.model,
-            now: self.now,
-        }
-    }
 }
 
 /// Plans a round of the campaign's targets on the analysis just built and
@@ -80,24 +49,26 @@ pub async fn apply(
         .current()
         .map_or_else(CostModel::nominal, |(model, _)| model);
     let now = store.now();
-    let data = tokio::task::spawn_blocking(move || {
-        let data = RoundData {
-            target: row.spec.target,
-            costs,
-            statepoints: analysis.statepoints(),
-            lengths: analysis.lengths(),
-            model,
+    // Planned off the runtime (a round of 100 000 state points takes about
+    // a second), with the jobs the plan needs read in between.
+    let (reader, runtime) = (store.clone(), tokio::runtime::Handle::current());
+    let round = tokio::task::spawn_blocking(move || -> anyhow::Result<Round> {
+        let (statepoints, lengths) = (analysis.statepoints(), analysis.lengths());
+        let planned = crate::targets::plan(&RoundInputs {
+            target: &row.spec.target,
+            costs: &costs,
+            statepoints: &statepoints,
+            lengths: &lengths,
+            model: &model,
             now,
-        };
-        let needed = jobs_needed(&data.inputs(&HashMap::new()));
-        (data, needed)
-    });
-    let (data, needed) = data.await?;
-    // Only the runs the round continues or extends are read.
-    let jobs = store.seed_jobs(campaign, &needed).await?;
-    let round = tokio::task::spawn_blocking(move || plan_round(&data.inputs(&jobs)))
-        .await?
-        .map_err(|e| StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}")))?;
+        });
+        // Only the runs the round continues or extends are read.
+        let jobs = runtime.block_on(reader.seed_jobs(campaign, &planned.jobs_needed()))?;
+        Ok(planned.round(&jobs).map_err(|e| {
+            StoreError::Corrupt(format!("a job template of campaign {campaign}: {e}"))
+        })?)
+    })
+    .await??;
     for warning in &round.warnings {
         tracing::warn!(campaign, "targets: {warning}");
     }

@@ -14,7 +14,7 @@ use crate::analysis::state_point::StatePointRow;
 use crate::campaign::Target;
 use crate::job::JobSpec;
 use crate::plan::{CostModel, StatePointCost};
-use crate::targets::{plan_round, RoundInputs};
+use crate::targets::{plan, RoundInputs};
 
 #[derive(clap::Args)]
 pub struct TargetsArgs {
@@ -80,7 +80,6 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
         let inputs = RoundInputs {
             target: &target,
             costs: &costs,
-            jobs: &jobs,
             statepoints: &rows,
             lengths: &[],
             model: &model,
@@ -90,7 +89,7 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
         let mut queued = 0;
         for _ in 0..args.rounds {
             let t = Instant::now();
-            queued = plan_round(&inputs)?.jobs.len();
+            queued = plan(&inputs).round(&jobs)?.jobs.len();
             seconds.push(t.elapsed().as_secs_f64());
         }
         seconds.sort_by(f64::total_cmp);

@@ -1,7 +1,7 @@
 //! Precision targets: which state points get more seeds, and how many,
 //! from their seed-bootstrap errors and what a job costs there. Pure:
-//! [`round`] turns a campaign's jobs and analysis into the jobs to queue,
-//! [`decide`] is its rule; the service reads the store once, plans a round
+//! [`plan`] turns a campaign's runs and analysis into the jobs to queue,
+//! [`decide`] is its rule; the service reads what a round needs, plans it
 //! and writes it.
 //!
 //! A relative error falls as `1/sqrt(seeds)`, so a state point at `r` times
@@ -23,7 +23,7 @@ mod decide;
 mod round;
 
 pub use decide::decide;
-pub use round::{jobs_needed, plan_round, Round, RoundInputs};
+pub use round::{plan, Planned, Round, RoundInputs};
 
 /// A state point as the targets see it.
 #[derive(Clone, Debug, PartialEq)]

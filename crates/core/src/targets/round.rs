@@ -1,9 +1,9 @@
 //! One round of a campaign's targets: from its runs, their jobs and its
 //! analysis, the jobs to queue, the decisions to log and where the campaign
-//! stands. The service reads the campaign's runs, then the jobs of only the
-//! runs the round will continue or extend ([`jobs_needed`], the same rule
-//! run once more), plans the round, and writes what it queues in one
-//! transaction.
+//! stands. The service reads the campaign's runs, lets the rule decide
+//! ([`plan`]), reads the jobs of only the runs the round continues or
+//! extends ([`Planned::jobs_needed`]), makes the round ([`Planned::round`])
+//! and writes what it queues in one transaction.
 //!
 //! A state point's runs are its templates, one per run length (more than
 //! one once `auto_extend` lengthened them). Seeds added to the grid after
@@ -30,9 +30,6 @@ pub struct RoundInputs<'a> {
     pub target: &'a Target,
     /// The campaign's runs: one per state point and run length.
     pub costs: &'a [StatePointCost],
-    /// Their jobs, by [`StatePointCost::template_id`], by seed: those of
-    /// the runs [`jobs_needed`] names are all the round reads.
-    pub jobs: &'a HashMap<i64, Vec<SeedJob>>,
     /// The analysis's state points and lengths.
     pub statepoints: &'a [StatePointRow],
     pub lengths: &'a [LengthRow],
@@ -102,90 +99,98 @@ impl StatePointRuns<'_> {
     }
 }
 
-/// What the rule decides, and what it was decided on.
-struct Ruled<'a> {
+/// A round decided, before its jobs are made: what the rule decided for
+/// each state point, and the runs it decided on.
+pub struct Planned<'a> {
+    now: f64,
     groups: Vec<StatePointRuns<'a>>,
     points: Vec<Point>,
     outcome: Outcome,
 }
 
-fn rule<'a>(inputs: &RoundInputs<'a>) -> Ruled<'a> {
+/// Stands every state point against the campaign's targets and decides.
+pub fn plan<'a>(inputs: &RoundInputs<'a>) -> Planned<'a> {
     let groups = runs_by_state_point(inputs.costs);
     let points = target_points(&groups, inputs);
     let outcome = decide(inputs.target, &points, &length_errors(inputs.lengths));
-    Ruled {
+    Planned {
+        now: inputs.now,
         groups,
         points,
         outcome,
     }
 }
 
-/// The runs whose jobs a round reads (by template number): every run of a
-/// state point run at more than one length (seeds of its shorter runs may
-/// be behind), and the current run of each state point the rule extends.
-/// `plan_round` takes any other run as having no jobs it needs, so the
-/// store reads these only; `inputs.jobs` is not looked at here.
-pub fn jobs_needed(inputs: &RoundInputs<'_>) -> Vec<i64> {
-    let Ruled {
-        groups, outcome, ..
-    } = rule(inputs);
-    let extended: BTreeSet<Key> = outcome
-        .decisions
-        .iter()
-        .filter(|d| matches!(d.action, Action::Extend { .. }))
-        .map(|d| Key::new(d.p0, d.v0, d.n))
-        .collect();
-    let mut needed: Vec<i64> = Vec::new();
-    for g in &groups {
-        if g.lengths.len() > 1 {
-            needed.extend(g.all.iter().filter_map(|c| c.template_id));
-        } else if extended.contains(&g.key()) {
-            needed.extend(g.current.template_id);
+impl Planned<'_> {
+    /// The runs whose jobs making the round reads (by template number):
+    /// every run of a state point run at more than one length (seeds of
+    /// its shorter runs may be behind), and the current run of each state
+    /// point the rule extends. [`Planned::round`] takes any other run as
+    /// having no jobs it needs, so the store reads these only.
+    pub fn jobs_needed(&self) -> Vec<i64> {
+        let extended: BTreeSet<Key> = self
+            .outcome
+            .decisions
+            .iter()
+            .filter(|d| matches!(d.action, Action::Extend { .. }))
+            .map(|d| Key::new(d.p0, d.v0, d.n))
+            .collect();
+        let mut needed: Vec<i64> = Vec::new();
+        for g in &self.groups {
+            if g.lengths.len() > 1 {
+                needed.extend(g.all.iter().filter_map(|c| c.template_id));
+            } else if extended.contains(&g.key()) {
+                needed.extend(g.current.template_id);
+            }
         }
+        needed
     }
-    needed
-}
 
-/// Plans the round. Fails only on a stored template that does not parse.
-pub fn plan_round(inputs: &RoundInputs<'_>) -> Result<Round, serde_json::Error> {
-    let Ruled {
-        groups,
-        points,
-        outcome,
-    } = rule(inputs);
-    let mut round = Round {
-        jobs: Vec::new(),
-        extends: Vec::new(),
-        decisions: Vec::new(),
-        warnings: Vec::new(),
-        state: outcome.state,
-        spent_core_hours: outcome.spent_core_hours,
-        projected_core_hours: outcome.projected_core_hours,
-        points: outcome.points,
-    };
-    for g in groups.iter().filter(|g| g.lengths.len() > 1) {
-        round.continue_seeds_behind(g, inputs)?;
-    }
-    if !round.jobs.is_empty() {
-        // The decisions wait for the continued seeds' results.
-        round.state = TargetState::Working;
-        return Ok(round);
-    }
-    let by_key: BTreeMap<Key, &StatePointRuns<'_>> = groups.iter().map(|g| (g.key(), g)).collect();
-    for d in &outcome.decisions {
-        if let Some(g) = by_key.get(&Key::new(d.p0, d.v0, d.n)) {
-            round.carry_out(d, g, inputs)?;
+    /// Makes the round from the jobs of the runs [`Planned::jobs_needed`]
+    /// names, by template number, by seed. Fails only on a stored
+    /// template that does not parse.
+    pub fn round(self, jobs: &HashMap<i64, Vec<SeedJob>>) -> Result<Round, serde_json::Error> {
+        let Planned {
+            now,
+            groups,
+            points,
+            outcome,
+        } = self;
+        let mut round = Round {
+            jobs: Vec::new(),
+            extends: Vec::new(),
+            decisions: Vec::new(),
+            warnings: Vec::new(),
+            state: outcome.state,
+            spent_core_hours: outcome.spent_core_hours,
+            projected_core_hours: outcome.projected_core_hours,
+            points: outcome.points,
+        };
+        for g in groups.iter().filter(|g| g.lengths.len() > 1) {
+            round.continue_seeds_behind(g, jobs, now)?;
         }
+        if !round.jobs.is_empty() {
+            // The decisions wait for the continued seeds' results.
+            round.state = TargetState::Working;
+            return Ok(round);
+        }
+        let by_key: BTreeMap<Key, &StatePointRuns<'_>> =
+            groups.iter().map(|g| (g.key(), g)).collect();
+        for d in &outcome.decisions {
+            if let Some(g) = by_key.get(&Key::new(d.p0, d.v0, d.n)) {
+                round.carry_out(d, g, jobs, now)?;
+            }
+        }
+        if round.jobs.is_empty()
+            && round.state == TargetState::Working
+            && points.iter().all(|p| p.pending == 0)
+        {
+            // Every decision fell through (a longer run no job can have):
+            // nothing is working.
+            round.state = TargetState::Blocked;
+        }
+        Ok(round)
     }
-    if round.jobs.is_empty()
-        && round.state == TargetState::Working
-        && points.iter().all(|p| p.pending == 0)
-    {
-        // Every decision fell through (a longer run no job can have):
-        // nothing is working.
-        round.state = TargetState::Blocked;
-    }
-    Ok(round)
 }
 
 impl Round {
@@ -205,9 +210,10 @@ impl Round {
     fn continue_seeds_behind(
         &mut self,
         g: &StatePointRuns<'_>,
-        inputs: &RoundInputs<'_>,
+        jobs: &HashMap<i64, Vec<SeedJob>>,
+        now: f64,
     ) -> Result<(), serde_json::Error> {
-        let behind = seeds_behind(g, inputs.jobs);
+        let behind = seeds_behind(g, jobs);
         if behind.is_empty() {
             return Ok(());
         }
@@ -229,7 +235,7 @@ impl Round {
             action: Action::Seeds(seeds.len()),
             reason,
         };
-        self.log(&d, seeds.len(), inputs.now);
+        self.log(&d, seeds.len(), now);
         Ok(())
     }
 
@@ -239,7 +245,8 @@ impl Round {
         &mut self,
         d: &Decision,
         g: &StatePointRuns<'_>,
-        inputs: &RoundInputs<'_>,
+        jobs: &HashMap<i64, Vec<SeedJob>>,
+        now: f64,
     ) -> Result<(), serde_json::Error> {
         let c = g.current;
         let count = match d.action {
@@ -261,7 +268,7 @@ impl Round {
                         return Ok(());
                     }
                 };
-                let done: Vec<&SeedJob> = jobs_of(c, inputs.jobs)
+                let done: Vec<&SeedJob> = jobs_of(c, jobs)
                     .iter()
                     .filter(|j| j.state == SeedState::Done)
                     .collect();
@@ -283,7 +290,7 @@ impl Round {
                 seeds.len()
             }
         };
-        self.log(d, count, inputs.now);
+        self.log(d, count, now);
         Ok(())
     }
 }
@@ -469,7 +476,6 @@ mod tests {
         let inputs = RoundInputs {
             target: &Target::default(),
             costs,
-            jobs: &HashMap::new(),
             statepoints: &[],
             lengths: &[],
             model,

@@ -1,5 +1,5 @@
 //! The precision targets on their own: the rule (`decide`) on synthetic
-//! state points of known error, and a whole round (`plan_round`) on runs
+//! state points of known error, and a whole round (`plan`) on runs
 //! and jobs as the store would hold them.
 
 use std::collections::HashMap;
@@ -7,7 +7,7 @@ use std::collections::HashMap;
 use avmfss_core::campaign::{expand, CampaignSpec, ExpandedJob, Target};
 use avmfss_core::plan::{CostModel, StatePointCost};
 use avmfss_core::targets::{
-    decide, plan_round, Action, Extent, LengthError, Point, Round, RoundInputs, SeedJob, SeedState,
+    decide, plan, Action, Extent, LengthError, Point, Round, RoundInputs, SeedJob, SeedState,
     TargetState,
 };
 
@@ -329,18 +329,21 @@ fn round(
     let mut costs = Vec::new();
     let mut jobs = HashMap::new();
     for (cost, seed_jobs) in runs {
-        jobs.insert(cost.template_id.unwrap(), seed_jobs);
+        // Jobs stored without a template have none to key them by.
+        if let Some(id) = cost.template_id {
+            jobs.insert(id, seed_jobs);
+        }
         costs.push(cost);
     }
-    plan_round(&RoundInputs {
+    plan(&RoundInputs {
         target,
         costs: &costs,
-        jobs: &jobs,
         statepoints: rows,
         lengths: &[],
         model: &CostModel::nominal(),
         now: 1234.0,
     })
+    .round(&jobs)
     .unwrap()
 }
 
@@ -492,15 +495,15 @@ fn a_round_reads_the_jobs_only_of_the_runs_it_continues_or_extends() {
     let needed = |runs: &[(StatePointCost, Vec<SeedJob>)],
                   rows: &[avmfss_core::analysis::state_point::StatePointRow]| {
         let costs: Vec<StatePointCost> = runs.iter().map(|r| r.0.clone()).collect();
-        avmfss_core::targets::jobs_needed(&RoundInputs {
+        plan(&RoundInputs {
             target: &target,
             costs: &costs,
-            jobs: &HashMap::new(),
             statepoints: rows,
             lengths: &[],
             model: &CostModel::nominal(),
             now: 0.0,
         })
+        .jobs_needed()
     };
     // Seeds only: no job is read.
     let one = [run(1, &short, &done)];
@@ -530,17 +533,7 @@ fn jobs_stored_without_a_template_count_as_one_run_of_their_length() {
             (cost, Vec::new())
         })
         .collect();
-    let costs: Vec<StatePointCost> = legacy.iter().map(|r| r.0.clone()).collect();
-    let r = plan_round(&RoundInputs {
-        target: &target,
-        costs: &costs,
-        jobs: &HashMap::new(),
-        statepoints: &[row(10.0, 0.5, false)],
-        lengths: &[],
-        model: &CostModel::nominal(),
-        now: 0.0,
-    })
-    .unwrap();
+    let r = round(&target, legacy.clone(), &[row(10.0, 0.5, false)]);
     assert_eq!(
         (r.points[0].seeds, r.points[0].pending),
         (4, 0),
@@ -556,16 +549,7 @@ fn jobs_stored_without_a_template_count_as_one_run_of_their_length() {
         auto_extend: true,
         ..target.clone()
     };
-    let r = plan_round(&RoundInputs {
-        target: &extending,
-        costs: &costs,
-        jobs: &HashMap::new(),
-        statepoints: &[row(20.0, 0.1, true)],
-        lengths: &[],
-        model: &CostModel::nominal(),
-        now: 0.0,
-    })
-    .unwrap();
+    let r = round(&extending, legacy, &[row(20.0, 0.1, true)]);
     assert!(r.jobs.is_empty() && r.decisions.is_empty(), "{r:?}");
     assert_eq!(r.state, TargetState::Blocked);
     assert!(r.warnings[0].contains("no done job"), "{:?}", r.warnings);
